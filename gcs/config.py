@@ -1,0 +1,455 @@
+"""YAML configuration -> frozen, validated dataclasses.
+
+Every field declares its unit and allowed range once, in its metadata; the
+loader walks the dataclasses, rejects unknown keys, wrong types, non-finite
+numbers and out-of-range values, and names the field, unit and range in the
+error. Files only override what they name: defaults live here, and
+``configs/default.yaml`` spells them out for the user.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG_PATH = REPO_ROOT / "configs" / "default.yaml"
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, malformed or out of range."""
+
+
+def _f(default: Any, unit: str = "", lo: float | None = None, hi: float | None = None,
+       lo_open: bool = False, hi_open: bool = False, choices: tuple | None = None,
+       doc: str = "") -> Any:
+    """A dataclass field with its unit, range and meaning attached."""
+    meta = dict(unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
+                choices=choices, doc=doc)
+    if isinstance(default, (list, dict)):
+        raise TypeError("use tuples for sequence defaults")
+    return field(default=default, metadata=meta)
+
+
+def _sub(cls: type) -> Any:
+    return field(default_factory=cls, metadata=dict(section=True))
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True)
+class ThrustMapConfig:
+    """Map between mass-normalised thrust a [m/s^2] and MAVLink's normalised 0..1.
+
+    linear:    throttle = a / a_full_mps2
+    quadratic: throttle = sqrt(a / a_full_mps2)   (thrust ~ rotor speed^2 ~ command^2)
+    """
+
+    kind: str = _f("linear", choices=("linear", "quadratic"), doc="shape of the map")
+    a_full_mps2: float = _f(20.0, "m/s^2", 1.0, 200.0, doc="mass-normalised thrust at throttle 1.0")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Vehicle limits used by the planner (paper Section II, eq. 1)."""
+
+    a_min_mps2: float = _f(3.0, "m/s^2", 0.0, 100.0, lo_open=True, doc="minimum collective thrust")
+    a_max_mps2: float = _f(18.0, "m/s^2", 0.0, 200.0, lo_open=True, doc="maximum collective thrust")
+    jerk_max_mps3: tuple[float, float, float] = _f((60.0, 60.0, 60.0), "m/s^3", 0.0, 1e4, lo_open=True,
+                                                    doc="per-axis jerk bound x, y, z")
+    body_rate_max_radps: float = _f(8.0, "rad/s", 0.0, 100.0, lo_open=True, doc="roll/pitch rate limit")
+    tilt_max_deg: float = _f(60.0, "deg", 0.0, 89.0, lo_open=True, doc="largest thrust-axis tilt allowed by the plan")
+    g_mps2: float = _f(9.81, "m/s^2", 9.0, 10.5, doc="gravity")
+    thrust_map: ThrustMapConfig = _sub(ThrustMapConfig)
+
+    def validate(self, path: str) -> None:
+        if self.a_min_mps2 >= self.g_mps2:
+            raise ConfigError(f"{path}.a_min_mps2 (m/s^2) must be below g_mps2={self.g_mps2}, got {self.a_min_mps2}")
+        if self.a_max_mps2 <= self.g_mps2:
+            raise ConfigError(f"{path}.a_max_mps2 (m/s^2) must exceed g_mps2={self.g_mps2}, got {self.a_max_mps2}")
+        if self.thrust_map.a_full_mps2 < self.a_max_mps2:
+            raise ConfigError(f"{path}.thrust_map.a_full_mps2 (m/s^2) must be >= a_max_mps2={self.a_max_mps2}, "
+                              f"got {self.thrust_map.a_full_mps2}")
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """Flight volume and the arena (z-up) to NED mapping."""
+
+    volume_min_m: tuple[float, float, float] = _f((-3.0, -3.0, 0.3), "m", -1e3, 1e3, doc="box corner, arena frame")
+    volume_max_m: tuple[float, float, float] = _f((3.0, 3.0, 4.0), "m", -1e3, 1e3, doc="box corner, arena frame")
+    hover_point_m: tuple[float, float, float] = _f((0.0, 0.0, 1.5), "m", -1e3, 1e3, doc="where the vehicle waits")
+    home_point_m: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="take-off and landing spot")
+    ned_from_arena: tuple[tuple[float, float, float], ...] = _f(
+        ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)), "", -1.0, 1.0,
+        doc="3x3 rotation: NED vector = M @ arena vector (default: arena x north, y west, z up)")
+
+    def validate(self, path: str) -> None:
+        for i, axis in enumerate("xyz"):
+            if self.volume_min_m[i] >= self.volume_max_m[i]:
+                raise ConfigError(f"{path}.volume_min_m[{i}] ({axis}, m) must be below volume_max_m[{i}]")
+            if not self.volume_min_m[i] <= self.hover_point_m[i] <= self.volume_max_m[i]:
+                raise ConfigError(f"{path}.hover_point_m[{i}] ({axis}, m) must lie inside the volume")
+        _check_rotation(self.ned_from_arena, f"{path}.ned_from_arena")
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    """The MAVLink link to the autopilot (PX4 offboard)."""
+
+    url: str = _f("udpin:127.0.0.1:14540", doc="pymavlink connection string")
+    target_system: int = _f(1, "", 1, 255, doc="vehicle system id")
+    target_component: int = _f(1, "", 0, 255, doc="autopilot component id")
+    source_system: int = _f(255, "", 1, 255, doc="our (GCS) system id")
+    source_component: int = _f(190, "", 0, 255, doc="our component id (MAV_COMP_ID_MISSIONPLANNER)")
+    heartbeat_timeout_s: float = _f(3.0, "s", 0.5, 60.0, doc="vehicle heartbeat older than this = link lost")
+    setpoint_prestream_s: float = _f(1.5, "s", 1.0, 10.0, doc="setpoints streamed before asking for offboard")
+    tlog_dir: str = _f("runs", doc="folder for .tlog files")
+
+
+@dataclass(frozen=True)
+class NatNetConfig:
+    """OptiTrack NatNet client settings and the mocap-to-arena axis mapping."""
+
+    server_ip: str = _f("127.0.0.1", doc="Motive (or sim-bridge) address")
+    local_ip: str = _f("127.0.0.1", doc="address to bind our socket to")
+    command_port: int = _f(1510, "", 1, 65535, doc="server command port")
+    data_port: int = _f(1511, "", 0, 65535, doc="server data port (unicast data arrives on the command socket)")
+    vehicle_body: str = _f("vehicle", doc="rigid-body name, or '#<id>' to select by id")
+    ball_body: str = _f("ball", doc="rigid-body name, or '#<id>' to select by id")
+    arena_from_mocap: tuple[tuple[float, float, float], ...] = _f(
+        ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)), "", -1.0, 1.0,
+        doc="3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up)")
+    latency_s: float = _f(0.005, "s", 0.0, 0.2, doc="known mocap latency, compensated by prediction")
+    stale_timeout_s: float = _f(0.1, "s", 0.005, 5.0, doc="vehicle track older than this = mocap lost")
+
+    def validate(self, path: str) -> None:
+        _check_rotation(self.arena_from_mocap, f"{path}.arena_from_mocap")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The tick: rate, latency compensation and the feedback terms around the planner."""
+
+    tick_source: str = _f("mocap", choices=("mocap", "fixed"), doc="tick on each mocap frame or at rate_hz")
+    rate_hz: float = _f(200.0, "Hz", 10.0, 2000.0, doc="fixed tick rate (and upper bound when ticking on mocap)")
+    command_latency_s: float = _f(0.010, "s", 0.0, 0.2, doc="command-to-effect delay; plans are evaluated this far ahead")
+    attitude_gain_per_s: float = _f(14.0, "1/s", 0.0, 100.0, doc="turns the measured thrust axis towards the planned one")
+    yaw_gain_per_s: float = _f(2.0, "1/s", 0.0, 50.0, doc="yaw-rate law holding yaw")
+    yaw_setpoint_deg: float = _f(0.0, "deg", -180.0, 180.0, doc="yaw to hold (arena frame, from x towards y)")
+    hover_position_gain: float = _f(1.0, "", 0.0, 10.0, doc="near the hover point, scale of the linear hover law")
+
+
+@dataclass(frozen=True)
+class BallConfig:
+    """Ball estimator (filterpy) settings."""
+
+    drag_prior_per_m: float = _f(0.1, "1/m", 0.0, 5.0, doc="initial guess for k in dv/dt = -g e_z - k|v|v")
+    drag_prior_std_per_m: float = _f(0.1, "1/m", 0.0, 5.0, lo_open=True, doc="its standard deviation")
+    measurement_std_m: float = _f(0.002, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
+    accel_noise_mps2: float = _f(0.5, "m/s^2", 0.0, 50.0, lo_open=True, doc="process noise (unmodelled acceleration)")
+    drag_noise_per_m_s: float = _f(0.01, "1/(m s^0.5)", 0.0, 5.0, doc="random walk of k")
+    gate_sigma: float = _f(6.0, "", 1.0, 100.0, doc="innovation gate (Mahalanobis distance)")
+    reinit_after_s: float = _f(0.3, "s", 0.01, 10.0, doc="no accepted measurement for this long = new throw")
+    landed_height_m: float = _f(0.05, "m", -10.0, 10.0, doc="below this the ball is on the ground")
+    radius_m: float = _f(0.02, "m", 0.0, 0.5, doc="ball radius")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Throw detection, interception-time choice and mission flow."""
+
+    strategy: str = _f("middle", choices=("middle", "earliest", "lowest_speed", "largest_margin"),
+                       doc="how the interception time is chosen among the feasible candidates")
+    detect_height_m: float = _f(1.0, "m", -10.0, 100.0, doc="ball rising above this = throw detected")
+    floor_height_m: float = _f(0.5, "m", -10.0, 100.0, doc="candidates stop when the ball falls below this")
+    candidate_step_s: float = _f(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")
+    min_lead_time_s: float = _f(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
+    settle_time_s: float = _f(1.0, "s", 0.0, 60.0, doc="hover this long before accepting a throw")
+    throws: int = _f(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
+
+    def validate(self, path: str) -> None:
+        if self.floor_height_m >= self.detect_height_m:
+            raise ConfigError(f"{path}.floor_height_m (m) must be below detect_height_m={self.detect_height_m}")
+
+
+@dataclass(frozen=True)
+class SimVehicleConfig:
+    """The simulated vehicle's true dynamics (what the controller does not know exactly)."""
+
+    physics_rate_hz: float = _f(1000.0, "Hz", 200.0, 20000.0, doc="integration rate")
+    rate_time_constant_s: float = _f(0.02, "s", 0.0, 0.5, doc="first-order body-rate tracking")
+    thrust_time_constant_s: float = _f(0.02, "s", 0.0, 0.5, doc="first-order thrust dynamics")
+    command_latency_s: float = _f(0.010, "s", 0.0, 0.2, doc="command-to-effect delay")
+    a_full_mps2: float = _f(20.6, "m/s^2", 1.0, 200.0, doc="true thrust at throttle 1 (controller assumes thrust_map)")
+    thrust_map_kind: str = _f("linear", choices=("linear", "quadratic"), doc="true shape of the thrust map")
+    linear_drag_per_s: float = _f(0.05, "1/s", 0.0, 5.0, doc="small linear air drag")
+    body_rate_limit_radps: float = _f(12.0, "rad/s", 0.0, 100.0, lo_open=True, doc="autopilot rate clamp")
+    hit_offset_m: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "m", -1.0, 1.0, doc="hit point, body frame FLU")
+    start_position_m: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="arena frame, on the floor")
+
+
+@dataclass(frozen=True)
+class SimMocapConfig:
+    """The simulated motion-capture system."""
+
+    rate_hz: float = _f(200.0, "Hz", 10.0, 1000.0, doc="frame rate")
+    position_noise_m: float = _f(0.0005, "m", 0.0, 0.1, doc="position noise (std)")
+    ball_noise_m: float = _f(0.001, "m", 0.0, 0.1, doc="ball position noise (std)")
+    attitude_noise_rad: float = _f(0.002, "rad", 0.0, 0.5, doc="attitude noise (std)")
+    latency_s: float = _f(0.005, "s", 0.0, 0.2, doc="capture-to-send delay")
+    drop_probability: float = _f(0.01, "", 0.0, 0.9, doc="frames not sent")
+    invalid_probability: float = _f(0.005, "", 0.0, 0.9, doc="bodies flagged tracking-invalid")
+    natnet_version: tuple[int, int] = _f((4, 1), "", 0, 9, doc="protocol version: (3, 1) or (4, 1)")
+    server_ip: str = _f("127.0.0.1", doc="bind address")
+    command_port: int = _f(1510, "", 0, 65535, doc="command port (0 = any free port)")
+
+    def validate(self, path: str) -> None:
+        if tuple(self.natnet_version) not in ((3, 1), (4, 1)):
+            raise ConfigError(f"{path}.natnet_version must be [3, 1] or [4, 1], got {list(self.natnet_version)}")
+
+
+@dataclass(frozen=True)
+class SimThrowerConfig:
+    """The simulated ball thrower and hit decision."""
+
+    distance_m: tuple[float, float] = _f((3.0, 5.0), "m", 0.5, 50.0, doc="horizontal release distance range")
+    flight_time_s: tuple[float, float] = _f((0.8, 1.5), "s", 0.2, 10.0, doc="time of flight range")
+    release_height_m: tuple[float, float] = _f((1.0, 1.6), "m", 0.0, 10.0, doc="release height range")
+    drag_per_m: tuple[float, float] = _f((0.02, 0.15), "1/m", 0.0, 5.0, doc="quadratic drag k range")
+    aim_radius_m: float = _f(0.8, "m", 0.0, 10.0, doc="throws aim within this radius of the hover point")
+    hit_radius_m: float = _f(0.10, "m", 0.0, 2.0, lo_open=True, doc="hit if ball centre passes this close to the hit point")
+    interval_s: float = _f(4.0, "s", 0.5, 600.0, doc="time between throws once the vehicle hovers")
+    seed: int = _f(1, "", 0, 2**31 - 1, doc="random seed")
+
+
+@dataclass(frozen=True)
+class SimLinkConfig:
+    """The simulated autopilot's MAVLink endpoint."""
+
+    gcs_address: str = _f("127.0.0.1:14540", doc="where the vehicle sends (a GCS listens with udpin)")
+    system_id: int = _f(1, "", 1, 255, doc="vehicle system id")
+    offboard_timeout_s: float = _f(0.5, "s", 0.05, 10.0, doc="setpoint loss longer than this = failsafe")
+    results_file: str = _f("", doc="JSON-lines file for hits and misses ('' = none)")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    vehicle: SimVehicleConfig = _sub(SimVehicleConfig)
+    mocap: SimMocapConfig = _sub(SimMocapConfig)
+    thrower: SimThrowerConfig = _sub(SimThrowerConfig)
+    link: SimLinkConfig = _sub(SimLinkConfig)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration file."""
+
+    vehicle: VehicleConfig = _sub(VehicleConfig)
+    arena: ArenaConfig = _sub(ArenaConfig)
+    mavlink: MavlinkConfig = _sub(MavlinkConfig)
+    natnet: NatNetConfig = _sub(NatNetConfig)
+    controller: ControllerConfig = _sub(ControllerConfig)
+    ball: BallConfig = _sub(BallConfig)
+    mission: MissionConfig = _sub(MissionConfig)
+    sim: SimConfig = _sub(SimConfig)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _check_rotation(m: Any, path: str) -> None:
+    rows = [list(r) for r in m]
+    if len(rows) != 3 or any(len(r) != 3 for r in rows):
+        raise ConfigError(f"{path} must be a 3x3 matrix")
+    for i in range(3):
+        for j in range(3):
+            dot = sum(rows[i][k] * rows[j][k] for k in range(3))
+            if abs(dot - (1.0 if i == j else 0.0)) > 1e-6:
+                raise ConfigError(f"{path} must be a rotation matrix (orthonormal rows)")
+    a, b, c = rows
+    det = (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+           + a[2] * (b[0] * c[1] - b[1] * c[0]))
+    if det < 0:
+        raise ConfigError(f"{path} must be a proper rotation (determinant +1), got a reflection")
+
+
+def _describe(meta: Mapping[str, Any]) -> str:
+    parts = []
+    if meta.get("unit"):
+        parts.append(meta["unit"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None or hi is not None:
+        left = "(" if meta.get("lo_open") else "["
+        right = ")" if meta.get("hi_open") else "]"
+        parts.append(f"range {left}{lo}, {hi}{right}")
+    if meta.get("choices"):
+        parts.append("one of " + ", ".join(map(str, meta["choices"])))
+    return "; ".join(parts)
+
+
+def _scalar(value: Any, typ: type, path: str, meta: Mapping[str, Any]) -> Any:
+    desc = _describe(meta)
+    where = f"{path} ({desc})" if desc else path
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if typ is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        if meta.get("choices") and value not in meta["choices"]:
+            raise ConfigError(f"{where}: {value!r} is not allowed")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    if typ is int:
+        if isinstance(value, float) and not value.is_integer():
+            raise ConfigError(f"{where} must be a whole number, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} must be finite, got {value!r}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+        raise ConfigError(f"{where} is out of range: {value!r}")
+    if hi is not None and (value > hi or (meta.get("hi_open") and value == hi)):
+        raise ConfigError(f"{where} is out of range: {value!r}")
+    return value
+
+
+def _convert(value: Any, typ: Any, path: str, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(typ)
+    if origin is tuple:
+        args = typing.get_args(typ)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path} must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{path}[{i}]", meta) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path} must have {len(args)} elements, got {len(value)}")
+        return tuple(_convert(v, a, f"{path}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args)))
+    if dataclasses.is_dataclass(typ):
+        return _build(typ, value, path)
+    return _scalar(value, typ, path, meta)
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path or 'config'} must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"unknown field {path + '.' if path else ''}{unknown[0]} "
+                          f"(known: {', '.join(sorted(fields))})")
+    kwargs = {}
+    for name, f in fields.items():
+        sub = f"{path}.{name}" if path else name
+        if name in data:
+            kwargs[name] = _convert(data[name], hints[name], sub, f.metadata)
+        elif f.metadata.get("section"):
+            kwargs[name] = _build(hints[name], {}, sub)
+    obj = cls(**kwargs)
+    if hasattr(obj, "validate"):
+        obj.validate(path or "config")
+    return obj
+
+
+def config_from_mapping(data: Mapping[str, Any] | None) -> Config:
+    """Build and validate a Config from an already-parsed mapping."""
+    return _build(Config, data or {}, "")
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Load a YAML config file (``configs/default.yaml`` when path is None)."""
+    p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
+    try:
+        return config_from_mapping(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from exc
+
+
+def default_config() -> Config:
+    """The built-in defaults (what configs/default.yaml spells out)."""
+    return config_from_mapping({})
+
+
+def config_reference() -> str:
+    """A Markdown table of every field: path, default, unit/range, meaning (for the README)."""
+    lines = ["| field | default | unit / range | meaning |", "| --- | --- | --- | --- |"]
+
+    def walk(cls: type, prefix: str) -> None:
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            name = f"{prefix}{f.name}"
+            if f.metadata.get("section"):
+                walk(hints[f.name], name + ".")
+                continue
+            default = f.default
+            lines.append(f"| `{name}` | `{_yaml_value(default)}` | {_describe(f.metadata)} | {f.metadata.get('doc', '')} |")
+
+    walk(Config, "")
+    return "\n".join(lines)
+
+
+def default_yaml() -> str:
+    """configs/default.yaml: every field with its default, unit, range and meaning as a comment."""
+    out = ["# Interception GCS configuration: every field, with its default.",
+           "# Generated by gcs.config.default_yaml(); a file may name only the fields it changes.", ""]
+
+    def walk(cls: type, indent: int) -> None:
+        hints = typing.get_type_hints(cls)
+        pad = "  " * indent
+        for f in dataclasses.fields(cls):
+            if f.metadata.get("section"):
+                doc = (hints[f.name].__doc__ or "").strip().splitlines()
+                if doc and indent == 0:
+                    out.append(f"{pad}# {doc[0]}")
+                out.append(f"{pad}{f.name}:")
+                walk(hints[f.name], indent + 1)
+                if indent == 0:
+                    out.append("")
+                continue
+            note = "; ".join(x for x in (f.metadata.get("doc", ""), _describe(f.metadata)) if x)
+            out.append(f"{pad}{f.name}: {_yaml_value(f.default)}  # {note}")
+
+    walk(Config, 0)
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _yaml_value(v: Any) -> str:
+    if isinstance(v, tuple):
+        return "[" + ", ".join(_yaml_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return '""' if v == "" else (f'"{v}"' if ":" in v or "#" in v else v)
+    return repr(v)
+
+
+def config_to_mapping(cfg: Any) -> dict:
+    """Plain dict (lists instead of tuples) suitable for YAML or JSON."""
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple):
+            return [conv(x) for x in v]
+        return v
+    return conv(cfg)
