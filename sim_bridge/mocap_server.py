@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from gcs.io import natnet
-from gcs.io.natnet_client import Address, DatagramTransport, open_udp_socket
+from gcs.io.transport import Address, DatagramTransport, UdpTransport
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,7 @@ class MocapServer:
         self.config = config
         self._version: natnet.Version = (int(config.version[0]), int(config.version[1]))
         self._owns = transport is None
-        self._sock = open_udp_socket(config.host, config.command_port) if transport is None else transport
+        self._sock = UdpTransport((config.host, config.command_port)) if transport is None else transport
         self._ids = dict(config.bodies)
         self._clients: dict[Address, float] = {}  # address -> last heard [s]
         self._frame_number = 0
@@ -103,7 +103,7 @@ class MocapServer:
     @property
     def address(self) -> Address:
         """The bound (host, port); with port 0 in the config, the port chosen."""
-        return self._sock.getsockname()
+        return self._sock.address
 
     @property
     def port(self) -> int:
@@ -146,12 +146,13 @@ class MocapServer:
         self._last_now_s = now_s
         for _ in range(self.config.max_datagrams_per_service):
             try:
-                data, addr = self._sock.recvfrom(natnet.MAX_DATAGRAM_BYTES + 1)
-            except (BlockingIOError, InterruptedError):
-                break
+                item = self._sock.recvfrom()
             except OSError:
-                self._c["send_errors"] += 1  # ICMP errors from earlier sends
+                self._c["send_errors"] += 1  # a transport that does not swallow ICMP errors
                 continue
+            if item is None:
+                break
+            data, addr = item
             self._c["datagrams_received"] += 1
             self._handle(data, addr, now_s)
         for addr, heard in list(self._clients.items()):

@@ -17,39 +17,11 @@ Bad datagrams are dropped and counted, never raised.
 
 from __future__ import annotations
 
-import socket
 from dataclasses import dataclass, field
-from typing import Mapping, Protocol
+from typing import Mapping
 
 from gcs.io import natnet
-
-Address = tuple[str, int]
-
-
-class DatagramTransport(Protocol):
-    """The part of a non-blocking UDP socket the client and server use.
-
-    `recvfrom` raises `BlockingIOError` when nothing is waiting."""
-
-    def sendto(self, data: bytes, address: Address, /) -> int: ...
-
-    def recvfrom(self, bufsize: int, /) -> tuple[bytes, Address]: ...
-
-    def getsockname(self) -> Address: ...
-
-    def close(self) -> None: ...
-
-
-def open_udp_socket(host: str = "127.0.0.1", port: int = 0) -> socket.socket:
-    """A non-blocking UDP socket bound to (host, port); port 0 picks a free one."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
-    try:
-        sock.setblocking(False)
-        sock.bind((host, port))
-    except OSError:
-        sock.close()
-        raise
-    return sock
+from gcs.io.transport import Address, DatagramTransport, UdpTransport
 
 
 @dataclass(frozen=True)
@@ -72,8 +44,7 @@ class NatNetClientConfig:
     server_timeout_s: float = 3.0
     """No datagram from the server for this long -> handshake starts over."""
     max_datagrams_per_poll: int = 512
-    recv_buffer_bytes: int = natnet.MAX_DATAGRAM_BYTES + 1
-    """One more than the largest legal datagram, so oversize shows as oversize."""
+    """Bound on work per poll, so a flood cannot stall the tick."""
 
     def __post_init__(self) -> None:
         for name in ("keepalive_period_s", "connect_retry_s", "server_timeout_s"):
@@ -85,6 +56,41 @@ class NatNetClientConfig:
         for role, sel in self.bodies.items():
             if isinstance(sel, bool) or not isinstance(sel, (str, int)):
                 raise ValueError(f"NatNetClientConfig.bodies[{role!r}] must be a rigid-body name or id")
+
+
+def parse_body_selector(selector: str | int) -> str | int:
+    """Config convention: ``"#3"`` selects rigid-body id 3, any other text is a
+    Motive rigid-body name."""
+    if isinstance(selector, int) and not isinstance(selector, bool):
+        return selector
+    text = str(selector).strip()
+    if text.startswith("#"):
+        try:
+            return int(text[1:])
+        except ValueError:
+            raise ValueError(f"rigid-body selector {selector!r}: expected '#<integer id>' or a name") from None
+    if not text:
+        raise ValueError("rigid-body selector is empty: expected a name or '#<id>'")
+    return text
+
+
+def client_config_from(natnet_config: object, **overrides: object) -> NatNetClientConfig:
+    """Build the client config from `gcs.config.NatNetConfig` (read by
+    attribute: server_ip, local_ip, command_port, vehicle_body, ball_body).
+    Its `data_port` is the server's and is not bound here: in unicast, frames
+    arrive on the command socket."""
+    c = natnet_config
+    kwargs: dict[str, object] = dict(
+        server_host=getattr(c, "server_ip"),
+        local_host=getattr(c, "local_ip"),
+        command_port=int(getattr(c, "command_port")),
+        bodies={
+            "vehicle": parse_body_selector(getattr(c, "vehicle_body")),
+            "ball": parse_body_selector(getattr(c, "ball_body")),
+        },
+    )
+    kwargs.update(overrides)
+    return NatNetClientConfig(**kwargs)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -153,12 +159,12 @@ class NatNetClient:
         self.config = config
         self._owned: list[DatagramTransport] = []
         if transport is None:
-            transport = open_udp_socket(config.local_host, config.local_port)
+            transport = UdpTransport((config.local_host, config.local_port))
             self._owned.append(transport)
         self._cmd = transport
         if data_transport is None and config.data_port is not None:
             try:
-                data_transport = open_udp_socket(config.local_host, config.data_port)
+                data_transport = UdpTransport((config.local_host, config.data_port))
             except OSError:
                 self.close()
                 raise
@@ -211,11 +217,11 @@ class NatNetClient:
 
     @property
     def local_address(self) -> Address:
-        return self._cmd.getsockname()
+        return self._cmd.address
 
     @property
     def data_address(self) -> Address | None:
-        return None if self._data is None else self._data.getsockname()
+        return None if self._data is None else self._data.address
 
     # -- tick --------------------------------------------------------------
 
@@ -285,13 +291,13 @@ class NatNetClient:
     def _drain(self, transport: DatagramTransport, now_s: float, frames: list[MocapFrame]) -> None:
         for _ in range(self.config.max_datagrams_per_poll):
             try:
-                data, addr = transport.recvfrom(self.config.recv_buffer_bytes)
-            except (BlockingIOError, InterruptedError):
-                return
+                item = transport.recvfrom()
             except OSError:
-                # e.g. ICMP port unreachable surfacing as ConnectionRefused
-                self._c["send_errors"] += 1
+                self._c["send_errors"] += 1  # a transport that does not swallow ICMP errors
                 continue
+            if item is None:
+                return
+            data, addr = item
             self._c["datagrams_received"] += 1
             self._handle(data, addr, now_s, frames)
 
