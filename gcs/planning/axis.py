@@ -1,0 +1,667 @@
+"""One axis: time-optimal to-rest maneuvers, reachable sets, interception, extrema.
+
+The axis is a triple integrator ``q''' = j`` with ``|j| <= j_max`` and
+``a_lo <= q'' <= a_hi`` (``a_lo < 0 < a_hi``), no velocity bound (paper
+Section III and IV; Hehn & D'Andrea 2011).
+
+How it is solved
+----------------
+An initial acceleration outside the bounds is first brought back to the
+violated bound with full jerk (Ruckig's convention). From there every
+candidate optimal maneuver ends at rest with the bang-singular jerk sequence
+``s*J, 0, -s*J, 0, s*J`` (``s = +-1``; zero-length arcs allowed). These
+candidates form one family with a scalar parameter ``lam``:
+
+* ``lam >= 0``: ``s = +1``, first arc pushes the acceleration up to
+  ``A1 = min(u, a_hi)`` and holds it for ``(u - A1)/J``, where
+  ``u = u_min + lam`` ("jerk-time" spent on the first push);
+* ``lam < 0``: the mirror image with ``s = -1`` and ``u = u_min + |lam|``;
+
+after which the second part (``-s*J``, hold at the opposite bound if
+reached, ``s*J``) is fixed by the end velocity being zero. ``u_min`` is the
+smallest push for which that second part exists; the two halves meet at
+``lam = 0`` in the same maneuver. The final position ``P(lam)`` grows
+strictly with ``lam``, so the to-rest problem is a safeguarded 1-D root-find
+``P(lam) = q_f`` (regula falsi, Illinois variant, with bisection fallback),
+and interception is the same root-find on ``q(t_hat; lam) = q_hat``: the
+paper's Section IV-C result that the optimal interception maneuver is the
+to-rest maneuver to some ``q_f``, with one root-find instead of two nested
+ones. The reachable interval at ``t_hat`` is the family's two limits (full
+effort up to ``t_hat``), in closed form.
+
+Every formula is written once, against a tiny ``ops`` namespace, and runs on
+Python floats (fast for one problem) and on numpy arrays (batches, no
+per-problem Python loop).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = [
+    "AxisManeuver",
+    "to_rest",
+    "to_rest_duration",
+    "reachable_interval",
+    "intercept",
+    "intercept_batch",
+]
+
+_MAX_ITER = 200  # hard cap on every iterative loop: nothing may loop forever
+_LAM_TOL = 1e-15  # absolute tolerance on lam, relative to the acceleration span a_hi - a_lo
+
+
+# --------------------------------------------------------------------------- ops
+
+
+class _ScalarOps:
+    """Python-float backend."""
+
+    @staticmethod
+    def where(c: bool, x: float, y: float) -> float:
+        return x if c else y
+
+    @staticmethod
+    def sqrt(x: float) -> float:
+        return math.sqrt(x) if x > 0.0 else 0.0
+
+    minimum = staticmethod(min)
+    maximum = staticmethod(max)
+    abs = staticmethod(abs)
+
+
+class _ArrayOps:
+    """numpy backend (elementwise, broadcasting)."""
+
+    where = staticmethod(np.where)
+
+    @staticmethod
+    def sqrt(x: np.ndarray) -> np.ndarray:
+        return np.sqrt(np.maximum(x, 0.0))
+
+    minimum = staticmethod(np.minimum)
+    maximum = staticmethod(np.maximum)
+    abs = staticmethod(np.abs)
+
+
+_S = _ScalarOps()
+_A = _ArrayOps()
+
+
+# --------------------------------------------------------------------------- family
+
+
+def _pre_arc(v: Any, a: Any, lo: Any, hi: Any, J: Any, ops: Any) -> tuple[Any, Any, Any]:
+    """Bring an out-of-bound acceleration back to the violated bound: (T0 [s], j0 [m/s^3], a after)."""
+    above = a > hi
+    below = a < lo
+    T0 = ops.where(above, (a - hi) / J, ops.where(below, (lo - a) / J, 0.0 * a))
+    j0 = ops.where(above, -J, ops.where(below, J, 0.0 * J))
+    a1 = ops.where(above, hi, ops.where(below, lo, a))
+    return T0, j0, a1
+
+
+def _advance(p: Any, v: Any, a: Any, j: Any, T: Any) -> tuple[Any, Any, Any]:
+    """State after constant jerk j for T seconds."""
+    return (p + T * (v + T * (a / 2.0 + T * j / 6.0)),
+            v + T * (a + T * j / 2.0),
+            a + j * T)
+
+
+def _u_min(v: Any, a: Any, hi: Any, J: Any, ops: Any) -> Any:
+    """Smallest first push (jerk-time, m/s^2) for which an up-first maneuver can end at rest.
+
+    In normalised coordinates (the first arc pushes the acceleration up).
+    """
+    vza = v + a * ops.abs(a) / (2.0 * J)  # velocity once a is brought to zero at once
+    X = a * a / 2.0 - J * v
+    r = ops.sqrt(X)
+    hi_safe = ops.maximum(hi, 1e-300)
+    sat = hi + (X - hi * hi) / hi_safe
+    return ops.where(vza >= 0.0, a, ops.where(r <= hi, r, sat))
+
+
+def _family_arcs(v: Any, a: Any, lo: Any, hi: Any, J: Any, lam: Any, ops: Any) -> tuple:
+    """Arc durations of the family member ``lam`` from an in-bound state (v, a).
+
+    Returns (s, T1, T2, T3, T4, T5): jerks are s*J, 0, -s*J, 0, s*J.
+    """
+    s = ops.where(lam >= 0.0, 1.0, -1.0)
+    vn = s * v
+    an = s * a
+    lon = ops.where(lam >= 0.0, lo, -hi)
+    hin = ops.where(lam >= 0.0, hi, -lo)
+    u = _u_min(vn, an, hin, J, ops) + ops.abs(lam)
+    A1 = ops.minimum(u, hin)
+    T1 = ops.maximum((A1 - an) / J, 0.0 * J)
+    T2 = (u - A1) / J
+    v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
+    D = ops.maximum(A1 * A1 / 2.0 + J * v1, 0.0 * J)
+    A2f = -ops.sqrt(D)
+    sat = A2f < lon
+    A2 = ops.where(sat, lon, A2f)
+    T4 = ops.where(sat, (D - lon * lon) / (J * (-lon)), 0.0 * J)
+    T3 = ops.maximum((A1 - A2) / J, 0.0 * J)
+    T5 = ops.maximum(-A2 / J, 0.0 * J)
+    return s, T1, T2, T3, T4, T5
+
+
+def _end_position(p: Any, v: Any, a: Any, s: Any, J: Any, T: Sequence[Any]) -> Any:
+    """Final position after the five family arcs."""
+    jerks = (s * J, 0.0 * J, -s * J, 0.0 * J, s * J)
+    for j, Ti in zip(jerks, T):
+        p, v, a = _advance(p, v, a, j, Ti)
+    return p
+
+
+def _position_at(p: Any, v: Any, a: Any, s: Any, J: Any, T: Sequence[Any], t: Any, ops: Any) -> Any:
+    """Position at time t (from the family's start) along the five arcs; rest after the end."""
+    jerks = (s * J, 0.0 * J, -s * J, 0.0 * J, s * J)
+    start = 0.0 * t
+    for j, Ti in zip(jerks, T):
+        dt = ops.minimum(ops.maximum(t - start, 0.0 * t), Ti)
+        p, v, a = _advance(p, v, a, j, dt)
+        start = start + Ti
+    return p
+
+
+# --------------------------------------------------------------------------- root finding
+
+
+def _solve_scalar(f: Any, lo_lam: float, hi_lam: float, f_lo: float, f_hi: float, tol: float) -> float:
+    """Root of increasing f on [lo_lam, hi_lam] with f_lo <= 0 <= f_hi (Illinois + bisection).
+
+    Stops when the bracket is a few ulps wide (relative) or narrower than tol (absolute).
+    """
+    a, b, fa, fb = lo_lam, hi_lam, f_lo, f_hi
+    side = 0
+    width_prev = b - a
+    for it in range(_MAX_ITER):
+        if fa == 0.0:
+            return a
+        if fb == 0.0:
+            return b
+        width = b - a
+        if width <= 4e-16 * max(abs(a), abs(b)) + tol:
+            break
+        if it % 3 == 2 and width > 0.5 * width_prev:
+            c = 0.5 * (a + b)  # regula falsi stalled: bisect
+            width_prev = width
+        else:
+            c = b - fb * (b - a) / (fb - fa)
+            if not a < c < b:
+                c = 0.5 * (a + b)
+            if it % 3 == 2:
+                width_prev = width
+        fc = f(c)
+        if fc < 0.0:
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
+    return a if abs(fa) <= abs(fb) else b
+
+
+def _solve_array(f: Any, a: np.ndarray, b: np.ndarray, fa: np.ndarray, fb: np.ndarray,
+                 tol: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`_solve_scalar`: all problems advance together, each until it converges."""
+    a, b, fa, fb = a.copy(), b.copy(), fa.copy(), fb.copy()
+    side = np.zeros(a.shape, dtype=np.int8)
+    width_prev = b - a
+    done = (fa == 0.0) | (fb == 0.0)
+    for it in range(_MAX_ITER):
+        width = b - a
+        done |= width <= 4e-16 * np.maximum(np.abs(a), np.abs(b)) + tol
+        if done.all():
+            break
+        with np.errstate(all="ignore"):
+            c = b - fb * (b - a) / (fb - fa)
+        bad = ~((a < c) & (c < b))
+        if it % 3 == 2:
+            bad |= width > 0.5 * width_prev
+            width_prev = width
+        c = np.where(bad, 0.5 * (a + b), c)
+        c = np.where(done, a, c)
+        fc = f(c)
+        neg = (fc < 0.0) & ~done
+        pos = (fc >= 0.0) & ~done
+        fb = np.where(neg & (side == -1), 0.5 * fb, fb)
+        fa = np.where(pos & (side == 1), 0.5 * fa, fa)
+        a = np.where(neg, c, a)
+        fa = np.where(neg, fc, fa)
+        b = np.where(pos, c, b)
+        fb = np.where(pos, fc, fb)
+        side = np.where(neg, -1, np.where(pos, 1, side)).astype(np.int8)
+        done |= (fc == 0.0)
+    return np.where(np.abs(fa) <= np.abs(fb), a, b)
+
+
+def _bracket_scalar(f: Any, f0: float, step: float) -> tuple[float, float, float, float]:
+    """Bracket the root of increasing f given f(0) = f0, by doubling away from 0."""
+    direction = 1.0 if f0 < 0.0 else -1.0
+    prev, fprev = 0.0, f0
+    lam = direction * step
+    for _ in range(_MAX_ITER):
+        fl = f(lam)
+        if not math.isfinite(fl):
+            raise ValueError("problem too large to solve in floating point")
+        if (fl >= 0.0) if direction > 0 else (fl <= 0.0):
+            return (prev, lam, fprev, fl) if direction > 0 else (lam, prev, fl, fprev)
+        prev, fprev = lam, fl
+        lam *= 2.0
+    raise ValueError("could not bracket the solution")  # pragma: no cover - unreachable for finite input
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _finite(name: str, x: Any) -> None:
+    arr = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {x!r}")
+
+
+def _check_bounds(a_lo: Any, a_hi: Any, j_max: Any) -> None:
+    _finite("a_lo", a_lo)
+    _finite("a_hi", a_hi)
+    _finite("j_max", j_max)
+    if np.any(np.asarray(a_lo) >= 0.0):
+        raise ValueError(f"a_lo must be < 0 m/s^2, got {a_lo!r}")
+    if np.any(np.asarray(a_hi) <= 0.0):
+        raise ValueError(f"a_hi must be > 0 m/s^2, got {a_hi!r}")
+    if np.any(np.asarray(j_max) <= 0.0):
+        raise ValueError(f"j_max must be > 0 m/s^3, got {j_max!r}")
+
+
+def _check_state(q0: Any, v0: Any, a0: Any) -> None:
+    _finite("q0", q0)
+    _finite("v0", v0)
+    _finite("a0", a0)
+
+
+# --------------------------------------------------------------------------- maneuver
+
+
+@dataclass(frozen=True)
+class AxisManeuver:
+    """A piecewise-constant-jerk maneuver of one axis, starting at t = 0.
+
+    ``jerks[i]`` [m/s^3] acts until ``switch_times[i]`` [s] (cumulative end
+    times, non-decreasing; the last equals ``duration``). After the end the
+    axis rests at ``q_f`` with zero velocity and acceleration.
+    """
+
+    q0: float
+    v0: float
+    a0: float
+    jerks: tuple[float, ...]
+    switch_times: tuple[float, ...]
+
+    @property
+    def duration(self) -> float:
+        """Time to rest [s]."""
+        return self.switch_times[-1] if self.switch_times else 0.0
+
+    def _knots(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        cached = self.__dict__.get("_knots_cache")
+        if cached is not None:
+            return cached
+        n = len(self.jerks)
+        starts = np.zeros(n + 1)
+        q = np.empty(n + 1)
+        v = np.empty(n + 1)
+        a = np.empty(n + 1)
+        q[0], v[0], a[0] = self.q0, self.v0, self.a0
+        prev = 0.0
+        for i, (j, t_end) in enumerate(zip(self.jerks, self.switch_times)):
+            T = t_end - prev
+            q[i + 1], v[i + 1], a[i + 1] = _advance(q[i], v[i], a[i], j, T)
+            starts[i + 1] = t_end
+            prev = t_end
+        jerk = np.array(self.jerks + (0.0,))
+        cached = (starts, q, v, a, jerk)
+        object.__setattr__(self, "_knots_cache", cached)
+        return cached
+
+    @property
+    def q_f(self) -> float:
+        """Final (rest) position [m]."""
+        return float(self._knots()[1][-1])
+
+    def sample(self, t: Any) -> tuple[Any, Any, Any, Any]:
+        """(q [m], v [m/s], a [m/s^2], j [m/s^3]) at time(s) t [s]; holds the rest state after the end."""
+        starts, q, v, a, jerk = self._knots()
+        tt = np.asarray(t, dtype=float)
+        n = len(self.jerks)
+        idx = np.clip(np.searchsorted(starts, tt, side="right") - 1, 0, n)
+        dt = np.maximum(tt - starts[idx], 0.0)
+        rest = idx >= n
+        dt = np.where(rest, 0.0, dt)
+        j = jerk[idx]
+        qs, vs, as_ = _advance(q[idx], v[idx], a[idx], j, dt)
+        vs = np.where(rest, 0.0, vs)
+        as_ = np.where(rest, 0.0, as_)
+        j = np.where(rest, 0.0, j)
+        if tt.ndim == 0:
+            return float(qs), float(vs), float(as_), float(j)
+        return qs, vs, as_, j
+
+    def extrema(self) -> tuple[float, float]:
+        """(q_min, q_max) [m] over the whole maneuver, from the piecewise-cubic form."""
+        starts, q, v, a, jerk = self._knots()
+        cands = [float(q[0]), float(q[-1])]
+        for i in range(len(self.jerks)):
+            T = starts[i + 1] - starts[i]
+            if T <= 0.0:
+                continue
+            j, ai, vi, qi = jerk[i], a[i], v[i], q[i]
+            cands.append(float(q[i + 1]))
+            # v(tau) = vi + ai tau + j tau^2 / 2 = 0 inside the arc
+            if j == 0.0:
+                roots = [-vi / ai] if ai != 0.0 else []
+            else:
+                disc = ai * ai - 2.0 * j * vi
+                if disc < 0.0:
+                    roots = []
+                else:
+                    r = math.sqrt(disc)
+                    roots = [(-ai - r) / j, (-ai + r) / j]
+            for tau in roots:
+                if 0.0 < tau < T:
+                    cands.append(float(_advance(qi, vi, ai, j, tau)[0]))
+        return min(cands), max(cands)
+
+    def state_at(self, t: float) -> tuple[float, float, float]:
+        """(q, v, a) at scalar time t [s]."""
+        q, v, a, _ = self.sample(float(t))
+        return q, v, a
+
+
+def _maneuver(q0: float, v0: float, a0: float, T0: float, j0: float, s: float, J: float,
+              T: Sequence[float]) -> AxisManeuver:
+    """Assemble the arcs (dropping zero-length ones) into an AxisManeuver."""
+    jerks: list[float] = []
+    ends: list[float] = []
+    t = 0.0
+    for j, Ti in zip((j0, s * J, 0.0, -s * J, 0.0, s * J), (T0, *T)):
+        if Ti > 0.0:
+            t += Ti
+            jerks.append(float(j))
+            ends.append(t)
+    return AxisManeuver(float(q0), float(v0), float(a0), tuple(jerks), tuple(ends))
+
+
+# --------------------------------------------------------------------------- to rest
+
+
+def _scalar_setup(q0: float, v0: float, a0: float, a_lo: float, a_hi: float, J: float):
+    T0, j0, a1 = _pre_arc(v0, a0, a_lo, a_hi, J, _S)
+    p1, v1, _ = _advance(q0, v0, a0, j0, T0)
+    return T0, j0, p1, v1, a1
+
+
+def to_rest(q0: float, v0: float, a0: float, q_f: float, a_lo: float, a_hi: float,
+            j_max: float) -> AxisManeuver:
+    """Time-optimal maneuver from (q0 [m], v0 [m/s], a0 [m/s^2]) to q_f [m] at rest.
+
+    Bounds: a_lo < 0 < a_hi [m/s^2], j_max > 0 [m/s^3]. An a0 outside the
+    bounds is first brought back to the violated bound with full jerk.
+    """
+    _check_state(q0, v0, a0)
+    _finite("q_f", q_f)
+    _check_bounds(a_lo, a_hi, j_max)
+    q0, v0, a0, q_f = float(q0), float(v0), float(a0), float(q_f)
+    lo, hi, J = float(a_lo), float(a_hi), float(j_max)
+    T0, j0, p1, v1, a1 = _scalar_setup(q0, v0, a0, lo, hi, J)
+    lam = _solve_to_rest_scalar(p1 - q_f, v1, a1, lo, hi, J)
+    s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _S)
+    return _maneuver(q0, v0, a0, T0, j0, s, J, T)
+
+
+def _solve_to_rest_scalar(p: float, v: float, a: float, lo: float, hi: float, J: float) -> float:
+    """lam of the to-rest maneuver from relative position p (target at 0)."""
+
+    def f(lam: float) -> float:
+        s, *T = _family_arcs(v, a, lo, hi, J, lam, _S)
+        return _end_position(p, v, a, s, J, T)
+
+    f0 = f(0.0)
+    if f0 == 0.0:
+        return 0.0
+    step = _initial_step(p, hi - lo, J)
+    lo_l, hi_l, flo, fhi = _bracket_scalar(f, f0, step)
+    return _solve_scalar(f, lo_l, hi_l, flo, fhi, _LAM_TOL * (hi - lo))
+
+
+def _initial_step(p: Any, a_span: Any, J: Any) -> Any:
+    """A first guess for |lam| that is of the right size: push long enough to cover p."""
+    # with a hold at a ~ a_span/2, T2 ~ sqrt(2|p|/(a_span/2)) and lam ~ a_span + J*T2
+    return a_span + J * np.sqrt(4.0 * np.abs(p) / a_span) * 0.5
+
+
+def to_rest_duration(q0: Any, v0: Any, a0: Any, q_f: Any, a_lo: Any, a_hi: Any, j_max: Any) -> np.ndarray:
+    """Durations [s] of the time-optimal to-rest maneuvers, vectorised with numpy broadcasting."""
+    _check_state(q0, v0, a0)
+    _finite("q_f", q_f)
+    _check_bounds(a_lo, a_hi, j_max)
+    q0, v0, a0, q_f, lo, hi, J = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in
+                                                       (q0, v0, a0, q_f, a_lo, a_hi, j_max)))
+    shape = q0.shape
+    q0, v0, a0, q_f, lo, hi, J = (x.ravel() for x in (q0, v0, a0, q_f, lo, hi, J))
+    T0, lam, s, T = _solve_to_rest_array(q0, v0, a0, q_f, lo, hi, J)
+    total = T0 + T[0] + T[1] + T[2] + T[3] + T[4]
+    return total.reshape(shape)
+
+
+def _solve_to_rest_array(q0, v0, a0, q_f, lo, hi, J):
+    with np.errstate(all="ignore"):
+        T0, j0, a1 = _pre_arc(v0, a0, lo, hi, J, _A)
+        p1, v1, _ = _advance(q0 - q_f, v0, a0, j0, T0)
+
+        def f(lam: np.ndarray, idx: Any = slice(None)) -> np.ndarray:
+            s, *T = _family_arcs(v1[idx], a1[idx], lo[idx], hi[idx], J[idx], lam, _A)
+            return _end_position(p1[idx], v1[idx], a1[idx], s, J[idx], T)
+
+        zero = np.zeros_like(p1)
+        f0 = f(zero)
+        direction = np.where(f0 < 0.0, 1.0, -1.0)
+        step = _initial_step(p1, hi - lo, J)
+        prev, fprev = zero.copy(), f0.copy()
+        lam = direction * step
+        flam = f(lam)
+        found = (f0 == 0.0) | np.where(direction > 0, flam >= 0.0, flam <= 0.0)
+        for _ in range(_MAX_ITER):
+            if found.all():
+                break
+            grow = ~found
+            prev = np.where(grow, lam, prev)
+            fprev = np.where(grow, flam, fprev)
+            lam = np.where(grow, lam * 2.0, lam)
+            flam = np.where(grow, f(lam), flam)
+            found |= np.where(direction > 0, flam >= 0.0, flam <= 0.0)
+        a = np.where(direction > 0, prev, lam)
+        b = np.where(direction > 0, lam, prev)
+        fa = np.where(direction > 0, fprev, flam)
+        fb = np.where(direction > 0, flam, fprev)
+        a = np.where(f0 == 0.0, 0.0, a)
+        b = np.where(f0 == 0.0, 0.0, b)
+        fa = np.where(f0 == 0.0, 0.0, fa)
+        fb = np.where(f0 == 0.0, 0.0, fb)
+        root = _solve_array(f, a, b, fa, fb, _LAM_TOL * (hi - lo))
+        s, *T = _family_arcs(v1, a1, lo, hi, J, root, _A)
+    return T0, root, s, T
+
+
+# --------------------------------------------------------------------------- reach + intercept
+
+
+def _full_effort_position(p: Any, v: Any, a: Any, t: Any, bound: Any, J: Any, ops: Any) -> Any:
+    """Position at t under jerk towards ``bound`` until reached, then holding it."""
+    up = bound >= a
+    j = ops.where(up, J, -J)
+    t_reach = ops.abs(bound - a) / J
+    t1 = ops.minimum(t, t_reach)
+    p1, v1, a1 = _advance(p, v, a, j, t1)
+    t2 = ops.maximum(t - t_reach, 0.0 * t)
+    return p1 + t2 * (v1 + t2 * bound / 2.0)
+
+
+def reachable_interval(q0: Any, v0: Any, a0: Any, t_hat: Any, a_lo: Any, a_hi: Any,
+                       j_max: Any) -> tuple[Any, Any]:
+    """(q_lo, q_hi) [m]: the positions reachable at time t_hat [s] (vectorised in every argument).
+
+    Full effort: jerk towards a bound until it is reached, then hold it; an
+    out-of-bound a0 is first brought back to the violated bound, as always.
+    """
+    _check_state(q0, v0, a0)
+    _finite("t_hat", t_hat)
+    _check_bounds(a_lo, a_hi, j_max)
+    if np.any(np.asarray(t_hat) < 0.0):
+        raise ValueError(f"t_hat must be >= 0 s, got {t_hat!r}")
+    scalar = all(np.ndim(x) == 0 for x in (q0, v0, a0, t_hat, a_lo, a_hi, j_max))
+    ops = _S if scalar else _A
+    if scalar:
+        q0, v0, a0, t_hat, a_lo, a_hi, j_max = map(float, (q0, v0, a0, t_hat, a_lo, a_hi, j_max))
+    else:
+        q0, v0, a0, t_hat, a_lo, a_hi, j_max = (np.asarray(x, dtype=float) for x in
+                                               (q0, v0, a0, t_hat, a_lo, a_hi, j_max))
+    return _reach(q0, v0, a0, t_hat, a_lo, a_hi, j_max, ops)
+
+
+def _reach(q0, v0, a0, t_hat, lo, hi, J, ops):
+    T0, j0, a1 = _pre_arc(v0, a0, lo, hi, J, ops)
+    t0 = ops.minimum(t_hat, T0)
+    p1, v1, _ = _advance(q0, v0, a0, j0, t0)
+    a1 = a0 + j0 * t0
+    rem = t_hat - t0
+    q_lo = _full_effort_position(p1, v1, a1, rem, lo, J, ops)
+    q_hi = _full_effort_position(p1, v1, a1, rem, hi, J, ops)
+    return q_lo, q_hi
+
+
+def _intercept_bracket(v1: Any, a1: Any, lo: Any, hi: Any, J: Any, t_rel: Any, ops: Any) -> tuple[Any, Any]:
+    """lam values whose maneuvers apply full effort (down, up) for t_rel seconds from the family start."""
+    out = []
+    for sign in (-1.0, 1.0):
+        vn, an = sign * v1, sign * a1
+        hin = hi if sign > 0 else -lo
+        u_ext = an + J * ops.maximum(t_rel, 0.0 * t_rel)
+        lam = ops.maximum(u_ext - _u_min(vn, an, hin, J, ops), 0.0 * t_rel)
+        out.append(sign * lam)
+    return out[0], out[1]
+
+
+def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo: float, a_hi: float,
+              j_max: float) -> AxisManeuver | None:
+    """The maneuver through q_hat [m] at t_hat [s] that then comes to rest earliest.
+
+    None when q_hat lies outside :func:`reachable_interval` at t_hat.
+    """
+    _check_state(q0, v0, a0)
+    _finite("q_hat", q_hat)
+    _finite("t_hat", t_hat)
+    _check_bounds(a_lo, a_hi, j_max)
+    if t_hat < 0.0:
+        raise ValueError(f"t_hat must be >= 0 s, got {t_hat!r}")
+    q0, v0, a0, q_hat, t_hat = float(q0), float(v0), float(a0), float(q_hat), float(t_hat)
+    lo, hi, J = float(a_lo), float(a_hi), float(j_max)
+    q_lo, q_hi = _reach(q0, v0, a0, t_hat, lo, hi, J, _S)
+    if not q_lo <= q_hat <= q_hi:
+        return None
+    T0, j0, p1, v1, a1 = _scalar_setup(q0, v0, a0, lo, hi, J)
+    if t_hat < T0:
+        # interception during the bring-back arc: the reach interval is one point; afterwards
+        # come to rest as early as possible, which is the family member without a first push
+        lam = 0.0
+    else:
+        t_rel = t_hat - T0
+        lam = _solve_intercept_scalar(p1 - q_hat, v1, a1, lo, hi, J, t_rel)
+    s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _S)
+    return _maneuver(q0, v0, a0, T0, j0, s, J, T)
+
+
+def _solve_intercept_scalar(p: float, v: float, a: float, lo: float, hi: float, J: float,
+                            t_rel: float) -> float:
+    def f(lam: float) -> float:
+        s, *T = _family_arcs(v, a, lo, hi, J, lam, _S)
+        return _position_at(p, v, a, s, J, T, t_rel, _S)
+
+    lam_lo, lam_hi = _intercept_bracket(v, a, lo, hi, J, t_rel, _S)
+    f_lo, f_hi = f(lam_lo), f(lam_hi)
+    if f_lo >= 0.0:
+        return lam_lo
+    if f_hi <= 0.0:
+        return lam_hi
+    f0 = f(0.0)
+    if f0 == 0.0:
+        return 0.0
+    # the root lies on one side of lam = 0; the shortest maneuver is the root closest to 0
+    tol = _LAM_TOL * (hi - lo)
+    if f0 > 0.0:
+        return _solve_scalar(f, lam_lo, 0.0, f_lo, f0, tol)
+    return _solve_scalar(f, 0.0, lam_hi, f0, f_hi, tol)
+
+
+def intercept_batch(q0: Any, v0: Any, a0: Any, q_hat: Any, t_hat: Any, a_lo: Any, a_hi: Any,
+                    j_max: Any) -> dict[str, np.ndarray]:
+    """Vectorised interception for many problems at once (used by the 3D planner's searches).
+
+    Returns arrays: ``feasible`` (bool), ``duration`` [s] (inf where infeasible),
+    ``q_f`` [m], and the arc description ``T0, j0, s, T`` to rebuild maneuvers.
+    Inputs must already be validated by the caller.
+    """
+    q0, v0, a0, q_hat, t_hat, lo, hi, J = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float) for x in (q0, v0, a0, q_hat, t_hat, a_lo, a_hi, j_max)))
+    q0, v0, a0, q_hat, t_hat, lo, hi, J = (np.ravel(x) for x in (q0, v0, a0, q_hat, t_hat, lo, hi, J))
+    with np.errstate(all="ignore"):
+        q_lo, q_hi = _reach(q0, v0, a0, t_hat, lo, hi, J, _A)
+        feasible = (q_lo <= q_hat) & (q_hat <= q_hi)
+        T0, j0, a1 = _pre_arc(v0, a0, lo, hi, J, _A)
+        p1, v1, _ = _advance(q0 - q_hat, v0, a0, j0, T0)
+        t_rel = np.maximum(t_hat - T0, 0.0)
+        early = t_hat < T0
+
+        def f(lam: np.ndarray) -> np.ndarray:
+            s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
+            return _position_at(p1, v1, a1, s, J, T, t_rel, _A)
+
+        lam_lo, lam_hi = _intercept_bracket(v1, a1, lo, hi, J, t_rel, _A)
+        f_lo, f_hi = f(lam_lo), f(lam_hi)
+        zero = np.zeros_like(p1)
+        f0 = f(zero)
+        left = f0 > 0.0
+        a = np.where(left, lam_lo, zero)
+        b = np.where(left, zero, lam_hi)
+        fa = np.where(left, f_lo, f0)
+        fb = np.where(left, f0, f_hi)
+        # clamp cases (target at a reach limit) and infeasible ones: nothing to solve
+        fixed = ~feasible | early | (f_lo >= 0.0) | (f_hi <= 0.0) | (f0 == 0.0)
+        fixed_lam = np.where(f_lo >= 0.0, lam_lo, np.where(f_hi <= 0.0, lam_hi, zero))
+        fixed_lam = np.where(early, 0.0, fixed_lam)
+        a = np.where(fixed, fixed_lam, a)
+        b = np.where(fixed, fixed_lam, b)
+        fa = np.where(fixed, 0.0, fa)
+        fb = np.where(fixed, 0.0, fb)
+        lam = _solve_array(f, a, b, fa, fb, _LAM_TOL * (hi - lo))
+        s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
+        duration = T0 + T[0] + T[1] + T[2] + T[3] + T[4]
+        q_f = _end_position(p1, v1, a1, s, J, T) + q_hat
+    return dict(feasible=feasible, duration=np.where(feasible, duration, np.inf), q_f=q_f,
+                T0=T0, j0=j0, s=s, T=np.stack(T), lam=lam, q_lo=q_lo, q_hi=q_hi)
+
+
+def maneuver_from_batch(batch: dict[str, np.ndarray], i: int, q0: float, v0: float, a0: float,
+                        j_max: float) -> AxisManeuver:
+    """Rebuild problem i of an :func:`intercept_batch` result as an AxisManeuver."""
+    T = batch["T"][:, i]
+    return _maneuver(q0, v0, a0, float(batch["T0"][i]), float(batch["j0"][i]), float(batch["s"][i]),
+                     float(j_max), [float(x) for x in T])
