@@ -41,6 +41,8 @@ class MocapServerConfig:
     """If set, frames go to (client host, this port) instead of the client's
     command address: emulates a client with a separate data socket."""
     max_datagrams_per_service: int = 512
+    max_clients: int = 16
+    """NAT_CONNECTs from further addresses are refused (counted unexpected)."""
 
     def __post_init__(self) -> None:
         if tuple(self.version) not in natnet.SUPPORTED_VERSIONS:
@@ -53,6 +55,8 @@ class MocapServerConfig:
             raise ValueError("MocapServerConfig.bodies: names and ids must be unique")
         if not self.client_timeout_s > 0:
             raise ValueError(f"MocapServerConfig.client_timeout_s must be > 0 s, got {self.client_timeout_s!r}")
+        if self.max_clients < 1:
+            raise ValueError("MocapServerConfig.max_clients must be >= 1")
         if self.clock_frequency_hz <= 0:
             raise ValueError("MocapServerConfig.clock_frequency_hz must be > 0 Hz")
 
@@ -123,7 +127,7 @@ class MocapServer:
         if self._version[0] >= 4:
             connection = natnet.ConnectionInfo(
                 high_res_clock_frequency_hz=self.config.clock_frequency_hz,
-                data_port=self.config.client_data_port or 0,
+                data_port=self.port,  # frames leave from the command socket
                 is_multicast=False,
             )
         return natnet.ServerInfo(
@@ -232,6 +236,9 @@ class MocapServer:
             self._c["garbage_dropped"] += 1
             return
         if isinstance(msg, natnet.ConnectRequest):
+            if addr not in self._clients and len(self._clients) >= self.config.max_clients:
+                self._c["unexpected_dropped"] += 1
+                return
             self._c["connects"] += 1
             self._clients[addr] = now_s
             self._sendto(natnet.encode(self.server_info), addr)

@@ -4,6 +4,7 @@ round trips, and rejection of every malformed datagram."""
 from __future__ import annotations
 
 import math
+import time
 import struct
 
 import pytest
@@ -522,3 +523,12 @@ def test_round_trip_modeldef(bodies, version):
 def test_round_trip_server_info(app, ver, conn):
     info = nn.ServerInfo(app, ver, (4, 1, 0, 0), conn)
     assert nn.decode(nn.encode(info)) == info
+
+
+def test_pathological_name_lists_decode_in_linear_time():
+    n = 60000
+    payload = p("i", 1) + p("i", 0) + b"m\0" + p("i", n) + b"\0" * n
+    t0 = time.perf_counter()
+    model = nn.decode(header(5, payload), V31)
+    assert len(model.descriptions[0].marker_names) == n
+    assert time.perf_counter() - t0 < 0.5

@@ -356,3 +356,60 @@ def test_config_adapter_and_selectors():
         NatNetClientConfig(keepalive_period_s=0.0)
     with pytest.raises(ValueError):
         MocapServerConfig(version=(4, 2))
+
+
+def test_version_override_decodes_and_requests_that_bitstream():
+    net = MemoryNetwork()
+    fake = net.endpoint(("127.0.0.1", 1510))
+    client = NatNetClient(
+        NatNetClientConfig(bodies={"ball": 2}, version_override=(3, 1)), transport=net.endpoint(("127.0.0.1", 0))
+    )
+    client.poll(0.0)
+    hello = nn.decode(fake.recvfrom()[0])
+    assert hello.requested_version == (3, 1, 0, 0)
+    # the server says 4.1, but its stream was switched to 3.1 by hand
+    fake.sendto(nn.encode(nn.ServerInfo("Motive", (3, 1, 0, 0), (4, 1, 0, 0))), client.local_address)
+    body = nn.RigidBody(2, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))
+    fake.sendto(nn.encode(nn.FrameOfData(1, rigid_bodies=(body,)), (3, 1)), client.local_address)
+    frames = client.poll(0.1)
+    assert client.version == (3, 1) and frames[0].body("ball").position_m == (1.0, 2.0, 3.0)
+
+
+def test_restarted_server_renumbers_frames_and_bodies():
+    net = MemoryNetwork()
+    srv_ep = net.endpoint(("127.0.0.1", 1510))
+    server = MocapServer(MocapServerConfig(), transport=srv_ep)
+    client = NatNetClient(NatNetClientConfig(server_timeout_s=0.5), transport=net.endpoint(("127.0.0.1", 0)))
+    frames = []
+    for k in range(20):
+        t = 0.01 * k
+        frames += client.poll(t)
+        server.service(t)
+        server.send_frame(poses(k), t_s=t)
+    assert frames[-1].frame_number >= 19
+    server.close()
+    srv_ep.close()  # Motive goes away ...
+    client.poll(0.2)  # (the last frame in flight)
+    client.poll(0.8)  # ... the client notices the silence
+    assert not client.connected and client.counters.reconnects == 1
+    server = MocapServer(MocapServerConfig(bodies=(("ball", 5), ("vehicle", 6))), transport=net.endpoint(("127.0.0.1", 1510)))
+    frames = []
+    for k in range(30):
+        t = 1.0 + 0.02 * k
+        frames += client.poll(t)
+        server.service(t)
+        if client.connected:
+            server.send_frame(poses(k), t_s=t)
+    assert client.body_ids == {"vehicle": 6, "ball": 5}
+    assert frames and frames[0].frame_number == 1  # not dropped as stale
+    assert frames[-1].body("vehicle") is not None and frames[-1].body("vehicle").body_id == 6
+
+
+def test_server_caps_its_client_list():
+    net, client, server = memory_pair(server_kw={"max_clients": 2})
+    probes = [net.endpoint(("127.0.0.1", 0)) for _ in range(3)]
+    for pr in probes:
+        pr.sendto(nn.encode(nn.ConnectRequest()), ("127.0.0.1", 1510))
+    server.service(0.0)
+    assert len(server.clients) == 2 and server.counters.unexpected_dropped == 1
+    assert probes[2].recvfrom() is None

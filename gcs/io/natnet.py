@@ -375,14 +375,14 @@ _CONNECT_BYTES = _SENDER_BYTES + 1 + 4 + 2  # + options + SDK padding = 271
 
 
 class _Reader:
-    """Bounds-checked cursor over a payload."""
+    """Bounds-checked cursor over a payload (a window [pos, end) of `data`)."""
 
-    __slots__ = ("buf", "pos", "end")
+    __slots__ = ("data", "pos", "end")
 
-    def __init__(self, buf: memoryview, pos: int = 0, end: int | None = None) -> None:
-        self.buf = buf
+    def __init__(self, data: bytes, pos: int = 0, end: int | None = None) -> None:
+        self.data = data
         self.pos = pos
-        self.end = len(buf) if end is None else end
+        self.end = len(data) if end is None else end
 
     @property
     def remaining(self) -> int:
@@ -396,7 +396,7 @@ class _Reader:
 
     def unpack(self, st: struct.Struct, what: str) -> tuple:
         self.need(st.size, what)
-        out = st.unpack_from(self.buf, self.pos)
+        out = st.unpack_from(self.data, self.pos)
         self.pos += st.size
         return out
 
@@ -405,17 +405,16 @@ class _Reader:
 
     def raw(self, n: int, what: str) -> bytes:
         self.need(n, what)
-        out = bytes(self.buf[self.pos : self.pos + n])
+        out = self.data[self.pos : self.pos + n]
         self.pos += n
         return out
 
     def cstring(self, what: str) -> str:
-        chunk = self.buf[self.pos : self.end]
-        idx = bytes(chunk).find(b"\0")
+        idx = self.data.find(b"\0", self.pos, self.end)  # no copy: garbage cannot make this quadratic
         if idx < 0:
             raise NatNetDecodeError(f"truncated: {what} string has no NUL terminator")
-        raw = bytes(chunk[:idx])
-        self.pos += idx + 1
+        raw = self.data[self.pos : idx]
+        self.pos = idx + 1
         return _utf8(raw, what)
 
     def count(self, what: str, min_item_bytes: int) -> int:
@@ -451,7 +450,7 @@ def _sized_list(
     if size < 0:
         raise NatNetDecodeError(f"negative {what} byte size {size}")
     r.need(size, f"{what} list")
-    sub = _Reader(r.buf, r.pos, r.pos + size)
+    sub = _Reader(r.data, r.pos, r.pos + size)
     if n * min_item_bytes > size:
         raise NatNetDecodeError(f"{what} byte size {size} too small for {n} items")
     items = tuple(item(sub) for _ in range(n))
@@ -601,7 +600,7 @@ def _decode_modeldef(r: _Reader, version: Version) -> ModelDef:
         if size < 0:
             raise NatNetDecodeError(f"negative descriptor byte size {size}")
         r.need(size, "descriptor")
-        sub = _Reader(r.buf, r.pos, r.pos + size)
+        sub = _Reader(r.data, r.pos, r.pos + size)
         if type_id in (DescriptorType.MARKER_SET, DescriptorType.RIGID_BODY, DescriptorType.SKELETON):
             desc = _read_description_body(sub, type_id, version)
             if sub.pos != sub.end:
@@ -661,7 +660,7 @@ def decode(datagram: bytes | bytearray | memoryview, version: Version | None = N
     """
     if version is not None:
         version = _check_version(version)
-    buf = memoryview(bytes(datagram))
+    buf = bytes(datagram)
     n = len(buf)
     if n > MAX_DATAGRAM_BYTES:
         raise NatNetDecodeError(f"oversized datagram: {n} > {MAX_DATAGRAM_BYTES} bytes")

@@ -17,6 +17,7 @@ Bad datagrams are dropped and counted, never raised.
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -45,17 +46,33 @@ class NatNetClientConfig:
     """No datagram from the server for this long -> handshake starts over."""
     max_datagrams_per_poll: int = 512
     """Bound on work per poll, so a flood cannot stall the tick."""
+    version_override: natnet.Version | None = None
+    """Decode with this (major, minor) whatever NAT_SERVERINFO says, and ask for
+    it in NAT_CONNECT: for a Motive whose streaming bitstream was set by hand."""
 
     def __post_init__(self) -> None:
         for name in ("keepalive_period_s", "connect_retry_s", "server_timeout_s"):
             value = getattr(self, name)
             if not value > 0:
                 raise ValueError(f"NatNetClientConfig.{name} must be > 0 s, got {value!r}")
+        if self.version_override is not None and tuple(self.version_override) not in natnet.SUPPORTED_VERSIONS:
+            raise ValueError(
+                f"NatNetClientConfig.version_override must be one of {natnet.SUPPORTED_VERSIONS}, "
+                f"got {self.version_override!r}"
+            )
         if self.max_datagrams_per_poll < 1:
             raise ValueError("NatNetClientConfig.max_datagrams_per_poll must be >= 1")
         for role, sel in self.bodies.items():
             if isinstance(sel, bool) or not isinstance(sel, (str, int)):
                 raise ValueError(f"NatNetClientConfig.bodies[{role!r}] must be a rigid-body name or id")
+
+
+def _resolve(host: str) -> str:
+    """Numeric IPv4 of `host`, so replies can be matched by source address."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return host
 
 
 def parse_body_selector(selector: str | int) -> str | int:
@@ -170,7 +187,7 @@ class NatNetClient:
                 raise
             self._owned.append(data_transport)
         self._data = data_transport
-        self._server: Address = (config.server_host, config.command_port)
+        self._server: Address = (_resolve(config.server_host), config.command_port)
         self._server_info: natnet.ServerInfo | None = None
         self._model: natnet.ModelDef | None = None
         self._ids: dict[str, int] = {r: s for r, s in config.bodies.items() if isinstance(s, int)}
@@ -191,8 +208,13 @@ class NatNetClient:
 
     @property
     def version(self) -> natnet.Version | None:
-        """The server's bitstream (major, minor), once NAT_SERVERINFO arrived."""
-        return None if self._server_info is None else self._server_info.protocol_version
+        """The bitstream (major, minor) frames are decoded with, once
+        NAT_SERVERINFO arrived (the override, if configured)."""
+        if self._server_info is None:
+            return None
+        if self.config.version_override is not None:
+            return (int(self.config.version_override[0]), int(self.config.version_override[1]))
+        return self._server_info.protocol_version
 
     @property
     def connected(self) -> bool:
@@ -270,10 +292,12 @@ class NatNetClient:
         ):
             self._server_info = None
             self._last_connect_s = None
+            self._model = None  # a restarted Motive may have renumbered bodies: ask again
+            self._last_modeldef_s = None
             self._c["reconnects"] += 1
         if self._server_info is None:
             if self._last_connect_s is None or now_s - self._last_connect_s >= cfg.connect_retry_s:
-                self._send(natnet.ConnectRequest(), "connects_sent")
+                self._send(self._hello(), "connects_sent")
                 self._last_connect_s = now_s
             return
         if self._needs_modeldef() and (
@@ -284,6 +308,10 @@ class NatNetClient:
         if self._last_keepalive_s is None or now_s - self._last_keepalive_s >= cfg.keepalive_period_s:
             self._send(natnet.KeepAlive(), "keepalives_sent")
             self._last_keepalive_s = now_s
+
+    def _hello(self) -> natnet.ConnectRequest:
+        v = self.config.version_override
+        return natnet.ConnectRequest(requested_version=(0, 0, 0, 0) if v is None else (v[0], v[1], 0, 0))
 
     def _needs_modeldef(self) -> bool:
         return self._model is None and any(isinstance(s, str) for s in self.config.bodies.values())
@@ -331,10 +359,12 @@ class NatNetClient:
             self._c["unexpected_dropped"] += 1
 
     def _on_server_info(self, info: natnet.ServerInfo) -> None:
-        if info.protocol_version not in natnet.SUPPORTED_VERSIONS:
+        if self.config.version_override is None and info.protocol_version not in natnet.SUPPORTED_VERSIONS:
             self._c["unexpected_dropped"] += 1
             return
-        if self._server_info is not None and self._server_info.protocol_version != info.protocol_version:
+        if self._server_info is None:
+            self._last_frame_number = None  # a new session may number frames afresh
+        elif self._server_info != info:
             self._model = None  # layout changed: descriptions must be re-read
             self._last_modeldef_s = None
         self._server_info = info
@@ -343,9 +373,13 @@ class NatNetClient:
         self._model = model
         by_name = {d.name: d.body_id for d in model.rigid_bodies()}
         self._names_by_id = {v: k for k, v in by_name.items()}
+        ids: dict[str, int] = {}
         for role, sel in self.config.bodies.items():
-            if isinstance(sel, str) and sel in by_name:
-                self._ids[role] = by_name[sel]
+            if isinstance(sel, int):
+                ids[role] = sel
+            elif sel in by_name:
+                ids[role] = by_name[sel]
+        self._ids = ids
 
     def _on_frame(self, f: natnet.FrameOfData, now_s: float) -> MocapFrame | None:
         last = self._last_frame_number
