@@ -332,7 +332,8 @@ class FrameOfData:
     precision_timestamp_s: int = 0
     """4.1 only: whole seconds of the precision (PTP) timestamp."""
     precision_timestamp_frac: int = 0
-    """4.1 only: fractional seconds of the precision timestamp, units of 2**-32 s."""
+    """4.1 only: fractional part of the precision timestamp, as sent by the server
+    (`sim_bridge.mocap_server` uses units of 2**-32 s)."""
     params: int = 0
     """int16 flags; bit 0 = recording, bit 1 = tracked models changed."""
     end_of_data: int = 0
