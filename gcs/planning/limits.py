@@ -1,0 +1,93 @@
+"""Vehicle limits and the flight volume: the planner's view of the vehicle and arena."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+def _finite_pos(name: str, x: float) -> float:
+    x = float(x)
+    if not math.isfinite(x) or x <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {x!r}")
+    return x
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """Limits of the quadrocopter (paper eq. 1 and Section III).
+
+    a_min, a_max: mass-normalised collective thrust bounds [m/s^2];
+    j_max: per-axis jerk bound (x, y, z) [m/s^3];
+    omega_max: roll/pitch body-rate limit [rad/s];
+    g: gravity [m/s^2];
+    tilt_max: largest angle between thrust axis and vertical the plan may use
+    [rad] (None = only the thrust bounds limit it; see spatial.axis_bounds).
+    """
+
+    a_min: float
+    a_max: float
+    j_max: tuple[float, float, float]
+    omega_max: float
+    g: float = 9.81
+    tilt_max: float | None = None
+
+    def __post_init__(self) -> None:
+        _finite_pos("a_min", self.a_min)
+        _finite_pos("a_max", self.a_max)
+        _finite_pos("omega_max", self.omega_max)
+        _finite_pos("g", self.g)
+        j = tuple(float(x) for x in self.j_max)
+        if len(j) != 3:
+            raise ValueError(f"j_max must have 3 elements (x, y, z), got {self.j_max!r}")
+        for x in j:
+            _finite_pos("j_max", x)
+        object.__setattr__(self, "j_max", j)
+        if not self.a_min < self.g < self.a_max:
+            raise ValueError(f"need a_min < g < a_max, got a_min={self.a_min}, g={self.g}, a_max={self.a_max}")
+        if self.tilt_max is not None:
+            t = float(self.tilt_max)
+            if not (math.isfinite(t) and 0.0 < t < math.pi / 2):
+                raise ValueError(f"tilt_max must be in (0, pi/2) rad, got {self.tilt_max!r}")
+
+    @classmethod
+    def from_config(cls, vehicle_cfg: Any) -> "VehicleLimits":
+        """From a ``gcs.config.VehicleConfig``."""
+        return cls(a_min=vehicle_cfg.a_min_mps2, a_max=vehicle_cfg.a_max_mps2,
+                   j_max=tuple(vehicle_cfg.jerk_max_mps3), omega_max=vehicle_cfg.body_rate_max_radps,
+                   g=vehicle_cfg.g_mps2, tilt_max=math.radians(vehicle_cfg.tilt_max_deg))
+
+    def scaled_jerk(self, factor: float) -> "VehicleLimits":
+        """The same limits with every jerk bound multiplied by factor (body-rate replanning)."""
+        return VehicleLimits(self.a_min, self.a_max, tuple(factor * j for j in self.j_max),
+                             self.omega_max, self.g, self.tilt_max)
+
+
+@dataclass(frozen=True)
+class Volume:
+    """Axis-aligned box [m] in the arena frame that the whole maneuver must stay in."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        lo = tuple(float(x) for x in self.lo)
+        hi = tuple(float(x) for x in self.hi)
+        if len(lo) != 3 or len(hi) != 3:
+            raise ValueError("Volume lo and hi must have 3 elements")
+        for i in range(3):
+            if not (math.isfinite(lo[i]) and math.isfinite(hi[i]) and lo[i] < hi[i]):
+                raise ValueError(f"Volume needs finite lo[{i}] < hi[{i}], got {lo[i]}, {hi[i]}")
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+
+    @classmethod
+    def from_config(cls, arena_cfg: Any) -> "Volume":
+        return cls(tuple(arena_cfg.volume_min_m), tuple(arena_cfg.volume_max_m))
+
+    def contains(self, p: Any, margin: float = 0.0) -> bool:
+        p = np.asarray(p, dtype=float)
+        return bool(np.all(p >= np.asarray(self.lo) - margin) and np.all(p <= np.asarray(self.hi) + margin))
