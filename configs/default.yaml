@@ -109,8 +109,15 @@ sim:
     hit_radius_m: 0.1  # hit if ball centre passes this close to the hit point; m; range (0.0, 2.0]
     interval_s: 4.0  # time between throws once the vehicle hovers; s; range [0.5, 600.0]
     seed: 1  # random seed; range [0, 2147483647]
+    aim_height_span_m: 0.3  # aim point height within +- this of the hover height; m; range [0.0, 10.0]
+    hold_s: 0.5  # ball hidden in the hand (not tracked) this long before release; s; range [0.0, 60.0]
+    ball_radius_m: 0.02  # true ball radius: its centre rests this high on the floor; m; range [0.0, 0.5]
   link:
     gcs_address: "127.0.0.1:14540"  # where the vehicle sends (a GCS listens with udpin)
     system_id: 1  # vehicle system id; range [1, 255]
     offboard_timeout_s: 0.5  # setpoint loss longer than this = failsafe; s; range [0.05, 10.0]
     results_file: ""  # JSON-lines file for hits and misses ('' = none)
+    bind_address: "127.0.0.1:0"  # vehicle's own UDP endpoint (port 0 = ephemeral, like PX4 SITL)
+    attitude_rate_hz: 100.0  # ATTITUDE and ATTITUDE_QUATERNION rate; Hz; range [1.0, 1000.0]
+    position_rate_hz: 50.0  # LOCAL_POSITION_NED rate; Hz; range [1.0, 1000.0]
+    target_rate_hz: 50.0  # ATTITUDE_TARGET rate; Hz; range [1.0, 1000.0]

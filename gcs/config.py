@@ -228,6 +228,9 @@ class SimThrowerConfig:
     hit_radius_m: float = _f(0.10, "m", 0.0, 2.0, lo_open=True, doc="hit if ball centre passes this close to the hit point")
     interval_s: float = _f(4.0, "s", 0.5, 600.0, doc="time between throws once the vehicle hovers")
     seed: int = _f(1, "", 0, 2**31 - 1, doc="random seed")
+    aim_height_span_m: float = _f(0.3, "m", 0.0, 10.0, doc="aim point height within +- this of the hover height")
+    hold_s: float = _f(0.5, "s", 0.0, 60.0, doc="ball hidden in the hand (not tracked) this long before release")
+    ball_radius_m: float = _f(0.02, "m", 0.0, 0.5, doc="true ball radius: its centre rests this high on the floor")
 
 
 @dataclass(frozen=True)
@@ -238,6 +241,10 @@ class SimLinkConfig:
     system_id: int = _f(1, "", 1, 255, doc="vehicle system id")
     offboard_timeout_s: float = _f(0.5, "s", 0.05, 10.0, doc="setpoint loss longer than this = failsafe")
     results_file: str = _f("", doc="JSON-lines file for hits and misses ('' = none)")
+    bind_address: str = _f("127.0.0.1:0", doc="vehicle's own UDP endpoint (port 0 = ephemeral, like PX4 SITL)")
+    attitude_rate_hz: float = _f(100.0, "Hz", 1.0, 1000.0, doc="ATTITUDE and ATTITUDE_QUATERNION rate")
+    position_rate_hz: float = _f(50.0, "Hz", 1.0, 1000.0, doc="LOCAL_POSITION_NED rate")
+    target_rate_hz: float = _f(50.0, "Hz", 1.0, 1000.0, doc="ATTITUDE_TARGET rate")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,70 @@
+"""``sim-bridge``: the simulated vehicle and arena on loopback, in real time.
+
+    sim-bridge [--config F] [--duration S] [--throws N]
+
+Prints where it listens, runs until Ctrl-C (SIGINT/SIGTERM) or the duration
+limit, then closes its sockets and prints a summary of the throws.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from gcs.config import ConfigError, load_config
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="sim-bridge", description="Simulated PX4 quadrocopter, NatNet mocap and ball thrower")
+    ap.add_argument("--config", default=None, help="YAML config (default: configs/default.yaml)")
+    ap.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
+    ap.add_argument("--throws", type=int, default=None,
+                    help="automatic throws before stopping to throw (default: unlimited; 0 = none)")
+    args = ap.parse_args(argv)
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print("sim-bridge: --duration must be > 0 s", file=sys.stderr)
+        return 2
+    if args.throws is not None and args.throws < 0:
+        print("sim-bridge: --throws must be >= 0", file=sys.stderr)
+        return 2
+
+    from sim_bridge.world import World  # after argument errors, so --help stays fast
+
+    try:
+        world = World(cfg, max_throws=args.throws)
+    except OSError as exc:
+        print(f"sim-bridge: cannot bind: {exc}", file=sys.stderr)
+        return 1
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        stop["flag"] = True
+
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        mh, mp = world.mavlink_address
+        nh, np_ = world.mocap_address
+        gh, gp = world.link.peer
+        print(f"sim-bridge: MAVLink 2 from {mh}:{mp} to {gh}:{gp} (system {cfg.sim.link.system_id})", flush=True)
+        print(f"sim-bridge: NatNet {cfg.sim.mocap.natnet_version[0]}.{cfg.sim.mocap.natnet_version[1]} "
+              f"server on {nh}:{np_} at {cfg.sim.mocap.rate_hz:g} Hz", flush=True)
+        world.on_result = lambda r: print(f"sim-bridge: {r.text}", flush=True)
+        world.run_realtime(args.duration, should_stop=lambda: stop["flag"])
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+        world.close()
+    hits = sum(r.hit for r in world.results)
+    print(f"sim-bridge: stopped at t={world.t_s:.1f} s; {len(world.results)} throws, {hits} hits", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

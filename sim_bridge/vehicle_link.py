@@ -1,0 +1,271 @@
+"""The simulated vehicle's MAVLink 2 endpoint: the edge between bytes and the autopilot.
+
+pymavlink's generated codec (``pymavlink.dialects.v20.common.MAVLink``) does
+the encoding and decoding over any :class:`~gcs.io.transport.DatagramTransport`.
+It sends from its own (by default ephemeral) port to ``sim.link.gcs_address``
+like PX4 SITL's offboard link, and once a valid message arrives it talks to
+whoever sent it. Frames are converted here and only via ``gcs.io.frames``:
+the autopilot and the physics speak arena/FLU, the wire speaks NED/FRD.
+
+Nothing a peer sends may crash it: garbage, truncated or oversized datagrams
+are dropped and counted in :class:`LinkCounters`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs.io import frames
+from gcs.io.transport import Address, DatagramTransport
+from sim_bridge.autopilot import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND,
+                                  TYPE_MASK_BODY_RATES, Autopilot, MavResult, Reply, Severity, Text)
+from sim_bridge.quad import QuadState
+
+#: Largest datagram accepted. A MAVLink 2 frame is at most 280 bytes; PX4 packs
+#: several in one datagram but never more than an Ethernet MTU's worth.
+MAX_DATAGRAM_BYTES = 2048
+MAX_DATAGRAMS_PER_POLL = 256
+
+
+@dataclass(frozen=True)
+class LinkCounters:
+    """Traffic since start. Drops: garbage (no valid frame / bad CRC / unknown id),
+    truncated (a frame cut short), oversized (datagram above MAX_DATAGRAM_BYTES)."""
+
+    datagrams_received: int = 0
+    messages_received: int = 0
+    garbage_dropped: int = 0
+    truncated_dropped: int = 0
+    oversized_dropped: int = 0
+    foreign_target_ignored: int = 0
+    setpoints_accepted: int = 0
+    setpoints_refused: int = 0
+    commands_received: int = 0
+    messages_sent: int = 0
+
+    @property
+    def dropped(self) -> int:
+        return self.garbage_dropped + self.truncated_dropped + self.oversized_dropped
+
+
+def parse_address(text: str) -> Address:
+    """'host:port' -> (host, port)."""
+    host, _, port = text.rpartition(":")
+    return host or "127.0.0.1", int(port)
+
+
+class _Sink:
+    """pymavlink wants a file to write to; we collect the bytes instead."""
+
+    def __init__(self) -> None:
+        self.data: list[bytes] = []
+
+    def write(self, b: bytes) -> None:
+        self.data.append(bytes(b))
+
+
+class VehicleLink:
+    """MAVLink endpoint of the simulated PX4. Time is always an argument."""
+
+    def __init__(self, transport: DatagramTransport, autopilot: Autopilot, *, system_id: int = 1,
+                 gcs_address: Address = ("127.0.0.1", 14540),
+                 ned_from_arena: np.ndarray = frames.DEFAULT_NED_FROM_ARENA,
+                 attitude_rate_hz: float = 100.0, position_rate_hz: float = 50.0,
+                 target_rate_hz: float = 50.0, heartbeat_rate_hz: float = 1.0) -> None:
+        self.transport = transport
+        self.autopilot = autopilot
+        self.system_id = int(system_id)
+        self.component_id = 1
+        self.peer: Address = gcs_address
+        self.ned_from_arena = frames.as_matrix3(ned_from_arena, "ned_from_arena")
+        self._sink = _Sink()
+        self._tx = mavlink2.MAVLink(self._sink, srcSystem=self.system_id, srcComponent=self.component_id)
+        self._rx = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        self._rx.robust_parsing = True
+        self._periods = {"hb": 1.0 / heartbeat_rate_hz, "att": 1.0 / attitude_rate_hz,
+                         "pos": 1.0 / position_rate_hz, "tgt": 1.0 / target_rate_hz}
+        self._next = dict.fromkeys(self._periods, 0.0)
+        self._c = dict.fromkeys(LinkCounters.__dataclass_fields__, 0)
+        self.texts_sent: list[tuple[float, int, str]] = []
+        """Every STATUSTEXT sent: (time [s], severity, text) -- for tests and logs."""
+        self.on_message: Callable[[object], None] | None = None
+
+    @property
+    def address(self) -> Address:
+        return self.transport.address
+
+    @property
+    def counters(self) -> LinkCounters:
+        return LinkCounters(**self._c)
+
+    # ---------------------------------------------------------------- sending
+
+    def _send(self, msg: object, addr: Address | None = None) -> None:
+        self._sink.data.clear()
+        self._tx.send(msg)
+        for chunk in self._sink.data:
+            try:
+                self.transport.sendto(chunk, addr or self.peer)
+            except OSError:
+                pass
+        self._c["messages_sent"] += 1
+
+    def send_text(self, now_s: float, severity: int, text: str, addr: Address | None = None) -> None:
+        """STATUSTEXT (ASCII, cut to the 50 characters the message holds)."""
+        raw = text.encode("ascii", "replace")[:50]
+        self.texts_sent.append((now_s, int(severity), raw.decode("ascii")))
+        self._send(self._tx.statustext_encode(int(severity), raw), addr)
+
+    def _send_texts(self, now_s: float, texts: tuple[Text, ...], addr: Address | None = None) -> None:
+        for t in texts:
+            self.send_text(now_s, t.severity, t.text, addr)
+
+    @staticmethod
+    def _ms(now_s: float) -> int:
+        return int(now_s * 1000.0) & 0xFFFFFFFF
+
+    def send_telemetry(self, now_s: float, s: QuadState) -> None:
+        """Whatever telemetry is due at now_s (HEARTBEAT 1 Hz, attitude, position, target)."""
+        due = [k for k, t in self._next.items() if now_s >= t - 1e-9]
+        if not due:
+            return
+        for k in due:
+            self._next[k] = max(self._next[k] + self._periods[k], now_s)  # no bursts after a stall
+        ms = self._ms(now_s)
+        ap = self.autopilot
+        if "hb" in due:
+            base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if ap.armed:
+                base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+            status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
+            self._send(self._tx.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4,
+                                                 base, ap.custom_mode, status))
+        R_ned_frd = frames.R_ned_frd_from_arena_flu(s.R_arena_flu, self.ned_from_arena)
+        w_frd = frames.frd_from_flu_rates(s.rates_flu_radps)
+        if "att" in due:
+            roll, pitch, yaw = frames.euler_rpy_from_matrix(R_ned_frd)
+            self._send(self._tx.attitude_encode(ms, roll, pitch, yaw, *map(float, w_frd)))
+            q = frames.quat_wxyz_from_matrix(R_ned_frd)
+            self._send(self._tx.attitude_quaternion_encode(ms, *map(float, q), *map(float, w_frd)))
+        if "pos" in due:
+            p = frames.ned_from_arena(s.position_m, self.ned_from_arena)
+            v = frames.ned_from_arena(s.velocity_mps, self.ned_from_arena)
+            self._send(self._tx.local_position_ned_encode(ms, *map(float, p), *map(float, v)))
+        if "tgt" in due:
+            sp = ap.setpoint
+            q = [float(x) for x in frames.quat_wxyz_from_matrix(R_ned_frd)]
+            if sp is None:
+                rates, thrust = (0.0, 0.0, 0.0), 0.0
+            else:
+                rates, thrust = tuple(map(float, frames.frd_from_flu_rates(sp.rates_flu_radps))), sp.throttle
+            self._send(self._tx.attitude_target_encode(ms, TYPE_MASK_BODY_RATES, q, *rates, float(thrust)))
+
+    # ---------------------------------------------------------------- receiving
+
+    def poll(self, now_s: float, vehicle: QuadState) -> int:
+        """Read and handle every waiting datagram; returns how many were read."""
+        n = 0
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                item = self.transport.recvfrom()
+            except OSError:
+                break
+            if item is None:
+                break
+            n += 1
+            data, addr = item
+            self._c["datagrams_received"] += 1
+            if len(data) > MAX_DATAGRAM_BYTES:
+                self._c["oversized_dropped"] += 1
+                continue
+            for msg in self._decode(data):
+                try:
+                    self._handle(now_s, msg, addr, vehicle)
+                except Exception:  # a malformed field must never stop the vehicle
+                    self._c["garbage_dropped"] += 1
+        return n
+
+    def _decode(self, data: bytes) -> list:
+        """Every valid message in one datagram; anything else is counted and dropped."""
+        rx = self._rx
+        rx.buf = bytearray()
+        rx.buf_index = 0
+        rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        rx.have_prefix_error = False
+        try:
+            msgs = rx.parse_buffer(data) or []
+        except Exception:
+            self._c["garbage_dropped"] += 1
+            return []
+        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        if len(good) != len(msgs) or (not msgs and rx.buf_len() == 0 and data):
+            self._c["garbage_dropped"] += 1
+        if rx.buf_len() > 0:
+            # A frame started but the datagram ended: UDP does not continue it later.
+            if rx.buf[rx.buf_index] in (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2):
+                self._c["truncated_dropped"] += 1
+            else:
+                self._c["garbage_dropped"] += 1
+        return good
+
+    def _for_us(self, target_system: int) -> bool:
+        if target_system in (0, self.system_id):
+            return True
+        self._c["foreign_target_ignored"] += 1
+        return False
+
+    def _handle(self, now_s: float, msg, addr: Address, vehicle: QuadState) -> None:
+        self._c["messages_received"] += 1
+        if self.on_message is not None:
+            self.on_message(msg)
+        kind = msg.get_type()
+        if kind == "COMMAND_LONG":
+            if not self._for_us(msg.target_system):
+                return
+            self.peer = addr
+            self._c["commands_received"] += 1
+            reply = self._command(now_s, msg, vehicle)
+            self._send(self._tx.command_ack_encode(msg.command, int(reply.result), 0, 0,
+                                                   msg.get_srcSystem(), msg.get_srcComponent()), addr)
+            self._send_texts(now_s, reply.texts, addr)
+        elif kind == "SET_ATTITUDE_TARGET":
+            if not self._for_us(msg.target_system):
+                return
+            self.peer = addr
+            rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+            if all(isinstance(x, float) and math.isfinite(x) for x in rates_frd):
+                rates_flu = tuple(map(float, frames.flu_from_frd_rates(np.array(rates_frd))))
+            else:
+                rates_flu = (math.nan, math.nan, math.nan)
+            reply = self.autopilot.attitude_target(now_s, int(msg.type_mask), rates_flu, float(msg.thrust))
+            self._c["setpoints_accepted" if reply.accepted else "setpoints_refused"] += 1
+            self._send_texts(now_s, reply.texts, addr)
+        elif kind == "HEARTBEAT":
+            self.peer = addr  # a GCS announcing itself becomes the telemetry peer
+
+    def _command(self, now_s: float, msg, vehicle: QuadState) -> Reply:
+        ap = self.autopilot
+        if msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
+            return ap.arm_disarm(now_s, float(msg.param1), float(msg.param2), vehicle)
+        if msg.command == MAV_CMD_DO_SET_MODE:
+            return ap.set_mode(now_s, float(msg.param1), float(msg.param2), float(msg.param3))
+        if msg.command == MAV_CMD_NAV_LAND:
+            return ap.land(now_s)
+        return Reply(MavResult.UNSUPPORTED)
+
+    # ---------------------------------------------------------------- the tick
+
+    def emit(self, now_s: float, texts: tuple[Text, ...]) -> None:
+        """Send status texts produced by the autopilot tick (failsafe, landing)."""
+        self._send_texts(now_s, texts)
+
+    def close(self) -> None:
+        self.transport.close()
+
+
+__all__ = ["VehicleLink", "LinkCounters", "parse_address", "MAX_DATAGRAM_BYTES", "Severity"]

@@ -1,0 +1,367 @@
+"""The simulated arena: vehicle, ball, thrower, autopilot, MAVLink endpoint, NatNet server.
+
+One :class:`World` owns every part and steps them together at the physics rate
+on its own clock: ``step_until(t_s)`` runs lockstep on a virtual clock (tests,
+lockstep SITL), :meth:`World.run_realtime` follows the wall clock. Every
+socket is a :class:`~gcs.io.transport.DatagramTransport`, so the same world
+runs over loopback UDP or over a :class:`~gcs.io.transport.MemoryNetwork`.
+
+The hit decision uses true states on the continuous path between physics
+steps (closest approach of the linearised relative motion within each step).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Deque
+
+import numpy as np
+
+from gcs.config import Config, default_config
+from gcs.io import frames
+from gcs.io.transport import DatagramTransport, MemoryNetwork, UdpTransport
+from sim_bridge.autopilot import Autopilot, Mode, Severity
+from sim_bridge.ball import BallParams, BallState, step_ball
+from sim_bridge.mocap_server import BodyPose, MocapServer, MocapServerConfig
+from sim_bridge.quad import Quad, QuadInput, QuadParams, QuadState, rotation_exp
+from sim_bridge.thrower import Thrower, Throw
+from sim_bridge.vehicle_link import VehicleLink, parse_address
+
+READY_SPEED_MPS = 0.2
+"""Automatic throws wait until the vehicle is slower than this [m/s] ..."""
+READY_RADIUS_M = 0.3
+"""... and this close to the hover point [m] ..."""
+READY_MIN_HEIGHT_M = 0.2
+"""... and airborne (higher than this) ..."""
+READY_SETTLE_S = 0.5
+"""... continuously for this long [s]."""
+THROW_TIMEOUT_S = 10.0
+"""A throw whose ball has not landed after this long ends as a miss [s]."""
+
+
+@dataclass(frozen=True)
+class ThrowResult:
+    """One result per throw, decided on true states."""
+
+    throw_index: int
+    hit: bool
+    distance_m: float
+    """Closest approach of the ball centre to the hit point (for a hit: within the hit step) [m]."""
+    time_s: float
+    """When the closest approach happened (world clock) [s]."""
+    drag_per_m: float
+    release_time_s: float
+    aim_point_m: tuple[float, float, float]
+
+    @property
+    def text(self) -> str:
+        word = "HIT" if self.hit else "MISS"
+        return f"{word} throw {self.throw_index} dist {self.distance_m:.3f} m"
+
+
+def closest_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[float, float]:
+    """Minimum of |r0 + s (r1 - r0)| over s in [0, 1]: (distance, s)."""
+    d = r1 - r0
+    dd = float(d @ d)
+    s = 0.0 if dd <= 0.0 else min(max(-float(r0 @ d) / dd, 0.0), 1.0)
+    return float(np.linalg.norm(r0 + s * d)), s
+
+
+class World:
+    """Everything on the vehicle and arena side, stepped on one clock.
+
+    Transports: pass ``network`` to put every endpoint on a MemoryNetwork
+    (addresses from the config), or pass ``mavlink_transport`` /
+    ``mocap_transport`` explicitly; by default real UDP sockets are bound
+    (MAVLink at ``sim.link.bind_address``, NatNet at ``sim.mocap``'s address).
+    """
+
+    def __init__(self, cfg: Config | None = None, *, network: MemoryNetwork | None = None,
+                 mavlink_transport: DatagramTransport | None = None,
+                 mocap_transport: DatagramTransport | None = None,
+                 initial_state: QuadState | None = None, max_throws: int | None = None,
+                 results_file: str | None = None, seed: int | None = None) -> None:
+        self.cfg = cfg = cfg or default_config()
+        sv, sm, st, sl = cfg.sim.vehicle, cfg.sim.mocap, cfg.sim.thrower, cfg.sim.link
+        self.dt_s = 1.0 / sv.physics_rate_hz
+        self._k = 0
+        self._owned: list[DatagramTransport] = []
+
+        self.params = QuadParams.from_config(cfg)
+        start = initial_state or QuadState.at_rest(sv.start_position_m)
+        self.quad = Quad(self.params, start)
+        self.autopilot = Autopilot(self.params, offboard_timeout_s=sl.offboard_timeout_s,
+                                   rate_limit_radps=sv.body_rate_limit_radps)
+
+        def endpoint(given: DatagramTransport | None, addr: tuple[str, int]) -> DatagramTransport:
+            if given is not None:
+                return given
+            t = network.endpoint(addr) if network is not None else UdpTransport(addr)
+            self._owned.append(t)
+            return t
+
+        mav_t = endpoint(mavlink_transport, parse_address(sl.bind_address))
+        try:
+            mocap_t = endpoint(mocap_transport, (sm.server_ip, sm.command_port))
+        except OSError:
+            self.close()
+            raise
+        self.ned_from_arena = np.asarray(cfg.arena.ned_from_arena, dtype=float)
+        self.arena_from_mocap = np.asarray(cfg.natnet.arena_from_mocap, dtype=float)
+        self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
+                                gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
+                                attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
+                                target_rate_hz=sl.target_rate_hz)
+        self.mocap = MocapServer(MocapServerConfig(host=sm.server_ip, command_port=sm.command_port,
+                                                   version=tuple(sm.natnet_version),
+                                                   bodies=(("vehicle", 1), ("ball", 2))), transport=mocap_t)
+
+        base_seed = st.seed if seed is None else seed
+        self.thrower = Thrower(st, cfg.arena.hover_point_m, cfg.vehicle.g_mps2, self.dt_s, seed=base_seed)
+        self._mocap_rng = np.random.default_rng([base_seed, 1])
+        self.hover_point_m = np.asarray(cfg.arena.hover_point_m, dtype=float)
+        self.ball_params = BallParams(cfg.vehicle.g_mps2, 0.0, st.ball_radius_m)
+        self.ball = BallState(self.thrower.idle_position_m(), np.zeros(3), on_floor=False)
+        self.ball_tracked = False
+        """False while the ball is hidden in the hand (NatNet tracking-valid off)."""
+        self.throw: Throw | None = None
+        """The current (or last) throw."""
+        self._phase = "idle"  # idle -> hold -> flight -> idle
+        self._release_k = 0
+        self._min_dist = math.inf
+        self._min_t = 0.0
+        self.results: list[ThrowResult] = []
+        self.max_throws = max_throws
+        self.results_file = sl.results_file if results_file is None else results_file
+        self.on_result: Callable[[ThrowResult], None] | None = None
+        self._ready_since: float | None = None
+        self._last_release_s = -math.inf
+
+        self._mocap_period_s = 1.0 / sm.rate_hz
+        self._next_capture_s = 0.0
+        self._mocap_queue: Deque[tuple[float, float, tuple[BodyPose, ...]]] = collections.deque()
+        self.mocap_frames_captured = 0
+        self.mocap_frames_dropped = 0
+
+    # ---------------------------------------------------------------- state
+
+    @property
+    def t_s(self) -> float:
+        """World clock [s] (virtual; follows the wall clock in run_realtime)."""
+        return self._k * self.dt_s
+
+    @property
+    def vehicle(self) -> QuadState:
+        """True vehicle state (arena frame, body FLU)."""
+        return self.quad.state
+
+    @property
+    def hit_point_m(self) -> np.ndarray:
+        return self.quad.state.hit_point_m(self.params.hit_offset_m)
+
+    @property
+    def mavlink_address(self) -> tuple[str, int]:
+        return self.link.address
+
+    @property
+    def mocap_address(self) -> tuple[str, int]:
+        return self.mocap.address
+
+    def place_vehicle(self, state: QuadState, hold_input: QuadInput | None = None) -> None:
+        """Teleport the vehicle (tests and lockstep starts). ``hold_input`` acts at once,
+        e.g. the hover input so the command delay line does not start empty."""
+        self.quad.reset(state, hold_input)
+
+    # ---------------------------------------------------------------- throws
+
+    def throw_now(self, hold_s: float | None = None) -> Throw:
+        """Start a throw now: hidden in the hand for hold_s (default sim.thrower.hold_s), then released."""
+        if self._phase == "flight":
+            self._finish(False, self._min_dist, self._min_t)  # interrupted by a new throw: a miss
+        hold = self.cfg.sim.thrower.hold_s if hold_s is None else float(hold_s)
+        release_k = self._k + int(round(hold / self.dt_s))
+        self.throw = self.thrower.draw(release_k * self.dt_s)
+        self._release_k = release_k
+        self._phase = "hold"
+        self.ball = BallState(np.array(self.throw.release_position_m), np.zeros(3), on_floor=False)
+        self.ball_tracked = False
+        if release_k <= self._k:
+            self._release()
+        return self.throw
+
+    def _release(self) -> None:
+        th = self.throw
+        assert th is not None
+        self.ball = BallState(np.array(th.release_position_m), np.array(th.release_velocity_mps), False)
+        self.ball_params = BallParams(self.cfg.vehicle.g_mps2, th.drag_per_m, self.cfg.sim.thrower.ball_radius_m)
+        self.ball_tracked = True
+        self._phase = "flight"
+        self._min_dist = math.inf
+        self._min_t = self.t_s
+        self._last_release_s = self.t_s
+
+    def _finish(self, hit: bool, dist: float, t: float) -> None:
+        th = self.throw
+        assert th is not None
+        res = ThrowResult(th.index, hit, float(dist), float(t), th.drag_per_m, th.release_time_s, th.aim_point_m)
+        self.results.append(res)
+        self._phase = "idle"
+        self.link.send_text(self.t_s, Severity.NOTICE, res.text)
+        if self.results_file:
+            try:
+                with open(self.results_file, "a") as fh:
+                    fh.write(json.dumps(asdict(res)) + "\n")
+            except OSError:
+                pass  # a full disk must not stop the arena
+        if self.on_result is not None:
+            self.on_result(res)
+
+    def _ready(self) -> bool:
+        s, ap = self.quad.state, self.autopilot
+        return (ap.armed and ap.mode is Mode.OFFBOARD and not s.on_floor
+                and s.position_m[2] > READY_MIN_HEIGHT_M
+                and float(np.linalg.norm(s.velocity_mps)) < READY_SPEED_MPS
+                and float(np.linalg.norm(s.position_m - self.hover_point_m)) < READY_RADIUS_M)
+
+    def _auto_throw(self) -> None:
+        if self.max_throws is not None and self.thrower.count >= self.max_throws:
+            return
+        if self._phase != "idle":
+            self._ready_since = None
+            return
+        if not self._ready():
+            self._ready_since = None
+            return
+        if self._ready_since is None:
+            self._ready_since = self.t_s
+        if (self.t_s - self._ready_since >= READY_SETTLE_S
+                and self.t_s - self._last_release_s >= self.cfg.sim.thrower.interval_s):
+            self.throw_now()
+
+    # ---------------------------------------------------------------- mocap
+
+    def _capture(self, t: float) -> None:
+        sm, rng = self.cfg.sim.mocap, self._mocap_rng
+        self.mocap_frames_captured += 1
+        s = self.quad.state
+        M = self.arena_from_mocap
+        p = s.position_m + rng.normal(0.0, sm.position_noise_m, 3) if sm.position_noise_m > 0 else s.position_m
+        R = s.R_arena_flu
+        if sm.attitude_noise_rad > 0:
+            R = R @ rotation_exp(rng.normal(0.0, sm.attitude_noise_rad, 3))
+        b = self.ball.position_m
+        if sm.ball_noise_m > 0:
+            b = b + rng.normal(0.0, sm.ball_noise_m, 3)
+        veh_valid = rng.random() >= sm.invalid_probability
+        ball_valid = self.ball_tracked and rng.random() >= sm.invalid_probability
+        dropped = rng.random() < sm.drop_probability
+        if dropped:
+            self.mocap_frames_dropped += 1
+            return
+        bodies = (BodyPose("vehicle", tuple(map(float, frames.mocap_from_arena(p, M))),
+                           tuple(map(float, frames.mocap_quat_from_R_arena_flu(R, M))), veh_valid),
+                  BodyPose("ball", tuple(map(float, frames.mocap_from_arena(b, M))), (0.0, 0.0, 0.0, 1.0),
+                           ball_valid))
+        self._mocap_queue.append((t + sm.latency_s, t, bodies))
+
+    def _mocap_tick(self, t: float) -> None:
+        while t >= self._next_capture_s - 1e-9:
+            self._capture(self._next_capture_s)
+            self._next_capture_s += self._mocap_period_s
+        while self._mocap_queue and self._mocap_queue[0][0] <= t + 1e-9:
+            _, t_cap, bodies = self._mocap_queue.popleft()
+            self.mocap.send_frame(bodies, t_cap)
+
+    # ---------------------------------------------------------------- stepping
+
+    def step(self) -> None:
+        """One physics step from t to t + dt, with all I/O due at t."""
+        t = self.t_s
+        s0 = self.quad.state
+        self.link.poll(t, s0)
+        self.mocap.service(t)
+        u, texts = self.autopilot.update(t, s0)
+        if texts:
+            self.link.emit(t, texts)
+        self.quad.command(t, u)
+        if self._phase == "hold" and self._k >= self._release_k:
+            self._release()
+
+        h0 = s0.hit_point_m(self.params.hit_offset_m)
+        b0 = self.ball
+        s1 = self.quad.step(t, self.dt_s)
+        self.ball = b1 = step_ball(self.ball_params, b0, self.dt_s)
+        self._k += 1
+        if self._phase == "flight":
+            h1 = s1.hit_point_m(self.params.hit_offset_m)
+            dist, frac = closest_approach(b0.position_m - h0, b1.position_m - h1)
+            t_ca = t + frac * self.dt_s
+            if dist < self._min_dist:
+                self._min_dist, self._min_t = dist, t_ca
+            if dist <= self.cfg.sim.thrower.hit_radius_m:
+                # Knocked: the ball loses its speed relative to the vehicle and falls from there.
+                self.ball = BallState(b1.position_m, np.array(s1.velocity_mps), b1.on_floor)
+                self._finish(True, dist, t_ca)
+            elif b1.on_floor or self.t_s - self._last_release_s > THROW_TIMEOUT_S:
+                self._finish(False, self._min_dist, self._min_t)
+
+        t1 = self.t_s
+        self.link.send_telemetry(t1, s1)
+        self._mocap_tick(t1)
+        self._auto_throw()
+
+    def step_until(self, t_s: float) -> None:
+        """Step on the virtual clock until the world time reaches t_s (to the step grid)."""
+        n = int(math.floor(t_s / self.dt_s + 1e-6)) - self._k
+        for _ in range(max(n, 0)):
+            self.step()
+
+    def run_for(self, duration_s: float) -> None:
+        self.step_until(self.t_s + duration_s)
+
+    def run_realtime(self, duration_s: float | None = None, should_stop: Callable[[], bool] | None = None,
+                     sleep_s: float = 0.0005) -> None:
+        """Follow the wall clock until duration_s has passed or should_stop() is true.
+
+        After a stall the physics catches up (never skips); the catch-up is capped at
+        0.5 s so a suspended process does not spin for minutes.
+        """
+        start_wall = time.monotonic()
+        start_t = self.t_s
+        offset = start_t
+        while True:
+            now = time.monotonic()
+            if duration_s is not None and now - start_wall >= duration_s:
+                break
+            if should_stop is not None and should_stop():
+                break
+            target = offset + (now - start_wall)
+            if target - self.t_s > 0.5:
+                offset -= target - self.t_s - 0.5
+                target = self.t_s + 0.5
+            self.step_until(target)
+            time.sleep(sleep_s)
+
+    def close(self) -> None:
+        """Close every socket this world opened."""
+        try:
+            self.mocap.close()
+        except Exception:
+            pass
+        for t in self._owned:
+            try:
+                t.close()
+            except OSError:
+                pass
+        self._owned.clear()
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
