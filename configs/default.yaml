@@ -59,12 +59,32 @@ ball:
   drag_prior_per_m: 0.1  # initial guess for k in dv/dt = -g e_z - k|v|v; 1/m; range [0.0, 5.0]
   drag_prior_std_per_m: 0.1  # its standard deviation; 1/m; range (0.0, 5.0]
   measurement_std_m: 0.002  # mocap position noise; m; range (0.0, 0.5]
-  accel_noise_mps2: 0.5  # process noise (unmodelled acceleration); m/s^2; range (0.0, 50.0]
-  drag_noise_per_m_s: 0.01  # random walk of k; 1/(m s^0.5); range [0.0, 5.0]
+  accel_noise_mps2: 0.1  # process noise (unmodelled acceleration); m/s^2; range (0.0, 50.0]
+  drag_noise_per_m_s: 0.005  # random walk of k; 1/(m s^0.5); range [0.0, 5.0]
   gate_sigma: 6.0  # innovation gate (Mahalanobis distance); range [1.0, 100.0]
   reinit_after_s: 0.3  # no accepted measurement for this long = new throw; s; range [0.01, 10.0]
   landed_height_m: 0.05  # below this the ball is on the ground; m; range [-10.0, 10.0]
   radius_m: 0.02  # ball radius; m; range [0.0, 0.5]
+  init_samples: 4  # measurements fitted (position + velocity) to start a track; range [3, 20]
+  max_speed_mps: 30.0  # while starting a track, a jump implying more speed than this is an outlier; m/s; range (0.0, 1000.0]
+  max_consecutive_outliers: 10  # this many gated samples in a row = new track; range [1, 10000]
+  step_s: 0.005  # RK4 step for filter propagation and prediction; s; range [0.0001, 0.05]
+  flight_min_samples: 10  # accepted samples in the window before a track can count as in flight; range [3, 10000]
+  flight_window_s: 0.12  # recent span checked for free flight; s; range [0.01, 2.0]
+  flight_accel_tol_mps2: 4.0  # free flight: the window's fitted acceleration departs from the model by less; m/s^2; range (0.0, 100.0]
+  flight_nis_max: 12.0  # running mean of the innovation NIS (3 when consistent) below this = free flight; range [1.0, 1000.0]
+
+# Vehicle velocity/acceleration estimator (filterpy KF, thrust/attitude input, latency compensation).
+vehicle_estimator:
+  position_std_m: 0.0005  # mocap position noise; m; range (0.0, 0.5]
+  accel_noise_mps2: 1.0  # white acceleration noise: forces the thrust model does not explain; m/s^2; range (0.0, 100.0]
+  bias_noise_mps3: 2.0  # random walk of the acceleration offset from the thrust model; m/s^3; range (0.0, 1000.0]
+  no_input_jerk_noise_mps3: 50.0  # acceleration random walk while no command is known; m/s^3; range (0.0, 10000.0]
+  thrust_time_constant_s: 0.02  # first-order thrust response assumed by the model; s; range [0.0, 0.5]
+  gate_sigma: 8.0  # position innovation gate (Mahalanobis distance); range [1.0, 100.0]
+  reinit_after_s: 0.2  # no accepted pose for this long = restart the track; s; range [0.01, 10.0]
+  max_consecutive_outliers: 10  # this many gated poses in a row = restart the track; range [1, 10000]
+  command_history_s: 0.5  # how long sent commands are kept for prediction; s; range [0.05, 10.0]
 
 # Throw detection, interception-time choice and mission flow.
 mission:

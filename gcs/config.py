@@ -154,12 +154,44 @@ class BallConfig:
     drag_prior_per_m: float = _f(0.1, "1/m", 0.0, 5.0, doc="initial guess for k in dv/dt = -g e_z - k|v|v")
     drag_prior_std_per_m: float = _f(0.1, "1/m", 0.0, 5.0, lo_open=True, doc="its standard deviation")
     measurement_std_m: float = _f(0.002, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
-    accel_noise_mps2: float = _f(0.5, "m/s^2", 0.0, 50.0, lo_open=True, doc="process noise (unmodelled acceleration)")
-    drag_noise_per_m_s: float = _f(0.01, "1/(m s^0.5)", 0.0, 5.0, doc="random walk of k")
+    accel_noise_mps2: float = _f(0.1, "m/s^2", 0.0, 50.0, lo_open=True, doc="process noise (unmodelled acceleration)")
+    drag_noise_per_m_s: float = _f(0.005, "1/(m s^0.5)", 0.0, 5.0, doc="random walk of k")
     gate_sigma: float = _f(6.0, "", 1.0, 100.0, doc="innovation gate (Mahalanobis distance)")
     reinit_after_s: float = _f(0.3, "s", 0.01, 10.0, doc="no accepted measurement for this long = new throw")
     landed_height_m: float = _f(0.05, "m", -10.0, 10.0, doc="below this the ball is on the ground")
     radius_m: float = _f(0.02, "m", 0.0, 0.5, doc="ball radius")
+    init_samples: int = _f(4, "", 3, 20, doc="measurements fitted (position + velocity) to start a track")
+    max_speed_mps: float = _f(30.0, "m/s", 0.0, 1000.0, lo_open=True,
+                              doc="while starting a track, a jump implying more speed than this is an outlier")
+    max_consecutive_outliers: int = _f(10, "", 1, 10000, doc="this many gated samples in a row = new track")
+    step_s: float = _f(0.005, "s", 0.0001, 0.05, doc="RK4 step for filter propagation and prediction")
+    flight_min_samples: int = _f(10, "", 3, 10000, doc="accepted samples in the window before a track can count as in flight")
+    flight_window_s: float = _f(0.12, "s", 0.01, 2.0, doc="recent span checked for free flight")
+    flight_accel_tol_mps2: float = _f(4.0, "m/s^2", 0.0, 100.0, lo_open=True,
+                                      doc="free flight: the window's fitted acceleration departs from the model by less")
+    flight_nis_max: float = _f(12.0, "", 1.0, 1000.0,
+                               doc="running mean of the innovation NIS (3 when consistent) below this = free flight")
+
+
+@dataclass(frozen=True)
+class VehicleEstimatorConfig:
+    """Vehicle velocity/acceleration estimator (filterpy KF, thrust/attitude input, latency compensation).
+
+    The mocap latency is natnet.latency_s and the command delay controller.command_latency_s (one place each).
+    """
+
+    position_std_m: float = _f(0.0005, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
+    accel_noise_mps2: float = _f(1.0, "m/s^2", 0.0, 100.0, lo_open=True,
+                                 doc="white acceleration noise: forces the thrust model does not explain")
+    bias_noise_mps3: float = _f(2.0, "m/s^3", 0.0, 1000.0, lo_open=True,
+                                doc="random walk of the acceleration offset from the thrust model")
+    no_input_jerk_noise_mps3: float = _f(50.0, "m/s^3", 0.0, 10000.0, lo_open=True,
+                                         doc="acceleration random walk while no command is known")
+    thrust_time_constant_s: float = _f(0.02, "s", 0.0, 0.5, doc="first-order thrust response assumed by the model")
+    gate_sigma: float = _f(8.0, "", 1.0, 100.0, doc="position innovation gate (Mahalanobis distance)")
+    reinit_after_s: float = _f(0.2, "s", 0.01, 10.0, doc="no accepted pose for this long = restart the track")
+    max_consecutive_outliers: int = _f(10, "", 1, 10000, doc="this many gated poses in a row = restart the track")
+    command_history_s: float = _f(0.5, "s", 0.05, 10.0, doc="how long sent commands are kept for prediction")
 
 
 @dataclass(frozen=True)
@@ -265,6 +297,7 @@ class Config:
     natnet: NatNetConfig = _sub(NatNetConfig)
     controller: ControllerConfig = _sub(ControllerConfig)
     ball: BallConfig = _sub(BallConfig)
+    vehicle_estimator: VehicleEstimatorConfig = _sub(VehicleEstimatorConfig)
     mission: MissionConfig = _sub(MissionConfig)
     sim: SimConfig = _sub(SimConfig)
 

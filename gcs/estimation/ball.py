@@ -1,0 +1,487 @@
+"""Ball position, velocity and quadratic-drag estimation (paper Section VI-A, DESIGN section 5).
+
+Model, arena frame (z up), SI units::
+
+    dp/dt = v
+    dv/dt = -g e_z - k |v| v        k >= 0 [1/m], a random walk
+
+Pure: no I/O, no clock. The caller passes each mocap position with the host time
+it arrived; the measurement describes the instant ``t_s - mocap_latency_s``, and
+every time in the public API (``state.t_s``, ``predict``) is on that same host
+clock, so predictions already include the mocap latency.
+
+Filter choice: filterpy's ``ExtendedKalmanFilter``. The measurement is linear
+(position), the dynamics are smooth and the filter step is short (3-10 ms), so
+the linearisation error of an EKF is far below the mocap noise, while an UKF
+would integrate the drag model 15 times (once per sigma point) per sample. The
+Jacobian of the drag term is closed-form. The mean is propagated with RK4; the
+covariance with the step's transition matrix (second-order in the step).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from gcs.config import BallConfig, default_config
+
+__all__ = ["BallEstimator", "BallState", "UpdateResult", "UpdateStatus", "NoTrackError",
+           "propagate_ball", "ball_accel"]
+
+_H = np.hstack([np.eye(3), np.zeros((3, 4))])
+_I3 = np.eye(3)
+
+
+class NoTrackError(RuntimeError):
+    """Asked for a state or a prediction while there is no ball track."""
+
+
+class UpdateStatus(enum.Enum):
+    """What one measurement did to the track."""
+
+    ACCEPTED = "accepted"            #: used (filter update, track start-up or resting on the ground)
+    OUTLIER = "outlier"              #: gated (Mahalanobis / speed check) and ignored
+    REINITIALISED = "reinitialised"  #: started a new track (first sample, gap, landing, outlier streak)
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """Outcome of :meth:`BallEstimator.update`, with a human-readable reason."""
+
+    status: UpdateStatus
+    reason: str
+    mahalanobis: float = math.nan  #: innovation distance in sigmas (nan when the filter was not run)
+
+
+@dataclass(frozen=True, eq=False)
+class BallState:
+    """Filtered ball state at ``t_s`` (arena frame). Arrays are read-only copies."""
+
+    t_s: float                #: host-clock time of the state [s]
+    position: np.ndarray      #: (3,) [m]
+    velocity: np.ndarray      #: (3,) [m/s]
+    drag: float               #: k [1/m], >= 0
+    covariance: np.ndarray    #: (7, 7) over (position, velocity, k), SI units
+
+
+# ------------------------------------------------------------------ dynamics (pure)
+
+
+def ball_accel(velocity: np.ndarray, drag_per_m: float | np.ndarray, g_mps2: float) -> np.ndarray:
+    """dv/dt = -g e_z - k|v|v for velocities (..., 3); k scalar or broadcastable (..., 1)."""
+    v = np.asarray(velocity, dtype=float)
+    a = -np.asarray(drag_per_m) * np.linalg.norm(v, axis=-1, keepdims=True) * v
+    a[..., 2] -= g_mps2
+    return a
+
+
+def _rk4_floats(px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+                k: float, g: float, h: float) -> tuple[float, float, float, float, float, float]:
+    """One RK4 step of the drag model on plain floats (much faster than numpy on 3-vectors)."""
+    sqrt = math.sqrt
+    s = k * sqrt(vx * vx + vy * vy + vz * vz)
+    a1x, a1y, a1z = -s * vx, -s * vy, -s * vz - g
+    hh = 0.5 * h
+    ux, uy, uz = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
+    s = k * sqrt(ux * ux + uy * uy + uz * uz)
+    a2x, a2y, a2z = -s * ux, -s * uy, -s * uz - g
+    ux, uy, uz = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
+    s = k * sqrt(ux * ux + uy * uy + uz * uz)
+    a3x, a3y, a3z = -s * ux, -s * uy, -s * uz - g
+    ux, uy, uz = vx + h * a3x, vy + h * a3y, vz + h * a3z
+    s = k * sqrt(ux * ux + uy * uy + uz * uz)
+    a4x, a4y, a4z = -s * ux, -s * uy, -s * uz - g
+    c = h * h / 6.0
+    d = h / 6.0
+    return (px + h * vx + c * (a1x + a2x + a3x),
+            py + h * vy + c * (a1y + a2y + a3y),
+            pz + h * vz + c * (a1z + a2z + a3z),
+            vx + d * (a1x + 2.0 * a2x + 2.0 * a3x + a4x),
+            vy + d * (a1y + 2.0 * a2y + 2.0 * a3y + a4y),
+            vz + d * (a1z + 2.0 * a2z + 2.0 * a3z + a4z))
+
+
+def _rk4_arrays(p: np.ndarray, v: np.ndarray, k: float, g: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One RK4 step for many states at once: p, v (M, 3), per-state step h (M, 1) [s]."""
+    a1 = ball_accel(v, k, g)
+    a2 = ball_accel(v + 0.5 * h * a1, k, g)
+    a3 = ball_accel(v + 0.5 * h * a2, k, g)
+    a4 = ball_accel(v + h * a3, k, g)
+    return p + h * v + h * h / 6.0 * (a1 + a2 + a3), v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+
+
+def propagate_ball(position_m: np.ndarray, velocity_mps: np.ndarray, drag_per_m: float,
+                   dt_s: np.ndarray, g_mps2: float = 9.81, step_s: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate the drag model from one state to many offsets ``dt_s`` (M,) (either sign).
+
+    RK4 on a fixed grid of ``step_s`` (floats), then one vectorised partial RK4 step
+    from the grid point just before each requested offset: cost grows with the
+    horizon, not with the number of times asked for. Returns (M, 3) positions and
+    velocities.
+    """
+    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
+    p_out = np.empty((dt.size, 3))
+    v_out = np.empty((dt.size, 3))
+    k = max(float(drag_per_m), 0.0)
+    p0 = [float(x) for x in position_m]
+    v0 = [float(x) for x in velocity_mps]
+    for sign in (1.0, -1.0):
+        mask = dt >= 0.0 if sign > 0 else dt < 0.0
+        if not mask.any():
+            continue
+        span = np.abs(dt[mask])
+        n = int(math.ceil(float(span.max()) / step_s))
+        grid = np.empty((n + 1, 6))
+        s = (*p0, *v0)
+        grid[0] = s
+        h = sign * step_s
+        for j in range(1, n + 1):
+            s = _rk4_floats(*s, k, g_mps2, h)
+            grid[j] = s
+        idx = np.minimum((span / step_s).astype(int), max(n - 1, 0))
+        rem = (sign * (span - idx * step_s))[:, None]
+        p, v = _rk4_arrays(grid[idx, :3], grid[idx, 3:], k, g_mps2, rem)
+        p_out[mask] = p
+        v_out[mask] = v
+    return p_out, v_out
+
+
+# ------------------------------------------------------------------ filterpy EKF with an RK4 mean
+
+
+class _DragEKF(ExtendedKalmanFilter):
+    """filterpy's EKF; ``predict_x`` takes the RK4 mean computed together with F and Q."""
+
+    def __init__(self) -> None:
+        super().__init__(dim_x=7, dim_z=3)
+        self.x_next = self.x
+
+    def predict_x(self, u: object = 0) -> None:  # noqa: D102 - filterpy hook
+        self.x = self.x_next
+
+
+def _step_matrices(x: np.ndarray, dt: float, g: float, step_s: float, q_acc: float,
+                   q_drag: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean (RK4), transition F and process noise Q over ``dt`` in sub-steps <= ``step_s``."""
+    n = max(1, int(math.ceil(dt / step_s - 1e-9)))
+    h = dt / n
+    s = tuple(float(c) for c in x[:6, 0])
+    k = max(float(x[6, 0]), 0.0)
+    F = np.eye(7)
+    Q = np.zeros((7, 7))
+    qd = np.zeros((7, 7))
+    qd[:3, :3] = _I3 * (q_acc * h ** 3 / 3.0)
+    qd[:3, 3:6] = qd[3:6, :3] = _I3 * (q_acc * h * h / 2.0)
+    qd[3:6, 3:6] = _I3 * (q_acc * h)
+    qd[6, 6] = q_drag * h
+    A = np.zeros((7, 7))
+    A[:3, 3:6] = _I3
+    for _ in range(n):
+        v = np.array(s[3:6])
+        speed = math.sqrt(float(v @ v))
+        if speed > 1e-9:
+            A[3:6, 3:6] = -k * (speed * _I3 + np.outer(v, v) / speed)
+        else:
+            A[3:6, 3:6] = 0.0
+        A[3:6, 6] = -speed * v
+        Ah = A * h
+        Fi = np.eye(7) + Ah + 0.5 * (Ah @ Ah)
+        F = Fi @ F
+        Q = Fi @ Q @ Fi.T + qd
+        s = _rk4_floats(*s, k, g, h)
+    x_next = np.array([*s, x[6, 0]]).reshape(7, 1)
+    return x_next, F, Q
+
+
+# ------------------------------------------------------------------ the estimator
+
+
+_NONE, _STARTING, _TRACKING, _LANDED = "none", "starting", "tracking", "landed"
+
+
+class BallEstimator:
+    """Tracks one ball at a time from timestamped mocap positions (arena frame).
+
+    Each sample is validated (bad input raises ``ValueError`` and changes nothing
+    but the ``rejected`` counter), then either starts a track (a fit over the first
+    ``init_samples`` samples gives position and velocity), updates the EKF
+    (Mahalanobis-gated at ``gate_sigma``) or holds a landed ball. A gap longer
+    than ``reinit_after_s``, a ball leaving the ground after landing, or
+    ``max_consecutive_outliers`` gated samples in a row start a new track.
+    """
+
+    def __init__(self, config: BallConfig | None = None, g_mps2: float = 9.81,
+                 mocap_latency_s: float | None = None) -> None:
+        defaults = None
+        if config is None or mocap_latency_s is None:
+            defaults = default_config()
+        self.config: BallConfig = config if config is not None else defaults.ball
+        self.g_mps2 = float(g_mps2)
+        self.mocap_latency_s = float(mocap_latency_s if mocap_latency_s is not None
+                                     else defaults.natnet.latency_s)
+        if not (math.isfinite(self.g_mps2) and self.g_mps2 > 0):
+            raise ValueError(f"g_mps2 must be a positive finite number, got {g_mps2!r}")
+        if not (math.isfinite(self.mocap_latency_s) and self.mocap_latency_s >= 0):
+            raise ValueError(f"mocap_latency_s must be >= 0 s, got {mocap_latency_s!r}")
+        c = self.config
+        self._R = np.eye(3) * c.measurement_std_m ** 2
+        self._q_acc = c.accel_noise_mps2 ** 2
+        self._q_drag = c.drag_noise_per_m_s ** 2
+        self._ekf = _DragEKF()
+        self._ekf.R = self._R.copy()
+        self._mode = _NONE
+        self._buffer: list[tuple[float, np.ndarray]] = []
+        self._t_last: float | None = None      # last accepted measurement instant (host clock - latency)
+        self._t_filter = math.nan               # time of the EKF state
+        self._state: BallState | None = None
+        self._consecutive = 0
+        self._accepted_in_track = 0
+        self._nis_mean = math.inf
+        self._window: deque[tuple[float, np.ndarray]] = deque()
+        self._flight_cache: tuple[int, bool] = (-1, False)
+        self.outliers = 0       #: samples gated as outliers (all tracks)
+        self.reinits = 0        #: tracks started after the first one
+        self.tracks = 0         #: tracks started, the first one included
+        self.rejected = 0       #: calls refused with ValueError (bad input)
+        self.accepted = 0       #: samples used
+
+    @classmethod
+    def from_config(cls, cfg) -> "BallEstimator":
+        """Build from the whole :class:`gcs.config.Config` (ball section, gravity, mocap latency)."""
+        return cls(cfg.ball, g_mps2=cfg.vehicle.g_mps2, mocap_latency_s=cfg.natnet.latency_s)
+
+    # ------------------------------------------------------------ read side
+
+    @property
+    def state(self) -> BallState | None:
+        """Latest filtered state, or None while there is no (started) track."""
+        return self._state
+
+    @property
+    def landed(self) -> bool:
+        """True while the tracked ball rests below ``landed_height_m``."""
+        return self._mode == _LANDED
+
+    @property
+    def in_flight(self) -> bool:
+        """True when the track is consistent with free flight above the landed height.
+
+        Beyond filter consistency (running NIS) it fits a quadratic to the residual
+        between the last ``flight_window_s`` of samples and the model path: a ball
+        held or swung by hand shows an acceleration the drag model does not have,
+        which the filter itself would absorb for a while.
+        """
+        c = self.config
+        if not (self._mode == _TRACKING and self._state is not None
+                and len(self._window) >= c.flight_min_samples
+                and self._nis_mean <= c.flight_nis_max
+                and float(self._state.position[2]) > c.landed_height_m):
+            return False
+        if self._flight_cache[0] != self.accepted:
+            self._flight_cache = (self.accepted, self._window_is_ballistic())
+        return self._flight_cache[1]
+
+    def _window_is_ballistic(self) -> bool:
+        c = self.config
+        st = self._state
+        ts = np.array([w[0] for w in self._window])
+        if ts[-1] - ts[0] < 0.8 * c.flight_window_s:
+            return False
+        zs = np.array([w[1] for w in self._window])
+        model, _ = propagate_ball(st.position, st.velocity, st.drag, ts - st.t_s, self.g_mps2, c.step_s)
+        tau = ts - ts.mean()
+        X = np.column_stack([np.ones_like(tau), tau, 0.5 * tau * tau])
+        coef, *_ = np.linalg.lstsq(X, zs - model, rcond=None)
+        return float(np.linalg.norm(coef[2])) <= c.flight_accel_tol_mps2
+
+    def predict_states(self, times_s: object) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (N, 3) at host-clock times (N,) [s], drag model, RK4."""
+        st = self._require_state()
+        t = np.atleast_1d(np.asarray(times_s, dtype=float))
+        if t.ndim != 1:
+            raise ValueError(f"times_s must be a scalar or a 1-D array, got shape {t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise ValueError("times_s must be finite")
+        return propagate_ball(st.position, st.velocity, st.drag, t - st.t_s, self.g_mps2, self.config.step_s)
+
+    def predict(self, times_s: object) -> np.ndarray:
+        """Positions (N, 3) [m] at host-clock times (N,) [s]."""
+        return self.predict_states(times_s)[0]
+
+    def _require_state(self) -> BallState:
+        if self._state is None:
+            raise NoTrackError("no ball track yet")
+        return self._state
+
+    # ------------------------------------------------------------ write side
+
+    def reset(self) -> None:
+        """Forget the track (counters are kept)."""
+        self._mode = _NONE
+        self._buffer = []
+        self._state = None
+        self._t_last = None
+
+    def update(self, t_s: float, position_m: object) -> UpdateResult:
+        """Feed one mocap position [m, arena] that arrived at host time ``t_s`` [s]."""
+        t, z = self._validate(t_s, position_m)
+        c = self.config
+        if self._mode == _NONE:
+            return self._begin(t, z, "first measurement")
+        gap = t - self._t_last
+        if gap > c.reinit_after_s:
+            return self._begin(t, z, f"gap of {gap:.3f} s > reinit_after_s={c.reinit_after_s} s")
+        if self._mode == _LANDED:
+            if z[2] > c.landed_height_m + self._lift_margin():
+                return self._begin(t, z, "ball left the ground after landing: new throw")
+            self._t_last = t
+            self.accepted += 1
+            return UpdateResult(UpdateStatus.ACCEPTED, "on the ground")
+        if self._mode == _STARTING:
+            return self._starting(t, z)
+        return self._filter(t, z)
+
+    def _lift_margin(self) -> float:
+        return max(5.0 * self.config.measurement_std_m, 0.01)
+
+    def _validate(self, t_s: object, position_m: object) -> tuple[float, np.ndarray]:
+        try:
+            t = float(t_s)
+            z = np.array(position_m, dtype=float)
+        except (TypeError, ValueError) as exc:
+            self.rejected += 1
+            raise ValueError(f"ball update: time and position must be numbers ({exc})") from None
+        if not math.isfinite(t):
+            self.rejected += 1
+            raise ValueError(f"ball update: t_s must be finite, got {t_s!r}")
+        if z.shape != (3,):
+            self.rejected += 1
+            raise ValueError(f"ball update: position_m must have shape (3,), got {z.shape}")
+        if not np.all(np.isfinite(z)):
+            self.rejected += 1
+            raise ValueError(f"ball update: position_m must be finite, got {z.tolist()}")
+        t -= self.mocap_latency_s
+        if self._t_last is not None and t <= self._t_last:
+            self.rejected += 1
+            raise ValueError(f"ball update: t_s={t_s!r} is not after the last accepted measurement "
+                             f"(t_s={self._t_last + self.mocap_latency_s!r})")
+        return t, z
+
+    def _begin(self, t: float, z: np.ndarray, reason: str) -> UpdateResult:
+        if self.tracks > 0:
+            self.reinits += 1
+        self.tracks += 1
+        self._state = None
+        self._consecutive = 0
+        self._accepted_in_track = 0
+        self._nis_mean = math.inf
+        self._window.clear()
+        self._t_last = t
+        self.accepted += 1
+        if z[2] <= self.config.landed_height_m:
+            self._mode = _LANDED
+            self._buffer = []
+            return UpdateResult(UpdateStatus.REINITIALISED, reason + "; ball on the ground")
+        self._mode = _STARTING
+        self._buffer = [(t, z)]
+        return UpdateResult(UpdateStatus.REINITIALISED, reason)
+
+    def _starting(self, t: float, z: np.ndarray) -> UpdateResult:
+        c = self.config
+        tb, zb = self._buffer[-1]
+        speed = float(np.linalg.norm(z - zb)) / (t - tb)
+        if speed > c.max_speed_mps:
+            self.outliers += 1
+            self._consecutive += 1
+            if self._consecutive >= 2:
+                return self._begin(t, z, f"{self._consecutive} implausible jumps while starting a track")
+            return UpdateResult(UpdateStatus.OUTLIER, f"jump implies {speed:.1f} m/s > max_speed_mps")
+        self._consecutive = 0
+        self._buffer.append((t, z))
+        self._t_last = t
+        self.accepted += 1
+        if len(self._buffer) < c.init_samples:
+            return UpdateResult(UpdateStatus.ACCEPTED, f"starting track ({len(self._buffer)}/{c.init_samples})")
+        self._start_filter()
+        self._mode = _TRACKING
+        return UpdateResult(UpdateStatus.ACCEPTED, "track started")
+
+    def _start_filter(self) -> None:
+        """Least-squares position/velocity at the last buffered sample, gravity and prior drag removed."""
+        c = self.config
+        ts = np.array([b[0] for b in self._buffer])
+        zs = np.array([b[1] for b in self._buffer])
+        tau = ts - ts[-1]
+        X = np.column_stack([np.ones_like(tau), tau])
+        XtX_inv = np.linalg.inv(X.T @ X)
+        coef = XtX_inv @ X.T @ zs                     # first pass: no acceleration
+        for _ in range(2):                            # then remove gravity + prior drag
+            acc = ball_accel(coef[1], c.drag_prior_per_m, self.g_mps2)
+            coef = XtX_inv @ X.T @ (zs - 0.5 * np.outer(tau * tau, acc))
+        x = np.zeros((7, 1))
+        x[:3, 0] = coef[0]
+        x[3:6, 0] = coef[1]
+        x[6, 0] = c.drag_prior_per_m
+        P = np.zeros((7, 7))
+        cov = XtX_inv * (4.0 * c.measurement_std_m ** 2)   # x4: hand release, unmodelled drag
+        P[:3, :3] = _I3 * cov[0, 0]
+        P[:3, 3:6] = P[3:6, :3] = _I3 * cov[0, 1]
+        P[3:6, 3:6] = _I3 * cov[1, 1]
+        P[6, 6] = c.drag_prior_std_per_m ** 2
+        ekf = self._ekf
+        ekf.x = x
+        ekf.P = P
+        ekf.x_post, ekf.P_post = x.copy(), P.copy()
+        self._t_filter = float(ts[-1])
+        self._accepted_in_track = len(ts)
+        self._window.extend(self._buffer)
+        self._publish()
+
+    def _filter(self, t: float, z: np.ndarray) -> UpdateResult:
+        c = self.config
+        ekf = self._ekf
+        saved = (ekf.x, ekf.P, ekf.x_prior, ekf.P_prior, ekf.F, ekf.Q)
+        ekf.x_next, ekf.F, ekf.Q = _step_matrices(ekf.x, t - self._t_filter, self.g_mps2, c.step_s,
+                                                  self._q_acc, self._q_drag)
+        ekf.predict()
+        y = z - ekf.x[:3, 0]
+        S = ekf.P[:3, :3] + self._R
+        d2 = float(y @ np.linalg.solve(S, y))
+        d = math.sqrt(max(d2, 0.0))
+        if d > c.gate_sigma:
+            ekf.x, ekf.P, ekf.x_prior, ekf.P_prior, ekf.F, ekf.Q = saved
+            self.outliers += 1
+            self._consecutive += 1
+            if self._consecutive >= c.max_consecutive_outliers:
+                return self._begin(t, z, f"{self._consecutive} consecutive outliers")
+            return UpdateResult(UpdateStatus.OUTLIER, f"innovation {d:.1f} sigma > gate_sigma={c.gate_sigma}", d)
+        ekf.update(z.reshape(3, 1), lambda _x: _H, lambda x: x[:3])
+        if ekf.x[6, 0] < 0.0:                          # k >= 0: project the mean
+            ekf.x[6, 0] = 0.0
+        ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        self._t_filter = t
+        self._t_last = t
+        self._consecutive = 0
+        self._accepted_in_track += 1
+        self.accepted += 1
+        self._nis_mean = d2 if not math.isfinite(self._nis_mean) else 0.9 * self._nis_mean + 0.1 * d2
+        self._window.append((t, z))
+        while self._window and self._window[0][0] < t - c.flight_window_s - 1e-9:
+            self._window.popleft()
+        self._publish()
+        if ekf.x[2, 0] <= c.landed_height_m:
+            self._mode = _LANDED
+            return UpdateResult(UpdateStatus.ACCEPTED, "landed", d)
+        return UpdateResult(UpdateStatus.ACCEPTED, "filter update", d)
+
+    def _publish(self) -> None:
+        x, P = self._ekf.x[:, 0], self._ekf.P
+        pos, vel, cov = x[:3].copy(), x[3:6].copy(), P.copy()
+        for a in (pos, vel, cov):
+            a.setflags(write=False)
+        self._state = BallState(t_s=self._t_filter, position=pos, velocity=vel, drag=float(x[6]), covariance=cov)
