@@ -151,14 +151,22 @@ def step_quad(p: QuadParams, s: QuadState, u: QuadInput, dt_s: float) -> QuadSta
     R0 = s.R_arena_flu
     R1 = R0 @ rotation_exp(np.asarray(w_mean) * dt_s)
     f = 0.5 * (R0[:, 2] + R1[:, 2]) * a_mean  # specific force, arena frame [m/s^2]
-    acc = f - p.g_mps2 * E_Z - p.linear_drag_per_s * s.velocity_mps
+    acc = f - p.g_mps2 * E_Z  # without drag
 
     if s.on_floor and f[2] <= p.g_mps2:
         # Sitting on the floor without enough thrust to lift off: it stays put, level.
         return QuadState(s.position_m, np.zeros(3), _level(R0), np.zeros(3), float(a1), on_floor=True)
 
-    v1 = s.velocity_mps + acc * dt_s
-    p1 = s.position_m + 0.5 * (s.velocity_mps + v1) * dt_s
+    # dv/dt = acc - c v solved exactly over the step (acc held at its step mean).
+    c = p.linear_drag_per_s
+    if c > 0.0:
+        e1 = -math.expm1(-c * dt_s) / c              # integral of exp(-c t) over the step
+        e2 = (dt_s - e1) / c                         # its double integral
+        v1 = s.velocity_mps * (1.0 - c * e1) + acc * e1
+        p1 = s.position_m + s.velocity_mps * e1 + acc * e2
+    else:
+        v1 = s.velocity_mps + acc * dt_s
+        p1 = s.position_m + s.velocity_mps * dt_s + 0.5 * acc * dt_s * dt_s
     if p1[2] <= 0.0:
         # Touch-down: inelastic contact, no sliding, the legs level it.
         p1 = np.array([p1[0], p1[1], 0.0])

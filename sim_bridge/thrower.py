@@ -44,8 +44,9 @@ def solve_release_velocity(p0_m, aim_m, flight_time_s: float, params: BallParams
                            iterations: int = 8, tol_m: float = 1e-9) -> tuple[np.ndarray, float]:
     """Release velocity [m/s] that reaches aim_m after flight_time_s under drag, and the residual [m].
 
-    Newton from the drag-free solution with a finite-difference Jacobian; the
-    map is smooth and nearly linear, so 2-4 iterations reach round-off.
+    Newton from the drag-free solution, residual on the fine (world) step, finite-difference
+    Jacobian on a coarse one; the map is smooth and nearly linear, so 2-4 iterations
+    reach round-off.
     """
     p0 = np.asarray(p0_m, dtype=float)
     aim = np.asarray(aim_m, dtype=float)
@@ -58,12 +59,15 @@ def solve_release_velocity(p0_m, aim_m, flight_time_s: float, params: BallParams
         err = float(np.linalg.norm(r))
         if err < tol_m:
             break
+        # The Jacobian only steers the iteration: a coarse integration is plenty.
+        coarse = min(0.01, T / 20.0)
+        base = propagate(p0, v, params, T, coarse)[0]
         J = np.empty((3, 3))
         h = 1e-6
         for i in range(3):
             dv = np.zeros(3)
             dv[i] = h
-            J[:, i] = (propagate(p0, v + dv, params, T, dt_s)[0] - aim - r) / h
+            J[:, i] = (propagate(p0, v + dv, params, T, coarse)[0] - base) / h
         v = v - np.linalg.solve(J, r)
     r = propagate(p0, v, params, T, dt_s)[0] - aim
     return v, float(np.linalg.norm(r))

@@ -194,6 +194,18 @@ class World:
             self._release()
         return self.throw
 
+    def launch_ball(self, position_m, velocity_mps, drag_per_m: float = 0.0) -> Throw:
+        """Release a crafted ball now (tests): it counts as a throw with its own result."""
+        if self._phase == "flight":
+            self._finish(False, self._min_dist, self._min_t)
+        self.thrower.count += 1
+        p = tuple(map(float, position_m))
+        self.throw = Throw(self.thrower.count, self.t_s, p, tuple(map(float, velocity_mps)), p, 0.0,
+                           float(drag_per_m), 0.0)
+        self._release_k = self._k
+        self._release()
+        return self.throw
+
     def _release(self) -> None:
         th = self.throw
         assert th is not None
@@ -289,8 +301,6 @@ class World:
         if texts:
             self.link.emit(t, texts)
         self.quad.command(t, u)
-        if self._phase == "hold" and self._k >= self._release_k:
-            self._release()
 
         h0 = s0.hit_point_m(self.params.hit_offset_m)
         b0 = self.ball
@@ -310,6 +320,8 @@ class World:
             elif b1.on_floor or self.t_s - self._last_release_s > THROW_TIMEOUT_S:
                 self._finish(False, self._min_dist, self._min_t)
 
+        if self._phase == "hold" and self._k >= self._release_k:
+            self._release()
         t1 = self.t_s
         self.link.send_telemetry(t1, s1)
         self._mocap_tick(t1)
