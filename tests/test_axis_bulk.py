@@ -384,16 +384,28 @@ def test_intercept_inside_the_interval_succeeds_with_small_residual(intercept_pr
             assert abs(qk - q_hat) <= 1e-9, (r, t_hat, q_hat, qk, m)
 
 
-def test_intercept_is_the_to_rest_maneuver_to_its_own_end(intercept_problems):
+def well_conditioned(r, t_hat, q_hat, lo, hi):
+    """Interceptions whose answer is determined to 1e-9 s in double precision.
+
+    Excluded, with the reason (measured, see the report in the commit history):
+    * t_hat within the bring-back (incl. t_hat = 0): the reachable interval is one point and the
+      answer is the fastest stop. Its q_f is where T(q_f) is minimal and T has a vertical
+      one-sided tangent there, so to_rest(that q_f) moves by ~(ulp)^(1/3) (up to 3e-6 s seen).
+      Checked instead against Ruckig's velocity interface (tests/test_axis_ruckig.py).
+    * q_hat at an end of the reachable interval: maneuvers that leave full effort a time d before
+      t_hat miss q_hat by only J d^3 / 6, so a whole range of q_f (up to 1 m wide) passes q_hat
+      to 1e-14 m with durations up to 1e-2 s apart. Checked against Ruckig as full effort then
+      the fastest stop.
+    """
+    q0, v0, a0, _, a_lo, a_hi, J = r
+    T0 = bring_back_time(a0, a_lo, a_hi, J)
+    w = hi - lo
+    return t_hat > T0 + 1e-3 and w > 1e-6 and lo + 0.01 * w <= q_hat <= hi - 0.01 * w
+
+
+def test_intercept_maneuver_is_feasible(intercept_problems):
     for r, t_hat, q_hat, lo, hi, m in intercept_problems:
         q0, v0, a0, _, a_lo, a_hi, J = r
-        ref = to_rest(q0, v0, a0, m.q_f, a_lo, a_hi, J)
-        assert abs(ref.duration - m.duration) <= 1e-9 + 1e-9 * m.duration, (r, t_hat, q_hat, m, ref)
-        assert m.duration >= float(to_rest_duration(q0, v0, a0, m.q_f, a_lo, a_hi, J)) - 1e-9 * (1 + m.duration)
-        # same trajectory, not only the same duration
-        t = np.linspace(0, max(m.duration, ref.duration), 64)
-        assert np.all(np.abs(m.sample(t)[0] - ref.sample(t)[0]) <= 1e-8 * (1 + abs(m.q_f))), (r, m, ref)
-        # m itself is feasible and ends at rest
         jerk, start, end = arc_table([m])
         q, v, a = integrate_arcs(np.array([q0]), np.array([v0]), np.array([a0]), jerk, start, end)
         assert abs(q[0, -1] - m.q_f) <= 1e-9 * (1 + abs(m.q_f)), (r, m)
@@ -404,6 +416,27 @@ def test_intercept_is_the_to_rest_maneuver_to_its_own_end(intercept_problems):
         late = nodes >= tb * (1 + 1e-12) + 1e-15
         assert np.all(a[0][late] <= a_hi + 1e-9) and np.all(a[0][late] >= a_lo - 1e-9), (r, m)
         assert np.all(np.abs(jerk) <= J * (1 + 1e-12))
+        # never shorter than the to-rest maneuver to the same end point can be, up to conditioning:
+        # the interception is at least as long as the fastest stop at all
+        stop = intercept(q0, v0, a0, q0, 0.0, a_lo, a_hi, J)
+        assert m.duration >= stop.duration - 1e-9 * (1 + m.duration), (r, m, stop)
+
+
+def test_intercept_is_the_to_rest_maneuver_to_its_own_end(intercept_problems):
+    n = 0
+    for r, t_hat, q_hat, lo, hi, m in intercept_problems:
+        if not well_conditioned(r, t_hat, q_hat, lo, hi):
+            continue
+        n += 1
+        q0, v0, a0, _, a_lo, a_hi, J = r
+        ref = to_rest(q0, v0, a0, m.q_f, a_lo, a_hi, J)
+        assert abs(ref.duration - m.duration) <= 1e-9 + 1e-9 * m.duration, (r, t_hat, q_hat, m, ref)
+        d_vec = float(to_rest_duration(q0, v0, a0, m.q_f, a_lo, a_hi, J))
+        assert abs(d_vec - m.duration) <= 1e-9 + 1e-9 * m.duration, (r, t_hat, q_hat, m, d_vec)
+        # same trajectory, not only the same duration
+        t = np.linspace(0, max(m.duration, ref.duration), 64)
+        assert np.all(np.abs(m.sample(t)[0] - ref.sample(t)[0]) <= 1e-8 * (1 + abs(m.q_f))), (r, m, ref)
+    assert n > 1500
 
 
 def test_intercept_fly_and_wait(intercept_problems):
@@ -422,16 +455,27 @@ def test_intercept_fly_and_wait(intercept_problems):
 
 
 def test_no_probe_beats_the_intercept(intercept_problems):
-    """Optimality, one-sided and definitive: any to-rest maneuver to another q_f' that also passes
-    q_hat at t_hat (residual <= 1e-10) must not come to rest earlier."""
+    """Optimality, one-sided and exact up to rounding: every to-rest maneuver to some q_f' passes
+    q2 = q(t_hat; q_f') at t_hat, so it is a candidate interception of q2, and intercept(q2) must
+    not come to rest later than it. Probes near the problem's own answer and far from it.
+    (q2 near an end of the reachable interval is left out: see well_conditioned().)"""
     rng = np.random.default_rng(SEED + 32)
-    for r, t_hat, q_hat, lo, hi, m in intercept_problems[:600]:
+    n = 0
+    for r, t_hat, q_hat, lo, hi, m in intercept_problems[:500]:
+        if not well_conditioned(r, t_hat, q_hat, lo, hi):
+            continue
         q0, v0, a0, _, a_lo, a_hi, J = r
-        steps = np.concatenate([[1e-6, 1e-4, 1e-2, 0.1, 1.0, 5.0], rng.uniform(0, 3, 4)])
+        steps = np.concatenate([[1e-6, 1e-3, 0.1, 1.0], rng.uniform(0, 10, 2)])
         for qf2 in np.concatenate([m.q_f + steps, m.q_f - steps]):
             m2 = to_rest(q0, v0, a0, float(qf2), a_lo, a_hi, J)
-            if abs(float(m2.sample(t_hat)[0]) - q_hat) <= 1e-10:
-                assert m2.duration >= m.duration - 1e-9 * (1 + m.duration), (r, t_hat, q_hat, m, m2)
+            q2 = float(m2.sample(t_hat)[0])
+            if not well_conditioned(r, t_hat, q2, lo, hi):
+                continue
+            n += 1
+            ref = intercept(q0, v0, a0, q2, t_hat, a_lo, a_hi, J)
+            assert ref is not None, (r, t_hat, q2, lo, hi)
+            assert ref.duration <= m2.duration + 1e-9 * (1 + m2.duration), (r, t_hat, q2, ref, m2)
+    assert n > 2000
 
 
 def test_intercept_returns_none_strictly_outside(intercept_problems):
@@ -449,8 +493,8 @@ def test_intercept_at_time_zero():
         q0, v0, a0, _, a_lo, a_hi, J = row(p, i)
         m = intercept(q0, v0, a0, q0, 0.0, a_lo, a_hi, J)
         assert m is not None
-        assert abs(m.duration - float(to_rest_duration(q0, v0, a0, m.q_f, a_lo, a_hi, J))) <= 1e-9 * (1 + m.duration)
-        # q_hat = q0 at t = 0 constrains nothing: the fastest stop overall
+        # q_hat = q0 at t = 0 constrains nothing: the fastest stop overall (to_rest(m.q_f) is
+        # ill-conditioned there, see well_conditioned(); the exact check is against Ruckig)
         d_all = to_rest_duration(q0, v0, a0, m.q_f + np.linspace(-2, 2, 41), a_lo, a_hi, J)
         assert m.duration <= d_all.min() + 1e-9 * (1 + m.duration), (row(p, i), m)
         assert intercept(q0, v0, a0, q0 + 1e-6 * (1 + abs(q0)), 0.0, a_lo, a_hi, J) is None
