@@ -641,15 +641,14 @@ class MavlinkLink:
     def send_heartbeat(self, now_s: float) -> bool:
         """Send the GCS heartbeat if heartbeat_period_s has passed since the last; call it every tick.
 
-        Returns True when one was sent."""
+        Returns True when one was due and written (False when not due, or unsent)."""
         self._set_now(now_s)
         last = self._last_heartbeat_sent_s
         if last is not None and now_s - last < self.settings.heartbeat_period_s and now_s >= last:
             return False
         self._last_heartbeat_sent_s = now_s
-        self._send(self._codec.heartbeat_encode(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                mav2.MAV_STATE_ACTIVE))
-        return True
+        return self._send(self._codec.heartbeat_encode(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                       mav2.MAV_STATE_ACTIVE))
 
     def send_attitude_target(self, now_s: float, thrust_mps2: float,
                              body_rates_flu_radps: Iterable[float] | np.ndarray) -> SentAttitudeTarget:
