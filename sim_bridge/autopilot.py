@@ -114,6 +114,16 @@ class Setpoint:
     received_s: float
 
 
+LANDED_HEIGHT_M = 0.02
+LANDED_SPEED_MPS = 0.2
+
+
+def landed(vehicle: QuadState) -> bool:
+    """PX4's land detector, simplified: on the floor, or just above it and nearly still."""
+    return vehicle.on_floor or (vehicle.position_m[2] <= LANDED_HEIGHT_M
+                                and float(np.linalg.norm(vehicle.velocity_mps)) < LANDED_SPEED_MPS)
+
+
 def _finite(*xs: float) -> bool:
     return all(isinstance(x, (int, float)) and math.isfinite(x) for x in xs)
 
@@ -170,7 +180,7 @@ class Autopilot:
             return Reply(MavResult.ACCEPTED, (Text(Severity.INFO, "Armed by external command"),), True)
         if not self.armed:
             return Reply(MavResult.ACCEPTED, accepted=True)
-        if not vehicle.on_floor and not force:
+        if not landed(vehicle) and not force:
             return Reply(MavResult.DENIED, (Text(Severity.WARNING, "Disarming denied: not landed"),))
         self._disarm()
         return Reply(MavResult.ACCEPTED, (Text(Severity.INFO, "Disarmed by external command"),), True)
@@ -258,7 +268,7 @@ class Autopilot:
         if self.mode is Mode.OFFBOARD and self.setpoint is not None:
             return QuadInput(self.setpoint.rates_flu_radps, self.setpoint.throttle), texts
         if self.mode is Mode.AUTO_LAND:
-            if vehicle.on_floor:
+            if landed(vehicle):
                 if self._landed_since_s is None:
                     self._landed_since_s = now_s
                 elif now_s - self._landed_since_s >= LAND_DISARM_AFTER_S:

@@ -1,0 +1,136 @@
+"""Test rig for sim_bridge: a World on real loopback UDP, stepped on its virtual clock,
+with a pymavlink GCS (mavutil, udpin like a real offboard GCS) and a NatNet client."""
+
+from __future__ import annotations
+
+import os
+import socket
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+from gcs.config import config_from_mapping  # noqa: E402
+from gcs.io.natnet_client import NatNetClient, NatNetClientConfig  # noqa: E402
+from sim_bridge.quad import QuadInput, QuadState  # noqa: E402
+from sim_bridge.world import World  # noqa: E402
+
+QUIET_MOCAP = {"position_noise_m": 0.0, "ball_noise_m": 0.0, "attitude_noise_rad": 0.0,
+               "drop_probability": 0.0, "invalid_probability": 0.0, "command_port": 0}
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+class Rig:
+    """World + pymavlink GCS on loopback. Everything is closed by close()."""
+
+    def __init__(self, overrides: dict | None = None, mocap: bool = False, **world_kw) -> None:
+        port = free_udp_port()
+        data = merge({"sim": {"mocap": dict(QUIET_MOCAP), "link": {"gcs_address": f"127.0.0.1:{port}"}}},
+                     overrides or {})
+        self.cfg = config_from_mapping(data)
+        self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                              source_component=190, dialect="common")
+        try:
+            self.world = World(self.cfg, **world_kw)
+        except Exception:
+            self.gcs.close()
+            raise
+        self.msgs: list[tuple[float, object]] = []
+        self.natnet: NatNetClient | None = None
+        self.frames: list = []
+        if mocap:
+            host, mport = self.world.mocap_address
+            self.natnet = NatNetClient(NatNetClientConfig(server_host=host, command_port=mport))
+        self.sysid = self.cfg.sim.link.system_id
+        self.step(0.01)  # first HEARTBEAT: the udpin GCS learns the vehicle's address
+
+    # ------------------------------------------------------------------ plumbing
+
+    def pump(self) -> None:
+        while True:
+            m = self.gcs.recv_msg()
+            if m is None:
+                break
+            if m.get_type() != "BAD_DATA":
+                self.msgs.append((self.world.t_s, m))
+        if self.natnet is not None:
+            self.frames.extend(self.natnet.poll(self.world.t_s))
+
+    def step(self, seconds: float) -> None:
+        """Run the world; read what arrived every 20 ms (a socket buffer holds ~200 datagrams)."""
+        end = self.world.t_s + seconds
+        while self.world.t_s < end - 1e-9:
+            self.world.step_until(min(end, self.world.t_s + 0.02))
+            self.pump()
+
+    def of_type(self, kind: str, since_s: float = -1.0) -> list:
+        return [m for t, m in self.msgs if m.get_type() == kind and t >= since_s]
+
+    def texts(self, since_s: float = -1.0) -> list[str]:
+        return [m.text for m in self.of_type("STATUSTEXT", since_s)]
+
+    def last(self, kind: str):
+        found = self.of_type(kind)
+        return found[-1] if found else None
+
+    # ------------------------------------------------------------------ GCS actions
+
+    def setpoint(self, rates_frd=(0.0, 0.0, 0.0), thrust: float | None = None, type_mask: int = 128,
+                 target: int | None = None) -> None:
+        th = self.world.params.hover_throttle if thrust is None else thrust
+        self.gcs.mav.set_attitude_target_send(int(self.world.t_s * 1000), self.sysid if target is None else target,
+                                              1, type_mask, [1.0, 0.0, 0.0, 0.0], *map(float, rates_frd), float(th))
+
+    def stream(self, seconds: float, rates_frd=(0.0, 0.0, 0.0), thrust: float | None = None,
+               rate_hz: float = 50.0) -> None:
+        """Send setpoints at rate_hz while the world runs for `seconds`."""
+        n = int(round(seconds * rate_hz))
+        for _ in range(n):
+            self.setpoint(rates_frd, thrust)
+            self.step(1.0 / rate_hz)
+
+    def command(self, cmd: int, *params: float, target: int | None = None, wait_s: float = 0.02):
+        """COMMAND_LONG; returns the COMMAND_ACK for it (None if none came)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        since = self.world.t_s
+        self.gcs.mav.command_long_send(self.sysid if target is None else target, 1, cmd, 0, *p)
+        self.setpoint()  # keep the stream alive meanwhile
+        self.step(wait_s)
+        acks = [m for m in self.of_type("COMMAND_ACK", since) if m.command == cmd]
+        return acks[-1] if acks else None
+
+    def go_offboard_and_arm(self) -> None:
+        self.stream(1.0)
+        ack = self.command(176, 1, 6)
+        assert ack is not None and ack.result == 0, ack
+        ack = self.command(400, 1)
+        assert ack is not None and ack.result == 0, ack
+
+    def hover_at(self, position_m=(0.0, 0.0, 1.5)) -> None:
+        """Teleport the (armed, offboard) vehicle into a hover with the true hover input."""
+        w = self.world
+        w.place_vehicle(QuadState.hovering(position_m, w.params.g_mps2), QuadInput((0, 0, 0), w.params.hover_throttle))
+
+    def close(self) -> None:
+        try:
+            if self.natnet is not None:
+                self.natnet.close()
+        finally:
+            try:
+                self.world.close()
+            finally:
+                self.gcs.close()
