@@ -77,9 +77,9 @@ ball:
 # Vehicle velocity/acceleration estimator (filterpy KF, thrust/attitude input, latency compensation).
 vehicle_estimator:
   position_std_m: 0.0005  # mocap position noise; m; range (0.0, 0.5]
-  accel_noise_mps2: 1.0  # white acceleration noise: forces the thrust model does not explain; m/s^2; range (0.0, 100.0]
-  bias_noise_mps3: 2.0  # random walk of the acceleration offset from the thrust model; m/s^3; range (0.0, 1000.0]
-  no_input_jerk_noise_mps3: 50.0  # acceleration random walk while no command is known; m/s^3; range (0.0, 10000.0]
+  accel_noise_mps2: 0.3  # white acceleration noise: forces the thrust model does not explain; m/s^2; range (0.0, 100.0]
+  bias_noise_mps3: 1.0  # random walk of the acceleration offset from the thrust model; m/s^3; range (0.0, 1000.0]
+  no_input_jerk_noise_mps3: 10.0  # acceleration random walk while no command is known; m/s^3; range (0.0, 10000.0]
   thrust_time_constant_s: 0.02  # first-order thrust response assumed by the model; s; range [0.0, 0.5]
   gate_sigma: 8.0  # position innovation gate (Mahalanobis distance); range [1.0, 100.0]
   reinit_after_s: 0.2  # no accepted pose for this long = restart the track; s; range [0.01, 10.0]

@@ -181,11 +181,11 @@ class VehicleEstimatorConfig:
     """
 
     position_std_m: float = _f(0.0005, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
-    accel_noise_mps2: float = _f(1.0, "m/s^2", 0.0, 100.0, lo_open=True,
+    accel_noise_mps2: float = _f(0.3, "m/s^2", 0.0, 100.0, lo_open=True,
                                  doc="white acceleration noise: forces the thrust model does not explain")
-    bias_noise_mps3: float = _f(2.0, "m/s^3", 0.0, 1000.0, lo_open=True,
+    bias_noise_mps3: float = _f(1.0, "m/s^3", 0.0, 1000.0, lo_open=True,
                                 doc="random walk of the acceleration offset from the thrust model")
-    no_input_jerk_noise_mps3: float = _f(50.0, "m/s^3", 0.0, 10000.0, lo_open=True,
+    no_input_jerk_noise_mps3: float = _f(10.0, "m/s^3", 0.0, 10000.0, lo_open=True,
                                          doc="acceleration random walk while no command is known")
     thrust_time_constant_s: float = _f(0.02, "s", 0.0, 0.5, doc="first-order thrust response assumed by the model")
     gate_sigma: float = _f(8.0, "", 1.0, 100.0, doc="position innovation gate (Mahalanobis distance)")
