@@ -72,6 +72,32 @@ def closest_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(r0 + s * d)), s
 
 
+class _LossyTransport:
+    """Wraps the NatNet server's transport so a dropped frame is lost *on the wire*:
+    the server still numbers it, and clients see the gap as Motive's would show."""
+
+    def __init__(self, inner: DatagramTransport) -> None:
+        self.inner = inner
+        self.muted = False
+        self.swallowed = 0
+
+    @property
+    def address(self):
+        return self.inner.address
+
+    def sendto(self, data: bytes, addr) -> None:
+        if self.muted:
+            self.swallowed += 1
+            return
+        self.inner.sendto(data, addr)
+
+    def recvfrom(self):
+        return self.inner.recvfrom()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
 class World:
     """Everything on the vehicle and arena side, stepped on one clock.
 
@@ -117,9 +143,10 @@ class World:
                                 gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
                                 attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
                                 target_rate_hz=sl.target_rate_hz)
+        self._mocap_wire = _LossyTransport(mocap_t)
         self.mocap = MocapServer(MocapServerConfig(host=sm.server_ip, command_port=sm.command_port,
                                                    version=tuple(sm.natnet_version),
-                                                   bodies=(("vehicle", 1), ("ball", 2))), transport=mocap_t)
+                                                   bodies=(("vehicle", 1), ("ball", 2))), transport=self._mocap_wire)
 
         base_seed = st.seed if seed is None else seed
         self.thrower = Thrower(st, cfg.arena.hover_point_m, cfg.vehicle.g_mps2, self.dt_s, seed=base_seed)
@@ -144,7 +171,7 @@ class World:
 
         self._mocap_period_s = 1.0 / sm.rate_hz
         self._next_capture_s = 0.0
-        self._mocap_queue: Deque[tuple[float, float, tuple[BodyPose, ...]]] = collections.deque()
+        self._mocap_queue: Deque[tuple[float, float, tuple[BodyPose, ...], bool]] = collections.deque()
         self.mocap_frames_captured = 0
         self.mocap_frames_dropped = 0
 
@@ -272,22 +299,24 @@ class World:
         veh_valid = rng.random() >= sm.invalid_probability
         ball_valid = self.ball_tracked and rng.random() >= sm.invalid_probability
         dropped = rng.random() < sm.drop_probability
-        if dropped:
-            self.mocap_frames_dropped += 1
-            return
+        self.mocap_frames_dropped += dropped
         bodies = (BodyPose("vehicle", tuple(map(float, frames.mocap_from_arena(p, M))),
                            tuple(map(float, frames.mocap_quat_from_R_arena_flu(R, M))), veh_valid),
                   BodyPose("ball", tuple(map(float, frames.mocap_from_arena(b, M))), (0.0, 0.0, 0.0, 1.0),
                            ball_valid))
-        self._mocap_queue.append((t + sm.latency_s, t, bodies))
+        self._mocap_queue.append((t + sm.latency_s, t, bodies, dropped))
 
     def _mocap_tick(self, t: float) -> None:
         while t >= self._next_capture_s - 1e-9:
             self._capture(self._next_capture_s)
             self._next_capture_s += self._mocap_period_s
         while self._mocap_queue and self._mocap_queue[0][0] <= t + 1e-9:
-            _, t_cap, bodies = self._mocap_queue.popleft()
-            self.mocap.send_frame(bodies, t_cap)
+            _, t_cap, bodies, dropped = self._mocap_queue.popleft()
+            self._mocap_wire.muted = dropped
+            try:
+                self.mocap.send_frame(bodies, t_cap)
+            finally:
+                self._mocap_wire.muted = False
 
     # ---------------------------------------------------------------- stepping
 

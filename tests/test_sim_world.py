@@ -1,0 +1,155 @@
+"""The World in-process on a MemoryNetwork: lockstep GCS, automatic throws, the NatNet stream."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav2
+
+from gcs.config import config_from_mapping
+from gcs.io.natnet_client import NatNetClient, NatNetClientConfig
+from gcs.io.transport import MemoryNetwork
+from sim_bridge.quad import QuadInput, QuadState
+from sim_bridge.world import World
+
+QUIET = {"position_noise_m": 0.0, "ball_noise_m": 0.0, "attitude_noise_rad": 0.0,
+         "drop_probability": 0.0, "invalid_probability": 0.0}
+
+
+class MemGcs:
+    """A minimal lockstep GCS: pymavlink codec over a MemoryTransport at sim.link.gcs_address."""
+
+    def __init__(self, net: MemoryNetwork, world: World) -> None:
+        host, port = world.cfg.sim.link.gcs_address.split(":")
+        self.t = net.endpoint((host, int(port)))
+        self.enc = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.dec = mav2.MAVLink(None)
+        self.w = world
+        self.msgs: list = []
+
+    def send(self, msg) -> None:
+        self.t.sendto(msg.pack(self.enc), self.w.mavlink_address)
+
+    def setpoint(self, thrust: float | None = None) -> None:
+        th = self.w.params.hover_throttle if thrust is None else thrust
+        self.send(self.enc.set_attitude_target_encode(0, 1, 1, 128, [1, 0, 0, 0], 0.0, 0.0, 0.0, th))
+
+    def run(self, seconds: float, stream: bool = True) -> None:
+        for _ in range(int(round(seconds * 50))):
+            if stream:
+                self.setpoint()
+            self.w.step_until(self.w.t_s + 0.02)
+            while (item := self.t.recvfrom()) is not None:
+                self.msgs += self.dec.parse_buffer(item[0]) or []
+
+    def command(self, cmd: int, *p: float) -> int:
+        params = list(p) + [0.0] * (7 - len(p))
+        self.send(self.enc.command_long_encode(1, 1, cmd, 0, *params))
+        self.run(0.02)
+        return [m for m in self.msgs if m.get_type() == "COMMAND_ACK" and m.command == cmd][-1].result
+
+    def texts(self) -> list[str]:
+        return [m.text for m in self.msgs if m.get_type() == "STATUSTEXT"]
+
+
+def _world(net: MemoryNetwork, mocap: dict | None = None, thrower: dict | None = None, **kw) -> World:
+    cfg = config_from_mapping({"sim": {"mocap": {**QUIET, **(mocap or {})}, "thrower": thrower or {}}})
+    return World(cfg, network=net, **kw)
+
+
+def test_automatic_throws_in_lockstep_only_when_hovering(tmp_path):
+    net = MemoryNetwork()
+    results = tmp_path / "r.jsonl"
+    with _world(net, thrower={"interval_s": 0.5}, max_throws=2, results_file=str(results)) as w:
+        gcs = MemGcs(net, w)
+        gcs.run(2.0)
+        assert w.thrower.count == 0  # disarmed on the floor: no throws
+        gcs.run(0.2)
+        assert gcs.command(176, 1, 6) == 0 and gcs.command(400, 1) == 0
+        w.place_vehicle(QuadState.hovering(w.hover_point_m, w.params.g_mps2),
+                        QuadInput((0, 0, 0), w.params.hover_throttle))
+        gcs.run(0.4)
+        assert w.thrower.count == 0  # not yet settled
+        gcs.run(8.0)
+        assert w.thrower.count == 2 and len(w.results) == 2
+        assert [r.throw_index for r in w.results] == [1, 2]
+        texts = gcs.texts()
+        for r in w.results:
+            assert any(t == r.text for t in texts)
+        assert len(results.read_text().splitlines()) == 2
+        gcs.run(3.0)
+        assert w.thrower.count == 2  # max_throws reached
+        gcs.t.close()
+
+
+@pytest.mark.parametrize("version", [(3, 1), (4, 1)])
+def test_natnet_stream_y_up_ball_hidden_until_release(version):
+    net = MemoryNetwork()
+    with _world(net, mocap={"natnet_version": list(version)},
+                initial_state=QuadState.at_rest((1.0, 2.0, 0.0))) as w:
+        client = NatNetClient(NatNetClientConfig(server_host=w.mocap_address[0], command_port=w.mocap_address[1]),
+                              transport=net.endpoint())
+        frames = []
+
+        def run(seconds):
+            for _ in range(int(round(seconds / w.dt_s))):
+                w.step()
+                frames.extend(client.poll(w.t_s))
+
+        run(0.5)
+        assert client.version == version
+        assert len(frames) > 50
+        f = frames[-1]
+        veh, ball = f.body("vehicle"), f.body("ball")
+        assert veh.tracking_valid and np.allclose(veh.position_m, (1.0, 0.0, -2.0))  # Y-up: (x, z, -y)
+        assert np.allclose(veh.orientation_xyzw, (0, 0, 0, 1))
+        assert not ball.tracking_valid
+        # 200 Hz, stamped at capture, delivered 5 ms later
+        stamps = np.array([fr.server_timestamp_s for fr in frames[-50:]])
+        assert np.allclose(np.diff(stamps), 0.005, atol=1e-9)
+        assert frames[-1].received_s - frames[-1].server_timestamp_s == pytest.approx(0.005, abs=1.5e-3)
+
+        th = w.throw_now(hold_s=0.2)
+        n0 = len(frames)
+        run(0.1)
+        assert not any(fr.body("ball").tracking_valid for fr in frames[n0:])
+        run(0.2)
+        tracked = [fr for fr in frames[n0:] if fr.body("ball").tracking_valid]
+        assert tracked
+        first = tracked[0]
+        # mocap position of the first tracked frame is the release point (Y-up)
+        p = np.array(th.release_position_m)
+        assert np.linalg.norm(np.array(first.body("ball").position_m) - (p[0], p[2], -p[1])) < 0.05
+        run(3.0)
+        last = frames[-1].body("ball")
+        assert last.tracking_valid and last.position_m[1] == pytest.approx(0.02)  # lying on the floor
+        client.close()
+
+
+def test_mocap_noise_drops_and_invalid_flags():
+    net = MemoryNetwork()
+    mocap = {"position_noise_m": 0.001, "attitude_noise_rad": 0.0, "drop_probability": 0.2,
+             "invalid_probability": 0.1}
+    with _world(net, mocap=mocap, initial_state=QuadState.at_rest((0.0, 0.0, 0.0))) as w:
+        client = NatNetClient(NatNetClientConfig(server_host=w.mocap_address[0], command_port=w.mocap_address[1]),
+                              transport=net.endpoint())
+        frames = []
+        for _ in range(3000):
+            w.step()
+            frames.extend(client.poll(w.t_s))
+        # ~ 0.2 s handshake, then 200 Hz with 20 % dropped
+        assert 0.1 < w.mocap_frames_dropped / w.mocap_frames_captured < 0.3
+        assert client.counters.frames_lost > 50
+        valid = [fr.body("vehicle") for fr in frames if fr.body("vehicle").tracking_valid]
+        assert 0.8 < len(valid) / len(frames) < 0.97
+        xs = np.array([b.position_m[0] for b in valid])
+        assert 0.0007 < xs.std() < 0.0013
+        client.close()
+
+
+def test_same_seed_same_throws():
+    a, b = _world(MemoryNetwork(), seed=5), _world(MemoryNetwork(), seed=5)
+    try:
+        assert a.throw_now(0.0) == b.throw_now(0.0)
+    finally:
+        a.close(); b.close()
