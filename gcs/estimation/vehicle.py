@@ -73,31 +73,40 @@ class VehicleState:
     age_s: float               #: t_s minus the capture instant of the last accepted pose [s]
 
 
+_I3 = np.eye(3)
+# (row, col) of the 3x3 diagonal blocks of a 9x9 matrix, block-major: block (a, b) -> (3a+i, 3b+i)
+_BLK_R = np.array([3 * a + i for a in range(3) for b in range(3) for i in range(3)])
+_BLK_C = np.array([3 * b + i for a in range(3) for b in range(3) for i in range(3)])
+_B_R, _B_C = np.array([0, 1, 2, 3, 4, 5]), np.array([0, 1, 2, 0, 1, 2])
+
+
 def _expm_so3(w: np.ndarray, h: float) -> np.ndarray:
     """exp([w]x h) by Rodrigues' formula (body rates w [rad/s], step h [s])."""
-    th = math.sqrt(float(w @ w)) * abs(h)
+    wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
+    th = math.sqrt(wx * wx + wy * wy + wz * wz) * abs(h)
     if th < 1e-12:
-        return np.eye(3)
-    n = w * (h / th)
-    K = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
-    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+        return _I3
+    f = h / th
+    x, y, z = wx * f, wy * f, wz * f
+    s, c = math.sin(th), 1.0 - math.cos(th)
+    return np.array([[1.0 - c * (y * y + z * z), -s * z + c * x * y, s * y + c * x * z],
+                     [s * z + c * x * y, 1.0 - c * (x * x + z * z), -s * x + c * y * z],
+                     [-s * y + c * x * z, s * x + c * y * z, 1.0 - c * (x * x + y * y)]])
 
 
 def _axis_matrices(h: float, q_acc: float, q_jerk: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """F, B, Q (9x9, 9x3, 9x9) for step h: states ordered (p xyz, v xyz, b xyz)."""
-    I3 = np.eye(3)
-    F = np.eye(9)
-    F[:3, 3:6] = I3 * h
-    F[:3, 6:9] = I3 * (0.5 * h * h)
-    F[3:6, 6:9] = I3 * h
-    B = np.zeros((9, 3))
-    B[:3] = I3 * (0.5 * h * h)
-    B[3:6] = I3 * h
     h2, h3, h4, h5 = h * h, h ** 3, h ** 4, h ** 5
-    q = np.array([[q_acc * h3 / 3 + q_jerk * h5 / 20, q_acc * h2 / 2 + q_jerk * h4 / 8, q_jerk * h3 / 6],
-                  [q_acc * h2 / 2 + q_jerk * h4 / 8, q_acc * h + q_jerk * h3 / 3, q_jerk * h2 / 2],
-                  [q_jerk * h3 / 6, q_jerk * h2 / 2, q_jerk * h]])
-    Q = np.kron(q, I3)
+    f = np.array([1.0, h, 0.5 * h2, 0.0, 1.0, h, 0.0, 0.0, 1.0])
+    F = np.zeros((9, 9))
+    F[_BLK_R, _BLK_C] = np.repeat(f, 3)
+    B = np.zeros((9, 3))
+    B[_B_R, _B_C] = (0.5 * h2, 0.5 * h2, 0.5 * h2, h, h, h)
+    q = np.array([q_acc * h3 / 3 + q_jerk * h5 / 20, q_acc * h2 / 2 + q_jerk * h4 / 8, q_jerk * h3 / 6,
+                  q_acc * h2 / 2 + q_jerk * h4 / 8, q_acc * h + q_jerk * h3 / 3, q_jerk * h2 / 2,
+                  q_jerk * h3 / 6, q_jerk * h2 / 2, q_jerk * h])
+    Q = np.zeros((9, 9))
+    Q[_BLK_R, _BLK_C] = np.repeat(q, 3)
     return F, B, Q
 
 
@@ -216,9 +225,10 @@ class VehicleEstimator:
             end = tc + (thrust - tc) * e
         else:
             mean = end = tc
-        R_mid = R @ _expm_so3(w, 0.5 * h)
+        half = _expm_so3(w, 0.5 * h)
+        R_mid = R @ half
         u = R_mid[:, 2] * mean - self.g_mps2 * _EZ
-        return u, R @ _expm_so3(w, h), end
+        return u, R_mid @ half, end
 
     # ------------------------------------------------------------ poses
 
@@ -291,7 +301,7 @@ class VehicleEstimator:
             raise bad(f"position_m must be 3 finite numbers, got shape {z.shape}")
         if R.shape != (3, 3) or not np.all(np.isfinite(R)):
             raise bad(f"R_arena_flu must be a finite 3x3 matrix, got shape {R.shape}")
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0.0:
+        if float(np.max(np.abs(R @ R.T - _I3))) > 1e-4 or np.linalg.det(R) < 0.0:
             raise bad("R_arena_flu must be a proper rotation matrix (orthonormal, det +1)")
         t -= self.mocap_latency_s
         if self._tracking and t <= self._t_filter:

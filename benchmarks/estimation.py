@@ -1,0 +1,89 @@
+"""Estimator timings on this machine: prints, never asserts.
+
+    /tmp/venv/bin/python benchmarks/estimation.py [--throws N]
+
+BallEstimator.update (filter updates only, start-up excluded), BallEstimator.predict
+over 100 times spread across the rest of the flight, VehicleEstimator.update_pose
+and state_at (latency prediction over the command history).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import time
+
+import numpy as np
+
+from gcs.estimation.ball import BallEstimator, UpdateStatus, propagate_ball
+from gcs.estimation.vehicle import VehicleEstimator
+
+
+def _stats_us(samples_s: list[float]) -> str:
+    a = np.array(samples_s) * 1e6
+    return f"median {np.median(a):8.1f} us   p99 {np.percentile(a, 99):8.1f} us   (n={a.size})"
+
+
+def bench_ball(throws: int, seed: int = 0) -> None:
+    rng = np.random.default_rng(seed)
+    upd, pred = [], []
+    clock = time.perf_counter
+    for n in range(throws):
+        k = rng.uniform(0.05, 0.3)
+        p0 = np.array([3.0, 0.5, 1.3]) + rng.normal(0, 0.2, 3)
+        v0 = np.array([-3.5, -0.3, 5.5]) + rng.normal(0, 0.3, 3)
+        times = np.arange(0.0, 1.5, 0.005)
+        p, _ = propagate_ball(p0, v0, k, times, step_s=0.0005)   # truth, fine step
+        m = int(np.argmax(p[:, 2] < 0.05)) or len(times)
+        est = BallEstimator(mocap_latency_s=0.0)
+        for i in range(m):
+            z = p[i] + rng.normal(0, 0.001, 3)
+            t0 = clock()
+            r = est.update(times[i], z)
+            dt = clock() - t0
+            if r.status is UpdateStatus.ACCEPTED and r.reason == "filter update":
+                upd.append(dt)
+            if i % 10 == 5 and est.state is not None and i < m - 1:
+                q = np.linspace(times[i], times[m - 1], 100)
+                t0 = clock()
+                est.predict(q)
+                pred.append(clock() - t0)
+    print(f"BallEstimator.update          {_stats_us(upd)}")
+    a = np.array(pred) * 1e3
+    print(f"BallEstimator.predict(100 t)  median {np.median(a):8.3f} ms   p99 {np.percentile(a, 99):8.3f} ms   "
+          f"(n={a.size}, horizons up to 1.2 s, RK4 step 5 ms)")
+
+
+def bench_vehicle(seconds: float = 5.0) -> None:
+    est = VehicleEstimator(mocap_latency_s=0.005, command_latency_s=0.010)
+    rng = np.random.default_rng(1)
+    upd, st = [], []
+    clock = time.perf_counter
+    for i in range(int(seconds / 0.005)):
+        t = i * 0.005
+        est.note_command(t, 9.81 + math.sin(t), [0.5 * math.sin(3 * t), 0.2, 0.0])
+        z = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.0005, 3)
+        t0 = clock()
+        est.update_pose(t + 0.0001, z, np.eye(3))
+        t1 = clock()
+        est.state_at(t + 0.0002)
+        t2 = clock()
+        upd.append(t1 - t0)
+        st.append(t2 - t1)
+    print(f"VehicleEstimator.update_pose  {_stats_us(upd)}")
+    print(f"VehicleEstimator.state_at     {_stats_us(st)}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--throws", type=int, default=20)
+    args = ap.parse_args()
+    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"numpy {np.__version__}")
+    bench_ball(args.throws)
+    bench_vehicle()
+
+
+if __name__ == "__main__":
+    main()
