@@ -486,3 +486,39 @@ def test_link_settings_validation() -> None:
                 dict(heartbeat_period_s=0.0), dict(max_reads_per_poll=0), dict(target_system=True)):
         with pytest.raises(ValueError):
             LinkSettings(**bad)
+
+
+def test_tcp_url_is_a_stream_packets_may_span_reads() -> None:
+    """tcp: URL: a packet split across two TCP segments is reassembled, not counted as truncated."""
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    link = MavlinkLink.from_url(f"tcp:127.0.0.1:{listener.getsockname()[1]}", SETTINGS, LINEAR)
+    peer, _ = listener.accept()
+    try:
+        peer.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        enc = m2.MAVLink(None, 1, 1)
+        hb = enc.heartbeat_encode(m2.MAV_TYPE_QUADROTOR, m2.MAV_AUTOPILOT_PX4, 129, 6 << 16, 4).pack(enc)
+        peer.sendall(hb[:5])
+        time.sleep(0.02)
+        assert link.poll(1.0).heartbeats == 0
+        peer.sendall(hb[5:] + enc.statustext_encode(6, b"split ok").pack(enc))
+        deadline = time.monotonic() + 2.0
+        while link.poll(1.1).statustexts_total < 1:
+            assert time.monotonic() < deadline
+            time.sleep(0.002)
+        s = link.state
+        assert s.heartbeats == 1 and s.armed and s.offboard and s.counters.truncated == 0
+        assert s.statustexts[-1].text == "split ok"
+        link.send_attitude_target(2.0, 10.0, (0.0, 0.0, 0.0))
+        peer.settimeout(2.0)
+        parser = m2.MAVLink(None)
+        msgs: list[Any] = []
+        while not msgs:
+            msgs = parser.parse_buffer(peer.recv(4096)) or []
+        assert msgs[0].get_type() == "SET_ATTITUDE_TARGET" and msgs[0].thrust == pytest.approx(0.5)
+    finally:
+        link.close()
+        peer.close()
+        listener.close()

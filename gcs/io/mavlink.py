@@ -405,6 +405,8 @@ class MavlinkLink:
         self._f: dict[str, Any] = {}
         self._acks: dict[int, CommandAck] = {}
         self._sent_s: dict[int, float] = {}
+        self._acks_view: Mapping[int, CommandAck] | None = None
+        self._sent_view: Mapping[int, float] | None = None
         self._snapshot: VehicleLinkState | None = VehicleLinkState()
         self._closed = False
 
@@ -474,17 +476,19 @@ class MavlinkLink:
         self._set_now(now_s)
         if self._closed:
             return self.state
+        got = False
         for _ in range(self.settings.max_reads_per_poll):
             item = self._wire.read()
             if item is None:
                 break
+            got = True
             data, addr = item
             self._on_bytes(bytes(data), addr)
-        self._c["truncated"] = self._parser.truncated
         errors = getattr(self._wire, "errors", 0)
-        if errors != self._c["wire_errors"]:
+        if got or errors != self._c["wire_errors"]:
+            self._c["truncated"] = self._parser.truncated
             self._c["wire_errors"] = errors
-        self._snapshot = None
+            self._snapshot = None  # rebuilt on demand; an idle poll keeps the old snapshot
         return self.state
 
     def heartbeat_age(self, now_s: float) -> float:
@@ -545,6 +549,7 @@ class MavlinkLink:
             self._c["not_for_us"] += 1
             return
         cmd = int(m.command)
+        self._acks_view = None
         self._acks[cmd] = CommandAck(command=cmd, result=int(m.result), received_s=self._now_s,
                                      progress=int(getattr(m, "progress", 0)),
                                      result_param2=int(getattr(m, "result_param2", 0)))
@@ -619,6 +624,10 @@ class MavlinkLink:
     }
 
     def _build_snapshot(self) -> VehicleLinkState:
+        if self._acks_view is None:
+            self._acks_view = types.MappingProxyType(dict(self._acks))
+        if self._sent_view is None:
+            self._sent_view = types.MappingProxyType(dict(self._sent_s))
         c = self._c
         counters = LinkCounters(**{name: int(c[name]) for name in LinkCounters.__dataclass_fields__})
         f = self._f
@@ -629,8 +638,7 @@ class MavlinkLink:
             custom_main_mode=f.get("custom_main_mode", 0), custom_sub_mode=f.get("custom_sub_mode", 0),
             armed=f.get("armed", False), offboard=f.get("offboard", False),
             system_status=f.get("system_status"),
-            acks=types.MappingProxyType(dict(self._acks)),
-            commands_sent_s=types.MappingProxyType(dict(self._sent_s)),
+            acks=self._acks_view, commands_sent_s=self._sent_view,
             statustexts=tuple(self._statustexts), statustexts_total=int(c["statustexts_total"]),
             attitude=f.get("attitude"), attitude_quaternion=f.get("attitude_quaternion"),
             local_position=f.get("local_position"), attitude_target=f.get("attitude_target"),
@@ -695,6 +703,7 @@ class MavlinkLink:
         conf = self._confirmation.get(command, -1) + 1
         self._confirmation[command] = min(conf, 255)
         self._sent_s[command] = self._now_s
+        self._sent_view = None
         s = self.settings
         return self._send(self._codec.command_long_encode(s.target_system, s.target_component, command,
                                                           min(conf, 255), *ps))
