@@ -470,7 +470,7 @@ def test_from_config_uses_mavlink_section() -> None:
                                "vehicle": {"thrust_map": {"kind": "quadratic", "a_full_mps2": 30.0}}})
     net = MemoryNetwork()
     g = net.endpoint()
-    link = MavlinkLink.from_config(cfg, transport=g, remote=("127.0.0.1", 9))
+    link = MavlinkLink.from_config(cfg, transport=g, remote=("127.0.0.1", 9), owns_transport=True)
     try:
         assert link.settings.target_system == 3 and link.settings.source_system == 200
         assert link.settings.heartbeat_timeout_s == 1.0
@@ -478,7 +478,7 @@ def test_from_config_uses_mavlink_section() -> None:
         assert link.remote == ("127.0.0.1", 9)
     finally:
         link.close()
-        g.close()
+    net.endpoint(g.address).close()  # the owned endpoint was released by close()
 
 
 def test_link_settings_validation() -> None:

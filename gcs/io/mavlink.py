@@ -437,12 +437,13 @@ class MavlinkLink:
 
     @classmethod
     def from_config(cls, config: Any, transport: DatagramTransport | None = None,
-                    remote: Address | None = None, tlog: TlogSink | None = None) -> "MavlinkLink":
+                    remote: Address | None = None, tlog: TlogSink | None = None,
+                    owns_transport: bool = False) -> "MavlinkLink":
         """From a ``gcs.config.Config``: over ``transport`` if given, else ``config.mavlink.url``."""
         settings = LinkSettings.from_config(config.mavlink)
         tm = ThrustMap.from_config(config.vehicle.thrust_map)
         if transport is not None:
-            return cls.from_transport(transport, remote, settings, tm, tlog)
+            return cls.from_transport(transport, remote, settings, tm, tlog, owns_transport=owns_transport)
         return cls.from_url(config.mavlink.url, settings, tm, tlog)
 
     def close(self) -> None:
