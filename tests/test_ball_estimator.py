@@ -161,10 +161,10 @@ def test_outliers_and_dropouts_do_not_derail(seed):
     assert abs(st.drag - k) / k < 0.05
 
 
+@pytest.mark.parametrize("k", [0.05, 0.3])
 @pytest.mark.parametrize("seed", range(3))
-def test_irregular_steps_100_to_360_hz(seed):
+def test_irregular_steps_100_to_360_hz(seed, k):
     rng = np.random.default_rng(20 + seed)
-    k = 0.1
     dts = rng.uniform(1 / 360, 1 / 100, 600)
     times = np.cumsum(dts)
     times = times[times < 1.6]
@@ -176,7 +176,7 @@ def test_irregular_steps_100_to_360_hz(seed):
         assert r.status is not UpdateStatus.OUTLIER
         if k_03 is None and t >= 0.3:
             k_03 = est.state.drag
-    assert abs(k_03 - k) / k < 0.15
+    assert abs(k_03 - k) / k < 0.10
     j = len(ts) - 1
     assert np.linalg.norm(est.state.position - tr[j, :3]) < 0.003
 
@@ -318,3 +318,15 @@ def test_state_arrays_are_read_only():
         est.state.position[0] = 1.0
     with pytest.raises(dataclasses.FrozenInstanceError):
         est.state.drag = 1.0
+
+
+def test_first_sample_outlier_recovers():
+    rng = np.random.default_rng(8)
+    ts, tr = flight(0.1, np.arange(0.0, 1.0, 0.005))
+    meas = tr[:, :3] + rng.normal(0, 0.001, (len(ts), 3))
+    meas[0] += np.array([0.3, 0.0, 0.0])
+    est = est0()
+    feed(est, ts, meas)
+    assert est.reinits <= 1 and est.in_flight
+    assert np.linalg.norm(est.state.position - tr[-1, :3]) < 0.003
+    assert abs(est.state.drag - 0.1) < 0.01
