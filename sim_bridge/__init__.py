@@ -1,1 +1,15 @@
-"""sim_bridge."""
+"""sim_bridge: the vehicle and the arena, simulated, behind the same sockets as the real ones.
+
+- ``quad``, ``ball``, ``thrower``: pure physics, steppable with an explicit dt.
+- ``autopilot``: PX4-like arming / modes / offboard / failsafe rules (pure).
+- ``vehicle_link``: MAVLink 2 endpoint (pymavlink codec) over a DatagramTransport.
+- ``mocap_server``: NatNet server (``gcs.io.natnet`` codec).
+- ``world``: owns all of them on one clock. In-process::
+
+      net = MemoryNetwork()                      # or omit: real loopback UDP
+      world = World(cfg, network=net)            # MAVLink at world.mavlink_address,
+      world.step_until(2.0)                      # NatNet at world.mocap_address
+      world.vehicle, world.ball, world.results   # true states and throw results
+
+- ``__main__``: ``sim-bridge [--config F] [--duration S] [--throws N]`` in real time.
+"""

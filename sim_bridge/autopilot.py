@@ -64,7 +64,7 @@ TYPE_MASK_BODY_RATES = 128
 PRESTREAM_S = 1.0
 """Setpoints must have streamed this long before OFFBOARD is accepted [s]."""
 MAX_STREAM_GAP_S = 0.5
-"""A gap longer than this breaks the stream (i.e. rate at or below 2 Hz) [s]."""
+"""A gap this long or longer breaks the stream (the rate must be above 2 Hz) [s]."""
 LAND_SPEED_MPS = 0.5
 LAND_DISARM_AFTER_S = 0.5
 LEVEL_GAIN_PER_S = 6.0
@@ -153,7 +153,7 @@ class Autopilot:
     def stream_ok(self, now_s: float) -> bool:
         """Setpoints have streamed above 2 Hz for the last PRESTREAM_S."""
         return (self.last_setpoint_s is not None and self.stream_start_s is not None
-                and now_s - self.last_setpoint_s <= MAX_STREAM_GAP_S
+                and now_s - self.last_setpoint_s < MAX_STREAM_GAP_S
                 and now_s - self.stream_start_s >= PRESTREAM_S - 1e-3)
 
     def _say_once(self, now_s: float, key: str, sev: Severity, text: str) -> tuple[Text, ...]:
@@ -241,7 +241,7 @@ class Autopilot:
         lim = self.rate_limit_radps
         w = tuple(min(max(x, -lim), lim) for x in w)
         u = min(max(float(thrust), 0.0), 1.0)
-        if self.last_setpoint_s is None or now_s - self.last_setpoint_s > MAX_STREAM_GAP_S:
+        if self.last_setpoint_s is None or now_s - self.last_setpoint_s >= MAX_STREAM_GAP_S:
             self.stream_start_s = now_s
         self.last_setpoint_s = now_s
         self.setpoint = Setpoint(w, u, now_s)  # type: ignore[arg-type]

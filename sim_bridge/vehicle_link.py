@@ -147,18 +147,17 @@ class VehicleLink:
                                                  base, ap.custom_mode, status))
         R_ned_frd = frames.R_ned_frd_from_arena_flu(s.R_arena_flu, self.ned_from_arena)
         w_frd = frames.frd_from_flu_rates(s.rates_flu_radps)
+        q = [float(x) for x in frames.quat_wxyz_from_matrix(R_ned_frd)] if ("att" in due or "tgt" in due) else []
         if "att" in due:
             roll, pitch, yaw = frames.euler_rpy_from_matrix(R_ned_frd)
             self._send(self._tx.attitude_encode(ms, roll, pitch, yaw, *map(float, w_frd)))
-            q = frames.quat_wxyz_from_matrix(R_ned_frd)
-            self._send(self._tx.attitude_quaternion_encode(ms, *map(float, q), *map(float, w_frd)))
+            self._send(self._tx.attitude_quaternion_encode(ms, *q, *map(float, w_frd)))
         if "pos" in due:
             p = frames.ned_from_arena(s.position_m, self.ned_from_arena)
             v = frames.ned_from_arena(s.velocity_mps, self.ned_from_arena)
             self._send(self._tx.local_position_ned_encode(ms, *map(float, p), *map(float, v)))
         if "tgt" in due:
             sp = ap.setpoint
-            q = [float(x) for x in frames.quat_wxyz_from_matrix(R_ned_frd)]
             if sp is None:
                 rates, thrust = (0.0, 0.0, 0.0), 0.0
             else:
