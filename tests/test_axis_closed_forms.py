@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from gcs.planning import AxisManeuver, reachable_interval, to_rest, to_rest_duration
+from gcs.planning import AxisManeuver, intercept, reachable_interval, to_rest, to_rest_duration
 
 # --------------------------------------------------------------------------- helpers
 
@@ -268,7 +268,11 @@ def test_already_at_rest_at_the_target(q):
 def test_bring_back_is_the_whole_maneuver(a0, J, a_lo, a_hi, q0):
     """A single full-jerk arc from a0 to a = 0 that ends at rest: first the bring-back
     to the violated bound, then the final arc of a time-optimal maneuver, same jerk sign.
-    With jerk -s J (s = sign a0) over tau = |a0|/J: v0 = -s a0^2/(2J), q_f = q0 - a0^3/(6 J^2)."""
+    With jerk -s J (s = sign a0) over tau = |a0|/J: v0 = -s a0^2/(2J), q_f = q0 - a0^3/(6 J^2).
+    Every input and the answer are exact binary numbers. The state after the bring-back lies on the
+    final switching curve, where the time to rest is only Hoelder-1/3 in the state: a planner that
+    re-derives the post-bring-back state with rounding sees an off-curve state and adds a spurious
+    correction of ~(ulp)^(1/3) s. That is the failure mode this case exists to expose."""
     assert a0 > a_hi or a0 < a_lo
     s = math.copysign(1.0, a0)
     tau = abs(a0) / J
@@ -453,3 +457,33 @@ def test_extrema_match_dense_sampling(case):
     J = case[-1]
     slack = np.max(np.abs(a)) * (dt / 2) ** 2 / 2 + J * (dt / 2) ** 3 / 6 + 1e-12 * qscale
     assert lo >= q.min() - slack and hi <= q.max() + slack
+
+
+# --------------------------------------------------------------------------- the fastest stop (intercept at t_hat = 0)
+
+FASTEST_STOPS = [
+    # (v0, a0, a_lo, a_hi, J, T, derivation)
+    # push +J for t1 to a0 + J t1, then -J to 0: v0 + a0 t1 + J t1^2/2 + (a0 + J t1)^2 / (2J) = 0,
+    # here t1^2 + 4 t1 - 1 = 0, t1 = sqrt(5) - 2, T = t1 + (a0 + t1) = 2 sqrt(5) - 2
+    (-3.0, 2.0, -2.0, 5.0, 1.0, 2.0 * math.sqrt(5.0) - 2.0),
+    # a0 on a_hi: hold h, then -J for a_hi/J: -1.5 + 2 h + 2^2/20 = 0, h = 0.65, T = 0.85
+    (-1.5, 2.0, -1.0, 2.0, 10.0, 0.85),
+    # v0 = 1 at rest acceleration, bounds +-1, J = 1: -J for 1 s to a = -1, +J for 1 s: dv = -1, T = 2
+    (1.0, 0.0, -1.0, 1.0, 1.0, 2.0),
+    # bound reached: v0 = 3, a in [-1, 1], J = 1 (derivation in the test's docstring)
+    (3.0, 0.0, -1.0, 1.0, 1.0, 4.0),
+]
+
+
+@pytest.mark.parametrize("v0,a0,a_lo,a_hi,J,T", FASTEST_STOPS)
+def test_intercept_at_time_zero_is_the_fastest_stop(v0, a0, a_lo, a_hi, J, T):
+    """q_hat = q0 at t_hat = 0 constrains nothing: the answer is the fastest stop (v = a = 0, position
+    free). Hand-derived durations; for the last case: -J for 1 s (dv = -0.5), hold -1 for h, +J for
+    1 s (dv = -0.5): 3 = 1 + h, h = 2, T = 4."""
+    for q0 in (0.0, 7.25):
+        m = intercept(q0, v0, a0, q0, 0.0, a_lo, a_hi, J)
+        assert m is not None
+        assert_close(m.duration, T, TOL_T, 1e-9, f"fastest stop from v0={v0} a0={a0}")
+        # and no to-rest maneuver to any end point is shorter
+        q_f = np.linspace(m.q_f - 3, m.q_f + 3, 601)
+        assert np.min(to_rest_duration(q0, v0, a0, q_f, a_lo, a_hi, J)) >= T - TOL_T - 1e-9 * T
