@@ -188,6 +188,11 @@ class World:
         return self.quad.state
 
     @property
+    def phase(self) -> str:
+        """Throw phase: 'idle' (no ball in the air), 'hold' (hidden in the hand), 'flight'."""
+        return self._phase
+
+    @property
     def hit_point_m(self) -> np.ndarray:
         return self.quad.state.hit_point_m(self.params.hit_offset_m)
 

@@ -69,7 +69,7 @@ def test_automatic_throws_in_lockstep_only_when_hovering(tmp_path):
         w.place_vehicle(QuadState.hovering(w.hover_point_m, w.params.g_mps2),
                         QuadInput((0, 0, 0), w.params.hover_throttle))
         gcs.run(0.4)
-        assert w.thrower.count == 0  # not yet settled
+        assert w.thrower.count == 0 and w.phase == "idle"  # not yet settled
         gcs.run(8.0)
         assert w.thrower.count == 2 and len(w.results) == 2
         assert [r.throw_index for r in w.results] == [1, 2]
