@@ -153,3 +153,40 @@ def test_same_seed_same_throws():
         assert a.throw_now(0.0) == b.throw_now(0.0)
     finally:
         a.close(); b.close()
+
+
+def test_fuzzed_mavlink_never_crashes_the_vehicle():
+    """Valid frames with hostile values (NaN, inf, huge, random masks and ids) and bit-flipped ones."""
+    net = MemoryNetwork()
+    with _world(net) as w:
+        gcs = MemGcs(net, w)
+        rng = np.random.default_rng(3)
+        specials = [float("nan"), float("inf"), -float("inf"), 3e38, -3e38, 0.0, 1.0, 6.0, 21196.0]
+
+        def val():
+            return float(rng.choice(specials)) if rng.random() < 0.5 else float(rng.normal(0, 100))
+
+        sent = 0
+        for i in range(600):
+            if rng.random() < 0.5:
+                cmd = int(rng.choice([400, 176, 21, 512, int(rng.integers(0, 65535))]))
+                m = gcs.enc.command_long_encode(int(rng.choice([0, 1, 2])), 1, cmd, 0, *[val() for _ in range(7)])
+            else:
+                m = gcs.enc.set_attitude_target_encode(0, int(rng.choice([0, 1, 2])), 1, int(rng.choice([128, 7, 0, 255])),
+                                                       [val() for _ in range(4)], val(), val(), val(), val())
+            data = bytearray(m.pack(gcs.enc))
+            if rng.random() < 0.3:
+                data[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(0, 8))
+            if rng.random() < 0.1:
+                data = data[: int(rng.integers(0, len(data)))]
+            gcs.t.sendto(bytes(data), w.mavlink_address)
+            sent += 1
+            if i % 10 == 0:
+                w.step()
+        gcs.run(0.5, stream=False)
+        c = w.link.counters
+        assert c.datagrams_received == sent
+        assert c.messages_received + c.dropped >= sent * 0.9
+        assert all(np.isfinite(w.vehicle.position_m))
+        assert gcs.command(31000) == 3  # still answering
+        gcs.t.close()
