@@ -262,6 +262,7 @@ def test_mocap_latency_shifts_the_state_time():
 @pytest.mark.parametrize("t, p", [
     (0.2, [np.nan, 0.0, 1.0]),
     (0.2, [0.0, np.inf, 1.0]),
+    (0.2, [1e5, 0.0, 1.0]),           # beyond any arena
     (0.2, [0.0, 1.0]),
     (0.2, [[0.0, 1.0, 2.0]]),
     (0.2, "abc"),
@@ -330,3 +331,29 @@ def test_first_sample_outlier_recovers():
     assert est.reinits <= 1 and est.in_flight
     assert np.linalg.norm(est.state.position - tr[-1, :3]) < 0.003
     assert abs(est.state.drag - 0.1) < 0.01
+
+
+def test_fuzzed_input_raises_only_value_error_and_state_stays_finite():
+    """Arbitrary numbers (huge, non-finite, shuffled times) never crash and never poison the state."""
+    from hypothesis import given, settings, strategies as st
+
+    num = st.floats(allow_nan=True, allow_infinity=True, width=64) | st.floats(-5.0, 5.0)
+
+    @settings(max_examples=60, deadline=None, derandomize=True)
+    @given(st.lists(st.tuples(st.floats(-1.0, 3.0) | num, st.lists(num, min_size=2, max_size=4)),
+                    min_size=1, max_size=40))
+    def check(seq):
+        est = est0()
+        ts, tr = flight(0.1, np.arange(0.0, 0.1, 0.005))
+        feed(est, ts, tr[:, :3])
+        for t, p in seq:
+            try:
+                est.update(t, p)
+            except ValueError:
+                pass
+            s = est.state
+            if s is not None:
+                assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.velocity))
+                assert math.isfinite(s.drag) and s.drag >= 0.0
+
+    check()

@@ -210,7 +210,7 @@ def test_outlier_poses_are_gated_and_a_gap_reinitialises(sim):
     assert r.status is PoseStatus.REINITIALISED and "gap" in r.reason and est.reinits == 1
 
 
-@pytest.mark.parametrize("case", ["nan", "inf_t", "shape", "R_scaled", "R_reflect", "R_nan", "R_shape",
+@pytest.mark.parametrize("case", ["nan", "far", "inf_t", "shape", "R_scaled", "R_reflect", "R_nan", "R_shape",
                                   "t_equal", "t_earlier", "text"])
 def test_bad_pose_raises_and_leaves_state_bit_identical(sim, case):
     est = make()
@@ -221,7 +221,7 @@ def test_bad_pose_raises_and_leaves_state_bit_identical(sim, case):
     s0 = est.state_at(ta + 0.01)
     t_new = ta + 0.005
     bad = {
-        "nan": (t_new, [np.nan, 0, 1], R), "inf_t": (math.inf, z, R), "shape": (t_new, z[:2], R),
+        "nan": (t_new, [np.nan, 0, 1], R), "far": (t_new, [1e5, 0, 1], R), "inf_t": (math.inf, z, R), "shape": (t_new, z[:2], R),
         "R_scaled": (t_new, z, 1.01 * R), "R_reflect": (t_new, z, R @ np.diag([1, 1, -1.0])),
         "R_nan": (t_new, z, np.full((3, 3), np.nan)), "R_shape": (t_new, z, np.eye(2)),
         "t_equal": (ta, z, R), "t_earlier": (ta - 0.001, z, R), "text": ("x", z, R),
@@ -269,3 +269,32 @@ def test_from_config_takes_latencies_from_their_sections():
     assert est.mocap_latency_s == cfg.natnet.latency_s
     assert est.command_latency_s == cfg.controller.command_latency_s
     assert est.config == cfg.vehicle_estimator
+
+
+def test_fuzzed_input_raises_only_value_error_and_state_stays_finite():
+    from hypothesis import given, settings, strategies as st
+
+    num = st.floats(allow_nan=True, allow_infinity=True, width=64) | st.floats(-3.0, 3.0)
+    rot = st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3).map(lambda r: Rotation.from_rotvec(r).as_matrix())
+    anyR = rot | st.lists(st.lists(num, min_size=3, max_size=3), min_size=3, max_size=3)
+
+    @settings(max_examples=60, deadline=None, derandomize=True)
+    @given(st.lists(st.tuples(st.booleans(), st.floats(0.0, 2.0) | num, st.lists(num, min_size=3, max_size=3),
+                              anyR, num), min_size=1, max_size=30))
+    def check(seq):
+        est = make()
+        est.update_pose(0.0, [0.0, 0.0, 1.0], np.eye(3))
+        for is_cmd, t, v, R, a in seq:
+            try:
+                if is_cmd:
+                    est.note_command(t, a, v)
+                else:
+                    est.update_pose(t, v, R)
+            except ValueError:
+                pass
+        s = est.state_at(est._t_filter + 0.01)
+        assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.velocity))
+        assert np.all(np.isfinite(s.acceleration))
+        assert np.allclose(s.R @ s.R.T, np.eye(3), atol=1e-6)
+
+    check()

@@ -35,6 +35,8 @@ __all__ = ["BallEstimator", "BallState", "UpdateResult", "UpdateStatus", "NoTrac
 
 _H = np.hstack([np.eye(3), np.zeros((3, 4))])
 _I3 = np.eye(3)
+#: positions beyond this [m] are no arena's: rejected as bad input (keeps the filter arithmetic finite)
+MAX_ABS_POSITION_M = 1e4
 
 
 class NoTrackError(RuntimeError):
@@ -365,6 +367,9 @@ class BallEstimator:
         if not np.all(np.isfinite(z)):
             self.rejected += 1
             raise ValueError(f"ball update: position_m must be finite, got {z.tolist()}")
+        if float(np.max(np.abs(z))) > MAX_ABS_POSITION_M:
+            self.rejected += 1
+            raise ValueError(f"ball update: position_m {z.tolist()} is beyond {MAX_ABS_POSITION_M} m")
         t -= self.mocap_latency_s
         if self._t_last is not None and t <= self._t_last:
             self.rejected += 1

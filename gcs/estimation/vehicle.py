@@ -74,6 +74,8 @@ class VehicleState:
 
 
 _I3 = np.eye(3)
+#: positions beyond this [m] are no arena's: rejected as bad input (keeps the filter arithmetic finite)
+MAX_ABS_POSITION_M = 1e4
 # (row, col) of the 3x3 diagonal blocks of a 9x9 matrix, block-major: block (a, b) -> (3a+i, 3b+i)
 _BLK_R = np.array([3 * a + i for a in range(3) for b in range(3) for i in range(3)])
 _BLK_C = np.array([3 * b + i for a in range(3) for b in range(3) for i in range(3)])
@@ -299,9 +301,11 @@ class VehicleEstimator:
             raise bad(f"t_s must be finite, got {t_s!r}")
         if z.shape != (3,) or not np.all(np.isfinite(z)):
             raise bad(f"position_m must be 3 finite numbers, got shape {z.shape}")
+        if float(np.max(np.abs(z))) > MAX_ABS_POSITION_M:
+            raise bad(f"position_m {z.tolist()} is beyond {MAX_ABS_POSITION_M} m: not a position in any arena")
         if R.shape != (3, 3) or not np.all(np.isfinite(R)):
             raise bad(f"R_arena_flu must be a finite 3x3 matrix, got shape {R.shape}")
-        if float(np.max(np.abs(R @ R.T - _I3))) > 1e-4 or np.linalg.det(R) < 0.0:
+        if float(np.max(np.abs(R))) > 1.0 + 1e-4 or float(np.max(np.abs(R @ R.T - _I3))) > 1e-4 or np.linalg.det(R) < 0.0:
             raise bad("R_arena_flu must be a proper rotation matrix (orthonormal, det +1)")
         t -= self.mocap_latency_s
         if self._tracking and t <= self._t_filter:
