@@ -214,6 +214,25 @@ def test_sampled_states_match_the_arcs_and_the_bounds(maneuvers):
     assert max(worst) <= 0.0
 
 
+def test_extrema_match_dense_sampling(maneuvers):
+    p, ms = maneuvers
+    n = 4001
+    for i, m in enumerate(ms[:1500]):
+        T = m.duration
+        if T == 0:
+            assert m.extrema() == (m.q0, m.q0)
+            continue
+        t = np.linspace(0.0, T, n)
+        q, v, a, _ = m.sample(t)
+        lo, hi = m.extrema()
+        sc = 1e-12 * (1 + np.max(np.abs(q)))
+        assert lo <= q.min() + sc and hi >= q.max() - sc, (row(p, i), m, lo, hi, q.min(), q.max())
+        dt = T / (n - 1)
+        J = p["j_max"][i]
+        slack = np.max(np.abs(a)) * (dt / 2) ** 2 / 2 + J * (dt / 2) ** 3 / 6 + sc
+        assert lo >= q.min() - slack and hi <= q.max() + slack, (row(p, i), m, lo, hi, q.min(), q.max())
+
+
 def test_maneuvers_stay_in_the_reachable_interval(maneuvers):
     p, ms = maneuvers
     rng = np.random.default_rng(SEED + 2)

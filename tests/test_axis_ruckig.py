@@ -116,7 +116,7 @@ def ruckig_end_error(traj, q_f) -> float:
     return max(abs(q - q_f), abs(v), abs(a))
 
 
-N = 6000
+N = 15000
 
 
 @pytest.fixture(scope="module")
