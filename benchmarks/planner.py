@@ -10,7 +10,6 @@ sections (e.g. the ball estimator) by appending to that list.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from dataclasses import dataclass, field

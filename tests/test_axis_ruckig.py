@@ -147,10 +147,10 @@ def test_durations_agree_with_ruckig(solved):
     lines = []
     for i in np.flatnonzero(bad)[:10]:
         m = to_rest(*row(p, i))
-        q, v, a, _ = m.sample(m.duration)
         lines.append(
             f"{row(p, i)}: ours {T_ours[i]!r} ruckig {T_r[i]!r} diff {T_ours[i] - T_r[i]:+.3e}; "
-            f"ruckig end error {end_err[i]:.1e}"
+            f"end error ours {abs(m.q_f - p['q_f'][i]):.1e} (position), ruckig {end_err[i]:.1e}; our arcs "
+            f"{m.jerks} {m.switch_times}"
         )
     assert not bad.any(), f"{bad.sum()} of {N} disagree:\n" + "\n".join(lines)
 
