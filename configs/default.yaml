@@ -85,6 +85,7 @@ vehicle_estimator:
   reinit_after_s: 0.2  # no accepted pose for this long = restart the track; s; range [0.01, 10.0]
   max_consecutive_outliers: 10  # this many gated poses in a row = restart the track; range [1, 10000]
   command_history_s: 0.5  # how long sent commands are kept for prediction; s; range [0.05, 10.0]
+  contact_height_m: 0.15  # at or below this, with the thrust model pushing down, the vehicle rests on the ground: thrust input ignored; m; range [-10.0, 10.0]
 
 # Throw detection, interception-time choice and mission flow.
 mission:

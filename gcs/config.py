@@ -192,6 +192,9 @@ class VehicleEstimatorConfig:
     reinit_after_s: float = _f(0.2, "s", 0.01, 10.0, doc="no accepted pose for this long = restart the track")
     max_consecutive_outliers: int = _f(10, "", 1, 10000, doc="this many gated poses in a row = restart the track")
     command_history_s: float = _f(0.5, "s", 0.05, 10.0, doc="how long sent commands are kept for prediction")
+    contact_height_m: float = _f(0.15, "m", -10.0, 10.0,
+                                 doc="at or below this, with the thrust model pushing down, the vehicle rests on the "
+                                     "ground: thrust input ignored")
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ def command(t):
 
 def simulate(T=2.6, tick=0.005, tau_a=0.02, tau_w=0.02, scale=1.03, drag=0.05):
     n = int(round(T / H))
-    p = np.array([0.0, 0.0, 1.5])
+    p = np.array([0.0, 0.0, 5.0])          # high enough never to reach the ground (contact) height
     v = np.zeros(3)
     R = np.eye(3)
     a_act, w_act = G, np.zeros(3)
@@ -298,3 +298,22 @@ def test_fuzzed_input_raises_only_value_error_and_state_stays_finite():
         assert np.allclose(s.R @ s.R.T, np.eye(3), atol=1e-6)
 
     check()
+
+
+def test_resting_on_the_ground_with_idle_thrust_then_take_off():
+    """Idle thrust on the floor must not predict a fall through it; take-off then shows at once."""
+    rng = np.random.default_rng(9)
+    est = make()
+    z0 = 0.04
+    for i in range(400):                                   # 2 s on the ground, idle commands
+        t = i * 0.005
+        est.note_command(t, 1.0, [0.0, 0.0, 0.0])
+        r = est.update_pose(t + MOCAP_LAT, np.array([0.0, 0.0, z0]) + rng.normal(0, 0.0005, 3), np.eye(3))
+        assert r.status is not PoseStatus.OUTLIER
+    s = est.state_at(400 * 0.005)
+    assert est.reinits == 0 and np.linalg.norm(s.velocity) < 0.08 and abs(s.acceleration[2]) < 1.5
+    # take-off: 12 m/s^2 commanded at t = 2.0 s acts from 2.01 s (with the 20 ms thrust lag)
+    est.note_command(2.0, 12.0, [0.0, 0.0, 0.0])
+    s = est.state_at(2.01 + 0.08)
+    expected = 12.0 * (1 - math.exp(-0.08 / 0.02)) + 1.0 * math.exp(-0.08 / 0.02) - G
+    assert abs(s.acceleration[2] - expected) < 1.0          # the offset carries the ground phase's noise

@@ -232,6 +232,16 @@ class VehicleEstimator:
         u = R_mid[:, 2] * mean - self.g_mps2 * _EZ
         return u, R_mid @ half, end
 
+    def _ground(self, u: np.ndarray | None, x: np.ndarray) -> np.ndarray | None:
+        """On the ground the floor, not the thrust model, sets the acceleration: drop the input.
+
+        Idle or sub-hover thrust while sitting at or below ``contact_height_m`` would
+        otherwise predict a fall the poses never show (and gate them all).
+        """
+        if u is not None and x[2] <= self.config.contact_height_m and u[2] + x[8] <= 0.0:
+            return None
+        return u
+
     # ------------------------------------------------------------ poses
 
     def update_pose(self, t_s: float, position_m: object, R_arena_flu: object) -> PoseResult:
@@ -249,6 +259,7 @@ class VehicleEstimator:
         for a, b, idx in self._pieces(self._t_filter, t):
             h = b - a
             u, R_pred, thrust = self._step_input(idx, R_pred, thrust, h)
+            u = self._ground(u, kf.x[:, 0])
             F, B, Q = _axis_matrices(h, self._q_acc, self._q_bias if u is not None else self._q_free)
             kf.predict(u=None if u is None else u.reshape(3, 1), B=B, F=F, Q=Q)
         y = z - kf.x[:3, 0]
@@ -334,15 +345,15 @@ class VehicleEstimator:
         for a, b, idx in self._pieces(self._t_filter, max(t, self._t_filter)):
             h = b - a
             u, R, thrust = self._step_input(idx, R, thrust, h)
+            u = self._ground(u, x)
             acc = x[6:9] + (u if u is not None else 0.0)
             x[:3] += x[3:6] * h + 0.5 * acc * h * h
             x[3:6] += acc * h
         # acceleration at t: the input in effect at t (from the lagged thrust and carried attitude)
         i = bisect.bisect_right(self._cmd_t, t) - 1
-        if i >= 0 and math.isfinite(thrust):
-            acc_now = R[:, 2] * thrust - self.g_mps2 * _EZ + x[6:9]
-        else:
-            acc_now = x[6:9].copy()
+        u_now = R[:, 2] * thrust - self.g_mps2 * _EZ if i >= 0 and math.isfinite(thrust) else None
+        u_now = self._ground(u_now, x)
+        acc_now = x[6:9] + u_now if u_now is not None else x[6:9].copy()
         pos, vel = x[:3].copy(), x[3:6].copy()
         R_out = np.array(R)
         for arr in (pos, vel, acc_now, R_out):
