@@ -169,6 +169,428 @@ def _position_at(p: Any, v: Any, a: Any, s: Any, J: Any, T: Sequence[Any], t: An
     return p
 
 
+# --------------------------------------------------------------------------- closed forms (fast path)
+#
+# In the family's normalised coordinates (first push up, s = +1; state (p, v, a) relative to the
+# target, lo <= a <= hi, L = -lo), with
+#
+#     X = a^2/2 - J v,        C0 = J^2 p + a^3/3 - J v a,
+#
+# the member with first push u (A1 = min(u, hi) held for h = u - A1, in jerk-time m/s^2) has
+# D = A1^2 + A1 h - X (= A2^2 while the opposite bound is not reached) and final position
+# P = G / J^2, where
+#
+#     G = C0 - X A1 + (A1^2/2 - X) h + A1 h^2/2 + Y,
+#     Y = D^(3/2) + A1 D                                          if D <= L^2,
+#     Y = L^3 + A1 L^2 + E (A1 + 3L/2) + E^2/(2L),  E = D - L^2    otherwise.
+#
+# Per saturation regime this is a polynomial in a suitable variable:
+#   R1  u <= hi, D <= L^2:  w^4 - 4X w^2 + 4 C0 w - X^2 = 0 (= 4 w G) in w = u + sqrt(D);
+#   R2  u <= hi, D >= L^2:  a quartic in u;
+#   R3  u >= hi, D <= L^2:  a quartic in m = sqrt(D) (h = (m^2 - hi^2 + X)/hi);
+#   R4  u >= hi, D >= L^2:  a quadratic in h (closed form).
+# The regime is read off the sign of G at the regime boundaries u = hi, D = L^2 (closed forms);
+# inside it a safeguarded Newton iteration from the secant point converges in a few steps.
+# The regime polynomials below are plain arithmetic and serve floats and arrays alike; the
+# generic ``_family_arcs``/``_end_position`` and the Illinois solver remain as the reference
+# (tests/test_axis_regimes.py checks the fast paths against them).
+
+
+def _r1_fdf(w: Any, X: Any, C0: Any) -> tuple[Any, Any]:
+    """R1: (w G, d(w G)/dw) with w = u + sqrt(u^2 - X); same sign as G for w > 0."""
+    w2 = w * w
+    return w2 * (0.25 * w2 - X) + C0 * w - 0.25 * X * X, w * (w2 - 2.0 * X) + C0
+
+
+def _r2_fdf(u: Any, X: Any, C0: Any, L: Any) -> tuple[Any, Any]:
+    """R2: (G, dG/du), first push below hi, opposite bound reached."""
+    L2 = L * L
+    E = u * u - X - L2
+    uL = u + 1.5 * L
+    G = C0 - X * u + L2 * L + u * L2 + E * (uL + E / (2.0 * L))
+    dG = L2 - X + E + 2.0 * u * (uL + E / L)
+    return G, dG
+
+
+def _r3_fdf(m: Any, X: Any, C0: Any, hi: Any) -> tuple[Any, Any]:
+    """R3: (G, dG/dm), first push held at hi, opposite bound not reached; m = sqrt(D)."""
+    h = (m * m - (hi * hi - X)) / hi
+    k = 0.5 * hi * hi - X
+    G = C0 - X * hi + h * (k + 0.5 * hi * h) + m * m * (m + hi)
+    dG = (k + hi * h) * (2.0 * m / hi) + m * (3.0 * m + 2.0 * hi)
+    return G, dG
+
+
+def _r4_fdf(h: Any, X: Any, C0: Any, L: Any, hi: Any) -> tuple[Any, Any]:
+    """R4: (G, dG/dh), first push held at hi, opposite bound reached."""
+    L2 = L * L
+    E = hi * hi + hi * h - X - L2
+    hL = hi + 1.5 * L
+    G = C0 - X * hi + h * (0.5 * hi * hi - X + 0.5 * hi * h) + L2 * L + hi * L2 + E * (hL + E / (2.0 * L))
+    dG = 0.5 * hi * hi - X + hi * h + hi * (hL + E / L)
+    return G, dG
+
+
+def _r4_coeffs(X: Any, C0: Any, L: Any, hi: Any) -> tuple[Any, Any, Any]:
+    """R4 as alpha h^2 + beta h + gamma (the same polynomial as :func:`_r4_fdf`)."""
+    L2 = L * L
+    e0 = hi * hi - X - L2
+    hL = hi + 1.5 * L
+    alpha = 0.5 * hi + hi * hi / (2.0 * L)
+    beta = 0.5 * hi * hi - X + hi * hL + e0 * hi / L
+    gamma = C0 - X * hi + L2 * L + hi * L2 + e0 * (hL + e0 / (2.0 * L))
+    return alpha, beta, gamma
+
+
+def _g_free_s(D: float, A1: float) -> float:
+    d = D if D > 0.0 else 0.0
+    return d * math.sqrt(d) + A1 * d
+
+
+def _g_s(X: float, C0: float, L: float, hi: float, u: float) -> float:
+    """G (= J^2 P) of the normalised member with first push u (scalar, any regime)."""
+    if u <= hi:
+        A1, h = u, 0.0
+        base = C0 - X * u
+        D = u * u - X
+    else:
+        A1, h = hi, u - hi
+        base = C0 - X * hi + h * (0.5 * hi * hi - X + 0.5 * hi * h)
+        D = hi * hi + hi * h - X
+    L2 = L * L
+    if D <= L2:
+        return base + _g_free_s(D, A1)
+    E = D - L2
+    return base + L2 * L + A1 * L2 + E * (A1 + 1.5 * L + E / (2.0 * L))
+
+
+def _u_min_s(v: float, a: float, hi: float, J: float) -> float:
+    """Scalar :func:`_u_min` (same arithmetic)."""
+    if v + a * abs(a) / (2.0 * J) >= 0.0:
+        return a
+    X = a * a / 2.0 - J * v
+    r = math.sqrt(X) if X > 0.0 else 0.0
+    if r <= hi:
+        return r
+    return hi + (X - hi * hi) / max(hi, 1e-300)
+
+
+def _newton_s(fdf: Any, xl: float, xh: float, fl: float, fh: float, tol: float) -> float:
+    """Root of F, increasing on [xl, xh] with F(xl) <= 0 <= F(xh): Newton from the secant point,
+    bisection whenever a step would leave the (shrinking) bracket; at most _MAX_ITER steps."""
+    if fl >= 0.0:
+        return xl
+    if fh <= 0.0:
+        return xh
+    x = xl - fl * (xh - xl) / (fh - fl)
+    if not xl < x < xh:
+        x = 0.5 * (xl + xh)
+    for _ in range(_MAX_ITER):
+        f, df = fdf(x)
+        if f < 0.0:
+            xl = x
+        elif f > 0.0:
+            xh = x
+        else:
+            return x
+        if df > 0.0:
+            step = f / df
+            if abs(step) <= 4e-16 * abs(x) + tol:
+                return x - step
+            xn = x - step
+            if not xl < xn < xh:
+                xn = 0.5 * (xl + xh)
+        else:
+            xn = 0.5 * (xl + xh)
+        if xh - xl <= 4e-16 * max(abs(xl), abs(xh)) + tol:
+            return xn
+        x = xn
+    return x
+
+
+def _root_u_s(X: float, C0: float, L: float, hi: float, um: float, G0: float, tol: float) -> float:
+    """First push u >= um of the normalised member with G(u) = 0, given G(um) = G0 < 0."""
+    L2 = L * L
+    if um < hi:
+        Ghi = _g_s(X, C0, L, hi, hi)
+        if Ghi >= 0.0:  # A1 = u; D = u^2 - X >= L^2 for |u| >= us (u < 0 only when X <= 0)
+            XL = X + L2
+            us = math.sqrt(XL) if XL > 0.0 else 0.0
+            if XL <= 0.0 or um >= us:
+                return _newton_s(lambda x: _r2_fdf(x, X, C0, L), um, hi, G0, Ghi, tol)
+            ul, Gl = um, G0
+            if um < -us:
+                Gs = C0 + X * us + L2 * L - us * L2
+                if Gs >= 0.0:
+                    return _newton_s(lambda x: _r2_fdf(x, X, C0, L), um, -us, G0, Gs, tol)
+                ul, Gl = -us, Gs
+            if us < hi:
+                Gs = C0 - X * us + L2 * L + us * L2
+                if Gs < 0.0:
+                    return _newton_s(lambda x: _r2_fdf(x, X, C0, L), us, hi, Gs, Ghi, tol)
+                ur, Gr = us, Gs
+            else:
+                ur, Gr = hi, Ghi
+            d = ul * ul - X
+            wl = ul + (math.sqrt(d) if d > 0.0 else 0.0)
+            d = ur * ur - X
+            wr = ur + (math.sqrt(d) if d > 0.0 else 0.0)
+            w = _newton_s(lambda x: _r1_fdf(x, X, C0), wl, wr, Gl, Gr, tol)
+            return max(0.5 * (w + X / w), ul) if w > 0.0 else ul
+        hl, Gl = 0.0, Ghi
+    else:
+        hl, Gl = um - hi, G0
+    c = hi * hi - X
+    hs = (L2 - c) / hi  # D = L^2
+    if hs > hl:
+        Gs = C0 - X * hi + hs * (0.5 * hi * hi - X + 0.5 * hi * hs) + L2 * L + hi * L2
+        if Gs >= 0.0:
+            d = c + hi * hl
+            ml = math.sqrt(d) if d > 0.0 else 0.0
+            m = _newton_s(lambda x: _r3_fdf(x, X, C0, hi), ml, L, Gl, Gs, tol)
+            return hi + max((m * m - c) / hi, hl)
+        hl = hs
+    alpha, beta, gamma = _r4_coeffs(X, C0, L, hi)
+    disc = beta * beta - 4.0 * alpha * gamma
+    r = math.sqrt(disc) if disc > 0.0 else 0.0
+    h = -2.0 * gamma / (beta + r) if beta > 0.0 else (r - beta) / (2.0 * alpha)
+    G, dG = _r4_fdf(h, X, C0, L, hi)  # one polishing Newton step on the unexpanded form
+    if dG > 0.0:
+        h -= G / dG
+    return hi + max(h, hl)
+
+
+def _norm_consts(p: Any, v: Any, a: Any, J: Any) -> tuple[Any, Any]:
+    """(X, C0) of the normalised state."""
+    return a * a / 2.0 - J * v, J * J * p + a * (a * a / 3.0 - J * v)
+
+
+def _g_noise(ps: Any, v: Any, a: Any, J: Any, X: Any, um: Any) -> Any:
+    """Rounding-noise level of G at lam = 0 (ps: magnitude of the positions subtracted into p).
+
+    Where |G(lam = 0)| is below it, lam = 0 is taken as the root: P can be flat there (a start
+    on the final-arc switching curve, or at an acceleration bound), where the root in lam is
+    ill-conditioned but lam = 0, the shortest member, is the answer.
+    """
+    d = um * um + abs(X)
+    return 1e-14 * (J * J * ps + abs(a) * (a * a + J * abs(v)) + d * (d ** 0.5 + abs(um)))
+
+
+def _to_rest_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float,
+                   ps: float = 0.0) -> float:
+    """lam of the to-rest maneuver from relative position p (target at 0), closed-form regimes.
+
+    ps: magnitude of the positions whose difference is p (sets the noise level of lam = 0).
+    """
+    tol = 1e-16 * (hi - lo)
+    um = _u_min_s(v, a, hi, J)
+    X, C0 = _norm_consts(p, v, a, J)
+    G0 = _g_s(X, C0, -lo, hi, um)
+    if abs(G0) <= _g_noise(ps + abs(p), v, a, J, X, um):
+        return 0.0
+    if G0 < 0.0:
+        u = _root_u_s(X, C0, -lo, hi, um, G0, tol)
+        return max(u - um, 0.0)
+    um = _u_min_s(-v, -a, -lo, J)
+    X, C0 = _norm_consts(-p, -v, -a, J)
+    G0 = _g_s(X, C0, hi, -lo, um)
+    if G0 >= 0.0:
+        return 0.0
+    u = _root_u_s(X, C0, hi, -lo, um, G0, tol)
+    return -max(u - um, 0.0)
+
+
+def _family_arcs_s(v: float, a: float, lo: float, hi: float, J: float, lam: float) -> tuple:
+    """Scalar :func:`_family_arcs` in plain Python (same arithmetic, same results)."""
+    if lam >= 0.0:
+        s, vn, an, lon, hin, al = 1.0, v, a, lo, hi, lam
+    else:
+        s, vn, an, lon, hin, al = -1.0, -v, -a, -hi, -lo, -lam
+    u = _u_min_s(vn, an, hin, J) + al
+    A1 = min(u, hin)
+    T1 = max((A1 - an) / J, 0.0)
+    T2 = (u - A1) / J
+    v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
+    D = max(A1 * A1 / 2.0 + J * v1, 0.0)
+    A2 = -math.sqrt(D) if D > 0.0 else 0.0
+    if A2 < lon:
+        T4 = (D - lon * lon) / (J * (-lon))
+        A2 = lon
+    else:
+        T4 = 0.0
+    T3 = max((A1 - A2) / J, 0.0)
+    T5 = max(-A2 / J, 0.0)
+    return s, T1, T2, T3, T4, T5
+
+
+def _end_position_s(p: float, v: float, a: float, s: float, J: float, T: Sequence[float]) -> float:
+    """Scalar :func:`_end_position` in plain Python."""
+    for j, Ti in ((s * J, T[0]), (0.0, T[1]), (-s * J, T[2]), (0.0, T[3]), (s * J, T[4])):
+        p, v, a = (p + Ti * (v + Ti * (a / 2.0 + Ti * j / 6.0)), v + Ti * (a + Ti * j / 2.0), a + j * Ti)
+    return p
+
+
+def _g_a(X: np.ndarray, C0: np.ndarray, L: np.ndarray, hi: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`_g_s` (same arithmetic)."""
+    A1 = np.minimum(u, hi)
+    h = u - A1
+    base = C0 - X * A1 + h * (0.5 * A1 * A1 - X + 0.5 * A1 * h)
+    D = A1 * A1 + A1 * h - X
+    L2 = L * L
+    E = D - L2
+    d = np.maximum(D, 0.0)
+    return base + np.where(D <= L2, d * np.sqrt(d) + A1 * d,
+                           L2 * L + A1 * L2 + E * (A1 + 1.5 * L + E / (2.0 * L)))
+
+
+def _newton_a(fdf: Any, prm: list, xl: np.ndarray, xh: np.ndarray, fl: np.ndarray, fh: np.ndarray,
+              tol: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`_newton_s` (``fdf(x, *prm)``); iterates only on the unconverged elements."""
+    n = xl.shape[0]
+    out = np.where(fl >= 0.0, xl, xh)
+    act = np.flatnonzero((fl < 0.0) & (fh > 0.0))
+    if act.size == 0:
+        return out
+    if act.size < n:
+        xl, xh, fl, fh, tol = xl[act], xh[act], fl[act], fh[act], tol[act]
+        prm = [q[act] for q in prm]
+    x = xl - fl * (xh - xl) / (fh - fl)
+    x = np.where((xl < x) & (x < xh), x, 0.5 * (xl + xh))
+    for _ in range(_MAX_ITER):
+        f, df = fdf(x, *prm)
+        neg = f < 0.0
+        xl = np.where(neg, x, xl)
+        xh = np.where(neg, xh, x)
+        step = f / df
+        xn = x - step
+        ok = df > 0.0
+        conv = (ok & (np.abs(step) <= 4e-16 * np.abs(x) + tol)) | (f == 0.0)
+        bis = ~(conv | (ok & (xl < xn) & (xn < xh)))
+        if bis.any():
+            xn = np.where(bis, 0.5 * (xl + xh), xn)
+        conv |= xh - xl <= 4e-16 * np.maximum(np.abs(xl), np.abs(xh)) + tol
+        xn = np.where(f == 0.0, x, xn)
+        if conv.any():
+            out[act[conv]] = xn[conv]
+            keep = ~conv
+            act = act[keep]
+            if act.size == 0:
+                return out
+            x, xl, xh, tol = xn[keep], xl[keep], xh[keep], tol[keep]
+            prm = [q[keep] for q in prm]
+        else:
+            x = xn
+    out[act] = x
+    return out
+
+
+def _root_u_a(X, C0, L, hi, um, Gl, tol):
+    """Vectorised :func:`_root_u_s` (all elements have Gl = G(um) < 0)."""
+    u = np.empty_like(um)
+    L2 = L * L
+    Ghi = _g_a(X, C0, L, hi, hi)
+    inA = (um < hi) & (Ghi >= 0.0)
+    # ---- A1 = u
+    ia = np.flatnonzero(inA)
+    if ia.size:
+        Xa, Ca, La, ha, uma, Gla, Gha, L2a = X[ia], C0[ia], L[ia], hi[ia], um[ia], Gl[ia], Ghi[ia], L2[ia]
+        XL = Xa + L2a
+        us = np.sqrt(np.maximum(XL, 0.0))
+        all2 = (XL <= 0.0) | (uma >= us)
+        lft = ~all2 & (uma < -us)
+        Gneg = Ca + Xa * us + L2a * La - us * L2a
+        Gpos = Ca - Xa * us + L2a * La + us * L2a
+        left2 = lft & (Gneg >= 0.0)
+        ul = np.where(lft, -us, uma)
+        Gl1 = np.where(lft, Gneg, Gla)
+        right = ~all2 & ~left2 & (us < ha)
+        right2 = right & (Gpos < 0.0)
+        r2 = all2 | left2 | right2
+        # R2 brackets
+        xl = np.where(right2, us, uma)
+        xh = np.where(left2, -us, ha)
+        fl = np.where(right2, Gpos, Gla)
+        fh = np.where(left2, Gneg, Gha)
+        j = np.flatnonzero(r2)
+        if j.size:
+            u[ia[j]] = _newton_a(_r2_fdf, [Xa[j], Ca[j], La[j]], xl[j], xh[j], fl[j], fh[j], tol[ia[j]])
+        j = np.flatnonzero(~r2)
+        if j.size:
+            ur = np.where(right, us, ha)[j]
+            Gr = np.where(right, Gpos, Gha)[j]
+            ul, Xj = ul[j], Xa[j]
+            wl = ul + np.sqrt(np.maximum(ul * ul - Xj, 0.0))
+            wr = ur + np.sqrt(np.maximum(ur * ur - Xj, 0.0))
+            w = _newton_a(_r1_fdf, [Xj, Ca[j]], wl, wr, Gl1[j], Gr, tol[ia[j]])
+            with np.errstate(all="ignore"):
+                uj = np.where(w > 0.0, np.maximum(0.5 * (w + Xj / w), ul), ul)
+            u[ia[j]] = uj
+    # ---- A1 = hi
+    ib = np.flatnonzero(~inA)
+    if ib.size:
+        Xb, Cb, Lb, hb, umb, L2b = X[ib], C0[ib], L[ib], hi[ib], um[ib], L2[ib]
+        below = umb < hb
+        hl = np.where(below, 0.0, umb - hb)
+        Glh = np.where(below, Ghi[ib], Gl[ib])
+        c = hb * hb - Xb
+        hs = (L2b - c) / hb
+        Gs = Cb - Xb * hb + hs * (0.5 * hb * hb - Xb + 0.5 * hb * hs) + L2b * Lb + hb * L2b
+        has = hs > hl
+        r3 = has & (Gs >= 0.0)
+        j = np.flatnonzero(r3)
+        if j.size:
+            hlj, cj, hj = hl[j], c[j], hb[j]
+            ml = np.sqrt(np.maximum(cj + hj * hlj, 0.0))
+            m = _newton_a(_r3_fdf, [Xb[j], Cb[j], hj], ml, Lb[j], Glh[j], Gs[j], tol[ib[j]])
+            u[ib[j]] = hj + np.maximum((m * m - cj) / hj, hlj)
+        j = np.flatnonzero(~r3)
+        if j.size:
+            Xj, Cj, Lj, hj = Xb[j], Cb[j], Lb[j], hb[j]
+            hl4 = np.where(has, hs, hl)[j]
+            alpha, beta, gamma = _r4_coeffs(Xj, Cj, Lj, hj)
+            r = np.sqrt(np.maximum(beta * beta - 4.0 * alpha * gamma, 0.0))
+            with np.errstate(all="ignore"):
+                h = np.where(beta > 0.0, -2.0 * gamma / (beta + r), (r - beta) / (2.0 * alpha))
+                G, dG = _r4_fdf(h, Xj, Cj, Lj, hj)
+                h = np.where(dG > 0.0, h - G / dG, h)
+            u[ib[j]] = hj + np.maximum(h, hl4)
+    return u
+
+
+def _to_rest_lam_a(p, v, a, lo, hi, J, ps):
+    """Vectorised :func:`_to_rest_lam_s` (a within the bounds)."""
+    um = _u_min(v, a, hi, J, _A)
+    X, C0 = _norm_consts(p, v, a, J)
+    G0 = _g_a(X, C0, -lo, hi, um)
+    zero = np.abs(G0) <= _g_noise(ps + np.abs(p), v, a, J, X, um)
+    neg = (G0 > 0.0) & ~zero
+    lam = np.zeros_like(p)
+    idx = np.flatnonzero(~zero)
+    if idx.size == 0:
+        return lam
+    neg = neg[idx]
+    sg = np.where(neg, -1.0, 1.0)
+    vn, an, Jn = sg * v[idx], sg * a[idx], J[idx]
+    lo_i, hi_i = lo[idx], hi[idx]
+    hin = np.where(neg, -lo_i, hi_i)
+    Ln = np.where(neg, hi_i, -lo_i)
+    if neg.any():
+        um, X, C0 = um[idx], X[idx], C0[idx]
+        k = np.flatnonzero(neg)
+        um[k] = _u_min(vn[k], an[k], hin[k], Jn[k], _A)
+        X[k], C0[k] = _norm_consts(-p[idx][k], vn[k], an[k], Jn[k])
+        Gl = G0[idx]
+        Gl[k] = _g_a(X[k], C0[k], Ln[k], hin[k], um[k])
+    else:
+        um, X, C0, Gl = um[idx], X[idx], C0[idx], G0[idx]
+    go = np.flatnonzero(Gl < 0.0)
+    if go.size:
+        tol = 1e-16 * (hi_i - lo_i)
+        u = _root_u_a(X[go], C0[go], Ln[go], hin[go], um[go], Gl[go], tol[go])
+        lam[idx[go]] = sg[go] * np.maximum(u - um[go], 0.0)
+    return lam
+
+
 # --------------------------------------------------------------------------- root finding
 
 
@@ -265,6 +687,10 @@ def _bracket_scalar(f: Any, f0: float, step: float) -> tuple[float, float, float
 
 
 def _finite(name: str, x: Any) -> None:
+    if isinstance(x, float):  # fast path for Python floats (and numpy float64)
+        if math.isfinite(x):
+            return
+        raise ValueError(f"{name} must be finite, got {x!r}")
     arr = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {x!r}")
@@ -274,6 +700,9 @@ def _check_bounds(a_lo: Any, a_hi: Any, j_max: Any) -> None:
     _finite("a_lo", a_lo)
     _finite("a_hi", a_hi)
     _finite("j_max", j_max)
+    if isinstance(a_lo, float) and isinstance(a_hi, float) and isinstance(j_max, float):
+        if a_lo < 0.0 and a_hi > 0.0 and j_max > 0.0:
+            return
     if np.any(np.asarray(a_lo) >= 0.0):
         raise ValueError(f"a_lo must be < 0 m/s^2, got {a_lo!r}")
     if np.any(np.asarray(a_hi) <= 0.0):
@@ -404,7 +833,13 @@ def _maneuver(q0: float, v0: float, a0: float, T0: float, j0: float, s: float, J
 
 
 def _scalar_setup(q0: float, v0: float, a0: float, a_lo: float, a_hi: float, J: float):
-    T0, j0, a1 = _pre_arc(v0, a0, a_lo, a_hi, J, _S)
+    """Scalar :func:`_pre_arc` and the state after it: (T0, j0, p1, v1, a1)."""
+    if a0 > a_hi:
+        T0, j0, a1 = (a0 - a_hi) / J, -J, a_hi
+    elif a0 < a_lo:
+        T0, j0, a1 = (a_lo - a0) / J, J, a_lo
+    else:
+        return 0.0, 0.0, q0, v0, a0
     p1, v1, _ = _advance(q0, v0, a0, j0, T0)
     return T0, j0, p1, v1, a1
 
@@ -422,13 +857,22 @@ def to_rest(q0: float, v0: float, a0: float, q_f: float, a_lo: float, a_hi: floa
     q0, v0, a0, q_f = float(q0), float(v0), float(a0), float(q_f)
     lo, hi, J = float(a_lo), float(a_hi), float(j_max)
     T0, j0, p1, v1, a1 = _scalar_setup(q0, v0, a0, lo, hi, J)
-    lam = _solve_to_rest_scalar(p1 - q_f, v1, a1, lo, hi, J)
-    s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _S)
+    p = p1 - q_f
+    lam = _to_rest_lam_s(p, v1, a1, lo, hi, J, abs(p1) + abs(q_f))
+    s, *T = _family_arcs_s(v1, a1, lo, hi, J, lam)
+    if not abs(_end_position_s(p, v1, a1, s, J, T)) <= 1e-9 * (1.0 + abs(p)):
+        # safeguard (not expected to trigger): the reference root-find
+        lam = _solve_to_rest_scalar(p, v1, a1, lo, hi, J)
+        s, *T = _family_arcs_s(v1, a1, lo, hi, J, lam)
     return _maneuver(q0, v0, a0, T0, j0, s, J, T)
 
 
 def _solve_to_rest_scalar(p: float, v: float, a: float, lo: float, hi: float, J: float) -> float:
-    """lam of the to-rest maneuver from relative position p (target at 0)."""
+    """lam of the to-rest maneuver from relative position p (target at 0).
+
+    The reference solver (generic formulas, bracketing by doubling, Illinois): the safeguard of
+    the fast path :func:`_to_rest_lam_s` and the yardstick of its tests.
+    """
 
     def f(lam: float) -> float:
         s, *T = _family_arcs(v, a, lo, hi, J, lam, _S)
@@ -463,6 +907,25 @@ def to_rest_duration(q0: Any, v0: Any, a0: Any, q_f: Any, a_lo: Any, a_hi: Any, 
 
 
 def _solve_to_rest_array(q0, v0, a0, q_f, lo, hi, J):
+    """(T0, lam, s, T) of the to-rest maneuvers: closed-form regimes, reference solver as safeguard."""
+    with np.errstate(all="ignore"):
+        T0, j0, a1 = _pre_arc(v0, a0, lo, hi, J, _A)
+        p1, v1, _ = _advance(q0 - q_f, v0, a0, j0, T0)
+        ps = np.abs(q0) + np.abs(q_f) + np.abs(v0 * T0)
+        lam = _to_rest_lam_a(p1, v1, a1, lo, hi, J, ps)
+        s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
+        res = _end_position(p1, v1, a1, s, J, T)
+        bad = np.flatnonzero(~(np.abs(res) <= 1e-9 * (1.0 + np.abs(p1))))
+    if bad.size:  # not expected to trigger: the reference root-find on those problems
+        _, lam_b, _, _ = _solve_to_rest_array_ref(*(x[bad] for x in (q0, v0, a0, q_f, lo, hi, J)))
+        lam[bad] = lam_b
+        with np.errstate(all="ignore"):
+            s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
+    return T0, lam, s, T
+
+
+def _solve_to_rest_array_ref(q0, v0, a0, q_f, lo, hi, J):
+    """Reference (generic formulas, doubling bracket, Illinois on the whole array)."""
     with np.errstate(all="ignore"):
         T0, j0, a1 = _pre_arc(v0, a0, lo, hi, J, _A)
         p1, v1, _ = _advance(q0 - q_f, v0, a0, j0, T0)
