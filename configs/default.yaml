@@ -49,6 +49,7 @@ controller:
   tick_source: mocap  # tick on each mocap frame or at rate_hz; one of mocap, fixed
   rate_hz: 200.0  # fixed tick rate (and upper bound when ticking on mocap); Hz; range [10.0, 2000.0]
   command_latency_s: 0.01  # command-to-effect delay; plans are evaluated this far ahead; s; range [0.0, 0.2]
+  lookahead_s: 0.02  # plans are read this far ahead of their start (about the thrust/rate lag) so that the command leads the state it was planned from; s; range [0.0, 0.2]
   attitude_gain_per_s: 14.0  # turns the measured thrust axis towards the planned one; 1/s; range [0.0, 100.0]
   yaw_gain_per_s: 2.0  # yaw-rate law holding yaw; 1/s; range [0.0, 50.0]
   yaw_setpoint_deg: 0.0  # yaw to hold (arena frame, from x towards y); deg; range [-180.0, 180.0]

@@ -141,6 +141,9 @@ class ControllerConfig:
     tick_source: str = _f("mocap", choices=("mocap", "fixed"), doc="tick on each mocap frame or at rate_hz")
     rate_hz: float = _f(200.0, "Hz", 10.0, 2000.0, doc="fixed tick rate (and upper bound when ticking on mocap)")
     command_latency_s: float = _f(0.010, "s", 0.0, 0.2, doc="command-to-effect delay; plans are evaluated this far ahead")
+    lookahead_s: float = _f(0.02, "s", 0.0, 0.2,
+                            doc="plans are read this far ahead of their start (about the thrust/rate lag) so "
+                                "that the command leads the state it was planned from")
     attitude_gain_per_s: float = _f(14.0, "1/s", 0.0, 100.0, doc="turns the measured thrust axis towards the planned one")
     yaw_gain_per_s: float = _f(2.0, "1/s", 0.0, 50.0, doc="yaw-rate law holding yaw")
     yaw_setpoint_deg: float = _f(0.0, "deg", -180.0, 180.0, doc="yaw to hold (arena frame, from x towards y)")

@@ -61,8 +61,15 @@ class VehicleLimits:
                    g=vehicle_cfg.g_mps2, tilt_max=math.radians(vehicle_cfg.tilt_max_deg))
 
     def scaled_jerk(self, factor: float) -> "VehicleLimits":
-        """The same limits with every jerk bound multiplied by factor (body-rate replanning)."""
-        return VehicleLimits(self.a_min, self.a_max, tuple(factor * j for j in self.j_max),
+        """Jerk bounds lowered for body-rate replanning: x and y by ``factor``, z by ``sqrt(factor)``.
+
+        Body rates come mostly from lateral jerk while the thrust axis is near
+        vertical (|omega| = |f x j| / |f|^2), so x and y give up more; every
+        bound still goes to zero with the factor, which is what guarantees a
+        feasible plan in the end (paper Section III).
+        """
+        jx, jy, jz = self.j_max
+        return VehicleLimits(self.a_min, self.a_max, (factor * jx, factor * jy, math.sqrt(factor) * jz),
                              self.omega_max, self.g, self.tilt_max)
 
 

@@ -1,0 +1,92 @@
+"""`gcs fly --config F`: fly a real PX4 vehicle in a NatNet (OptiTrack) arena.
+
+Everything about the arena comes from the config: the MAVLink URL
+(``mavlink.url``, any pymavlink connection string), the NatNet server
+address and ports, the rigid-body names or ids, the mocap and NED axis
+mappings. Ctrl-C asks the controller to land (a second Ctrl-C stops at once;
+PX4's own offboard-loss failsafe then takes over).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+
+from gcs.config import ConfigError, load_config
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="gcs fly", description=__doc__.splitlines()[0])
+    p.add_argument("--config", help="YAML config (default: configs/default.yaml)")
+    p.add_argument("--throws", type=int, default=None, help="land after this many throws (default: config)")
+    p.add_argument("--log", help="per-tick flight log (JSON lines); default runs/flight-<time>.jsonl")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    a = p.parse_args(argv)
+    try:
+        cfg = load_config(a.config)
+    except ConfigError as exc:
+        print(f"gcs fly: {exc}", file=sys.stderr)
+        return 2
+    if a.throws is not None and a.throws < 0:
+        print("gcs fly: --throws must be >= 0", file=sys.stderr)
+        return 2
+    if a.duration is not None and not a.duration > 0:
+        print("gcs fly: --duration must be > 0 s", file=sys.stderr)
+        return 2
+    from gcs.io.mavlink import MavlinkLink
+    from gcs.io.natnet_client import NatNetClient, client_config_from
+    from gcs.io.transport import UdpTransport
+    from gcs.log import FlightLogWriter, TlogWriter
+    from gcs.loop import FlightLoop, percentiles, run_realtime
+    from gcs.mission.controller import Controller, Mode
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    os.makedirs(cfg.mavlink.tlog_dir, exist_ok=True)
+    log_path = a.log or os.path.join(cfg.mavlink.tlog_dir, f"flight-{stamp}.jsonl")
+    tlog_path = os.path.join(cfg.mavlink.tlog_dir, f"flight-{stamp}.tlog")
+    tlog = TlogWriter(tlog_path)
+    try:
+        link = MavlinkLink.from_config(cfg, tlog=tlog)
+        natnet = NatNetClient(client_config_from(cfg.natnet),
+                              transport=UdpTransport((cfg.natnet.local_ip, 0)))
+    except OSError as exc:
+        print(f"gcs fly: cannot open the links: {exc}", file=sys.stderr)
+        return 2
+    flog = FlightLogWriter(log_path)
+    controller = Controller(cfg, throws=a.throws)
+    loop = FlightLoop(cfg, natnet, link, controller, flight_log=flog)
+    interrupts = [0]
+
+    def on_sigint(signum, frame):
+        interrupts[0] += 1
+        if interrupts[0] == 1:
+            print("\ngcs fly: landing (Ctrl-C again to stop at once)", flush=True)
+            controller.request_land()
+
+    signal.signal(signal.SIGINT, on_sigint)
+    print(f"gcs fly: MAVLink {cfg.mavlink.url}, NatNet {cfg.natnet.server_ip}:{cfg.natnet.command_port}, "
+          f"log {log_path}, tlog {tlog_path}", flush=True)
+    last_mode = [None]
+
+    def on_tick(out):
+        if out.mode is not last_mode[0]:
+            print(f"[{time.strftime('%H:%M:%S')}] {out.mode.value}: {out.reason}", flush=True)
+            last_mode[0] = out.mode
+        if out.event:
+            print(f"[{time.strftime('%H:%M:%S')}] {out.event}", flush=True)
+
+    try:
+        run_realtime(loop, a.duration, lambda: interrupts[0] > 1 or controller.mode is Mode.DONE,
+                     on_tick=on_tick)
+    finally:
+        flog.close()
+        link.close()
+        tlog.close()
+        natnet.close()
+    lat, rep = percentiles(loop.stats.latency_ms), percentiles(loop.stats.replan_ms)
+    print(f"gcs fly: {loop.stats.ticks} ticks, latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
+          f"replan p50 {rep['p50']} ms p99 {rep['p99']} ms; {controller.stats}")
+    return 0

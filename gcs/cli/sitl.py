@@ -1,0 +1,330 @@
+"""`gcs sitl`: fly N throws against the simulator, over loopback sockets or in lockstep.
+
+Real time (default): starts ``sim-bridge`` as a separate process on free
+loopback ports, connects to it over UDP (NatNet + MAVLink) exactly as
+``gcs fly`` would, and flies until the simulator has reported N throws.
+``--lockstep``: the same controller and simulator in one process on a
+virtual clock over an in-memory network, as fast as the CPU allows.
+Hits are counted by the simulator from true states, never by the controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from gcs.config import Config, ConfigError, config_to_mapping, load_config
+from gcs.io.natnet_client import NatNetClient, client_config_from
+from gcs.io.transport import MemoryNetwork, UdpTransport
+from gcs.loop import FlightLoop, percentiles, run_realtime
+from gcs.mission.controller import Controller, Mode
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="YAML config (default: configs/default.yaml)")
+    p.add_argument("--throws", type=int, default=5, help="number of throws to fly (default 5)")
+    p.add_argument("--seed", type=int, default=None, help="thrower seed (default: config sim.thrower.seed)")
+    p.add_argument("--json", dest="json_out", help="write the JSON summary here")
+    p.add_argument("--plot", help="write a plot of the first attempted throw here (PNG; needs matplotlib)")
+    p.add_argument("--log", help="write the per-tick flight log (JSON lines) here")
+    p.add_argument("--lockstep", action="store_true", help="one process, virtual clock, as fast as possible")
+    p.add_argument("--timeout", type=float, default=None,
+                   help="give up after this many seconds of flight time (default: 30 + 15 per throw)")
+    p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+
+
+def _check_args(a: argparse.Namespace) -> None:
+    if a.throws < 1 or a.throws > 100000:
+        raise SystemExit("gcs sitl: --throws must be between 1 and 100000")
+    if a.seed is not None and not 0 <= a.seed < 2 ** 31:
+        raise SystemExit("gcs sitl: --seed must be in [0, 2^31)")
+    if a.timeout is not None and not (math.isfinite(a.timeout) and a.timeout > 0):
+        raise SystemExit("gcs sitl: --timeout must be a positive number of seconds")
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _with(cfg: Config, **sections) -> Config:
+    """A copy of cfg with some nested fields replaced: _with(cfg, sim__link__gcs_address='...')."""
+    data = config_to_mapping(cfg)
+    for key, value in sections.items():
+        node = data
+        parts = key.split("__")
+        for p in parts[:-1]:
+            node = node[p]
+        node[parts[-1]] = value
+    from gcs.config import config_from_mapping
+    return config_from_mapping(data)
+
+
+class _Campaign:
+    """Collects the per-throw results and the controller's decisions, prints progress."""
+
+    def __init__(self, n: int, quiet: bool) -> None:
+        self.n = n
+        self.quiet = quiet
+        self.results: list[dict] = []
+        self.decisions: list[str] = []  # "accepted" / "refused" in detection order
+        self.t0 = time.monotonic()
+
+    def note_event(self, event: str) -> None:
+        if " accepted" in event and event.startswith("throw"):
+            self.decisions.append("accepted")
+        elif " refused" in event and event.startswith("throw"):
+            self.decisions.append("refused")
+
+    def add(self, r: dict) -> None:
+        self.results.append(r)
+        if not self.quiet:
+            k = len(self.results)
+            dec = self.decisions[k - 1] if k - 1 < len(self.decisions) else "not detected"
+            hits = sum(x["hit"] for x in self.results)
+            print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {r['distance_m'] * 100:6.1f} cm  "
+                  f"({dec}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {hits}/{k}  "
+                  f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
+
+
+def _summary(camp: _Campaign, loop: FlightLoop, cfg: Config, mode: str, seed: int, hover_err: list) -> dict:
+    res = camp.results
+    n = len(res)
+    dec = camp.decisions + ["not detected"] * max(0, n - len(camp.decisions))
+    attempted_idx = [i for i in range(n) if dec[i] == "accepted"]
+    hits_att = sum(1 for i in attempted_idx if res[i]["hit"])
+    dist = [r["distance_m"] for r in res]
+    he = np.asarray(hover_err, dtype=float)
+    return dict(
+        mode=mode, seed=seed, throws=n, attempted=len(attempted_idx),
+        attempted_fraction=(len(attempted_idx) / n) if n else None,
+        hits=sum(r["hit"] for r in res), hits_among_attempted=hits_att,
+        hit_rate_among_attempted=(hits_att / len(attempted_idx)) if attempted_idx else None,
+        miss_distance_m=dict(values=dist, **({k: v for k, v in percentiles(dist, (50, 90, 99)).items()})),
+        tick_latency_ms=percentiles(loop.stats.latency_ms), replan_ms=percentiles(loop.stats.replan_ms),
+        hover_rms_m=(float(np.sqrt(np.mean(he ** 2))) if he.size else None),
+        hover_samples=int(he.size),
+        hit_radius_m=cfg.sim.thrower.hit_radius_m,
+        thrower=config_to_mapping(cfg.sim.thrower),
+        decisions=dec[:n],
+        results=res,
+        loop=dict(ticks=loop.stats.ticks, frames=loop.stats.frames, late_ticks=loop.stats.late_ticks,
+                  skipped_ticks=loop.stats.skipped_ticks, send_errors=loop.stats.send_errors,
+                  rejected_vehicle_poses=loop.stats.rejected_vehicle_poses,
+                  invalid_tracking=loop.stats.invalid_tracking),
+        controller=loop.controller.stats,
+        events=[dict(t=t, event=e) for t, e in loop.stats.events][:2000],
+    )
+
+
+def _open_flight_log(path: str | None):
+    if not path:
+        return None
+    from gcs.log import FlightLogWriter
+    return FlightLogWriter(path)
+
+
+def run_lockstep(cfg: Config, throws: int, seed: int, timeout_s: float, log_path: str | None,
+                 quiet: bool) -> dict:
+    """Controller and simulator in one process on a virtual clock."""
+    from gcs.io.mavlink import MavlinkLink
+    from sim_bridge.world import World
+
+    net = MemoryNetwork()
+    world = World(cfg, network=net, max_throws=throws, seed=seed, results_file="")
+    gcs_addr = _parse_hostport(cfg.sim.link.gcs_address)
+    link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr))
+    natnet = NatNetClient(client_config_from(cfg.natnet, server_host=cfg.sim.mocap.server_ip,
+                                             command_port=world.mocap_address[1]),
+                          transport=net.endpoint(("127.0.0.1", 0)))
+    flight_log = _open_flight_log(log_path)
+    loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
+    camp = _Campaign(throws, quiet)
+    world.on_result = lambda r: camp.add(_result_dict(r))
+    hover_err: list = []
+    dt = 1.0 / cfg.controller.rate_hz
+    t = 0.0
+    hp = np.asarray(cfg.arena.hover_point_m)
+    try:
+        while t < timeout_s:
+            t += dt
+            world.step_until(t)
+            out = loop.tick(t)
+            if out.event:
+                camp.note_event(out.event)
+            if out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle":
+                # hover error from true states, between throws only
+                hover_err.append(float(np.linalg.norm(world.vehicle.position_m - hp)))
+            if len(camp.results) >= throws:
+                break
+    finally:
+        if flight_log is not None:
+            flight_log.close()
+        link.close()
+        natnet.close()
+        world.close()
+    return _summary(camp, loop, cfg, "lockstep", seed, hover_err)
+
+
+class _ResultsReader:
+    """Reads the simulator's JSON-lines results file as it grows (the hits are the simulator's word)."""
+
+    def __init__(self, path: str, camp: _Campaign) -> None:
+        self.path, self.camp, self.seen = path, camp, 0
+
+    def read(self) -> None:
+        try:
+            lines = Path(self.path).read_text().splitlines()
+        except OSError:
+            return
+        for line in lines[self.seen:]:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                break  # a line still being written
+            self.seen += 1
+            self.camp.add(rec)
+
+
+def _result_dict(r) -> dict:
+    d = dataclasses.asdict(r) if dataclasses.is_dataclass(r) else dict(r)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def _parse_hostport(s: str) -> tuple[str, int]:
+    host, _, port = s.rpartition(":")
+    return host, int(port)
+
+
+def run_realtime_sitl(cfg: Config, config_path: str | None, throws: int, seed: int, timeout_s: float,
+                      log_path: str | None, quiet: bool) -> dict:
+    """Start sim-bridge in its own process on free loopback ports and fly against it over UDP."""
+    from gcs.io.mavlink import MavlinkLink
+    from gcs.log import TlogWriter, new_log_path
+
+    mav_port = _free_udp_port()
+    mocap_port = _free_udp_port()
+    tmp = tempfile.mkdtemp(prefix="gcs-sitl-")
+    results_path = os.path.join(tmp, "results.jsonl")
+    cfg = _with(cfg, sim__link__gcs_address=f"127.0.0.1:{mav_port}", sim__mocap__command_port=mocap_port,
+                sim__thrower__seed=seed, natnet__command_port=mocap_port, natnet__server_ip="127.0.0.1",
+                mavlink__url=f"udpin:127.0.0.1:{mav_port}", sim__link__results_file=results_path)
+    sim_cfg_path = os.path.join(tmp, "sim.yaml")
+    Path(sim_cfg_path).write_text(yaml.safe_dump(config_to_mapping(cfg)))
+    cmd = [sys.executable, "-m", "sim_bridge", "--config", sim_cfg_path, "--throws", str(throws),
+           "--duration", str(timeout_s + 10.0)]
+    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    link = natnet = tlog = None
+    flight_log = _open_flight_log(log_path)
+    camp = _Campaign(throws, quiet)
+    try:
+        tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
+        link = MavlinkLink.from_config(cfg, tlog=tlog)
+        natnet = NatNetClient(client_config_from(cfg.natnet), transport=UdpTransport(("127.0.0.1", 0)))
+        loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
+        reader = _ResultsReader(results_path, camp)
+        last_check = [0.0]
+
+        def should_stop() -> bool:
+            now = time.monotonic()
+            if now - last_check[0] < 0.2:
+                return False
+            last_check[0] = now
+            reader.read()
+            return len(camp.results) >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
+
+        run_realtime(loop, timeout_s, should_stop,
+                     on_tick=lambda out: camp.note_event(out.event) if out.event else None)
+        reader.read()
+        summary = _summary(camp, loop, cfg, "realtime", seed, [])
+        summary["sim_exit_code"] = sim.poll()
+        return summary
+    finally:
+        if flight_log is not None:
+            flight_log.close()
+        if link is not None:
+            link.close()
+        if tlog is not None:
+            tlog.close()
+        if natnet is not None:
+            natnet.close()
+        if sim.poll() is None:
+            sim.send_signal(signal.SIGINT)
+            try:
+                sim.wait(5.0)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+                sim.wait()
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="gcs sitl", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    a = p.parse_args(argv)
+    _check_args(a)
+    try:
+        cfg = load_config(a.config)
+    except ConfigError as exc:
+        print(f"gcs sitl: {exc}", file=sys.stderr)
+        return 2
+    seed = cfg.sim.thrower.seed if a.seed is None else a.seed
+    timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
+    t0 = time.monotonic()
+    if a.lockstep:
+        summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet)
+    else:
+        summary = run_realtime_sitl(cfg, a.config, a.throws, seed, timeout, a.log, a.quiet)
+    summary["wall_time_s"] = time.monotonic() - t0
+    _print_summary(summary)
+    if a.json_out:
+        Path(a.json_out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json_out).write_text(json.dumps(summary, indent=1, default=_json_default))
+    if a.plot:
+        if not a.log:
+            print("gcs sitl: --plot needs --log to draw from; skipping the plot", file=sys.stderr)
+        else:
+            from gcs.cli.plot import plot_flight
+            plot_flight(a.log, a.plot)
+            print(f"plot written to {a.plot}")
+    return 0 if summary["throws"] >= a.throws else 1
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _print_summary(s: dict) -> None:
+    att = s["attempted"]
+    rate = s["hit_rate_among_attempted"]
+    print(f"summary ({s['mode']}, seed {s['seed']}): {s['throws']} throws, {att} attempted "
+          f"({100 * (s['attempted_fraction'] or 0):.0f}%), {s['hits']} hits; "
+          f"hits among attempted {s['hits_among_attempted']}/{att}"
+          + (f" = {100 * rate:.1f}%" if rate is not None else "")
+          + f"; miss distance p50 {_fmt(s['miss_distance_m']['p50'], 100)} cm"
+          + f"; tick latency p50/p99 {_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
+          + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
+          + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))
+
+
+def _fmt(x, scale: float = 1.0) -> str:
+    return "n/a" if x is None else f"{x * scale:.2f}"

@@ -1,0 +1,222 @@
+"""The flight loop: the adapter that joins mocap, estimators, controller and MAVLink.
+
+One :meth:`FlightLoop.tick` reads what waits on both links, updates the
+estimators, runs the controller and sends its command. Time comes in as an
+argument (host clock seconds), so the same loop runs in real time
+(:func:`run_realtime`) or in lockstep with the simulator on a virtual clock.
+The loop measures its own latency (mocap frame received to command sent, in
+wall-clock time) and replan time.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from gcs.config import Config
+from gcs.estimation.ball import BallEstimator
+from gcs.estimation.vehicle import VehicleEstimator
+from gcs.io import frames
+from gcs.io.natnet_client import MocapFrame, NatNetClient
+from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
+
+WallClock = Callable[[], float]
+
+
+@dataclass
+class LoopStats:
+    """Counters and timings the loop keeps about itself."""
+
+    ticks: int = 0
+    frames: int = 0
+    late_ticks: int = 0
+    skipped_ticks: int = 0
+    rejected_vehicle_poses: int = 0
+    rejected_ball_samples: int = 0
+    invalid_tracking: int = 0
+    send_errors: int = 0
+    latency_ms: list = field(default_factory=list)
+    replan_ms: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+
+
+def percentiles(xs: list, qs=(50, 99)) -> dict:
+    if not xs:
+        return {f"p{q}": None for q in qs}
+    a = np.asarray(xs, dtype=float)
+    return {f"p{q}": float(np.percentile(a, q)) for q in qs}
+
+
+class FlightLoop:
+    """Estimators + controller between a NatNet client and a MAVLink link."""
+
+    def __init__(self, config: Config, natnet: NatNetClient, link, controller: Controller | None = None,
+                 flight_log=None, wall: WallClock = time.perf_counter, log_every: int = 1) -> None:
+        self.cfg = config
+        self.natnet = natnet
+        self.link = link
+        self.controller = controller or Controller(config)
+        self.ball = BallEstimator.from_config(config)
+        self.vehicle = VehicleEstimator.from_config(config)
+        self.flight_log = flight_log
+        self.wall = wall
+        self.stats = LoopStats()
+        self.M_arena_mocap = np.asarray(config.natnet.arena_from_mocap, dtype=float)
+        self.cmd_latency = config.controller.command_latency_s
+        self._last_pose_t: float | None = None
+        self._last_frame_wall: float | None = None
+        self._throw_id = 0
+        self._ball_was_in_flight = False
+        self._log_every = max(1, int(log_every))
+        self.last_output: TickOutput | None = None
+
+    # ------------------------------------------------------------------ inputs
+
+    def _ingest(self, frame: MocapFrame) -> None:
+        t_arr = frame.received_s  # arrival time: the estimators subtract the known mocap latency
+        vb = frame.body("vehicle")
+        if vb is not None:
+            if not vb.tracking_valid:
+                self.stats.invalid_tracking += 1
+            else:
+                try:
+                    p = frames.arena_from_mocap(np.asarray(vb.position_m), self.M_arena_mocap)
+                    R = frames.R_arena_flu_from_mocap_quat(np.asarray(vb.orientation_xyzw), self.M_arena_mocap)
+                    self.vehicle.update_pose(t_arr, p, R)
+                    self._last_pose_t = t_arr
+                except ValueError:
+                    self.stats.rejected_vehicle_poses += 1
+        bb = frame.body("ball")
+        if bb is not None and bb.tracking_valid:
+            try:
+                p = frames.arena_from_mocap(np.asarray(bb.position_m), self.M_arena_mocap)
+                self.ball.update(t_arr, p)
+            except ValueError:
+                self.stats.rejected_ball_samples += 1
+
+    def _tick_input(self, now_s: float) -> TickInput:
+        link = self.link.state
+        fresh = (self._last_pose_t is not None
+                 and now_s - self._last_pose_t <= self.cfg.natnet.stale_timeout_s)
+        est = None
+        if self.vehicle.has_track:
+            s = self.vehicle.state_at(now_s + self.cmd_latency)
+            est = VehicleEstimate(s.t_s, np.asarray(s.position), np.asarray(s.velocity),
+                                  np.asarray(s.acceleration), np.asarray(s.R))
+        in_flight = bool(self.ball.in_flight)
+        if in_flight and not self._ball_was_in_flight:
+            self._throw_id += 1
+        self._ball_was_in_flight = in_flight
+        ball_pos = ball_vel = None
+        predict = None
+        if in_flight and self.ball.state is not None:
+            P, V = self.ball.predict_states(np.array([now_s]))
+            ball_pos, ball_vel = np.asarray(P)[0], np.asarray(V)[0]
+            predict = self.ball.predict
+        return TickInput(now_s, est, fresh, self.link.vehicle_alive(now_s), bool(link.armed),
+                         bool(link.offboard), in_flight, ball_pos, ball_vel, predict, self._throw_id)
+
+    # ------------------------------------------------------------------ tick
+
+    def tick(self, now_s: float) -> TickOutput:
+        """Read, estimate, decide, send. ``now_s`` is the host clock [s]."""
+        frames_in = self.natnet.poll(now_s)
+        w_frame = self.wall() if frames_in else None
+        for f in frames_in:
+            self._ingest(f)
+        self.stats.frames += len(frames_in)
+        self.link.poll(now_s)
+        self.link.send_heartbeat(now_s)
+        inp = self._tick_input(now_s)
+        w0 = self.wall()
+        out = self.controller.tick(inp)
+        w1 = self.wall()
+        self.stats.replan_ms.append((w1 - w0) * 1e3)
+        for action in out.actions:
+            if action == "arm":
+                self.link.arm()
+            elif action == "disarm":
+                self.link.disarm()
+            elif action == "offboard":
+                self.link.set_offboard()
+        if out.send:
+            try:
+                self.link.send_attitude_target(now_s, out.thrust_mps2, out.body_rates_flu_radps)
+                self.vehicle.note_command(now_s, out.thrust_mps2, out.body_rates_flu_radps)
+            except ValueError as exc:
+                self.stats.send_errors += 1
+                self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
+        if w_frame is not None:
+            self.stats.latency_ms.append((self.wall() - w_frame) * 1e3)
+        if out.event:
+            self.stats.events.append((now_s, out.event))
+        self.stats.ticks += 1
+        self.last_output = out
+        if self.flight_log is not None and (self.stats.ticks % self._log_every == 0 or out.event
+                                            or out.mode is Mode.INTERCEPT):
+            self.flight_log.write(self._record(now_s, inp, out))
+        return out
+
+    def _record(self, now_s: float, inp: TickInput, out: TickOutput) -> dict:
+        v = inp.vehicle
+        plan = out.plan
+        rec = dict(t_s=now_s, mode=out.mode.value, reason=out.reason, event=out.event or None,
+                   thrust=out.thrust_mps2, rates=list(out.body_rates_flu_radps),
+                   t_hat=out.t_hat_s, target=list(out.target_m) if out.target_m else None,
+                   latency_ms=self.stats.latency_ms[-1] if self.stats.latency_ms else None,
+                   replan_ms=self.stats.replan_ms[-1] if self.stats.replan_ms else None)
+        if v is not None:
+            rec.update(p=v.position.tolist(), v=v.velocity.tolist(), a=v.acceleration.tolist())
+        if inp.ball_position is not None:
+            rec["ball"] = inp.ball_position.tolist()
+            st = self.ball.state
+            if st is not None:
+                rec["ball_drag"] = float(st.drag)
+        if plan is not None:
+            rec["plan"] = dict(status=plan.status.value, reason=plan.reason, c_x=plan.c_x, c_z=plan.c_z,
+                               time_to_rest=plan.time_to_rest, max_body_rate=plan.max_body_rate,
+                               path=plan.path(20).tolist() if plan.ok else None,
+                               t0=v.t_s if v is not None else now_s)
+        if out.timing is not None:
+            rec["candidates"] = [dict(t=c.t_s, p=list(c.position), feasible=c.feasible, status=c.status)
+                                 for c in out.timing.candidates]
+        return rec
+
+
+def run_realtime(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],
+                 clock: WallClock = time.monotonic, on_tick: Callable[[TickOutput], None] | None = None) -> None:
+    """Tick on mocap frames (or at the fixed rate), never drift, skip rather than queue when late."""
+    cfg = loop.cfg.controller
+    period = 1.0 / cfg.rate_hz
+    t_start = clock()
+    next_t = t_start
+    fileno = getattr(getattr(loop.natnet, "_transport", None), "fileno", None)
+    while not should_stop():
+        now = clock()
+        if duration_s is not None and now - t_start >= duration_s:
+            break
+        if cfg.tick_source == "mocap" and fileno is not None:
+            # wake on a datagram, but never sleep past the fixed-rate deadline (heartbeats, failsafes)
+            timeout = max(0.0, next_t + period - now)
+            try:
+                select.select([fileno()], [], [], timeout)
+            except (OSError, ValueError):
+                time.sleep(min(timeout, period))
+        else:
+            if now < next_t:
+                time.sleep(next_t - now)
+        now = clock()
+        if now - next_t > period:
+            missed = int((now - next_t) / period)
+            loop.stats.skipped_ticks += missed
+            loop.stats.late_ticks += 1
+            next_t += missed * period
+        next_t += period
+        out = loop.tick(now)
+        if on_tick is not None:
+            on_tick(out)
