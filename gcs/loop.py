@@ -77,8 +77,8 @@ class FlightLoop:
 
     # ------------------------------------------------------------------ inputs
 
-    def _ingest(self, frame: MocapFrame) -> None:
-        t_arr = frame.received_s  # arrival time: the estimators subtract the known mocap latency
+    def _ingest(self, frame: MocapFrame, t_arr: float) -> None:
+        """One frame; ``t_arr`` is its arrival time (the estimators subtract the known mocap latency)."""
         vb = frame.body("vehicle")
         if vb is not None:
             if not vb.tracking_valid:
@@ -127,8 +127,8 @@ class FlightLoop:
         """Read, estimate, decide, send. ``now_s`` is the host clock [s]."""
         frames_in = self.natnet.poll(now_s)
         w_frame = self.wall() if frames_in else None
-        for f in frames_in:
-            self._ingest(f)
+        for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
+            self._ingest(f, t_arr)
         self.stats.frames += len(frames_in)
         self.link.poll(now_s)
         self.link.send_heartbeat(now_s)
@@ -186,6 +186,23 @@ class FlightLoop:
             rec["candidates"] = [dict(t=c.t_s, p=list(c.position), feasible=c.feasible, status=c.status)
                                  for c in out.timing.candidates]
         return rec
+
+
+def _arrival_times(frames_in: list[MocapFrame]) -> list[float]:
+    """Arrival times for frames read in one poll (which all carry the poll's time).
+
+    Frames that queued up while the loop was busy arrived earlier than the
+    poll: spread them back by their server timestamps (or by 0.1 ms each when
+    those are unusable), so the estimators see strictly increasing times.
+    """
+    n = len(frames_in)
+    if n <= 1:
+        return [f.received_s for f in frames_in]
+    now = frames_in[-1].received_s
+    ts = [f.server_timestamp_s for f in frames_in]
+    if all(math.isfinite(x) for x in ts) and all(b > a for a, b in zip(ts, ts[1:])) and ts[-1] - ts[0] < 1.0:
+        return [now - (ts[-1] - x) for x in ts]
+    return [now - 1e-4 * (n - 1 - i) for i in range(n)]
 
 
 def run_realtime(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],

@@ -29,6 +29,7 @@ disarm) are requested through the output, never performed here.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
@@ -38,7 +39,7 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.mission.timing import TimingChoice, candidate_times, choose_interception_time
-from gcs.planning import (InterceptionPlan, VehicleLimits, Volume, plan_interception, plan_to_rest,
+from gcs.planning import (InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest,
                           thrust_and_rates)
 
 Predictor = Callable[[np.ndarray], np.ndarray]
@@ -115,6 +116,8 @@ class _Memory:
     hover_linear: bool = False
     settled_since_s: float | None = None
     t_hat_s: float | None = None
+    last_target: np.ndarray | None = None
+    last_target_s: float = 0.0
     rest_point: np.ndarray | None = None
     handled_throw: int | None = None
     throws_done: int = 0
@@ -125,6 +128,9 @@ class _Memory:
     events: list = field(default_factory=list)
 
 
+CHOICE_MARGIN = 0.85  # fraction of thrust-above-hover and jerk used when choosing t_hat
+PREDICT_HOLD_S = 0.15
+CLAMP_MAX_M = 0.08  # largest shift of the aim point to a reachable one (below the hit radius)  # keep the last target this long when the ball track drops out
 HOVER_ENTER_M = 0.15
 HOVER_EXIT_M = 0.35
 HOVER_ENTER_SPEED = 0.5
@@ -141,6 +147,12 @@ class Controller:
     def __init__(self, config: Config, throws: int | None = None) -> None:
         self.cfg = config
         self.limits = VehicleLimits.from_config(config.vehicle)
+        # throws are chosen with a margin below the limits, so the tracking has slack left
+        lim = self.limits
+        self.choice_limits = VehicleLimits(min(lim.a_min + 0.5, 0.5 * (lim.a_min + lim.g)),
+                                           lim.g + CHOICE_MARGIN * (lim.a_max - lim.g),
+                                           tuple(CHOICE_MARGIN * j for j in lim.j_max), lim.omega_max, lim.g,
+                                           lim.tilt_max)
         self.volume = Volume.from_config(config.arena)
         self.hover_point = np.array(config.arena.hover_point_m, dtype=float)
         self.home_point = np.array(config.arena.home_point_m, dtype=float)
@@ -278,24 +290,46 @@ class Controller:
         mc = self.cfg.mission
         times, pos = candidate_times(v.t_s, inp.ball_predict, mc.floor_height_m, mc.candidate_step_s,
                                      mc.min_lead_time_s)
-        return choose_interception_time(v.t_s, v.position, v.velocity, v.acceleration, times, pos,
-                                        self.limits, self.volume, mc.strategy)
+        return choose_interception_time(v.t_s, v.position, v.velocity, self._a0(v), times, pos,
+                                        self.choice_limits, self.volume, mc.strategy)
 
     def _intercept(self, inp: TickInput, timing: TimingChoice | None = None) -> TickOutput:
         m = self.m
         v = inp.vehicle
         assert v is not None and m.t_hat_s is not None
         dt = m.t_hat_s - v.t_s
-        if dt <= 0.0 or inp.ball_predict is None:
+        if inp.ball_predict is not None:
+            target = np.asarray(inp.ball_predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
+            m.last_target, m.last_target_s = target, inp.t_s
+        elif m.last_target is not None and inp.t_s - m.last_target_s <= PREDICT_HOLD_S:
+            target = m.last_target  # the ball track dropped out for a moment: keep the last prediction
+        else:
+            dt = 0.0
+        if dt <= 0.0:
             m.t_hat_s = None
-            self._enter(Mode.RECOVER, inp.t_s, "interception time passed; coming to rest")
+            m.last_target = None
+            self._enter(Mode.RECOVER, inp.t_s, "interception time passed (or ball track lost); coming to rest")
             return self._recover(inp)
-        target = np.asarray(inp.ball_predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
         plan = plan_interception(v.position, v.velocity, self._a0(v), target, dt, self.limits, self.volume)
         event = ""
+        if plan.flyable_over_rate:
+            # committed to this throw: flying over the rate limit beats abandoning it (the autopilot
+            # clamps the rates it cannot follow); said in the log
+            event = f"flying over the rate limit: {plan.reason}"
+            plan = dataclasses.replace(plan, status=PlanStatus.OK)
         if not plan.ok:
+            # close to impact a target just out of reach is still worth flying at: the hit radius
+            # forgives centimetres. Aim at the nearest point the vehicle can reach at t_hat.
+            near = self._nearest_reachable(v, target, dt)
+            if near is not None:
+                alt = plan_interception(v.position, v.velocity, self._a0(v), near, dt, self.limits, self.volume)
+                if alt.ok and float(np.linalg.norm(near - target)) < CLAMP_MAX_M:
+                    plan, event = alt, (f"target {100 * float(np.linalg.norm(near - target)):.1f} cm out of "
+                                        f"reach at the fixed time; aiming at the nearest reachable point")
+                    target = near
+        if not plan.ok and inp.ball_predict is not None:
             choice = self._choose(inp)
-            if choice.t_hat_s is None:
+            if choice.t_hat_s is None or choice.plan is None:
                 m.t_hat_s = None
                 self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}; {choice.reason}")
                 out = self._recover(inp)
@@ -306,11 +340,32 @@ class Controller:
             assert plan is not None
             target = np.asarray(plan.target)
             timing = choice
+        if not plan.ok:
+            m.t_hat_s = None
+            self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}")
+            return _with_event(self._recover(inp), m.reason)
         m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.volume.lo, self.volume.hi)
         thrust, rates = self._command_from_plan(plan, v)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
                           event=event)
+
+    def _nearest_reachable(self, v: VehicleEstimate, target: np.ndarray, dt: float) -> np.ndarray | None:
+        """Target clamped per axis into the reachable interval at dt (bounds of the best split)."""
+        from gcs.mission.timing import _outer_bounds
+        from gcs.planning import reachable_interval
+        if dt <= 0.0:
+            return None
+        lo, hi = _outer_bounds(self.limits)
+        a0 = self._a0(v)
+        out = np.array(target, dtype=float)
+        for k in range(3):
+            q_lo, q_hi = reachable_interval(v.position[k], v.velocity[k], a0[k], dt, lo[k], hi[k],
+                                            self.limits.j_max[k])
+            # stay a little inside: the outer bounds are not all reachable with one split
+            pad = 0.1 * (q_hi - q_lo)
+            out[k] = min(max(out[k], q_lo + pad), q_hi - pad) if q_hi - q_lo > 2 * pad else out[k]
+        return out
 
     def _recover(self, inp: TickInput) -> TickOutput:
         m = self.m

@@ -259,9 +259,44 @@ def _g_s(X: float, C0: float, L: float, hi: float, u: float) -> float:
         D = hi * hi + hi * h - X
     L2 = L * L
     if D <= L2:
-        return base + _g_free_s(D, A1)
+        return base + _g_free_s(D, A1)  # same association as _g_a
     E = D - L2
-    return base + L2 * L + A1 * L2 + E * (A1 + 1.5 * L + E / (2.0 * L))
+    return base + (L2 * L + A1 * L2 + E * (A1 + 1.5 * L + E / (2.0 * L)))
+
+
+def _dg_du(X: Any, C0: Any, L: Any, hi: Any, u: Any, ops: Any) -> Any:
+    """dG/du of the normalised member with first push u (any regime; floats or arrays)."""
+    A1 = ops.minimum(u, hi)
+    h = u - A1
+    D = A1 * A1 + A1 * h - X
+    L2 = L * L
+    E = D - L2
+    m = ops.sqrt(D)
+    free = D <= L2
+    # u <= hi: d/du [C0 - X u + Y(u^2 - X, u)];  u > hi: d/dh [base(h) + Y(hi^2 + hi h - X, hi)]
+    low = ops.where(free, 3.0 * u * (u + m) - 2.0 * X,
+                    L2 - X + E + 2.0 * u * (u + 1.5 * L + E / L))
+    high = ops.where(free, 0.5 * hi * hi - X + hi * h + hi * (1.5 * m + hi),
+                     0.5 * hi * hi - X + hi * h + hi * (hi + 1.5 * L + E / L))
+    return ops.where(u <= hi, low, high)
+
+
+def _polish_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float, lam: float,
+                  res: float) -> float:
+    """One Newton step on the arc-by-arc final position (residual res at lam), slope in closed form.
+
+    The closed forms lose digits where J^2 p dominates G; the arc-by-arc position does not.
+    """
+    if lam >= 0.0:
+        vn, an, pn, lon, hin = v, a, p, lo, hi
+    else:
+        vn, an, pn, lon, hin = -v, -a, -p, -hi, -lo
+    um = _u_min_s(vn, an, hin, J)
+    X, C0 = _norm_consts(pn, vn, an, J)
+    dG = _dg_du(X, C0, -lon, hin, um + abs(lam), _S)
+    if not dG > 0.0:
+        return lam
+    return lam - res * J * J / dG
 
 
 def _u_min_s(v: float, a: float, hi: float, J: float) -> float:
@@ -373,7 +408,7 @@ def _g_noise(ps: Any, v: Any, a: Any, J: Any, X: Any, um: Any) -> Any:
     ill-conditioned but lam = 0, the shortest member, is the answer.
     """
     d = um * um + abs(X)
-    return 1e-14 * (J * J * ps + abs(a) * (a * a + J * abs(v)) + d * (d ** 0.5 + abs(um)))
+    return 1e-15 * (J * J * ps + abs(a) * (a * a + J * abs(v)) + d * (d ** 0.5 + abs(um)))
 
 
 def _to_rest_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float,
@@ -858,13 +893,28 @@ def to_rest(q0: float, v0: float, a0: float, q_f: float, a_lo: float, a_hi: floa
     lo, hi, J = float(a_lo), float(a_hi), float(j_max)
     T0, j0, p1, v1, a1 = _scalar_setup(q0, v0, a0, lo, hi, J)
     p = p1 - q_f
-    lam = _to_rest_lam_s(p, v1, a1, lo, hi, J, abs(p1) + abs(q_f))
-    s, *T = _family_arcs_s(v1, a1, lo, hi, J, lam)
-    if not abs(_end_position_s(p, v1, a1, s, J, T)) <= 1e-9 * (1.0 + abs(p)):
-        # safeguard (not expected to trigger): the reference root-find
-        lam = _solve_to_rest_scalar(p, v1, a1, lo, hi, J)
-        s, *T = _family_arcs_s(v1, a1, lo, hi, J, lam)
+    _, s, T = _to_rest_arcs_s(p1 - q_f, v1, a1, lo, hi, J, abs(p1) + abs(q_f))
     return _maneuver(q0, v0, a0, T0, j0, s, J, T)
+
+
+def _to_rest_arcs_s(p: float, v: float, a: float, lo: float, hi: float, J: float,
+                    ps: float = 0.0) -> tuple[float, float, tuple]:
+    """(lam, s, T) of the to-rest maneuver from relative position p: closed-form regimes, one
+    polishing Newton step on the arc-by-arc final position, reference solver as safeguard."""
+    lam = _to_rest_lam_s(p, v, a, lo, hi, J, ps)
+    s, *T = _family_arcs_s(v, a, lo, hi, J, lam)
+    res = _end_position_s(p, v, a, s, J, T)
+    if res != 0.0 and lam != 0.0:
+        lam2 = _polish_lam_s(p, v, a, lo, hi, J, lam, res)
+        s2, *T2 = _family_arcs_s(v, a, lo, hi, J, lam2)
+        res2 = _end_position_s(p, v, a, s2, J, T2)
+        if abs(res2) < abs(res):
+            lam, s, T, res = lam2, s2, T2, res2
+    if not abs(res) <= 1e-9 * (1.0 + abs(p)):
+        # safeguard (not expected to trigger): the reference root-find
+        lam = _solve_to_rest_scalar(p, v, a, lo, hi, J)
+        s, *T = _family_arcs_s(v, a, lo, hi, J, lam)
+    return lam, s, T
 
 
 def _solve_to_rest_scalar(p: float, v: float, a: float, lo: float, hi: float, J: float) -> float:

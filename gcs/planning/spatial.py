@@ -26,6 +26,7 @@ Choices the paper leaves open, made here:
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -132,6 +133,11 @@ class InterceptionPlan:
     @property
     def ok(self) -> bool:
         return self.status is PlanStatus.OK
+
+    @property
+    def flyable_over_rate(self) -> bool:
+        """Intercepts, but only above the body-rate limit (axes present): for throws already under way."""
+        return self.status is PlanStatus.BODY_RATES and self.axes is not None
 
     def sample(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(p, v, a, j), each (..., 3), at time(s) t [s] after planning."""
@@ -260,19 +266,20 @@ def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limi
         if not plan.ok:
             if last is None:
                 return plan
-            return InterceptionPlan(PlanStatus.BODY_RATES,
-                                    f"body rate {last.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} at jerk "
-                                    f"x{last.jerk_scale:.3f}; lower jerk gives: {plan.reason}", tgt, t_hat,
-                                    max_body_rate=last.max_body_rate, jerk_scale=scale, g=limits.g)
+            # the last plan that intercepts is kept (axes included) so that a caller already
+            # committed to this throw can still fly it, knowingly over the rate limit
+            return dataclasses.replace(
+                last, status=PlanStatus.BODY_RATES,
+                reason=f"body rate {last.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} at jerk "
+                       f"x{last.jerk_scale:.3f}; lower jerk gives: {plan.reason}")
         if plan.max_body_rate <= limits.omega_max:
             return plan
         last = plan
         scale *= max(0.3, min(0.9, 0.95 * limits.omega_max / plan.max_body_rate))
     assert last is not None
-    return InterceptionPlan(PlanStatus.BODY_RATES,
-                            f"body rate {last.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} after "
-                            f"{MAX_JERK_REDUCTIONS} jerk reductions", tgt, t_hat,
-                            max_body_rate=last.max_body_rate, jerk_scale=last.jerk_scale, g=limits.g)
+    return dataclasses.replace(last, status=PlanStatus.BODY_RATES,
+                               reason=f"body rate {last.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} after "
+                                      f"{MAX_JERK_REDUCTIONS} jerk reductions")
 
 
 def _plan_interception_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: np.ndarray, t_hat: float,
