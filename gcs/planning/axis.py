@@ -904,7 +904,7 @@ def _to_rest_arcs_s(p: float, v: float, a: float, lo: float, hi: float, J: float
     lam = _to_rest_lam_s(p, v, a, lo, hi, J, ps)
     s, *T = _family_arcs_s(v, a, lo, hi, J, lam)
     res = _end_position_s(p, v, a, s, J, T)
-    if res != 0.0 and lam != 0.0:
+    if abs(res) > 1e-15 * (1.0 + abs(p) + ps) and lam != 0.0:
         lam2 = _polish_lam_s(p, v, a, lo, hi, J, lam, res)
         s2, *T2 = _family_arcs_s(v, a, lo, hi, J, lam2)
         res2 = _end_position_s(p, v, a, s2, J, T2)
