@@ -1,0 +1,52 @@
+"""Config loading: defaults, the shipped files, and errors that name field, unit and range."""
+
+import math
+
+import pytest
+import yaml
+
+from gcs.config import (DEFAULT_CONFIG_PATH, ConfigError, config_from_mapping, default_config, default_yaml,
+                        load_config)
+
+
+def test_default_file_is_the_defaults():
+    assert load_config(DEFAULT_CONFIG_PATH) == default_config()
+    assert DEFAULT_CONFIG_PATH.read_text() == default_yaml(), "regenerate configs/default.yaml"
+
+
+def test_example_arena_config_loads():
+    cfg = load_config(DEFAULT_CONFIG_PATH.parent / "arena_example.yaml")
+    assert cfg.mavlink.url != default_config().mavlink.url
+
+
+@pytest.mark.parametrize("data, needle", [
+    ({"vehicle": {"a_max_mps2": -1}}, "vehicle.a_max_mps2 (m/s^2; range (0.0, 200.0])"),
+    ({"vehicle": {"a_max_mps2": "fast"}}, "must be a number"),
+    ({"vehicle": {"a_max_mps2": float("nan")}}, "must be finite"),
+    ({"vehicle": {"jerk_max_mps3": [1, 2]}}, "vehicle.jerk_max_mps3 must have 3 elements"),
+    ({"vehicle": {"a_min_mps2": 9.9}}, "a_min_mps2 (m/s^2) must be below g_mps2"),
+    ({"vehicle": {"wings": 2}}, "unknown field vehicle.wings"),
+    ({"mission": {"strategy": "fastest"}}, "one of middle, earliest, lowest_speed, largest_margin"),
+    ({"arena": {"volume_min_m": [0, 0, 5]}}, "arena.volume_min_m[2]"),
+    ({"arena": {"ned_from_arena": [[1, 0, 0], [0, 1, 0], [0, 0, -1]]}}, "determinant"),
+    ({"mavlink": {"target_system": 1.5}}, "whole number"),
+    ({"sim": {"mocap": {"natnet_version": [2, 0]}}}, "natnet_version must be [3, 1] or [4, 1]"),
+    ({"vehicle": []}, "vehicle must be a mapping"),
+])
+def test_errors_name_the_field(data, needle):
+    with pytest.raises(ConfigError) as e:
+        config_from_mapping(data)
+    assert needle in str(e.value)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read config file"):
+        load_config(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("vehicle: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(bad)
+    part = tmp_path / "part.yaml"
+    part.write_text(yaml.safe_dump({"vehicle": {"a_max_mps2": 20.0}}))
+    cfg = load_config(part)
+    assert cfg.vehicle.a_max_mps2 == 20.0 and cfg.arena == default_config().arena

@@ -1,0 +1,109 @@
+"""3D plan properties (hypothesis): thrust bounds, body rates, interception residual, status reasons."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from gcs.planning import (PlanStatus, VehicleLimits, Volume, axis_bounds, max_body_rate, plan_interception,
+                          plan_to_rest, thrust_and_rates)
+
+LIM = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
+                    tilt_max=math.radians(60))
+VOL = Volume((-3.0, -3.0, 0.3), (3.0, 3.0, 4.0))
+
+vec = st.tuples(*(st.floats(-1.0, 1.0) for _ in range(3)))
+
+
+def _dense_check(plan, lim):
+    T = plan.time_to_rest
+    t = np.linspace(0.0, T, 3001)
+    p, v, a, j = plan.sample(t)
+    f = a + np.array([0.0, 0.0, lim.g])
+    nf = np.linalg.norm(f, axis=1)
+    assert nf.min() >= lim.a_min - 1e-9 and nf.max() <= lim.a_max + 1e-9
+    w = np.linalg.norm(np.cross(f, j), axis=1) / nf ** 2
+    assert w.max() <= lim.omega_max + 1e-9
+    assert w.max() <= plan.max_body_rate + 1e-9  # the exact per-arc maximum bounds every sample
+    return p
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(dp=vec, v0=vec, t_hat=st.floats(0.3, 1.5))
+def test_interception_plans_respect_limits(dp, v0, t_hat):
+    p0 = np.array([0.0, 0.0, 1.5])
+    target = p0 + 1.5 * np.array(dp)
+    plan = plan_interception(p0, np.array(v0), np.zeros(3), target, t_hat, LIM, VOL)
+    if not plan.ok:
+        assert plan.status in PlanStatus and plan.reason
+        return
+    p = _dense_check(plan, LIM)
+    assert np.all(p >= np.array(VOL.lo) - 1e-9) and np.all(p <= np.array(VOL.hi) + 1e-9)
+    hit = plan.sample(t_hat)[0]
+    assert np.max(np.abs(hit - target)) <= 1e-9
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(dp=vec, v0=vec)
+def test_to_rest_plans_reach_the_target_at_rest(dp, v0):
+    p0 = np.array([0.0, 0.0, 1.5]) + 2.0 * np.array(dp)
+    plan = plan_to_rest(p0, np.array(v0), np.zeros(3), [0.0, 0.0, 1.5], LIM)
+    assert plan.ok, plan.reason
+    _dense_check(plan, LIM)
+    p, v, a, _ = plan.sample(plan.time_to_rest + 0.1)
+    assert np.allclose(p, [0.0, 0.0, 1.5], atol=1e-9) and np.allclose(v, 0) and np.allclose(a, 0)
+
+
+def test_unreachable_targets_get_precise_status():
+    p0, z = np.array([0.0, 0.0, 1.5]), np.zeros(3)
+    assert plan_interception(p0, z, z, [0.0, 0.0, 3.5], 0.3, LIM).status is PlanStatus.Z_UNREACHABLE
+    assert plan_interception(p0, z, z, [2.5, 0.0, 1.5], 0.3, LIM).status is PlanStatus.XY_UNREACHABLE
+    # reachable in time, but the overshoot after it leaves the box
+    out = plan_interception(p0, z, z, [2.5, 0.0, 1.5], 0.75, LIM, VOL)
+    assert plan_interception(p0, z, z, [2.5, 0.0, 1.5], 0.75, LIM).ok
+    assert out.status is PlanStatus.XY_LEAVES_VOLUME, out.reason
+    assert "unreachable" in plan_interception(p0, z, z, [0.0, 0.0, 3.5], 0.3, LIM).reason
+
+
+def test_effort_split_keeps_thrust_in_bounds():
+    for cz in np.linspace(LIM.g / LIM.a_max + 1e-3, 1 - 1e-3, 15):
+        for cx in np.linspace(0.01, 0.99, 15):
+            b = axis_bounds(cx, cz, LIM)
+            for sx in (-1, 1):
+                for sy in (-1, 1):
+                    for zz in (b.lo[2], b.hi[2]):
+                        f = np.array([b.hi[0] * sx, b.hi[1] * sy, zz + LIM.g])
+                        assert LIM.a_min - 1e-9 <= np.linalg.norm(f) <= LIM.a_max + 1e-9
+                        assert math.atan2(np.hypot(f[0], f[1]), f[2]) <= LIM.tilt_max + 1e-9
+
+
+def test_command_signs_and_hover():
+    # hover: thrust g, no rates
+    a, w = thrust_and_rates(np.zeros(3), np.zeros(3), np.eye(3), 9.81)
+    assert a == pytest.approx(9.81) and np.allclose(w, 0)
+    # jerk towards +x (forward) needs the thrust axis to tip forward: nose down = positive FLU pitch rate
+    a, w = thrust_and_rates(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.eye(3), 9.81)
+    assert w[1] > 0 and abs(w[0]) < 1e-12
+    # jerk towards +y (left) needs a roll to the left: negative FLU roll rate
+    a, w = thrust_and_rates(np.zeros(3), np.array([0.0, 1.0, 0.0]), np.eye(3), 9.81)
+    assert w[0] < 0 and abs(w[1]) < 1e-12
+    # attitude feedback turns a tilted thrust axis back up
+    from scipy.spatial.transform import Rotation
+    R = Rotation.from_euler("x", 0.2).as_matrix()  # rolled left-side-up: thrust axis towards -y
+    _, w = thrust_and_rates(np.zeros(3), np.zeros(3), R, 9.81, attitude_gain=10.0)
+    assert w[0] < 0
+
+
+def test_bad_input_names_the_argument():
+    z = np.zeros(3)
+    with pytest.raises(ValueError, match="p0"):
+        plan_interception([np.nan, 0, 0], z, z, z, 1.0, LIM)
+    with pytest.raises(ValueError, match="t_hat"):
+        plan_interception(z, z, z, z, -1.0, LIM)
+    with pytest.raises(ValueError, match="target"):
+        plan_to_rest(z, z, z, [0, 0], LIM)
+    with pytest.raises(ValueError, match="criterion"):
+        plan_to_rest(z, z, z, z, LIM, criterion="best")
+    with pytest.raises(ValueError, match="a_min"):
+        VehicleLimits(a_min=-1.0, a_max=18.0, j_max=(1, 1, 1), omega_max=1.0)
