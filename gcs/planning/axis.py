@@ -310,16 +310,18 @@ def _u_min_s(v: float, a: float, hi: float, J: float) -> float:
     return hi + (X - hi * hi) / max(hi, 1e-300)
 
 
-def _newton_s(fdf: Any, xl: float, xh: float, fl: float, fh: float, tol: float) -> float:
+def _newton_s(fdf: Any, xl: float, xh: float, fl: float, fh: float, tol: float,
+              x0: float | None = None, ftol: float = 0.0) -> float:
     """Root of F, increasing on [xl, xh] with F(xl) <= 0 <= F(xh): Newton from the secant point,
     bisection whenever a step would leave the (shrinking) bracket; at most _MAX_ITER steps."""
     if fl >= 0.0:
         return xl
     if fh <= 0.0:
         return xh
-    x = xl - fl * (xh - xl) / (fh - fl)
+    x = xl - fl * (xh - xl) / (fh - fl) if x0 is None else x0
     if not xl < x < xh:
         x = 0.5 * (xl + xh)
+    f_prev = math.inf
     for _ in range(_MAX_ITER):
         f, df = fdf(x)
         if f < 0.0:
@@ -328,7 +330,12 @@ def _newton_s(fdf: Any, xl: float, xh: float, fl: float, fh: float, tol: float) 
             xh = x
         else:
             return x
-        if df > 0.0:
+        af = abs(f)
+        if af <= ftol:  # at the rounding level of f: further steps would only chase noise
+            return x
+        stalled = af > 0.5 * f_prev  # Newton not converging here: bisect instead
+        f_prev = af
+        if df > 0.0 and not stalled:
             step = f / df
             if abs(step) <= 4e-16 * abs(x) + tol:
                 return x - step
@@ -624,6 +631,133 @@ def _to_rest_lam_a(p, v, a, lo, hi, J, ps):
         u = _root_u_a(X[go], C0[go], Ln[go], hin[go], um[go], Gl[go], tol[go])
         lam[idx[go]] = sg[go] * np.maximum(u - um[go], 0.0)
     return lam
+
+
+# --------------------------------------------------------------------------- interception (fast path)
+#
+# q(t; lam) along the family and its slope in lam. With switch times S_k (cumulative ends of the
+# five arcs) and the jerk steps dj_k = (J, J, -J, -J, J) at them (normalised side), a change of the
+# first push moves the switch times only, so dq(t)/du = sum over S_k < t of
+# dj_k * dS_k/du * (t - S_k)^2 / 2; after the end it is dP/du = G'(u)/J^2 (closed form). On both
+# sides df/dlam = dq_n/du of the normalised problem.
+
+
+def _pos_slope_s(p: float, v: float, a: float, lo: float, hi: float, J: float, lam: float,
+                 t: float) -> tuple[float, float]:
+    """(q(t), dq(t)/dlam) of family member lam from the in-bound state (p, v, a) (plain Python)."""
+    if lam >= 0.0:
+        s, pn, vn, an, lon, hin, al = 1.0, p, v, a, lo, hi, lam
+    else:
+        s, pn, vn, an, lon, hin, al = -1.0, -p, -v, -a, -hi, -lo, -lam
+    um = _u_min_s(vn, an, hin, J)
+    u = um + al
+    A1 = min(u, hin)
+    T1 = max((A1 - an) / J, 0.0)
+    T2 = (u - A1) / J
+    v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
+    D = max(A1 * A1 / 2.0 + J * v1, 0.0)
+    m = math.sqrt(D) if D > 0.0 else 0.0
+    L = -lon
+    if -m < lon:
+        T4 = (D - lon * lon) / (J * L)
+        m_end = L
+    else:
+        T4 = 0.0
+        m_end = m
+    T3 = max((A1 + m_end) / J, 0.0)
+    T5 = max(m_end / J, 0.0)
+    S1 = T1
+    S2 = S1 + T2
+    S3 = S2 + T3
+    S4 = S3 + T4
+    S5 = S4 + T5
+    # position at t, arc by arc (same arithmetic as _position_at)
+    q, vv, aa = pn, vn, an
+    rem = t
+    for j, T in ((J, T1), (0.0, T2), (-J, T3), (0.0, T4), (J, T5)):
+        dt = min(max(rem, 0.0), T)
+        q, vv, aa = (q + dt * (vv + dt * (aa / 2.0 + dt * j / 6.0)), vv + dt * (aa + dt * j / 2.0), aa + j * dt)
+        rem = rem - T
+    if t >= S5:
+        X, C0 = _norm_consts(pn, vn, an, J)
+        return s * q, _dg_du(X, C0, L, hin, u, _S) / (J * J)
+    up = u < hin
+    dA = 1.0 if up else 0.0
+    dS1 = dA / J
+    dS2 = 1.0 / J
+    dD = A1 * (1.0 + dA)
+    if T4 > 0.0:
+        dS3 = dS2 + dA / J
+        dS4 = dS3 + dD / (J * L)
+    else:
+        dm = dD / (2.0 * m) if m > 0.0 else 0.0
+        dS3 = dS2 + (dA + dm) / J
+        dS4 = dS3
+    slope = 0.0
+    if t > S1:
+        slope += dS1 * (t - S1) ** 2
+        if t > S2:
+            slope += dS2 * (t - S2) ** 2
+            if t > S3:
+                slope -= dS3 * (t - S3) ** 2
+                if t > S4:
+                    slope -= dS4 * (t - S4) ** 2
+    return s * q, 0.5 * J * slope
+
+
+def _full_effort_s(p: float, v: float, a: float, t: float, bound: float, J: float) -> float:
+    """Scalar :func:`_full_effort_position` in plain Python (same arithmetic)."""
+    j = J if bound >= a else -J
+    t_reach = abs(bound - a) / J
+    t1 = min(t, t_reach)
+    p1 = p + t1 * (v + t1 * (a / 2.0 + t1 * j / 6.0))
+    v1 = v + t1 * (a + t1 * j / 2.0)
+    t2 = max(t - t_reach, 0.0)
+    return p1 + t2 * (v1 + t2 * bound / 2.0)
+
+
+def _reach_s(q0: float, v0: float, a0: float, t_hat: float, lo: float, hi: float, J: float) -> tuple[float, float]:
+    """Scalar :func:`_reach` in plain Python (same arithmetic)."""
+    T0, j0, _, _, _ = _scalar_setup(q0, v0, a0, lo, hi, J)
+    t0 = min(t_hat, T0)
+    p1, v1, a1 = _advance(q0, v0, a0, j0, t0)
+    rem = t_hat - t0
+    return _full_effort_s(p1, v1, a1, rem, lo, J), _full_effort_s(p1, v1, a1, rem, hi, J)
+
+
+def _intercept_bracket_s(v: float, a: float, lo: float, hi: float, J: float, t_rel: float) -> tuple[float, float]:
+    """Scalar :func:`_intercept_bracket` in plain Python (same arithmetic)."""
+    tr = max(t_rel, 0.0)
+    lam_lo = -max(-a + J * tr - _u_min_s(-v, -a, -lo, J), 0.0)
+    lam_hi = max(a + J * tr - _u_min_s(v, a, hi, J), 0.0)
+    return lam_lo, lam_hi
+
+
+def _intercept_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float, t_rel: float,
+                     ps: float = 0.0) -> float:
+    """lam of the interception maneuver through relative position 0 at t_rel: safeguarded Newton
+    on q(t_rel; lam) (increasing in lam) with the slope in closed form."""
+    def fdf(lam: float) -> tuple[float, float]:
+        return _pos_slope_s(p, v, a, lo, hi, J, lam, t_rel)
+
+    f0, d0 = fdf(0.0)
+    if f0 == 0.0:
+        return 0.0
+    lam_lo, lam_hi = _intercept_bracket_s(v, a, lo, hi, J, t_rel)
+    tol = 1e-16 * (hi - lo)
+    # rounding level of q(t_rel): at a reach limit q is flat (cubic) in lam, take the limit itself
+    noise = 1e-15 * (ps + abs(p) + t_rel * (abs(v) + t_rel * (abs(a) + t_rel * J)))
+    if f0 > 0.0:
+        f_lo = fdf(lam_lo)[0]
+        if f_lo >= -noise:
+            return lam_lo
+        x0 = -f0 / d0 if d0 > 0.0 else None
+        return _newton_s(fdf, lam_lo, 0.0, f_lo, f0, tol, x0, 0.25 * noise)
+    f_hi = fdf(lam_hi)[0]
+    if f_hi <= noise:
+        return lam_hi
+    x0 = -f0 / d0 if d0 > 0.0 else None
+    return _newton_s(fdf, 0.0, lam_hi, f0, f_hi, tol, x0, 0.25 * noise)
 
 
 # --------------------------------------------------------------------------- root finding
@@ -1087,7 +1221,7 @@ def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo:
         raise ValueError(f"t_hat must be >= 0 s, got {t_hat!r}")
     q0, v0, a0, q_hat, t_hat = float(q0), float(v0), float(a0), float(q_hat), float(t_hat)
     lo, hi, J = float(a_lo), float(a_hi), float(j_max)
-    q_lo, q_hi = _reach(q0, v0, a0, t_hat, lo, hi, J, _S)
+    q_lo, q_hi = _reach_s(q0, v0, a0, t_hat, lo, hi, J)
     if not q_lo <= q_hat <= q_hi:
         return None
     T0, j0, p1, v1, a1 = _scalar_setup(q0, v0, a0, lo, hi, J)
@@ -1097,8 +1231,8 @@ def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo:
         lam = 0.0
     else:
         t_rel = t_hat - T0
-        lam = _solve_intercept_scalar(p1 - q_hat, v1, a1, lo, hi, J, t_rel)
-    s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _S)
+        lam = _intercept_lam_s(p1 - q_hat, v1, a1, lo, hi, J, t_rel, abs(p1) + abs(q_hat))
+    s, *T = _family_arcs_s(v1, a1, lo, hi, J, lam)
     return _maneuver(q0, v0, a0, T0, j0, s, J, T)
 
 
