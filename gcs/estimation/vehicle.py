@@ -36,6 +36,8 @@ from filterpy.kalman import KalmanFilter
 
 from gcs.config import VehicleEstimatorConfig, default_config
 
+MAX_RATE_RADPS = 1000.0  # commands beyond this are garbage, not rates (keeps the attitude propagation finite)
+
 __all__ = ["VehicleEstimator", "VehicleState", "PoseResult", "PoseStatus", "NoTrackError"]
 
 _EZ = np.array([0.0, 0.0, 1.0])
@@ -172,6 +174,9 @@ class VehicleEstimator:
         if not (math.isfinite(t) and math.isfinite(a)) or a < 0.0:
             self.rejected_commands += 1
             raise ValueError(f"note_command: t_s and thrust_mps2 must be finite, thrust >= 0; got {t_s!r}, {thrust_mps2!r}")
+        if w.shape == (3,) and np.all(np.isfinite(w)) and float(np.max(np.abs(w))) > MAX_RATE_RADPS:
+            self.rejected_commands += 1
+            raise ValueError(f"note_command: body rates above {MAX_RATE_RADPS} rad/s are not physical, got {w.tolist()}")
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             self.rejected_commands += 1
             raise ValueError(f"note_command: body_rates_flu_radps must be 3 finite numbers, got {w.tolist()}")
