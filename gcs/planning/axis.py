@@ -125,6 +125,15 @@ def _u_min(v: Any, a: Any, hi: Any, J: Any, ops: Any) -> Any:
     return ops.where(vza >= 0.0, a, ops.where(r <= hi, r, sat))
 
 
+def _d_from_push(v: Any, a: Any, hi: Any, J: Any, u: Any, al: Any, ops: Any) -> Any:
+    """D = A2^2 of the member with first push u = u_min + al, where u_min ends exactly at rest
+    with a = 0 (v + a|a|/(2J) < 0). Written as a multiple of al, so that D is 0 at al = 0
+    exactly: through the sqrt, rounding of order eps in D would become sqrt(eps) in the arcs."""
+    X = a * a / 2.0 - J * v
+    r = ops.sqrt(X)
+    return ops.where(r <= hi, ops.where(u <= hi, al * (u + r), r * (hi - r) + hi * al), hi * al)
+
+
 def _family_arcs(v: Any, a: Any, lo: Any, hi: Any, J: Any, lam: Any, ops: Any) -> tuple:
     """Arc durations of the family member ``lam`` from an in-bound state (v, a).
 
@@ -135,12 +144,14 @@ def _family_arcs(v: Any, a: Any, lo: Any, hi: Any, J: Any, lam: Any, ops: Any) -
     an = s * a
     lon = ops.where(lam >= 0.0, lo, -hi)
     hin = ops.where(lam >= 0.0, hi, -lo)
-    u = _u_min(vn, an, hin, J, ops) + ops.abs(lam)
+    al = ops.abs(lam)
+    u = _u_min(vn, an, hin, J, ops) + al
     A1 = ops.minimum(u, hin)
     T1 = ops.maximum((A1 - an) / J, 0.0 * J)
     T2 = (u - A1) / J
     v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
-    D = ops.maximum(A1 * A1 / 2.0 + J * v1, 0.0 * J)
+    D = ops.where(vn + an * ops.abs(an) / (2.0 * J) >= 0.0, ops.maximum(A1 * A1 / 2.0 + J * v1, 0.0 * J),
+                  _d_from_push(vn, an, hin, J, u, al, ops))
     A2f = -ops.sqrt(D)
     sat = A2f < lon
     A2 = ops.where(sat, lon, A2f)
@@ -442,6 +453,15 @@ def _to_rest_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float,
     return -max(u - um, 0.0)
 
 
+def _d_from_push_s(v: float, a: float, hi: float, J: float, u: float, al: float) -> float:
+    """Scalar :func:`_d_from_push` (same arithmetic)."""
+    X = a * a / 2.0 - J * v
+    r = math.sqrt(X) if X > 0.0 else 0.0
+    if r <= hi:
+        return al * (u + r) if u <= hi else r * (hi - r) + hi * al
+    return hi * al
+
+
 def _family_arcs_s(v: float, a: float, lo: float, hi: float, J: float, lam: float) -> tuple:
     """Scalar :func:`_family_arcs` in plain Python (same arithmetic, same results)."""
     if lam >= 0.0:
@@ -452,8 +472,11 @@ def _family_arcs_s(v: float, a: float, lo: float, hi: float, J: float, lam: floa
     A1 = min(u, hin)
     T1 = max((A1 - an) / J, 0.0)
     T2 = (u - A1) / J
-    v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
-    D = max(A1 * A1 / 2.0 + J * v1, 0.0)
+    if vn + an * abs(an) / (2.0 * J) >= 0.0:
+        v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
+        D = max(A1 * A1 / 2.0 + J * v1, 0.0)
+    else:
+        D = _d_from_push_s(vn, an, hin, J, u, al)
     A2 = -math.sqrt(D) if D > 0.0 else 0.0
     if A2 < lon:
         T4 = (D - lon * lon) / (J * (-lon))
@@ -486,39 +509,45 @@ def _g_a(X: np.ndarray, C0: np.ndarray, L: np.ndarray, hi: np.ndarray, u: np.nda
 
 
 def _newton_a(fdf: Any, prm: list, xl: np.ndarray, xh: np.ndarray, fl: np.ndarray, fh: np.ndarray,
-              tol: np.ndarray) -> np.ndarray:
+              tol: np.ndarray, ftol: Any = 0.0) -> np.ndarray:
     """Vectorised :func:`_newton_s` (``fdf(x, *prm)``); iterates only on the unconverged elements."""
     n = xl.shape[0]
     out = np.where(fl >= 0.0, xl, xh)
     act = np.flatnonzero((fl < 0.0) & (fh > 0.0))
     if act.size == 0:
         return out
+    ftol = np.broadcast_to(np.asarray(ftol, dtype=float), xl.shape)
     if act.size < n:
-        xl, xh, fl, fh, tol = xl[act], xh[act], fl[act], fh[act], tol[act]
+        xl, xh, fl, fh, tol, ftol = xl[act], xh[act], fl[act], fh[act], tol[act], ftol[act]
         prm = [q[act] for q in prm]
-    x = xl - fl * (xh - xl) / (fh - fl)
+    with np.errstate(all="ignore"):
+        x = xl - fl * (xh - xl) / (fh - fl)
     x = np.where((xl < x) & (x < xh), x, 0.5 * (xl + xh))
+    f_prev = np.full(x.shape, np.inf)
     for _ in range(_MAX_ITER):
         f, df = fdf(x, *prm)
         neg = f < 0.0
         xl = np.where(neg, x, xl)
         xh = np.where(neg, xh, x)
-        step = f / df
+        with np.errstate(all="ignore"):
+            step = f / df
         xn = x - step
-        ok = df > 0.0
-        conv = (ok & (np.abs(step) <= 4e-16 * np.abs(x) + tol)) | (f == 0.0)
+        af = np.abs(f)
+        ok = (df > 0.0) & (af <= 0.5 * f_prev)  # else Newton is not converging here: bisect
+        f_prev = af
+        conv = (ok & (np.abs(step) <= 4e-16 * np.abs(x) + tol)) | (af <= ftol)
         bis = ~(conv | (ok & (xl < xn) & (xn < xh)))
         if bis.any():
             xn = np.where(bis, 0.5 * (xl + xh), xn)
         conv |= xh - xl <= 4e-16 * np.maximum(np.abs(xl), np.abs(xh)) + tol
-        xn = np.where(f == 0.0, x, xn)
+        xn = np.where(af <= ftol, x, xn)
         if conv.any():
             out[act[conv]] = xn[conv]
             keep = ~conv
             act = act[keep]
             if act.size == 0:
                 return out
-            x, xl, xh, tol = xn[keep], xl[keep], xh[keep], tol[keep]
+            x, xl, xh, tol, ftol, f_prev = xn[keep], xl[keep], xh[keep], tol[keep], ftol[keep], f_prev[keep]
             prm = [q[keep] for q in prm]
         else:
             x = xn
@@ -654,8 +683,11 @@ def _pos_slope_s(p: float, v: float, a: float, lo: float, hi: float, J: float, l
     A1 = min(u, hin)
     T1 = max((A1 - an) / J, 0.0)
     T2 = (u - A1) / J
-    v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
-    D = max(A1 * A1 / 2.0 + J * v1, 0.0)
+    if vn + an * abs(an) / (2.0 * J) >= 0.0:
+        v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
+        D = max(A1 * A1 / 2.0 + J * v1, 0.0)
+    else:
+        D = _d_from_push_s(vn, an, hin, J, u, al)
     m = math.sqrt(D) if D > 0.0 else 0.0
     L = -lon
     if -m < lon:
@@ -733,6 +765,81 @@ def _intercept_bracket_s(v: float, a: float, lo: float, hi: float, J: float, t_r
     return lam_lo, lam_hi
 
 
+def _pos_slope_n(al: Any, t: Any, vn: Any, an: Any, pn: Any, L: Any, hin: Any, J: Any, um: Any,
+                 X: Any, ops: Any) -> tuple[Any, Any]:
+    """(q, dq/du) at time t of the normalised member with first push u = um + al (side fixed).
+
+    Jerk J(1 - H(t-S1) - H(t-S2) + H(t-S3) + H(t-S4) - H(t-S5)) with the switch times S_k; the
+    position is taken at min(t, S5) (rest after the end), so the S5 term drops out of both.
+    """
+    u = um + al
+    A1 = ops.minimum(u, hin)
+    h = u - A1
+    D = ops.where(vn + an * ops.abs(an) / (2.0 * J) >= 0.0, A1 * A1 + A1 * h - X,
+                  _d_from_push(vn, an, hin, J, u, al, ops))
+    m = ops.sqrt(D)
+    me = ops.minimum(m, L)
+    sat = m > L
+    S1 = ops.maximum((A1 - an) / J, 0.0 * J)
+    S2 = S1 + h / J
+    S3 = S2 + (A1 + me) / J
+    S4 = S3 + ops.where(sat, (D - L * L) / (J * L), 0.0 * J)
+    te = ops.minimum(t, S4 + me / J)
+    d1 = ops.maximum(te - S1, 0.0 * J)
+    d2 = ops.maximum(te - S2, 0.0 * J)
+    d3 = ops.maximum(te - S3, 0.0 * J)
+    d4 = ops.maximum(te - S4, 0.0 * J)
+    q = pn + te * (vn + te * (an / 2.0 + te * J / 6.0)) + J / 6.0 * (
+        d3 * d3 * d3 + d4 * d4 * d4 - d1 * d1 * d1 - d2 * d2 * d2)
+    up = u < hin
+    dS1 = ops.where(up, 1.0 / J, 0.0 * J)
+    dS2 = 1.0 / J
+    dD = ops.where(up, 2.0 * A1, A1)
+    dm = ops.where(sat | (m <= 0.0), 0.0 * J, dD / (2.0 * ops.maximum(m, 1e-300)))
+    dS3 = dS2 + (dS1 * J + dm) / J
+    dS4 = dS3 + ops.where(sat, dD / (J * L), 0.0 * J)
+    slope = 0.5 * J * (dS1 * d1 * d1 + dS2 * d2 * d2 - dS3 * d3 * d3 - dS4 * d4 * d4)
+    return q, slope
+
+
+def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above):
+    """Vectorised :func:`_intercept_lam_s`; early: lam = 0, below / above the reach: its limit."""
+    zero = np.zeros_like(p)
+    um = _u_min(v, a, hi, J, _A)
+    X = a * a / 2.0 - J * v
+    f0, _ = _pos_slope_n(zero, t_rel, v, a, p, -lo, hi, J, um, X, _A)
+    lam_lo, lam_hi = _intercept_bracket(v, a, lo, hi, J, t_rel, _A)
+    lam = np.where(below, lam_lo, np.where(above, lam_hi, zero))
+    idx = np.flatnonzero(~(early | below | above) & (f0 != 0.0))
+    if idx.size == 0:
+        return np.where(early, 0.0, lam)
+    p, v, a, lo, hi, J, t, ps, um, X, f0 = (x[idx] for x in (p, v, a, lo, hi, J, t_rel, ps, um, X, f0))
+    neg = f0 > 0.0
+    sg = np.where(neg, -1.0, 1.0)
+    pn, vn, an = sg * p, sg * v, sg * a
+    hin = np.where(neg, -lo, hi)
+    L = np.where(neg, hi, -lo)
+    if neg.any():
+        um = np.where(neg, _u_min(vn, an, hin, J, _A), um)
+        X = an * an / 2.0 - J * vn
+    al_end = np.where(neg, -lam_lo[idx], lam_hi[idx])
+    q_end, _ = _pos_slope_n(al_end, t, vn, an, pn, L, hin, J, um, X, _A)
+    noise = 1e-15 * (ps + np.abs(p) + t * (np.abs(v) + t * (np.abs(a) + t * J)))
+    clamp = q_end <= noise  # target at the reach limit to rounding: the limit itself
+    al = al_end.copy()
+    k = np.flatnonzero(~clamp)
+    if k.size:
+        prm = [x[k] for x in (t, vn, an, pn, L, hin, J, um, X)]
+        al[k] = _newton_a(_pos_slope_n_a, prm, zero[idx][k], al_end[k], -np.abs(f0[k]), q_end[k],
+                          1e-16 * (hi[k] - lo[k]))
+    lam[idx] = sg * al
+    return lam
+
+
+def _pos_slope_n_a(al, t, vn, an, pn, L, hin, J, um, X):
+    return _pos_slope_n(al, t, vn, an, pn, L, hin, J, um, X, _A)
+
+
 def _intercept_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float, t_rel: float,
                      ps: float = 0.0) -> float:
     """lam of the interception maneuver through relative position 0 at t_rel: safeguarded Newton
@@ -752,12 +859,12 @@ def _intercept_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: floa
         if f_lo >= -noise:
             return lam_lo
         x0 = -f0 / d0 if d0 > 0.0 else None
-        return _newton_s(fdf, lam_lo, 0.0, f_lo, f0, tol, x0, 0.25 * noise)
+        return _newton_s(fdf, lam_lo, 0.0, f_lo, f0, tol, x0, 0.0)
     f_hi = fdf(lam_hi)[0]
     if f_hi <= noise:
         return lam_hi
     x0 = -f0 / d0 if d0 > 0.0 else None
-    return _newton_s(fdf, 0.0, lam_hi, f0, f_hi, tol, x0, 0.25 * noise)
+    return _newton_s(fdf, 0.0, lam_hi, f0, f_hi, tol, x0, 0.0)
 
 
 # --------------------------------------------------------------------------- root finding
@@ -1277,28 +1384,8 @@ def intercept_batch(q0: Any, v0: Any, a0: Any, q_hat: Any, t_hat: Any, a_lo: Any
         t_rel = np.maximum(t_hat - T0, 0.0)
         early = t_hat < T0
 
-        def f(lam: np.ndarray) -> np.ndarray:
-            s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
-            return _position_at(p1, v1, a1, s, J, T, t_rel, _A)
-
-        lam_lo, lam_hi = _intercept_bracket(v1, a1, lo, hi, J, t_rel, _A)
-        f_lo, f_hi = f(lam_lo), f(lam_hi)
-        zero = np.zeros_like(p1)
-        f0 = f(zero)
-        left = f0 > 0.0
-        a = np.where(left, lam_lo, zero)
-        b = np.where(left, zero, lam_hi)
-        fa = np.where(left, f_lo, f0)
-        fb = np.where(left, f0, f_hi)
-        # clamp cases (target at a reach limit) and infeasible ones: nothing to solve
-        fixed = ~feasible | early | (f_lo >= 0.0) | (f_hi <= 0.0) | (f0 == 0.0)
-        fixed_lam = np.where(f_lo >= 0.0, lam_lo, np.where(f_hi <= 0.0, lam_hi, zero))
-        fixed_lam = np.where(early, 0.0, fixed_lam)
-        a = np.where(fixed, fixed_lam, a)
-        b = np.where(fixed, fixed_lam, b)
-        fa = np.where(fixed, 0.0, fa)
-        fb = np.where(fixed, 0.0, fb)
-        lam = _solve_array(f, a, b, fa, fb, _LAM_TOL * (hi - lo))
+        ps = np.abs(q0) + np.abs(q_hat) + np.abs(v0 * T0)
+        lam = _intercept_lam_a(p1, v1, a1, lo, hi, J, t_rel, ps, early, q_hat < q_lo, q_hat > q_hi)
         s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
         duration = T0 + T[0] + T[1] + T[2] + T[3] + T[4]
         q_f = _end_position(p1, v1, a1, s, J, T) + q_hat

@@ -1,0 +1,371 @@
+"""Fast paths of the per-axis planner against its reference solver, regime by regime.
+
+``gcs.planning.axis`` solves the to-rest root-find in closed-form saturation regimes
+(R1..R4, see the module) and keeps the original generic formulas and Illinois solver as
+the reference. Here seeded random problems are spread over every regime and over the
+boundaries between them (a bound just reached, just not reached, exactly reached), and
+the fast scalar and vectorised paths are checked against the reference: durations to
+1e-12 relative, the duplicated scalar formulas bit for bit against the generic ones, the
+regime polynomials against the piecewise final position, and interception residuals.
+
+Run as a script for timings: ``/tmp/venv/bin/python tests/test_axis_regimes.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcs.planning import axis as ax
+from gcs.planning import intercept, intercept_batch, reachable_interval, to_rest, to_rest_duration
+
+SEED = 4711
+REL = 1e-12
+COND: list = []  # (relative duration difference, allowed by conditioning) where above REL
+
+
+def ref_lam(p, v, a, lo, hi, J):
+    return ax._solve_to_rest_scalar(p, v, a, lo, hi, J)
+
+
+def duration(v, a, lo, hi, J, lam):
+    _, *T = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
+    return sum(T)
+
+
+def end_position(p, v, a, lo, hi, J, lam):
+    s, *T = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
+    return ax._end_position(p, v, a, s, J, T)
+
+
+def regime(v, a, lo, hi, J, lam):
+    """(side, first bound reached, opposite bound reached) of the family member lam."""
+    s, T1, T2, T3, T4, T5 = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
+    return (s, T2 > 0.0, T4 > 0.0)
+
+
+def random_states(rng, n):
+    """In-bound states (p, v, a, lo, hi, J): wide, asymmetric, part on a bound, part at rest."""
+    out = []
+    for i in range(n):
+        lo = -math.exp(rng.uniform(math.log(0.3), math.log(12.0)))
+        hi = math.exp(rng.uniform(math.log(0.3), math.log(35.0)))
+        J = math.exp(rng.uniform(math.log(0.5), math.log(800.0)))
+        v = rng.uniform(-15, 15) * rng.choice([1.0, 0.1, 0.0])
+        a = rng.uniform(lo, hi)
+        k = i % 9
+        if k == 0:
+            a = lo
+        elif k == 1:
+            a = hi
+        elif k == 2:
+            a = 0.0
+        p = rng.uniform(-30, 30) * rng.choice([1.0, 1e-2, 1e-5])
+        out.append((p, v, a, lo, hi, J))
+    return out
+
+
+def conditioning_slack(p, v, a, lo, hi, J, lam, d):
+    """Duration uncertainty forced by rounding: the final position, a sum of terms of size
+    ``scale``, is known to ~1e-15 scale, which fixes lam only to that over dP/dlam."""
+    scale = 1.0 + abs(p) + d * (abs(v) + d * (abs(a) + d * J))
+    e = 1e-6 * (1.0 + abs(lam))
+    dP = (end_position(p, v, a, lo, hi, J, lam + e) - end_position(p, v, a, lo, hi, J, lam - e)) / (2 * e)
+    dT = (duration(v, a, lo, hi, J, lam + e) - duration(v, a, lo, hi, J, lam - e)) / (2 * e)
+    return abs(dT) * 1e-15 * scale / max(abs(dP), 1e-300), scale
+
+
+def check_fast_vs_ref(p, v, a, lo, hi, J):
+    lam_r = ref_lam(p, v, a, lo, hi, J)
+    lam_f = ax._to_rest_arcs_s(p, v, a, lo, hi, J)[0]
+    d_r = duration(v, a, lo, hi, J, lam_r)
+    d_f = duration(v, a, lo, hi, J, lam_f)
+    if abs(d_f - d_r) > REL * d_r + 1e-15:  # allowed only on ill-conditioned problems
+        slack, _ = conditioning_slack(p, v, a, lo, hi, J, lam_r, d_r)
+        assert abs(d_f - d_r) <= REL * d_r + 1e-15 + slack, ((p, v, a, lo, hi, J), lam_f, lam_r, d_f, d_r)
+        COND.append((abs(d_f - d_r) / d_r, slack / d_r))
+    res = end_position(p, v, a, lo, hi, J, lam_f)
+    scale = 1.0 + abs(p) + d_r * (abs(v) + d_r * (abs(a) + d_r * J))  # size of the terms summed
+    assert abs(res) <= 1e-13 * scale, ((p, v, a, lo, hi, J), res)
+    return regime(v, a, lo, hi, J, lam_r)
+
+
+def test_random_problems_cover_every_regime_and_agree():
+    rng = np.random.default_rng(SEED)
+    seen = {}
+    for st in random_states(rng, 6000):
+        r = check_fast_vs_ref(*st)
+        seen[r] = seen.get(r, 0) + 1
+    # both sides, each of the four saturation regimes, a good number of times
+    for s in (1.0, -1.0):
+        for sat1 in (False, True):
+            for sat2 in (False, True):
+                assert seen.get((s, sat1, sat2), 0) >= 50, seen
+
+
+def boundary_problems(rng, n):
+    """Problems whose solution lies at a regime boundary, or a hair either side of it.
+
+    The target is the end of the family member whose first push u is exactly hi, or
+    makes D = L^2 exactly (the opposite bound just reached), scaled by 1 +- 1e-9 / 1e-6.
+    """
+    out = []
+    for st in random_states(rng, n):
+        _, v, a, lo, hi, J = st
+        for side in (1.0, -1.0):
+            vn, an = side * v, side * a
+            hin, L = (hi, -lo) if side > 0 else (-lo, hi)
+            um = ax._u_min_s(vn, an, hin, J)
+            X = an * an / 2.0 - J * vn
+            cands = [hin]
+            if X + L * L > 0.0:
+                us = math.sqrt(X + L * L)
+                cands += [us, -us]
+            cands.append(hin + (L * L - hin * hin + X) / hin)
+            for u in cands:
+                for f in (1.0, 1.0 + 1e-9, 1.0 - 1e-9, 1.0 + 1e-6, 1.0 - 1e-6):
+                    uu = u * f
+                    if uu <= um:
+                        continue
+                    lam = side * (uu - um)
+                    q_end = end_position(0.0, v, a, lo, hi, J, lam)
+                    out.append((-q_end, v, a, lo, hi, J))
+    return out
+
+
+def test_regime_boundaries_agree_with_the_reference():
+    rng = np.random.default_rng(SEED + 1)
+    probs = boundary_problems(rng, 400)
+    assert len(probs) > 3000
+    del COND[:]
+    for pr in probs:
+        check_fast_vs_ref(*pr)
+    assert len(COND) <= len(probs) // 500, COND  # ill-conditioned ones are rare
+
+
+def test_vectorised_fast_path_against_scalar_and_reference():
+    rng = np.random.default_rng(SEED + 2)
+    probs = random_states(rng, 3000) + boundary_problems(rng, 100)
+    p, v, a, lo, hi, J = (np.array(x) for x in zip(*probs))
+    lam_a = ax._to_rest_lam_a(p, v, a, lo, hi, J, np.zeros_like(p))
+    for i, pr in enumerate(probs):
+        lam_s = ax._to_rest_lam_s(*pr)
+        d_a = duration(pr[1], pr[2], pr[3], pr[4], pr[5], float(lam_a[i]))
+        d_s = duration(pr[1], pr[2], pr[3], pr[4], pr[5], lam_s)
+        assert abs(d_a - d_s) <= 1e-13 * d_s + 1e-15, (pr, lam_a[i], lam_s)
+    # public entry points: vectorised durations against the reference solver on the whole array
+    q0 = rng.uniform(-20, 20, p.size)
+    a0 = a * rng.choice([1.0, 1.0, 1.7], p.size)  # part of them out of bounds
+    q_f = q0 - p
+    fast = to_rest_duration(q0, v, a0, q_f, lo, hi, J)
+    T0, _, _, T = ax._solve_to_rest_array_ref(q0, v, a0, q_f, lo, hi, J)
+    ref = T0 + T[0] + T[1] + T[2] + T[3] + T[4]
+    assert np.all(np.abs(fast - ref) <= REL * ref + 1e-15), np.max(np.abs(fast - ref) / (ref + 1e-300))
+
+
+def test_scalar_to_rest_matches_reference_with_out_of_bound_starts():
+    rng = np.random.default_rng(SEED + 3)
+    for _ in range(1500):
+        lo, hi, J = -rng.uniform(0.5, 9.8), rng.uniform(0.5, 30), rng.uniform(1, 500)
+        q0, v0, q_f = rng.uniform(-20, 20), rng.uniform(-15, 15), rng.uniform(-20, 20)
+        a0 = rng.uniform(1.5 * lo, 1.5 * hi)
+        m = to_rest(q0, v0, a0, q_f, lo, hi, J)
+        T0, j0, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+        d_ref = T0 + duration(v1, a1, lo, hi, J, ref_lam(p1 - q_f, v1, a1, lo, hi, J))
+        assert abs(m.duration - d_ref) <= REL * d_ref + 1e-15
+        assert abs(m.q_f - q_f) <= 1e-9 * (1 + abs(q_f))
+
+
+def test_duplicated_scalar_formulas_are_bitwise_the_generic_ones():
+    rng = np.random.default_rng(SEED + 4)
+    for p, v, a, lo, hi, J in random_states(rng, 2000):
+        assert ax._u_min_s(v, a, hi, J) == ax._u_min(v, a, hi, J, ax._S)
+        for lam in (0.0, rng.uniform(0, 3), -rng.uniform(0, 3), rng.uniform(0, 300), -rng.uniform(0, 300)):
+            fast = ax._family_arcs_s(v, a, lo, hi, J, lam)
+            gen = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
+            assert fast == tuple(gen)
+            assert ax._end_position_s(p, v, a, fast[0], J, fast[1:]) == pytest.approx(
+                ax._end_position(p, v, a, fast[0], J, fast[1:]), rel=1e-15, abs=1e-14)
+    # scalar and vectorised G, bit for bit
+    st = random_states(rng, 500)
+    p, v, a, lo, hi, J = (np.array(x) for x in zip(*st))
+    X, C0 = ax._norm_consts(p, v, a, J)
+    um = ax._u_min(v, a, hi, J, ax._A)
+    for u in (um, um + rng.uniform(0, 1, p.size), um + rng.uniform(0, 100, p.size), hi):
+        g = ax._g_a(X, C0, -lo, hi, u)
+        assert all(g[i] == ax._g_s(X[i], C0[i], -lo[i], hi[i], u[i]) for i in range(p.size))
+
+
+def test_closed_form_final_position_and_regime_polynomials():
+    rng = np.random.default_rng(SEED + 5)
+    for p, v, a, lo, hi, J in random_states(rng, 3000):
+        X, C0 = ax._norm_consts(p, v, a, J)
+        L = -lo
+        um = ax._u_min_s(v, a, hi, J)
+        u = um + rng.exponential(1.0) * rng.choice([0.01, 1.0, 30.0])
+        G = ax._g_s(X, C0, L, hi, u)
+        P = end_position(p, v, a, lo, hi, J, u - um)
+        scale = J * J * (1 + abs(p)) + abs(C0) + (u * u + abs(X)) ** 1.5
+        assert abs(G - J * J * P) <= 1e-12 * scale
+        A1 = min(u, hi)
+        h = u - A1
+        D = A1 * A1 + A1 * h - X
+        if u <= hi and D <= L * L:
+            w = u + math.sqrt(max(D, 0.0))
+            val = ax._r1_fdf(w, X, C0)[0]
+            assert abs(val - w * G) <= 1e-12 * scale * (1 + w)
+        elif u <= hi:
+            val = ax._r2_fdf(u, X, C0, L)[0]
+            assert abs(val - G) <= 1e-12 * scale
+        elif D <= L * L:
+            val = ax._r3_fdf(math.sqrt(max(D, 0.0)), X, C0, hi)[0]
+            assert abs(val - G) <= 1e-10 * scale
+        else:
+            val = ax._r4_fdf(h, X, C0, L, hi)[0]
+            al, be, ga = ax._r4_coeffs(X, C0, L, hi)
+            assert abs(val - G) <= 1e-12 * scale
+            assert abs(al * h * h + be * h + ga - G) <= 1e-11 * (scale + al * h * h + abs(be * h))
+
+
+def test_slope_in_lam_matches_finite_differences():
+    rng = np.random.default_rng(SEED + 8)
+    for p, v, a, lo, hi, J in random_states(rng, 2000):
+        X, C0 = ax._norm_consts(p, v, a, J)
+        um = ax._u_min_s(v, a, hi, J)
+        u = um + rng.exponential(1.0) * rng.choice([0.01, 1.0, 30.0])
+        e = min(1e-6 * (1 + abs(u)), 1e-3 * (u - um))  # small against the distance to D = 0
+        if abs(u - hi) < 2 * e:
+            continue  # G has a kink at u = hi (push saturating): slope differs either side
+        num = (ax._g_s(X, C0, -lo, hi, u + e) - ax._g_s(X, C0, -lo, hi, u - e)) / (2 * e)
+        noise = 1e-14 * (abs(ax._g_s(X, C0, -lo, hi, u)) + abs(C0) + 1.0) / e  # rounding in the difference
+        assert ax._dg_du(X, C0, -lo, hi, u, ax._S) == pytest.approx(num, rel=1e-5, abs=noise)
+
+
+def test_regime_derivatives_match_finite_differences():
+    rng = np.random.default_rng(SEED + 6)
+    for _ in range(500):
+        X, C0 = rng.uniform(-50, 50), rng.uniform(-500, 500)
+        L, hi = rng.uniform(0.3, 10), rng.uniform(0.3, 30)
+        x = rng.uniform(0.1, 20)
+        for fdf in (lambda y: ax._r1_fdf(y, X, C0), lambda y: ax._r2_fdf(y, X, C0, L),
+                    lambda y: ax._r3_fdf(y, X, C0, hi), lambda y: ax._r4_fdf(y, X, C0, L, hi)):
+            e = 1e-6 * (1 + x)
+            num = (fdf(x + e)[0] - fdf(x - e)[0]) / (2 * e)
+            assert fdf(x)[1] == pytest.approx(num, rel=1e-6, abs=1e-6 * (1 + abs(fdf(x)[0])))
+
+
+def test_flat_final_position_at_lam_zero_gives_the_shortest_member():
+    """Bring-back straight onto the final arc: P is flat (to rounding) around lam = 0, the
+    fast path must return the member without a first push (duration |a0|/J exactly)."""
+    for a0, J, lo, hi, q0 in [(6.0, 6.0, -3.0, 2.0, 0.0), (6.0, 6.0, -3.0, 0.5, 10.0),
+                              (12.0, 12.0, -1.0, 4.0, -2.0), (-6.0, 6.0, -2.0, 3.0, 0.0)]:
+        s = math.copysign(1.0, a0)
+        v0 = -s * a0 * a0 / (2 * J)
+        q_f = q0 - a0 ** 3 / (6 * J * J)
+        tau = abs(a0) / J
+        assert to_rest(q0, v0, a0, q_f, lo, hi, J).duration == pytest.approx(tau, rel=1e-12)
+        assert float(to_rest_duration(q0, v0, a0, q_f, lo, hi, J)) == pytest.approx(tau, rel=1e-12)
+
+
+def intercept_problems(rng, n):
+    out = []
+    for _ in range(n):
+        lo, hi, J = -rng.uniform(0.5, 9.8), rng.uniform(0.5, 30), rng.uniform(1, 500)
+        q0, v0 = rng.uniform(-20, 20), rng.uniform(-15, 15)
+        a0 = rng.uniform(1.5 * lo, 1.5 * hi)
+        t_hat = rng.uniform(0, 2.5) * rng.choice([1.0, 0.01])
+        q_lo, q_hi = reachable_interval(q0, v0, a0, t_hat, lo, hi, J)
+        frac = rng.choice([rng.uniform(0, 1), 0.0, 1.0, 1e-9, 1 - 1e-9])
+        q_hat = min(max(float(q_lo + (q_hi - q_lo) * frac), q_lo), q_hi)
+        out.append((q0, v0, a0, q_hat, t_hat, lo, hi, J))
+    return out
+
+
+def intercept_slack(pr, lam, d):
+    """Duration uncertainty forced by rounding at an interception: q(t_hat) is known to ~1e-15
+    of the size of its terms, fixing lam only to that over dq/dlam (tiny near a reach limit,
+    where q(t_hat) is flat, cubic, in lam)."""
+    q0, v0, a0, q_hat, t_hat, lo, hi, J = pr
+    T0, _, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+    t = t_hat - T0
+    scale = 1.0 + abs(p1) + abs(q_hat) + t * (abs(v1) + t * (abs(a1) + t * J))
+    _, dq = ax._pos_slope_s(p1 - q_hat, v1, a1, lo, hi, J, lam, t)
+    e = 1e-7 * (1.0 + abs(lam))
+    dT = (duration(v1, a1, lo, hi, J, lam + e) - duration(v1, a1, lo, hi, J, lam - e)) / (2 * e)
+    return abs(dT) * 1e-15 * scale / max(abs(dq), 1e-300) + 1e-15 * d
+
+
+def test_intercept_residual_and_batch_agreement():
+    rng = np.random.default_rng(SEED + 7)
+    probs = intercept_problems(rng, 1500)
+    B = [np.array(x) for x in zip(*probs)]
+    res = intercept_batch(*B)
+    assert res["feasible"].all()
+    slack_used = 0
+    for i, pr in enumerate(probs):
+        q0, v0, a0, q_hat, t_hat, lo, hi, J = pr
+        m = intercept(*pr)
+        assert m is not None, pr
+        mb = ax.maneuver_from_batch(res, i, q0, v0, a0, J)
+        for mm in (m, mb):
+            q, _, _, _ = mm.sample(t_hat)
+            assert abs(q - q_hat) <= 1e-9 * (1 + abs(q_hat)), (pr, q - q_hat)
+        T0, _, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+        if t_hat < T0:
+            continue
+        t = t_hat - T0
+        q_lo, q_hi = reachable_interval(*pr[:3], t_hat, lo, hi, J)
+        scale = 1.0 + abs(p1) + abs(q_hat) + t * (abs(v1) + t * (abs(a1) + t * J))
+        if min(q_hat - q_lo, q_hi - q_hat) <= 1e-12 * scale:
+            # at a reach limit to rounding, q(t_hat) is flat (cubic) in lam: the duration is not
+            # determined to 1e-12 by the data; the answer is the limit maneuver (full effort)
+            at_limit = ax._intercept_bracket_s(v1, a1, lo, hi, J, t)[0 if q_hat - q_lo < q_hi - q_hat else 1]
+            d_lim = T0 + duration(v1, a1, lo, hi, J, at_limit)
+            for mm in (m, mb):
+                assert mm.duration <= d_lim * (1 + 1e-9) + 1e-15, (pr, mm.duration, d_lim)
+            continue
+        lam_r = ax._solve_intercept_scalar(p1 - q_hat, v1, a1, lo, hi, J, t)
+        d_r = T0 + duration(v1, a1, lo, hi, J, lam_r)
+        for mm in (m, mb):
+            err = abs(mm.duration - d_r)
+            if err > REL * d_r + 1e-15:
+                slack_used += 1
+                assert err <= REL * d_r + intercept_slack(pr, lam_r, d_r), (pr, mm.duration, d_r)
+    # ill-conditioned (target at or next to a reach limit) are the 0, 1, 1e-9, 1-1e-9 fractions
+    assert slack_used <= len(probs) // 3
+
+
+def _bench() -> None:  # pragma: no cover - timing report, not a test
+    import statistics
+    import time
+
+    rng = np.random.default_rng(5)
+
+    def probs(n):
+        lo, hi, J = -rng.uniform(0.5, 9.8, n), rng.uniform(0.5, 30, n), rng.uniform(1, 500, n)
+        q0, v0, qf = rng.uniform(-20, 20, n), rng.uniform(-15, 15, n), rng.uniform(-20, 20, n)
+        return q0, v0, rng.uniform(1.5 * lo, 1.5 * hi), qf, lo, hi, J
+
+    def med(f, reps):
+        ts = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t)
+        return statistics.median(ts)
+
+    P = probs(10000)
+    print("to_rest_duration, 10,000 problems: %.3f us/problem" % (med(lambda: to_rest_duration(*P), 15) / 1e4 * 1e6))
+    S = [tuple(float(x[i]) for x in P) for i in range(300)]
+    print("to_rest scalar: median %.1f us" % (statistics.median(med(lambda: to_rest(*s), 3) for s in S) * 1e6))
+    I = intercept_problems(rng, 300)
+    print("intercept scalar: median %.1f us" % (statistics.median(med(lambda: intercept(*s), 3) for s in I) * 1e6))
+    for n in (20, 50):
+        B = [np.array(x) for x in zip(*I[:n])]
+        print("intercept_batch, %d problems: %.1f us" % (n, med(lambda: intercept_batch(*B), 30) * 1e6))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _bench()
