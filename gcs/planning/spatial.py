@@ -34,8 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gcs.planning.axis import (AxisManeuver, intercept_batch, maneuver_from_batch, to_rest,
-                               to_rest_duration)
+from gcs.planning.axis import (AxisManeuver, _reach_s, intercept, intercept_batch, to_rest, to_rest_duration)
 from gcs.planning.limits import VehicleLimits, Volume
 
 N_CZ = 24
@@ -188,29 +187,47 @@ def max_body_rate(axes: Sequence[AxisManeuver], g: float) -> float:
 
     On each interval between switch times jerk is constant and f affine in
     time, so |omega| = |f x j| / |f|^2, largest where |f| is smallest.
+    Plain Python: a plan has at most ~18 such intervals.
     """
     knots = sorted({0.0, *(t for ax in axes for t in ax.switch_times)})
-    if len(knots) < 2:
-        return 0.0
-    t0 = np.array(knots[:-1])
-    T = np.diff(np.array(knots))
-    mid = t0 + 0.5 * T
-    f0 = np.empty((len(t0), 3))
-    jv = np.empty((len(t0), 3))
-    for k, ax in enumerate(axes):
-        _, _, a0, _ = ax.sample(t0)
-        _, _, _, jm = ax.sample(mid)
-        f0[:, k] = a0
-        jv[:, k] = jm
-    f0[:, 2] += g
-    jj = np.einsum("ij,ij->i", jv, jv)
-    with np.errstate(all="ignore"):
-        tau = np.where(jj > 0.0, -np.einsum("ij,ij->i", f0, jv) / jj, 0.0)
-    tau = np.clip(tau, 0.0, T)
-    fmin = f0 + jv * tau[:, None]
-    cross = np.linalg.norm(np.cross(f0, jv), axis=1)
-    nf2 = np.einsum("ij,ij->i", fmin, fmin)
-    return float(np.max(cross / nf2))
+    # per axis: arc end times, jerks, and the state at each arc start
+    per_axis = []
+    for ax in axes:
+        starts, q, v, a, jerk = ax._knots()
+        per_axis.append((ax.switch_times, ax.jerks, starts, a, jerk))
+    best = 0.0
+    idx = [0, 0, 0]
+    for t0, t1 in zip(knots[:-1], knots[1:]):
+        T = t1 - t0
+        if T <= 0.0:
+            continue
+        f = [0.0, 0.0, 0.0]
+        j = [0.0, 0.0, 0.0]
+        for k, (ends, jerks, starts, acc, _) in enumerate(per_axis):
+            i = idx[k]
+            while i < len(ends) and ends[i] <= t0:
+                i += 1
+            idx[k] = i
+            if i < len(ends):
+                j[k] = jerks[i]
+                f[k] = acc[i] + jerks[i] * (t0 - starts[i])
+            else:
+                j[k] = 0.0
+                f[k] = 0.0  # at rest
+        f[2] += g
+        jj = j[0] * j[0] + j[1] * j[1] + j[2] * j[2]
+        if jj == 0.0:
+            continue
+        tau = -(f[0] * j[0] + f[1] * j[1] + f[2] * j[2]) / jj
+        tau = min(max(tau, 0.0), T)
+        fm = (f[0] + j[0] * tau, f[1] + j[1] * tau, f[2] + j[2] * tau)
+        cx = f[1] * j[2] - f[2] * j[1]
+        cy = f[2] * j[0] - f[0] * j[2]
+        cz = f[0] * j[1] - f[1] * j[0]
+        w = math.sqrt(cx * cx + cy * cy + cz * cz) / (fm[0] * fm[0] + fm[1] * fm[1] + fm[2] * fm[2])
+        if w > best:
+            best = w
+    return best
 
 
 # --------------------------------------------------------------------------- validation
@@ -246,7 +263,7 @@ def _in_volume(m: AxisManeuver, k: int, volume: Volume | None) -> bool:
 
 
 def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: VehicleLimits,
-                      volume: Volume | None = None, criterion: str = "min_time_to_rest") -> InterceptionPlan:
+                      volume: Volume | None = None, criterion: str = "middle") -> InterceptionPlan:
     """Plan through ``target`` [m] at ``t_hat`` [s from now], then to rest as early as possible.
 
     p0, v0, a0: current position [m], velocity [m/s], acceleration [m/s^2]
@@ -282,66 +299,144 @@ def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limi
                                       f"{MAX_JERK_REDUCTIONS} jerk reductions")
 
 
+_BISECT = 16          # bisection steps on a split parameter (closed-form reach checks only)
+CZ_MARGIN = 0.1       # c_z above its lowest feasible value, as a fraction of the rest of its range
+
+
+def _reach_axis(k: int, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, t_hat: float, lo: float, hi: float,
+                J: float) -> tuple[float, float]:
+    return _reach_s(float(p0[k]), float(v0[k]), float(a0[k]), t_hat, lo, hi, J)
+
+
+def _bisect_bool(ok, lo: float, hi: float, want_low: bool) -> float:
+    """Boundary of a monotone predicate on [lo, hi]: the smallest (want_low) or largest x with ok(x)."""
+    for _ in range(_BISECT):
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            if want_low:
+                hi = mid
+            else:
+                lo = mid
+        else:
+            if want_low:
+                lo = mid
+            else:
+                hi = mid
+    return hi if want_low else lo
+
+
 def _plan_interception_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: np.ndarray, t_hat: float,
                             limits: VehicleLimits, volume: Volume | None, criterion: str,
                             jerk_scale: float) -> InterceptionPlan:
+    """One plan at fixed jerk bounds: c_z then c_x, each found by bisection on closed-form reach.
+
+    Reachability of each axis is monotone in its split parameter (a larger bound reaches
+    further both ways), so the feasible c_z are an interval [c_z_min, 1) and the feasible
+    theta (x gets L cos(theta), y gets L sin(theta)) an interval; only the chosen split
+    is then planned with the (more expensive) interception solver.
+    """
     tgt = tuple(float(x) for x in target)
     jx, jy, jz = limits.j_max
-    # ---- step 1: c_z, the lowest grid value for which z intercepts and stays in the volume
-    cz = _cz_grid(limits)
-    L = _lateral_budget(cz, limits)
-    z_lo = _z_lo(L, limits)
-    z_hi = cz * limits.a_max - limits.g
-    zb = intercept_batch(p0[2], v0[2], a0[2], target[2], t_hat, z_lo, z_hi, jz)
-    z_pick = None
-    z_reason = PlanStatus.Z_UNREACHABLE
-    for i in np.flatnonzero(zb["feasible"]):
-        m = maneuver_from_batch(zb, int(i), p0[2], v0[2], a0[2], jz)
-        if _in_volume(m, 2, volume):
-            z_pick = (int(i), m)
-            break
-        z_reason = PlanStatus.Z_LEAVES_VOLUME
-    if z_pick is None:
-        q_lo, q_hi = zb["q_lo"], zb["q_hi"]
-        detail = (f"z target {target[2]:.3f} m vs reach [{q_lo.min():.3f}, {q_hi.max():.3f}] m"
-                  if z_reason is PlanStatus.Z_UNREACHABLE else "every feasible c_z leaves the volume in z")
-        return InterceptionPlan(z_reason, f"{z_reason.value}: {detail}", tgt, t_hat, jerk_scale=jerk_scale,
-                                g=limits.g, n_candidates=N_CZ)
-    iz, mz = z_pick
-    c_z = float(cz[iz])
-    Lz = float(L[iz])
-    # ---- step 2: c_x over the lateral budget, x and y in one batch
-    bx = _CX * Lz
-    by = np.sqrt(1.0 - _CX * _CX) * Lz
-    n = len(_CX)
-    xy = intercept_batch(np.r_[np.full(n, p0[0]), np.full(n, p0[1])],
-                         np.r_[np.full(n, v0[0]), np.full(n, v0[1])],
-                         np.r_[np.full(n, a0[0]), np.full(n, a0[1])],
-                         np.r_[np.full(n, target[0]), np.full(n, target[1])], t_hat,
-                         -np.r_[bx, by], np.r_[bx, by], np.r_[np.full(n, jx), np.full(n, jy)])
-    feas = xy["feasible"][:n] & xy["feasible"][n:]
-    if not feas.any():
+    g, a_max = limits.g, limits.a_max
+    cz_grid = _cz_grid(limits)
+    cz_lo_end, cz_hi_end = float(cz_grid[0]), float(cz_grid[-1])
+
+    tan_tilt = math.tan(limits.tilt_max) if limits.tilt_max is not None else None
+
+    def z_bounds(cz: float) -> tuple[float, float, float]:
+        """(z_lo, z_hi, lateral budget L) for c_z: scalar twin of _bounds_arrays."""
+        L = math.sqrt(max(a_max * a_max - (cz * a_max) ** 2, 0.0))
+        fz_min = limits.a_min
+        if tan_tilt is not None:
+            L = min(L, 0.9 * g * tan_tilt)
+            fz_min = max(fz_min, L / tan_tilt)
+        return fz_min - g, cz * a_max - g, L
+
+    def z_ok(cz: float) -> bool:
+        zl, zh, _ = z_bounds(cz)
+        q_lo, q_hi = _reach_axis(2, p0, v0, a0, t_hat, zl, zh, jz)
+        return q_lo <= target[2] <= q_hi
+
+    if not z_ok(cz_hi_end):
+        zl, zh, _ = z_bounds(cz_hi_end)
+        q_lo, q_hi = _reach_axis(2, p0, v0, a0, t_hat, zl, zh, jz)
+        return InterceptionPlan(PlanStatus.Z_UNREACHABLE,
+                                f"{PlanStatus.Z_UNREACHABLE.value}: z target {target[2]:.3f} m vs reach "
+                                f"[{q_lo:.3f}, {q_hi:.3f}] m", tgt, t_hat, jerk_scale=jerk_scale, g=g)
+    cz_min = cz_lo_end if z_ok(cz_lo_end) else _bisect_bool(z_ok, cz_lo_end, cz_hi_end, want_low=True)
+
+    def theta_interval(L: float) -> tuple[float, float] | None:
+        t_lo, t_hi = float(_THETA[0]), float(_THETA[-1])
+
+        def x_ok(th: float) -> bool:
+            b = math.cos(th) * L
+            q_lo, q_hi = _reach_axis(0, p0, v0, a0, t_hat, -b, b, jx)
+            return q_lo <= target[0] <= q_hi
+
+        def y_ok(th: float) -> bool:
+            b = math.sin(th) * L
+            q_lo, q_hi = _reach_axis(1, p0, v0, a0, t_hat, -b, b, jy)
+            return q_lo <= target[1] <= q_hi
+
+        if not (x_ok(t_lo) and y_ok(t_hi)):
+            return None
+        th_x = t_hi if x_ok(t_hi) else _bisect_bool(x_ok, t_lo, t_hi, want_low=False)
+        th_y = t_lo if y_ok(t_lo) else _bisect_bool(y_ok, t_lo, t_hi, want_low=True)
+        return (th_y, th_x) if th_y <= th_x else None
+
+    # c_z: a little above the lowest feasible value when x/y still fit there (slack for tracking)
+    z_reason = PlanStatus.Z_LEAVES_VOLUME
+    xy_seen = False
+    for cz in (cz_min + CZ_MARGIN * (cz_hi_end - cz_min), cz_min + 0.25 * CZ_MARGIN * (cz_hi_end - cz_min), cz_min,
+               cz_min + 0.5 * (cz_hi_end - cz_min)):
+        zl, zh, L = z_bounds(cz)
+        interval = theta_interval(L)
+        if interval is None:
+            continue
+        xy_seen = True
+        mz = intercept(p0[2], v0[2], a0[2], target[2], t_hat, zl, zh, jz)
+        if mz is None or not _in_volume(mz, 2, volume):
+            continue
+        th_a, th_b = interval
+        mid = 0.5 * (th_a + th_b)
+        tries = (mid, 0.5 * (th_a + mid), 0.5 * (mid + th_b), th_a + 1e-9, th_b - 1e-9)
+        if criterion == "min_time_to_rest":
+            tries = (_min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b),) + tries
+        for th in tries:
+            bx, by = math.cos(th) * L, math.sin(th) * L
+            mx = intercept(p0[0], v0[0], a0[0], target[0], t_hat, -bx, bx, jx)
+            my = intercept(p0[1], v0[1], a0[1], target[1], t_hat, -by, by, jy)
+            if mx is None or my is None:
+                continue
+            if _in_volume(mx, 0, volume) and _in_volume(my, 1, volume):
+                axes = (mx, my, mz)
+                cx = math.cos(th)
+                return InterceptionPlan(
+                    PlanStatus.OK, "ok", tgt, t_hat, c_x=cx, c_z=cz,
+                    criterion=f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {criterion}", axes=axes,
+                    time_to_rest=max(ax.duration for ax in axes), max_body_rate=max_body_rate(axes, g),
+                    jerk_scale=jerk_scale, bounds=AxisBounds((-bx, -by, zl), (bx, by, zh)), g=g)
+            z_reason = PlanStatus.XY_LEAVES_VOLUME
+    if not xy_seen:
+        L = z_bounds(cz_min)[2]
         return InterceptionPlan(PlanStatus.XY_UNREACHABLE,
-                                f"{PlanStatus.XY_UNREACHABLE.value}: no split of {Lz:.2f} m/s^2 lateral thrust "
-                                f"reaches ({target[0]:.3f}, {target[1]:.3f}) m (c_z={c_z:.3f})", tgt, t_hat,
-                                c_z=c_z, jerk_scale=jerk_scale, g=limits.g, n_candidates=N_CZ + n)
-    dur = np.maximum(xy["duration"][:n], xy["duration"][n:])
-    order = _order(feas, dur, criterion)
-    for i in order:
-        mx = maneuver_from_batch(xy, int(i), p0[0], v0[0], a0[0], jx)
-        my = maneuver_from_batch(xy, int(i) + n, p0[1], v0[1], a0[1], jy)
-        if _in_volume(mx, 0, volume) and _in_volume(my, 1, volume):
-            axes = (mx, my, mz)
-            lo, hi = _bounds_arrays(np.array(_CX[i]), np.array(c_z), limits)
-            return InterceptionPlan(
-                PlanStatus.OK, "ok", tgt, t_hat, c_x=float(_CX[i]), c_z=c_z,
-                criterion=f"c_z: lowest feasible; c_x: {criterion}", axes=axes,
-                time_to_rest=max(ax.duration for ax in axes), max_body_rate=max_body_rate(axes, limits.g),
-                jerk_scale=jerk_scale, bounds=AxisBounds(tuple(map(float, lo)), tuple(map(float, hi))),
-                g=limits.g, n_candidates=N_CZ + n)
-    return InterceptionPlan(PlanStatus.XY_LEAVES_VOLUME,
-                            f"{PlanStatus.XY_LEAVES_VOLUME.value}: every feasible c_x leaves the volume",
-                            tgt, t_hat, c_z=c_z, jerk_scale=jerk_scale, g=limits.g, n_candidates=N_CZ + n)
+                                f"{PlanStatus.XY_UNREACHABLE.value}: no split of {L:.2f} m/s^2 lateral thrust "
+                                f"reaches ({target[0]:.3f}, {target[1]:.3f}) m (c_z={cz_min:.3f})", tgt, t_hat,
+                                c_z=cz_min, jerk_scale=jerk_scale, g=g)
+    return InterceptionPlan(z_reason, f"{z_reason.value}: every feasible split leaves the volume", tgt, t_hat,
+                            c_z=cz_min, jerk_scale=jerk_scale, g=g)
+
+
+def _min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b, n: int = 9) -> float:
+    """theta in [th_a, th_b] minimising max(T_x, T_y) on a small grid (one vectorised batch)."""
+    th = np.linspace(th_a, th_b, n)
+    bx, by = np.cos(th) * L, np.sin(th) * L
+    b = intercept_batch(np.r_[np.full(n, p0[0]), np.full(n, p0[1])], np.r_[np.full(n, v0[0]), np.full(n, v0[1])],
+                        np.r_[np.full(n, a0[0]), np.full(n, a0[1])],
+                        np.r_[np.full(n, target[0]), np.full(n, target[1])], t_hat,
+                        -np.r_[bx, by], np.r_[bx, by], np.r_[np.full(n, jx), np.full(n, jy)])
+    d = np.maximum(b["duration"][:n], b["duration"][n:])
+    return float(th[int(np.argmin(d))])
 
 
 def _order(feasible: np.ndarray, duration: np.ndarray, criterion: str) -> list[int]:
@@ -357,7 +452,7 @@ def _order(feasible: np.ndarray, duration: np.ndarray, criterion: str) -> list[i
 
 
 def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
-                 volume: Volume | None = None, criterion: str = "min_time_to_rest") -> InterceptionPlan:
+                 volume: Volume | None = None, criterion: str = "middle") -> InterceptionPlan:
     """Time-optimal plan to ``target`` [m] at rest (hover, return). Same status rules as interception.
 
     The split is chosen on the (c_z, c_x) grid to minimise the time to rest
