@@ -348,7 +348,7 @@ def _newton_s(fdf: Any, xl: float, xh: float, fl: float, fh: float, tol: float,
         f_prev = af
         if df > 0.0 and not stalled:
             step = f / df
-            if abs(step) <= 4e-16 * abs(x) + tol:
+            if abs(step) <= 1e-13 * abs(x) + tol:  # quadratic convergence: the error left is ~step^2
                 return x - step
             xn = x - step
             if not xl < xn < xh:
@@ -520,8 +520,7 @@ def _newton_a(fdf: Any, prm: list, xl: np.ndarray, xh: np.ndarray, fl: np.ndarra
     if act.size < n:
         xl, xh, fl, fh, tol, ftol = xl[act], xh[act], fl[act], fh[act], tol[act], ftol[act]
         prm = [q[act] for q in prm]
-    with np.errstate(all="ignore"):
-        x = xl - fl * (xh - xl) / (fh - fl)
+    x = xl - fl * (xh - xl) / (fh - fl)
     x = np.where((xl < x) & (x < xh), x, 0.5 * (xl + xh))
     f_prev = np.full(x.shape, np.inf)
     for _ in range(_MAX_ITER):
@@ -529,18 +528,16 @@ def _newton_a(fdf: Any, prm: list, xl: np.ndarray, xh: np.ndarray, fl: np.ndarra
         neg = f < 0.0
         xl = np.where(neg, x, xl)
         xh = np.where(neg, xh, x)
-        with np.errstate(all="ignore"):
-            step = f / df
+        step = f / df  # callers run under np.errstate(all="ignore")
         xn = x - step
         af = np.abs(f)
         ok = (df > 0.0) & (af <= 0.5 * f_prev)  # else Newton is not converging here: bisect
         f_prev = af
-        conv = (ok & (np.abs(step) <= 4e-16 * np.abs(x) + tol)) | (af <= ftol)
+        conv = (ok & (np.abs(step) <= 1e-13 * np.abs(x) + tol)) | (af <= ftol)
         bis = ~(conv | (ok & (xl < xn) & (xn < xh)))
         if bis.any():
             xn = np.where(bis, 0.5 * (xl + xh), xn)
-        conv |= xh - xl <= 4e-16 * np.maximum(np.abs(xl), np.abs(xh)) + tol
-        xn = np.where(af <= ftol, x, xn)
+            conv |= bis & (xh - xl <= 4e-16 * np.maximum(np.abs(xl), np.abs(xh)) + tol)
         if conv.any():
             out[act[conv]] = xn[conv]
             keep = ~conv
@@ -556,7 +553,7 @@ def _newton_a(fdf: Any, prm: list, xl: np.ndarray, xh: np.ndarray, fl: np.ndarra
 
 
 def _root_u_a(X, C0, L, hi, um, Gl, tol):
-    """Vectorised :func:`_root_u_s` (all elements have Gl = G(um) < 0)."""
+    """Vectorised :func:`_root_u_s` (all elements have Gl = G(um) < 0); run under np.errstate."""
     u = np.empty_like(um)
     L2 = L * L
     Ghi = _g_a(X, C0, L, hi, hi)
@@ -593,9 +590,7 @@ def _root_u_a(X, C0, L, hi, um, Gl, tol):
             wl = ul + np.sqrt(np.maximum(ul * ul - Xj, 0.0))
             wr = ur + np.sqrt(np.maximum(ur * ur - Xj, 0.0))
             w = _newton_a(_r1_fdf, [Xj, Ca[j]], wl, wr, Gl1[j], Gr, tol[ia[j]])
-            with np.errstate(all="ignore"):
-                uj = np.where(w > 0.0, np.maximum(0.5 * (w + Xj / w), ul), ul)
-            u[ia[j]] = uj
+            u[ia[j]] = np.where(w > 0.0, np.maximum(0.5 * (w + Xj / w), ul), ul)
     # ---- A1 = hi
     ib = np.flatnonzero(~inA)
     if ib.size:
@@ -620,45 +615,48 @@ def _root_u_a(X, C0, L, hi, um, Gl, tol):
             hl4 = np.where(has, hs, hl)[j]
             alpha, beta, gamma = _r4_coeffs(Xj, Cj, Lj, hj)
             r = np.sqrt(np.maximum(beta * beta - 4.0 * alpha * gamma, 0.0))
-            with np.errstate(all="ignore"):
-                h = np.where(beta > 0.0, -2.0 * gamma / (beta + r), (r - beta) / (2.0 * alpha))
-                G, dG = _r4_fdf(h, Xj, Cj, Lj, hj)
-                h = np.where(dG > 0.0, h - G / dG, h)
+            h = np.where(beta > 0.0, -2.0 * gamma / (beta + r), (r - beta) / (2.0 * alpha))
+            G, dG = _r4_fdf(h, Xj, Cj, Lj, hj)
+            h = np.where(dG > 0.0, h - G / dG, h)
             u[ib[j]] = hj + np.maximum(h, hl4)
     return u
 
 
 def _to_rest_lam_a(p, v, a, lo, hi, J, ps):
     """Vectorised :func:`_to_rest_lam_s` (a within the bounds)."""
+    with np.errstate(all="ignore"):
+        return _to_rest_lam_a_(p, v, a, lo, hi, J, ps)
+
+
+def _to_rest_lam_a_(p, v, a, lo, hi, J, ps):
     um = _u_min(v, a, hi, J, _A)
     X, C0 = _norm_consts(p, v, a, J)
     G0 = _g_a(X, C0, -lo, hi, um)
     zero = np.abs(G0) <= _g_noise(ps + np.abs(p), v, a, J, X, um)
-    neg = (G0 > 0.0) & ~zero
+    L, hin = -lo, hi
+    k = np.flatnonzero((G0 > 0.0) & ~zero)  # root on the mirrored side (lam < 0)
+    if k.size:
+        hin = hi.copy()
+        vk, ak, hk, Lk, Jk = -v[k], -a[k], -lo[k], hi[k], J[k]
+        um[k] = umk = _u_min(vk, ak, hk, Jk, _A)
+        X[k], C0[k] = Xk, Ck = _norm_consts(-p[k], vk, ak, Jk)
+        G0[k] = _g_a(Xk, Ck, Lk, hk, umk)
+        L[k] = Lk
+        hin[k] = hk
     lam = np.zeros_like(p)
-    idx = np.flatnonzero(~zero)
-    if idx.size == 0:
-        return lam
-    neg = neg[idx]
-    sg = np.where(neg, -1.0, 1.0)
-    vn, an, Jn = sg * v[idx], sg * a[idx], J[idx]
-    lo_i, hi_i = lo[idx], hi[idx]
-    hin = np.where(neg, -lo_i, hi_i)
-    Ln = np.where(neg, hi_i, -lo_i)
-    if neg.any():
-        um, X, C0 = um[idx], X[idx], C0[idx]
-        k = np.flatnonzero(neg)
-        um[k] = _u_min(vn[k], an[k], hin[k], Jn[k], _A)
-        X[k], C0[k] = _norm_consts(-p[idx][k], vn[k], an[k], Jn[k])
-        Gl = G0[idx]
-        Gl[k] = _g_a(X[k], C0[k], Ln[k], hin[k], um[k])
+    go = (G0 < 0.0) & ~zero
+    tol = 1e-16 * (hi - lo)
+    if go.all():
+        u = _root_u_a(X, C0, L, hin, um, G0, tol)
+        lam = np.maximum(u - um, 0.0)
     else:
-        um, X, C0, Gl = um[idx], X[idx], C0[idx], G0[idx]
-    go = np.flatnonzero(Gl < 0.0)
-    if go.size:
-        tol = 1e-16 * (hi_i - lo_i)
-        u = _root_u_a(X[go], C0[go], Ln[go], hin[go], um[go], Gl[go], tol[go])
-        lam[idx[go]] = sg[go] * np.maximum(u - um[go], 0.0)
+        go = np.flatnonzero(go)
+        if go.size == 0:
+            return lam
+        u = _root_u_a(X[go], C0[go], L[go], hin[go], um[go], G0[go], tol[go])
+        lam[go] = np.maximum(u - um[go], 0.0)
+    if k.size:
+        lam[k] = -lam[k]
     return lam
 
 
@@ -802,6 +800,44 @@ def _pos_slope_n(al: Any, t: Any, vn: Any, an: Any, pn: Any, L: Any, hin: Any, J
     return q, slope
 
 
+def _pos_slope_ns(al: float, t: float, vn: float, an: float, pn: float, L: float, hin: float, J: float,
+                  um: float, X: float) -> tuple[float, float]:
+    """Scalar :func:`_pos_slope_n` in plain Python (same arithmetic)."""
+    u = um + al
+    A1 = min(u, hin)
+    h = u - A1
+    if vn + an * abs(an) / (2.0 * J) >= 0.0:
+        D = A1 * A1 + A1 * h - X
+    else:
+        D = _d_from_push_s(vn, an, hin, J, u, al)
+    m = math.sqrt(D) if D > 0.0 else 0.0
+    sat = m > L
+    me = L if sat else m
+    S1 = max((A1 - an) / J, 0.0)
+    S2 = S1 + h / J
+    S3 = S2 + (A1 + me) / J
+    S4 = S3 + ((D - L * L) / (J * L) if sat else 0.0)
+    te = min(t, S4 + me / J)
+    d1 = max(te - S1, 0.0)
+    d2 = max(te - S2, 0.0)
+    d3 = max(te - S3, 0.0)
+    d4 = max(te - S4, 0.0)
+    q = pn + te * (vn + te * (an / 2.0 + te * J / 6.0)) + J / 6.0 * (
+        d3 * d3 * d3 + d4 * d4 * d4 - d1 * d1 * d1 - d2 * d2 * d2)
+    if u < hin:
+        dS1 = 1.0 / J
+        dD = 2.0 * A1
+    else:
+        dS1 = 0.0
+        dD = A1
+    dS2 = 1.0 / J
+    dm = 0.0 if (sat or m <= 0.0) else dD / (2.0 * max(m, 1e-300))
+    dS3 = dS2 + (dS1 * J + dm) / J
+    dS4 = dS3 + (dD / (J * L) if sat else 0.0)
+    slope = 0.5 * J * (dS1 * d1 * d1 + dS2 * d2 * d2 - dS3 * d3 * d3 - dS4 * d4 * d4)
+    return q, slope
+
+
 def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above):
     """Vectorised :func:`_intercept_lam_s`; early: lam = 0, below / above the reach: its limit."""
     zero = np.zeros_like(p)
@@ -810,10 +846,11 @@ def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above):
     f0, _ = _pos_slope_n(zero, t_rel, v, a, p, -lo, hi, J, um, X, _A)
     lam_lo, lam_hi = _intercept_bracket(v, a, lo, hi, J, t_rel, _A)
     lam = np.where(below, lam_lo, np.where(above, lam_hi, zero))
-    idx = np.flatnonzero(~(early | below | above) & (f0 != 0.0))
+    noise = 1e-15 * (ps + np.abs(p) + t_rel * (np.abs(v) + t_rel * (np.abs(a) + t_rel * J)))
+    idx = np.flatnonzero(~(early | below | above) & (np.abs(f0) > noise))
     if idx.size == 0:
         return np.where(early, 0.0, lam)
-    p, v, a, lo, hi, J, t, ps, um, X, f0 = (x[idx] for x in (p, v, a, lo, hi, J, t_rel, ps, um, X, f0))
+    p, v, a, lo, hi, J, t, noise, um, X, f0 = (x[idx] for x in (p, v, a, lo, hi, J, t_rel, noise, um, X, f0))
     neg = f0 > 0.0
     sg = np.where(neg, -1.0, 1.0)
     pn, vn, an = sg * p, sg * v, sg * a
@@ -824,7 +861,6 @@ def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above):
         X = an * an / 2.0 - J * vn
     al_end = np.where(neg, -lam_lo[idx], lam_hi[idx])
     q_end, _ = _pos_slope_n(al_end, t, vn, an, pn, L, hin, J, um, X, _A)
-    noise = 1e-15 * (ps + np.abs(p) + t * (np.abs(v) + t * (np.abs(a) + t * J)))
     clamp = q_end <= noise  # target at the reach limit to rounding: the limit itself
     al = al_end.copy()
     k = np.flatnonzero(~clamp)
@@ -843,28 +879,32 @@ def _pos_slope_n_a(al, t, vn, an, pn, L, hin, J, um, X):
 def _intercept_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float, t_rel: float,
                      ps: float = 0.0) -> float:
     """lam of the interception maneuver through relative position 0 at t_rel: safeguarded Newton
-    on q(t_rel; lam) (increasing in lam) with the slope in closed form."""
-    def fdf(lam: float) -> tuple[float, float]:
-        return _pos_slope_s(p, v, a, lo, hi, J, lam, t_rel)
-
-    f0, d0 = fdf(0.0)
-    if f0 == 0.0:
+    on q(t_rel; lam) (increasing in lam) with the slope in closed form, in the normalised
+    coordinates of the side the root lies on (same steps as :func:`_intercept_lam_a`)."""
+    um = _u_min_s(v, a, hi, J)
+    X = a * a / 2.0 - J * v
+    f0, d0 = _pos_slope_ns(0.0, t_rel, v, a, p, -lo, hi, J, um, X)
+    # rounding level of q(t_rel); within it of 0, lam = 0 (the duration goes like sqrt(lam) there
+    # when the shortest member ends with a = 0 exactly) and of a reach limit, the limit itself
+    # (q is flat, cubic, in lam there)
+    noise = 1e-15 * (ps + abs(p) + t_rel * (abs(v) + t_rel * (abs(a) + t_rel * J)))
+    if abs(f0) <= noise:
         return 0.0
     lam_lo, lam_hi = _intercept_bracket_s(v, a, lo, hi, J, t_rel)
-    tol = 1e-16 * (hi - lo)
-    # rounding level of q(t_rel): at a reach limit q is flat (cubic) in lam, take the limit itself
-    noise = 1e-15 * (ps + abs(p) + t_rel * (abs(v) + t_rel * (abs(a) + t_rel * J)))
     if f0 > 0.0:
-        f_lo = fdf(lam_lo)[0]
-        if f_lo >= -noise:
-            return lam_lo
+        sg, pn, vn, an, hin, L, al_end = -1.0, -p, -v, -a, -lo, hi, -lam_lo
+        um = _u_min_s(vn, an, hin, J)
+        X = an * an / 2.0 - J * vn
+        x0 = None
+    else:
+        sg, pn, vn, an, hin, L, al_end = 1.0, p, v, a, hi, -lo, lam_hi
         x0 = -f0 / d0 if d0 > 0.0 else None
-        return _newton_s(fdf, lam_lo, 0.0, f_lo, f0, tol, x0, 0.0)
-    f_hi = fdf(lam_hi)[0]
-    if f_hi <= noise:
-        return lam_hi
-    x0 = -f0 / d0 if d0 > 0.0 else None
-    return _newton_s(fdf, 0.0, lam_hi, f0, f_hi, tol, x0, 0.0)
+    q_end = _pos_slope_ns(al_end, t_rel, vn, an, pn, L, hin, J, um, X)[0]
+    if q_end <= noise:
+        return sg * al_end
+    al = _newton_s(lambda x: _pos_slope_ns(x, t_rel, vn, an, pn, L, hin, J, um, X), 0.0, al_end,
+                   -abs(f0), q_end, 1e-16 * (hi - lo), x0)
+    return sg * al
 
 
 # --------------------------------------------------------------------------- root finding
@@ -1203,7 +1243,7 @@ def _solve_to_rest_array(q0, v0, a0, q_f, lo, hi, J):
         T0, j0, a1 = _pre_arc(v0, a0, lo, hi, J, _A)
         p1, v1, _ = _advance(q0 - q_f, v0, a0, j0, T0)
         ps = np.abs(q0) + np.abs(q_f) + np.abs(v0 * T0)
-        lam = _to_rest_lam_a(p1, v1, a1, lo, hi, J, ps)
+        lam = _to_rest_lam_a_(p1, v1, a1, lo, hi, J, ps)
         s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
         res = _end_position(p1, v1, a1, s, J, T)
         bad = np.flatnonzero(~(np.abs(res) <= 1e-9 * (1.0 + np.abs(p1))))
