@@ -95,7 +95,7 @@ mission:
   floor_height_m: 0.5  # candidates stop when the ball falls below this; m; range [-10.0, 100.0]
   candidate_step_s: 0.01  # spacing of candidate interception times; s; range [0.001, 0.5]
   min_lead_time_s: 0.05  # earliest candidate after now; s; range [0.0, 2.0]
-  settle_time_s: 1.0  # hover this long before accepting a throw; s; range [0.0, 60.0]
+  settle_time_s: 0.3  # steady at the hover point this long before take-off ends; s; range [0.0, 60.0]
   throws: 0  # land after this many throws (0 = until stopped); range [0, 100000]
 
 # SimConfig(vehicle: 'SimVehicleConfig' = <factory>, mocap: 'SimMocapConfig' = <factory>, thrower: 'SimThrowerConfig' = <factory>, link: 'SimLinkConfig' = <factory>)

@@ -210,7 +210,7 @@ class MissionConfig:
     floor_height_m: float = _f(0.5, "m", -10.0, 100.0, doc="candidates stop when the ball falls below this")
     candidate_step_s: float = _f(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")
     min_lead_time_s: float = _f(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
-    settle_time_s: float = _f(1.0, "s", 0.0, 60.0, doc="hover this long before accepting a throw")
+    settle_time_s: float = _f(0.3, "s", 0.0, 60.0, doc="steady at the hover point this long before take-off ends")
     throws: int = _f(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
 
     def validate(self, path: str) -> None:

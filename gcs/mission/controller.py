@@ -40,7 +40,7 @@ import numpy as np
 from gcs.config import Config
 from gcs.mission.timing import TimingChoice, candidate_times, choose_interception_time
 from gcs.planning import (InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest,
-                          thrust_and_rates)
+                          plan_with_bounds, thrust_and_rates)
 
 Predictor = Callable[[np.ndarray], np.ndarray]
 
@@ -117,6 +117,7 @@ class _Memory:
     settled_since_s: float | None = None
     t_hat_s: float | None = None
     last_target: np.ndarray | None = None
+    bounds: object = None  # per-axis bounds of the last interception plan (best-effort fallback)
     last_target_s: float = 0.0
     rest_point: np.ndarray | None = None
     handled_throw: int | None = None
@@ -130,13 +131,14 @@ class _Memory:
 
 CHOICE_MARGIN = 0.85  # fraction of thrust-above-hover and jerk used when choosing t_hat
 PREDICT_HOLD_S = 0.15
-CLAMP_MAX_M = 0.08  # largest shift of the aim point to a reachable one (below the hit radius)  # keep the last target this long when the ball track drops out
+BEST_EFFORT_MAX_M = 0.08  # aim shifts up to this are flown at the fixed split (below the hit radius) ...
+BEST_EFFORT_HORIZON_S = 0.25  # ... and any shift this close to impact (re-choosing then is pointless)  # keep the last target this long when the ball track drops out
 HOVER_ENTER_M = 0.15
 HOVER_EXIT_M = 0.35
 HOVER_ENTER_SPEED = 0.5
 HOVER_ACC_LIMIT = 4.0  # m/s^2, linear-law acceleration clip
-SETTLED_M = 0.05
-SETTLED_SPEED = 0.1
+SETTLED_M = 0.1
+SETTLED_SPEED = 0.2
 LAND_SPEED_MPS = 0.4
 ACTION_RETRY_S = 1.0
 
@@ -254,7 +256,7 @@ class Controller:
 
     def _takeoff(self, inp: TickInput) -> TickOutput:
         out = self._go_to(inp, self.hover_point, Mode.TAKEOFF, "taking off", use_volume=False)
-        if self._settled(inp, self.hover_point):
+        if self.m.hover_linear and self._settled(inp, self.hover_point):
             self._enter(Mode.HOVER, inp.t_s, "reached the hover point")
         return out
 
@@ -275,6 +277,7 @@ class Controller:
             choice = self._choose(inp)
             if choice.t_hat_s is not None:
                 m.attempted += 1
+                m.bounds = None
                 m.t_hat_s = choice.t_hat_s
                 self._enter(Mode.INTERCEPT, t, f"throw {m.throws_done} accepted: {choice.reason}")
                 out = self._intercept(inp, timing=choice)
@@ -317,16 +320,13 @@ class Controller:
             # clamps the rates it cannot follow); said in the log
             event = f"flying over the rate limit: {plan.reason}"
             plan = dataclasses.replace(plan, status=PlanStatus.OK)
-        if not plan.ok:
-            # close to impact a target just out of reach is still worth flying at: the hit radius
-            # forgives centimetres. Aim at the nearest point the vehicle can reach at t_hat.
-            near = self._nearest_reachable(v, target, dt)
-            if near is not None:
-                alt = plan_interception(v.position, v.velocity, self._a0(v), near, dt, self.limits, self.volume)
-                if alt.ok and float(np.linalg.norm(near - target)) < CLAMP_MAX_M:
-                    plan, event = alt, (f"target {100 * float(np.linalg.norm(near - target)):.1f} cm out of "
-                                        f"reach at the fixed time; aiming at the nearest reachable point")
-                    target = near
+        if not plan.ok and m.bounds is not None:
+            # the throw is under way and the target drifted out of reach at the fixed time: keep the
+            # last split and aim at the nearest reachable point (the hit radius forgives centimetres)
+            alt, shift = plan_with_bounds(v.position, v.velocity, self._a0(v), target, dt, m.bounds, self.limits,
+                                          self.volume)
+            if alt.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S):
+                plan, event = alt, f"target {100 * shift:.1f} cm out of reach at the fixed time: best effort"
         if not plan.ok and inp.ball_predict is not None:
             choice = self._choose(inp)
             if choice.t_hat_s is None or choice.plan is None:
@@ -344,28 +344,13 @@ class Controller:
             m.t_hat_s = None
             self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}")
             return _with_event(self._recover(inp), m.reason)
+        if plan.bounds is not None:
+            m.bounds = plan.bounds
         m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.volume.lo, self.volume.hi)
         thrust, rates = self._command_from_plan(plan, v)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
                           event=event)
-
-    def _nearest_reachable(self, v: VehicleEstimate, target: np.ndarray, dt: float) -> np.ndarray | None:
-        """Target clamped per axis into the reachable interval at dt (bounds of the best split)."""
-        from gcs.mission.timing import _outer_bounds
-        from gcs.planning import reachable_interval
-        if dt <= 0.0:
-            return None
-        lo, hi = _outer_bounds(self.limits)
-        a0 = self._a0(v)
-        out = np.array(target, dtype=float)
-        for k in range(3):
-            q_lo, q_hi = reachable_interval(v.position[k], v.velocity[k], a0[k], dt, lo[k], hi[k],
-                                            self.limits.j_max[k])
-            # stay a little inside: the outer bounds are not all reachable with one split
-            pad = 0.1 * (q_hi - q_lo)
-            out[k] = min(max(out[k], q_lo + pad), q_hi - pad) if q_hi - q_lo > 2 * pad else out[k]
-        return out
 
     def _recover(self, inp: TickInput) -> TickOutput:
         m = self.m

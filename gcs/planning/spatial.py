@@ -427,6 +427,43 @@ def _plan_interception_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, targ
                             c_z=cz_min, jerk_scale=jerk_scale, g=g)
 
 
+def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bounds: AxisBounds,
+                     limits: VehicleLimits, volume: Volume | None = None) -> tuple[InterceptionPlan, float]:
+    """Best effort at a fixed split: each axis aims at the point of its reach nearest the target.
+
+    For a throw already under way whose target drifted just out of reach: with the
+    split kept fixed, every axis is feasible by construction (the aim is clamped into
+    its reachable interval). Returns the plan and how far [m] the aim moved from the
+    target. The plan's status is OK only if it also stays in the volume.
+    """
+    p0, v0, a0, target = _check_common(p0, v0, a0, target, limits, volume, "middle")
+    t_hat = float(t_hat)
+    aim = np.array(target, dtype=float)
+    axes = []
+    for k in range(3):
+        lo, hi, J = bounds.lo[k], bounds.hi[k], limits.j_max[k]
+        q_lo, q_hi = _reach_s(float(p0[k]), float(v0[k]), float(a0[k]), t_hat, lo, hi, J)
+        aim[k] = min(max(aim[k], q_lo), q_hi)
+        m = intercept(p0[k], v0[k], a0[k], aim[k], t_hat, lo, hi, J)
+        if m is None:  # rounding at the very edge of the interval: take the limit itself
+            aim[k] = q_hi if aim[k] >= 0.5 * (q_lo + q_hi) else q_lo
+            m = intercept(p0[k], v0[k], a0[k], aim[k], t_hat, lo, hi, J)
+        if m is None:
+            return InterceptionPlan(PlanStatus.XY_UNREACHABLE if k < 2 else PlanStatus.Z_UNREACHABLE,
+                                    "no maneuver even at the reach limit", tuple(map(float, target)), t_hat,
+                                    g=limits.g), math.inf
+        axes.append(m)
+    shift = float(np.linalg.norm(aim - target))
+    out = [k for k in range(3) if not _in_volume(axes[k], k, volume)]
+    status = PlanStatus.OK if not out else (PlanStatus.Z_LEAVES_VOLUME if out == [2] else PlanStatus.XY_LEAVES_VOLUME)
+    axes_t = (axes[0], axes[1], axes[2])
+    return InterceptionPlan(status, f"fixed split, aim moved {100 * shift:.1f} cm into reach" if not out
+                            else f"{status.value} at the fixed split", tuple(map(float, aim)), t_hat,
+                            c_x=float("nan"), c_z=float("nan"), criterion="fixed split (best effort)", axes=axes_t,
+                            time_to_rest=max(ax.duration for ax in axes_t), max_body_rate=max_body_rate(axes_t, limits.g),
+                            bounds=bounds, g=limits.g), shift
+
+
 def _min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b, n: int = 9) -> float:
     """theta in [th_a, th_b] minimising max(T_x, T_y) on a small grid (one vectorised batch)."""
     th = np.linspace(th_a, th_b, n)
