@@ -591,34 +591,26 @@ def _root_u_a(X, C0, L, hi, um, Gl, tol):
             wr = ur + np.sqrt(np.maximum(ur * ur - Xj, 0.0))
             w = _newton_a(_r1_fdf, [Xj, Ca[j]], wl, wr, Gl1[j], Gr, tol[ia[j]])
             u[ia[j]] = np.where(w > 0.0, np.maximum(0.5 * (w + Xj / w), ul), ul)
-    # ---- A1 = hi
-    ib = np.flatnonzero(~inA)
-    if ib.size:
-        Xb, Cb, Lb, hb, umb, L2b = X[ib], C0[ib], L[ib], hi[ib], um[ib], L2[ib]
-        below = umb < hb
-        hl = np.where(below, 0.0, umb - hb)
-        Glh = np.where(below, Ghi[ib], Gl[ib])
-        c = hb * hb - Xb
-        hs = (L2b - c) / hb
-        Gs = Cb - Xb * hb + hs * (0.5 * hb * hb - Xb + 0.5 * hb * hs) + L2b * Lb + hb * L2b
-        has = hs > hl
-        r3 = has & (Gs >= 0.0)
-        j = np.flatnonzero(r3)
-        if j.size:
-            hlj, cj, hj = hl[j], c[j], hb[j]
-            ml = np.sqrt(np.maximum(cj + hj * hlj, 0.0))
-            m = _newton_a(_r3_fdf, [Xb[j], Cb[j], hj], ml, Lb[j], Glh[j], Gs[j], tol[ib[j]])
-            u[ib[j]] = hj + np.maximum((m * m - cj) / hj, hlj)
-        j = np.flatnonzero(~r3)
-        if j.size:
-            Xj, Cj, Lj, hj = Xb[j], Cb[j], Lb[j], hb[j]
-            hl4 = np.where(has, hs, hl)[j]
-            alpha, beta, gamma = _r4_coeffs(Xj, Cj, Lj, hj)
-            r = np.sqrt(np.maximum(beta * beta - 4.0 * alpha * gamma, 0.0))
-            h = np.where(beta > 0.0, -2.0 * gamma / (beta + r), (r - beta) / (2.0 * alpha))
-            G, dG = _r4_fdf(h, Xj, Cj, Lj, hj)
-            h = np.where(dG > 0.0, h - G / dG, h)
-            u[ib[j]] = hj + np.maximum(h, hl4)
+    # ---- A1 = hi: R4 in closed form on the whole array (cheaper than gathering), R3 by Newton
+    below = um < hi
+    hl = np.where(below, 0.0, um - hi)
+    c = hi * hi - X
+    hs = (L2 - c) / hi  # D = L^2
+    Gs = C0 - X * hi + hs * (0.5 * hi * hi - X + 0.5 * hi * hs) + L2 * L + hi * L2
+    has = hs > hl
+    alpha, beta, gamma = _r4_coeffs(X, C0, L, hi)
+    r = np.sqrt(np.maximum(beta * beta - 4.0 * alpha * gamma, 0.0))
+    h = np.where(beta > 0.0, -2.0 * gamma / (beta + r), (r - beta) / (2.0 * alpha))
+    G, dG = _r4_fdf(h, X, C0, L, hi)  # one polishing Newton step on the unexpanded form
+    h = np.where(dG > 0.0, h - G / dG, h)
+    u = np.where(inA, u, hi + np.maximum(h, np.where(has, hs, hl)))
+    j = np.flatnonzero(~inA & has & (Gs >= 0.0))
+    if j.size:
+        hlj, cj, hj = hl[j], c[j], hi[j]
+        ml = np.sqrt(np.maximum(cj + hj * hlj, 0.0))
+        Glh = np.where(below[j], Ghi[j], Gl[j])
+        m = _newton_a(_r3_fdf, [X[j], C0[j], hj], ml, L[j], Glh, Gs[j], tol[j])
+        u[j] = hj + np.maximum((m * m - cj) / hj, hlj)
     return u
 
 
@@ -639,8 +631,8 @@ def _to_rest_lam_a_(p, v, a, lo, hi, J, ps):
         hin = hi.copy()
         vk, ak, hk, Lk, Jk = -v[k], -a[k], -lo[k], hi[k], J[k]
         um[k] = umk = _u_min(vk, ak, hk, Jk, _A)
-        X[k], C0[k] = Xk, Ck = _norm_consts(-p[k], vk, ak, Jk)
-        G0[k] = _g_a(Xk, Ck, Lk, hk, umk)
+        X[k], C0[k] = _norm_consts(-p[k], vk, ak, Jk)
+        G0[k] = -G0[k]  # lam = 0 is the same maneuver on both sides: G at u_min is -G0 there
         L[k] = Lk
         hin[k] = hk
     lam = np.zeros_like(p)
@@ -867,7 +859,7 @@ def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above):
     if k.size:
         prm = [x[k] for x in (t, vn, an, pn, L, hin, J, um, X)]
         al[k] = _newton_a(_pos_slope_n_a, prm, zero[idx][k], al_end[k], -np.abs(f0[k]), q_end[k],
-                          1e-16 * (hi[k] - lo[k]))
+                          1e-16 * (hi[k] - lo[k]), 0.25 * noise[k])
     lam[idx] = sg * al
     return lam
 
@@ -903,7 +895,7 @@ def _intercept_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: floa
     if q_end <= noise:
         return sg * al_end
     al = _newton_s(lambda x: _pos_slope_ns(x, t_rel, vn, an, pn, L, hin, J, um, X), 0.0, al_end,
-                   -abs(f0), q_end, 1e-16 * (hi - lo), x0)
+                   -abs(f0), q_end, 1e-16 * (hi - lo), x0, 0.25 * noise)
     return sg * al
 
 
