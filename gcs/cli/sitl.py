@@ -33,6 +33,9 @@ from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
 
 
+HOVER_SETTLE_S = 1.0  # hover RMS counts samples once the linear hover law has held this long
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="YAML config (default: configs/default.yaml)")
     p.add_argument("--throws", type=int, default=5, help="number of throws to fly (default 5)")
@@ -161,6 +164,7 @@ def run_lockstep(cfg: Config, throws: int, seed: int, timeout_s: float, log_path
     dt = 1.0 / cfg.controller.rate_hz
     t = 0.0
     hp = np.asarray(cfg.arena.hover_point_m)
+    steady_since = None
     try:
         while t < timeout_s:
             t += dt
@@ -168,8 +172,10 @@ def run_lockstep(cfg: Config, throws: int, seed: int, timeout_s: float, log_path
             out = loop.tick(t)
             if out.event:
                 camp.note_event(out.event)
-            if out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle":
-                # hover error from true states, between throws only
+            steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
+            steady_since = (steady_since if steady_since is not None else t) if steady else None
+            if steady and t - steady_since >= HOVER_SETTLE_S:
+                # steady hover error from true states: between throws, once the hover law has held for 1 s
                 hover_err.append(float(np.linalg.norm(world.vehicle.position_m - hp)))
             if len(camp.results) >= throws:
                 break
