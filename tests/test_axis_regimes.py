@@ -337,6 +337,43 @@ def test_intercept_residual_and_batch_agreement():
     assert slack_used <= len(probs) // 3
 
 
+def test_small_batches_take_the_loop_branch_and_agree():
+    """intercept_batch below ax._BATCH_LOOP_MAX problems runs the scalar path problem by problem;
+    it must agree with the vectorised branch and with intercept (infeasible ones included)."""
+    rng = np.random.default_rng(SEED + 9)
+    probs = intercept_problems(rng, 600)
+    B = [np.array(x) for x in zip(*probs)]
+    B[3] = B[3] + np.where(rng.uniform(size=B[3].size) < 0.1, 1.0, 0.0)  # some infeasible
+    big = intercept_batch(*B)
+    n = ax._BATCH_LOOP_MAX
+    for k in range(0, len(probs), n):
+        small = intercept_batch(*(x[k:k + n] for x in B))
+        assert set(small) == set(big)
+        assert np.array_equal(small["feasible"], big["feasible"][k:k + n])
+        for key in ("q_lo", "q_hi", "T0", "j0"):
+            assert np.array_equal(small[key], big[key][k:k + n]), key
+        f = small["feasible"]
+        d_s, d_b = small["duration"], big["duration"][k:k + n]
+        assert np.all(np.isinf(d_s[~f])) and np.all(np.isinf(d_b[~f]))
+        for i in np.flatnonzero(f):
+            pr = tuple(float(x[k + i]) for x in B)
+            m = intercept(*pr)
+            for d in (d_b[i], m.duration):  # same solver as intercept; p1 formed alike to rounding
+                if abs(d_s[i] - d) > REL * d + 1e-15 and not near_limit(pr):
+                    slack = intercept_slack(pr, float(big["lam"][k + i]), d)
+                    assert abs(d_s[i] - d) <= REL * d + slack, (pr, d_s[i], d)
+
+
+def near_limit(pr):
+    """Target within rounding (1e-12 of the terms) of a reach limit at t_hat."""
+    q0, v0, a0, q_hat, t_hat, lo, hi, J = pr
+    T0, _, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+    t = max(t_hat - T0, 0.0)
+    q_lo, q_hi = reachable_interval(q0, v0, a0, t_hat, lo, hi, J)
+    scale = 1.0 + abs(p1) + abs(q_hat) + t * (abs(v1) + t * (abs(a1) + t * J))
+    return min(q_hat - q_lo, q_hi - q_hat) <= 1e-12 * scale
+
+
 def _bench() -> None:  # pragma: no cover - timing report, not a test
     import statistics
     import time

@@ -1408,6 +1408,8 @@ def intercept_batch(q0: Any, v0: Any, a0: Any, q_hat: Any, t_hat: Any, a_lo: Any
     q0, v0, a0, q_hat, t_hat, lo, hi, J = np.broadcast_arrays(
         *(np.asarray(x, dtype=float) for x in (q0, v0, a0, q_hat, t_hat, a_lo, a_hi, j_max)))
     q0, v0, a0, q_hat, t_hat, lo, hi, J = (np.ravel(x) for x in (q0, v0, a0, q_hat, t_hat, lo, hi, J))
+    if q0.size <= _BATCH_LOOP_MAX:
+        return _intercept_batch_loop(q0, v0, a0, q_hat, t_hat, lo, hi, J)
     with np.errstate(all="ignore"):
         q_lo, q_hi = _reach(q0, v0, a0, t_hat, lo, hi, J, _A)
         feasible = (q_lo <= q_hat) & (q_hat <= q_hi)
@@ -1423,6 +1425,35 @@ def intercept_batch(q0: Any, v0: Any, a0: Any, q_hat: Any, t_hat: Any, a_lo: Any
         q_f = _end_position(p1, v1, a1, s, J, T) + q_hat
     return dict(feasible=feasible, duration=np.where(feasible, duration, np.inf), q_f=q_f,
                 T0=T0, j0=j0, s=s, T=np.stack(T), lam=lam, q_lo=q_lo, q_hi=q_hi)
+
+
+_BATCH_LOOP_MAX = 40  # up to this many problems, plain Python beats numpy's per-call overhead
+
+
+def _intercept_batch_loop(q0, v0, a0, q_hat, t_hat, lo, hi, J) -> dict[str, np.ndarray]:
+    """:func:`intercept_batch` for few problems: the scalar fast path problem by problem (same
+    formulas and bring-back convention as the vectorised branch)."""
+    n = q0.size
+    out = np.empty((13, n))
+    feas = np.empty(n, dtype=bool)
+    for i, (q0i, v0i, a0i, qh, th, loi, hii, Ji) in enumerate(
+            zip(*(x.tolist() for x in (q0, v0, a0, q_hat, t_hat, lo, hi, J)))):
+        q_lo, q_hi = _reach_s(q0i, v0i, a0i, th, loi, hii, Ji)
+        T0, j0, _, _, a1 = _scalar_setup(q0i, v0i, a0i, loi, hii, Ji)
+        p1, v1, _ = _advance(q0i - qh, v0i, a0i, j0, T0)
+        if th < T0:
+            lam = 0.0
+        elif qh < q_lo or qh > q_hi:
+            lam = _intercept_bracket_s(v1, a1, loi, hii, Ji, th - T0)[0 if qh < q_lo else 1]
+        else:
+            ps = abs(q0i) + abs(qh) + abs(v0i * T0)
+            lam = _intercept_lam_s(p1, v1, a1, loi, hii, Ji, th - T0, ps)
+        s, *T = _family_arcs_s(v1, a1, loi, hii, Ji, lam)
+        feas[i] = q_lo <= qh <= q_hi
+        out[:, i] = (T0 + T[0] + T[1] + T[2] + T[3] + T[4], _end_position_s(p1, v1, a1, s, Ji, T) + qh,
+                     T0, j0, s, *T, lam, q_lo, q_hi)
+    return dict(feasible=feas, duration=np.where(feas, out[0], np.inf), q_f=out[1], T0=out[2], j0=out[3],
+                s=out[4], T=out[5:10], lam=out[10], q_lo=out[11], q_hi=out[12])
 
 
 def maneuver_from_batch(batch: dict[str, np.ndarray], i: int, q0: float, v0: float, a0: float,
