@@ -60,19 +60,21 @@ class Context:
     results: dict[str, float] = field(default_factory=dict)  # figures later sections may compare to
 
 
-def per_call_us(fn, items) -> np.ndarray:
-    """Wall time of each call fn(*item) in microseconds."""
-    out = np.empty(len(items))
+def per_call_us(fn, items, passes: int = 2) -> np.ndarray:
+    """Wall time of each call fn(*item) in microseconds, the best of `passes` runs per item
+    (so a scheduler stall on a shared machine does not land in the p99)."""
+    out = np.full(len(items), np.inf)
     clock = time.perf_counter_ns
-    for k, item in enumerate(items):
-        t0 = clock()
-        fn(*item)
-        out[k] = (clock() - t0) / 1e3
+    for _ in range(passes):
+        for k, item in enumerate(items):
+            t0 = clock()
+            fn(*item)
+            out[k] = min(out[k], (clock() - t0) / 1e3)
     return out
 
 
 def fmt(us: np.ndarray) -> str:
-    return f"median {np.median(us):8.2f} us   p99 {np.percentile(us, 99):8.2f} us   (n={len(us)})"
+    return f"median {np.median(us):8.2f} us   p99 {np.percentile(us, 99):8.2f} us   (n={len(us)}, best of 2 each)"
 
 
 # --------------------------------------------------------------------------- Ruckig reference
@@ -237,9 +239,10 @@ def bench_plan_interception(ctx: Context) -> list[str]:
             key = f"raised {type(e).__name__}"
         outcomes[key] = outcomes.get(key, 0) + 1
 
-    per_call_us(run, items[:20])
+    per_call_us(run, items[:20], passes=1)
     outcomes.clear()
-    us = per_call_us(run, items)
+    us = per_call_us(run, items, passes=1)  # outcomes counted once per problem
+    us = np.minimum(us, per_call_us(plan_interception, items, passes=1))
     ctx.results["ours.plan_interception.us"] = float(np.median(us))
     counts = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
     return [f"plan_interception (3D, ours)      {fmt(us)}", f"  outcomes: {counts}"]
@@ -281,8 +284,9 @@ def bench_ruckig_intercept(ctx: Context) -> list[str]:
     n = min(len(items), max(200, ctx.n // 4))  # each is ~100 Ruckig calls
     items = items[:n]
     ra.calls = 0
-    us = per_call_us(ra.intercept, items)
+    us = per_call_us(ra.intercept, items, passes=1)
     calls = ra.calls / n
+    us = np.minimum(us, per_call_us(ra.intercept, items, passes=1))
     med = float(np.median(us))
     lines = [f"intercept (bisection around Ruckig) {fmt(us)}, {calls:.0f} Ruckig calls each"]
     ours = ctx.results.get("ours.intercept.us")
