@@ -13,10 +13,12 @@ by ``strategy``:
 * ``largest_margin``: the feasible time whose target lies deepest inside the
   reachable set (smallest normalised distance to a bound, maximised).
 
-Full plans are expensive compared to the screen, so they are made on a
-stride over the screened candidates and the ends of the feasible run are then
-refined candidate by candidate; the candidates' feasibility is returned for
-plots (the paper's Figure 3) either way.
+Candidates that pass the screen get the planner's split search, vectorised
+over all of them (``split_feasible``: the same closed-form reach test the 3D
+plan uses); the full plan (with the volume and body rates) is then made for
+the preferred candidates in order until one is flyable. ``lowest_speed``
+needs the speed of every feasible candidate, so it plans them all (slow).
+The candidates and their feasibility are returned for plots (Figure 3).
 """
 
 from __future__ import annotations
@@ -28,9 +30,9 @@ from typing import Callable
 import numpy as np
 
 from gcs.planning import InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, reachable_interval
+from gcs.planning.spatial import split_feasible
 
 STRATEGIES = ("middle", "earliest", "lowest_speed", "largest_margin")
-PLAN_STRIDE = 4
 
 
 @dataclass(frozen=True)
@@ -128,28 +130,14 @@ def choose_interception_time(now_s: float, p0: np.ndarray, v0: np.ndarray, a0: n
         return plans[i]
 
     idx = np.flatnonzero(reach)
-    need_all = strategy in ("lowest_speed", "largest_margin")
-    stride = 1 if need_all else PLAN_STRIDE
-    probe = idx[::stride].tolist()
-    if idx.size and probe[-1] != idx[-1]:
-        probe.append(int(idx[-1]))
-    feas = [i for i in probe if plan(i).ok]
-    if feas and stride > 1:
-        # refine both ends of the feasible run candidate by candidate
-        pos_in_idx = {int(v): k for k, v in enumerate(idx)}
-        k = pos_in_idx[feas[0]]
-        while k > 0 and plan(int(idx[k - 1])).ok:
-            k -= 1
-        first = int(idx[k])
-        k = pos_in_idx[feas[-1]]
-        while k < len(idx) - 1 and plan(int(idx[k + 1])).ok:
-            k += 1
-        last = int(idx[k])
-        # between probes inside the run, trust the run (feasible sets are intervals in practice);
-        # those candidates are planned lazily only if chosen
-        feas_idx = [int(i) for i in idx if first <= i <= last and (i not in plans or plans[i].ok)]
+    split_ok = np.zeros(n, dtype=bool)
+    if idx.size:
+        split_ok[idx] = split_feasible(p0, v0, a0, dt[idx], positions[idx], limits)
+    if strategy == "lowest_speed":
+        # needs the speed at impact of every feasible candidate: a full plan each
+        feas_idx = [int(i) for i in np.flatnonzero(split_ok) if plan(int(i)).ok]
     else:
-        feas_idx = feas
+        feas_idx = [int(i) for i in np.flatnonzero(split_ok)]
     cands = []
     for i in range(n):
         p = plans.get(i)
@@ -157,8 +145,11 @@ def choose_interception_time(now_s: float, p0: np.ndarray, v0: np.ndarray, a0: n
         if p is not None and p.ok:
             speed = float(np.linalg.norm(p.sample(dt[i])[1]))
         status = p.status.value if p is not None else ("screened out" if not reach[i] else "not planned")
+        ok = bool(split_ok[i]) if p is None else p.ok
+        if p is None and reach[i]:
+            status = "reachable (split found)" if split_ok[i] else "no effort split reaches it"
         cands.append(Candidate(float(times_s[i]), tuple(map(float, positions[i])), bool(reach[i]), p is not None,
-                               i in feas_idx, status, float(margin[i]), speed))
+                               ok, status, float(margin[i]), speed))
     if not feas_idx:
         reasons = sorted({p.reason.split(":")[0] for p in plans.values()}) or ["outside the reachable set"]
         return TimingChoice(None, None, strategy, "no feasible interception time: " + "; ".join(reasons),
@@ -172,7 +163,7 @@ def choose_interception_time(now_s: float, p0: np.ndarray, v0: np.ndarray, a0: n
         order = sorted(feas_idx, key=lambda i: cands[i].speed_mps)
     else:
         order = sorted(feas_idx, key=lambda i: -margin[i])
-    for i in order:
+    for i in order:  # the full plan (volume, body rates) for the preferred ones only
         if plan(i).ok:
             return TimingChoice(float(times_s[i]), plan(i), strategy,
                                 f"{strategy}: t_hat {times_s[i] - now_s:.3f} s ahead, feasible "

@@ -34,7 +34,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gcs.planning.axis import (AxisManeuver, _reach_s, intercept, intercept_batch, to_rest, to_rest_duration)
+from gcs.planning.axis import (_A, AxisManeuver, _reach, _reach_s, intercept, intercept_batch, to_rest,
+                               to_rest_duration)
 from gcs.planning.limits import VehicleLimits, Volume
 
 N_CZ = 24
@@ -462,6 +463,64 @@ def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bound
                             c_x=float("nan"), c_z=float("nan"), criterion="fixed split (best effort)", axes=axes_t,
                             time_to_rest=max(ax.duration for ax in axes_t), max_body_rate=max_body_rate(axes_t, limits.g),
                             bounds=bounds, g=limits.g), shift
+
+
+def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.ndarray,
+                   limits: VehicleLimits) -> np.ndarray:
+    """Vectorised: for many (t_hat, target) pairs, does some effort split reach the target?
+
+    The same test as :func:`plan_interception`'s search (closed-form reach, bisection on
+    c_z then on theta), for all candidates at once; the volume and body rates are not
+    checked here (the full plan does that for the candidate finally chosen).
+    """
+    p0, v0, a0 = (np.asarray(x, dtype=float) for x in (p0, v0, a0))
+    t = np.asarray(t_hat, dtype=float).ravel()
+    tg = np.asarray(targets, dtype=float).reshape(-1, 3)
+    n = len(t)
+    jx, jy, jz = limits.j_max
+    cz_grid = _cz_grid(limits)
+    lo_end, hi_end = float(cz_grid[0]), float(cz_grid[-1])
+
+    def z_ok(cz: np.ndarray) -> np.ndarray:
+        L = _lateral_budget(cz, limits)
+        q_lo, q_hi = _reach(p0[2], v0[2], a0[2], t, _z_lo(L, limits), cz * limits.a_max - limits.g, jz, _A)
+        return (q_lo <= tg[:, 2]) & (tg[:, 2] <= q_hi)
+
+    feasible = z_ok(np.full(n, hi_end))
+    a, b = np.full(n, lo_end), np.full(n, hi_end)
+    low_ok = z_ok(a)
+    for _ in range(_BISECT):
+        mid = 0.5 * (a + b)
+        ok = z_ok(mid)
+        b = np.where(ok, mid, b)
+        a = np.where(ok, a, mid)
+    cz = np.where(low_ok, lo_end, b)
+    L = _lateral_budget(cz, limits)
+
+    def ax_ok(k: int, bound: np.ndarray, J: float) -> np.ndarray:
+        q_lo, q_hi = _reach(p0[k], v0[k], a0[k], t, -bound, bound, J, _A)
+        return (q_lo <= tg[:, k]) & (tg[:, k] <= q_hi)
+
+    th_lo, th_hi = float(_THETA[0]), float(_THETA[-1])
+    feasible &= ax_ok(0, np.cos(th_lo) * L, jx) & ax_ok(1, np.sin(th_hi) * L, jy)
+    # largest theta with x reachable, smallest with y reachable
+    a, b = np.full(n, th_lo), np.full(n, th_hi)
+    x_all = ax_ok(0, np.cos(th_hi) * L, jx)
+    for _ in range(_BISECT):
+        mid = 0.5 * (a + b)
+        ok = ax_ok(0, np.cos(mid) * L, jx)
+        a = np.where(ok, mid, a)
+        b = np.where(ok, b, mid)
+    th_x = np.where(x_all, th_hi, a)
+    a, b = np.full(n, th_lo), np.full(n, th_hi)
+    y_all = ax_ok(1, np.sin(th_lo) * L, jy)
+    for _ in range(_BISECT):
+        mid = 0.5 * (a + b)
+        ok = ax_ok(1, np.sin(mid) * L, jy)
+        b = np.where(ok, mid, b)
+        a = np.where(ok, a, mid)
+    th_y = np.where(y_all, th_lo, b)
+    return feasible & (th_y <= th_x)
 
 
 def _min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b, n: int = 9) -> float:
