@@ -551,8 +551,8 @@ def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
                  volume: Volume | None = None, criterion: str = "middle") -> InterceptionPlan:
     """Time-optimal plan to ``target`` [m] at rest (hover, return). Same status rules as interception.
 
-    The split is chosen on the (c_z, c_x) grid to minimise the time to rest
-    over all axes; the body-rate loop is the same as for interception.
+    The split follows the remaining displacement (see _plan_to_rest_once); the
+    body-rate loop is the same as for interception.
     """
     p0, v0, a0, target = _check_common(p0, v0, a0, target, limits, volume, criterion)
     tgt = tuple(float(x) for x in target)
@@ -571,35 +571,35 @@ def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
                             max_body_rate=plan.max_body_rate, jerk_scale=plan.jerk_scale, g=limits.g)
 
 
-_CZ_REST = 8
-_CX_REST = 8
+CZ_REST = 0.5  # to rest: c_z at this fraction of its range (climb and descent both well served)
 
 
 def _plan_to_rest_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: np.ndarray,
                        limits: VehicleLimits, volume: Volume | None, jerk_scale: float) -> InterceptionPlan:
+    """One to-rest plan at fixed jerk bounds, with the split set by the remaining displacement.
+
+    There is no interception time to meet, so no search: the lateral budget is split
+    between x and y in proportion to the displacement still to go, counting the
+    stopping distance of the current velocity (|v| v / 2 a_lat), so that the two
+    horizontal axes take about the same time; c_z sits mid-range.
+    """
     tgt = tuple(float(x) for x in target)
-    jx, jy, jz = limits.j_max
     lo_cz = limits.g / limits.a_max
-    cz = np.linspace(lo_cz + 0.05 * (1 - lo_cz), 1 - 0.05 * (1 - lo_cz), _CZ_REST)
-    theta = np.linspace(0.05, math.pi / 2 - 0.05, _CX_REST)
-    CZ, TH = np.meshgrid(cz, theta, indexing="ij")
-    CZ, TH = CZ.ravel(), TH.ravel()
-    lo, hi = _bounds_arrays(np.cos(TH), CZ, limits)
-    n = CZ.size
-    d = to_rest_duration(np.repeat(p0, n), np.repeat(v0, n), np.repeat(a0, n), np.repeat(target, n),
-                         lo.ravel(), hi.ravel(), np.repeat([jx, jy, jz], n)).reshape(3, n)
-    order = np.argsort(d.max(axis=0), kind="stable")
-    reason = PlanStatus.XY_LEAVES_VOLUME
-    for i in order[:4]:
-        axes = tuple(to_rest(p0[k], v0[k], a0[k], target[k], lo[k, i], hi[k, i], limits.j_max[k]) for k in range(3))
-        bad = [k for k in range(3) if not _in_volume(axes[k], k, volume)]
-        if not bad:
-            return InterceptionPlan(PlanStatus.OK, "ok", tgt, None, c_x=float(np.cos(TH[i])), c_z=float(CZ[i]),
-                                    criterion="min time to rest over the (c_z, c_x) grid", axes=axes,  # type: ignore
-                                    time_to_rest=max(ax.duration for ax in axes),
-                                    max_body_rate=max_body_rate(axes, limits.g), jerk_scale=jerk_scale,
-                                    bounds=AxisBounds(tuple(map(float, lo[:, i])), tuple(map(float, hi[:, i]))),
-                                    g=limits.g, n_candidates=n)
+    cz = lo_cz + CZ_REST * (1.0 - lo_cz)
+    L = float(_lateral_budget(np.array(cz), limits))
+    stop = v0[:2] * np.abs(v0[:2]) / (2.0 * max(L, 1e-9))
+    d = np.abs(target[:2] - p0[:2] - stop) + 1e-3
+    theta = min(max(math.atan2(d[1], d[0]), 0.05), math.pi / 2 - 0.05)
+    lo, hi = _bounds_arrays(np.array(math.cos(theta)), np.array(cz), limits)
+    axes = tuple(to_rest(p0[k], v0[k], a0[k], target[k], float(lo[k]), float(hi[k]), limits.j_max[k])
+                 for k in range(3))
+    bad = [k for k in range(3) if not _in_volume(axes[k], k, volume)]
+    if bad:
         reason = PlanStatus.Z_LEAVES_VOLUME if bad == [2] else PlanStatus.XY_LEAVES_VOLUME
-    return InterceptionPlan(reason, f"{reason.value} on the way to rest", tgt, None, jerk_scale=jerk_scale,
-                            g=limits.g, n_candidates=n)
+        return InterceptionPlan(reason, f"{reason.value} on the way to rest", tgt, None, jerk_scale=jerk_scale,
+                                g=limits.g)
+    return InterceptionPlan(PlanStatus.OK, "ok", tgt, None, c_x=math.cos(theta), c_z=cz,
+                            criterion="split by remaining displacement; c_z mid-range", axes=axes,  # type: ignore
+                            time_to_rest=max(ax.duration for ax in axes), max_body_rate=max_body_rate(axes, limits.g),
+                            jerk_scale=jerk_scale, bounds=AxisBounds(tuple(map(float, lo)), tuple(map(float, hi))),
+                            g=limits.g)
