@@ -29,9 +29,29 @@ to-rest maneuver to some ``q_f``, with one root-find instead of two nested
 ones. The reachable interval at ``t_hat`` is the family's two limits (full
 effort up to ``t_hat``), in closed form.
 
-Every formula is written once, against a tiny ``ops`` namespace, and runs on
-Python floats (fast for one problem) and on numpy arrays (batches, no
-per-problem Python loop).
+Fast paths
+----------
+The to-rest root is found per saturation regime in closed form (see the
+"closed forms" section below: the final position is a quartic or quadratic
+in a regime variable, the regime is read off the sign of P at the regime
+boundaries, and a safeguarded Newton iteration finishes it); the scalar path
+then polishes with one Newton step on the arc-by-arc end position, and both
+paths fall back to the reference solver if the end residual is ever off.
+Interception uses Newton on ``q(t_hat; lam)`` with its slope in closed form
+(switch-time sensitivities). Rounding is handled explicitly where the problem
+is ill-conditioned: where ``P(0)`` or ``q(t_hat; 0)`` is within rounding of
+the target, lam = 0 (P can be flat there, and the duration goes like
+sqrt(lam)); where the target is within rounding of a reach limit, the limit
+(full effort); and the second part's ``A2^2`` is formed as a multiple of lam
+where the shortest member ends exactly at a = 0, so that no sqrt(eps) error
+enters the arcs.
+
+The generic formulas are written once, against a tiny ``ops`` namespace, and
+run on Python floats and on numpy arrays (batches, no per-problem Python
+loop). The fast paths duplicate a few of them in plain Python
+(``*_s`` functions, bit for bit the same arithmetic) and keep the generic
+ones and the Illinois solver as the reference; tests/test_axis_regimes.py
+checks one against the other.
 """
 
 from __future__ import annotations
