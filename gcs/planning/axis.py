@@ -189,6 +189,22 @@ def _end_position(p: Any, v: Any, a: Any, s: Any, J: Any, T: Sequence[Any]) -> A
     return p
 
 
+def _end_position_sw(p: Any, v: Any, a: Any, s: Any, J: Any, T: Sequence[Any]) -> Any:
+    """(final position, size of the cancelling terms) from the switch times: q = p + v S + a S^2/2
+    + sum of the jerk steps dj_k (S - S_k)^3 / 6 (fewer operations than :func:`_end_position`;
+    for residual checks)."""
+    S1 = T[0]
+    S2 = S1 + T[1]
+    S3 = S2 + T[2]
+    S4 = S3 + T[3]
+    S = S4 + T[4]
+    d1, d2, d3, d4 = S - S1, S - S2, S - S3, S - S4
+    sJ6 = s * J / 6.0
+    S3J = S * S * S * J
+    return (p + S * (v + S * (a / 2.0 + S * sJ6)) + sJ6 * (d3 * d3 * d3 + d4 * d4 * d4 - d1 * d1 * d1 - d2 * d2 * d2),
+            S * abs(v) + S * S * abs(a) + S3J)
+
+
 def _position_at(p: Any, v: Any, a: Any, s: Any, J: Any, T: Sequence[Any], t: Any, ops: Any) -> Any:
     """Position at time t (from the family's start) along the five arcs; rest after the end."""
     jerks = (s * J, 0.0 * J, -s * J, 0.0 * J, s * J)
@@ -1257,8 +1273,8 @@ def _solve_to_rest_array(q0, v0, a0, q_f, lo, hi, J):
         ps = np.abs(q0) + np.abs(q_f) + np.abs(v0 * T0)
         lam = _to_rest_lam_a_(p1, v1, a1, lo, hi, J, ps)
         s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
-        res = _end_position(p1, v1, a1, s, J, T)
-        bad = np.flatnonzero(~(np.abs(res) <= 1e-9 * (1.0 + np.abs(p1))))
+        res, size = _end_position_sw(p1, v1, a1, s, J, T)
+        bad = np.flatnonzero(~(np.abs(res) <= 1e-9 * (1.0 + np.abs(p1)) + 1e-12 * size))
     if bad.size:  # not expected to trigger: the reference root-find on those problems
         _, lam_b, _, _ = _solve_to_rest_array_ref(*(x[bad] for x in (q0, v0, a0, q_f, lo, hi, J)))
         lam[bad] = lam_b
