@@ -866,8 +866,9 @@ def _pos_slope_ns(al: float, t: float, vn: float, an: float, pn: float, L: float
     return q, slope
 
 
-def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above):
-    """Vectorised :func:`_intercept_lam_s`; early: lam = 0, below / above the reach: its limit."""
+def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above, d_lo, d_hi):
+    """Vectorised :func:`_intercept_lam_s`; early: lam = 0, below / above the reach: its limit;
+    d_lo, d_hi: the reach limits relative to the target."""
     zero = np.zeros_like(p)
     um = _u_min(v, a, hi, J, _A)
     X = a * a / 2.0 - J * v
@@ -888,7 +889,7 @@ def _intercept_lam_a(p, v, a, lo, hi, J, t_rel, ps, early, below, above):
         um = np.where(neg, _u_min(vn, an, hin, J, _A), um)
         X = an * an / 2.0 - J * vn
     al_end = np.where(neg, -lam_lo[idx], lam_hi[idx])
-    q_end, _ = _pos_slope_n(al_end, t, vn, an, pn, L, hin, J, um, X, _A)
+    q_end = np.where(neg, -d_lo[idx], d_hi[idx])  # q(t_rel) at the bracket end, normalised
     clamp = q_end <= noise  # target at the reach limit to rounding: the limit itself
     al = al_end.copy()
     k = np.flatnonzero(~clamp)
@@ -905,10 +906,13 @@ def _pos_slope_n_a(al, t, vn, an, pn, L, hin, J, um, X):
 
 
 def _intercept_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: float, t_rel: float,
-                     ps: float = 0.0) -> float:
+                     ps: float = 0.0, limits: tuple[float, float] | None = None) -> float:
     """lam of the interception maneuver through relative position 0 at t_rel: safeguarded Newton
     on q(t_rel; lam) (increasing in lam) with the slope in closed form, in the normalised
-    coordinates of the side the root lies on (same steps as :func:`_intercept_lam_a`)."""
+    coordinates of the side the root lies on (same steps as :func:`_intercept_lam_a`).
+
+    limits: (q_lo, q_hi) - target, the reach limits relative to the target when known (they are
+    q(t_rel) at the two ends of the bracket, saving an evaluation)."""
     um = _u_min_s(v, a, hi, J)
     X = a * a / 2.0 - J * v
     f0, d0 = _pos_slope_ns(0.0, t_rel, v, a, p, -lo, hi, J, um, X)
@@ -927,7 +931,10 @@ def _intercept_lam_s(p: float, v: float, a: float, lo: float, hi: float, J: floa
     else:
         sg, pn, vn, an, hin, L, al_end = 1.0, p, v, a, hi, -lo, lam_hi
         x0 = -f0 / d0 if d0 > 0.0 else None
-    q_end = _pos_slope_ns(al_end, t_rel, vn, an, pn, L, hin, J, um, X)[0]
+    if limits is None:
+        q_end = _pos_slope_ns(al_end, t_rel, vn, an, pn, L, hin, J, um, X)[0]
+    else:
+        q_end = -limits[0] if sg < 0.0 else limits[1]
     if q_end <= noise:
         return sg * al_end
     al = _newton_s(lambda x: _pos_slope_ns(x, t_rel, vn, an, pn, L, hin, J, um, X), 0.0, al_end,
@@ -1406,7 +1413,8 @@ def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo:
         lam = 0.0
     else:
         t_rel = t_hat - T0
-        lam = _intercept_lam_s(p1 - q_hat, v1, a1, lo, hi, J, t_rel, abs(p1) + abs(q_hat))
+        lam = _intercept_lam_s(p1 - q_hat, v1, a1, lo, hi, J, t_rel, abs(p1) + abs(q_hat),
+                               (q_lo - q_hat, q_hi - q_hat))
     s, *T = _family_arcs_s(v1, a1, lo, hi, J, lam)
     return _maneuver(q0, v0, a0, T0, j0, s, J, T)
 
@@ -1455,7 +1463,8 @@ def intercept_batch(q0: Any, v0: Any, a0: Any, q_hat: Any, t_hat: Any, a_lo: Any
         early = t_hat < T0
 
         ps = np.abs(q0) + np.abs(q_hat) + np.abs(v0 * T0)
-        lam = _intercept_lam_a(p1, v1, a1, lo, hi, J, t_rel, ps, early, q_hat < q_lo, q_hat > q_hi)
+        lam = _intercept_lam_a(p1, v1, a1, lo, hi, J, t_rel, ps, early, q_hat < q_lo, q_hat > q_hi,
+                               q_lo - q_hat, q_hi - q_hat)
         s, *T = _family_arcs(v1, a1, lo, hi, J, lam, _A)
         duration = T0 + T[0] + T[1] + T[2] + T[3] + T[4]
         q_f = _end_position(p1, v1, a1, s, J, T) + q_hat
@@ -1483,7 +1492,7 @@ def _intercept_batch_loop(q0, v0, a0, q_hat, t_hat, lo, hi, J) -> dict[str, np.n
             lam = _intercept_bracket_s(v1, a1, loi, hii, Ji, th - T0)[0 if qh < q_lo else 1]
         else:
             ps = abs(q0i) + abs(qh) + abs(v0i * T0)
-            lam = _intercept_lam_s(p1, v1, a1, loi, hii, Ji, th - T0, ps)
+            lam = _intercept_lam_s(p1, v1, a1, loi, hii, Ji, th - T0, ps, (q_lo - qh, q_hi - qh))
         s, *T = _family_arcs_s(v1, a1, loi, hii, Ji, lam)
         feas[i] = q_lo <= qh <= q_hi
         out[:, i] = (T0 + T[0] + T[1] + T[2] + T[3] + T[4], _end_position_s(p1, v1, a1, s, Ji, T) + qh,
