@@ -1472,7 +1472,7 @@ def intercept_batch(q0: Any, v0: Any, a0: Any, q_hat: Any, t_hat: Any, a_lo: Any
                 T0=T0, j0=j0, s=s, T=np.stack(T), lam=lam, q_lo=q_lo, q_hi=q_hi)
 
 
-_BATCH_LOOP_MAX = 40  # up to this many problems, plain Python beats numpy's per-call overhead
+_BATCH_LOOP_MAX = 64  # up to this many problems, plain Python beats numpy's per-call overhead
 
 
 def _intercept_batch_loop(q0, v0, a0, q_hat, t_hat, lo, hi, J) -> dict[str, np.ndarray]:
