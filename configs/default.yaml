@@ -53,7 +53,7 @@ controller:
   attitude_gain_per_s: 14.0  # turns the measured thrust axis towards the planned one; 1/s; range [0.0, 100.0]
   yaw_gain_per_s: 2.0  # yaw-rate law holding yaw; 1/s; range [0.0, 50.0]
   yaw_setpoint_deg: 0.0  # yaw to hold (arena frame, from x towards y); deg; range [-180.0, 180.0]
-  hover_position_gain: 1.0  # near the hover point, scale of the linear hover law; range [0.0, 10.0]
+  hover_position_gain: 1.8  # near the hover point, scale of the linear hover law; range [0.0, 10.0]
 
 # Ball estimator (filterpy) settings.
 ball:

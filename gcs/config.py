@@ -147,7 +147,7 @@ class ControllerConfig:
     attitude_gain_per_s: float = _f(14.0, "1/s", 0.0, 100.0, doc="turns the measured thrust axis towards the planned one")
     yaw_gain_per_s: float = _f(2.0, "1/s", 0.0, 50.0, doc="yaw-rate law holding yaw")
     yaw_setpoint_deg: float = _f(0.0, "deg", -180.0, 180.0, doc="yaw to hold (arena frame, from x towards y)")
-    hover_position_gain: float = _f(1.0, "", 0.0, 10.0, doc="near the hover point, scale of the linear hover law")
+    hover_position_gain: float = _f(1.8, "", 0.0, 10.0, doc="near the hover point, scale of the linear hover law")
 
 
 @dataclass(frozen=True)

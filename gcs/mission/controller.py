@@ -423,17 +423,18 @@ class Controller:
     def _command_from_plan(self, plan: InterceptionPlan, v: VehicleEstimate) -> tuple[float, tuple]:
         self._ref_plan, self._ref_t0 = plan, v.t_s
         self._integral_t = None
-        # read the plan slightly ahead so the command leads the vehicle's thrust and rate lag
-        thrust, rates = plan.command(self.lookahead, v.R, self.att_gain)
+        # read the plan slightly ahead so the command leads the vehicle's thrust and rate lag; the
+        # acceleration offset learnt by the hover law's integral (thrust-map error) is fed forward
+        _, _, acc, jerk = plan.sample(self.lookahead)
+        thrust, rates = thrust_and_rates(np.asarray(acc) - self.ki * self._integral, jerk, v.R, self.g,
+                                         self.att_gain)
         return self._finish(thrust, rates, v)
 
     def _linear_law(self, v: VehicleEstimate, goal: np.ndarray, v_goal: np.ndarray) -> tuple[float, tuple]:
         """PID on position (triple pole), thrust axis steered by attitude feedback; no bang-bang."""
         self._ref_plan = None
         e = v.position - goal
-        if self._integral_t is None:
-            self._integral[:] = 0.0
-        else:
+        if self._integral_t is not None:  # the integral is kept between engagements: it is a learnt offset
             dt = min(max(v.t_s - self._integral_t, 0.0), 0.05)
             self._integral = np.clip(self._integral + e * dt, -0.5 / max(self.ki, 1e-9) * 4.0,
                                      0.5 / max(self.ki, 1e-9) * 4.0)
