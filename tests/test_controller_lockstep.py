@@ -70,7 +70,7 @@ def test_takeoff_and_steady_hover(rig):
         errs.append(np.linalg.norm(rig.world.vehicle.position_m - hp))
     rms = float(np.sqrt(np.mean(np.square(errs))))
     assert rig.loop.controller.mode is Mode.HOVER
-    assert rms < 0.03, f"hover RMS {rms * 1000:.1f} mm"
+    assert rms < 0.01, f"hover RMS {rms * 1000:.1f} mm"  # the issue-5 target
     # steady: no bang-bang limit cycle, the command stays near hover thrust
     thrusts = [o.thrust_mps2 for o in rig.outputs[-400:]]
     assert max(thrusts) - min(thrusts) < 3.0
