@@ -1,4 +1,4 @@
-"""`gcs bench`: run the planner and estimator benchmarks (figures only, no pass/fail)."""
+"""`gcs bench`: run the planner, estimator and interception-time-scan benchmarks (figures only, no pass/fail)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from gcs.config import REPO_ROOT
 
 
 def main(argv: list[str] | None = None) -> int:
-    for name in ("planner.py", "estimation.py"):
+    for name in ("planner.py", "estimation.py", "mission.py"):
         path = REPO_ROOT / "benchmarks" / name
         if not path.exists():
             print(f"gcs bench: {path} not found (benchmarks ship with the source tree)", file=sys.stderr)
