@@ -48,12 +48,15 @@ def plot_flight(log_path: str, out_png: str, throw: int = 1) -> None:
         ax1.plot(targets[:, 0], targets[:, 2], "c.", ms=4, label="predicted interception point")
     ax1.set_xlabel("x [m]"); ax1.set_ylabel("z [m]"); ax1.set_aspect("equal", "datalim"); ax1.legend()
     ax1.set_title(f"throw {throw}: planned vs flown (x-z)")
-    cands = next((r["candidates"] for r in seg if r.get("candidates")), None)
+    det = next((r for r in seg if r.get("candidates")), None)
+    cands = det["candidates"] if det else None
     if cands:
         c = np.array([x["p"] for x in cands])
         ok = np.array([x["feasible"] for x in cands])
         ax2.plot(c[~ok, 0], c[~ok, 1], "o", mfc="none", color="gray", label="candidate, infeasible")
         ax2.plot(c[ok, 0], c[ok, 1], "bo", ms=4, label="candidate, feasible")
+        for k, path in enumerate(_candidate_paths(det, cands)):
+            ax2.plot(path[:, 0], path[:, 1], "k:", lw=0.8, label="candidate plans" if k == 0 else None)
     if len(flown):
         ax2.plot(flown[:, 0], flown[:, 1], "r-", lw=2, label="flown")
         ax2.plot(flown[0, 0], flown[0, 1], "rx", ms=10)
@@ -62,6 +65,24 @@ def plot_flight(log_path: str, out_png: str, throw: int = 1) -> None:
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
+
+
+def _candidate_paths(det: dict, cands: list, every: int = 4) -> list:
+    """Planned paths for some feasible candidates (paper Fig. 3), replanned from the logged state."""
+    from gcs.config import default_config
+    from gcs.planning import VehicleLimits, Volume, plan_interception
+
+    if not (det.get("p") and det.get("v") and det.get("a")):
+        return []
+    cfg = default_config()
+    lim, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
+    paths = []
+    feas = [c for c in cands if c["feasible"]]
+    for c in feas[::every]:
+        plan = plan_interception(det["p"], det["v"], det["a"], c["p"], c["t"] - det["t_s"], lim, vol)
+        if plan.ok:
+            paths.append(plan.sample(np.linspace(0.0, c["t"] - det["t_s"], 30))[0])
+    return paths
 
 
 def main(argv: list[str] | None = None) -> int:

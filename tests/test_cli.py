@@ -1,0 +1,47 @@
+"""The command line as a user runs it: sitl in lockstep with JSON, log and plot; config checks; errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from gcs.cli.main import main
+
+
+def test_sitl_lockstep_json_log_and_plot(tmp_path):
+    out, log, png = tmp_path / "s.json", tmp_path / "f.jsonl", tmp_path / "p.png"
+    r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "sitl", "--lockstep", "--throws", "2", "--seed", "2",
+                        "--json", str(out), "--log", str(log), "--plot", str(png)],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    s = json.loads(out.read_text())
+    for key in ("throws", "attempted", "hits", "miss_distance_m", "tick_latency_ms", "replan_ms", "hit_radius_m",
+                "thrower"):
+        assert key in s
+    assert s["throws"] == 2 and len(s["results"]) == 2
+    assert r.stdout.count("throw ") >= 2 and "summary (lockstep" in r.stdout
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r2 = subprocess.run([sys.executable, "-m", "gcs.cli.main", "plot", str(log), "--out", str(tmp_path / "q.png")],
+                        capture_output=True, text=True, timeout=120)
+    assert r2.returncode == 0 and (tmp_path / "q.png").exists()
+
+
+def test_bad_arguments_are_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["sitl", "--throws", "0"])
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("vehicle:\n  a_max_mps2: -3\n")
+    assert main(["sitl", "--lockstep", "--config", str(bad)]) == 2
+    assert "vehicle.a_max_mps2" in capsys.readouterr().err
+    assert main(["config", "--check", str(bad)]) == 2
+    assert main(["nonsense"]) == 2
+    assert main(["plot", str(tmp_path / "missing.jsonl")]) == 2
+
+
+def test_config_command(capsys, tmp_path):
+    assert main(["config", "--reference"]) == 0
+    assert "`vehicle.a_max_mps2`" in capsys.readouterr().out
+    good = tmp_path / "g.yaml"
+    good.write_text("mission:\n  strategy: earliest\n")
+    assert main(["config", "--check", str(good)]) == 0
