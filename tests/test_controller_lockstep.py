@@ -115,3 +115,17 @@ def test_three_throws_are_hit():
         assert r.loop.controller.stats["attempted"] >= 2
     finally:
         r.close()
+
+
+def test_lands_and_disarms_after_the_last_throw():
+    r = Rig(throws=1, seed=2)
+    try:
+        out = r.run(60.0, until=lambda o: o.mode is Mode.DONE)
+        assert out is not None, "never landed"
+        assert "disarm" in out.actions
+        r.run(2.0)
+        assert len(r.world.results) == 1
+        assert r.world.vehicle.position_m[2] < 0.05
+        assert not r.link.state.armed
+    finally:
+        r.close()
