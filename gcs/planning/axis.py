@@ -588,15 +588,38 @@ def _newton_a(fdf: Any, prm: list, xl: np.ndarray, xh: np.ndarray, fl: np.ndarra
     return out
 
 
+def _rmix_fdf(x, code, X, C0, L, hi):
+    """R1 (code 1, x = w), R2 (code 2, x = u) or R3 (code 3, x = m) per element: one Newton
+    loop for all three (numpy's per-call overhead dominates on these small subsets)."""
+    f1, d1 = _r1_fdf(x, X, C0)
+    f2, d2 = _r2_fdf(x, X, C0, L)
+    f3, d3 = _r3_fdf(x, X, C0, hi)
+    c1, c3 = code == 1, code == 3
+    return np.where(c1, f1, np.where(c3, f3, f2)), np.where(c1, d1, np.where(c3, d3, d2))
+
+
 def _root_u_a(X, C0, L, hi, um, Gl, tol):
     """Vectorised :func:`_root_u_s` (all elements have Gl = G(um) < 0); run under np.errstate."""
-    u = np.empty_like(um)
     L2 = L * L
     Ghi = _g_a(X, C0, L, hi, hi)
     inA = (um < hi) & (Ghi >= 0.0)
-    # ---- A1 = u
+    # ---- A1 = hi: R4 in closed form on the whole array (cheaper than gathering)
+    below = um < hi
+    hl = np.where(below, 0.0, um - hi)
+    c = hi * hi - X
+    hs = (L2 - c) / hi  # D = L^2
+    Gs = C0 - X * hi + hs * (0.5 * hi * hi - X + 0.5 * hi * hs) + L2 * L + hi * L2
+    has = hs > hl
+    alpha, beta, gamma = _r4_coeffs(X, C0, L, hi)
+    r = np.sqrt(np.maximum(beta * beta - 4.0 * alpha * gamma, 0.0))
+    h = np.where(beta > 0.0, -2.0 * gamma / (beta + r), (r - beta) / (2.0 * alpha))
+    G, dG = _r4_fdf(h, X, C0, L, hi)  # one polishing Newton step on the unexpanded form
+    h = np.where(dG > 0.0, h - G / dG, h)
+    u = hi + np.maximum(h, np.where(has, hs, hl))
+    # ---- the Newton regimes, gathered: (indices, code, xl, xh, fl, fh, extra for recovering u)
+    parts = []
     ia = np.flatnonzero(inA)
-    if ia.size:
+    if ia.size:  # A1 = u: R2 where D >= L^2 on the bracket, else R1
         Xa, Ca, La, ha, uma, Gla, Gha, L2a = X[ia], C0[ia], L[ia], hi[ia], um[ia], Gl[ia], Ghi[ia], L2[ia]
         XL = Xa + L2a
         us = np.sqrt(np.maximum(XL, 0.0))
@@ -610,43 +633,38 @@ def _root_u_a(X, C0, L, hi, um, Gl, tol):
         right = ~all2 & ~left2 & (us < ha)
         right2 = right & (Gpos < 0.0)
         r2 = all2 | left2 | right2
-        # R2 brackets
-        xl = np.where(right2, us, uma)
-        xh = np.where(left2, -us, ha)
-        fl = np.where(right2, Gpos, Gla)
-        fh = np.where(left2, Gneg, Gha)
         j = np.flatnonzero(r2)
         if j.size:
-            u[ia[j]] = _newton_a(_r2_fdf, [Xa[j], Ca[j], La[j]], xl[j], xh[j], fl[j], fh[j], tol[ia[j]])
+            parts.append((ia[j], 2, np.where(right2, us, uma)[j], np.where(left2, -us, ha)[j],
+                          np.where(right2, Gpos, Gla)[j], np.where(left2, Gneg, Gha)[j], None))
         j = np.flatnonzero(~r2)
         if j.size:
             ur = np.where(right, us, ha)[j]
-            Gr = np.where(right, Gpos, Gha)[j]
-            ul, Xj = ul[j], Xa[j]
-            wl = ul + np.sqrt(np.maximum(ul * ul - Xj, 0.0))
+            ulj, Xj = ul[j], Xa[j]
+            wl = ulj + np.sqrt(np.maximum(ulj * ulj - Xj, 0.0))
             wr = ur + np.sqrt(np.maximum(ur * ur - Xj, 0.0))
-            w = _newton_a(_r1_fdf, [Xj, Ca[j]], wl, wr, Gl1[j], Gr, tol[ia[j]])
-            u[ia[j]] = np.where(w > 0.0, np.maximum(0.5 * (w + Xj / w), ul), ul)
-    # ---- A1 = hi: R4 in closed form on the whole array (cheaper than gathering), R3 by Newton
-    below = um < hi
-    hl = np.where(below, 0.0, um - hi)
-    c = hi * hi - X
-    hs = (L2 - c) / hi  # D = L^2
-    Gs = C0 - X * hi + hs * (0.5 * hi * hi - X + 0.5 * hi * hs) + L2 * L + hi * L2
-    has = hs > hl
-    alpha, beta, gamma = _r4_coeffs(X, C0, L, hi)
-    r = np.sqrt(np.maximum(beta * beta - 4.0 * alpha * gamma, 0.0))
-    h = np.where(beta > 0.0, -2.0 * gamma / (beta + r), (r - beta) / (2.0 * alpha))
-    G, dG = _r4_fdf(h, X, C0, L, hi)  # one polishing Newton step on the unexpanded form
-    h = np.where(dG > 0.0, h - G / dG, h)
-    u = np.where(inA, u, hi + np.maximum(h, np.where(has, hs, hl)))
+            parts.append((ia[j], 1, wl, wr, Gl1[j], np.where(right, Gpos, Gha)[j], ulj))
     j = np.flatnonzero(~inA & has & (Gs >= 0.0))
-    if j.size:
-        hlj, cj, hj = hl[j], c[j], hi[j]
-        ml = np.sqrt(np.maximum(cj + hj * hlj, 0.0))
-        Glh = np.where(below[j], Ghi[j], Gl[j])
-        m = _newton_a(_r3_fdf, [X[j], C0[j], hj], ml, L[j], Glh, Gs[j], tol[j])
-        u[j] = hj + np.maximum((m * m - cj) / hj, hlj)
+    if j.size:  # R3: A1 = hi, D <= L^2 on [h_lo, hs]
+        ml = np.sqrt(np.maximum(c[j] + hi[j] * hl[j], 0.0))
+        parts.append((j, 3, ml, L[j], np.where(below[j], Ghi[j], Gl[j]), Gs[j], None))
+    if parts:
+        idx = np.concatenate([q[0] for q in parts])
+        code = np.concatenate([np.full(q[0].size, q[1]) for q in parts])
+        xl, xh, fl, fh = (np.concatenate([q[k] for q in parts]) for k in (2, 3, 4, 5))
+        x = _newton_a(_rmix_fdf, [code, X[idx], C0[idx], L[idx], hi[idx]], xl, xh, fl, fh, tol[idx])
+        k = 0
+        for ind, cd, _, _, _, _, ulj in parts:
+            xs = x[k:k + ind.size]
+            k += ind.size
+            if cd == 2:
+                u[ind] = xs
+            elif cd == 1:
+                Xj = X[ind]
+                u[ind] = np.where(xs > 0.0, np.maximum(0.5 * (xs + Xj / xs), ulj), ulj)
+            else:
+                hj, hlj = hi[ind], hl[ind]
+                u[ind] = hj + np.maximum((xs * xs - c[ind]) / hj, hlj)
     return u
 
 
