@@ -1244,7 +1244,8 @@ def _to_rest_arcs_s(p: float, v: float, a: float, lo: float, hi: float, J: float
         res2 = _end_position_s(p, v, a, s2, J, T2)
         if abs(res2) < abs(res):
             lam, s, T, res = lam2, s2, T2, res2
-    if not abs(res) <= 1e-9 * (1.0 + abs(p)):
+    d = T[0] + T[1] + T[2] + T[3] + T[4]
+    if not abs(res) <= 1e-9 * (1.0 + abs(p)) + 1e-12 * d * (abs(v) + d * (abs(a) + d * J)):
         # safeguard (not expected to trigger): the reference root-find
         lam = _solve_to_rest_scalar(p, v, a, lo, hi, J)
         s, *T = _family_arcs_s(v, a, lo, hi, J, lam)
