@@ -848,9 +848,10 @@ def _pos_slope_n(al: Any, t: Any, vn: Any, an: Any, pn: Any, L: Any, hin: Any, J
 
 def _pos_slope_ns(al: float, t: float, vn: float, an: float, pn: float, L: float, hin: float, J: float,
                   um: float, X: float) -> tuple[float, float]:
-    """Scalar :func:`_pos_slope_n` in plain Python (same arithmetic)."""
+    """Scalar :func:`_pos_slope_n` in plain Python (same arithmetic; min/max written out as the
+    builtins define them, which is faster)."""
     u = um + al
-    A1 = min(u, hin)
+    A1 = hin if hin < u else u
     h = u - A1
     if vn + an * abs(an) / (2.0 * J) >= 0.0:
         D = A1 * A1 + A1 * h - X
@@ -859,15 +860,27 @@ def _pos_slope_ns(al: float, t: float, vn: float, an: float, pn: float, L: float
     m = math.sqrt(D) if D > 0.0 else 0.0
     sat = m > L
     me = L if sat else m
-    S1 = max((A1 - an) / J, 0.0)
+    S1 = (A1 - an) / J
+    if 0.0 > S1:
+        S1 = 0.0
     S2 = S1 + h / J
     S3 = S2 + (A1 + me) / J
     S4 = S3 + ((D - L * L) / (J * L) if sat else 0.0)
-    te = min(t, S4 + me / J)
-    d1 = max(te - S1, 0.0)
-    d2 = max(te - S2, 0.0)
-    d3 = max(te - S3, 0.0)
-    d4 = max(te - S4, 0.0)
+    te = S4 + me / J
+    if not te < t:
+        te = t
+    d1 = te - S1
+    d2 = te - S2
+    d3 = te - S3
+    d4 = te - S4
+    if 0.0 > d1:
+        d1 = 0.0
+    if 0.0 > d2:
+        d2 = 0.0
+    if 0.0 > d3:
+        d3 = 0.0
+    if 0.0 > d4:
+        d4 = 0.0
     q = pn + te * (vn + te * (an / 2.0 + te * J / 6.0)) + J / 6.0 * (
         d3 * d3 * d3 + d4 * d4 * d4 - d1 * d1 * d1 - d2 * d2 * d2)
     if u < hin:
@@ -877,7 +890,7 @@ def _pos_slope_ns(al: float, t: float, vn: float, an: float, pn: float, L: float
         dS1 = 0.0
         dD = A1
     dS2 = 1.0 / J
-    dm = 0.0 if (sat or m <= 0.0) else dD / (2.0 * max(m, 1e-300))
+    dm = 0.0 if (sat or m <= 0.0) else dD / (2.0 * (m if m > 1e-300 else 1e-300))
     dS3 = dS2 + (dS1 * J + dm) / J
     dS4 = dS3 + (dD / (J * L) if sat else 0.0)
     slope = 0.5 * J * (dS1 * d1 * d1 + dS2 * d2 * d2 - dS3 * d3 * d3 - dS4 * d4 * d4)
