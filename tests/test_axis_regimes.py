@@ -186,8 +186,14 @@ def test_duplicated_scalar_formulas_are_bitwise_the_generic_ones():
             fast = ax._family_arcs_s(v, a, lo, hi, J, lam)
             gen = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
             assert fast == tuple(gen)
-            assert ax._end_position_s(p, v, a, fast[0], J, fast[1:]) == pytest.approx(
-                ax._end_position(p, v, a, fast[0], J, fast[1:]), rel=1e-15, abs=1e-14)
+            assert ax._end_position_s(p, v, a, fast[0], J, fast[1:]) == ax._end_position(p, v, a, fast[0], J,
+                                                                                        fast[1:])
+            t = rng.uniform(0, 1.2) * sum(fast[1:])
+            um = ax._u_min_s(v, a, hi, J) if lam >= 0 else ax._u_min_s(-v, -a, -lo, J)
+            sg = 1.0 if lam >= 0 else -1.0
+            L, hin = (-lo, hi) if lam >= 0 else (hi, -lo)
+            args = (abs(lam), t, sg * v, sg * a, sg * p, L, hin, J, um, (a * a / 2.0 - J * sg * v))
+            assert ax._pos_slope_ns(*args) == ax._pos_slope_n(*args, ax._S)
     # scalar and vectorised G, bit for bit
     st = random_states(rng, 500)
     p, v, a, lo, hi, J = (np.array(x) for x in zip(*st))

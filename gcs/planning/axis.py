@@ -505,12 +505,16 @@ def _family_arcs_s(v: float, a: float, lo: float, hi: float, J: float, lam: floa
     else:
         s, vn, an, lon, hin, al = -1.0, -v, -a, -hi, -lo, -lam
     u = _u_min_s(vn, an, hin, J) + al
-    A1 = min(u, hin)
-    T1 = max((A1 - an) / J, 0.0)
+    A1 = hin if hin < u else u  # min(u, hin), max(x, 0.0) below: written out, same results
+    T1 = (A1 - an) / J
+    if 0.0 > T1:
+        T1 = 0.0
     T2 = (u - A1) / J
     if vn + an * abs(an) / (2.0 * J) >= 0.0:
         v1 = vn + (A1 * A1 - an * an) / (2.0 * J) + A1 * T2
-        D = max(A1 * A1 / 2.0 + J * v1, 0.0)
+        D = A1 * A1 / 2.0 + J * v1
+        if 0.0 > D:
+            D = 0.0
     else:
         D = _d_from_push_s(vn, an, hin, J, u, al)
     A2 = -math.sqrt(D) if D > 0.0 else 0.0
@@ -519,16 +523,24 @@ def _family_arcs_s(v: float, a: float, lo: float, hi: float, J: float, lam: floa
         A2 = lon
     else:
         T4 = 0.0
-    T3 = max((A1 - A2) / J, 0.0)
-    T5 = max(-A2 / J, 0.0)
+    T3 = (A1 - A2) / J
+    if 0.0 > T3:
+        T3 = 0.0
+    T5 = -A2 / J
+    if 0.0 > T5:
+        T5 = 0.0
     return s, T1, T2, T3, T4, T5
 
 
 def _end_position_s(p: float, v: float, a: float, s: float, J: float, T: Sequence[float]) -> float:
-    """Scalar :func:`_end_position` in plain Python."""
-    for j, Ti in ((s * J, T[0]), (0.0, T[1]), (-s * J, T[2]), (0.0, T[3]), (s * J, T[4])):
-        p, v, a = (p + Ti * (v + Ti * (a / 2.0 + Ti * j / 6.0)), v + Ti * (a + Ti * j / 2.0), a + j * Ti)
-    return p
+    """Scalar :func:`_end_position` in plain Python (unrolled, same arithmetic)."""
+    j = s * J
+    T1, T2, T3, T4, T5 = T
+    p, v, a = p + T1 * (v + T1 * (a / 2.0 + T1 * j / 6.0)), v + T1 * (a + T1 * j / 2.0), a + j * T1
+    p, v = p + T2 * (v + T2 * (a / 2.0 + T2 * 0.0 / 6.0)), v + T2 * (a + T2 * 0.0 / 2.0)
+    p, v, a = p + T3 * (v + T3 * (a / 2.0 + T3 * -j / 6.0)), v + T3 * (a + T3 * -j / 2.0), a - j * T3
+    p, v = p + T4 * (v + T4 * (a / 2.0 + T4 * 0.0 / 6.0)), v + T4 * (a + T4 * 0.0 / 2.0)
+    return p + T5 * (v + T5 * (a / 2.0 + T5 * j / 6.0))
 
 
 def _g_a(X: np.ndarray, C0: np.ndarray, L: np.ndarray, hi: np.ndarray, u: np.ndarray) -> np.ndarray:
