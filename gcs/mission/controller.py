@@ -117,6 +117,7 @@ class _Memory:
     settled_since_s: float | None = None
     t_hat_s: float | None = None
     last_target: np.ndarray | None = None
+    jerk_scale: float = 1.0  # jerk scale of the last interception plan (warm start of the rate loop)
     bounds: object = None  # per-axis bounds of the last interception plan (best-effort fallback)
     last_target_s: float = 0.0
     rest_point: np.ndarray | None = None
@@ -278,6 +279,7 @@ class Controller:
             if choice.t_hat_s is not None:
                 m.attempted += 1
                 m.bounds = None
+                m.jerk_scale = 1.0
                 m.t_hat_s = choice.t_hat_s
                 self._enter(Mode.INTERCEPT, t, f"throw {m.throws_done} accepted: {choice.reason}")
                 out = self._intercept(inp, timing=choice)
@@ -313,7 +315,8 @@ class Controller:
             m.last_target = None
             self._enter(Mode.RECOVER, inp.t_s, "interception time passed (or ball track lost); coming to rest")
             return self._recover(inp)
-        plan = plan_interception(v.position, v.velocity, self._a0(v), target, dt, self.limits, self.volume)
+        plan = plan_interception(v.position, v.velocity, self._a0(v), target, dt, self.limits, self.volume,
+                                 jerk_scale_start=min(1.0, 1.1 * m.jerk_scale))
         event = ""
         if plan.flyable_over_rate:
             # committed to this throw: flying over the rate limit beats abandoning it (the autopilot
@@ -346,6 +349,7 @@ class Controller:
             return _with_event(self._recover(inp), m.reason)
         if plan.bounds is not None:
             m.bounds = plan.bounds
+        m.jerk_scale = plan.jerk_scale
         m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.volume.lo, self.volume.hi)
         thrust, rates = self._command_from_plan(plan, v)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,

@@ -264,19 +264,34 @@ def _in_volume(m: AxisManeuver, k: int, volume: Volume | None) -> bool:
 
 
 def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: VehicleLimits,
-                      volume: Volume | None = None, criterion: str = "middle") -> InterceptionPlan:
+                      volume: Volume | None = None, criterion: str = "middle",
+                      jerk_scale_start: float = 1.0) -> InterceptionPlan:
     """Plan through ``target`` [m] at ``t_hat`` [s from now], then to rest as early as possible.
 
     p0, v0, a0: current position [m], velocity [m/s], acceleration [m/s^2]
     (arena frame, z up). Failure is a status with a reason, never an exception;
-    bad input raises ValueError naming the argument.
+    bad input raises ValueError naming the argument. ``jerk_scale_start`` in
+    (0, 1] starts the body-rate loop at a lowered jerk (a replanning caller
+    passes the last scale that worked); if nothing intercepts there, the loop
+    starts over at full jerk.
     """
+    js = float(jerk_scale_start)
+    if not (math.isfinite(js) and 0.0 < js <= 1.0):
+        raise ValueError(f"jerk_scale_start must be in (0, 1], got {jerk_scale_start!r}")
+    if js < 1.0:
+        plan = _plan_interception_scaled(p0, v0, a0, target, t_hat, limits, volume, criterion, js)
+        if plan.ok or plan.flyable_over_rate:
+            return plan
+    return _plan_interception_scaled(p0, v0, a0, target, t_hat, limits, volume, criterion, 1.0)
+
+
+def _plan_interception_scaled(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: VehicleLimits,
+                              volume: Volume | None, criterion: str, scale: float) -> InterceptionPlan:
+    """The body-rate loop of :func:`plan_interception`, from jerk scale ``scale``."""
     p0, v0, a0, target = _check_common(p0, v0, a0, target, limits, volume, criterion)
     t_hat = float(t_hat)
     if not math.isfinite(t_hat) or t_hat < 0.0:
         raise ValueError(f"t_hat must be finite and >= 0 s, got {t_hat!r}")
-    tgt = tuple(float(x) for x in target)
-    scale = 1.0
     last: InterceptionPlan | None = None
     for _ in range(MAX_JERK_REDUCTIONS + 1):
         plan = _plan_interception_once(p0, v0, a0, target, t_hat, limits.scaled_jerk(scale) if scale != 1.0
