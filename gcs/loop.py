@@ -27,6 +27,8 @@ from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, Vehi
 
 WallClock = Callable[[], float]
 
+NEW_THROW_GAP_S = 0.5  # the ball out of free flight this long before flying again = a new throw
+
 
 @dataclass
 class LoopStats:
@@ -71,7 +73,7 @@ class FlightLoop:
         self._last_pose_t: float | None = None
         self._last_frame_wall: float | None = None
         self._throw_id = 0
-        self._ball_was_in_flight = False
+        self._last_in_flight_s: float | None = None
         self._log_every = max(1, int(log_every))
         self.last_output: TickOutput | None = None
 
@@ -109,9 +111,12 @@ class FlightLoop:
             est = VehicleEstimate(s.t_s, np.asarray(s.position), np.asarray(s.velocity),
                                   np.asarray(s.acceleration), np.asarray(s.R))
         in_flight = bool(self.ball.in_flight)
-        if in_flight and not self._ball_was_in_flight:
-            self._throw_id += 1
-        self._ball_was_in_flight = in_flight
+        if in_flight:
+            # a new throw starts when the ball flies again after a real pause (landed, or out of
+            # flight for NEW_THROW_GAP_S): a flicker of the in-flight flag is the same throw
+            if self._last_in_flight_s is None or now_s - self._last_in_flight_s > NEW_THROW_GAP_S:
+                self._throw_id += 1
+            self._last_in_flight_s = now_s
         ball_pos = ball_vel = None
         predict = None
         if in_flight and self.ball.state is not None:

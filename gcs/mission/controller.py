@@ -323,26 +323,31 @@ class Controller:
             # clamps the rates it cannot follow); said in the log
             event = f"flying over the rate limit: {plan.reason}"
             plan = dataclasses.replace(plan, status=PlanStatus.OK)
+        best = shift = None
         if not plan.ok and m.bounds is not None:
             # the throw is under way and the target drifted out of reach at the fixed time: keep the
             # last split and aim at the nearest reachable point (the hit radius forgives centimetres)
-            alt, shift = plan_with_bounds(v.position, v.velocity, self._a0(v), target, dt, m.bounds, self.limits,
-                                          self.volume)
-            if alt.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S):
-                plan, event = alt, f"target {100 * shift:.1f} cm out of reach at the fixed time: best effort"
+            best, shift = plan_with_bounds(v.position, v.velocity, self._a0(v), target, dt, m.bounds, self.limits,
+                                           self.volume)
+            if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S):
+                plan, event = best, f"target {100 * shift:.1f} cm out of reach at the fixed time: best effort"
         if not plan.ok and inp.ball_predict is not None:
             choice = self._choose(inp)
-            if choice.t_hat_s is None or choice.plan is None:
+            if choice.t_hat_s is not None and choice.plan is not None:
+                event = f"fixed time became infeasible ({plan.reason}); new {choice.reason}"
+                m.t_hat_s = choice.t_hat_s
+                plan = choice.plan
+                target = np.asarray(plan.target)
+                timing = choice
+            elif best is not None and best.ok:
+                # no other time is feasible either: keep flying at the nearest reachable point, the
+                # prediction may still come back (the paper saw the point move by 0.55 m)
+                plan, event = best, (f"target {100 * shift:.1f} cm out of reach and no other time feasible: "
+                                     f"best effort")
+            else:
                 m.t_hat_s = None
                 self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}; {choice.reason}")
-                out = self._recover(inp)
-                return _with_event(out, m.reason)
-            event = f"fixed time became infeasible ({plan.reason}); new {choice.reason}"
-            m.t_hat_s = choice.t_hat_s
-            plan = choice.plan
-            assert plan is not None
-            target = np.asarray(plan.target)
-            timing = choice
+                return _with_event(self._recover(inp), m.reason)
         if not plan.ok:
             m.t_hat_s = None
             self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}")
