@@ -308,14 +308,23 @@ def _plan_interception_scaled(p0: Any, v0: Any, a0: Any, target: Any, t_hat: flo
         if plan.max_body_rate <= limits.omega_max:
             return plan
         last = plan
-        scale *= max(0.3, min(0.9, 0.95 * limits.omega_max / plan.max_body_rate))
+        scale *= _rate_step(limits.omega_max, plan.max_body_rate)
     assert last is not None
     return dataclasses.replace(last, status=PlanStatus.BODY_RATES,
                                reason=f"body rate {last.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} after "
                                       f"{MAX_JERK_REDUCTIONS} jerk reductions")
 
 
-_BISECT = 16          # bisection steps on a split parameter (closed-form reach checks only)
+def _rate_step(omega_max: float, omega: float) -> float:
+    """Factor for the jerk bounds after a plan whose largest body rate was omega [rad/s].
+
+    Proportional: the rate scales about like the jerk; a step of at least 10% and at
+    most 70% per replan.
+    """
+    return max(0.3, min(0.9, 0.95 * omega_max / omega))
+
+
+_BISECT = 12          # bisection steps on a split parameter (closed-form reach checks only)
 CZ_MARGIN = 0.1       # c_z above its lowest feasible value, as a fraction of the rest of its range
 
 
@@ -578,7 +587,7 @@ def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
         plan = _plan_to_rest_once(p0, v0, a0, target, lim, volume, scale)
         if not plan.ok or plan.max_body_rate <= limits.omega_max:
             return plan
-        scale *= max(0.3, min(0.9, 0.95 * limits.omega_max / plan.max_body_rate))
+        scale *= _rate_step(limits.omega_max, plan.max_body_rate)
     assert plan is not None
     return InterceptionPlan(PlanStatus.BODY_RATES,
                             f"body rate {plan.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} after "
