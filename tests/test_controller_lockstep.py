@@ -129,3 +129,23 @@ def test_lands_and_disarms_after_the_last_throw():
         assert not r.link.state.armed
     finally:
         r.close()
+
+
+def test_garbage_on_both_links_is_counted_and_survived(rig):
+    _hovering(rig)
+    attacker = rig.net.endpoint(("127.0.0.1", 0))
+    host, port = rig.cfg.sim.link.gcs_address.rsplit(":", 1)
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        attacker.sendto(rng.bytes(int(rng.integers(1, 300))), (host, int(port)))
+        attacker.sendto(rng.bytes(int(rng.integers(1, 300))), rig.natnet.local_address)
+        if k % 20 == 0:
+            attacker.sendto(b"\x07\x00\xff\xff" + rng.bytes(40), rig.natnet.local_address)  # frame header, lies
+        rig.run(0.005)
+    rig.run(1.0)
+    assert rig.loop.controller.mode is Mode.HOVER
+    assert rig.natnet.counters.garbage_dropped >= 200
+    assert rig.link.state.counters.garbage + rig.link.state.counters.bad_crc + rig.link.state.counters.truncated > 0
+    hp = np.array(rig.cfg.arena.hover_point_m)
+    assert np.linalg.norm(rig.world.vehicle.position_m - hp) < 0.02
+    attacker.close()
