@@ -149,3 +149,20 @@ def test_garbage_on_both_links_is_counted_and_survived(rig):
     hp = np.array(rig.cfg.arena.hover_point_m)
     assert np.linalg.norm(rig.world.vehicle.position_m - hp) < 0.02
     attacker.close()
+
+
+def test_a_stall_of_the_ground_station_mid_throw_is_survived():
+    """The GCS freezes for 100 ms during an interception (machines do): frames queue up, the
+    loop catches up on the next tick, and the throw is still flown to the end and hit."""
+    r = Rig(throws=1, seed=1)
+    try:
+        out = r.run(30.0, until=lambda o: o.mode is Mode.INTERCEPT)
+        assert out is not None
+        r.run(0.2)
+        r.world.step_until(r.t + 0.1)  # the world goes on, the GCS does not tick
+        r.t += 0.1
+        r.run(5.0, until=lambda o: len(r.world.results) >= 1)
+        assert r.world.results and r.world.results[0].hit, r.world.results
+        assert r.loop.stats.rejected_vehicle_poses == 0  # queued frames got distinct arrival times
+    finally:
+        r.close()
