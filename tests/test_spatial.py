@@ -107,3 +107,19 @@ def test_bad_input_names_the_argument():
         plan_to_rest(z, z, z, z, LIM, criterion="best")
     with pytest.raises(ValueError, match="a_min"):
         VehicleLimits(a_min=-1.0, a_max=18.0, j_max=(1, 1, 1), omega_max=1.0)
+
+
+def test_vectorised_split_search_agrees_with_the_planner():
+    """split_feasible (the scan's screen) says yes exactly when plan_interception finds a split."""
+    from gcs.planning.spatial import split_feasible
+    rng = np.random.default_rng(11)
+    p0 = np.array([0.0, 0.0, 1.5])
+    for _ in range(5):
+        v0, a0 = rng.uniform(-1, 1, 3), rng.uniform(-2, 2, 3)
+        t = rng.uniform(0.2, 1.4, 60)
+        tg = p0 + rng.uniform(-1.8, 1.8, (60, 3))
+        ok = split_feasible(p0, v0, a0, t, tg, LIM)
+        for i in range(60):
+            plan = plan_interception(p0, v0, a0, tg[i], t[i], LIM)
+            found = plan.status not in (PlanStatus.Z_UNREACHABLE, PlanStatus.XY_UNREACHABLE)
+            assert ok[i] == found, (i, plan.status, plan.reason)

@@ -511,14 +511,7 @@ def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.nda
         return (q_lo <= tg[:, 2]) & (tg[:, 2] <= q_hi)
 
     feasible = z_ok(np.full(n, hi_end))
-    a, b = np.full(n, lo_end), np.full(n, hi_end)
-    low_ok = z_ok(a)
-    for _ in range(_BISECT):
-        mid = 0.5 * (a + b)
-        ok = z_ok(mid)
-        b = np.where(ok, mid, b)
-        a = np.where(ok, a, mid)
-    cz = np.where(low_ok, lo_end, b)
+    cz = _bisect_mask(z_ok, np.full(n, lo_end), np.full(n, hi_end), want_low=True)
     L = _lateral_budget(cz, limits)
 
     def ax_ok(k: int, bound: np.ndarray, J: float) -> np.ndarray:
@@ -528,23 +521,28 @@ def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.nda
     th_lo, th_hi = float(_THETA[0]), float(_THETA[-1])
     feasible &= ax_ok(0, np.cos(th_lo) * L, jx) & ax_ok(1, np.sin(th_hi) * L, jy)
     # largest theta with x reachable, smallest with y reachable
-    a, b = np.full(n, th_lo), np.full(n, th_hi)
-    x_all = ax_ok(0, np.cos(th_hi) * L, jx)
-    for _ in range(_BISECT):
-        mid = 0.5 * (a + b)
-        ok = ax_ok(0, np.cos(mid) * L, jx)
-        a = np.where(ok, mid, a)
-        b = np.where(ok, b, mid)
-    th_x = np.where(x_all, th_hi, a)
-    a, b = np.full(n, th_lo), np.full(n, th_hi)
-    y_all = ax_ok(1, np.sin(th_lo) * L, jy)
-    for _ in range(_BISECT):
-        mid = 0.5 * (a + b)
-        ok = ax_ok(1, np.sin(mid) * L, jy)
-        b = np.where(ok, mid, b)
-        a = np.where(ok, a, mid)
-    th_y = np.where(y_all, th_lo, b)
+    th_x = _bisect_mask(lambda th: ax_ok(0, np.cos(th) * L, jx), np.full(n, th_lo), np.full(n, th_hi),
+                        want_low=False)
+    th_y = _bisect_mask(lambda th: ax_ok(1, np.sin(th) * L, jy), np.full(n, th_lo), np.full(n, th_hi),
+                        want_low=True)
     return feasible & (th_y <= th_x)
+
+
+def _bisect_mask(ok, lo: np.ndarray, hi: np.ndarray, want_low: bool) -> np.ndarray:
+    """Vectorised :func:`_bisect_bool`: the boundary of a monotone predicate, element by element.
+
+    An end that already satisfies the predicate (lo when want_low, hi otherwise) is returned as is.
+    """
+    end_ok = ok(lo if want_low else hi)
+    a, b = lo.copy(), hi.copy()
+    for _ in range(_BISECT):
+        mid = 0.5 * (a + b)
+        m = ok(mid)
+        if want_low:
+            b, a = np.where(m, mid, b), np.where(m, a, mid)
+        else:
+            a, b = np.where(m, mid, a), np.where(m, b, mid)
+    return np.where(end_ok, lo if want_low else hi, b if want_low else a)
 
 
 def _min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b, n: int = 9) -> float:
