@@ -295,8 +295,16 @@ class Controller:
         mc = self.cfg.mission
         times, pos = candidate_times(v.t_s, inp.ball_predict, mc.floor_height_m, mc.candidate_step_s,
                                      mc.min_lead_time_s)
-        return choose_interception_time(v.t_s, v.position, v.velocity, self._a0(v), times, pos,
-                                        self.choice_limits, self.volume, mc.strategy)
+        a0 = self._a0(v)
+        choice = choose_interception_time(v.t_s, v.position, v.velocity, a0, times, pos, self.choice_limits,
+                                          self.volume, mc.strategy)
+        if choice.t_hat_s is None:
+            # nothing with the margin: a throw the planner finds feasible at full limits is still taken
+            full = choose_interception_time(v.t_s, v.position, v.velocity, a0, times, pos, self.limits,
+                                            self.volume, mc.strategy)
+            if full.t_hat_s is not None:
+                return dataclasses.replace(full, reason=full.reason + " (only at full limits: no margin)")
+        return choice
 
     def _intercept(self, inp: TickInput, timing: TimingChoice | None = None) -> TickOutput:
         m = self.m
