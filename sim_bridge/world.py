@@ -17,7 +17,6 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Callable, Deque
 
 import numpy as np

@@ -1,7 +1,5 @@
 """Config loading: defaults, the shipped files, and errors that name field, unit and range."""
 
-import math
-
 import pytest
 import yaml
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from gcs.planning import (PlanStatus, VehicleLimits, Volume, axis_bounds, max_body_rate, plan_interception,
-                          plan_to_rest, thrust_and_rates)
+from gcs.planning import (PlanStatus, VehicleLimits, Volume, axis_bounds, plan_interception, plan_to_rest,
+                          thrust_and_rates)
 
 LIM = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
                     tilt_max=math.radians(60))

@@ -381,7 +381,6 @@ class Controller:
         return out
 
     def _land(self, inp: TickInput) -> TickOutput:
-        m = self.m
         v = inp.vehicle
         assert v is not None
         above = self.home_point + np.array([0.0, 0.0, 0.3])

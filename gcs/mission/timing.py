@@ -29,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from gcs.planning import InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, reachable_interval
+from gcs.planning import InterceptionPlan, VehicleLimits, Volume, plan_interception, reachable_interval
 from gcs.planning.spatial import split_feasible
 
 STRATEGIES = ("middle", "earliest", "lowest_speed", "largest_margin")

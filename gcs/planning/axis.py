@@ -696,7 +696,7 @@ def _to_rest_lam_a_(p, v, a, lo, hi, J, ps):
     if k.size:
         hin = hi.copy()
         vk, ak, hk, Lk, Jk = -v[k], -a[k], -lo[k], hi[k], J[k]
-        um[k] = umk = _u_min(vk, ak, hk, Jk, _A)
+        um[k] = _u_min(vk, ak, hk, Jk, _A)
         X[k], C0[k] = _norm_consts(-p[k], vk, ak, Jk)
         G0[k] = -G0[k]  # lam = 0 is the same maneuver on both sides: G at u_min is -G0 there
         L[k] = Lk
@@ -1251,7 +1251,6 @@ def to_rest(q0: float, v0: float, a0: float, q_f: float, a_lo: float, a_hi: floa
     q0, v0, a0, q_f = float(q0), float(v0), float(a0), float(q_f)
     lo, hi, J = float(a_lo), float(a_hi), float(j_max)
     T0, j0, p1, v1, a1 = _scalar_setup(q0, v0, a0, lo, hi, J)
-    p = p1 - q_f
     _, s, T = _to_rest_arcs_s(p1 - q_f, v1, a1, lo, hi, J, abs(p1) + abs(q_f))
     return _maneuver(q0, v0, a0, T0, j0, s, J, T)
 

@@ -34,8 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gcs.planning.axis import (_A, AxisManeuver, _reach, _reach_s, intercept, intercept_batch, to_rest,
-                               to_rest_duration)
+from gcs.planning.axis import _A, AxisManeuver, _reach, _reach_s, intercept, intercept_batch, to_rest
 from gcs.planning.limits import VehicleLimits, Volume
 
 N_CZ = 24
@@ -99,7 +98,6 @@ def _cz_grid(limits: VehicleLimits) -> np.ndarray:
 
 
 _THETA = np.linspace(_EDGE, math.pi / 2 - _EDGE, N_THETA)
-_CX = np.cos(_THETA)
 
 
 # --------------------------------------------------------------------------- the plan
@@ -555,18 +553,6 @@ def _min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b, n: int = 9
                         -np.r_[bx, by], np.r_[bx, by], np.r_[np.full(n, jx), np.full(n, jy)])
     d = np.maximum(b["duration"][:n], b["duration"][n:])
     return float(th[int(np.argmin(d))])
-
-
-def _order(feasible: np.ndarray, duration: np.ndarray, criterion: str) -> list[int]:
-    """Candidate indices in order of preference under ``criterion``."""
-    idx = np.flatnonzero(feasible)
-    if criterion == "middle":
-        mid = 0.5 * (idx[0] + idx[-1])
-        return sorted(idx.tolist(), key=lambda i: (abs(i - mid), i))
-    return idx[np.argsort(duration[idx], kind="stable")].tolist()
-
-
-# --------------------------------------------------------------------------- to rest
 
 
 def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
