@@ -48,3 +48,9 @@ def test_file_errors(tmp_path):
     part.write_text(yaml.safe_dump({"vehicle": {"a_max_mps2": 20.0}}))
     cfg = load_config(part)
     assert cfg.vehicle.a_max_mps2 == 20.0 and cfg.arena == default_config().arena
+
+
+def test_readme_config_reference_is_current():
+    readme = (DEFAULT_CONFIG_PATH.parent.parent / "README.md").read_text()
+    from gcs.config import config_reference
+    assert config_reference() in readme, "README config reference is stale: regenerate it from config_reference()"
