@@ -69,7 +69,7 @@ ball:
   init_samples: 4  # measurements fitted (position + velocity) to start a track; range [3, 20]
   max_speed_mps: 30.0  # while starting a track, a jump implying more speed than this is an outlier; m/s; range (0.0, 1000.0]
   max_consecutive_outliers: 10  # this many gated samples in a row = new track; range [1, 10000]
-  step_s: 0.005  # RK4 step for filter propagation and prediction; s; range [0.0001, 0.05]
+  step_s: 0.01  # RK4 step for filter propagation and prediction; s; range [0.0001, 0.05]
   flight_min_samples: 10  # accepted samples in the window before a track can count as in flight; range [3, 10000]
   flight_window_s: 0.12  # recent span checked for free flight; s; range [0.01, 2.0]
   flight_accel_tol_mps2: 4.0  # free flight: the window's fitted acceleration departs from the model by less; m/s^2; range (0.0, 100.0]

@@ -167,7 +167,7 @@ class BallConfig:
     max_speed_mps: float = _f(30.0, "m/s", 0.0, 1000.0, lo_open=True,
                               doc="while starting a track, a jump implying more speed than this is an outlier")
     max_consecutive_outliers: int = _f(10, "", 1, 10000, doc="this many gated samples in a row = new track")
-    step_s: float = _f(0.005, "s", 0.0001, 0.05, doc="RK4 step for filter propagation and prediction")
+    step_s: float = _f(0.01, "s", 0.0001, 0.05, doc="RK4 step for filter propagation and prediction")
     flight_min_samples: int = _f(10, "", 3, 10000, doc="accepted samples in the window before a track can count as in flight")
     flight_window_s: float = _f(0.12, "s", 0.01, 2.0, doc="recent span checked for free flight")
     flight_accel_tol_mps2: float = _f(4.0, "m/s^2", 0.0, 100.0, lo_open=True,

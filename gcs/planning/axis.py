@@ -56,6 +56,7 @@ checks one against the other.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -1162,6 +1163,8 @@ class AxisManeuver:
 
     def sample(self, t: Any) -> tuple[Any, Any, Any, Any]:
         """(q [m], v [m/s], a [m/s^2], j [m/s^3]) at time(s) t [s]; holds the rest state after the end."""
+        if type(t) is float or type(t) is int:
+            return self._sample_scalar(float(t))
         starts, q, v, a, jerk = self._knots()
         tt = np.asarray(t, dtype=float)
         n = len(self.jerks)
@@ -1177,6 +1180,22 @@ class AxisManeuver:
         if tt.ndim == 0:
             return float(qs), float(vs), float(as_), float(j)
         return qs, vs, as_, j
+
+    def _sample_scalar(self, t: float) -> tuple[float, float, float, float]:
+        """:meth:`sample` for one Python float, without numpy (the controller's hot path)."""
+        lists = self.__dict__.get("_knots_lists")
+        if lists is None:
+            starts, q, v, a, jerk = self._knots()
+            lists = (starts.tolist(), q.tolist(), v.tolist(), a.tolist(), jerk.tolist())
+            object.__setattr__(self, "_knots_lists", lists)
+        starts, q, v, a, jerk = lists
+        n = len(self.jerks)
+        i = min(max(bisect.bisect_right(starts, t) - 1, 0), n)
+        if i >= n:
+            return q[n], 0.0, 0.0, 0.0
+        dt = max(t - starts[i], 0.0)
+        qs, vs, as_ = _advance(q[i], v[i], a[i], jerk[i], dt)
+        return qs, vs, as_, jerk[i]
 
     def extrema(self) -> tuple[float, float]:
         """(q_min, q_max) [m] over the whole maneuver, from the piecewise-cubic form."""
