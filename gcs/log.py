@@ -33,7 +33,28 @@ import numpy as np
 _TLOG_STAMP = struct.Struct(">Q")
 
 
-class TlogWriter:
+class _LogFile:
+    """Flush, close and context-manager behaviour shared by the log writers (they own ``self._f``)."""
+
+    _f: Any
+
+    def flush(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class TlogWriter(_LogFile):
     """Appends MAVLink packets to a .tlog file.
 
     Timestamps come from the caller's clock ``t_s`` (the controller's ``now_s``,
@@ -80,20 +101,6 @@ class TlogWriter:
             self._f.flush()
             self._last_flush_s = t_s
 
-    def flush(self) -> None:
-        if self._f is not None:
-            self._f.flush()
-
-    def close(self) -> None:
-        if self._f is not None:
-            self._f.close()
-            self._f = None
-
-    def __enter__(self) -> "TlogWriter":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def new_log_path(folder: str | os.PathLike[str], suffix: str, prefix: str = "gcs",
@@ -227,7 +234,7 @@ def to_jsonable(obj: Any) -> Any:
     raise TypeError(f"flight log cannot store {type(obj).__name__}: {obj!r}")
 
 
-class FlightLogWriter:
+class FlightLogWriter(_LogFile):
     """Writes one JSON line per tick (:class:`TickRecord` or any mapping with at least ``t_s``)."""
 
     def __init__(self, path: str | os.PathLike[str], flush_every: int = 50) -> None:
@@ -248,20 +255,6 @@ class FlightLogWriter:
         if self.records % self._flush_every == 0:
             self._f.flush()
 
-    def flush(self) -> None:
-        if self._f is not None:
-            self._f.flush()
-
-    def close(self) -> None:
-        if self._f is not None:
-            self._f.close()
-            self._f = None
-
-    def __enter__(self) -> "FlightLogWriter":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def read_flight_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
