@@ -38,6 +38,7 @@ from typing import Callable
 import numpy as np
 
 from gcs.config import Config
+from gcs.io import frames
 from gcs.mission.timing import TimingChoice, candidate_times, choose_interception_time
 from gcs.planning import (InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest,
                           plan_with_bounds, thrust_and_rates)
@@ -471,7 +472,7 @@ class Controller:
         nxy = float(np.hypot(w[0], w[1]))
         if nxy > wmax:
             w[:2] *= wmax / nxy
-        yaw = math.atan2(v.R[1, 0], v.R[0, 0])
+        yaw = frames.yaw_of_R_arena_flu(v.R)
         err = (self.yaw_sp - yaw + math.pi) % (2 * math.pi) - math.pi
         w[2] = self.yaw_gain * err
         return thrust, (float(w[0]), float(w[1]), float(w[2]))
