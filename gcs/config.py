@@ -490,6 +490,20 @@ def _yaml_value(v: Any) -> str:
     return repr(v)
 
 
+def config_with(cfg: Config, **overrides: Any) -> Config:
+    """A validated copy of cfg with nested fields replaced: ``config_with(cfg, natnet__command_port=1600)``."""
+    data = config_to_mapping(cfg)
+    for key, value in overrides.items():
+        node = data
+        parts = key.split("__")
+        for part in parts[:-1]:
+            node = node[part]
+        if parts[-1] not in node:
+            raise ConfigError(f"unknown field {'.'.join(parts)}")
+        node[parts[-1]] = value
+    return config_from_mapping(data)
+
+
 def config_to_mapping(cfg: Any) -> dict:
     """Plain dict (lists instead of tuples) suitable for YAML or JSON."""
     def conv(v: Any) -> Any:

@@ -54,3 +54,13 @@ def test_readme_config_reference_is_current():
     readme = (DEFAULT_CONFIG_PATH.parent.parent / "README.md").read_text()
     from gcs.config import config_reference
     assert config_reference() in readme, "README config reference is stale: regenerate it from config_reference()"
+
+
+def test_config_with_overrides_and_validates():
+    from gcs.config import config_with
+    cfg = config_with(default_config(), natnet__command_port=1600, vehicle__thrust_map__kind="quadratic")
+    assert cfg.natnet.command_port == 1600 and cfg.vehicle.thrust_map.kind == "quadratic"
+    with pytest.raises(ConfigError, match="unknown field natnet.cmd_port"):
+        config_with(default_config(), natnet__cmd_port=1)
+    with pytest.raises(ConfigError, match="natnet.command_port"):
+        config_with(default_config(), natnet__command_port=70000)

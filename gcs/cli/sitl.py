@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gcs.config import Config, ConfigError, config_to_mapping, load_config
+from gcs.config import Config, ConfigError, config_to_mapping, config_with, load_config
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork, UdpTransport
 from gcs.loop import FlightLoop, percentiles, run_realtime
@@ -58,25 +58,14 @@ def _check_args(a: argparse.Namespace) -> None:
         raise SystemExit("gcs sitl: --timeout must be a positive number of seconds")
 
 
-def _free_udp_port() -> int:
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago (the OS picks it)."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
     return port
 
-
-def _with(cfg: Config, **sections) -> Config:
-    """A copy of cfg with some nested fields replaced: _with(cfg, sim__link__gcs_address='...')."""
-    data = config_to_mapping(cfg)
-    for key, value in sections.items():
-        node = data
-        parts = key.split("__")
-        for p in parts[:-1]:
-            node = node[p]
-        node[parts[-1]] = value
-    from gcs.config import config_from_mapping
-    return config_from_mapping(data)
 
 
 class _Campaign:
@@ -224,11 +213,11 @@ def run_realtime_sitl(cfg: Config, config_path: str | None, throws: int, seed: i
     from gcs.io.mavlink import MavlinkLink
     from gcs.log import TlogWriter, new_log_path
 
-    mav_port = _free_udp_port()
-    mocap_port = _free_udp_port()
+    mav_port = free_udp_port()
+    mocap_port = free_udp_port()
     tmp = tempfile.mkdtemp(prefix="gcs-sitl-")
     results_path = os.path.join(tmp, "results.jsonl")
-    cfg = _with(cfg, sim__link__gcs_address=f"127.0.0.1:{mav_port}", sim__mocap__command_port=mocap_port,
+    cfg = config_with(cfg, sim__link__gcs_address=f"127.0.0.1:{mav_port}", sim__mocap__command_port=mocap_port,
                 sim__thrower__seed=seed, natnet__command_port=mocap_port, natnet__server_ip="127.0.0.1",
                 mavlink__url=f"udpin:127.0.0.1:{mav_port}", sim__link__results_file=results_path)
     sim_cfg_path = os.path.join(tmp, "sim.yaml")
