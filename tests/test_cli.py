@@ -22,6 +22,8 @@ def test_sitl_lockstep_json_log_and_plot(tmp_path):
     assert s["throws"] == 2 and len(s["results"]) == 2
     assert r.stdout.count("throw ") >= 2 and "summary (lockstep" in r.stdout
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    tlogs = list((tmp_path / "runs").glob("*.tlog"))
+    assert tlogs and tlogs[0].stat().st_size > 1000  # lockstep flights are logged too
     r2 = subprocess.run([sys.executable, "-m", "gcs.cli.main", "plot", str(log), "--out", str(tmp_path / "q.png")],
                         capture_output=True, text=True, timeout=120)
     assert r2.returncode == 0 and (tmp_path / "q.png").exists()

@@ -136,12 +136,14 @@ def run_lockstep(cfg: Config, throws: int, seed: int, timeout_s: float, log_path
                  quiet: bool) -> dict:
     """Controller and simulator in one process on a virtual clock."""
     from gcs.io.mavlink import MavlinkLink
+    from gcs.log import TlogWriter, new_log_path
     from sim_bridge.world import World
 
     net = MemoryNetwork()
     world = World(cfg, network=net, max_throws=throws, seed=seed, results_file="")
     gcs_addr = _parse_hostport(cfg.sim.link.gcs_address)
-    link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr))
+    tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl-lockstep"))
+    link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr), tlog=tlog, owns_transport=True)
     natnet = NatNetClient(client_config_from(cfg.natnet, server_host=cfg.sim.mocap.server_ip,
                                              command_port=world.mocap_address[1]),
                           transport=net.endpoint(("127.0.0.1", 0)))
@@ -172,6 +174,7 @@ def run_lockstep(cfg: Config, throws: int, seed: int, timeout_s: float, log_path
         if flight_log is not None:
             flight_log.close()
         link.close()
+        tlog.close()
         natnet.close()
         world.close()
     return _summary(camp, loop, cfg, "lockstep", seed, hover_err)
