@@ -64,3 +64,8 @@ def test_config_with_overrides_and_validates():
         config_with(default_config(), natnet__cmd_port=1)
     with pytest.raises(ConfigError, match="natnet.command_port"):
         config_with(default_config(), natnet__command_port=70000)
+
+
+@pytest.mark.parametrize("path", sorted(DEFAULT_CONFIG_PATH.parent.glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_config_loads(path):
+    load_config(path)
