@@ -4,7 +4,6 @@ with a pymavlink GCS (mavutil, udpin like a real offboard GCS) and a NatNet clie
 from __future__ import annotations
 
 import os
-import socket
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -14,17 +13,10 @@ from gcs.config import config_from_mapping  # noqa: E402
 from gcs.io.natnet_client import NatNetClient, NatNetClientConfig  # noqa: E402
 from sim_bridge.quad import QuadInput, QuadState  # noqa: E402
 from sim_bridge.world import World  # noqa: E402
+from gcs.io.transport import free_udp_port  # noqa: E402
 
 QUIET_MOCAP = {"position_noise_m": 0.0, "ball_noise_m": 0.0, "attitude_noise_rad": 0.0,
                "drop_probability": 0.0, "invalid_probability": 0.0, "command_port": 0}
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def merge(a: dict, b: dict) -> dict:

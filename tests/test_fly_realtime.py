@@ -9,7 +9,7 @@ import time
 import pytest
 import yaml
 
-from gcs.cli.sitl import free_udp_port
+from gcs.io.transport import free_udp_port
 from gcs.config import config_to_mapping, config_with, default_config
 
 pytestmark = pytest.mark.realtime

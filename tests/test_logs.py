@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -23,7 +22,7 @@ from pymavlink.dialects.v20 import common as m2  # noqa: E402
 
 from gcs.io.mavlink import LinkSettings, MavlinkLink  # noqa: E402
 from gcs.io.thrust_map import ThrustMap  # noqa: E402
-from gcs.io.transport import MemoryNetwork  # noqa: E402
+from gcs.io.transport import MemoryNetwork, free_udp_port  # noqa: E402
 from gcs.log import (BallEstimateLog, CommandLog, FlightLogWriter, PlanLog, TickRecord,  # noqa: E402
                      TimingsLog, TlogWriter, VehicleEstimateLog, new_log_path, read_flight_log,
                      sample_path)
@@ -112,10 +111,7 @@ def test_tlog_from_transport_link_read_by_pymavlink_and_mavlogdump(tmp_path: Pat
 
 def test_tlog_from_url_link(tmp_path: Path) -> None:
     path = tmp_path / "url.tlog"
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_udp_port()
     tlog = TlogWriter(path, epoch_offset_s=EPOCH)
     link = MavlinkLink.from_url(f"udpin:127.0.0.1:{port}", LinkSettings(), ThrustMap("linear", 20.0), tlog=tlog)
     peer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1,

@@ -27,18 +27,10 @@ from gcs.config import config_from_mapping  # noqa: E402
 from gcs.io.mavlink import (LinkSettings, MavlinkLink, PX4_CUSTOM_MAIN_MODE_OFFBOARD,  # noqa: E402
                             VehicleLinkState)
 from gcs.io.thrust_map import ThrustMap  # noqa: E402
-from gcs.io.transport import MemoryNetwork, UdpTransport  # noqa: E402
+from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port  # noqa: E402
 
 LINEAR = ThrustMap("linear", 20.0)
 SETTINGS = LinkSettings()  # vehicle 1/1, GCS 255/190
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class _TransportFile:

@@ -16,7 +16,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,7 +27,7 @@ import yaml
 
 from gcs.config import Config, ConfigError, config_to_mapping, config_with, load_config
 from gcs.io.natnet_client import NatNetClient, client_config_from
-from gcs.io.transport import MemoryNetwork, UdpTransport
+from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
 
@@ -57,14 +56,6 @@ def _check_args(a: argparse.Namespace) -> None:
     if a.timeout is not None and not (math.isfinite(a.timeout) and a.timeout > 0):
         raise SystemExit("gcs sitl: --timeout must be a positive number of seconds")
 
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago (the OS picks it)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 

@@ -19,6 +19,16 @@ Address = tuple[str, int]
 MAX_DATAGRAM = 65507
 
 
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port on ``host`` that was free a moment ago (the OS picks it; for tests and SITL wiring)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+    finally:
+        s.close()
+
+
 class DatagramTransport(Protocol):
     """Non-blocking datagram endpoint."""
 
