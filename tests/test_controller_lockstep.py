@@ -13,6 +13,7 @@ from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork
 from gcs.loop import FlightLoop
 from gcs.mission.controller import Controller, Mode
+from sim_bridge.vehicle_link import parse_address
 from sim_bridge.world import World
 
 
@@ -21,8 +22,8 @@ class Rig:
         self.cfg = cfg = default_config()
         self.net = MemoryNetwork()
         self.world = World(cfg, network=self.net, max_throws=throws, seed=seed, results_file="")
-        host, port = cfg.sim.link.gcs_address.rsplit(":", 1)
-        self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint((host, int(port))), owns_transport=True)
+        self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint(parse_address(cfg.sim.link.gcs_address)),
+                                            owns_transport=True)
         self.natnet = NatNetClient(client_config_from(cfg.natnet, command_port=self.world.mocap_address[1]),
                                    transport=self.net.endpoint(("127.0.0.1", 0)))
         self.loop = FlightLoop(cfg, self.natnet, self.link, Controller(cfg, throws=throws))
@@ -134,10 +135,10 @@ def test_lands_and_disarms_after_the_last_throw():
 def test_garbage_on_both_links_is_counted_and_survived(rig):
     _hovering(rig)
     attacker = rig.net.endpoint(("127.0.0.1", 0))
-    host, port = rig.cfg.sim.link.gcs_address.rsplit(":", 1)
+    gcs_address = parse_address(rig.cfg.sim.link.gcs_address)
     rng = np.random.default_rng(3)
     for k in range(200):
-        attacker.sendto(rng.bytes(int(rng.integers(1, 300))), (host, int(port)))
+        attacker.sendto(rng.bytes(int(rng.integers(1, 300))), gcs_address)
         attacker.sendto(rng.bytes(int(rng.integers(1, 300))), rig.natnet.local_address)
         if k % 20 == 0:
             attacker.sendto(b"\x07\x00\xff\xff" + rng.bytes(40), rig.natnet.local_address)  # frame header, lies

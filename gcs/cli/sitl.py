@@ -128,11 +128,12 @@ def run_lockstep(cfg: Config, throws: int, seed: int, timeout_s: float, log_path
     """Controller and simulator in one process on a virtual clock."""
     from gcs.io.mavlink import MavlinkLink
     from gcs.log import TlogWriter, new_log_path
+    from sim_bridge.vehicle_link import parse_address
     from sim_bridge.world import World
 
     net = MemoryNetwork()
     world = World(cfg, network=net, max_throws=throws, seed=seed, results_file="")
-    gcs_addr = _parse_hostport(cfg.sim.link.gcs_address)
+    gcs_addr = parse_address(cfg.sim.link.gcs_address)
     tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl-lockstep"))
     link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr), tlog=tlog, owns_transport=True)
     natnet = NatNetClient(client_config_from(cfg.natnet, server_host=cfg.sim.mocap.server_ip,
@@ -195,10 +196,6 @@ def _result_dict(r) -> dict:
     d = dataclasses.asdict(r) if dataclasses.is_dataclass(r) else dict(r)
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
-
-def _parse_hostport(s: str) -> tuple[str, int]:
-    host, _, port = s.rpartition(":")
-    return host, int(port)
 
 
 def run_realtime_sitl(cfg: Config, config_path: str | None, throws: int, seed: int, timeout_s: float,

@@ -126,7 +126,6 @@ class _Memory:
     throws_done: int = 0
     attempted: int = 0
     declined: int = 0
-    resume_mode: Mode = Mode.HOVER
     reason: str = ""
     events: list = field(default_factory=list)
 
@@ -501,7 +500,6 @@ class Controller:
     def _failsafe(self, inp: TickInput, why: str) -> TickOutput:
         self._ref_plan = None
         self._integral_t = None
-        self.m.resume_mode = self.m.mode
         self.m.t_hat_s = None
         self._enter(Mode.FAILSAFE, inp.t_s, why)
         return _with_event(self._level_descend(inp, Mode.FAILSAFE, why), f"FAILSAFE: {why}")
