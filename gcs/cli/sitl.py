@@ -113,6 +113,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: Config, mode: str, seed: in
                   invalid_tracking=loop.stats.invalid_tracking),
         controller=loop.controller.stats,
         events=[dict(t=t, event=e) for t, e in loop.stats.events][:2000],
+        transitions=[dict(t=t, source=a, target=b, reason=r) for t, a, b, r in loop.controller.transitions],
     )
 
 

@@ -29,6 +29,7 @@ disarm) are requested through the output, never performed here.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import enum
 import math
@@ -106,6 +107,9 @@ class TickOutput:
     event: str = ""  # one-off happenings worth a log line (throw accepted / refused / abandoned)
 
 
+TRANSITIONS_KEPT = 1000  # mode changes remembered (t, from, to, reason); bounded for long flights
+
+
 @dataclass
 class _Memory:
     """Mutable mission state (kept inside the controller, never shared)."""
@@ -127,7 +131,7 @@ class _Memory:
     attempted: int = 0
     declined: int = 0
     reason: str = ""
-    events: list = field(default_factory=list)
+    transitions: collections.deque = field(default_factory=lambda: collections.deque(maxlen=TRANSITIONS_KEPT))
 
 
 CHOICE_MARGIN = 0.85  # fraction of thrust-above-hover and jerk used when choosing t_hat
@@ -181,6 +185,11 @@ class Controller:
     @property
     def mode(self) -> Mode:
         return self.m.mode
+
+    @property
+    def transitions(self) -> list[tuple[float, str, str, str]]:
+        """The latest mode changes: (t [s], from, to, reason)."""
+        return list(self.m.transitions)
 
     @property
     def stats(self) -> dict:
@@ -517,7 +526,7 @@ class Controller:
     def _enter(self, mode: Mode, t: float, reason: str) -> None:
         m = self.m
         if mode is not m.mode:
-            m.events.append((t, m.mode.value, mode.value, reason))
+            m.transitions.append((t, m.mode.value, mode.value, reason))
         m.mode = mode
         m.since_s = t
         m.reason = reason
