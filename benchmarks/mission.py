@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from gcs.config import default_config
+from sim_bridge.config import default_sitl_config
 from gcs.estimation.ball import BallEstimator
 from gcs.mission.controller import Controller
 from gcs.mission.timing import candidate_times, choose_interception_time
@@ -28,7 +28,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args()
-    cfg = default_config()
+    cfg = default_sitl_config()
     ctl = Controller(cfg)
     mc = cfg.mission
     dt = 1.0 / 1000.0

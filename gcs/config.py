@@ -14,7 +14,7 @@ import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import yaml
 
@@ -26,9 +26,9 @@ class ConfigError(ValueError):
     """A configuration value is missing, malformed or out of range."""
 
 
-def _f(default: Any, unit: str = "", lo: float | None = None, hi: float | None = None,
-       lo_open: bool = False, hi_open: bool = False, choices: tuple | None = None,
-       doc: str = "") -> Any:
+def setting(default: Any, unit: str = "", lo: float | None = None, hi: float | None = None,
+            lo_open: bool = False, hi_open: bool = False, choices: tuple | None = None,
+            doc: str = "") -> Any:
     """A dataclass field with its unit, range and meaning attached."""
     meta = dict(unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
                 choices=choices, doc=doc)
@@ -37,7 +37,8 @@ def _f(default: Any, unit: str = "", lo: float | None = None, hi: float | None =
     return field(default=default, metadata=meta)
 
 
-def _sub(cls: type) -> Any:
+def section(cls: type) -> Any:
+    """A nested section of the file (its own frozen dataclass of settings)."""
     return field(default_factory=cls, metadata=dict(section=True))
 
 
@@ -52,22 +53,22 @@ class ThrustMapConfig:
     quadratic: throttle = sqrt(a / a_full_mps2)   (thrust ~ rotor speed^2 ~ command^2)
     """
 
-    kind: str = _f("linear", choices=("linear", "quadratic"), doc="shape of the map")
-    a_full_mps2: float = _f(20.0, "m/s^2", 1.0, 200.0, doc="mass-normalised thrust at throttle 1.0")
+    kind: str = setting("linear", choices=("linear", "quadratic"), doc="shape of the map")
+    a_full_mps2: float = setting(20.0, "m/s^2", 1.0, 200.0, doc="mass-normalised thrust at throttle 1.0")
 
 
 @dataclass(frozen=True)
 class VehicleConfig:
     """Vehicle limits used by the planner (paper Section II, eq. 1)."""
 
-    a_min_mps2: float = _f(3.0, "m/s^2", 0.0, 100.0, lo_open=True, doc="minimum collective thrust")
-    a_max_mps2: float = _f(18.0, "m/s^2", 0.0, 200.0, lo_open=True, doc="maximum collective thrust")
-    jerk_max_mps3: tuple[float, float, float] = _f((60.0, 60.0, 60.0), "m/s^3", 0.0, 1e4, lo_open=True,
+    a_min_mps2: float = setting(3.0, "m/s^2", 0.0, 100.0, lo_open=True, doc="minimum collective thrust")
+    a_max_mps2: float = setting(18.0, "m/s^2", 0.0, 200.0, lo_open=True, doc="maximum collective thrust")
+    jerk_max_mps3: tuple[float, float, float] = setting((60.0, 60.0, 60.0), "m/s^3", 0.0, 1e4, lo_open=True,
                                                     doc="per-axis jerk bound x, y, z")
-    body_rate_max_radps: float = _f(8.0, "rad/s", 0.0, 100.0, lo_open=True, doc="roll/pitch rate limit")
-    tilt_max_deg: float = _f(60.0, "deg", 0.0, 89.0, lo_open=True, doc="largest thrust-axis tilt allowed by the plan")
-    g_mps2: float = _f(9.81, "m/s^2", 9.0, 10.5, doc="gravity")
-    thrust_map: ThrustMapConfig = _sub(ThrustMapConfig)
+    body_rate_max_radps: float = setting(8.0, "rad/s", 0.0, 100.0, lo_open=True, doc="roll/pitch rate limit")
+    tilt_max_deg: float = setting(60.0, "deg", 0.0, 89.0, lo_open=True, doc="largest thrust-axis tilt allowed by the plan")
+    g_mps2: float = setting(9.81, "m/s^2", 9.0, 10.5, doc="gravity")
+    thrust_map: ThrustMapConfig = section(ThrustMapConfig)
 
     def validate(self, path: str) -> None:
         if self.a_min_mps2 >= self.g_mps2:
@@ -83,11 +84,11 @@ class VehicleConfig:
 class ArenaConfig:
     """Flight volume and the arena (z-up) to NED mapping."""
 
-    volume_min_m: tuple[float, float, float] = _f((-3.0, -3.0, 0.3), "m", -1e3, 1e3, doc="box corner, arena frame")
-    volume_max_m: tuple[float, float, float] = _f((3.0, 3.0, 4.0), "m", -1e3, 1e3, doc="box corner, arena frame")
-    hover_point_m: tuple[float, float, float] = _f((0.0, 0.0, 1.5), "m", -1e3, 1e3, doc="where the vehicle waits")
-    home_point_m: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="take-off and landing spot")
-    ned_from_arena: tuple[tuple[float, float, float], ...] = _f(
+    volume_min_m: tuple[float, float, float] = setting((-3.0, -3.0, 0.3), "m", -1e3, 1e3, doc="box corner, arena frame")
+    volume_max_m: tuple[float, float, float] = setting((3.0, 3.0, 4.0), "m", -1e3, 1e3, doc="box corner, arena frame")
+    hover_point_m: tuple[float, float, float] = setting((0.0, 0.0, 1.5), "m", -1e3, 1e3, doc="where the vehicle waits")
+    home_point_m: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="take-off and landing spot")
+    ned_from_arena: tuple[tuple[float, float, float], ...] = setting(
         ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)), "", -1.0, 1.0,
         doc="3x3 rotation: NED vector = M @ arena vector (default: arena x north, y west, z up)")
 
@@ -104,31 +105,31 @@ class ArenaConfig:
 class MavlinkConfig:
     """The MAVLink link to the autopilot (PX4 offboard)."""
 
-    url: str = _f("udpin:127.0.0.1:14540", doc="pymavlink connection string")
-    target_system: int = _f(1, "", 1, 255, doc="vehicle system id")
-    target_component: int = _f(1, "", 0, 255, doc="autopilot component id")
-    source_system: int = _f(255, "", 1, 255, doc="our (GCS) system id")
-    source_component: int = _f(190, "", 0, 255, doc="our component id (MAV_COMP_ID_MISSIONPLANNER)")
-    heartbeat_timeout_s: float = _f(3.0, "s", 0.5, 60.0, doc="vehicle heartbeat older than this = link lost")
-    setpoint_prestream_s: float = _f(1.5, "s", 1.0, 10.0, doc="setpoints streamed before asking for offboard")
-    tlog_dir: str = _f("runs", doc="folder for .tlog files")
+    url: str = setting("udpin:127.0.0.1:14540", doc="pymavlink connection string")
+    target_system: int = setting(1, "", 1, 255, doc="vehicle system id")
+    target_component: int = setting(1, "", 0, 255, doc="autopilot component id")
+    source_system: int = setting(255, "", 1, 255, doc="our (GCS) system id")
+    source_component: int = setting(190, "", 0, 255, doc="our component id (MAV_COMP_ID_MISSIONPLANNER)")
+    heartbeat_timeout_s: float = setting(3.0, "s", 0.5, 60.0, doc="vehicle heartbeat older than this = link lost")
+    setpoint_prestream_s: float = setting(1.5, "s", 1.0, 10.0, doc="setpoints streamed before asking for offboard")
+    tlog_dir: str = setting("runs", doc="folder for .tlog files")
 
 
 @dataclass(frozen=True)
 class NatNetConfig:
     """OptiTrack NatNet client settings and the mocap-to-arena axis mapping."""
 
-    server_ip: str = _f("127.0.0.1", doc="Motive (or sim-bridge) address")
-    local_ip: str = _f("127.0.0.1", doc="address to bind our socket to")
-    command_port: int = _f(1510, "", 1, 65535, doc="server command port")
-    data_port: int = _f(1511, "", 0, 65535, doc="server data port (unicast data arrives on the command socket)")
-    vehicle_body: str = _f("vehicle", doc="rigid-body name, or '#<id>' to select by id")
-    ball_body: str = _f("ball", doc="rigid-body name, or '#<id>' to select by id")
-    arena_from_mocap: tuple[tuple[float, float, float], ...] = _f(
+    server_ip: str = setting("127.0.0.1", doc="Motive (or sim-bridge) address")
+    local_ip: str = setting("127.0.0.1", doc="address to bind our socket to")
+    command_port: int = setting(1510, "", 1, 65535, doc="server command port")
+    data_port: int = setting(1511, "", 0, 65535, doc="server data port (unicast data arrives on the command socket)")
+    vehicle_body: str = setting("vehicle", doc="rigid-body name, or '#<id>' to select by id")
+    ball_body: str = setting("ball", doc="rigid-body name, or '#<id>' to select by id")
+    arena_from_mocap: tuple[tuple[float, float, float], ...] = setting(
         ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)), "", -1.0, 1.0,
         doc="3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up)")
-    latency_s: float = _f(0.005, "s", 0.0, 0.2, doc="known mocap latency, compensated by prediction")
-    stale_timeout_s: float = _f(0.1, "s", 0.005, 5.0, doc="vehicle track older than this = mocap lost")
+    latency_s: float = setting(0.005, "s", 0.0, 0.2, doc="known mocap latency, compensated by prediction")
+    stale_timeout_s: float = setting(0.1, "s", 0.005, 5.0, doc="vehicle track older than this = mocap lost")
 
     def validate(self, path: str) -> None:
         _check_rotation(self.arena_from_mocap, f"{path}.arena_from_mocap")
@@ -138,41 +139,41 @@ class NatNetConfig:
 class ControllerConfig:
     """The tick: rate, latency compensation and the feedback terms around the planner."""
 
-    tick_source: str = _f("mocap", choices=("mocap", "fixed"), doc="tick on each mocap frame or at rate_hz")
-    rate_hz: float = _f(200.0, "Hz", 10.0, 2000.0, doc="fixed tick rate (and upper bound when ticking on mocap)")
-    command_latency_s: float = _f(0.010, "s", 0.0, 0.2, doc="command-to-effect delay; plans are evaluated this far ahead")
-    lookahead_s: float = _f(0.02, "s", 0.0, 0.2,
+    tick_source: str = setting("mocap", choices=("mocap", "fixed"), doc="tick on each mocap frame or at rate_hz")
+    rate_hz: float = setting(200.0, "Hz", 10.0, 2000.0, doc="fixed tick rate (and upper bound when ticking on mocap)")
+    command_latency_s: float = setting(0.010, "s", 0.0, 0.2, doc="command-to-effect delay; plans are evaluated this far ahead")
+    lookahead_s: float = setting(0.02, "s", 0.0, 0.2,
                             doc="plans are read this far ahead of their start (about the thrust/rate lag) so "
                                 "that the command leads the state it was planned from")
-    attitude_gain_per_s: float = _f(14.0, "1/s", 0.0, 100.0, doc="turns the measured thrust axis towards the planned one")
-    yaw_gain_per_s: float = _f(2.0, "1/s", 0.0, 50.0, doc="yaw-rate law holding yaw")
-    yaw_setpoint_deg: float = _f(0.0, "deg", -180.0, 180.0, doc="yaw to hold (arena frame, from x towards y)")
-    hover_position_gain: float = _f(1.8, "", 0.0, 10.0, doc="near the hover point, scale of the linear hover law")
+    attitude_gain_per_s: float = setting(14.0, "1/s", 0.0, 100.0, doc="turns the measured thrust axis towards the planned one")
+    yaw_gain_per_s: float = setting(2.0, "1/s", 0.0, 50.0, doc="yaw-rate law holding yaw")
+    yaw_setpoint_deg: float = setting(0.0, "deg", -180.0, 180.0, doc="yaw to hold (arena frame, from x towards y)")
+    hover_position_gain: float = setting(1.8, "", 0.0, 10.0, doc="near the hover point, scale of the linear hover law")
 
 
 @dataclass(frozen=True)
 class BallConfig:
     """Ball estimator (filterpy) settings."""
 
-    drag_prior_per_m: float = _f(0.1, "1/m", 0.0, 5.0, doc="initial guess for k in dv/dt = -g e_z - k|v|v")
-    drag_prior_std_per_m: float = _f(0.1, "1/m", 0.0, 5.0, lo_open=True, doc="its standard deviation")
-    measurement_std_m: float = _f(0.002, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
-    accel_noise_mps2: float = _f(0.1, "m/s^2", 0.0, 50.0, lo_open=True, doc="process noise (unmodelled acceleration)")
-    drag_noise_per_m_s: float = _f(0.005, "1/(m s^0.5)", 0.0, 5.0, doc="random walk of k")
-    gate_sigma: float = _f(6.0, "", 1.0, 100.0, doc="innovation gate (Mahalanobis distance)")
-    reinit_after_s: float = _f(0.3, "s", 0.01, 10.0, doc="no accepted measurement for this long = new throw")
-    landed_height_m: float = _f(0.05, "m", -10.0, 10.0, doc="below this the ball is on the ground")
-    radius_m: float = _f(0.02, "m", 0.0, 0.5, doc="ball radius")
-    init_samples: int = _f(4, "", 3, 20, doc="measurements fitted (position + velocity) to start a track")
-    max_speed_mps: float = _f(30.0, "m/s", 0.0, 1000.0, lo_open=True,
+    drag_prior_per_m: float = setting(0.1, "1/m", 0.0, 5.0, doc="initial guess for k in dv/dt = -g e_z - k|v|v")
+    drag_prior_std_per_m: float = setting(0.1, "1/m", 0.0, 5.0, lo_open=True, doc="its standard deviation")
+    measurement_std_m: float = setting(0.002, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
+    accel_noise_mps2: float = setting(0.1, "m/s^2", 0.0, 50.0, lo_open=True, doc="process noise (unmodelled acceleration)")
+    drag_noise_per_m_s: float = setting(0.005, "1/(m s^0.5)", 0.0, 5.0, doc="random walk of k")
+    gate_sigma: float = setting(6.0, "", 1.0, 100.0, doc="innovation gate (Mahalanobis distance)")
+    reinit_after_s: float = setting(0.3, "s", 0.01, 10.0, doc="no accepted measurement for this long = new throw")
+    landed_height_m: float = setting(0.05, "m", -10.0, 10.0, doc="below this the ball is on the ground")
+    radius_m: float = setting(0.02, "m", 0.0, 0.5, doc="ball radius")
+    init_samples: int = setting(4, "", 3, 20, doc="measurements fitted (position + velocity) to start a track")
+    max_speed_mps: float = setting(30.0, "m/s", 0.0, 1000.0, lo_open=True,
                               doc="while starting a track, a jump implying more speed than this is an outlier")
-    max_consecutive_outliers: int = _f(10, "", 1, 10000, doc="this many gated samples in a row = new track")
-    step_s: float = _f(0.01, "s", 0.0001, 0.05, doc="RK4 step for filter propagation and prediction")
-    flight_min_samples: int = _f(10, "", 3, 10000, doc="accepted samples in the window before a track can count as in flight")
-    flight_window_s: float = _f(0.12, "s", 0.01, 2.0, doc="recent span checked for free flight")
-    flight_accel_tol_mps2: float = _f(4.0, "m/s^2", 0.0, 100.0, lo_open=True,
+    max_consecutive_outliers: int = setting(10, "", 1, 10000, doc="this many gated samples in a row = new track")
+    step_s: float = setting(0.01, "s", 0.0001, 0.05, doc="RK4 step for filter propagation and prediction")
+    flight_min_samples: int = setting(10, "", 3, 10000, doc="accepted samples in the window before a track can count as in flight")
+    flight_window_s: float = setting(0.12, "s", 0.01, 2.0, doc="recent span checked for free flight")
+    flight_accel_tol_mps2: float = setting(4.0, "m/s^2", 0.0, 100.0, lo_open=True,
                                       doc="free flight: the window's fitted acceleration departs from the model by less")
-    flight_nis_max: float = _f(12.0, "", 1.0, 1000.0,
+    flight_nis_max: float = setting(12.0, "", 1.0, 1000.0,
                                doc="running mean of the innovation NIS (3 when consistent) below this = free flight")
 
 
@@ -183,19 +184,19 @@ class VehicleEstimatorConfig:
     The mocap latency is natnet.latency_s and the command delay controller.command_latency_s (one place each).
     """
 
-    position_std_m: float = _f(0.0005, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
-    accel_noise_mps2: float = _f(0.3, "m/s^2", 0.0, 100.0, lo_open=True,
+    position_std_m: float = setting(0.0005, "m", 0.0, 0.5, lo_open=True, doc="mocap position noise")
+    accel_noise_mps2: float = setting(0.3, "m/s^2", 0.0, 100.0, lo_open=True,
                                  doc="white acceleration noise: forces the thrust model does not explain")
-    bias_noise_mps3: float = _f(1.0, "m/s^3", 0.0, 1000.0, lo_open=True,
+    bias_noise_mps3: float = setting(1.0, "m/s^3", 0.0, 1000.0, lo_open=True,
                                 doc="random walk of the acceleration offset from the thrust model")
-    no_input_jerk_noise_mps3: float = _f(10.0, "m/s^3", 0.0, 10000.0, lo_open=True,
+    no_input_jerk_noise_mps3: float = setting(10.0, "m/s^3", 0.0, 10000.0, lo_open=True,
                                          doc="acceleration random walk while no command is known")
-    thrust_time_constant_s: float = _f(0.02, "s", 0.0, 0.5, doc="first-order thrust response assumed by the model")
-    gate_sigma: float = _f(8.0, "", 1.0, 100.0, doc="position innovation gate (Mahalanobis distance)")
-    reinit_after_s: float = _f(0.2, "s", 0.01, 10.0, doc="no accepted pose for this long = restart the track")
-    max_consecutive_outliers: int = _f(10, "", 1, 10000, doc="this many gated poses in a row = restart the track")
-    command_history_s: float = _f(0.5, "s", 0.05, 10.0, doc="how long sent commands are kept for prediction")
-    contact_height_m: float = _f(0.15, "m", -10.0, 10.0,
+    thrust_time_constant_s: float = setting(0.02, "s", 0.0, 0.5, doc="first-order thrust response assumed by the model")
+    gate_sigma: float = setting(8.0, "", 1.0, 100.0, doc="position innovation gate (Mahalanobis distance)")
+    reinit_after_s: float = setting(0.2, "s", 0.01, 10.0, doc="no accepted pose for this long = restart the track")
+    max_consecutive_outliers: int = setting(10, "", 1, 10000, doc="this many gated poses in a row = restart the track")
+    command_history_s: float = setting(0.5, "s", 0.05, 10.0, doc="how long sent commands are kept for prediction")
+    contact_height_m: float = setting(0.15, "m", -10.0, 10.0,
                                  doc="at or below this, with the thrust model pushing down, the vehicle rests on the "
                                      "ground: thrust input ignored")
 
@@ -204,14 +205,14 @@ class VehicleEstimatorConfig:
 class MissionConfig:
     """Throw detection, interception-time choice and mission flow."""
 
-    strategy: str = _f("middle", choices=("middle", "earliest", "lowest_speed", "largest_margin"),
+    strategy: str = setting("middle", choices=("middle", "earliest", "lowest_speed", "largest_margin"),
                        doc="how the interception time is chosen among the feasible candidates")
-    detect_height_m: float = _f(1.0, "m", -10.0, 100.0, doc="ball rising above this = throw detected")
-    floor_height_m: float = _f(0.5, "m", -10.0, 100.0, doc="candidates stop when the ball falls below this")
-    candidate_step_s: float = _f(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")
-    min_lead_time_s: float = _f(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
-    settle_time_s: float = _f(0.3, "s", 0.0, 60.0, doc="steady at the hover point this long before take-off ends")
-    throws: int = _f(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
+    detect_height_m: float = setting(1.0, "m", -10.0, 100.0, doc="ball rising above this = throw detected")
+    floor_height_m: float = setting(0.5, "m", -10.0, 100.0, doc="candidates stop when the ball falls below this")
+    candidate_step_s: float = setting(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")
+    min_lead_time_s: float = setting(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
+    settle_time_s: float = setting(0.3, "s", 0.0, 60.0, doc="steady at the hover point this long before take-off ends")
+    throws: int = setting(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
 
     def validate(self, path: str) -> None:
         if self.floor_height_m >= self.detect_height_m:
@@ -219,93 +220,26 @@ class MissionConfig:
 
 
 @dataclass(frozen=True)
-class SimVehicleConfig:
-    """The simulated vehicle's true dynamics (what the controller does not know exactly)."""
-
-    physics_rate_hz: float = _f(1000.0, "Hz", 200.0, 20000.0, doc="integration rate")
-    rate_time_constant_s: float = _f(0.02, "s", 0.0, 0.5, doc="first-order body-rate tracking")
-    thrust_time_constant_s: float = _f(0.02, "s", 0.0, 0.5, doc="first-order thrust dynamics")
-    command_latency_s: float = _f(0.010, "s", 0.0, 0.2, doc="command-to-effect delay")
-    a_full_mps2: float = _f(20.6, "m/s^2", 1.0, 200.0, doc="true thrust at throttle 1 (controller assumes thrust_map)")
-    thrust_map_kind: str = _f("linear", choices=("linear", "quadratic"), doc="true shape of the thrust map")
-    linear_drag_per_s: float = _f(0.05, "1/s", 0.0, 5.0, doc="small linear air drag")
-    body_rate_limit_radps: float = _f(12.0, "rad/s", 0.0, 100.0, lo_open=True, doc="autopilot rate clamp")
-    hit_offset_m: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "m", -1.0, 1.0, doc="hit point, body frame FLU")
-    start_position_m: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="arena frame, on the floor")
-
-
-@dataclass(frozen=True)
-class SimMocapConfig:
-    """The simulated motion-capture system."""
-
-    rate_hz: float = _f(200.0, "Hz", 10.0, 1000.0, doc="frame rate")
-    position_noise_m: float = _f(0.0005, "m", 0.0, 0.1, doc="position noise (std)")
-    ball_noise_m: float = _f(0.001, "m", 0.0, 0.1, doc="ball position noise (std)")
-    attitude_noise_rad: float = _f(0.002, "rad", 0.0, 0.5, doc="attitude noise (std)")
-    latency_s: float = _f(0.005, "s", 0.0, 0.2, doc="capture-to-send delay")
-    drop_probability: float = _f(0.01, "", 0.0, 0.9, doc="frames not sent")
-    invalid_probability: float = _f(0.005, "", 0.0, 0.9, doc="bodies flagged tracking-invalid")
-    natnet_version: tuple[int, int] = _f((4, 1), "", 0, 9, doc="protocol version: (3, 1) or (4, 1)")
-    server_ip: str = _f("127.0.0.1", doc="bind address")
-    command_port: int = _f(1510, "", 0, 65535, doc="command port (0 = any free port)")
-
-    def validate(self, path: str) -> None:
-        if tuple(self.natnet_version) not in ((3, 1), (4, 1)):
-            raise ConfigError(f"{path}.natnet_version must be [3, 1] or [4, 1], got {list(self.natnet_version)}")
-
-
-@dataclass(frozen=True)
-class SimThrowerConfig:
-    """The simulated ball thrower and hit decision."""
-
-    distance_m: tuple[float, float] = _f((3.0, 5.0), "m", 0.5, 50.0, doc="horizontal release distance range")
-    flight_time_s: tuple[float, float] = _f((0.8, 1.5), "s", 0.2, 10.0, doc="time of flight range")
-    release_height_m: tuple[float, float] = _f((1.0, 1.6), "m", 0.0, 10.0, doc="release height range")
-    drag_per_m: tuple[float, float] = _f((0.02, 0.15), "1/m", 0.0, 5.0, doc="quadratic drag k range")
-    aim_radius_m: float = _f(0.8, "m", 0.0, 10.0, doc="throws aim within this radius of the hover point")
-    hit_radius_m: float = _f(0.10, "m", 0.0, 2.0, lo_open=True, doc="hit if ball centre passes this close to the hit point")
-    interval_s: float = _f(4.0, "s", 0.5, 600.0, doc="time between throws once the vehicle hovers")
-    seed: int = _f(1, "", 0, 2**31 - 1, doc="random seed")
-    aim_height_span_m: float = _f(0.3, "m", 0.0, 10.0, doc="aim point height within +- this of the hover height")
-    hold_s: float = _f(0.5, "s", 0.0, 60.0, doc="ball hidden in the hand (not tracked) this long before release")
-    ball_radius_m: float = _f(0.02, "m", 0.0, 0.5, doc="true ball radius: its centre rests this high on the floor")
-
-
-@dataclass(frozen=True)
-class SimLinkConfig:
-    """The simulated autopilot's MAVLink endpoint."""
-
-    gcs_address: str = _f("127.0.0.1:14540", doc="where the vehicle sends (a GCS listens with udpin)")
-    system_id: int = _f(1, "", 1, 255, doc="vehicle system id")
-    offboard_timeout_s: float = _f(0.5, "s", 0.05, 10.0, doc="setpoint loss longer than this = failsafe")
-    results_file: str = _f("", doc="JSON-lines file for hits and misses ('' = none)")
-    bind_address: str = _f("127.0.0.1:0", doc="vehicle's own UDP endpoint (port 0 = ephemeral, like PX4 SITL)")
-    attitude_rate_hz: float = _f(100.0, "Hz", 1.0, 1000.0, doc="ATTITUDE and ATTITUDE_QUATERNION rate")
-    position_rate_hz: float = _f(50.0, "Hz", 1.0, 1000.0, doc="LOCAL_POSITION_NED rate")
-    target_rate_hz: float = _f(50.0, "Hz", 1.0, 1000.0, doc="ATTITUDE_TARGET rate")
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    vehicle: SimVehicleConfig = _sub(SimVehicleConfig)
-    mocap: SimMocapConfig = _sub(SimMocapConfig)
-    thrower: SimThrowerConfig = _sub(SimThrowerConfig)
-    link: SimLinkConfig = _sub(SimLinkConfig)
-
-
-@dataclass(frozen=True)
 class Config:
-    """The whole configuration file."""
+    """The controller's sections of a configuration file.
 
-    vehicle: VehicleConfig = _sub(VehicleConfig)
-    arena: ArenaConfig = _sub(ArenaConfig)
-    mavlink: MavlinkConfig = _sub(MavlinkConfig)
-    natnet: NatNetConfig = _sub(NatNetConfig)
-    controller: ControllerConfig = _sub(ControllerConfig)
-    ball: BallConfig = _sub(BallConfig)
-    vehicle_estimator: VehicleEstimatorConfig = _sub(VehicleEstimatorConfig)
-    mission: MissionConfig = _sub(MissionConfig)
-    sim: SimConfig = _sub(SimConfig)
+    The same file may carry a ``sim`` section for the simulator; its schema
+    lives with the simulator (``sim_bridge.config.SitlConfig`` extends this
+    one). The controller passes over that section: ``gcs fly`` does not run
+    the simulator, and ``gcs config --check`` validates the whole file.
+    """
+
+    foreign_sections: ClassVar[tuple[str, ...]] = ("sim",)
+    """Top-level sections another program's schema validates; this one passes over them."""
+
+    vehicle: VehicleConfig = section(VehicleConfig)
+    arena: ArenaConfig = section(ArenaConfig)
+    mavlink: MavlinkConfig = section(MavlinkConfig)
+    natnet: NatNetConfig = section(NatNetConfig)
+    controller: ControllerConfig = section(ControllerConfig)
+    ball: BallConfig = section(BallConfig)
+    vehicle_estimator: VehicleEstimatorConfig = section(VehicleEstimatorConfig)
+    mission: MissionConfig = section(MissionConfig)
 
 
 # --------------------------------------------------------------------------- loading
@@ -412,13 +346,16 @@ def _build(cls: type, data: Any, path: str) -> Any:
     return obj
 
 
-def config_from_mapping(data: Mapping[str, Any] | None) -> Config:
-    """Build and validate a Config from an already-parsed mapping."""
-    return _build(Config, data or {}, "")
+def config_from_mapping(data: Mapping[str, Any] | None, schema: type = Config) -> Any:
+    """Build and validate a config of ``schema`` (a top-level config class) from a parsed mapping."""
+    data = data or {}
+    if isinstance(data, Mapping):
+        data = {k: v for k, v in data.items() if k not in schema.foreign_sections}
+    return _build(schema, data, "")
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Load a YAML config file (``configs/default.yaml`` when path is None)."""
+def load_config(path: str | Path | None = None, schema: type = Config) -> Any:
+    """Load a YAML config file (``configs/default.yaml`` when path is None) into ``schema``."""
     p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
     try:
         text = p.read_text()
@@ -429,18 +366,21 @@ def load_config(path: str | Path | None = None) -> Config:
     except yaml.YAMLError as exc:
         raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
     try:
-        return config_from_mapping(data)
+        return config_from_mapping(data, schema)
     except ConfigError as exc:
         raise ConfigError(f"{p}: {exc}") from exc
 
 
-def default_config() -> Config:
+def default_config(schema: type = Config) -> Any:
     """The built-in defaults (what configs/default.yaml spells out)."""
-    return config_from_mapping({})
+    return config_from_mapping({}, schema)
 
 
-def config_reference() -> str:
-    """A Markdown table of every field: path, default, unit/range, meaning (for the README)."""
+def config_reference(schema: type) -> str:
+    """A Markdown table of every field of ``schema``: path, default, unit/range, meaning (for the README).
+
+    The README's table is made from the whole file's schema, ``sim_bridge.config.SitlConfig``.
+    """
     lines = ["| field | default | unit / range | meaning |", "| --- | --- | --- | --- |"]
 
     def walk(cls: type, prefix: str) -> None:
@@ -453,14 +393,14 @@ def config_reference() -> str:
             default = f.default
             lines.append(f"| `{name}` | `{_yaml_value(default)}` | {_describe(f.metadata)} | {f.metadata.get('doc', '')} |")
 
-    walk(Config, "")
+    walk(schema, "")
     return "\n".join(lines)
 
 
-def default_yaml() -> str:
-    """configs/default.yaml: every field with its default, unit, range and meaning as a comment."""
+def default_yaml(schema: type) -> str:
+    """configs/default.yaml (from the whole file's schema): every field with its default, unit, range and meaning."""
     out = ["# Interception GCS configuration: every field, with its default.",
-           "# Generated by gcs.config.default_yaml(); a file may name only the fields it changes.", ""]
+           "# Generated by gcs.config.default_yaml(SitlConfig); a file may name only the fields it changes.", ""]
 
     def walk(cls: type, indent: int) -> None:
         hints = typing.get_type_hints(cls)
@@ -478,7 +418,7 @@ def default_yaml() -> str:
             note = "; ".join(x for x in (f.metadata.get("doc", ""), _describe(f.metadata)) if x)
             out.append(f"{pad}{f.name}: {_yaml_value(f.default)}  # {note}")
 
-    walk(Config, 0)
+    walk(schema, 0)
     return "\n".join(out).rstrip() + "\n"
 
 
@@ -490,7 +430,7 @@ def _yaml_value(v: Any) -> str:
     return repr(v)
 
 
-def config_with(cfg: Config, **overrides: Any) -> Config:
+def config_with(cfg: Any, **overrides: Any) -> Any:
     """A validated copy of cfg with nested fields replaced: ``config_with(cfg, natnet__command_port=1600)``."""
     data = config_to_mapping(cfg)
     for key, value in overrides.items():
@@ -501,7 +441,7 @@ def config_with(cfg: Config, **overrides: Any) -> Config:
         if parts[-1] not in node:
             raise ConfigError(f"unknown field {'.'.join(parts)}")
         node[parts[-1]] = value
-    return config_from_mapping(data)
+    return config_from_mapping(data, type(cfg))
 
 
 def config_to_mapping(cfg: Any) -> dict:

@@ -12,7 +12,8 @@ import argparse
 import signal
 import sys
 
-from gcs.config import ConfigError, load_config
+from gcs.config import ConfigError
+from sim_bridge.config import load_sitl_config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="automatic throws before stopping to throw (default: unlimited; 0 = none)")
     args = ap.parse_args(argv)
     try:
-        cfg = load_config(args.config)
+        cfg = load_sitl_config(args.config)
     except ConfigError as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)
         return 2

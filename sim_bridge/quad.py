@@ -18,7 +18,7 @@ from typing import Deque
 
 import numpy as np
 
-from gcs.config import Config
+from sim_bridge.config import SitlConfig
 from gcs.io import frames
 
 E_Z = np.array([0.0, 0.0, 1.0])
@@ -41,7 +41,7 @@ class QuadParams:
     """Hit point in the body frame FLU [m]."""
 
     @classmethod
-    def from_config(cls, cfg: Config) -> "QuadParams":
+    def from_config(cls, cfg: SitlConfig) -> "QuadParams":
         v = cfg.sim.vehicle
         return cls(g_mps2=cfg.vehicle.g_mps2, a_full_mps2=v.a_full_mps2, thrust_map_kind=v.thrust_map_kind,
                    rate_time_constant_s=v.rate_time_constant_s, thrust_time_constant_s=v.thrust_time_constant_s,

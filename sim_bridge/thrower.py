@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.config import SimThrowerConfig
+from sim_bridge.config import SimThrowerConfig
 from sim_bridge.ball import BallParams, propagate
 
 

@@ -21,11 +21,11 @@ from typing import Callable, Deque
 
 import numpy as np
 
-from gcs.config import Config, default_config
 from gcs.io import frames
 from gcs.io.transport import DatagramTransport, MemoryNetwork, UdpTransport
 from sim_bridge.autopilot import Autopilot, Mode, Severity
 from sim_bridge.ball import BallParams, BallState, step_ball
+from sim_bridge.config import SitlConfig, default_sitl_config
 from sim_bridge.mocap_server import BodyPose, MocapServer, MocapServerConfig
 from sim_bridge.quad import Quad, QuadInput, QuadParams, QuadState, rotation_exp
 from sim_bridge.thrower import Thrower, Throw
@@ -106,12 +106,12 @@ class World:
     (MAVLink at ``sim.link.bind_address``, NatNet at ``sim.mocap``'s address).
     """
 
-    def __init__(self, cfg: Config | None = None, *, network: MemoryNetwork | None = None,
+    def __init__(self, cfg: SitlConfig | None = None, *, network: MemoryNetwork | None = None,
                  mavlink_transport: DatagramTransport | None = None,
                  mocap_transport: DatagramTransport | None = None,
                  initial_state: QuadState | None = None, max_throws: int | None = None,
                  results_file: str | None = None, seed: int | None = None) -> None:
-        self.cfg = cfg = cfg or default_config()
+        self.cfg = cfg = cfg or default_sitl_config()
         sv, sm, st, sl = cfg.sim.vehicle, cfg.sim.mocap, cfg.sim.thrower, cfg.sim.link
         self.dt_s = 1.0 / sv.physics_rate_hz
         self._k = 0

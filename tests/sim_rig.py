@@ -9,7 +9,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.config import config_from_mapping  # noqa: E402
+from sim_bridge.config import sitl_config_from_mapping  # noqa: E402
 from gcs.io.natnet_client import NatNetClient, NatNetClientConfig  # noqa: E402
 from sim_bridge.quad import QuadInput, QuadState  # noqa: E402
 from sim_bridge.world import World  # noqa: E402
@@ -33,7 +33,7 @@ class Rig:
         port = free_udp_port()
         data = merge({"sim": {"mocap": dict(QUIET_MOCAP), "link": {"gcs_address": f"127.0.0.1:{port}"}}},
                      overrides or {})
-        self.cfg = config_from_mapping(data)
+        self.cfg = sitl_config_from_mapping(data)
         self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                               source_component=190, dialect="common")
         try:

@@ -3,13 +3,15 @@
 import pytest
 import yaml
 
-from gcs.config import (DEFAULT_CONFIG_PATH, ConfigError, config_from_mapping, default_config, default_yaml,
-                        load_config)
+from gcs.config import (DEFAULT_CONFIG_PATH, Config, ConfigError, config_from_mapping, config_reference,
+                        config_with, default_config, default_yaml, load_config)
+from sim_bridge.config import SitlConfig, default_sitl_config, load_sitl_config, sitl_config_from_mapping
 
 
 def test_default_file_is_the_defaults():
+    assert load_sitl_config(DEFAULT_CONFIG_PATH) == default_sitl_config()
     assert load_config(DEFAULT_CONFIG_PATH) == default_config()
-    assert DEFAULT_CONFIG_PATH.read_text() == default_yaml(), "regenerate configs/default.yaml"
+    assert DEFAULT_CONFIG_PATH.read_text() == default_yaml(SitlConfig), "regenerate configs/default.yaml"
 
 
 def test_example_arena_config_loads():
@@ -33,7 +35,7 @@ def test_example_arena_config_loads():
 ])
 def test_errors_name_the_field(data, needle):
     with pytest.raises(ConfigError) as e:
-        config_from_mapping(data)
+        sitl_config_from_mapping(data)
     assert needle in str(e.value)
 
 
@@ -52,12 +54,10 @@ def test_file_errors(tmp_path):
 
 def test_readme_config_reference_is_current():
     readme = (DEFAULT_CONFIG_PATH.parent.parent / "README.md").read_text()
-    from gcs.config import config_reference
-    assert config_reference() in readme, "README config reference is stale: regenerate it from config_reference()"
+    assert config_reference(SitlConfig) in readme, "README config reference is stale: regenerate it from config_reference()"
 
 
 def test_config_with_overrides_and_validates():
-    from gcs.config import config_with
     cfg = config_with(default_config(), natnet__command_port=1600, vehicle__thrust_map__kind="quadratic")
     assert cfg.natnet.command_port == 1600 and cfg.vehicle.thrust_map.kind == "quadratic"
     with pytest.raises(ConfigError, match="unknown field natnet.cmd_port"):
@@ -68,4 +68,23 @@ def test_config_with_overrides_and_validates():
 
 @pytest.mark.parametrize("path", sorted(DEFAULT_CONFIG_PATH.parent.glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_config_loads(path):
+    load_sitl_config(path)
     load_config(path)
+
+
+def test_the_controller_passes_over_the_simulator_section():
+    """gcs fly reads only its own sections; the sim section is the simulator's to validate."""
+    data = {"vehicle": {"a_max_mps2": 20.0}, "sim": {"mocap": {"rate_hz": 360.0}}}
+    cfg = config_from_mapping(data)
+    assert type(cfg) is Config and not hasattr(cfg, "sim") and cfg.vehicle.a_max_mps2 == 20.0
+    full = sitl_config_from_mapping(data)
+    assert full.sim.mocap.rate_hz == 360.0 and full.vehicle == cfg.vehicle
+    with pytest.raises(ConfigError, match="unknown field sim.mocap.rate"):
+        sitl_config_from_mapping({"sim": {"mocap": {"rate": 1}}})
+    with pytest.raises(ConfigError, match="unknown field simulator"):
+        config_from_mapping({"simulator": {}})
+
+
+def test_overrides_keep_the_schema():
+    cfg = config_with(default_sitl_config(), sim__mocap__rate_hz=240.0)
+    assert isinstance(cfg, SitlConfig) and cfg.sim.mocap.rate_hz == 240.0

@@ -7,7 +7,7 @@ through the real codecs over an in-memory network; hits are the simulator's.
 import numpy as np
 import pytest
 
-from gcs.config import default_config
+from sim_bridge.config import default_sitl_config
 from gcs.io.mavlink import MavlinkLink
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork
@@ -19,7 +19,7 @@ from sim_bridge.world import World
 
 class Rig:
     def __init__(self, throws=0, seed=1):
-        self.cfg = cfg = default_config()
+        self.cfg = cfg = default_sitl_config()
         self.net = MemoryNetwork()
         self.world = World(cfg, network=self.net, max_throws=throws, seed=seed, results_file="")
         self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint(parse_address(cfg.sim.link.gcs_address)),

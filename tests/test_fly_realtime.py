@@ -10,14 +10,15 @@ import pytest
 import yaml
 
 from gcs.io.transport import free_udp_port
-from gcs.config import config_to_mapping, config_with, default_config
+from gcs.config import config_to_mapping, config_with
+from sim_bridge.config import default_sitl_config
 
 pytestmark = pytest.mark.realtime
 
 
 def test_gcs_fly_takes_off_and_hovers_from_its_config(tmp_path):
     mav, mocap = free_udp_port(), free_udp_port()
-    cfg = config_with(default_config(), sim__link__gcs_address=f"127.0.0.1:{mav}", sim__mocap__command_port=mocap,
+    cfg = config_with(default_sitl_config(), sim__link__gcs_address=f"127.0.0.1:{mav}", sim__mocap__command_port=mocap,
                 natnet__command_port=mocap, mavlink__url=f"udpin:127.0.0.1:{mav}",
                 mavlink__tlog_dir=str(tmp_path / "runs"))
     path = tmp_path / "arena.yaml"

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gcs.config import config_from_mapping
+from sim_bridge.config import sitl_config_from_mapping
 from gcs.io.transport import MemoryNetwork
 from sim_bridge.ball import BallParams, BallState, propagate, step_ball
 from sim_bridge.quad import Quad, QuadInput, QuadParams, QuadState, rotation_exp, step_quad
@@ -114,7 +114,7 @@ def test_release_velocity_solve_with_drag(k):
 
 
 def test_thrower_draws_within_the_configured_ranges_and_is_seeded():
-    cfg = config_from_mapping({})
+    cfg = sitl_config_from_mapping({})
     st = cfg.sim.thrower
     a = Thrower(st, (0, 0, 1.5), G, DT, seed=7)
     b = Thrower(st, (0, 0, 1.5), G, DT, seed=7)
@@ -163,7 +163,7 @@ def test_closest_approach_between_steps():
 
 def _hovering_world(tmp_path=None, **kw) -> World:
     """A world whose vehicle hovers at (0, 0, 1.5) under the autopilot's API (no sockets needed)."""
-    cfg = config_from_mapping({"sim": {"mocap": {"command_port": 0}, "link": {
+    cfg = sitl_config_from_mapping({"sim": {"mocap": {"command_port": 0}, "link": {
         "results_file": str(tmp_path / "results.jsonl") if tmp_path else ""}}})
     w = World(cfg, network=MemoryNetwork(), **kw)
     hover = w.params.hover_throttle

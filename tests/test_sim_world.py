@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav2
 
-from gcs.config import config_from_mapping
+from sim_bridge.config import sitl_config_from_mapping
 from gcs.io.natnet_client import NatNetClient, NatNetClientConfig
 from gcs.io.transport import MemoryNetwork
 from sim_bridge.quad import QuadInput, QuadState
@@ -53,7 +53,7 @@ class MemGcs:
 
 
 def _world(net: MemoryNetwork, mocap: dict | None = None, thrower: dict | None = None, **kw) -> World:
-    cfg = config_from_mapping({"sim": {"mocap": {**QUIET, **(mocap or {})}, "thrower": thrower or {}}})
+    cfg = sitl_config_from_mapping({"sim": {"mocap": {**QUIET, **(mocap or {})}, "thrower": thrower or {}}})
     return World(cfg, network=net, **kw)
 
 

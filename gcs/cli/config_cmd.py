@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gcs.config import ConfigError, config_reference, default_yaml, load_config
+from gcs.config import ConfigError, config_reference, default_yaml
+from sim_bridge.config import SitlConfig, load_sitl_config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -16,13 +17,13 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--reference", action="store_true", help="print the field reference (Markdown)")
     a = p.parse_args(argv)
     if a.defaults:
-        sys.stdout.write(default_yaml())
+        sys.stdout.write(default_yaml(SitlConfig))
         return 0
     if a.reference:
-        print(config_reference())
+        print(config_reference(SitlConfig))
         return 0
     try:
-        load_config(a.check)
+        load_sitl_config(a.check)
     except ConfigError as exc:
         print(f"gcs config: {exc}", file=sys.stderr)
         return 2

@@ -25,11 +25,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gcs.config import Config, ConfigError, config_to_mapping, config_with, load_config
+from gcs.config import ConfigError, config_to_mapping, config_with
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
+from sim_bridge.config import SitlConfig, load_sitl_config
 
 
 HOVER_SETTLE_S = 1.0  # hover RMS counts samples once the linear hover law has held this long
@@ -86,7 +87,7 @@ class _Campaign:
                   f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
 
 
-def _summary(camp: _Campaign, loop: FlightLoop, cfg: Config, mode: str, seed: int, hover_err: list) -> dict:
+def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed: int, hover_err: list) -> dict:
     res = camp.results
     n = len(res)
     dec = camp.decisions + ["not detected"] * max(0, n - len(camp.decisions))
@@ -124,7 +125,7 @@ def _open_flight_log(path: str | None):
     return FlightLogWriter(path)
 
 
-def run_lockstep(cfg: Config, throws: int, seed: int, timeout_s: float, log_path: str | None,
+def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_path: str | None,
                  quiet: bool) -> dict:
     """Controller and simulator in one process on a virtual clock."""
     from gcs.io.mavlink import MavlinkLink
@@ -199,7 +200,7 @@ def _result_dict(r) -> dict:
 
 
 
-def run_realtime_sitl(cfg: Config, config_path: str | None, throws: int, seed: int, timeout_s: float,
+def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, seed: int, timeout_s: float,
                       log_path: str | None, quiet: bool) -> dict:
     """Start sim-bridge in its own process on free loopback ports and fly against it over UDP."""
     from gcs.io.mavlink import MavlinkLink
@@ -266,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     _check_args(a)
     try:
-        cfg = load_config(a.config)
+        cfg = load_sitl_config(a.config)
     except ConfigError as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2

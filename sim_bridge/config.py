@@ -1,0 +1,116 @@
+"""The simulator's configuration: the ``sim`` section of a config file.
+
+It sits next to the simulator that reads it; the loader, the field metadata
+and the generated reference are the controller's (``gcs.config``), so a file
+has one loader and one reference. :class:`SitlConfig` is the whole file as
+``gcs sitl`` and ``sim-bridge`` read it: the controller's sections plus
+``sim``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Mapping
+
+from gcs.config import Config, ConfigError, config_from_mapping, default_config, load_config, section, setting
+
+
+@dataclass(frozen=True)
+class SimVehicleConfig:
+    """The simulated vehicle's true dynamics (what the controller does not know exactly)."""
+
+    physics_rate_hz: float = setting(1000.0, "Hz", 200.0, 20000.0, doc="integration rate")
+    rate_time_constant_s: float = setting(0.02, "s", 0.0, 0.5, doc="first-order body-rate tracking")
+    thrust_time_constant_s: float = setting(0.02, "s", 0.0, 0.5, doc="first-order thrust dynamics")
+    command_latency_s: float = setting(0.010, "s", 0.0, 0.2, doc="command-to-effect delay")
+    a_full_mps2: float = setting(20.6, "m/s^2", 1.0, 200.0, doc="true thrust at throttle 1 (controller assumes thrust_map)")
+    thrust_map_kind: str = setting("linear", choices=("linear", "quadratic"), doc="true shape of the thrust map")
+    linear_drag_per_s: float = setting(0.05, "1/s", 0.0, 5.0, doc="small linear air drag")
+    body_rate_limit_radps: float = setting(12.0, "rad/s", 0.0, 100.0, lo_open=True, doc="autopilot rate clamp")
+    hit_offset_m: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "m", -1.0, 1.0, doc="hit point, body frame FLU")
+    start_position_m: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="arena frame, on the floor")
+
+
+@dataclass(frozen=True)
+class SimMocapConfig:
+    """The simulated motion-capture system."""
+
+    rate_hz: float = setting(200.0, "Hz", 10.0, 1000.0, doc="frame rate")
+    position_noise_m: float = setting(0.0005, "m", 0.0, 0.1, doc="position noise (std)")
+    ball_noise_m: float = setting(0.001, "m", 0.0, 0.1, doc="ball position noise (std)")
+    attitude_noise_rad: float = setting(0.002, "rad", 0.0, 0.5, doc="attitude noise (std)")
+    latency_s: float = setting(0.005, "s", 0.0, 0.2, doc="capture-to-send delay")
+    drop_probability: float = setting(0.01, "", 0.0, 0.9, doc="frames not sent")
+    invalid_probability: float = setting(0.005, "", 0.0, 0.9, doc="bodies flagged tracking-invalid")
+    natnet_version: tuple[int, int] = setting((4, 1), "", 0, 9, doc="protocol version: (3, 1) or (4, 1)")
+    server_ip: str = setting("127.0.0.1", doc="bind address")
+    command_port: int = setting(1510, "", 0, 65535, doc="command port (0 = any free port)")
+
+    def validate(self, path: str) -> None:
+        if tuple(self.natnet_version) not in ((3, 1), (4, 1)):
+            raise ConfigError(f"{path}.natnet_version must be [3, 1] or [4, 1], got {list(self.natnet_version)}")
+
+
+@dataclass(frozen=True)
+class SimThrowerConfig:
+    """The simulated ball thrower and hit decision."""
+
+    distance_m: tuple[float, float] = setting((3.0, 5.0), "m", 0.5, 50.0, doc="horizontal release distance range")
+    flight_time_s: tuple[float, float] = setting((0.8, 1.5), "s", 0.2, 10.0, doc="time of flight range")
+    release_height_m: tuple[float, float] = setting((1.0, 1.6), "m", 0.0, 10.0, doc="release height range")
+    drag_per_m: tuple[float, float] = setting((0.02, 0.15), "1/m", 0.0, 5.0, doc="quadratic drag k range")
+    aim_radius_m: float = setting(0.8, "m", 0.0, 10.0, doc="throws aim within this radius of the hover point")
+    hit_radius_m: float = setting(0.10, "m", 0.0, 2.0, lo_open=True, doc="hit if ball centre passes this close to the hit point")
+    interval_s: float = setting(4.0, "s", 0.5, 600.0, doc="time between throws once the vehicle hovers")
+    seed: int = setting(1, "", 0, 2**31 - 1, doc="random seed")
+    aim_height_span_m: float = setting(0.3, "m", 0.0, 10.0, doc="aim point height within +- this of the hover height")
+    hold_s: float = setting(0.5, "s", 0.0, 60.0, doc="ball hidden in the hand (not tracked) this long before release")
+    ball_radius_m: float = setting(0.02, "m", 0.0, 0.5, doc="true ball radius: its centre rests this high on the floor")
+
+
+@dataclass(frozen=True)
+class SimLinkConfig:
+    """The simulated autopilot's MAVLink endpoint."""
+
+    gcs_address: str = setting("127.0.0.1:14540", doc="where the vehicle sends (a GCS listens with udpin)")
+    system_id: int = setting(1, "", 1, 255, doc="vehicle system id")
+    offboard_timeout_s: float = setting(0.5, "s", 0.05, 10.0, doc="setpoint loss longer than this = failsafe")
+    results_file: str = setting("", doc="JSON-lines file for hits and misses ('' = none)")
+    bind_address: str = setting("127.0.0.1:0", doc="vehicle's own UDP endpoint (port 0 = ephemeral, like PX4 SITL)")
+    attitude_rate_hz: float = setting(100.0, "Hz", 1.0, 1000.0, doc="ATTITUDE and ATTITUDE_QUATERNION rate")
+    position_rate_hz: float = setting(50.0, "Hz", 1.0, 1000.0, doc="LOCAL_POSITION_NED rate")
+    target_rate_hz: float = setting(50.0, "Hz", 1.0, 1000.0, doc="ATTITUDE_TARGET rate")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulator (sim-bridge): true vehicle dynamics, mocap, thrower and autopilot link."""
+
+    vehicle: SimVehicleConfig = section(SimVehicleConfig)
+    mocap: SimMocapConfig = section(SimMocapConfig)
+    thrower: SimThrowerConfig = section(SimThrowerConfig)
+    link: SimLinkConfig = section(SimLinkConfig)
+
+
+@dataclass(frozen=True)
+class SitlConfig(Config):
+    """The whole configuration file: the controller's sections and the simulator's ``sim``."""
+
+    foreign_sections: ClassVar[tuple[str, ...]] = ()
+    sim: SimConfig = section(SimConfig)
+
+
+def load_sitl_config(path: str | Path | None = None) -> SitlConfig:
+    """Load a YAML file, ``sim`` section included (``configs/default.yaml`` when path is None)."""
+    return load_config(path, SitlConfig)
+
+
+def sitl_config_from_mapping(data: Mapping[str, Any] | None) -> SitlConfig:
+    """Build and validate a whole-file config from an already-parsed mapping."""
+    return config_from_mapping(data, SitlConfig)
+
+
+def default_sitl_config() -> SitlConfig:
+    """Every default, the simulator's included."""
+    return default_config(SitlConfig)
