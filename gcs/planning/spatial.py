@@ -34,7 +34,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gcs.planning.axis import _A, AxisManeuver, _reach, _reach_s, intercept, intercept_batch, to_rest
+from gcs.planning.axis import AxisManeuver, intercept, intercept_batch, reachable_interval, to_rest
+from gcs.planning.family import reach as _reach_s
 from gcs.planning.limits import VehicleLimits, Volume
 
 N_CZ = 24
@@ -94,7 +95,7 @@ def _bounds_arrays(c_x: np.ndarray, c_z: np.ndarray, limits: VehicleLimits) -> t
 def _cz_grid(limits: VehicleLimits) -> np.ndarray:
     lo = limits.g / limits.a_max
     span = 1.0 - lo
-    return np.linspace(lo + _EDGE * span, 1.0 - _EDGE * span, N_CZ)
+    return np.linspace(lo + 1e-9 * span, 1.0 - 1e-9 * span, N_CZ)
 
 
 _THETA = np.linspace(_EDGE, math.pi / 2 - _EDGE, N_THETA)
@@ -181,7 +182,7 @@ def thrust_and_rates(acc: np.ndarray, jerk: np.ndarray, R: Any, g: float,
     return a, omega
 
 
-def max_body_rate(axes: Sequence[AxisManeuver], g: float) -> float:
+def max_body_rate(axes: Sequence[AxisManeuver], g: float, t_end: float = math.inf) -> float:
     """Exact max of |omega_xy| (eq. 8) along three axis maneuvers.
 
     On each interval between switch times jerk is constant and f affine in
@@ -192,11 +193,14 @@ def max_body_rate(axes: Sequence[AxisManeuver], g: float) -> float:
     # per axis: arc end times, jerks, and the state at each arc start
     per_axis = []
     for ax in axes:
-        starts, q, v, a, jerk = ax._knots()
+        starts, q, v, a, jerk = ax.knots()
         per_axis.append((ax.switch_times, ax.jerks, starts, a, jerk))
     best = 0.0
     idx = [0, 0, 0]
     for t0, t1 in zip(knots[:-1], knots[1:]):
+        if t0 >= t_end:
+            break
+        t1 = min(t1, t_end)
         T = t1 - t0
         if T <= 0.0:
             continue
@@ -322,7 +326,7 @@ def _rate_step(omega_max: float, omega: float) -> float:
     return max(0.3, min(0.9, 0.95 * omega_max / omega))
 
 
-_BISECT = 12          # bisection steps on a split parameter (closed-form reach checks only)
+_BISECT = 40          # bisection steps on a split parameter (closed-form reach checks only)
 CZ_MARGIN = 0.1       # c_z above its lowest feasible value, as a fraction of the rest of its range
 
 
@@ -437,7 +441,7 @@ def _plan_interception_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, targ
                 return InterceptionPlan(
                     PlanStatus.OK, "ok", tgt, t_hat, c_x=cx, c_z=cz,
                     criterion=f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {criterion}", axes=axes,
-                    time_to_rest=max(ax.duration for ax in axes), max_body_rate=max_body_rate(axes, g),
+                    time_to_rest=max(ax.duration for ax in axes), max_body_rate=max_body_rate(axes, g, t_hat),
                     jerk_scale=jerk_scale, bounds=AxisBounds((-bx, -by, zl), (bx, by, zh)), g=g)
             z_reason = PlanStatus.XY_LEAVES_VOLUME
     if not xy_seen:
@@ -505,7 +509,7 @@ def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.nda
 
     def z_ok(cz: np.ndarray) -> np.ndarray:
         L = _lateral_budget(cz, limits)
-        q_lo, q_hi = _reach(p0[2], v0[2], a0[2], t, _z_lo(L, limits), cz * limits.a_max - limits.g, jz, _A)
+        q_lo, q_hi = reachable_interval(p0[2], v0[2], a0[2], t, _z_lo(L, limits), cz * limits.a_max - limits.g, jz)
         return (q_lo <= tg[:, 2]) & (tg[:, 2] <= q_hi)
 
     feasible = z_ok(np.full(n, hi_end))
@@ -513,7 +517,7 @@ def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.nda
     L = _lateral_budget(cz, limits)
 
     def ax_ok(k: int, bound: np.ndarray, J: float) -> np.ndarray:
-        q_lo, q_hi = _reach(p0[k], v0[k], a0[k], t, -bound, bound, J, _A)
+        q_lo, q_hi = reachable_interval(p0[k], v0[k], a0[k], t, -bound, bound, J)
         return (q_lo <= tg[:, k]) & (tg[:, k] <= q_hi)
 
     th_lo, th_hi = float(_THETA[0]), float(_THETA[-1])
