@@ -1,14 +1,15 @@
 """Fast paths of the per-axis planner against its reference solver, regime by regime.
 
-``gcs.planning.axis`` solves the to-rest root-find in closed-form saturation regimes
-(R1..R4, see the module) and keeps the original generic formulas and Illinois solver as
-the reference. Here seeded random problems are spread over every regime and over the
-boundaries between them (a bound just reached, just not reached, exactly reached), and
-the fast scalar and vectorised paths are checked against the reference: durations to
-1e-12 relative, the duplicated scalar formulas bit for bit against the generic ones, the
-regime polynomials against the piecewise final position, and interception residuals.
+``gcs.planning.roots`` solves the to-rest root-find in closed-form saturation regimes
+(R1..R4, see ``gcs.planning.family``) and keeps a generic Illinois solver as the reference.
+Here seeded random problems are spread over every regime and over the boundaries between
+them (a bound just reached, just not reached, exactly reached), and the fast scalar and batch
+paths are checked against the reference: durations to 1e-12 relative, the batch paths bit for
+bit against the scalar ones, the compiled kernels bit for bit against their interpreted
+source, the regime polynomials against the piecewise final position, and interception
+residuals.
 
-Run as a script for timings: ``/tmp/venv/bin/python tests/test_axis_regimes.py``.
+Run as a script for timings: ``python tests/test_axis_regimes.py``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ import numpy as np
 import pytest
 
 from gcs.planning import axis as ax
+from gcs.planning import family as fam
+from gcs.planning import roots
+from gcs.planning._jit import JIT_ENABLED, interpreted
 from gcs.planning import intercept, intercept_batch, reachable_interval, to_rest, to_rest_duration
 
 SEED = 4711
@@ -27,22 +31,22 @@ COND: list = []  # (relative duration difference, allowed by conditioning) where
 
 
 def ref_lam(p, v, a, lo, hi, J):
-    return ax._solve_to_rest_scalar(p, v, a, lo, hi, J)
+    return roots.to_rest_lam_ref(p, v, a, lo, hi, J)
 
 
 def duration(v, a, lo, hi, J, lam):
-    _, *T = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
+    _, *T = fam.family_arcs(v, a, lo, hi, J, lam)
     return sum(T)
 
 
 def end_position(p, v, a, lo, hi, J, lam):
-    s, *T = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
-    return ax._end_position(p, v, a, s, J, T)
+    s, *T = fam.family_arcs(v, a, lo, hi, J, lam)
+    return fam.end_position(p, v, a, s, J, *T)
 
 
 def regime(v, a, lo, hi, J, lam):
     """(side, first bound reached, opposite bound reached) of the family member lam."""
-    s, T1, T2, T3, T4, T5 = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
+    s, T1, T2, T3, T4, T5 = fam.family_arcs(v, a, lo, hi, J, lam)
     return (s, T2 > 0.0, T4 > 0.0)
 
 
@@ -79,7 +83,7 @@ def conditioning_slack(p, v, a, lo, hi, J, lam, d):
 
 def check_fast_vs_ref(p, v, a, lo, hi, J):
     lam_r = ref_lam(p, v, a, lo, hi, J)
-    lam_f = ax._to_rest_arcs_s(p, v, a, lo, hi, J)[0]
+    lam_f = roots.to_rest_arcs(p, v, a, lo, hi, J, 0.0)[0]
     d_r = duration(v, a, lo, hi, J, lam_r)
     d_f = duration(v, a, lo, hi, J, lam_f)
     if abs(d_f - d_r) > REL * d_r + 1e-15:  # allowed only on ill-conditioned problems
@@ -117,7 +121,7 @@ def boundary_problems(rng, n):
         for side in (1.0, -1.0):
             vn, an = side * v, side * a
             hin, L = (hi, -lo) if side > 0 else (-lo, hi)
-            um = ax._u_min_s(vn, an, hin, J)
+            um = fam.u_min(vn, an, hin, J)
             X = an * an / 2.0 - J * vn
             cands = [hin]
             if X + L * L > 0.0:
@@ -145,23 +149,22 @@ def test_regime_boundaries_agree_with_the_reference():
     assert len(COND) <= len(probs) // 500, COND  # ill-conditioned ones are rare
 
 
-def test_vectorised_fast_path_against_scalar_and_reference():
+def test_batch_path_against_scalar_and_reference():
+    """The batch path runs the scalar kernels element by element: bit for bit the scalar answer;
+    and both agree with the reference solver to 1e-12 (part of the starts out of bounds)."""
     rng = np.random.default_rng(SEED + 2)
     probs = random_states(rng, 3000) + boundary_problems(rng, 100)
     p, v, a, lo, hi, J = (np.array(x) for x in zip(*probs))
-    lam_a = ax._to_rest_lam_a(p, v, a, lo, hi, J, np.zeros_like(p))
-    for i, pr in enumerate(probs):
-        lam_s = ax._to_rest_lam_s(*pr)
-        d_a = duration(pr[1], pr[2], pr[3], pr[4], pr[5], float(lam_a[i]))
-        d_s = duration(pr[1], pr[2], pr[3], pr[4], pr[5], lam_s)
-        assert abs(d_a - d_s) <= 1e-13 * d_s + 1e-15, (pr, lam_a[i], lam_s)
-    # public entry points: vectorised durations against the reference solver on the whole array
     q0 = rng.uniform(-20, 20, p.size)
     a0 = a * rng.choice([1.0, 1.0, 1.7], p.size)  # part of them out of bounds
     q_f = q0 - p
     fast = to_rest_duration(q0, v, a0, q_f, lo, hi, J)
-    T0, _, _, T = ax._solve_to_rest_array_ref(q0, v, a0, q_f, lo, hi, J)
-    ref = T0 + T[0] + T[1] + T[2] + T[3] + T[4]
+    ref = np.empty_like(fast)
+    for i in range(p.size):
+        pr = (float(q0[i]), float(v[i]), float(a0[i]), float(q_f[i]), float(lo[i]), float(hi[i]), float(J[i]))
+        assert to_rest(*pr).duration == fast[i] or abs(to_rest(*pr).duration - fast[i]) <= 4e-16 * fast[i], pr
+        T0, _, q1, v1, a1 = fam.pre_arc(pr[0], pr[1], pr[2], pr[4], pr[5], pr[6])
+        ref[i] = T0 + duration(v1, a1, pr[4], pr[5], pr[6], ref_lam(q1 - pr[3], v1, a1, pr[4], pr[5], pr[6]))
     assert np.all(np.abs(fast - ref) <= REL * ref + 1e-15), np.max(np.abs(fast - ref) / (ref + 1e-300))
 
 
@@ -172,46 +175,43 @@ def test_scalar_to_rest_matches_reference_with_out_of_bound_starts():
         q0, v0, q_f = rng.uniform(-20, 20), rng.uniform(-15, 15), rng.uniform(-20, 20)
         a0 = rng.uniform(1.5 * lo, 1.5 * hi)
         m = to_rest(q0, v0, a0, q_f, lo, hi, J)
-        T0, j0, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+        T0, j0, p1, v1, a1 = fam.pre_arc(q0, v0, a0, lo, hi, J)
         d_ref = T0 + duration(v1, a1, lo, hi, J, ref_lam(p1 - q_f, v1, a1, lo, hi, J))
         assert abs(m.duration - d_ref) <= REL * d_ref + 1e-15
         assert abs(m.q_f - q_f) <= 1e-9 * (1 + abs(q_f))
 
 
-def test_duplicated_scalar_formulas_are_bitwise_the_generic_ones():
+@pytest.mark.skipif(not JIT_ENABLED, reason="the compiler is off: kernel and source are the same function")
+def test_compiled_kernels_are_their_interpreted_source_bit_for_bit():
+    """numba compiles the source without reassociating (no fastmath): the same floats either way."""
     rng = np.random.default_rng(SEED + 4)
-    for p, v, a, lo, hi, J in random_states(rng, 2000):
-        assert ax._u_min_s(v, a, hi, J) == ax._u_min(v, a, hi, J, ax._S)
+    for p, v, a, lo, hi, J in random_states(rng, 1500):
+        assert fam.u_min(v, a, hi, J) == interpreted(fam.u_min)(v, a, hi, J)
         for lam in (0.0, rng.uniform(0, 3), -rng.uniform(0, 3), rng.uniform(0, 300), -rng.uniform(0, 300)):
-            fast = ax._family_arcs_s(v, a, lo, hi, J, lam)
-            gen = ax._family_arcs(v, a, lo, hi, J, lam, ax._S)
-            assert fast == tuple(gen)
-            assert ax._end_position_s(p, v, a, fast[0], J, fast[1:]) == ax._end_position(p, v, a, fast[0], J,
-                                                                                        fast[1:])
-            t = rng.uniform(0, 1.2) * sum(fast[1:])
-            um = ax._u_min_s(v, a, hi, J) if lam >= 0 else ax._u_min_s(-v, -a, -lo, J)
+            arcs = fam.family_arcs(v, a, lo, hi, J, lam)
+            assert arcs == interpreted(fam.family_arcs)(v, a, lo, hi, J, lam)
+            assert fam.end_position(p, v, a, arcs[0], J, *arcs[1:]) == interpreted(fam.end_position)(
+                p, v, a, arcs[0], J, *arcs[1:])
+            t = rng.uniform(0, 1.2) * sum(arcs[1:])
+            um = fam.u_min(v, a, hi, J) if lam >= 0 else fam.u_min(-v, -a, -lo, J)
             sg = 1.0 if lam >= 0 else -1.0
             L, hin = (-lo, hi) if lam >= 0 else (hi, -lo)
             args = (abs(lam), t, sg * v, sg * a, sg * p, L, hin, J, um, (a * a / 2.0 - J * sg * v))
-            assert ax._pos_slope_ns(*args) == ax._pos_slope_n(*args, ax._S)
-    # scalar and vectorised G, bit for bit
-    st = random_states(rng, 500)
-    p, v, a, lo, hi, J = (np.array(x) for x in zip(*st))
-    X, C0 = ax._norm_consts(p, v, a, J)
-    um = ax._u_min(v, a, hi, J, ax._A)
-    for u in (um, um + rng.uniform(0, 1, p.size), um + rng.uniform(0, 100, p.size), hi):
-        g = ax._g_a(X, C0, -lo, hi, u)
-        assert all(g[i] == ax._g_s(X[i], C0[i], -lo[i], hi[i], u[i]) for i in range(p.size))
+            assert fam.pos_slope_n(*args) == interpreted(fam.pos_slope_n)(*args)
+        X, C0 = fam.norm_consts(p, v, a, J)
+        u = fam.u_min(v, a, hi, J) + rng.uniform(0, 30)
+        assert fam.g_of_u(X, C0, -lo, hi, u) == interpreted(fam.g_of_u)(X, C0, -lo, hi, u)
+        assert roots.to_rest_lam(p, v, a, lo, hi, J, 0.0) == interpreted(roots.to_rest_lam)(p, v, a, lo, hi, J, 0.0)
 
 
 def test_closed_form_final_position_and_regime_polynomials():
     rng = np.random.default_rng(SEED + 5)
     for p, v, a, lo, hi, J in random_states(rng, 3000):
-        X, C0 = ax._norm_consts(p, v, a, J)
+        X, C0 = fam.norm_consts(p, v, a, J)
         L = -lo
-        um = ax._u_min_s(v, a, hi, J)
+        um = fam.u_min(v, a, hi, J)
         u = um + rng.exponential(1.0) * rng.choice([0.01, 1.0, 30.0])
-        G = ax._g_s(X, C0, L, hi, u)
+        G = fam.g_of_u(X, C0, L, hi, u)
         P = end_position(p, v, a, lo, hi, J, u - um)
         scale = J * J * (1 + abs(p)) + abs(C0) + (u * u + abs(X)) ** 1.5
         assert abs(G - J * J * P) <= 1e-12 * scale
@@ -220,17 +220,17 @@ def test_closed_form_final_position_and_regime_polynomials():
         D = A1 * A1 + A1 * h - X
         if u <= hi and D <= L * L:
             w = u + math.sqrt(max(D, 0.0))
-            val = ax._r1_fdf(w, X, C0)[0]
+            val = fam.r1_fdf(w, X, C0)[0]
             assert abs(val - w * G) <= 1e-12 * scale * (1 + w)
         elif u <= hi:
-            val = ax._r2_fdf(u, X, C0, L)[0]
+            val = fam.r2_fdf(u, X, C0, L)[0]
             assert abs(val - G) <= 1e-12 * scale
         elif D <= L * L:
-            val = ax._r3_fdf(math.sqrt(max(D, 0.0)), X, C0, hi)[0]
+            val = fam.r3_fdf(math.sqrt(max(D, 0.0)), X, C0, hi)[0]
             assert abs(val - G) <= 1e-10 * scale
         else:
-            val = ax._r4_fdf(h, X, C0, L, hi)[0]
-            al, be, ga = ax._r4_coeffs(X, C0, L, hi)
+            val = fam.r4_fdf(h, X, C0, L, hi)[0]
+            al, be, ga = fam.r4_coeffs(X, C0, L, hi)
             assert abs(val - G) <= 1e-12 * scale
             assert abs(al * h * h + be * h + ga - G) <= 1e-11 * (scale + al * h * h + abs(be * h))
 
@@ -238,15 +238,15 @@ def test_closed_form_final_position_and_regime_polynomials():
 def test_slope_in_lam_matches_finite_differences():
     rng = np.random.default_rng(SEED + 8)
     for p, v, a, lo, hi, J in random_states(rng, 2000):
-        X, C0 = ax._norm_consts(p, v, a, J)
-        um = ax._u_min_s(v, a, hi, J)
+        X, C0 = fam.norm_consts(p, v, a, J)
+        um = fam.u_min(v, a, hi, J)
         u = um + rng.exponential(1.0) * rng.choice([0.01, 1.0, 30.0])
         e = min(1e-6 * (1 + abs(u)), 1e-3 * (u - um))  # small against the distance to D = 0
         if abs(u - hi) < 2 * e:
             continue  # G has a kink at u = hi (push saturating): slope differs either side
-        num = (ax._g_s(X, C0, -lo, hi, u + e) - ax._g_s(X, C0, -lo, hi, u - e)) / (2 * e)
-        noise = 1e-14 * (abs(ax._g_s(X, C0, -lo, hi, u)) + abs(C0) + 1.0) / e  # rounding in the difference
-        assert ax._dg_du(X, C0, -lo, hi, u, ax._S) == pytest.approx(num, rel=1e-5, abs=noise)
+        num = (fam.g_of_u(X, C0, -lo, hi, u + e) - fam.g_of_u(X, C0, -lo, hi, u - e)) / (2 * e)
+        noise = 1e-14 * (abs(fam.g_of_u(X, C0, -lo, hi, u)) + abs(C0) + 1.0) / e  # rounding in the difference
+        assert fam.dg_du(X, C0, -lo, hi, u) == pytest.approx(num, rel=1e-5, abs=noise)
 
 
 def test_regime_derivatives_match_finite_differences():
@@ -255,8 +255,8 @@ def test_regime_derivatives_match_finite_differences():
         X, C0 = rng.uniform(-50, 50), rng.uniform(-500, 500)
         L, hi = rng.uniform(0.3, 10), rng.uniform(0.3, 30)
         x = rng.uniform(0.1, 20)
-        for fdf in (lambda y: ax._r1_fdf(y, X, C0), lambda y: ax._r2_fdf(y, X, C0, L),
-                    lambda y: ax._r3_fdf(y, X, C0, hi), lambda y: ax._r4_fdf(y, X, C0, L, hi)):
+        for fdf in (lambda y: fam.r1_fdf(y, X, C0), lambda y: fam.r2_fdf(y, X, C0, L),
+                    lambda y: fam.r3_fdf(y, X, C0, hi), lambda y: fam.r4_fdf(y, X, C0, L, hi)):
             e = 1e-6 * (1 + x)
             num = (fdf(x + e)[0] - fdf(x - e)[0]) / (2 * e)
             assert fdf(x)[1] == pytest.approx(num, rel=1e-6, abs=1e-6 * (1 + abs(fdf(x)[0])))
@@ -289,15 +289,26 @@ def intercept_problems(rng, n):
     return out
 
 
+def pos_slope(p, v, a, lo, hi, J, lam, t):
+    """(q(t), dq(t)/dlam) of family member lam from the in-bound state (p, v, a)."""
+    if lam >= 0.0:
+        s, pn, vn, an, L, hin, al = 1.0, p, v, a, -lo, hi, lam
+    else:
+        s, pn, vn, an, L, hin, al = -1.0, -p, -v, -a, hi, -lo, -lam
+    um = fam.u_min(vn, an, hin, J)
+    q, dq = fam.pos_slope_n(al, t, vn, an, pn, L, hin, J, um, an * an / 2.0 - J * vn)
+    return s * q, dq
+
+
 def intercept_slack(pr, lam, d):
     """Duration uncertainty forced by rounding at an interception: q(t_hat) is known to ~1e-15
     of the size of its terms, fixing lam only to that over dq/dlam (tiny near a reach limit,
     where q(t_hat) is flat, cubic, in lam)."""
     q0, v0, a0, q_hat, t_hat, lo, hi, J = pr
-    T0, _, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+    T0, _, p1, v1, a1 = fam.pre_arc(q0, v0, a0, lo, hi, J)
     t = t_hat - T0
     scale = 1.0 + abs(p1) + abs(q_hat) + t * (abs(v1) + t * (abs(a1) + t * J))
-    _, dq = ax._pos_slope_s(p1 - q_hat, v1, a1, lo, hi, J, lam, t)
+    _, dq = pos_slope(p1 - q_hat, v1, a1, lo, hi, J, lam, t)
     e = 1e-7 * (1.0 + abs(lam))
     dT = (duration(v1, a1, lo, hi, J, lam + e) - duration(v1, a1, lo, hi, J, lam - e)) / (2 * e)
     return abs(dT) * 1e-15 * scale / max(abs(dq), 1e-300) + 1e-15 * d
@@ -318,7 +329,7 @@ def test_intercept_residual_and_batch_agreement():
         for mm in (m, mb):
             q, _, _, _ = mm.sample(t_hat)
             assert abs(q - q_hat) <= 1e-9 * (1 + abs(q_hat)), (pr, q - q_hat)
-        T0, _, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+        T0, _, p1, v1, a1 = fam.pre_arc(q0, v0, a0, lo, hi, J)
         if t_hat < T0:
             continue
         t = t_hat - T0
@@ -327,12 +338,12 @@ def test_intercept_residual_and_batch_agreement():
         if min(q_hat - q_lo, q_hi - q_hat) <= 1e-12 * scale:
             # at a reach limit to rounding, q(t_hat) is flat (cubic) in lam: the duration is not
             # determined to 1e-12 by the data; the answer is the limit maneuver (full effort)
-            at_limit = ax._intercept_bracket_s(v1, a1, lo, hi, J, t)[0 if q_hat - q_lo < q_hi - q_hat else 1]
+            at_limit = fam.intercept_bracket(v1, a1, lo, hi, J, t)[0 if q_hat - q_lo < q_hi - q_hat else 1]
             d_lim = T0 + duration(v1, a1, lo, hi, J, at_limit)
             for mm in (m, mb):
                 assert mm.duration <= d_lim * (1 + 1e-9) + 1e-15, (pr, mm.duration, d_lim)
             continue
-        lam_r = ax._solve_intercept_scalar(p1 - q_hat, v1, a1, lo, hi, J, t)
+        lam_r = roots.intercept_lam_ref(p1 - q_hat, v1, a1, lo, hi, J, t)
         d_r = T0 + duration(v1, a1, lo, hi, J, lam_r)
         for mm in (m, mb):
             err = abs(mm.duration - d_r)
@@ -343,37 +354,36 @@ def test_intercept_residual_and_batch_agreement():
     assert slack_used <= len(probs) // 3
 
 
-def test_small_batches_take_the_loop_branch_and_agree():
-    """intercept_batch below ax._BATCH_LOOP_MAX problems runs the scalar path problem by problem;
-    it must agree with the vectorised branch and with intercept (infeasible ones included)."""
+def test_batches_of_any_size_are_the_scalar_answers():
+    """intercept_batch is the scalar kernel in a loop: any chunk of a batch gives the same arrays as
+    the whole batch, and each feasible problem the same duration as intercept (infeasible ones
+    included in the batch: inf duration)."""
     rng = np.random.default_rng(SEED + 9)
     probs = intercept_problems(rng, 600)
     B = [np.array(x) for x in zip(*probs)]
     B[3] = B[3] + np.where(rng.uniform(size=B[3].size) < 0.1, 1.0, 0.0)  # some infeasible
     big = intercept_batch(*B)
-    n = ax._BATCH_LOOP_MAX
-    for k in range(0, len(probs), n):
-        small = intercept_batch(*(x[k:k + n] for x in B))
-        assert set(small) == set(big)
-        assert np.array_equal(small["feasible"], big["feasible"][k:k + n])
-        for key in ("q_lo", "q_hi", "T0", "j0"):
-            assert np.array_equal(small[key], big[key][k:k + n]), key
-        f = small["feasible"]
-        d_s, d_b = small["duration"], big["duration"][k:k + n]
-        assert np.all(np.isinf(d_s[~f])) and np.all(np.isinf(d_b[~f]))
-        for i in np.flatnonzero(f):
-            pr = tuple(float(x[k + i]) for x in B)
-            m = intercept(*pr)
-            for d in (d_b[i], m.duration):  # same solver as intercept; p1 formed alike to rounding
-                if abs(d_s[i] - d) > REL * d + 1e-15 and not near_limit(pr):
-                    slack = intercept_slack(pr, float(big["lam"][k + i]), d)
-                    assert abs(d_s[i] - d) <= REL * d + slack, (pr, d_s[i], d)
+    assert not big["feasible"].all()
+    for n in (1, 7, 64, 200):
+        for k in range(0, len(probs), n):
+            small = intercept_batch(*(x[k:k + n] for x in B))
+            assert set(small) == set(big)
+            for key in small:
+                assert np.array_equal(small[key], big[key][..., k:k + n]), key
+    f = big["feasible"]
+    assert np.all(np.isinf(big["duration"][~f]))
+    for i in range(len(probs)):
+        pr = tuple(float(x[i]) for x in B)
+        m = intercept(*pr)
+        assert (m is None) == (not f[i])
+        if m is not None:
+            assert m.duration == pytest.approx(big["duration"][i], rel=4e-16, abs=0.0), pr
 
 
 def near_limit(pr):
     """Target within rounding (1e-12 of the terms) of a reach limit at t_hat."""
     q0, v0, a0, q_hat, t_hat, lo, hi, J = pr
-    T0, _, p1, v1, a1 = ax._scalar_setup(q0, v0, a0, lo, hi, J)
+    T0, _, p1, v1, a1 = fam.pre_arc(q0, v0, a0, lo, hi, J)
     t = max(t_hat - T0, 0.0)
     q_lo, q_hi = reachable_interval(q0, v0, a0, t_hat, lo, hi, J)
     scale = 1.0 + abs(p1) + abs(q_hat) + t * (abs(v1) + t * (abs(a1) + t * J))

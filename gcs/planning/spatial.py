@@ -1,27 +1,25 @@
 """Three axes: effort split, the 3D interception / to-rest plan, body rates and the command.
 
-Paper Sections II, III and V-C. The axes are planned independently with
-acceleration bounds that come from the thrust limits through ``c_z`` and
-``c_x`` (eqs. 28-31), so any per-axis plan keeps ``a_min <= |f| <= a_max``.
+Paper Sections II, III and V-C. The axes are planned independently with acceleration bounds that
+come from the thrust limits through ``c_z`` and ``c_x`` (eqs. 28-31), so any per-axis plan keeps
+``a_min <= |f| <= a_max``. The interception search (split, body rates and jerk bounds together)
+is compiled and documented in :mod:`gcs.planning.search`; this module validates, assembles the
+result and holds the to-rest plan and the command.
 
 Choices the paper leaves open, made here:
 
-* ``c_z``: the lowest value on a grid (``N_CZ`` points over
-  ``(g/a_max, 1)``) for which z intercepts and stays in the volume (paper
-  V-C step 1). Lower ``c_z`` leaves the most thrust for x and y.
-* ``c_x``: x gets ``L cos(theta)``, y gets ``L sin(theta)`` of the lateral
-  budget ``L``; among the grid values of ``theta`` for which both axes
-  intercept and stay in the volume, ``criterion`` picks one:
-  ``"min_time_to_rest"`` (default: the shortest time to rest over all axes)
-  or ``"middle"`` (the middle of the feasible range: most slack on both).
-* Tilt: when ``limits.tilt_max`` is set, the z lower bound is raised so
-  that ``|f_xy| <= tan(tilt_max) f_z`` always holds, and the lateral budget
-  is capped at ``0.9 g tan(tilt_max)`` so that z can still descend.
-* Body rates: eq. (8) along the plan. Within an arc every jerk is constant
-  and ``f`` is affine in time, so ``|omega_xy| = |f x j| / |f|^2`` and its
-  maximum on the arc is closed form (smallest ``|f|``). When it exceeds
-  ``omega_max``, all jerk bounds are lowered and the plan is made again
-  (paper Section III), at most ``MAX_JERK_REDUCTIONS`` times.
+* ``c_z``: a margin (``CZ_MARGIN``) above its lowest feasible value (paper V-C step 1): lower
+  ``c_z`` leaves the most thrust for x and y, the margin some slack for tracking.
+* ``c_x``: x gets ``L cos(theta)``, y gets ``L sin(theta)`` of the lateral budget ``L``; among
+  the feasible ``theta``, ``criterion`` picks one: ``"min_time_to_rest"`` (the shortest time to
+  rest over all axes) or ``"middle"`` (default: the middle of the feasible range, most slack).
+* Tilt: when ``limits.tilt_max`` is set, the z lower bound is raised so that
+  ``|f_xy| <= tan(tilt_max) f_z`` always holds, and the lateral budget is capped at
+  ``0.9 g tan(tilt_max)`` so that z can still descend.
+* Body rates (eq. 8): held on ``[0, t_hat]`` of an interception plan (the part that is flown;
+  why that is enough: :mod:`gcs.planning.search`), and along the whole of a to-rest plan, where
+  all jerk bounds are lowered together until they fit (paper Section III: with no deadline the
+  reach lost does not matter).
 """
 
 from __future__ import annotations
@@ -34,15 +32,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gcs.planning.axis import AxisManeuver, intercept, intercept_batch, reachable_interval, to_rest
-from gcs.planning.family import reach as _reach_s
+from gcs.planning import search
+from gcs.planning.axis import AxisManeuver, intercept, reachable_interval, to_rest
+from gcs.planning.search import CZ_MARGIN, MAX_JERK_REDUCTIONS
 from gcs.planning.limits import VehicleLimits, Volume
 
-N_CZ = 24
-N_THETA = 24
-MAX_JERK_REDUCTIONS = 8
-_EDGE = 1e-3  # keep every axis bound strictly away from zero
-CRITERIA = ("min_time_to_rest", "middle")
+CRITERIA = ("middle", "min_time_to_rest")  # in the order of search.MIDDLE, search.MIN_TIME
 
 
 class PlanStatus(enum.Enum):
@@ -54,6 +49,10 @@ class PlanStatus(enum.Enum):
     Z_LEAVES_VOLUME = "z maneuver leaves the volume"
     XY_LEAVES_VOLUME = "x/y maneuver leaves the volume"
     BODY_RATES = "body rates above the limit even with reduced jerk"
+
+
+_STATUS = (PlanStatus.OK, PlanStatus.Z_UNREACHABLE, PlanStatus.XY_UNREACHABLE, PlanStatus.Z_LEAVES_VOLUME,
+           PlanStatus.XY_LEAVES_VOLUME, PlanStatus.BODY_RATES)  # by search's status codes
 
 
 @dataclass(frozen=True)
@@ -92,15 +91,6 @@ def _bounds_arrays(c_x: np.ndarray, c_z: np.ndarray, limits: VehicleLimits) -> t
     return lo, hi
 
 
-def _cz_grid(limits: VehicleLimits) -> np.ndarray:
-    lo = limits.g / limits.a_max
-    span = 1.0 - lo
-    return np.linspace(lo + 1e-9 * span, 1.0 - 1e-9 * span, N_CZ)
-
-
-_THETA = np.linspace(_EDGE, math.pi / 2 - _EDGE, N_THETA)
-
-
 # --------------------------------------------------------------------------- the plan
 
 
@@ -110,8 +100,11 @@ class InterceptionPlan:
 
     Times are relative to the planning instant. ``t_hat`` is None for a
     to-rest plan. ``max_body_rate`` [rad/s] is the largest roll/pitch rate of
-    eq. (8) along the plan; ``jerk_scale`` the factor the jerk bounds were
-    lowered by to respect ``omega_max``.
+    eq. (8) along the part of the plan that is flown (up to ``t_hat`` for an
+    interception, all of it to rest), ``max_body_rate_tail`` the largest after
+    ``t_hat`` (not flown: the controller plans to rest afresh there);
+    ``jerk_scales`` the factors the x, y, z jerk bounds were lowered by to
+    respect ``omega_max`` and ``jerk_scale`` the smallest of them.
     """
 
     status: PlanStatus
@@ -128,6 +121,8 @@ class InterceptionPlan:
     bounds: AxisBounds | None = None
     g: float = 9.81
     n_candidates: int = 0
+    max_body_rate_tail: float = float("nan")
+    jerk_scales: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     @property
     def ok(self) -> bool:
@@ -182,55 +177,26 @@ def thrust_and_rates(acc: np.ndarray, jerk: np.ndarray, R: Any, g: float,
     return a, omega
 
 
-def max_body_rate(axes: Sequence[AxisManeuver], g: float, t_end: float = math.inf) -> float:
-    """Exact max of |omega_xy| (eq. 8) along three axis maneuvers.
+def _arc_arrays(axes: Sequence[AxisManeuver]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(a0 (3,), n (3,), jerks (3, 6), ends (3, 6)) of three maneuvers, for the compiled kernels."""
+    n = np.array([len(ax.jerks) for ax in axes], dtype=np.int64)
+    jerks = np.zeros((3, 6))
+    ends = np.zeros((3, 6))
+    for k, ax in enumerate(axes):
+        jerks[k, :n[k]] = ax.jerks
+        ends[k, :n[k]] = ax.switch_times
+    return np.array([ax.a0 for ax in axes], dtype=float), n, jerks, ends
 
-    On each interval between switch times jerk is constant and f affine in
-    time, so |omega| = |f x j| / |f|^2, largest where |f| is smallest.
-    Plain Python: a plan has at most ~18 such intervals.
+
+def max_body_rate(axes: Sequence[AxisManeuver], g: float, t_end: float = math.inf) -> float:
+    """Exact max of |omega_xy| (eq. 8) along three axis maneuvers, up to t_end [s] (default: all).
+
+    On each interval between switch times jerk is constant and f affine in time, so
+    |omega| = |f x j| / |f|^2, largest where |f| is smallest (:func:`gcs.planning.search.max_rate`).
     """
-    knots = sorted({0.0, *(t for ax in axes for t in ax.switch_times)})
-    # per axis: arc end times, jerks, and the state at each arc start
-    per_axis = []
-    for ax in axes:
-        starts, q, v, a, jerk = ax.knots()
-        per_axis.append((ax.switch_times, ax.jerks, starts, a, jerk))
-    best = 0.0
-    idx = [0, 0, 0]
-    for t0, t1 in zip(knots[:-1], knots[1:]):
-        if t0 >= t_end:
-            break
-        t1 = min(t1, t_end)
-        T = t1 - t0
-        if T <= 0.0:
-            continue
-        f = [0.0, 0.0, 0.0]
-        j = [0.0, 0.0, 0.0]
-        for k, (ends, jerks, starts, acc, _) in enumerate(per_axis):
-            i = idx[k]
-            while i < len(ends) and ends[i] <= t0:
-                i += 1
-            idx[k] = i
-            if i < len(ends):
-                j[k] = jerks[i]
-                f[k] = acc[i] + jerks[i] * (t0 - starts[i])
-            else:
-                j[k] = 0.0
-                f[k] = 0.0  # at rest
-        f[2] += g
-        jj = j[0] * j[0] + j[1] * j[1] + j[2] * j[2]
-        if jj == 0.0:
-            continue
-        tau = -(f[0] * j[0] + f[1] * j[1] + f[2] * j[2]) / jj
-        tau = min(max(tau, 0.0), T)
-        fm = (f[0] + j[0] * tau, f[1] + j[1] * tau, f[2] + j[2] * tau)
-        cx = f[1] * j[2] - f[2] * j[1]
-        cy = f[2] * j[0] - f[0] * j[2]
-        cz = f[0] * j[1] - f[1] * j[0]
-        w = math.sqrt(cx * cx + cy * cy + cz * cz) / (fm[0] * fm[0] + fm[1] * fm[1] + fm[2] * fm[2])
-        if w > best:
-            best = w
-    return best
+    a0, n, jerks, ends = _arc_arrays(axes)
+    T = max(ax.duration for ax in axes)
+    return float(search.max_rate(a0, n, jerks, ends, float(g), 0.0, min(float(t_end), T))[0])
 
 
 # --------------------------------------------------------------------------- validation
@@ -273,48 +239,75 @@ def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limi
     p0, v0, a0: current position [m], velocity [m/s], acceleration [m/s^2]
     (arena frame, z up). Failure is a status with a reason, never an exception;
     bad input raises ValueError naming the argument. ``jerk_scale_start`` in
-    (0, 1] starts the body-rate loop at a lowered jerk (a replanning caller
-    passes the last scale that worked); if nothing intercepts there, the loop
+    (0, 1] starts the body-rate search at lowered jerk bounds (a replanning caller
+    may pass the last scale that worked); if nothing intercepts there, the search
     starts over at full jerk.
     """
     js = float(jerk_scale_start)
     if not (math.isfinite(js) and 0.0 < js <= 1.0):
         raise ValueError(f"jerk_scale_start must be in (0, 1], got {jerk_scale_start!r}")
-    if js < 1.0:
-        plan = _plan_interception_scaled(p0, v0, a0, target, t_hat, limits, volume, criterion, js)
-        if plan.ok or plan.flyable_over_rate:
-            return plan
-    return _plan_interception_scaled(p0, v0, a0, target, t_hat, limits, volume, criterion, 1.0)
-
-
-def _plan_interception_scaled(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: VehicleLimits,
-                              volume: Volume | None, criterion: str, scale: float) -> InterceptionPlan:
-    """The body-rate loop of :func:`plan_interception`, from jerk scale ``scale``."""
     p0, v0, a0, target = _check_common(p0, v0, a0, target, limits, volume, criterion)
     t_hat = float(t_hat)
     if not math.isfinite(t_hat) or t_hat < 0.0:
         raise ValueError(f"t_hat must be finite and >= 0 s, got {t_hat!r}")
-    last: InterceptionPlan | None = None
-    for _ in range(MAX_JERK_REDUCTIONS + 1):
-        plan = _plan_interception_once(p0, v0, a0, target, t_hat, limits.scaled_jerk(scale) if scale != 1.0
-                                       else limits, volume, criterion, scale)
-        if not plan.ok:
-            if last is None:
-                return plan
-            # the last plan that intercepts is kept (axes included) so that a caller already
-            # committed to this throw can still fly it, knowingly over the rate limit
-            return dataclasses.replace(
-                last, status=PlanStatus.BODY_RATES,
-                reason=f"body rate {last.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} at jerk "
-                       f"x{last.jerk_scale:.3f}; lower jerk gives: {plan.reason}")
-        if plan.max_body_rate <= limits.omega_max:
-            return plan
-        last = plan
-        scale *= _rate_step(limits.omega_max, plan.max_body_rate)
-    assert last is not None
-    return dataclasses.replace(last, status=PlanStatus.BODY_RATES,
-                               reason=f"body rate {last.max_body_rate:.2f} rad/s > {limits.omega_max:.2f} after "
-                                      f"{MAX_JERK_REDUCTIONS} jerk reductions")
+    st = np.concatenate([p0, v0, a0])
+    lim = _limits_vector(limits)
+    vol = _volume_vector(volume)
+    crit = CRITERIA.index(criterion)
+    out = search.plan_search(st, target, t_hat, lim, vol, crit, js)
+    if js < 1.0 and out[search.O_STATUS] not in (search.OK, search.BODY_RATES):
+        out = search.plan_search(st, target, t_hat, lim, vol, crit, 1.0)
+    return _plan_from(out, p0, v0, a0, target, t_hat, limits, criterion)
+
+
+def _limits_vector(limits: VehicleLimits) -> np.ndarray:
+    tan_tilt = math.tan(limits.tilt_max) if limits.tilt_max is not None else 0.0
+    return np.array([limits.a_min, limits.a_max, limits.g, tan_tilt, limits.omega_max, *limits.j_max])
+
+
+def _volume_vector(volume: Volume | None) -> np.ndarray:
+    if volume is None:
+        return np.zeros(7)
+    return np.array([1.0, *volume.lo, *volume.hi])
+
+
+def _plan_from(out: np.ndarray, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: np.ndarray, t_hat: float,
+               limits: VehicleLimits, criterion: str) -> InterceptionPlan:
+    """InterceptionPlan from the output vector of :func:`gcs.planning.search.plan_search`."""
+    S = search
+    status = _STATUS[int(out[S.O_STATUS])]
+    tgt = (float(target[0]), float(target[1]), float(target[2]))
+    g = limits.g
+    scales = (float(out[S.O_SCALE]), float(out[S.O_SCALE + 1]), float(out[S.O_SCALE + 2]))
+    common = dict(jerk_scale=min(scales), jerk_scales=scales, g=g, n_candidates=int(out[S.O_EVALS]))
+    if status is PlanStatus.Z_UNREACHABLE:
+        return InterceptionPlan(status, f"{status.value}: z target {target[2]:.3f} m vs reach "
+                                        f"[{out[S.O_ZLO]:.3f}, {out[S.O_ZHI]:.3f}] m", tgt, t_hat, **common)
+    cz_min = float(out[S.O_CZMIN])
+    if status is PlanStatus.XY_UNREACHABLE:
+        return InterceptionPlan(status, f"{status.value}: no split of {out[S.O_L]:.2f} m/s^2 lateral thrust "
+                                        f"reaches ({target[0]:.3f}, {target[1]:.3f}) m (c_z={cz_min:.3f})", tgt, t_hat,
+                                c_z=cz_min, **common)
+    if status in (PlanStatus.Z_LEAVES_VOLUME, PlanStatus.XY_LEAVES_VOLUME):
+        return InterceptionPlan(status, f"{status.value}: every feasible split leaves the volume", tgt, t_hat,
+                                c_z=cz_min, **common)
+    axes = []
+    for k in range(3):
+        n = int(out[S.O_N + k])
+        jerks = tuple(out[S.O_JERK + 6 * k:S.O_JERK + 6 * k + n].tolist())
+        ends = tuple(out[S.O_END + 6 * k:S.O_END + 6 * k + n].tolist())
+        axes.append(AxisManeuver(float(p0[k]), float(v0[k]), float(a0[k]), jerks, ends))
+    rate = float(out[S.O_RATE])
+    if status is PlanStatus.OK:
+        reason = "ok"
+    else:
+        reason = (f"body rate {rate:.2f} rad/s > {limits.omega_max:.2f} up to t_hat with the jerk bounds lowered "
+                  f"to x({scales[0]:.3f}, {scales[1]:.3f}, {scales[2]:.3f}), no split fits")
+    bounds = AxisBounds(tuple(out[S.O_LO:S.O_LO + 3].tolist()), tuple(out[S.O_HI:S.O_HI + 3].tolist()))
+    return InterceptionPlan(status, reason, tgt, t_hat, c_x=float(out[S.O_CX]), c_z=float(out[S.O_CZ]),
+                            criterion=f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {criterion}",
+                            axes=(axes[0], axes[1], axes[2]), time_to_rest=max(ax.duration for ax in axes),
+                            max_body_rate=rate, bounds=bounds, max_body_rate_tail=float(out[S.O_TAIL]), **common)
 
 
 def _rate_step(omega_max: float, omega: float) -> float:
@@ -324,134 +317,6 @@ def _rate_step(omega_max: float, omega: float) -> float:
     most 70% per replan.
     """
     return max(0.3, min(0.9, 0.95 * omega_max / omega))
-
-
-_BISECT = 40          # bisection steps on a split parameter (closed-form reach checks only)
-CZ_MARGIN = 0.1       # c_z above its lowest feasible value, as a fraction of the rest of its range
-
-
-def _reach_axis(k: int, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, t_hat: float, lo: float, hi: float,
-                J: float) -> tuple[float, float]:
-    return _reach_s(float(p0[k]), float(v0[k]), float(a0[k]), t_hat, lo, hi, J)
-
-
-def _bisect_bool(ok, lo: float, hi: float, want_low: bool) -> float:
-    """Boundary of a monotone predicate on [lo, hi]: the smallest (want_low) or largest x with ok(x)."""
-    for _ in range(_BISECT):
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            if want_low:
-                hi = mid
-            else:
-                lo = mid
-        else:
-            if want_low:
-                lo = mid
-            else:
-                hi = mid
-    return hi if want_low else lo
-
-
-def _plan_interception_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: np.ndarray, t_hat: float,
-                            limits: VehicleLimits, volume: Volume | None, criterion: str,
-                            jerk_scale: float) -> InterceptionPlan:
-    """One plan at fixed jerk bounds: c_z then c_x, each found by bisection on closed-form reach.
-
-    Reachability of each axis is monotone in its split parameter (a larger bound reaches
-    further both ways), so the feasible c_z are an interval [c_z_min, 1) and the feasible
-    theta (x gets L cos(theta), y gets L sin(theta)) an interval; only the chosen split
-    is then planned with the (more expensive) interception solver.
-    """
-    tgt = tuple(float(x) for x in target)
-    jx, jy, jz = limits.j_max
-    g, a_max = limits.g, limits.a_max
-    cz_grid = _cz_grid(limits)
-    cz_lo_end, cz_hi_end = float(cz_grid[0]), float(cz_grid[-1])
-
-    tan_tilt = math.tan(limits.tilt_max) if limits.tilt_max is not None else None
-
-    def z_bounds(cz: float) -> tuple[float, float, float]:
-        """(z_lo, z_hi, lateral budget L) for c_z: scalar twin of _bounds_arrays."""
-        L = math.sqrt(max(a_max * a_max - (cz * a_max) ** 2, 0.0))
-        fz_min = limits.a_min
-        if tan_tilt is not None:
-            L = min(L, 0.9 * g * tan_tilt)
-            fz_min = max(fz_min, L / tan_tilt)
-        return fz_min - g, cz * a_max - g, L
-
-    def z_ok(cz: float) -> bool:
-        zl, zh, _ = z_bounds(cz)
-        q_lo, q_hi = _reach_axis(2, p0, v0, a0, t_hat, zl, zh, jz)
-        return q_lo <= target[2] <= q_hi
-
-    if not z_ok(cz_hi_end):
-        zl, zh, _ = z_bounds(cz_hi_end)
-        q_lo, q_hi = _reach_axis(2, p0, v0, a0, t_hat, zl, zh, jz)
-        return InterceptionPlan(PlanStatus.Z_UNREACHABLE,
-                                f"{PlanStatus.Z_UNREACHABLE.value}: z target {target[2]:.3f} m vs reach "
-                                f"[{q_lo:.3f}, {q_hi:.3f}] m", tgt, t_hat, jerk_scale=jerk_scale, g=g)
-    cz_min = cz_lo_end if z_ok(cz_lo_end) else _bisect_bool(z_ok, cz_lo_end, cz_hi_end, want_low=True)
-
-    def theta_interval(L: float) -> tuple[float, float] | None:
-        t_lo, t_hi = float(_THETA[0]), float(_THETA[-1])
-
-        def x_ok(th: float) -> bool:
-            b = math.cos(th) * L
-            q_lo, q_hi = _reach_axis(0, p0, v0, a0, t_hat, -b, b, jx)
-            return q_lo <= target[0] <= q_hi
-
-        def y_ok(th: float) -> bool:
-            b = math.sin(th) * L
-            q_lo, q_hi = _reach_axis(1, p0, v0, a0, t_hat, -b, b, jy)
-            return q_lo <= target[1] <= q_hi
-
-        if not (x_ok(t_lo) and y_ok(t_hi)):
-            return None
-        th_x = t_hi if x_ok(t_hi) else _bisect_bool(x_ok, t_lo, t_hi, want_low=False)
-        th_y = t_lo if y_ok(t_lo) else _bisect_bool(y_ok, t_lo, t_hi, want_low=True)
-        return (th_y, th_x) if th_y <= th_x else None
-
-    # c_z: a little above the lowest feasible value when x/y still fit there (slack for tracking)
-    z_reason = PlanStatus.Z_LEAVES_VOLUME
-    xy_seen = False
-    for cz in (cz_min + CZ_MARGIN * (cz_hi_end - cz_min), cz_min + 0.25 * CZ_MARGIN * (cz_hi_end - cz_min), cz_min,
-               cz_min + 0.5 * (cz_hi_end - cz_min)):
-        zl, zh, L = z_bounds(cz)
-        interval = theta_interval(L)
-        if interval is None:
-            continue
-        xy_seen = True
-        mz = intercept(p0[2], v0[2], a0[2], target[2], t_hat, zl, zh, jz)
-        if mz is None or not _in_volume(mz, 2, volume):
-            continue
-        th_a, th_b = interval
-        mid = 0.5 * (th_a + th_b)
-        tries = (mid, 0.5 * (th_a + mid), 0.5 * (mid + th_b), th_a + 1e-9, th_b - 1e-9)
-        if criterion == "min_time_to_rest":
-            tries = (_min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b),) + tries
-        for th in tries:
-            bx, by = math.cos(th) * L, math.sin(th) * L
-            mx = intercept(p0[0], v0[0], a0[0], target[0], t_hat, -bx, bx, jx)
-            my = intercept(p0[1], v0[1], a0[1], target[1], t_hat, -by, by, jy)
-            if mx is None or my is None:
-                continue
-            if _in_volume(mx, 0, volume) and _in_volume(my, 1, volume):
-                axes = (mx, my, mz)
-                cx = math.cos(th)
-                return InterceptionPlan(
-                    PlanStatus.OK, "ok", tgt, t_hat, c_x=cx, c_z=cz,
-                    criterion=f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {criterion}", axes=axes,
-                    time_to_rest=max(ax.duration for ax in axes), max_body_rate=max_body_rate(axes, g, t_hat),
-                    jerk_scale=jerk_scale, bounds=AxisBounds((-bx, -by, zl), (bx, by, zh)), g=g)
-            z_reason = PlanStatus.XY_LEAVES_VOLUME
-    if not xy_seen:
-        L = z_bounds(cz_min)[2]
-        return InterceptionPlan(PlanStatus.XY_UNREACHABLE,
-                                f"{PlanStatus.XY_UNREACHABLE.value}: no split of {L:.2f} m/s^2 lateral thrust "
-                                f"reaches ({target[0]:.3f}, {target[1]:.3f}) m (c_z={cz_min:.3f})", tgt, t_hat,
-                                c_z=cz_min, jerk_scale=jerk_scale, g=g)
-    return InterceptionPlan(z_reason, f"{z_reason.value}: every feasible split leaves the volume", tgt, t_hat,
-                            c_z=cz_min, jerk_scale=jerk_scale, g=g)
 
 
 def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bounds: AxisBounds,
@@ -469,7 +334,7 @@ def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bound
     axes = []
     for k in range(3):
         lo, hi, J = bounds.lo[k], bounds.hi[k], limits.j_max[k]
-        q_lo, q_hi = _reach_s(float(p0[k]), float(v0[k]), float(a0[k]), t_hat, lo, hi, J)
+        q_lo, q_hi = reachable_interval(float(p0[k]), float(v0[k]), float(a0[k]), t_hat, lo, hi, J)
         aim[k] = min(max(aim[k], q_lo), q_hi)
         m = intercept(p0[k], v0[k], a0[k], aim[k], t_hat, lo, hi, J)
         if m is None:  # rounding at the very edge of the interval: take the limit itself
@@ -487,7 +352,7 @@ def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bound
     return InterceptionPlan(status, f"fixed split, aim moved {100 * shift:.1f} cm into reach" if not out
                             else f"{status.value} at the fixed split", tuple(map(float, aim)), t_hat,
                             c_x=float("nan"), c_z=float("nan"), criterion="fixed split (best effort)", axes=axes_t,
-                            time_to_rest=max(ax.duration for ax in axes_t), max_body_rate=max_body_rate(axes_t, limits.g),
+                            time_to_rest=max(ax.duration for ax in axes_t), max_body_rate=max_body_rate(axes_t, limits.g, t_hat),
                             bounds=bounds, g=limits.g), shift
 
 
@@ -495,68 +360,14 @@ def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.nda
                    limits: VehicleLimits) -> np.ndarray:
     """Vectorised: for many (t_hat, target) pairs, does some effort split reach the target?
 
-    The same test as :func:`plan_interception`'s search (closed-form reach, bisection on
-    c_z then on theta), for all candidates at once; the volume and body rates are not
-    checked here (the full plan does that for the candidate finally chosen).
+    The same test as :func:`plan_interception`'s first step (the same compiled split search at
+    full jerk, :func:`gcs.planning.search.split_feasible_one`), for all candidates; the volume
+    and body rates are not checked here (the full plan does that for the candidate chosen).
     """
-    p0, v0, a0 = (np.asarray(x, dtype=float) for x in (p0, v0, a0))
-    t = np.asarray(t_hat, dtype=float).ravel()
-    tg = np.asarray(targets, dtype=float).reshape(-1, 3)
-    n = len(t)
-    jx, jy, jz = limits.j_max
-    cz_grid = _cz_grid(limits)
-    lo_end, hi_end = float(cz_grid[0]), float(cz_grid[-1])
-
-    def z_ok(cz: np.ndarray) -> np.ndarray:
-        L = _lateral_budget(cz, limits)
-        q_lo, q_hi = reachable_interval(p0[2], v0[2], a0[2], t, _z_lo(L, limits), cz * limits.a_max - limits.g, jz)
-        return (q_lo <= tg[:, 2]) & (tg[:, 2] <= q_hi)
-
-    feasible = z_ok(np.full(n, hi_end))
-    cz = _bisect_mask(z_ok, np.full(n, lo_end), np.full(n, hi_end), want_low=True)
-    L = _lateral_budget(cz, limits)
-
-    def ax_ok(k: int, bound: np.ndarray, J: float) -> np.ndarray:
-        q_lo, q_hi = reachable_interval(p0[k], v0[k], a0[k], t, -bound, bound, J)
-        return (q_lo <= tg[:, k]) & (tg[:, k] <= q_hi)
-
-    th_lo, th_hi = float(_THETA[0]), float(_THETA[-1])
-    feasible &= ax_ok(0, np.cos(th_lo) * L, jx) & ax_ok(1, np.sin(th_hi) * L, jy)
-    # largest theta with x reachable, smallest with y reachable
-    th_x = _bisect_mask(lambda th: ax_ok(0, np.cos(th) * L, jx), np.full(n, th_lo), np.full(n, th_hi),
-                        want_low=False)
-    th_y = _bisect_mask(lambda th: ax_ok(1, np.sin(th) * L, jy), np.full(n, th_lo), np.full(n, th_hi),
-                        want_low=True)
-    return feasible & (th_y <= th_x)
-
-
-def _bisect_mask(ok, lo: np.ndarray, hi: np.ndarray, want_low: bool) -> np.ndarray:
-    """Vectorised :func:`_bisect_bool`: the boundary of a monotone predicate, element by element.
-
-    An end that already satisfies the predicate (lo when want_low, hi otherwise) is returned as is.
-    """
-    end_ok = ok(lo if want_low else hi)
-    a, b = lo.copy(), hi.copy()
-    for _ in range(_BISECT):
-        mid = 0.5 * (a + b)
-        m = ok(mid)
-        if want_low:
-            b, a = np.where(m, mid, b), np.where(m, a, mid)
-        else:
-            a, b = np.where(m, mid, a), np.where(m, b, mid)
-    return np.where(end_ok, lo if want_low else hi, b if want_low else a)
-
-
-def _min_time_theta(p0, v0, a0, target, t_hat, L, jx, jy, th_a, th_b, n: int = 9) -> float:
-    """theta in [th_a, th_b] minimising max(T_x, T_y) on a small grid (one vectorised batch)."""
-    th = np.linspace(th_a, th_b, n)
-    bx, by = np.cos(th) * L, np.sin(th) * L
-    b = intercept_batch(np.r_[np.full(n, p0[0]), np.full(n, p0[1])], np.r_[np.full(n, v0[0]), np.full(n, v0[1])],
-                        np.r_[np.full(n, a0[0]), np.full(n, a0[1])],
-                        np.r_[np.full(n, target[0]), np.full(n, target[1])], t_hat,
-                        -np.r_[bx, by], np.r_[bx, by], np.r_[np.full(n, jx), np.full(n, jy)])
-    d = np.maximum(b["duration"][:n], b["duration"][n:])
-    return float(th[int(np.argmin(d))])
+    st = np.concatenate([np.asarray(x, dtype=float).reshape(3) for x in (p0, v0, a0)])
+    t = np.ascontiguousarray(np.asarray(t_hat, dtype=float).ravel())
+    tg = np.ascontiguousarray(np.asarray(targets, dtype=float).reshape(-1, 3))
+    return search.split_feasible_batch(st, t, tg, _limits_vector(limits))
 
 
 def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
