@@ -17,15 +17,22 @@ vec = st.tuples(*(st.floats(-1.0, 1.0) for _ in range(3)))
 
 
 def _dense_check(plan, lim):
+    """Thrust within bounds all along; body rates within the limit on the flown part (up to t_hat
+    for an interception, all of a to-rest plan), and the exact per-arc maxima bound every sample."""
     T = plan.time_to_rest
     t = np.linspace(0.0, T, 3001)
+    if plan.t_hat is not None:
+        t = np.union1d(t, np.linspace(0.0, plan.t_hat, 3001))
     p, v, a, j = plan.sample(t)
     f = a + np.array([0.0, 0.0, lim.g])
     nf = np.linalg.norm(f, axis=1)
     assert nf.min() >= lim.a_min - 1e-9 and nf.max() <= lim.a_max + 1e-9
     w = np.linalg.norm(np.cross(f, j), axis=1) / nf ** 2
-    assert w.max() <= lim.omega_max + 1e-9
-    assert w.max() <= plan.max_body_rate + 1e-9  # the exact per-arc maximum bounds every sample
+    flown = t <= (plan.t_hat if plan.t_hat is not None else T)
+    assert w[flown].max() <= lim.omega_max + 1e-9
+    assert w[flown].max() <= plan.max_body_rate + 1e-9  # the exact per-arc maximum bounds every sample
+    if plan.t_hat is not None and (~flown).any():
+        assert w[~flown].max() <= plan.max_body_rate_tail + 1e-9
     return p
 
 

@@ -21,19 +21,25 @@ import numba
 JIT_ENABLED: bool = not numba.config.DISABLE_JIT
 """True when the kernels are compiled (False under NUMBA_DISABLE_JIT=1)."""
 
-_KERNELS: list[Any] = []
+_ENTRIES: list[Any] = []
 
 
 def kernel(fn: Callable) -> Callable:
     """Compile ``fn`` in nopython mode with the on-disk cache (or leave it Python with the JIT off)."""
-    k = numba.njit(cache=True)(fn)
-    _KERNELS.append(k)
+    return numba.njit(cache=True)(fn)
+
+
+def entry(fn: Callable) -> Callable:
+    """A kernel called from Python (the kernels it calls are compiled into it): the warm-up checks
+    that every entry has been compiled."""
+    k = kernel(fn)
+    _ENTRIES.append(k)
     return k
 
 
-def kernels() -> list[Any]:
-    """Every kernel declared so far (the warm-up checks they all compiled)."""
-    return list(_KERNELS)
+def entries() -> list[Any]:
+    """Every entry kernel declared so far."""
+    return list(_ENTRIES)
 
 
 def interpreted(k: Any) -> Callable:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from gcs.planning import batch
-from gcs.planning._jit import kernel
+from gcs.planning._jit import entry, kernel
 from gcs.planning.maneuver import AxisManeuver, compact_arcs, from_compact
 from gcs.planning.roots import intercept_solution, to_rest_solution
 
@@ -46,7 +46,7 @@ def _args_ok(q0: float, v0: float, a0: float, q: float, lo: float, hi: float, J:
             and math.isfinite(lo) and math.isfinite(hi) and math.isfinite(J) and lo < 0.0 < hi and J > 0.0)
 
 
-@kernel
+@entry
 def _to_rest_kernel(q0: float, v0: float, a0: float, q_f: float, lo: float, hi: float, J: float):
     if not _args_ok(q0, v0, a0, q_f, lo, hi, J):
         return _BAD
@@ -54,7 +54,7 @@ def _to_rest_kernel(q0: float, v0: float, a0: float, q_f: float, lo: float, hi: 
     return compact_arcs(T0, j0, s, J, T1, T2, T3, T4, T5)
 
 
-@kernel
+@entry
 def _intercept_kernel(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, lo: float, hi: float,
                       J: float):
     if not (_args_ok(q0, v0, a0, q_hat, lo, hi, J) and math.isfinite(t_hat) and t_hat >= 0.0):

@@ -10,28 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.planning._jit import kernel
+from gcs.planning._jit import entry
 from gcs.planning.family import end_position, pre_arc, reach
 from gcs.planning.roots import intercept_solution, to_rest_solution
 
 
-@kernel
-def to_rest_batch(q0, v0, a0, q_f, lo, hi, J):
-    """(T0, j0, lam, s, T (5, n)) of the to-rest maneuvers."""
-    n = q0.shape[0]
-    T0 = np.empty(n)
-    j0 = np.empty(n)
-    lam = np.empty(n)
-    s = np.empty(n)
-    T = np.empty((5, n))
-    for i in range(n):
-        r = to_rest_solution(q0[i], v0[i], a0[i], q_f[i], lo[i], hi[i], J[i])
-        T0[i], j0[i], lam[i], s[i] = r[0], r[1], r[2], r[3]
-        T[0, i], T[1, i], T[2, i], T[3, i], T[4, i] = r[4], r[5], r[6], r[7], r[8]
-    return T0, j0, lam, s, T
-
-
-@kernel
+@entry
 def to_rest_duration_batch(q0, v0, a0, q_f, lo, hi, J):
     """Durations [s] of the to-rest maneuvers."""
     n = q0.shape[0]
@@ -42,7 +26,7 @@ def to_rest_duration_batch(q0, v0, a0, q_f, lo, hi, J):
     return out
 
 
-@kernel
+@entry
 def intercept_batch_arrays(q0, v0, a0, q_hat, t_hat, lo, hi, J):
     """(feasible, out (13, n)), out's rows: duration (inf where infeasible), q_f, T0, j0, s, T1..T5,
     lam, q_lo, q_hi (see :func:`gcs.planning.axis.intercept_batch`)."""
@@ -63,7 +47,7 @@ def intercept_batch_arrays(q0, v0, a0, q_hat, t_hat, lo, hi, J):
     return feas, out
 
 
-@kernel
+@entry
 def reach_batch(q0, v0, a0, t_hat, lo, hi, J):
     """(q_lo, q_hi) arrays: the reachable intervals at t_hat."""
     n = q0.shape[0]

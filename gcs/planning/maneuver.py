@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.planning._jit import interpreted, kernel
+from gcs.planning._jit import entry, interpreted
 from gcs.planning.family import advance as _advance_kernel
 
 _advance = interpreted(_advance_kernel)  # the same formula, run on numpy arrays and single floats here
@@ -17,7 +17,7 @@ _advance = interpreted(_advance_kernel)  # the same formula, run on numpy arrays
 N_ARCS = 6  # the bring-back arc and the family's five
 
 
-@kernel
+@entry
 def compact_arcs(T0: float, j0: float, s: float, J: float, T1: float, T2: float, T3: float, T4: float,
                  T5: float) -> tuple[int, float, float, float, float, float, float, float, float, float, float,
                                      float, float]:

@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 
-from gcs.planning._jit import kernel
+from gcs.planning._jit import entry, kernel
 from gcs.planning.family import advance, reach
 from gcs.planning.maneuver import compact_arcs
 from gcs.planning.roots import intercept_solution
@@ -50,7 +50,7 @@ from gcs.planning.roots import intercept_solution
 BISECT = 48             # bisection steps on a split parameter (closed-form reach checks only)
 EDGE = 1e-12            # split parameters stay this far (relative) inside their open ranges
 CZ_MARGIN = 0.1         # c_z above its lowest feasible value, as a fraction of the rest of its range
-MAX_JERK_REDUCTIONS = 8
+MAX_JERK_REDUCTIONS = 12
 BLAME_SHARE = 0.2       # an axis whose share of the peak rate is at least this gets its jerk lowered
 N_MIN_TIME = 9          # theta grid of the "min_time_to_rest" criterion
 
@@ -210,7 +210,7 @@ def extrema(q0: float, v0: float, a0: float, n: int, jerks: np.ndarray, ends: np
     return lo, hi
 
 
-@kernel
+@entry
 def max_rate(a0: np.ndarray, n: np.ndarray, jerks: np.ndarray, ends: np.ndarray, g: float, t_from: float,
              t_to: float) -> tuple[float, float, float, float]:
     """(max |omega_xy| [rad/s] of eq. (8) on [t_from, t_to], and each axis's share of it there).
@@ -315,7 +315,7 @@ def _min_time_theta(st: np.ndarray, tgt: np.ndarray, t_hat: float, L: float, Jx:
     return th_best
 
 
-@kernel
+@entry
 def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray, criterion: int,
                 scale0: float) -> np.ndarray:
     """The interception plan (layout O_*): see the module docstring for the order of the search.
@@ -430,7 +430,7 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
         if attempt == MAX_JERK_REDUCTIONS:
             break
         # lower the jerk of the axes that carry the peak, in proportion to the excess
-        r = max(0.3, min(0.9, 0.95 * omega_max / best_rate))
+        r = max(0.3, min(0.9, 0.9 * omega_max / best_rate))
         top = max(best_blame[0], max(best_blame[1], best_blame[2]))
         for k in range(3):
             if best_blame[k] >= BLAME_SHARE * top:
@@ -464,7 +464,7 @@ def _write(out: np.ndarray, status: int, par: np.ndarray, rate: float, n: np.nda
     return out
 
 
-@kernel
+@entry
 def split_feasible_batch(st: np.ndarray, t_hat: np.ndarray, tgt: np.ndarray, lim: np.ndarray) -> np.ndarray:
     """:func:`split_feasible_one` for each (t_hat[i], tgt[i])."""
     out = np.empty(t_hat.shape[0], dtype=np.bool_)
