@@ -244,6 +244,7 @@ def bench_plan_interception(ctx: Context) -> list[str]:
     us = per_call_us(run, items, passes=1)  # outcomes counted once per problem
     us = np.minimum(us, per_call_us(plan_interception, items, passes=1))
     ctx.results["ours.plan_interception.us"] = float(np.median(us))
+    ctx.results["ours.plan_interception.p99"] = float(np.percentile(us, 99))
     counts = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
     return [f"plan_interception (3D, ours)      {fmt(us)}", f"  outcomes: {counts}"]
 
@@ -335,6 +336,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ruckig {getattr(ruckig, '__version__', '?')}")
     except ImportError:
         pass
+    from gcs.planning import warm_up
+
+    w = warm_up()  # compile or load every kernel first, as the CLI does before arming
+    print(f"warm-up: {w['seconds']:.2f} s for {w['kernels']} entry kernels (jit {'on' if w['jit'] else 'off'})")
     for name, fn in BENCHMARKS:
         if a.only and name not in a.only:
             continue

@@ -334,7 +334,6 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
     best_j = np.zeros((3, 6))
     best_e = np.zeros((3, 6))
     best_rate = math.inf
-    best_blame = np.zeros(3)
     best_par = np.zeros(9)  # cx, cz, L, scales x3, tail rate, ... (for the fallback)
     lo_b = np.zeros(3)
     hi_b = np.zeros(3)
@@ -355,12 +354,14 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
                 return out
             break
         d = cz_hi_end - cz_min
+        att_rate = math.inf  # this attempt's best rate, and each axis's share of it
+        att_blame = np.zeros(3)
         status = Z_LEAVES_VOLUME
         xy_seen = False
         for ci in range(7):
             # the paper's choice first (a margin above the lowest c_z), then the rest of the region
             cz = cz_min + d * (CZ_MARGIN, 0.25 * CZ_MARGIN, 0.0, 0.5, 0.25, 0.75, 0.95)[ci]
-            if ci >= 4 and best_rate == math.inf:
+            if ci >= 4 and att_rate == math.inf:
                 break  # the extra c_z are for the body rates only
             zl, zh, L = z_bounds(cz, a_min, a_max, g, tan_tilt)
             feas_th, th_a, th_b = theta_interval(st[0], st[3], st[6], tgt[0], st[1], st[4], st[7], tgt[1], t_hat,
@@ -373,7 +374,7 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
                 continue
             mid = 0.5 * (th_a + th_b)
             first = _min_time_theta(st, tgt, t_hat, L, Jx, Jy, th_a, th_b) if criterion == MIN_TIME else mid
-            n_th = 8 if best_rate < math.inf else 6
+            n_th = 8 if att_rate < math.inf else 6
             for ti in range(n_th):
                 if ti == 0:
                     th = first
@@ -405,9 +406,11 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
                 w, b0, b1, b2 = max_rate(a0, n, jerks, ends, g, 0.0, t_hat)
                 lo_b[0], lo_b[1], lo_b[2] = -bx, -by, zl
                 hi_b[0], hi_b[1], hi_b[2] = bx, by, zh
+                if w < att_rate:
+                    att_rate = w
+                    att_blame[0], att_blame[1], att_blame[2] = b0, b1, b2
                 if w <= omega_max or w < best_rate:
                     best_rate = w
-                    best_blame[0], best_blame[1], best_blame[2] = b0, b1, b2
                     best_n[:] = n
                     best_j[:, :] = jerks
                     best_e[:, :] = ends
@@ -418,7 +421,7 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
                 if w <= omega_max:
                     return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, best_lo, best_hi, a0, g,
                                   t_hat, cz_min, evals)
-        if best_rate == math.inf:
+        if att_rate == math.inf:
             if attempt == 0:
                 out[O_STATUS] = XY_UNREACHABLE if not xy_seen else status
                 out[O_CZMIN] = cz_min
@@ -430,10 +433,10 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
         if attempt == MAX_JERK_REDUCTIONS:
             break
         # lower the jerk of the axes that carry the peak, in proportion to the excess
-        r = max(0.3, min(0.9, 0.9 * omega_max / best_rate))
-        top = max(best_blame[0], max(best_blame[1], best_blame[2]))
+        r = max(0.3, min(0.9, 0.9 * omega_max / att_rate))
+        top = max(att_blame[0], max(att_blame[1], att_blame[2]))
         for k in range(3):
-            if best_blame[k] >= BLAME_SHARE * top:
+            if att_blame[k] >= BLAME_SHARE * top:
                 sc[k] = sc[k] * r
     return _write(out, BODY_RATES, best_par, best_rate, best_n, best_j, best_e, best_lo, best_hi, a0, g, t_hat,
                   cz_hi_end, evals)
