@@ -210,43 +210,39 @@ def bench_intercept(ctx: Context) -> list[str]:
 
 
 def bench_plan_interception(ctx: Context) -> list[str]:
-    try:
-        from gcs.planning import VehicleLimits, plan_interception
-    except ImportError as e:
-        return [f"plan_interception                 skipped: not importable yet ({e})"]
+    from gcs.planning import VehicleLimits, plan_interception
+
     rng = np.random.default_rng(ctx.seed + 2)
     n = min(ctx.n, 1000)
-    try:
-        limits = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(200.0, 200.0, 200.0), omega_max=20.0, g=9.81)
-    except TypeError as e:
-        return [f"plan_interception                 skipped: VehicleLimits signature differs ({e})"]
-    items = []
+    lines = []
+    # (name, limits, problems): the benchmark's own moving starts, and the acceptance test's targets from rest
+    fast = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(200.0, 200.0, 200.0), omega_max=20.0, g=9.81)
+    issue = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(60.0, 60.0, 60.0), omega_max=12.0, g=9.81)
+    moving, rest = [], []
+    z = np.zeros(3)
     for _ in range(n):
         p0 = np.array([0.0, 0.0, 1.5]) + rng.uniform(-1, 1, 3)
         v0 = rng.uniform(-1, 1, 3)
         a0 = rng.uniform(-1, 1, 3)
-        target = p0 + rng.uniform(-1.5, 1.5, 3)
-        t_hat = float(rng.uniform(0.6, 1.5))
-        items.append((p0, v0, a0, target, t_hat, limits))
-    outcomes: dict[str, int] = {}
+        moving.append((p0, v0, a0, p0 + rng.uniform(-1.5, 1.5, 3), float(rng.uniform(0.6, 1.5)), fast))
+        rest.append((z, z, z, rng.uniform(-1, 1, 3) * np.array([2.5, 2.5, 1.5]), float(rng.uniform(0.3, 1.3)), issue))
+    for name, items in (("moving start, j 200, omega 20", moving), ("from rest, j 60, omega 12  ", rest)):
+        outcomes: dict[str, int] = {}
 
-    def run(*a):
-        try:
-            plan = plan_interception(*a)
-            status = getattr(plan, "status", None)
-            key = "None" if plan is None else str(getattr(status, "name", status))
-        except Exception as e:  # a figure, not a verdict: count and go on
-            key = f"raised {type(e).__name__}"
-        outcomes[key] = outcomes.get(key, 0) + 1
+        def run(*a):
+            key = plan_interception(*a).status.name
+            outcomes[key] = outcomes.get(key, 0) + 1
 
-    per_call_us(run, items[:20], passes=1)
-    outcomes.clear()
-    us = per_call_us(run, items, passes=1)  # outcomes counted once per problem
-    us = np.minimum(us, per_call_us(plan_interception, items, passes=1))
-    ctx.results["ours.plan_interception.us"] = float(np.median(us))
-    ctx.results["ours.plan_interception.p99"] = float(np.percentile(us, 99))
-    counts = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
-    return [f"plan_interception (3D, ours)      {fmt(us)}", f"  outcomes: {counts}"]
+        per_call_us(run, items[:20], passes=1)
+        outcomes.clear()
+        us = per_call_us(run, items, passes=1)  # outcomes counted once per problem
+        us = np.minimum(us, per_call_us(plan_interception, items, passes=1))
+        if not lines:
+            ctx.results["ours.plan_interception.us"] = float(np.median(us))
+            ctx.results["ours.plan_interception.p99"] = float(np.percentile(us, 99))
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
+        lines += [f"plan_interception ({name}) {fmt(us)}", f"  outcomes: {counts}"]
+    return lines
 
 
 def bench_ruckig_to_rest(ctx: Context) -> list[str]:
