@@ -24,7 +24,7 @@ def test_interpreted_source_passes_the_planner_subset():
     probe = subprocess.run([sys.executable, "-c", "from gcs.planning._jit import JIT_ENABLED; print(JIT_ENABLED)"],
                            env=env, capture_output=True, text=True, timeout=120)
     assert probe.stdout.strip() == "False", probe.stderr
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-p", "no:xdist",
+    r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-p", "no:cacheprovider", "-p", "no:xdist",
                         *(str(TESTS / s) for s in SUBSET)], env=env, capture_output=True, text=True, timeout=900,
                        cwd=TESTS.parent)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
