@@ -32,6 +32,14 @@ mavlink:
   setpoint_prestream_s: 1.5  # setpoints streamed before asking for offboard; s; range [1.0, 10.0]
   tlog_dir: runs  # folder for .tlog files
 
+# ``gcs fly``'s preflight: how the autopilot's parameters are read and what they must allow
+preflight:
+  offboard_loss_max_s: 0.5  # longest COM_OF_LOSS_T accepted: PX4 flies the last body-rate setpoint this long after gcs stops; s; range [0.05, 10.0]
+  offboard_loss_min_s: 0.1  # shortest COM_OF_LOSS_T accepted: below it a short stall of the ground station triggers the failsafe; s; range [0.0, 5.0]
+  link_wait_s: 10.0  # wait this long for the vehicle's HEARTBEAT; s; range [0.0, 600.0]
+  read_timeout_s: 1.0  # wait this long for the answers to one round of requests; s; range [0.05, 60.0]
+  read_attempts: 3  # request rounds before a parameter counts as missing; range [1, 100]
+
 # OptiTrack NatNet client settings and the mocap-to-arena axis mapping.
 natnet:
   server_ip: 127.0.0.1  # Motive (or sim-bridge) address
@@ -108,7 +116,7 @@ sim:
     a_full_mps2: 20.6  # true thrust at throttle 1 (controller assumes thrust_map); m/s^2; range [1.0, 200.0]
     thrust_map_kind: linear  # true shape of the thrust map; one of linear, quadratic
     linear_drag_per_s: 0.05  # small linear air drag; 1/s; range [0.0, 5.0]
-    body_rate_limit_radps: 12.0  # autopilot rate clamp; rad/s; range (0.0, 100.0]
+    body_rate_limit_radps: 12.0  # offboard body-rate setpoints are clamped to this (the airframe, not a PX4 parameter); rad/s; range (0.0, 100.0]
     hit_offset_m: [0.0, 0.0, 0.0]  # hit point, body frame FLU; m; range [-1.0, 1.0]
     start_position_m: [0.0, 0.0, 0.0]  # arena frame, on the floor; m; range [-1000.0, 1000.0]
   mocap:
@@ -137,9 +145,19 @@ sim:
   link:
     gcs_address: "127.0.0.1:14540"  # where the vehicle sends (a GCS listens with udpin)
     system_id: 1  # vehicle system id; range [1, 255]
-    offboard_timeout_s: 0.5  # setpoint loss longer than this = failsafe; s; range [0.05, 10.0]
     results_file: ""  # JSON-lines file for hits and misses ('' = none)
     bind_address: "127.0.0.1:0"  # vehicle's own UDP endpoint (port 0 = ephemeral, like PX4 SITL)
     attitude_rate_hz: 100.0  # ATTITUDE and ATTITUDE_QUATERNION rate; Hz; range [1.0, 1000.0]
     position_rate_hz: 50.0  # LOCAL_POSITION_NED rate; Hz; range [1.0, 1000.0]
     target_rate_hz: 50.0  # ATTITUDE_TARGET rate; Hz; range [1.0, 1000.0]
+  autopilot:
+    com_of_loss_t_s: 0.5  # COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost (PX4 default 1.0); s; range [0.0, 60.0]
+    com_obl_rc_act: 4  # COM_OBL_RC_ACT: offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized (no RC in the sim: Return, as PX4 1.17+ does by NAV_RCL_ACT's default), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm (PX4 default 0); range [0, 7]
+    com_rc_in_mode: 4  # COM_RC_IN_MODE: reported only, the sim has no RC (4 = no manual control; PX4 default 3); range [0, 8]
+    ekf2_ev_ctrl: 11  # EKF2_EV_CTRL: reported only (bits 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; PX4 default 0); range [0, 15]
+    mc_rollrate_max_degps: 720.0  # MC_ROLLRATE_MAX: roll-rate limit of the sim's own modes (Hold, Land, Return); offboard rate setpoints are not clamped by it, as in PX4 (PX4 default 220); deg/s; range [0.0, 1800.0]
+    mc_pitchrate_max_degps: 720.0  # MC_PITCHRATE_MAX: pitch-rate limit of the sim's own modes (PX4 default 220); deg/s; range [0.0, 1800.0]
+    mc_yawrate_max_degps: 200.0  # MC_YAWRATE_MAX: reported only (PX4 default 200); deg/s; range [0.0, 1800.0]
+    com_disarm_prflt_s: 10.0  # COM_DISARM_PRFLT: disarm when no take-off follows arming within this (<= 0: never; PX4 default 10); s; range [-1.0, 600.0]
+    com_disarm_land_s: 2.0  # COM_DISARM_LAND: disarm after landing for this long, in any mode (<= 0: never; PX4 default 2); s; range [-1.0, 600.0]
+    offboard_prestream_s: 1.0  # not a PX4 parameter: offboard is accepted after setpoints streamed above 2 Hz this long (PX4's documented 1 s; 0 = PX4's code: one setpoint within COM_OF_LOSS_T); s; range [0.0, 10.0]

@@ -27,7 +27,7 @@ class SimVehicleConfig:
     a_full_mps2: float = setting(20.6, "m/s^2", 1.0, 200.0, doc="true thrust at throttle 1 (controller assumes thrust_map)")
     thrust_map_kind: str = setting("linear", choices=("linear", "quadratic"), doc="true shape of the thrust map")
     linear_drag_per_s: float = setting(0.05, "1/s", 0.0, 5.0, doc="small linear air drag")
-    body_rate_limit_radps: float = setting(12.0, "rad/s", 0.0, 100.0, lo_open=True, doc="autopilot rate clamp")
+    body_rate_limit_radps: float = setting(12.0, "rad/s", 0.0, 100.0, lo_open=True, doc="offboard body-rate setpoints are clamped to this (the airframe, not a PX4 parameter)")
     hit_offset_m: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "m", -1.0, 1.0, doc="hit point, body frame FLU")
     start_position_m: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="arena frame, on the floor")
 
@@ -75,12 +75,48 @@ class SimLinkConfig:
 
     gcs_address: str = setting("127.0.0.1:14540", doc="where the vehicle sends (a GCS listens with udpin)")
     system_id: int = setting(1, "", 1, 255, doc="vehicle system id")
-    offboard_timeout_s: float = setting(0.5, "s", 0.05, 10.0, doc="setpoint loss longer than this = failsafe")
     results_file: str = setting("", doc="JSON-lines file for hits and misses ('' = none)")
     bind_address: str = setting("127.0.0.1:0", doc="vehicle's own UDP endpoint (port 0 = ephemeral, like PX4 SITL)")
     attitude_rate_hz: float = setting(100.0, "Hz", 1.0, 1000.0, doc="ATTITUDE and ATTITUDE_QUATERNION rate")
     position_rate_hz: float = setting(50.0, "Hz", 1.0, 1000.0, doc="LOCAL_POSITION_NED rate")
     target_rate_hz: float = setting(50.0, "Hz", 1.0, 1000.0, doc="ATTITUDE_TARGET rate")
+
+
+@dataclass(frozen=True)
+class SimAutopilotConfig:
+    """The simulated PX4: the parameters it reports (PARAM protocol) and acts on.
+
+    Each field is one PX4 parameter, named after it, in PX4's unit. The
+    defaults are a vehicle set up as the README's PX4 section says, not PX4's
+    own defaults (given in each doc); a campaign can give the vehicle values
+    that disagree with the controller's config. PARAM_SET changes them for
+    the running simulator only.
+    """
+
+    com_of_loss_t_s: float = setting(0.5, "s", 0.0, 60.0, doc=(
+        "COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost (PX4 default 1.0)"))
+    com_obl_rc_act: int = setting(4, "", 0, 7, doc=(
+        "COM_OBL_RC_ACT: offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized (no RC in the sim: Return, "
+        "as PX4 1.17+ does by NAV_RCL_ACT's default), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm "
+        "(PX4 default 0)"))
+    com_rc_in_mode: int = setting(4, "", 0, 8, doc=(
+        "COM_RC_IN_MODE: reported only, the sim has no RC (4 = no manual control; PX4 default 3)"))
+    ekf2_ev_ctrl: int = setting(11, "", 0, 15, doc=(
+        "EKF2_EV_CTRL: reported only (bits 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; "
+        "PX4 default 0)"))
+    mc_rollrate_max_degps: float = setting(720.0, "deg/s", 0.0, 1800.0, doc=(
+        "MC_ROLLRATE_MAX: roll-rate limit of the sim's own modes (Hold, Land, Return); offboard rate setpoints "
+        "are not clamped by it, as in PX4 (PX4 default 220)"))
+    mc_pitchrate_max_degps: float = setting(720.0, "deg/s", 0.0, 1800.0, doc=(
+        "MC_PITCHRATE_MAX: pitch-rate limit of the sim's own modes (PX4 default 220)"))
+    mc_yawrate_max_degps: float = setting(200.0, "deg/s", 0.0, 1800.0, doc="MC_YAWRATE_MAX: reported only (PX4 default 200)")
+    com_disarm_prflt_s: float = setting(10.0, "s", -1.0, 600.0, doc=(
+        "COM_DISARM_PRFLT: disarm when no take-off follows arming within this (<= 0: never; PX4 default 10)"))
+    com_disarm_land_s: float = setting(2.0, "s", -1.0, 600.0, doc=(
+        "COM_DISARM_LAND: disarm after landing for this long, in any mode (<= 0: never; PX4 default 2)"))
+    offboard_prestream_s: float = setting(1.0, "s", 0.0, 10.0, doc=(
+        "not a PX4 parameter: offboard is accepted after setpoints streamed above 2 Hz this long (PX4's documented "
+        "1 s; 0 = PX4's code: one setpoint within COM_OF_LOSS_T)"))
 
 
 @dataclass(frozen=True)
@@ -91,6 +127,7 @@ class SimConfig:
     mocap: SimMocapConfig = section(SimMocapConfig)
     thrower: SimThrowerConfig = section(SimThrowerConfig)
     link: SimLinkConfig = section(SimLinkConfig)
+    autopilot: SimAutopilotConfig = section(SimAutopilotConfig)
 
 
 @dataclass(frozen=True)

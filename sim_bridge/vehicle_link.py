@@ -7,8 +7,16 @@ like PX4 SITL's offboard link, and once a valid message arrives it talks to
 whoever sent it. Frames are converted here and only via ``gcs.io.frames``:
 the autopilot and the physics speak arena/FLU, the wire speaks NED/FRD.
 
+Besides setpoints and commands it answers what PX4 answers a GCS: the
+PARAM protocol (PARAM_REQUEST_READ by name or index, PARAM_REQUEST_LIST,
+PARAM_SET, each answered with PARAM_VALUE; integers encoded bytewise as PX4
+does), AUTOPILOT_VERSION on request (its capabilities say bytewise), and
+the SET_MODE message besides DO_SET_MODE.
+
 Nothing a peer sends may crash it: garbage, truncated or oversized datagrams
-are dropped and counted in :class:`LinkCounters`.
+are dropped and counted in :class:`LinkCounters`; a PARAM_SET with the wrong
+type or a value out of range is refused with a STATUSTEXT and answered with
+the value still in force.
 """
 
 from __future__ import annotations
@@ -21,15 +29,27 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.io import frames
+from gcs.io.mavparam import (ParamEncoding, ParamValueError, decode_param, encode_param, param_field_bytes,
+                             param_id_bytes)
 from gcs.io.transport import Address, DatagramTransport
 from sim_bridge.autopilot import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND,
-                                  TYPE_MASK_BODY_RATES, Autopilot, MavResult, Reply, Severity, Text)
+                                  MAV_CMD_NAV_RETURN_TO_LAUNCH, TYPE_MASK_BODY_RATES, Autopilot, MavResult, Reply,
+                                  Severity, Text)
 from sim_bridge.quad import QuadState
 
 #: Largest datagram accepted. A MAVLink 2 frame is at most 280 bytes; PX4 packs
 #: several in one datagram but never more than an Ethernet MTU's worth.
 MAX_DATAGRAM_BYTES = 2048
 MAX_DATAGRAMS_PER_POLL = 256
+
+#: What AUTOPILOT_VERSION says the sim supports; PX4 reports these among others. The parameter
+#: encoding is PX4's: an integer's bytes in the float field (see gcs.io.mavparam).
+CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+PARAM_ENCODING = ParamEncoding.BYTEWISE
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MSG_ID_AUTOPILOT_VERSION = 148
 
 
 @dataclass(frozen=True)
@@ -46,6 +66,9 @@ class LinkCounters:
     setpoints_accepted: int = 0
     setpoints_refused: int = 0
     commands_received: int = 0
+    param_requests: int = 0
+    params_set: int = 0
+    param_sets_refused: int = 0
     messages_sent: int = 0
 
     @property
@@ -57,6 +80,12 @@ def parse_address(text: str) -> Address:
     """'host:port' -> (host, port)."""
     host, _, port = text.rpartition(":")
     return host or "127.0.0.1", int(port)
+
+
+def _asks_for_version(msg) -> bool:
+    """MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION, or the older MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES."""
+    return (msg.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+            or (msg.command == MAV_CMD_REQUEST_MESSAGE and msg.param1 == MSG_ID_AUTOPILOT_VERSION))
 
 
 class _Sink:
@@ -142,7 +171,12 @@ class VehicleLink:
             base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if ap.armed:
                 base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-            status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
+            if ap.terminated:
+                status = mavlink2.MAV_STATE_FLIGHT_TERMINATION
+            elif ap.in_failsafe:
+                status = mavlink2.MAV_STATE_CRITICAL
+            else:
+                status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
             self._send(self._tx.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4,
                                                  base, ap.custom_mode, status))
         R_ned_frd = frames.R_ned_frd_from_arena_flu(s.R_arena_flu, self.ned_from_arena)
@@ -232,6 +266,8 @@ class VehicleLink:
             self._send(self._tx.command_ack_encode(msg.command, int(reply.result), 0, 0,
                                                    msg.get_srcSystem(), msg.get_srcComponent()), addr)
             self._send_texts(now_s, reply.texts, addr)
+            if reply.accepted and _asks_for_version(msg):
+                self._send_autopilot_version(addr)  # after the ACK, as PX4 does
         elif kind == "SET_ATTITUDE_TARGET":
             if not self._for_us(msg.target_system):
                 return
@@ -244,6 +280,22 @@ class VehicleLink:
             reply = self.autopilot.attitude_target(now_s, int(msg.type_mask), rates_flu, float(msg.thrust))
             self._c["setpoints_accepted" if reply.accepted else "setpoints_refused"] += 1
             self._send_texts(now_s, reply.texts, addr)
+        elif kind == "SET_MODE":
+            # The older way to change mode (MAVROS uses it); PX4 answers it as DO_SET_MODE.
+            if not self._for_us(msg.target_system):
+                return
+            self.peer = addr
+            cm = int(msg.custom_mode)
+            reply = self.autopilot.set_mode(now_s, float(msg.base_mode), float((cm >> 16) & 0xFF),
+                                            float((cm >> 24) & 0xFF))
+            self._send(self._tx.command_ack_encode(MAV_CMD_DO_SET_MODE, int(reply.result), 0, 0,
+                                                   msg.get_srcSystem(), msg.get_srcComponent()), addr)
+            self._send_texts(now_s, reply.texts, addr)
+        elif kind in ("PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "PARAM_SET"):
+            if not self._for_us(msg.target_system):
+                return
+            self.peer = addr
+            self._param_message(now_s, kind, msg, addr)
         elif kind == "HEARTBEAT":
             self.peer = addr  # a GCS announcing itself becomes the telemetry peer
 
@@ -255,7 +307,59 @@ class VehicleLink:
             return ap.set_mode(now_s, float(msg.param1), float(msg.param2), float(msg.param3))
         if msg.command == MAV_CMD_NAV_LAND:
             return ap.land(now_s)
+        if msg.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ap.return_to_launch(now_s)
+        if _asks_for_version(msg):
+            return Reply(MavResult.ACCEPTED, accepted=True)
         return Reply(MavResult.UNSUPPORTED)
+
+    # ---------------------------------------------------------------- parameters
+
+    def _param_message(self, now_s: float, kind: str, msg, addr: Address) -> None:
+        """PARAM_REQUEST_READ (by name, or by index when param_index >= 0), PARAM_REQUEST_LIST, PARAM_SET."""
+        store = self.autopilot.parameters
+        self._c["param_requests"] += 1
+        if kind == "PARAM_REQUEST_LIST":
+            for i in range(store.count):
+                self._send_param(i, addr)
+            return
+        name = str(msg.param_id)
+        if kind == "PARAM_REQUEST_READ" and int(msg.param_index) >= 0:
+            spec = store.at(int(msg.param_index))
+            if spec is None:
+                self.send_text(now_s, Severity.WARNING, f"unknown param index {int(msg.param_index)}", addr)
+                return
+            name = spec.name
+        spec = store.spec(name)
+        if spec is None:
+            self.send_text(now_s, Severity.WARNING, f"unknown param: {name}", addr)
+            return
+        if kind == "PARAM_SET":
+            err = None
+            if int(msg.param_type) != spec.param_type:
+                err = f"{name}: type {int(msg.param_type)}, need {spec.param_type}"
+            else:
+                try:
+                    err = store.set(name, decode_param(param_field_bytes(msg), spec.param_type, PARAM_ENCODING))
+                except ParamValueError as exc:
+                    err = f"{name}: {exc}"
+            self._c["param_sets_refused" if err else "params_set"] += 1
+            if err:
+                self.send_text(now_s, Severity.WARNING, f"param set refused: {err}", addr)
+            # Answered either way: the GCS learns the value now in force (the new one or the old one).
+        self._send_param(store.index(name), addr)
+
+    def _send_param(self, index: int, addr: Address) -> None:
+        store = self.autopilot.parameters
+        spec = store.at(index)
+        assert spec is not None
+        value = encode_param(store.get(spec.name), spec.param_type, PARAM_ENCODING)
+        self._send(self._tx.param_value_encode(param_id_bytes(spec.name), value, spec.param_type, store.count, index),
+                   addr)
+
+    def _send_autopilot_version(self, addr: Address) -> None:
+        self._send(self._tx.autopilot_version_encode(CAPABILITIES, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                     self.system_id), addr)
 
     # ---------------------------------------------------------------- the tick
 

@@ -120,8 +120,7 @@ class World:
         self.params = QuadParams.from_config(cfg)
         start = initial_state or QuadState.at_rest(sv.start_position_m)
         self.quad = Quad(self.params, start)
-        self.autopilot = Autopilot(self.params, offboard_timeout_s=sl.offboard_timeout_s,
-                                   rate_limit_radps=sv.body_rate_limit_radps)
+        self.autopilot = Autopilot.from_config(self.params, cfg.sim.autopilot, sv.body_rate_limit_radps)
 
         def endpoint(given: DatagramTransport | None, addr: tuple[str, int]) -> DatagramTransport:
             if given is not None:

@@ -65,8 +65,9 @@ class Rig:
     def step(self, seconds: float) -> None:
         """Run the world; read what arrived every 20 ms (a socket buffer holds ~200 datagrams)."""
         end = self.world.t_s + seconds
-        while self.world.t_s < end - 1e-9:
-            self.world.step_until(min(end, self.world.t_s + 0.02))
+        half_step = 0.5 * self.world.dt_s  # durations off the physics grid round to the nearest step
+        while self.world.t_s < end - half_step:
+            self.world.step_until(min(end, self.world.t_s + 0.02) + half_step)
             self.pump()
 
     def of_type(self, kind: str, since_s: float = -1.0) -> list:
@@ -95,15 +96,45 @@ class Rig:
             self.setpoint(rates_frd, thrust)
             self.step(1.0 / rate_hz)
 
-    def command(self, cmd: int, *params: float, target: int | None = None, wait_s: float = 0.02):
+    def command(self, cmd: int, *params: float, target: int | None = None, wait_s: float = 0.02,
+                keep_streaming: bool = True):
         """COMMAND_LONG; returns the COMMAND_ACK for it (None if none came)."""
         p = list(params) + [0.0] * (7 - len(params))
         since = self.world.t_s
         self.gcs.mav.command_long_send(self.sysid if target is None else target, 1, cmd, 0, *p)
-        self.setpoint()  # keep the stream alive meanwhile
+        if keep_streaming:
+            self.setpoint()  # keep the stream alive meanwhile
         self.step(wait_s)
         acks = [m for m in self.of_type("COMMAND_ACK", since) if m.command == cmd]
         return acks[-1] if acks else None
+
+    # ------------------------------------------------------------------ PARAM protocol
+
+    def _param_values(self, since: float) -> list:
+        """PARAM_VALUEs read after since (strictly: the last pump before a request is stamped since)."""
+        return [m for t, m in self.msgs if m.get_type() == "PARAM_VALUE" and t > since]
+
+    def param_read(self, name: str = "", index: int = -1, wait_s: float = 0.02):
+        """PARAM_REQUEST_READ by name (index -1) or by index; the PARAM_VALUE answer or None."""
+        since = self.world.t_s
+        self.gcs.mav.param_request_read_send(self.sysid, 1, name.encode(), index)
+        self.step(wait_s)
+        got = self._param_values(since)
+        return got[-1] if got else None
+
+    def param_list(self, wait_s: float = 0.05) -> list:
+        since = self.world.t_s
+        self.gcs.mav.param_request_list_send(self.sysid, 1)
+        self.step(wait_s)
+        return self._param_values(since)
+
+    def param_set(self, name: str, value: float, param_type: int, wait_s: float = 0.02):
+        """PARAM_SET with value already in the float field's encoding; the PARAM_VALUE answer or None."""
+        since = self.world.t_s
+        self.gcs.mav.param_set_send(self.sysid, 1, name.encode(), value, param_type)
+        self.step(wait_s)
+        got = [m for m in self._param_values(since) if m.param_id == name]
+        return got[-1] if got else None
 
     def go_offboard_and_arm(self) -> None:
         self.stream(1.0)

@@ -5,6 +5,11 @@ Everything about the arena comes from the config: the MAVLink URL
 address and ports, the rigid-body names or ids, the mocap and NED axis
 mappings. Ctrl-C asks the controller to land (a second Ctrl-C stops at once;
 PX4's own offboard-loss failsafe then takes over).
+
+Before anything is armed, a preflight reads the PX4 parameters that decide
+whether the flight can work (gcs/mission/preflight.py has the rules), prints
+them beside the config's limits, and refuses with one sentence and exit code
+3 when one rules the flight out; ``--skip-preflight`` flies anyway.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ import time
 
 from gcs.config import ConfigError, load_config
 
+EXIT_PREFLIGHT_REFUSED = 3
+
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="gcs fly", description=__doc__.splitlines()[0])
@@ -24,6 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--throws", type=int, default=None, help="land after this many throws (default: config)")
     p.add_argument("--log", help="per-tick flight log (JSON lines); default runs/flight-<time>.jsonl")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--skip-preflight", action="store_true",
+                   help="fly even when the autopilot's parameters rule the flight out (they are still read and shown)")
     a = p.parse_args(argv)
     try:
         cfg = load_config(a.config)
@@ -55,6 +64,13 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"gcs fly: cannot open the links: {exc}", file=sys.stderr)
         return 2
+    print(f"gcs fly: MAVLink {cfg.mavlink.url}, NatNet {cfg.natnet.server_ip}:{cfg.natnet.command_port}, "
+          f"log {log_path}, tlog {tlog_path}", flush=True)
+    if not preflight(cfg, link, a.skip_preflight):
+        link.close()
+        tlog.close()
+        natnet.close()
+        return EXIT_PREFLIGHT_REFUSED
     flog = FlightLogWriter(log_path)
     controller = Controller(cfg, throws=a.throws)
     loop = FlightLoop(cfg, natnet, link, controller, flight_log=flog)
@@ -67,8 +83,6 @@ def main(argv: list[str] | None = None) -> int:
             controller.request_land()
 
     signal.signal(signal.SIGINT, on_sigint)
-    print(f"gcs fly: MAVLink {cfg.mavlink.url}, NatNet {cfg.natnet.server_ip}:{cfg.natnet.command_port}, "
-          f"log {log_path}, tlog {tlog_path}", flush=True)
     last_mode = [None]
 
     def on_tick(out):
@@ -90,3 +104,31 @@ def main(argv: list[str] | None = None) -> int:
     print(f"gcs fly: {loop.stats.ticks} ticks, latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
           f"replan p50 {rep['p50']} ms p99 {rep['p99']} ms; {controller.stats}")
     return 0
+
+
+def preflight(cfg, link, skip: bool) -> bool:
+    """Read the parameters, print them beside the config's limits; False when the flight is refused."""
+    from gcs.io.mavlink import read_parameters
+    from gcs.mission.preflight import PARAMETERS, check_parameters, refusal, table
+
+    pc = cfg.preflight
+    print(f"gcs fly: preflight: reading {', '.join(PARAMETERS)}", flush=True)
+    got = read_parameters(link, PARAMETERS, link_wait_s=pc.link_wait_s, timeout_s=pc.read_timeout_s,
+                          attempts=pc.read_attempts)
+    if not got.heartbeat:
+        print(f"gcs fly: preflight: no HEARTBEAT from system {cfg.mavlink.target_system} within "
+              f"{pc.link_wait_s:g} s", flush=True)
+    elif got.missing:
+        print(f"gcs fly: preflight: not reported after {got.attempts} request(s) of {pc.read_timeout_s:g} s: "
+              f"{', '.join(got.missing)}", flush=True)
+    verdicts = check_parameters({name: p.value for name, p in got.values.items()}, cfg)
+    print(table(verdicts), flush=True)
+    sentence = refusal(verdicts)
+    if sentence is None:
+        print("gcs fly: preflight passed", flush=True)
+        return True
+    if skip:
+        print(f"gcs fly: --skip-preflight: flying although the preflight says: {sentence}", flush=True)
+        return True
+    print(f"gcs fly: {sentence[0].upper()}{sentence[1:]} (--skip-preflight flies anyway)", file=sys.stderr, flush=True)
+    return False

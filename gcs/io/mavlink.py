@@ -19,6 +19,13 @@ Two ways to reach the vehicle, one message handling:
 
 Everything sent and received can be copied to a .tlog (:class:`gcs.log.TlogWriter`).
 
+Parameters: :meth:`MavlinkLink.request_parameter` sends PARAM_REQUEST_READ
+and the PARAM_VALUE answers land in ``VehicleLinkState.parameters``, decoded
+with the encoding the vehicle's autopilot uses (``gcs.io.mavparam``: PX4
+puts an integer's bytes in the float field). :func:`read_parameters` is the
+one blocking helper (for ``gcs fly``'s preflight): it waits for the vehicle,
+asks, retries what did not come, and reports what is still missing.
+
 Frames: telemetry is kept as MAVLink sends it (NED world, FRD body);
 ``gcs.io.frames`` converts. Commands take FLU body rates and mass-normalised
 thrust [m/s^2] and convert through ``frames.frd_from_flu_rates`` and
@@ -36,6 +43,7 @@ import collections
 import math
 import numbers
 import os
+import time
 import types
 from dataclasses import dataclass, field
 from typing import Any, Deque, Iterable, Mapping, Protocol
@@ -44,6 +52,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
 from gcs.io import frames
+from gcs.io.mavparam import (ParamValueError, decode_param, encoding_for_autopilot, param_field_bytes,
+                             param_id_bytes)
 from gcs.io.thrust_map import ThrustMap
 from gcs.io.transport import Address, DatagramTransport
 
@@ -187,6 +197,20 @@ class AttitudeTargetTelemetry:
 
 
 @dataclass(frozen=True)
+class ParameterValue:
+    """A PARAM_VALUE from the vehicle, decoded; received_s on our clock [s]."""
+
+    name: str
+    value: int | float
+    """As the parameter's type says: int for the integer MAV_PARAM_TYPEs, float for REAL32."""
+    param_type: int
+    """MAV_PARAM_TYPE."""
+    index: int
+    count: int
+    received_s: float
+
+
+@dataclass(frozen=True)
 class LinkCounters:
     """What the link saw and did, since it was opened."""
 
@@ -214,6 +238,8 @@ class LinkCounters:
     """Read errors of the underlying connection."""
     thrust_clipped: int = 0
     """Setpoints whose thrust the thrust map had to clip."""
+    bad_param: int = 0
+    """PARAM_VALUEs dropped: undecodable value or type, or no vehicle HEARTBEAT yet to tell the encoding."""
 
 
 @dataclass(frozen=True)
@@ -246,6 +272,8 @@ class VehicleLinkState:
     attitude_quaternion: AttitudeQuaternionTelemetry | None = None
     local_position: LocalPositionNed | None = None
     attitude_target: AttitudeTargetTelemetry | None = None
+    parameters: Mapping[str, ParameterValue] = field(default_factory=_empty_mapping)
+    """The latest PARAM_VALUE per parameter name."""
     counters: LinkCounters = LinkCounters()
 
     def ack(self, command: int) -> CommandAck | None:
@@ -407,6 +435,8 @@ class MavlinkLink:
         self._sent_s: dict[int, float] = {}
         self._acks_view: Mapping[int, CommandAck] | None = None
         self._sent_view: Mapping[int, float] | None = None
+        self._params: dict[str, ParameterValue] = {}
+        self._params_view: Mapping[str, ParameterValue] | None = None
         self._snapshot: VehicleLinkState | None = VehicleLinkState()
         self._closed = False
 
@@ -614,6 +644,22 @@ class MavlinkLink:
             body_rates_frd_radps=(float(m.body_roll_rate), float(m.body_pitch_rate), float(m.body_yaw_rate)),
             thrust=float(m.thrust))
 
+    def _on_param_value(self, m: Any) -> None:
+        autopilot = self._f.get("autopilot")
+        if autopilot is None:
+            self._c["bad_param"] += 1  # the encoding of integers depends on the autopilot
+            return
+        try:
+            value = decode_param(param_field_bytes(m), int(m.param_type), encoding_for_autopilot(autopilot))
+        except ParamValueError:
+            self._c["bad_param"] += 1
+            return
+        name = str(m.param_id)
+        self._params_view = None
+        self._params[name] = ParameterValue(name=name, value=value, param_type=int(m.param_type),
+                                            index=int(m.param_index), count=int(m.param_count),
+                                            received_s=self._now_s)
+
     _handlers = {
         "HEARTBEAT": _on_heartbeat,
         "COMMAND_ACK": _on_command_ack,
@@ -622,6 +668,7 @@ class MavlinkLink:
         "ATTITUDE_QUATERNION": _on_attitude_quaternion,
         "LOCAL_POSITION_NED": _on_local_position_ned,
         "ATTITUDE_TARGET": _on_attitude_target,
+        "PARAM_VALUE": _on_param_value,
     }
 
     def _build_snapshot(self) -> VehicleLinkState:
@@ -629,6 +676,8 @@ class MavlinkLink:
             self._acks_view = types.MappingProxyType(dict(self._acks))
         if self._sent_view is None:
             self._sent_view = types.MappingProxyType(dict(self._sent_s))
+        if self._params_view is None:
+            self._params_view = types.MappingProxyType(dict(self._params))
         c = self._c
         counters = LinkCounters(**{name: int(c[name]) for name in LinkCounters.__dataclass_fields__})
         f = self._f
@@ -643,7 +692,7 @@ class MavlinkLink:
             statustexts=tuple(self._statustexts), statustexts_total=int(c["statustexts_total"]),
             attitude=f.get("attitude"), attitude_quaternion=f.get("attitude_quaternion"),
             local_position=f.get("local_position"), attitude_target=f.get("attitude_target"),
-            counters=counters)
+            parameters=self._params_view, counters=counters)
 
     # ------------------------------------------------------------------ sending
 
@@ -727,6 +776,23 @@ class MavlinkLink:
                                       (float(mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
                                        float(PX4_CUSTOM_MAIN_MODE_OFFBOARD), 0.0), now_s)
 
+    def request_parameter(self, name: str, now_s: float | None = None) -> bool:
+        """PARAM_REQUEST_READ by name (param_index -1); the answer arrives in ``state.parameters``.
+
+        Raises ValueError for a name that param_id (char[16], ASCII) cannot carry."""
+        raw = param_id_bytes(name)
+        if now_s is not None:
+            self._set_now(now_s)
+        s = self.settings
+        return self._send(self._codec.param_request_read_encode(s.target_system, s.target_component, raw, -1))
+
+    def request_parameter_list(self, now_s: float | None = None) -> bool:
+        """PARAM_REQUEST_LIST: the vehicle answers with a PARAM_VALUE for every parameter."""
+        if now_s is not None:
+            self._set_now(now_s)
+        s = self.settings
+        return self._send(self._codec.param_request_list_encode(s.target_system, s.target_component))
+
     def request_message_interval(self, message_id: int, rate_hz: float, now_s: float | None = None) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL (511): stream message_id at rate_hz [Hz] (0 = stop)."""
         if isinstance(rate_hz, bool) or not isinstance(rate_hz, numbers.Real) or not math.isfinite(rate_hz) \
@@ -767,3 +833,61 @@ class MavlinkLink:
 
 def _all_finite(vals: Iterable[Any]) -> bool:
     return all(math.isfinite(float(v)) for v in vals)
+
+
+@dataclass(frozen=True)
+class ParameterReadout:
+    """What :func:`read_parameters` got: the values, the names still missing, and whether the vehicle spoke."""
+
+    values: Mapping[str, ParameterValue]
+    missing: tuple[str, ...]
+    heartbeat: bool
+    attempts: int
+    """Request rounds sent."""
+
+
+def read_parameters(link: MavlinkLink, names: Iterable[str], *, link_wait_s: float = 10.0,
+                    timeout_s: float = 1.0, attempts: int = 3, clock: Any = time.monotonic,
+                    sleep: Any = time.sleep, poll_period_s: float = 0.01) -> ParameterReadout:
+    """Read parameters by name, blocking: wait up to link_wait_s [s] for a vehicle HEARTBEAT (its
+    autopilot decides how integers are encoded), then send PARAM_REQUEST_READ for each missing name,
+    wait up to timeout_s [s] for the answers, and ask again for what is missing, up to attempts rounds.
+
+    Sends our GCS heartbeat meanwhile. A name never answered is reported in ``missing``, never guessed."""
+    wanted = list(dict.fromkeys(names))
+    for name in wanted:
+        param_id_bytes(name)  # validates before anything is sent
+    if not timeout_s > 0 or not link_wait_s >= 0 or attempts < 1:
+        raise ValueError("read_parameters: timeout_s (s) must be > 0, link_wait_s (s) >= 0, attempts >= 1")
+
+    def tick() -> VehicleLinkState:
+        now = clock()
+        link.send_heartbeat(now)
+        return link.poll(now)
+
+    start = clock()
+    state = tick()
+    while state.autopilot is None and clock() - start < link_wait_s:
+        sleep(poll_period_s)
+        state = tick()
+    if state.autopilot is None:
+        return ParameterReadout(types.MappingProxyType({}), tuple(wanted), False, 0)
+    got: dict[str, ParameterValue] = {}
+    rounds = 0
+    while rounds < attempts:
+        missing = [n for n in wanted if n not in got]
+        if not missing:
+            break
+        rounds += 1
+        asked_s = clock()
+        for name in missing:
+            link.request_parameter(name, asked_s)
+        while clock() - asked_s < timeout_s and any(n not in got for n in missing):
+            sleep(poll_period_s)
+            state = tick()
+            for name in missing:
+                p = state.parameters.get(name)
+                if p is not None and p.received_s >= asked_s:  # an answer to this round, not an old value
+                    got[name] = p
+    return ParameterReadout(types.MappingProxyType(dict(got)), tuple(n for n in wanted if n not in got), True,
+                            rounds)
