@@ -4,39 +4,50 @@ MAVLink URL, NatNet address and ports, as a user would point it at a real arena.
 import json
 import subprocess
 import sys
-import time
 
 import pytest
-import yaml
 
-from gcs.io.transport import free_udp_port
-from gcs.config import config_to_mapping, config_with
-from sim_bridge.config import default_sitl_config
+from test_fly_preflight import PX4_DEFAULTS, arena_config, sent_commands, start_sim
 
 pytestmark = pytest.mark.realtime
 
 
-def test_gcs_fly_takes_off_and_hovers_from_its_config(tmp_path):
-    mav, mocap = free_udp_port(), free_udp_port()
-    cfg = config_with(default_sitl_config(), sim__link__gcs_address=f"127.0.0.1:{mav}", sim__mocap__command_port=mocap,
-                natnet__command_port=mocap, mavlink__url=f"udpin:127.0.0.1:{mav}",
-                mavlink__tlog_dir=str(tmp_path / "runs"))
-    path = tmp_path / "arena.yaml"
-    path.write_text(yaml.safe_dump(config_to_mapping(cfg)))
-    sim = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--config", str(path), "--duration", "30",
-                            "--throws", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+def fly(path, log, *extra: str, duration_s: float = 9.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", "--config", str(path), "--duration",
+                           str(duration_s), "--log", str(log), *extra], capture_output=True, text=True, timeout=90)
+
+
+def test_gcs_fly_passes_the_preflight_takes_off_and_hovers_from_its_config(tmp_path):
+    path, cfg = arena_config(tmp_path)
+    sim = start_sim(path)
     try:
-        time.sleep(1.0)
         log = tmp_path / "flight.jsonl"
-        r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", "--config", str(path), "--duration", "9",
-                            "--log", str(log)], capture_output=True, text=True, timeout=60)
+        r = fly(path, log, duration_s=14.0)  # generous: a loaded 2-core machine ticks both slowly
         assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        assert "gcs fly: preflight passed" in r.stdout and "720 deg/s (12.57 rad/s)" in r.stdout
         modes = [json.loads(line)["mode"] for line in log.read_text().splitlines()]
         assert "takeoff" in modes and modes[-1] == "hover", sorted(set(modes))
         last = json.loads(log.read_text().splitlines()[-1])
         assert abs(last["p"][2] - cfg.arena.hover_point_m[2]) < 0.1
         assert list((tmp_path / "runs").glob("*.tlog"))
         assert "offboard" in r.stdout and "ticks" in r.stdout
+    finally:
+        sim.terminate()
+        sim.wait(10)
+
+
+def test_skip_preflight_flies_a_vehicle_the_preflight_refuses(tmp_path):
+    """--skip-preflight: the same refusing parameters are shown, then it arms and takes off anyway."""
+    path, cfg = arena_config(tmp_path, **PX4_DEFAULTS)
+    sim = start_sim(path)
+    try:
+        log = tmp_path / "flight.jsonl"
+        r = fly(path, log, "--skip-preflight", duration_s=10.0)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        assert "--skip-preflight: flying although the preflight says: refusing to arm: COM_OF_LOSS_T" in r.stdout
+        modes = {json.loads(line)["mode"] for line in log.read_text().splitlines()}
+        assert "takeoff" in modes, sorted(modes)
+        assert 400 in sent_commands(tmp_path / "runs")
     finally:
         sim.terminate()
         sim.wait(10)

@@ -7,6 +7,7 @@ runs on a virtual clock; only the sockets are real.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -25,7 +26,7 @@ from pymavlink.dialects.v20 import common as m2  # noqa: E402
 
 from gcs.config import config_from_mapping  # noqa: E402
 from gcs.io.mavlink import (LinkSettings, MavlinkLink, PX4_CUSTOM_MAIN_MODE_OFFBOARD,  # noqa: E402
-                            VehicleLinkState)
+                            VehicleLinkState, read_parameters)
 from gcs.io.thrust_map import ThrustMap  # noqa: E402
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port  # noqa: E402
 
@@ -44,18 +45,24 @@ class _TransportFile:
 
 
 class FakeVehicle:
-    """PX4-like peer: HEARTBEAT (PX4, custom main mode in bits 16-23), ACKs 400 and 176."""
+    """PX4-like peer: HEARTBEAT (PX4, custom main mode in bits 16-23), ACKs 400 and 176, answers
+    PARAM_REQUEST_READ from ``params`` (name -> (value, MAV_PARAM_TYPE)), encoded here with struct as
+    PX4 (bytewise) or ArduPilot (C cast) would, independently of gcs.io.mavparam."""
 
     def __init__(self, mav: Any, recv_messages: Callable[[], list[Any]]) -> None:
         self.mav = mav
         self._recv = recv_messages
         self.armed = False
         self.custom_mode = 0
+        self.autopilot = m2.MAV_AUTOPILOT_PX4
+        self.params: dict[str, tuple[Any, int]] = {}
+        self.ignore_param_requests: dict[str, int] = {}
+        """name -> how many requests for it go unanswered (a lossy link)."""
         self.got: list[Any] = []
 
     def heartbeat(self) -> None:
         base = m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (m2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        self.mav.heartbeat_send(m2.MAV_TYPE_QUADROTOR, m2.MAV_AUTOPILOT_PX4, base, self.custom_mode,
+        self.mav.heartbeat_send(m2.MAV_TYPE_QUADROTOR, self.autopilot, base, self.custom_mode,
                                 m2.MAV_STATE_ACTIVE if self.armed else m2.MAV_STATE_STANDBY)
 
     def pump(self) -> None:
@@ -65,6 +72,26 @@ class FakeVehicle:
             self.got.append(m)
             if m.get_type() == "COMMAND_LONG":
                 self._command(m)
+            elif m.get_type() == "PARAM_REQUEST_READ":
+                self._param_request(m)
+
+    def send_param(self, name: str, value: Any, ptype: int, index: int = 0, count: int = 1) -> None:
+        if ptype == m2.MAV_PARAM_TYPE_REAL32 or self.autopilot == m2.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            f = float(value)
+        else:
+            fmt = {m2.MAV_PARAM_TYPE_INT32: "<i", m2.MAV_PARAM_TYPE_UINT8: "<B", m2.MAV_PARAM_TYPE_INT16: "<h",
+                   m2.MAV_PARAM_TYPE_UINT32: "<I"}[ptype]
+            f = struct.unpack("<f", struct.pack(fmt, value).ljust(4, b"\0"))[0]
+        self.mav.param_value_send(name.encode(), f, ptype, count, index)
+
+    def _param_request(self, m: Any) -> None:
+        name = m.param_id
+        if self.ignore_param_requests.get(name, 0) > 0:
+            self.ignore_param_requests[name] -= 1
+            return
+        if name in self.params:
+            names = sorted(self.params)
+            self.send_param(name, *self.params[name], index=names.index(name), count=len(names))
 
     def _command(self, m: Any) -> None:
         result = m2.MAV_RESULT_DENIED
@@ -514,3 +541,88 @@ def test_tcp_url_is_a_stream_packets_may_span_reads() -> None:
         link.close()
         peer.close()
         listener.close()
+
+
+# --------------------------------------------------------------------------- parameters
+
+INT32, REAL32 = m2.MAV_PARAM_TYPE_INT32, m2.MAV_PARAM_TYPE_REAL32
+
+
+def test_parameters_are_requested_by_name_and_px4_integers_decoded_bytewise(rig: Rig) -> None:
+    rig.vehicle.params = {"COM_OBL_RC_ACT": (4, INT32), "MC_PITCHRATE_MAX": (220.0, REAL32), "NEG": (-1, INT32),
+                          "QNAN_BITS": (2**31 - 1, INT32), "SMALL": (200, m2.MAV_PARAM_TYPE_UINT8)}
+    rig.now_s = 5.0
+    for name in rig.vehicle.params:
+        assert rig.link.request_parameter(name)
+    s = rig.settle(lambda: len(rig.link.state.parameters) == 5)
+    got = {n: (p.value, p.param_type) for n, p in s.parameters.items()}
+    assert got == {"COM_OBL_RC_ACT": (4, INT32), "MC_PITCHRATE_MAX": (220.0, REAL32), "NEG": (-1, INT32),
+                   "QNAN_BITS": (2**31 - 1, INT32), "SMALL": (200, m2.MAV_PARAM_TYPE_UINT8)}
+    assert isinstance(got["COM_OBL_RC_ACT"][0], int) and isinstance(got["MC_PITCHRATE_MAX"][0], float)
+    p = s.parameters["MC_PITCHRATE_MAX"]  # 16 characters: no NUL on the wire
+    assert (p.index, p.count, p.received_s) == (1, 5, 5.0)
+    req = rig.vehicle.of_type("PARAM_REQUEST_READ")[0]
+    assert (req.target_system, req.target_component, req.param_id, req.param_index) == (1, 1, "COM_OBL_RC_ACT", -1)
+    with pytest.raises(ValueError, match="1 to 16"):
+        rig.link.request_parameter("SEVENTEEN_CHARSXX")
+    with pytest.raises(ValueError):
+        rig.link.request_parameter("")
+
+
+@contextlib.contextmanager
+def memory_rig() -> Iterator[Rig]:
+    yield from _make_rig("memory")
+
+
+def _virtual_time(r: Rig) -> tuple[Callable[[], float], Callable[[float], None]]:
+    """A clock that sleep() advances, the fake vehicle answering meanwhile."""
+    def clock() -> float:
+        return r.now_s
+
+    def sleep(dt: float) -> None:
+        r.now_s += dt
+        r.vehicle.pump()
+    return clock, sleep
+
+
+def test_read_parameters_retries_and_reports_what_never_came() -> None:
+    with memory_rig() as r:
+        r.vehicle.params = {"A": (1, INT32), "B": (2.5, REAL32), "C": (3, INT32)}
+        r.vehicle.ignore_param_requests = {"B": 1, "NOPE": 99}
+        clock, sleep = _virtual_time(r)
+        out = read_parameters(r.link, ["A", "B", "NOPE", "C", "A"], timeout_s=0.5, attempts=3, clock=clock,
+                              sleep=sleep)
+        assert out.heartbeat and out.attempts == 3 and out.missing == ("NOPE",)
+        assert {n: p.value for n, p in out.values.items()} == {"A": 1, "B": 2.5, "C": 3}
+        asked = [m.param_id for m in r.vehicle.of_type("PARAM_REQUEST_READ")]
+        assert sorted(asked) == ["A", "B", "B", "C", "NOPE", "NOPE", "NOPE"]  # only what is missing, again
+        assert 1.5 <= r.now_s < 1.6  # three rounds of 0.5 s (the last one waited out in full)
+        assert r.vehicle.of_type("HEARTBEAT")  # our heartbeat went out meanwhile
+
+
+def test_read_parameters_gives_up_on_a_silent_vehicle() -> None:
+    link = MavlinkLink.from_transport(MemoryNetwork().endpoint(), None, SETTINGS, LINEAR)  # nobody there
+    now = [0.0]
+
+    def sleep(dt: float) -> None:
+        now[0] += dt
+    out = read_parameters(link, ["A", "B"], link_wait_s=2.0, clock=lambda: now[0], sleep=sleep)
+    assert not out.heartbeat and out.missing == ("A", "B") and out.attempts == 0 and not out.values
+    assert 2.0 <= now[0] < 2.02
+    with pytest.raises(ValueError):
+        read_parameters(link, ["A"], timeout_s=0.0, clock=lambda: now[0], sleep=sleep)
+    with pytest.raises(ValueError, match="1 to 16"):
+        read_parameters(link, ["NAME_OF_SEVENTEEN"], clock=lambda: now[0], sleep=sleep)
+    link.close()
+
+
+def test_ardupilot_integers_are_c_cast_and_bad_values_are_counted() -> None:
+    with memory_rig() as r:
+        r.vehicle.autopilot = m2.MAV_AUTOPILOT_ARDUPILOTMEGA
+        r.vehicle.heartbeat()
+        r.vehicle.send_param("ARMING_CHECK", 4, INT32)
+        r.vehicle.mav.param_value_send(b"HALF", 2.5, INT32, 1, 0)  # not a whole number: cannot be an INT32
+        r.vehicle.mav.param_value_send(b"WIDE", 1.0, m2.MAV_PARAM_TYPE_INT64, 1, 0)  # does not fit 4 bytes
+        s = r.drain()
+        assert s.parameters["ARMING_CHECK"].value == 4 and set(s.parameters) == {"ARMING_CHECK"}
+        assert s.counters.bad_param == 2

@@ -32,25 +32,33 @@ from sim_bridge.world import World
 
 pytestmark = pytest.mark.realtime
 
-QUIET = {"position_noise_m": 0.0, "ball_noise_m": 0.0, "attitude_noise_rad": 0.0, "drop_probability": 0.0,
-         "invalid_probability": 0.0, "command_port": 0, "rate_hz": 50.0}
+#: A light simulator (250 Hz physics, few mocap frames: MAVSDK does not read them), so that it keeps up with
+#: real time on a busy machine.
+SIM = {"vehicle": {"physics_rate_hz": 250.0},
+       "mocap": {"position_noise_m": 0.0, "ball_noise_m": 0.0, "attitude_noise_rad": 0.0, "drop_probability": 0.0,
+                 "invalid_probability": 0.0, "command_port": 0, "rate_hz": 10.0},
+       "link": {"attitude_rate_hz": 50.0, "position_rate_hz": 25.0, "target_rate_hz": 10.0}}
 
 
 class Recorder:
-    """Runs the world in real time in a thread and keeps its true state every few milliseconds."""
+    """Runs the world in real time in a thread and keeps its true state after every physics step.
+
+    (run_realtime steps in batches when its thread was held up; recording inside the step keeps
+    every state the test thread may have seen.)"""
 
     def __init__(self, world: World) -> None:
         self.world = world
         self.rows: list[tuple[float, object, bool, str]] = []
         self._stop = threading.Event()
+        self._step = world.step
+        world.step = self._record_step  # type: ignore[method-assign]  # step_until calls self.step()
         self._thread = threading.Thread(target=world.run_realtime,
-                                        kwargs=dict(duration_s=120.0, should_stop=self._record), daemon=True)
+                                        kwargs=dict(duration_s=120.0, should_stop=self._stop.is_set), daemon=True)
 
-    def _record(self) -> bool:
+    def _record_step(self) -> None:
+        self._step()
         w = self.world
-        if not self.rows or w.t_s - self.rows[-1][0] >= 0.005:
-            self.rows.append((w.t_s, w.vehicle, w.autopilot.armed, w.autopilot.mode.name))
-        return self._stop.is_set()
+        self.rows.append((w.t_s, w.vehicle, w.autopilot.armed, w.autopilot.mode.name))
 
     def __enter__(self) -> "Recorder":
         self._thread.start()
@@ -77,7 +85,7 @@ def roll_frd_rad(state, ned_from_arena) -> float:
 
 def test_mavsdk_arms_flies_offboard_rates_and_lands_the_simulator():
     port = free_udp_port()
-    cfg = sitl_config_from_mapping({"sim": {"mocap": QUIET, "link": {"gcs_address": f"127.0.0.1:{port}"}}})
+    cfg = sitl_config_from_mapping({"sim": {**SIM, "link": {**SIM["link"], "gcs_address": f"127.0.0.1:{port}"}}})
     world = World(cfg, max_throws=0)
     hover = world.params.hover_throttle
     M = world.ned_from_arena
@@ -99,7 +107,10 @@ def test_mavsdk_arms_flies_offboard_rates_and_lands_the_simulator():
             action.arm()  # on the ground in Hold, as MAVSDK's example does it
             assert world.autopilot.armed and world.vehicle.on_floor
             offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.0))
-            time.sleep(1.3)  # PX4 documents a second of setpoints before offboard; MAVSDK streams at 20 Hz
+            # PX4 documents a second of setpoints before offboard (MAVSDK streams them at 20 Hz); a second of
+            # the vehicle's time, which may lag the wall clock on a busy machine.
+            t_set = world.t_s
+            rec.wait_for(lambda: world.t_s - t_set > 1.3, 5.0, "1.3 s of setpoints")
             offboard.start()
             rec.wait_for(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 3.0, "MAVSDK to see Offboard")
             t_climb = world.t_s

@@ -46,11 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         print("gcs fly: --duration must be > 0 s", file=sys.stderr)
         return 2
     from gcs.io.mavlink import MavlinkLink
-    from gcs.io.natnet_client import NatNetClient, client_config_from
-    from gcs.io.transport import UdpTransport
     from gcs.log import FlightLogWriter, TlogWriter
-    from gcs.loop import FlightLoop, percentiles, run_realtime
-    from gcs.mission.controller import Controller, Mode
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     os.makedirs(cfg.mavlink.tlog_dir, exist_ok=True)
@@ -59,18 +55,29 @@ def main(argv: list[str] | None = None) -> int:
     tlog = TlogWriter(tlog_path)
     try:
         link = MavlinkLink.from_config(cfg, tlog=tlog)
-        natnet = NatNetClient(client_config_from(cfg.natnet),
-                              transport=UdpTransport((cfg.natnet.local_ip, 0)))
     except OSError as exc:
-        print(f"gcs fly: cannot open the links: {exc}", file=sys.stderr)
+        tlog.close()
+        print(f"gcs fly: cannot open the MAVLink link: {exc}", file=sys.stderr)
         return 2
     print(f"gcs fly: MAVLink {cfg.mavlink.url}, NatNet {cfg.natnet.server_ip}:{cfg.natnet.command_port}, "
           f"log {log_path}, tlog {tlog_path}", flush=True)
     if not preflight(cfg, link, a.skip_preflight):
         link.close()
         tlog.close()
-        natnet.close()
         return EXIT_PREFLIGHT_REFUSED
+    # Imported after the preflight: a refusal comes without loading the estimators and the planner.
+    from gcs.io.natnet_client import NatNetClient, client_config_from
+    from gcs.io.transport import UdpTransport
+    from gcs.loop import FlightLoop, percentiles, run_realtime
+    from gcs.mission.controller import Controller, Mode
+
+    try:
+        natnet = NatNetClient(client_config_from(cfg.natnet), transport=UdpTransport((cfg.natnet.local_ip, 0)))
+    except OSError as exc:
+        link.close()
+        tlog.close()
+        print(f"gcs fly: cannot open the NatNet link: {exc}", file=sys.stderr)
+        return 2
     flog = FlightLogWriter(log_path)
     controller = Controller(cfg, throws=a.throws)
     loop = FlightLoop(cfg, natnet, link, controller, flight_log=flog)

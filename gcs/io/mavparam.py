@@ -13,7 +13,9 @@ MAVSDK picks by the HEARTBEAT's autopilot (C cast for ArduPilot, bytewise
 for everything else); :func:`encoding_for_autopilot` does the same.
 Decoding reads the field's four bytes from the frame itself
 (:func:`param_field_bytes`): going through a Python float would turn the
-bit patterns of signalling NaNs into quiet ones and change the integer.
+bit patterns of signalling NaNs into quiet ones and change the integer. For
+the same reason encoding refuses the integers whose bytes are such a pattern
+(pymavlink packs the field from a Python float).
 """
 
 from __future__ import annotations
@@ -77,6 +79,10 @@ def encode_param(value: int | float, param_type: int, encoding: ParamEncoding) -
         raise ParamValueError(f"{value} does not fit MAV_PARAM_TYPE {param_type}") from None
     if encoding is ParamEncoding.C_CAST:
         return float(value)
+    bits = struct.unpack("<I", raw.ljust(4, b"\0"))[0]
+    if bits & 0x7F800000 == 0x7F800000 and bits & 0x007FFFFF and not bits & 0x00400000:
+        # A signalling NaN pattern: a Python float (pymavlink packs one) would come back quieted.
+        raise ParamValueError(f"{value} is a signalling-NaN bit pattern: the float field cannot carry it exactly")
     return struct.unpack("<f", raw.ljust(4, b"\0"))[0]
 
 
