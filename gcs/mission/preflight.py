@@ -100,14 +100,22 @@ def _offboard_loss(v: float, cfg: Any) -> Verdict:
     return Verdict("COM_OF_LOSS_T", v, shown, limit, Level.OK, "offboard loss is noticed in time")
 
 
+def _enum(param: str, v: Any, names: Mapping[int, str], limit: str) -> tuple[int, str, str] | Verdict:
+    """(value, its name, how it is shown), or the refusal of a value PX4 does not document."""
+    m = _int(v)
+    label = names.get(m) if m is not None else None
+    if label is None:
+        return Verdict(param, v, repr(v), limit, Level.REFUSE,
+                       f"{param} is {v!r}, not a value PX4 documents ({min(names)}-{max(names)})")
+    return m, label, f"{m} ({label})"
+
+
 def _obl_action(v: Any, rc_mode: Any) -> Verdict:
-    a = _int(v)
-    name = OBL_ACTIONS.get(a) if a is not None else None
-    shown = f"{a} ({name})" if name else repr(v)
     limit = "4 Land or 5 Hold"
-    if name is None:
-        return Verdict("COM_OBL_RC_ACT", v, shown, limit, Level.REFUSE,
-                       f"COM_OBL_RC_ACT is {v!r}, not an action PX4 documents (0-7)")
+    e = _enum("COM_OBL_RC_ACT", v, OBL_ACTIONS, limit)
+    if isinstance(e, Verdict):
+        return e
+    a, name, shown = e
     if a in (4, 5):
         return Verdict("COM_OBL_RC_ACT", a, shown, limit, Level.OK, f"on offboard loss PX4 flies {name} itself")
     if a in (0, 1, 2):
@@ -125,13 +133,11 @@ def _obl_action(v: Any, rc_mode: Any) -> Verdict:
 
 
 def _rc_in_mode(v: Any) -> Verdict:
-    m = _int(v)
-    name = RC_IN_MODES.get(m) if m is not None else None
-    shown = f"{m} ({name})" if name else repr(v)
     limit = "4 when flying without RC"
-    if name is None:
-        return Verdict("COM_RC_IN_MODE", v, shown, limit, Level.REFUSE,
-                       f"COM_RC_IN_MODE is {v!r}, not a value PX4 documents (0-8)")
+    e = _enum("COM_RC_IN_MODE", v, RC_IN_MODES, limit)
+    if isinstance(e, Verdict):
+        return e
+    m, _, shown = e
     if m == RC_DISABLED:
         return Verdict("COM_RC_IN_MODE", m, shown, limit, Level.OK, "no stick input is expected")
     return Verdict("COM_RC_IN_MODE", m, shown, limit, Level.WARN,
