@@ -154,7 +154,7 @@ sim:
     com_of_loss_t_s: 0.5  # COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost (PX4 default 1.0); s; range [0.0, 60.0]
     com_obl_rc_act: 4  # COM_OBL_RC_ACT: offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized (no RC in the sim: Return, as PX4 1.17+ does by NAV_RCL_ACT's default), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm (PX4 default 0); range [0, 7]
     com_rc_in_mode: 4  # COM_RC_IN_MODE: reported only, the sim has no RC (4 = no manual control; PX4 default 3); range [0, 8]
-    ekf2_ev_ctrl: 11  # EKF2_EV_CTRL: reported only (bits 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; PX4 default 0); range [0, 15]
+    ekf2_ev_ctrl: 11  # EKF2_EV_CTRL: reported only (bit values 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; PX4 default 0); range [0, 15]
     mc_rollrate_max_degps: 720.0  # MC_ROLLRATE_MAX: roll-rate limit of the sim's own modes (Hold, Land, Return); offboard rate setpoints are not clamped by it, as in PX4 (PX4 default 220); deg/s; range [0.0, 1800.0]
     mc_pitchrate_max_degps: 720.0  # MC_PITCHRATE_MAX: pitch-rate limit of the sim's own modes (PX4 default 220); deg/s; range [0.0, 1800.0]
     mc_yawrate_max_degps: 200.0  # MC_YAWRATE_MAX: reported only (PX4 default 200); deg/s; range [0.0, 1800.0]

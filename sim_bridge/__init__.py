@@ -1,7 +1,8 @@
 """sim_bridge: the vehicle and the arena, simulated, behind the same sockets as the real ones.
 
 - ``quad``, ``ball``, ``thrower``: pure physics, steppable with an explicit dt.
-- ``autopilot``: PX4-like arming / modes / offboard / failsafe rules (pure).
+- ``autopilot``: PX4's commander as PX4 documents it: modes, arming, offboard, failsafes, auto-disarm (pure);
+  ``px4_params``: the PX4 parameters it reports and acts on (``sim.autopilot``).
 - ``vehicle_link``: MAVLink 2 endpoint (pymavlink codec) over a DatagramTransport.
 - ``mocap_server``: NatNet server (``gcs.io.natnet`` codec).
 - ``world``: owns all of them on one clock. In-process::

@@ -102,7 +102,7 @@ class SimAutopilotConfig:
     com_rc_in_mode: int = setting(4, "", 0, 8, doc=(
         "COM_RC_IN_MODE: reported only, the sim has no RC (4 = no manual control; PX4 default 3)"))
     ekf2_ev_ctrl: int = setting(11, "", 0, 15, doc=(
-        "EKF2_EV_CTRL: reported only (bits 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; "
+        "EKF2_EV_CTRL: reported only (bit values 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; "
         "PX4 default 0)"))
     mc_rollrate_max_degps: float = setting(720.0, "deg/s", 0.0, 1800.0, doc=(
         "MC_ROLLRATE_MAX: roll-rate limit of the sim's own modes (Hold, Land, Return); offboard rate setpoints "

@@ -552,7 +552,8 @@ def test_param_read_by_index_and_unknown_names(rig):
     assert not rig.of_type("PARAM_VALUE", since)
 
 
-def test_param_set_changes_the_behaviour_and_refuses_bad_values(rig):
+def test_param_set_changes_the_behaviour_and_refuses_bad_values(fast):
+    rig = fast
     m = rig.param_set("COM_OBL_RC_ACT", bytewise(5), INT32)
     assert m is not None and as_int(m) == 5 and rig.world.autopilot.parameters.get("COM_OBL_RC_ACT") == 5
     t0 = rig.world.t_s
