@@ -120,9 +120,13 @@ class NatNetConfig:
     """OptiTrack NatNet client settings and the mocap-to-arena axis mapping."""
 
     server_ip: str = setting("127.0.0.1", doc="Motive (or sim-bridge) address")
-    local_ip: str = setting("127.0.0.1", doc="address to bind our socket to")
+    local_ip: str = setting("127.0.0.1", doc="our address: the command socket binds it and multicast is joined on its interface")
     command_port: int = setting(1510, "", 1, 65535, doc="server command port")
-    data_port: int = setting(1511, "", 0, 65535, doc="server data port (unicast data arrives on the command socket)")
+    transport: str = setting("auto", choices=("auto", "unicast", "multicast"),
+                             doc="where frames arrive: auto = as NAT_SERVERINFO announces; unicast = on the "
+                                 "command socket; multicast = on multicast_group:data_port")
+    multicast_group: str = setting("239.255.42.99", doc="multicast group to join when the server does not announce one (Motive's default)")
+    data_port: int = setting(1511, "", 1, 65535, doc="multicast data port when the server does not announce one (unicast data arrives on the command socket)")
     vehicle_body: str = setting("vehicle", doc="rigid-body name, or '#<id>' to select by id")
     ball_body: str = setting("ball", doc="rigid-body name, or '#<id>' to select by id")
     arena_from_mocap: tuple[tuple[float, float, float], ...] = setting(
@@ -133,6 +137,7 @@ class NatNetConfig:
 
     def validate(self, path: str) -> None:
         _check_rotation(self.arena_from_mocap, f"{path}.arena_from_mocap")
+        check_multicast_address(self.multicast_group, f"{path}.multicast_group")
 
 
 @dataclass(frozen=True)
@@ -243,6 +248,14 @@ class Config:
 
 
 # --------------------------------------------------------------------------- loading
+
+
+def check_multicast_address(address: str, path: str) -> None:
+    """A dotted-quad IPv4 multicast address, or a ConfigError naming `path`."""
+    parts = address.split(".")
+    ok = len(parts) == 4 and all(p.isdigit() and int(p) <= 255 for p in parts) and 224 <= int(parts[0]) <= 239
+    if not ok:
+        raise ConfigError(f"{path} must be an IPv4 multicast address (224.0.0.0 to 239.255.255.255), got {address!r}")
 
 
 def _check_rotation(m: Any, path: str) -> None:

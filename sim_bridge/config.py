@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
 
-from gcs.config import Config, ConfigError, config_from_mapping, default_config, load_config, section, setting
+from gcs.config import (Config, ConfigError, check_multicast_address, config_from_mapping, default_config, load_config,
+                        section, setting)
 
 
 @dataclass(frozen=True)
@@ -43,13 +44,26 @@ class SimMocapConfig:
     latency_s: float = setting(0.005, "s", 0.0, 0.2, doc="capture-to-send delay")
     drop_probability: float = setting(0.01, "", 0.0, 0.9, doc="frames not sent")
     invalid_probability: float = setting(0.005, "", 0.0, 0.9, doc="bodies flagged tracking-invalid")
-    natnet_version: tuple[int, int] = setting((4, 1), "", 0, 9, doc="protocol version: (3, 1) or (4, 1)")
+    natnet_version: tuple[int, int] = setting((4, 1), "", 0, 9,
+                                              doc="bitstream streamed: [3, 0] and [3, 1] (Motive 2.x), [4, 0], "
+                                                  "[4, 1] or [4, 2] (Motive 3.x)")
     server_ip: str = setting("127.0.0.1", doc="bind address")
     command_port: int = setting(1510, "", 0, 65535, doc="command port (0 = any free port)")
+    transport: str = setting("unicast", choices=("unicast", "multicast"),
+                             doc="unicast = frames to each client's address; multicast = frames to "
+                                 "multicast_group:data_port, as Motive does by default")
+    multicast_group: str = setting("239.255.42.99", doc="multicast group (Motive's default)")
+    data_port: int = setting(1511, "", 1, 65535, doc="multicast destination port")
+    multicast_interface: str = setting("", doc="IPv4 address of the interface multicast leaves on ('' = server_ip)")
+    multicast_ttl: int = setting(1, "", 0, 255, doc="multicast time-to-live (0 = this host only)")
 
     def validate(self, path: str) -> None:
-        if tuple(self.natnet_version) not in ((3, 1), (4, 1)):
-            raise ConfigError(f"{path}.natnet_version must be [3, 1] or [4, 1], got {list(self.natnet_version)}")
+        from gcs.io.natnet import ENCODABLE_VERSIONS
+
+        if tuple(self.natnet_version) not in ENCODABLE_VERSIONS:
+            allowed = ", ".join(str(list(v)) for v in ENCODABLE_VERSIONS)
+            raise ConfigError(f"{path}.natnet_version must be one of {allowed}, got {list(self.natnet_version)}")
+        check_multicast_address(self.multicast_group, f"{path}.multicast_group")
 
 
 @dataclass(frozen=True)

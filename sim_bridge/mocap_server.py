@@ -1,30 +1,39 @@
-"""NatNet (OptiTrack Motive) stand-in for the simulator: a unicast server.
+"""NatNet (OptiTrack Motive) stand-in for the simulator: unicast or multicast.
 
 One UDP socket bound to (host, command_port) answers NAT_CONNECT with
-NAT_SERVERINFO, NAT_REQUEST_MODELDEF with the configured rigid-body names,
-takes keep-alives, and `send_frame` streams NAT_FRAMEOFDATA to every connected
-client, as Motive does in unicast mode. It knows no physics: the world hands it
-poses already in the mocap frame (Y-up, like Motive's default); the axis
-mapping lives in `gcs.io.frames`. The wire format is `gcs.io.natnet`, the same
-codec the GCS client uses.
+NAT_SERVERINFO (which says where the data goes), NAT_REQUEST_MODELDEF with the
+configured rigid-body names, takes keep-alives, and `send_frame` streams
+NAT_FRAMEOFDATA: in unicast to every connected client (as Motive does in
+unicast mode), in multicast to one group and port whoever listens (Motive's
+default, 239.255.42.99:1511), from a second socket whose interface, TTL and
+loopback are set for it. It speaks bitstreams 3.0, 3.1, 4.0, 4.1 and 4.2
+(`gcs.io.natnet.ENCODABLE_VERSIONS`) and answers what OptiTrack's SDK clients
+ask on connecting (FrameRate, AnalogSamplesPerMocapFrame, Bitstream, echo
+requests, discovery); other requests get NAT_UNRECOGNIZED_REQUEST with the
+server's sender block, as Motive replies.
 
-Non-blocking: the owner calls `service(now_s)` from its loop. Garbage,
-truncated or oversized datagrams are dropped and counted, never raised.
+It knows no physics: the world hands it poses already in the mocap frame
+(Y-up, like Motive's default); the axis mapping lives in `gcs.io.frames`. The
+wire format is `gcs.io.natnet`, the same codec the GCS client uses.
+
+Non-blocking: the owner calls `service(now_s)` from its loop. Garbage or
+truncated datagrams are dropped and counted, never raised.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Sequence
 
 from gcs.io import natnet
-from gcs.io.transport import Address, DatagramTransport, UdpTransport
+from gcs.io.transport import Address, DatagramTransport, UdpTransport, is_multicast
 
 
 @dataclass(frozen=True)
 class MocapServerConfig:
-    """Server identity and streamed bodies. Port 0 binds a free port (tests)."""
+    """Server identity, streamed bodies and where frames go. Port 0 binds a free port (tests)."""
 
     host: str = "127.0.0.1"
     command_port: int = 1510
@@ -36,18 +45,26 @@ class MocapServerConfig:
     clock_frequency_hz: int = 10_000_000
     """Tick rate of the high-resolution timestamps (Windows QPC is 10 MHz)."""
     client_timeout_s: float = 5.0
-    """Clients silent (no connect / keep-alive) this long stop receiving frames."""
+    """Clients silent (no connect / keep-alive) this long stop receiving unicast frames."""
     client_data_port: int | None = None
-    """If set, frames go to (client host, this port) instead of the client's
-    command address: emulates a client with a separate data socket."""
+    """Unicast only: if set, frames go to (client host, this port) instead of the
+    client's command address: emulates a client with a separate data socket."""
+    multicast_group: str | None = None
+    """None: unicast. Else frames go to (multicast_group, data_port)."""
+    data_port: int = 1511
+    multicast_interface: str | None = None
+    """IPv4 address of the interface multicast leaves on (None = host)."""
+    multicast_ttl: int = 1
+    frame_rate_hz: float | None = None
+    """Answer to the "FrameRate" request (None: not known, request unrecognized)."""
     max_datagrams_per_service: int = 512
     max_clients: int = 16
     """NAT_CONNECTs from further addresses are refused (counted unexpected)."""
 
     def __post_init__(self) -> None:
-        if tuple(self.version) not in natnet.SUPPORTED_VERSIONS:
+        if tuple(self.version) not in natnet.ENCODABLE_VERSIONS:
             raise ValueError(
-                f"MocapServerConfig.version must be one of {natnet.SUPPORTED_VERSIONS}, got {self.version!r}"
+                f"MocapServerConfig.version must be one of {natnet.ENCODABLE_VERSIONS}, got {self.version!r}"
             )
         names = [n for n, _ in self.bodies]
         ids = [i for _, i in self.bodies]
@@ -59,6 +76,16 @@ class MocapServerConfig:
             raise ValueError("MocapServerConfig.max_clients must be >= 1")
         if self.clock_frequency_hz <= 0:
             raise ValueError("MocapServerConfig.clock_frequency_hz must be > 0 Hz")
+        if self.multicast_group is not None and not is_multicast(self.multicast_group):
+            raise ValueError(f"MocapServerConfig.multicast_group {self.multicast_group!r} is not a multicast address")
+        if not 1 <= self.data_port <= 65535:
+            raise ValueError(f"MocapServerConfig.data_port must be a UDP port, got {self.data_port!r}")
+        if not 0 <= self.multicast_ttl <= 255:
+            raise ValueError(f"MocapServerConfig.multicast_ttl must be in 0..255, got {self.multicast_ttl!r}")
+
+    @property
+    def multicast(self) -> bool:
+        return self.multicast_group is not None
 
 
 @dataclass(frozen=True)
@@ -79,28 +106,53 @@ class MocapServerCounters:
     datagrams_received: int = 0
     garbage_dropped: int = 0
     unexpected_dropped: int = 0
+    skipped_bytes: int = 0
+    """Unknown bytes in requests (e.g. the NUL OptiTrack's clients add) skipped by the decoder."""
     connects: int = 0
     modeldef_requests: int = 0
     keepalives: int = 0
+    requests_answered: int = 0
+    requests_unrecognized: int = 0
     frames_sent: int = 0
-    """Frames built by `send_frame` (one per call, whatever the client count)."""
+    """Frames built by `send_frame` and put on the wire (one per call, whatever the client count)."""
+    frames_withheld: int = 0
+    """Frames numbered but not transmitted (`send_frame(..., transmit=False)`: lost on the wire)."""
     datagrams_sent: int = 0
     send_errors: int = 0
     clients_timed_out: int = 0
 
 
 class MocapServer:
-    """NatNet unicast server on loopback (see module docstring)."""
+    """NatNet server on loopback (see module docstring)."""
 
-    def __init__(self, config: MocapServerConfig = MocapServerConfig(), transport: DatagramTransport | None = None):
+    def __init__(self, config: MocapServerConfig = MocapServerConfig(), transport: DatagramTransport | None = None,
+                 data_transport: DatagramTransport | None = None):
+        """`transport` is the command socket; `data_transport` sends multicast
+        frames (default: a UDP socket set up for the configured interface and
+        TTL). Injected transports stay the caller's."""
         self.config = config
         self._version: natnet.Version = (int(config.version[0]), int(config.version[1]))
-        self._owns = transport is None
-        self._sock = UdpTransport((config.host, config.command_port)) if transport is None else transport
+        self._owned: list[DatagramTransport] = []
+        if transport is None:
+            transport = UdpTransport((config.host, config.command_port))
+            self._owned.append(transport)
+        self._sock = transport
+        self._data: DatagramTransport | None = None
+        if config.multicast:
+            if data_transport is None:
+                try:
+                    sender = UdpTransport((config.host, 0))
+                    sender.enable_multicast_send(config.multicast_interface or config.host, config.multicast_ttl)
+                except OSError:
+                    self.close()
+                    raise
+                self._owned.append(sender)
+                data_transport = sender
+            self._data = data_transport
         self._ids = dict(config.bodies)
         self._clients: dict[Address, float] = {}  # address -> last heard [s]
         self._frame_number = 0
-        self._last_now_s: float | None = None
+        self._last_frame: bytes | None = None
         self._c = dict.fromkeys(MocapServerCounters.__dataclass_fields__, 0)
         self._closed = False
 
@@ -114,6 +166,17 @@ class MocapServer:
         return self.address[1]
 
     @property
+    def version(self) -> natnet.Version:
+        return self._version
+
+    @property
+    def data_address(self) -> Address | None:
+        """(group, port) frames are multicast to, None in unicast."""
+        if self.config.multicast_group is None:
+            return None
+        return (self.config.multicast_group, self.config.data_port)
+
+    @property
     def clients(self) -> tuple[Address, ...]:
         return tuple(self._clients)
 
@@ -122,20 +185,21 @@ class MocapServer:
         return MocapServerCounters(**self._c)
 
     @property
+    def sender(self) -> natnet.Sender:
+        return natnet.Sender(self.config.app_name, self.config.app_version, (self._version[0], self._version[1], 0, 0))
+
+    @property
     def server_info(self) -> natnet.ServerInfo:
-        connection = None
-        if self._version[0] >= 4:
-            connection = natnet.ConnectionInfo(
-                high_res_clock_frequency_hz=self.config.clock_frequency_hz,
-                data_port=self.port,  # frames leave from the command socket
-                is_multicast=False,
-            )
-        return natnet.ServerInfo(
-            app_name=self.config.app_name,
-            app_version=self.config.app_version,
-            natnet_version=(self._version[0], self._version[1], 0, 0),
-            connection=connection,
+        c = self.config
+        group = tuple(int(x) for x in (c.multicast_group or "239.255.42.99").split("."))
+        connection = natnet.ConnectionInfo(
+            high_res_clock_frequency_hz=c.clock_frequency_hz,
+            data_port=c.data_port if c.multicast else self.port,  # unicast frames leave from the command socket
+            is_multicast=c.multicast,
+            multicast_group=group,  # type: ignore[arg-type]
         )
+        s = self.sender
+        return natnet.ServerInfo(s.app_name, s.app_version, s.natnet_version, connection)
 
     @property
     def model(self) -> natnet.ModelDef:
@@ -147,7 +211,6 @@ class MocapServer:
         """Answer every waiting request; forget clients that went silent."""
         if self._closed:
             return
-        self._last_now_s = now_s
         for _ in range(self.config.max_datagrams_per_service):
             try:
                 item = self._sock.recvfrom()
@@ -164,9 +227,11 @@ class MocapServer:
                 del self._clients[addr]
                 self._c["clients_timed_out"] += 1
 
-    def send_frame(self, bodies: Sequence[BodyPose], t_s: float) -> int:
-        """Stream one NAT_FRAMEOFDATA with `bodies` at server time `t_s` [s] to
-        every connected client. Returns the frame number used."""
+    def send_frame(self, bodies: Sequence[BodyPose], t_s: float, transmit: bool = True) -> int:
+        """Stream one NAT_FRAMEOFDATA with `bodies` at server time `t_s` [s]: to
+        the multicast group, or to every connected client. With `transmit`
+        False the frame is numbered but lost on the wire (clients see the gap).
+        Returns the frame number used."""
         if not math.isfinite(t_s) or t_s < 0:
             raise ValueError(f"send_frame: t_s must be finite and >= 0 s, got {t_s!r}")
         rigid = []
@@ -184,9 +249,9 @@ class MocapServer:
             )
         self._frame_number += 1
         ticks = int(round(t_s * self.config.clock_frequency_hz))
-        whole = int(math.floor(t_s))
         extra: dict[str, int] = {}
-        if self._version >= (4, 1):
+        if natnet.layout(self._version).precision_timestamp:
+            whole = int(math.floor(t_s))
             frac = min(int((t_s - whole) * 2**32), 2**32 - 1)
             extra = {"precision_timestamp_s": whole & 0xFFFFFFFF, "precision_timestamp_frac": frac}
         frame = natnet.FrameOfData(
@@ -199,20 +264,28 @@ class MocapServer:
             **extra,
         )
         data = natnet.encode(frame, self._version)
+        self._last_frame = data
+        if not transmit:
+            self._c["frames_withheld"] += 1
+            return self._frame_number
         self._c["frames_sent"] += 1
+        if self._data is not None:
+            self._sendto(data, (self.config.multicast_group, self.config.data_port), self._data)  # type: ignore[arg-type]
+            return self._frame_number
         for addr in list(self._clients):
             dest = addr if self.config.client_data_port is None else (addr[0], self.config.client_data_port)
             self._sendto(data, dest)
         return self._frame_number
 
     def close(self) -> None:
-        """Close the socket if this server opened it."""
+        """Close the sockets this server opened."""
         self._closed = True
-        if self._owns:
+        for t in self._owned:
             try:
-                self._sock.close()
+                t.close()
             except OSError:
                 pass
+        self._owned.clear()
 
     def __enter__(self) -> MocapServer:
         return self
@@ -222,19 +295,32 @@ class MocapServer:
 
     # -- internals ---------------------------------------------------------
 
-    def _sendto(self, data: bytes, addr: Address) -> None:
+    def _sendto(self, data: bytes, addr: Address, transport: DatagramTransport | None = None) -> None:
         try:
-            self._sock.sendto(data, addr)
+            (transport or self._sock).sendto(data, addr)
             self._c["datagrams_sent"] += 1
         except OSError:
             self._c["send_errors"] += 1
 
+    def _answer(self, command: str) -> bytes | None:
+        """The NAT_RESPONSE payload for a text request, None if not understood."""
+        name = command.split(",", 1)[0].strip().lower()
+        if name == "framerate" and self.config.frame_rate_hz is not None:
+            return struct.pack("<f", self.config.frame_rate_hz)
+        if name == "analogsamplespermocapframe":
+            return struct.pack("<i", 0)
+        if command.strip().lower() == "bitstream":
+            return f"Bitstream,{self._version[0]}.{self._version[1]}".encode() + b"\0"
+        return None
+
     def _handle(self, data: bytes, addr: Address, now_s: float) -> None:
         try:
-            msg = natnet.decode(data, self._version)
+            decoded = natnet.decode_datagram(data, self._version)
         except natnet.NatNetDecodeError:
             self._c["garbage_dropped"] += 1
             return
+        self._c["skipped_bytes"] += decoded.skipped_bytes
+        msg = decoded.message
         if isinstance(msg, natnet.ConnectRequest):
             if addr not in self._clients and len(self._clients) >= self.config.max_clients:
                 self._c["unexpected_dropped"] += 1
@@ -253,8 +339,19 @@ class MocapServer:
                 self._clients[addr] = now_s
         elif isinstance(msg, natnet.Disconnect):
             self._clients.pop(addr, None)
+        elif isinstance(msg, natnet.Discovery):
+            self._sendto(natnet.encode(self.server_info), addr)
+        elif isinstance(msg, natnet.EchoRequest):
+            ticks = int(now_s * self.config.clock_frequency_hz) & 0xFFFFFFFFFFFFFFFF
+            self._sendto(natnet.encode(natnet.EchoResponse(msg.request_ticks, ticks)), addr)
+        elif isinstance(msg, natnet.RequestFrameOfData) and self._last_frame is not None:
+            self._c["requests_answered"] += 1
+            self._sendto(self._last_frame, addr)
+        elif isinstance(msg, natnet.Request) and (reply := self._answer(msg.command)) is not None:
+            self._c["requests_answered"] += 1
+            self._sendto(natnet.encode(natnet.Response(reply)), addr)
         elif isinstance(msg, (natnet.Request, natnet.RequestFrameOfData)):
-            self._c["unexpected_dropped"] += 1
-            self._sendto(natnet.encode(natnet.UnrecognizedRequest()), addr)
+            self._c["requests_unrecognized"] += 1
+            self._sendto(natnet.encode(natnet.UnrecognizedRequest(self.sender)), addr)
         else:
             self._c["unexpected_dropped"] += 1

@@ -71,32 +71,6 @@ def closest_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(r0 + s * d)), s
 
 
-class _LossyTransport:
-    """Wraps the NatNet server's transport so a dropped frame is lost *on the wire*:
-    the server still numbers it, and clients see the gap as Motive's would show."""
-
-    def __init__(self, inner: DatagramTransport) -> None:
-        self.inner = inner
-        self.muted = False
-        self.swallowed = 0
-
-    @property
-    def address(self):
-        return self.inner.address
-
-    def sendto(self, data: bytes, addr) -> None:
-        if self.muted:
-            self.swallowed += 1
-            return
-        self.inner.sendto(data, addr)
-
-    def recvfrom(self):
-        return self.inner.recvfrom()
-
-    def close(self) -> None:
-        self.inner.close()
-
-
 class World:
     """Everything on the vehicle and arena side, stepped on one clock.
 
@@ -142,10 +116,19 @@ class World:
                                 gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
                                 attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
                                 target_rate_hz=sl.target_rate_hz)
-        self._mocap_wire = _LossyTransport(mocap_t)
-        self.mocap = MocapServer(MocapServerConfig(host=sm.server_ip, command_port=sm.command_port,
-                                                   version=tuple(sm.natnet_version),
-                                                   bodies=(("vehicle", 1), ("ball", 2))), transport=self._mocap_wire)
+        multicast = sm.transport == "multicast"
+        try:  # in UDP, the server opens and sets up its own multicast sender
+            mocap_data_t = endpoint(None, (sm.server_ip, 0)) if multicast and network is not None else None
+            self.mocap = MocapServer(
+                MocapServerConfig(host=sm.server_ip, command_port=sm.command_port, version=tuple(sm.natnet_version),
+                                  bodies=(("vehicle", 1), ("ball", 2)), frame_rate_hz=sm.rate_hz,
+                                  multicast_group=sm.multicast_group if multicast else None,
+                                  data_port=sm.data_port, multicast_interface=sm.multicast_interface or None,
+                                  multicast_ttl=sm.multicast_ttl),
+                transport=mocap_t, data_transport=mocap_data_t)
+        except OSError:
+            self.close()
+            raise
 
         base_seed = st.seed if seed is None else seed
         self.thrower = Thrower(st, cfg.arena.hover_point_m, cfg.vehicle.g_mps2, self.dt_s, seed=base_seed)
@@ -316,11 +299,7 @@ class World:
             self._next_capture_s += self._mocap_period_s
         while self._mocap_queue and self._mocap_queue[0][0] <= t + 1e-9:
             _, t_cap, bodies, dropped = self._mocap_queue.popleft()
-            self._mocap_wire.muted = dropped
-            try:
-                self.mocap.send_frame(bodies, t_cap)
-            finally:
-                self._mocap_wire.muted = False
+            self.mocap.send_frame(bodies, t_cap, transmit=not dropped)  # a dropped frame is lost on the wire
 
     # ---------------------------------------------------------------- stepping
 

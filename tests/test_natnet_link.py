@@ -77,7 +77,7 @@ def test_handshake_and_streaming_over_udp(closer, version):
     assert client.version == version
     assert client.body_ids == {"vehicle": 1, "ball": 2}
     assert server.clients == (client.local_address,)
-    assert (client.server_info.connection is not None) == (version >= (4, 0))
+    assert client.server_info.connection == nn.ConnectionInfo(10_000_000, server.port, False)  # Motive 2.x+ sends it
 
     frames = []
     for k in range(10):
@@ -92,7 +92,8 @@ def test_handshake_and_streaming_over_udp(closer, version):
         assert b.orientation_xyzw == pytest.approx((0.0, 0.70710677, 0.0, 0.70710677), abs=1e-6)
         assert v.tracking_valid == (k != 3) and b.tracking_valid
         assert f.server_timestamp_s == pytest.approx(1.0 + 0.005 * k)
-        assert f.received_s == 0.1
+        # arrival on the caller's clock: the poll's 0.1 s, moved back by the age the kernel stamp shows
+        assert f.arrival_realtime_ns is not None and 0.1 - 2.0 < f.received_s <= 0.1
     c = client.counters
     assert c.frames_received == 10 and c.garbage_dropped == 0 and c.frames_lost == 0
     assert server.counters.frames_sent == 10 and server.counters.connects == 1
@@ -158,7 +159,7 @@ def test_frames_on_a_separate_data_port(closer, version):
 def test_client_binds_its_own_data_port(closer):
     server = MocapServer(MocapServerConfig(command_port=0))
     closer(server)
-    client = NatNetClient(NatNetClientConfig(command_port=server.port, data_port=0))
+    client = NatNetClient(NatNetClientConfig(command_port=server.port, mode="unicast", data_port=0))
     closer(client)
     assert client.data_address is not None and client.data_address[1] != client.local_address[1]
 
@@ -168,7 +169,7 @@ GARBAGE = [
     b"\x00",
     b"\x07\x00",
     struct.pack("<HH", 0, 10) + b"Ping",  # truncated connect
-    struct.pack("<HH", 10, 0) + b"xyz",  # oversized keep-alive
+    struct.pack("<HH", 1, 100) + bytes(100),  # server info too short for its sender block
     struct.pack("<HH", 77, 0),  # unknown id
     bytes(range(256)) * 4,
     b"\xff" * 1200,
@@ -193,15 +194,54 @@ def test_garbage_to_server_is_counted_and_harmless(closer, raw_socket, version):
 def test_garbage_to_client_is_counted_and_harmless(closer, raw_socket, version):
     client, server = udp_pair(closer, version)
     pump(client, server, lambda: client.connected and not client.unresolved_roles)
-    nan_body = nn.RigidBody(1, (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
-    bad = GARBAGE + [nn.encode(nn.FrameOfData(5, rigid_bodies=(nan_body,)), version)]
-    for g in bad:
-        raw_socket.sendto(g, client.local_address)
+    for g in GARBAGE:
+        raw_socket.sendto(g, client.local_address)  # from our raw socket's address: the server's host
     frames = []
     server.send_frame(poses(0), t_s=0.0)
-    pump(client, server, lambda: frames and client.counters.garbage_dropped >= len(bad), frames=frames)
-    assert client.counters.garbage_dropped == len(bad)
+    pump(client, server, lambda: frames and client.counters.garbage_dropped >= len(GARBAGE), frames=frames)
+    assert client.counters.garbage_dropped == len(GARBAGE)
     assert len(frames) == 1 and frames[0].body("vehicle") is not None
+
+
+def test_non_finite_pose_drops_that_body_not_the_frame():
+    net, client, server = memory_pair()
+    step(client, server, 0.0, 0.1)
+    frames = []
+    same_host = net.endpoint(("127.0.0.1", 0))  # the client accepts frames from the server's host
+    for k, bad in enumerate((math.nan, math.inf, -math.inf)):
+        nan_vehicle = nn.RigidBody(1, (bad, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        ball = nn.RigidBody(2, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))
+        same_host.sendto(nn.encode(nn.FrameOfData(10 + k, rigid_bodies=(nan_vehicle, ball)), (4, 1)),
+                         client.local_address)
+        frames += client.poll(0.2 + 0.01 * k)
+    assert [f.body("vehicle") for f in frames] == [None, None, None]
+    assert [f.body("ball").position_m for f in frames] == [(1.0, 2.0, 3.0)] * 3
+    assert client.counters.nonfinite_bodies_dropped == 3 and client.counters.garbage_dropped == 0
+
+
+def test_sdk_request_forms_are_accepted_and_their_padding_counted():
+    """OptiTrack's NatNetClient.py ends 0-byte requests with a NUL the header does not count; the PyPI
+    natnet client counts it (size 1). Both must reach the server as requests."""
+    net, client, server = memory_pair()
+    probe = net.endpoint(("127.0.0.1", 0))
+    forms = [
+        struct.pack("<HH", 0, 5) + b"Ping\0",  # PyPI natnet connect
+        struct.pack("<HH", 4, 0) + b"\0",  # SDK: model-def request, NUL outside the payload
+        struct.pack("<HH", 4, 1) + b"\0",  # PyPI natnet: NUL inside the payload
+        struct.pack("<HH", 10, 0) + b"\0",  # SDK keep-alive
+        struct.pack("<HH", 10, 1) + b"\0",  # PyPI natnet keep-alive
+    ]
+    for f in forms:
+        probe.sendto(f, ("127.0.0.1", 1510))
+    server.service(0.0)
+    c = server.counters
+    assert c.connects == 1 and c.modeldef_requests == 2 and c.keepalives == 2
+    assert c.garbage_dropped == 0 and c.skipped_bytes == 4
+    replies = []
+    while (got := probe.recvfrom()) is not None:
+        replies.append(nn.decode(got[0], (4, 1)))
+    assert [type(r).__name__ for r in replies] == ["ServerInfo", "ModelDef", "ModelDef"]
+    assert {d.name for d in replies[1].rigid_bodies()} == {"vehicle", "ball"}
 
 
 # ---------------------------------------------------------------- in-memory network, virtual clock
@@ -311,18 +351,22 @@ def test_client_ignores_other_hosts_and_unsupported_versions():
     fake = net2.endpoint(("127.0.0.1", 1510))
     c2 = NatNetClient(NatNetClientConfig(), transport=net2.endpoint(("127.0.0.1", 0)))
     c2.poll(0.0)
-    fake.sendto(nn.encode(nn.ServerInfo("Motive", (3, 2, 0, 0), (4, 2, 0, 0))), c2.local_address)
+    fake.sendto(nn.encode(nn.ServerInfo("Motive", (4, 0, 0, 0), (5, 0, 0, 0))), c2.local_address)
     c2.poll(0.1)
-    assert not c2.connected and c2.counters.unexpected_dropped == 1
+    assert not c2.connected and c2.counters.unsupported_server_info == 1
 
 
 def test_server_refuses_unknown_requests_and_bodies():
     net, client, server = memory_pair()
     probe = net.endpoint(("127.0.0.1", 0))
-    probe.sendto(nn.encode(nn.Request("Bitstream")), ("127.0.0.1", 1510))
+    probe.sendto(nn.encode(nn.Request("TestRequest")), ("127.0.0.1", 1510))
     server.service(0.0)
     reply = probe.recvfrom()
-    assert reply is not None and nn.decode(reply[0]) == nn.UnrecognizedRequest()
+    # like Motive (see the capture): the reply carries the server's sender block
+    assert reply is not None and nn.decode(reply[0]) == nn.UnrecognizedRequest(server.sender)
+    probe.sendto(nn.encode(nn.Request("Bitstream")), ("127.0.0.1", 1510))
+    server.service(0.0)
+    assert nn.decode(probe.recvfrom()[0]) == nn.Response(b"Bitstream,4.1\0")
     with pytest.raises(ValueError, match="unknown body"):
         server.send_frame([BodyPose("dragon", (0.0, 0.0, 0.0))], t_s=0.0)
     with pytest.raises(ValueError):
@@ -355,7 +399,14 @@ def test_config_adapter_and_selectors():
     with pytest.raises(ValueError):
         NatNetClientConfig(keepalive_period_s=0.0)
     with pytest.raises(ValueError):
-        MocapServerConfig(version=(4, 2))
+        MocapServerConfig(version=(2, 9))  # decodable, not encodable
+    with pytest.raises(ValueError):
+        NatNetClientConfig(version_override=(5, 0))
+    with pytest.raises(ValueError):
+        NatNetClientConfig(mode="broadcast")
+    mc = client_config_from(NatNetConfig(transport="multicast", multicast_group="239.1.2.3", data_port=4000))
+    assert (mc.mode, mc.multicast_group, mc.data_port) == ("multicast", "239.1.2.3", 4000)
+    assert client_config_from(NatNetConfig(transport="unicast")).data_port is None
 
 
 def test_version_override_decodes_and_requests_that_bitstream():

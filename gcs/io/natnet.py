@@ -1,28 +1,55 @@
 """OptiTrack NatNet wire codec: bytes in, frozen dataclasses out, and back.
 
-Pure and I/O-free, used by the GCS client (`gcs.io.natnet_client`) and by the
-simulator's server (`sim_bridge.mocap_server`), so both sides speak exactly the
-same bytes. Layouts follow the NatNet SDK depacketization samples
-(NatNetClient.py / PacketClient.cpp) for bitstream versions 3.1 and 4.1.
+Pure and I/O-free, shared by the GCS client (`gcs.io.natnet_client`) and the
+simulator's server (`sim_bridge.mocap_server`), so both sides speak the same
+bytes. Layouts follow the NatNet SDK's depacketization samples (PacketClient.cpp
+and NatNetClient.py of SDK 3.x/4.x) and were checked against real Motive
+captures (`../shared/natnet_captures/`).
 
 Wire conventions: little-endian; every datagram starts with a header
 ``uint16 message id, uint16 payload size [bytes]``. Positions are metres in the
 Motive frame (Y-up by default; converting axes is `gcs.io.frames`' job).
 Quaternions are scalar-last ``(qx, qy, qz, qw)``.
 
-Protocol 4.1 differs from 3.x in two places that matter here: every list in a
-frame of data (and every descriptor in a model definition) is followed, after
-its count (or type tag), by an int32 byte size of what follows; the frame suffix
-adds two uint32 precision-timestamp fields; frames carry an asset list after
-skeletons; rigid-body descriptions carry marker names.
+Bitstream versions, and what changes with them (frames and model definitions
+only; every other message has one layout):
 
-The decoder never lets `IndexError`, `struct.error` or `UnicodeDecodeError`
-out: every malformed input raises `NatNetDecodeError` with a reason.
+* 2.0-2.11 (Motive 1.x, decode only): frames carry each rigid body's markers,
+  a software-latency float in the suffix and no high-resolution timestamps;
+  mean error from 2.0, tracking and frame flags from 2.6, skeletons from 2.1, labelled
+  markers from 2.3 (marker flags 2.6), force plates 2.9, devices 2.11, double
+  timestamp 2.7. Model definitions: marker sets, rigid bodies, skeletons.
+* 3.0 and 3.1 (Motive 2.x): one layout. Markers moved out of the frame's rigid
+  bodies into their descriptions; labelled markers carry a residual; the suffix
+  carries three high-resolution timestamps.
+* 4.0 (Motive 3.0): rigid-body descriptions name their markers.
+* 4.1 (Motive 3.1): every list of a frame, and every descriptor of a model
+  definition, is followed (after its count or type tag) by an int32 byte size of
+  what follows; frames carry assets after skeletons; the suffix carries a
+  precision (PTP) timestamp.
+* 4.2: rigid-body descriptions carry an orientation after their offset.
+* 4.3 and later minor versions of 4 (layout not published when this was
+  written) are decoded as 4.2, as OptiTrack's own samples do: from 4.1 on every
+  list and descriptor is size-prefixed, so data a newer minor version adds
+  inside them is skipped by size and counted, never misread. Major versions
+  other than 2, 3 and 4 are refused (`NatNetVersionError`).
+
+The decoder skips unknown trailing data and counts it (`decode_datagram`):
+bytes after a complete message (OptiTrack's clients end requests and
+keep-alives with a NUL the header does not count, or count one the message does
+not need), unread bytes inside a 4.1+ sized list or descriptor, and descriptors
+of unknown type in a 4.1+ model definition. It never lets `IndexError`,
+`struct.error` or `UnicodeDecodeError` out: a malformed datagram raises
+`NatNetDecodeError` with a reason. Every count is checked against the bytes
+left before anything is allocated for it, so no input makes it allocate more
+than a small multiple of the datagram's size.
+
+The encoder speaks 3.0, 3.1, 4.0, 4.1 and 4.2 (`ENCODABLE_VERSIONS`).
 """
 
 from __future__ import annotations
 
-import math
+import functools
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -39,14 +66,23 @@ MAX_PAYLOAD_BYTES = MAX_DATAGRAM_BYTES - HEADER_BYTES
 """65503, the SDK's MAX_PACKETSIZE."""
 
 MAX_NAME_BYTES = 256
-"""Fixed width of the application-name field in NAT_CONNECT / NAT_SERVERINFO."""
+"""Fixed width of the application-name field of an sSender block."""
+
+SENDER_BYTES = MAX_NAME_BYTES + 8
+"""sSender: name, application version, NatNet version (264 bytes)."""
 
 Version = tuple[int, int]
-SUPPORTED_VERSIONS: tuple[Version, ...] = ((3, 1), (4, 1))
-
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 Version4 = tuple[int, int, int, int]
+
+ENCODABLE_VERSIONS: tuple[Version, ...] = ((3, 0), (3, 1), (4, 0), (4, 1), (4, 2))
+"""Bitstreams the encoder writes (the simulator's server speaks these)."""
+
+NEWEST_KNOWN_VERSION: Version = (4, 2)
+"""Newer minor versions of 4 are decoded with this layout (module docstring)."""
+
+DECODABLE_MAJOR_VERSIONS = (2, 3, 4)
 
 
 class MessageId(IntEnum):
@@ -63,6 +99,9 @@ class MessageId(IntEnum):
     MESSAGESTRING = 8
     DISCONNECT = 9
     KEEPALIVE = 10
+    ECHOREQUEST = 12
+    ECHORESPONSE = 13
+    DISCOVERY = 14
     UNRECOGNIZED_REQUEST = 100
 
 
@@ -82,31 +121,147 @@ class NatNetDecodeError(ValueError):
     """A datagram is not a well-formed NatNet message for the given version."""
 
 
+class NatNetVersionError(NatNetDecodeError):
+    """The bitstream version has no known layout (frames and model definitions)."""
+
+
 class NatNetEncodeError(ValueError):
     """A message cannot be represented on the wire (range, size, version)."""
 
 
-def _check_version(version: Version) -> Version:
-    v = (int(version[0]), int(version[1]))
-    if v not in SUPPORTED_VERSIONS:
-        raise ValueError(f"NatNet version {v} not supported; expected one of {SUPPORTED_VERSIONS}")
+# --------------------------------------------------------------------------
+# Version-dependent layout
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """What a bitstream version puts on the wire (see the module docstring)."""
+
+    version: Version
+    layout_version: Version
+    """The version whose layout is used: `version`, or NEWEST_KNOWN_VERSION for newer 4.x."""
+    sizes: bool
+    assets: bool
+    precision_timestamp: bool
+    rb_marker_names: bool
+    rb_orientation: bool
+    rb_description_markers: bool
+    rb_names: bool
+    frame_rb_markers: bool
+    frame_rb_marker_ids: bool
+    mean_error: bool
+    rb_params: bool
+    frame_params: bool
+    skeletons: bool
+    labeled_markers: bool
+    marker_params: bool
+    marker_residual: bool
+    force_plates: bool
+    devices: bool
+    software_latency: bool
+    double_timestamp: bool
+    hires_timestamps: bool
+    rich_descriptions: bool
+    """Force plates, devices, cameras and assets have a known description layout (3.0+)."""
+
+    @property
+    def newer_than_known(self) -> bool:
+        return self.version != self.layout_version
+
+
+def _as_version(version: object) -> Version:
+    try:
+        major, minor = version  # type: ignore[misc]
+        v = (int(major), int(minor))
+    except (TypeError, ValueError):
+        raise NatNetVersionError(f"a NatNet version is (major, minor), got {version!r}") from None
+    if v != tuple(version):  # type: ignore[arg-type]
+        raise NatNetVersionError(f"a NatNet version is two integers, got {version!r}")
     return v
 
 
-def _has_sizes(version: Version) -> bool:
-    """4.1+ prefixes every list / descriptor with its byte size."""
-    return version >= (4, 1)
+@functools.lru_cache(maxsize=64)
+def layout(version: Version) -> Layout:
+    """The layout of bitstream `version`; `NatNetVersionError` if none is known."""
+    v = _as_version(version)
+    if v[0] not in DECODABLE_MAJOR_VERSIONS or v[1] < 0:
+        raise NatNetVersionError(
+            f"NatNet {v[0]}.{v[1]}: no known layout (decodable: 2.x, 3.x, 4.x; encodable: "
+            f"{', '.join(f'{a}.{b}' for a, b in ENCODABLE_VERSIONS)})"
+        )
+    lv = min(v, NEWEST_KNOWN_VERSION) if v[0] == 4 else v
+    return Layout(
+        version=v,
+        layout_version=lv,
+        sizes=lv >= (4, 1),
+        assets=lv >= (4, 1),
+        precision_timestamp=lv >= (4, 1),
+        rb_marker_names=lv >= (4, 0),
+        rb_orientation=lv >= (4, 2),
+        rb_description_markers=lv >= (3, 0),
+        rb_names=lv >= (2, 0),
+        frame_rb_markers=lv < (3, 0),
+        frame_rb_marker_ids=(2, 0) <= lv < (3, 0),
+        mean_error=lv >= (2, 0),
+        rb_params=lv >= (2, 6),
+        frame_params=lv >= (2, 6),
+        skeletons=lv >= (2, 1),
+        labeled_markers=lv >= (2, 3),
+        marker_params=lv >= (2, 6),
+        marker_residual=lv >= (3, 0),
+        force_plates=lv >= (2, 9),
+        devices=lv >= (2, 11),
+        software_latency=lv < (3, 0),
+        double_timestamp=lv >= (2, 7),
+        hires_timestamps=lv >= (3, 0),
+        rich_descriptions=lv >= (3, 0),
+    )
+
+
+def is_decodable(version: Version) -> bool:
+    """True if frames and model definitions of `version` can be decoded."""
+    try:
+        layout(version)
+    except NatNetVersionError:
+        return False
+    return True
+
+
+def _encodable(version: Version | None) -> Layout:
+    if version is None:
+        raise NatNetEncodeError("this message's layout depends on the NatNet version; pass version=")
+    v = _as_version(version)
+    if v not in ENCODABLE_VERSIONS:
+        raise NatNetEncodeError(
+            f"NatNet {v[0]}.{v[1]} cannot be encoded; encodable: "
+            f"{', '.join(f'{a}.{b}' for a, b in ENCODABLE_VERSIONS)}"
+        )
+    return layout(v)
 
 
 # --------------------------------------------------------------------------
 # Messages: frozen dataclasses
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
+class Sender:
+    """An sSender block: who sent the message."""
+
+    app_name: str = ""
+    app_version: Version4 = (0, 0, 0, 0)
+    natnet_version: Version4 = (0, 0, 0, 0)
+
+
+@dataclass(frozen=True, slots=True)
 class ConnectRequest:
-    """NAT_CONNECT: client hello. The SDK sends an sSender block ("Ping" as
-    name) followed by connection options (subscribed-data-only flag and the
-    bitstream version it would like). A bare ``"Ping\\0"`` is also accepted."""
+    """NAT_CONNECT: client hello.
+
+    Clients send it in four forms, all accepted: an empty payload
+    (PacketClient.cpp), a NUL-terminated name such as ``"Ping"`` (PyPI
+    ``natnet``), an sSender block (NatNetLib), or an sSender block followed by
+    connection options: a subscribed-data-only flag and the bitstream version
+    the client asks for (the SDK's NatNetClient.py). The encoder writes the last
+    form."""
 
     app_name: str = "Ping"
     app_version: Version4 = (0, 0, 0, 0)
@@ -115,19 +270,24 @@ class ConnectRequest:
     requested_version: Version4 = (0, 0, 0, 0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ConnectionInfo:
-    """The sSender_Server tail of NAT_SERVERINFO (NatNet 4.x)."""
+    """The sSender_Server tail of NAT_SERVERINFO (NatNet 3.0 and later)."""
 
     high_res_clock_frequency_hz: int
     data_port: int
     is_multicast: bool
     multicast_group: tuple[int, int, int, int] = (239, 255, 42, 99)
 
+    @property
+    def multicast_address(self) -> str:
+        return ".".join(str(b) for b in self.multicast_group)
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, slots=True)
 class ServerInfo:
-    """NAT_SERVERINFO: tells the client which bitstream version to decode."""
+    """NAT_SERVERINFO: tells the client which bitstream version to decode and
+    (3.0+) where the data goes: multicast group or unicast, data port."""
 
     app_name: str
     app_version: Version4
@@ -140,55 +300,82 @@ class ServerInfo:
         return (self.natnet_version[0], self.natnet_version[1])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class KeepAlive:
     """NAT_KEEPALIVE: keeps a unicast subscription alive (empty payload)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RequestModelDef:
     """NAT_REQUEST_MODELDEF; `types` is an optional int32 filter some clients send."""
 
     types: int | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RequestFrameOfData:
     """NAT_REQUEST_FRAMEOFDATA (empty payload)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Disconnect:
     """NAT_DISCONNECT (empty payload)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class UnrecognizedRequest:
-    """NAT_UNRECOGNIZED_REQUEST: server reply to a request it does not know."""
+    """NAT_UNRECOGNIZED_REQUEST: the server's reply to a request it does not
+    know. Motive sends an sSender block with it; older servers send nothing."""
+
+    sender: Sender | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Request:
-    """NAT_REQUEST: a text command (e.g. "Bitstream")."""
+    """NAT_REQUEST: a text command (e.g. "FrameRate"). Bytes that are not UTF-8
+    (NatNetLib's "service" requests carry binary) decode as U+FFFD."""
 
     command: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Response:
-    """NAT_RESPONSE: opaque reply bytes (an int32 code or a NUL-ended string)."""
+    """NAT_RESPONSE: opaque reply bytes (an int32/float32 or a NUL-ended string)."""
 
     data: bytes
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class MessageString:
     """NAT_MESSAGESTRING: a NUL-terminated text message."""
 
     text: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
+class EchoRequest:
+    """NAT_ECHOREQUEST: NatNetLib's clock probe; the server echoes it."""
+
+    request_ticks: int
+
+
+@dataclass(frozen=True, slots=True)
+class EchoResponse:
+    """NAT_ECHORESPONSE: the probe's ticks and the server's high-resolution clock."""
+
+    request_ticks: int
+    server_ticks: int
+
+
+@dataclass(frozen=True, slots=True)
+class Discovery:
+    """NAT_DISCOVERY: a client's broadcast looking for servers (answered with
+    NAT_SERVERINFO)."""
+
+    sender: Sender
+
+
+@dataclass(frozen=True, slots=True)
 class RigidBodyMarkerDescription:
     """One marker of a rigid-body description; `name` is sent from 4.0 on."""
 
@@ -197,92 +384,175 @@ class RigidBodyMarkerDescription:
     name: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RigidBodyDescription:
-    """Lets a client find a body id by its Motive name."""
+    """Lets a client find a body id by its Motive name. `markers` from 3.0,
+    `orientation_xyzw` from 4.2 (None before)."""
 
     name: str
     body_id: int
     parent_id: int = -1
     offset_m: Vec3 = (0.0, 0.0, 0.0)
     markers: tuple[RigidBodyMarkerDescription, ...] = ()
+    orientation_xyzw: Quat | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class MarkerSetDescription:
     name: str
     marker_names: tuple[str, ...] = ()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class SkeletonDescription:
     name: str
     skeleton_id: int
+    bones: tuple[RigidBodyDescription, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class ForcePlateDescription:
+    """A force plate: geometry, 12x12 calibration matrix, four corners."""
+
+    plate_id: int
+    serial: str
+    width: float
+    length: float
+    origin: Vec3
+    calibration: tuple[tuple[float, ...], ...]
+    """12 rows of 12."""
+    corners: tuple[Vec3, Vec3, Vec3, Vec3]
+    plate_type: int
+    channel_data_type: int
+    channel_names: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceDescription:
+    """A peripheral device (e.g. an analog DAQ)."""
+
+    device_id: int
+    name: str
+    serial: str
+    device_type: int
+    channel_data_type: int
+    channel_names: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class CameraDescription:
+    """A camera's name and pose in the mocap frame."""
+
+    name: str
+    position_m: Vec3
+    orientation_xyzw: Quat
+
+
+@dataclass(frozen=True, slots=True)
+class MarkerDescription:
+    """A marker of an asset description."""
+
+    name: str
+    marker_id: int
+    position_m: Vec3
+    size_m: float
+    params: int
+
+
+@dataclass(frozen=True, slots=True)
+class AssetDescription:
+    """An asset (e.g. a trained markerset, 4.1+): its bodies and markers."""
+
+    name: str
+    asset_type: int
+    asset_id: int
     bodies: tuple[RigidBodyDescription, ...] = ()
+    markers: tuple[MarkerDescription, ...] = ()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class OpaqueDescription:
-    """A 4.1 descriptor this codec does not interpret, kept byte-exact (its
-    size prefix makes it skippable)."""
+    """A 4.1+ descriptor of a type this codec does not know, kept byte-exact
+    (its size prefix makes it skippable); its bytes count as skipped."""
 
     type_id: int
     data: bytes
 
 
-Description = Union[MarkerSetDescription, RigidBodyDescription, SkeletonDescription, OpaqueDescription]
+Description = Union[
+    MarkerSetDescription,
+    RigidBodyDescription,
+    SkeletonDescription,
+    ForcePlateDescription,
+    DeviceDescription,
+    CameraDescription,
+    AssetDescription,
+    OpaqueDescription,
+]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ModelDef:
     """NAT_MODELDEF: the list of data descriptions."""
 
     descriptions: tuple[Description, ...] = ()
 
     def rigid_bodies(self) -> tuple[RigidBodyDescription, ...]:
-        """Top-level rigid-body descriptions (not skeleton bones)."""
+        """Top-level rigid-body descriptions (not skeleton bones or asset bodies)."""
         return tuple(d for d in self.descriptions if isinstance(d, RigidBodyDescription))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class MarkerSet:
     name: str
     positions_m: tuple[Vec3, ...] = ()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RigidBody:
-    """One rigid body in a frame: pose in the mocap frame, scalar-last quaternion."""
+    """One rigid body in a frame: pose in the mocap frame, scalar-last quaternion.
+
+    Values are the wire's: a body Motive lost may carry NaN; the client checks."""
 
     body_id: int
     position_m: Vec3
     orientation_xyzw: Quat
     mean_error_m: float = 0.0
     params: int = 1
-    """int16 flags; bit 0 = tracking valid."""
+    """int16 flags; bit 0 = tracking valid (2.6+; older streams decode as valid)."""
 
     @property
     def tracking_valid(self) -> bool:
         return bool(self.params & 0x01)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Skeleton:
     skeleton_id: int
     bodies: tuple[RigidBody, ...] = ()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class LabeledMarker:
     marker_id: int
+    """Raw id: model (asset) id in the high 16 bits, member id in the low 16."""
     position_m: Vec3
     size_m: float = 0.0
     params: int = 0
+    """Bits: 0 occluded, 1 point-cloud solved, 2 model solved, 3 has model, 4 unlabelled, 5 active."""
     residual: float = 0.0
-    """Raw wire value (the SDK multiplies it by 1000 for display)."""
+    """Raw wire value [m] (the SDK multiplies it by 1000 for display)."""
+
+    @property
+    def model_id(self) -> int:
+        return (self.marker_id >> 16) & 0xFFFF
+
+    @property
+    def member_id(self) -> int:
+        return self.marker_id & 0xFFFF
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class AssetMarker:
     marker_id: int
     position_m: Vec3
@@ -291,16 +561,16 @@ class AssetMarker:
     residual: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Asset:
-    """4.1+ only (trained markersets); must stay empty for 3.x."""
+    """4.1+ only (trained markersets); must stay empty for older versions."""
 
     asset_id: int
     bodies: tuple[RigidBody, ...] = ()
     markers: tuple[AssetMarker, ...] = ()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class AnalogDevice:
     """A force plate or peripheral device: per channel, its sub-frame samples."""
 
@@ -308,7 +578,7 @@ class AnalogDevice:
     channels: tuple[tuple[float, ...], ...] = ()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FrameOfData:
     """NAT_FRAMEOFDATA. Timestamps: `timestamp_s` is Motive's software
     timestamp [s]; the `*_ticks` fields count the server's high-resolution
@@ -318,6 +588,7 @@ class FrameOfData:
     rigid_bodies: tuple[RigidBody, ...] = ()
     marker_sets: tuple[MarkerSet, ...] = ()
     legacy_markers_m: tuple[Vec3, ...] = ()
+    """The "other" (unlabelled) marker list."""
     skeletons: tuple[Skeleton, ...] = ()
     assets: tuple[Asset, ...] = ()
     labeled_markers: tuple[LabeledMarker, ...] = ()
@@ -330,13 +601,15 @@ class FrameOfData:
     camera_data_received_ticks: int = 0
     transmit_ticks: int = 0
     precision_timestamp_s: int = 0
-    """4.1 only: whole seconds of the precision (PTP) timestamp."""
+    """4.1+: whole seconds of the precision (PTP) timestamp."""
     precision_timestamp_frac: int = 0
-    """4.1 only: fractional part of the precision timestamp, as sent by the server
+    """4.1+: fractional part of the precision timestamp, as sent by the server
     (`sim_bridge.mocap_server` uses units of 2**-32 s)."""
     params: int = 0
     """int16 flags; bit 0 = recording, bit 1 = tracked models changed."""
     end_of_data: int = 0
+    software_latency_s: float = 0.0
+    """2.x only: Motive's processing latency; removed from the wire in 3.0."""
 
 
 Message = Union[
@@ -351,8 +624,23 @@ Message = Union[
     MessageString,
     Disconnect,
     KeepAlive,
+    EchoRequest,
+    EchoResponse,
+    Discovery,
     UnrecognizedRequest,
 ]
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """A decoded datagram and the unknown bytes skipped on the way."""
+
+    message: Message
+    skipped_bytes: int = 0
+    """Bytes the decoder did not interpret: beyond the header's payload size,
+    after the complete message, slack in 4.1+ sized lists and descriptors, and
+    whole descriptors of unknown type."""
+
 
 # --------------------------------------------------------------------------
 # Reading
@@ -366,24 +654,32 @@ _F64 = struct.Struct("<d")
 _VEC3 = struct.Struct("<3f")
 _QUAT = struct.Struct("<4f")
 _U8X4 = struct.Struct("<4B")
+_U8 = struct.Struct("<B")
 _HEADER = struct.Struct("<HH")
-_RIGID_BODY = struct.Struct("<i3f4ffh")  # 38 bytes
-_MARKER26 = struct.Struct("<i3ffhf")  # labeled / asset marker, 26 bytes
+_RIGID_BODY = struct.Struct("<i3f4ffh")  # 3.0+ frame / asset rigid body, 38 bytes
+_RB_POSE = struct.Struct("<i3f4f")  # id + pose, 32 bytes (every version)
+_MARKER26 = struct.Struct("<i3ffhf")  # 3.0+ labelled / asset marker, 26 bytes
+_MARKER20 = struct.Struct("<i3ff")  # 2.x labelled marker without flags and residual
 _CONN_INFO = struct.Struct("<QH?4B")  # 15 bytes
+_TIMECODE = struct.Struct("<II")
+_HIRES = struct.Struct("<3Q")
+_CAL_MATRIX = struct.Struct("<144f")
+_CORNERS = struct.Struct("<12f")
 
-_SENDER_BYTES = MAX_NAME_BYTES + 8  # name + app version + NatNet version
-_CONNECT_BYTES = _SENDER_BYTES + 1 + 4 + 2  # + options + SDK padding = 271
+_CONNECT_OPTIONS_BYTES = 1 + 4  # subscribed-data-only flag + requested version
 
 
 class _Reader:
-    """Bounds-checked cursor over a payload (a window [pos, end) of `data`)."""
+    """Bounds-checked cursor over a window [pos, end) of `data`; `tally` is
+    shared by the sub-readers of one datagram and counts skipped bytes."""
 
-    __slots__ = ("data", "pos", "end")
+    __slots__ = ("data", "pos", "end", "tally")
 
-    def __init__(self, data: bytes, pos: int = 0, end: int | None = None) -> None:
+    def __init__(self, data: bytes, pos: int, end: int, tally: list[int]) -> None:
         self.data = data
         self.pos = pos
-        self.end = len(data) if end is None else end
+        self.end = end
+        self.tally = tally
 
     @property
     def remaining(self) -> int:
@@ -391,18 +687,22 @@ class _Reader:
 
     def need(self, n: int, what: str) -> None:
         if n < 0 or self.pos + n > self.end:
-            raise NatNetDecodeError(
-                f"truncated: {what} needs {n} bytes at offset {self.pos}, {self.remaining} left"
-            )
+            raise NatNetDecodeError(f"truncated: {what} needs {n} bytes at offset {self.pos}, {self.remaining} left")
 
     def unpack(self, st: struct.Struct, what: str) -> tuple:
-        self.need(st.size, what)
-        out = st.unpack_from(self.data, self.pos)
-        self.pos += st.size
-        return out
+        pos = self.pos
+        if pos + st.size > self.end:
+            raise NatNetDecodeError(
+                f"truncated: {what} needs {st.size} bytes at offset {pos}, {self.end - pos} left"
+            )
+        self.pos = pos + st.size
+        return st.unpack_from(self.data, pos)
 
     def i32(self, what: str) -> int:
         return self.unpack(_I32, what)[0]
+
+    def f32(self, what: str) -> float:
+        return self.unpack(_F32, what)[0]
 
     def raw(self, n: int, what: str) -> bytes:
         self.need(n, what)
@@ -410,100 +710,119 @@ class _Reader:
         self.pos += n
         return out
 
+    def skip_rest(self) -> None:
+        """Skip (and count) whatever is left of this window."""
+        self.tally[0] += self.end - self.pos
+        self.pos = self.end
+
     def cstring(self, what: str) -> str:
         idx = self.data.find(b"\0", self.pos, self.end)  # no copy: garbage cannot make this quadratic
         if idx < 0:
-            raise NatNetDecodeError(f"truncated: {what} string has no NUL terminator")
+            raise NatNetDecodeError(f"truncated: {what} has no NUL terminator")
         raw = self.data[self.pos : idx]
         self.pos = idx + 1
-        return _utf8(raw, what)
+        return raw.decode("utf-8", "replace")
 
     def count(self, what: str, min_item_bytes: int) -> int:
         """A list count, bounded by what the remaining bytes could hold."""
         n = self.i32(f"{what} count")
         if n < 0:
             raise NatNetDecodeError(f"negative {what} count {n}")
-        if n * min_item_bytes > self.remaining:
-            raise NatNetDecodeError(
-                f"truncated: {n} {what} need >= {n * min_item_bytes} bytes, {self.remaining} left"
-            )
+        if n * min_item_bytes > self.end - self.pos:
+            raise NatNetDecodeError(f"truncated: {n} {what}s need >= {n * min_item_bytes} bytes, {self.remaining} left")
         return n
 
-
-def _utf8(raw: bytes, what: str) -> str:
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise NatNetDecodeError(f"{what} is not UTF-8: {exc.reason}") from None
+    def sized(self, what: str) -> _Reader:
+        """The window of an int32 byte size read here (4.1+ lists and descriptors)."""
+        size = self.i32(f"{what} byte size")
+        if size < 0:
+            raise NatNetDecodeError(f"negative {what} byte size {size}")
+        self.need(size, what)
+        sub = _Reader(self.data, self.pos, self.pos + size, self.tally)
+        self.pos += size
+        return sub
 
 
 T = TypeVar("T")
 
 
-def _sized_list(
-    r: _Reader, version: Version, what: str, min_item_bytes: int, item: Callable[[_Reader], T]
-) -> tuple[T, ...]:
-    """count, [4.1: int32 byte size], items; the size must match exactly."""
+def _read_list(r: _Reader, lay: Layout, what: str, min_item_bytes: int, item: Callable[[_Reader], T]) -> tuple[T, ...]:
+    """count, [4.1+: int32 byte size], items. Items must fit the size; slack is skipped and counted."""
     n = r.count(what, min_item_bytes)
-    if not _has_sizes(version):
-        return tuple(item(r) for _ in range(n))
-    size = r.i32(f"{what} byte size")
-    if size < 0:
-        raise NatNetDecodeError(f"negative {what} byte size {size}")
-    r.need(size, f"{what} list")
-    sub = _Reader(r.data, r.pos, r.pos + size)
-    if n * min_item_bytes > size:
-        raise NatNetDecodeError(f"{what} byte size {size} too small for {n} items")
-    items = tuple(item(sub) for _ in range(n))
-    if sub.pos != sub.end:
-        raise NatNetDecodeError(f"{what} byte size {size} disagrees with content ({sub.pos - r.pos})")
-    r.pos = sub.end
+    if not lay.sizes:
+        return tuple([item(r) for _ in range(n)])
+    sub = r.sized(f"{what} list")
+    if n * min_item_bytes > sub.remaining:
+        raise NatNetDecodeError(f"{what} list byte size {sub.remaining} too small for {n} items")
+    items = tuple([item(sub) for _ in range(n)])
+    sub.skip_rest()
     return items
 
 
-def _finite(values: tuple[float, ...], what: str) -> None:
-    if not all(math.isfinite(v) for v in values):
-        raise NatNetDecodeError(f"non-finite value in {what}: {values}")
-
-
-def _read_rigid_body(r: _Reader) -> RigidBody:
-    body_id, x, y, z, qx, qy, qz, qw, err, params = r.unpack(_RIGID_BODY, "rigid body")
-    _finite((x, y, z, qx, qy, qz, qw, err), f"rigid body {body_id}")
-    return RigidBody(body_id, (x, y, z), (qx, qy, qz, qw), err, params)
-
-
-def _read_vec3(r: _Reader) -> Vec3:
+def _vec3(r: _Reader) -> Vec3:
     return r.unpack(_VEC3, "marker position")  # type: ignore[return-value]
+
+
+def _frame_rb_bytes(lay: Layout) -> int:
+    """Minimum bytes of one rigid body in a frame of this layout."""
+    n = _RB_POSE.size
+    if lay.frame_rb_markers:
+        n += 4
+    if lay.mean_error:
+        n += 4
+    if lay.rb_params:
+        n += 2
+    return n
+
+
+def _rigid_body_reader(lay: Layout) -> Callable[[_Reader], RigidBody]:
+    if not lay.frame_rb_markers and lay.mean_error and lay.rb_params:
+
+        def read(r: _Reader) -> RigidBody:
+            body_id, x, y, z, qx, qy, qz, qw, err, params = r.unpack(_RIGID_BODY, "rigid body")
+            return RigidBody(body_id, (x, y, z), (qx, qy, qz, qw), err, params)
+
+        return read
+
+    def read_legacy(r: _Reader) -> RigidBody:
+        body_id, x, y, z, qx, qy, qz, qw = r.unpack(_RB_POSE, "rigid body")
+        if lay.frame_rb_markers:
+            per_marker = 12 + (8 if lay.frame_rb_marker_ids else 0)
+            n = r.count("rigid-body marker", per_marker)
+            r.raw(n * per_marker, "rigid-body markers")  # positions [, ids, sizes]: not kept
+        err = r.f32("mean error") if lay.mean_error else 0.0
+        params = r.unpack(_I16, "rigid-body params")[0] if lay.rb_params else 1
+        return RigidBody(body_id, (x, y, z), (qx, qy, qz, qw), err, params)
+
+    return read_legacy
+
+
+def _marker_reader(lay: Layout, cls: type) -> Callable[[_Reader], object]:
+    if lay.marker_params and lay.marker_residual:
+
+        def read(r: _Reader) -> object:
+            mid, x, y, z, size, params, residual = r.unpack(_MARKER26, "marker")
+            return cls(mid, (x, y, z), size, params, residual)
+
+        return read
+
+    def read_legacy(r: _Reader) -> object:
+        mid, x, y, z, size = r.unpack(_MARKER20, "marker")
+        params = r.unpack(_I16, "marker params")[0] if lay.marker_params else 0
+        residual = r.f32("marker residual") if lay.marker_residual else 0.0
+        return cls(mid, (x, y, z), size, params, residual)
+
+    return read_legacy
+
+
+def _marker_bytes(lay: Layout) -> int:
+    return 20 + (2 if lay.marker_params else 0) + (4 if lay.marker_residual else 0)
 
 
 def _read_marker_set(r: _Reader) -> MarkerSet:
     name = r.cstring("marker set name")
     n = r.count("marker", 12)
-    return MarkerSet(name, tuple(_read_vec3(r) for _ in range(n)))
-
-
-def _read_skeleton(r: _Reader) -> Skeleton:
-    skel_id = r.i32("skeleton id")
-    n = r.count("skeleton rigid body", _RIGID_BODY.size)
-    return Skeleton(skel_id, tuple(_read_rigid_body(r) for _ in range(n)))
-
-
-def _read_marker26(r: _Reader) -> tuple:
-    mid, x, y, z, size, params, residual = r.unpack(_MARKER26, "marker")
-    return mid, (x, y, z), size, params, residual
-
-
-def _read_labeled_marker(r: _Reader) -> LabeledMarker:
-    return LabeledMarker(*_read_marker26(r))
-
-
-def _read_asset(r: _Reader) -> Asset:
-    asset_id = r.i32("asset id")
-    nb = r.count("asset rigid body", _RIGID_BODY.size)
-    bodies = tuple(_read_rigid_body(r) for _ in range(nb))
-    nm = r.count("asset marker", _MARKER26.size)
-    markers = tuple(AssetMarker(*_read_marker26(r)) for _ in range(nm))
-    return Asset(asset_id, bodies, markers)
+    return MarkerSet(name, tuple([_vec3(r) for _ in range(n)]))
 
 
 def _read_analog(r: _Reader) -> AnalogDevice:
@@ -511,36 +830,58 @@ def _read_analog(r: _Reader) -> AnalogDevice:
     nch = r.count("channel", 4)
     channels = []
     for _ in range(nch):
-        nf = r.count("channel frame", 4)
-        channels.append(tuple(r.unpack(_F32, "channel value")[0] for _ in range(nf)))
+        nf = r.count("channel sample", 4)
+        channels.append(r.unpack(struct.Struct(f"<{nf}f"), "channel samples"))
     return AnalogDevice(dev_id, tuple(channels))
 
 
-def _decode_frame(r: _Reader, version: Version) -> FrameOfData:
+def _decode_frame(r: _Reader, lay: Layout) -> FrameOfData:
+    read_rb = _rigid_body_reader(lay)
+    rb_bytes = _frame_rb_bytes(lay)
     frame_number = r.i32("frame number")
-    marker_sets = _sized_list(r, version, "marker set", 5, _read_marker_set)
-    legacy = _sized_list(r, version, "legacy marker", 12, _read_vec3)
-    bodies = _sized_list(r, version, "rigid body", _RIGID_BODY.size, _read_rigid_body)
-    skeletons = _sized_list(r, version, "skeleton", 8, _read_skeleton)
+    marker_sets = _read_list(r, lay, "marker set", 5, _read_marker_set)
+    legacy = _read_list(r, lay, "unlabelled marker", 12, _vec3)
+    rigid = _read_list(r, lay, "rigid body", rb_bytes, read_rb)
+    skeletons: tuple[Skeleton, ...] = ()
+    if lay.skeletons:
+
+        def read_skeleton(s: _Reader) -> Skeleton:
+            skel_id = s.i32("skeleton id")
+            n = s.count("skeleton rigid body", rb_bytes)
+            return Skeleton(skel_id, tuple([read_rb(s) for _ in range(n)]))
+
+        skeletons = _read_list(r, lay, "skeleton", 8, read_skeleton)
     assets: tuple[Asset, ...] = ()
-    if version >= (4, 1):
-        assets = _sized_list(r, version, "asset", 12, _read_asset)
-    labeled = _sized_list(r, version, "labeled marker", _MARKER26.size, _read_labeled_marker)
-    plates = _sized_list(r, version, "force plate", 8, _read_analog)
-    devices = _sized_list(r, version, "device", 8, _read_analog)
-    timecode, timecode_sub = r.unpack(struct.Struct("<II"), "timecode")
-    (timestamp_s,) = r.unpack(_F64, "timestamp")
-    mid, received, transmit = r.unpack(struct.Struct("<3Q"), "camera timestamps")
+    if lay.assets:
+        read_asset_marker = _marker_reader(lay, AssetMarker)
+
+        def read_asset(s: _Reader) -> Asset:
+            asset_id = s.i32("asset id")
+            nb = s.count("asset rigid body", _RIGID_BODY.size)
+            bodies = tuple([read_rb(s) for _ in range(nb)])
+            nm = s.count("asset marker", _MARKER26.size)
+            return Asset(asset_id, bodies, tuple([read_asset_marker(s) for _ in range(nm)]))  # type: ignore[misc]
+
+        assets = _read_list(r, lay, "asset", 12, read_asset)
+    labeled: tuple[LabeledMarker, ...] = ()
+    if lay.labeled_markers:
+        labeled = _read_list(r, lay, "labelled marker", _marker_bytes(lay), _marker_reader(lay, LabeledMarker))  # type: ignore[arg-type]
+    plates = _read_list(r, lay, "force plate", 8, _read_analog) if lay.force_plates else ()
+    devices = _read_list(r, lay, "device", 8, _read_analog) if lay.devices else ()
+    software_latency = r.f32("software latency") if lay.software_latency else 0.0
+    timecode, timecode_sub = r.unpack(_TIMECODE, "timecode")
+    timestamp = r.unpack(_F64, "timestamp")[0] if lay.double_timestamp else r.f32("timestamp")
+    mid = recv = transmit = 0
+    if lay.hires_timestamps:
+        mid, recv, transmit = r.unpack(_HIRES, "high-resolution timestamps")
     prec_s = prec_frac = 0
-    if version >= (4, 1):
-        prec_s, prec_frac = r.unpack(struct.Struct("<II"), "precision timestamp")
-    (params,) = r.unpack(_I16, "frame params")
-    eod = r.i32("end of data")
-    if not math.isfinite(timestamp_s):
-        raise NatNetDecodeError(f"non-finite frame timestamp {timestamp_s}")
+    if lay.precision_timestamp:
+        prec_s, prec_frac = r.unpack(_TIMECODE, "precision timestamp")
+    params = r.unpack(_I16, "frame params")[0] if lay.frame_params else 0
+    eod = r.i32("end of data") if r.remaining >= 4 else 0  # some servers end at the params
     return FrameOfData(
         frame_number=frame_number,
-        rigid_bodies=bodies,
+        rigid_bodies=rigid,
         marker_sets=marker_sets,
         legacy_markers_m=legacy,
         skeletons=skeletons,
@@ -550,117 +891,173 @@ def _decode_frame(r: _Reader, version: Version) -> FrameOfData:
         devices=devices,
         timecode=timecode,
         timecode_sub=timecode_sub,
-        timestamp_s=timestamp_s,
+        timestamp_s=timestamp,
         camera_mid_exposure_ticks=mid,
-        camera_data_received_ticks=received,
+        camera_data_received_ticks=recv,
         transmit_ticks=transmit,
         precision_timestamp_s=prec_s,
         precision_timestamp_frac=prec_frac,
         params=params,
         end_of_data=eod,
+        software_latency_s=software_latency,
     )
 
 
-def _read_rb_description(r: _Reader, version: Version) -> RigidBodyDescription:
-    name = r.cstring("rigid body name")
+def _rb_description_bytes(lay: Layout) -> int:
+    return (1 if lay.rb_names else 0) + 20 + (16 if lay.rb_orientation else 0) + (4 if lay.rb_description_markers else 0)
+
+
+def _read_rb_description(r: _Reader, lay: Layout) -> RigidBodyDescription:
+    name = r.cstring("rigid body name") if lay.rb_names else ""
     body_id = r.i32("rigid body id")
     parent_id = r.i32("parent id")
-    offset = r.unpack(_VEC3, "rigid body offset")
-    n = r.count("rigid body marker", 16)
-    positions = [r.unpack(_VEC3, "marker offset") for _ in range(n)]
-    labels = [r.i32("marker active label") for _ in range(n)]
-    names = [r.cstring("marker name") for _ in range(n)] if version >= (4, 0) else [""] * n
-    markers = tuple(RigidBodyMarkerDescription(p, lab, nm) for p, lab, nm in zip(positions, labels, names))
-    return RigidBodyDescription(name, body_id, parent_id, offset, markers)
+    offset = _vec3(r)
+    orientation = r.unpack(_QUAT, "rigid body orientation") if lay.rb_orientation else None
+    markers: tuple[RigidBodyMarkerDescription, ...] = ()
+    if lay.rb_description_markers:
+        n = r.count("rigid-body marker", 16 + (1 if lay.rb_marker_names else 0))
+        positions = [_vec3(r) for _ in range(n)]
+        labels = [r.i32("active label") for _ in range(n)]
+        names = [r.cstring("marker name") for _ in range(n)] if lay.rb_marker_names else [""] * n
+        markers = tuple(RigidBodyMarkerDescription(p, lab, nm) for p, lab, nm in zip(positions, labels, names))
+    return RigidBodyDescription(name, body_id, parent_id, offset, markers, orientation)  # type: ignore[arg-type]
 
 
-def _read_description_body(r: _Reader, type_id: int, version: Version) -> Description:
+_KNOWN_TYPES = frozenset(int(t) for t in DescriptorType)
+
+
+def _read_names(r: _Reader, what: str) -> tuple[str, ...]:
+    n = r.count(what, 1)
+    return tuple([r.cstring(what) for _ in range(n)])
+
+
+def _read_description(r: _Reader, type_id: int, lay: Layout) -> Description:
     if type_id == DescriptorType.MARKER_SET:
-        name = r.cstring("marker set name")
-        n = r.count("marker name", 1)
-        return MarkerSetDescription(name, tuple(r.cstring("marker name") for _ in range(n)))
+        return MarkerSetDescription(r.cstring("marker set name"), _read_names(r, "marker name"))
     if type_id == DescriptorType.RIGID_BODY:
-        return _read_rb_description(r, version)
+        return _read_rb_description(r, lay)
     if type_id == DescriptorType.SKELETON:
         name = r.cstring("skeleton name")
         skel_id = r.i32("skeleton id")
-        n = r.count("skeleton bone", 25)
-        return SkeletonDescription(name, skel_id, tuple(_read_rb_description(r, version) for _ in range(n)))
-    raise NatNetDecodeError(f"descriptor type {type_id} not decodable in NatNet {version[0]}.{version[1]}")
+        n = r.count("skeleton bone", _rb_description_bytes(lay))
+        return SkeletonDescription(name, skel_id, tuple([_read_rb_description(r, lay) for _ in range(n)]))
+    if not lay.rich_descriptions or type_id not in _KNOWN_TYPES:
+        raise NatNetDecodeError(f"descriptor type {type_id} has no known layout in NatNet {lay.version[0]}.{lay.version[1]}")
+    if type_id == DescriptorType.FORCE_PLATE:
+        plate_id = r.i32("force plate id")
+        serial = r.cstring("force plate serial")
+        width, length = r.f32("width"), r.f32("length")
+        origin = _vec3(r)
+        cal = r.unpack(_CAL_MATRIX, "calibration matrix")
+        corners = r.unpack(_CORNERS, "corners")
+        plate_type, data_type = r.i32("plate type"), r.i32("channel data type")
+        return ForcePlateDescription(
+            plate_id, serial, width, length, origin,
+            tuple(cal[i * 12 : i * 12 + 12] for i in range(12)),
+            tuple(corners[i * 3 : i * 3 + 3] for i in range(4)),  # type: ignore[arg-type]
+            plate_type, data_type, _read_names(r, "channel name"),
+        )
+    if type_id == DescriptorType.DEVICE:
+        dev_id = r.i32("device id")
+        name, serial = r.cstring("device name"), r.cstring("device serial")
+        dev_type, data_type = r.i32("device type"), r.i32("channel data type")
+        return DeviceDescription(dev_id, name, serial, dev_type, data_type, _read_names(r, "channel name"))
+    if type_id == DescriptorType.CAMERA:
+        name = r.cstring("camera name")
+        return CameraDescription(name, _vec3(r), r.unpack(_QUAT, "camera orientation"))  # type: ignore[arg-type]
+    # DescriptorType.ASSET
+    name = r.cstring("asset name")
+    asset_type, asset_id = r.i32("asset type"), r.i32("asset id")
+    nb = r.count("asset rigid body", _rb_description_bytes(lay))
+    bodies = tuple([_read_rb_description(r, lay) for _ in range(nb)])
+    nm = r.count("asset marker", 23)
+    markers = []
+    for _ in range(nm):
+        mname = r.cstring("asset marker name")
+        mid = r.i32("asset marker id")
+        pos = _vec3(r)
+        size, params = r.f32("asset marker size"), r.unpack(_I16, "asset marker params")[0]
+        markers.append(MarkerDescription(mname, mid, pos, size, params))
+    return AssetDescription(name, asset_type, asset_id, bodies, tuple(markers))
 
 
-def _decode_modeldef(r: _Reader, version: Version) -> ModelDef:
-    n = r.count("descriptor", 4)
+def _decode_modeldef(r: _Reader, lay: Layout) -> ModelDef:
+    n = r.count("descriptor", 8 if lay.sizes else 4)
     out: list[Description] = []
     for _ in range(n):
         type_id = r.i32("descriptor type")
-        if not _has_sizes(version):
-            out.append(_read_description_body(r, type_id, version))
+        if not lay.sizes:
+            out.append(_read_description(r, type_id, lay))
             continue
-        size = r.i32("descriptor byte size")
-        if size < 0:
-            raise NatNetDecodeError(f"negative descriptor byte size {size}")
-        r.need(size, "descriptor")
-        sub = _Reader(r.data, r.pos, r.pos + size)
-        if type_id in (DescriptorType.MARKER_SET, DescriptorType.RIGID_BODY, DescriptorType.SKELETON):
-            desc = _read_description_body(sub, type_id, version)
-            if sub.pos != sub.end:
-                raise NatNetDecodeError(f"descriptor byte size {size} disagrees with content")
+        sub = r.sized("descriptor")
+        if type_id in _KNOWN_TYPES:
+            out.append(_read_description(sub, type_id, lay))
+            sub.skip_rest()
         else:
-            desc = OpaqueDescription(type_id, sub.raw(size, "descriptor"))
-        out.append(desc)
-        r.pos = sub.end
+            data = sub.raw(sub.remaining, "descriptor")
+            r.tally[0] += len(data)
+            out.append(OpaqueDescription(type_id, data))
     return ModelDef(tuple(out))
 
 
-def _fixed_name(raw: bytes, what: str) -> str:
-    return _utf8(raw.split(b"\0", 1)[0], what)
+def _fixed_name(raw: bytes) -> str:
+    return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
+
+
+def _read_sender(r: _Reader) -> Sender:
+    name = _fixed_name(r.raw(MAX_NAME_BYTES, "sender name"))
+    return Sender(name, r.unpack(_U8X4, "application version"), r.unpack(_U8X4, "NatNet version"))  # type: ignore[arg-type]
 
 
 def _decode_connect(r: _Reader) -> ConnectRequest:
-    if r.remaining >= _SENDER_BYTES + 5:
-        name = _fixed_name(r.raw(MAX_NAME_BYTES, "client name"), "client name")
-        app_v = r.unpack(_U8X4, "client version")
-        nn_v = r.unpack(_U8X4, "client NatNet version")
-        (sub_only,) = r.unpack(struct.Struct("<B"), "subscribed-data-only")
-        req_v = r.unpack(_U8X4, "requested version")
-        r.pos = r.end  # SDK pads the options struct; padding is not data
-        return ConnectRequest(name, app_v, nn_v, bool(sub_only), req_v)
-    name = _fixed_name(r.raw(r.remaining, "client name"), "client name")
-    return ConnectRequest(name)
+    if r.remaining < SENDER_BYTES:
+        # empty (PacketClient.cpp) or a bare name such as "Ping\0" (PyPI natnet)
+        return ConnectRequest(_fixed_name(r.raw(r.remaining, "client name")))
+    s = _read_sender(r)
+    if r.remaining < _CONNECT_OPTIONS_BYTES:  # NatNetLib: the sSender block alone
+        return ConnectRequest(s.app_name, s.app_version, s.natnet_version)
+    (sub_only,) = r.unpack(_U8, "subscribed-data-only flag")
+    req_v = r.unpack(_U8X4, "requested version")
+    return ConnectRequest(s.app_name, s.app_version, s.natnet_version, bool(sub_only), req_v)  # type: ignore[arg-type]
 
 
 def _decode_serverinfo(r: _Reader) -> ServerInfo:
-    if r.remaining not in (_SENDER_BYTES, _SENDER_BYTES + _CONN_INFO.size):
+    if r.remaining < SENDER_BYTES or SENDER_BYTES < r.remaining < SENDER_BYTES + _CONN_INFO.size:
         raise NatNetDecodeError(
-            f"server info payload is {r.remaining} bytes; expected {_SENDER_BYTES} or "
-            f"{_SENDER_BYTES + _CONN_INFO.size}"
+            f"server info payload is {r.remaining} bytes; expected {SENDER_BYTES}, or "
+            f">= {SENDER_BYTES + _CONN_INFO.size} with connection info"
         )
-    name = _fixed_name(r.raw(MAX_NAME_BYTES, "server name"), "server name")
-    app_v = r.unpack(_U8X4, "server version")
-    nn_v = r.unpack(_U8X4, "server NatNet version")
+    s = _read_sender(r)
     conn = None
     if r.remaining:
         freq, port, multicast, a, b, c, d = r.unpack(_CONN_INFO, "connection info")
         conn = ConnectionInfo(freq, port, multicast, (a, b, c, d))
-    return ServerInfo(name, app_v, nn_v, conn)
+    return ServerInfo(s.app_name, s.app_version, s.natnet_version, conn)
 
 
-def _expect_empty(r: _Reader, what: str) -> None:
-    if r.remaining:
-        raise NatNetDecodeError(f"{what} must have an empty payload, got {r.remaining} bytes")
+def _text(r: _Reader, what: str) -> str:
+    """A NUL-terminated text; one without its NUL takes the rest of the payload."""
+    if r.data.find(b"\0", r.pos, r.end) < 0:
+        return r.raw(r.remaining, what).decode("utf-8", "replace")
+    return r.cstring(what)
 
 
-def decode(datagram: bytes | bytearray | memoryview, version: Version | None = None) -> Message:
-    """Decode one datagram.
+_EMPTY = {
+    MessageId.KEEPALIVE: KeepAlive,
+    MessageId.REQUEST_FRAMEOFDATA: RequestFrameOfData,
+    MessageId.DISCONNECT: Disconnect,
+}
+
+
+def decode_datagram(datagram: bytes | bytearray | memoryview, version: Version | None = None) -> Decoded:
+    """Decode one datagram; also report how many unknown bytes were skipped.
 
     `version` is the server's bitstream (major, minor), needed for
     NAT_FRAMEOFDATA and NAT_MODELDEF; other messages do not depend on it (a
-    client decodes NAT_SERVERINFO before it knows the version).
-    Raises `NatNetDecodeError` on anything malformed, never anything else.
+    client decodes NAT_SERVERINFO before it knows the version). Raises
+    `NatNetDecodeError` on anything malformed (`NatNetVersionError` if
+    `version` has no known layout), never anything else.
     """
-    if version is not None:
-        version = _check_version(version)
     buf = bytes(datagram)
     n = len(buf)
     if n > MAX_DATAGRAM_BYTES:
@@ -670,47 +1067,47 @@ def decode(datagram: bytes | bytearray | memoryview, version: Version | None = N
     msg_id, size = _HEADER.unpack_from(buf, 0)
     if size + HEADER_BYTES > n:
         raise NatNetDecodeError(f"truncated: header says {size} payload bytes, datagram has {n - HEADER_BYTES}")
-    if size + HEADER_BYTES < n:
-        raise NatNetDecodeError(f"oversized: header says {size} payload bytes, datagram has {n - HEADER_BYTES}")
     try:
         mid = MessageId(msg_id)
     except ValueError:
         raise NatNetDecodeError(f"unknown message id {msg_id}") from None
-    r = _Reader(buf, HEADER_BYTES, n)
+    tally = [n - HEADER_BYTES - size]  # e.g. the NUL OptiTrack's SDK appends after a 0-byte request
+    r = _Reader(buf, HEADER_BYTES, HEADER_BYTES + size, tally)
     msg: Message
-    if mid in (MessageId.FRAMEOFDATA, MessageId.MODELDEF) and version is None:
-        raise NatNetDecodeError(f"{mid.name} needs the server's NatNet version, which is not known yet")
-    if mid is MessageId.FRAMEOFDATA:
-        assert version is not None
-        msg = _decode_frame(r, version)
-    elif mid is MessageId.MODELDEF:
-        assert version is not None
-        msg = _decode_modeldef(r, version)
+    if mid is MessageId.FRAMEOFDATA or mid is MessageId.MODELDEF:
+        if version is None:
+            raise NatNetDecodeError(f"{mid.name} needs the server's NatNet version, which is not known yet")
+        lay = layout(version)
+        msg = _decode_frame(r, lay) if mid is MessageId.FRAMEOFDATA else _decode_modeldef(r, lay)
     elif mid is MessageId.CONNECT:
         msg = _decode_connect(r)
     elif mid is MessageId.SERVERINFO:
         msg = _decode_serverinfo(r)
     elif mid is MessageId.REQUEST_MODELDEF:
-        if r.remaining not in (0, 4):
-            raise NatNetDecodeError(f"model-def request payload must be 0 or 4 bytes, got {r.remaining}")
-        msg = RequestModelDef(r.i32("types") if r.remaining else None)
+        msg = RequestModelDef(r.i32("types") if r.remaining == 4 else None)
     elif mid is MessageId.REQUEST:
-        msg = Request(r.cstring("request"))
+        msg = Request(_text(r, "request"))
     elif mid is MessageId.MESSAGESTRING:
-        msg = MessageString(r.cstring("message"))
+        msg = MessageString(_text(r, "message"))
     elif mid is MessageId.RESPONSE:
         msg = Response(r.raw(r.remaining, "response"))
+    elif mid is MessageId.ECHOREQUEST:
+        msg = EchoRequest(r.unpack(_U64, "echo request")[0])
+    elif mid is MessageId.ECHORESPONSE:
+        msg = EchoResponse(*r.unpack(struct.Struct("<2Q"), "echo response"))
+    elif mid is MessageId.DISCOVERY:
+        msg = Discovery(_read_sender(r))
+    elif mid is MessageId.UNRECOGNIZED_REQUEST:
+        msg = UnrecognizedRequest(_read_sender(r) if r.remaining >= SENDER_BYTES else None)
     else:
-        _expect_empty(r, mid.name)
-        msg = {
-            MessageId.KEEPALIVE: KeepAlive,
-            MessageId.REQUEST_FRAMEOFDATA: RequestFrameOfData,
-            MessageId.DISCONNECT: Disconnect,
-            MessageId.UNRECOGNIZED_REQUEST: UnrecognizedRequest,
-        }[mid]()
-    if r.pos != r.end:
-        raise NatNetDecodeError(f"{r.end - r.pos} trailing bytes after {mid.name}")
-    return msg
+        msg = _EMPTY[mid]()
+    r.skip_rest()
+    return Decoded(msg, tally[0])
+
+
+def decode(datagram: bytes | bytearray | memoryview, version: Version | None = None) -> Message:
+    """Decode one datagram (see `decode_datagram`, which also counts skipped bytes)."""
+    return decode_datagram(datagram, version).message
 
 
 def peek_message_id(datagram: bytes | bytearray | memoryview) -> int | None:
@@ -745,10 +1142,10 @@ def _fixed(s: str, width: int = MAX_NAME_BYTES) -> bytes:
     return raw.ljust(width, b"\0")
 
 
-def _list(version: Version, items: list[bytes]) -> bytes:
+def _w_list(lay: Layout, items: list[bytes]) -> bytes:
     body = b"".join(items)
     head = _pack(_I32, len(items))
-    if _has_sizes(version):
+    if lay.sizes:
         head += _pack(_I32, len(body))
     return head + body
 
@@ -757,8 +1154,8 @@ def _w_rigid_body(b: RigidBody) -> bytes:
     return _pack(_RIGID_BODY, b.body_id, *b.position_m, *b.orientation_xyzw, b.mean_error_m, b.params)
 
 
-def _w_marker26(mid: int, pos: Vec3, size: float, params: int, residual: float) -> bytes:
-    return _pack(_MARKER26, mid, *pos, size, params, residual)
+def _w_marker26(m: LabeledMarker | AssetMarker) -> bytes:
+    return _pack(_MARKER26, m.marker_id, *m.position_m, m.size_m, m.params, m.residual)
 
 
 def _w_analog(d: AnalogDevice) -> bytes:
@@ -769,122 +1166,143 @@ def _w_analog(d: AnalogDevice) -> bytes:
     return b"".join(out)
 
 
-def _encode_frame(f: FrameOfData, version: Version) -> bytes:
-    if version < (4, 1) and (f.assets or f.precision_timestamp_s or f.precision_timestamp_frac):
+def _encode_frame(f: FrameOfData, lay: Layout) -> bytes:
+    if not lay.assets and (f.assets or f.precision_timestamp_s or f.precision_timestamp_frac):
         raise NatNetEncodeError("assets and precision timestamps exist only from NatNet 4.1")
+    if f.software_latency_s:
+        raise NatNetEncodeError("the software-latency field exists only before NatNet 3.0")
     parts = [_pack(_I32, f.frame_number)]
     parts.append(
-        _list(
-            version,
-            [
-                _cstr(m.name) + _pack(_I32, len(m.positions_m)) + b"".join(_pack(_VEC3, *p) for p in m.positions_m)
-                for m in f.marker_sets
-            ],
+        _w_list(
+            lay,
+            [_cstr(m.name) + _pack(_I32, len(m.positions_m)) + b"".join(_pack(_VEC3, *p) for p in m.positions_m) for m in f.marker_sets],
         )
     )
-    parts.append(_list(version, [_pack(_VEC3, *p) for p in f.legacy_markers_m]))
-    parts.append(_list(version, [_w_rigid_body(b) for b in f.rigid_bodies]))
+    parts.append(_w_list(lay, [_pack(_VEC3, *p) for p in f.legacy_markers_m]))
+    parts.append(_w_list(lay, [_w_rigid_body(b) for b in f.rigid_bodies]))
     parts.append(
-        _list(
-            version,
-            [
-                _pack(_I32, s.skeleton_id) + _pack(_I32, len(s.bodies)) + b"".join(_w_rigid_body(b) for b in s.bodies)
-                for s in f.skeletons
-            ],
+        _w_list(
+            lay,
+            [_pack(_I32, s.skeleton_id) + _pack(_I32, len(s.bodies)) + b"".join(_w_rigid_body(b) for b in s.bodies) for s in f.skeletons],
         )
     )
-    if version >= (4, 1):
+    if lay.assets:
         parts.append(
-            _list(
-                version,
+            _w_list(
+                lay,
                 [
                     _pack(_I32, a.asset_id)
                     + _pack(_I32, len(a.bodies))
                     + b"".join(_w_rigid_body(b) for b in a.bodies)
                     + _pack(_I32, len(a.markers))
-                    + b"".join(_w_marker26(m.marker_id, m.position_m, m.size_m, m.params, m.residual) for m in a.markers)
+                    + b"".join(_w_marker26(m) for m in a.markers)
                     for a in f.assets
                 ],
             )
         )
-    parts.append(
-        _list(
-            version,
-            [_w_marker26(m.marker_id, m.position_m, m.size_m, m.params, m.residual) for m in f.labeled_markers],
-        )
-    )
-    parts.append(_list(version, [_w_analog(d) for d in f.force_plates]))
-    parts.append(_list(version, [_w_analog(d) for d in f.devices]))
-    parts.append(_pack(struct.Struct("<II"), f.timecode, f.timecode_sub))
+    parts.append(_w_list(lay, [_w_marker26(m) for m in f.labeled_markers]))
+    parts.append(_w_list(lay, [_w_analog(d) for d in f.force_plates]))
+    parts.append(_w_list(lay, [_w_analog(d) for d in f.devices]))
+    parts.append(_pack(_TIMECODE, f.timecode, f.timecode_sub))
     parts.append(_pack(_F64, f.timestamp_s))
-    parts.append(
-        _pack(struct.Struct("<3Q"), f.camera_mid_exposure_ticks, f.camera_data_received_ticks, f.transmit_ticks)
-    )
-    if version >= (4, 1):
-        parts.append(_pack(struct.Struct("<II"), f.precision_timestamp_s, f.precision_timestamp_frac))
+    parts.append(_pack(_HIRES, f.camera_mid_exposure_ticks, f.camera_data_received_ticks, f.transmit_ticks))
+    if lay.precision_timestamp:
+        parts.append(_pack(_TIMECODE, f.precision_timestamp_s, f.precision_timestamp_frac))
     parts.append(_pack(_I16, f.params))
     parts.append(_pack(_I32, f.end_of_data))
     return b"".join(parts)
 
 
-def _w_rb_description(d: RigidBodyDescription, version: Version) -> bytes:
+def _w_rb_description(d: RigidBodyDescription, lay: Layout) -> bytes:
     out = [_cstr(d.name), _pack(_I32, d.body_id), _pack(_I32, d.parent_id), _pack(_VEC3, *d.offset_m)]
+    if lay.rb_orientation:
+        out.append(_pack(_QUAT, *(d.orientation_xyzw or (0.0, 0.0, 0.0, 1.0))))
+    elif d.orientation_xyzw is not None:
+        raise NatNetEncodeError("rigid-body description orientations exist only from NatNet 4.2")
     out.append(_pack(_I32, len(d.markers)))
     out.extend(_pack(_VEC3, *m.offset_m) for m in d.markers)
     out.extend(_pack(_I32, m.active_label) for m in d.markers)
-    if version >= (4, 0):
+    if lay.rb_marker_names:
         out.extend(_cstr(m.name) for m in d.markers)
     elif any(m.name for m in d.markers):
         raise NatNetEncodeError("rigid-body marker names exist only from NatNet 4.0")
     return b"".join(out)
 
 
-def _encode_modeldef(m: ModelDef, version: Version) -> bytes:
+def _w_names(names: tuple[str, ...]) -> bytes:
+    return _pack(_I32, len(names)) + b"".join(_cstr(n) for n in names)
+
+
+def _w_description(d: Description, lay: Layout) -> tuple[int, bytes]:
+    if isinstance(d, MarkerSetDescription):
+        return DescriptorType.MARKER_SET, _cstr(d.name) + _w_names(d.marker_names)
+    if isinstance(d, RigidBodyDescription):
+        return DescriptorType.RIGID_BODY, _w_rb_description(d, lay)
+    if isinstance(d, SkeletonDescription):
+        body = _cstr(d.name) + _pack(_I32, d.skeleton_id) + _pack(_I32, len(d.bones))
+        return DescriptorType.SKELETON, body + b"".join(_w_rb_description(b, lay) for b in d.bones)
+    if isinstance(d, ForcePlateDescription):
+        if len(d.calibration) != 12 or any(len(row) != 12 for row in d.calibration) or len(d.corners) != 4:
+            raise NatNetEncodeError("a force plate has a 12x12 calibration matrix and 4 corners")
+        body = (
+            _pack(_I32, d.plate_id) + _cstr(d.serial) + _pack(_F32, d.width) + _pack(_F32, d.length)
+            + _pack(_VEC3, *d.origin) + _pack(_CAL_MATRIX, *(v for row in d.calibration for v in row))
+            + _pack(_CORNERS, *(v for c in d.corners for v in c))
+            + _pack(_I32, d.plate_type) + _pack(_I32, d.channel_data_type) + _w_names(d.channel_names)
+        )
+        return DescriptorType.FORCE_PLATE, body
+    if isinstance(d, DeviceDescription):
+        body = (
+            _pack(_I32, d.device_id) + _cstr(d.name) + _cstr(d.serial) + _pack(_I32, d.device_type)
+            + _pack(_I32, d.channel_data_type) + _w_names(d.channel_names)
+        )
+        return DescriptorType.DEVICE, body
+    if isinstance(d, CameraDescription):
+        return DescriptorType.CAMERA, _cstr(d.name) + _pack(_VEC3, *d.position_m) + _pack(_QUAT, *d.orientation_xyzw)
+    if isinstance(d, AssetDescription):
+        body = [_cstr(d.name), _pack(_I32, d.asset_type), _pack(_I32, d.asset_id), _pack(_I32, len(d.bodies))]
+        body.extend(_w_rb_description(b, lay) for b in d.bodies)
+        body.append(_pack(_I32, len(d.markers)))
+        for m in d.markers:
+            body.append(_cstr(m.name) + _pack(_I32, m.marker_id) + _pack(_VEC3, *m.position_m) + _pack(_F32, m.size_m) + _pack(_I16, m.params))
+        return DescriptorType.ASSET, b"".join(body)
+    if isinstance(d, OpaqueDescription):
+        if not lay.sizes:
+            raise NatNetEncodeError("opaque descriptors need the 4.1 size prefix")
+        return d.type_id, d.data
+    raise NatNetEncodeError(f"not a description: {d!r}")
+
+
+def _encode_modeldef(m: ModelDef, lay: Layout) -> bytes:
     parts = [_pack(_I32, len(m.descriptions))]
     for d in m.descriptions:
-        if isinstance(d, MarkerSetDescription):
-            type_id, body = DescriptorType.MARKER_SET, (
-                _cstr(d.name) + _pack(_I32, len(d.marker_names)) + b"".join(_cstr(n) for n in d.marker_names)
-            )
-        elif isinstance(d, RigidBodyDescription):
-            type_id, body = DescriptorType.RIGID_BODY, _w_rb_description(d, version)
-        elif isinstance(d, SkeletonDescription):
-            type_id, body = DescriptorType.SKELETON, (
-                _cstr(d.name)
-                + _pack(_I32, d.skeleton_id)
-                + _pack(_I32, len(d.bodies))
-                + b"".join(_w_rb_description(b, version) for b in d.bodies)
-            )
-        elif isinstance(d, OpaqueDescription):
-            if not _has_sizes(version):
-                raise NatNetEncodeError("opaque descriptors need the 4.1 size prefix")
-            type_id, body = d.type_id, d.data
-        else:
-            raise NatNetEncodeError(f"not a description: {d!r}")
+        type_id, body = _w_description(d, lay)
         parts.append(_pack(_I32, int(type_id)))
-        if _has_sizes(version):
+        if lay.sizes:
             parts.append(_pack(_I32, len(body)))
         parts.append(body)
     return b"".join(parts)
 
 
+def _w_sender(s: Sender) -> bytes:
+    return _fixed(s.app_name) + _pack(_U8X4, *s.app_version) + _pack(_U8X4, *s.natnet_version)
+
+
 def _encode_payload(msg: Message, version: Version | None) -> tuple[MessageId, bytes]:
     if isinstance(msg, FrameOfData):
-        return MessageId.FRAMEOFDATA, _encode_frame(msg, _need_version(version))
+        return MessageId.FRAMEOFDATA, _encode_frame(msg, _encodable(version))
     if isinstance(msg, ModelDef):
-        return MessageId.MODELDEF, _encode_modeldef(msg, _need_version(version))
+        return MessageId.MODELDEF, _encode_modeldef(msg, _encodable(version))
     if isinstance(msg, ConnectRequest):
         body = (
-            _fixed(msg.app_name)
-            + _pack(_U8X4, *msg.app_version)
-            + _pack(_U8X4, *msg.natnet_version)
-            + _pack(struct.Struct("<B"), int(msg.subscribed_data_only))
+            _w_sender(Sender(msg.app_name, msg.app_version, msg.natnet_version))
+            + _pack(_U8, int(msg.subscribed_data_only))
             + _pack(_U8X4, *msg.requested_version)
-            + b"\0\0"
+            + b"\0\0"  # the SDK's padding of the options struct
         )
         return MessageId.CONNECT, body
     if isinstance(msg, ServerInfo):
-        body = _fixed(msg.app_name) + _pack(_U8X4, *msg.app_version) + _pack(_U8X4, *msg.natnet_version)
+        body = _w_sender(Sender(msg.app_name, msg.app_version, msg.natnet_version))
         if msg.connection is not None:
             c = msg.connection
             body += _pack(_CONN_INFO, c.high_res_clock_frequency_hz, c.data_port, c.is_multicast, *c.multicast_group)
@@ -897,29 +1315,27 @@ def _encode_payload(msg: Message, version: Version | None) -> tuple[MessageId, b
         return MessageId.MESSAGESTRING, _cstr(msg.text)
     if isinstance(msg, Response):
         return MessageId.RESPONSE, bytes(msg.data)
-    empty = {
-        KeepAlive: MessageId.KEEPALIVE,
-        RequestFrameOfData: MessageId.REQUEST_FRAMEOFDATA,
-        Disconnect: MessageId.DISCONNECT,
-        UnrecognizedRequest: MessageId.UNRECOGNIZED_REQUEST,
-    }
-    if type(msg) in empty:
-        return empty[type(msg)], b""
+    if isinstance(msg, EchoRequest):
+        return MessageId.ECHOREQUEST, _pack(_U64, msg.request_ticks)
+    if isinstance(msg, EchoResponse):
+        return MessageId.ECHORESPONSE, _pack(struct.Struct("<2Q"), msg.request_ticks, msg.server_ticks)
+    if isinstance(msg, Discovery):
+        return MessageId.DISCOVERY, _w_sender(msg.sender)
+    if isinstance(msg, UnrecognizedRequest):
+        return MessageId.UNRECOGNIZED_REQUEST, b"" if msg.sender is None else _w_sender(msg.sender)
+    for mid, cls in _EMPTY.items():
+        if type(msg) is cls:
+            return mid, b""
     raise NatNetEncodeError(f"not a NatNet message: {msg!r}")
-
-
-def _need_version(version: Version | None) -> Version:
-    if version is None:
-        raise ValueError("this message's layout depends on the NatNet version; pass version=")
-    return _check_version(version)
 
 
 def encode(msg: Message, version: Version | None = None) -> bytes:
     """Encode one message as a datagram (header + payload).
 
-    Raises `NatNetEncodeError` if it cannot be represented (out-of-range
-    integer, name too long, datagram above `MAX_DATAGRAM_BYTES`, a 4.1-only
-    field for 3.1)."""
+    Frames and model definitions need `version`, one of `ENCODABLE_VERSIONS`.
+    Raises `NatNetEncodeError` if the message cannot be represented
+    (out-of-range integer, name too long, datagram above `MAX_DATAGRAM_BYTES`,
+    a field the version does not have)."""
     mid, payload = _encode_payload(msg, version)
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise NatNetEncodeError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")

@@ -1,15 +1,31 @@
-"""NatNet unicast client: the mocap adapter at the edge of the GCS.
+"""NatNet client: the mocap adapter at the edge of the GCS.
 
 It owns no thread and never blocks: the caller's tick calls `poll(now_s)`,
 which drives the handshake (NAT_CONNECT -> NAT_SERVERINFO -> NAT_REQUEST_MODELDEF
 -> NAT_MODELDEF), sends NAT_KEEPALIVE every `keepalive_period_s`, drains every
-datagram waiting on its socket(s) and returns the decoded frames. Time is
+datagram waiting on its sockets and returns the decoded frames. Time is
 injected (`now_s`) and so are the datagram transports, so tests run the whole
-client on an in-memory transport or on real loopback sockets.
+client on an in-memory network or on real loopback sockets.
 
-In unicast mode Motive sends NAT_FRAMEOFDATA to the address the client's
-NAT_CONNECT came from, so by default frames are read from the command socket.
-Optionally a second socket bound to `data_port` is read as well.
+Where frames arrive (`mode`):
+
+* unicast: the server sends NAT_FRAMEOFDATA to the address our NAT_CONNECT came
+  from, so frames are read from the command socket (and, optionally, from a
+  socket bound to `data_port`, for servers that send to a fixed port);
+* multicast: the client joins `multicast_group` on the interface `local_host`
+  and reads the group on `data_port` (Motive's default is 239.255.42.99:1511);
+  when NAT_SERVERINFO announces another group or port, it joins that one;
+* auto (default): whatever NAT_SERVERINFO says (3.0+ servers announce it); a
+  2.x server says nothing, so the configured group is joined as well as the
+  command socket read.
+
+A configuration that contradicts the server (unicast here, multicast there) is
+logged as an error and counted, never silently patched over.
+
+Each frame carries the moment its datagram arrived: the kernel's receive
+timestamp where the platform gives one (`TimestampedTransport`), so latency is
+measured from the arrival, not from when the loop got to read it.
+`data_filenos()` lists the sockets to wait on.
 
 Poses stay in the mocap frame (Motive: Y-up); `gcs.io.frames` converts them.
 Bad datagrams are dropped and counted, never raised.
@@ -17,17 +33,28 @@ Bad datagrams are dropped and counted, never raised.
 
 from __future__ import annotations
 
+import logging
+import math
 import socket
+import time
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Callable, Mapping
 
 from gcs.io import natnet
-from gcs.io.transport import Address, DatagramTransport, UdpTransport
+from gcs.io.transport import Address, MulticastReceiver, TimestampedTransport, UdpTransport, is_multicast
+
+_log = logging.getLogger(__name__)
+
+MODES = ("auto", "unicast", "multicast")
+DEFAULT_MULTICAST_GROUP = "239.255.42.99"
+
+MulticastOpener = Callable[[str, int, str], TimestampedTransport]
+"""(group, port, interface) -> a transport receiving that group."""
 
 
 @dataclass(frozen=True)
 class NatNetClientConfig:
-    """Where the server is and which bodies to report.
+    """Where the server is, where frames arrive and which bodies to report.
 
     `bodies` maps a role (e.g. "vehicle", "ball") to a Motive rigid-body name
     (str, resolved through the model definitions) or a rigid-body id (int)."""
@@ -35,9 +62,14 @@ class NatNetClientConfig:
     server_host: str = "127.0.0.1"
     command_port: int = 1510
     local_host: str = "127.0.0.1"
+    """Our address: the command socket binds it, and multicast is joined on its interface."""
     local_port: int = 0
+    mode: str = "auto"
+    """"auto", "unicast" or "multicast" (module docstring)."""
+    multicast_group: str = DEFAULT_MULTICAST_GROUP
     data_port: int | None = None
-    """If set, also bind (local_host, data_port) and read frames there."""
+    """Multicast: the group's port (None = 1511). Unicast: if set, also bind
+    (local_host, data_port) and read frames there."""
     bodies: Mapping[str, str | int] = field(default_factory=lambda: {"vehicle": "vehicle", "ball": "ball"})
     keepalive_period_s: float = 1.0
     connect_retry_s: float = 0.5
@@ -55,16 +87,23 @@ class NatNetClientConfig:
             value = getattr(self, name)
             if not value > 0:
                 raise ValueError(f"NatNetClientConfig.{name} must be > 0 s, got {value!r}")
-        if self.version_override is not None and tuple(self.version_override) not in natnet.SUPPORTED_VERSIONS:
-            raise ValueError(
-                f"NatNetClientConfig.version_override must be one of {natnet.SUPPORTED_VERSIONS}, "
-                f"got {self.version_override!r}"
-            )
+        if self.mode not in MODES:
+            raise ValueError(f"NatNetClientConfig.mode must be one of {MODES}, got {self.mode!r}")
+        if not is_multicast(self.multicast_group):
+            raise ValueError(f"NatNetClientConfig.multicast_group {self.multicast_group!r} is not a multicast address")
+        if self.data_port is not None and not 0 <= self.data_port <= 65535:
+            raise ValueError(f"NatNetClientConfig.data_port must be a UDP port, got {self.data_port!r}")
+        if self.version_override is not None and not natnet.is_decodable(tuple(self.version_override)):
+            raise ValueError(f"NatNetClientConfig.version_override {self.version_override!r} has no known layout")
         if self.max_datagrams_per_poll < 1:
             raise ValueError("NatNetClientConfig.max_datagrams_per_poll must be >= 1")
         for role, sel in self.bodies.items():
             if isinstance(sel, bool) or not isinstance(sel, (str, int)):
                 raise ValueError(f"NatNetClientConfig.bodies[{role!r}] must be a rigid-body name or id")
+
+    @property
+    def group_port(self) -> int:
+        return 1511 if self.data_port is None else self.data_port
 
 
 def _resolve(host: str) -> str:
@@ -92,15 +131,18 @@ def parse_body_selector(selector: str | int) -> str | int:
 
 
 def client_config_from(natnet_config: object, **overrides: object) -> NatNetClientConfig:
-    """Build the client config from `gcs.config.NatNetConfig` (read by
-    attribute: server_ip, local_ip, command_port, vehicle_body, ball_body).
-    Its `data_port` is the server's and is not bound here: in unicast, frames
-    arrive on the command socket."""
+    """Build the client config from `gcs.config.NatNetConfig`. Its `data_port`
+    is the group's port in multicast; in unicast frames arrive on the command
+    socket and it is not bound."""
     c = natnet_config
+    mode = str(getattr(c, "transport"))
     kwargs: dict[str, object] = dict(
         server_host=getattr(c, "server_ip"),
         local_host=getattr(c, "local_ip"),
         command_port=int(getattr(c, "command_port")),
+        mode=mode,
+        multicast_group=str(getattr(c, "multicast_group")),
+        data_port=None if mode == "unicast" else int(getattr(c, "data_port")),
         bodies={
             "vehicle": parse_body_selector(getattr(c, "vehicle_body")),
             "ball": parse_body_selector(getattr(c, "ball_body")),
@@ -125,8 +167,13 @@ class MocapBody:
 
 @dataclass(frozen=True)
 class MocapFrame:
-    """A frame of the selected bodies. `received_s` is the caller's clock at
-    `poll`; `server_timestamp_s` and the tick fields are Motive's clocks."""
+    """A frame of the selected bodies.
+
+    `received_s` is when its datagram arrived, on the caller's clock (the
+    `now_s` of `poll`, moved back by the datagram's age when the kernel
+    stamped its arrival); `arrival_realtime_ns` is that kernel stamp
+    (CLOCK_REALTIME ns), None without one. `server_timestamp_s` and the tick
+    fields are Motive's clocks."""
 
     frame_number: int
     received_s: float
@@ -134,6 +181,7 @@ class MocapFrame:
     camera_mid_exposure_ticks: int
     transmit_ticks: int
     bodies: tuple[MocapBody, ...]
+    arrival_realtime_ns: int | None = None
 
     def body(self, role: str) -> MocapBody | None:
         """The body reported for `role`, None if absent from this frame."""
@@ -150,13 +198,23 @@ class NatNetClientCounters:
     datagrams_received: int = 0
     frames_received: int = 0
     garbage_dropped: int = 0
-    """Datagrams that failed to decode (truncated, oversized, unknown id, ...)."""
+    """Datagrams that failed to decode (truncated, unknown id, ...)."""
     unexpected_dropped: int = 0
     """Well-formed but unwanted: wrong sender, frame before server info, ..."""
     stale_frames_dropped: int = 0
     """Frames whose number is not newer than the last one (duplicate / reordered)."""
     frames_lost: int = 0
     """Gaps in the frame-number sequence: frames the network dropped."""
+    nonfinite_bodies_dropped: int = 0
+    """Selected bodies left out of a frame because a pose value was NaN or infinite."""
+    skipped_bytes: int = 0
+    """Unknown bytes the decoder skipped (see `natnet.decode_datagram`)."""
+    datagrams_with_skipped_bytes: int = 0
+    unsupported_server_info: int = 0
+    """NAT_SERVERINFO with a bitstream version that has no known layout."""
+    mode_mismatches: int = 0
+    """NAT_SERVERINFO announcing multicast to a client configured for unicast."""
+    multicast_joins: int = 0
     connects_sent: int = 0
     modeldef_requests_sent: int = 0
     keepalives_sent: int = 0
@@ -165,21 +223,29 @@ class NatNetClientCounters:
 
 
 class NatNetClient:
-    """Non-blocking NatNet unicast client (see module docstring)."""
+    """Non-blocking NatNet client, unicast or multicast (see module docstring)."""
 
     def __init__(
         self,
         config: NatNetClientConfig = NatNetClientConfig(),
-        transport: DatagramTransport | None = None,
-        data_transport: DatagramTransport | None = None,
+        transport: TimestampedTransport | None = None,
+        data_transport: TimestampedTransport | None = None,
+        open_multicast: MulticastOpener | None = None,
+        realtime_ns: Callable[[], int] = time.time_ns,
     ) -> None:
+        """`transport` is the command socket, `data_transport` an extra unicast
+        data socket; `open_multicast` opens a group receiver (default: a real
+        `MulticastReceiver`; an in-memory network passes its own). `realtime_ns`
+        is the clock kernel stamps are compared with (CLOCK_REALTIME)."""
         self.config = config
-        self._owned: list[DatagramTransport] = []
+        self._owned: list[TimestampedTransport] = []
+        self._realtime_ns = realtime_ns
+        self._open_multicast = open_multicast or (lambda g, p, i: MulticastReceiver(g, p, i))
         if transport is None:
             transport = UdpTransport((config.local_host, config.local_port))
             self._owned.append(transport)
         self._cmd = transport
-        if data_transport is None and config.data_port is not None:
+        if data_transport is None and config.mode == "unicast" and config.data_port is not None:
             try:
                 data_transport = UdpTransport((config.local_host, config.data_port))
             except OSError:
@@ -187,6 +253,8 @@ class NatNetClient:
                 raise
             self._owned.append(data_transport)
         self._data = data_transport
+        self._group: TimestampedTransport | None = None
+        self._group_address: Address | None = None
         self._server: Address = (_resolve(config.server_host), config.command_port)
         self._server_info: natnet.ServerInfo | None = None
         self._model: natnet.ModelDef | None = None
@@ -197,8 +265,11 @@ class NatNetClient:
         self._last_keepalive_s: float | None = None
         self._last_heard_s: float | None = None
         self._last_frame_number: int | None = None
+        self._warned: set[str] = set()
         self._c = dict.fromkeys(NatNetClientCounters.__dataclass_fields__, 0)
         self._closed = False
+        if config.mode == "multicast":
+            self._join(config.multicast_group, config.group_port)
 
     # -- state -------------------------------------------------------------
 
@@ -245,6 +316,24 @@ class NatNetClient:
     def data_address(self) -> Address | None:
         return None if self._data is None else self._data.address
 
+    @property
+    def multicast_address(self) -> Address | None:
+        """(group, port) joined, None when not receiving multicast."""
+        return self._group_address
+
+    def data_filenos(self) -> tuple[int, ...]:
+        """File descriptors of every socket this client reads (frames arrive on
+        one of them: the command socket in unicast, the group socket in
+        multicast), for a loop that sleeps until a datagram arrives. Transports
+        without a descriptor (in-memory) are left out; the set changes when a
+        multicast group is joined, so ask again after `poll`."""
+        out = []
+        for t in self._transports():
+            fileno = getattr(t, "fileno", None)
+            if fileno is not None:
+                out.append(int(fileno()))
+        return tuple(out)
+
     # -- tick --------------------------------------------------------------
 
     def poll(self, now_s: float) -> list[MocapFrame]:
@@ -252,9 +341,8 @@ class NatNetClient:
         if self._closed:
             return []
         frames: list[MocapFrame] = []
-        for transport in (self._cmd, self._data):
-            if transport is not None:
-                self._drain(transport, now_s, frames)
+        for transport in self._transports():
+            self._drain(transport, now_s, frames)
         self._timers(now_s)
         return frames
 
@@ -275,6 +363,31 @@ class NatNetClient:
         self.close()
 
     # -- internals ---------------------------------------------------------
+
+    def _transports(self) -> tuple[TimestampedTransport, ...]:
+        return tuple(t for t in (self._group, self._cmd, self._data) if t is not None)
+
+    def _warn_once(self, key: str, level: int, msg: str, *args: object) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            _log.log(level, msg, *args)
+
+    def _join(self, group: str, port: int) -> None:
+        """Receive (group, port), leaving a previous group."""
+        if self._group_address == (group, port):
+            return
+        if self._group is not None:
+            self._owned = [t for t in self._owned if t is not self._group]
+            try:
+                self._group.close()
+            except OSError:
+                pass
+            self._group = None
+        self._group = self._open_multicast(group, port, self.config.local_host)
+        self._owned.append(self._group)
+        self._group_address = (group, port)
+        self._c["multicast_joins"] += 1
+        _log.info("NatNet: joined multicast %s:%d on %s", group, port, self.config.local_host)
 
     def _send(self, msg: natnet.Message, counter: str) -> None:
         try:
@@ -316,20 +429,24 @@ class NatNetClient:
     def _needs_modeldef(self) -> bool:
         return self._model is None and any(isinstance(s, str) for s in self.config.bodies.values())
 
-    def _drain(self, transport: DatagramTransport, now_s: float, frames: list[MocapFrame]) -> None:
+    def _drain(self, transport: TimestampedTransport, now_s: float, frames: list[MocapFrame]) -> None:
         for _ in range(self.config.max_datagrams_per_poll):
             try:
-                item = transport.recvfrom()
+                item = transport.recvfrom_timestamped()
             except OSError:
                 self._c["send_errors"] += 1  # a transport that does not swallow ICMP errors
                 continue
             if item is None:
                 return
-            data, addr = item
+            data, addr, stamp_ns = item
+            received_s = now_s
+            if stamp_ns is not None:
+                received_s = now_s - max(0.0, (self._realtime_ns() - stamp_ns) * 1e-9)
             self._c["datagrams_received"] += 1
-            self._handle(data, addr, now_s, frames)
+            self._handle(data, addr, received_s, stamp_ns, frames)
 
-    def _handle(self, data: bytes, addr: Address, now_s: float, frames: list[MocapFrame]) -> None:
+    def _handle(self, data: bytes, addr: Address, received_s: float, stamp_ns: int | None,
+                frames: list[MocapFrame]) -> None:
         if addr[0] != self._server[0]:
             self._c["unexpected_dropped"] += 1
             return
@@ -340,34 +457,80 @@ class NatNetClient:
             self._c["unexpected_dropped"] += 1
             return
         try:
-            msg = natnet.decode(data, version)
+            decoded = natnet.decode_datagram(data, version)
         except natnet.NatNetDecodeError:
             self._c["garbage_dropped"] += 1
             return
-        self._last_heard_s = now_s
+        msg = decoded.message
+        if decoded.skipped_bytes:
+            self._c["skipped_bytes"] += decoded.skipped_bytes
+            self._c["datagrams_with_skipped_bytes"] += 1
+            if isinstance(msg, (natnet.FrameOfData, natnet.ModelDef)):
+                self._warn_once("skipped", logging.WARNING,
+                                "NatNet %s: %d unknown bytes skipped (decoding as %s); further ones are only counted",
+                                type(msg).__name__, decoded.skipped_bytes, version)
+        self._last_heard_s = received_s
         if isinstance(msg, natnet.ServerInfo):
             self._on_server_info(msg)
         elif isinstance(msg, natnet.ModelDef):
             self._on_modeldef(msg)
         elif isinstance(msg, natnet.FrameOfData):
-            frame = self._on_frame(msg, now_s)
+            frame = self._on_frame(msg, received_s, stamp_ns)
             if frame is not None:
                 frames.append(frame)
-        elif isinstance(msg, (natnet.Response, natnet.MessageString, natnet.UnrecognizedRequest)):
+        elif isinstance(msg, (natnet.Response, natnet.MessageString, natnet.UnrecognizedRequest,
+                              natnet.EchoResponse)):
             pass  # harmless replies
         else:
             self._c["unexpected_dropped"] += 1
 
     def _on_server_info(self, info: natnet.ServerInfo) -> None:
-        if self.config.version_override is None and info.protocol_version not in natnet.SUPPORTED_VERSIONS:
-            self._c["unexpected_dropped"] += 1
+        override = self.config.version_override
+        decode_as = info.protocol_version if override is None else (int(override[0]), int(override[1]))
+        if not natnet.is_decodable(decode_as):
+            self._c["unsupported_server_info"] += 1
+            self._warn_once(f"version{info.protocol_version}", logging.ERROR,
+                            "NatNet: %s %s streams bitstream %d.%d, which has no known layout; frames are "
+                            "dropped (set Motive's streaming bitstream to 3.x or 4.x)",
+                            info.app_name, ".".join(map(str, info.app_version)), *info.protocol_version)
             return
+        lay = natnet.layout(decode_as)
+        if lay.newer_than_known:
+            self._warn_once(f"newer{lay.version}", logging.WARNING,
+                            "NatNet %d.%d is newer than the newest known layout; decoding it as %d.%d",
+                            *lay.version, *lay.layout_version)
         if self._server_info is None:
             self._last_frame_number = None  # a new session may number frames afresh
         elif self._server_info != info:
             self._model = None  # layout changed: descriptions must be re-read
             self._last_modeldef_s = None
         self._server_info = info
+        self._follow_announcement(info)
+
+    def _follow_announcement(self, info: natnet.ServerInfo) -> None:
+        """Join the group the server announces (auto and multicast modes)."""
+        conn, mode = info.connection, self.config.mode
+        if conn is None:
+            if mode == "auto":  # a 2.x server does not say; Motive's default is multicast
+                self._join(self.config.multicast_group, self.config.group_port)
+            return
+        if conn.is_multicast:
+            if mode == "unicast":
+                self._c["mode_mismatches"] += 1
+                self._warn_once("mode", logging.ERROR,
+                                "NatNet: the server streams multicast to %s:%d but natnet.transport is unicast: "
+                                "no frames will arrive (set natnet.transport to auto or multicast)",
+                                conn.multicast_address, conn.data_port)
+                return
+            if self._group_address is not None and self._group_address != (conn.multicast_address, conn.data_port):
+                _log.info("NatNet: the server announces %s:%d (configured %s:%d); following the server",
+                          conn.multicast_address, conn.data_port, *self._group_address)
+            self._join(conn.multicast_address, conn.data_port)
+        elif mode == "multicast":
+            self._c["mode_mismatches"] += 1
+            self._warn_once("mode", logging.ERROR,
+                            "NatNet: the server streams unicast but natnet.transport is multicast; reading the "
+                            "command socket, where a unicast server sends")
 
     def _on_modeldef(self, model: natnet.ModelDef) -> None:
         self._model = model
@@ -381,7 +544,7 @@ class NatNetClient:
                 ids[role] = by_name[sel]
         self._ids = ids
 
-    def _on_frame(self, f: natnet.FrameOfData, now_s: float) -> MocapFrame | None:
+    def _on_frame(self, f: natnet.FrameOfData, received_s: float, stamp_ns: int | None) -> MocapFrame | None:
         last = self._last_frame_number
         if last is not None and f.frame_number <= last and last - f.frame_number < 1000:
             self._c["stale_frames_dropped"] += 1
@@ -396,6 +559,9 @@ class NatNetClient:
             b = by_id.get(body_id)
             if b is None:
                 continue
+            if not all(math.isfinite(v) for v in (*b.position_m, *b.orientation_xyzw, b.mean_error_m)):
+                self._c["nonfinite_bodies_dropped"] += 1
+                continue
             bodies.append(
                 MocapBody(
                     role=role,
@@ -409,9 +575,10 @@ class NatNetClient:
             )
         return MocapFrame(
             frame_number=f.frame_number,
-            received_s=now_s,
+            received_s=received_s,
             server_timestamp_s=f.timestamp_s,
             camera_mid_exposure_ticks=f.camera_mid_exposure_ticks,
             transmit_ticks=f.transmit_ticks,
             bodies=tuple(bodies),
+            arrival_realtime_ns=stamp_ns,
         )
