@@ -35,9 +35,11 @@ mavlink:
 # OptiTrack NatNet client settings and the mocap-to-arena axis mapping.
 natnet:
   server_ip: 127.0.0.1  # Motive (or sim-bridge) address
-  local_ip: 127.0.0.1  # address to bind our socket to
+  local_ip: 127.0.0.1  # our address: the command socket binds it and multicast is joined on its interface
   command_port: 1510  # server command port; range [1, 65535]
-  data_port: 1511  # server data port (unicast data arrives on the command socket); range [0, 65535]
+  transport: auto  # where frames arrive: auto = as NAT_SERVERINFO announces; unicast = on the command socket; multicast = on multicast_group:data_port; one of auto, unicast, multicast
+  multicast_group: 239.255.42.99  # multicast group to join when the server does not announce one (Motive's default)
+  data_port: 1511  # multicast data port when the server does not announce one (unicast data arrives on the command socket); range [1, 65535]
   vehicle_body: vehicle  # rigid-body name, or '#<id>' to select by id
   ball_body: ball  # rigid-body name, or '#<id>' to select by id
   arena_from_mocap: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # 3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up); range [-1.0, 1.0]
@@ -46,8 +48,8 @@ natnet:
 
 # The tick: rate, latency compensation and the feedback terms around the planner.
 controller:
-  tick_source: mocap  # tick on each mocap frame or at rate_hz; one of mocap, fixed
-  rate_hz: 200.0  # fixed tick rate (and upper bound when ticking on mocap); Hz; range [10.0, 2000.0]
+  tick_source: mocap  # mocap: tick as each NatNet datagram arrives; fixed: tick at rate_hz; one of mocap, fixed
+  rate_hz: 200.0  # fixed tick rate; ticking on mocap, the loop also ticks after two periods without a datagram; Hz; range [10.0, 2000.0]
   command_latency_s: 0.01  # command-to-effect delay; plans are evaluated this far ahead; s; range [0.0, 0.2]
   lookahead_s: 0.02  # plans are read this far ahead of their start (about the thrust/rate lag) so that the command leads the state it was planned from; s; range [0.0, 0.2]
   attitude_gain_per_s: 14.0  # turns the measured thrust axis towards the planned one; 1/s; range [0.0, 100.0]
@@ -119,9 +121,14 @@ sim:
     latency_s: 0.005  # capture-to-send delay; s; range [0.0, 0.2]
     drop_probability: 0.01  # frames not sent; range [0.0, 0.9]
     invalid_probability: 0.005  # bodies flagged tracking-invalid; range [0.0, 0.9]
-    natnet_version: [4, 1]  # protocol version: (3, 1) or (4, 1); range [0, 9]
+    natnet_version: [4, 1]  # bitstream streamed: [3, 0] and [3, 1] (Motive 2.x), [4, 0], [4, 1] or [4, 2] (Motive 3.x); range [0, 9]
     server_ip: 127.0.0.1  # bind address
     command_port: 1510  # command port (0 = any free port); range [0, 65535]
+    transport: unicast  # unicast = frames to each client's address; multicast = frames to multicast_group:data_port, as Motive does by default; one of unicast, multicast
+    multicast_group: 239.255.42.99  # multicast group (Motive's default)
+    data_port: 1511  # multicast destination port; range [1, 65535]
+    multicast_interface: ""  # IPv4 address of the interface multicast leaves on ('' = server_ip)
+    multicast_ttl: 1  # multicast time-to-live (0 = this host only); range [0, 255]
   thrower:
     distance_m: [3.0, 5.0]  # horizontal release distance range; m; range [0.5, 50.0]
     flight_time_s: [0.8, 1.5]  # time of flight range; s; range [0.2, 10.0]

@@ -144,8 +144,10 @@ class NatNetConfig:
 class ControllerConfig:
     """The tick: rate, latency compensation and the feedback terms around the planner."""
 
-    tick_source: str = setting("mocap", choices=("mocap", "fixed"), doc="tick on each mocap frame or at rate_hz")
-    rate_hz: float = setting(200.0, "Hz", 10.0, 2000.0, doc="fixed tick rate (and upper bound when ticking on mocap)")
+    tick_source: str = setting("mocap", choices=("mocap", "fixed"),
+                               doc="mocap: tick as each NatNet datagram arrives; fixed: tick at rate_hz")
+    rate_hz: float = setting(200.0, "Hz", 10.0, 2000.0,
+                             doc="fixed tick rate; ticking on mocap, the loop also ticks after two periods without a datagram")
     command_latency_s: float = setting(0.010, "s", 0.0, 0.2, doc="command-to-effect delay; plans are evaluated this far ahead")
     lookahead_s: float = setting(0.02, "s", 0.0, 0.2,
                             doc="plans are read this far ahead of their start (about the thrust/rate lag) so "

@@ -4,14 +4,17 @@ One :meth:`FlightLoop.tick` reads what waits on both links, updates the
 estimators, runs the controller and sends its command. Time comes in as an
 argument (host clock seconds), so the same loop runs in real time
 (:func:`run_realtime`) or in lockstep with the simulator on a virtual clock.
-The loop measures its own latency (mocap frame received to command sent, in
-wall-clock time) and replan time.
+The loop measures its own latency, from the arrival of the newest mocap
+datagram a tick used to the return of the command's sendto (kernel receive
+timestamp where the socket gives one, else the moment the frame was read:
+``LoopStats.latency_clock`` says which), and its replan time.
 """
 
 from __future__ import annotations
 
+import logging
 import math
-import select
+import selectors
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -26,6 +29,13 @@ from gcs.io.natnet_client import MocapFrame, NatNetClient
 from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
 
 WallClock = Callable[[], float]
+RealtimeNs = Callable[[], int]
+
+_log = logging.getLogger(__name__)
+
+MOCAP_IDLE_PERIODS = 2.0
+"""Ticking on mocap, the loop also ticks when no datagram came for this many
+periods of controller.rate_hz (heartbeats, failsafes, a lost mocap)."""
 
 NEW_THROW_GAP_S = 0.5  # the ball out of free flight this long before flying again = a new throw
 
@@ -42,6 +52,12 @@ class LoopStats:
     rejected_ball_samples: int = 0
     invalid_tracking: int = 0
     send_errors: int = 0
+    frames_coalesced: int = 0
+    """Frames read in a tick together with a newer one: they got no command of their own."""
+    mocap_timeouts: int = 0
+    """Ticks on the idle deadline when ticking on mocap (no datagram for MOCAP_IDLE_PERIODS)."""
+    latency_clock: str = ""
+    """Where latency_ms starts: "kernel arrival" (receive timestamp) or "read" (the poll that read the frame)."""
     latency_ms: list = field(default_factory=list)
     replan_ms: list = field(default_factory=list)
     events: list = field(default_factory=list)
@@ -58,7 +74,8 @@ class FlightLoop:
     """Estimators + controller between a NatNet client and a MAVLink link."""
 
     def __init__(self, config: Config, natnet: NatNetClient, link, controller: Controller | None = None,
-                 flight_log=None, wall: WallClock = time.perf_counter, log_every: int = 1) -> None:
+                 flight_log=None, wall: WallClock = time.perf_counter, log_every: int = 1,
+                 realtime_ns: RealtimeNs = time.time_ns) -> None:
         self.cfg = config
         self.natnet = natnet
         self.link = link
@@ -67,6 +84,7 @@ class FlightLoop:
         self.vehicle = VehicleEstimator.from_config(config)
         self.flight_log = flight_log
         self.wall = wall
+        self.realtime_ns = realtime_ns
         self.stats = LoopStats()
         self.M_arena_mocap = np.asarray(config.natnet.arena_from_mocap, dtype=float)
         self.cmd_latency = config.controller.command_latency_s
@@ -135,6 +153,7 @@ class FlightLoop:
         for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
             self._ingest(f, t_arr)
         self.stats.frames += len(frames_in)
+        self.stats.frames_coalesced += max(0, len(frames_in) - 1)
         self.link.poll(now_s)
         self.link.send_heartbeat(now_s)
         inp = self._tick_input(now_s)
@@ -152,12 +171,12 @@ class FlightLoop:
         if out.send:
             try:
                 self.link.send_attitude_target(now_s, out.thrust_mps2, out.body_rates_flu_radps)
+                if w_frame is not None:
+                    self._note_latency(frames_in[-1], w_frame)
                 self.vehicle.note_command(now_s, out.thrust_mps2, out.body_rates_flu_radps)
             except ValueError as exc:
                 self.stats.send_errors += 1
                 self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
-        if w_frame is not None:
-            self.stats.latency_ms.append((self.wall() - w_frame) * 1e3)
         if out.event:
             self.stats.events.append((now_s, out.event))
         self.stats.ticks += 1
@@ -166,6 +185,19 @@ class FlightLoop:
                                             or out.mode is Mode.INTERCEPT):
             self.flight_log.write(self._record(now_s, inp, out))
         return out
+
+    def _note_latency(self, frame: MocapFrame, w_read: float) -> None:
+        """Newest frame's arrival to the command's sendto [ms], taken right after sendto returned."""
+        if frame.arrival_realtime_ns is not None:
+            self.stats.latency_ms.append((self.realtime_ns() - frame.arrival_realtime_ns) * 1e-6)
+            clock = "kernel arrival"
+        else:
+            self.stats.latency_ms.append((self.wall() - w_read) * 1e3)
+            clock = "read"
+        if self.stats.latency_clock != clock:
+            if self.stats.latency_clock:
+                _log.warning("latency now measured from the frame's %s (was: %s)", clock, self.stats.latency_clock)
+            self.stats.latency_clock = clock
 
     def _record(self, now_s: float, inp: TickInput, out: TickOutput) -> dict:
         v = inp.vehicle
@@ -197,12 +229,16 @@ def _arrival_times(frames_in: list[MocapFrame]) -> list[float]:
     """Arrival times for frames read in one poll (which all carry the poll's time).
 
     Frames that queued up while the loop was busy arrived earlier than the
-    poll: spread them back by their server timestamps (or by 0.1 ms each when
-    those are unusable), so the estimators see strictly increasing times.
+    poll. With kernel receive timestamps their `received_s` already say when;
+    without, spread them back by their server timestamps (or by 0.1 ms each
+    when those are unusable), so the estimators see strictly increasing times.
     """
     n = len(frames_in)
     if n <= 1:
         return [f.received_s for f in frames_in]
+    arrivals = [f.received_s for f in frames_in]
+    if all(f.arrival_realtime_ns is not None for f in frames_in) and all(b > a for a, b in zip(arrivals, arrivals[1:])):
+        return arrivals
     now = frames_in[-1].received_s
     ts = [f.server_timestamp_s for f in frames_in]
     if all(math.isfinite(x) for x in ts) and all(b > a for a, b in zip(ts, ts[1:])) and ts[-1] - ts[0] < 1.0:
@@ -212,26 +248,63 @@ def _arrival_times(frames_in: list[MocapFrame]) -> list[float]:
 
 def run_realtime(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],
                  clock: WallClock = time.monotonic, on_tick: Callable[[TickOutput], None] | None = None) -> None:
-    """Tick on mocap frames (or at the fixed rate), never drift, skip rather than queue when late."""
-    cfg = loop.cfg.controller
-    period = 1.0 / cfg.rate_hz
+    """Run the loop in real time until `duration_s` or `should_stop()`.
+
+    ``controller.tick_source: mocap``: sleep until a datagram arrives on one of
+    the NatNet client's sockets (`NatNetClient.data_filenos`) and tick at once,
+    so a frame waits for nothing; with no datagram for MOCAP_IDLE_PERIODS
+    periods of ``controller.rate_hz`` tick anyway. Impossible without a socket
+    to wait on (an in-memory transport): that raises, it does not fall back.
+    ``fixed``: tick at ``rate_hz`` on a drift-free schedule, skipping (and
+    counting) ticks rather than queueing them when late.
+    """
+    if loop.cfg.controller.tick_source == "mocap":
+        _run_on_mocap(loop, duration_s, should_stop, clock, on_tick)
+    else:
+        _run_fixed_rate(loop, duration_s, should_stop, clock, on_tick)
+
+
+def _run_on_mocap(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],
+                  clock: WallClock, on_tick: Callable[[TickOutput], None] | None) -> None:
+    idle_s = MOCAP_IDLE_PERIODS / loop.cfg.controller.rate_hz
+    fds = loop.natnet.data_filenos()
+    if not fds:
+        raise RuntimeError("controller.tick_source is mocap, but the NatNet client has no socket to wait on "
+                           "(in-memory transport?); use tick_source: fixed or a UDP transport")
+    _log.info("ticking on mocap datagrams (sockets %s), idle tick after %.1f ms", fds, idle_s * 1e3)
+    waiting: tuple[int, ...] = ()
+    with selectors.DefaultSelector() as sel:
+        t_start = last_tick = clock()
+        while not should_stop():
+            now = clock()
+            if duration_s is not None and now - t_start >= duration_s:
+                break
+            fds = loop.natnet.data_filenos()  # a multicast join adds one
+            if fds != waiting:
+                for fd in waiting:
+                    sel.unregister(fd)
+                for fd in fds:
+                    sel.register(fd, selectors.EVENT_READ)
+                waiting = fds
+            if not sel.select(max(0.0, last_tick + idle_s - now)):
+                loop.stats.mocap_timeouts += 1
+            last_tick = clock()
+            out = loop.tick(last_tick)
+            if on_tick is not None:
+                on_tick(out)
+
+
+def _run_fixed_rate(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],
+                    clock: WallClock, on_tick: Callable[[TickOutput], None] | None) -> None:
+    period = 1.0 / loop.cfg.controller.rate_hz
     t_start = clock()
     next_t = t_start
-    fileno = getattr(getattr(loop.natnet, "_transport", None), "fileno", None)
     while not should_stop():
         now = clock()
         if duration_s is not None and now - t_start >= duration_s:
             break
-        if cfg.tick_source == "mocap" and fileno is not None:
-            # wake on a datagram, but never sleep past the fixed-rate deadline (heartbeats, failsafes)
-            timeout = max(0.0, next_t + period - now)
-            try:
-                select.select([fileno()], [], [], timeout)
-            except (OSError, ValueError):
-                time.sleep(min(timeout, period))
-        else:
-            if now < next_t:
-                time.sleep(next_t - now)
+        if now < next_t:
+            time.sleep(next_t - now)
         now = clock()
         if now - next_t > period:
             missed = int((now - next_t) / period)

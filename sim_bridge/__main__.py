@@ -54,8 +54,10 @@ def main(argv: list[str] | None = None) -> int:
         nh, np_ = world.mocap_address
         gh, gp = world.link.peer
         print(f"sim-bridge: MAVLink 2 from {mh}:{mp} to {gh}:{gp} (system {cfg.sim.link.system_id})", flush=True)
+        group = world.mocap.data_address
         print(f"sim-bridge: NatNet {cfg.sim.mocap.natnet_version[0]}.{cfg.sim.mocap.natnet_version[1]} "
-              f"server on {nh}:{np_} at {cfg.sim.mocap.rate_hz:g} Hz", flush=True)
+              f"server on {nh}:{np_} at {cfg.sim.mocap.rate_hz:g} Hz"
+              + (f", multicast to {group[0]}:{group[1]}" if group else ", unicast"), flush=True)
         world.on_result = lambda r: print(f"sim-bridge: {r.text}", flush=True)
         world.run_realtime(args.duration, should_stop=lambda: stop["flag"])
     finally:

@@ -30,7 +30,10 @@ def test_example_arena_config_loads():
     ({"arena": {"volume_min_m": [0, 0, 5]}}, "arena.volume_min_m[2]"),
     ({"arena": {"ned_from_arena": [[1, 0, 0], [0, 1, 0], [0, 0, -1]]}}, "determinant"),
     ({"mavlink": {"target_system": 1.5}}, "whole number"),
-    ({"sim": {"mocap": {"natnet_version": [2, 0]}}}, "natnet_version must be [3, 1] or [4, 1]"),
+    ({"sim": {"mocap": {"natnet_version": [2, 9]}}}, "natnet_version must be one of [3, 0], [3, 1], [4, 0], [4, 1], [4, 2]"),
+    ({"sim": {"mocap": {"multicast_group": "10.0.0.1"}}}, "sim.mocap.multicast_group must be an IPv4 multicast address"),
+    ({"natnet": {"multicast_group": "239.255.42"}}, "natnet.multicast_group must be an IPv4 multicast address"),
+    ({"natnet": {"transport": "broadcast"}}, "one of auto, unicast, multicast"),
     ({"vehicle": []}, "vehicle must be a mapping"),
 ])
 def test_errors_name_the_field(data, needle):

@@ -27,7 +27,7 @@ import yaml
 
 from gcs.config import ConfigError, config_to_mapping, config_with
 from gcs.io.natnet_client import NatNetClient, client_config_from
-from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
+from gcs.io.transport import MemoryNetwork, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
 from sim_bridge.config import SitlConfig, load_sitl_config
@@ -101,7 +101,8 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
         hits=sum(r["hit"] for r in res), hits_among_attempted=hits_att,
         hit_rate_among_attempted=(hits_att / len(attempted_idx)) if attempted_idx else None,
         miss_distance_m=dict(values=dist, **({k: v for k, v in percentiles(dist, (50, 90, 99)).items()})),
-        tick_latency_ms=percentiles(loop.stats.latency_ms), replan_ms=percentiles(loop.stats.replan_ms),
+        tick_latency_ms=dict(percentiles(loop.stats.latency_ms), clock=loop.stats.latency_clock or None),
+        replan_ms=percentiles(loop.stats.replan_ms),
         hover_rms_m=(float(np.sqrt(np.mean(he ** 2))) if he.size else None),
         hover_samples=int(he.size),
         hit_radius_m=cfg.sim.thrower.hit_radius_m,
@@ -110,6 +111,8 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
         results=res,
         loop=dict(ticks=loop.stats.ticks, frames=loop.stats.frames, late_ticks=loop.stats.late_ticks,
                   skipped_ticks=loop.stats.skipped_ticks, send_errors=loop.stats.send_errors,
+                  frames_coalesced=loop.stats.frames_coalesced, mocap_timeouts=loop.stats.mocap_timeouts,
+                  tick_source=cfg.controller.tick_source,
                   rejected_vehicle_poses=loop.stats.rejected_vehicle_poses,
                   invalid_tracking=loop.stats.invalid_tracking),
         controller=loop.controller.stats,
@@ -140,7 +143,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr), tlog=tlog, owns_transport=True)
     natnet = NatNetClient(client_config_from(cfg.natnet, server_host=cfg.sim.mocap.server_ip,
                                              command_port=world.mocap_address[1]),
-                          transport=net.endpoint(("127.0.0.1", 0)))
+                          transport=net.endpoint(("127.0.0.1", 0)), open_multicast=lambda g, p, i: net.join(g, p))
     flight_log = _open_flight_log(log_path)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
     camp = _Campaign(throws, quiet)
@@ -208,10 +211,13 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
 
     mav_port = free_udp_port()
     mocap_port = free_udp_port()
+    data_port = free_udp_port()  # multicast: the group's port, free on this host
     tmp = tempfile.mkdtemp(prefix="gcs-sitl-")
     results_path = os.path.join(tmp, "results.jsonl")
     cfg = config_with(cfg, sim__link__gcs_address=f"127.0.0.1:{mav_port}", sim__mocap__command_port=mocap_port,
                 sim__thrower__seed=seed, natnet__command_port=mocap_port, natnet__server_ip="127.0.0.1",
+                sim__mocap__data_port=data_port, natnet__data_port=data_port,
+                natnet__multicast_group=cfg.sim.mocap.multicast_group,
                 mavlink__url=f"udpin:127.0.0.1:{mav_port}", sim__link__results_file=results_path)
     sim_cfg_path = os.path.join(tmp, "sim.yaml")
     Path(sim_cfg_path).write_text(yaml.safe_dump(config_to_mapping(cfg)))
@@ -224,7 +230,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
     try:
         tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
         link = MavlinkLink.from_config(cfg, tlog=tlog)
-        natnet = NatNetClient(client_config_from(cfg.natnet), transport=UdpTransport(("127.0.0.1", 0)))
+        natnet = NatNetClient(client_config_from(cfg.natnet))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
         reader = _ResultsReader(results_path, camp)
         last_check = [0.0]
@@ -309,9 +315,14 @@ def _print_summary(s: dict) -> None:
           f"hits among attempted {s['hits_among_attempted']}/{att}"
           + (f" = {100 * rate:.1f}%" if rate is not None else "")
           + f"; miss distance p50 {_fmt(s['miss_distance_m']['p50'], 100)} cm"
-          + f"; tick latency p50/p99 {_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
+          + f"; frame {_LATENCY_FROM.get(s['tick_latency_ms'].get('clock'), 'read')} to command sendto p50/p99 "
+            f"{_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
+          + f" ({s['loop']['frames_coalesced']} of {s['loop']['frames']} frames shared a tick)"
           + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
           + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))
+
+
+_LATENCY_FROM = {"kernel arrival": "arrival (kernel timestamp)", "read": "read"}
 
 
 def _fmt(x, scale: float = 1.0) -> str:
