@@ -647,6 +647,7 @@ class Decoded:
 
 _I16 = struct.Struct("<h")
 _I32 = struct.Struct("<i")
+_I32X2 = struct.Struct("<ii")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _F32 = struct.Struct("<f")
@@ -723,9 +724,16 @@ class _Reader:
         self.pos = idx + 1
         return raw.decode("utf-8", "replace")
 
+    def _int32(self, what: str, suffix: str) -> int:
+        pos = self.pos
+        if pos + 4 > self.end:
+            raise NatNetDecodeError(f"truncated: {what}{suffix} needs 4 bytes at offset {pos}, {self.end - pos} left")
+        self.pos = pos + 4
+        return _I32.unpack_from(self.data, pos)[0]
+
     def count(self, what: str, min_item_bytes: int) -> int:
         """A list count, bounded by what the remaining bytes could hold."""
-        n = self.i32(f"{what} count")
+        n = self._int32(what, " count")
         if n < 0:
             raise NatNetDecodeError(f"negative {what} count {n}")
         if n * min_item_bytes > self.end - self.pos:
@@ -734,10 +742,11 @@ class _Reader:
 
     def sized(self, what: str) -> _Reader:
         """The window of an int32 byte size read here (4.1+ lists and descriptors)."""
-        size = self.i32(f"{what} byte size")
+        size = self._int32(what, " byte size")
         if size < 0:
             raise NatNetDecodeError(f"negative {what} byte size {size}")
-        self.need(size, what)
+        if self.pos + size > self.end:
+            raise NatNetDecodeError(f"truncated: {what} byte size {size} exceeds the {self.remaining} bytes left")
         sub = _Reader(self.data, self.pos, self.pos + size, self.tally)
         self.pos += size
         return sub
@@ -748,10 +757,24 @@ T = TypeVar("T")
 
 def _read_list(r: _Reader, lay: Layout, what: str, min_item_bytes: int, item: Callable[[_Reader], T]) -> tuple[T, ...]:
     """count, [4.1+: int32 byte size], items. Items must fit the size; slack is skipped and counted."""
+    pos, end = r.pos, r.end
+    if lay.sizes:  # fast path: the empty lists most frames are made of
+        if pos + 8 <= end:
+            n, size = _I32X2.unpack_from(r.data, pos)
+            if n == 0 and 0 <= size <= end - pos - 8:
+                r.pos = pos + 8 + size
+                r.tally[0] += size
+                return ()
+    elif pos + 4 <= end and _I32.unpack_from(r.data, pos)[0] == 0:
+        r.pos = pos + 4
+        return ()
     n = r.count(what, min_item_bytes)
     if not lay.sizes:
-        return tuple([item(r) for _ in range(n)])
-    sub = r.sized(f"{what} list")
+        return tuple([item(r) for _ in range(n)]) if n else ()
+    sub = r.sized(what)
+    if n == 0:
+        sub.skip_rest()
+        return ()
     if n * min_item_bytes > sub.remaining:
         raise NatNetDecodeError(f"{what} list byte size {sub.remaining} too small for {n} items")
     items = tuple([item(sub) for _ in range(n)])
@@ -835,37 +858,50 @@ def _read_analog(r: _Reader) -> AnalogDevice:
     return AnalogDevice(dev_id, tuple(channels))
 
 
-def _decode_frame(r: _Reader, lay: Layout) -> FrameOfData:
+@dataclass(frozen=True, slots=True)
+class _FrameReaders:
+    """The item readers of one layout's frame, built once per layout."""
+
+    rigid_body: Callable[[_Reader], RigidBody]
+    rigid_body_bytes: int
+    skeleton: Callable[[_Reader], Skeleton]
+    asset: Callable[[_Reader], Asset]
+    labeled_marker: Callable[[_Reader], LabeledMarker]
+    marker_bytes: int
+
+
+@functools.lru_cache(maxsize=64)
+def _frame_readers(version: Version) -> _FrameReaders:
+    lay = layout(version)
     read_rb = _rigid_body_reader(lay)
     rb_bytes = _frame_rb_bytes(lay)
+    read_asset_marker = _marker_reader(lay, AssetMarker)
+
+    def read_skeleton(s: _Reader) -> Skeleton:
+        skel_id = s.i32("skeleton id")
+        n = s.count("skeleton rigid body", rb_bytes)
+        return Skeleton(skel_id, tuple([read_rb(s) for _ in range(n)]))
+
+    def read_asset(s: _Reader) -> Asset:
+        asset_id = s.i32("asset id")
+        nb = s.count("asset rigid body", _RIGID_BODY.size)
+        bodies = tuple([read_rb(s) for _ in range(nb)])
+        nm = s.count("asset marker", _MARKER26.size)
+        return Asset(asset_id, bodies, tuple([read_asset_marker(s) for _ in range(nm)]))  # type: ignore[misc]
+
+    return _FrameReaders(read_rb, rb_bytes, read_skeleton, read_asset,
+                         _marker_reader(lay, LabeledMarker), _marker_bytes(lay))  # type: ignore[arg-type]
+
+
+def _decode_frame(r: _Reader, lay: Layout) -> FrameOfData:
+    rd = _frame_readers(lay.version)
     frame_number = r.i32("frame number")
     marker_sets = _read_list(r, lay, "marker set", 5, _read_marker_set)
     legacy = _read_list(r, lay, "unlabelled marker", 12, _vec3)
-    rigid = _read_list(r, lay, "rigid body", rb_bytes, read_rb)
-    skeletons: tuple[Skeleton, ...] = ()
-    if lay.skeletons:
-
-        def read_skeleton(s: _Reader) -> Skeleton:
-            skel_id = s.i32("skeleton id")
-            n = s.count("skeleton rigid body", rb_bytes)
-            return Skeleton(skel_id, tuple([read_rb(s) for _ in range(n)]))
-
-        skeletons = _read_list(r, lay, "skeleton", 8, read_skeleton)
-    assets: tuple[Asset, ...] = ()
-    if lay.assets:
-        read_asset_marker = _marker_reader(lay, AssetMarker)
-
-        def read_asset(s: _Reader) -> Asset:
-            asset_id = s.i32("asset id")
-            nb = s.count("asset rigid body", _RIGID_BODY.size)
-            bodies = tuple([read_rb(s) for _ in range(nb)])
-            nm = s.count("asset marker", _MARKER26.size)
-            return Asset(asset_id, bodies, tuple([read_asset_marker(s) for _ in range(nm)]))  # type: ignore[misc]
-
-        assets = _read_list(r, lay, "asset", 12, read_asset)
-    labeled: tuple[LabeledMarker, ...] = ()
-    if lay.labeled_markers:
-        labeled = _read_list(r, lay, "labelled marker", _marker_bytes(lay), _marker_reader(lay, LabeledMarker))  # type: ignore[arg-type]
+    rigid = _read_list(r, lay, "rigid body", rd.rigid_body_bytes, rd.rigid_body)
+    skeletons = _read_list(r, lay, "skeleton", 8, rd.skeleton) if lay.skeletons else ()
+    assets = _read_list(r, lay, "asset", 12, rd.asset) if lay.assets else ()
+    labeled = _read_list(r, lay, "labelled marker", rd.marker_bytes, rd.labeled_marker) if lay.labeled_markers else ()
     plates = _read_list(r, lay, "force plate", 8, _read_analog) if lay.force_plates else ()
     devices = _read_list(r, lay, "device", 8, _read_analog) if lay.devices else ()
     software_latency = r.f32("software latency") if lay.software_latency else 0.0
