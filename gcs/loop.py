@@ -154,9 +154,7 @@ class FlightLoop:
             self._ingest(f, t_arr)
         self.stats.frames += len(frames_in)
         self.stats.frames_coalesced += max(0, len(frames_in) - 1)
-        self.link.poll(now_s)
-        self.link.send_heartbeat(now_s)
-        inp = self._tick_input(now_s)
+        inp = self._tick_input(now_s)  # link state as of the previous tick: its I/O waits until after the command
         w0 = self.wall()
         out = self.controller.tick(inp)
         w1 = self.wall()
@@ -177,6 +175,8 @@ class FlightLoop:
             except ValueError as exc:
                 self.stats.send_errors += 1
                 self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
+        self.link.poll(now_s)  # telemetry and acks, off the frame-to-command path
+        self.link.send_heartbeat(now_s)
         if out.event:
             self.stats.events.append((now_s, out.event))
         self.stats.ticks += 1
