@@ -464,3 +464,109 @@ def test_server_caps_its_client_list():
     server.service(0.0)
     assert len(server.clients) == 2 and server.counters.unexpected_dropped == 1
     assert probes[2].recvfrom() is None
+
+
+# ---------------------------------------------------------------- multicast
+
+GROUP = "239.255.42.99"
+
+
+def multicast_server(closer, version=(4, 1), group=GROUP):
+    from gcs.io.transport import free_udp_port
+
+    server = MocapServer(MocapServerConfig(command_port=0, version=version, multicast_group=group,
+                                           data_port=free_udp_port(), multicast_ttl=0))
+    closer(server)
+    return server
+
+
+@pytest.mark.parametrize("version", [(3, 0), (4, 1)])
+def test_auto_mode_joins_the_group_the_server_announces(closer, version):
+    server = multicast_server(closer, version)
+    client = NatNetClient(NatNetClientConfig(command_port=server.port))  # auto; configured group/port unused
+    closer(client)
+    assert client.multicast_address is None and len(client.data_filenos()) == 1
+    pump(client, server, lambda: client.connected and not client.unresolved_roles)
+    info = client.server_info.connection
+    assert info.is_multicast and (info.multicast_address, info.data_port) == server.data_address
+    assert client.multicast_address == server.data_address and len(client.data_filenos()) == 2
+    frames = []
+    for k in range(5):
+        server.send_frame(poses(k), t_s=0.01 * k)
+    pump(client, server, lambda: len(frames) >= 5, frames=frames)
+    assert [f.frame_number for f in frames] == [1, 2, 3, 4, 5]
+    assert all(f.arrival_realtime_ns is not None for f in frames)  # kernel stamps on the group socket too
+    assert server.counters.frames_sent == 5 and server.counters.datagrams_sent >= 5
+
+
+def test_multicast_reaches_every_member_and_needs_no_connect(closer):
+    server = multicast_server(closer)
+    members = []
+    for _ in range(2):
+        c = NatNetClient(NatNetClientConfig(command_port=server.port, mode="multicast", data_port=server.data_address[1]))
+        closer(c)
+        members.append(c)
+    assert all(c.multicast_address == server.data_address for c in members)  # joined at construction
+    server.send_frame(poses(0), t_s=0.0)  # before any NAT_CONNECT: Motive multicasts regardless of clients
+    got: list[list] = [[], []]
+    deadline = time.monotonic() + WALL_TIMEOUT_S
+    while not all(len(g) >= 3 for g in got):
+        for c, g in zip(members, got):
+            g.extend(c.poll(0.0))
+        server.service(0.0)
+        if all(c.connected for c in members):
+            server.send_frame(poses(1), t_s=0.01 * server.counters.frames_sent)
+        assert time.monotonic() < deadline, "timed out waiting on loopback multicast"
+        time.sleep(0.001)
+    assert [f.frame_number for f in got[0][:3]] == [f.frame_number for f in got[1][:3]]
+    assert got[0][0].frame_number >= 2
+    # frame 1 came before either knew the server's version: not decodable yet, dropped and counted
+    assert all(c.counters.unexpected_dropped >= 1 for c in members)
+
+
+def test_auto_mode_follows_a_group_other_than_the_configured_one(closer):
+    server = multicast_server(closer, group="239.1.2.3")
+    client = NatNetClient(NatNetClientConfig(command_port=server.port, mode="multicast", multicast_group=GROUP,
+                                             data_port=server.data_address[1]))
+    closer(client)
+    assert client.multicast_address == (GROUP, server.data_address[1])
+    pump(client, server, lambda: client.connected)
+    assert client.multicast_address == ("239.1.2.3", server.data_address[1])
+    frames = []
+    server.send_frame(poses(0), t_s=0.0)
+    pump(client, server, lambda: frames, frames=frames)
+    assert client.counters.multicast_joins == 2
+
+
+def test_unicast_client_and_multicast_server_is_an_error_not_a_silent_fix(closer, caplog):
+    server = multicast_server(closer)
+    client = NatNetClient(NatNetClientConfig(command_port=server.port, mode="unicast"))
+    closer(client)
+    with caplog.at_level("ERROR"):
+        pump(client, server, lambda: client.connected)
+    assert client.counters.mode_mismatches == 1 and client.multicast_address is None
+    assert any("no frames will arrive" in r.message for r in caplog.records)
+    server.send_frame(poses(0), t_s=0.0)
+    time.sleep(0.05)
+    assert client.poll(0.1) == []
+
+
+def test_lockstep_world_streams_multicast_over_the_memory_network():
+    from gcs.config import config_with
+    from sim_bridge.config import default_sitl_config
+    from sim_bridge.world import World
+
+    cfg = config_with(default_sitl_config(), sim__mocap__transport="multicast", sim__mocap__drop_probability=0.0)
+    net = MemoryNetwork()
+    with World(cfg, network=net, max_throws=0) as world:
+        client = NatNetClient(NatNetClientConfig(command_port=world.mocap_address[1]),
+                              transport=net.endpoint(("127.0.0.1", 0)), open_multicast=lambda g, p, i: net.join(g, p))
+        frames = []
+        t = 0.0
+        while t < 0.5:
+            t += 0.005
+            world.step_until(t)
+            frames += client.poll(t)
+        assert client.multicast_address == ("239.255.42.99", 1511)
+        assert len(frames) > 50 and frames[-1].body("vehicle").name == "vehicle"
+        assert client.counters.frames_lost == 0
