@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
-import selectors
+import select
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -272,26 +272,19 @@ def _run_on_mocap(loop: FlightLoop, duration_s: float | None, should_stop: Calla
         raise RuntimeError("controller.tick_source is mocap, but the NatNet client has no socket to wait on "
                            "(in-memory transport?); use tick_source: fixed or a UDP transport")
     _log.info("ticking on mocap datagrams (sockets %s), idle tick after %.1f ms", fds, idle_s * 1e3)
-    waiting: tuple[int, ...] = ()
-    with selectors.DefaultSelector() as sel:
-        t_start = last_tick = clock()
-        while not should_stop():
-            now = clock()
-            if duration_s is not None and now - t_start >= duration_s:
-                break
-            fds = loop.natnet.data_filenos()  # a multicast join adds one
-            if fds != waiting:
-                for fd in waiting:
-                    sel.unregister(fd)
-                for fd in fds:
-                    sel.register(fd, selectors.EVENT_READ)
-                waiting = fds
-            if not sel.select(max(0.0, last_tick + idle_s - now)):
-                loop.stats.mocap_timeouts += 1
-            last_tick = clock()
-            out = loop.tick(last_tick)
-            if on_tick is not None:
-                on_tick(out)
+    t_start = last_tick = clock()
+    while not should_stop():
+        now = clock()
+        if duration_s is not None and now - t_start >= duration_s:
+            break
+        # asked afresh each time: a multicast join adds a socket, a re-join may reuse a closed one's number
+        ready, _, _ = select.select(loop.natnet.data_filenos(), [], [], max(0.0, last_tick + idle_s - now))
+        if not ready:
+            loop.stats.mocap_timeouts += 1
+        last_tick = clock()
+        out = loop.tick(last_tick)
+        if on_tick is not None:
+            on_tick(out)
 
 
 def _run_fixed_rate(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],

@@ -15,6 +15,7 @@ from typing import Any, ClassVar, Mapping
 
 from gcs.config import (Config, ConfigError, check_multicast_address, config_from_mapping, default_config, load_config,
                         section, setting)
+from gcs.io.natnet import ENCODABLE_VERSIONS
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,6 @@ class SimMocapConfig:
     multicast_ttl: int = setting(1, "", 0, 255, doc="multicast time-to-live (0 = this host only)")
 
     def validate(self, path: str) -> None:
-        from gcs.io.natnet import ENCODABLE_VERSIONS
-
         if tuple(self.natnet_version) not in ENCODABLE_VERSIONS:
             allowed = ", ".join(str(list(v)) for v in ENCODABLE_VERSIONS)
             raise ConfigError(f"{path}.natnet_version must be one of {allowed}, got {list(self.natnet_version)}")

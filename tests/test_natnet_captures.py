@@ -40,12 +40,14 @@ def test_single_capture_decodes_to_its_manifest_values(entry):
     assert not problems, "\n".join(problems)
 
 
-def test_every_3x_capture_is_covered():
-    """The task: every NatNet 3.x capture decodes to its manifest values (single files above, the
-    session below); make sure none is left out of those tests."""
-    three = [c for c in MANIFEST if c["natnet_version"][0] == 3]
-    assert len(three) >= 10
-    assert all(c in SINGLE or c["file"] == SESSION for c in three)
+def test_every_manifest_entry_has_a_shape_these_tests_check():
+    """A manifest entry these tests would not look at must not pass silently."""
+    for c in SINGLE:
+        assert c["file"] != SESSION and set(c["expect"]) and c["message"] in ("SERVERINFO", "MODELDEF", "FRAMEOFDATA"), c["id"]
+    for c in PCAP:
+        assert c["file"] == SESSION and "expect_count" in c and ("expect_each" in c or "expect_list" in c), c["id"]
+    versions = [tuple(c["natnet_version"]) for c in MANIFEST]
+    assert sum(v[0] == 3 for v in versions) >= 10 and sum(v[0] == 2 for v in versions) >= 6
 
 
 def test_checker_notices_a_wrong_value():
