@@ -559,7 +559,8 @@ class NatNetClient:
             b = by_id.get(body_id)
             if b is None:
                 continue
-            if not all(math.isfinite(v) for v in (*b.position_m, *b.orientation_xyzw, b.mean_error_m)):
+            (x, y, z), (qx, qy, qz, qw) = b.position_m, b.orientation_xyzw
+            if not math.isfinite(x + y + z + qx + qy + qz + qw + b.mean_error_m):  # float32 values: no overflow
                 self._c["nonfinite_bodies_dropped"] += 1
                 continue
             bodies.append(
