@@ -20,6 +20,12 @@ Printed per mocap rate:
   on the NatNet socket, decodes each frame with the same codec and answers
   with a constant SET_ATTITUDE_TARGET (no estimation, no planning), and the
   ratio of the two medians.
+
+Then where a hovering tick's time goes (lockstep, the collaborators of
+``FlightLoop.tick`` timed in place), against a calibration loop, so figures
+from machines of other speeds compare. On a shared machine run it with a real-time
+priority (``chrt -f 20 python benchmarks/latency.py``): otherwise it measures
+the scheduler's waits.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -247,6 +254,71 @@ def floor_peer(natnet_port: int, gcs_port: int, duration_s: float) -> None:
             last_keepalive = time.monotonic()
 
 
+def tick_phases(n: int = 600) -> dict[str, float]:
+    """Where a hovering tick's time goes: the real FlightLoop.tick in lockstep with the simulator
+    (in-memory network, virtual clock), its collaborators' calls timed in place. Medians [ms]."""
+    from gcs.io.mavlink import MavlinkLink
+    from gcs.io.natnet_client import NatNetClient, client_config_from
+    from gcs.io.transport import MemoryNetwork
+    from gcs.log import FlightLogWriter
+    from gcs.loop import FlightLoop
+    from gcs.mission.controller import Controller, Mode
+    from sim_bridge.vehicle_link import parse_address
+    from sim_bridge.world import World
+
+    cfg = default_sitl_config()
+    net = MemoryNetwork()
+    world = World(cfg, network=net, max_throws=0, results_file="")
+    link = MavlinkLink.from_config(cfg, transport=net.endpoint(parse_address(cfg.sim.link.gcs_address)),
+                                   owns_transport=True)
+    natnet = NatNetClient(client_config_from(cfg.natnet, command_port=world.mocap_address[1]),
+                          transport=net.endpoint(("127.0.0.1", 0)))
+    log = FlightLogWriter(os.path.join(tempfile.mkdtemp(prefix="gcs-phases-"), "flight.jsonl"))
+    loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=0), flight_log=log)
+    spent: dict[str, list[float]] = {}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent.setdefault(name, [0.0])[-1] += time.perf_counter() - t0
+        return wrapper
+
+    parts = [("NatNet poll + decode", natnet, "poll"), ("vehicle estimator update", loop.vehicle, "update_pose"),
+             ("ball estimator update", loop.ball, "update"), ("state prediction", loop.vehicle, "state_at"),
+             ("controller (hover law / replan)", loop.controller, "tick"),
+             ("MAVLink encode + sendto", link, "send_attitude_target"),
+             ("MAVLink poll (after the command)", link, "poll"), ("flight log (after the command)", log, "write")]
+    for name, obj, attr in parts:
+        setattr(obj, attr, timed(name, getattr(obj, attr)))
+    t, dt = 0.0, 1.0 / cfg.sim.mocap.rate_hz
+    while t < 30.0 and not (loop.last_output is not None and loop.last_output.mode is Mode.HOVER
+                            and "linear" in loop.last_output.reason and t > 8.0):
+        t += dt
+        world.step_until(t)
+        loop.tick(t)
+    totals = []
+    for _ in range(n):
+        t += dt
+        world.step_until(t)
+        for v in spent.values():
+            v.append(0.0)
+        t0 = time.perf_counter()
+        loop.tick(t)
+        totals.append(time.perf_counter() - t0)
+    log.close()
+    link.close()
+    natnet.close()
+    world.close()
+    out = {name: float(np.median(spent[name][-n:])) * 1e3 for name, _, _ in parts if name in spent}
+    out["whole tick"] = float(np.median(totals)) * 1e3
+    out["rest of the tick (pose conversion, bookkeeping)"] = out["whole tick"] - sum(
+        v for k, v in out.items() if k != "whole tick")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rates", type=float, nargs="+", default=[200.0, 360.0], help="mocap rates [Hz]")
@@ -289,8 +361,13 @@ def main() -> None:
         if not ours.get("n"):
             print("  (no hover measured; gcs fly said:)\n" + rec["output"][-2000:])
         results.append(dict(rate_hz=rate, hover_s=hover_s, outside=ours, inside=inside, peer=peer, ratio=ratio))
+    phases = tick_phases()
+    calib = min(timeit.repeat("sum(range(1000))", number=2000, repeat=5)) / 2000 * 1e6
+    print(f"hovering tick, lockstep, medians (this machine: sum(range(1000)) takes {calib:.1f} us):")
+    for name, ms in phases.items():
+        print(f"  {name:48s} {ms:6.3f} ms")
     if a.json:
-        Path(a.json).write_text(json.dumps(results, indent=1))
+        Path(a.json).write_text(json.dumps(dict(rates=results, tick_phases_ms=phases, calibration_us=calib), indent=1))
 
 
 if __name__ == "__main__":
