@@ -648,7 +648,6 @@ class Decoded:
 _I16 = struct.Struct("<h")
 _I32 = struct.Struct("<i")
 _I32X2 = struct.Struct("<ii")
-_U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _F32 = struct.Struct("<f")
 _F64 = struct.Struct("<d")
@@ -770,11 +769,8 @@ def _read_list(r: _Reader, lay: Layout, what: str, min_item_bytes: int, item: Ca
         return ()
     n = r.count(what, min_item_bytes)
     if not lay.sizes:
-        return tuple([item(r) for _ in range(n)]) if n else ()
+        return tuple([item(r) for _ in range(n)])
     sub = r.sized(what)
-    if n == 0:
-        sub.skip_rest()
-        return ()
     if n * min_item_bytes > sub.remaining:
         raise NatNetDecodeError(f"{what} list byte size {sub.remaining} too small for {n} items")
     items = tuple([item(sub) for _ in range(n)])
