@@ -31,6 +31,7 @@ mavlink:
   heartbeat_timeout_s: 3.0  # vehicle heartbeat older than this = link lost; s; range [0.5, 60.0]
   setpoint_prestream_s: 1.5  # setpoints streamed before asking for offboard; s; range [1.0, 10.0]
   tlog_dir: runs  # folder for .tlog files
+  signing_key_file: ""  # MAVLink 2 signing: file with the 32-byte key as 64 hex characters ('' = signing off); sign all we send, accept only signed packets. Keep it out of the repository, mode 600
 
 # OptiTrack NatNet client settings and the mocap-to-arena axis mapping.
 natnet:
@@ -98,6 +99,11 @@ mission:
   settle_time_s: 0.3  # steady at the hover point this long before take-off ends; s; range [0.0, 60.0]
   throws: 0  # land after this many throws (0 = until stopped); range [0, 100000]
 
+# Files written during a flight (besides the .tlog).
+log:
+  flight_log_max_mb: 100.0  # rotate the per-tick flight log when it would pass this size (0 = never); MB; range [0.0, 1000000.0]
+  flight_log_keep: 5  # rotated flight logs kept: <log>.1 (newest) .. <log>.N; range [1, 1000]
+
 # The simulator (sim-bridge): true vehicle dynamics, mocap, thrower and autopilot link.
 sim:
   vehicle:
@@ -143,3 +149,5 @@ sim:
     attitude_rate_hz: 100.0  # ATTITUDE and ATTITUDE_QUATERNION rate; Hz; range [1.0, 1000.0]
     position_rate_hz: 50.0  # LOCAL_POSITION_NED rate; Hz; range [1.0, 1000.0]
     target_rate_hz: 50.0  # ATTITUDE_TARGET rate; Hz; range [1.0, 1000.0]
+    signing_key_file: ""  # MAVLink 2 signing like PX4 with a key: file with the key as 64 hex characters ('' = off: everything accepted, nothing signed)
+    signing_accept_unsigned: [HEARTBEAT, RADIO_STATUS]  # with signing on, messages accepted unsigned (PX4 v1.18: HEARTBEAT, RADIO_STATUS; [] = none); an unsigned packet never moves the telemetry peer

@@ -113,6 +113,9 @@ class MavlinkConfig:
     heartbeat_timeout_s: float = setting(3.0, "s", 0.5, 60.0, doc="vehicle heartbeat older than this = link lost")
     setpoint_prestream_s: float = setting(1.5, "s", 1.0, 10.0, doc="setpoints streamed before asking for offboard")
     tlog_dir: str = setting("runs", doc="folder for .tlog files")
+    signing_key_file: str = setting("", doc="MAVLink 2 signing: file with the 32-byte key as 64 hex characters "
+                                            "('' = signing off); sign all we send, accept only signed packets. "
+                                            "Keep it out of the repository, mode 600")
 
 
 @dataclass(frozen=True)
@@ -220,6 +223,15 @@ class MissionConfig:
 
 
 @dataclass(frozen=True)
+class LogConfig:
+    """Files written during a flight (besides the .tlog)."""
+
+    flight_log_max_mb: float = setting(100.0, "MB", 0.0, 1e6,
+                                       doc="rotate the per-tick flight log when it would pass this size (0 = never)")
+    flight_log_keep: int = setting(5, "", 1, 1000, doc="rotated flight logs kept: <log>.1 (newest) .. <log>.N")
+
+
+@dataclass(frozen=True)
 class Config:
     """The controller's sections of a configuration file.
 
@@ -240,6 +252,7 @@ class Config:
     ball: BallConfig = section(BallConfig)
     vehicle_estimator: VehicleEstimatorConfig = section(VehicleEstimatorConfig)
     mission: MissionConfig = section(MissionConfig)
+    log: LogConfig = section(LogConfig)
 
 
 # --------------------------------------------------------------------------- loading

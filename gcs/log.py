@@ -4,10 +4,15 @@
 is handed every packet :class:`gcs.io.mavlink.MavlinkLink` sends or receives.
 The format is the one QGroundControl, MAVProxy and ``mavlogdump.py`` use: for
 each packet an 8-byte big-endian unsigned timestamp [microseconds since the
-Unix epoch], then the raw MAVLink packet bytes, nothing else.
+Unix epoch], then the raw MAVLink packet bytes, nothing else. Signed packets
+are written without their signature and SETUP_SIGNING never (it carries a
+key; see :func:`gcs.io.signing.loggable_packet`).
 
 Flight log: one JSON object per controller tick (see :class:`TickRecord` for
 the keys), so a run can be plotted and compared afterwards without the tlog.
+It rotates by size (``log.flight_log_max_mb``): the full file becomes
+``<log>.1``, the previous ``.1`` becomes ``.2`` and so on, ``log.flight_log_keep``
+of them are kept; a record is never split across files.
 NaN and infinities are written as ``null`` (JSON has no NaN); numpy arrays as
 lists. :func:`read_flight_log` tolerates a truncated last line (the process
 was killed mid-write).
@@ -27,6 +32,8 @@ from pathlib import Path
 from typing import IO, Any, Callable, Mapping, Sequence
 
 import numpy as np
+
+from gcs.io.signing import loggable_packet
 
 # =========================================================================== .tlog
 
@@ -76,6 +83,8 @@ class TlogWriter(_LogFile):
         self._last_usec = 0
         self.packets = 0
         """Packets written so far."""
+        self.withheld = 0
+        """Packets not written: SETUP_SIGNING, or signed packets of messages the dialect does not know."""
 
     @property
     def closed(self) -> bool:
@@ -85,6 +94,11 @@ class TlogWriter(_LogFile):
         """Append one raw MAVLink packet received or sent at time t_s [s, caller's clock]."""
         if self._f is None or not packet:
             return
+        clean = loggable_packet(packet)
+        if clean is None:
+            self.withheld += 1
+            return
+        packet = clean
         if math.isfinite(t_s):
             if self._offset_s is None:
                 self._offset_s = time.time() - t_s
@@ -235,14 +249,29 @@ def to_jsonable(obj: Any) -> Any:
 
 
 class FlightLogWriter(_LogFile):
-    """Writes one JSON line per tick (:class:`TickRecord` or any mapping with at least ``t_s``)."""
+    """Writes one JSON line per tick (:class:`TickRecord` or any mapping with at least ``t_s``).
 
-    def __init__(self, path: str | os.PathLike[str], flush_every: int = 50) -> None:
+    max_bytes: rotate before a record would take the file past this size (0 = never);
+    keep: rotated files kept (``<path>.1`` newest ... ``<path>.<keep>`` oldest)."""
+
+    def __init__(self, path: str | os.PathLike[str], flush_every: int = 50, max_bytes: int = 0,
+                 keep: int = 5) -> None:
+        if max_bytes < 0 or keep < 1:
+            raise ValueError(f"max_bytes must be >= 0 and keep >= 1, got {max_bytes!r}, {keep!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f: IO[str] | None = open(self.path, "w", encoding="utf-8")
         self._flush_every = max(1, int(flush_every))
+        self.max_bytes = int(max_bytes)
+        self.keep = int(keep)
+        self._size = 0
         self.records = 0
+        self.rotations = 0
+
+    @classmethod
+    def from_config(cls, path: str | os.PathLike[str], log_config: Any) -> "FlightLogWriter":
+        """With the rotation of a ``gcs.config.LogConfig`` (``cfg.log``)."""
+        return cls(path, max_bytes=int(log_config.flight_log_max_mb * 1e6), keep=log_config.flight_log_keep)
 
     def write(self, record: TickRecord | Mapping[str, Any]) -> None:
         if self._f is None:
@@ -250,10 +279,30 @@ class FlightLogWriter(_LogFile):
         data = to_jsonable(record)
         if not isinstance(data, dict):
             raise TypeError("a flight-log record must be a TickRecord or a mapping")
-        self._f.write(json.dumps(data, allow_nan=False, separators=(",", ":")) + "\n")
+        line = json.dumps(data, allow_nan=False, separators=(",", ":")) + "\n"  # ASCII: len = bytes
+        if self.max_bytes and self._size and self._size + len(line) > self.max_bytes:
+            self._rotate()
+        self._f.write(line)
+        self._size += len(line)
         self.records += 1
         if self.records % self._flush_every == 0:
             self._f.flush()
+
+    def rotated_path(self, n: int) -> Path:
+        """The n-th rotated file (1 = the newest)."""
+        return self.path.with_name(f"{self.path.name}.{n}")
+
+    def _rotate(self) -> None:
+        assert self._f is not None
+        self._f.close()
+        self.rotated_path(self.keep).unlink(missing_ok=True)
+        for n in range(self.keep - 1, 0, -1):
+            if self.rotated_path(n).exists():
+                self.rotated_path(n).replace(self.rotated_path(n + 1))
+        self.path.replace(self.rotated_path(1))
+        self._f = open(self.path, "w", encoding="utf-8")
+        self._size = 0
+        self.rotations += 1
 
 
 

@@ -24,15 +24,20 @@ from gcs.estimation.vehicle import VehicleEstimator
 from gcs.io import frames
 from gcs.io.natnet_client import MocapFrame, NatNetClient
 from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
+from gcs.streaming_stats import QuantileSketch, RecentLog
 
 WallClock = Callable[[], float]
 
 NEW_THROW_GAP_S = 0.5  # the ball out of free flight this long before flying again = a new throw
 
 
+EVENTS_KEPT = 1000  # recent (t, event) pairs kept; stats.events.total counts them all
+
+
 @dataclass
 class LoopStats:
-    """Counters and timings the loop keeps about itself."""
+    """Counters and timings the loop keeps about itself, in memory that does not grow with flight time
+    (timings as streaming quantiles: p50/p99 within 0.5 % of the exact value; see gcs.streaming_stats)."""
 
     ticks: int = 0
     frames: int = 0
@@ -42,12 +47,15 @@ class LoopStats:
     rejected_ball_samples: int = 0
     invalid_tracking: int = 0
     send_errors: int = 0
-    latency_ms: list = field(default_factory=list)
-    replan_ms: list = field(default_factory=list)
-    events: list = field(default_factory=list)
+    latency_ms: QuantileSketch = field(default_factory=QuantileSketch)
+    replan_ms: QuantileSketch = field(default_factory=QuantileSketch)
+    events: RecentLog = field(default_factory=lambda: RecentLog(EVENTS_KEPT))
 
 
-def percentiles(xs: list, qs=(50, 99)) -> dict:
+def percentiles(xs: list | QuantileSketch, qs=(50, 99)) -> dict:
+    """{'p50': .., 'p99': ..} of a list of numbers (exact) or of a QuantileSketch; None when empty."""
+    if isinstance(xs, QuantileSketch):
+        return xs.percentiles(qs)
     if not xs:
         return {f"p{q}": None for q in qs}
     a = np.asarray(xs, dtype=float)
@@ -173,8 +181,7 @@ class FlightLoop:
         rec = dict(t_s=now_s, mode=out.mode.value, reason=out.reason, event=out.event or None,
                    thrust=out.thrust_mps2, rates=list(out.body_rates_flu_radps),
                    t_hat=out.t_hat_s, target=list(out.target_m) if out.target_m else None,
-                   latency_ms=self.stats.latency_ms[-1] if self.stats.latency_ms else None,
-                   replan_ms=self.stats.replan_ms[-1] if self.stats.replan_ms else None)
+                   latency_ms=self.stats.latency_ms.last, replan_ms=self.stats.replan_ms.last)
         if v is not None:
             rec.update(p=v.position.tolist(), v=v.velocity.tolist(), a=v.acceleration.tolist())
         if inp.ball_position is not None:

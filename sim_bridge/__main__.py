@@ -9,6 +9,7 @@ limit, then closes its sockets and prints a summary of the throws.
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 
@@ -37,11 +38,19 @@ def main(argv: list[str] | None = None) -> int:
 
     from sim_bridge.world import World  # after argument errors, so --help stays fast
 
+    logging.basicConfig(level=logging.WARNING, format="sim-bridge: %(message)s")  # signing rejections
+
+    from gcs.io.signing import SigningKeyError
+
     try:
         world = World(cfg, max_throws=args.throws)
     except OSError as exc:
         print(f"sim-bridge: cannot bind: {exc}", file=sys.stderr)
         return 1
+    except SigningKeyError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+
     stop = {"flag": False}
 
     def on_signal(signum, frame):  # noqa: ARG001
@@ -62,8 +71,13 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
         world.close()
-    hits = sum(r.hit for r in world.results)
-    print(f"sim-bridge: stopped at t={world.t_s:.1f} s; {len(world.results)} throws, {hits} hits", flush=True)
+    print(f"sim-bridge: stopped at t={world.t_s:.1f} s; {world.results.total} throws, {world.hits} hits", flush=True)
+    if world.link.signing is not None:
+        c = world.link.signing.counters
+        print(f"sim-bridge: signing: {c.accepted_signed} signed packets accepted, {c.accepted_unsigned} unsigned "
+              f"allowlisted, {c.rejected} rejected (unsigned {c.rejected_unsigned}, bad signature "
+              f"{c.rejected_bad_signature}, replay {c.rejected_replay}, old timestamp {c.rejected_old_timestamp}, "
+              f"too many streams {c.rejected_too_many_streams})", flush=True)
     return 0
 
 

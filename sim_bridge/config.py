@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Mapping
 
 from gcs.config import Config, ConfigError, config_from_mapping, default_config, load_config, section, setting
+from gcs.io.signing import PX4_UNSIGNED_ALLOWLIST, message_ids
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,17 @@ class SimLinkConfig:
     attitude_rate_hz: float = setting(100.0, "Hz", 1.0, 1000.0, doc="ATTITUDE and ATTITUDE_QUATERNION rate")
     position_rate_hz: float = setting(50.0, "Hz", 1.0, 1000.0, doc="LOCAL_POSITION_NED rate")
     target_rate_hz: float = setting(50.0, "Hz", 1.0, 1000.0, doc="ATTITUDE_TARGET rate")
+    signing_key_file: str = setting("", doc="MAVLink 2 signing like PX4 with a key: file with the key as 64 hex "
+                                            "characters ('' = off: everything accepted, nothing signed)")
+    signing_accept_unsigned: tuple[str, ...] = setting(
+        PX4_UNSIGNED_ALLOWLIST, doc="with signing on, messages accepted unsigned (PX4 v1.18: HEARTBEAT, "
+                                    "RADIO_STATUS; [] = none); an unsigned packet never moves the telemetry peer")
+
+    def validate(self, path: str) -> None:
+        try:
+            message_ids(self.signing_accept_unsigned)
+        except ValueError as exc:
+            raise ConfigError(f"{path}.signing_accept_unsigned: {exc}") from None
 
 
 @dataclass(frozen=True)

@@ -9,10 +9,19 @@ the autopilot and the physics speak arena/FLU, the wire speaks NED/FRD.
 
 Nothing a peer sends may crash it: garbage, truncated or oversized datagrams
 are dropped and counted in :class:`LinkCounters`.
+
+Signing (``sim.link.signing_key_file``), as PX4 does with a key: everything it
+sends is signed; unsigned, wrongly signed and replayed packets are rejected
+(except the allowlisted message ids, ``sim.link.signing_accept_unsigned``),
+counted (``counters.signature_rejected``, ``signing.counters`` by reason), kept
+in ``rejections`` (the latest :data:`REJECTIONS_KEPT`) and logged (the first of
+each reason, then one summary line per :data:`REJECTION_LOG_PERIOD_S`). Only a
+verified packet moves the telemetry peer.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -21,7 +30,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.io import frames
+from gcs.io.signing import LinkSigning, packet_source, rejection_reason
 from gcs.io.transport import Address, DatagramTransport
+from gcs.streaming_stats import RecentLog
 from sim_bridge.autopilot import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND,
                                   TYPE_MASK_BODY_RATES, Autopilot, MavResult, Reply, Severity, Text)
 from sim_bridge.quad import QuadState
@@ -30,6 +41,11 @@ from sim_bridge.quad import QuadState
 #: several in one datagram but never more than an Ethernet MTU's worth.
 MAX_DATAGRAM_BYTES = 2048
 MAX_DATAGRAMS_PER_POLL = 256
+TEXTS_KEPT = 200
+REJECTIONS_KEPT = 100
+REJECTION_LOG_PERIOD_S = 1.0
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -47,10 +63,24 @@ class LinkCounters:
     setpoints_refused: int = 0
     commands_received: int = 0
     messages_sent: int = 0
+    signature_rejected: int = 0
+    """Packets refused by signing (unsigned, bad signature, replay...; see VehicleLink.signing.counters)."""
 
     @property
     def dropped(self) -> int:
         return self.garbage_dropped + self.truncated_dropped + self.oversized_dropped
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """One packet refused by signing: when [s, vehicle clock], why, what it claimed to be, where from."""
+
+    t_s: float
+    reason: str
+    msg_name: str
+    src_system: int
+    src_component: int
+    address: Address
 
 
 def parse_address(text: str) -> Address:
@@ -76,7 +106,8 @@ class VehicleLink:
                  gcs_address: Address = ("127.0.0.1", 14540),
                  ned_from_arena: np.ndarray = frames.DEFAULT_NED_FROM_ARENA,
                  attitude_rate_hz: float = 100.0, position_rate_hz: float = 50.0,
-                 target_rate_hz: float = 50.0, heartbeat_rate_hz: float = 1.0) -> None:
+                 target_rate_hz: float = 50.0, heartbeat_rate_hz: float = 1.0,
+                 signing: LinkSigning | None = None) -> None:
         self.transport = transport
         self.autopilot = autopilot
         self.system_id = int(system_id)
@@ -87,12 +118,20 @@ class VehicleLink:
         self._tx = mavlink2.MAVLink(self._sink, srcSystem=self.system_id, srcComponent=self.component_id)
         self._rx = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
         self._rx.robust_parsing = True
+        self.signing = signing
+        """None: signing off (signed packets are accepted unchecked, as by a PX4 without a key)."""
+        if signing is not None:
+            signing.attach(self._tx)
+            signing.attach(self._rx)
+        self.rejections: RecentLog = RecentLog(REJECTIONS_KEPT)
+        self._rejections_logged: dict[str, int] = {}
+        self._rejection_log_s = -math.inf
         self._periods = {"hb": 1.0 / heartbeat_rate_hz, "att": 1.0 / attitude_rate_hz,
                          "pos": 1.0 / position_rate_hz, "tgt": 1.0 / target_rate_hz}
         self._next = dict.fromkeys(self._periods, 0.0)
         self._c = dict.fromkeys(LinkCounters.__dataclass_fields__, 0)
-        self.texts_sent: list[tuple[float, int, str]] = []
-        """Every STATUSTEXT sent: (time [s], severity, text) -- for tests and logs."""
+        self.texts_sent: RecentLog = RecentLog(TEXTS_KEPT)
+        """The latest STATUSTEXTs sent: (time [s], severity, text) -- for tests and logs."""
         self.on_message: Callable[[object], None] | None = None
 
     @property
@@ -182,14 +221,14 @@ class VehicleLink:
             if len(data) > MAX_DATAGRAM_BYTES:
                 self._c["oversized_dropped"] += 1
                 continue
-            for msg in self._decode(data):
+            for msg in self._decode(data, now_s, addr):
                 try:
                     self._handle(now_s, msg, addr, vehicle)
                 except Exception:  # a malformed field must never stop the vehicle
                     self._c["garbage_dropped"] += 1
         return n
 
-    def _decode(self, data: bytes) -> list:
+    def _decode(self, data: bytes, now_s: float, addr: Address) -> list:
         """Every valid message in one datagram; anything else is counted and dropped."""
         rx = self._rx
         rx.buf = bytearray()
@@ -202,7 +241,10 @@ class VehicleLink:
             self._c["garbage_dropped"] += 1
             return []
         good = [m for m in msgs if m.get_type() != "BAD_DATA"]
-        if len(good) != len(msgs) or (not msgs and rx.buf_len() == 0 and data):
+        refused = [m for m in msgs if m.get_type() == "BAD_DATA" and rejection_reason(m) is not None]
+        for m in refused:
+            self._rejected(now_s, m, addr)
+        if len(good) + len(refused) != len(msgs) or (not msgs and rx.buf_len() == 0 and data):
             self._c["garbage_dropped"] += 1
         if rx.buf_len() > 0:
             # A frame started but the datagram ended: UDP does not continue it later.
@@ -211,6 +253,33 @@ class VehicleLink:
             else:
                 self._c["garbage_dropped"] += 1
         return good
+
+    def _rejected(self, now_s: float, bad: object, addr: Address) -> None:
+        """Count, keep and log one packet refused by signing (logging is rate-limited: a flood stays readable)."""
+        self._c["signature_rejected"] += 1
+        reason = rejection_reason(bad) or "?"
+        src = packet_source(bad.data)  # type: ignore[attr-defined]
+        r = Rejection(now_s, reason, src.msg_name if src else "?", src.src_system if src else -1,
+                      src.src_component if src else -1, addr)
+        self.rejections.append(r)
+        first = reason not in self._rejections_logged
+        self._rejections_logged[reason] = self._rejections_logged.get(reason, 0) + 1
+        if first:
+            log.warning("signing: rejected %s %s from system %d component %d at %s:%d (t=%.3f s)",
+                        reason, r.msg_name, r.src_system, r.src_component, addr[0], addr[1], now_s)
+            self._rejection_log_s = now_s
+        elif not now_s - self._rejection_log_s < REJECTION_LOG_PERIOD_S:
+            c = self.signing.counters if self.signing is not None else None
+            log.warning("signing: %d packets rejected so far (%s); latest %s %s from system %d at %s:%d",
+                        c.rejected if c else self._c["signature_rejected"],
+                        ", ".join(f"{k} {v}" for k, v in sorted(self._rejections_logged.items())),
+                        reason, r.msg_name, r.src_system, addr[0], addr[1])
+            self._rejection_log_s = now_s
+
+    def _learn_peer(self, msg: object, addr: Address) -> None:
+        """The sender of a trusted packet becomes the telemetry peer (with signing: verified packets only)."""
+        if self.signing is None or msg._signed:  # type: ignore[attr-defined]
+            self.peer = addr
 
     def _for_us(self, target_system: int) -> bool:
         if target_system in (0, self.system_id):
@@ -226,7 +295,7 @@ class VehicleLink:
         if kind == "COMMAND_LONG":
             if not self._for_us(msg.target_system):
                 return
-            self.peer = addr
+            self._learn_peer(msg, addr)
             self._c["commands_received"] += 1
             reply = self._command(now_s, msg, vehicle)
             self._send(self._tx.command_ack_encode(msg.command, int(reply.result), 0, 0,
@@ -235,7 +304,7 @@ class VehicleLink:
         elif kind == "SET_ATTITUDE_TARGET":
             if not self._for_us(msg.target_system):
                 return
-            self.peer = addr
+            self._learn_peer(msg, addr)
             rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
             if all(isinstance(x, float) and math.isfinite(x) for x in rates_frd):
                 rates_flu = tuple(map(float, frames.flu_from_frd_rates(np.array(rates_frd))))
@@ -245,7 +314,7 @@ class VehicleLink:
             self._c["setpoints_accepted" if reply.accepted else "setpoints_refused"] += 1
             self._send_texts(now_s, reply.texts, addr)
         elif kind == "HEARTBEAT":
-            self.peer = addr  # a GCS announcing itself becomes the telemetry peer
+            self._learn_peer(msg, addr)  # a GCS announcing itself becomes the telemetry peer
 
     def _command(self, now_s: float, msg, vehicle: QuadState) -> Reply:
         ap = self.autopilot
@@ -267,4 +336,4 @@ class VehicleLink:
         self.transport.close()
 
 
-__all__ = ["VehicleLink", "LinkCounters", "parse_address", "MAX_DATAGRAM_BYTES", "Severity"]
+__all__ = ["VehicleLink", "LinkCounters", "Rejection", "parse_address", "MAX_DATAGRAM_BYTES", "Severity"]

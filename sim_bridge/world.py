@@ -22,7 +22,9 @@ from typing import Callable, Deque
 import numpy as np
 
 from gcs.io import frames
+from gcs.io.signing import signing_from_file
 from gcs.io.transport import DatagramTransport, MemoryNetwork, UdpTransport
+from gcs.streaming_stats import RecentLog
 from sim_bridge.autopilot import Autopilot, Mode, Severity
 from sim_bridge.ball import BallParams, BallState, step_ball
 from sim_bridge.config import SitlConfig, default_sitl_config
@@ -41,6 +43,8 @@ READY_SETTLE_S = 0.5
 """... continuously for this long [s]."""
 THROW_TIMEOUT_S = 10.0
 """A throw whose ball has not landed after this long ends as a miss [s]."""
+RESULTS_KEPT = 1000
+"""Latest throw results kept in World.results (results.total and World.hits count them all)."""
 
 
 @dataclass(frozen=True)
@@ -130,6 +134,7 @@ class World:
             self._owned.append(t)
             return t
 
+        signing = signing_from_file(sl.signing_key_file, accept_unsigned_names=sl.signing_accept_unsigned)
         mav_t = endpoint(mavlink_transport, parse_address(sl.bind_address))
         try:
             mocap_t = endpoint(mocap_transport, (sm.server_ip, sm.command_port))
@@ -141,7 +146,7 @@ class World:
         self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
                                 gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
                                 attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
-                                target_rate_hz=sl.target_rate_hz)
+                                target_rate_hz=sl.target_rate_hz, signing=signing)
         self._mocap_wire = _LossyTransport(mocap_t)
         self.mocap = MocapServer(MocapServerConfig(host=sm.server_ip, command_port=sm.command_port,
                                                    version=tuple(sm.natnet_version),
@@ -161,7 +166,9 @@ class World:
         self._release_k = 0
         self._min_dist = math.inf
         self._min_t = 0.0
-        self.results: list[ThrowResult] = []
+        self.results: RecentLog = RecentLog(RESULTS_KEPT)
+        """The latest ThrowResults (results.total: every throw finished)."""
+        self.hits = 0
         self.max_throws = max_throws
         self.results_file = sl.results_file if results_file is None else results_file
         self.on_result: Callable[[ThrowResult], None] | None = None
@@ -253,6 +260,7 @@ class World:
         assert th is not None
         res = ThrowResult(th.index, hit, float(dist), float(t), th.drag_per_m, th.release_time_s, th.aim_point_m)
         self.results.append(res)
+        self.hits += hit
         self._phase = "idle"
         self.link.send_text(self.t_s, Severity.NOTICE, res.text)
         if self.results_file:

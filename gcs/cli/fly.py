@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from gcs.io.mavlink import MavlinkLink
     from gcs.io.natnet_client import NatNetClient, client_config_from
+    from gcs.io.signing import SigningKeyError
     from gcs.io.transport import UdpTransport
     from gcs.log import FlightLogWriter, TlogWriter
     from gcs.loop import FlightLoop, percentiles, run_realtime
@@ -47,15 +48,20 @@ def main(argv: list[str] | None = None) -> int:
     os.makedirs(cfg.mavlink.tlog_dir, exist_ok=True)
     log_path = a.log or os.path.join(cfg.mavlink.tlog_dir, f"flight-{stamp}.jsonl")
     tlog_path = os.path.join(cfg.mavlink.tlog_dir, f"flight-{stamp}.tlog")
-    tlog = TlogWriter(tlog_path)
     try:
-        link = MavlinkLink.from_config(cfg, tlog=tlog)
+        link = MavlinkLink.from_config(cfg)
+    except (OSError, SigningKeyError) as exc:
+        print(f"gcs fly: cannot open the MAVLink link: {exc}", file=sys.stderr)
+        return 2
+    try:
         natnet = NatNetClient(client_config_from(cfg.natnet),
                               transport=UdpTransport((cfg.natnet.local_ip, 0)))
     except OSError as exc:
-        print(f"gcs fly: cannot open the links: {exc}", file=sys.stderr)
+        link.close()
+        print(f"gcs fly: cannot open the NatNet link: {exc}", file=sys.stderr)
         return 2
-    flog = FlightLogWriter(log_path)
+    link.tlog = tlog = TlogWriter(tlog_path)
+    flog = FlightLogWriter.from_config(log_path, cfg.log)
     controller = Controller(cfg, throws=a.throws)
     loop = FlightLoop(cfg, natnet, link, controller, flight_log=flog)
     interrupts = [0]
@@ -78,14 +84,22 @@ def main(argv: list[str] | None = None) -> int:
         if out.event:
             print(f"[{time.strftime('%H:%M:%S')}] {out.event}", flush=True)
 
+    problem: list[str | None] = [None]
+
+    def should_stop() -> bool:
+        problem[0] = link.signing_problem(time.monotonic())  # run_realtime's clock
+        return interrupts[0] > 1 or controller.mode is Mode.DONE or problem[0] is not None
+
     try:
-        run_realtime(loop, a.duration, lambda: interrupts[0] > 1 or controller.mode is Mode.DONE,
-                     on_tick=on_tick)
+        run_realtime(loop, a.duration, should_stop, on_tick=on_tick)
     finally:
         flog.close()
         link.close()
         tlog.close()
         natnet.close()
+    if problem[0] is not None:
+        print(f"gcs fly: {problem[0]}", file=sys.stderr)
+        return 2
     lat, rep = percentiles(loop.stats.latency_ms), percentiles(loop.stats.replan_ms)
     print(f"gcs fly: {loop.stats.ticks} ticks, latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
           f"replan p50 {rep['p50']} ms p99 {rep['p99']} ms; {controller.stats}")

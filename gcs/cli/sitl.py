@@ -6,6 +6,8 @@ loopback ports, connects to it over UDP (NatNet + MAVLink) exactly as
 ``--lockstep``: the same controller and simulator in one process on a
 virtual clock over an in-memory network, as fast as the CPU allows.
 Hits are counted by the simulator from true states, never by the controller.
+Memory does not grow with the number of throws: the summary aggregates every
+throw and lists the latest RESULTS_KEPT of them.
 """
 
 from __future__ import annotations
@@ -21,19 +23,23 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import yaml
 
 from gcs.config import ConfigError, config_to_mapping, config_with
 from gcs.io.natnet_client import NatNetClient, client_config_from
+from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
+from gcs.streaming_stats import QuantileSketch, RecentLog
 from sim_bridge.config import SitlConfig, load_sitl_config
 
 
 HOVER_SETTLE_S = 1.0  # hover RMS counts samples once the linear hover law has held this long
+RESULTS_KEPT = 1000  # per-throw results listed in the summary (the latest); the aggregates count all
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -61,73 +67,99 @@ def _check_args(a: argparse.Namespace) -> None:
 
 
 class _Campaign:
-    """Collects the per-throw results and the controller's decisions, prints progress."""
+    """Pairs the simulator's per-throw results with the controller's decisions, counts, prints progress."""
 
     def __init__(self, n: int, quiet: bool) -> None:
         self.n = n
         self.quiet = quiet
-        self.results: list[dict] = []
-        self.decisions: list[str] = []  # "accepted" / "refused" in detection order
+        self.results: RecentLog = RecentLog(RESULTS_KEPT)
+        """The latest results, each with its "decision"; results.total counts every throw."""
+        self._pending: RecentLog = RecentLog(100)  # decisions whose throw has no result yet
+        self.hits = self.attempted = self.hits_among_attempted = 0
+        self.miss_distance_m = QuantileSketch()
         self.t0 = time.monotonic()
 
     def note_event(self, event: str) -> None:
         if " accepted" in event and event.startswith("throw"):
-            self.decisions.append("accepted")
+            self._pending.append("accepted")
         elif " refused" in event and event.startswith("throw"):
-            self.decisions.append("refused")
+            self._pending.append("refused")
 
     def add(self, r: dict) -> None:
+        # a throw is decided (detected) before its result; the simulator flies one throw at a time
+        dec = self._pending.popleft() if self._pending else "not detected"
+        r = dict(r, decision=dec)
         self.results.append(r)
+        self.hits += bool(r["hit"])
+        self.attempted += dec == "accepted"
+        self.hits_among_attempted += dec == "accepted" and bool(r["hit"])
+        self.miss_distance_m.append(r["distance_m"])
         if not self.quiet:
-            k = len(self.results)
-            dec = self.decisions[k - 1] if k - 1 < len(self.decisions) else "not detected"
-            hits = sum(x["hit"] for x in self.results)
+            k = self.results.total
             print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {r['distance_m'] * 100:6.1f} cm  "
-                  f"({dec}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {hits}/{k}  "
+                  f"({dec}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {self.hits}/{k}  "
                   f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
 
 
-def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed: int, hover_err: list) -> dict:
-    res = camp.results
-    n = len(res)
-    dec = camp.decisions + ["not detected"] * max(0, n - len(camp.decisions))
-    attempted_idx = [i for i in range(n) if dec[i] == "accepted"]
-    hits_att = sum(1 for i in attempted_idx if res[i]["hit"])
+def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed: int,
+             hover_err: QuantileSketch) -> dict:
+    res = list(camp.results)
+    n = camp.results.total
+    att = camp.attempted
     dist = [r["distance_m"] for r in res]
-    he = np.asarray(hover_err, dtype=float)
+    # exact while every throw is kept, streaming quantiles (0.5 %) beyond RESULTS_KEPT throws
+    dist_p = camp.miss_distance_m.percentiles((50, 90, 99)) if camp.results.dropped else percentiles(dist, (50, 90, 99))
     return dict(
-        mode=mode, seed=seed, throws=n, attempted=len(attempted_idx),
-        attempted_fraction=(len(attempted_idx) / n) if n else None,
-        hits=sum(r["hit"] for r in res), hits_among_attempted=hits_att,
-        hit_rate_among_attempted=(hits_att / len(attempted_idx)) if attempted_idx else None,
-        miss_distance_m=dict(values=dist, **({k: v for k, v in percentiles(dist, (50, 90, 99)).items()})),
+        mode=mode, seed=seed, throws=n, attempted=att,
+        attempted_fraction=(att / n) if n else None,
+        hits=camp.hits, hits_among_attempted=camp.hits_among_attempted,
+        hit_rate_among_attempted=(camp.hits_among_attempted / att) if att else None,
+        miss_distance_m=dict(values=dist, **dist_p),
         tick_latency_ms=percentiles(loop.stats.latency_ms), replan_ms=percentiles(loop.stats.replan_ms),
-        hover_rms_m=(float(np.sqrt(np.mean(he ** 2))) if he.size else None),
-        hover_samples=int(he.size),
+        hover_rms_m=hover_err.rms,
+        hover_samples=hover_err.count,
         hit_radius_m=cfg.sim.thrower.hit_radius_m,
         thrower=config_to_mapping(cfg.sim.thrower),
-        decisions=dec[:n],
-        results=res,
+        decisions=[r["decision"] for r in res],
+        results=res, results_kept=len(res),
+        signing=_signing_summary(loop.link),
         loop=dict(ticks=loop.stats.ticks, frames=loop.stats.frames, late_ticks=loop.stats.late_ticks,
                   skipped_ticks=loop.stats.skipped_ticks, send_errors=loop.stats.send_errors,
                   rejected_vehicle_poses=loop.stats.rejected_vehicle_poses,
                   invalid_tracking=loop.stats.invalid_tracking),
         controller=loop.controller.stats,
-        events=[dict(t=t, event=e) for t, e in loop.stats.events][:2000],
+        events=[dict(t=t, event=e) for t, e in loop.stats.events], events_total=loop.stats.events.total,
         transitions=[dict(t=t, source=a, target=b, reason=r) for t, a, b, r in loop.controller.transitions],
     )
 
 
-def _open_flight_log(path: str | None):
+def _signing_summary(link, vehicle_link=None) -> dict | None:
+    """Signing counters (never the key) of the GCS link and, in lockstep, of the simulated vehicle."""
+    if link.signing is None and (vehicle_link is None or vehicle_link.signing is None):
+        return None
+    out = {}
+    for name, s in (("gcs", link.signing), ("vehicle", vehicle_link.signing if vehicle_link else None)):
+        if s is not None:
+            out[name] = dict(dataclasses.asdict(s.counters), rejected=s.counters.rejected)
+    return out
+
+
+def _open_flight_log(path: str | None, cfg: SitlConfig):
     if not path:
         return None
     from gcs.log import FlightLogWriter
-    return FlightLogWriter(path)
+    return FlightLogWriter.from_config(path, cfg.log)
+
+
+TickHook = Callable[[float, float, FlightLoop, object], None]
+"""on_tick(t [s, virtual], tick wall time [s], loop, world) after every lockstep tick (benchmarks)."""
 
 
 def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_path: str | None,
-                 quiet: bool) -> dict:
-    """Controller and simulator in one process on a virtual clock."""
+                 quiet: bool, on_tick: TickHook | None = None) -> dict:
+    """Controller and simulator in one process on a virtual clock.
+
+    Raises SigningMismatchError when signing keeps the vehicle from being heard or obeyed before it is armed."""
     from gcs.io.mavlink import MavlinkLink
     from gcs.log import TlogWriter, new_log_path
     from sim_bridge.vehicle_link import parse_address
@@ -136,16 +168,16 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     net = MemoryNetwork()
     world = World(cfg, network=net, max_throws=throws, seed=seed, results_file="")
     gcs_addr = parse_address(cfg.sim.link.gcs_address)
-    tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl-lockstep"))
-    link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr), tlog=tlog, owns_transport=True)
+    link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr), owns_transport=True)  # key errors first
+    link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl-lockstep"))
     natnet = NatNetClient(client_config_from(cfg.natnet, server_host=cfg.sim.mocap.server_ip,
                                              command_port=world.mocap_address[1]),
                           transport=net.endpoint(("127.0.0.1", 0)))
-    flight_log = _open_flight_log(log_path)
+    flight_log = _open_flight_log(log_path, cfg)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
     camp = _Campaign(throws, quiet)
     world.on_result = lambda r: camp.add(_result_dict(r))
-    hover_err: list = []
+    hover_err = QuantileSketch()
     dt = 1.0 / cfg.controller.rate_hz
     t = 0.0
     hp = np.asarray(cfg.arena.hover_point_m)
@@ -154,7 +186,13 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
         while t < timeout_s:
             t += dt
             world.step_until(t)
+            w0 = time.perf_counter()
             out = loop.tick(t)
+            if on_tick is not None:
+                on_tick(t, time.perf_counter() - w0, loop, world)
+            problem = link.signing_problem(t)
+            if problem is not None:
+                raise SigningMismatchError(problem)
             if out.event:
                 camp.note_event(out.event)
             steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
@@ -162,7 +200,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
             if steady and t - steady_since >= HOVER_SETTLE_S:
                 # steady hover error from true states: between throws, once the hover law has held for 1 s
                 hover_err.append(float(np.linalg.norm(world.vehicle.position_m - hp)))
-            if len(camp.results) >= throws:
+            if camp.results.total >= throws:
                 break
     finally:
         if flight_log is not None:
@@ -171,27 +209,31 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
         tlog.close()
         natnet.close()
         world.close()
-    return _summary(camp, loop, cfg, "lockstep", seed, hover_err)
+    summary = _summary(camp, loop, cfg, "lockstep", seed, hover_err)
+    summary["signing"] = _signing_summary(link, world.link)
+    return summary
 
 
 class _ResultsReader:
-    """Reads the simulator's JSON-lines results file as it grows (the hits are the simulator's word)."""
+    """Reads the simulator's JSON-lines results file as it grows (the hits are the simulator's word).
+
+    Only the bytes added since the last read are read; a line still being written waits for its end."""
 
     def __init__(self, path: str, camp: _Campaign) -> None:
-        self.path, self.camp, self.seen = path, camp, 0
+        self.path, self.camp, self.offset = path, camp, 0
 
     def read(self) -> None:
         try:
-            lines = Path(self.path).read_text().splitlines()
+            with open(self.path, "rb") as fh:
+                fh.seek(self.offset)
+                new = fh.read()
         except OSError:
             return
-        for line in lines[self.seen:]:
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                break  # a line still being written
-            self.seen += 1
-            self.camp.add(rec)
+        end = new.rfind(b"\n") + 1
+        self.offset += end
+        for line in new[:end].splitlines():
+            if line.strip():
+                self.camp.add(json.loads(line))
 
 
 def _result_dict(r) -> dict:
@@ -217,13 +259,16 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
     Path(sim_cfg_path).write_text(yaml.safe_dump(config_to_mapping(cfg)))
     cmd = [sys.executable, "-m", "sim_bridge", "--config", sim_cfg_path, "--throws", str(throws),
            "--duration", str(timeout_s + 10.0)]
-    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sim_log_path = os.path.join(tmp, "sim-bridge.log")
+    with open(sim_log_path, "w") as sim_out:  # a file, not a pipe nobody reads: a long run cannot block on it
+        sim = subprocess.Popen(cmd, stdout=sim_out, stderr=subprocess.STDOUT, text=True)
     link = natnet = tlog = None
-    flight_log = _open_flight_log(log_path)
+    flight_log = _open_flight_log(log_path, cfg)
     camp = _Campaign(throws, quiet)
+    problem: list[str | None] = [None]
     try:
-        tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
-        link = MavlinkLink.from_config(cfg, tlog=tlog)
+        link = MavlinkLink.from_config(cfg)  # key errors before any file is made
+        link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
         natnet = NatNetClient(client_config_from(cfg.natnet), transport=UdpTransport(("127.0.0.1", 0)))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
         reader = _ResultsReader(results_path, camp)
@@ -235,13 +280,21 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
                 return False
             last_check[0] = now
             reader.read()
-            return len(camp.results) >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
+            problem[0] = link.signing_problem(now)
+            return (camp.results.total >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
+                    or problem[0] is not None)
 
         run_realtime(loop, timeout_s, should_stop,
                      on_tick=lambda out: camp.note_event(out.event) if out.event else None)
+        if problem[0] is not None:
+            raise SigningMismatchError(problem[0])
         reader.read()
-        summary = _summary(camp, loop, cfg, "realtime", seed, [])
+        summary = _summary(camp, loop, cfg, "realtime", seed, QuantileSketch())
         summary["sim_exit_code"] = sim.poll()
+        summary["sim_log"] = sim_log_path
+        if summary["sim_exit_code"] not in (None, 0):
+            print(f"gcs sitl: sim-bridge exited with code {summary['sim_exit_code']}:\n"
+                  + Path(sim_log_path).read_text()[-2000:], file=sys.stderr)
         return summary
     finally:
         if flight_log is not None:
@@ -274,10 +327,14 @@ def main(argv: list[str] | None = None) -> int:
     seed = cfg.sim.thrower.seed if a.seed is None else a.seed
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
     t0 = time.monotonic()
-    if a.lockstep:
-        summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet)
-    else:
-        summary = run_realtime_sitl(cfg, a.config, a.throws, seed, timeout, a.log, a.quiet)
+    try:
+        if a.lockstep:
+            summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet)
+        else:
+            summary = run_realtime_sitl(cfg, a.config, a.throws, seed, timeout, a.log, a.quiet)
+    except (SigningKeyError, SigningMismatchError) as exc:
+        print(f"gcs sitl: {exc}", file=sys.stderr)
+        return 2
     summary["wall_time_s"] = time.monotonic() - t0
     _print_summary(summary)
     if a.json_out:

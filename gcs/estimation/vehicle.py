@@ -22,6 +22,14 @@ history), which is what the planner must start from (DESIGN section 10).
 
 Filter: filterpy's linear ``KalmanFilter`` (9 states), predict with ``B u`` per
 piece of constant command, position update gated at ``gate_sigma``.
+
+Bounded when poses stop (mocap lost while the failsafe keeps commanding):
+:meth:`VehicleEstimator.state_at` keeps its prediction at the start of the
+latest command it passed (a checkpoint; continuing from it gives bit-identical
+states), so each call integrates one command's span, and once a pose could
+only restart the track (it would come more than ``reinit_after_s`` after the
+last one) commands before the checkpoint are dropped: the history stays about
+``reinit_after_s + STALE_MARGIN_S + command_history_s`` long.
 """
 
 from __future__ import annotations
@@ -37,6 +45,9 @@ from filterpy.kalman import KalmanFilter
 from gcs.config import VehicleEstimatorConfig, default_config
 
 MAX_RATE_RADPS = 1000.0  # commands beyond this are garbage, not rates (keeps the attitude propagation finite)
+STALE_MARGIN_S = 2.0
+"""Prediction this far past (last pose + reinit_after_s) [s]: no pose can be that late and continue the track
+(arrival times are spread back by at most 1 s, latencies are below 0.2 s), so commands before it go."""
 
 __all__ = ["VehicleEstimator", "VehicleState", "PoseResult", "PoseStatus", "NoTrackError"]
 
@@ -148,6 +159,8 @@ class VehicleEstimator:
         self._R = np.eye(3)              # attitude at _t_filter
         self._thrust = math.nan          # lagged thrust at _t_filter (nan = no command yet)
         self._consecutive = 0
+        self._checkpoint: tuple[float, np.ndarray, np.ndarray, float] | None = None  # (t, x, R, thrust)
+        self._history_cut = False        # commands after the last pose were dropped: its filter cannot continue
         self.accepted_poses = 0
         self.rejected_poses = 0          #: update_pose calls refused with ValueError
         self.outlier_poses = 0           #: poses gated as position jumps
@@ -191,14 +204,26 @@ class VehicleEstimator:
         self._prune()
 
     def _prune(self) -> None:
-        """Drop commands superseded before (filter time - history span)."""
+        """Drop commands superseded before (filter time - history span), or before the prediction
+        checkpoint once the last pose is too old to be continued by any new one."""
         if not self._tracking:
             keep_from = self._cmd_t[-1] - self.config.command_history_s
         else:
-            keep_from = min(self._t_filter, self._cmd_t[-1]) - self.config.command_history_s
+            base = self._t_filter
+            ck = self._checkpoint
+            if ck is not None and ck[0] - self._t_filter > self.config.reinit_after_s + STALE_MARGIN_S:
+                base = ck[0]
+            keep_from = min(base, self._cmd_t[-1]) - self.config.command_history_s
         i = bisect.bisect_right(self._cmd_t, keep_from) - 1
         if i > 0:
+            if self._tracking and self._cmd_t[i] > self._t_filter:
+                self._history_cut = True
             del self._cmd_t[:i], self._cmd_thrust[:i], self._cmd_rates[:i]
+
+    @property
+    def commands_kept(self) -> int:
+        """Commands in the history (bounded: see the module docstring)."""
+        return len(self._cmd_t)
 
     def _pieces(self, t0: float, t1: float) -> list[tuple[float, float, int]]:
         """[t0, t1] cut at command effect times and at max_step_s: (start, end, command index or -1)."""
@@ -258,6 +283,8 @@ class VehicleEstimator:
         gap = t - self._t_filter
         if gap > c.reinit_after_s:
             return self._begin(t, z, R, f"gap of {gap:.3f} s > reinit_after_s={c.reinit_after_s} s")
+        if self._history_cut:
+            return self._begin(t, z, R, "the commands since the last pose were dropped (it was too old)")
         kf = self._kf
         saved = (kf.x, kf.P, kf.x_prior, kf.P_prior)
         R_pred, thrust = self._R, self._thrust
@@ -279,6 +306,7 @@ class VehicleEstimator:
             return PoseResult(PoseStatus.OUTLIER, f"position innovation {d:.1f} sigma > gate_sigma={c.gate_sigma}", d)
         kf.update(z.reshape(3, 1))
         self._consecutive = 0
+        self._checkpoint = None
         self._t_filter = t
         self._R = R
         self._thrust = thrust
@@ -296,6 +324,8 @@ class VehicleEstimator:
         kf.x_prior, kf.P_prior = kf.x.copy(), kf.P.copy()
         self._tracking = True
         self._consecutive = 0
+        self._checkpoint = None
+        self._history_cut = False
         self._t_filter = t
         self._R = R
         i = bisect.bisect_right(self._cmd_t, t) - 1
@@ -344,16 +374,22 @@ class VehicleEstimator:
             raise ValueError(f"state_at: t_s must be finite, got {t_s!r}")
         if t < self._t_filter - 1e-9:
             raise ValueError(f"state_at: t_s={t!r} is before the last pose's capture instant {self._t_filter!r}")
-        x = self._kf.x[:, 0].copy()
-        R, thrust = self._R, self._thrust
+        t0, x, R, thrust = self._t_filter, self._kf.x[:, 0].copy(), self._R, self._thrust
+        ck = self._checkpoint
+        if ck is not None and ck[0] <= t:
+            t0, x, R, thrust = ck[0], ck[1].copy(), ck[2], ck[3]
+        cmd_t = self._cmd_t
         u = None
-        for a, b, idx in self._pieces(self._t_filter, max(t, self._t_filter)):
+        for a, b, idx in self._pieces(t0, max(t, t0)):
             h = b - a
             u, R, thrust = self._step_input(idx, R, thrust, h)
             u = self._ground(u, x)
             acc = x[6:9] + (u if u is not None else 0.0)
             x[:3] += x[3:6] * h + 0.5 * acc * h * h
             x[3:6] += acc * h
+            if idx + 1 < len(cmd_t) and b == cmd_t[idx + 1]:
+                ck = (b, x.copy(), R, thrust)  # at a command start: what follows does not depend on t
+        self._checkpoint = ck
         # acceleration at t: the input in effect at t (from the lagged thrust and carried attitude)
         i = bisect.bisect_right(self._cmd_t, t) - 1
         u_now = R[:, 2] * thrust - self.g_mps2 * _EZ if i >= 0 and math.isfinite(thrust) else None

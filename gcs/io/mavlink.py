@@ -28,6 +28,12 @@ Bad input never raises out of ``poll``: garbage, bad CRCs, truncated
 datagrams, unknown message ids, packets from other systems or components and
 non-finite telemetry are dropped and counted in :class:`LinkCounters`.
 Non-finite commands raise ValueError before anything is sent.
+
+Signing (``mavlink.signing_key_file``, :mod:`gcs.io.signing`): everything sent
+is signed and only verified packets are accepted (nothing unsigned: a spoofed
+heartbeat could fake the armed state). A key mismatch shows as the vehicle's
+packets failing verification (or arriving unsigned) while no heartbeat
+verifies; :meth:`MavlinkLink.signing_problem` then says so in one sentence.
 """
 
 from __future__ import annotations
@@ -44,6 +50,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
 from gcs.io import frames
+from gcs.io.signing import (BAD_SIGNATURE, UNSIGNED, LinkSigning, packet_source, rejection_reason,
+                            signing_from_file)
 from gcs.io.thrust_map import ThrustMap
 from gcs.io.transport import Address, DatagramTransport
 
@@ -55,6 +63,9 @@ FORCE_ARM_DISARM_MAGIC = 21196.0
 TYPE_MASK_BODY_RATES_THRUST = mav2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
 _IDENTITY_Q_WXYZ = (1.0, 0.0, 0.0, 0.0)
 _READ_CHUNK = 4096
+SIGNING_DIAGNOSIS_S = 2.0
+"""Refused packets from the vehicle for this long with no heartbeat accepted = a signing mismatch [s]
+(two PX4 heartbeat periods)."""
 
 
 class TlogSink(Protocol):
@@ -214,6 +225,10 @@ class LinkCounters:
     """Read errors of the underlying connection."""
     thrust_clipped: int = 0
     """Setpoints whose thrust the thrust map had to clip."""
+    signature_rejected: int = 0
+    """Packets refused by signing: unsigned, bad signature, replay... (MavlinkLink.signing.counters by reason)."""
+    signed_unchecked: int = 0
+    """Signed packets from the vehicle while we have no key (signing is on at the vehicle)."""
 
 
 @dataclass(frozen=True)
@@ -349,15 +364,17 @@ class _MavutilWire:
 class _Parser:
     """pymavlink's MAVLink 2 decoder with datagram framing and robust parsing (bad data -> BAD_DATA)."""
 
-    def __init__(self, datagram: bool) -> None:
+    def __init__(self, datagram: bool, signing: LinkSigning | None = None) -> None:
         self.datagram = datagram
         self.truncated = 0
+        self._signing = signing
         self._mav = self._new()
 
-    @staticmethod
-    def _new() -> Any:
+    def _new(self) -> Any:
         m = mav2.MAVLink(None, 0, 0)
         m.robust_parsing = True
+        if self._signing is not None:
+            self._signing.attach(m)  # the stream table lives in the LinkSigning: a reset keeps replay protection
         return m
 
     def feed(self, data: bytes) -> list[Any]:
@@ -388,13 +405,20 @@ class MavlinkLink:
     Build it with :meth:`from_url`, :meth:`from_transport` or :meth:`from_config`."""
 
     def __init__(self, wire: _Wire, settings: LinkSettings, thrust_map: ThrustMap,
-                 tlog: TlogSink | None = None) -> None:
+                 tlog: TlogSink | None = None, signing: LinkSigning | None = None) -> None:
         self.settings = settings
         self.thrust_map = thrust_map
         self.tlog = tlog
+        self.signing = signing
+        """None: signing off (we send unsigned and accept signed packets unchecked)."""
         self._wire = wire
-        self._parser = _Parser(wire.datagram)
+        self._parser = _Parser(wire.datagram, signing)
         self._codec = mav2.MAVLink(_Sink(self), settings.source_system, settings.source_component)
+        if signing is not None:
+            signing.attach(self._codec)
+        self._refused_since_s: float | None = None  # first refused vehicle packet since its last heartbeat
+        self._refused: collections.Counter[str] = collections.Counter()
+        self._first_command_s: float | None = None
         self._now_s = 0.0
         self._last_write_ok = True
         self._last_heartbeat_sent_s: float | None = None
@@ -414,7 +438,7 @@ class MavlinkLink:
 
     @classmethod
     def from_url(cls, url: str, settings: LinkSettings, thrust_map: ThrustMap,
-                 tlog: TlogSink | None = None) -> "MavlinkLink":
+                 tlog: TlogSink | None = None, signing: LinkSigning | None = None) -> "MavlinkLink":
         """Open a pymavlink connection string (udpin:/udpout:/tcp:/serial device); MAVLink 2 only."""
         from pymavlink import mavutil
 
@@ -422,29 +446,33 @@ class MavlinkLink:
         os.environ.setdefault("MAVLINK20", "1")
         conn = mavutil.mavlink_connection(url, source_system=settings.source_system,
                                           source_component=settings.source_component, dialect="common")
-        return cls(_MavutilWire(conn), settings, thrust_map, tlog)
+        return cls(_MavutilWire(conn), settings, thrust_map, tlog, signing)
 
     @classmethod
     def from_transport(cls, transport: DatagramTransport, remote: Address | None, settings: LinkSettings,
                        thrust_map: ThrustMap, tlog: TlogSink | None = None,
-                       owns_transport: bool = False) -> "MavlinkLink":
+                       owns_transport: bool = False, signing: LinkSigning | None = None) -> "MavlinkLink":
         """Speak over a datagram transport to ``remote`` (None: learn it from the vehicle's first packet).
 
         The caller keeps ownership of the transport unless owns_transport."""
         if remote is not None:
             remote = (str(remote[0]), int(remote[1]))
-        return cls(_TransportWire(transport, remote, owns_transport), settings, thrust_map, tlog)
+        return cls(_TransportWire(transport, remote, owns_transport), settings, thrust_map, tlog, signing)
 
     @classmethod
     def from_config(cls, config: Any, transport: DatagramTransport | None = None,
                     remote: Address | None = None, tlog: TlogSink | None = None,
                     owns_transport: bool = False) -> "MavlinkLink":
-        """From a ``gcs.config.Config``: over ``transport`` if given, else ``config.mavlink.url``."""
+        """From a ``gcs.config.Config``: over ``transport`` if given, else ``config.mavlink.url``.
+
+        Raises gcs.io.signing.SigningKeyError when mavlink.signing_key_file is set but unusable."""
         settings = LinkSettings.from_config(config.mavlink)
         tm = ThrustMap.from_config(config.vehicle.thrust_map)
+        signing = signing_from_file(config.mavlink.signing_key_file)
         if transport is not None:
-            return cls.from_transport(transport, remote, settings, tm, tlog, owns_transport=owns_transport)
-        return cls.from_url(config.mavlink.url, settings, tm, tlog)
+            return cls.from_transport(transport, remote, settings, tm, tlog, owns_transport=owns_transport,
+                                      signing=signing)
+        return cls.from_url(config.mavlink.url, settings, tm, tlog, signing)
 
     def close(self) -> None:
         """Close a connection opened by from_url (or an owned transport). The tlog stays the caller's."""
@@ -507,6 +535,10 @@ class MavlinkLink:
         for msg in self._parser.feed(data):
             mtype = msg.get_type()
             if mtype == "BAD_DATA":
+                refused = rejection_reason(msg)
+                if refused is not None:
+                    self._on_refused(refused, msg)
+                    continue
                 reason = str(getattr(msg, "reason", ""))
                 self._c["bad_crc" if "CRC" in reason else "garbage"] += 1
                 continue
@@ -519,6 +551,8 @@ class MavlinkLink:
                 self._c["other_system"] += 1
                 continue
             from_vehicle = True
+            if self.signing is None and msg._header.incompat_flags & mav2.MAVLINK_IFLAG_SIGNED:
+                self._c["signed_unchecked"] += 1
             if s.target_component and msg.get_srcComponent() != s.target_component:
                 self._c["other_component"] += 1
                 continue
@@ -529,7 +563,53 @@ class MavlinkLink:
         if from_vehicle and addr is not None and isinstance(wire, _TransportWire) and wire.learn:
             wire.remote = (addr[0], int(addr[1]))
 
+    def _on_refused(self, reason: str, bad: Any) -> None:
+        """A packet signing refused; from the vehicle it counts towards a mismatch diagnosis."""
+        self._c["signature_rejected"] += 1
+        src = packet_source(bad.data)
+        if src is not None and src.src_system == self.settings.target_system:
+            if self._refused_since_s is None:
+                self._refused_since_s = self._now_s
+            self._refused[reason] += 1
+
+    def signing_problem(self, now_s: float) -> str | None:
+        """Why signing keeps the vehicle from being heard or obeyed, in one sentence; None when it does not.
+
+        With a key: the vehicle's packets have been refused for SIGNING_DIAGNOSIS_S with no heartbeat
+        accepted (bad signatures: another key; unsigned: signing off at the vehicle). Without a key:
+        the vehicle signs and has answered none of our commands for that long. Once the vehicle is
+        armed this stays None: a flying vehicle's link loss is the failsafe's business."""
+        if self._f.get("armed"):
+            return None
+        sysid = self.settings.target_system
+        if self.signing is not None:
+            since = self._refused_since_s
+            if since is None or now_s - since < SIGNING_DIAGNOSIS_S or self.vehicle_alive(now_s):
+                return None
+            n, dt = sum(self._refused.values()), now_s - since
+            why = self._refused.most_common(1)[0][0]
+            if why == BAD_SIGNATURE:
+                return (f"MAVLink signing: the vehicle (system {sysid}) does not share our key: {n} of its packets "
+                        f"in {dt:.1f} s failed verification with the {self.signing.source} and none of its "
+                        f"heartbeats verified (give both ends the same key)")
+            if why == UNSIGNED:
+                return (f"MAVLink signing: the vehicle (system {sysid}) sends unsigned packets ({n} refused in "
+                        f"{dt:.1f} s) while mavlink.signing_key_file is set: signing is off at the vehicle "
+                        f"(give it the key, or clear mavlink.signing_key_file)")
+            return (f"MAVLink signing: {n} packets of the vehicle (system {sysid}) verified but were refused "
+                    f"({why.replace('_', ' ')}) in {dt:.1f} s and no heartbeat was accepted: its signing "
+                    f"timestamps are more than a minute behind ours or repeat")
+        first = self._first_command_s
+        if (self._c["signed_unchecked"] and first is not None and not self._acks
+                and now_s - first >= SIGNING_DIAGNOSIS_S):
+            return (f"MAVLink signing: the vehicle (system {sysid}) signs its packets and has answered none of "
+                    f"our unsigned commands in {now_s - first:.1f} s: signing is on at the vehicle but "
+                    f"mavlink.signing_key_file is empty (set it to the vehicle's key)")
+        return None
+
     def _on_heartbeat(self, m: Any) -> None:
+        self._refused_since_s = None  # heard (and, with a key, verified): no mismatch
+        self._refused.clear()
         f = self._f
         f["last_heartbeat_s"] = self._now_s
         f["heartbeats"] = f.get("heartbeats", 0) + 1
@@ -701,6 +781,8 @@ class MavlinkLink:
         ps += [0.0] * (7 - len(ps))
         if now_s is not None:
             self._set_now(now_s)
+        if self._first_command_s is None:
+            self._first_command_s = self._now_s
         conf = self._confirmation.get(command, -1) + 1
         self._confirmation[command] = min(conf, 255)
         self._sent_s[command] = self._now_s
