@@ -18,8 +18,8 @@ from sim_bridge.world import World
 
 
 class Rig:
-    def __init__(self, throws=0, seed=1):
-        self.cfg = cfg = default_sitl_config()
+    def __init__(self, throws=0, seed=1, cfg=None):
+        self.cfg = cfg = cfg or default_sitl_config()
         self.net = MemoryNetwork()
         self.world = World(cfg, network=self.net, max_throws=throws, seed=seed, results_file="")
         self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint(parse_address(cfg.sim.link.gcs_address)),

@@ -24,7 +24,7 @@ from gcs.io.mavlink import LinkSettings, MavlinkLink  # noqa: E402
 from gcs.io.thrust_map import ThrustMap  # noqa: E402
 from gcs.io.transport import MemoryNetwork, free_udp_port  # noqa: E402
 from gcs.log import (BallEstimateLog, CommandLog, FlightLogWriter, PlanLog, TickRecord,  # noqa: E402
-                     TimingsLog, TlogWriter, VehicleEstimateLog, new_log_path, read_flight_log,
+                     TimingsLog, TlogWriter, VehicleEstimateLog, new_log_path, read_flight_log, to_jsonable,
                      sample_path)
 
 MAVLOGDUMP = Path(sys.executable).with_name("mavlogdump.py")
@@ -254,3 +254,44 @@ def test_sample_path_validation() -> None:
     for args in ((0.0, math.nan), (1.0, 0.0)):
         with pytest.raises(ValueError):
             sample_path(lambda ts: np.zeros((len(ts), 3)), *args)
+
+
+def test_flight_log_rotates_by_size_and_keeps_n_files(tmp_path: Path) -> None:
+    path = tmp_path / "flight.jsonl"
+    line = len(json.dumps(to_jsonable(_record(0.0)), separators=(",", ":"))) + 1
+    with FlightLogWriter(path, max_bytes=5 * line + 10, keep=3) as w:
+        for k in range(40):
+            w.write(_record(float(k)))
+        assert w.rotations == 7 and w.records == 40
+    files = [path.with_name(f"flight.jsonl.{n}") for n in (3, 2, 1)] + [path]  # oldest first
+    assert sorted(tmp_path.iterdir()) == sorted(files)  # .4 and older were dropped
+    for f in files:
+        assert f.stat().st_size <= 5 * line + 10
+    ts = [r["t_s"] for f in files for r in read_flight_log(f)]
+    assert ts == [float(k) for k in range(20, 40)]  # the newest 20 records, in order, none split
+
+
+def test_flight_log_record_larger_than_the_limit_gets_a_file_of_its_own(tmp_path: Path) -> None:
+    path = tmp_path / "f.jsonl"
+    with FlightLogWriter(path, max_bytes=100, keep=2) as w:
+        w.write({"t_s": 0.0})
+        w.write({"t_s": 1.0, "big": "x" * 500})
+        w.write({"t_s": 2.0})
+    assert [r["t_s"] for r in read_flight_log(path.with_name("f.jsonl.2"))] == [0.0]
+    assert [r["t_s"] for r in read_flight_log(path.with_name("f.jsonl.1"))] == [1.0]
+    assert [r["t_s"] for r in read_flight_log(path)] == [2.0]
+
+
+def test_flight_log_rotation_comes_from_the_config(tmp_path: Path) -> None:
+    from gcs.config import config_with, default_config
+    cfg = config_with(default_config(), log__flight_log_max_mb=0.002, log__flight_log_keep=2)
+    with FlightLogWriter.from_config(tmp_path / "f.jsonl", cfg.log) as w:
+        assert (w.max_bytes, w.keep) == (2000, 2)
+        for k in range(100):
+            w.write(_record(float(k)))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.jsonl", "f.jsonl.1", "f.jsonl.2"]
+    never = FlightLogWriter.from_config(tmp_path / "g.jsonl", default_config().log)
+    assert never.max_bytes == 100_000_000
+    never.close()
+    with pytest.raises(ValueError):
+        FlightLogWriter(tmp_path / "h.jsonl", max_bytes=-1)

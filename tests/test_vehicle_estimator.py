@@ -317,3 +317,41 @@ def test_resting_on_the_ground_with_idle_thrust_then_take_off():
     s = est.state_at(2.01 + 0.08)
     expected = 12.0 * (1 - math.exp(-0.08 / 0.02)) + 1.0 * math.exp(-0.08 / 0.02) - G
     assert abs(s.acceleration[2] - expected) < 1.0          # the offset carries the ground phase's noise
+
+
+def test_with_poses_gone_the_command_history_stays_bounded_and_predictions_unchanged():
+    """Mocap lost for good while the failsafe keeps commanding at 200 Hz for 30 s. The estimator the loop
+    queries every tick keeps a bounded history; its prediction is bit-identical to one integrated from the
+    last pose over every command (an estimator never queried keeps them all)."""
+    from gcs.estimation.vehicle import STALE_MARGIN_S
+    rng = np.random.default_rng(4)
+    looped, oracle = make(), make()
+    for e in (looped, oracle):
+        e.update_pose(0.0, [0.0, 0.0, 1.5], np.eye(3))
+    kept = []
+    for k in range(1, 6001):
+        t = k * 0.005
+        thrust, rates = 9.81 + rng.normal(0.0, 0.3), rng.normal(0.0, 0.2, 3)
+        looped.state_at(t + CMD_LAT)
+        for e in (looped, oracle):
+            e.note_command(t, thrust, rates)
+        kept.append(looped.commands_kept)
+    c = looped.config
+    assert max(kept) <= (c.reinit_after_s + STALE_MARGIN_S + c.command_history_s) / 0.005 + 5
+    assert kept[-1] <= c.command_history_s / 0.005 + 5 and oracle.commands_kept == 6000
+    a, b = looped.state_at(30.0 + CMD_LAT), oracle.state_at(30.0 + CMD_LAT)
+    for name in ("position", "velocity", "acceleration", "R"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.age_s == b.age_s > 29.0
+    r = looped.update_pose(30.02, [0.0, 0.0, 1.4], np.eye(3))
+    assert r.status is PoseStatus.REINITIALISED and "gap" in r.reason
+
+
+def test_a_pose_that_would_need_dropped_commands_restarts_the_track():
+    e = make()
+    e.update_pose(0.0, [0.0, 0.0, 1.5], np.eye(3))
+    for k in range(1, 1001):  # 5 s of commands, queried: the history before the checkpoint goes
+        e.state_at(k * 0.005 + CMD_LAT)
+        e.note_command(k * 0.005, 9.81, (0.0, 0.0, 0.0))
+    r = e.update_pose(0.1 + MOCAP_LAT, [0.0, 0.0, 1.5], np.eye(3))  # arrives impossibly late
+    assert r.status is PoseStatus.REINITIALISED and "dropped" in r.reason

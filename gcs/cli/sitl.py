@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import logging
 import math
 import os
 import signal
@@ -319,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(p)
     a = p.parse_args(argv)
     _check_args(a)
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")  # e.g. the vehicle's rejections
     try:
         cfg = load_sitl_config(a.config)
     except ConfigError as exc:
