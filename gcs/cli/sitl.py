@@ -152,8 +152,9 @@ def _open_flight_log(path: str | None, cfg: SitlConfig):
     return FlightLogWriter.from_config(path, cfg.log)
 
 
-TickHook = Callable[[float, float, FlightLoop, object], None]
-"""on_tick(t [s, virtual], tick wall time [s], loop, world) after every lockstep tick (benchmarks)."""
+TickHook = Callable[[float, float, float, FlightLoop, object], None]
+"""on_tick(t [s, virtual], tick wall time [s], tick CPU time of this thread [s], loop, world) after every
+lockstep tick (benchmarks)."""
 
 
 def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_path: str | None,
@@ -187,10 +188,10 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
         while t < timeout_s:
             t += dt
             world.step_until(t)
-            w0 = time.perf_counter()
+            w0, c0 = time.perf_counter(), time.thread_time()
             out = loop.tick(t)
             if on_tick is not None:
-                on_tick(t, time.perf_counter() - w0, loop, world)
+                on_tick(t, time.perf_counter() - w0, time.thread_time() - c0, loop, world)
             problem = link.signing_problem(t)
             if problem is not None:
                 raise SigningMismatchError(problem)
