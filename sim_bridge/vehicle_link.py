@@ -256,11 +256,12 @@ class VehicleLink:
 
     def _rejected(self, now_s: float, bad: object, addr: Address) -> None:
         """Count, keep and log one packet refused by signing (logging is rate-limited: a flood stays readable)."""
+        assert self.signing is not None  # only a LinkSigning refuses packets
         self._c["signature_rejected"] += 1
-        reason = rejection_reason(bad) or "?"
+        reason = str(rejection_reason(bad))
         src = packet_source(bad.data)  # type: ignore[attr-defined]
-        r = Rejection(now_s, reason, src.msg_name if src else "?", src.src_system if src else -1,
-                      src.src_component if src else -1, addr)
+        assert src is not None  # it passed the header and CRC checks before its signature was
+        r = Rejection(now_s, reason, src.msg_name, src.src_system, src.src_component, addr)
         self.rejections.append(r)
         first = reason not in self._rejections_logged
         self._rejections_logged[reason] = self._rejections_logged.get(reason, 0) + 1
@@ -269,9 +270,8 @@ class VehicleLink:
                         reason, r.msg_name, r.src_system, r.src_component, addr[0], addr[1], now_s)
             self._rejection_log_s = now_s
         elif not now_s - self._rejection_log_s < REJECTION_LOG_PERIOD_S:
-            c = self.signing.counters if self.signing is not None else None
             log.warning("signing: %d packets rejected so far (%s); latest %s %s from system %d at %s:%d",
-                        c.rejected if c else self._c["signature_rejected"],
+                        self.signing.counters.rejected,
                         ", ".join(f"{k} {v}" for k, v in sorted(self._rejections_logged.items())),
                         reason, r.msg_name, r.src_system, addr[0], addr[1])
             self._rejection_log_s = now_s

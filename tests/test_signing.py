@@ -20,7 +20,9 @@ from gcs.log import TlogWriter  # noqa: E402
 KEY = bytes(range(1, 33))
 
 
-class _Sink:
+class PacketSink:
+    """What a pymavlink codec writes, kept packet by packet (tests use it as the codec's file)."""
+
     def __init__(self) -> None:
         self.packets: list[bytes] = []
 
@@ -30,7 +32,7 @@ class _Sink:
 
 def _sender(key: bytes | None = KEY, sysid: int = 255, compid: int = 190, **kw):
     """A codec whose packets we keep; signed by a LinkSigning when key is given."""
-    m = mav2.MAVLink(_Sink(), sysid, compid)
+    m = mav2.MAVLink(PacketSink(), sysid, compid)
     s = None
     if key is not None:
         s = sg.LinkSigning(key, **kw)
@@ -113,7 +115,7 @@ def test_what_we_sign_pymavlink_verifies_and_the_reverse():
     msg = theirs.parse_buffer(pkt)[0]
     assert msg.get_type() == "SET_ATTITUDE_TARGET" and msg._signed and msg.thrust == pytest.approx(0.55)
 
-    tx = mav2.MAVLink(_Sink(), 255, 190)
+    tx = mav2.MAVLink(PacketSink(), 255, 190)
     tx.signing.secret_key, tx.signing.sign_outgoing = KEY, True
     tx.signing.timestamp = sg.timestamp_now()
     rx, s = _receiver()

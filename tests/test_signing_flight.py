@@ -27,17 +27,10 @@ from gcs.mission.controller import Mode  # noqa: E402
 from sim_bridge.config import default_sitl_config  # noqa: E402
 from sim_bridge.vehicle_link import parse_address  # noqa: E402
 from test_controller_lockstep import Rig, _hovering  # noqa: E402
-from test_signing import KEY, write_key  # noqa: E402
+from test_signing import KEY, PacketSink, write_key  # noqa: E402
 
 OTHER_KEY = bytes(range(101, 133))
 
-
-class _Sink:
-    def __init__(self) -> None:
-        self.packets: list[bytes] = []
-
-    def write(self, b) -> None:
-        self.packets.append(bytes(b))
 
 
 def _signed_cfg(tmp_path, gcs_key: bytes | None = KEY, sim_key: bytes | None = KEY):
@@ -53,8 +46,8 @@ def _spoof(rig, signed: bool) -> dict:
     """One second of hover with an unsigned spoofer on the network: zero-thrust full-roll setpoints to the
     vehicle and 'disarmed, manual' heartbeats from 'system 1' to the GCS, each sent after the real ones."""
     attacker = rig.net.endpoint(("127.0.0.1", 0))
-    fake_gcs = mav2.MAVLink(_Sink(), 255, 190)
-    fake_vehicle = mav2.MAVLink(_Sink(), 1, 1)
+    fake_gcs = mav2.MAVLink(PacketSink(), 255, 190)
+    fake_vehicle = mav2.MAVLink(PacketSink(), 1, 1)
     gcs_address = parse_address(rig.cfg.sim.link.gcs_address)
     seen = dict(min_throttle=1.0, max_err_m=0.0, armed_seen_false=False, problems=set(), modes=set())
     hp = np.array(rig.cfg.arena.hover_point_m)

@@ -15,17 +15,10 @@ from sim_rig import Rig  # noqa: E402  (sets MAVLINK20 before pymavlink is impor
 from pymavlink.dialects.v20 import common as mav2
 
 from gcs.io import signing as sg
-from test_signing import KEY, write_key
+from test_signing import KEY, PacketSink, write_key
 
 ARM, DISARM, SET_MODE = 400, 400, 176
 
-
-class _Sink:
-    def __init__(self) -> None:
-        self.packets: list[bytes] = []
-
-    def write(self, b) -> None:
-        self.packets.append(bytes(b))
 
 
 class Attacker:
@@ -36,7 +29,7 @@ class Attacker:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.target = target
-        self.mav = mav2.MAVLink(_Sink(), 255, 190)
+        self.mav = mav2.MAVLink(PacketSink(), 255, 190)
         if key is not None:
             sg.LinkSigning(key, clock=clock).attach(self.mav)
 
