@@ -26,6 +26,7 @@ import gc
 import json
 import os
 import secrets
+import shutil
 import sys
 import tempfile
 import time
@@ -98,6 +99,7 @@ def main() -> None:
     ap.add_argument("--log", action="store_true", help="write the per-tick flight log (rotated)")
     ap.add_argument("--every", type=int, default=5, help="print a line every this many simulated minutes")
     ap.add_argument("--json", dest="json_out", help="write the figures here")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary folder (.tlog, flight log, key)")
     a = ap.parse_args()
     tmp = tempfile.mkdtemp(prefix="gcs-soak-")
     cfg = config_with(load_sitl_config(a.config), mavlink__tlog_dir=os.path.join(tmp, "runs"))
@@ -157,6 +159,10 @@ def main() -> None:
           f"{out['objects']['after_first_minute']} -> {out['objects']['end']}")
     if a.json_out:
         Path(a.json_out).write_text(json.dumps(out, indent=1))
+    if a.keep:
+        print(f"soak: files kept in {tmp}")
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
     sys.stdout.flush()
 
 
