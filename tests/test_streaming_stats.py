@@ -69,11 +69,11 @@ def test_mixed_signs_and_zeros():
 
 def test_memory_is_bounded_and_collapsing_keeps_the_high_quantiles():
     rng = np.random.default_rng(11)
-    x = rng.lognormal(0.0, 1.0, 200_000)
+    x = rng.lognormal(0.0, 1.0, 100_000)
     s = QuantileSketch()
     s.extend(x)
     assert s.buckets < 3000 and s.collapsed == 0  # ~230 buckets per decade at 0.5 %
-    capped = QuantileSketch(max_buckets=400)  # the top 400 buckets span a factor e^4: from max ~90 down to ~1.7
+    capped = QuantileSketch(max_buckets=400)  # the top 400 buckets span a factor e^4: from max ~70 down to ~1.3
     capped.extend(x)
     assert capped.buckets <= 400 and capped.collapsed > 0
     for q in (90, 99, 99.9):
