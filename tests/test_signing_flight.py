@@ -202,3 +202,31 @@ def test_gcs_sitl_realtime_signed_at_both_ends_flies_and_hits(tmp_path):
             assert key not in p.read_bytes() and key.hex().encode() not in p.read_bytes(), p
     tlogs = list((tmp_path / "runs").glob("*.tlog"))
     assert tlogs and tlogs[0].stat().st_size > 1000
+
+
+@pytest.mark.parametrize("gcs_key, sim_key, needle", [
+    (KEY, OTHER_KEY, "does not share our key"),
+    (None, KEY, "has answered none of our unsigned commands or parameter requests"),
+], ids=["other-key", "gcs-unsigned"])
+def test_gcs_fly_against_a_sim_bridge_with_another_key_says_so_before_arming(tmp_path, gcs_key, sim_key, needle):
+    """Over real UDP, the preflight is where gcs fly first needs the vehicle: the mismatch is its one error."""
+    from test_fly_preflight import arena_config, sent_commands, start_sim
+    kw = dict(preflight__link_wait_s=3.0)
+    if gcs_key is not None:
+        kw["mavlink__signing_key_file"] = write_key(tmp_path / "gcs.key", gcs_key)
+    kw["sim__link__signing_key_file"] = write_key(tmp_path / "vehicle.key", sim_key)
+    path, cfg = arena_config(tmp_path, **kw)
+    sim = start_sim(path)
+    try:
+        r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", "--config", str(path), "--duration", "20"],
+                           capture_output=True, text=True, timeout=90)
+    finally:
+        sim.terminate()
+        sim.wait(10)
+    assert r.returncode == 2, r.stdout[-2000:] + r.stderr[-2000:]
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith("gcs fly: MAVLink signing: the vehicle (system 1)"), r.stderr
+    assert needle in err[0] and KEY.hex() not in r.stdout + r.stderr
+    cmds = sent_commands(tmp_path / "runs")
+    assert 400 not in cmds and 176 not in cmds  # nothing armed, no mode asked for
+    _assert_no_key_in(tmp_path)
