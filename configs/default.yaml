@@ -74,6 +74,7 @@ ball:
   flight_window_s: 0.12  # recent span checked for free flight; s; range [0.01, 2.0]
   flight_accel_tol_mps2: 4.0  # free flight: the window's fitted acceleration departs from the model by less; m/s^2; range (0.0, 100.0]
   flight_nis_max: 12.0  # running mean of the innovation NIS (3 when consistent) below this = free flight; range [1.0, 1000.0]
+  prediction_worth_s: 0.5  # a throw's prediction is trusted this long after its last in-flight sample: longer without one ends the throw, and after a throw ends with its ball still in the air, the ball must be out of flight this long (or seen landed) before a new throw can start; s; range [0.05, 5.0]
 
 # Vehicle velocity/acceleration estimator (filterpy KF, thrust/attitude input, latency compensation).
 vehicle_estimator:
@@ -96,6 +97,9 @@ mission:
   candidate_step_s: 0.01  # spacing of candidate interception times; s; range [0.001, 0.5]
   min_lead_time_s: 0.05  # earliest candidate after now; s; range [0.0, 2.0]
   settle_time_s: 0.3  # steady at the hover point this long before take-off ends; s; range [0.0, 60.0]
+  scan_plans_per_tick: 1  # full 3D plans the interception-time scan makes per tick (the scan is spread over ticks so that none stalls); range [1, 100]
+  ball_arena_margin_m: 3.0  # the ball's arena: the flight volume grown by this horizontally; a predicted ball outside it and moving away has left the arena (ends the throw); m; range [0.0, 100.0]
+  track_match_m: 0.3  # a restarted ball track this close to the throw's prediction continues the throw (same id); farther away it is a new throw; m; range (0.0, 10.0]
   throws: 0  # land after this many throws (0 = until stopped); range [0, 100000]
 
 # The simulator (sim-bridge): true vehicle dynamics, mocap, thrower and autopilot link.
@@ -122,6 +126,10 @@ sim:
     natnet_version: [4, 1]  # protocol version: (3, 1) or (4, 1); range [0, 9]
     server_ip: 127.0.0.1  # bind address
     command_port: 1510  # command port (0 = any free port); range [0, 65535]
+    ball_occlusion_probability: 0.0  # per frame while the ball flies: chance that an occlusion starts (the ball is sent tracking-invalid at its last seen position for ball_occlusion_s); range [0.0, 0.5]
+    ball_occlusion_s: [0.05, 0.2]  # occlusion duration range; s; range [0.0, 2.0]
+    ball_invalid_burst_probability: 0.0  # per frame while the ball is visible: chance that a burst of tracking-invalid ball frames starts (positions off by 0.1-0.3 m, as with mislabelled markers); range [0.0, 0.5]
+    ball_invalid_burst_frames: [2, 10]  # burst length range [frames]; range [1, 1000]
   thrower:
     distance_m: [3.0, 5.0]  # horizontal release distance range; m; range [0.5, 50.0]
     flight_time_s: [0.8, 1.5]  # time of flight range; s; range [0.2, 10.0]
@@ -132,8 +140,15 @@ sim:
     interval_s: 4.0  # time between throws once the vehicle hovers; s; range [0.5, 600.0]
     seed: 1  # random seed; range [0, 2147483647]
     aim_height_span_m: 0.3  # aim point height within +- this of the hover height; m; range [0.0, 10.0]
-    hold_s: 0.5  # ball hidden in the hand (not tracked) this long before release; s; range [0.0, 60.0]
+    hold_s: 0.5  # ball in the hand this long before release (see before_release); s; range [0.0, 60.0]
     ball_radius_m: 0.02  # true ball radius: its centre rests this high on the floor; m; range [0.0, 0.5]
+    before_release: hidden  # the ball in the hand: hidden (sent tracking-invalid; it appears in flight at release, above the detection height if released there) or hand (visible, moving non-ballistically: a wobble of hand_wobble_m, then a wind-up of windup_s accelerating it to the release velocity); one of hidden, hand
+    reveal_delay_s: 0.0  # hidden: the ball stays invisible this long after release (the hand occludes it): it first appears mid-flight; s; range [0.0, 1.0]
+    hand_wobble_m: 0.03  # hand: amplitude of the wobble before the wind-up; m; range [0.0, 0.5]
+    hand_wobble_hz: 2.0  # hand: wobble frequency; Hz; range [0.0, 20.0]
+    windup_s: 0.15  # hand: the wind-up accelerates the ball uniformly from rest to the release velocity over this time (ends at the release point); s; range [0.01, 2.0]
+    after_landing: visible  # the ball after it comes down: lies visible on the floor, or is sent untracked (tracking-valid cleared, as Motive does for a ball under a net or out of view) from untracked_below_m until the next throw; one of visible, untracked
+    untracked_below_m: 0.1  # untracked: the ball is lost once its centre falls below this height; m; range [0.0, 10.0]
   link:
     gcs_address: "127.0.0.1:14540"  # where the vehicle sends (a GCS listens with udpin)
     system_id: 1  # vehicle system id; range [1, 255]

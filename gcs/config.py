@@ -175,6 +175,11 @@ class BallConfig:
                                       doc="free flight: the window's fitted acceleration departs from the model by less")
     flight_nis_max: float = setting(12.0, "", 1.0, 1000.0,
                                doc="running mean of the innovation NIS (3 when consistent) below this = free flight")
+    prediction_worth_s: float = setting(0.5, "s", 0.05, 5.0,
+                                        doc="a throw's prediction is trusted this long after its last in-flight "
+                                            "sample: longer without one ends the throw, and after a throw ends "
+                                            "with its ball still in the air, the ball must be out of flight this "
+                                            "long (or seen landed) before a new throw can start")
 
 
 @dataclass(frozen=True)
@@ -212,6 +217,16 @@ class MissionConfig:
     candidate_step_s: float = setting(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")
     min_lead_time_s: float = setting(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
     settle_time_s: float = setting(0.3, "s", 0.0, 60.0, doc="steady at the hover point this long before take-off ends")
+    scan_plans_per_tick: int = setting(1, "", 1, 100,
+                                       doc="full 3D plans the interception-time scan makes per tick (the scan is "
+                                           "spread over ticks so that none stalls)")
+    ball_arena_margin_m: float = setting(3.0, "m", 0.0, 100.0,
+                                         doc="the ball's arena: the flight volume grown by this horizontally; a "
+                                             "predicted ball outside it and moving away has left the arena (ends "
+                                             "the throw)")
+    track_match_m: float = setting(0.3, "m", 0.0, 10.0, lo_open=True,
+                                   doc="a restarted ball track this close to the throw's prediction continues the "
+                                       "throw (same id); farther away it is a new throw")
     throws: int = setting(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
 
     def validate(self, path: str) -> None:

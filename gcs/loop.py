@@ -24,10 +24,9 @@ from gcs.estimation.vehicle import VehicleEstimator
 from gcs.io import frames
 from gcs.io.natnet_client import MocapFrame, NatNetClient
 from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
+from gcs.mission.throw import BallView
 
 WallClock = Callable[[], float]
-
-NEW_THROW_GAP_S = 0.5  # the ball out of free flight this long before flying again = a new throw
 
 
 @dataclass
@@ -72,8 +71,6 @@ class FlightLoop:
         self.cmd_latency = config.controller.command_latency_s
         self._last_pose_t: float | None = None
         self._last_frame_wall: float | None = None
-        self._throw_id = 0
-        self._last_in_flight_s: float | None = None
         self._log_every = max(1, int(log_every))
         self.last_output: TickOutput | None = None
 
@@ -110,21 +107,12 @@ class FlightLoop:
             s = self.vehicle.state_at(now_s + self.cmd_latency)
             est = VehicleEstimate(s.t_s, np.asarray(s.position), np.asarray(s.velocity),
                                   np.asarray(s.acceleration), np.asarray(s.R))
-        in_flight = bool(self.ball.in_flight)
-        if in_flight:
-            # a new throw starts when the ball flies again after a real pause (landed, or out of
-            # flight for NEW_THROW_GAP_S): a flicker of the in-flight flag is the same throw
-            if self._last_in_flight_s is None or now_s - self._last_in_flight_s > NEW_THROW_GAP_S:
-                self._throw_id += 1
-            self._last_in_flight_s = now_s
-        ball_pos = ball_vel = None
-        predict = None
-        if in_flight and self.ball.state is not None:
-            P, V = self.ball.predict_states(np.array([now_s]))
-            ball_pos, ball_vel = np.asarray(P)[0], np.asarray(V)[0]
-            predict = self.ball.predict
+        # the ball track expires with the stream (a ball sent untracked must not stay "in flight");
+        # what a throw is, and when it ends, is the controller's throw lifecycle
+        self.ball.expire(now_s)
+        ball = BallView(now_s, self.ball.in_flight, self.ball.landed, self.ball.state, self.ball.tracks)
         return TickInput(now_s, est, fresh, self.link.vehicle_alive(now_s), bool(link.armed),
-                         bool(link.offboard), in_flight, ball_pos, ball_vel, predict, self._throw_id)
+                         bool(link.offboard), ball)
 
     # ------------------------------------------------------------------ tick
 
@@ -177,11 +165,11 @@ class FlightLoop:
                    replan_ms=self.stats.replan_ms[-1] if self.stats.replan_ms else None)
         if v is not None:
             rec.update(p=v.position.tolist(), v=v.velocity.tolist(), a=v.acceleration.tolist())
-        if inp.ball_position is not None:
-            rec["ball"] = inp.ball_position.tolist()
-            st = self.ball.state
-            if st is not None:
-                rec["ball_drag"] = float(st.drag)
+        th = out.throw
+        if th is not None and th.in_flight:
+            rec["ball"] = th.predict(np.array([now_s]))[0].tolist()
+            rec["ball_drag"] = float(th.snapshot.drag)
+            rec["throw"] = th.throw_id
         if plan is not None:
             rec["plan"] = dict(status=plan.status.value, reason=plan.reason, c_x=plan.c_x, c_z=plan.c_z,
                                time_to_rest=plan.time_to_rest, max_body_rate=plan.max_body_rate,

@@ -16,6 +16,14 @@ from typing import Any, ClassVar, Mapping
 from gcs.config import Config, ConfigError, config_from_mapping, default_config, load_config, section, setting
 
 
+def _check_range(section: object, path: str, *names: str) -> None:
+    """[lo, hi] range fields: lo must not exceed hi."""
+    for name in names:
+        lo, hi = getattr(section, name)
+        if lo > hi:
+            raise ConfigError(f"{path}.{name} must be [low, high] with low <= high, got {[lo, hi]}")
+
+
 @dataclass(frozen=True)
 class SimVehicleConfig:
     """The simulated vehicle's true dynamics (what the controller does not know exactly)."""
@@ -46,10 +54,19 @@ class SimMocapConfig:
     natnet_version: tuple[int, int] = setting((4, 1), "", 0, 9, doc="protocol version: (3, 1) or (4, 1)")
     server_ip: str = setting("127.0.0.1", doc="bind address")
     command_port: int = setting(1510, "", 0, 65535, doc="command port (0 = any free port)")
+    ball_occlusion_probability: float = setting(
+        0.0, "", 0.0, 0.5, doc="per frame while the ball flies: chance that an occlusion starts (the ball is sent "
+                                "tracking-invalid at its last seen position for ball_occlusion_s)")
+    ball_occlusion_s: tuple[float, float] = setting((0.05, 0.2), "s", 0.0, 2.0, doc="occlusion duration range")
+    ball_invalid_burst_probability: float = setting(
+        0.0, "", 0.0, 0.5, doc="per frame while the ball is visible: chance that a burst of tracking-invalid ball "
+                                "frames starts (positions off by 0.1-0.3 m, as with mislabelled markers)")
+    ball_invalid_burst_frames: tuple[int, int] = setting((2, 10), "", 1, 1000, doc="burst length range [frames]")
 
     def validate(self, path: str) -> None:
         if tuple(self.natnet_version) not in ((3, 1), (4, 1)):
             raise ConfigError(f"{path}.natnet_version must be [3, 1] or [4, 1], got {list(self.natnet_version)}")
+        _check_range(self, path, "ball_occlusion_s", "ball_invalid_burst_frames")
 
 
 @dataclass(frozen=True)
@@ -65,8 +82,33 @@ class SimThrowerConfig:
     interval_s: float = setting(4.0, "s", 0.5, 600.0, doc="time between throws once the vehicle hovers")
     seed: int = setting(1, "", 0, 2**31 - 1, doc="random seed")
     aim_height_span_m: float = setting(0.3, "m", 0.0, 10.0, doc="aim point height within +- this of the hover height")
-    hold_s: float = setting(0.5, "s", 0.0, 60.0, doc="ball hidden in the hand (not tracked) this long before release")
+    hold_s: float = setting(0.5, "s", 0.0, 60.0, doc="ball in the hand this long before release (see before_release)")
     ball_radius_m: float = setting(0.02, "m", 0.0, 0.5, doc="true ball radius: its centre rests this high on the floor")
+    before_release: str = setting(
+        "hidden", choices=("hidden", "hand"),
+        doc="the ball in the hand: hidden (sent tracking-invalid; it appears in flight at release, above the "
+            "detection height if released there) or hand (visible, moving non-ballistically: a wobble of "
+            "hand_wobble_m, then a wind-up of windup_s accelerating it to the release velocity)")
+    reveal_delay_s: float = setting(0.0, "s", 0.0, 1.0,
+                                    doc="hidden: the ball stays invisible this long after release (the hand "
+                                        "occludes it): it first appears mid-flight")
+    hand_wobble_m: float = setting(0.03, "m", 0.0, 0.5, doc="hand: amplitude of the wobble before the wind-up")
+    hand_wobble_hz: float = setting(2.0, "Hz", 0.0, 20.0, doc="hand: wobble frequency")
+    windup_s: float = setting(0.15, "s", 0.01, 2.0,
+                              doc="hand: the wind-up accelerates the ball uniformly from rest to the release "
+                                  "velocity over this time (ends at the release point)")
+    after_landing: str = setting(
+        "visible", choices=("visible", "untracked"),
+        doc="the ball after it comes down: lies visible on the floor, or is sent untracked (tracking-valid "
+            "cleared, as Motive does for a ball under a net or out of view) from untracked_below_m until the "
+            "next throw")
+    untracked_below_m: float = setting(0.1, "m", 0.0, 10.0,
+                                       doc="untracked: the ball is lost once its centre falls below this height")
+
+    def validate(self, path: str) -> None:
+        _check_range(self, path, "distance_m", "flight_time_s", "release_height_m", "drag_per_m")
+        if self.before_release == "hand" and self.windup_s > self.hold_s:
+            raise ConfigError(f"{path}.windup_s (s) must not exceed hold_s={self.hold_s} with before_release: hand")
 
 
 @dataclass(frozen=True)

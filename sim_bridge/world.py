@@ -8,6 +8,14 @@ runs over loopback UDP or over a :class:`~gcs.io.transport.MemoryNetwork`.
 
 The hit decision uses true states on the continuous path between physics
 steps (closest approach of the linearised relative motion within each step).
+A ball that enters the hit radius flies on until its closest approach to the
+hit point, which is the reported distance (the entry distance is kept too);
+then it is knocked.
+
+Arena behaviours (``sim.thrower`` / ``sim.mocap`` options, all seeded): the
+ball before release hidden or visible in a moving hand, hidden for a while
+after release, lying visible after it comes down or sent untracked,
+in-flight occlusions and tracking-invalid bursts.
 """
 
 from __future__ import annotations
@@ -50,17 +58,22 @@ class ThrowResult:
     throw_index: int
     hit: bool
     distance_m: float
-    """Closest approach of the ball centre to the hit point (for a hit: within the hit step) [m]."""
+    """Closest approach of the ball centre to the hit point on the continuous path [m] (for a hit, the
+    ball flies on through the hit radius to it)."""
     time_s: float
     """When the closest approach happened (world clock) [s]."""
     drag_per_m: float
     release_time_s: float
     aim_point_m: tuple[float, float, float]
+    entry_distance_m: float | None = None
+    """For a hit: the distance in the physics step where the ball entered the hit radius [m] (just inside the
+    radius: not a measure of accuracy)."""
 
     @property
     def text(self) -> str:
         word = "HIT" if self.hit else "MISS"
-        return f"{word} throw {self.throw_index} dist {self.distance_m:.3f} m"
+        entry = f" (entered {self.entry_distance_m:.3f} m)" if self.entry_distance_m is not None else ""
+        return f"{word} throw {self.throw_index} closest {self.distance_m:.3f} m{entry}"
 
 
 def closest_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[float, float]:
@@ -154,13 +167,24 @@ class World:
         self.ball_params = BallParams(cfg.vehicle.g_mps2, 0.0, st.ball_radius_m)
         self.ball = BallState(self.thrower.idle_position_m(), np.zeros(3), on_floor=False)
         self.ball_tracked = False
-        """False while the ball is hidden in the hand (NatNet tracking-valid off)."""
+        """False while the mocap cannot see the ball at all (hidden hand, untracked after landing)."""
         self.throw: Throw | None = None
         """The current (or last) throw."""
         self._phase = "idle"  # idle -> hold -> flight -> idle
         self._release_k = 0
         self._min_dist = math.inf
         self._min_t = 0.0
+        self._entry_dist: float | None = None   # set while the ball passes through the hit radius
+        self._visible_from_s = 0.0              # hidden-hand reveal delay after release
+        self._hand: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (start, wobble direction, -)
+        self._arena_rng = np.random.default_rng([base_seed, 2])  # arena behaviours: own stream
+        self._occluded_until_s = -math.inf
+        self._occluded_at: np.ndarray | None = None
+        self._burst_left = 0
+        self._burst_offset = np.zeros(3)
+        self._last_ball_sent: np.ndarray | None = None
+        self.ball_occlusions = 0
+        self.ball_invalid_bursts = 0
         self.results: list[ThrowResult] = []
         self.max_throws = max_throws
         self.results_file = sl.results_file if results_file is None else results_file
@@ -214,16 +238,39 @@ class World:
         """Start a throw now: hidden in the hand for hold_s (default sim.thrower.hold_s), then released."""
         if self._phase == "flight":
             self._finish(False, self._min_dist, self._min_t)  # interrupted by a new throw: a miss
-        hold = self.cfg.sim.thrower.hold_s if hold_s is None else float(hold_s)
+        st = self.cfg.sim.thrower
+        hold = st.hold_s if hold_s is None else float(hold_s)
         release_k = self._k + int(round(hold / self.dt_s))
         self.throw = self.thrower.draw(release_k * self.dt_s)
         self._release_k = release_k
         self._phase = "hold"
-        self.ball = BallState(np.array(self.throw.release_position_m), np.zeros(3), on_floor=False)
-        self.ball_tracked = False
+        self.ball_tracked = st.before_release == "hand"
+        self._hand = None
+        if self.ball_tracked:
+            d = self._arena_rng.normal(size=3)
+            p_rel, v_rel = np.array(self.throw.release_position_m), np.array(self.throw.release_velocity_mps)
+            w = min(st.windup_s, hold)
+            self._hand = (p_rel - 0.5 * v_rel * w, d / max(float(np.linalg.norm(d)), 1e-9), np.array([w]))
+        self.ball = BallState(self._hand_position(release_k * self.dt_s - self.t_s), np.zeros(3), on_floor=False)
         if release_k <= self._k:
             self._release()
         return self.throw
+
+    def _hand_position(self, tau_s: float) -> np.ndarray:
+        """The ball in the hand tau_s before release: wobble, then a uniform wind-up to the release velocity."""
+        th = self.throw
+        assert th is not None
+        p_rel = np.array(th.release_position_m)
+        if self._hand is None:
+            return p_rel
+        start, direction, (w,) = self._hand
+        st = self.cfg.sim.thrower
+        if tau_s <= w:
+            v_rel = np.array(th.release_velocity_mps)
+            return p_rel - v_rel * tau_s + 0.5 * (v_rel / w) * tau_s * tau_s
+        # zero with zero slope where the wind-up starts: no jump into it
+        return start + st.hand_wobble_m * 0.5 * (1.0 - math.cos(2.0 * math.pi * st.hand_wobble_hz * (tau_s - w))) \
+            * direction
 
     def launch_ball(self, position_m, velocity_mps, drag_per_m: float = 0.0) -> Throw:
         """Release a crafted ball now (tests): it counts as a throw with its own result."""
@@ -240,20 +287,27 @@ class World:
     def _release(self) -> None:
         th = self.throw
         assert th is not None
+        st = self.cfg.sim.thrower
         self.ball = BallState(np.array(th.release_position_m), np.array(th.release_velocity_mps), False)
-        self.ball_params = BallParams(self.cfg.vehicle.g_mps2, th.drag_per_m, self.cfg.sim.thrower.ball_radius_m)
+        self.ball_params = BallParams(self.cfg.vehicle.g_mps2, th.drag_per_m, st.ball_radius_m)
+        hidden = self._hand is None and st.before_release == "hidden"
+        self._visible_from_s = self.t_s + (st.reveal_delay_s if hidden else 0.0)
+        self._hand = None
         self.ball_tracked = True
         self._phase = "flight"
         self._min_dist = math.inf
         self._min_t = self.t_s
+        self._entry_dist = None
         self._last_release_s = self.t_s
 
     def _finish(self, hit: bool, dist: float, t: float) -> None:
         th = self.throw
         assert th is not None
-        res = ThrowResult(th.index, hit, float(dist), float(t), th.drag_per_m, th.release_time_s, th.aim_point_m)
+        res = ThrowResult(th.index, hit, float(dist), float(t), th.drag_per_m, th.release_time_s, th.aim_point_m,
+                          self._entry_dist if hit else None)
         self.results.append(res)
         self._phase = "idle"
+        self._entry_dist = None
         self.link.send_text(self.t_s, Severity.NOTICE, res.text)
         if self.results_file:
             try:
@@ -302,6 +356,7 @@ class World:
             b = b + rng.normal(0.0, sm.ball_noise_m, 3)
         veh_valid = rng.random() >= sm.invalid_probability
         ball_valid = self.ball_tracked and rng.random() >= sm.invalid_probability
+        b, ball_valid = self._ball_artifacts(t, b, ball_valid)
         dropped = rng.random() < sm.drop_probability
         self.mocap_frames_dropped += dropped
         bodies = (BodyPose("vehicle", tuple(map(float, frames.mocap_from_arena(p, M))),
@@ -309,6 +364,34 @@ class World:
                   BodyPose("ball", tuple(map(float, frames.mocap_from_arena(b, M))), (0.0, 0.0, 0.0, 1.0),
                            ball_valid))
         self._mocap_queue.append((t + sm.latency_s, t, bodies, dropped))
+
+    def _ball_artifacts(self, t: float, b: np.ndarray, valid: bool) -> tuple[np.ndarray, bool]:
+        """Reveal delay, occlusions and tracking-invalid bursts (sim.mocap / sim.thrower options)."""
+        sm, rng = self.cfg.sim.mocap, self._arena_rng
+        visible = self.ball_tracked and t >= self._visible_from_s - 1e-9
+        if not visible:
+            return b, False
+        if t < self._occluded_until_s:
+            return (self._occluded_at if self._occluded_at is not None else b), False
+        if self._burst_left > 0:
+            self._burst_left -= 1
+            return b + self._burst_offset, False
+        if self._phase == "flight" and sm.ball_occlusion_probability > 0 \
+                and rng.random() < sm.ball_occlusion_probability:
+            self.ball_occlusions += 1
+            self._occluded_until_s = t + rng.uniform(*sm.ball_occlusion_s)
+            self._occluded_at = self._last_ball_sent
+            return (self._occluded_at if self._occluded_at is not None else b), False
+        if sm.ball_invalid_burst_probability > 0 and rng.random() < sm.ball_invalid_burst_probability:
+            self.ball_invalid_bursts += 1
+            lo, hi = sm.ball_invalid_burst_frames
+            self._burst_left = int(rng.integers(lo, hi + 1)) - 1
+            d = rng.normal(size=3)
+            self._burst_offset = rng.uniform(0.1, 0.3) * d / max(float(np.linalg.norm(d)), 1e-9)
+            return b + self._burst_offset, False
+        if valid:
+            self._last_ball_sent = b
+        return b, valid
 
     def _mocap_tick(self, t: float) -> None:
         while t >= self._next_capture_s - 1e-9:
@@ -338,7 +421,11 @@ class World:
         h0 = s0.hit_point_m(self.params.hit_offset_m)
         b0 = self.ball
         s1 = self.quad.step(t, self.dt_s)
-        self.ball = b1 = step_ball(self.ball_params, b0, self.dt_s)
+        if self._phase == "hold":  # in the hand: moved by the hand, not by physics
+            b1 = BallState(self._hand_position((self._release_k - self._k - 1) * self.dt_s), np.zeros(3), False)
+        else:
+            b1 = step_ball(self.ball_params, b0, self.dt_s)
+        self.ball = b1
         self._k += 1
         if self._phase == "flight":
             h1 = s1.hit_point_m(self.params.hit_offset_m)
@@ -346,12 +433,21 @@ class World:
             t_ca = t + frac * self.dt_s
             if dist < self._min_dist:
                 self._min_dist, self._min_t = dist, t_ca
-            if dist <= self.cfg.sim.thrower.hit_radius_m:
-                # Knocked: the ball loses its speed relative to the vehicle and falls from there.
+            radius = self.cfg.sim.thrower.hit_radius_m
+            if self._entry_dist is None and dist <= radius:
+                # inside the hit radius: a hit (entry distance: the closest approach within this first step)
+                self._entry_dist = dist
+            if self._entry_dist is not None and (frac < 1.0 or b1.on_floor):
+                # past the closest approach: report it, then the ball is knocked (it loses its speed
+                # relative to the vehicle and falls from there)
                 self.ball = BallState(b1.position_m, np.array(s1.velocity_mps), b1.on_floor)
-                self._finish(True, dist, t_ca)
-            elif b1.on_floor or self.t_s - self._last_release_s > THROW_TIMEOUT_S:
+                self._finish(True, self._min_dist, self._min_t)
+            elif self._entry_dist is None and (b1.on_floor or self.t_s - self._last_release_s > THROW_TIMEOUT_S):
                 self._finish(False, self._min_dist, self._min_t)
+        st = self.cfg.sim.thrower
+        if (st.after_landing == "untracked" and self._phase != "hold" and self.ball_tracked
+                and self.ball.position_m[2] < st.untracked_below_m):
+            self.ball_tracked = False  # under the net / out of view: Motive sends it untracked until the next throw
 
         if self._phase == "hold" and self._k >= self._release_k:
             self._release()

@@ -16,7 +16,8 @@ def test_sitl_lockstep_json_log_and_plot(tmp_path):
                        capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     s = json.loads(out.read_text())
-    for key in ("throws", "attempted", "hits", "miss_distance_m", "tick_latency_ms", "replan_ms", "hit_radius_m",
+    for key in ("throws", "detected", "feasible_at_detection", "attempted", "hits", "closest_approach_m",
+                "detection_tick_ms", "tick_latency_ms", "replan_ms", "hit_radius_m",
                 "thrower"):
         assert key in s
     assert s["throws"] == 2 and len(s["results"]) == 2

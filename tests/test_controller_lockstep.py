@@ -99,7 +99,7 @@ def test_heartbeat_loss_triggers_failsafe(rig):
 def test_infeasible_throw_is_refused_with_a_reason(rig):
     _hovering(rig)
     # a lob far outside the arena: the vehicle must not try it
-    rig.world.launch_ball([9.0, 9.0, 1.0], [0.5, 0.5, 6.0], drag_per_m=0.05)
+    rig.world.launch_ball([5.5, 5.5, 1.0], [0.5, 0.5, 6.0], drag_per_m=0.05)
     out = rig.run(1.5, until=lambda o: "refused" in o.event)
     assert out is not None, "throw not refused"
     assert "no feasible interception time" in out.event

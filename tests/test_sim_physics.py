@@ -201,7 +201,7 @@ def test_hit_detected_on_a_pass_between_two_physics_steps(tmp_path):
         assert r.hit and r.distance_m == pytest.approx(0.05, abs=1e-3)
         assert min(positions) > 0.1  # never within the radius at a step time
         assert t0 < r.time_s < w.t_s
-        assert any(text.startswith("HIT throw 1 dist 0.050 m") for _, _, text in w.link.texts_sent)
+        assert any(text.startswith("HIT throw 1 closest 0.050 m (entered 0.050 m)") for _, _, text in w.link.texts_sent)
         import json
         lines = (tmp_path / "results.jsonl").read_text().splitlines()
         assert json.loads(lines[0])["hit"] is True and json.loads(lines[0])["throw_index"] == 1
@@ -216,4 +216,27 @@ def test_miss_reports_the_closest_approach():
         assert len(w.results) == 1
         r = w.results[0]
         assert not r.hit and 0.49 < r.distance_m < 0.5001 and r.time_s == pytest.approx(1.3, abs=0.01)
-        assert any(text.startswith("MISS throw 1 dist") for _, _, text in w.link.texts_sent)
+        (text,) = [x for _, _, x in w.link.texts_sent if x.startswith("MISS throw 1 closest ")]
+        assert float(text.split()[4]) == pytest.approx(r.distance_m, abs=5e-4) and "entered" not in text
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 0.02, 0.07])
+def test_a_hit_reports_the_closest_approach_not_the_entry(offset_m):
+    """Issue 8 item 4: at 6 m/s the ball enters the 0.10 m radius ~6 mm per step; the reported distance is
+    where it would have passed closest (on the continuous path), the entry distance is kept apart."""
+    with _hovering_world() as w:
+        _fly(w, 0.1)
+        w.launch_ball((-1.0, offset_m, 1.5), (6.0, 0.0, 0.5 * G / 6.0), drag_per_m=0.0)  # at 1.5 m when abeam
+        _fly(w, 0.6)
+        (r,) = w.results
+        hp = w.hit_point_m
+        assert r.hit
+        # the vehicle hovers still and the ball falls a little: the oracle is the ballistic path itself
+        t = np.linspace(0.0, 0.4, 400001)
+        path = np.stack([-1.0 + 6.0 * t, np.full_like(t, offset_m), 1.5 + 0.5 * G / 6.0 * t - 0.5 * G * t * t],
+                        axis=1)
+        truth = float(np.min(np.linalg.norm(path - hp, axis=1)))
+        assert r.distance_m == pytest.approx(truth, abs=2e-4)
+        assert 0.094 < r.entry_distance_m <= 0.1
+        # knocked at the closest approach: it fell from there with the (hovering) vehicle's velocity
+        assert abs(w.ball.position_m[0] - hp[0]) < 0.02 + 6.0 * w.dt_s

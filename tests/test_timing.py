@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gcs.mission.timing import candidate_times, choose_interception_time
-from gcs.planning import VehicleLimits, Volume
+from gcs.planning import VehicleLimits, Volume, plan_interception
 
 LIM = VehicleLimits(3.0, 18.0, (60.0, 60.0, 60.0), 8.0, 9.81, math.radians(60))
 VOL = Volume((-3.0, -3.0, 0.3), (3.0, 3.0, 4.0))
@@ -35,6 +35,16 @@ def test_middle_of_the_feasible_range(t_a, t_b):
     assert all(not c.feasible for c in ch.candidates if c.t_s < t_a - 1e-9 or c.t_s > t_b + 1e-9)
 
 
+def _exhaustive_speeds(times, pos, now=0.0, p0=HP, v0=Z, a0=Z):
+    """Speed at impact of every candidate with a flyable plan: the independent oracle for lowest_speed."""
+    out = []
+    for t, q in zip(times, pos):
+        p = plan_interception(p0, v0, a0, q, t - now, LIM, VOL, "min_time_to_rest")
+        if p.ok:
+            out.append(float(np.linalg.norm(p.sample(t - now)[1])))
+    return out
+
+
 def test_other_strategies():
     times, pos = _hand_made(0.40, 0.90)
     early = choose_interception_time(0.0, HP, Z, Z, times, pos, LIM, VOL, "earliest")
@@ -43,7 +53,9 @@ def test_other_strategies():
     fast_speed = np.linalg.norm(early.plan.sample(early.t_hat_s)[1])
     slow_speed = np.linalg.norm(slow.plan.sample(slow.t_hat_s)[1])
     assert slow_speed <= fast_speed + 1e-12
-    assert all(c.speed_mps >= slow_speed - 1e-12 for c in slow.candidates if c.feasible)
+    planned = [c for c in slow.candidates if c.planned and c.feasible]
+    assert len(planned) >= 5 and all(c.speed_mps >= slow_speed - 1e-12 for c in planned)
+    assert slow_speed <= min(_exhaustive_speeds(times, pos)) + 1e-9
     margin = choose_interception_time(0.0, HP, Z, Z, times, pos, LIM, VOL, "largest_margin")
     best = max(c.margin for c in margin.candidates if c.feasible)
     assert next(c for c in margin.candidates if c.t_s == margin.t_hat_s).margin == pytest.approx(best)

@@ -7,6 +7,7 @@ import sys
 COMMANDS = {
     "fly": ("gcs.cli.fly", "fly a real vehicle in a mocap arena"),
     "sitl": ("gcs.cli.sitl", "fly N throws against the built-in simulator"),
+    "campaign": ("gcs.cli.campaign", "lockstep sitl over every named profile in configs/, one table"),
     "plot": ("gcs.cli.plot", "plot a flight log: planned vs flown path and the ball"),
     "bench": ("gcs.cli.bench", "planner and estimator benchmarks"),
     "config": ("gcs.cli.config_cmd", "check a config file, or print the defaults / the reference"),

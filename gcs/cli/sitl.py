@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gcs.config import ConfigError, config_to_mapping, config_with
+from gcs.config import DEFAULT_CONFIG_PATH, ConfigError, config_to_mapping, config_with
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
@@ -38,6 +38,7 @@ HOVER_SETTLE_S = 1.0  # hover RMS counts samples once the linear hover law has h
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="YAML config (default: configs/default.yaml)")
+    p.add_argument("--profile", help="a named profile: configs/NAME.yaml (instead of --config)")
     p.add_argument("--throws", type=int, default=5, help="number of throws to fly (default 5)")
     p.add_argument("--seed", type=int, default=None, help="thrower seed (default: config sim.thrower.seed)")
     p.add_argument("--json", dest="json_out", help="write the JSON summary here")
@@ -47,6 +48,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=None,
                    help="give up after this many seconds of flight time (default: 30 + 15 per throw)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+
+
+def profile_path(name: str) -> Path:
+    """configs/NAME.yaml (a named profile), with a clear error for a name that is not one."""
+    path = DEFAULT_CONFIG_PATH.parent / f"{name}.yaml"
+    if not path.is_file() or "/" in name or name.startswith("."):
+        known = ", ".join(sorted(p.stem for p in DEFAULT_CONFIG_PATH.parent.glob("*.yaml")))
+        raise SystemExit(f"gcs: no profile {name!r} (known: {known})")
+    return path
 
 
 def _check_args(a: argparse.Namespace) -> None:
@@ -61,57 +71,113 @@ def _check_args(a: argparse.Namespace) -> None:
 
 
 class _Campaign:
-    """Collects the per-throw results and the controller's decisions, prints progress."""
+    """Collects the simulator's per-throw results, matches them with the controller's throw records."""
 
-    def __init__(self, n: int, quiet: bool) -> None:
+    def __init__(self, n: int, quiet: bool, controller: Controller, by_time: bool) -> None:
         self.n = n
         self.quiet = quiet
+        self.controller = controller
+        self.by_time = by_time  # lockstep: one clock, match by time; real time: two clocks, match by order
         self.results: list[dict] = []
-        self.decisions: list[str] = []  # "accepted" / "refused" in detection order
         self.t0 = time.monotonic()
+        self.scan_tick_ms: list[float] = []      # ticks that ran a step of an interception-time scan
+        self.scan_tick_cpu_ms: list[float] = []
+        self.intercept_tick_ms: list[float] = []  # the peer: intercept ticks without a scan step
 
-    def note_event(self, event: str) -> None:
-        if " accepted" in event and event.startswith("throw"):
-            self.decisions.append("accepted")
-        elif " refused" in event and event.startswith("throw"):
-            self.decisions.append("refused")
+    def note_tick(self, out, wall_ms: float, cpu_ms: float | None) -> None:
+        if out.scan_step:
+            self.scan_tick_ms.append(wall_ms)
+            if cpu_ms is not None:
+                self.scan_tick_cpu_ms.append(cpu_ms)
+        elif out.mode is Mode.INTERCEPT:
+            self.intercept_tick_ms.append(wall_ms)
+
+    def records_per_throw(self) -> list[list]:
+        """The controller's throw records that belong to each simulator throw."""
+        recs = self.controller.throw_records
+        out: list[list] = [[] for _ in self.results]
+        if not self.by_time:
+            for k, rec in enumerate(recs[:len(out)]):
+                out[k].append(rec)
+            return out
+        rel = [r["release_time_s"] for r in self.results]
+        for rec in recs:
+            k = max((i for i, t in enumerate(rel) if t <= rec.detected_s), default=None)
+            if k is not None:
+                out[k].append(rec)
+        return out
+
+    @staticmethod
+    def decision(recs: list) -> str:
+        if not recs:
+            return "not detected"
+        return "accepted" if any(r.decision == "accepted" for r in recs) else recs[0].decision
 
     def add(self, r: dict) -> None:
         self.results.append(r)
         if not self.quiet:
             k = len(self.results)
-            dec = self.decisions[k - 1] if k - 1 < len(self.decisions) else "not detected"
+            dec = self.decision(self.records_per_throw()[k - 1])
             hits = sum(x["hit"] for x in self.results)
-            print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {r['distance_m'] * 100:6.1f} cm  "
+            dist = f"closest {r['distance_m'] * 100:5.1f} cm"
+            if r.get("entry_distance_m") is not None:
+                dist += f" (entered {r['entry_distance_m'] * 100:.1f} cm)"
+            print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {dist}  "
                   f"({dec}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {hits}/{k}  "
                   f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
+
+
+def _stats(xs: list) -> dict:
+    return dict(n=len(xs), **percentiles(xs, (50, 90, 99)), max=(max(xs) if xs else None))
 
 
 def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed: int, hover_err: list) -> dict:
     res = camp.results
     n = len(res)
-    dec = camp.decisions + ["not detected"] * max(0, n - len(camp.decisions))
+    per = camp.records_per_throw()
+    dec = [camp.decision(r) for r in per]
     attempted_idx = [i for i in range(n) if dec[i] == "accepted"]
+    feasible_idx = [i for i in range(n) if any(x.feasible for x in per[i])]
     hits_att = sum(1 for i in attempted_idx if res[i]["hit"])
     dist = [r["distance_m"] for r in res]
     he = np.asarray(hover_err, dtype=float)
+    recs = loop.controller.throw_records
+    ends: dict = {}
+    for rec in recs:
+        ends[rec.ended or "(not ended)"] = ends.get(rec.ended or "(not ended)", 0) + 1
     return dict(
-        mode=mode, seed=seed, throws=n, attempted=len(attempted_idx),
+        mode=mode, seed=seed, throws=n,
+        detected=sum(1 for d in dec if d != "not detected"), not_detected=dec.count("not detected"),
+        feasible_at_detection=len(feasible_idx), attempted=len(attempted_idx),
+        feasible_not_attempted=len(set(feasible_idx) - set(attempted_idx)),
+        refused=dec.count("refused"), lost_during_scan=dec.count("lost"),
+        extra_detections=sum(max(0, len(x) - 1) for x in per),
         attempted_fraction=(len(attempted_idx) / n) if n else None,
         hits=sum(r["hit"] for r in res), hits_among_attempted=hits_att,
         hit_rate_among_attempted=(hits_att / len(attempted_idx)) if attempted_idx else None,
-        miss_distance_m=dict(values=dist, **({k: v for k, v in percentiles(dist, (50, 90, 99)).items()})),
+        closest_approach_m=dict(values=dist, **percentiles(dist, (50, 90, 99))),
+        closest_approach_attempted_m=percentiles([dist[i] for i in attempted_idx], (50, 90, 99)),
+        entry_distance_m=percentiles([r["entry_distance_m"] for r in res if r.get("entry_distance_m") is not None],
+                                     (50,)),
+        detection_tick_ms=_stats(camp.scan_tick_ms), detection_tick_cpu_ms=_stats(camp.scan_tick_cpu_ms),
+        intercept_tick_ms=_stats(camp.intercept_tick_ms),
+        detection_tick_measure="whole loop tick" if mode == "lockstep" else "controller tick",
         tick_latency_ms=percentiles(loop.stats.latency_ms), replan_ms=percentiles(loop.stats.replan_ms),
         hover_rms_m=(float(np.sqrt(np.mean(he ** 2))) if he.size else None),
         hover_samples=int(he.size),
         hit_radius_m=cfg.sim.thrower.hit_radius_m,
+        strategy=cfg.mission.strategy,
         thrower=config_to_mapping(cfg.sim.thrower),
-        decisions=dec[:n],
+        mocap=config_to_mapping(cfg.sim.mocap),
+        decisions=dec,
+        throw_ends=ends,
         results=res,
+        throw_records=[dataclasses.asdict(r) for r in recs],
         loop=dict(ticks=loop.stats.ticks, frames=loop.stats.frames, late_ticks=loop.stats.late_ticks,
                   skipped_ticks=loop.stats.skipped_ticks, send_errors=loop.stats.send_errors,
                   rejected_vehicle_poses=loop.stats.rejected_vehicle_poses,
                   invalid_tracking=loop.stats.invalid_tracking),
+        ball_estimator=dict(tracks=loop.ball.tracks, expired=loop.ball.expired, outliers=loop.ball.outliers),
         controller=loop.controller.stats,
         events=[dict(t=t, event=e) for t, e in loop.stats.events][:2000],
         transitions=[dict(t=t, source=a, target=b, reason=r) for t, a, b, r in loop.controller.transitions],
@@ -143,7 +209,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
                           transport=net.endpoint(("127.0.0.1", 0)))
     flight_log = _open_flight_log(log_path)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
-    camp = _Campaign(throws, quiet)
+    camp = _Campaign(throws, quiet, loop.controller, by_time=True)
     world.on_result = lambda r: camp.add(_result_dict(r))
     hover_err: list = []
     dt = 1.0 / cfg.controller.rate_hz
@@ -154,9 +220,9 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
         while t < timeout_s:
             t += dt
             world.step_until(t)
+            w0, c0 = time.perf_counter(), time.thread_time()
             out = loop.tick(t)
-            if out.event:
-                camp.note_event(out.event)
+            camp.note_tick(out, (time.perf_counter() - w0) * 1e3, (time.thread_time() - c0) * 1e3)
             steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
             steady_since = (steady_since if steady_since is not None else t) if steady else None
             if steady and t - steady_since >= HOVER_SETTLE_S:
@@ -171,7 +237,10 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
         tlog.close()
         natnet.close()
         world.close()
-    return _summary(camp, loop, cfg, "lockstep", seed, hover_err)
+    summary = _summary(camp, loop, cfg, "lockstep", seed, hover_err)
+    summary["sim"] = dict(ball_occlusions=world.ball_occlusions, ball_invalid_bursts=world.ball_invalid_bursts,
+                          mocap_frames=world.mocap_frames_captured, mocap_frames_dropped=world.mocap_frames_dropped)
+    return summary
 
 
 class _ResultsReader:
@@ -220,12 +289,13 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
     sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     link = natnet = tlog = None
     flight_log = _open_flight_log(log_path)
-    camp = _Campaign(throws, quiet)
+    camp: _Campaign | None = None
     try:
         tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
         link = MavlinkLink.from_config(cfg, tlog=tlog)
         natnet = NatNetClient(client_config_from(cfg.natnet), transport=UdpTransport(("127.0.0.1", 0)))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
+        camp = _Campaign(throws, quiet, loop.controller, by_time=False)
         reader = _ResultsReader(results_path, camp)
         last_check = [0.0]
 
@@ -238,7 +308,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
             return len(camp.results) >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
 
         run_realtime(loop, timeout_s, should_stop,
-                     on_tick=lambda out: camp.note_event(out.event) if out.event else None)
+                     on_tick=lambda out: camp.note_tick(out, loop.stats.replan_ms[-1], None))
         reader.read()
         summary = _summary(camp, loop, cfg, "realtime", seed, [])
         summary["sim_exit_code"] = sim.poll()
@@ -266,8 +336,10 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(p)
     a = p.parse_args(argv)
     _check_args(a)
+    if a.profile and a.config:
+        raise SystemExit("gcs sitl: --profile and --config are exclusive")
     try:
-        cfg = load_sitl_config(a.config)
+        cfg = load_sitl_config(profile_path(a.profile) if a.profile else a.config)
     except ConfigError as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2
@@ -281,8 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     summary["wall_time_s"] = time.monotonic() - t0
     _print_summary(summary)
     if a.json_out:
-        Path(a.json_out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json_out).write_text(json.dumps(summary, indent=1, default=_json_default))
+        write_json(Path(a.json_out), summary)
     if a.plot:
         if not a.log:
             print("gcs sitl: --plot needs --log to draw from; skipping the plot", file=sys.stderr)
@@ -291,6 +362,12 @@ def main(argv: list[str] | None = None) -> int:
             plot_flight(a.log, a.plot)
             print(f"plot written to {a.plot}")
     return 0 if summary["throws"] >= a.throws else 1
+
+
+def write_json(path: Path, data: dict) -> None:
+    """A summary as JSON (numpy numbers included), its folder made if needed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1, default=_json_default))
 
 
 def _json_default(o):
@@ -304,11 +381,14 @@ def _json_default(o):
 def _print_summary(s: dict) -> None:
     att = s["attempted"]
     rate = s["hit_rate_among_attempted"]
-    print(f"summary ({s['mode']}, seed {s['seed']}): {s['throws']} throws, {att} attempted "
+    dt = s["detection_tick_ms"]
+    print(f"summary ({s['mode']}, seed {s['seed']}, {s['strategy']}): {s['throws']} throws, {s['detected']} detected, "
+          f"{s['feasible_at_detection']} feasible at detection, {att} attempted "
           f"({100 * (s['attempted_fraction'] or 0):.0f}%), {s['hits']} hits; "
           f"hits among attempted {s['hits_among_attempted']}/{att}"
           + (f" = {100 * rate:.1f}%" if rate is not None else "")
-          + f"; miss distance p50 {_fmt(s['miss_distance_m']['p50'], 100)} cm"
+          + f"; closest approach p50 {_fmt(s['closest_approach_attempted_m']['p50'], 100)} cm (attempted)"
+          + f"; detection ticks p50/p99 {_fmt(dt['p50'])}/{_fmt(dt['p99'])} ms ({s['detection_tick_measure']})"
           + f"; tick latency p50/p99 {_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
           + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
           + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))

@@ -31,12 +31,16 @@ from filterpy.kalman import ExtendedKalmanFilter
 from gcs.config import BallConfig, default_config
 
 __all__ = ["BallEstimator", "BallState", "UpdateResult", "UpdateStatus", "NoTrackError",
-           "propagate_ball", "ball_accel"]
+           "propagate_ball", "ball_accel", "DRAG_CARRY_S"]
 
 _H = np.hstack([np.eye(3), np.zeros((3, 4))])
 _I3 = np.eye(3)
 #: positions beyond this [m] are no arena's: rejected as bad input (keeps the filter arithmetic finite)
 MAX_ABS_POSITION_M = 1e4
+#: a track that starts within this time [s] of a track last judged in free flight (and not landed) is the
+#: same ball, restarted: it inherits that track's drag estimate instead of the prior (a restart inside a
+#: throw must not throw away what the filter learnt about k)
+DRAG_CARRY_S = 1.0
 
 
 class NoTrackError(RuntimeError):
@@ -215,6 +219,11 @@ class BallEstimator:
     (Mahalanobis-gated at ``gate_sigma``) or holds a landed ball. A gap longer
     than ``reinit_after_s``, a ball leaving the ground after landing, or
     ``max_consecutive_outliers`` gated samples in a row start a new track.
+
+    Every belief expires: :meth:`expire` forgets a track whose last accepted
+    sample is older than ``reinit_after_s`` (the next sample would start a new
+    track anyway), so ``in_flight`` and ``state`` cannot outlive the ball's
+    disappearance from the stream.
     """
 
     def __init__(self, config: BallConfig | None = None, g_mps2: float = 9.81,
@@ -245,12 +254,14 @@ class BallEstimator:
         self._accepted_in_track = 0
         self._nis_mean = math.inf
         self._window: deque[tuple[float, np.ndarray]] = deque()
-        self._flight_cache: tuple[int, bool] = (-1, False)
+        self._in_flight = False                 # this track's free-flight verdict (kept while unjudgeable)
+        self._last_flight: tuple[float, float, float] | None = None  # (t, k, var k) last judged in flight
         self.outliers = 0       #: samples gated as outliers (all tracks)
         self.reinits = 0        #: tracks started after the first one
         self.tracks = 0         #: tracks started, the first one included
         self.rejected = 0       #: calls refused with ValueError (bad input)
         self.accepted = 0       #: samples used
+        self.expired = 0        #: tracks forgotten by :meth:`expire` (no sample for reinit_after_s)
 
     @classmethod
     def from_config(cls, cfg) -> "BallEstimator":
@@ -276,24 +287,49 @@ class BallEstimator:
         Beyond filter consistency (running NIS) it fits a quadratic to the residual
         between the last ``flight_window_s`` of samples and the model path: a ball
         held or swung by hand shows an acceleration the drag model does not have,
-        which the filter itself would absorb for a while.
+        which the filter itself would absorb for a while. The verdict is made on
+        each accepted sample; while the window is too thin to judge (just after a
+        short occlusion) the track keeps its last verdict, so a gap the filter
+        bridges does not make the flag flicker. It never outlives the track:
+        see :meth:`expire`.
         """
-        c = self.config
-        if not (self._mode == _TRACKING and self._state is not None
-                and len(self._window) >= c.flight_min_samples
-                and self._nis_mean <= c.flight_nis_max
-                and float(self._state.position[2]) > c.landed_height_m):
+        return self._mode == _TRACKING and self._in_flight
+
+    @property
+    def last_sample_s(self) -> float | None:
+        """Measurement instant [s, host clock, like ``state.t_s``] of the last accepted sample, or None."""
+        return self._t_last
+
+    def expire(self, now_s: float) -> bool:
+        """Forget the track if no sample was accepted for longer than ``reinit_after_s``; True if it did.
+
+        ``now_s`` is the host clock (arrival time, like :meth:`update`'s ``t_s``).
+        """
+        if self._mode == _NONE or self._t_last is None:
             return False
-        if self._flight_cache[0] != self.accepted:
-            self._flight_cache = (self.accepted, self._window_is_ballistic())
-        return self._flight_cache[1]
+        if float(now_s) - self.mocap_latency_s - self._t_last <= self.config.reinit_after_s:
+            return False
+        self.expired += 1
+        self.reset()
+        return True
+
+    def _judge_flight(self) -> None:
+        """Update this track's free-flight verdict after an accepted filter update."""
+        c = self.config
+        st = self._state
+        if st is None or float(st.position[2]) <= c.landed_height_m or self._nis_mean > c.flight_nis_max:
+            self._in_flight = False
+        elif len(self._window) >= c.flight_min_samples and \
+                self._window[-1][0] - self._window[0][0] >= 0.8 * c.flight_window_s:
+            self._in_flight = self._window_is_ballistic()
+        # else: too few recent samples to judge: keep the verdict
+        if self._in_flight:
+            self._last_flight = (st.t_s, st.drag, float(st.covariance[6, 6]))
 
     def _window_is_ballistic(self) -> bool:
         c = self.config
         st = self._state
         ts = np.array([w[0] for w in self._window])
-        if ts[-1] - ts[0] < 0.8 * c.flight_window_s:
-            return False
         zs = np.array([w[1] for w in self._window])
         model, _ = propagate_ball(st.position, st.velocity, st.drag, ts - st.t_s, self.g_mps2, c.step_s)
         tau = ts - ts.mean()
@@ -328,6 +364,7 @@ class BallEstimator:
         self._buffer = []
         self._state = None
         self._t_last = None
+        self._in_flight = False
 
     def update(self, t_s: float, position_m: object) -> UpdateResult:
         """Feed one mocap position [m, arena] that arrived at host time ``t_s`` [s]."""
@@ -386,6 +423,7 @@ class BallEstimator:
         self._accepted_in_track = 0
         self._nis_mean = math.inf
         self._window.clear()
+        self._in_flight = False
         self._t_last = t
         self.accepted += 1
         if z[2] <= self.config.landed_height_m:
@@ -432,12 +470,18 @@ class BallEstimator:
         x[:3, 0] = coef[0]
         x[3:6, 0] = coef[1]
         x[6, 0] = c.drag_prior_per_m
+        drag_var = c.drag_prior_std_per_m ** 2
+        carry = self._last_flight
+        if carry is not None and 0.0 <= ts[0] - carry[0] <= DRAG_CARRY_S:
+            # the same ball, restarted (outlier streak, long occlusion): keep what was learnt of k
+            x[6, 0] = carry[1]
+            drag_var = min(carry[2] + self._q_drag * (ts[-1] - carry[0]), drag_var)
         P = np.zeros((7, 7))
         cov = XtX_inv * (4.0 * c.measurement_std_m ** 2)   # x4: hand release, unmodelled drag
         P[:3, :3] = _I3 * cov[0, 0]
         P[:3, 3:6] = P[3:6, :3] = _I3 * cov[0, 1]
         P[3:6, 3:6] = _I3 * cov[1, 1]
-        P[6, 6] = c.drag_prior_std_per_m ** 2
+        P[6, 6] = drag_var
         ekf = self._ekf
         ekf.x = x
         ekf.P = P
@@ -481,7 +525,10 @@ class BallEstimator:
         self._publish()
         if ekf.x[2, 0] <= c.landed_height_m:
             self._mode = _LANDED
+            self._in_flight = False
+            self._last_flight = None  # landed: the next flight is a new throw, its drag is its own
             return UpdateResult(UpdateStatus.ACCEPTED, "landed", d)
+        self._judge_flight()
         return UpdateResult(UpdateStatus.ACCEPTED, "filter update", d)
 
     def _publish(self) -> None:

@@ -9,10 +9,18 @@ planner is the paper's implicit feedback law. Around it:
   region the command comes from a linear law instead (critically damped PD on
   position, thrust axis steered by attitude feedback). Outside it, and for
   take-off and return, ``plan_to_rest``. The two are switched with hysteresis.
+* Throws: the throw lifecycle (``gcs.mission.throw``) says whether a throw is
+  in flight and gives its prediction; it survives tracking-invalid frames,
+  occlusions and ball-filter restarts, and every throw ends with a stated
+  reason. A throw is detected the first tick its predicted ball is above
+  ``mission.detect_height_m``; the interception time is then chosen by a scan
+  spread over ticks (``gcs.mission.timing.TimingScan``) while the vehicle
+  keeps hovering, so that no tick stalls.
 * Interception: ``plan_interception`` towards the ball position predicted at
-  the fixed interception time; the time stays fixed while the point moves. If
-  the fixed time becomes infeasible the time is chosen again among what is
-  feasible; if nothing is, the attempt is abandoned and said so.
+  the fixed interception time; the time stays fixed while the point moves and
+  while it is feasible. If the fixed time becomes infeasible the time is
+  chosen again (the same spread scan, flying best effort meanwhile); if
+  nothing is feasible, the attempt is abandoned and said so.
 * Command: thrust and body rates of eqs. (5)-(8) at the plan's start, plus an
   explicit attitude-error term (``controller.attitude_gain_per_s``) turning
   the measured thrust axis towards the planned one, and a yaw-rate law.
@@ -40,12 +48,10 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.io import frames
-from gcs.mission.timing import TimingChoice, candidate_times, choose_interception_time
+from gcs.mission.throw import BallView, EndReason, ThrowStatus, ThrowTracker
+from gcs.mission.timing import TimingChoice, TimingScan
 from gcs.planning import (InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest,
                           plan_with_bounds, thrust_and_rates)
-
-Predictor = Callable[[np.ndarray], np.ndarray]
-
 
 class Mode(enum.Enum):
     WAIT = "wait"
@@ -82,11 +88,7 @@ class TickInput:
     link_alive: bool
     armed: bool
     offboard: bool
-    ball_in_flight: bool = False
-    ball_position: np.ndarray | None = None
-    ball_velocity: np.ndarray | None = None
-    ball_predict: Predictor | None = None
-    throw_id: int = 0  # changes each time the ball estimator's track enters free flight
+    ball: BallView | None = None  # what the ball estimator says now (the throw lifecycle reads it)
 
 
 @dataclass(frozen=True)
@@ -105,9 +107,27 @@ class TickOutput:
     target_m: tuple[float, float, float] | None = None
     timing: TimingChoice | None = None
     event: str = ""  # one-off happenings worth a log line (throw accepted / refused / abandoned)
+    throw: ThrowStatus | None = None  # the throw lifecycle after this tick
+    scan_step: int = 0  # > 0: this tick ran that step of an interception-time scan (detection or re-choice)
+
+
+@dataclass(frozen=True)
+class ThrowRecord:
+    """What the controller did with one throw (for summaries; hits are the simulator's to count)."""
+
+    throw_id: int
+    detected_s: float                  #: tick at which the scan started
+    decision: str                      #: "accepted", "refused" or "lost" (the throw ended during the scan)
+    reason: str
+    feasible: bool                     #: the scan found a flyable plan at detection
+    reachable: bool                    #: some candidate passed the split search
+    t_hat_s: float | None
+    scan_steps: int                    #: ticks the scan took
+    ended: str = ""                    #: the lifecycle's end reason, once known
 
 
 TRANSITIONS_KEPT = 1000  # mode changes remembered (t, from, to, reason); bounded for long flights
+THROWS_KEPT = 10000  # throw records remembered; bounded for long flights
 
 
 @dataclass
@@ -121,23 +141,23 @@ class _Memory:
     hover_linear: bool = False
     settled_since_s: float | None = None
     t_hat_s: float | None = None
-    last_target: np.ndarray | None = None
     jerk_scale: float = 1.0  # jerk scale of the last interception plan (warm start of the rate loop)
     bounds: object = None  # per-axis bounds of the last interception plan (best-effort fallback)
-    last_target_s: float = 0.0
     rest_point: np.ndarray | None = None
     handled_throw: int | None = None
+    intercept_throw: int | None = None  # the throw being intercepted
     throws_done: int = 0
     attempted: int = 0
     declined: int = 0
+    feasible: int = 0
     reason: str = ""
     transitions: collections.deque = field(default_factory=lambda: collections.deque(maxlen=TRANSITIONS_KEPT))
+    throw_log: collections.deque = field(default_factory=lambda: collections.deque(maxlen=THROWS_KEPT))
 
 
 CHOICE_MARGIN = 0.85  # fraction of thrust-above-hover and jerk used when choosing t_hat
-PREDICT_HOLD_S = 0.15
 BEST_EFFORT_MAX_M = 0.08  # aim shifts up to this are flown at the fixed split (below the hit radius) ...
-BEST_EFFORT_HORIZON_S = 0.25  # ... and any shift this close to impact (re-choosing then is pointless)  # keep the last target this long when the ball track drops out
+BEST_EFFORT_HORIZON_S = 0.25  # ... and any shift this close to impact (re-choosing then is pointless)
 HOVER_ENTER_M = 0.15
 HOVER_EXIT_M = 0.35
 HOVER_ENTER_SPEED = 0.5
@@ -179,6 +199,11 @@ class Controller:
         self._integral_t: float | None = None
         self.m = _Memory()
         self.stop_requested = False
+        self.throws = ThrowTracker.from_config(config)
+        self._throw: ThrowStatus = self.throws.update(None, 0.0)
+        self._scan: TimingScan | None = None      # the detection scan in progress
+        self._rescan: TimingScan | None = None    # a re-choice in progress during an interception
+        self._events: list[str] = []
 
     # ------------------------------------------------------------------ public
 
@@ -193,13 +218,37 @@ class Controller:
 
     @property
     def stats(self) -> dict:
-        return dict(attempted=self.m.attempted, declined=self.m.declined, throws_seen=self.m.throws_done)
+        m = self.m
+        return dict(detected=m.throws_done, feasible_at_detection=m.feasible, attempted=m.attempted,
+                    declined=m.declined, throws_seen=self.throws.throw_id)
+
+    @property
+    def throw_records(self) -> list[ThrowRecord]:
+        """One record per detected throw, oldest first (bounded)."""
+        return list(self.m.throw_log)
 
     def request_land(self) -> None:
         self.stop_requested = True
 
     def tick(self, inp: TickInput) -> TickOutput:
-        """One controller update."""
+        """One controller update: the throw lifecycle first, then the mission."""
+        self._events = []
+        self._note_throw(self.throws.update(inp.ball, inp.t_s))
+        self._tick_scan_step = 0
+        out = self._tick(inp)
+        if self._events:
+            out = dataclasses.replace(out, event="; ".join(self._events + ([out.event] if out.event else [])))
+        return dataclasses.replace(out, throw=self._throw, scan_step=self._tick_scan_step)
+
+    def _note_throw(self, st: ThrowStatus) -> None:
+        self._throw = st
+        self._events.extend(st.events)
+        if st.end_reason is not None and st.events and self.m.throw_log:
+            last = self.m.throw_log[-1]
+            if last.throw_id == st.throw_id and not last.ended and any("ended" in e for e in st.events):
+                self.m.throw_log[-1] = dataclasses.replace(last, ended=st.end_reason.value)
+
+    def _tick(self, inp: TickInput) -> TickOutput:
         m = self.m
         t = inp.t_s
         # ---------------- faults first
@@ -273,67 +322,99 @@ class Controller:
     def _hover(self, inp: TickInput) -> TickOutput:
         m = self.m
         t = inp.t_s
-        if self.stop_requested or (self.throws_wanted and m.throws_done >= self.throws_wanted
-                                   and not inp.ball_in_flight):
+        st = self._throw
+        if self._scan is None and (self.stop_requested or (self.throws_wanted and m.throws_done >= self.throws_wanted
+                                                           and not st.in_flight)):
             self._enter(Mode.LAND, t, "throws done" if not self.stop_requested else "landing requested")
             return self._land(inp)
-        new_throw = (inp.ball_in_flight and inp.ball_predict is not None and inp.ball_position is not None
-                     and inp.ball_position[2] > self.cfg.mission.detect_height_m
-                     and inp.ball_velocity is not None and inp.ball_velocity[2] > 0.0
-                     and m.handled_throw != inp.throw_id)
-        if new_throw:
-            m.handled_throw = inp.throw_id
+        if (self._scan is None and st.in_flight and m.handled_throw != st.throw_id
+                and (not self.throws_wanted or m.throws_done < self.throws_wanted)
+                and float(st.predict(np.array([t]))[0, 2]) > self.cfg.mission.detect_height_m):
+            # detected: the scan starts now and runs over the next ticks while the vehicle hovers
+            m.handled_throw = st.throw_id
             m.throws_done += 1
-            choice = self._choose(inp)
-            if choice.t_hat_s is not None:
-                m.attempted += 1
-                m.bounds = None
-                m.jerk_scale = 1.0
-                m.t_hat_s = choice.t_hat_s
-                self._enter(Mode.INTERCEPT, t, f"throw {m.throws_done} accepted: {choice.reason}")
-                out = self._intercept(inp, timing=choice)
-                return _with_event(out, f"throw {m.throws_done} accepted: {choice.reason}")
-            m.declined += 1
-            out = self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
-            return _with_event(out, f"throw {m.throws_done} refused: {choice.reason}", timing=choice)
+            self._scan = self._new_scan()
+            self._scan_start_s = t
+        if self._scan is not None:
+            return self._scan_tick(inp)
         return self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
 
-    def _choose(self, inp: TickInput) -> TimingChoice:
+    def _new_scan(self) -> TimingScan:
+        return TimingScan(self.cfg.mission.strategy, [("margin", self.choice_limits), ("full limits", self.limits)],
+                          self.volume, plans_per_step=self.cfg.mission.scan_plans_per_tick)
+
+    def _scan_step(self, scan: TimingScan, inp: TickInput) -> TimingChoice | None:
         v = inp.vehicle
-        assert v is not None and inp.ball_predict is not None
+        assert v is not None
         mc = self.cfg.mission
-        times, pos = candidate_times(v.t_s, inp.ball_predict, mc.floor_height_m, mc.candidate_step_s,
-                                     mc.min_lead_time_s)
-        a0 = self._a0(v)
-        choice = choose_interception_time(v.t_s, v.position, v.velocity, a0, times, pos, self.choice_limits,
-                                          self.volume, mc.strategy)
-        if choice.t_hat_s is None:
-            # nothing with the margin: a throw the planner finds feasible at full limits is still taken
-            full = choose_interception_time(v.t_s, v.position, v.velocity, a0, times, pos, self.limits,
-                                            self.volume, mc.strategy)
-            if full.t_hat_s is not None:
-                return dataclasses.replace(full, reason=full.reason + " (only at full limits: no margin)")
-        return choice
+        out = scan.step(v.t_s, v.position, v.velocity, self._a0(v), self._throw.predict, mc.floor_height_m,
+                        mc.candidate_step_s, mc.min_lead_time_s)
+        self._tick_scan_step = scan.steps
+        return out
+
+    def _scan_tick(self, inp: TickInput) -> TickOutput:
+        """One step of the detection scan; hover meanwhile, intercept once a time is chosen."""
+        m = self.m
+        t = inp.t_s
+        st = self._throw
+        scan = self._scan
+        assert scan is not None
+        tid = m.handled_throw
+        if not (st.in_flight and st.throw_id == tid):
+            self._scan = None
+            why = f"throw {tid} ended during the scan ({st.end_reason.value if st.end_reason else 'replaced'})"
+            self._record(tid, t, "lost", why, None, scan)
+            return _with_event(self._go_to(inp, self.hover_point, Mode.HOVER, "hovering"), why)
+        choice = self._scan_step(scan, inp)
+        if choice is None:
+            return self._go_to(inp, self.hover_point, Mode.HOVER, f"hovering; choosing the interception time for "
+                               f"throw {tid} (scan step {scan.steps})")
+        self._scan = None
+        self._record(tid, t, "accepted" if choice.t_hat_s is not None else "refused", choice.reason, choice, scan)
+        if choice.t_hat_s is not None:
+            m.attempted += 1
+            m.feasible += 1
+            m.bounds = None
+            m.jerk_scale = 1.0
+            m.t_hat_s = choice.t_hat_s
+            m.intercept_throw = tid
+            self._rescan = None
+            text = f"throw {m.throws_done} accepted: {choice.reason}"
+            self._enter(Mode.INTERCEPT, t, text)
+            return _with_event(self._intercept(inp, timing=choice), text)
+        m.declined += 1
+        out = self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
+        return _with_event(out, f"throw {m.throws_done} refused: {choice.reason}", timing=choice)
+
+    def _record(self, tid: int | None, t: float, decision: str, reason: str, choice: TimingChoice | None,
+                scan: TimingScan) -> None:
+        self.m.throw_log.append(ThrowRecord(
+            int(tid or 0), self._scan_start_s, decision, reason, choice is not None and choice.t_hat_s is not None,
+            choice is not None and choice.reachable_found, None if choice is None else choice.t_hat_s, scan.steps))
+
+    _scan_start_s = 0.0
+    _tick_scan_step = 0
 
     def _intercept(self, inp: TickInput, timing: TimingChoice | None = None) -> TickOutput:
         m = self.m
         v = inp.vehicle
+        st = self._throw
         assert v is not None and m.t_hat_s is not None
         dt = m.t_hat_s - v.t_s
-        if inp.ball_predict is not None:
-            target = np.asarray(inp.ball_predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
-            m.last_target, m.last_target_s = target, inp.t_s
-        elif m.last_target is not None and inp.t_s - m.last_target_s <= PREDICT_HOLD_S:
-            target = m.last_target  # the ball track dropped out for a moment: keep the last prediction
-        else:
-            dt = 0.0
+        if not (st.in_flight and st.throw_id == m.intercept_throw):
+            why = st.end_reason.value if st.end_reason is not None else "replaced"
+            return self._stop_intercept(inp, f"throw {m.intercept_throw} ended ({why}); coming to rest")
         if dt <= 0.0:
-            m.t_hat_s = None
-            m.last_target = None
-            self._enter(Mode.RECOVER, inp.t_s, "interception time passed (or ball track lost); coming to rest")
-            return self._recover(inp)
-        plan = plan_interception(v.position, v.velocity, self._a0(v), target, dt, self.limits, self.volume,
-                                 jerk_scale_start=min(1.0, 1.1 * m.jerk_scale))
+            self._note_throw(self.throws.end(inp.t_s, EndReason.INTERCEPTION_PASSED))
+            return self._stop_intercept(inp, "interception time passed; coming to rest")
+        a0 = self._a0(v)
+        if timing is not None and timing.plan is not None and timing.planned_at_s == v.t_s:
+            plan = timing.plan  # made by the scan from this very state: fly it, do not plan twice
+            target = np.asarray(plan.target)
+        else:
+            target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
+            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, self.volume,
+                                     jerk_scale_start=min(1.0, 1.1 * m.jerk_scale))
         event = ""
         if plan.flyable_over_rate:
             # committed to this throw: flying over the rate limit beats abandoning it (the autopilot
@@ -344,31 +425,51 @@ class Controller:
         if not plan.ok and m.bounds is not None:
             # the throw is under way and the target drifted out of reach at the fixed time: keep the
             # last split and aim at the nearest reachable point (the hit radius forgives centimetres)
-            best, shift = plan_with_bounds(v.position, v.velocity, self._a0(v), target, dt, m.bounds, self.limits,
+            best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, m.bounds, self.limits,
                                            self.volume)
             if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S):
                 plan, event = best, f"target {100 * shift:.1f} cm out of reach at the fixed time: best effort"
-        if not plan.ok and inp.ball_predict is not None:
-            choice = self._choose(inp)
-            if choice.t_hat_s is not None and choice.plan is not None:
+        if plan.ok:
+            self._rescan = None
+        else:
+            # choose the time again, spread over ticks like the detection scan; fly best effort (or the
+            # last plan) meanwhile
+            if self._rescan is None:
+                self._rescan = self._new_scan()
+            choice = self._scan_step(self._rescan, inp)
+            if choice is not None:
+                self._rescan = None
+            if choice is not None and choice.t_hat_s is not None and choice.plan is not None:
                 event = f"fixed time became infeasible ({plan.reason}); new {choice.reason}"
                 m.t_hat_s = choice.t_hat_s
-                plan = choice.plan
-                target = np.asarray(plan.target)
                 timing = choice
+                if choice.planned_at_s == v.t_s:
+                    plan, target = choice.plan, np.asarray(choice.plan.target)
+                else:
+                    target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
+                    plan = plan_interception(v.position, v.velocity, a0, target, m.t_hat_s - v.t_s, self.limits,
+                                             self.volume)
             elif best is not None and best.ok:
-                # no other time is feasible either: keep flying at the nearest reachable point, the
+                # no other time is feasible (yet): keep flying at the nearest reachable point, the
                 # prediction may still come back (the paper saw the point move by 0.55 m)
-                plan, event = best, (f"target {100 * shift:.1f} cm out of reach and no other time feasible: "
-                                     f"best effort")
+                plan, event = best, (f"target {100 * shift:.1f} cm out of reach; "
+                                     + ("choosing the time again" if choice is None else "no other time feasible")
+                                     + ": best effort")
+            elif choice is None and self._ref_plan is not None and self._ref_plan.t_hat is not None:
+                thrust, rates = self._command_from_ref(v)
+                return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}: on the last "
+                                  f"plan while the time is chosen again", True, thrust, rates, t_hat_s=m.t_hat_s,
+                                  target_m=tuple(map(float, target)), event=f"no plan at the fixed time "
+                                  f"({plan.reason}): last plan while choosing again")
             else:
-                m.t_hat_s = None
-                self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}; {choice.reason}")
-                return _with_event(self._recover(inp), m.reason)
+                why = choice.reason if choice is not None else "no plan to fly while choosing again"
+                self._rescan = None
+                return _with_event(self._stop_intercept(inp, f"interception abandoned: {plan.reason}; {why}"),
+                                   f"interception abandoned: {plan.reason}; {why}")
         if not plan.ok:
-            m.t_hat_s = None
-            self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}")
-            return _with_event(self._recover(inp), m.reason)
+            self._rescan = None
+            return _with_event(self._stop_intercept(inp, f"interception abandoned: {plan.reason}"),
+                               f"interception abandoned: {plan.reason}")
         if plan.bounds is not None:
             m.bounds = plan.bounds
         m.jerk_scale = plan.jerk_scale
@@ -377,6 +478,14 @@ class Controller:
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
                           event=event)
+
+    def _stop_intercept(self, inp: TickInput, reason: str) -> TickOutput:
+        m = self.m
+        m.t_hat_s = None
+        m.intercept_throw = None
+        self._rescan = None
+        self._enter(Mode.RECOVER, inp.t_s, reason)
+        return self._recover(inp)
 
     def _recover(self, inp: TickInput) -> TickOutput:
         m = self.m
@@ -455,6 +564,15 @@ class Controller:
                                          self.att_gain)
         return self._finish(thrust, rates, v)
 
+    def _command_from_ref(self, v: VehicleEstimate) -> tuple[float, tuple]:
+        """The command read from the last plan at this instant (no new plan this tick)."""
+        plan = self._ref_plan
+        assert plan is not None
+        _, _, acc, jerk = plan.sample(max(v.t_s - self._ref_t0, 0.0) + self.lookahead)
+        thrust, rates = thrust_and_rates(np.asarray(acc) - self.ki * self._integral, jerk, v.R, self.g,
+                                         self.att_gain)
+        return self._finish(thrust, rates, v)
+
     def _linear_law(self, v: VehicleEstimate, goal: np.ndarray, v_goal: np.ndarray) -> tuple[float, tuple]:
         """PID on position (triple pole), thrust axis steered by attitude feedback; no bang-bang."""
         self._ref_plan = None
@@ -510,6 +628,11 @@ class Controller:
         self._ref_plan = None
         self._integral_t = None
         self.m.t_hat_s = None
+        self.m.intercept_throw = None
+        self._rescan = None
+        if self._scan is not None:
+            self._record(self.m.handled_throw, inp.t_s, "lost", f"failsafe during the scan: {why}", None, self._scan)
+            self._scan = None
         self._enter(Mode.FAILSAFE, inp.t_s, why)
         return _with_event(self._level_descend(inp, Mode.FAILSAFE, why), f"FAILSAFE: {why}")
 
@@ -525,6 +648,9 @@ class Controller:
 
     def _enter(self, mode: Mode, t: float, reason: str) -> None:
         m = self.m
+        if mode is not Mode.HOVER and self._scan is not None:  # left hover mid-scan: the throw is not flown
+            self._record(m.handled_throw, t, "lost", f"left hover during the scan: {reason}", None, self._scan)
+            self._scan = None
         if mode is not m.mode:
             m.transitions.append((t, m.mode.value, mode.value, reason))
         m.mode = mode

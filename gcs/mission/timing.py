@@ -1,11 +1,8 @@
 """Choice of the interception time (paper Section VI-B), pure logic with time as an argument.
 
 When a throw is detected the ball's path is predicted at discrete times up to
-the moment it falls below the floor height. Each candidate is screened with
-the vectorised reachable-set check (a necessary condition, with the largest
-per-axis bounds any effort split can give), then checked with the full 3D
-plan (volume and body rates included). The interception time is then fixed
-by ``strategy``:
+the moment it falls below the floor height. The interception time is then
+fixed by ``strategy`` among the feasible candidates:
 
 * ``middle``: the middle of the feasible range (the paper's choice);
 * ``earliest``: the first feasible time;
@@ -13,19 +10,34 @@ by ``strategy``:
 * ``largest_margin``: the feasible time whose target lies deepest inside the
   reachable set (smallest normalised distance to a bound, maximised).
 
-Candidates that pass the screen get the planner's split search, vectorised
-over all of them (``split_feasible``: the same closed-form reach test the 3D
-plan uses); the full plan (with the volume and body rates) is then made for
-the preferred candidates in order until one is flyable. ``lowest_speed``
-needs the speed of every feasible candidate, so it plans them all (slow).
-The candidates and their feasibility are returned for plots (Figure 3).
+The scan never stalls a controller tick: :class:`TimingScan` does it in
+steps, one per tick, each bounded by about one 3D plan:
+
+1. candidates (prediction until the floor) and the vectorised reachable-set
+   screen (a necessary condition, with the largest per-axis bounds any effort
+   split can give), for every limit set;
+2. the planner's vectorised split search over the screened candidates
+   (``split_feasible``: the same closed-form reach test the 3D plan uses),
+   first with the choice limits (a margin below the vehicle's), and only if
+   nothing passes, in the next step, with the full limits;
+3. full 3D plans (volume and body rates) of the preferred candidates,
+   ``plans_per_step`` per step, until one is flyable (at most ``max_tries``
+   per limit set). ``lowest_speed`` needs the speed at impact, which only a
+   plan gives: it plans ``speed_samples`` candidates spread over the feasible
+   range, then refines around the slowest by halving the spacing.
+
+The plan that settles the choice is made from the state passed to that step,
+so the controller can fly it in the same tick. :func:`choose_interception_time`
+runs a scan to the end at one instant (tests, benchmarks). The candidates and
+their verdicts are kept for plots (Figure 3).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -33,47 +45,82 @@ from gcs.planning import InterceptionPlan, VehicleLimits, Volume, plan_intercept
 from gcs.planning.spatial import split_feasible
 
 STRATEGIES = ("middle", "earliest", "lowest_speed", "largest_margin")
+Predictor = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
 class Candidate:
-    """One candidate interception time and what the planner says of it."""
+    """One candidate interception time and what the scan says of it."""
 
     t_s: float                     # absolute time [s]
     position: tuple[float, float, float]  # predicted ball position [m]
     reachable: bool                # passed the reachable-set screen
     planned: bool                  # a full plan was made
-    feasible: bool                 # the full plan is OK
+    feasible: bool                 # the full plan is OK, or (not planned) an effort split reaches it
     status: str                    # plan status value, or the screen's verdict
     margin: float                  # normalised margin to the reachable bounds (>0 inside)
     speed_mps: float               # vehicle speed at the candidate time (nan if not planned)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TimingChoice:
-    """The chosen interception time (absolute) or None, with every candidate."""
+    """The chosen interception time (absolute) or None, with every candidate's verdict."""
 
     t_hat_s: float | None
     plan: InterceptionPlan | None
     strategy: str
     reason: str
-    candidates: tuple[Candidate, ...]
+    times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    reach: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    margin: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    split_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    plans: dict = field(default_factory=dict)    # candidate index -> (ok, status, speed at impact)
+    limits_label: str = ""                      # which limit set settled it ("margin", "full limits")
+    planned_at_s: float | None = None           # the instant ``plan`` was made from
+    steps: int = 0                              # scan steps (ticks) it took
+    reachable_found: bool = False               # some candidate passed the split search
+
+    @cached_property
+    def candidates(self) -> tuple[Candidate, ...]:
+        out = []
+        for i in range(len(self.times_s)):
+            p = self.plans.get(i)
+            reach = bool(self.reach[i])
+            if p is not None:
+                ok, status, speed = p
+            else:
+                ok = bool(self.split_ok[i])
+                status = ("screened out" if not reach else
+                          "reachable (split found)" if ok else "no effort split reaches it")
+                speed = float("nan")
+            out.append(Candidate(float(self.times_s[i]), tuple(map(float, self.positions[i])), reach, p is not None,
+                                 ok, status, float(self.margin[i]), speed))
+        return tuple(out)
 
     @property
     def feasible_times(self) -> list[float]:
         return [c.t_s for c in self.candidates if c.feasible]
 
 
-def candidate_times(now_s: float, predict: Callable[[np.ndarray], np.ndarray], floor_height_m: float,
-                    step_s: float, min_lead_s: float, horizon_s: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
-    """Times [s] from now+min_lead until the predicted ball falls below the floor height, and positions."""
+def candidate_times(now_s: float, predict: Predictor, floor_height_m: float, step_s: float, min_lead_s: float,
+                    horizon_s: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Times [s] from now+min_lead until the predicted ball falls below the floor height, and positions.
+
+    The prediction is asked for 1 s at a time (a throw seldom has more left), up to ``horizon_s``.
+    """
     if not (math.isfinite(now_s) and step_s > 0 and horizon_s > 0 and min_lead_s >= 0):
         raise ValueError("candidate_times: now_s finite, step_s > 0, horizon_s > 0, min_lead_s >= 0")
     times = now_s + min_lead_s + np.arange(0.0, horizon_s, step_s)
-    pos = np.asarray(predict(times), dtype=float)
-    below = np.flatnonzero(pos[:, 2] < floor_height_m)
-    end = int(below[0]) if below.size else len(times)
-    return times[:end], pos[:end]
+    chunk = max(1, int(round(1.0 / step_s)))
+    n = 0
+    while True:
+        n = min(len(times), n + chunk)
+        pos = np.asarray(predict(times[:n]), dtype=float).reshape(-1, 3)
+        below = np.flatnonzero(pos[:, 2] < floor_height_m)
+        if below.size or n == len(times):
+            end = int(below[0]) if below.size else n
+            return times[:end], pos[:end]
 
 
 def _outer_bounds(limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray]:
@@ -99,74 +146,230 @@ def screen(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, dt_s: np.ndarray, tar
     return ok, margin
 
 
+def _check_candidates(times_s: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    times_s = np.asarray(times_s, dtype=float).ravel()
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if len(times_s) != len(positions):
+        raise ValueError("times_s and positions must have the same length")
+    if not (np.all(np.isfinite(times_s)) and np.all(np.isfinite(positions))):
+        raise ValueError("times_s and positions must be finite")
+    return times_s, positions
+
+
+class TimingScan:
+    """The interception-time choice as a sequence of bounded steps (pure: the caller owns the tick).
+
+    ``stages`` are (label, limits) tried in order: a stage is used only when the
+    ones before it found nothing flyable. Call :meth:`step` once per tick with
+    the current time and vehicle state (p0, v0, a0 at ``now_s``) until it
+    returns a :class:`TimingChoice` (``t_hat_s`` None: nothing feasible, with
+    the reason).
+    """
+
+    def __init__(self, strategy: str, stages: Sequence[tuple[str, VehicleLimits]], volume: Volume | None,
+                 plan_criterion: str = "min_time_to_rest", plans_per_step: int = 1, max_tries: int = 8,
+                 speed_samples: int = 5) -> None:
+        if strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+        if not stages:
+            raise ValueError("TimingScan needs at least one (label, limits) stage")
+        if plans_per_step < 1 or max_tries < 1 or speed_samples < 2:
+            raise ValueError("plans_per_step >= 1, max_tries >= 1 and speed_samples >= 2")
+        self.strategy = strategy
+        self.stages = list(stages)
+        self.volume = volume
+        self.criterion = plan_criterion
+        self.plans_per_step = int(plans_per_step)
+        self.max_tries = int(max_tries)
+        self.speed_samples = int(speed_samples)
+        self.steps = 0
+        self.result: TimingChoice | None = None
+        self._times: np.ndarray | None = None
+        self._pos = np.zeros((0, 3))
+        self._reach: list[np.ndarray] = []
+        self._margin: list[np.ndarray] = []
+        self._stage = 0
+        self._split: np.ndarray | None = None       # split_feasible of the current stage
+        self._queue: list[int] = []                  # candidates still to plan in this stage
+        self._tried = 0
+        self._plans: dict[int, tuple[bool, str, float]] = {}
+        self._spacing = 0                            # lowest_speed: refinement spacing [candidates]
+        self._best: tuple | None = None              # lowest_speed: (index, plan, planned at, speed)
+        self._reachable_found = False
+        self._reasons: list[str] = []
+
+    # ------------------------------------------------------------------ input
+
+    def set_candidates(self, times_s: np.ndarray, positions: np.ndarray) -> None:
+        """Fix the candidates (absolute times [s], predicted ball positions [m]) before the first step."""
+        self._times, self._pos = _check_candidates(times_s, positions)
+
+    @property
+    def done(self) -> bool:
+        return self.result is not None
+
+    # ------------------------------------------------------------------ steps
+
+    def step(self, now_s: float, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray,
+             predict: Predictor | None = None, floor_height_m: float | None = None, candidate_step_s: float = 0.01,
+             min_lead_s: float = 0.05) -> TimingChoice | None:
+        """One bounded part of the scan. Without candidates yet, ``predict`` makes them from ``now_s``."""
+        if self.result is not None:
+            return self.result
+        self.steps += 1
+        p0, v0, a0 = (np.asarray(x, dtype=float) for x in (p0, v0, a0))
+        if self._times is None:
+            if predict is None or floor_height_m is None:
+                raise ValueError("TimingScan.step: no candidates; pass predict and floor_height_m")
+            self.set_candidates(*candidate_times(now_s, predict, floor_height_m, candidate_step_s, min_lead_s))
+        if not self._reach:
+            return self._screen(now_s, p0, v0, a0)
+        if self._split is None:
+            return self._split_step(now_s, p0, v0, a0)
+        return self._plan_step(now_s, p0, v0, a0, predict)
+
+    def _screen(self, now_s, p0, v0, a0) -> TimingChoice | None:
+        assert self._times is not None
+        dt = self._times - now_s
+        if not np.any(dt > 0.0):
+            return self._finish(None, None, "no candidate time ahead", now_s)
+        for _, lim in self.stages:
+            ok, margin = screen(p0, v0, a0, np.maximum(dt, 0.0), self._pos, lim)
+            self._reach.append(ok & (dt > 0.0))
+            self._margin.append(margin)
+        return None
+
+    def _split_step(self, now_s, p0, v0, a0) -> TimingChoice | None:
+        assert self._times is not None
+        label, lim = self.stages[self._stage]
+        dt = self._times - now_s
+        idx = np.flatnonzero(self._reach[self._stage] & (dt > 0.0))
+        split = np.zeros(len(dt), dtype=bool)
+        if idx.size:
+            split[idx] = split_feasible(p0, v0, a0, dt[idx], self._pos[idx], lim)
+        self._split = split
+        feas = np.flatnonzero(split)
+        if feas.size:
+            self._reachable_found = True
+            self._queue = self._order(feas)
+            self._tried = 0
+            return None
+        self._reasons.append(f"{label}: " + ("outside the reachable set" if not idx.size
+                                             else "no effort split reaches it"))
+        return self._next_stage(now_s)
+
+    def _order(self, feas: np.ndarray) -> list[int]:
+        """Candidates to plan, most preferred first (for lowest_speed: the first spread sample)."""
+        t = self._times
+        assert t is not None
+        if self.strategy == "middle":
+            t_mid = 0.5 * (t[feas[0]] + t[feas[-1]])
+            return sorted(feas.tolist(), key=lambda i: (abs(t[i] - t_mid), i))
+        if self.strategy == "earliest":
+            return feas.tolist()
+        if self.strategy == "largest_margin":
+            m = self._margin[self._stage]
+            return sorted(feas.tolist(), key=lambda i: (-m[i], i))
+        n = min(self.speed_samples, feas.size)
+        pick = np.unique(np.round(np.linspace(0, feas.size - 1, n)).astype(int))
+        self._spacing = max(1, int(round((feas[-1] - feas[0]) / max(n - 1, 1))))
+        self._best = None
+        return [int(feas[j]) for j in pick]
+
+    def _next_stage(self, now_s: float) -> TimingChoice | None:
+        self._stage += 1
+        self._split = None
+        self._queue = []
+        if self._stage < len(self.stages):
+            return None
+        why = "; ".join(self._reasons) if self._reasons else "nothing flyable"
+        return self._finish(None, None, "no feasible interception time: " + why, now_s)
+
+    def _plan_step(self, now_s, p0, v0, a0, predict) -> TimingChoice | None:
+        assert self._times is not None
+        label, lim = self.stages[self._stage]
+        for _ in range(self.plans_per_step):
+            i = self._pop_live(now_s)
+            if i is None:
+                break
+            target = self._pos[i] if predict is None else \
+                np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
+            dt = float(self._times[i] - now_s)
+            plan = plan_interception(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
+            self._tried += 1
+            speed = float(np.linalg.norm(plan.sample(dt)[1])) if plan.ok else float("nan")
+            self._plans[i] = (plan.ok, plan.status.value, speed)
+            if not plan.ok:
+                self._reasons.append(f"{label}: {plan.reason.split(':')[0]}")
+            elif self.strategy != "lowest_speed":
+                return self._finish(i, plan, self._why(i, now_s, label), now_s)
+            elif self._best is None or speed < self._best[3]:
+                self._best = (i, plan, now_s, speed)
+        if self.strategy == "lowest_speed":
+            return self._refine_speed(now_s, label)
+        if not self._queue or self._tried >= self.max_tries:
+            return self._next_stage(now_s)
+        return None
+
+    def _pop_live(self, now_s: float) -> int | None:
+        assert self._times is not None
+        while self._queue:
+            i = self._queue.pop(0)
+            if self._times[i] > now_s and i not in self._plans:
+                return i
+        return None
+
+    def _refine_speed(self, now_s: float, label: str) -> TimingChoice | None:
+        """lowest_speed: after the spread sample, plan the neighbours of the slowest at half the spacing."""
+        if self._queue:
+            return None
+        if self._best is None:
+            return self._next_stage(now_s)
+        split = self._split
+        assert split is not None
+        best = self._best[0]
+        while self._spacing > 1 and not self._queue:
+            self._spacing //= 2
+            self._queue = [j for j in (best - self._spacing, best + self._spacing)
+                           if 0 <= j < len(split) and split[j] and j not in self._plans]
+        if self._queue:
+            return None
+        i, plan, t_plan, _ = self._best
+        return self._finish(i, plan, self._why(i, t_plan, label), t_plan)
+
+    def _why(self, i: int, now_s: float, label: str) -> str:
+        assert self._times is not None and self._split is not None
+        feas = np.flatnonzero(self._split)
+        t = self._times
+        extra = "" if self._stage == 0 else f" (only at {label}: no margin)"
+        return (f"{self.strategy}: t_hat {t[i] - now_s:.3f} s ahead, feasible {t[feas[0]] - now_s:.3f}.."
+                f"{t[feas[-1]] - now_s:.3f} s{extra}")
+
+    def _finish(self, i: int | None, plan: InterceptionPlan | None, reason: str, now_s: float) -> TimingChoice:
+        times = self._times if self._times is not None else np.zeros(0)
+        stage = min(self._stage, len(self.stages) - 1)
+        n = len(times)
+        self.result = TimingChoice(
+            None if i is None else float(times[i]), plan, self.strategy, reason, times, self._pos,
+            self._reach[stage] if self._reach else np.zeros(n, bool),
+            self._margin[stage] if self._margin else np.full(n, np.nan),
+            self._split if self._split is not None else np.zeros(n, bool), dict(self._plans),
+            self.stages[stage][0] if i is not None else "", now_s if plan is not None else None, self.steps,
+            self._reachable_found)
+        return self.result
+
+
 def choose_interception_time(now_s: float, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray,
                              times_s: np.ndarray, positions: np.ndarray, limits: VehicleLimits,
                              volume: Volume | None, strategy: str = "middle",
                              plan_criterion: str = "min_time_to_rest") -> TimingChoice:
     """Fix the interception time among ``times_s`` (absolute) with predicted ball ``positions``.
 
-    The vehicle state (p0, v0, a0) is at ``now_s``.
+    The whole scan at one instant (the vehicle state p0, v0, a0 is at ``now_s``).
     """
-    if strategy not in STRATEGIES:
-        raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-    times_s = np.asarray(times_s, dtype=float)
-    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
-    if len(times_s) != len(positions):
-        raise ValueError("times_s and positions must have the same length")
-    if not (np.all(np.isfinite(times_s)) and np.all(np.isfinite(positions))):
-        raise ValueError("times_s and positions must be finite")
-    dt = times_s - now_s
-    valid = dt > 0.0
-    times_s, positions, dt = times_s[valid], positions[valid], dt[valid]
-    n = len(times_s)
-    if n == 0:
-        return TimingChoice(None, None, strategy, "no candidate time ahead", ())
-    reach, margin = screen(p0, v0, a0, dt, positions, limits)
-    plans: dict[int, InterceptionPlan] = {}
-
-    def plan(i: int) -> InterceptionPlan:
-        if i not in plans:
-            plans[i] = plan_interception(p0, v0, a0, positions[i], dt[i], limits, volume, plan_criterion)
-        return plans[i]
-
-    idx = np.flatnonzero(reach)
-    split_ok = np.zeros(n, dtype=bool)
-    if idx.size:
-        split_ok[idx] = split_feasible(p0, v0, a0, dt[idx], positions[idx], limits)
-    if strategy == "lowest_speed":
-        # needs the speed at impact of every feasible candidate: a full plan each
-        feas_idx = [int(i) for i in np.flatnonzero(split_ok) if plan(int(i)).ok]
-    else:
-        feas_idx = [int(i) for i in np.flatnonzero(split_ok)]
-    cands = []
-    for i in range(n):
-        p = plans.get(i)
-        speed = float("nan")
-        if p is not None and p.ok:
-            speed = float(np.linalg.norm(p.sample(dt[i])[1]))
-        status = p.status.value if p is not None else ("screened out" if not reach[i] else "not planned")
-        ok = bool(split_ok[i]) if p is None else p.ok
-        if p is None and reach[i]:
-            status = "reachable (split found)" if split_ok[i] else "no effort split reaches it"
-        cands.append(Candidate(float(times_s[i]), tuple(map(float, positions[i])), bool(reach[i]), p is not None,
-                               ok, status, float(margin[i]), speed))
-    if not feas_idx:
-        reasons = sorted({p.reason.split(":")[0] for p in plans.values()}) or ["outside the reachable set"]
-        return TimingChoice(None, None, strategy, "no feasible interception time: " + "; ".join(reasons),
-                            tuple(cands))
-    if strategy == "middle":
-        t_mid = 0.5 * (times_s[feas_idx[0]] + times_s[feas_idx[-1]])
-        order = sorted(feas_idx, key=lambda i: abs(times_s[i] - t_mid))
-    elif strategy == "earliest":
-        order = list(feas_idx)
-    elif strategy == "lowest_speed":
-        order = sorted(feas_idx, key=lambda i: cands[i].speed_mps)
-    else:
-        order = sorted(feas_idx, key=lambda i: -margin[i])
-    for i in order:  # the full plan (volume, body rates) for the preferred ones only
-        if plan(i).ok:
-            return TimingChoice(float(times_s[i]), plan(i), strategy,
-                                f"{strategy}: t_hat {times_s[i] - now_s:.3f} s ahead, feasible "
-                                f"{times_s[feas_idx[0]] - now_s:.3f}..{times_s[feas_idx[-1]] - now_s:.3f} s",
-                                tuple(cands))
-    return TimingChoice(None, None, strategy, "no feasible interception time after refinement", tuple(cands))
+    scan = TimingScan(strategy, [("limits", limits)], volume, plan_criterion)
+    scan.set_candidates(times_s, positions)
+    while True:
+        out = scan.step(now_s, p0, v0, a0)
+        if out is not None:
+            return out

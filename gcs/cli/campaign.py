@@ -1,0 +1,151 @@
+"""`gcs campaign`: lockstep SITL over every named profile in configs/, one summary table.
+
+Each profile is a YAML file in ``configs/`` (an arena behaviour or a mocap
+rate, the hard throw envelope); each run is exactly ``gcs sitl --lockstep
+--profile NAME --throws N --seed S``, one after the other in this process.
+``--strategies`` adds the four interception-time strategies on ``sim_hard``
+(its ``middle`` run is the profile's own). Hits are the simulator's. Prints a
+Markdown table (the README's) and writes one JSON summary per run plus
+``campaign.json`` to ``--out``. The targets of issue 8 are printed next to
+the figures; the command reports them and never fails on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from gcs.cli.sitl import profile_path, run_lockstep, write_json
+from gcs.config import ConfigError, config_with
+from gcs.mission.timing import STRATEGIES
+from sim_bridge.config import load_sitl_config
+
+#: profile -> throws per run (issue 8: >= 100 seeded throws per profile, 200 on sim_hard)
+PROFILES: dict[str, int] = {
+    "default": 100,
+    "arena_untracked_after_landing": 100,
+    "arena_hand_visible": 100,
+    "arena_appears_mid_flight": 100,
+    "arena_occlusions": 100,
+    "mocap_100hz": 100,
+    "mocap_240hz": 100,
+    "mocap_360hz": 100,
+    "sim_hard": 200,
+}
+HIT_TARGET = {"sim_hard": 0.97}  # hits among attempted; 0.99 elsewhere
+DETECTION_TICK_TARGET_MS = 2.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--only", help="comma-separated profile names (default: all of " + ", ".join(PROFILES) + ")")
+    p.add_argument("--throws", type=int, default=None, help="throws per run instead of the profile's count")
+    p.add_argument("--seed", type=int, default=1, help="thrower seed of every run (default 1)")
+    p.add_argument("--strategies", action="store_true",
+                   help="also run sim_hard with each interception-time strategy (the README table)")
+    p.add_argument("--out", default="runs/campaign", help="folder for the JSON summaries (default runs/campaign)")
+    p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+
+
+def plan_runs(only: str | None, strategies: bool) -> list[tuple[str, str | None]]:
+    """(profile, strategy override or None) in the order they run."""
+    names = list(PROFILES) if not only else [n.strip() for n in only.split(",") if n.strip()]
+    for n in names:
+        profile_path(n)  # a clear error for an unknown name, before anything runs
+    runs: list[tuple[str, str | None]] = [(n, None) for n in names]
+    if strategies:
+        runs += [("sim_hard", s) for s in STRATEGIES if s != "middle"]
+    return runs
+
+
+def run_one(profile: str, strategy: str | None, throws: int, seed: int, quiet: bool) -> dict:
+    """One lockstep run of a profile (optionally with another strategy); the sitl JSON summary."""
+    cfg = load_sitl_config(profile_path(profile))
+    if strategy is not None:
+        cfg = config_with(cfg, mission__strategy=strategy)
+    t0 = time.monotonic()
+    s = run_lockstep(cfg, throws, seed, 30.0 + 15.0 * throws, None, quiet)
+    s["wall_time_s"] = time.monotonic() - t0
+    s["profile"] = profile
+    return s
+
+
+def row(s: dict) -> dict:
+    """The campaign table's figures for one run summary."""
+    rate = s["hit_rate_among_attempted"]
+    target = HIT_TARGET.get(s["profile"], 0.99)
+    dt = s["detection_tick_ms"]
+    return dict(profile=s["profile"], strategy=s["strategy"], throws=s["throws"], detected=s["detected"],
+                feasible_at_detection=s["feasible_at_detection"], attempted=s["attempted"],
+                feasible_not_attempted=s["feasible_not_attempted"], hits_among_attempted=s["hits_among_attempted"],
+                hit_rate_among_attempted=rate, hit_target=target,
+                hit_target_met=rate is not None and rate >= target,
+                closest_approach_median_m=s["closest_approach_attempted_m"]["p50"],
+                detection_tick_p50_ms=dt["p50"], detection_tick_p99_ms=dt["p99"],
+                detection_tick_cpu_p99_ms=s["detection_tick_cpu_ms"]["p99"],
+                intercept_tick_p99_ms=s["intercept_tick_ms"]["p99"],
+                wall_time_s=s.get("wall_time_s"))
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown: one line per run."""
+    head = ("| profile | strategy | throws | detected | feasible at detection | attempted | hits among attempted "
+            "| median closest approach | detection tick p50 / p99 (CPU p99) | intercept tick p99 |\n"
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
+    lines = []
+    for r in rows:
+        rate = r["hit_rate_among_attempted"]
+        ca = r["closest_approach_median_m"]
+        lines.append(
+            f"| {r['profile']} | {r['strategy']} | {r['throws']} | {r['detected']} | {r['feasible_at_detection']} "
+            f"| {r['attempted']} | {r['hits_among_attempted']}/{r['attempted']}"
+            + (f" = {100 * rate:.1f}%" if rate is not None else "")
+            + f" | {'n/a' if ca is None else f'{100 * ca:.1f} cm'} "
+            f"| {_ms(r['detection_tick_p50_ms'])} / {_ms(r['detection_tick_p99_ms'])} "
+            f"({_ms(r['detection_tick_cpu_p99_ms'])}) ms | {_ms(r['intercept_tick_p99_ms'])} ms |")
+    return head + "\n".join(lines)
+
+
+def _ms(x) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="gcs campaign", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    a = p.parse_args(argv)
+    if a.throws is not None and not 1 <= a.throws <= 100000:
+        raise SystemExit("gcs campaign: --throws must be between 1 and 100000")
+    if not 0 <= a.seed < 2 ** 31:
+        raise SystemExit("gcs campaign: --seed must be in [0, 2^31)")
+    runs = plan_runs(a.only, a.strategies)
+    out = Path(a.out)
+    rows = []
+    for profile, strategy in runs:
+        n = a.throws if a.throws is not None else PROFILES.get(profile, 100)
+        label = profile + (f" ({strategy})" if strategy else "")
+        print(f"== {label}: {n} throws, seed {a.seed}", flush=True)
+        try:
+            s = run_one(profile, strategy, n, a.seed, a.quiet)
+        except ConfigError as exc:
+            print(f"gcs campaign: {profile}: {exc}", file=sys.stderr)
+            return 2
+        name = profile + (f"-{strategy}" if strategy else "")
+        write_json(out / f"{name}.json", s)
+        rows.append(row(s))
+        r = rows[-1]
+        print(f"   {r['hits_among_attempted']}/{r['attempted']} hits among attempted, "
+              f"{r['feasible_at_detection']} feasible at detection, {r['detected']}/{r['throws']} detected, "
+              f"{r['wall_time_s']:.0f} s", flush=True)
+    write_json(out / "campaign.json", dict(seed=a.seed, rows=rows,
+                                           targets=dict(hits_among_attempted=HIT_TARGET, default_hit_target=0.99,
+                                                        detection_tick_p99_ms=DETECTION_TICK_TARGET_MS)))
+    print(table(rows))
+    missed = [r for r in rows if not r["hit_target_met"] or r["feasible_not_attempted"]]
+    for r in missed:
+        print(f"target missed: {r['profile']} ({r['strategy']}): hits among attempted "
+              f"{r['hits_among_attempted']}/{r['attempted']} (target {100 * r['hit_target']:.0f}%), "
+              f"{r['feasible_not_attempted']} feasible throws not attempted")
+    return 0
