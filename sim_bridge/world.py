@@ -284,6 +284,15 @@ class World:
         self._release()
         return self.throw
 
+    def occlude_ball(self, duration_s: float) -> None:
+        """Hide the ball from the mocap for duration_s from now (sent tracking-invalid at its last seen
+        position), as the configured occlusions do (tests and scripted arenas)."""
+        if not (math.isfinite(duration_s) and duration_s >= 0.0):
+            raise ValueError(f"occlude_ball: duration_s must be >= 0 s, got {duration_s!r}")
+        self._occluded_until_s = self.t_s + float(duration_s)
+        self._occluded_at = self._last_ball_sent
+        self.ball_occlusions += 1
+
     def _release(self) -> None:
         th = self.throw
         assert th is not None

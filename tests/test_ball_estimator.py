@@ -357,3 +357,78 @@ def test_fuzzed_input_raises_only_value_error_and_state_stays_finite():
                 assert math.isfinite(s.drag) and s.drag >= 0.0
 
     check()
+
+
+# --------------------------------------------------------------------- expiry (issue 8)
+
+
+def test_a_ball_that_leaves_the_stream_stops_being_in_flight():
+    """Issue 8 item 1: the stream stops just above the landed height; in_flight and the track expire."""
+    rng = np.random.default_rng(31)
+    ts, tr = flight(0.1, np.arange(0.0, 1.6, 0.005))
+    keep = tr[:, 2] > 0.1
+    feed(est := est0(), ts[keep], tr[keep, :3] + rng.normal(0, 0.001, (int(keep.sum()), 3)))
+    assert est.in_flight and not est.landed
+    t_last = ts[keep][-1]
+    assert est.last_sample_s == pytest.approx(t_last)
+    assert not est.expire(t_last + est.config.reinit_after_s - 0.01) and est.in_flight
+    assert est.expire(t_last + est.config.reinit_after_s + 0.01)
+    assert not est.in_flight and est.state is None and est.expired == 1
+    assert not est.expire(t_last + 10.0)  # nothing left to expire
+
+
+def test_a_ball_on_the_floor_does_not_expire_while_it_is_seen():
+    ts, tr = flight(0.1, np.arange(0.0, 1.6, 0.005))
+    est = est0()
+    feed(est, ts, tr[:, :3])
+    t = ts[-1]
+    for _ in range(200):  # 1 s on the floor, still streamed
+        t += 0.005
+        est.update(t, np.array([tr[-1, 0], tr[-1, 1], 0.02]))
+        assert not est.expire(t + 0.001)
+    assert est.landed
+
+
+def test_in_flight_verdict_survives_a_short_occlusion_without_flicker():
+    rng = np.random.default_rng(32)
+    ts, tr = flight(0.1, np.arange(0.0, 1.6, 0.005))
+    meas = tr[:, :3] + rng.normal(0, 0.001, (len(ts), 3))
+    est = est0()
+    gap = (ts > 0.4) & (ts < 0.6)  # 0.2 s occlusion, below reinit_after_s
+    seen = []
+    for t, z, hidden in zip(ts, meas, gap):
+        if not hidden:
+            est.update(t, z)
+            if t > 0.15:
+                seen.append(est.in_flight)
+    assert all(seen) and est.reinits == 0
+
+
+def test_a_restart_inside_a_flight_keeps_the_drag_estimate_and_a_new_throw_does_not():
+    rng = np.random.default_rng(33)
+    k = 0.03  # far from the prior (0.1): a restart that forgot it would be plain to see
+    ts, tr = flight(k, np.arange(0.0, 1.6, 0.005))
+    meas = tr[:, :3] + rng.normal(0, 0.001, (len(ts), 3))
+    est = est0()
+    gap = (ts > 0.6) & (ts < 0.95)  # 0.35 s > reinit_after_s: the filter restarts
+    restarted_at = None
+    for t, z, hidden in zip(ts, meas, gap):
+        if hidden:
+            continue
+        r = est.update(t, z)
+        if r.status is UpdateStatus.REINITIALISED and t > 0.5:
+            restarted_at = t
+        if restarted_at is not None and est.state is not None and restarted_at < t:
+            break
+    assert est.reinits == 1
+    assert abs(est.state.drag - k) < 0.02, est.state.drag  # inherited, not the 0.1 prior
+    assert est.state.covariance[6, 6] < est.config.drag_prior_std_per_m ** 2 / 4
+    # a landing in between: the next flight is a new throw and starts from the prior
+    t = ts[-1]
+    for _ in range(10):
+        t += 0.005
+        est.update(t, np.array([tr[-1, 0], tr[-1, 1], 0.02]))
+    assert est.landed
+    ts2, tr2 = flight(k, np.arange(0.0, 0.05, 0.005))
+    feed(est, t + 0.005 + ts2, tr2[:, :3])
+    assert est.state.drag == pytest.approx(est.config.drag_prior_per_m, abs=0.02)

@@ -18,8 +18,8 @@ from sim_bridge.world import World
 
 
 class Rig:
-    def __init__(self, throws=0, seed=1):
-        self.cfg = cfg = default_sitl_config()
+    def __init__(self, throws=0, seed=1, cfg=None):
+        self.cfg = cfg = cfg or default_sitl_config()
         self.net = MemoryNetwork()
         self.world = World(cfg, network=self.net, max_throws=throws, seed=seed, results_file="")
         self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint(parse_address(cfg.sim.link.gcs_address)),
@@ -165,5 +165,49 @@ def test_a_stall_of_the_ground_station_mid_throw_is_survived():
         r.run(5.0, until=lambda o: len(r.world.results) >= 1)
         assert r.world.results and r.world.results[0].hit, r.world.results
         assert r.loop.stats.rejected_vehicle_poses == 0  # queued frames got distinct arrival times
+    finally:
+        r.close()
+
+
+@pytest.mark.parametrize("occlusion_s, restarts", [(0.2, False), (0.38, True)])
+def test_an_occlusion_mid_interception_keeps_the_throw_and_its_time(occlusion_s, restarts):
+    """Issue 8 item 2: the ball vanishes for 0.2 s (the filter bridges it) or 0.38 s (the filter restarts,
+    drag estimate kept): the controller flies on the prediction, keeps its fixed interception time and the
+    throw's id, and the simulator counts a hit."""
+    r = Rig(throws=1, seed=1)
+    try:
+        out = r.run(30.0, until=lambda o: o.mode is Mode.INTERCEPT)
+        assert out is not None
+        t_hat, tid = out.t_hat_s, out.throw.throw_id
+        tracks = r.loop.ball.tracks
+        r.run(0.15)
+        r.world.occlude_ball(occlusion_s)
+        seen = []
+        r.run(5.0, until=lambda o: (seen.append(o), len(r.world.results) >= 1)[1])
+        during = [o for o in seen if o.t_s < t_hat - 0.01]
+        assert during and all(o.mode is Mode.INTERCEPT and o.t_hat_s == t_hat for o in during)
+        assert all(o.throw.throw_id == tid and o.throw.in_flight for o in during)
+        assert (r.loop.ball.tracks > tracks) is restarts
+        assert any("ball track restarted" in o.event for o in seen) is restarts
+        ends = [o.event for o in seen if " ended: " in o.event]
+        assert len(ends) == 1 and "throw 1 ended: interception time passed" in ends[0], ends
+        assert r.world.results[0].hit, r.world.results
+    finally:
+        r.close()
+
+
+def test_a_ball_sent_untracked_after_landing_does_not_block_the_next_throws():
+    """Issue 8 item 1: with the ball lost from the stream just above the landed height, every throw is still
+    detected and flown (before: 1 of 10 attempted)."""
+    from sim_bridge.config import sitl_config_from_mapping
+    cfg = sitl_config_from_mapping({"sim": {"thrower": {"after_landing": "untracked", "untracked_below_m": 0.1}}})
+    r = Rig(throws=3, seed=2, cfg=cfg)
+    try:
+        r.run(60.0, until=lambda o: len(r.world.results) >= 3)
+        recs = r.loop.controller.throw_records
+        assert len(r.world.results) == 3 and [x.throw_id for x in recs] == [1, 2, 3]
+        assert all(x.decision == "accepted" and x.ended for x in recs), recs
+        assert r.loop.ball.expired >= 2  # the track expired after each throw instead of living on
+        assert sum(x.hit for x in r.world.results) >= 2
     finally:
         r.close()

@@ -190,3 +190,157 @@ def test_fuzzed_mavlink_never_crashes_the_vehicle():
         assert all(np.isfinite(w.vehicle.position_m))
         assert gcs.command(31000) == 3  # still answering
         gcs.t.close()
+
+
+# ------------------------------------------------------------------ arena behaviours (issue 8)
+
+
+class _Stream:
+    """A world and a NatNet client on a MemoryNetwork: the ball as the controller would receive it."""
+
+    def __init__(self, mocap: dict | None = None, thrower: dict | None = None, seed: int = 4) -> None:
+        self.net = MemoryNetwork()
+        self.w = _world(self.net, mocap=mocap, thrower=thrower, seed=seed,
+                        initial_state=QuadState.at_rest((0.0, 0.0, 0.0)))
+        self.client = NatNetClient(NatNetClientConfig(server_host=self.w.mocap_address[0],
+                                                      command_port=self.w.mocap_address[1]),
+                                   transport=self.net.endpoint())
+        self.rows: list[tuple[float, bool, np.ndarray, str]] = []  # (capture time, valid, arena position, phase)
+        M = np.asarray(self.w.cfg.natnet.arena_from_mocap)
+        self._M = M
+
+    def run(self, seconds: float) -> None:
+        for _ in range(int(round(seconds / self.w.dt_s))):
+            self.w.step()
+            for fr in self.client.poll(self.w.t_s):
+                b = fr.body("ball")
+                self.rows.append((fr.server_timestamp_s, b.tracking_valid, self._M @ np.asarray(b.position_m),
+                                  self.w.phase))
+
+    def since(self, t0: float):
+        return [r for r in self.rows if r[0] >= t0 - 1e-9]
+
+    def close(self) -> None:
+        self.client.close()
+        self.w.close()
+
+
+def test_after_landing_the_ball_lies_visible_or_goes_untracked_until_the_next_throw():
+    for mode in ("visible", "untracked"):
+        s = _Stream(thrower={"after_landing": mode, "untracked_below_m": 0.1})
+        try:
+            s.run(0.3)
+            th = s.w.throw_now(hold_s=0.0)
+            s.run(3.0)  # flies and comes down
+            assert s.w.ball.on_floor and s.w.results and not s.w.results[0].hit
+            flight = [r for r in s.since(th.release_time_s) if r[1]]
+            assert flight and min(r[2][2] for r in flight) <= (0.021 if mode == "visible" else 0.1 + 0.05)
+            tail = s.rows[-50:]
+            if mode == "visible":
+                assert all(r[1] for r in tail) and all(abs(r[2][2] - 0.02) < 1e-9 for r in tail)
+            else:
+                assert not any(r[1] for r in tail)
+                low = [r for r in s.since(th.release_time_s) if r[2][2] < 0.1]
+                assert low and not any(r[1] for r in low)  # never seen below untracked_below_m
+            th2 = s.w.throw_now(hold_s=0.0)
+            s.run(0.1)
+            assert any(r[1] for r in s.since(th2.release_time_s)), "the next release is seen again"
+        finally:
+            s.close()
+
+
+def test_before_release_the_ball_is_hidden_or_moves_in_a_visible_hand():
+    hold, windup = 0.6, 0.15
+    for mode in ("hidden", "hand"):
+        s = _Stream(thrower={"before_release": mode, "hold_s": hold, "windup_s": windup, "hand_wobble_m": 0.03,
+                             "hand_wobble_hz": 2.0})
+        try:
+            s.run(0.3)
+            t0 = s.w.t_s
+            th = s.w.throw_now()
+            s.run(hold + 0.1)
+            held = [r for r in s.since(t0 + 0.01) if r[0] < th.release_time_s - 1e-9]
+            assert len(held) > 50
+            if mode == "hidden":
+                assert not any(r[1] for r in held)
+                continue
+            assert all(r[1] for r in held)
+            pos = np.array([r[2] for r in held])
+            t = np.array([r[0] for r in held])
+            p_rel, v_rel = np.array(th.release_position_m), np.array(th.release_velocity_mps)
+            # wobble: moves by centimetres, never free fall
+            early = pos[t < th.release_time_s - windup - 0.01]
+            assert 0.01 < np.ptp(early, axis=0).max() <= 0.03 + 1e-9
+            acc = np.diff(early, 2, axis=0) / 0.005 ** 2
+            assert np.all(np.linalg.norm(acc + [0.0, 0.0, 9.81], axis=1) > 5.0)
+            # wind-up: ends at the release point with the release velocity (no jump into the flight)
+            assert np.linalg.norm(pos[-1] - (p_rel - v_rel * (th.release_time_s - t[-1]))) < 0.01
+            assert np.linalg.norm((pos[-1] - pos[-2]) / 0.005 - v_rel) < 0.05 * np.linalg.norm(v_rel) + 0.3
+            after = [r for r in s.since(th.release_time_s) if r[3] == "flight"]
+            assert after and all(r[1] for r in after)
+        finally:
+            s.close()
+
+
+def test_a_hidden_ball_appears_only_after_the_reveal_delay():
+    s = _Stream(thrower={"before_release": "hidden", "reveal_delay_s": 0.1})
+    try:
+        s.run(0.3)
+        th = s.w.throw_now(hold_s=0.1)
+        s.run(0.5)
+        first = next(r for r in s.rows if r[1])
+        assert th.release_time_s + 0.1 - 1e-9 <= first[0] < th.release_time_s + 0.1 + 0.0051
+        assert first[2][2] > th.release_position_m[2]  # already well into its climb
+    finally:
+        s.close()
+
+
+def test_occlusions_and_tracking_invalid_bursts_in_flight():
+    s = _Stream(mocap={"ball_occlusion_probability": 0.05, "ball_occlusion_s": [0.05, 0.1],
+                       "ball_invalid_burst_probability": 0.03, "ball_invalid_burst_frames": [3, 5]}, seed=7)
+    try:
+        s.run(0.3)
+        for _ in range(4):
+            th = s.w.throw_now(hold_s=0.0)
+            s.run(1.0)
+        assert s.w.ball_occlusions >= 3 and s.w.ball_invalid_bursts >= 3
+        flight = [r for r in s.rows if r[3] == "flight"]
+        # runs of invalid frames: occlusions hold the last seen position, bursts are 0.1-0.3 m off the path
+        runs, cur = [], []
+        for r in flight:
+            if not r[1]:
+                cur.append(r)
+            elif cur:
+                runs.append(cur)
+                cur = []
+        assert len(runs) >= 4
+        frozen = [run for run in runs if len({tuple(x[2]) for x in run}) == 1 and len(run) >= 9]
+        assert frozen, "no occlusion seen (frozen position, 0.05-0.1 s = 10-20 frames)"
+        moving = [run for run in runs if len({tuple(x[2]) for x in run}) == len(run) >= 3]
+        assert moving, "no tracking-invalid burst seen (positions moving, off the path)"
+        valid_share = sum(r[1] for r in flight) / len(flight)
+        assert 0.3 < valid_share < 0.95
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("rate", [100.0, 240.0, 360.0])
+def test_mocap_at_motive_rates(rate):
+    s = _Stream(mocap={"rate_hz": rate})
+    try:
+        s.run(1.0)
+        stamps = np.array([r[0] for r in s.rows])
+        assert np.allclose(np.diff(stamps[-50:]), 1.0 / rate, atol=1.1e-3)  # on the 1 kHz physics grid
+        assert abs(len(stamps[stamps > 0.5]) - 0.5 * rate) <= 2
+    finally:
+        s.close()
+
+
+def test_arena_options_are_validated():
+    from gcs.config import ConfigError
+    with pytest.raises(ConfigError, match="ball_occlusion_s must be"):
+        sitl_config_from_mapping({"sim": {"mocap": {"ball_occlusion_s": [0.3, 0.1]}}})
+    with pytest.raises(ConfigError, match="windup_s"):
+        sitl_config_from_mapping({"sim": {"thrower": {"before_release": "hand", "hold_s": 0.1, "windup_s": 0.2}}})
+    with pytest.raises(ConfigError, match="one of hidden, hand"):
+        sitl_config_from_mapping({"sim": {"thrower": {"before_release": "pocket"}}})

@@ -429,6 +429,7 @@ class BallEstimator:
         if z[2] <= self.config.landed_height_m:
             self._mode = _LANDED
             self._buffer = []
+            self._last_flight = None  # on the ground: the next flight is a new throw, its drag is its own
             return UpdateResult(UpdateStatus.REINITIALISED, reason + "; ball on the ground")
         self._mode = _STARTING
         self._buffer = [(t, z)]

@@ -341,14 +341,18 @@ class Controller:
 
     def _new_scan(self) -> TimingScan:
         return TimingScan(self.cfg.mission.strategy, [("margin", self.choice_limits), ("full limits", self.limits)],
-                          self.volume, plans_per_step=self.cfg.mission.scan_plans_per_tick)
+                          self.volume)
 
     def _scan_step(self, scan: TimingScan, inp: TickInput) -> TimingChoice | None:
         v = inp.vehicle
         assert v is not None
         mc = self.cfg.mission
-        out = scan.step(v.t_s, v.position, v.velocity, self._a0(v), self._throw.predict, mc.floor_height_m,
-                        mc.candidate_step_s, mc.min_lead_time_s)
+        a0 = self._a0(v)
+        for _ in range(mc.scan_steps_per_tick):
+            out = scan.step(v.t_s, v.position, v.velocity, a0, self._throw.predict, mc.floor_height_m,
+                            mc.candidate_step_s, mc.min_lead_time_s)
+            if out is not None:
+                break
         self._tick_scan_step = scan.steps
         return out
 

@@ -11,7 +11,8 @@ fixed by ``strategy`` among the feasible candidates:
   reachable set (smallest normalised distance to a bound, maximised).
 
 The scan never stalls a controller tick: :class:`TimingScan` does it in
-steps, one per tick, each bounded by about one 3D plan:
+steps (the caller runs ``mission.scan_steps_per_tick`` of them per tick),
+each bounded by about one 3D plan:
 
 1. candidates (prediction until the floor) and the vectorised reachable-set
    screen (a necessary condition, with the largest per-axis bounds any effort
@@ -20,9 +21,8 @@ steps, one per tick, each bounded by about one 3D plan:
    (``split_feasible``: the same closed-form reach test the 3D plan uses),
    first with the choice limits (a margin below the vehicle's), and only if
    nothing passes, in the next step, with the full limits;
-3. full 3D plans (volume and body rates) of the preferred candidates,
-   ``plans_per_step`` per step, until one is flyable (at most ``max_tries``
-   per limit set). ``lowest_speed`` needs the speed at impact, which only a
+3. full 3D plans (volume and body rates) of the preferred candidates, one
+   per step, until one is flyable (at most ``max_tries`` per limit set). ``lowest_speed`` needs the speed at impact, which only a
    plan gives: it plans ``speed_samples`` candidates spread over the feasible
    range, then refines around the slowest by halving the spacing.
 
@@ -167,19 +167,17 @@ class TimingScan:
     """
 
     def __init__(self, strategy: str, stages: Sequence[tuple[str, VehicleLimits]], volume: Volume | None,
-                 plan_criterion: str = "min_time_to_rest", plans_per_step: int = 1, max_tries: int = 8,
-                 speed_samples: int = 5) -> None:
+                 plan_criterion: str = "min_time_to_rest", max_tries: int = 8, speed_samples: int = 5) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
         if not stages:
             raise ValueError("TimingScan needs at least one (label, limits) stage")
-        if plans_per_step < 1 or max_tries < 1 or speed_samples < 2:
-            raise ValueError("plans_per_step >= 1, max_tries >= 1 and speed_samples >= 2")
+        if max_tries < 1 or speed_samples < 2:
+            raise ValueError("max_tries >= 1 and speed_samples >= 2")
         self.strategy = strategy
         self.stages = list(stages)
         self.volume = volume
         self.criterion = plan_criterion
-        self.plans_per_step = int(plans_per_step)
         self.max_tries = int(max_tries)
         self.speed_samples = int(speed_samples)
         self.steps = 0
@@ -288,10 +286,8 @@ class TimingScan:
     def _plan_step(self, now_s, p0, v0, a0, predict) -> TimingChoice | None:
         assert self._times is not None
         label, lim = self.stages[self._stage]
-        for _ in range(self.plans_per_step):
-            i = self._pop_live(now_s)
-            if i is None:
-                break
+        i = self._pop_live(now_s)
+        if i is not None:
             target = self._pos[i] if predict is None else \
                 np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
             dt = float(self._times[i] - now_s)
