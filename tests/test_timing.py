@@ -86,3 +86,112 @@ def test_bad_input():
         choose_interception_time(0.0, HP, Z, Z, times, bad, LIM, VOL)
     with pytest.raises(ValueError, match="same length"):
         choose_interception_time(0.0, HP, Z, Z, times[:-1], pos, LIM, VOL)
+
+
+# --------------------------------------------------------------------- the scan spread over ticks (issue 8)
+
+from gcs.config import DEFAULT_CONFIG_PATH  # noqa: E402
+from gcs.estimation.ball import propagate_ball  # noqa: E402
+from gcs.mission import timing as timing_mod  # noqa: E402
+from gcs.mission.timing import STRATEGIES, TimingScan  # noqa: E402
+
+
+def _hard_throws(n, seed=5):
+    """Seeded throws from the sim_hard envelope: (now, candidate times, positions), 0.1 s after release."""
+    from sim_bridge.config import load_sitl_config
+    from sim_bridge.thrower import Thrower
+    cfg = load_sitl_config(DEFAULT_CONFIG_PATH.parent / "sim_hard.yaml")
+    th = Thrower(cfg.sim.thrower, cfg.arena.hover_point_m, 9.81, 1e-3, seed=seed)
+    out = []
+    for _ in range(n):
+        w = th.draw(0.0)
+        (p,), (v,) = propagate_ball(w.release_position_m, w.release_velocity_mps, w.drag_per_m, [0.1], 9.81, 0.001)
+        pred = (lambda p, v, k: lambda t: propagate_ball(p, v, k, np.asarray(t) - 0.1, 9.81, 0.01)[0])(p, v,
+                                                                                                     w.drag_per_m)
+        out.append((0.1, *candidate_times(0.1, pred, 0.5, 0.01, 0.05)))
+    return out
+
+
+def _run(scan, now):
+    while (ch := scan.step(now, HP, Z, Z)) is None:
+        pass
+    return ch
+
+
+def _oracle(now, times, pos):
+    """Every candidate planned in full: the flyable times and their speed at impact."""
+    feas = {}
+    for t, q in zip(times, pos):
+        p = plan_interception(HP, Z, Z, q, t - now, LIM, VOL, "min_time_to_rest")
+        if p.ok:
+            feas[float(t)] = float(np.linalg.norm(p.sample(t - now)[1]))
+    return feas
+
+
+def test_each_scan_step_does_at_most_one_expensive_thing(monkeypatch):
+    """A step is the candidates and screen, or the split search, or one full plan: never more."""
+    calls = []
+    real_plan, real_split = timing_mod.plan_interception, timing_mod.split_feasible
+    monkeypatch.setattr(timing_mod, "plan_interception", lambda *a, **k: (calls.append("plan"), real_plan(*a, **k))[1])
+    monkeypatch.setattr(timing_mod, "split_feasible", lambda *a, **k: (calls.append("split"), real_split(*a, **k))[1])
+    for strategy in STRATEGIES:
+        for now, times, pos in _hard_throws(4):
+            scan = TimingScan(strategy, [("margin", LIM)], VOL)
+            scan.set_candidates(times, pos)
+            while True:
+                calls.clear()
+                out = scan.step(now, HP, Z, Z)
+                assert len(calls) <= 1, (strategy, scan.steps, calls)
+                if out is not None:
+                    break
+            assert out.t_hat_s is not None and out.planned_at_s == now and out.plan.ok
+            assert scan.steps >= 3
+
+
+def test_the_spread_scan_chooses_what_planning_every_candidate_would():
+    cases = _hard_throws(25)
+    speed_gap = []
+    for now, times, pos in cases:
+        feas = _oracle(now, times, pos)
+        assert feas
+        f = sorted(feas)
+        mid = _run(_scan("middle", times, pos), now)
+        # the middle of the split-feasible range: its ends can reach a few steps beyond the flyable
+        # range where the volume check (full plan only) cuts it
+        assert mid.t_hat_s in feas and abs(mid.t_hat_s - 0.5 * (f[0] + f[-1])) <= 0.05
+        early = _run(_scan("earliest", times, pos), now)
+        assert early.t_hat_s == pytest.approx(f[0])
+        slow = _run(_scan("lowest_speed", times, pos), now)
+        assert slow.t_hat_s in feas and slow.steps <= 2 + 5 + 2 * 6
+        speed_gap.append(feas[slow.t_hat_s] - min(feas.values()))
+        margin = _run(_scan("largest_margin", times, pos), now)
+        assert margin.t_hat_s in feas
+    # the spread sample and its refinement find the slowest time, bar a local minimum now and then
+    assert sum(g < 0.05 for g in speed_gap) >= 22, speed_gap
+
+
+def _scan(strategy, times, pos):
+    s = TimingScan(strategy, [("margin", LIM)], VOL)
+    s.set_candidates(times, pos)
+    return s
+
+
+def test_a_later_stage_is_used_only_when_the_first_finds_nothing():
+    tight = VehicleLimits(3.0, 18.0, (2.0, 2.0, 2.0), 8.0, 9.81, math.radians(60))  # 2 m/s^3: reaches ~0.1 m
+    times, pos = _hand_made(0.40, 0.70)
+    scan = TimingScan("middle", [("margin", tight), ("full limits", LIM)], VOL)
+    scan.set_candidates(times, pos)
+    ch = _run(scan, 0.0)
+    assert ch.t_hat_s is not None and ch.limits_label == "full limits" and "no margin" in ch.reason
+    scan = TimingScan("middle", [("margin", LIM), ("full limits", LIM)], VOL)
+    scan.set_candidates(times, pos)
+    ch = _run(scan, 0.0)
+    assert ch.limits_label == "margin" and scan.steps == 3
+
+
+def test_candidates_in_the_past_are_never_chosen():
+    times, pos = _hand_made(0.40, 1.00)
+    scan = _scan("earliest", times, pos)
+    assert scan.step(0.0, HP, Z, Z) is None  # screened at t = 0
+    ch = _run(scan, 0.5)                       # the rest 0.5 s later: 0.40..0.50 are gone
+    assert ch.t_hat_s > 0.5 and ch.planned_at_s == 0.5

@@ -42,7 +42,6 @@ import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -204,6 +203,8 @@ class Controller:
         self._scan: TimingScan | None = None      # the detection scan in progress
         self._rescan: TimingScan | None = None    # a re-choice in progress during an interception
         self._events: list[str] = []
+        self._scan_start_s = 0.0  # tick at which the detection scan in progress started
+        self._tick_scan_step = 0  # scan step made in this tick (0: none)
 
     # ------------------------------------------------------------------ public
 
@@ -243,10 +244,10 @@ class Controller:
     def _note_throw(self, st: ThrowStatus) -> None:
         self._throw = st
         self._events.extend(st.events)
-        if st.end_reason is not None and st.events and self.m.throw_log:
-            last = self.m.throw_log[-1]
-            if last.throw_id == st.throw_id and not last.ended and any("ended" in e for e in st.events):
-                self.m.throw_log[-1] = dataclasses.replace(last, ended=st.end_reason.value)
+        log = self.m.throw_log
+        for tid, reason in st.ended:  # the end reason goes into the record of that throw
+            if log and log[-1].throw_id == tid and not log[-1].ended:
+                log[-1] = dataclasses.replace(log[-1], ended=reason.value)
 
     def _tick(self, inp: TickInput) -> TickOutput:
         m = self.m
@@ -366,7 +367,7 @@ class Controller:
         tid = m.handled_throw
         if not (st.in_flight and st.throw_id == tid):
             self._scan = None
-            why = f"throw {tid} ended during the scan ({st.end_reason.value if st.end_reason else 'replaced'})"
+            why = f"throw {tid} ended during the scan ({self._why_ended(tid)})"
             self._record(tid, t, "lost", why, None, scan)
             return _with_event(self._go_to(inp, self.hover_point, Mode.HOVER, "hovering"), why)
         choice = self._scan_step(scan, inp)
@@ -396,9 +397,6 @@ class Controller:
             int(tid or 0), self._scan_start_s, decision, reason, choice is not None and choice.t_hat_s is not None,
             choice is not None and choice.reachable_found, None if choice is None else choice.t_hat_s, scan.steps))
 
-    _scan_start_s = 0.0
-    _tick_scan_step = 0
-
     def _intercept(self, inp: TickInput, timing: TimingChoice | None = None) -> TickOutput:
         m = self.m
         v = inp.vehicle
@@ -406,8 +404,8 @@ class Controller:
         assert v is not None and m.t_hat_s is not None
         dt = m.t_hat_s - v.t_s
         if not (st.in_flight and st.throw_id == m.intercept_throw):
-            why = st.end_reason.value if st.end_reason is not None else "replaced"
-            return self._stop_intercept(inp, f"throw {m.intercept_throw} ended ({why}); coming to rest")
+            return self._stop_intercept(inp, f"throw {m.intercept_throw} ended "
+                                             f"({self._why_ended(m.intercept_throw)}); coming to rest")
         if dt <= 0.0:
             self._note_throw(self.throws.end(inp.t_s, EndReason.INTERCEPTION_PASSED))
             return self._stop_intercept(inp, "interception time passed; coming to rest")
@@ -482,6 +480,11 @@ class Controller:
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
                           event=event)
+
+    def _why_ended(self, tid: int | None) -> str:
+        st = self._throw
+        reason = next((r for i, r in st.ended if i == tid), st.end_reason)
+        return reason.value if reason is not None else "ended earlier"
 
     def _stop_intercept(self, inp: TickInput, reason: str) -> TickOutput:
         m = self.m

@@ -78,6 +78,7 @@ class ThrowStatus:
     step_s: float = 0.01
     end_reason: EndReason | None = None  #: why the last throw ended (phase ENDED)
     events: tuple[str, ...] = ()       #: what changed in this update, one logged line each
+    ended: tuple[tuple[int, EndReason], ...] = ()  #: (throw id, reason) of the throws that ended in this update
 
     @property
     def in_flight(self) -> bool:
@@ -132,6 +133,7 @@ class _Memory:
     awaiting_rest: bool = False         # an ended throw's ball may still fly: no new throw yet
     last_flying_s: float = -math.inf    # last tick the estimator said in flight
     events: list = field(default_factory=list)
+    ended: list = field(default_factory=list)
 
 
 class ThrowTracker:
@@ -158,7 +160,7 @@ class ThrowTracker:
     def update(self, view: BallView | None, t_s: float) -> ThrowStatus:
         """Advance the lifecycle to ``t_s`` [s] with what the estimator says now (None: no estimator)."""
         m, r = self.m, self.rules
-        m.events = []
+        m.events, m.ended = [], []
         flying = view is not None and view.in_flight and view.state is not None
         if flying:
             m.last_flying_s = t_s
@@ -193,7 +195,7 @@ class ThrowTracker:
 
     def end(self, t_s: float, reason: EndReason, detail: str = "") -> ThrowStatus:
         """End the throw in flight (the controller: interception time passed). No-op otherwise."""
-        self.m.events = []
+        self.m.events, self.m.ended = [], []
         if self.m.phase is ThrowPhase.IN_FLIGHT:
             self._end(t_s, reason, detail)
         return self._status(t_s)
@@ -235,9 +237,10 @@ class ThrowTracker:
         m.end_reason = reason
         m.snapshot = None
         m.awaiting_rest = reason in (EndReason.INTERCEPTION_PASSED, EndReason.LEFT_ARENA)
+        m.ended.append((m.throw_id, reason))
         m.events.append(f"throw {m.throw_id} ended: {reason.value}" + (f" ({detail})" if detail else ""))
 
     def _status(self, t_s: float) -> ThrowStatus:
         m, r = self.m, self.rules
         return ThrowStatus(t_s, m.phase, m.throw_id, m.snapshot if m.phase is ThrowPhase.IN_FLIGHT else None,
-                           r.g_mps2, r.step_s, m.end_reason, tuple(m.events))
+                           r.g_mps2, r.step_s, m.end_reason, tuple(m.events), tuple(m.ended))
