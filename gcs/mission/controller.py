@@ -145,6 +145,7 @@ class _Memory:
     rest_point: np.ndarray | None = None
     handled_throw: int | None = None
     intercept_throw: int | None = None  # the throw being intercepted
+    abandoned: tuple[int, float] | None = None  # (throw, t_hat) of an interception given up before its time
     throws_done: int = 0
     attempted: int = 0
     declined: int = 0
@@ -235,6 +236,14 @@ class Controller:
         """One controller update: the throw lifecycle first, then the mission."""
         self._events = []
         self._note_throw(self.throws.update(inp.ball, inp.t_s))
+        ab = self.m.abandoned
+        if ab is not None and (self._throw.throw_id != ab[0] or not self._throw.in_flight):
+            self.m.abandoned = None
+        elif ab is not None and inp.t_s >= ab[1]:
+            # an interception given up early still ends its throw at its time: the ball may have been
+            # knocked by the vehicle anyway, and its new flight is not a new throw
+            self.m.abandoned = None
+            self._note_throw(self.throws.end(inp.t_s, EndReason.INTERCEPTION_PASSED, "after an abandoned attempt"))
         self._tick_scan_step = 0
         out = self._tick(inp)
         if self._events:
@@ -384,12 +393,12 @@ class Controller:
             m.t_hat_s = choice.t_hat_s
             m.intercept_throw = tid
             self._rescan = None
-            text = f"throw {m.throws_done} accepted: {choice.reason}"
+            text = f"throw {tid} accepted: {choice.reason}"
             self._enter(Mode.INTERCEPT, t, text)
             return _with_event(self._intercept(inp, timing=choice), text)
         m.declined += 1
         out = self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
-        return _with_event(out, f"throw {m.throws_done} refused: {choice.reason}", timing=choice)
+        return _with_event(out, f"throw {tid} refused: {choice.reason}", timing=choice)
 
     def _record(self, tid: int | None, t: float, decision: str, reason: str, choice: TimingChoice | None,
                 scan: TimingScan) -> None:
@@ -434,13 +443,15 @@ class Controller:
         if plan.ok:
             self._rescan = None
         else:
-            # choose the time again, spread over ticks like the detection scan; fly best effort (or the
-            # last plan) meanwhile
-            if self._rescan is None:
+            # choose the time again (not this close to impact), spread over ticks like the detection scan;
+            # fly best effort, or on the last plan, meanwhile
+            choice = None
+            if self._rescan is None and dt >= BEST_EFFORT_HORIZON_S:
                 self._rescan = self._new_scan()
-            choice = self._scan_step(self._rescan, inp)
-            if choice is not None:
-                self._rescan = None
+            if self._rescan is not None:
+                choice = self._scan_step(self._rescan, inp)
+                if choice is not None:
+                    self._rescan = None
             if choice is not None and choice.t_hat_s is not None and choice.plan is not None:
                 event = f"fixed time became infeasible ({plan.reason}); new {choice.reason}"
                 m.t_hat_s = choice.t_hat_s
@@ -455,16 +466,19 @@ class Controller:
                 # no other time is feasible (yet): keep flying at the nearest reachable point, the
                 # prediction may still come back (the paper saw the point move by 0.55 m)
                 plan, event = best, (f"target {100 * shift:.1f} cm out of reach; "
-                                     + ("choosing the time again" if choice is None else "no other time feasible")
-                                     + ": best effort")
-            elif choice is None and self._ref_plan is not None and self._ref_plan.t_hat is not None:
+                                     + ("choosing the time again" if self._rescan is not None
+                                        else "no other time feasible") + ": best effort")
+            elif self._ref_plan is not None and self._ref_plan.t_hat is not None and (
+                    self._rescan is not None or dt < BEST_EFFORT_HORIZON_S):
+                # nothing to plan this tick: the last interception plan still leads to the ball's
+                # neighbourhood; flown open loop while the time is chosen again or impact is this close
                 thrust, rates = self._command_from_ref(v)
                 return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}: on the last "
-                                  f"plan while the time is chosen again", True, thrust, rates, t_hat_s=m.t_hat_s,
-                                  target_m=tuple(map(float, target)), event=f"no plan at the fixed time "
-                                  f"({plan.reason}): last plan while choosing again")
+                                  f"plan", True, thrust, rates, t_hat_s=m.t_hat_s,
+                                  target_m=tuple(map(float, target)),
+                                  event=f"no plan at the fixed time ({plan.reason}): flying the last plan")
             else:
-                why = choice.reason if choice is not None else "no plan to fly while choosing again"
+                why = choice.reason if choice is not None else "no plan to fly"
                 self._rescan = None
                 return _with_event(self._stop_intercept(inp, f"interception abandoned: {plan.reason}; {why}"),
                                    f"interception abandoned: {plan.reason}; {why}")
@@ -488,6 +502,8 @@ class Controller:
 
     def _stop_intercept(self, inp: TickInput, reason: str) -> TickOutput:
         m = self.m
+        if m.t_hat_s is not None and m.intercept_throw is not None and m.t_hat_s > inp.t_s:
+            m.abandoned = (m.intercept_throw, m.t_hat_s)
         m.t_hat_s = None
         m.intercept_throw = None
         self._rescan = None
