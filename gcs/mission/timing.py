@@ -189,8 +189,8 @@ class TimingScan:
         self._stage = 0
         self._split: np.ndarray | None = None       # split_feasible of the current stage
         self._queue: list[int] = []                  # candidates still to plan in this stage
-        self._tried = 0
-        self._plans: dict[int, tuple[bool, str, float]] = {}
+        self._tried: set[int] = set()                # candidates planned in this stage
+        self._plans: dict[int, tuple[bool, str, float]] = {}  # latest plan verdict per candidate (plots)
         self._spacing = 0                            # lowest_speed: refinement spacing [candidates]
         self._best: tuple | None = None              # lowest_speed: (index, plan, planned at, speed)
         self._reachable_found = False
@@ -250,7 +250,7 @@ class TimingScan:
         if feas.size:
             self._reachable_found = True
             self._queue = self._order(feas)
-            self._tried = 0
+            self._tried = set()
             return None
         self._reasons.append(f"{label}: " + ("outside the reachable set" if not idx.size
                                              else "no effort split reaches it"))
@@ -280,7 +280,10 @@ class TimingScan:
         self._queue = []
         if self._stage < len(self.stages):
             return None
-        why = "; ".join(self._reasons) if self._reasons else "nothing flyable"
+        counts: dict[str, int] = {}
+        for r in self._reasons:
+            counts[r] = counts.get(r, 0) + 1
+        why = "; ".join(r + (f" (x{n})" if n > 1 else "") for r, n in counts.items()) or "nothing flyable"
         return self._finish(None, None, "no feasible interception time: " + why, now_s)
 
     def _plan_step(self, now_s, p0, v0, a0, predict) -> TimingChoice | None:
@@ -292,7 +295,7 @@ class TimingScan:
                 np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
             dt = float(self._times[i] - now_s)
             plan = plan_interception(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
-            self._tried += 1
+            self._tried.add(i)
             speed = float(np.linalg.norm(plan.sample(dt)[1])) if plan.ok else float("nan")
             self._plans[i] = (plan.ok, plan.status.value, speed)
             if not plan.ok:
@@ -303,7 +306,7 @@ class TimingScan:
                 self._best = (i, plan, now_s, speed)
         if self.strategy == "lowest_speed":
             return self._refine_speed(now_s, label)
-        if not self._queue or self._tried >= self.max_tries:
+        if not self._queue or len(self._tried) >= self.max_tries:
             return self._next_stage(now_s)
         return None
 
@@ -311,7 +314,7 @@ class TimingScan:
         assert self._times is not None
         while self._queue:
             i = self._queue.pop(0)
-            if self._times[i] > now_s and i not in self._plans:
+            if self._times[i] > now_s and i not in self._tried:
                 return i
         return None
 
@@ -327,7 +330,7 @@ class TimingScan:
         while self._spacing > 1 and not self._queue:
             self._spacing //= 2
             self._queue = [j for j in (best - self._spacing, best + self._spacing)
-                           if 0 <= j < len(split) and split[j] and j not in self._plans]
+                           if 0 <= j < len(split) and split[j] and j not in self._tried]
         if self._queue:
             return None
         i, plan, t_plan, _ = self._best
