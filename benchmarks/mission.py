@@ -7,7 +7,8 @@ sim_hard envelope), the ball estimator is fed 0.15 s of 1 mm-noise mocap
 samples, then the controller's scan runs (candidates every 10 ms until the
 ball falls below the floor height, about 100 of them): once as a whole at one
 instant (what one tick did before issue 8), and once as the controller runs
-it, step by step, one step per tick. Each step is timed (wall and thread CPU
+it, step by step, one step per tick (candidates; screen and split search;
+one full plan per step). Each step is timed (wall and thread CPU
 time), next to its peer measured in the same run: one ``plan_interception``
 to the chosen point, which is what every interception tick does anyway.
 """
@@ -47,6 +48,8 @@ def main() -> None:
     ap.add_argument("--hard", action="store_true", help="throws from configs/sim_hard.yaml")
     a = ap.parse_args()
     from gcs.config import DEFAULT_CONFIG_PATH
+    from gcs.planning import warm_up
+    warm_up()  # compiled planner kernels loaded first, as the CLI does before flying
     cfg = load_sitl_config(DEFAULT_CONFIG_PATH.parent / "sim_hard.yaml") if a.hard else default_sitl_config()
     ctl = Controller(cfg)
     mc = cfg.mission
@@ -58,7 +61,7 @@ def main() -> None:
         thrower = Thrower(cfg.sim.thrower, cfg.arena.hover_point_m, cfg.vehicle.g_mps2, dt, seed=a.seed)
         rng = np.random.default_rng(a.seed)
         whole, steps, steps_cpu, peer, peer_cpu, n_steps, n_cand, chosen = [], [], [], [], [], [], [], 0
-        kinds: dict[str, list[float]] = {"screen": [], "split": [], "plan": []}
+        kinds: dict[str, list[float]] = {"candidates": [], "split": [], "plan": []}
         for _ in range(a.n):
             throw = thrower.draw(0.0)
             est = BallEstimator.from_config(cfg)
@@ -83,12 +86,12 @@ def main() -> None:
             scan = TimingScan(strategy, stages, ctl.volume)
             out = None
             while out is None:
-                kind = "screen" if scan.steps == 0 else ("split" if scan.steps == 1 else "plan")
+                kind = scan.next_step
                 out, w, c = _timed(lambda: scan.step(t, hp, z, z, est.predict, mc.floor_height_m,
                                                      mc.candidate_step_s, mc.min_lead_time_s))
                 steps.append(w)
                 steps_cpu.append(c)
-                kinds["split" if kind == "split" else kind].append(w)
+                kinds[kind].append(w)
             n_steps.append(scan.steps)
             n_cand.append(len(candidate_times(t, est.predict, mc.floor_height_m, mc.candidate_step_s,
                                               mc.min_lead_time_s)[0]))
@@ -103,7 +106,8 @@ def main() -> None:
         print(f"{strategy:14s} whole scan in one tick: {_fmt(whole)}")
         print(f"{'':14s} one scan step per tick: {_fmt(steps)} (CPU {_fmt(steps_cpu)}); "
               f"steps per scan median {int(np.median(n_steps))} max {max(n_steps)}")
-        print(f"{'':14s}   by step: screen {_fmt(kinds['screen'])}; split search {_fmt(kinds['split'])}; "
+        print(f"{'':14s}   by step: candidates {_fmt(kinds['candidates'])}; screen + split search "
+              f"{_fmt(kinds['split'])}; "
               f"plan {_fmt(kinds['plan'])}")
         print(f"{'':14s} peer, one plan_interception (an interception tick's plan): {_fmt(peer)} "
               f"(CPU {_fmt(peer_cpu)})")

@@ -218,8 +218,8 @@ class MissionConfig:
     min_lead_time_s: float = setting(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
     settle_time_s: float = setting(0.3, "s", 0.0, 60.0, doc="steady at the hover point this long before take-off ends")
     scan_steps_per_tick: int = setting(1, "", 1, 100,
-                                       doc="steps of the interception-time scan per tick (a step: the candidates "
-                                           "and reach screen, the split search, or one full plan); 1 keeps each "
+                                       doc="steps of the interception-time scan per tick (a step: the candidates, "
+                                           "the reach screen and split search, or one full plan); 1 keeps each "
                                            "tick to about one plan's work")
     ball_arena_margin_m: float = setting(3.0, "m", 0.0, 100.0,
                                          doc="the ball's arena: the flight volume grown by this horizontally; a "

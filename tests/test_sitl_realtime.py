@@ -22,7 +22,8 @@ def test_gcs_sitl_hits_at_least_four_of_five(tmp_path):
     assert s["hit_radius_m"] == pytest.approx(0.10)
     assert s["hits"] >= 4, proc.stdout[-3000:]
     assert s["sim_exit_code"] is None or s["sim_exit_code"] == 0
-    for key in ("attempted", "miss_distance_m", "tick_latency_ms", "replan_ms"):
+    for key in ("detected", "feasible_at_detection", "attempted", "closest_approach_m", "detection_tick_ms",
+                "tick_latency_ms", "replan_ms"):
         assert key in s
     assert s["tick_latency_ms"]["p50"] is not None
     assert log.stat().st_size > 0

@@ -129,7 +129,7 @@ def _oracle(now, times, pos):
 
 
 def test_each_scan_step_does_at_most_one_expensive_thing(monkeypatch):
-    """A step is the candidates and screen, or the split search, or one full plan: never more."""
+    """A step is the candidates, or the screen and split search, or one full plan: never more."""
     calls = []
     real_plan, real_split = timing_mod.plan_interception, timing_mod.split_feasible
     monkeypatch.setattr(timing_mod, "plan_interception", lambda *a, **k: (calls.append("plan"), real_plan(*a, **k))[1])
@@ -145,7 +145,7 @@ def test_each_scan_step_does_at_most_one_expensive_thing(monkeypatch):
                 if out is not None:
                     break
             assert out.t_hat_s is not None and out.planned_at_s == now and out.plan.ok
-            assert scan.steps >= 3
+            assert scan.steps >= 2
 
 
 def test_the_spread_scan_chooses_what_planning_every_candidate_would():
@@ -186,12 +186,14 @@ def test_a_later_stage_is_used_only_when_the_first_finds_nothing():
     scan = TimingScan("middle", [("margin", LIM), ("full limits", LIM)], VOL)
     scan.set_candidates(times, pos)
     ch = _run(scan, 0.0)
-    assert ch.limits_label == "margin" and scan.steps == 3
+    assert ch.limits_label == "margin" and scan.steps == 2  # the screen and split search, then one plan
 
 
 def test_candidates_in_the_past_are_never_chosen():
     times, pos = _hand_made(0.40, 1.00)
-    scan = _scan("earliest", times, pos)
-    assert scan.step(0.0, HP, Z, Z) is None  # screened at t = 0
-    ch = _run(scan, 0.5)                       # the rest 0.5 s later: 0.40..0.50 are gone
+    scan = TimingScan("earliest", [("limits", LIM)], VOL, max_tries=100)
+    scan.set_candidates(times, pos)
+    assert scan.step(0.0, HP, Z, Z) is None    # screened and split-searched at t = 0
+    ch = _run(scan, 0.5)                       # planned 0.5 s later: 0.40..0.50 are gone
     assert ch.t_hat_s > 0.5 and ch.planned_at_s == 0.5
+    assert all(t > 0.5 for t, (ok, _, _) in ((times[i], p) for i, p in ch.plans.items()))

@@ -21,6 +21,7 @@ from pathlib import Path
 from gcs.cli.sitl import profile_path, run_lockstep, write_json
 from gcs.config import ConfigError, config_with
 from gcs.mission.timing import STRATEGIES
+from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 
 #: profile -> throws per run (issue 8: >= 100 seeded throws per profile, 200 on sim_hard)
@@ -121,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 <= a.seed < 2 ** 31:
         raise SystemExit("gcs campaign: --seed must be in [0, 2^31)")
     runs = plan_runs(a.only, a.strategies)
+    warm_up()  # planner kernels compiled (or loaded) before flying, never inside a tick
     out = Path(a.out)
     rows = []
     for profile, strategy in runs:

@@ -30,6 +30,7 @@ from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
+from gcs.planning import warm_up
 from sim_bridge.config import SitlConfig, load_sitl_config
 
 
@@ -345,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     seed = cfg.sim.thrower.seed if a.seed is None else a.seed
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
+    warm_up()  # planner kernels compiled (or loaded) before flying, never inside a tick
     t0 = time.monotonic()
     if a.lockstep:
         summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet)

@@ -14,13 +14,14 @@ The scan never stalls a controller tick: :class:`TimingScan` does it in
 steps (the caller runs ``mission.scan_steps_per_tick`` of them per tick),
 each bounded by about one 3D plan:
 
-1. candidates (prediction until the floor) and the vectorised reachable-set
-   screen (a necessary condition, with the largest per-axis bounds any effort
-   split can give), for every limit set;
-2. the planner's vectorised split search over the screened candidates
-   (``split_feasible``: the same closed-form reach test the 3D plan uses),
-   first with the choice limits (a margin below the vehicle's), and only if
-   nothing passes, in the next step, with the full limits;
+1. the candidates: the ball's predicted path until it falls below the floor
+   height;
+2. the vectorised reachable-set screen (a necessary condition, with the
+   largest per-axis bounds any effort split can give) and the planner's
+   vectorised split search over what passes it (``split_feasible``: the same
+   reach test the 3D plan uses), first with the choice limits (a margin below
+   the vehicle's), and only if nothing passes, in the next step, with the
+   full limits;
 3. full 3D plans (volume and body rates) of the preferred candidates, one
    per step, until one is flyable (at most ``max_tries`` per limit set). ``lowest_speed`` needs the speed at impact, which only a
    plan gives: it plans ``speed_samples`` candidates spread over the feasible
@@ -184,8 +185,8 @@ class TimingScan:
         self.result: TimingChoice | None = None
         self._times: np.ndarray | None = None
         self._pos = np.zeros((0, 3))
-        self._reach: list[np.ndarray] = []
-        self._margin: list[np.ndarray] = []
+        self._reach: dict[int, np.ndarray] = {}    # per stage: passed the reachable-set screen
+        self._margin: dict[int, np.ndarray] = {}   # per stage: normalised margin to the reach bounds
         self._stage = 0
         self._split: np.ndarray | None = None       # split_feasible of the current stage
         self._queue: list[int] = []                  # candidates still to plan in this stage
@@ -206,6 +207,15 @@ class TimingScan:
     def done(self) -> bool:
         return self.result is not None
 
+    @property
+    def next_step(self) -> str:
+        """What the next step does: "candidates", "split" (screen and split search), "plan" or "done"."""
+        if self.result is not None:
+            return "done"
+        if self._times is None:
+            return "candidates"
+        return "split" if self._split is None else "plan"
+
     # ------------------------------------------------------------------ steps
 
     def step(self, now_s: float, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray,
@@ -220,28 +230,24 @@ class TimingScan:
             if predict is None or floor_height_m is None:
                 raise ValueError("TimingScan.step: no candidates; pass predict and floor_height_m")
             self.set_candidates(*candidate_times(now_s, predict, floor_height_m, candidate_step_s, min_lead_s))
-        if not self._reach:
-            return self._screen(now_s, p0, v0, a0)
+            if not np.any(self._times > now_s):
+                return self._finish(None, None, "no candidate time ahead", now_s)
+            return None
         if self._split is None:
             return self._split_step(now_s, p0, v0, a0)
         return self._plan_step(now_s, p0, v0, a0, predict)
 
-    def _screen(self, now_s, p0, v0, a0) -> TimingChoice | None:
-        assert self._times is not None
-        dt = self._times - now_s
-        if not np.any(dt > 0.0):
-            return self._finish(None, None, "no candidate time ahead", now_s)
-        for _, lim in self.stages:
-            ok, margin = screen(p0, v0, a0, np.maximum(dt, 0.0), self._pos, lim)
-            self._reach.append(ok & (dt > 0.0))
-            self._margin.append(margin)
-        return None
-
     def _split_step(self, now_s, p0, v0, a0) -> TimingChoice | None:
+        """The reachable-set screen and the split search of the current stage."""
         assert self._times is not None
         label, lim = self.stages[self._stage]
         dt = self._times - now_s
-        idx = np.flatnonzero(self._reach[self._stage] & (dt > 0.0))
+        ahead = dt > 0.0
+        if not np.any(ahead):
+            return self._finish(None, None, "no candidate time ahead", now_s)
+        ok, margin = screen(p0, v0, a0, np.maximum(dt, 0.0), self._pos, lim)
+        self._reach[self._stage], self._margin[self._stage] = ok & ahead, margin
+        idx = np.flatnonzero(ok & ahead)
         split = np.zeros(len(dt), dtype=bool)
         if idx.size:
             split[idx] = split_feasible(p0, v0, a0, dt[idx], self._pos[idx], lim)
@@ -350,8 +356,7 @@ class TimingScan:
         n = len(times)
         self.result = TimingChoice(
             None if i is None else float(times[i]), plan, self.strategy, reason, times, self._pos,
-            self._reach[stage] if self._reach else np.zeros(n, bool),
-            self._margin[stage] if self._margin else np.full(n, np.nan),
+            self._reach.get(stage, np.zeros(n, bool)), self._margin.get(stage, np.full(n, np.nan)),
             self._split if self._split is not None else np.zeros(n, bool), dict(self._plans),
             self.stages[stage][0] if i is not None else "", now_s if plan is not None else None, self.steps,
             self._reachable_found)
