@@ -370,7 +370,6 @@ def test_a_ball_that_leaves_the_stream_stops_being_in_flight():
     feed(est := est0(), ts[keep], tr[keep, :3] + rng.normal(0, 0.001, (int(keep.sum()), 3)))
     assert est.in_flight and not est.landed
     t_last = ts[keep][-1]
-    assert est.last_sample_s == pytest.approx(t_last)
     assert not est.expire(t_last + est.config.reinit_after_s - 0.01) and est.in_flight
     assert est.expire(t_last + est.config.reinit_after_s + 0.01)
     assert not est.in_flight and est.state is None and est.expired == 1

@@ -85,15 +85,16 @@ def row(s: dict) -> dict:
                 hit_target_met=rate is not None and rate >= target,
                 closest_approach_median_m=s["closest_approach_attempted_m"]["p50"],
                 detection_tick_p50_ms=dt["p50"], detection_tick_p99_ms=dt["p99"],
-                detection_tick_cpu_p99_ms=s["detection_tick_cpu_ms"]["p99"],
-                intercept_tick_p99_ms=s["intercept_tick_ms"]["p99"],
+                intercept_tick_p50_ms=s["intercept_tick_ms"]["p50"], intercept_tick_p99_ms=s["intercept_tick_ms"]["p99"],
+                detection_loop_tick_cpu_p99_ms=s["detection_loop_tick_cpu_ms"]["p99"],
+                intercept_loop_tick_cpu_p99_ms=s["intercept_loop_tick_cpu_ms"]["p99"],
                 wall_time_s=s.get("wall_time_s"))
 
 
 def table(rows: list[dict]) -> str:
     """Markdown: one line per run."""
     head = ("| profile | strategy | throws | detected | feasible at detection | attempted | hits among attempted "
-            "| median closest approach | detection tick p50 / p99 (CPU p99) | intercept tick p99 |\n"
+            "| median closest approach | detection ticks p50 / p99 | interception ticks p50 / p99 |\n"
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
     lines = []
     for r in rows:
@@ -104,8 +105,8 @@ def table(rows: list[dict]) -> str:
             f"| {r['attempted']} | {r['hits_among_attempted']}/{r['attempted']}"
             + (f" = {100 * rate:.1f}%" if rate is not None else "")
             + f" | {'n/a' if ca is None else f'{100 * ca:.1f} cm'} "
-            f"| {_ms(r['detection_tick_p50_ms'])} / {_ms(r['detection_tick_p99_ms'])} "
-            f"({_ms(r['detection_tick_cpu_p99_ms'])}) ms | {_ms(r['intercept_tick_p99_ms'])} ms |")
+            f"| {_ms(r['detection_tick_p50_ms'])} / {_ms(r['detection_tick_p99_ms'])} ms "
+            f"| {_ms(r['intercept_tick_p50_ms'])} / {_ms(r['intercept_tick_p99_ms'])} ms |")
     return head + "\n".join(lines)
 
 

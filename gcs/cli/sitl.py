@@ -81,17 +81,22 @@ class _Campaign:
         self.by_time = by_time  # lockstep: one clock, match by time; real time: two clocks, match by order
         self.results: list[dict] = []
         self.t0 = time.monotonic()
-        self.scan_tick_ms: list[float] = []      # ticks that ran a step of an interception-time scan
-        self.scan_tick_cpu_ms: list[float] = []
-        self.intercept_tick_ms: list[float] = []  # the peer: intercept ticks without a scan step
+        # ticks that ran a step of an interception-time scan, and their peer: interception ticks without one;
+        # "controller" is the controller's tick as the loop times it (wall), "loop" the whole loop tick
+        # (lockstep only: wall and thread CPU time)
+        self.ticks: dict[str, list[float]] = {k: [] for k in (
+            "scan_controller", "scan_loop", "scan_loop_cpu", "intercept_controller", "intercept_loop",
+            "intercept_loop_cpu")}
 
-    def note_tick(self, out, wall_ms: float, cpu_ms: float | None) -> None:
-        if out.scan_step:
-            self.scan_tick_ms.append(wall_ms)
-            if cpu_ms is not None:
-                self.scan_tick_cpu_ms.append(cpu_ms)
-        elif out.mode is Mode.INTERCEPT:
-            self.intercept_tick_ms.append(wall_ms)
+    def note_tick(self, out, controller_ms: float, loop_ms: float | None = None,
+                  loop_cpu_ms: float | None = None) -> None:
+        kind = "scan" if out.scan_step else ("intercept" if out.mode is Mode.INTERCEPT else None)
+        if kind is None:
+            return
+        self.ticks[kind + "_controller"].append(controller_ms)
+        if loop_ms is not None and loop_cpu_ms is not None:
+            self.ticks[kind + "_loop"].append(loop_ms)
+            self.ticks[kind + "_loop_cpu"].append(loop_cpu_ms)
 
     def records_per_throw(self) -> list[list]:
         """The controller's throw records that belong to each simulator throw."""
@@ -160,9 +165,11 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
         closest_approach_attempted_m=percentiles([dist[i] for i in attempted_idx], (50, 90, 99)),
         entry_distance_m=percentiles([r["entry_distance_m"] for r in res if r.get("entry_distance_m") is not None],
                                      (50,)),
-        detection_tick_ms=_stats(camp.scan_tick_ms), detection_tick_cpu_ms=_stats(camp.scan_tick_cpu_ms),
-        intercept_tick_ms=_stats(camp.intercept_tick_ms),
-        detection_tick_measure="whole loop tick" if mode == "lockstep" else "controller tick",
+        detection_tick_ms=_stats(camp.ticks["scan_controller"]),
+        intercept_tick_ms=_stats(camp.ticks["intercept_controller"]),
+        detection_loop_tick_ms=_stats(camp.ticks["scan_loop"]), detection_loop_tick_cpu_ms=_stats(camp.ticks["scan_loop_cpu"]),
+        intercept_loop_tick_ms=_stats(camp.ticks["intercept_loop"]),
+        intercept_loop_tick_cpu_ms=_stats(camp.ticks["intercept_loop_cpu"]),
         tick_latency_ms=percentiles(loop.stats.latency_ms), replan_ms=percentiles(loop.stats.replan_ms),
         hover_rms_m=(float(np.sqrt(np.mean(he ** 2))) if he.size else None),
         hover_samples=int(he.size),
@@ -223,7 +230,8 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
             world.step_until(t)
             w0, c0 = time.perf_counter(), time.thread_time()
             out = loop.tick(t)
-            camp.note_tick(out, (time.perf_counter() - w0) * 1e3, (time.thread_time() - c0) * 1e3)
+            camp.note_tick(out, loop.stats.replan_ms[-1], (time.perf_counter() - w0) * 1e3,
+                           (time.thread_time() - c0) * 1e3)
             steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
             steady_since = (steady_since if steady_since is not None else t) if steady else None
             if steady and t - steady_since >= HOVER_SETTLE_S:
@@ -309,7 +317,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
             return len(camp.results) >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
 
         run_realtime(loop, timeout_s, should_stop,
-                     on_tick=lambda out: camp.note_tick(out, loop.stats.replan_ms[-1], None))
+                     on_tick=lambda out: camp.note_tick(out, loop.stats.replan_ms[-1]))
         reader.read()
         summary = _summary(camp, loop, cfg, "realtime", seed, [])
         summary["sim_exit_code"] = sim.poll()
@@ -390,7 +398,8 @@ def _print_summary(s: dict) -> None:
           f"hits among attempted {s['hits_among_attempted']}/{att}"
           + (f" = {100 * rate:.1f}%" if rate is not None else "")
           + f"; closest approach p50 {_fmt(s['closest_approach_attempted_m']['p50'], 100)} cm (attempted)"
-          + f"; detection ticks p50/p99 {_fmt(dt['p50'])}/{_fmt(dt['p99'])} ms ({s['detection_tick_measure']})"
+          + f"; detection ticks (controller) p50/p99 {_fmt(dt['p50'])}/{_fmt(dt['p99'])} ms, interception ticks "
+          + f"{_fmt(s['intercept_tick_ms']['p50'])}/{_fmt(s['intercept_tick_ms']['p99'])} ms"
           + f"; tick latency p50/p99 {_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
           + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
           + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))

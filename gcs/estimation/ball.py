@@ -295,11 +295,6 @@ class BallEstimator:
         """
         return self._mode == _TRACKING and self._in_flight
 
-    @property
-    def last_sample_s(self) -> float | None:
-        """Measurement instant [s, host clock, like ``state.t_s``] of the last accepted sample, or None."""
-        return self._t_last
-
     def expire(self, now_s: float) -> bool:
         """Forget the track if no sample was accepted for longer than ``reinit_after_s``; True if it did.
 
