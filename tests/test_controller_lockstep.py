@@ -211,3 +211,26 @@ def test_a_ball_sent_untracked_after_landing_does_not_block_the_next_throws():
         assert sum(x.hit for x in r.world.results) >= 2
     finally:
         r.close()
+
+
+def test_an_interception_cut_short_by_a_failsafe_still_ends_its_throw_at_its_time():
+    """Mocap lost mid-interception: FAILSAFE drops the attempt; the throw still ends when its interception
+    time passes (the ball flying on, or knocked, is not a new throw), and the next throw is flown."""
+    r = Rig(throws=2, seed=1)
+    try:
+        out = r.run(30.0, until=lambda o: o.mode is Mode.INTERCEPT)
+        t_hat, tid = out.t_hat_s, out.throw.throw_id
+        real_poll = r.natnet.poll
+        r.natnet.poll = lambda now_s: (real_poll(now_s), [])[1]
+        assert r.run(1.0, until=lambda o: o.mode is Mode.FAILSAFE) is not None
+        assert r.t < t_hat - 0.1
+        r.natnet.poll = real_poll
+        seen = []
+        r.run(30.0, until=lambda o: (seen.append(o), len(r.world.results) >= 2)[1])
+        ends = [o.event for o in seen if " ended: " in o.event]
+        assert ends and f"throw {tid} ended: interception time passed" in ends[0] and "abandoned" in ends[0]
+        recs = r.loop.controller.throw_records
+        assert [x.throw_id for x in recs] == [tid, tid + 1], recs
+        assert recs[0].ended == "interception time passed; recovering" and recs[1].decision == "accepted"
+    finally:
+        r.close()

@@ -650,6 +650,9 @@ class Controller:
     def _failsafe(self, inp: TickInput, why: str) -> TickOutput:
         self._ref_plan = None
         self._integral_t = None
+        m = self.m
+        if m.t_hat_s is not None and m.intercept_throw is not None and m.t_hat_s > inp.t_s:
+            m.abandoned = (m.intercept_throw, m.t_hat_s)  # its throw still ends at its time
         self.m.t_hat_s = None
         self.m.intercept_throw = None
         self._rescan = None
