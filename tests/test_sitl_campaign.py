@@ -1,37 +1,72 @@
-"""`gcs sitl` bookkeeping that must not grow with the number of throws: results paired with decisions,
-counted in full, kept for the latest RESULTS_KEPT; the simulator's results file read incrementally."""
+"""`gcs sitl` bookkeeping that must not grow with the number of throws: results paired with the
+controller's throw records, counted in full, kept for the latest RESULTS_KEPT; the simulator's results
+file read incrementally."""
 
 import json
 
 from gcs.cli.sitl import RESULTS_KEPT, _Campaign, _ResultsReader
+from gcs.mission.controller import THROWS_KEPT, ThrowRecord
+from gcs.streaming_stats import RecentLog
 
 
-def _result(i: int, hit: bool, d: float = 0.05) -> dict:
-    return dict(throw_index=i, hit=hit, distance_m=d, time_s=float(i), drag_per_m=0.1, release_time_s=0.0,
-                aim_point_m=[0.0, 0.0, 1.5])
+def _result(i: int, hit: bool, d: float = 0.05, release_s: float | None = None) -> dict:
+    return dict(throw_index=i, hit=hit, distance_m=d, time_s=float(i), drag_per_m=0.1,
+                release_time_s=float(i) if release_s is None else release_s, aim_point_m=[0.0, 0.0, 1.5])
 
 
-def test_results_are_paired_with_decisions_in_order():
-    c = _Campaign(3, quiet=True)
-    c.note_event("throw 1 accepted: middle of 12 feasible")
+def _record(tid: int, t: float, decision: str = "accepted", feasible: bool = True) -> ThrowRecord:
+    return ThrowRecord(tid, t, decision, "x", feasible, feasible, 0.5 if feasible else None, 3)
+
+
+class _Records:
+    """Controller.throw_records_after over a bounded log, as the controller keeps it."""
+
+    def __init__(self) -> None:
+        self.log: RecentLog = RecentLog(THROWS_KEPT)
+
+    def after(self, count: int) -> list:
+        new = min(self.log.total - count, len(self.log))
+        return list(self.log)[len(self.log) - new:] if new > 0 else []
+
+
+def test_lockstep_results_are_paired_with_records_by_release_time():
+    recs = _Records()
+    c = _Campaign(4, quiet=True, records=recs.after, by_time=True)
+    recs.log.append(_record(1, 1.02))
     c.add(_result(1, True))
-    c.add(_result(2, False, 0.4))  # never detected: no decision came
-    c.note_event("throw 3 refused: no feasible interception time")
-    c.note_event("FAILSAFE: vehicle heartbeat lost")  # not a decision
+    c.add(_result(2, False, 0.4))  # never detected: no record
+    recs.log.append(_record(3, 3.01, "refused", feasible=False))
     c.add(_result(3, False, 0.9))
-    assert [r["decision"] for r in c.results] == ["accepted", "not detected", "refused"]
-    assert (c.hits, c.attempted, c.hits_among_attempted, c.results.total) == (1, 1, 1, 3)
+    recs.log.append(_record(3, 3.5, "refused", feasible=False))  # after throw 3's result: an extra detection
+    recs.log.append(_record(4, 4.01, "refused", feasible=True))  # feasible at detection, not flown
+    c.add(_result(4, False, 0.7))
+    assert [r["decision"] for r in c.results] == ["accepted", "not detected", "refused", "refused"]
+    assert (c.hits, c.attempted, c.hits_among_attempted, c.results.total) == (1, 1, 1, 4)
+    assert (c.feasible, c.feasible_not_attempted, c.extra_detections) == (2, 1, 1)
+    assert c.closest_attempted_m.count == 1 and c.closest_m.count == 4
+
+
+def test_real_time_results_are_paired_with_records_in_order():
+    recs = _Records()
+    c = _Campaign(3, quiet=True, records=recs.after, by_time=False)
+    recs.log.append(_record(1, 100.0))  # another clock: the times say nothing about the release
+    recs.log.append(_record(2, 101.0, "refused", feasible=False))
+    c.add(_result(1, True, release_s=0.0))
+    c.add(_result(2, False, release_s=0.0))
+    c.add(_result(3, False, release_s=0.0))
+    assert [r["decision"] for r in c.results] == ["accepted", "refused", "not detected"]
 
 
 def test_a_long_campaign_keeps_the_latest_results_and_counts_them_all():
-    c = _Campaign(5000, quiet=True)
+    recs = _Records()
+    c = _Campaign(5000, quiet=True, records=recs.after, by_time=True)
     for i in range(5000):
-        c.note_event(f"throw {i + 1} accepted: x")
+        recs.log.append(_record(i + 1, i + 1.01))
         c.add(_result(i + 1, i % 4 != 0, 0.01 + (i % 100) / 1000))
     assert len(c.results) == RESULTS_KEPT and c.results.total == 5000
     assert c.results[0]["throw_index"] == 5000 - RESULTS_KEPT + 1
     assert (c.hits, c.attempted, c.hits_among_attempted) == (3750, 5000, 3750)
-    assert c.miss_distance_m.count == 5000 and abs(c.miss_distance_m.quantile(0.5) - 0.0595) < 0.0006
+    assert c.closest_m.count == 5000 and abs(c.closest_m.quantile(0.5) - 0.0595) < 0.0006
 
 
 def test_results_file_is_read_incrementally(tmp_path):

@@ -13,6 +13,7 @@ throw and lists the latest RESULTS_KEPT of them.
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import json
 import logging
@@ -29,12 +30,13 @@ from typing import Callable
 import numpy as np
 import yaml
 
-from gcs.config import ConfigError, config_to_mapping, config_with
+from gcs.config import DEFAULT_CONFIG_PATH, ConfigError, config_to_mapping, config_with
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.io.transport import MemoryNetwork, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
+from gcs.planning import warm_up
 from gcs.streaming_stats import QuantileSketch, RecentLog
 from sim_bridge.config import SitlConfig, load_sitl_config
 
@@ -45,6 +47,7 @@ RESULTS_KEPT = 1000  # per-throw results listed in the summary (the latest); the
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="YAML config (default: configs/default.yaml)")
+    p.add_argument("--profile", help="a named profile: configs/NAME.yaml (instead of --config)")
     p.add_argument("--throws", type=int, default=5, help="number of throws to fly (default 5)")
     p.add_argument("--seed", type=int, default=None, help="thrower seed (default: config sim.thrower.seed)")
     p.add_argument("--json", dest="json_out", help="write the JSON summary here")
@@ -54,6 +57,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=None,
                    help="give up after this many seconds of flight time (default: 30 + 15 per throw)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+
+
+def profile_path(name: str) -> Path:
+    """configs/NAME.yaml (a named profile), with a clear error for a name that is not one."""
+    path = DEFAULT_CONFIG_PATH.parent / f"{name}.yaml"
+    if not path.is_file() or "/" in name or name.startswith("."):
+        known = ", ".join(sorted(p.stem for p in DEFAULT_CONFIG_PATH.parent.glob("*.yaml")))
+        raise SystemExit(f"gcs: no profile {name!r} (known: {known})")
+    return path
 
 
 def _check_args(a: argparse.Namespace) -> None:
@@ -68,38 +80,99 @@ def _check_args(a: argparse.Namespace) -> None:
 
 
 class _Campaign:
-    """Pairs the simulator's per-throw results with the controller's decisions, counts, prints progress."""
+    """Pairs the simulator's per-throw results with the controller's throw records, counts, prints progress.
 
-    def __init__(self, n: int, quiet: bool) -> None:
+    Matching: in lockstep (one clock) a record belongs to the last throw released at or before the tick
+    its scan started; in real time (two clocks) record k belongs to throw k. The simulator flies one
+    throw at a time, so a throw's records exist when its result arrives; a record that comes after a
+    throw's result (lockstep: before the next release) is counted as an extra detection of that throw.
+
+    Bounded: results are kept for the latest RESULTS_KEPT throws, tick times and distances go into
+    streaming quantiles (0.5 %); every count covers all throws."""
+
+    def __init__(self, n: int, quiet: bool, records: Callable[[int], list] | None = None,
+                 by_time: bool = True) -> None:
         self.n = n
         self.quiet = quiet
+        self.records = records  # Controller.throw_records_after: the records after the first k
+        self.by_time = by_time
+        self._taken = 0  # records read so far
+        self._ahead: list = []  # real time: records read but not yet matched to a result
         self.results: RecentLog = RecentLog(RESULTS_KEPT)
         """The latest results, each with its "decision"; results.total counts every throw."""
-        self._pending: RecentLog = RecentLog(100)  # decisions whose throw has no result yet
+        self.decisions: collections.Counter = collections.Counter()
         self.hits = self.attempted = self.hits_among_attempted = 0
-        self.miss_distance_m = QuantileSketch()
+        self.feasible = self.feasible_not_attempted = self.extra_detections = 0
+        self.closest_m = QuantileSketch()
+        self.closest_attempted_m = QuantileSketch()
+        self.entry_m = QuantileSketch()
         self.t0 = time.monotonic()
+        # ticks that ran a step of an interception-time scan, and their peer: interception ticks without one;
+        # "controller" is the controller's tick as the loop times it (wall), "loop" the whole loop tick
+        # (lockstep only: wall and thread CPU time)
+        self.ticks: dict[str, QuantileSketch] = {k: QuantileSketch() for k in (
+            "scan_controller", "scan_loop", "scan_loop_cpu", "intercept_controller", "intercept_loop",
+            "intercept_loop_cpu")}
+        self.tick_max_ms: dict[str, float] = {}
 
-    def note_event(self, event: str) -> None:
-        if " accepted" in event and event.startswith("throw"):
-            self._pending.append("accepted")
-        elif " refused" in event and event.startswith("throw"):
-            self._pending.append("refused")
+    def note_tick(self, out, controller_ms: float | None, loop_ms: float | None = None,
+                  loop_cpu_ms: float | None = None) -> None:
+        kind = "scan" if out.scan_step else ("intercept" if out.mode is Mode.INTERCEPT else None)
+        if kind is None or controller_ms is None:
+            return
+        for part, x in (("controller", controller_ms), ("loop", loop_ms), ("loop_cpu", loop_cpu_ms)):
+            if x is not None:
+                key = f"{kind}_{part}"
+                self.ticks[key].append(x)
+                self.tick_max_ms[key] = max(self.tick_max_ms.get(key, x), x)
+
+    def _records_for(self, r: dict) -> list:
+        new = self.records(self._taken) if self.records is not None else []
+        self._taken += len(new)
+        if not self.by_time:
+            self._ahead.extend(new)
+            return [self._ahead.pop(0)] if self._ahead else []
+        rel = r["release_time_s"]
+        late = [x for x in new if x.detected_s < rel]  # after the previous throw's result
+        self.extra_detections += len(late)
+        return [x for x in new if x.detected_s >= rel]
+
+    @staticmethod
+    def decision(recs: list) -> str:
+        if not recs:
+            return "not detected"
+        return "accepted" if any(x.decision == "accepted" for x in recs) else recs[0].decision
 
     def add(self, r: dict) -> None:
-        # a throw is decided (detected) before its result; the simulator flies one throw at a time
-        dec = self._pending.popleft() if self._pending else "not detected"
+        recs = self._records_for(r)
+        dec = self.decision(recs)
         r = dict(r, decision=dec)
         self.results.append(r)
+        self.decisions[dec] += 1
+        self.extra_detections += max(0, len(recs) - 1)
+        feasible = any(x.feasible for x in recs)
+        self.feasible += feasible
+        self.feasible_not_attempted += feasible and dec != "accepted"
         self.hits += bool(r["hit"])
         self.attempted += dec == "accepted"
         self.hits_among_attempted += dec == "accepted" and bool(r["hit"])
-        self.miss_distance_m.append(r["distance_m"])
+        self.closest_m.append(r["distance_m"])
+        if dec == "accepted":
+            self.closest_attempted_m.append(r["distance_m"])
+        if r.get("entry_distance_m") is not None:
+            self.entry_m.append(r["entry_distance_m"])
         if not self.quiet:
             k = self.results.total
-            print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {r['distance_m'] * 100:6.1f} cm  "
+            dist = f"closest {r['distance_m'] * 100:5.1f} cm"
+            if r.get("entry_distance_m") is not None:
+                dist += f" (entered {r['entry_distance_m'] * 100:.1f} cm)"
+            print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {dist}  "
                   f"({dec}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {self.hits}/{k}  "
                   f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
+
+    def tick_stats(self, key: str) -> dict:
+        s = self.ticks[key]
+        return dict(n=s.count, **s.percentiles((50, 90, 99)), max=self.tick_max_ms.get(key))
 
 
 def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed: int,
@@ -108,22 +181,42 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
     n = camp.results.total
     att = camp.attempted
     dist = [r["distance_m"] for r in res]
-    # exact while every throw is kept, streaming quantiles (0.5 %) beyond RESULTS_KEPT throws
-    dist_p = camp.miss_distance_m.percentiles((50, 90, 99)) if camp.results.dropped else percentiles(dist, (50, 90, 99))
+    exact = not camp.results.dropped  # exact percentiles while every throw is kept, else streaming (0.5 %)
+    att_dist = [r["distance_m"] for r in res if r["decision"] == "accepted"]
+    recs = loop.controller.throw_records
+    ends: collections.Counter = collections.Counter(rec.ended or "(not ended)" for rec in recs)
+    pct = (50, 90, 99)
     return dict(
-        mode=mode, seed=seed, throws=n, attempted=att,
+        mode=mode, seed=seed, throws=n,
+        detected=n - camp.decisions["not detected"], not_detected=camp.decisions["not detected"],
+        feasible_at_detection=camp.feasible, attempted=att, feasible_not_attempted=camp.feasible_not_attempted,
+        refused=camp.decisions["refused"], lost_during_scan=camp.decisions["lost"],
+        extra_detections=camp.extra_detections,
         attempted_fraction=(att / n) if n else None,
         hits=camp.hits, hits_among_attempted=camp.hits_among_attempted,
         hit_rate_among_attempted=(camp.hits_among_attempted / att) if att else None,
-        miss_distance_m=dict(values=dist, **dist_p),
+        closest_approach_m=dict(values=dist, **(percentiles(dist, pct) if exact else camp.closest_m.percentiles(pct))),
+        closest_approach_attempted_m=(percentiles(att_dist, pct) if exact
+                                      else camp.closest_attempted_m.percentiles(pct)),
+        entry_distance_m=camp.entry_m.percentiles((50,)),
+        detection_tick_ms=camp.tick_stats("scan_controller"),
+        intercept_tick_ms=camp.tick_stats("intercept_controller"),
+        detection_loop_tick_ms=camp.tick_stats("scan_loop"),
+        detection_loop_tick_cpu_ms=camp.tick_stats("scan_loop_cpu"),
+        intercept_loop_tick_ms=camp.tick_stats("intercept_loop"),
+        intercept_loop_tick_cpu_ms=camp.tick_stats("intercept_loop_cpu"),
         tick_latency_ms=dict(percentiles(loop.stats.latency_ms), clock=loop.stats.latency_clock or None),
         replan_ms=percentiles(loop.stats.replan_ms),
         hover_rms_m=hover_err.rms,
         hover_samples=hover_err.count,
         hit_radius_m=cfg.sim.thrower.hit_radius_m,
+        strategy=cfg.mission.strategy,
         thrower=config_to_mapping(cfg.sim.thrower),
+        mocap=config_to_mapping(cfg.sim.mocap),
         decisions=[r["decision"] for r in res],
+        throw_ends=dict(ends),
         results=res, results_kept=len(res),
+        throw_records=[dataclasses.asdict(r) for r in recs[-RESULTS_KEPT:]],
         signing=_signing_summary(loop.link),
         loop=dict(ticks=loop.stats.ticks, frames=loop.stats.frames, late_ticks=loop.stats.late_ticks,
                   skipped_ticks=loop.stats.skipped_ticks, send_errors=loop.stats.send_errors,
@@ -131,6 +224,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
                   tick_source=cfg.controller.tick_source,
                   rejected_vehicle_poses=loop.stats.rejected_vehicle_poses,
                   invalid_tracking=loop.stats.invalid_tracking),
+        ball_estimator=dict(tracks=loop.ball.tracks, expired=loop.ball.expired, outliers=loop.ball.outliers),
         controller=loop.controller.stats,
         events=[dict(t=t, event=e) for t, e in loop.stats.events], events_total=loop.stats.events.total,
         transitions=[dict(t=t, source=a, target=b, reason=r) for t, a, b, r in loop.controller.transitions],
@@ -180,7 +274,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
                           transport=net.endpoint(("127.0.0.1", 0)), open_multicast=lambda g, p, i: net.join(g, p))
     flight_log = _open_flight_log(log_path, cfg)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
-    camp = _Campaign(throws, quiet)
+    camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=True)
     world.on_result = lambda r: camp.add(_result_dict(r))
     hover_err = QuantileSketch()
     dt = 1.0 / cfg.controller.rate_hz
@@ -195,11 +289,11 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
             out = loop.tick(t)
             if on_tick is not None:
                 on_tick(t, time.perf_counter() - w0, time.thread_time() - c0, loop, world)
+            camp.note_tick(out, loop.stats.replan_ms.last, (time.perf_counter() - w0) * 1e3,
+                           (time.thread_time() - c0) * 1e3)
             problem = link.signing_problem(t)
             if problem is not None:
                 raise SigningMismatchError(problem)
-            if out.event:
-                camp.note_event(out.event)
             steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
             steady_since = (steady_since if steady_since is not None else t) if steady else None
             if steady and t - steady_since >= HOVER_SETTLE_S:
@@ -216,6 +310,8 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
         world.close()
     summary = _summary(camp, loop, cfg, "lockstep", seed, hover_err)
     summary["signing"] = _signing_summary(link, world.link)
+    summary["sim"] = dict(ball_occlusions=world.ball_occlusions, ball_invalid_bursts=world.ball_invalid_bursts,
+                          mocap_frames=world.mocap_frames_captured, mocap_frames_dropped=world.mocap_frames_dropped)
     return summary
 
 
@@ -272,13 +368,14 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
         sim = subprocess.Popen(cmd, stdout=sim_out, stderr=subprocess.STDOUT, text=True)
     link = natnet = tlog = None
     flight_log = _open_flight_log(log_path, cfg)
-    camp = _Campaign(throws, quiet)
+    camp: _Campaign | None = None
     problem: list[str | None] = [None]
     try:
         link = MavlinkLink.from_config(cfg)  # key errors before any file is made
         link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
         natnet = NatNetClient(client_config_from(cfg.natnet))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
+        camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=False)
         reader = _ResultsReader(results_path, camp)
         last_check = [0.0]
 
@@ -293,7 +390,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
                     or problem[0] is not None)
 
         run_realtime(loop, timeout_s, should_stop,
-                     on_tick=lambda out: camp.note_event(out.event) if out.event else None)
+                     on_tick=lambda out: camp.note_tick(out, loop.stats.replan_ms.last))
         if problem[0] is not None:
             raise SigningMismatchError(problem[0])
         reader.read()
@@ -328,13 +425,16 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     _check_args(a)
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")  # e.g. the vehicle's rejections
+    if a.profile and a.config:
+        raise SystemExit("gcs sitl: --profile and --config are exclusive")
     try:
-        cfg = load_sitl_config(a.config)
+        cfg = load_sitl_config(profile_path(a.profile) if a.profile else a.config)
     except ConfigError as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2
     seed = cfg.sim.thrower.seed if a.seed is None else a.seed
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
+    warm_up()  # planner kernels compiled (or loaded) before flying, never inside a tick
     t0 = time.monotonic()
     try:
         if a.lockstep:
@@ -347,8 +447,7 @@ def main(argv: list[str] | None = None) -> int:
     summary["wall_time_s"] = time.monotonic() - t0
     _print_summary(summary)
     if a.json_out:
-        Path(a.json_out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.json_out).write_text(json.dumps(summary, indent=1, default=_json_default))
+        write_json(Path(a.json_out), summary)
     if a.plot:
         if not a.log:
             print("gcs sitl: --plot needs --log to draw from; skipping the plot", file=sys.stderr)
@@ -357,6 +456,12 @@ def main(argv: list[str] | None = None) -> int:
             plot_flight(a.log, a.plot)
             print(f"plot written to {a.plot}")
     return 0 if summary["throws"] >= a.throws else 1
+
+
+def write_json(path: Path, data: dict) -> None:
+    """A summary as JSON (numpy numbers included), its folder made if needed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1, default=_json_default))
 
 
 def _json_default(o):
@@ -370,11 +475,15 @@ def _json_default(o):
 def _print_summary(s: dict) -> None:
     att = s["attempted"]
     rate = s["hit_rate_among_attempted"]
-    print(f"summary ({s['mode']}, seed {s['seed']}): {s['throws']} throws, {att} attempted "
+    dt = s["detection_tick_ms"]
+    print(f"summary ({s['mode']}, seed {s['seed']}, {s['strategy']}): {s['throws']} throws, {s['detected']} detected, "
+          f"{s['feasible_at_detection']} feasible at detection, {att} attempted "
           f"({100 * (s['attempted_fraction'] or 0):.0f}%), {s['hits']} hits; "
           f"hits among attempted {s['hits_among_attempted']}/{att}"
           + (f" = {100 * rate:.1f}%" if rate is not None else "")
-          + f"; miss distance p50 {_fmt(s['miss_distance_m']['p50'], 100)} cm"
+          + f"; closest approach p50 {_fmt(s['closest_approach_attempted_m']['p50'], 100)} cm (attempted)"
+          + f"; detection ticks (controller) p50/p99 {_fmt(dt['p50'])}/{_fmt(dt['p99'])} ms, interception ticks "
+          + f"{_fmt(s['intercept_tick_ms']['p50'])}/{_fmt(s['intercept_tick_ms']['p99'])} ms"
           + f"; frame {_LATENCY_FROM.get(s['tick_latency_ms'].get('clock'), 'read')} to command sendto p50/p99 "
             f"{_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
           + f" ({s['loop']['frames_coalesced']} of {s['loop']['frames']} frames shared a tick)"
