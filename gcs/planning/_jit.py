@@ -37,6 +37,42 @@ def entry(fn: Callable) -> Callable:
     return k
 
 
+def float_entry(k: Any, n_args: int) -> Callable:
+    """The compiled code of entry kernel ``k`` for ``n_args`` float64 arguments, called without numba's
+    type dispatch (compiled, or loaded from the cache, now).
+
+    ``Dispatcher.compile`` returns the compiled function's own entry point: it skips the per-call
+    type resolution (about a third of a scalar plan) and converts each argument like ``float()``,
+    so an int argument can never compile another specialisation in flight. With the JIT off, the
+    Python function itself.
+    """
+    if not JIT_ENABLED:
+        return k
+    fn = k.compile((numba.float64,) * n_args)
+    if not callable(fn):  # pragma: no cover - a numba that no longer returns the entry point
+        raise RuntimeError(f"numba {numba.__version__}: Dispatcher.compile returned {fn!r}, not a callable")
+    return fn
+
+
+class FloatEntries:
+    """Entry kernels on float64 scalars by name, each compiled (:func:`float_entry`) at its first call.
+
+    ``calls.name(*args)`` is the compiled code itself after the first call (the attribute is
+    replaced), so a scalar call costs one attribute look-up more than the bare compiled function.
+    """
+
+    def __init__(self, **kernels: tuple[Any, int]) -> None:
+        for name, (k, n_args) in kernels.items():
+            setattr(self, name, self._first_call(name, k, n_args))
+
+    def _first_call(self, name: str, k: Any, n_args: int) -> Callable:
+        def first_call(*args: float) -> Any:
+            fn = float_entry(k, n_args)
+            setattr(self, name, fn)
+            return fn(*args)
+        return first_call
+
+
 def entries() -> list[Any]:
     """Every entry kernel declared so far."""
     return list(_ENTRIES)

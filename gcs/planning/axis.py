@@ -10,8 +10,9 @@ each, as compiled kernels (:mod:`gcs.planning._jit`):
 * :mod:`gcs.planning.maneuver`: :class:`AxisManeuver`.
 
 This module validates input (a ValueError naming the argument), converts, and assembles results.
-Validation runs inside the kernels on the scalar paths (the named error is then built here), so a
-good call costs one compiled call and one small object.
+Validation runs inside the kernels on the scalar paths (the named error is then built here), and
+the scalar paths call the compiled code without numba's type dispatch (``_jit.FloatEntries``), so
+a good call costs one compiled call and one small object that keeps the kernel's tuple.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from gcs.planning import batch
-from gcs.planning._jit import entry, kernel
-from gcs.planning.maneuver import AxisManeuver, compact_arcs, from_compact
+from gcs.planning._jit import FloatEntries, entry, kernel
+from gcs.planning.maneuver import AxisManeuver, compact_arcs, from_kernel
 from gcs.planning.roots import intercept_solution, to_rest_solution
 
 __all__ = [
@@ -36,8 +37,8 @@ __all__ = [
     "maneuver_from_batch",
 ]
 
-_BAD = (-1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-_NONE = (-2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_BAD = (-1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_NONE = (-2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @kernel
@@ -47,11 +48,19 @@ def _args_ok(q0: float, v0: float, a0: float, q: float, lo: float, hi: float, J:
 
 
 @entry
+def _maneuver_tuple(q0: float, v0: float, a0: float, T0: float, j0: float, s: float, J: float, T1: float, T2: float,
+                    T3: float, T4: float, T5: float):
+    """(n, q0, v0, a0, jerks[6], ends[6]): what :func:`gcs.planning.maneuver.from_kernel` keeps."""
+    r = compact_arcs(T0, j0, s, J, T1, T2, T3, T4, T5)
+    return (r[0], q0, v0, a0, r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11], r[12])
+
+
+@entry
 def _to_rest_kernel(q0: float, v0: float, a0: float, q_f: float, lo: float, hi: float, J: float):
     if not _args_ok(q0, v0, a0, q_f, lo, hi, J):
         return _BAD
     T0, j0, _, s, T1, T2, T3, T4, T5 = to_rest_solution(q0, v0, a0, q_f, lo, hi, J)
-    return compact_arcs(T0, j0, s, J, T1, T2, T3, T4, T5)
+    return _maneuver_tuple(q0, v0, a0, T0, j0, s, J, T1, T2, T3, T4, T5)
 
 
 @entry
@@ -62,7 +71,11 @@ def _intercept_kernel(q0: float, v0: float, a0: float, q_hat: float, t_hat: floa
     feasible, _, _, T0, j0, _, s, T1, T2, T3, T4, T5 = intercept_solution(q0, v0, a0, q_hat, t_hat, lo, hi, J)
     if not feasible:
         return _NONE
-    return compact_arcs(T0, j0, s, J, T1, T2, T3, T4, T5)
+    return _maneuver_tuple(q0, v0, a0, T0, j0, s, J, T1, T2, T3, T4, T5)
+
+
+# the scalar paths call the compiled code directly: no type dispatch, arguments converted like float()
+_calls = FloatEntries(to_rest=(_to_rest_kernel, 7), intercept=(_intercept_kernel, 8))
 
 
 def to_rest(q0: float, v0: float, a0: float, q_f: float, a_lo: float, a_hi: float,
@@ -72,15 +85,16 @@ def to_rest(q0: float, v0: float, a0: float, q_f: float, a_lo: float, a_hi: floa
     Bounds: a_lo < 0 < a_hi [m/s^2], j_max > 0 [m/s^3]. An a0 outside the
     bounds is first brought back to the violated bound with full jerk.
     """
-    q0, v0, a0 = float(q0), float(v0), float(a0)
-    r = _to_rest_kernel(q0, v0, a0, float(q_f), float(a_lo), float(a_hi), float(j_max))
-    n = r[0]
-    if n < 0:
+    try:
+        r = _calls.to_rest(q0, v0, a0, q_f, a_lo, a_hi, j_max)
+    except TypeError:
+        r = _BAD  # not a real number: the validators below name the argument
+    if r[0] < 0:
         _check_state(q0, v0, a0)
         _finite("q_f", q_f)
         _check_bounds(a_lo, a_hi, j_max)
         raise AssertionError("to_rest: the kernel refused arguments the validators accept")  # pragma: no cover
-    return from_compact(q0, v0, a0, r)
+    return from_kernel(r)
 
 
 def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo: float, a_hi: float,
@@ -89,8 +103,10 @@ def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo:
 
     None when q_hat lies outside :func:`reachable_interval` at t_hat.
     """
-    q0, v0, a0 = float(q0), float(v0), float(a0)
-    r = _intercept_kernel(q0, v0, a0, float(q_hat), float(t_hat), float(a_lo), float(a_hi), float(j_max))
+    try:
+        r = _calls.intercept(q0, v0, a0, q_hat, t_hat, a_lo, a_hi, j_max)
+    except TypeError:
+        r = _BAD
     n = r[0]
     if n < 0:
         if n == -2:
@@ -102,7 +118,7 @@ def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo:
         if t_hat < 0.0:
             raise ValueError(f"t_hat must be >= 0 s, got {t_hat!r}")
         raise AssertionError("intercept: the kernel refused arguments the validators accept")  # pragma: no cover
-    return from_compact(q0, v0, a0, r)
+    return from_kernel(r)
 
 
 def _flat(*xs: Any) -> tuple[tuple[int, ...], list[np.ndarray]]:
@@ -159,8 +175,8 @@ def maneuver_from_batch(res: dict[str, np.ndarray], i: int, q0: float, v0: float
                         j_max: float) -> AxisManeuver:
     """Rebuild problem i of an :func:`intercept_batch` result as an AxisManeuver."""
     T = [float(x) for x in res["T"][:, i]]
-    r = compact_arcs(float(res["T0"][i]), float(res["j0"][i]), float(res["s"][i]), float(j_max), *T)
-    return from_compact(float(q0), float(v0), float(a0), r)
+    return from_kernel(_maneuver_tuple(float(q0), float(v0), float(a0), float(res["T0"][i]), float(res["j0"][i]),
+                                       float(res["s"][i]), float(j_max), *T))
 
 
 # --------------------------------------------------------------------------- validation

@@ -187,6 +187,27 @@ def reach(q0: float, v0: float, a0: float, t_hat: float, lo: float, hi: float, J
 
 
 @kernel
+def upper_bound_to_reach(p: float, v: float, a: float, t: float, J: float, q: float) -> float:
+    """Smallest upper acceleration bound B [m/s^2] whose upper reach at t (:func:`reach`) is >= q:
+    -inf if every bound reaches q, inf if none does (the inverse of the reach, in closed form).
+
+    The upper reach depends on the upper bound only (an acceleration below the lower bound is
+    brought back with the same jerk +J that then goes on to B). Jerk +-J for tau = |B - a|/J
+    (towards B), then B held, gives q(B) = p + v t + a t^2/2 +- J (t^3 - s^3)/6 with s = t - tau,
+    increasing in B, flat once tau >= t (then B is never reached). Solved for s: a cube root.
+    """
+    d = q - (p + t * (v + 0.5 * a * t))
+    c = J * t * t * t / 6.0
+    if d > c:
+        return math.inf
+    if d <= -c:
+        return -math.inf
+    x = t * t * t - 6.0 * abs(d) / J  # s^3, in [0, t^3] up to rounding
+    s = x ** (1.0 / 3.0) if x > 0.0 else 0.0
+    return a + J * (t - s) if d >= 0.0 else a - J * (t - s)
+
+
+@kernel
 def intercept_bracket(v: float, a: float, lo: float, hi: float, J: float, t_rel: float) -> tuple[float, float]:
     """lam values whose maneuvers apply full effort (down, up) for t_rel seconds from the family start."""
     tr = max(t_rel, 0.0)

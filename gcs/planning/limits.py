@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -60,6 +61,13 @@ class VehicleLimits:
                    j_max=tuple(vehicle_cfg.jerk_max_mps3), omega_max=vehicle_cfg.body_rate_max_radps,
                    g=vehicle_cfg.g_mps2, tilt_max=math.radians(vehicle_cfg.tilt_max_deg))
 
+    @functools.cached_property
+    def as_array(self) -> np.ndarray:
+        """(a_min, a_max, g, tan(tilt_max) or 0 for none, omega_max, jx, jy, jz): the limits as the
+        compiled search reads them (:func:`gcs.planning.search.plan_search`); made once, never written."""
+        tan_tilt = math.tan(self.tilt_max) if self.tilt_max is not None else 0.0
+        return np.array([self.a_min, self.a_max, self.g, tan_tilt, self.omega_max, *self.j_max])
+
     def scaled_jerk(self, factor: float) -> "VehicleLimits":
         """Jerk bounds lowered for body-rate replanning: x and y by ``factor``, z by ``sqrt(factor)``.
 
@@ -90,6 +98,11 @@ class Volume:
                 raise ValueError(f"Volume needs finite lo[{i}] < hi[{i}], got {lo[i]}, {hi[i]}")
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
+
+    @functools.cached_property
+    def as_array(self) -> np.ndarray:
+        """(1, lo x3, hi x3): the volume as the compiled search reads it (made once, never written)."""
+        return np.array([1.0, *self.lo, *self.hi])
 
     @classmethod
     def from_config(cls, arena_cfg: Any) -> "Volume":

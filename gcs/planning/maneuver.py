@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from gcs.planning._jit import entry, interpreted
+from gcs.planning._jit import interpreted, kernel
 from gcs.planning.family import advance as _advance_kernel
 
 _advance = interpreted(_advance_kernel)  # the same formula, run on numpy arrays and single floats here
@@ -17,7 +16,7 @@ _advance = interpreted(_advance_kernel)  # the same formula, run on numpy arrays
 N_ARCS = 6  # the bring-back arc and the family's five
 
 
-@entry
+@kernel
 def compact_arcs(T0: float, j0: float, s: float, J: float, T1: float, T2: float, T3: float, T4: float,
                  T5: float) -> tuple[int, float, float, float, float, float, float, float, float, float, float,
                                      float, float]:
@@ -38,43 +37,80 @@ def compact_arcs(T0: float, j0: float, s: float, J: float, T1: float, T2: float,
     return (n, jo[0], jo[1], jo[2], jo[3], jo[4], jo[5], eo[0], eo[1], eo[2], eo[3], eo[4], eo[5])
 
 
-def from_compact(q0: float, v0: float, a0: float, r: tuple) -> "AxisManeuver":
-    """AxisManeuver from the (n, jerks[6], ends[6]) of :func:`compact_arcs` (floats, checked by the
-    kernel that made them). Fills the fields directly: the dataclass __init__ is most of the cost
-    of a scalar plan otherwise."""
-    n = r[0]
-    m = object.__new__(AxisManeuver)
-    m.__dict__.update(q0=q0, v0=v0, a0=a0, jerks=r[1:1 + n], switch_times=r[7:7 + n])
+def from_kernel(r: tuple) -> "AxisManeuver":
+    """AxisManeuver from a kernel's (n, q0, v0, a0, jerks[6], ends[6]) (floats, checked by the kernel
+    that made them): the tuple is kept as it is, nothing is copied or converted."""
+    m = _new(AxisManeuver)
+    m._r = r
+    m._cache = None
     return m
 
 
-@dataclass(frozen=True)
+_new = object.__new__
+
+
 class AxisManeuver:
-    """A piecewise-constant-jerk maneuver of one axis, starting at t = 0.
+    """A piecewise-constant-jerk maneuver of one axis, starting at t = 0 (immutable).
 
     ``jerks[i]`` [m/s^3] acts until ``switch_times[i]`` [s] (cumulative end
     times, non-decreasing; the last equals ``duration``). After the end the
     axis rests at ``q_f`` with zero velocity and acceleration.
+
+    Not a dataclass: a scalar plan is one compiled call and one of these, and building a frozen
+    dataclass costs about as much as the call itself. This keeps the kernel's output tuple
+    ``(n, q0, v0, a0, jerks[6], ends[6])`` as it is and reads the fields from it. Immutable like a
+    frozen dataclass (slots, read-only properties; only the private slots can be written) and
+    compared and hashed by value.
     """
 
-    q0: float
-    v0: float
-    a0: float
-    jerks: tuple[float, ...]
-    switch_times: tuple[float, ...]
+    __slots__ = ("_r", "_cache")
+
+    def __init__(self, q0: float, v0: float, a0: float, jerks: tuple[float, ...],
+                 switch_times: tuple[float, ...]) -> None:
+        js = tuple(float(j) for j in jerks)
+        ts = tuple(float(t) for t in switch_times)
+        if len(js) != len(ts) or len(js) > N_ARCS:
+            raise ValueError(f"need as many jerks as switch times, at most {N_ARCS}: got {len(js)} and {len(ts)}")
+        pad = (0.0,) * (N_ARCS - len(js))
+        self._r = (len(js), float(q0), float(v0), float(a0)) + js + pad + ts + pad
+        self._cache = None
+
+    q0 = property(lambda self: self._r[1], doc="Initial position [m].")
+    v0 = property(lambda self: self._r[2], doc="Initial velocity [m/s].")
+    a0 = property(lambda self: self._r[3], doc="Initial acceleration [m/s^2].")
+
+    @property
+    def jerks(self) -> tuple[float, ...]:
+        """Jerk of each arc [m/s^3]."""
+        return self._r[4:4 + self._r[0]]
+
+    @property
+    def switch_times(self) -> tuple[float, ...]:
+        """End time of each arc [s], cumulative from t = 0."""
+        return self._r[4 + N_ARCS:4 + N_ARCS + self._r[0]]
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is AxisManeuver and self._r == other._r  # type: ignore[attr-defined]
+
+    def __hash__(self) -> int:
+        return hash(self._r)
+
+    def __repr__(self) -> str:
+        return (f"AxisManeuver(q0={self.q0!r}, v0={self.v0!r}, a0={self.a0!r}, jerks={self.jerks!r}, "
+                f"switch_times={self.switch_times!r})")
 
     @property
     def duration(self) -> float:
         """Time to rest [s]."""
-        return self.switch_times[-1] if self.switch_times else 0.0
+        n = self._r[0]
+        return self._r[3 + N_ARCS + n] if n else 0.0
 
     def knots(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(starts, q, v, a, jerk): arc start times [s] and the state at each (n + 1 entries, the last
         the end state), and each arc's jerk (a 0 appended for the rest after the end). Cached."""
-        cached = self.__dict__.get("_knots_cache")
-        if cached is not None:
-            return cached
-        n = len(self.jerks)
+        if self._cache is not None:
+            return self._cache[0]
+        n = self._r[0]
         starts = np.zeros(n + 1)
         q = np.empty(n + 1)
         v = np.empty(n + 1)
@@ -88,7 +124,7 @@ class AxisManeuver:
             prev = t_end
         jerk = np.array(self.jerks + (0.0,))
         cached = (starts, q, v, a, jerk)
-        object.__setattr__(self, "_knots_cache", cached)
+        self._cache = [cached, None]
         return cached
 
     @property
@@ -102,7 +138,7 @@ class AxisManeuver:
             return self._sample_scalar(float(t))
         starts, q, v, a, jerk = self.knots()
         tt = np.asarray(t, dtype=float)
-        n = len(self.jerks)
+        n = self._r[0]
         idx = np.clip(np.searchsorted(starts, tt, side="right") - 1, 0, n)
         dt = np.maximum(tt - starts[idx], 0.0)
         rest = idx >= n
@@ -118,13 +154,13 @@ class AxisManeuver:
 
     def _sample_scalar(self, t: float) -> tuple[float, float, float, float]:
         """:meth:`sample` for one Python float, without numpy (the controller's hot path)."""
-        lists = self.__dict__.get("_knots_lists")
+        lists = self._cache[1] if self._cache is not None else None
         if lists is None:
             starts, q, v, a, jerk = self.knots()
             lists = (starts.tolist(), q.tolist(), v.tolist(), a.tolist(), jerk.tolist())
-            object.__setattr__(self, "_knots_lists", lists)
+            self._cache[1] = lists
         starts, q, v, a, jerk = lists
-        n = len(self.jerks)
+        n = self._r[0]
         i = min(max(bisect.bisect_right(starts, t) - 1, 0), n)
         if i >= n:
             return q[n], 0.0, 0.0, 0.0

@@ -5,9 +5,12 @@ from the thrust limits through ``c_z`` and ``c_x`` (eqs. 28-31), so any per-axis
 ``a_min <= |f| <= a_max``. Reachability of each axis is monotone in its bound (a larger bound
 reaches further both ways), so the feasible ``c_z`` are an interval ``[c_z_min, 1)`` and the
 feasible ``theta`` (x gets ``L cos(theta)``, y ``L sin(theta)`` of the lateral budget L) an
-interval; both are found by bisection on the closed-form reach (``BISECT`` steps, down to rounding
-of the split), over the whole open range: ``c_z`` from ``g/a_max`` (z cannot climb, all thrust
-beyond hover goes sideways) to 1, ``theta`` from 0 to pi/2, each only a hair (``EDGE``) inside.
+interval. Both ends are in closed form: the reach at ``t_hat`` is a cubic in the time spent
+jerking towards the bound, so the smallest bound that reaches a target is a cube root
+(:func:`gcs.planning.family.upper_bound_to_reach`); each end is then checked against the reach
+itself and nudged inwards where rounding put it a hair outside. The ranges are the whole open
+ones: ``c_z`` from ``g/a_max`` (z cannot climb, all thrust beyond hover goes sideways) to 1,
+``theta`` from 0 to pi/2, each only a hair (``EDGE``) inside.
 
 Body rates (eq. 8). Within an arc every jerk is constant and ``f`` affine in time, so
 ``|omega_xy| = |f x j| / |f|^2`` and its maximum on the arc is closed form (:func:`max_rate`). The
@@ -22,18 +25,36 @@ the volume and reported (``max_body_rate_tail``).
 Where the rate binds on ``[0, t_hat]``, the peak sits where ``|f|`` is small at a jerk switch, and
 it comes from the jerk of the axes across ``f`` (mostly x and y while ``f`` is near vertical).
 Rather than lowering every jerk bound together (which costs x/y reach for nothing when z is not to
-blame), the search goes in this order, first plan within the rate limit wins:
+blame), the jerk bound of each axis that carries at least ``BLAME_SHARE`` of the peak
+(``|j_k| |f x e_k| / |f|^2`` at the peak) is lowered in proportion to the excess, the others are
+kept. The search runs in three phases, the first plan within the rate limit wins:
 
-1. the paper's split (``c_z`` a margin above its lowest feasible value, ``theta`` by the
-   criterion), then the other candidate splits of the feasible region (other ``c_z``, other
-   ``theta``): a different split moves the switches and the thrust at them;
-2. if none fits, the jerk bound of each axis that carries at least ``BLAME_SHARE`` of the peak
-   (``|j_k| |f x e_k| / |f|^2`` at the peak of the best candidate) is lowered in proportion to the
-   excess, the others are kept, and the split search runs again at the new bounds, at most
-   ``MAX_JERK_REDUCTIONS`` times. So the jerk scale and the split are searched together.
+1. descent: the paper's split (``c_z`` a margin above its lowest feasible value, ``theta`` by the
+   criterion) at full jerk, then, while the rate is over the limit, the same rule for the split at
+   the jerk bounds lowered by blame, at most ``DESCENT_STEPS`` times. The rate goes about like the
+   jerk of the blamed axes, so one or two steps usually fit: this is the common case, a handful of
+   plans;
+2. if the descent ends without a plan (the paper's split unreachable, or leaving the volume, at
+   the lowered jerk; or the rate not coming down, which happens where lowering the jerk moves the
+   peak), every candidate split at the jerk bounds where the descent came closest: the paper's
+   split and the others of the feasible region (other ``c_z``, other ``theta``: a different split
+   moves the switches and the thrust at them);
+3. if that fails too, the full search from full jerk again: every candidate split, then the blamed
+   jerk bounds lowered (by the best candidate's blame) and every split again at the new bounds, at
+   most ``MAX_JERK_REDUCTIONS`` times. So the jerk scale and the split are searched together.
 
-If nothing fits, the plan with the lowest rate that intercepts is returned with status
-BODY_RATES (for a throw already under way, see ``InterceptionPlan.flyable_over_rate``).
+Phase 3 alone is the whole search (it was the search of the first compiled version): phases 1 and
+2 only return plans that meet every limit, so they never refuse a target phase 3 would reach, they
+only answer most problems with far fewer candidate plans (on the benchmark's moving starts, where
+full jerk is always over the limit, a median of 2 against 48 for phase 3 alone). If nothing fits,
+the plan with the lowest rate that intercepts is returned with status BODY_RATES (for a throw
+already under way, see ``InterceptionPlan.flyable_over_rate``).
+
+Best effort (:func:`fixed_split_search`): at a fixed split each axis aims at the point of its reach
+nearest the target; where the rate binds, the blamed jerk bounds are lowered the same way (the aim
+moves with the reach), so a best-effort plan also holds the rate limit on ``[0, t_hat]``: along
+any plan ``|omega| <= |j| / a_min``, so lowering the jerk always ends within the limit, and the
+aim, clamped into the reach, is always reachable.
 """
 
 from __future__ import annotations
@@ -43,25 +64,43 @@ import math
 import numpy as np
 
 from gcs.planning._jit import entry, kernel
-from gcs.planning.family import advance, reach
-from gcs.planning.maneuver import compact_arcs
+from gcs.planning.family import advance, reach, upper_bound_to_reach
+from gcs.planning.maneuver import N_ARCS, compact_arcs
 from gcs.planning.roots import intercept_solution
 
-BISECT = 48             # bisection steps on a split parameter (closed-form reach checks only)
 EDGE = 1e-12            # split parameters stay this far (relative) inside their open ranges
 CZ_MARGIN = 0.1         # c_z above its lowest feasible value, as a fraction of the rest of its range
-MAX_JERK_REDUCTIONS = 12
+DESCENT_STEPS = 4       # phase 1: jerk reductions at the paper's split
+MAX_JERK_REDUCTIONS = 12  # phase 3 (and best effort): jerk reductions, each with every candidate split
 BLAME_SHARE = 0.2       # an axis whose share of the peak rate is at least this gets its jerk lowered
+RATE_AIM = 0.9          # a reduction aims the rate at this fraction of the limit
 N_MIN_TIME = 9          # theta grid of the "min_time_to_rest" criterion
+NUDGES = 8              # attempts to move a closed-form edge inwards past rounding
 
-# status codes (spatial.PlanStatus by index)
+# status codes (spatial.PlanStatus by index; BAD_INPUT: non-finite input, the caller names it)
 OK, Z_UNREACHABLE, XY_UNREACHABLE, Z_LEAVES_VOLUME, XY_LEAVES_VOLUME, BODY_RATES = 0, 1, 2, 3, 4, 5
+BAD_INPUT = -1
 MIDDLE, MIN_TIME = 0, 1
 
-# layout of the output vector of :func:`plan_search`
-O_STATUS, O_CX, O_CZ, O_CZMIN, O_L, O_RATE, O_TAIL, O_SCALE, O_LO, O_HI, O_N, O_JERK, O_END = (
-    0, 1, 2, 3, 4, 5, 6, 7, 10, 13, 16, 19, 37)
-O_ZLO, O_ZHI, O_EVALS, O_LEN = 55, 56, 57, 58
+# The output vector of the search kernels: one flat float64 array (one allocation, one boxing and
+# one .tolist() on the Python side), each field starting where the previous one ends.
+O_STATUS = 0                    # status code (above)
+O_CX = O_STATUS + 1             # c_x = cos(theta) of the split
+O_CZ = O_CX + 1                 # c_z of the split
+O_CZMIN = O_CZ + 1              # lowest feasible c_z at full jerk
+O_L = O_CZMIN + 1               # lateral budget L [m/s^2]
+O_RATE = O_L + 1                # peak body rate on [0, t_hat] [rad/s]
+O_TAIL = O_RATE + 1             # peak body rate after t_hat [rad/s]
+O_SCALE = O_TAIL + 1            # jerk scale of x, y, z (3)
+O_LO = O_SCALE + 3              # acceleration lower bounds x, y, z [m/s^2] (3)
+O_HI = O_LO + 3                 # acceleration upper bounds (3)
+O_AXES = O_HI + 3               # the three maneuvers, one block of AXIS_LEN each:
+AXIS_LEN = 4 + 2 * N_ARCS       # n, q0, v0, a0, jerks[N_ARCS], ends[N_ARCS] (AxisManeuver's own tuple)
+O_ZLO = O_AXES + 3 * AXIS_LEN   # z reach at t_hat (for Z_UNREACHABLE) [m]
+O_ZHI = O_ZLO + 1
+O_EVALS = O_ZHI + 1             # candidate plans evaluated
+O_AIM = O_EVALS + 1             # where the plan goes through at t_hat (3) [m]
+O_LEN = O_AIM + 3
 
 
 @kernel
@@ -103,51 +142,68 @@ def _lat_ok(th: float, use_sin: bool, q: float, v: float, a: float, tq: float, t
 
 
 @kernel
+def lateral_bound_needed(q: float, v: float, a: float, tq: float, t_hat: float, J: float) -> float:
+    """Smallest b [m/s^2] whose bounds +-b reach tq at t_hat (<= 0: any b > 0 does; inf: none)."""
+    return max(upper_bound_to_reach(q, v, a, t_hat, J, tq), upper_bound_to_reach(-q, -v, -a, t_hat, J, -tq))
+
+
+@kernel
 def cz_min_search(qz: float, vz: float, az: float, tz: float, t_hat: float, a_min: float, a_max: float, g: float,
                   tan_tilt: float, Jz: float) -> tuple[bool, float]:
-    """(z reachable at some c_z, the lowest such c_z) by bisection (reach grows with c_z)."""
+    """(z reachable at some c_z, the lowest such c_z) (reach grows with c_z).
+
+    From the smallest upper bound and the largest lower bound that reach tz (closed form): the
+    upper bound c_z a_max - g gives c_z directly; the lower bound f_z,min - g is a_min - g, or with
+    a tilt cap L/tan(tilt) - g where L falls with c_z."""
     lo, hi = cz_range(a_max, g)
-    if not _z_ok(hi, qz, vz, az, tz, t_hat, a_min, a_max, g, tan_tilt, Jz):
+    z_up = upper_bound_to_reach(qz, vz, az, t_hat, Jz, tz)          # z_hi must be >= this
+    z_down = -upper_bound_to_reach(-qz, -vz, -az, t_hat, Jz, -tz)   # z_lo must be <= this
+    if z_down + g < a_min or z_up == math.inf:
         return False, hi
-    if _z_ok(lo, qz, vz, az, tz, t_hat, a_min, a_max, g, tan_tilt, Jz):
-        return True, lo
-    for _ in range(BISECT):
-        mid = 0.5 * (lo + hi)
-        if _z_ok(mid, qz, vz, az, tz, t_hat, a_min, a_max, g, tan_tilt, Jz):
-            hi = mid
-        else:
-            lo = mid
-    return True, hi
+    cz = max(lo, (z_up + g) / a_max)
+    if tan_tilt > 0.0:
+        L_cap = tan_tilt * (z_down + g)  # L must be <= this
+        if L_cap < 0.9 * g * tan_tilt:
+            r = L_cap / a_max
+            cz = max(cz, math.sqrt(max(1.0 - r * r, 0.0)))
+    cz = min(cz, hi)
+    step = 1e-15 * (hi - lo)
+    for _ in range(NUDGES):  # the closed form is exact up to rounding: check it against the reach
+        if _z_ok(cz, qz, vz, az, tz, t_hat, a_min, a_max, g, tan_tilt, Jz):
+            return True, cz
+        if cz >= hi:
+            break
+        cz = min(cz + step, hi)
+        step *= 16.0
+    return False, hi
 
 
 @kernel
 def theta_interval(qx: float, vx: float, ax: float, tx: float, qy: float, vy: float, ay: float, ty: float,
                    t_hat: float, L: float, Jx: float, Jy: float) -> tuple[bool, float, float]:
-    """(some theta reaches both, th_a, th_b): the feasible theta interval for lateral budget L."""
+    """(some theta reaches both, th_a, th_b): the feasible theta interval for lateral budget L.
+
+    x needs L cos(theta) >= bx, y needs L sin(theta) >= by (the smallest bounds that reach, closed
+    form): theta in [asin(by/L), acos(bx/L)], within [EDGE, pi/2 - EDGE]."""
     t_lo, t_hi = EDGE, math.pi / 2 - EDGE
-    if not (_lat_ok(t_lo, False, qx, vx, ax, tx, t_hat, L, Jx) and _lat_ok(t_hi, True, qy, vy, ay, ty, t_hat, L, Jy)):
+    bx = lateral_bound_needed(qx, vx, ax, tx, t_hat, Jx)
+    by = lateral_bound_needed(qy, vy, ay, ty, t_hat, Jy)
+    if not (bx <= math.cos(t_lo) * L and by <= math.sin(t_hi) * L):
         return False, 0.0, 0.0
-    th_x = t_hi  # largest theta with x reachable
-    if not _lat_ok(t_hi, False, qx, vx, ax, tx, t_hat, L, Jx):
-        a, b = t_lo, t_hi
-        for _ in range(BISECT):
-            mid = 0.5 * (a + b)
-            if _lat_ok(mid, False, qx, vx, ax, tx, t_hat, L, Jx):
-                a = mid
-            else:
-                b = mid
-        th_x = a
-    th_y = t_lo  # smallest theta with y reachable
-    if not _lat_ok(t_lo, True, qy, vy, ay, ty, t_hat, L, Jy):
-        a, b = t_lo, t_hi
-        for _ in range(BISECT):
-            mid = 0.5 * (a + b)
-            if _lat_ok(mid, True, qy, vy, ay, ty, t_hat, L, Jy):
-                b = mid
-            else:
-                a = mid
-        th_y = b
-    return th_y <= th_x, th_y, th_x
+    th_x = t_hi if bx <= math.cos(t_hi) * L else math.acos(bx / L)  # largest theta with x reachable
+    th_y = t_lo if by <= math.sin(t_lo) * L else math.asin(by / L)  # smallest theta with y reachable
+    step = 1e-15
+    for _ in range(NUDGES):
+        ok_x = _lat_ok(th_x, False, qx, vx, ax, tx, t_hat, L, Jx)
+        ok_y = _lat_ok(th_y, True, qy, vy, ay, ty, t_hat, L, Jy)
+        if ok_x and ok_y:
+            return th_y <= th_x, th_y, th_x
+        if not ok_x:
+            th_x = max(th_x - step, t_lo)
+        if not ok_y:
+            th_y = min(th_y + step, t_hi)
+        step *= 16.0
+    return False, 0.0, 0.0
 
 
 @kernel
@@ -270,9 +326,6 @@ def max_rate(a0: np.ndarray, n: np.ndarray, jerks: np.ndarray, ends: np.ndarray,
     return best, bx, by, bz
 
 
-# --------------------------------------------------------------------------- the search
-
-
 @kernel
 def _axis_into(k: int, st: np.ndarray, tq: float, t_hat: float, lo: float, hi: float, J: float, n: np.ndarray,
                jerks: np.ndarray, ends: np.ndarray) -> tuple[bool, float]:
@@ -315,137 +368,285 @@ def _min_time_theta(st: np.ndarray, tgt: np.ndarray, t_hat: float, L: float, Jx:
     return th_best
 
 
+
+@kernel
+def _xy_into(st: np.ndarray, tgt: np.ndarray, t_hat: float, th: float, L: float, Jx: float, Jy: float,
+             n: np.ndarray, jerks: np.ndarray, ends: np.ndarray, vol: np.ndarray) -> int:
+    """The x and y maneuvers of the split theta into rows 0 and 1: OK, XY_UNREACHABLE or XY_LEAVES_VOLUME."""
+    bx, by = math.cos(th) * L, math.sin(th) * L
+    fx, _ = _axis_into(0, st, tgt[0], t_hat, -bx, bx, Jx, n, jerks, ends)
+    fy, _ = _axis_into(1, st, tgt[1], t_hat, -by, by, Jy, n, jerks, ends)
+    if not (fx and fy):
+        return XY_UNREACHABLE
+    if not (_in_volume(0, st, n, jerks, ends, vol) and _in_volume(1, st, n, jerks, ends, vol)):
+        return XY_LEAVES_VOLUME
+    return OK
+
+
+@kernel
+def _lower_blamed(sc: np.ndarray, b0: float, b1: float, b2: float, rate: float, omega_max: float) -> None:
+    """Lower the jerk scale of each axis carrying at least BLAME_SHARE of the peak, by the excess."""
+    r = max(0.3, min(0.9, RATE_AIM * omega_max / rate))
+    top = max(b0, max(b1, b2))
+    if b0 >= BLAME_SHARE * top:
+        sc[0] *= r
+    if b1 >= BLAME_SHARE * top:
+        sc[1] *= r
+    if b2 >= BLAME_SHARE * top:
+        sc[2] *= r
+
+
+@kernel
+def _keep(par: np.ndarray, cx: float, cz: float, L: float, sc: np.ndarray, lo0: float, lo1: float, lo2: float,
+          hi0: float, hi1: float, hi2: float, n: np.ndarray, jerks: np.ndarray, ends: np.ndarray,
+          best_n: np.ndarray, best_j: np.ndarray, best_e: np.ndarray) -> None:
+    """Copy a candidate plan and its split (par: c_x, c_z, L, scales x3, lo x3, hi x3) into the best slot."""
+    par[0], par[1], par[2] = cx, cz, L
+    par[3], par[4], par[5] = sc[0], sc[1], sc[2]
+    par[6], par[7], par[8] = lo0, lo1, lo2
+    par[9], par[10], par[11] = hi0, hi1, hi2
+    best_n[:] = n
+    best_j[:, :] = jerks
+    best_e[:, :] = ends
+
+
+@kernel
+def _finite(x: np.ndarray) -> bool:
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+# what a scan of every split at fixed jerk bounds found (see _scan)
+FOUND, NO_Z, NONE, OVER = 0, 1, 2, 3
+
+
+@kernel
+def _scan(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray, criterion: int,
+          sc: np.ndarray, n: np.ndarray, jerks: np.ndarray, ends: np.ndarray, best_n: np.ndarray, best_j: np.ndarray,
+          best_e: np.ndarray, best_par: np.ndarray, best_rate: float
+          ) -> tuple[int, float, float, float, float, float, float, int, int]:
+    """Every candidate split at the jerk scales sc, first within the rate limit wins (phases 2 and 3).
+
+    The plan with the lowest rate so far is kept in the best_* arrays. Returns (what: FOUND, NO_Z
+    (z unreachable), NONE (no split intercepts in the volume) or OVER (all over the limit),
+    cz_min, this scan's lowest rate and each axis's share of it, the lowest rate so far, plans
+    evaluated, and for NONE the status: XY_UNREACHABLE, Z_LEAVES_VOLUME or XY_LEAVES_VOLUME).
+    """
+    a_min, a_max, g, tan_tilt, omega_max = lim[0], lim[1], lim[2], lim[3], lim[4]
+    Jx, Jy, Jz = lim[5] * sc[0], lim[6] * sc[1], lim[7] * sc[2]
+    ok, cz_min = cz_min_search(st[2], st[5], st[8], tgt[2], t_hat, a_min, a_max, g, tan_tilt, Jz)
+    if not ok:
+        return NO_Z, cz_min, math.inf, 0.0, 0.0, 0.0, best_rate, 0, Z_UNREACHABLE
+    d = cz_range(a_max, g)[1] - cz_min
+    rate = math.inf  # this scan's best rate, and each axis's share of it
+    b0 = b1 = b2 = 0.0
+    status = Z_LEAVES_VOLUME
+    xy_seen = False
+    evals = 0
+    for ci in range(7):
+        # the paper's choice first (a margin above the lowest c_z), then the rest of the region
+        cz = cz_min + d * (CZ_MARGIN, 0.25 * CZ_MARGIN, 0.0, 0.5, 0.25, 0.75, 0.95)[ci]
+        if ci >= 4 and rate == math.inf:
+            break  # the extra c_z are for the body rates only
+        zl, zh, L = z_bounds(cz, a_min, a_max, g, tan_tilt)
+        feas_th, th_a, th_b = theta_interval(st[0], st[3], st[6], tgt[0], st[1], st[4], st[7], tgt[1], t_hat, L, Jx,
+                                             Jy)
+        if not feas_th:
+            continue
+        xy_seen = True
+        fz, _ = _axis_into(2, st, tgt[2], t_hat, zl, zh, Jz, n, jerks, ends)
+        if not fz or not _in_volume(2, st, n, jerks, ends, vol):
+            continue
+        mid = 0.5 * (th_a + th_b)
+        first = _min_time_theta(st, tgt, t_hat, L, Jx, Jy, th_a, th_b) if criterion == MIN_TIME else mid
+        for ti in range(8 if rate < math.inf else 6):
+            if ti == 1 and criterion == MIDDLE:
+                continue  # same as the first
+            # first, middle, the quarters, the edges, the eighths
+            th = (first, mid, 0.5 * (th_a + mid), 0.5 * (mid + th_b), th_a + 1e-9 * (th_b - th_a),
+                  th_b - 1e-9 * (th_b - th_a), 0.875 * th_a + 0.125 * th_b, 0.125 * th_a + 0.875 * th_b)[ti]
+            res = _xy_into(st, tgt, t_hat, th, L, Jx, Jy, n, jerks, ends, vol)
+            if res != OK:
+                if res == XY_LEAVES_VOLUME:
+                    status = XY_LEAVES_VOLUME
+                continue
+            evals += 1
+            w, s0, s1, s2 = max_rate(st[6:9], n, jerks, ends, g, 0.0, t_hat)
+            if w < rate:
+                rate, b0, b1, b2 = w, s0, s1, s2
+            if w <= omega_max or w < best_rate:
+                best_rate = w
+                bx, by = math.cos(th) * L, math.sin(th) * L
+                _keep(best_par, math.cos(th), cz, L, sc, -bx, -by, zl, bx, by, zh, n, jerks, ends, best_n, best_j,
+                      best_e)
+            if w <= omega_max:
+                return FOUND, cz_min, rate, b0, b1, b2, best_rate, evals, OK
+    if rate == math.inf:
+        return NONE, cz_min, rate, b0, b1, b2, best_rate, evals, XY_UNREACHABLE if not xy_seen else status
+    return OVER, cz_min, rate, b0, b1, b2, best_rate, evals, BODY_RATES
+
+
 @entry
-def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray, criterion: int,
-                scale0: float) -> np.ndarray:
-    """The interception plan (layout O_*): see the module docstring for the order of the search.
+def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray,
+                criterion: int) -> np.ndarray:
+    """The interception plan (layout O_*): see the module docstring for the phases.
 
     st: (p0, v0, a0) as 9 floats; lim: a_min, a_max, g, tan_tilt (<= 0: none), omega_max, jx, jy, jz;
-    vol: (1, lo x3, hi x3) or (0, ...) for no volume; scale0: jerk scale to start from (all axes).
+    vol: (1, lo x3, hi x3) or (0, ...) for no volume. Status BAD_INPUT for a non-finite st, tgt or
+    t_hat, or t_hat < 0.
     """
     out = np.zeros(O_LEN)
+    if not (_finite(st) and _finite(tgt) and math.isfinite(t_hat) and t_hat >= 0.0):
+        out[O_STATUS] = BAD_INPUT
+        return out
+    out[O_AIM:O_AIM + 3] = tgt
     a_min, a_max, g, tan_tilt, omega_max = lim[0], lim[1], lim[2], lim[3], lim[4]
-    a0 = st[6:9].copy()
-    sc = np.array([scale0, scale0, scale0])
+    a0 = st[6:9]
+    sc = np.ones(3)
     n = np.zeros(3, dtype=np.int64)
-    jerks = np.zeros((3, 6))
-    ends = np.zeros((3, 6))
+    jerks = np.zeros((3, N_ARCS))
+    ends = np.zeros((3, N_ARCS))
     best_n = np.zeros(3, dtype=np.int64)
-    best_j = np.zeros((3, 6))
-    best_e = np.zeros((3, 6))
+    best_j = np.zeros((3, N_ARCS))
+    best_e = np.zeros((3, N_ARCS))
+    best_par = np.zeros(12)
     best_rate = math.inf
-    best_par = np.zeros(9)  # cx, cz, L, scales x3, tail rate, ... (for the fallback)
-    lo_b = np.zeros(3)
-    hi_b = np.zeros(3)
-    best_lo = np.zeros(3)
-    best_hi = np.zeros(3)
     evals = 0
-    cz_lo_end, cz_hi_end = cz_range(a_max, g)
-    for attempt in range(MAX_JERK_REDUCTIONS + 1):
+    cz_hi_end = cz_range(a_max, g)[1]
+
+    # phase 1: the paper's split, the blamed jerk bounds lowered until the rate fits
+    best_sc = np.ones(3)  # the scales of the descent's lowest rate (phase 2)
+    for step in range(DESCENT_STEPS + 1):
         Jx, Jy, Jz = lim[5] * sc[0], lim[6] * sc[1], lim[7] * sc[2]
         ok, cz_min = cz_min_search(st[2], st[5], st[8], tgt[2], t_hat, a_min, a_max, g, tan_tilt, Jz)
         if not ok:
-            if attempt == 0:
-                zl, zh, _ = z_bounds(cz_hi_end, a_min, a_max, g, tan_tilt)
-                q_lo, q_hi = reach(st[2], st[5], st[8], t_hat, zl, zh, Jz)
-                out[O_STATUS] = Z_UNREACHABLE
-                out[O_ZLO], out[O_ZHI] = q_lo, q_hi
-                out[O_SCALE:O_SCALE + 3] = sc
-                return out
             break
-        d = cz_hi_end - cz_min
-        att_rate = math.inf  # this attempt's best rate, and each axis's share of it
-        att_blame = np.zeros(3)
-        status = Z_LEAVES_VOLUME
-        xy_seen = False
-        for ci in range(7):
-            # the paper's choice first (a margin above the lowest c_z), then the rest of the region
-            cz = cz_min + d * (CZ_MARGIN, 0.25 * CZ_MARGIN, 0.0, 0.5, 0.25, 0.75, 0.95)[ci]
-            if ci >= 4 and att_rate == math.inf:
-                break  # the extra c_z are for the body rates only
-            zl, zh, L = z_bounds(cz, a_min, a_max, g, tan_tilt)
-            feas_th, th_a, th_b = theta_interval(st[0], st[3], st[6], tgt[0], st[1], st[4], st[7], tgt[1], t_hat,
-                                                 L, Jx, Jy)
-            if not feas_th:
-                continue
-            xy_seen = True
-            fz, _ = _axis_into(2, st, tgt[2], t_hat, zl, zh, Jz, n, jerks, ends)
-            if not fz or not _in_volume(2, st, n, jerks, ends, vol):
-                continue
-            mid = 0.5 * (th_a + th_b)
-            first = _min_time_theta(st, tgt, t_hat, L, Jx, Jy, th_a, th_b) if criterion == MIN_TIME else mid
-            n_th = 8 if att_rate < math.inf else 6
-            for ti in range(n_th):
-                if ti == 0:
-                    th = first
-                elif ti == 1:
-                    th = mid
-                elif ti == 2:
-                    th = 0.5 * (th_a + mid)
-                elif ti == 3:
-                    th = 0.5 * (mid + th_b)
-                elif ti == 4:
-                    th = th_a + 1e-9 * (th_b - th_a)
-                elif ti == 5:
-                    th = th_b - 1e-9 * (th_b - th_a)
-                elif ti == 6:
-                    th = 0.875 * th_a + 0.125 * th_b
-                else:
-                    th = 0.125 * th_a + 0.875 * th_b
-                if ti == 1 and criterion == MIDDLE:
-                    continue  # same as the first
-                bx, by = math.cos(th) * L, math.sin(th) * L
-                fx, _ = _axis_into(0, st, tgt[0], t_hat, -bx, bx, Jx, n, jerks, ends)
-                fy, _ = _axis_into(1, st, tgt[1], t_hat, -by, by, Jy, n, jerks, ends)
-                if not (fx and fy):
-                    continue
-                if not (_in_volume(0, st, n, jerks, ends, vol) and _in_volume(1, st, n, jerks, ends, vol)):
-                    status = XY_LEAVES_VOLUME
-                    continue
-                evals += 1
-                w, b0, b1, b2 = max_rate(a0, n, jerks, ends, g, 0.0, t_hat)
-                lo_b[0], lo_b[1], lo_b[2] = -bx, -by, zl
-                hi_b[0], hi_b[1], hi_b[2] = bx, by, zh
-                if w < att_rate:
-                    att_rate = w
-                    att_blame[0], att_blame[1], att_blame[2] = b0, b1, b2
-                if w <= omega_max or w < best_rate:
-                    best_rate = w
-                    best_n[:] = n
-                    best_j[:, :] = jerks
-                    best_e[:, :] = ends
-                    best_lo[:] = lo_b
-                    best_hi[:] = hi_b
-                    best_par[0], best_par[1], best_par[2] = math.cos(th), cz, L
-                    best_par[3], best_par[4], best_par[5] = sc[0], sc[1], sc[2]
-                if w <= omega_max:
-                    return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, best_lo, best_hi, a0, g,
-                                  t_hat, cz_min, evals)
-        if att_rate == math.inf:
-            if attempt == 0:
-                out[O_STATUS] = XY_UNREACHABLE if not xy_seen else status
-                out[O_CZMIN] = cz_min
-                out[O_L] = z_bounds(cz_min, a_min, a_max, g, tan_tilt)[2]
-                out[O_SCALE:O_SCALE + 3] = sc
-                out[O_EVALS] = evals
-                return out
+        cz = cz_min + CZ_MARGIN * (cz_hi_end - cz_min)
+        zl, zh, L = z_bounds(cz, a_min, a_max, g, tan_tilt)
+        feas_th, th_a, th_b = theta_interval(st[0], st[3], st[6], tgt[0], st[1], st[4], st[7], tgt[1], t_hat, L,
+                                             Jx, Jy)
+        if not feas_th:
             break
-        if attempt == MAX_JERK_REDUCTIONS:
+        fz, _ = _axis_into(2, st, tgt[2], t_hat, zl, zh, Jz, n, jerks, ends)
+        if not fz or not _in_volume(2, st, n, jerks, ends, vol):
             break
-        # lower the jerk of the axes that carry the peak, in proportion to the excess
-        r = max(0.3, min(0.9, 0.9 * omega_max / att_rate))
-        top = max(att_blame[0], max(att_blame[1], att_blame[2]))
+        th = _min_time_theta(st, tgt, t_hat, L, Jx, Jy, th_a, th_b) if criterion == MIN_TIME else 0.5 * (th_a + th_b)
+        if _xy_into(st, tgt, t_hat, th, L, Jx, Jy, n, jerks, ends, vol) != OK:
+            break
+        evals += 1
+        w, b0, b1, b2 = max_rate(a0, n, jerks, ends, g, 0.0, t_hat)
+        if w < best_rate:
+            best_rate = w
+            best_sc[:] = sc
+            bx, by = math.cos(th) * L, math.sin(th) * L
+            _keep(best_par, math.cos(th), cz, L, sc, -bx, -by, zl, bx, by, zh, n, jerks, ends, best_n, best_j, best_e)
+        if w <= omega_max:
+            return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, st, g, t_hat, cz_min, evals)
+        _lower_blamed(sc, b0, b1, b2, w, omega_max)
+
+    # phase 2: every split at the jerk bounds where the descent came closest (full jerk: phase 3 does that)
+    if best_sc[0] < 1.0 or best_sc[1] < 1.0 or best_sc[2] < 1.0:
+        what, _, _, _, _, _, best_rate, k, _ = _scan(st, tgt, t_hat, lim, vol, criterion, best_sc, n, jerks, ends,
+                                                     best_n, best_j, best_e, best_par, best_rate)
+        evals += k
+        if what == FOUND:
+            return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, st, g, t_hat, cz_min, evals)
+
+    # phase 3: every split at every jerk bound, from full jerk
+    sc[:] = 1.0
+    for attempt in range(MAX_JERK_REDUCTIONS + 1):
+        what, cz_min, rate, b0, b1, b2, best_rate, k, status = _scan(st, tgt, t_hat, lim, vol, criterion, sc, n,
+                                                                     jerks, ends, best_n, best_j, best_e, best_par,
+                                                                     best_rate)
+        evals += k
+        if what == FOUND:
+            return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, st, g, t_hat, cz_min, evals)
+        if what == NO_Z and attempt == 0:
+            zl, zh, _ = z_bounds(cz_hi_end, a_min, a_max, g, tan_tilt)
+            out[O_STATUS] = Z_UNREACHABLE
+            out[O_ZLO], out[O_ZHI] = reach(st[2], st[5], st[8], t_hat, zl, zh, lim[7])
+            out[O_SCALE:O_SCALE + 3] = sc
+            return out
+        if what == NONE and attempt == 0 and best_rate == math.inf:
+            out[O_STATUS] = status
+            out[O_CZMIN] = cz_min
+            out[O_L] = z_bounds(cz_min, a_min, a_max, g, tan_tilt)[2]
+            out[O_SCALE:O_SCALE + 3] = sc
+            out[O_EVALS] = evals
+            return out
+        if what != OVER or attempt == MAX_JERK_REDUCTIONS:
+            break
+        _lower_blamed(sc, b0, b1, b2, rate, omega_max)
+    return _write(out, BODY_RATES, best_par, best_rate, best_n, best_j, best_e, st, g, t_hat, cz_hi_end, evals)
+
+
+@entry
+def fixed_split_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray,
+                       lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Best effort at the fixed split (acceleration bounds lo, hi): each axis aims at the point of its
+    reach nearest the target (O_AIM); where the rate binds on [0, t_hat] the blamed jerk bounds are
+    lowered (the aim moves with the reach), as in :func:`plan_search`.
+
+    Status OK, Z_/XY_LEAVES_VOLUME, BODY_RATES (only if MAX_JERK_REDUCTIONS do not fit), or
+    BAD_INPUT (non-finite input, t_hat < 0, or not lo < 0 < hi).
+    """
+    out = np.zeros(O_LEN)
+    bounds_ok = True
+    for k in range(3):
+        bounds_ok = bounds_ok and lo[k] < 0.0 < hi[k]
+    if not (_finite(st) and _finite(tgt) and math.isfinite(t_hat) and t_hat >= 0.0 and bounds_ok):
+        out[O_STATUS] = BAD_INPUT
+        return out
+    g, omega_max = lim[2], lim[4]
+    a0 = st[6:9]
+    sc = np.ones(3)
+    aim = np.empty(3)
+    n = np.zeros(3, dtype=np.int64)
+    jerks = np.zeros((3, N_ARCS))
+    ends = np.zeros((3, N_ARCS))
+    best_n = np.zeros(3, dtype=np.int64)
+    best_j = np.zeros((3, N_ARCS))
+    best_e = np.zeros((3, N_ARCS))
+    best_par = np.zeros(12)
+    best_aim = np.empty(3)
+    best_rate = math.inf
+    evals = 0
+    for _ in range(MAX_JERK_REDUCTIONS + 1):
+        evals += 1
         for k in range(3):
-            if att_blame[k] >= BLAME_SHARE * top:
-                sc[k] = sc[k] * r
-    return _write(out, BODY_RATES, best_par, best_rate, best_n, best_j, best_e, best_lo, best_hi, a0, g, t_hat,
-                  cz_hi_end, evals)
+            J = lim[5 + k] * sc[k]
+            q_lo, q_hi = reach(st[k], st[3 + k], st[6 + k], t_hat, lo[k], hi[k], J)
+            aim[k] = min(max(tgt[k], q_lo), q_hi)
+            f, _ = _axis_into(k, st, aim[k], t_hat, lo[k], hi[k], J, n, jerks, ends)
+            if not f:  # rounding at the very edge of the interval: the limit itself
+                aim[k] = q_hi if aim[k] >= 0.5 * (q_lo + q_hi) else q_lo
+                _axis_into(k, st, aim[k], t_hat, lo[k], hi[k], J, n, jerks, ends)
+        if not _in_volume(2, st, n, jerks, ends, vol):
+            out[O_STATUS] = Z_LEAVES_VOLUME
+            return out
+        if not (_in_volume(0, st, n, jerks, ends, vol) and _in_volume(1, st, n, jerks, ends, vol)):
+            out[O_STATUS] = XY_LEAVES_VOLUME
+            return out
+        w, b0, b1, b2 = max_rate(a0, n, jerks, ends, g, 0.0, t_hat)
+        if w < best_rate:
+            best_rate = w
+            best_aim[:] = aim
+            _keep(best_par, math.nan, math.nan, math.nan, sc, lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], n, jerks, ends,
+                  best_n, best_j, best_e)
+        if w <= omega_max:
+            break
+        _lower_blamed(sc, b0, b1, b2, w, omega_max)
+    out[O_AIM:O_AIM + 3] = best_aim
+    return _write(out, OK if best_rate <= omega_max else BODY_RATES, best_par, best_rate, best_n, best_j, best_e, st,
+                  g, t_hat, math.nan, evals)
 
 
 @kernel
 def _write(out: np.ndarray, status: int, par: np.ndarray, rate: float, n: np.ndarray, jerks: np.ndarray,
-           ends: np.ndarray, lo: np.ndarray, hi: np.ndarray, a0: np.ndarray, g: float, t_hat: float, cz_min: float,
-           evals: int) -> np.ndarray:
+           ends: np.ndarray, st: np.ndarray, g: float, t_hat: float, cz_min: float, evals: int) -> np.ndarray:
+    """Fill the output vector with a plan (par: see :func:`_keep`); the tail rate is computed here."""
     out[O_STATUS] = status
     out[O_CX], out[O_CZ], out[O_L] = par[0], par[1], par[2]
     out[O_CZMIN] = cz_min
@@ -454,15 +655,16 @@ def _write(out: np.ndarray, status: int, par: np.ndarray, rate: float, n: np.nda
     for k in range(3):
         if n[k] > 0:
             t_end = max(t_end, ends[k, n[k] - 1])
-    out[O_TAIL] = max_rate(a0, n, jerks, ends, g, t_hat, t_end)[0] if t_end > t_hat else 0.0
+    out[O_TAIL] = max_rate(st[6:9], n, jerks, ends, g, t_hat, t_end)[0] if t_end > t_hat else 0.0
     for k in range(3):
         out[O_SCALE + k] = par[3 + k]
-        out[O_LO + k] = lo[k]
-        out[O_HI + k] = hi[k]
-        out[O_N + k] = n[k]
-        for i in range(6):
-            out[O_JERK + 6 * k + i] = jerks[k, i]
-            out[O_END + 6 * k + i] = ends[k, i]
+        out[O_LO + k] = par[6 + k]
+        out[O_HI + k] = par[9 + k]
+        b = O_AXES + AXIS_LEN * k
+        out[b], out[b + 1], out[b + 2], out[b + 3] = n[k], st[k], st[3 + k], st[6 + k]
+        for i in range(N_ARCS):
+            out[b + 4 + i] = jerks[k, i]
+            out[b + 4 + N_ARCS + i] = ends[k, i]
     out[O_EVALS] = evals
     return out
 

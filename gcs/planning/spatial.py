@@ -33,7 +33,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from gcs.planning import search
-from gcs.planning.axis import AxisManeuver, intercept, reachable_interval, to_rest
+from gcs.planning.axis import AxisManeuver, to_rest
+from gcs.planning.maneuver import from_kernel
 from gcs.planning.search import CZ_MARGIN, MAX_JERK_REDUCTIONS
 from gcs.planning.limits import VehicleLimits, Volume
 
@@ -126,12 +127,12 @@ class InterceptionPlan:
 
     @property
     def ok(self) -> bool:
-        return self.status is PlanStatus.OK
+        return self.status is _OK_STATUS
 
     @property
     def flyable_over_rate(self) -> bool:
         """Intercepts, but only above the body-rate limit (axes present): for throws already under way."""
-        return self.status is PlanStatus.BODY_RATES and self.axes is not None
+        return self.status is _RATE_STATUS and self.axes is not None
 
     def sample(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(p, v, a, j), each (..., 3), at time(s) t [s] after planning."""
@@ -155,6 +156,24 @@ class InterceptionPlan:
         """(n, 3) positions evenly spaced in time over the plan (for logs and plots)."""
         T = self.time_to_rest if math.isfinite(self.time_to_rest) else 0.0
         return self.sample(np.linspace(0.0, T, n))[0]
+
+
+_PLAN_DEFAULTS = {f.name: f.default for f in dataclasses.fields(InterceptionPlan)
+                  if f.default is not dataclasses.MISSING}
+_OK_STATUS = PlanStatus.OK  # enum member look-ups cost about 0.5 us each (Python 3.11): once, here
+_RATE_STATUS = PlanStatus.BODY_RATES
+
+
+def _plan(status: PlanStatus, reason: str, target: tuple[float, float, float], t_hat: float | None,
+          **fields: Any) -> InterceptionPlan:
+    """InterceptionPlan without its generated __init__ (which sets 16 frozen fields one by one, a few
+    microseconds per plan): the same fields, filled in one go. For the planner's own results only,
+    whose fields are already of the right types."""
+    p = object.__new__(InterceptionPlan)
+    d = p.__dict__
+    d.update(_PLAN_DEFAULTS)
+    d.update(fields, status=status, reason=reason, target=target, t_hat=t_hat)
+    return p
 
 
 def thrust_and_rates(acc: np.ndarray, jerk: np.ndarray, R: Any, g: float,
@@ -230,130 +249,123 @@ def _in_volume(m: AxisManeuver, k: int, volume: Volume | None) -> bool:
 
 # --------------------------------------------------------------------------- interception
 
+_CRITERION_CODE = {c: i for i, c in enumerate(CRITERIA)}
+_CRITERION_TEXT = {c: f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {c}" for c in CRITERIA}
+_NO_VOLUME = np.zeros(7)
+
+
+def _state_target(p0: Any, v0: Any, a0: Any, target: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """(st, target) as the kernels take them (9 and 3 contiguous float64), or None where a shape is
+    wrong (the caller then names the argument). Finite values are checked by the kernels."""
+    try:
+        st = np.concatenate((p0, v0, a0), dtype=np.float64)
+        tg = np.array(target, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if st.shape != (9,) or tg.shape != (3,) or not len(p0) == len(v0) == 3:
+        return None
+    return st, tg
+
+
+def _kernel_args(p0: Any, v0: Any, a0: Any, target: Any, t_hat: Any, limits: Any, volume: Any,
+                 criterion: str) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
+    """(st, target, t_hat, limits vector, volume vector) for the search kernels; bad input raises
+    ValueError naming the argument (values are checked by the kernel, see :func:`_bad_input`)."""
+    args = _state_target(p0, v0, a0, target)
+    if (args is None or not isinstance(limits, VehicleLimits) or criterion not in _CRITERION_CODE
+            or not (volume is None or isinstance(volume, Volume))):
+        _check_common(p0, v0, a0, target, limits, volume, criterion)
+        raise AssertionError("the validators accept what the fast path refused")  # pragma: no cover
+    try:
+        t = float(t_hat)
+    except (TypeError, ValueError):
+        raise ValueError(f"t_hat must be finite and >= 0 s, got {t_hat!r}") from None
+    return args[0], args[1], t, limits.as_array, _NO_VOLUME if volume is None else volume.as_array
+
+
+def _bad_input(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: Any, volume: Any,
+               criterion: str) -> None:
+    """Raise the ValueError naming what the kernel found non-finite (status BAD_INPUT)."""
+    _check_common(p0, v0, a0, target, limits, volume, criterion)
+    raise ValueError(f"t_hat must be finite and >= 0 s, got {t_hat!r}")
+
 
 def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: VehicleLimits,
-                      volume: Volume | None = None, criterion: str = "middle",
-                      jerk_scale_start: float = 1.0) -> InterceptionPlan:
+                      volume: Volume | None = None, criterion: str = "middle") -> InterceptionPlan:
     """Plan through ``target`` [m] at ``t_hat`` [s from now], then to rest as early as possible.
 
     p0, v0, a0: current position [m], velocity [m/s], acceleration [m/s^2]
     (arena frame, z up). Failure is a status with a reason, never an exception;
-    bad input raises ValueError naming the argument. ``jerk_scale_start`` in
-    (0, 1] starts the body-rate search at lowered jerk bounds (a replanning caller
-    may pass the last scale that worked); if nothing intercepts there, the search
-    starts over at full jerk.
+    bad input raises ValueError naming the argument. The search (split, body rates
+    and jerk bounds) is :func:`gcs.planning.search.plan_search`.
     """
-    js = float(jerk_scale_start)
-    if not (math.isfinite(js) and 0.0 < js <= 1.0):
-        raise ValueError(f"jerk_scale_start must be in (0, 1], got {jerk_scale_start!r}")
-    p0, v0, a0, target = _check_common(p0, v0, a0, target, limits, volume, criterion)
-    t_hat = float(t_hat)
-    if not math.isfinite(t_hat) or t_hat < 0.0:
-        raise ValueError(f"t_hat must be finite and >= 0 s, got {t_hat!r}")
-    st = np.concatenate([p0, v0, a0])
-    lim = _limits_vector(limits)
-    vol = _volume_vector(volume)
-    crit = CRITERIA.index(criterion)
-    out = search.plan_search(st, target, t_hat, lim, vol, crit, js)
-    if js < 1.0 and out[search.O_STATUS] not in (search.OK, search.BODY_RATES):
-        out = search.plan_search(st, target, t_hat, lim, vol, crit, 1.0)
-    return _plan_from(out, p0, v0, a0, target, t_hat, limits, criterion)
+    st, tg, t, lim, vol = _kernel_args(p0, v0, a0, target, t_hat, limits, volume, criterion)
+    o = search.plan_search(st, tg, t, lim, vol, _CRITERION_CODE[criterion]).tolist()
+    if o[search.O_STATUS] == search.BAD_INPUT:
+        _bad_input(p0, v0, a0, target, t_hat, limits, volume, criterion)
+    return _plan_from(o, st, t, limits, _CRITERION_TEXT[criterion])
 
 
-def _limits_vector(limits: VehicleLimits) -> np.ndarray:
-    tan_tilt = math.tan(limits.tilt_max) if limits.tilt_max is not None else 0.0
-    return np.array([limits.a_min, limits.a_max, limits.g, tan_tilt, limits.omega_max, *limits.j_max])
-
-
-def _volume_vector(volume: Volume | None) -> np.ndarray:
-    if volume is None:
-        return np.zeros(7)
-    return np.array([1.0, *volume.lo, *volume.hi])
-
-
-def _plan_from(out: np.ndarray, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: np.ndarray, t_hat: float,
-               limits: VehicleLimits, criterion: str) -> InterceptionPlan:
-    """InterceptionPlan from the output vector of :func:`gcs.planning.search.plan_search`."""
+def _plan_from(o: list, st: np.ndarray, t_hat: float, limits: VehicleLimits, criterion: str, ok_reason: str = "ok",
+               where: str = "every feasible split") -> InterceptionPlan:
+    """InterceptionPlan from the output vector (as a list) of the search kernels (layout search.O_*)."""
     S = search
-    status = _STATUS[int(out[S.O_STATUS])]
-    tgt = (float(target[0]), float(target[1]), float(target[2]))
-    g = limits.g
-    scales = (float(out[S.O_SCALE]), float(out[S.O_SCALE + 1]), float(out[S.O_SCALE + 2]))
-    common = dict(jerk_scale=min(scales), jerk_scales=scales, g=g, n_candidates=int(out[S.O_EVALS]))
-    if status is PlanStatus.Z_UNREACHABLE:
-        return InterceptionPlan(status, f"{status.value}: z target {target[2]:.3f} m vs reach "
-                                        f"[{out[S.O_ZLO]:.3f}, {out[S.O_ZHI]:.3f}] m", tgt, t_hat, **common)
-    cz_min = float(out[S.O_CZMIN])
-    if status is PlanStatus.XY_UNREACHABLE:
-        return InterceptionPlan(status, f"{status.value}: no split of {out[S.O_L]:.2f} m/s^2 lateral thrust "
-                                        f"reaches ({target[0]:.3f}, {target[1]:.3f}) m (c_z={cz_min:.3f})", tgt, t_hat,
-                                c_z=cz_min, **common)
-    if status in (PlanStatus.Z_LEAVES_VOLUME, PlanStatus.XY_LEAVES_VOLUME):
-        return InterceptionPlan(status, f"{status.value}: every feasible split leaves the volume", tgt, t_hat,
-                                c_z=cz_min, **common)
+    code = int(o[S.O_STATUS])
+    status = _STATUS[code]
+    aim = (o[S.O_AIM], o[S.O_AIM + 1], o[S.O_AIM + 2])
+    scales = (o[S.O_SCALE], o[S.O_SCALE + 1], o[S.O_SCALE + 2])
+    common = dict(jerk_scale=min(scales), jerk_scales=scales, g=limits.g, n_candidates=int(o[S.O_EVALS]))
+    if code == S.Z_UNREACHABLE:
+        return _plan(status, f"{status.value}: z target {aim[2]:.3f} m vs reach [{o[S.O_ZLO]:.3f}, "
+                             f"{o[S.O_ZHI]:.3f}] m", aim, t_hat, **common)
+    cz_min = o[S.O_CZMIN]
+    if code == S.XY_UNREACHABLE:
+        return _plan(status, f"{status.value}: no split of {o[S.O_L]:.2f} m/s^2 lateral thrust reaches "
+                             f"({aim[0]:.3f}, {aim[1]:.3f}) m (c_z={cz_min:.3f})", aim, t_hat, c_z=cz_min, **common)
+    if code in (S.Z_LEAVES_VOLUME, S.XY_LEAVES_VOLUME):
+        return _plan(status, f"{status.value}: {where} leaves the volume", aim, t_hat, c_z=cz_min, **common)
     axes = []
     for k in range(3):
-        n = int(out[S.O_N + k])
-        jerks = tuple(out[S.O_JERK + 6 * k:S.O_JERK + 6 * k + n].tolist())
-        ends = tuple(out[S.O_END + 6 * k:S.O_END + 6 * k + n].tolist())
-        axes.append(AxisManeuver(float(p0[k]), float(v0[k]), float(a0[k]), jerks, ends))
-    rate = float(out[S.O_RATE])
-    if status is PlanStatus.OK:
-        reason = "ok"
+        r = o[S.O_AXES + S.AXIS_LEN * k:S.O_AXES + S.AXIS_LEN * (k + 1)]
+        r[0] = int(r[0])
+        axes.append(from_kernel(tuple(r)))
+    rate = o[S.O_RATE]
+    if code == S.OK:
+        reason = ok_reason
     else:
         reason = (f"body rate {rate:.2f} rad/s > {limits.omega_max:.2f} up to t_hat with the jerk bounds lowered "
                   f"to x({scales[0]:.3f}, {scales[1]:.3f}, {scales[2]:.3f}), no split fits")
-    bounds = AxisBounds(tuple(out[S.O_LO:S.O_LO + 3].tolist()), tuple(out[S.O_HI:S.O_HI + 3].tolist()))
-    return InterceptionPlan(status, reason, tgt, t_hat, c_x=float(out[S.O_CX]), c_z=float(out[S.O_CZ]),
-                            criterion=f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {criterion}",
-                            axes=(axes[0], axes[1], axes[2]), time_to_rest=max(ax.duration for ax in axes),
-                            max_body_rate=rate, bounds=bounds, max_body_rate_tail=float(out[S.O_TAIL]), **common)
-
-
-def _rate_step(omega_max: float, omega: float) -> float:
-    """Factor for the jerk bounds after a plan whose largest body rate was omega [rad/s].
-
-    Proportional: the rate scales about like the jerk; a step of at least 10% and at
-    most 70% per replan.
-    """
-    return max(0.3, min(0.9, 0.95 * omega_max / omega))
+    bounds = AxisBounds((o[S.O_LO], o[S.O_LO + 1], o[S.O_LO + 2]), (o[S.O_HI], o[S.O_HI + 1], o[S.O_HI + 2]))
+    return _plan(status, reason, aim, t_hat, c_x=o[S.O_CX], c_z=o[S.O_CZ], criterion=criterion,
+                 axes=(axes[0], axes[1], axes[2]), time_to_rest=max(axes[0].duration, axes[1].duration,
+                                                                     axes[2].duration),
+                 max_body_rate=rate, bounds=bounds, max_body_rate_tail=o[S.O_TAIL], **common)
 
 
 def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bounds: AxisBounds,
                      limits: VehicleLimits, volume: Volume | None = None) -> tuple[InterceptionPlan, float]:
     """Best effort at a fixed split: each axis aims at the point of its reach nearest the target.
 
-    For a throw already under way whose target drifted just out of reach: with the
-    split kept fixed, every axis is feasible by construction (the aim is clamped into
-    its reachable interval). Returns the plan and how far [m] the aim moved from the
-    target. The plan's status is OK only if it also stays in the volume.
+    For a throw already under way whose target drifted just out of reach: with the split kept
+    fixed, every axis is feasible by construction (the aim is clamped into its reachable
+    interval), and where the body rate binds up to t_hat the jerk bounds of the axes that cause
+    the peak are lowered, the aim following the reach (:func:`gcs.planning.search.fixed_split_search`).
+    Returns the plan (``target`` is the aim) and how far [m] the aim moved from the target. The
+    plan's status is OK only if it stays in the volume and within the rate limit.
     """
-    p0, v0, a0, target = _check_common(p0, v0, a0, target, limits, volume, "middle")
-    t_hat = float(t_hat)
-    aim = np.array(target, dtype=float)
-    axes = []
-    for k in range(3):
-        lo, hi, J = bounds.lo[k], bounds.hi[k], limits.j_max[k]
-        q_lo, q_hi = reachable_interval(float(p0[k]), float(v0[k]), float(a0[k]), t_hat, lo, hi, J)
-        aim[k] = min(max(aim[k], q_lo), q_hi)
-        m = intercept(p0[k], v0[k], a0[k], aim[k], t_hat, lo, hi, J)
-        if m is None:  # rounding at the very edge of the interval: take the limit itself
-            aim[k] = q_hi if aim[k] >= 0.5 * (q_lo + q_hi) else q_lo
-            m = intercept(p0[k], v0[k], a0[k], aim[k], t_hat, lo, hi, J)
-        if m is None:
-            return InterceptionPlan(PlanStatus.XY_UNREACHABLE if k < 2 else PlanStatus.Z_UNREACHABLE,
-                                    "no maneuver even at the reach limit", tuple(map(float, target)), t_hat,
-                                    g=limits.g), math.inf
-        axes.append(m)
-    shift = float(np.linalg.norm(aim - target))
-    out = [k for k in range(3) if not _in_volume(axes[k], k, volume)]
-    status = PlanStatus.OK if not out else (PlanStatus.Z_LEAVES_VOLUME if out == [2] else PlanStatus.XY_LEAVES_VOLUME)
-    axes_t = (axes[0], axes[1], axes[2])
-    return InterceptionPlan(status, f"fixed split, aim moved {100 * shift:.1f} cm into reach" if not out
-                            else f"{status.value} at the fixed split", tuple(map(float, aim)), t_hat,
-                            c_x=float("nan"), c_z=float("nan"), criterion="fixed split (best effort)", axes=axes_t,
-                            time_to_rest=max(ax.duration for ax in axes_t), max_body_rate=max_body_rate(axes_t, limits.g, t_hat),
-                            bounds=bounds, g=limits.g), shift
+    st, tg, t, lim, vol = _kernel_args(p0, v0, a0, target, t_hat, limits, volume, "middle")
+    if not isinstance(bounds, AxisBounds):
+        raise ValueError("bounds must be an AxisBounds")
+    lo = np.array(bounds.lo, dtype=np.float64)
+    hi = np.array(bounds.hi, dtype=np.float64)
+    o = search.fixed_split_search(st, tg, t, lim, vol, lo, hi).tolist()
+    if o[search.O_STATUS] == search.BAD_INPUT:
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < 0.0) and np.all(hi > 0.0)):
+            raise ValueError(f"bounds need finite lo < 0 < hi, got {bounds!r}")
+        _bad_input(p0, v0, a0, target, t_hat, limits, volume, "middle")
+    shift = math.dist(o[search.O_AIM:search.O_AIM + 3], tg.tolist())
+    return _plan_from(o, st, t, limits, "fixed split (best effort)", f"fixed split, aim moved {100 * shift:.1f} cm "
+                      "into reach", "the fixed split"), shift
 
 
 def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.ndarray,
@@ -367,7 +379,16 @@ def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.nda
     st = np.concatenate([np.asarray(x, dtype=float).reshape(3) for x in (p0, v0, a0)])
     t = np.ascontiguousarray(np.asarray(t_hat, dtype=float).ravel())
     tg = np.ascontiguousarray(np.asarray(targets, dtype=float).reshape(-1, 3))
-    return search.split_feasible_batch(st, t, tg, _limits_vector(limits))
+    return search.split_feasible_batch(st, t, tg, limits.as_array)
+
+
+def _rate_step(omega_max: float, omega: float) -> float:
+    """Factor for the jerk bounds after a to-rest plan whose largest body rate was omega [rad/s].
+
+    Proportional: the rate scales about like the jerk; a step of at least 10% and at
+    most 70% per replan.
+    """
+    return max(0.3, min(0.9, 0.95 * omega_max / omega))
 
 
 def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,

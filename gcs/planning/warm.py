@@ -37,7 +37,7 @@ def warm_up() -> dict[str, float | int | bool]:
     p0 = np.array([0.0, 0.0, 1.5])
     for criterion in spatial.CRITERIA:
         plan = spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol, criterion)
-        spatial.plan_interception(p0, z, z, p0 + [1.2, 0.3, -0.4], 0.5, lim, None, criterion, 0.5)
+        spatial.plan_interception(p0, z, z, p0 + [1.2, 0.3, -0.4], 0.5, lim, None, criterion)
     spatial.plan_interception(p0, z, z, p0 + [5.0, 0.0, 0.0], 0.3, lim)
     spatial.plan_to_rest(p0, np.array([1.0, 0.0, 0.0]), z, p0, lim, vol)
     if plan.bounds is not None:
