@@ -250,15 +250,26 @@ def bench_ruckig_to_rest(ctx: Context) -> list[str]:
         ra = RuckigAxis()
     except ImportError as e:
         return [f"ruckig                            skipped: {e}"]
+    from gcs.planning import to_rest
+
     items = [row(ctx.problems, i) for i in range(ctx.n)]
     per_call_us(ra.to_rest, items[:50])
     us = per_call_us(ra.to_rest, items)
     med = float(np.median(us))
     ctx.results["ruckig.to_rest.us"] = med
     lines = [f"to_rest (scalar, Ruckig binding)  {fmt(us)}"]
-    ours = ctx.results.get("ours.to_rest.us")
-    if ours:
-        lines.append(f"  ratio to_rest ours/ruckig        {ours / med:8.2f}")
+    # the ratio from rounds that alternate the two on the same problems (the load on a shared machine
+    # changes within a run): per round the median per-call time of each, then the median of the ratios
+    ratios, ours_med, ruckig_med = [], [], []
+    for _ in range(ctx.repeats):
+        o = float(np.median(per_call_us(to_rest, items)))
+        r = float(np.median(per_call_us(ra.to_rest, items)))
+        ours_med.append(o)
+        ruckig_med.append(r)
+        ratios.append(o / r)
+    lines.append(f"  ratio to_rest ours/ruckig        {np.median(ratios):8.2f} (median of {ctx.repeats} alternating rounds: "
+                 f"ratios {min(ratios):.2f}-{max(ratios):.2f}; ours {np.median(ours_med):.2f} us, "
+                 f"ruckig {np.median(ruckig_med):.2f} us)")
     ours_vec = ctx.results.get("ours.to_rest_duration.ns")
     if ours_vec:
         lines.append(f"  ratio to_rest_duration per problem / ruckig per call {ours_vec / (med * 1e3):8.3f}")
@@ -334,8 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     from gcs.planning import warm_up
 
-    w = warm_up()  # compile or load every kernel first, as the CLI does before arming
-    print(f"warm-up: {w['seconds']:.2f} s for {w['kernels']} entry kernels (jit {'on' if w['jit'] else 'off'})")
+    print(warm_up())  # compile or load every kernel first, as the CLI does before arming
     for name, fn in BENCHMARKS:
         if a.only and name not in a.only:
             continue

@@ -171,3 +171,22 @@ def test_extreme_finite_input_returns_in_bounded_time(problem):
         assert math.isfinite(mi.duration) and mi.duration >= 0
         lo_e, hi_e = mi.extrema()
         assert math.isfinite(lo_e) and math.isfinite(hi_e)
+
+
+def test_axis_maneuver_is_an_immutable_value():
+    from gcs.planning import AxisManeuver
+
+    m = to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)
+    same = AxisManeuver(m.q0, m.v0, m.a0, list(m.jerks), np.array(m.switch_times))
+    assert same == m and hash(same) == hash(m) and repr(same) == repr(m)
+    assert AxisManeuver(m.q0 + 1.0, m.v0, m.a0, m.jerks, m.switch_times) != m
+    assert m.duration == m.switch_times[-1] and len(m.jerks) == len(m.switch_times) <= 6
+    for name in ("q0", "v0", "a0", "jerks", "switch_times", "duration", "anything"):
+        with pytest.raises(AttributeError):
+            setattr(m, name, 1.0)
+    with pytest.raises(ValueError, match="switch times"):
+        AxisManeuver(0.0, 0.0, 0.0, (1.0, -1.0), (0.5,))
+    with pytest.raises(ValueError, match="at most 6"):
+        AxisManeuver(0.0, 0.0, 0.0, (1.0,) * 7, tuple(0.1 * k for k in range(1, 8)))
+    rest = AxisManeuver(2.0, 0.0, 0.0, (), ())
+    assert rest.duration == 0.0 and rest.sample(1.0) == (2.0, 0.0, 0.0, 0.0)

@@ -1,6 +1,7 @@
 """The command line as a user runs it: sitl in lockstep with JSON, log and plot; config checks; errors."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -21,6 +22,17 @@ def test_sitl_lockstep_json_log_and_plot(tmp_path):
         assert key in s
     assert s["throws"] == 2 and len(s["results"]) == 2
     assert r.stdout.count("throw ") >= 2 and "summary (lockstep" in r.stdout
+    assert r.stdout.index("planner warm-up") < r.stdout.index("throw ")  # compiled before the flight
+    # the body-rate counts of the summary, recounted from the flight log (every interception tick is in it)
+    b = s["body_rates"]
+    recs = [json.loads(line) for line in log.read_text().splitlines()]
+    icpt = [x for x in recs if x["mode"] == "intercept" and x.get("plan")]
+    assert b["intercept_ticks"] == len(icpt) > 0
+    assert b["planned_max_radps"] == pytest.approx(max(x["plan"]["max_body_rate"] for x in icpt))
+    assert b["commanded_max_radps"] == pytest.approx(max(math.hypot(*x["rates"][:2]) for x in icpt))
+    assert b["planned_over_ticks"] == sum(x["plan"]["max_body_rate"] > b["omega_max_radps"] + 1e-9 for x in icpt)
+    assert b["best_effort_ticks"] == sum("best effort" in (x["event"] or "") for x in icpt)
+    assert 0.0 <= b["planned_over_fraction"] <= 1.0 and "body rates while intercepting" in r.stdout
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     tlogs = list((tmp_path / "runs").glob("*.tlog"))
     assert tlogs and tlogs[0].stat().st_size > 1000  # lockstep flights are logged too

@@ -2,8 +2,9 @@
 
 The kernels are plain Python decorated for numba (gcs.planning._jit); with the standard switch
 off they run interpreted. A subset of the planner tests -- the Ruckig differential test, the
-closed forms, bad input, the regime and batch checks, the 3D plan properties -- runs here in a
-subprocess with the switch set, so both ways of running the source are tested in every run.
+closed forms, bad input, the regime and batch checks, the 3D plan properties, the search's pieces
+and best effort -- runs here in a subprocess with the switch set, so both ways of running the
+source are tested in every run.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 
 TESTS = Path(__file__).parent
 SUBSET = ["test_axis_ruckig.py", "test_axis_closed_forms.py", "test_axis_bad_input.py", "test_spatial.py",
-          "test_axis_regimes.py::test_random_problems_cover_every_regime_and_agree",
+          "test_search.py", "test_axis_regimes.py::test_random_problems_cover_every_regime_and_agree",
           "test_axis_regimes.py::test_batches_of_any_size_are_the_scalar_answers"]
 
 

@@ -30,6 +30,7 @@ from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode
+from gcs.planning import warm_up
 from sim_bridge.config import SitlConfig, load_sitl_config
 
 
@@ -61,14 +62,43 @@ def _check_args(a: argparse.Namespace) -> None:
 
 
 class _Campaign:
-    """Collects the per-throw results and the controller's decisions, prints progress."""
+    """Collects the per-throw results, the controller's decisions and the body rates while
+    intercepting (planned and commanded, against the limit), prints progress."""
 
-    def __init__(self, n: int, quiet: bool) -> None:
+    def __init__(self, n: int, quiet: bool, omega_max_radps: float) -> None:
         self.n = n
         self.quiet = quiet
         self.results: list[dict] = []
         self.decisions: list[str] = []  # "accepted" / "refused" in detection order
         self.t0 = time.monotonic()
+        self.omega_max = omega_max_radps
+        self.rates = dict(intercept_ticks=0, planned_over_ticks=0, flown_over_limit_ticks=0, best_effort_ticks=0,
+                          planned_max_radps=0.0, commanded_max_radps=0.0, commanded_over_ticks=0)
+
+    def note_tick(self, out) -> None:
+        """Per tick: the event, and on interception ticks the flown plan's peak rate up to t_hat and
+        the roll/pitch rate commanded (plan plus attitude feedback, after the controller's clamp)."""
+        if out.event:
+            self.note_event(out.event)
+        if out.mode is not Mode.INTERCEPT or out.plan is None:
+            return
+        r = self.rates
+        r["intercept_ticks"] += 1
+        planned = float(out.plan.max_body_rate)
+        commanded = math.hypot(out.body_rates_flu_radps[0], out.body_rates_flu_radps[1])
+        r["planned_over_ticks"] += planned > self.omega_max + 1e-9
+        r["commanded_over_ticks"] += commanded > self.omega_max + 1e-9
+        r["flown_over_limit_ticks"] += out.event.startswith("flying over the rate limit")
+        r["best_effort_ticks"] += "best effort" in out.event
+        r["planned_max_radps"] = max(r["planned_max_radps"], planned)
+        r["commanded_max_radps"] = max(r["commanded_max_radps"], commanded)
+
+    def rate_summary(self) -> dict:
+        r = dict(self.rates, omega_max_radps=self.omega_max)
+        n = max(r["intercept_ticks"], 1)
+        for k in ("planned_over", "commanded_over", "best_effort", "flown_over_limit"):
+            r[k + "_fraction"] = r[k + "_ticks"] / n
+        return r
 
     def note_event(self, event: str) -> None:
         if " accepted" in event and event.startswith("throw"):
@@ -113,6 +143,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
                   rejected_vehicle_poses=loop.stats.rejected_vehicle_poses,
                   invalid_tracking=loop.stats.invalid_tracking),
         controller=loop.controller.stats,
+        body_rates=camp.rate_summary(),
         events=[dict(t=t, event=e) for t, e in loop.stats.events][:2000],
         transitions=[dict(t=t, source=a, target=b, reason=r) for t, a, b, r in loop.controller.transitions],
     )
@@ -143,7 +174,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
                           transport=net.endpoint(("127.0.0.1", 0)))
     flight_log = _open_flight_log(log_path)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
-    camp = _Campaign(throws, quiet)
+    camp = _Campaign(throws, quiet, cfg.vehicle.body_rate_max_radps)
     world.on_result = lambda r: camp.add(_result_dict(r))
     hover_err: list = []
     dt = 1.0 / cfg.controller.rate_hz
@@ -155,8 +186,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
             t += dt
             world.step_until(t)
             out = loop.tick(t)
-            if out.event:
-                camp.note_event(out.event)
+            camp.note_tick(out)
             steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
             steady_since = (steady_since if steady_since is not None else t) if steady else None
             if steady and t - steady_since >= HOVER_SETTLE_S:
@@ -220,7 +250,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
     sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     link = natnet = tlog = None
     flight_log = _open_flight_log(log_path)
-    camp = _Campaign(throws, quiet)
+    camp = _Campaign(throws, quiet, cfg.vehicle.body_rate_max_radps)
     try:
         tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
         link = MavlinkLink.from_config(cfg, tlog=tlog)
@@ -237,8 +267,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
             reader.read()
             return len(camp.results) >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
 
-        run_realtime(loop, timeout_s, should_stop,
-                     on_tick=lambda out: camp.note_event(out.event) if out.event else None)
+        run_realtime(loop, timeout_s, should_stop, on_tick=camp.note_tick)
         reader.read()
         summary = _summary(camp, loop, cfg, "realtime", seed, [])
         summary["sim_exit_code"] = sim.poll()
@@ -273,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     seed = cfg.sim.thrower.seed if a.seed is None else a.seed
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
+    print(f"gcs sitl: {warm_up()}", flush=True)  # compile the planner before anything flies, never in the loop
     t0 = time.monotonic()
     if a.lockstep:
         summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet)
@@ -312,6 +342,11 @@ def _print_summary(s: dict) -> None:
           + f"; tick latency p50/p99 {_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
           + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
           + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))
+    b = s["body_rates"]
+    print(f"body rates while intercepting (limit {b['omega_max_radps']:.1f} rad/s, {b['intercept_ticks']} ticks): "
+          f"plan over the limit {100 * b['planned_over_fraction']:.1f}% (worst {b['planned_max_radps']:.2f}), "
+          f"command over it {100 * b['commanded_over_fraction']:.1f}% (worst {b['commanded_max_radps']:.2f}); "
+          f"best effort {100 * b['best_effort_fraction']:.1f}%")
 
 
 def _fmt(x, scale: float = 1.0) -> str:

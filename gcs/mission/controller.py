@@ -122,7 +122,6 @@ class _Memory:
     settled_since_s: float | None = None
     t_hat_s: float | None = None
     last_target: np.ndarray | None = None
-    jerk_scale: float = 1.0  # jerk scale of the last interception plan (warm start of the rate loop)
     bounds: object = None  # per-axis bounds of the last interception plan (best-effort fallback)
     last_target_s: float = 0.0
     rest_point: np.ndarray | None = None
@@ -288,7 +287,6 @@ class Controller:
             if choice.t_hat_s is not None:
                 m.attempted += 1
                 m.bounds = None
-                m.jerk_scale = 1.0
                 m.t_hat_s = choice.t_hat_s
                 self._enter(Mode.INTERCEPT, t, f"throw {m.throws_done} accepted: {choice.reason}")
                 out = self._intercept(inp, timing=choice)
@@ -332,22 +330,19 @@ class Controller:
             m.last_target = None
             self._enter(Mode.RECOVER, inp.t_s, "interception time passed (or ball track lost); coming to rest")
             return self._recover(inp)
-        plan = plan_interception(v.position, v.velocity, self._a0(v), target, dt, self.limits, self.volume,
-                                 jerk_scale_start=min(1.0, 1.1 * m.jerk_scale))
+        plan = plan_interception(v.position, v.velocity, self._a0(v), target, dt, self.limits, self.volume)
         event = ""
-        if plan.flyable_over_rate:
-            # committed to this throw: flying over the rate limit beats abandoning it (the autopilot
-            # clamps the rates it cannot follow); said in the log
-            event = f"flying over the rate limit: {plan.reason}"
-            plan = dataclasses.replace(plan, status=PlanStatus.OK)
         best = shift = None
-        if not plan.ok and m.bounds is not None:
-            # the throw is under way and the target drifted out of reach at the fixed time: keep the
-            # last split and aim at the nearest reachable point (the hit radius forgives centimetres)
-            best, shift = plan_with_bounds(v.position, v.velocity, self._a0(v), target, dt, m.bounds, self.limits,
+        split = plan.bounds if plan.flyable_over_rate else m.bounds
+        if not plan.ok and split is not None:
+            # the throw is under way and the target drifted out of reach at the fixed time (or only
+            # over the rate limit): keep a split and aim at the nearest point reachable within the
+            # rate limit (the hit radius forgives centimetres)
+            best, shift = plan_with_bounds(v.position, v.velocity, self._a0(v), target, dt, split, self.limits,
                                            self.volume)
-            if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S):
-                plan, event = best, f"target {100 * shift:.1f} cm out of reach at the fixed time: best effort"
+            if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S or plan.flyable_over_rate):
+                why = "only over the rate limit" if plan.flyable_over_rate else "out of reach"
+                plan, event = best, f"target {100 * shift:.1f} cm {why} at the fixed time: best effort"
         if not plan.ok and inp.ball_predict is not None:
             choice = self._choose(inp)
             if choice.t_hat_s is not None and choice.plan is not None:
@@ -361,17 +356,21 @@ class Controller:
                 # prediction may still come back (the paper saw the point move by 0.55 m)
                 plan, event = best, (f"target {100 * shift:.1f} cm out of reach and no other time feasible: "
                                      f"best effort")
-            else:
+            elif not plan.flyable_over_rate:
                 m.t_hat_s = None
                 self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}; {choice.reason}")
                 return _with_event(self._recover(inp), m.reason)
+        if plan.flyable_over_rate:
+            # committed to this throw and nothing within the rate limit: flying over it beats
+            # abandoning the throw (the autopilot clamps the rates it cannot follow); said in the log
+            event = f"flying over the rate limit: {plan.reason}"
+            plan = dataclasses.replace(plan, status=PlanStatus.OK)
         if not plan.ok:
             m.t_hat_s = None
             self._enter(Mode.RECOVER, inp.t_s, f"interception abandoned: {plan.reason}")
             return _with_event(self._recover(inp), m.reason)
         if plan.bounds is not None:
             m.bounds = plan.bounds
-        m.jerk_scale = plan.jerk_scale
         m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.volume.lo, self.volume.hi)
         thrust, rates = self._command_from_plan(plan, v)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,

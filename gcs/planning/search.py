@@ -103,7 +103,7 @@ O_AIM = O_EVALS + 1             # where the plan goes through at t_hat (3) [m]
 O_LEN = O_AIM + 3
 
 
-@kernel
+@entry
 def z_bounds(cz: float, a_min: float, a_max: float, g: float, tan_tilt: float) -> tuple[float, float, float]:
     """(z_lo, z_hi, lateral budget L) [m/s^2] for c_z (eqs. 28-31; tan_tilt <= 0: no tilt cap).
 
@@ -411,6 +411,14 @@ def _keep(par: np.ndarray, cx: float, cz: float, L: float, sc: np.ndarray, lo0: 
 
 
 @kernel
+def _workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Scratch of the searches: a candidate plan (n, jerks, ends) and the best so far (best_n, best_j,
+    best_e, best_par: see :func:`_keep`)."""
+    return (np.zeros(3, dtype=np.int64), np.zeros((3, N_ARCS)), np.zeros((3, N_ARCS)), np.zeros(3, dtype=np.int64),
+            np.zeros((3, N_ARCS)), np.zeros((3, N_ARCS)), np.zeros(12))
+
+
+@kernel
 def _finite(x: np.ndarray) -> bool:
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
@@ -505,13 +513,7 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
     a_min, a_max, g, tan_tilt, omega_max = lim[0], lim[1], lim[2], lim[3], lim[4]
     a0 = st[6:9]
     sc = np.ones(3)
-    n = np.zeros(3, dtype=np.int64)
-    jerks = np.zeros((3, N_ARCS))
-    ends = np.zeros((3, N_ARCS))
-    best_n = np.zeros(3, dtype=np.int64)
-    best_j = np.zeros((3, N_ARCS))
-    best_e = np.zeros((3, N_ARCS))
-    best_par = np.zeros(12)
+    n, jerks, ends, best_n, best_j, best_e, best_par = _workspace()
     best_rate = math.inf
     evals = 0
     cz_hi_end = cz_range(a_max, g)[1]
@@ -603,13 +605,7 @@ def fixed_split_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.nd
     a0 = st[6:9]
     sc = np.ones(3)
     aim = np.empty(3)
-    n = np.zeros(3, dtype=np.int64)
-    jerks = np.zeros((3, N_ARCS))
-    ends = np.zeros((3, N_ARCS))
-    best_n = np.zeros(3, dtype=np.int64)
-    best_j = np.zeros((3, N_ARCS))
-    best_e = np.zeros((3, N_ARCS))
-    best_par = np.zeros(12)
+    n, jerks, ends, best_n, best_j, best_e, best_par = _workspace()
     best_aim = np.empty(3)
     best_rate = math.inf
     evals = 0

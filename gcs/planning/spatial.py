@@ -65,31 +65,13 @@ class AxisBounds:
 
 
 def axis_bounds(c_x: float, c_z: float, limits: VehicleLimits) -> AxisBounds:
-    """Per-axis acceleration bounds from the effort split (eqs. 28-31, plus the tilt cap)."""
-    lo, hi = _bounds_arrays(np.asarray(c_x, float), np.asarray(c_z, float), limits)
-    return AxisBounds(tuple(float(x) for x in lo), tuple(float(x) for x in hi))
-
-
-def _lateral_budget(c_z: np.ndarray, limits: VehicleLimits) -> np.ndarray:
-    L = np.sqrt(np.maximum(limits.a_max ** 2 - (c_z * limits.a_max) ** 2, 0.0))
-    if limits.tilt_max is not None:
-        L = np.minimum(L, 0.9 * limits.g * math.tan(limits.tilt_max))
-    return L
-
-
-def _z_lo(L: np.ndarray, limits: VehicleLimits) -> np.ndarray:
-    fz_min = np.full_like(L, limits.a_min)
-    if limits.tilt_max is not None:
-        fz_min = np.maximum(fz_min, L / math.tan(limits.tilt_max))
-    return fz_min - limits.g
-
-
-def _bounds_arrays(c_x: np.ndarray, c_z: np.ndarray, limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray]:
-    L = _lateral_budget(c_z, limits)
-    cy = np.sqrt(np.maximum(1.0 - c_x * c_x, 0.0))
-    hi = np.stack([c_x * L, cy * L, c_z * limits.a_max - limits.g])
-    lo = np.stack([-c_x * L, -cy * L, _z_lo(L, limits)])
-    return lo, hi
+    """Per-axis acceleration bounds from the effort split (eqs. 28-31, plus the tilt cap; the search's
+    own formula, :func:`gcs.planning.search.z_bounds`)."""
+    lim = limits.as_array
+    z_lo, z_hi, L = search.z_bounds(float(c_z), lim[0], lim[1], lim[2], lim[3])
+    c_x = float(c_x)
+    c_y = math.sqrt(max(1.0 - c_x * c_x, 0.0))
+    return AxisBounds((-c_x * L, -c_y * L, z_lo), (c_x * L, c_y * L, z_hi))
 
 
 # --------------------------------------------------------------------------- the plan
@@ -430,12 +412,12 @@ def _plan_to_rest_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: n
     tgt = tuple(float(x) for x in target)
     lo_cz = limits.g / limits.a_max
     cz = lo_cz + CZ_REST * (1.0 - lo_cz)
-    L = float(_lateral_budget(np.array(cz), limits))
+    L = axis_bounds(1.0, cz, limits).hi[0]
     stop = v0[:2] * np.abs(v0[:2]) / (2.0 * max(L, 1e-9))
     d = np.abs(target[:2] - p0[:2] - stop) + 1e-3
     theta = min(max(math.atan2(d[1], d[0]), 0.05), math.pi / 2 - 0.05)
-    lo, hi = _bounds_arrays(np.array(math.cos(theta)), np.array(cz), limits)
-    axes = tuple(to_rest(p0[k], v0[k], a0[k], target[k], float(lo[k]), float(hi[k]), limits.j_max[k])
+    bounds = axis_bounds(math.cos(theta), cz, limits)
+    axes = tuple(to_rest(p0[k], v0[k], a0[k], target[k], bounds.lo[k], bounds.hi[k], limits.j_max[k])
                  for k in range(3))
     bad = [k for k in range(3) if not _in_volume(axes[k], k, volume)]
     if bad:
@@ -445,5 +427,4 @@ def _plan_to_rest_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: n
     return InterceptionPlan(PlanStatus.OK, "ok", tgt, None, c_x=math.cos(theta), c_z=cz,
                             criterion="split by remaining displacement; c_z mid-range", axes=axes,  # type: ignore
                             time_to_rest=max(ax.duration for ax in axes), max_body_rate=max_body_rate(axes, limits.g),
-                            jerk_scale=jerk_scale, bounds=AxisBounds(tuple(map(float, lo)), tuple(map(float, hi))),
-                            g=limits.g)
+                            jerk_scale=jerk_scale, bounds=bounds, g=limits.g)

@@ -8,14 +8,28 @@ argument types the flight code uses, so that no compilation ever happens inside 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from gcs.planning._jit import JIT_ENABLED, entries
 
 
-def warm_up() -> dict[str, float | int | bool]:
-    """Run every public planner entry point once; returns {"seconds", "kernels", "jit"}.
+@dataclass(frozen=True)
+class WarmUp:
+    """What :func:`warm_up` did: how long it took [s], how many entry kernels, compiled or not."""
+
+    seconds: float
+    kernels: int
+    jit: bool
+
+    def __str__(self) -> str:
+        jit = "on" if self.jit else "off"
+        return f"planner warm-up {self.seconds:.2f} s ({self.kernels} entry kernels, jit {jit})"
+
+
+def warm_up() -> WarmUp:
+    """Run every public planner entry point once (compiling each kernel, or loading it from the cache).
 
     Raises RuntimeError if an entry kernel was not compiled by it (a path the warm-up misses
     would compile in flight).
@@ -36,16 +50,14 @@ def warm_up() -> dict[str, float | int | bool]:
     vol = Volume((-3.0, -3.0, 0.2), (3.0, 3.0, 4.0))
     p0 = np.array([0.0, 0.0, 1.5])
     for criterion in spatial.CRITERIA:
-        plan = spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol, criterion)
+        spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol, criterion)
         spatial.plan_interception(p0, z, z, p0 + [1.2, 0.3, -0.4], 0.5, lim, None, criterion)
     spatial.plan_interception(p0, z, z, p0 + [5.0, 0.0, 0.0], 0.3, lim)
-    spatial.plan_to_rest(p0, np.array([1.0, 0.0, 0.0]), z, p0, lim, vol)
-    if plan.bounds is not None:
-        spatial.plan_with_bounds(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, plan.bounds, lim, vol)
+    rest = spatial.plan_to_rest(p0, np.array([1.0, 0.0, 0.0]), z, p0, lim, vol)
+    spatial.plan_with_bounds(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, spatial.axis_bounds(0.7, 0.6, lim), lim, vol)
     spatial.split_feasible(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)
-    if plan.axes is not None:
-        spatial.max_body_rate(plan.axes, lim.g, 0.3)
+    spatial.max_body_rate(rest.axes, lim.g, 0.3)
     missing = [k.py_func.__qualname__ for k in entries() if JIT_ENABLED and not k.signatures]
     if missing:
         raise RuntimeError(f"planner warm-up left kernels uncompiled: {missing}")
-    return {"seconds": time.perf_counter() - t0, "kernels": len(entries()), "jit": JIT_ENABLED}
+    return WarmUp(time.perf_counter() - t0, len(entries()), JIT_ENABLED)

@@ -1,0 +1,186 @@
+"""The compiled interception search's pieces against independent references, and its best effort.
+
+* The closed-form split edges (the reach inverted by a cube root) against bisection on the reach
+  itself (the first compiled version's method, written again here).
+* plan_with_bounds, the controller's best effort: through its aim at t_hat, the aim as close to the
+  target as the (lowered) reach allows, and within the body-rate limit on [0, t_hat] (dense check).
+* The scalar entry points call one compiled specialisation whatever the argument types.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import pytest
+
+from gcs.planning import (AxisBounds, PlanStatus, VehicleLimits, axis_bounds, intercept, plan_with_bounds,
+                          reachable_interval, to_rest)
+from gcs.planning import axis, search
+from gcs.planning._jit import JIT_ENABLED
+from gcs.planning.family import reach, upper_bound_to_reach
+
+LIM = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(60.0, 80.0, 50.0), omega_max=8.0, g=9.81)
+TILTED = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
+                       tilt_max=math.radians(50))
+
+
+def bisect(ok, lo: float, hi: float, want_low: bool, steps: int = 200) -> float:
+    """The edge of a monotone predicate on [lo, hi] (ok at hi if want_low, else ok at lo)."""
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if ok(mid) == want_low:
+            hi = mid
+        else:
+            lo = mid
+    return hi if want_low else lo
+
+
+def random_axis(rng):
+    return (float(rng.uniform(-2, 2)), float(rng.uniform(-3, 3)), float(rng.uniform(-8, 8)),
+            float(rng.uniform(0.05, 1.5)), float(np.exp(rng.uniform(np.log(5.0), np.log(300.0)))))
+
+
+def test_upper_bound_to_reach_inverts_the_reach():
+    rng = np.random.default_rng(5)
+    seen = set()
+    for _ in range(3000):
+        p, v, a, t, J = random_axis(rng)
+        top = reach(p, v, a, t, -1e6, 1e6, J)[1]  # no bound reached within t
+        q = float(top + rng.uniform(-1.2, 0.1) * (abs(top - p) + 1.0))
+        lo = -float(rng.uniform(0.5, 20.0))
+        B = upper_bound_to_reach(p, v, a, t, J, q)
+        if B == math.inf:
+            seen.add("none")
+            assert q > top
+        elif B == -math.inf or B <= 1e-6:
+            seen.add("any")
+            assert reach(p, v, a, t, lo, 1e-6, J)[1] >= q - 1e-12 * (1 + abs(q))
+        else:
+            seen.add("finite")
+            # at B the reach is the target (forward residual, well conditioned even where the reach is
+            # flat in B), and a bound a little lower falls short (where it is not flat)
+            assert reach(p, v, a, t, min(lo, -B), B, J)[1] == pytest.approx(q, rel=1e-12, abs=1e-12)
+            assert reach(p, v, a, t, min(lo, -B), 0.999999 * B, J)[1] <= q + 1e-12 * (1 + abs(q))
+    assert seen == {"none", "any", "finite"}
+
+
+@pytest.mark.parametrize("lim", [LIM, TILTED], ids=["no tilt cap", "tilt cap"])
+def test_split_edges_agree_with_bisection_on_the_reach(lim):
+    rng = np.random.default_rng(6)
+    a_min, a_max, g, tan_tilt = lim.as_array[:4]
+    Jx, Jy, Jz = lim.j_max
+    lo_end, hi_end = search.cz_range(a_max, g)
+    counts = dict(z=0, z_none=0, theta=0, theta_none=0)
+    for _ in range(600):
+        st = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-2, 2, 3), rng.uniform(-4, 4, 3)])
+        tgt = st[:3] + rng.uniform(-2.0, 2.0, 3)
+        t = float(rng.uniform(0.2, 1.4))
+
+        def z_ok(cz):
+            zl, zh, _ = search.z_bounds(cz, a_min, a_max, g, tan_tilt)
+            q_lo, q_hi = reach(st[2], st[5], st[8], t, zl, zh, Jz)
+            return q_lo <= tgt[2] <= q_hi
+
+        ok, cz = search.cz_min_search(st[2], st[5], st[8], tgt[2], t, a_min, a_max, g, tan_tilt, Jz)
+        assert ok == z_ok(hi_end)
+        if not ok:
+            counts["z_none"] += 1
+            continue
+        # reachable at the closed-form edge, and no reach lost against the bisection (which stops
+        # within rounding of the reach, where the reach is flat in c_z both may stop a little apart)
+        assert z_ok(cz)
+        ref = lo_end if z_ok(lo_end) else bisect(z_ok, lo_end, hi_end, True)
+        assert cz <= ref + 1e-12 and cz == pytest.approx(ref, abs=1e-6)
+        counts["z"] += 1
+        L = search.z_bounds(cz, a_min, a_max, g, tan_tilt)[2]
+
+        def lat_ok(th, k, J):
+            b = (math.cos(th) if k == 0 else math.sin(th)) * L
+            q_lo, q_hi = reach(st[k], st[3 + k], st[6 + k], t, -b, b, J)
+            return q_lo <= tgt[k] <= q_hi
+
+        t_lo, t_hi = search.EDGE, math.pi / 2 - search.EDGE
+        feas, th_a, th_b = search.theta_interval(st[0], st[3], st[6], tgt[0], st[1], st[4], st[7], tgt[1], t, L, Jx,
+                                                 Jy)
+        th_x = t_hi if lat_ok(t_hi, 0, Jx) else bisect(lambda th: not lat_ok(th, 0, Jx), t_lo, t_hi, True)
+        th_y = t_lo if lat_ok(t_lo, 1, Jy) else bisect(lambda th: lat_ok(th, 1, Jy), t_lo, t_hi, True)
+        ref_feas = lat_ok(t_lo, 0, Jx) and lat_ok(t_hi, 1, Jy) and th_y <= th_x
+        assert feas == ref_feas or abs(th_x - th_y) < 1e-9  # an empty-or-not interval of rounding width
+        if feas and ref_feas:
+            counts["theta"] += 1
+            assert lat_ok(th_a, 1, Jy) and lat_ok(th_b, 0, Jx)
+            assert th_a <= th_y + 1e-12 and th_b >= th_x - 1e-12  # no reach lost
+            assert th_a == pytest.approx(th_y, abs=1e-6) and th_b == pytest.approx(th_x, abs=1e-6)
+        else:
+            counts["theta_none"] += 1
+    assert min(counts.values()) >= 20, counts  # every branch is exercised
+
+
+def _rates_on(plan, t_end: float, g: float) -> float:
+    """Largest |omega_xy| = |f x j| / |f|^2 on a dense grid of [0, t_end) plus every switch time in it
+    (at t_end itself the jerk is already the next arc's, the first instant of the part not flown)."""
+    t = np.linspace(0.0, t_end, 4001)[:-1]
+    sw = np.concatenate([np.asarray(ax.switch_times) for ax in plan.axes])
+    t = np.union1d(t, sw[sw < t_end])
+    _, _, a, j = plan.sample(t)
+    f = a + np.array([0.0, 0.0, g])
+    return float((np.linalg.norm(np.cross(f, j), axis=1) / np.linalg.norm(f, axis=1) ** 2).max())
+
+
+@pytest.mark.parametrize("omega_max", [8.0, 2.0], ids=["limit 8", "limit 2"])
+def test_best_effort_goes_through_the_nearest_point_within_the_rate_limit(omega_max):
+    lim = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(120.0, 120.0, 120.0), omega_max=omega_max, g=9.81)
+    rng = np.random.default_rng(7)
+    moved = over_at_full_jerk = 0
+    for _ in range(150):
+        p0 = np.array([0.0, 0.0, 1.5]) + rng.uniform(-1, 1, 3)
+        v0, a0 = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
+        target = p0 + rng.uniform(-2.5, 2.5, 3)
+        t_hat = float(rng.uniform(0.2, 1.2))
+        bounds = axis_bounds(float(rng.uniform(0.1, 0.95)), float(rng.uniform(0.6, 0.95)), lim)
+        plan, shift = plan_with_bounds(p0, v0, a0, target, t_hat, bounds, lim)
+        assert plan.ok, plan.reason
+        aim = np.array(plan.target)
+        assert np.max(np.abs(plan.sample(t_hat)[0] - aim)) <= 1e-9
+        assert shift == pytest.approx(float(np.linalg.norm(aim - target)), abs=1e-12)
+        assert plan.max_body_rate <= omega_max
+        assert _rates_on(plan, t_hat, lim.g) <= omega_max + 1e-9
+        for k in range(3):
+            # the aim is the target clamped into the reach at this axis's (possibly lowered) jerk
+            J = lim.j_max[k] * plan.jerk_scales[k]
+            q_lo, q_hi = reachable_interval(p0[k], v0[k], a0[k], t_hat, bounds.lo[k], bounds.hi[k], J)
+            assert aim[k] == pytest.approx(min(max(target[k], q_lo), q_hi), abs=1e-9)
+        full = plan_with_bounds(p0, v0, a0, target, t_hat, bounds, VehicleLimits(2.0, 20.0, lim.j_max, 1e3))[0]
+        if full.max_body_rate > omega_max:
+            over_at_full_jerk += 1
+            assert min(plan.jerk_scales) < 1.0  # the limit was met by lowering the jerk, not by luck
+        moved += shift > 1e-9
+    assert over_at_full_jerk >= 20 and moved >= 20  # both mechanisms are exercised
+
+
+def test_best_effort_reports_a_target_in_reach_unmoved():
+    z = np.zeros(3)
+    p0 = np.array([0.0, 0.0, 1.5])
+    bounds = axis_bounds(0.7, 0.8, LIM)
+    plan, shift = plan_with_bounds(p0, z, z, p0 + [0.2, 0.1, 0.05], 0.8, bounds, LIM)
+    assert plan.ok and shift == 0.0 and plan.target == tuple(p0 + [0.2, 0.1, 0.05])
+    with pytest.raises(ValueError, match="bounds"):
+        plan_with_bounds(p0, z, z, p0, 0.8, AxisBounds((1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), LIM)
+    assert plan_with_bounds(p0, z, z, p0 + [9.0, 0.0, 0.0], 0.8, bounds, LIM)[0].status is PlanStatus.OK
+
+
+@pytest.mark.skipif(not JIT_ENABLED, reason="specialisations exist only with the compiler on")
+def test_scalar_calls_use_one_compiled_specialisation_whatever_the_argument_types():
+    for args in [(0, 1, 0, 2, -4, 6, 50), (np.float64(0.5), 1.0, np.float32(0.25), 2, -4.0, 6, 50.0),
+                 (True, 0, 0, 1, -1, 1, 1)]:
+        m = to_rest(*args)
+        ref = to_rest(*(float(x) for x in args))
+        assert m == ref and type(m.q0) is float
+        assert intercept(*args[:4], 0.3, *args[4:]) == intercept(*(float(x) for x in args[:4]), 0.3,
+                                                                  *(float(x) for x in args[4:]))
+    assert axis._to_rest_kernel.signatures == [(numba.float64,) * 7]
+    assert len(axis._intercept_kernel.signatures) == 1
