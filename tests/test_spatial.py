@@ -102,6 +102,23 @@ def test_command_signs_and_hover():
     assert w[0] < 0
 
 
+def test_command_agrees_with_the_vector_form_of_eqs_5_to_8():
+    """thrust_and_rates (written on floats) against eqs. (5)-(8) in vector form, with the attitude term."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        R = Rotation.from_rotvec(rng.normal(size=3) * 0.6).as_matrix()
+        acc, jerk, k = rng.normal(size=3) * 5.0, rng.normal(size=3) * 50.0, float(rng.uniform(0.0, 20.0))
+        f = acc + np.array([0.0, 0.0, 9.81])
+        fb = f / np.linalg.norm(f)
+        body = R.T @ ((jerk - fb * (fb @ jerk)) / np.linalg.norm(f))  # = (omega_y, -omega_x, 0) in FLU
+        err = R.T @ np.cross(R[:, 2], fb)
+        want = np.array([-body[1] + k * err[0], body[0] + k * err[1], 0.0])
+        a, w = thrust_and_rates(acc, jerk, R, 9.81, k)
+        assert a == pytest.approx(np.linalg.norm(f), rel=1e-14)
+        assert np.allclose(w, want, rtol=1e-12, atol=1e-12)
+
+
 def test_bad_input_names_the_argument():
     z = np.zeros(3)
     with pytest.raises(ValueError, match="p0"):

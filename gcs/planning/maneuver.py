@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import bisect
 import math
 from typing import Any
 
@@ -109,7 +108,7 @@ class AxisManeuver:
         """(starts, q, v, a, jerk): arc start times [s] and the state at each (n + 1 entries, the last
         the end state), and each arc's jerk (a 0 appended for the rest after the end). Cached."""
         if self._cache is not None:
-            return self._cache[0]
+            return self._cache
         n = self._r[0]
         starts = np.zeros(n + 1)
         q = np.empty(n + 1)
@@ -123,9 +122,8 @@ class AxisManeuver:
             starts[i + 1] = t_end
             prev = t_end
         jerk = np.array(self.jerks + (0.0,))
-        cached = (starts, q, v, a, jerk)
-        self._cache = [cached, None]
-        return cached
+        self._cache = (starts, q, v, a, jerk)
+        return self._cache
 
     @property
     def q_f(self) -> float:
@@ -153,20 +151,19 @@ class AxisManeuver:
         return qs, vs, as_, j
 
     def _sample_scalar(self, t: float) -> tuple[float, float, float, float]:
-        """:meth:`sample` for one Python float, without numpy (the controller's hot path)."""
-        lists = self._cache[1] if self._cache is not None else None
-        if lists is None:
-            starts, q, v, a, jerk = self.knots()
-            lists = (starts.tolist(), q.tolist(), v.tolist(), a.tolist(), jerk.tolist())
-            self._cache[1] = lists
-        starts, q, v, a, jerk = lists
-        n = self._r[0]
-        i = min(max(bisect.bisect_right(starts, t) - 1, 0), n)
-        if i >= n:
-            return q[n], 0.0, 0.0, 0.0
-        dt = max(t - starts[i], 0.0)
-        qs, vs, as_ = _advance(q[i], v[i], a[i], jerk[i], dt)
-        return qs, vs, as_, jerk[i]
+        """:meth:`sample` for one Python float: the arcs stepped through on floats (the controller's
+        hot path, a sample or two per plan: cheaper than building the knots)."""
+        r = self._r
+        q, v, a = r[1], r[2], r[3]
+        prev = 0.0
+        for i in range(r[0]):
+            j, end = r[4 + i], r[4 + N_ARCS + i]
+            if t < end:
+                q, v, a = _advance(q, v, a, j, max(t - prev, 0.0))
+                return q, v, a, j
+            q, v, a = _advance(q, v, a, j, end - prev)
+            prev = end
+        return q, 0.0, 0.0, 0.0
 
     def extrema(self) -> tuple[float, float]:
         """(q_min, q_max) [m] over the whole maneuver, from the piecewise-cubic form."""

@@ -87,7 +87,7 @@ MIDDLE, MIN_TIME = 0, 1
 O_STATUS = 0                    # status code (above)
 O_CX = O_STATUS + 1             # c_x = cos(theta) of the split
 O_CZ = O_CX + 1                 # c_z of the split
-O_CZMIN = O_CZ + 1              # lowest feasible c_z at full jerk
+O_CZMIN = O_CZ + 1              # lowest feasible c_z at the jerk bounds of the plan (or of the refusal)
 O_L = O_CZMIN + 1               # lateral budget L [m/s^2]
 O_RATE = O_L + 1                # peak body rate on [0, t_hat] [rad/s]
 O_TAIL = O_RATE + 1             # peak body rate after t_hat [rad/s]

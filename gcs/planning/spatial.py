@@ -19,7 +19,11 @@ Choices the paper leaves open, made here:
 * Body rates (eq. 8): held on ``[0, t_hat]`` of an interception plan (the part that is flown;
   why that is enough: :mod:`gcs.planning.search`), and along the whole of a to-rest plan, where
   all jerk bounds are lowered together until they fit (paper Section III: with no deadline the
-  reach lost does not matter).
+  reach lost does not matter). The best effort at a fixed split (:func:`plan_with_bounds`) holds
+  the limit on ``[0, t_hat]`` as well.
+* Speed: the kernels validate the values (a BAD_INPUT status, the error named here only then),
+  results come back as one vector read with one ``.tolist()``, and plans are built without the
+  dataclass ``__init__``: the Python side of a plan costs a few microseconds.
 """
 
 from __future__ import annotations
@@ -120,6 +124,11 @@ class InterceptionPlan:
         """(p, v, a, j), each (..., 3), at time(s) t [s] after planning."""
         if self.axes is None:
             raise ValueError(f"no plan: {self.reason}")
+        if type(t) is float or type(t) is int:  # the controller's path: no numpy until the end
+            tf = float(t)
+            x, y, z = (ax.sample(tf) for ax in self.axes)
+            return (np.array((x[0], y[0], z[0])), np.array((x[1], y[1], z[1])), np.array((x[2], y[2], z[2])),
+                    np.array((x[3], y[3], z[3])))
         cols = [ax.sample(t) for ax in self.axes]
         return tuple(np.stack([np.asarray(c[k]) for c in cols], axis=-1) for k in range(4))  # type: ignore
 
@@ -160,22 +169,27 @@ def _plan(status: PlanStatus, reason: str, target: tuple[float, float, float], t
 
 def thrust_and_rates(acc: np.ndarray, jerk: np.ndarray, R: Any, g: float,
                      attitude_gain: float = 0.0) -> tuple[float, np.ndarray]:
-    """Eqs. (5)-(8) for one instant: planned acceleration and jerk [arena] to thrust and FLU rates."""
-    R = np.asarray(R, dtype=float)
-    f = np.asarray(acc, dtype=float) + np.array([0.0, 0.0, g])
-    a = float(np.linalg.norm(f))
-    fb = f / a
-    jv = np.asarray(jerk, dtype=float)
-    fbar_dot = (jv - fb * float(fb @ jv)) / a
-    body = R.T @ fbar_dot  # = (omega_y, -omega_x, 0) in FLU
-    omega = np.array([-body[1], body[0], 0.0])
+    """Eqs. (5)-(8) for one instant: planned acceleration and jerk [arena] to thrust and FLU rates.
+
+    On Python floats (every tick calls this; numpy on 3-vectors costs a hundred microseconds here).
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    ax, ay, az = np.asarray(acc, dtype=float).tolist()
+    jx, jy, jz = np.asarray(jerk, dtype=float).tolist()
+    fz = az + g
+    a = math.sqrt(ax * ax + ay * ay + fz * fz)
+    bx, by, bz = ax / a, ay / a, fz / a  # the planned thrust axis f / |f|
+    d = bx * jx + by * jy + bz * jz
+    dx, dy, dz = (jx - bx * d) / a, (jy - by * d) / a, (jz - bz * d) / a  # its rate of change
+    # body = R^T (f/|f|)' = (omega_y, -omega_x, 0) in FLU
+    w_x = -(r01 * dx + r11 * dy + r21 * dz)
+    w_y = r00 * dx + r10 * dy + r20 * dz
     if attitude_gain > 0.0:
-        z_meas = R[:, 2]
-        err_world = np.cross(z_meas, fb)  # rotation axis taking the measured thrust axis to the planned
-        err_body = R.T @ err_world
-        omega[0] += attitude_gain * err_body[0]
-        omega[1] += attitude_gain * err_body[1]
-    return a, omega
+        # the rotation axis taking the measured thrust axis R e_z to the planned one, in the body frame
+        ex, ey, ez = r12 * bz - r22 * by, r22 * bx - r02 * bz, r02 * by - r12 * bx
+        w_x += attitude_gain * (r00 * ex + r10 * ey + r20 * ez)
+        w_y += attitude_gain * (r01 * ex + r11 * ey + r21 * ez)
+    return a, np.array((w_x, w_y, 0.0))
 
 
 def _arc_arrays(axes: Sequence[AxisManeuver]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
