@@ -10,6 +10,7 @@ sections (e.g. the ball estimator) by appending to that list.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -336,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     import platform
 
     print(f"planner benchmark: n={a.n} seed={a.seed} python {platform.python_version()} numpy {np.__version__}"
-          f" on {platform.machine()}")
+          f" on {platform.machine()}, {os.cpu_count()} cpus, load average {_load()}")
     try:
         import ruckig
 
@@ -359,7 +360,12 @@ def main(argv: list[str] | None = None) -> int:
             print("  " + line)
         print(f"  ({time.perf_counter() - t0:.1f} s)")
         sys.stdout.flush()
+    print(f"load average at the end {_load()} (a shared machine: compare the ratios, not the microseconds)")
     return 0
+
+
+def _load() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 if __name__ == "__main__":

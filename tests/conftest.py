@@ -1,9 +1,10 @@
 """Test session set-up: the planner is compiled once, before the xdist workers start.
 
 numba caches the compiled kernels on disk next to the sources (gcs/planning/__pycache__), but on a
-cold cache (a fresh checkout, as in CI) every worker that reaches a planner test would compile the
-same kernels itself. Compiling them here, in the controlling process, lets the workers load them
-from the cache instead (see the closing note of issue 10 for the figures).
+cold cache (a fresh checkout, as in CI) each xdist worker compiles the kernels its tests reach,
+and so does every `gcs sitl` subprocess a test starts. Compiling them all here, in the
+controlling process, before the workers start, lets everything else load them from the cache
+(about 1.5 s of CPU instead of about a minute per process that would compile them).
 """
 
 from __future__ import annotations

@@ -190,3 +190,10 @@ def test_axis_maneuver_is_an_immutable_value():
         AxisManeuver(0.0, 0.0, 0.0, (1.0,) * 7, tuple(0.1 * k for k in range(1, 8)))
     rest = AxisManeuver(2.0, 0.0, 0.0, (), ())
     assert rest.duration == 0.0 and rest.sample(1.0) == (2.0, 0.0, 0.0, 0.0)
+
+
+def test_a_sequence_for_a_number_is_a_type_error():
+    with pytest.raises(TypeError, match="real numbers"):
+        to_rest([1.0], 0.0, 0.0, 1.0, -1.0, 1.0, 1.0)
+    with pytest.raises(TypeError, match="real numbers"):
+        intercept(0.0, 0.0, 0.0, 0.1, (0.5,), -1.0, 1.0, 1.0)

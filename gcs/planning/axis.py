@@ -88,12 +88,12 @@ def to_rest(q0: float, v0: float, a0: float, q_f: float, a_lo: float, a_hi: floa
     try:
         r = _calls.to_rest(q0, v0, a0, q_f, a_lo, a_hi, j_max)
     except TypeError:
-        r = _BAD  # not a real number: the validators below name the argument
-    if r[0] < 0:
+        r = None  # not a real number
+    if r is None or r[0] < 0:
         _check_state(q0, v0, a0)
         _finite("q_f", q_f)
         _check_bounds(a_lo, a_hi, j_max)
-        raise AssertionError("to_rest: the kernel refused arguments the validators accept")  # pragma: no cover
+        _not_real("to_rest", r)
     return from_kernel(r)
 
 
@@ -106,18 +106,17 @@ def intercept(q0: float, v0: float, a0: float, q_hat: float, t_hat: float, a_lo:
     try:
         r = _calls.intercept(q0, v0, a0, q_hat, t_hat, a_lo, a_hi, j_max)
     except TypeError:
-        r = _BAD
-    n = r[0]
-    if n < 0:
-        if n == -2:
+        r = None  # not a real number
+    if r is None or r[0] < 0:
+        if r is not None and r[0] == -2:
             return None
         _check_state(q0, v0, a0)
         _finite("q_hat", q_hat)
         _finite("t_hat", t_hat)
         _check_bounds(a_lo, a_hi, j_max)
-        if t_hat < 0.0:
+        if r is not None and t_hat < 0.0:
             raise ValueError(f"t_hat must be >= 0 s, got {t_hat!r}")
-        raise AssertionError("intercept: the kernel refused arguments the validators accept")  # pragma: no cover
+        _not_real("intercept", r)
     return from_kernel(r)
 
 
@@ -202,6 +201,14 @@ def _check_bounds(a_lo: Any, a_hi: Any, j_max: Any) -> None:
         raise ValueError(f"a_hi must be > 0 m/s^2, got {a_hi!r}")
     if np.any(np.asarray(j_max) <= 0.0):
         raise ValueError(f"j_max must be > 0 m/s^3, got {j_max!r}")
+
+
+def _not_real(fn: str, r: tuple | None) -> None:
+    """After the validators passed: the arguments were not all real numbers (r None), or the kernel
+    refused what the validators accept (a bug)."""
+    if r is None:
+        raise TypeError(f"{fn} takes real numbers (float, int or numpy scalars)")
+    raise AssertionError(f"{fn}: the kernel refused arguments the validators accept")  # pragma: no cover
 
 
 def _check_state(q0: Any, v0: Any, a0: Any) -> None:

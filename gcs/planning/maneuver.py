@@ -36,6 +36,9 @@ def compact_arcs(T0: float, j0: float, s: float, J: float, T1: float, T2: float,
     return (n, jo[0], jo[1], jo[2], jo[3], jo[4], jo[5], eo[0], eo[1], eo[2], eo[3], eo[4], eo[5])
 
 
+_new = object.__new__
+
+
 def from_kernel(r: tuple) -> "AxisManeuver":
     """AxisManeuver from a kernel's (n, q0, v0, a0, jerks[6], ends[6]) (floats, checked by the kernel
     that made them): the tuple is kept as it is, nothing is copied or converted."""
@@ -43,9 +46,6 @@ def from_kernel(r: tuple) -> "AxisManeuver":
     m._r = r
     m._cache = None
     return m
-
-
-_new = object.__new__
 
 
 class AxisManeuver:
