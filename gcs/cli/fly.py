@@ -42,8 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     from gcs.log import FlightLogWriter, TlogWriter
     from gcs.loop import FlightLoop, percentiles, run_realtime
     from gcs.mission.controller import Controller, Mode
-
     from gcs.planning import warm_up
+
     print(f"gcs fly: {warm_up()}", flush=True)  # compile the planner before anything arms, never in the loop
     stamp = time.strftime("%Y%m%d-%H%M%S")
     os.makedirs(cfg.mavlink.tlog_dir, exist_ok=True)

@@ -29,7 +29,7 @@ from gcs.config import ConfigError, config_to_mapping, config_with
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
-from gcs.mission.controller import Controller, Mode
+from gcs.mission.controller import Controller, Mode, TickOutput
 from gcs.planning import warm_up
 from sim_bridge.config import SitlConfig, load_sitl_config
 
@@ -75,7 +75,7 @@ class _Campaign:
         self.rates = dict(intercept_ticks=0, planned_over_ticks=0, flown_over_limit_ticks=0, best_effort_ticks=0,
                           planned_max_radps=0.0, commanded_max_radps=0.0, commanded_over_ticks=0)
 
-    def note_tick(self, out) -> None:
+    def note_tick(self, out: TickOutput) -> None:
         """Per tick: the event, and on interception ticks the flown plan's peak rate up to t_hat and
         the roll/pitch rate commanded (plan plus attitude feedback, after the controller's clamp)."""
         if out.event:
