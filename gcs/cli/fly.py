@@ -77,7 +77,9 @@ def main(argv: list[str] | None = None) -> int:
     from gcs.io.transport import UdpTransport
     from gcs.loop import FlightLoop, percentiles, run_realtime
     from gcs.mission.controller import Controller, Mode
+    from gcs.planning import warm_up
 
+    print(f"gcs fly: {warm_up()}", flush=True)  # compile the planner before anything arms, never in the loop
     try:
         natnet = NatNetClient(client_config_from(cfg.natnet), transport=UdpTransport((cfg.natnet.local_ip, 0)))
     except OSError as exc:

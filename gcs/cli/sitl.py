@@ -35,7 +35,7 @@ from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.io.transport import MemoryNetwork, free_udp_port
 from gcs.loop import FlightLoop, percentiles, run_realtime
-from gcs.mission.controller import Controller, Mode
+from gcs.mission.controller import Controller, Mode, TickOutput
 from gcs.planning import warm_up
 from gcs.streaming_stats import QuantileSketch, RecentLog
 from sim_bridge.config import SitlConfig, load_sitl_config
@@ -80,7 +80,8 @@ def _check_args(a: argparse.Namespace) -> None:
 
 
 class _Campaign:
-    """Pairs the simulator's per-throw results with the controller's throw records, counts, prints progress.
+    """Pairs the simulator's per-throw results with the controller's throw records, counts them, keeps
+    the body rates while intercepting (planned and commanded, against the limit), prints progress.
 
     Matching: in lockstep (one clock) a record belongs to the last throw released at or before the tick
     its scan started; in real time (two clocks) record k belongs to throw k. The simulator flies one
@@ -91,7 +92,7 @@ class _Campaign:
     streaming quantiles (0.5 %); every count covers all throws."""
 
     def __init__(self, n: int, quiet: bool, records: Callable[[int], list] | None = None,
-                 by_time: bool = True) -> None:
+                 by_time: bool = True, omega_max_radps: float = math.inf) -> None:
         self.n = n
         self.quiet = quiet
         self.records = records  # Controller.throw_records_after: the records after the first k
@@ -114,9 +115,36 @@ class _Campaign:
             "scan_controller", "scan_loop", "scan_loop_cpu", "intercept_controller", "intercept_loop",
             "intercept_loop_cpu")}
         self.tick_max_ms: dict[str, float] = {}
+        self.omega_max = omega_max_radps
+        self.rates = dict(intercept_ticks=0, planned_over_ticks=0, flown_over_limit_ticks=0, best_effort_ticks=0,
+                          planned_max_radps=0.0, commanded_max_radps=0.0, commanded_over_ticks=0)
+
+    def _note_rates(self, out: TickOutput) -> None:
+        """On interception ticks: the flown plan's peak rate up to t_hat and the roll/pitch rate
+        commanded (plan plus attitude feedback, after the controller's clamp)."""
+        if out.mode is not Mode.INTERCEPT or out.plan is None:
+            return
+        r = self.rates
+        r["intercept_ticks"] += 1
+        planned = float(out.plan.max_body_rate)
+        commanded = math.hypot(out.body_rates_flu_radps[0], out.body_rates_flu_radps[1])
+        r["planned_over_ticks"] += planned > self.omega_max + 1e-9
+        r["commanded_over_ticks"] += commanded > self.omega_max + 1e-9
+        r["flown_over_limit_ticks"] += "flying over the rate limit" in out.event
+        r["best_effort_ticks"] += "best effort" in out.event
+        r["planned_max_radps"] = max(r["planned_max_radps"], planned)
+        r["commanded_max_radps"] = max(r["commanded_max_radps"], commanded)
+
+    def rate_summary(self) -> dict:
+        r = dict(self.rates, omega_max_radps=self.omega_max)
+        n = max(r["intercept_ticks"], 1)
+        for k in ("planned_over", "commanded_over", "best_effort", "flown_over_limit"):
+            r[k + "_fraction"] = r[k + "_ticks"] / n
+        return r
 
     def note_tick(self, out, controller_ms: float | None, loop_ms: float | None = None,
                   loop_cpu_ms: float | None = None) -> None:
+        self._note_rates(out)
         kind = "scan" if out.scan_step else ("intercept" if out.mode is Mode.INTERCEPT else None)
         if kind is None or controller_ms is None:
             return
@@ -226,6 +254,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
                   invalid_tracking=loop.stats.invalid_tracking),
         ball_estimator=dict(tracks=loop.ball.tracks, expired=loop.ball.expired, outliers=loop.ball.outliers),
         controller=loop.controller.stats,
+        body_rates=camp.rate_summary(),
         events=[dict(t=t, event=e) for t, e in loop.stats.events], events_total=loop.stats.events.total,
         transitions=[dict(t=t, source=a, target=b, reason=r) for t, a, b, r in loop.controller.transitions],
     )
@@ -274,7 +303,8 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
                           transport=net.endpoint(("127.0.0.1", 0)), open_multicast=lambda g, p, i: net.join(g, p))
     flight_log = _open_flight_log(log_path, cfg)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
-    camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=True)
+    camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=True,
+                     omega_max_radps=cfg.vehicle.body_rate_max_radps)
     world.on_result = lambda r: camp.add(_result_dict(r))
     hover_err = QuantileSketch()
     dt = 1.0 / cfg.controller.rate_hz
@@ -375,7 +405,8 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
         link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
         natnet = NatNetClient(client_config_from(cfg.natnet))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
-        camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=False)
+        camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=False,
+                         omega_max_radps=cfg.vehicle.body_rate_max_radps)
         reader = _ResultsReader(results_path, camp)
         last_check = [0.0]
 
@@ -434,7 +465,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     seed = cfg.sim.thrower.seed if a.seed is None else a.seed
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
-    warm_up()  # planner kernels compiled (or loaded) before flying, never inside a tick
+    print(f"gcs sitl: {warm_up()}", flush=True)  # compile the planner before anything flies, never in the loop
     t0 = time.monotonic()
     try:
         if a.lockstep:
@@ -489,6 +520,11 @@ def _print_summary(s: dict) -> None:
           + f" ({s['loop']['frames_coalesced']} of {s['loop']['frames']} frames shared a tick)"
           + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
           + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))
+    b = s["body_rates"]
+    print(f"body rates while intercepting (limit {b['omega_max_radps']:.1f} rad/s, {b['intercept_ticks']} ticks): "
+          f"plan over the limit {100 * b['planned_over_fraction']:.1f}% (worst {b['planned_max_radps']:.2f}), "
+          f"command over it {100 * b['commanded_over_fraction']:.1f}% (worst {b['commanded_max_radps']:.2f}); "
+          f"best effort {100 * b['best_effort_fraction']:.1f}%")
 
 
 _LATENCY_FROM = {"kernel arrival": "arrival (kernel timestamp)", "read": "read"}

@@ -142,7 +142,6 @@ class _Memory:
     hover_linear: bool = False
     settled_since_s: float | None = None
     t_hat_s: float | None = None
-    jerk_scale: float = 1.0  # jerk scale of the last interception plan (warm start of the rate loop)
     bounds: object = None  # per-axis bounds of the last interception plan (best-effort fallback)
     rest_point: np.ndarray | None = None
     handled_throw: int | None = None
@@ -398,7 +397,6 @@ class Controller:
             m.attempted += 1
             m.feasible += 1
             m.bounds = None
-            m.jerk_scale = 1.0
             m.t_hat_s = choice.t_hat_s
             m.intercept_throw = tid
             self._rescan = None
@@ -433,22 +431,30 @@ class Controller:
             target = np.asarray(plan.target)
         else:
             target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
-            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, self.volume,
-                                     jerk_scale_start=min(1.0, 1.1 * m.jerk_scale))
+            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, self.volume)
         event = ""
-        if plan.flyable_over_rate:
-            # committed to this throw: flying over the rate limit beats abandoning it (the autopilot
-            # clamps the rates it cannot follow); said in the log
-            event = f"flying over the rate limit: {plan.reason}"
-            plan = dataclasses.replace(plan, status=PlanStatus.OK)
         best = shift = None
-        if not plan.ok and m.bounds is not None:
-            # the throw is under way and the target drifted out of reach at the fixed time: keep the
-            # last split and aim at the nearest reachable point (the hit radius forgives centimetres)
-            best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, m.bounds, self.limits,
+        split = plan.bounds if plan.flyable_over_rate else m.bounds
+        if not plan.ok and split is not None:
+            # the throw is under way and the target drifted out of reach at the fixed time (or is
+            # reachable only over the rate limit): keep a split and aim at the nearest point reachable
+            # within the rate limit (the hit radius forgives centimetres)
+            best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, self.limits,
                                            self.volume)
-            if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S):
-                plan, event = best, f"target {100 * shift:.1f} cm out of reach at the fixed time: best effort"
+            if best.ok and shift >= BEST_EFFORT_MAX_M:
+                # within the rate limit the aim moves past what the hit radius forgives. A miss within
+                # the limit is worth less than a hit slightly over it (the autopilot clamps what it
+                # cannot follow): where the full jerk bounds still reach, fly over the limit, said so
+                if not plan.flyable_over_rate:
+                    free, free_shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split,
+                                                        self.limits, self.volume, hold_rate=False)
+                    if free.flyable_over_rate and free_shift < BEST_EFFORT_MAX_M:
+                        plan, event = free, f"target {100 * shift:.1f} cm out of reach within the rate limit"
+                if plan.flyable_over_rate:
+                    best = None  # flown over the limit below, unless another time is found
+            if best is not None and best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S):
+                why = "only over the rate limit" if plan.flyable_over_rate else "out of reach"
+                plan, event = best, f"target {100 * shift:.1f} cm {why} at the fixed time: best effort"
         if plan.ok:
             self._rescan = None
         else:
@@ -477,6 +483,8 @@ class Controller:
                 plan, event = best, (f"target {100 * shift:.1f} cm out of reach; "
                                      + ("choosing the time again" if self._rescan is not None
                                         else "no other time feasible") + ": best effort")
+            elif plan.flyable_over_rate:
+                pass  # flown below: over the rate limit, closed loop on the prediction
             elif self._ref_plan is not None and self._ref_plan.t_hat is not None and (
                     self._rescan is not None or dt < BEST_EFFORT_HORIZON_S):
                 # nothing to plan this tick: the last interception plan still leads to the ball's
@@ -491,13 +499,17 @@ class Controller:
                 self._rescan = None
                 return _with_event(self._stop_intercept(inp, f"interception abandoned: {plan.reason}; {why}"),
                                    f"interception abandoned: {plan.reason}; {why}")
+        if plan.flyable_over_rate:
+            # committed to this throw and nothing within the rate limit intercepts: flying over it
+            # beats abandoning the throw (the autopilot clamps the rates it cannot follow); logged
+            event = f"flying over the rate limit: {plan.reason}" + (f" ({event})" if event else "")
+            plan = dataclasses.replace(plan, status=PlanStatus.OK)
         if not plan.ok:
             self._rescan = None
             return _with_event(self._stop_intercept(inp, f"interception abandoned: {plan.reason}"),
                                f"interception abandoned: {plan.reason}")
         if plan.bounds is not None:
             m.bounds = plan.bounds
-        m.jerk_scale = plan.jerk_scale
         m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.volume.lo, self.volume.hi)
         thrust, rates = self._command_from_plan(plan, v)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
