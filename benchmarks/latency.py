@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import socket
@@ -254,13 +255,41 @@ def floor_peer(natnet_port: int, gcs_port: int, duration_s: float) -> None:
             last_keepalive = time.monotonic()
 
 
-def tick_phases(n: int = 600) -> dict[str, float]:
-    """Where a hovering tick's time goes: the real FlightLoop.tick in lockstep with the simulator
-    (in-memory network, virtual clock), its collaborators' calls timed in place. Medians [ms]."""
+class _StampedEndpoint:
+    """The link's transport, recording when each SET_ATTITUDE_TARGET's sendto returned (perf_counter)."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.sent_at: float | None = None
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def sendto(self, data: bytes, addr) -> None:
+        self.inner.sendto(data, addr)
+        if mavlink_msgid(data) == SET_ATTITUDE_TARGET:
+            self.sent_at = time.perf_counter()
+
+
+BEFORE_SEND = ("NatNet poll + decode", "pose conversion + bookkeeping", "vehicle estimator update",
+               "ball estimator update", "state prediction", "ball prediction + tick input",
+               "controller (hover law / replan)", "MAVLink encode + sendto")
+AFTER_SEND = ("tlog write", "vehicle estimator note_command", "MAVLink poll", "heartbeat", "flight log write",
+              "rest after the command")
+
+
+def tick_phases(n: int = 600, throws: int = 0, seed: int = 1) -> dict[str, tuple[float, float]]:
+    """Where a tick's time goes: the real FlightLoop.tick in lockstep with the simulator (in-memory
+    network, virtual clock, flight log and tlog on as in ``gcs fly``), its collaborators timed in place.
+
+    throws = 0: ``n`` hovering ticks (the linear hover law). throws > 0: the ticks spent in INTERCEPT
+    over that many throws (the replan). Medians of (wall, thread CPU) [ms] per part; "to the sendto"
+    is the tick's start to the return of the command's sendto (the critical path), "whole tick" all of it.
+    """
     from gcs.io.mavlink import MavlinkLink
     from gcs.io.natnet_client import NatNetClient, client_config_from
     from gcs.io.transport import MemoryNetwork
-    from gcs.log import FlightLogWriter
+    from gcs.log import FlightLogWriter, TlogWriter
     from gcs.loop import FlightLoop
     from gcs.mission.controller import Controller, Mode
     from sim_bridge.vehicle_link import parse_address
@@ -268,54 +297,87 @@ def tick_phases(n: int = 600) -> dict[str, float]:
 
     cfg = default_sitl_config()
     net = MemoryNetwork()
-    world = World(cfg, network=net, max_throws=0, results_file="")
-    link = MavlinkLink.from_config(cfg, transport=net.endpoint(parse_address(cfg.sim.link.gcs_address)),
-                                   owns_transport=True)
+    world = World(cfg, network=net, max_throws=throws, seed=seed, results_file="")
+    endpoint = _StampedEndpoint(net.endpoint(parse_address(cfg.sim.link.gcs_address)))
+    link = MavlinkLink.from_config(cfg, transport=endpoint, owns_transport=True)
+    tmp = tempfile.mkdtemp(prefix="gcs-phases-")
+    link.tlog = tlog = TlogWriter(os.path.join(tmp, "flight.tlog"))
     natnet = NatNetClient(client_config_from(cfg.natnet, command_port=world.mocap_address[1]),
                           transport=net.endpoint(("127.0.0.1", 0)))
-    log = FlightLogWriter(os.path.join(tempfile.mkdtemp(prefix="gcs-phases-"), "flight.jsonl"))
-    loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=0), flight_log=log)
-    spent: dict[str, list[float]] = {}
+    log = FlightLogWriter(os.path.join(tmp, "flight.jsonl"))
+    loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=log)
+    wall: dict[str, float] = {}
+    cpu: dict[str, float] = {}
+    stack: list[str] = []  # nested timings count in the innermost part only
 
     def timed(name, fn):
         def wrapper(*args, **kwargs):
-            t0 = time.perf_counter()
+            outer = stack[-1] if stack else None
+            stack.append(name)
+            w0, c0 = time.perf_counter(), time.thread_time()
             try:
                 return fn(*args, **kwargs)
             finally:
-                spent.setdefault(name, [0.0])[-1] += time.perf_counter() - t0
+                dw, dc = time.perf_counter() - w0, time.thread_time() - c0
+                stack.pop()
+                wall[name] = wall.get(name, 0.0) + dw
+                cpu[name] = cpu.get(name, 0.0) + dc
+                if outer is not None:
+                    wall[outer] = wall.get(outer, 0.0) - dw
+                    cpu[outer] = cpu.get(outer, 0.0) - dc
         return wrapper
 
-    parts = [("NatNet poll + decode", natnet, "poll"), ("vehicle estimator update", loop.vehicle, "update_pose"),
-             ("ball estimator update", loop.ball, "update"), ("state prediction", loop.vehicle, "state_at"),
+    parts = [("NatNet poll + decode", natnet, "poll"), ("pose conversion + bookkeeping", loop, "_ingest"),
+             ("vehicle estimator update", loop.vehicle, "update_pose"), ("ball estimator update", loop.ball, "update"),
+             ("ball prediction + tick input", loop, "_tick_input"), ("state prediction", loop.vehicle, "state_at"),
              ("controller (hover law / replan)", loop.controller, "tick"),
-             ("MAVLink encode + sendto", link, "send_attitude_target"),
-             ("MAVLink poll (after the command)", link, "poll"), ("flight log (after the command)", log, "write")]
+             ("MAVLink encode + sendto", link, "send_attitude_target"), ("tlog write", tlog, "write"),
+             ("vehicle estimator note_command", loop.vehicle, "note_command"), ("MAVLink poll", link, "poll"),
+             ("heartbeat", link, "send_heartbeat"), ("flight log write", log, "write")]
     for name, obj, attr in parts:
         setattr(obj, attr, timed(name, getattr(obj, attr)))
+    rows: list[dict[str, tuple[float, float]]] = []
     t, dt = 0.0, 1.0 / cfg.sim.mocap.rate_hz
-    while t < 30.0 and not (loop.last_output is not None and loop.last_output.mode is Mode.HOVER
-                            and "linear" in loop.last_output.reason and t > 8.0):
+    settled = None
+    while t < 60.0 + 20.0 * throws:
         t += dt
         world.step_until(t)
-        loop.tick(t)
-    totals = []
-    for _ in range(n):
-        t += dt
-        world.step_until(t)
-        for v in spent.values():
-            v.append(0.0)
-        t0 = time.perf_counter()
-        loop.tick(t)
-        totals.append(time.perf_counter() - t0)
+        wall.clear()
+        cpu.clear()
+        endpoint.sent_at = None
+        w0, c0 = time.perf_counter(), time.thread_time()
+        out = loop.tick(t)
+        w1, c1 = time.perf_counter(), time.thread_time()
+        if throws:
+            take = out.mode is Mode.INTERCEPT
+        else:
+            hovering = out.mode is Mode.HOVER and "linear" in out.reason
+            settled = (settled if settled is not None else t) if hovering else None
+            take = settled is not None and t - settled > 2.0
+        if throws and world.results.total >= throws:
+            break
+        if not take or endpoint.sent_at is None:
+            continue
+        row = {k: (wall.get(k, 0.0), cpu.get(k, 0.0)) for k, _, _ in parts}
+        send_w = endpoint.sent_at - w0
+        row["to the sendto"] = (send_w, math.nan)
+        row["whole tick"] = (w1 - w0, c1 - c0)
+        row["rest after the command"] = (w1 - endpoint.sent_at - sum(
+            row[k][0] for k in AFTER_SEND if k in row and k != "tlog write"), math.nan)
+        rows.append(row)
+        if len(rows) >= n:
+            break
     log.close()
     link.close()
+    tlog.close()
     natnet.close()
     world.close()
-    out = {name: float(np.median(spent[name][-n:])) * 1e3 for name, _, _ in parts if name in spent}
-    out["whole tick"] = float(np.median(totals)) * 1e3
-    out["rest of the tick (pose conversion, bookkeeping)"] = out["whole tick"] - sum(
-        v for k, v in out.items() if k != "whole tick")
+    if not rows:
+        return {}
+    out = {}
+    for k in rows[0]:
+        out[k] = (float(np.median([r[k][0] for r in rows])) * 1e3, float(np.median([r[k][1] for r in rows])) * 1e3)
+    out["ticks measured"] = (float(len(rows)), math.nan)
     return out
 
 
@@ -326,12 +388,14 @@ def main() -> None:
     ap.add_argument("--peer-s", type=float, default=8.0, help="I/O-floor peer time per rate [s]")
     ap.add_argument("--peer", nargs=3, type=float, metavar=("NATNET_PORT", "GCS_PORT", "SECONDS"), help=argparse.SUPPRESS)
     ap.add_argument("--json", help="also write the figures here")
+    ap.add_argument("--phase-throws", type=int, default=3, help="throws for the intercepting breakdown (0: none)")
+    ap.add_argument("--phases-only", action="store_true", help="only the lockstep breakdown (no real-time runs)")
     a = ap.parse_args()
     if a.peer:
         floor_peer(int(a.peer[0]), int(a.peer[1]), a.peer[2])
         return
     results = []
-    for rate in a.rates:
+    for rate in ([] if a.phases_only else a.rates):
         cfg = bench_config(rate)
         tmp = Path(cfg.mavlink.tlog_dir)
         cfg_path = tmp / "bench.yaml"
@@ -361,13 +425,24 @@ def main() -> None:
         if not ours.get("n"):
             print("  (no hover measured; gcs fly said:)\n" + rec["output"][-2000:])
         results.append(dict(rate_hz=rate, hover_s=hover_s, outside=ours, inside=inside, peer=peer, ratio=ratio))
-    phases = tick_phases()
     calib = min(timeit.repeat("sum(range(1000))", number=2000, repeat=5)) / 2000 * 1e6
-    print(f"hovering tick, lockstep, medians (this machine: sum(range(1000)) takes {calib:.1f} us):")
-    for name, ms in phases.items():
-        print(f"  {name:48s} {ms:6.3f} ms")
+    phases = {}
+    for label, throws in (("hovering", 0), ("intercepting", a.phase_throws)):
+        if label == "intercepting" and not throws:
+            continue
+        ph = tick_phases(throws=throws)
+        phases[label] = ph
+        print(f"{label} tick, lockstep, medians of wall / thread CPU time [ms] over {ph.pop('ticks measured')[0]:.0f} "
+              f"ticks (this machine: sum(range(1000)) takes {calib:.1f} us; load {os.getloadavg()[0]:.1f}):")
+        for name, (w, c) in ph.items():
+            if name in ("to the sendto", "whole tick"):
+                print(f"  {name:40s} {w:6.3f}{'' if math.isnan(c) else f' / {c:6.3f}'}")
+            else:
+                print(f"  {name:40s} {w:6.3f}{'' if math.isnan(c) else f' / {c:6.3f}'}"
+                      f"{'   (after the command)' if name in AFTER_SEND else ''}")
     if a.json:
-        Path(a.json).write_text(json.dumps(dict(rates=results, tick_phases_ms=phases, calibration_us=calib), indent=1))
+        Path(a.json).write_text(json.dumps(dict(rates=results, tick_phases_ms=phases, calibration_us=calib,
+                                                load=os.getloadavg()), indent=1))
 
 
 if __name__ == "__main__":

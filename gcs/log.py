@@ -248,6 +248,23 @@ def to_jsonable(obj: Any) -> Any:
     raise TypeError(f"flight log cannot store {type(obj).__name__}: {obj!r}")
 
 
+def _json_line(record: TickRecord | Mapping[str, Any]) -> str:
+    """One record as a JSON line (ASCII: len = bytes), as ``json.dumps(to_jsonable(record))``.
+
+    A dict with string keys whose values json takes as they are (str, int, float, bool, None, lists,
+    tuples, dicts; no NaN) goes to json's C encoder directly: a tick's record, without walking it in
+    Python first. Anything else (NaN, numpy scalars or arrays, enums, dataclasses) takes the walk."""
+    if type(record) is dict and all(type(k) is str for k in record):
+        try:
+            return json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n"
+        except (TypeError, ValueError):
+            pass
+    data = to_jsonable(record)
+    if not isinstance(data, dict):
+        raise TypeError("a flight-log record must be a TickRecord or a mapping")
+    return json.dumps(data, allow_nan=False, separators=(",", ":")) + "\n"
+
+
 class FlightLogWriter(_LogFile):
     """Writes one JSON line per tick (:class:`TickRecord` or any mapping with at least ``t_s``).
 
@@ -276,10 +293,7 @@ class FlightLogWriter(_LogFile):
     def write(self, record: TickRecord | Mapping[str, Any]) -> None:
         if self._f is None:
             return
-        data = to_jsonable(record)
-        if not isinstance(data, dict):
-            raise TypeError("a flight-log record must be a TickRecord or a mapping")
-        line = json.dumps(data, allow_nan=False, separators=(",", ":")) + "\n"  # ASCII: len = bytes
+        line = _json_line(record)
         if self.max_bytes and self._size and self._size + len(line) > self.max_bytes:
             self._rotate()
         self._f.write(line)

@@ -94,7 +94,7 @@ class FlightLoop:
         self.wall = wall
         self.realtime_ns = realtime_ns
         self.stats = LoopStats()
-        self.M_arena_mocap = np.asarray(config.natnet.arena_from_mocap, dtype=float)
+        self.M_arena_mocap = frames.rotation_rows(config.natnet.arena_from_mocap, "natnet.arena_from_mocap")
         self.cmd_latency = config.controller.command_latency_s
         self._last_pose_t: float | None = None
         self._last_frame_wall: float | None = None
@@ -113,8 +113,8 @@ class FlightLoop:
                 self.stats.invalid_tracking += 1
             else:
                 try:
-                    p = frames.arena_from_mocap(np.asarray(vb.position_m), self.M_arena_mocap)
-                    R = frames.R_arena_flu_from_mocap_quat(np.asarray(vb.orientation_xyzw), self.M_arena_mocap)
+                    p = frames.arena_point_from_mocap_rows(vb.position_m, self.M_arena_mocap)
+                    R = frames.R_arena_flu_rows_from_mocap_quat(vb.orientation_xyzw, self.M_arena_mocap)
                     self.vehicle.update_pose(t_arr, p, R)
                     self._last_pose_t = t_arr
                 except ValueError:
@@ -122,7 +122,7 @@ class FlightLoop:
         bb = frame.body("ball")
         if bb is not None and bb.tracking_valid:
             try:
-                p = frames.arena_from_mocap(np.asarray(bb.position_m), self.M_arena_mocap)
+                p = frames.arena_point_from_mocap_rows(bb.position_m, self.M_arena_mocap)
                 self.ball.update(t_arr, p)
             except ValueError:
                 self.stats.rejected_ball_samples += 1

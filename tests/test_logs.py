@@ -295,3 +295,40 @@ def test_flight_log_rotation_comes_from_the_config(tmp_path: Path) -> None:
     never.close()
     with pytest.raises(ValueError):
         FlightLogWriter(tmp_path / "h.jsonl", max_bytes=-1)
+
+
+def test_flight_log_fast_path_writes_what_the_walk_writes() -> None:
+    """A plain dict record skips to_jsonable (json's C encoder takes it as it is): seeded records of every
+    kind give the same line either way, and those json cannot take as they are still go through the walk."""
+    import enum
+
+    from gcs.log import _json_line
+
+    class Colour(enum.Enum):
+        RED = 1
+
+    rng = np.random.default_rng(7)
+    leaves = [lambda: float(rng.normal()), lambda: int(rng.integers(-5, 5)), lambda: "txt", lambda: None,
+              lambda: bool(rng.integers(2)), lambda: np.float64(rng.normal()), lambda: math.nan,
+              lambda: np.float32(1.5), lambda: np.int64(3), lambda: np.bool_(True), lambda: Colour.RED,
+              lambda: np.arange(3.0), lambda: (1.0, 2.0), lambda: -math.inf]
+
+    def value(depth: int):
+        r = rng.integers(0, 10)
+        if depth < 3 and r == 0:
+            return [value(depth + 1) for _ in range(int(rng.integers(0, 4)))]
+        if depth < 3 and r == 1:
+            return {f"k{i}": value(depth + 1) for i in range(int(rng.integers(0, 4)))}
+        return leaves[int(rng.integers(len(leaves)))]()
+
+    fast = 0
+    for _ in range(3000):
+        rec = {f"f{i}": value(0) for i in range(int(rng.integers(1, 6)))}
+        walked = json.dumps(to_jsonable(rec), allow_nan=False, separators=(",", ":")) + "\n"
+        assert _json_line(rec) == walked
+        try:
+            json.dumps(rec, allow_nan=False)
+            fast += 1
+        except (TypeError, ValueError):
+            pass
+    assert 300 < fast < 2700  # both paths were taken

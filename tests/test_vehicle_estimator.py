@@ -113,7 +113,7 @@ def make(**kw):
 
 def snapshot(est):
     kf = est._kf
-    return (kf.x.tobytes(), kf.P.tobytes(), est._t_filter, est._R.tobytes(), est._thrust,
+    return (tuple(kf.x), kf.covariance().tobytes(), est._t_filter, tuple(est._R), est._thrust,
             tuple(est._cmd_t), tuple(est._cmd_thrust), est.accepted_poses, est.outlier_poses, est.reinits)
 
 
@@ -355,3 +355,156 @@ def test_a_pose_that_would_need_dropped_commands_restarts_the_track():
         e.note_command(k * 0.005, 9.81, (0.0, 0.0, 0.0))
     r = e.update_pose(0.1 + MOCAP_LAT, [0.0, 0.0, 1.5], np.eye(3))  # arrives impossibly late
     assert r.status is PoseStatus.REINITIALISED and "dropped" in r.reason
+
+
+# --------------------------------------------------------------------- the lean filter against filterpy
+
+
+VE_CFG = default_config().vehicle_estimator
+
+
+def _close(a, b, what, rel=1e-12):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(b))))
+    assert np.max(np.abs(a - b)) <= rel * scale, (what, float(np.max(np.abs(a - b))), scale)
+
+
+def _same_filters(lean, ref, t):
+    _close(lean._kf.x, ref._kf.x, "x")
+    P = ref._kf.covariance()
+    _close(lean._kf.covariance(), P, "P")
+    assert np.max(np.abs(P - P.T)) <= 1e-12 * np.max(np.abs(P))        # the reference stays symmetric ...
+    off = P - np.kron(P[::3, ::3], np.eye(3))
+    assert np.max(np.abs(off)) <= 1e-12 * np.max(np.abs(P))            # ... and per-axis: kron(P_axis, I3)
+    a, b = lean.state_at(t), ref.state_at(t)
+    for name in ("position", "velocity", "acceleration", "R"):
+        _close(getattr(a, name), getattr(b, name), name)
+    assert a.age_s == b.age_s
+
+
+def _flight_script(sim, seed):
+    """A seeded flight for both filters: jittered or regular poses, commands (none for the first 0.3 s),
+    position jumps (gated), a streak of them (restart) and a gap (restart)."""
+    rng = np.random.default_rng(seed)
+    poses = list(pose_stream(sim, seed, jitter=seed % 2 == 1))
+    jumps = set(rng.choice(np.arange(20, len(poses)), 8, replace=False).tolist())
+    half = len(poses) // 2
+    streak = int(rng.integers(40, half - 20))          # first half: a streak of jumps, second: a gap
+    gap = int(rng.integers(half, len(poses) - 100))
+    cmds = [c for c in sim["cmds"] if c[0] >= 0.3]
+    ci, out = 0, []
+    for k, (ta, _, z, R) in enumerate(poses):
+        if gap <= k < gap + 60:
+            continue                                   # 60 poses missing: longer than reinit_after_s
+        while ci < len(cmds) and cmds[ci][0] <= ta:
+            out.append(("cmd", cmds[ci]))
+            ci += 1
+        if k in jumps or streak <= k < streak + 10:
+            z = z + rng.normal(0.0, 0.2, 3)
+        out.append(("pose", (ta, z, R)))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_lean_filter_equals_filterpy_over_a_seeded_flight(sim, seed):
+    lean, ref = make(), make(kalman="filterpy")
+    statuses = []
+    for kind, args in _flight_script(sim, seed):
+        if kind == "cmd":
+            lean.note_command(*args)
+            ref.note_command(*args)
+            continue
+        ra, rb = lean.update_pose(*args), ref.update_pose(*args)
+        assert (ra.status, ra.reason) == (rb.status, rb.reason)
+        # the innovation is a difference of metres that leaves millimetres (|z| / |y| ~ 5e3): its
+        # distance in sigmas agrees to 1e-12 of the position, not of itself
+        _close(ra.mahalanobis if math.isfinite(ra.mahalanobis) else 0.0,
+               rb.mahalanobis if math.isfinite(rb.mahalanobis) else 0.0, "mahalanobis",
+               1e-12 * float(np.max(np.abs(args[1]))) / VE_CFG.position_std_m)
+        statuses.append(ra.status)
+        _same_filters(lean, ref, args[0] + CMD_LAT)
+    # the script reached every branch: updates, gated poses, restarts
+    assert {PoseStatus.ACCEPTED, PoseStatus.OUTLIER, PoseStatus.REINITIALISED} <= set(statuses)
+    assert lean.reinits >= 2 and lean.outlier_poses >= 6
+
+
+def test_lean_filter_equals_filterpy_on_the_ground_and_at_take_off():
+    rng = np.random.default_rng(11)
+    lean, ref = make(), make(kalman="filterpy")
+    for i in range(500):
+        t = i * 0.005
+        thrust = 1.0 if t < 1.5 else 12.0 + rng.normal(0.0, 0.5)   # idle on the floor, then a climb
+        rates = rng.normal(0.0, 0.3, 3) if t >= 1.5 else (0.0, 0.0, 0.0)
+        z = [0.0, 0.0, 0.04 + (0.5 * 2.2 * (t - 1.55) ** 2 if t > 1.55 else 0.0)] + rng.normal(0, 0.0005, 3)
+        for e in (lean, ref):
+            e.note_command(t, thrust, rates)
+            e.update_pose(t + MOCAP_LAT, z, np.eye(3))
+        _same_filters(lean, ref, t + CMD_LAT)
+        if i % 7 == 0:                                   # later queries continue from the checkpoint
+            _same_filters(lean, ref, t + 0.05)
+
+
+def test_unknown_kalman_backend_is_refused():
+    with pytest.raises(ValueError, match="kalman"):
+        make(kalman="ukf")
+
+
+# --------------------------------------------------------------------- the float propagation against numpy/scipy
+
+
+def _numpy_prediction(est, t):
+    """The module docstring's model, integrated on the estimator's own pieces with numpy and scipy
+    (Rotation.from_rotvec for the attitude): an independent statement of what state_at computes."""
+    c = est.config
+    x = np.array(est._kf.x, dtype=float)
+    R = np.array(est._R, dtype=float).reshape(3, 3)
+    thrust = est._thrust
+    for a, b, idx in est._pieces(est._t_filter, t):
+        h = b - a
+        u = np.zeros(3)
+        if idx >= 0:
+            tc, w = est._cmd_thrust[idx], np.array(est._cmd_rates[idx])
+            th0 = thrust if math.isfinite(thrust) else tc
+            e = math.exp(-h / c.thrust_time_constant_s)
+            mean = tc + (th0 - tc) * c.thrust_time_constant_s / h * (1.0 - e)
+            thrust = tc + (th0 - tc) * e
+            half = Rotation.from_rotvec(w * 0.5 * h).as_matrix()
+            R_mid = R @ half
+            u = R_mid[:, 2] * mean - np.array([0.0, 0.0, G])
+            R = R_mid @ half
+            if x[2] <= c.contact_height_m and u[2] + x[8] <= 0.0:
+                u = np.zeros(3)
+        acc = x[6:9] + u
+        x[:3] += x[3:6] * h + 0.5 * acc * h * h
+        x[3:6] += acc * h
+    return x[:3], x[3:6], R
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_float_prediction_matches_a_numpy_scipy_statement_of_the_model(sim, seed):
+    est = make()
+    n = 0
+    for kind, args in _flight_script(sim, seed):
+        if kind == "cmd":
+            est.note_command(*args)
+            continue
+        est.update_pose(*args)
+        for ahead in (0.0, CMD_LAT, 0.037):
+            t = args[0] - MOCAP_LAT + ahead
+            est._checkpoint = None                      # from the pose, as the statement integrates
+            s = est.state_at(t)
+            p, v, R = _numpy_prediction(est, t)
+            _close(s.position, p, "position", 1e-13)
+            _close(s.velocity, v, "velocity", 1e-13)
+            _close(s.R, R, "R", 1e-13)
+            n += 1
+    assert n > 1000
+
+
+def test_rodrigues_matches_scipy():
+    from gcs.estimation.vehicle import _expm_so3
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        w, h = rng.normal(0.0, 5.0, 3), rng.uniform(-0.01, 0.01)
+        ours = np.array(_expm_so3(tuple(w), h)).reshape(3, 3)
+        assert np.allclose(ours, Rotation.from_rotvec(w * h).as_matrix(), rtol=0, atol=1e-15)

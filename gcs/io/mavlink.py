@@ -28,7 +28,7 @@ asks, retries what did not come, and reports what is still missing.
 
 Frames: telemetry is kept as MAVLink sends it (NED world, FRD body);
 ``gcs.io.frames`` converts. Commands take FLU body rates and mass-normalised
-thrust [m/s^2] and convert through ``frames.frd_from_flu_rates`` and
+thrust [m/s^2] and convert through ``frames.frd_from_flu_rate_floats`` and
 :class:`gcs.io.thrust_map.ThrustMap`, the only places that do so.
 
 Bad input never raises out of ``poll``: garbage, bad CRCs, truncated
@@ -795,21 +795,16 @@ class MavlinkLink:
         thrust_mps2: mass-normalised collective thrust [m/s^2], scaled by the thrust map
         (clipped to 0..1, counted); body_rates_flu_radps: (p, q, r) in FLU [rad/s].
         Raises ValueError, before sending anything, on non-finite or malformed input."""
-        if not isinstance(now_s, numbers.Real) or not math.isfinite(now_s):
+        if not (type(now_s) is float and math.isfinite(now_s)) and (  # the common case without ABC checks
+                not isinstance(now_s, numbers.Real) or not math.isfinite(now_s)):
             raise ValueError(f"now_s (s) must be finite, got {now_s!r}")
-        if isinstance(thrust_mps2, bool) or not isinstance(thrust_mps2, numbers.Real) \
-                or not math.isfinite(thrust_mps2):
+        if not (type(thrust_mps2) is float and math.isfinite(thrust_mps2)) and (
+                isinstance(thrust_mps2, bool) or not isinstance(thrust_mps2, numbers.Real)
+                or not math.isfinite(thrust_mps2)):
             raise ValueError(f"thrust_mps2 (m/s^2) must be a finite number, got {thrust_mps2!r}")
-        try:
-            rates = np.asarray(body_rates_flu_radps, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 numbers, got {body_rates_flu_radps!r}") \
-                from None
-        if rates.shape != (3,) or not np.all(np.isfinite(rates)):
-            raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 finite numbers, got {body_rates_flu_radps!r}")
+        p, q, r = _finite_rates(body_rates_flu_radps)
         throttle, clipped = self.thrust_map.throttle_clipped(float(thrust_mps2))
-        frd = frames.frd_from_flu_rates(rates)
-        p, q, r = (float(frd[0]), float(frd[1]), float(frd[2]))
+        p, q, r = frames.frd_from_flu_rate_floats(p, q, r)
         self._set_now(now_s)
         time_boot_ms = int(math.floor(now_s * 1000.0)) % (1 << 32)
         s = self.settings
@@ -892,6 +887,9 @@ class MavlinkLink:
             self._first_request_s = self._now_s
 
     def _set_now(self, now_s: float) -> None:
+        if type(now_s) is float and math.isfinite(now_s):
+            self._now_s = now_s
+            return
         if not isinstance(now_s, numbers.Real) or not math.isfinite(now_s):
             raise ValueError(f"now_s (s) must be finite, got {now_s!r}")
         self._now_s = float(now_s)
@@ -917,6 +915,20 @@ class MavlinkLink:
     def _log(self, buf: bytes | bytearray) -> None:
         if self.tlog is not None:
             self.tlog.write(buf, self._now_s)
+
+
+def _finite_rates(rates: Any) -> tuple[float, float, float]:
+    """Three finite body rates as floats, or ValueError (a tuple or list of floats skips numpy)."""
+    if type(rates) in (tuple, list) and len(rates) == 3 and all(type(w) is float and math.isfinite(w)
+                                                                for w in rates):
+        return rates[0], rates[1], rates[2]
+    try:
+        a = np.asarray(rates, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 numbers, got {rates!r}") from None
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 finite numbers, got {rates!r}")
+    return float(a[0]), float(a[1]), float(a[2])
 
 
 def _all_finite(vals: Iterable[Any]) -> bool:

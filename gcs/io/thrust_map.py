@@ -88,6 +88,8 @@ class ThrustMap:
 
 
 def _finite_scalar(value: Any, name: str) -> float:
+    if type(value) is float and math.isfinite(value):  # the per-tick case, without the ABC checks below
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a number, got {value!r}")
     x = float(value)
