@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import time
+import timeit
 
 import numpy as np
 
@@ -56,31 +58,38 @@ def bench_ball(throws: int, seed: int = 0) -> None:
 
 
 def bench_vehicle(seconds: float = 5.0) -> None:
-    est = VehicleEstimator(mocap_latency_s=0.005, command_latency_s=0.010)
-    rng = np.random.default_rng(1)
-    upd, st = [], []
-    clock = time.perf_counter
-    for i in range(int(seconds / 0.005)):
-        t = i * 0.005
-        est.note_command(t, 9.81 + math.sin(t), [0.5 * math.sin(3 * t), 0.2, 0.0])
-        z = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.0005, 3)
-        t0 = clock()
-        est.update_pose(t + 0.0001, z, np.eye(3))
-        t1 = clock()
-        est.state_at(t + 0.0002)
-        t2 = clock()
-        upd.append(t1 - t0)
-        st.append(t2 - t1)
-    print(f"VehicleEstimator.update_pose  {_stats_us(upd)}")
-    print(f"VehicleEstimator.state_at     {_stats_us(st)}")
+    """update_pose and state_at (to the command-effect time, as the loop asks) at 200 Hz poses and commands,
+    with the lean filter and with filterpy's KalmanFilter (the reference) in the same run."""
+    medians = {}
+    for kalman in ("lean", "filterpy"):
+        est = VehicleEstimator(mocap_latency_s=0.005, command_latency_s=0.010, kalman=kalman)
+        rng = np.random.default_rng(1)
+        upd, st = [], []
+        clock = time.perf_counter
+        for i in range(int(seconds / 0.005)):
+            t = i * 0.005
+            z = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.0005, 3)
+            t0 = clock()
+            est.update_pose(t + 0.0001, z, np.eye(3))
+            t1 = clock()
+            est.state_at(t + 0.0002 + 0.010)
+            t2 = clock()
+            est.note_command(t + 0.0003, 9.81 + math.sin(t), [0.5 * math.sin(3 * t), 0.2, 0.0])
+            upd.append(t1 - t0)
+            st.append(t2 - t1)
+        print(f"VehicleEstimator.update_pose  ({kalman:8s}) {_stats_us(upd)}")
+        print(f"VehicleEstimator.state_at     ({kalman:8s}) {_stats_us(st)}")
+        medians[kalman] = float(np.median(upd))
+    print(f"update_pose: filterpy / lean median ratio {medians['filterpy'] / medians['lean']:.1f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--throws", type=int, default=20)
     args = ap.parse_args()
+    calib = min(timeit.repeat("sum(range(1000))", number=2000, repeat=5)) / 2000 * 1e6
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-          f"numpy {np.__version__}")
+          f"numpy {np.__version__}; sum(range(1000)) {calib:.1f} us, load {os.getloadavg()[0]:.1f}")
     bench_ball(args.throws)
     bench_vehicle()
 

@@ -483,18 +483,19 @@ class VehicleEstimator:
             t = float(t_s)  # type: ignore[arg-type]
             z = _floats(position_m)
             rows = R_arena_flu.tolist() if isinstance(R_arena_flu, np.ndarray) else R_arena_flu
-            R = tuple(v for row in rows for v in _floats(row)) if len(rows) == 3 else ()  # type: ignore[arg-type]
+            R = _floats([v for row in rows for v in _floats(row)]) if len(rows) == 3 else ()  # type: ignore[arg-type]
         except (TypeError, ValueError) as exc:
             raise bad(f"time, position and R must be numbers ({exc})") from None
         if not math.isfinite(t):
             raise bad(f"t_s must be finite, got {t_s!r}")
-        if len(z) != 3 or not all(math.isfinite(v) for v in z):
+        # a sum is finite exactly when every term is (NaN and inf propagate; terms here are bounded below)
+        if len(z) != 3 or not math.isfinite(z[0] + z[1] + z[2]):
             raise bad(f"position_m must be 3 finite numbers, got {list(z)}")
-        if max(abs(v) for v in z) > MAX_ABS_POSITION_M:
+        if max(abs(z[0]), abs(z[1]), abs(z[2])) > MAX_ABS_POSITION_M:
             raise bad(f"position_m {list(z)} is beyond {MAX_ABS_POSITION_M} m: not a position in any arena")
-        if len(R) != 9 or not all(math.isfinite(v) for v in R):
+        if len(R) != 9 or not math.isfinite(sum(R)):
             raise bad("R_arena_flu must be a finite 3x3 matrix")
-        if max(abs(v) for v in R) > 1.0 + 1e-4 or not _orthonormal(R):  # type: ignore[arg-type]
+        if max(map(abs, R)) > 1.0 + 1e-4 or not _orthonormal(R):  # type: ignore[arg-type]
             raise bad("R_arena_flu must be a proper rotation matrix (orthonormal, det +1)")
         t -= self.mocap_latency_s
         if self._tracking and t <= self._t_filter:
@@ -548,13 +549,15 @@ class VehicleEstimator:
 
 def _floats(v: object) -> tuple[float, ...]:
     """A flat sequence (list, tuple or 1-D array) as floats; TypeError/ValueError if it is not one."""
+    if type(v) is tuple and all(type(c) is float for c in v):  # the loop's poses: already floats
+        return v  # type: ignore[return-value]
     if isinstance(v, (str, bytes)):
         raise TypeError(f"expected numbers, got {v!r}")
     if isinstance(v, np.ndarray):
         if v.ndim != 1:
             raise ValueError(f"expected a flat sequence, got shape {v.shape}")
         v = v.tolist()
-    return tuple(float(c) for c in v)  # type: ignore[attr-defined]
+    return tuple([float(c) for c in v])  # type: ignore[attr-defined]
 
 
 def _orthonormal(R: Mat9) -> bool:
