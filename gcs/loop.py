@@ -12,6 +12,7 @@ timestamp where the socket gives one, else the moment the frame was read:
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import select
@@ -166,7 +167,6 @@ class FlightLoop:
         w0 = self.wall()
         out = self.controller.tick(inp)
         w1 = self.wall()
-        self.stats.replan_ms.append((w1 - w0) * 1e3)
         for action in out.actions:
             if action == "arm":
                 self.link.arm()
@@ -183,7 +183,9 @@ class FlightLoop:
             except ValueError as exc:
                 self.stats.send_errors += 1
                 self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
-        self.link.poll(now_s)  # telemetry and acks, off the frame-to-command path
+        # from here on nothing waits for it: statistics, telemetry and acks, heartbeat, the flight log
+        self.stats.replan_ms.append((w1 - w0) * 1e3)
+        self.link.poll(now_s)
         self.link.send_heartbeat(now_s)
         if out.event:
             self.stats.events.append((now_s, out.event))
@@ -264,11 +266,22 @@ def run_realtime(loop: FlightLoop, duration_s: float | None, should_stop: Callab
     to wait on (an in-memory transport): that raises, it does not fall back.
     ``fixed``: tick at ``rate_hz`` on a drift-free schedule, skipping (and
     counting) ticks rather than queueing them when late.
+
+    The heap as it stands when the flight starts (numpy, scipy, pymavlink, the
+    compiled planner: some 150 000 objects) is frozen out of the garbage
+    collector until this returns: a full collection of it stalls a tick for
+    ~150 ms on the shared 2-core machine (measured; objects made during the
+    flight are still collected).
     """
-    if loop.cfg.controller.tick_source == "mocap":
-        _run_on_mocap(loop, duration_s, should_stop, clock, on_tick)
-    else:
-        _run_fixed_rate(loop, duration_s, should_stop, clock, on_tick)
+    gc.collect()
+    gc.freeze()
+    try:
+        if loop.cfg.controller.tick_source == "mocap":
+            _run_on_mocap(loop, duration_s, should_stop, clock, on_tick)
+        else:
+            _run_fixed_rate(loop, duration_s, should_stop, clock, on_tick)
+    finally:
+        gc.unfreeze()
 
 
 def _run_on_mocap(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],

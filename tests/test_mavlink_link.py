@@ -626,3 +626,69 @@ def test_ardupilot_integers_are_c_cast_and_bad_values_are_counted() -> None:
         s = r.drain()
         assert s.parameters["ARMING_CHECK"].value == 4 and set(s.parameters) == {"ARMING_CHECK"}
         assert s.counters.bad_param == 2
+
+
+class _Packets:
+    def __init__(self) -> None:
+        self.packets: list[bytes] = []
+
+    def write(self, buf: bytes) -> None:
+        self.packets.append(bytes(buf))
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_the_lean_setpoint_packer_writes_pymavlink_s_bytes(signed: bool) -> None:
+    """pack_v2 against pymavlink's own packing, from twin codecs in the same state: seeded setpoints
+    (zero and negative fields, rate clipping to float32), heartbeats packed by pymavlink in between (one
+    sequence, one signing timestamp), 600 packets (the sequence number wraps twice)."""
+    from gcs.io.mavlink import pack_v2
+    from gcs.io.signing import LinkSigning
+
+    key = bytes(range(32))
+    ours, theirs = m2.MAVLink(_Packets(), 255, 190), m2.MAVLink(_Packets(), 255, 190)
+    if signed:
+        clock = [1.7e9]
+        for c in (ours, theirs):  # both clocks stand still: the timestamps advance by the packets only
+            LinkSigning(key, link_id=3, clock=lambda: clock[0]).attach(c)
+    rng = np.random.default_rng(21)
+    sat = m2.MAVLink_set_attitude_target_message
+    for k in range(600):
+        if k % 7 == 3:
+            for c in (ours, theirs):
+                c.heartbeat_send(m2.MAV_TYPE_GCS, m2.MAV_AUTOPILOT_INVALID, 0, 0, m2.MAV_STATE_ACTIVE)
+            continue
+        t_ms = int(rng.integers(0, 1 << 32))
+        rates = [float(x) for x in rng.normal(0.0, 3.0, 3)]
+        if k % 11 == 0:
+            rates = [0.0, -0.0, 1e-50]  # zeros, a negative zero and a float32 underflow
+        thrust = float(rng.uniform(0.0, 1.0)) if k % 5 else 0.0
+        sys_, comp = (1, 1) if k % 13 else (0, 0)
+        ours.file.write(pack_v2(ours, sat.id, sat.crc_extra, sat.unpacker.pack(
+            t_ms, 1.0, 0.0, 0.0, 0.0, *rates, thrust, sys_, comp, 128)))
+        theirs.set_attitude_target_send(t_ms, sys_, comp, 128, [1.0, 0.0, 0.0, 0.0], *rates, thrust)
+    assert ours.file.packets == theirs.file.packets
+    assert (ours.seq, ours.total_packets_sent, ours.total_bytes_sent) == \
+        (theirs.seq, theirs.total_packets_sent, theirs.total_bytes_sent)
+    if signed:
+        assert ours.signing.timestamp == theirs.signing.timestamp
+        assert all(p[2] & m2.MAVLINK_IFLAG_SIGNED for p in ours.file.packets)
+    # and pymavlink reads them back
+    reader = m2.MAVLink(None, 1, 1)
+    if signed:
+        LinkSigning(key, clock=lambda: clock[0]).attach(reader)
+    got = [reader.parse_char(p) for p in ours.file.packets]
+    assert [g.get_type() for g in got].count("SET_ATTITUDE_TARGET") == 600 - 86
+
+
+def test_the_link_sends_the_setpoint_pymavlink_would_send() -> None:
+    """send_attitude_target's packet equals pymavlink's set_attitude_target_encode of the same values."""
+    for r in _make_rig("memory"):
+        twin = m2.MAVLink(_Packets(), SETTINGS.source_system, SETTINGS.source_component)
+        sent: list[bytes] = []
+        r.link._wire.write = lambda buf, _w=r.link._wire.write: (sent.append(bytes(buf)), _w(buf))[1]
+        for k in range(300):
+            twin.seq = r.link._codec.seq
+            out = r.link.send_attitude_target(1.0 + 0.005 * k, 9.0 + 0.01 * k, (0.3 * math.sin(k), -0.2, 0.01 * k))
+            twin.send(twin.set_attitude_target_encode(out.time_boot_ms, 1, 1, 128, [1.0, 0.0, 0.0, 0.0],
+                                                      *out.body_rates_frd_radps, out.throttle))
+            assert sent[-1] == twin.file.packets[-1]

@@ -46,9 +46,11 @@ verifies; :meth:`MavlinkLink.signing_problem` then says so in one sentence.
 from __future__ import annotations
 
 import collections
+import hashlib
 import math
 import numbers
 import os
+import struct
 import time
 import types
 from dataclasses import dataclass, field
@@ -810,9 +812,10 @@ class MavlinkLink:
         s = self.settings
         if clipped:
             self._c["thrust_clipped"] += 1
-        ok = self._send(self._codec.set_attitude_target_encode(
-            time_boot_ms, s.target_system, s.target_component, TYPE_MASK_BODY_RATES_THRUST,
-            _IDENTITY_Q_WXYZ, p, q, r, throttle))
+        w, x, y, z = _IDENTITY_Q_WXYZ
+        ok = self._send_packed(pack_v2(self._codec, _SAT.id, _SAT.crc_extra, _SAT.unpacker.pack(
+            time_boot_ms, w, x, y, z, p, q, r, throttle, s.target_system, s.target_component,
+            TYPE_MASK_BODY_RATES_THRUST)))
         return SentAttitudeTarget(time_boot_ms=time_boot_ms, thrust_mps2=float(thrust_mps2), throttle=throttle,
                                   throttle_clipped=clipped, body_rates_frd_radps=(p, q, r), sent=ok)
 
@@ -903,6 +906,16 @@ class MavlinkLink:
         self._snapshot = None
         return self._last_write_ok
 
+    def _send_packed(self, buf: bytes) -> bool:
+        """_send for a packet already framed by :func:`pack_v2`."""
+        if self._closed:
+            self._c["unsent"] += 1
+            self._snapshot = None
+            return False
+        self._on_packet_out(buf)
+        self._snapshot = None
+        return self._last_write_ok
+
     def _on_packet_out(self, buf: bytes) -> None:
         ok = self._wire.write(buf)
         self._last_write_ok = ok
@@ -915,6 +928,44 @@ class MavlinkLink:
     def _log(self, buf: bytes | bytearray) -> None:
         if self.tlog is not None:
             self.tlog.write(buf, self._now_s)
+
+
+_SAT = mav2.MAVLink_set_attitude_target_message
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_SIGN_BLOCK = struct.Struct("<BQ")
+_CRC16 = struct.Struct("<H")
+
+
+def pack_v2(codec: Any, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """One MAVLink 2 packet from a message's packed payload, byte for byte what pymavlink's
+    ``MAVLink_message._pack`` makes (trailing zero bytes trimmed, CRC with the message's extra byte,
+    signed when the codec signs), with ``MAVLink.send``'s sequence number and counters.
+
+    The per-tick setpoint goes through this instead of pymavlink's message object (about 3x less
+    time; tests compare the packets with pymavlink's, signed and unsigned). ``codec`` is the link's
+    pymavlink ``MAVLink``; it has no send callback (the link never sets one)."""
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:
+        n -= 1
+    signing = codec.signing
+    signed = bool(signing.sign_outgoing)
+    buf = bytearray(_V2_HEADER.pack(253, n, mav2.MAVLINK_IFLAG_SIGNED if signed else 0, 0, codec.seq,
+                                    codec.srcSystem, codec.srcComponent, msg_id & 0xFFFF, msg_id >> 16))
+    buf += payload[:n]
+    crc = mav2.x25crc(buf[1:])
+    crc.accumulate(bytes((crc_extra,)))
+    buf += _CRC16.pack(crc.crc)
+    if signed:
+        buf += _SIGN_BLOCK.pack(signing.link_id, signing.timestamp)[:7]
+        h = hashlib.sha256()
+        h.update(signing.secret_key)
+        h.update(buf)
+        buf += h.digest()[:6]
+        signing.timestamp += 1
+    codec.seq = (codec.seq + 1) % 256
+    codec.total_packets_sent += 1
+    codec.total_bytes_sent += len(buf)
+    return bytes(buf)
 
 
 def _finite_rates(rates: Any) -> tuple[float, float, float]:
