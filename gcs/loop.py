@@ -12,6 +12,7 @@ timestamp where the socket gives one, else the moment the frame was read:
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import select
@@ -93,7 +94,7 @@ class FlightLoop:
         self.wall = wall
         self.realtime_ns = realtime_ns
         self.stats = LoopStats()
-        self.M_arena_mocap = np.asarray(config.natnet.arena_from_mocap, dtype=float)
+        self.M_arena_mocap = frames.rotation_rows(config.natnet.arena_from_mocap, "natnet.arena_from_mocap")
         self.cmd_latency = config.controller.command_latency_s
         self._last_pose_t: float | None = None
         self._last_frame_wall: float | None = None
@@ -110,8 +111,8 @@ class FlightLoop:
                 self.stats.invalid_tracking += 1
             else:
                 try:
-                    p = frames.arena_from_mocap(np.asarray(vb.position_m), self.M_arena_mocap)
-                    R = frames.R_arena_flu_from_mocap_quat(np.asarray(vb.orientation_xyzw), self.M_arena_mocap)
+                    p = frames.arena_point_from_mocap_rows(vb.position_m, self.M_arena_mocap)
+                    R = frames.R_arena_flu_rows_from_mocap_quat(vb.orientation_xyzw, self.M_arena_mocap)
                     self.vehicle.update_pose(t_arr, p, R)
                     self._last_pose_t = t_arr
                 except ValueError:
@@ -119,7 +120,7 @@ class FlightLoop:
         bb = frame.body("ball")
         if bb is not None and bb.tracking_valid:
             try:
-                p = frames.arena_from_mocap(np.asarray(bb.position_m), self.M_arena_mocap)
+                p = frames.arena_point_from_mocap_rows(bb.position_m, self.M_arena_mocap)
                 self.ball.update(t_arr, p)
             except ValueError:
                 self.stats.rejected_ball_samples += 1
@@ -154,7 +155,6 @@ class FlightLoop:
         w0 = self.wall()
         out = self.controller.tick(inp)
         w1 = self.wall()
-        self.stats.replan_ms.append((w1 - w0) * 1e3)
         for action in out.actions:
             if action == "arm":
                 self.link.arm()
@@ -171,7 +171,9 @@ class FlightLoop:
             except ValueError as exc:
                 self.stats.send_errors += 1
                 self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
-        self.link.poll(now_s)  # telemetry and acks, off the frame-to-command path
+        # from here on nothing waits for it: statistics, telemetry and acks, heartbeat, the flight log
+        self.stats.replan_ms.append((w1 - w0) * 1e3)
+        self.link.poll(now_s)
         self.link.send_heartbeat(now_s)
         if out.event:
             self.stats.events.append((now_s, out.event))
@@ -252,11 +254,22 @@ def run_realtime(loop: FlightLoop, duration_s: float | None, should_stop: Callab
     to wait on (an in-memory transport): that raises, it does not fall back.
     ``fixed``: tick at ``rate_hz`` on a drift-free schedule, skipping (and
     counting) ticks rather than queueing them when late.
+
+    The heap as it stands when the flight starts (numpy, scipy, pymavlink, the
+    compiled planner: some 150 000 objects) is frozen out of the garbage
+    collector until this returns: a full collection of it stalls a tick for
+    ~150 ms on the shared 2-core machine (measured; objects made during the
+    flight are still collected).
     """
-    if loop.cfg.controller.tick_source == "mocap":
-        _run_on_mocap(loop, duration_s, should_stop, clock, on_tick)
-    else:
-        _run_fixed_rate(loop, duration_s, should_stop, clock, on_tick)
+    gc.collect()
+    gc.freeze()
+    try:
+        if loop.cfg.controller.tick_source == "mocap":
+            _run_on_mocap(loop, duration_s, should_stop, clock, on_tick)
+        else:
+            _run_fixed_rate(loop, duration_s, should_stop, clock, on_tick)
+    finally:
+        gc.unfreeze()
 
 
 def _run_on_mocap(loop: FlightLoop, duration_s: float | None, should_stop: Callable[[], bool],

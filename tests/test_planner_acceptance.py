@@ -32,7 +32,6 @@ from __future__ import annotations
 import collections
 
 import numpy as np
-import pytest
 
 from gcs.planning import PlanStatus, VehicleLimits, plan_interception
 from min_jerk_primitive import N_SAMPLES, check, primitive

@@ -6,7 +6,6 @@ failsafes, the PARAM protocol and AUTOPILOT_VERSION, as PX4 behaves.
 
 from __future__ import annotations
 
-import math
 import socket
 import struct
 

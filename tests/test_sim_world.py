@@ -301,7 +301,7 @@ def test_occlusions_and_tracking_invalid_bursts_in_flight():
     try:
         s.run(0.3)
         for _ in range(4):
-            th = s.w.throw_now(hold_s=0.0)
+            s.w.throw_now(hold_s=0.0)
             s.run(1.0)
         assert s.w.ball_occlusions >= 3 and s.w.ball_invalid_bursts >= 3
         flight = [r for r in s.rows if r[3] == "flight"]

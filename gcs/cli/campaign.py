@@ -13,7 +13,6 @@ the figures; the command reports them and never fails on them.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path

@@ -28,7 +28,7 @@ asks, retries what did not come, and reports what is still missing.
 
 Frames: telemetry is kept as MAVLink sends it (NED world, FRD body);
 ``gcs.io.frames`` converts. Commands take FLU body rates and mass-normalised
-thrust [m/s^2] and convert through ``frames.frd_from_flu_rates`` and
+thrust [m/s^2] and convert through ``frames.frd_from_flu_rate_floats`` and
 :class:`gcs.io.thrust_map.ThrustMap`, the only places that do so.
 
 Bad input never raises out of ``poll``: garbage, bad CRCs, truncated
@@ -46,9 +46,11 @@ verifies; :meth:`MavlinkLink.signing_problem` then says so in one sentence.
 from __future__ import annotations
 
 import collections
+import hashlib
 import math
 import numbers
 import os
+import struct
 import time
 import types
 from dataclasses import dataclass, field
@@ -795,29 +797,25 @@ class MavlinkLink:
         thrust_mps2: mass-normalised collective thrust [m/s^2], scaled by the thrust map
         (clipped to 0..1, counted); body_rates_flu_radps: (p, q, r) in FLU [rad/s].
         Raises ValueError, before sending anything, on non-finite or malformed input."""
-        if not isinstance(now_s, numbers.Real) or not math.isfinite(now_s):
+        if not (type(now_s) is float and math.isfinite(now_s)) and (  # the common case without ABC checks
+                not isinstance(now_s, numbers.Real) or not math.isfinite(now_s)):
             raise ValueError(f"now_s (s) must be finite, got {now_s!r}")
-        if isinstance(thrust_mps2, bool) or not isinstance(thrust_mps2, numbers.Real) \
-                or not math.isfinite(thrust_mps2):
+        if not (type(thrust_mps2) is float and math.isfinite(thrust_mps2)) and (
+                isinstance(thrust_mps2, bool) or not isinstance(thrust_mps2, numbers.Real)
+                or not math.isfinite(thrust_mps2)):
             raise ValueError(f"thrust_mps2 (m/s^2) must be a finite number, got {thrust_mps2!r}")
-        try:
-            rates = np.asarray(body_rates_flu_radps, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 numbers, got {body_rates_flu_radps!r}") \
-                from None
-        if rates.shape != (3,) or not np.all(np.isfinite(rates)):
-            raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 finite numbers, got {body_rates_flu_radps!r}")
+        p, q, r = _finite_rates(body_rates_flu_radps)
         throttle, clipped = self.thrust_map.throttle_clipped(float(thrust_mps2))
-        frd = frames.frd_from_flu_rates(rates)
-        p, q, r = (float(frd[0]), float(frd[1]), float(frd[2]))
+        p, q, r = frames.frd_from_flu_rate_floats(p, q, r)
         self._set_now(now_s)
         time_boot_ms = int(math.floor(now_s * 1000.0)) % (1 << 32)
         s = self.settings
         if clipped:
             self._c["thrust_clipped"] += 1
-        ok = self._send(self._codec.set_attitude_target_encode(
-            time_boot_ms, s.target_system, s.target_component, TYPE_MASK_BODY_RATES_THRUST,
-            _IDENTITY_Q_WXYZ, p, q, r, throttle))
+        w, x, y, z = _IDENTITY_Q_WXYZ
+        ok = self._send_packed(pack_v2(self._codec, _SAT.id, _SAT.crc_extra, _SAT.unpacker.pack(
+            time_boot_ms, w, x, y, z, p, q, r, throttle, s.target_system, s.target_component,
+            TYPE_MASK_BODY_RATES_THRUST)))
         return SentAttitudeTarget(time_boot_ms=time_boot_ms, thrust_mps2=float(thrust_mps2), throttle=throttle,
                                   throttle_clipped=clipped, body_rates_frd_radps=(p, q, r), sent=ok)
 
@@ -892,6 +890,9 @@ class MavlinkLink:
             self._first_request_s = self._now_s
 
     def _set_now(self, now_s: float) -> None:
+        if type(now_s) is float and math.isfinite(now_s):
+            self._now_s = now_s
+            return
         if not isinstance(now_s, numbers.Real) or not math.isfinite(now_s):
             raise ValueError(f"now_s (s) must be finite, got {now_s!r}")
         self._now_s = float(now_s)
@@ -902,6 +903,16 @@ class MavlinkLink:
             self._snapshot = None
             return False
         self._codec.send(msg)  # packs, then calls _Sink.write -> _on_packet_out
+        self._snapshot = None
+        return self._last_write_ok
+
+    def _send_packed(self, buf: bytes) -> bool:
+        """_send for a packet already framed by :func:`pack_v2`."""
+        if self._closed:
+            self._c["unsent"] += 1
+            self._snapshot = None
+            return False
+        self._on_packet_out(buf)
         self._snapshot = None
         return self._last_write_ok
 
@@ -917,6 +928,58 @@ class MavlinkLink:
     def _log(self, buf: bytes | bytearray) -> None:
         if self.tlog is not None:
             self.tlog.write(buf, self._now_s)
+
+
+_SAT = mav2.MAVLink_set_attitude_target_message
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_SIGN_BLOCK = struct.Struct("<BQ")
+_CRC16 = struct.Struct("<H")
+
+
+def pack_v2(codec: Any, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """One MAVLink 2 packet from a message's packed payload, byte for byte what pymavlink's
+    ``MAVLink_message._pack`` makes (trailing zero bytes trimmed, CRC with the message's extra byte,
+    signed when the codec signs), with ``MAVLink.send``'s sequence number and counters.
+
+    The per-tick setpoint goes through this instead of pymavlink's message object (about 3x less
+    time; tests compare the packets with pymavlink's, signed and unsigned). ``codec`` is the link's
+    pymavlink ``MAVLink``; it has no send callback (the link never sets one)."""
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:
+        n -= 1
+    signing = codec.signing
+    signed = bool(signing.sign_outgoing)
+    buf = bytearray(_V2_HEADER.pack(253, n, mav2.MAVLINK_IFLAG_SIGNED if signed else 0, 0, codec.seq,
+                                    codec.srcSystem, codec.srcComponent, msg_id & 0xFFFF, msg_id >> 16))
+    buf += payload[:n]
+    crc = mav2.x25crc(buf[1:])
+    crc.accumulate(bytes((crc_extra,)))
+    buf += _CRC16.pack(crc.crc)
+    if signed:
+        buf += _SIGN_BLOCK.pack(signing.link_id, signing.timestamp)[:7]
+        h = hashlib.sha256()
+        h.update(signing.secret_key)
+        h.update(buf)
+        buf += h.digest()[:6]
+        signing.timestamp += 1
+    codec.seq = (codec.seq + 1) % 256
+    codec.total_packets_sent += 1
+    codec.total_bytes_sent += len(buf)
+    return bytes(buf)
+
+
+def _finite_rates(rates: Any) -> tuple[float, float, float]:
+    """Three finite body rates as floats, or ValueError (a tuple or list of floats skips numpy)."""
+    if type(rates) in (tuple, list) and len(rates) == 3 and all(type(w) is float and math.isfinite(w)
+                                                                for w in rates):
+        return rates[0], rates[1], rates[2]
+    try:
+        a = np.asarray(rates, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 numbers, got {rates!r}") from None
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"body_rates_flu_radps (rad/s) must be 3 finite numbers, got {rates!r}")
+    return float(a[0]), float(a[1]), float(a[2])
 
 
 def _all_finite(vals: Iterable[Any]) -> bool:
