@@ -54,6 +54,7 @@ controller:
   yaw_gain_per_s: 2.0  # yaw-rate law holding yaw; 1/s; range [0.0, 50.0]
   yaw_setpoint_deg: 0.0  # yaw to hold (arena frame, from x towards y); deg; range [-180.0, 180.0]
   hover_position_gain: 1.8  # near the hover point, scale of the linear hover law; range [0.0, 10.0]
+  clock_jump_s: 1.0  # host time between ticks beyond this (or backwards) is a clock step: the loop clock absorbs it as one tick and logs it; s; range [0.2, 60.0]
 
 # Ball estimator (filterpy) settings.
 ball:
@@ -96,6 +97,7 @@ mission:
   candidate_step_s: 0.01  # spacing of candidate interception times; s; range [0.001, 0.5]
   min_lead_time_s: 0.05  # earliest candidate after now; s; range [0.0, 2.0]
   settle_time_s: 0.3  # steady at the hover point this long before take-off ends; s; range [0.0, 60.0]
+  failsafe_land_after_s: 1.0  # in FAILSAFE with the mocap track gone: hold on the dead-reckoned state this long, then level and ask the autopilot to LAND (the estimate is not predicted further); s; range [0.1, 30.0]
   throws: 0  # land after this many throws (0 = until stopped); range [0, 100000]
 
 # The simulator (sim-bridge): true vehicle dynamics, mocap, thrower and autopilot link.

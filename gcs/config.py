@@ -149,6 +149,9 @@ class ControllerConfig:
     yaw_gain_per_s: float = setting(2.0, "1/s", 0.0, 50.0, doc="yaw-rate law holding yaw")
     yaw_setpoint_deg: float = setting(0.0, "deg", -180.0, 180.0, doc="yaw to hold (arena frame, from x towards y)")
     hover_position_gain: float = setting(1.8, "", 0.0, 10.0, doc="near the hover point, scale of the linear hover law")
+    clock_jump_s: float = setting(1.0, "s", 0.2, 60.0,
+                                  doc="host time between ticks beyond this (or backwards) is a clock step: the "
+                                      "loop clock absorbs it as one tick and logs it")
 
 
 @dataclass(frozen=True)
@@ -212,6 +215,10 @@ class MissionConfig:
     candidate_step_s: float = setting(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")
     min_lead_time_s: float = setting(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
     settle_time_s: float = setting(0.3, "s", 0.0, 60.0, doc="steady at the hover point this long before take-off ends")
+    failsafe_land_after_s: float = setting(1.0, "s", 0.1, 30.0,
+                                           doc="in FAILSAFE with the mocap track gone: hold on the dead-reckoned "
+                                               "state this long, then level and ask the autopilot to LAND (the "
+                                               "estimate is not predicted further)")
     throws: int = setting(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
 
     def validate(self, path: str) -> None:
@@ -390,11 +397,24 @@ def config_reference(schema: type) -> str:
             if f.metadata.get("section"):
                 walk(hints[f.name], name + ".")
                 continue
+            item = _list_item_class(hints[f.name])
+            if item is not None:  # a list of records: one row for the list, then its records' fields
+                lines.append(f"| `{name}` | `{_yaml_value(f.default)}` | list | {f.metadata.get('doc', '')} |")
+                walk(item, name + "[].")
+                continue
             default = f.default
             lines.append(f"| `{name}` | `{_yaml_value(default)}` | {_describe(f.metadata)} | {f.metadata.get('doc', '')} |")
 
     walk(schema, "")
     return "\n".join(lines)
+
+
+def _list_item_class(typ: Any) -> type | None:
+    """The record class of a ``tuple[SomeDataclass, ...]`` field, else None."""
+    args = typing.get_args(typ)
+    if typing.get_origin(typ) is tuple and len(args) == 2 and args[1] is Ellipsis and dataclasses.is_dataclass(args[0]):
+        return args[0]
+    return None
 
 
 def default_yaml(schema: type) -> str:

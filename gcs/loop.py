@@ -22,6 +22,7 @@ from gcs.config import Config
 from gcs.estimation.ball import BallEstimator
 from gcs.estimation.vehicle import VehicleEstimator
 from gcs.io import frames
+from gcs.io.clock import LoopClock
 from gcs.io.natnet_client import MocapFrame, NatNetClient
 from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
 
@@ -42,6 +43,7 @@ class LoopStats:
     rejected_ball_samples: int = 0
     invalid_tracking: int = 0
     send_errors: int = 0
+    clock_steps: int = 0
     latency_ms: list = field(default_factory=list)
     replan_ms: list = field(default_factory=list)
     events: list = field(default_factory=list)
@@ -74,8 +76,11 @@ class FlightLoop:
         self._last_frame_wall: float | None = None
         self._throw_id = 0
         self._last_in_flight_s: float | None = None
+        self._vehicle_restarts = 0
         self._log_every = max(1, int(log_every))
         self.last_output: TickOutput | None = None
+        self.clock = LoopClock(1.0 / config.controller.rate_hz, config.controller.clock_jump_s)
+        """Host time -> loop time: every time below is loop time (host clock steps absorbed)."""
 
     # ------------------------------------------------------------------ inputs
 
@@ -103,10 +108,17 @@ class FlightLoop:
 
     def _tick_input(self, now_s: float) -> TickInput:
         link = self.link.state
+        restarts = link.counters.vehicle_restarts
+        if restarts != self._vehicle_restarts:
+            self._vehicle_restarts = restarts
+            self.stats.events.append((now_s, "vehicle restarted (its boot clock went back)"))
         fresh = (self._last_pose_t is not None
                  and now_s - self._last_pose_t <= self.cfg.natnet.stale_timeout_s)
         est = None
-        if self.vehicle.has_track:
+        # past the last pose the estimate is dead-reckoned on the commands; it expires when FAILSAFE stops using it
+        horizon = self.cfg.natnet.stale_timeout_s + self.cfg.mission.failsafe_land_after_s
+        expired = self._last_pose_t is not None and now_s - self._last_pose_t > horizon
+        if self.vehicle.has_track and not expired:
             s = self.vehicle.state_at(now_s + self.cmd_latency)
             est = VehicleEstimate(s.t_s, np.asarray(s.position), np.asarray(s.velocity),
                                   np.asarray(s.acceleration), np.asarray(s.R))
@@ -130,6 +142,10 @@ class FlightLoop:
 
     def tick(self, now_s: float) -> TickOutput:
         """Read, estimate, decide, send. ``now_s`` is the host clock [s]."""
+        now_s, step = self.clock(now_s)
+        if step is not None:
+            self.stats.clock_steps += 1
+            self.stats.events.append((now_s, f"host clock stepped by {step.step_s:+.3f} s: loop clock re-based"))
         frames_in = self.natnet.poll(now_s)
         w_frame = self.wall() if frames_in else None
         for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
@@ -149,6 +165,8 @@ class FlightLoop:
                 self.link.disarm()
             elif action == "offboard":
                 self.link.set_offboard()
+            elif action == "land":
+                self.link.land()
         if out.send:
             try:
                 self.link.send_attitude_target(now_s, out.thrust_mps2, out.body_rates_flu_radps)

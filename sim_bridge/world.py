@@ -120,8 +120,9 @@ class World:
         self.params = QuadParams.from_config(cfg)
         start = initial_state or QuadState.at_rest(sv.start_position_m)
         self.quad = Quad(self.params, start)
-        self.autopilot = Autopilot(self.params, offboard_timeout_s=sl.offboard_timeout_s,
-                                   rate_limit_radps=sv.body_rate_limit_radps)
+        self._boot_s = 0.0  # world time of the autopilot's (last) boot: its own clock starts there
+        self._booting_until: float | None = None
+        self.reboots = 0
 
         def endpoint(given: DatagramTransport | None, addr: tuple[str, int]) -> DatagramTransport:
             if given is not None:
@@ -138,10 +139,7 @@ class World:
             raise
         self.ned_from_arena = np.asarray(cfg.arena.ned_from_arena, dtype=float)
         self.arena_from_mocap = np.asarray(cfg.natnet.arena_from_mocap, dtype=float)
-        self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
-                                gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
-                                attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
-                                target_rate_hz=sl.target_rate_hz)
+        self._boot_vehicle(mav_t)
         self._mocap_wire = _LossyTransport(mocap_t)
         self.mocap = MocapServer(MocapServerConfig(host=sm.server_ip, command_port=sm.command_port,
                                                    version=tuple(sm.natnet_version),
@@ -208,6 +206,42 @@ class World:
         e.g. the hover input so the command delay line does not start empty."""
         self.quad.reset(state, hold_input)
 
+    def _boot_vehicle(self, mav_t: DatagramTransport) -> None:
+        """A fresh autopilot and MAVLink endpoint: disarmed, in hold, sequence numbers from zero."""
+        sv, sl = self.cfg.sim.vehicle, self.cfg.sim.link
+        self.autopilot = Autopilot(self.params, offboard_timeout_s=sl.offboard_timeout_s,
+                                   rate_limit_radps=sv.body_rate_limit_radps)
+        self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
+                                gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
+                                attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
+                                target_rate_hz=sl.target_rate_hz)
+
+    def reboot_vehicle(self, boot_s: float) -> None:
+        """The autopilot restarts now: motors off and nothing read or sent for boot_s, then it
+        boots disarmed in hold, with its MAVLink sequence and boot clock (time_boot_ms) from zero.
+        In the air that drops the vehicle, as a real reboot would."""
+        if not (math.isfinite(boot_s) and boot_s >= 0.0):
+            raise ValueError(f"reboot_vehicle: boot_s must be finite and >= 0 s, got {boot_s!r}")
+        self._booting_until = self.t_s + float(boot_s)
+        self.reboots += 1
+
+    @property
+    def vehicle_booting(self) -> bool:
+        """True while a rebooting autopilot is silent."""
+        return self._booting_until is not None
+
+    def _boot_step(self, t: float) -> bool:
+        """While booting: drop what arrives, motors off. Returns True while still booting."""
+        if t < self._booting_until - 1e-9:
+            while self.link.transport.recvfrom() is not None:
+                pass
+            self.quad.command(t, QuadInput())
+            return True
+        self._booting_until = None
+        self._boot_s = t
+        self._boot_vehicle(self.link.transport)
+        return False
+
     # ---------------------------------------------------------------- throws
 
     def throw_now(self, hold_s: float | None = None) -> Throw:
@@ -254,7 +288,8 @@ class World:
         res = ThrowResult(th.index, hit, float(dist), float(t), th.drag_per_m, th.release_time_s, th.aim_point_m)
         self.results.append(res)
         self._phase = "idle"
-        self.link.send_text(self.t_s, Severity.NOTICE, res.text)
+        if not self.vehicle_booting:
+            self.link.send_text(self.t_s - self._boot_s, Severity.NOTICE, res.text)
         if self.results_file:
             try:
                 with open(self.results_file, "a") as fh:
@@ -328,12 +363,15 @@ class World:
         """One physics step from t to t + dt, with all I/O due at t."""
         t = self.t_s
         s0 = self.quad.state
-        self.link.poll(t, s0)
+        booting = self._booting_until is not None and self._boot_step(t)
+        tv = t - self._boot_s  # the autopilot's own clock: time since its boot
+        if not booting:
+            self.link.poll(tv, s0)
+            u, texts = self.autopilot.update(tv, s0)
+            if texts:
+                self.link.emit(tv, texts)
+            self.quad.command(t, u)
         self.mocap.service(t)
-        u, texts = self.autopilot.update(t, s0)
-        if texts:
-            self.link.emit(t, texts)
-        self.quad.command(t, u)
 
         h0 = s0.hit_point_m(self.params.hit_offset_m)
         b0 = self.ball
@@ -356,7 +394,8 @@ class World:
         if self._phase == "hold" and self._k >= self._release_k:
             self._release()
         t1 = self.t_s
-        self.link.send_telemetry(t1, s1)
+        if not booting:
+            self.link.send_telemetry(t1 - self._boot_s, s1)
         self._mocap_tick(t1)
         self._auto_throw()
 

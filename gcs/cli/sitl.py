@@ -47,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=None,
                    help="give up after this many seconds of flight time (default: 30 + 15 per throw)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+    p.add_argument("--faults", metavar="PROFILE",
+                   help="with --lockstep: inject the faults of this profile (configs/faults_*.yaml) and report "
+                        "per fault whether its stated reaction was seen (no .tlog is written)")
 
 
 def _check_args(a: argparse.Namespace) -> None:
@@ -56,6 +59,8 @@ def _check_args(a: argparse.Namespace) -> None:
         raise SystemExit("gcs sitl: --seed must be in [0, 2^31)")
     if a.timeout is not None and not (math.isfinite(a.timeout) and a.timeout > 0):
         raise SystemExit("gcs sitl: --timeout must be a positive number of seconds")
+    if a.faults and not a.lockstep:
+        raise SystemExit("gcs sitl: --faults needs --lockstep (faults are injected on the virtual clock)")
 
 
 
@@ -266,14 +271,30 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(p)
     a = p.parse_args(argv)
     _check_args(a)
+    profile = None
     try:
-        cfg = load_sitl_config(a.config)
+        config_path = a.config
+        if a.faults:
+            from sim_bridge.faults import load_fault_profile, profile_config_path
+            profile = load_fault_profile(a.faults)
+            config_path = config_path or profile_config_path(a.faults, profile)
+        cfg = load_sitl_config(config_path)
     except ConfigError as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2
     seed = cfg.sim.thrower.seed if a.seed is None else a.seed
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
     t0 = time.monotonic()
+    if profile is not None:
+        from gcs.cli.fault_campaign import print_summary, run_fault_campaign
+        timeout = a.timeout if a.timeout is not None else 60.0 + 30.0 * a.throws
+        summary = run_fault_campaign(cfg, profile, Path(a.faults).stem, a.throws, seed, timeout, a.log, a.quiet)
+        summary["wall_time_s"] = time.monotonic() - t0
+        print_summary(summary)
+        if a.json_out:
+            Path(a.json_out).parent.mkdir(parents=True, exist_ok=True)
+            Path(a.json_out).write_text(json.dumps(summary, indent=1, default=_json_default))
+        return 0 if summary["throws"] >= a.throws and not summary["crashes"]["software"] else 1
     if a.lockstep:
         summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet)
     else:

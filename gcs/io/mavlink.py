@@ -55,6 +55,8 @@ FORCE_ARM_DISARM_MAGIC = 21196.0
 TYPE_MASK_BODY_RATES_THRUST = mav2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
 _IDENTITY_Q_WXYZ = (1.0, 0.0, 0.0, 0.0)
 _READ_CHUNK = 4096
+#: time_boot_ms going back by more than this [ms] is a vehicle restart, not a late packet.
+RESTART_BACKSTEP_MS = 1000
 
 
 class TlogSink(Protocol):
@@ -214,6 +216,8 @@ class LinkCounters:
     """Read errors of the underlying connection."""
     thrust_clipped: int = 0
     """Setpoints whose thrust the thrust map had to clip."""
+    vehicle_restarts: int = 0
+    """Times the vehicle's boot clock (time_boot_ms) went back by more than RESTART_BACKSTEP_MS: it rebooted."""
 
 
 @dataclass(frozen=True)
@@ -522,6 +526,12 @@ class MavlinkLink:
             if s.target_component and msg.get_srcComponent() != s.target_component:
                 self._c["other_component"] += 1
                 continue
+            boot_ms = getattr(msg, "time_boot_ms", None)
+            if isinstance(boot_ms, int):
+                last = self._f.get("time_boot_ms")
+                if last is not None and boot_ms + RESTART_BACKSTEP_MS < last:
+                    self._c["vehicle_restarts"] += 1
+                self._f["time_boot_ms"] = boot_ms
             handler = self._handlers.get(mtype)
             if handler is not None:
                 handler(self, msg)
@@ -717,6 +727,10 @@ class MavlinkLink:
         """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 0; force (param2 = 21196) disarms in flight."""
         return self.send_command_long(mav2.MAV_CMD_COMPONENT_ARM_DISARM,
                                       (0.0, FORCE_ARM_DISARM_MAGIC if force else 0.0), now_s)
+
+    def land(self, now_s: float | None = None) -> bool:
+        """MAV_CMD_NAV_LAND (21): land where it is (PX4 switches to AUTO.LAND, its own estimator lands it)."""
+        return self.send_command_long(mav2.MAV_CMD_NAV_LAND, (), now_s)
 
     def set_offboard(self, now_s: float | None = None) -> bool:
         """MAV_CMD_DO_SET_MODE (176): param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = 6 (offboard).

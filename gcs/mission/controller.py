@@ -19,12 +19,19 @@ planner is the paper's implicit feedback law. Around it:
 
 Mission: WAIT (mocap and heartbeat) -> PRESTREAM (setpoints before offboard)
 -> OFFBOARD -> ARM -> TAKEOFF -> HOVER <-> INTERCEPT -> RECOVER -> HOVER ...
--> LAND -> DONE. Faults (DESIGN section 7): vehicle track stale -> FAILSAFE
-(level, descend slowly, resume when the track returns); heartbeat lost ->
-FAILSAFE (same setpoints: PX4 runs its own failsafe too); plan infeasible or
-out of volume -> refuse the throw (or abandon it) and keep hovering. Every
-change of state carries a reason, and MAVLink actions (offboard, arm,
-disarm) are requested through the output, never performed here.
+-> LAND -> DONE. Faults (DESIGN section 7, README table of failsafes):
+vehicle track stale -> FAILSAFE: hold the position where the track was lost
+on the dead-reckoned state (the estimator predicts with the commands sent),
+and once it has been gone for ``mission.failsafe_land_after_s`` level and ask
+the autopilot to LAND (its own estimator lands it); heartbeat lost with the
+track still fresh -> FAILSAFE: descend where it is on the track and disarm
+on the ground (our setpoints may still reach the vehicle); both resume when
+track and heartbeat are back. The vehicle leaving offboard while airborne
+(its own failsafe) -> keep streaming the hover command and ask for offboard
+again (never zero thrust in the air). Plan infeasible or out of volume ->
+refuse the throw (or abandon it) and keep hovering. Every change of state
+carries a reason, and MAVLink actions (offboard, arm, disarm, land) are
+requested through the output, never performed here.
 """
 
 from __future__ import annotations
@@ -131,6 +138,8 @@ class _Memory:
     attempted: int = 0
     declined: int = 0
     reason: str = ""
+    failsafe_heartbeat: bool = False  # the current FAILSAFE is for a lost heartbeat (track fresh)
+    failsafe_hold: np.ndarray | None = None  # where the vehicle was when the FAILSAFE began
     transitions: collections.deque = field(default_factory=lambda: collections.deque(maxlen=TRANSITIONS_KEPT))
 
 
@@ -146,6 +155,8 @@ SETTLED_M = 0.1
 SETTLED_SPEED = 0.2
 LAND_SPEED_MPS = 0.4
 ACTION_RETRY_S = 1.0
+AIRBORNE_M = 0.15  # estimated height above the floor over which the vehicle counts as flying
+FAILSAFE_INSET_M = 0.5  # the FAILSAFE hold point is kept this far inside the flight volume
 
 
 class Controller:
@@ -216,10 +227,12 @@ class Controller:
                                 "track and link back: resuming")
                     m.rest_point = None
                     m.t_hat_s = None
+                elif inp.armed:
+                    self._enter(Mode.OFFBOARD, t, "track and link back, vehicle left offboard: requesting it again")
                 else:
-                    self._enter(Mode.WAIT, t, "track and link back, vehicle left offboard: starting over")
+                    self._enter(Mode.WAIT, t, "track and link back, vehicle disarmed: starting over")
             else:
-                return self._level_descend(inp, Mode.FAILSAFE, m.reason)
+                return self._failsafe_command(inp)
             mode = m.mode
         if mode is Mode.WAIT:
             if inp.vehicle_fresh and inp.link_alive and inp.vehicle is not None:
@@ -237,7 +250,7 @@ class Controller:
             if inp.offboard:
                 self._enter(Mode.ARM, t, "offboard confirmed; arming")
             else:
-                return self._idle(inp, True, "requesting offboard", self._action(t, "offboard"))
+                return self._hold_or_idle(inp, "requesting offboard", self._action(t, "offboard"))
         if m.mode is Mode.ARM:
             if inp.armed:
                 self._enter(Mode.TAKEOFF, t, "armed; taking off to the hover point")
@@ -248,7 +261,7 @@ class Controller:
             return self._idle(inp, False, m.reason)
         if inp.armed and not inp.offboard and m.mode not in (Mode.DONE, Mode.LAND):
             self._enter(Mode.OFFBOARD, t, "vehicle left offboard; requesting it again")
-            return self._idle(inp, True, m.reason, self._action(t, "offboard"))
+            return self._hold_or_idle(inp, m.reason, self._action(t, "offboard"))
         assert inp.vehicle is not None
         if m.mode is Mode.TAKEOFF:
             return self._takeoff(inp)
@@ -507,11 +520,55 @@ class Controller:
                           (float(rates[0]), float(rates[1]), 0.0))
 
     def _failsafe(self, inp: TickInput, why: str) -> TickOutput:
+        m = self.m
         self._ref_plan = None
         self._integral_t = None
-        self.m.t_hat_s = None
+        m.t_hat_s = None
         self._enter(Mode.FAILSAFE, inp.t_s, why)
-        return _with_event(self._level_descend(inp, Mode.FAILSAFE, why), f"FAILSAFE: {why}")
+        m.failsafe_heartbeat = not inp.link_alive and inp.vehicle_fresh
+        # hold where the track was lost, but well inside the volume (an interception may end near its edge)
+        lo, hi = np.asarray(self.volume.lo), np.asarray(self.volume.hi)
+        inset = np.minimum(FAILSAFE_INSET_M, 0.5 * (hi - lo))
+        m.failsafe_hold = None if inp.vehicle is None else np.clip(
+            np.asarray(inp.vehicle.position, dtype=float), lo + inset, hi - inset)
+        return _with_event(self._failsafe_command(inp), f"FAILSAFE: {why}")
+
+    def _failsafe_command(self, inp: TickInput) -> TickOutput:
+        """What FAILSAFE sends (see the module docstring): descend on the track when only the
+        heartbeat is gone; else hold on dead reckoning, then level and ask the autopilot to land."""
+        m = self.m
+        t = inp.t_s
+        v = inp.vehicle
+        if m.failsafe_heartbeat and inp.vehicle_fresh and v is not None:
+            return self._descend_here(inp)
+        if v is not None and m.failsafe_hold is not None and t - m.since_s < self.cfg.mission.failsafe_land_after_s:
+            thrust, rates = self._linear_law(v, m.failsafe_hold, np.zeros(3))
+            return TickOutput(t, Mode.FAILSAFE, m.reason + ": holding on dead reckoning", True, thrust, rates)
+        out = self._level_descend(inp, Mode.FAILSAFE, m.reason)
+        actions = self._action(t, "land") if inp.armed and inp.offboard else ()
+        return dataclasses.replace(out, reason=m.reason + ": levelled, LAND requested", actions=actions)
+
+    def _descend_here(self, inp: TickInput) -> TickOutput:
+        """Descend at LAND_SPEED_MPS above where the FAILSAFE began; on the floor, idle and disarm."""
+        m = self.m
+        v = inp.vehicle
+        assert v is not None and m.failsafe_hold is not None
+        floor = self.home_point[2]
+        if v.position[2] < floor + 0.03 and abs(v.velocity[2]) < 0.1:
+            return TickOutput(inp.t_s, Mode.FAILSAFE, m.reason + ": on the ground, disarming", True, 0.0,
+                              (0.0, 0.0, 0.0), actions=self._action(inp.t_s, "disarm"))
+        sp = np.array([m.failsafe_hold[0], m.failsafe_hold[1], v.position[2] - LAND_SPEED_MPS * 0.25])
+        thrust, rates = self._linear_law(v, sp, np.array([0.0, 0.0, -LAND_SPEED_MPS]))
+        return TickOutput(inp.t_s, Mode.FAILSAFE, m.reason + ": descending on the mocap track", True, thrust, rates)
+
+    def _hold_or_idle(self, inp: TickInput, reason: str, actions: tuple[str, ...]) -> TickOutput:
+        """While asking for offboard: armed and airborne, stream the hover command (the vehicle
+        may switch at any moment and follows our last setpoint); on the ground, idle setpoints."""
+        v = inp.vehicle
+        if inp.armed and inp.vehicle_fresh and v is not None and v.position[2] > self.home_point[2] + AIRBORNE_M:
+            out = self._go_to(inp, self.hover_point, self.m.mode, reason, use_volume=False)
+            return dataclasses.replace(out, actions=actions)
+        return self._idle(inp, True, reason, actions)
 
     def _idle(self, inp: TickInput, send: bool, reason: str, actions: tuple[str, ...] = ()) -> TickOutput:
         """Setpoints that keep the stream alive without moving: minimum thrust, zero rates."""
