@@ -52,7 +52,8 @@ SERVER_TIMEOUT_LAND = R("server_timeout_land",
                         "rides through until Motive (the sim's server) forgets the silent client "
                         "(5 s client timeout); then as mocap lost for good: FAILSAFE, LAND, disarmed")
 VEHICLE_FAILSAFE_RETAKE = R("vehicle_failsafe_retake",
-                            "the vehicle's offboard-loss failsafe (AUTO.LAND) within sim.link.offboard_timeout_s; "
+                            "the vehicle's offboard-loss failsafe (AUTO.LAND) within sim.link.offboard_timeout_s "
+                            "(0.1 s in configs/fault_campaign_flight.yaml); "
                             "the GCS keeps streaming, re-requests offboard and resumes the flight (or, if the "
                             "vehicle touched down and disarmed first, starts a new flight)")
 VEHICLE_FAILSAFE_LANDS = R("vehicle_failsafe_lands",
@@ -140,7 +141,8 @@ CATALOGUE: dict[str, Fault] = {f.name: f for f in (
     Fault("mocap_non_finite", "mocap", "NaN/+inf/-inf in one numeric field (body position, quaternion, mean "
                                        "error, frame timestamp) of 20% of frames for 1 s",
           {DOWN: COUNTED}, (1.0, 1.0)),
-    Fault("mavlink_loss_300ms", "mavlink", "every datagram lost for 0.3 s", _both(RIDES_THROUGH), (0.3, 0.3)),
+    Fault("mavlink_loss_300ms", "mavlink", "every datagram lost for 0.3 s",
+          _both(RIDES_THROUGH, VEHICLE_FAILSAFE_RETAKE), (0.3, 0.3)),
     Fault("mavlink_loss_1s", "mavlink", "every datagram lost for 1 s", _both(RIDES_THROUGH, VEHICLE_FAILSAFE_RETAKE),
           (1.0, 1.0)),
     Fault("mavlink_loss_for_good", "mavlink", "every datagram lost until the vehicle is down",
@@ -242,10 +244,10 @@ class FaultProfile:
     config: str = setting("", doc="flight config (whole-file YAML) to fly with, relative to the profile file; "
                                   "'' = configs/default.yaml; gcs sitl --config overrides it")
     faults: tuple[FaultEntry, ...] = setting((), doc="the faults and their shares")
-    gap_s: tuple[float, float] = setting((0.2, 1.0), "s", 0.0, 60.0,
+    gap_s: tuple[float, float] = setting((0.1, 0.5), "s", 0.0, 60.0,
                                          doc="quiet time (uniform range) after one fault's observation ends and "
                                              "before the next fault is armed")
-    settle_s: float = setting(0.5, "s", 0.0, 10.0,
+    settle_s: float = setting(0.3, "s", 0.0, 10.0,
                               doc="a reaction is complete once the flight is back to normal for this long")
     observe_s: float = setting(15.0, "s", 1.0, 120.0,
                                doc="longest wait for a reaction to complete after its fault ended")

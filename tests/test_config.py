@@ -66,7 +66,9 @@ def test_config_with_overrides_and_validates():
         config_with(default_config(), natnet__command_port=70000)
 
 
-@pytest.mark.parametrize("path", sorted(DEFAULT_CONFIG_PATH.parent.glob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(p for p in DEFAULT_CONFIG_PATH.parent.glob("*.yaml")
+                                         if not p.name.startswith("faults_")),  # fault profiles: test_faults_impair
+                         ids=lambda p: p.name)
 def test_every_shipped_config_loads(path):
     load_sitl_config(path)
     load_config(path)

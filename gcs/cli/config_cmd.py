@@ -1,4 +1,4 @@
-"""`gcs config`: validate a config file, print the default file or the field reference."""
+"""`gcs config`: validate a config file or fault profile, print the default file, the field reference or the table of failsafes."""
 
 from __future__ import annotations
 
@@ -15,6 +15,9 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--check", metavar="FILE", help="validate FILE and say what is wrong")
     g.add_argument("--defaults", action="store_true", help="print configs/default.yaml as generated")
     g.add_argument("--reference", action="store_true", help="print the field reference (Markdown)")
+    g.add_argument("--faults", action="store_true",
+                   help="print the table of failsafes and the fault profile reference (Markdown)")
+    g.add_argument("--check-faults", metavar="PROFILE", help="validate a fault profile (configs/faults_*.yaml)")
     a = p.parse_args(argv)
     if a.defaults:
         sys.stdout.write(default_yaml(SitlConfig))
@@ -22,10 +25,21 @@ def main(argv: list[str] | None = None) -> int:
     if a.reference:
         print(config_reference(SitlConfig))
         return 0
+    if a.faults:
+        from sim_bridge.faults import FaultProfile, failsafe_table
+        print(failsafe_table())
+        print()
+        print(config_reference(FaultProfile))
+        return 0
+    path = a.check or a.check_faults
     try:
-        load_sitl_config(a.check)
+        if a.check_faults:
+            from sim_bridge.faults import load_fault_profile
+            load_fault_profile(path)
+        else:
+            load_sitl_config(path)
     except ConfigError as exc:
         print(f"gcs config: {exc}", file=sys.stderr)
         return 2
-    print(f"{a.check}: ok")
+    print(f"{path}: ok")
     return 0

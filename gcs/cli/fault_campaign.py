@@ -275,12 +275,12 @@ class Watch:
         return t - inj.end_s >= self.profile.observe_s
 
     def _grace(self) -> float:
-        """How long after its end a fault may still cause something (its reaction's deadline)."""
+        """How long after its end a fault may still cause something: the timeout of the link it hit
+        (mocap: the stale track; MAVLink: the vehicle's offboard loss), plus two ticks."""
         c = self.cfg
-        r = self.inj.reaction
-        if r in (F.FAILSAFE_RESUME.key, F.RIDES_THROUGH.key, F.BALL_LOST_RIDES.key, F.RENUMBER_ACCEPTED.key):
-            return c.natnet.stale_timeout_s + c.sim.link.offboard_timeout_s
-        return 0.3
+        link = F.CATALOGUE[self.inj.fault].link
+        timeout = {"mocap": c.natnet.stale_timeout_s, "mavlink": c.sim.link.offboard_timeout_s}.get(link, 0.0)
+        return timeout + 2 * self.tick_s
 
     def close(self, t: float) -> None:
         inj = self.inj
@@ -470,7 +470,7 @@ class Director:
         self.clock_offset_s = 0.0
         """Added to the GCS's tick time (host clock steps)."""
         self.want_landing = False
-        self._turn_phase = 0
+        self.phase_counts = dict.fromkeys(F.PHASES, 0)
         self._phase = "ground"
         self._phase_since = 0.0
         self._phase_delay_max = dict(PHASE_DELAY_MAX_S)
@@ -525,26 +525,34 @@ class Director:
             return False
 
     def plan(self, t: float, on_ground: bool) -> None:
-        """Choose the next injection. Phases come in the order a flight offers them (on the ground:
-        ground, take-off; flying: hover, intercept, recover in turn), so faults pack into the throws;
-        the fault is the one furthest behind its share among those allowed at that phase. A fault that
-        only the ground allows, due while flying, asks for a landing (the operator lands, a new flight
-        starts)."""
-        order = ("ground", "takeoff") if on_ground else ("hover", "intercept", "recover")
+        """Choose the next injection (seeded). Phase: the current one, which comes soonest, unless it
+        is ahead of the least used one; else the least used (waited for). On the ground: ground and
+        take-off; flying: hover, intercept, recover. Fault: the one furthest behind its share among
+        those allowed at the phase; one that only the ground allows, once a whole injection behind,
+        asks for a landing (the operator lands, a new flight starts)."""
+        flying = ("hover", "intercept", "recover")
+        cands = ("ground", "takeoff") if on_ground else flying
+        pc = self.phase_counts
+        slack = max(2.0, 0.05 * sum(pc.values()))
+        order = sorted(cands, key=lambda p: (pc[p], cands.index(p)))
+        if self._phase in cands and pc[self._phase] <= pc[order[0]] + slack:
+            order.insert(0, self._phase)
         i = phase = None
-        for k in range(len(order)):
-            phase = order[(self._turn_phase + k) % len(order)]
-            i = self._next_entry(phase)
-            if i is not None:
-                self._turn_phase = (self._turn_phase + k + 1) % len(order)
-                break
-        if i is None:
-            i = self._next_entry(None)
-            if i is None:
-                raise RuntimeError("fault profile: no fault can be injected with this flight config "
-                                   "(signing-only faults without signing?)")
-            phases = self.entries[i].allowed_phases
-            phase = phases[int(self.rng.integers(0, len(phases)))]
+        behind = self._next_entry(None)
+        if behind is None:
+            raise RuntimeError("fault profile: no fault can be injected with this flight config "
+                               "(signing-only faults without signing?)")
+        e = self.entries[behind]
+        n = sum(self.counts) + 1
+        if not on_ground and not set(e.allowed_phases) & set(flying) and self.share[behind] * n - self.counts[behind] >= 1.0:
+            i, phase = behind, e.allowed_phases[0]
+        else:
+            for phase in order:
+                i = self._next_entry(phase)
+                if i is not None:
+                    break
+        if i is None:  # nothing for these phases (e.g. a ground-only profile while flying)
+            i, phase = behind, e.allowed_phases[0]
         e = self.entries[i]
         f = F.CATALOGUE[e.fault]
         dirs = [d for d in e.directions if self._has_reaction(f, d)]
@@ -569,6 +577,7 @@ class Director:
         self.want_landing = False
         self._phase_delay_max = dict(PHASE_DELAY_MAX_S)
         self.counts[p.entry] += 1
+        self.phase_counts[p.phase] += 1
         f = F.CATALOGUE[p.fault]
         reaction = f.reaction(p.direction, self.signed)
         inj = Injection(index, p.fault, p.direction, p.phase, reaction.key, t)
@@ -655,8 +664,9 @@ class Director:
             inj.detail["injected"] = 1
         elif name == "spoof_setpoint":
             n = int(round((duration or 0.0) * F.SPOOF_SETPOINT_RATE_HZ))
+            phase = float(rng.uniform(0.0, 1.0 / F.SPOOF_SETPOINT_RATE_HZ))  # the other station's own clock
             for k in range(n):
-                at = t + k / F.SPOOF_SETPOINT_RATE_HZ
+                at = t + phase + k / F.SPOOF_SETPOINT_RATE_HZ
                 wire.inject(impair.spoof_setpoint(self._spoof_gcs, self.cfg.sim.link.system_id,
                                                   int(at * 1000), 0.0), at, src=("127.0.0.1", 14998))
             inj.detail["injected"] = n
@@ -854,6 +864,10 @@ class Campaign:
     def run(self, timeout_s: float) -> None:
         """Fly until the throws are done (or the flight time runs out, or something crashed)."""
         while self.t < timeout_s and len(self.results) < self.throws and self.tick(inject=True):
+            pass
+        # the throws are done: no new fault, but the open one is watched to its end
+        end = self.t + self.profile.observe_s + self.profile.down_timeout_s
+        while self.watch is not None and not self.crashes and self.t < end and self.tick(inject=False):
             pass
         self._finish_open()
 

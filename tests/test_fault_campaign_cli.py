@@ -1,0 +1,34 @@
+"""`gcs sitl --lockstep --faults PROFILE`: a small campaign end to end, through the command a user runs."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gcs.cli import sitl
+
+REPO = Path(__file__).resolve().parents[1]
+PER_FAULT_KEYS = {"stated_reaction", "injected", "met", "not_met", "time_to_react_worst_s", "left_volume",
+                  "throws_lost", "seen", "phases"}
+
+
+def test_small_campaign_writes_the_summary(tmp_path):
+    out = tmp_path / "faults.json"
+    rc = sitl.main(["--lockstep", "--faults", str(REPO / "configs" / "faults_all.yaml"), "--throws", "3",
+                    "--seed", "5", "--json", str(out), "--quiet"])
+    s = json.loads(out.read_text())
+    assert rc == 0
+    assert s["throws"] == 3 and s["injected"] >= 3
+    assert s["crashes"] == {"software": 0, "hard_touchdowns": 0} and s["departures"] == 0
+    assert s["reactions_met"] == s["injected"], [i["seen"] for i in s["injections"] if not i["met"]]
+    assert s["hits_lost_after_fault_ended"] == 0
+    assert sum(e["injected"] for e in s["faults"].values()) == s["injected"]
+    for key, e in s["faults"].items():
+        assert PER_FAULT_KEYS <= set(e), key
+    for inj in s["injections"]:
+        assert inj["start_s"] <= inj["end_s"] <= inj["closed_s"] and inj["met"] is not None and inj["seen"]
+
+
+def test_faults_need_lockstep():
+    with pytest.raises(SystemExit, match="--faults needs --lockstep"):
+        sitl.main(["--faults", str(REPO / "configs" / "faults_all.yaml")])

@@ -1,0 +1,118 @@
+"""Each fault kind, injected once into a lockstep flight, meets its stated reaction.
+
+One flight per test worker (a module fixture): the campaign's own machinery
+(impaired transports on all four endpoints, the director's injection, the
+per-injection watch that compares what happens with the stated reaction,
+truth checks for the flight volume and touch-downs) with the tests choosing
+the fault, direction and phase. The simulator runs at 500 Hz physics to keep
+the suite short; everything else is the campaign's flight (configs/fault_campaign_flight.yaml).
+"""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.cli.fault_campaign import Campaign
+from gcs.config import config_with
+from sim_bridge import faults as F
+from sim_bridge import impair
+from sim_bridge.config import load_sitl_config
+
+REPO = Path(__file__).resolve().parents[1]
+
+CASES = [
+    # (fault, direction, phase)
+    ("mocap_loss_50ms", "down", "hover"),
+    ("mocap_loss_200ms", "down", "hover"),
+    ("mocap_loss_200ms", "up", "hover"),
+    ("mocap_loss_1s", "down", "hover"),
+    ("ball_untracked", "down", "hover"),
+    ("ball_absent", "down", "hover"),
+    ("mocap_frames_jump", "down", "hover"),
+    ("mocap_frames_restart", "down", "hover"),
+    ("mocap_burst_loss", "down", "hover"),
+    ("mocap_delay_jitter", "up", "hover"),
+    ("mocap_reorder", "down", "hover"),
+    ("mocap_duplicates", "down", "hover"),
+    ("mocap_garbage", "up", "hover"),
+    ("mocap_truncated", "down", "hover"),
+    ("mocap_oversized", "down", "hover"),
+    ("mocap_non_finite", "down", "hover"),
+    ("mavlink_loss_300ms", "down", "hover"),
+    ("mavlink_loss_300ms", "up", "hover"),
+    ("mavlink_loss_1s", "down", "hover"),
+    ("mavlink_loss_1s", "up", "hover"),
+    ("mavlink_burst_loss", "up", "hover"),
+    ("mavlink_delay_jitter", "down", "hover"),
+    ("mavlink_reorder", "up", "hover"),
+    ("mavlink_duplicates", "up", "hover"),
+    ("mavlink_garbage", "down", "hover"),
+    ("mavlink_truncated", "up", "hover"),
+    ("mavlink_oversized", "up", "hover"),
+    ("mavlink_non_finite", "down", "hover"),
+    ("mavlink_non_finite", "up", "hover"),
+    ("spoof_disarm", "up", "hover"),
+    ("spoof_setpoint", "up", "hover"),
+    ("spoof_heartbeat", "down", "hover"),
+    ("clock_step_forward", "host", "hover"),
+    ("clock_step_back", "host", "hover"),
+    ("mocap_loss_for_good", "down", "hover"),
+    ("mavlink_loss_for_good", "down", "hover"),
+    ("mavlink_loss_for_good", "up", "hover"),
+    ("mocap_loss_for_good", "up", "hover"),
+    ("vehicle_reboot", "vehicle", "ground"),
+]
+
+
+def _config():
+    return config_with(load_sitl_config(REPO / "configs" / "fault_campaign_flight.yaml"), sim__vehicle__physics_rate_hz=500.0)
+
+
+@pytest.fixture(scope="module")
+def camp():
+    profile = F.FaultProfile(faults=tuple(F.FaultEntry(fault=n) for n in F.FAULT_NAMES))
+    c = Campaign(_config(), profile, "test", throws=10 ** 6, seed=11)
+    while c.loop.controller.mode.value != "hover":
+        assert c.tick(inject=False) and c.t < 30.0, "never reached the hover point"
+    yield c
+    c.close()
+
+
+def test_catalogue_is_covered():
+    kinds = {f for f, _, _ in CASES}
+    assert kinds == set(F.FAULT_NAMES) - {"spoof_disarm_forced"}  # that one needs signing (memsign)
+
+
+@pytest.mark.parametrize("fault, direction, phase", CASES)
+def test_stated_reaction_is_seen(camp, fault, direction, phase):
+    inj = camp.inject(fault, direction, phase)
+    assert not camp.crashes, camp.crashes
+    assert inj.met, f"{fault}/{direction}: stated '{F.CATALOGUE[fault].reaction(direction, False).text}', " \
+                    f"seen: {inj.seen}"
+    assert not inj.departed and not inj.hard_touchdown
+
+
+def test_the_watch_can_say_not_met(camp, monkeypatch):
+    """A 1 s mocap loss judged against 'rides through' must fail, and say why."""
+    wrong = dataclasses.replace(F.CATALOGUE["mocap_loss_1s"], reactions={"down": F.RIDES_THROUGH, "up": F.RIDES_THROUGH})
+    monkeypatch.setitem(F.CATALOGUE, "mocap_loss_1s", wrong)
+    inj = camp.inject("mocap_loss_1s", "down", "hover")
+    assert inj.met is False and "FAILSAFE" in inj.seen
+
+
+def test_without_signing_a_forced_spoofed_disarm_drops_the_vehicle(camp):
+    """What signing protects against: PX4 (and the sim) obey a forced disarm from any system in the air."""
+    while camp.loop.controller.mode.value != "hover":
+        assert camp.tick(inject=False)
+    for _ in range(100):
+        camp.tick(inject=False)
+    assert camp.world.autopilot.armed and camp.world.vehicle.position_m[2] > 1.0
+    enc = impair.spoof_encoder(F.SPOOF_COMMAND_SYSTEM)
+    camp.wires.mavlink_up.inject(impair.spoof_disarm(enc, 1, force=True), src=("127.0.0.1", 14999))
+    camp.tick(inject=False)
+    assert not camp.world.autopilot.armed
+    while not camp.world.vehicle.on_floor:
+        camp.tick(inject=False)
+    assert max(camp.touchdowns[-1:]) > 3.0  # a free fall from the hover height, not a landing
