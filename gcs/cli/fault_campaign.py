@@ -475,7 +475,6 @@ class Director:
         self._phase_since = 0.0
         self._phase_delay_max = dict(PHASE_DELAY_MAX_S)
         self._frame_offset = 0
-        self._frame_rewrite = None
         self._spoof_gcs = impair.spoof_encoder(F.SPOOF_GCS_SYSTEM)
         self._spoof_cmd = impair.spoof_encoder(F.SPOOF_COMMAND_SYSTEM)
         self._spoof_vehicle = impair.spoof_encoder(F.SPOOF_VEHICLE_SYSTEM, 1)
@@ -570,7 +569,8 @@ class Director:
 
     # ------------------------------------------------------------------ starting and stopping
 
-    def start(self, t: float, world, index: int, loop: FlightLoop) -> Injection:
+    def start(self, t: float, world, index: int) -> Injection:
+        """Start the planned injection now."""
         p = self.planned
         assert p is not None
         self.planned = None
@@ -965,7 +965,7 @@ class Campaign:
                 d.plan(t, on_ground)
         if d.due(t):
             base = counters_of(self.loop, w, self.wires)
-            inj = d.start(t, w, len(self.injections), self.loop)
+            inj = d.start(t, w, len(self.injections))
             inj.detail["_texts_from"] = len(w.link.texts_sent)
             self.injections.append(inj)
             self.watch = Watch(inj, self.cfg, self.profile, base, snap)
