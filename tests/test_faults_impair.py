@@ -320,3 +320,38 @@ def test_readme_failsafe_table_and_profile_reference_are_current():
     readme = (REPO / "README.md").read_text()
     assert F.failsafe_table() in readme, "README table of failsafes is stale: regenerate (gcs config --faults)"
     assert config_reference(F.FaultProfile) in readme, "README fault profile reference is stale"
+
+
+def test_world_reboot_restarts_the_autopilot_silently_then_from_zero():
+    """The simulator's reboot: nothing read or sent while booting; then disarmed, hold, sequence and
+    boot clock from zero (what the GCS sees through a real pymavlink parser)."""
+    from sim_bridge.world import World
+    from sim_bridge.vehicle_link import parse_address
+    cfg = default_sitl_config()
+    net = MemoryNetwork()
+    gcs = net.endpoint(parse_address(cfg.sim.link.gcs_address))
+    world = World(cfg, network=net, results_file="")
+    parser = mav2.MAVLink(None, 0, 0)
+
+    def heard():
+        out = []
+        while (item := gcs.recvfrom()) is not None:
+            out += [m for m in (parser.parse_buffer(item[0]) or []) if m.get_type() != "BAD_DATA"]
+        return out
+
+    world.run_for(3.0)
+    before = heard()
+    assert max(m.time_boot_ms for m in before if hasattr(m, "time_boot_ms")) > 2900
+    old_autopilot = world.autopilot
+    world.reboot_vehicle(1.5)
+    world.run_for(1.4)
+    assert heard() == [] and world.vehicle_booting
+    world.run_for(0.2)
+    after = heard()
+    assert not world.vehicle_booting and world.autopilot is not old_autopilot and not world.autopilot.armed
+    assert after[0].get_seq() == 0
+    assert max(m.time_boot_ms for m in after if hasattr(m, "time_boot_ms")) < 200
+    hb = [m for m in after if m.get_type() == "HEARTBEAT"]
+    assert hb and not hb[0].base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED
+    world.close()
+    gcs.close()

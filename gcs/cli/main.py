@@ -10,6 +10,7 @@ COMMANDS = {
     "plot": ("gcs.cli.plot", "plot a flight log: planned vs flown path and the ball"),
     "bench": ("gcs.cli.bench", "planner and estimator benchmarks"),
     "config": ("gcs.cli.config_cmd", "check a config file, or print the defaults / the reference"),
+    "faults": ("gcs.cli.fault_campaign", "sum fault-campaign summaries (gcs sitl --faults) into one table"),
 }
 
 

@@ -542,8 +542,8 @@ class Controller:
         if m.failsafe_heartbeat and inp.vehicle_fresh and v is not None:
             return self._descend_here(inp)
         if v is not None and m.failsafe_hold is not None and t - m.since_s < self.cfg.mission.failsafe_land_after_s:
-            thrust, rates = self._linear_law(v, m.failsafe_hold, np.zeros(3))
-            return TickOutput(t, Mode.FAILSAFE, m.reason + ": holding on dead reckoning", True, thrust, rates)
+            # brake (time-optimal, inside the volume) and hold, on the dead-reckoned state
+            return self._go_to(inp, m.failsafe_hold, Mode.FAILSAFE, m.reason + ": holding on dead reckoning")
         out = self._level_descend(inp, Mode.FAILSAFE, m.reason)
         actions = self._action(t, "land") if inp.armed and inp.offboard else ()
         return dataclasses.replace(out, reason=m.reason + ": levelled, LAND requested", actions=actions)
