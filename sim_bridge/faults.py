@@ -52,13 +52,14 @@ SERVER_TIMEOUT_LAND = R("server_timeout_land",
                         "rides through until Motive (the sim's server) forgets the silent client "
                         "(5 s client timeout); then as mocap lost for good: FAILSAFE, LAND, disarmed")
 VEHICLE_FAILSAFE_RETAKE = R("vehicle_failsafe_retake",
-                            "the vehicle's offboard-loss failsafe (AUTO.LAND) within sim.link.offboard_timeout_s "
-                            "(0.1 s in configs/fault_campaign_flight.yaml); "
-                            "the GCS keeps streaming, re-requests offboard and resumes the flight (or, if the "
-                            "vehicle touched down and disarmed first, starts a new flight)")
+                            "the vehicle's offboard-loss failsafe (COM_OBL_RC_ACT: Land) within COM_OF_LOSS_T "
+                            "(sim.autopilot.com_of_loss_t_s, 0.1 s in the campaign's flight); back in offboard "
+                            "when the setpoints return (PX4's failsafe framework), the GCS streaming the hover "
+                            "command meanwhile; the flight resumes (or, if the vehicle touched down and disarmed "
+                            "first, a new flight starts)")
 VEHICLE_FAILSAFE_LANDS = R("vehicle_failsafe_lands",
-                           "the vehicle's offboard-loss failsafe lands and disarms it; a new flight starts when "
-                           "the link is back")
+                           "the vehicle's offboard-loss failsafe (COM_OBL_RC_ACT: Land) within COM_OF_LOSS_T lands "
+                           "it, COM_DISARM_LAND disarms it; a new flight starts when the link is back")
 HEARTBEAT_FAILSAFE_LAND = R("heartbeat_failsafe_land",
                             "rides through until mavlink.heartbeat_timeout_s; then FAILSAFE: descends where it is "
                             "on the mocap track and disarms on the ground; a new flight starts when the heartbeat "
@@ -290,7 +291,7 @@ def profile_config_path(profile_path: str | Path, profile: FaultProfile) -> Path
 DETECTED_BY = {
     "rides_through": "controller transitions, simulated autopilot mode",
     "failsafe_resume": "controller transitions (FAILSAFE in and out), autopilot mode",
-    "failsafe_land": "controller transitions, autopilot mode (AUTO.LAND), true state (on the floor, disarmed)",
+    "failsafe_land": "controller transitions, autopilot mode (LAND), true state (on the floor, disarmed)",
     "server_timeout_land": "controller transitions, autopilot mode, true state",
     "vehicle_failsafe_retake": "simulated autopilot mode, controller transitions",
     "vehicle_failsafe_lands": "simulated autopilot mode, true state",
@@ -309,12 +310,12 @@ DETECTED_BY = {
 }
 
 CONFIG_VALUES = {
-    "rides_through": "natnet.stale_timeout_s, mavlink.heartbeat_timeout_s, sim.link.offboard_timeout_s",
+    "rides_through": "natnet.stale_timeout_s, mavlink.heartbeat_timeout_s, sim.autopilot.com_of_loss_t_s",
     "failsafe_resume": "natnet.stale_timeout_s, controller.rate_hz",
     "failsafe_land": "natnet.stale_timeout_s, mission.failsafe_land_after_s",
     "server_timeout_land": "the server's client timeout (5 s), natnet.stale_timeout_s, mission.failsafe_land_after_s",
-    "vehicle_failsafe_retake": "sim.link.offboard_timeout_s (PX4 COM_OF_LOSS_T)",
-    "vehicle_failsafe_lands": "sim.link.offboard_timeout_s",
+    "vehicle_failsafe_retake": "sim.autopilot.com_of_loss_t_s (COM_OF_LOSS_T), sim.autopilot.com_obl_rc_act",
+    "vehicle_failsafe_lands": "sim.autopilot.com_of_loss_t_s, com_obl_rc_act, com_disarm_land_s",
     "heartbeat_failsafe_land": "mavlink.heartbeat_timeout_s",
     "counted": "",
     "refused": "",

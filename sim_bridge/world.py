@@ -209,8 +209,7 @@ class World:
     def _boot_vehicle(self, mav_t: DatagramTransport) -> None:
         """A fresh autopilot and MAVLink endpoint: disarmed, in hold, sequence numbers from zero."""
         sv, sl = self.cfg.sim.vehicle, self.cfg.sim.link
-        self.autopilot = Autopilot(self.params, offboard_timeout_s=sl.offboard_timeout_s,
-                                   rate_limit_radps=sv.body_rate_limit_radps)
+        self.autopilot = Autopilot.from_config(self.params, self.cfg.sim.autopilot, sv.body_rate_limit_radps)
         self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
                                 gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
                                 attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,

@@ -208,7 +208,7 @@ class Watch:
             if self.vehicle_failsafe_at is None:
                 self.vehicle_failsafe_at = s.t
             self.adverse.append((s.t, f"vehicle left offboard for {s.ap_mode.name}"))
-        if s.ap_mode is ApMode.AUTO_LAND and self.land_mode_at is None:
+        if s.ap_mode is ApMode.LAND and self.land_mode_at is None:
             self.land_mode_at = s.t
         if p.ap_armed and not s.ap_armed:
             self.adverse.append((s.t, "vehicle disarmed"))
@@ -279,7 +279,7 @@ class Watch:
         (mocap: the stale track; MAVLink: the vehicle's offboard loss), plus two ticks."""
         c = self.cfg
         link = F.CATALOGUE[self.inj.fault].link
-        timeout = {"mocap": c.natnet.stale_timeout_s, "mavlink": c.sim.link.offboard_timeout_s}.get(link, 0.0)
+        timeout = {"mocap": c.natnet.stale_timeout_s, "mavlink": c.sim.autopilot.com_of_loss_t_s}.get(link, 0.0)
         return timeout + 2 * self.tick_s
 
     def close(self, t: float) -> None:
@@ -393,7 +393,7 @@ class Watch:
             if self.vehicle_failsafe_at is None:
                 return False, "the vehicle never left offboard", None
             ttr = self.vehicle_failsafe_at - s0
-            limit = c.sim.link.offboard_timeout_s + 2 * tick
+            limit = c.sim.autopilot.com_of_loss_t_s + 2 * tick
             if ttr > limit:
                 return False, f"vehicle failsafe late: {ttr:.3f} s > {limit:.3f} s", ttr
             if r == F.VEHICLE_FAILSAFE_LANDS.key:
@@ -819,7 +819,7 @@ class Campaign:
         p = s.position_m
         out_h = bool(np.any(p[:2] < self._lo[:2]) or np.any(p[:2] > self._hi[:2]) or p[2] > self._hi[2])
         below = p[2] < self._lo[2]
-        landing = (s.on_floor or not ap.armed or booting or ap.mode is ApMode.AUTO_LAND
+        landing = (s.on_floor or not ap.armed or booting or ap.mode in (ApMode.LAND, ApMode.RETURN)
                    or mode in PREFLIGHT or mode in (Mode.LAND, Mode.DONE, Mode.FAILSAFE)
                    or (mode is Mode.TAKEOFF and self._from_ground))
         departed = out_h or (below and not landing)
