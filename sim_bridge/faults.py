@@ -65,6 +65,16 @@ HEARTBEAT_FAILSAFE_LAND = R("heartbeat_failsafe_land",
                             "on the mocap track and disarms on the ground; a new flight starts when the heartbeat "
                             "is back")
 COUNTED = R("counted", "dropped and counted by the receiver; no mode change")
+OVERSIZED_SKIPPED = R("oversized_skipped",
+                      "read up to the message's declared size, the junk after it skipped and counted (NatNet "
+                      "never refuses a valid packet: a newer Motive may append data); the padded copy of an old "
+                      "frame or request changes nothing; no mode change")
+OVERSIZED_JUNK = R("oversized_junk", "the packet at its head is read (a copy of one already read), the junk after "
+                                     "it counted as garbage; no mode change")
+NONFINITE_BODY = R("nonfinite_body_dropped",
+                   "the body with the non-finite value is left out of its frame and counted "
+                   "(nonfinite_bodies_dropped), the rest of the frame is used; a non-finite frame timestamp "
+                   "is not used (arrival times fall back to the read time); no mode change")
 REFUSED = R("refused", "refused by the vehicle at its edge (setpoint dropped and counted, command DENIED); "
                        "no mode change")
 DENIED_IN_AIR = R("denied_in_air", "DENIED by the vehicle (not landed; PX4 obeys a non-forced disarm only on "
@@ -138,10 +148,11 @@ CATALOGUE: dict[str, Fault] = {f.name: f for f in (
     Fault("mocap_duplicates", "mocap", "20% of datagrams delivered twice for 2 s", _both(RIDES_THROUGH), _NET),
     Fault("mocap_garbage", "mocap", "10 random-byte datagrams within 0.3 s", _both(COUNTED), _BURST),
     Fault("mocap_truncated", "mocap", "10 real datagrams cut short within 0.3 s", _both(COUNTED), _BURST),
-    Fault("mocap_oversized", "mocap", "10 real datagrams padded to 4-64 KB within 0.3 s", _both(COUNTED), _BURST),
+    Fault("mocap_oversized", "mocap", "10 real datagrams padded to 4-64 KB within 0.3 s", _both(OVERSIZED_SKIPPED),
+          _BURST),
     Fault("mocap_non_finite", "mocap", "NaN/+inf/-inf in one numeric field (body position, quaternion, mean "
                                        "error, frame timestamp) of 20% of frames for 1 s",
-          {DOWN: COUNTED}, (1.0, 1.0)),
+          {DOWN: NONFINITE_BODY}, (1.0, 1.0)),
     Fault("mavlink_loss_300ms", "mavlink", "every datagram lost for 0.3 s",
           _both(RIDES_THROUGH, VEHICLE_FAILSAFE_RETAKE), (0.3, 0.3)),
     Fault("mavlink_loss_1s", "mavlink", "every datagram lost for 1 s", _both(RIDES_THROUGH, VEHICLE_FAILSAFE_RETAKE),
@@ -157,8 +168,8 @@ CATALOGUE: dict[str, Fault] = {f.name: f for f in (
     Fault("mavlink_duplicates", "mavlink", "20% of datagrams delivered twice for 2 s", _both(RIDES_THROUGH), _NET),
     Fault("mavlink_garbage", "mavlink", "10 random-byte datagrams within 0.3 s", _both(COUNTED), _BURST),
     Fault("mavlink_truncated", "mavlink", "10 real datagrams cut short within 0.3 s", _both(COUNTED), _BURST),
-    Fault("mavlink_oversized", "mavlink", "10 real datagrams padded to 4-64 KB within 0.3 s", _both(COUNTED),
-          _BURST),
+    Fault("mavlink_oversized", "mavlink", "10 real datagrams padded to 4-64 KB within 0.3 s",
+          _both(OVERSIZED_JUNK, COUNTED), _BURST),
     Fault("mavlink_non_finite", "mavlink", "NaN/+inf/-inf in one used float field of 20% of the messages that "
                                            "carry floats (telemetry down; setpoints and commands up) for 1 s",
           _both(COUNTED, REFUSED), (1.0, 1.0)),
@@ -298,6 +309,9 @@ DETECTED_BY = {
     "heartbeat_failsafe_land": "controller transitions, true state",
     "counted": "the receiver's counters (GCS: NatNet garbage_dropped, MAVLink garbage/bad_crc/truncated/"
                "unknown, non_finite; sim: NatNet garbage_dropped, MAVLink garbage/truncated/oversized_dropped)",
+    "nonfinite_body_dropped": "GCS NatNet nonfinite_bodies_dropped counter",
+    "oversized_skipped": "GCS NatNet datagrams_with_skipped_bytes (and stale_frames_dropped); sim NatNet skipped_bytes",
+    "oversized_junk": "GCS MAVLink garbage/bad_crc/truncated/unknown counters",
     "refused": "sim MAVLink setpoints_refused, the autopilot's refusal texts",
     "denied_in_air": "the autopilot's reply (STATUSTEXT 'Disarming denied'), autopilot armed",
     "signing_rejects": "the vehicle's signing counters",
@@ -318,6 +332,9 @@ CONFIG_VALUES = {
     "vehicle_failsafe_lands": "sim.autopilot.com_of_loss_t_s, com_obl_rc_act, com_disarm_land_s",
     "heartbeat_failsafe_land": "mavlink.heartbeat_timeout_s",
     "counted": "",
+    "nonfinite_body_dropped": "",
+    "oversized_skipped": "",
+    "oversized_junk": "",
     "refused": "",
     "denied_in_air": "",
     "signing_rejects": "",

@@ -1,7 +1,7 @@
 """Impaired datagram transports and faulty datagrams, on the virtual clock.
 
 :class:`ImpairedTransport` wraps the *receiving* side of any
-:class:`~gcs.io.transport.DatagramTransport`: what the wrapped endpoint reads
+:class:`~gcs.io.transport.TimestampedTransport`: what the wrapped endpoint reads
 passes through the impairments active at that moment (total loss, burst loss,
 delay with jitter, reordering, duplicates, rewriting) and injected datagrams
 (garbage, truncated, oversized, spoofed) are handed out between the real ones.
@@ -33,7 +33,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
 from gcs.io import natnet
-from gcs.io.transport import Address, DatagramTransport
+from gcs.io.transport import Address, TimestampedTransport
 
 Clock = Callable[[], float]
 Rewrite = Callable[[bytes], "bytes | None"]
@@ -94,7 +94,7 @@ class ImpairedTransport:
     touched: the peer's wrapper impairs them on arrival.
     """
 
-    def __init__(self, inner: DatagramTransport, clock: Clock, rng: np.random.Generator,
+    def __init__(self, inner: TimestampedTransport, clock: Clock, rng: np.random.Generator,
                  name: str = "") -> None:
         self.inner = inner
         self.clock = clock
@@ -108,7 +108,7 @@ class ImpairedTransport:
         """Source of the last real datagram read: where injected datagrams pretend to come from."""
         self.recent: Deque[bytes] = collections.deque(maxlen=8)
         """The last real datagrams read: material for truncated and oversized copies."""
-        self._held: list[tuple[float, int, bytes, Address]] = []  # heap of (due time, order, data, src)
+        self._held: list[tuple[float, int, bytes, Address, int | None]] = []  # (due, order, data, src, stamp)
         self._order = 0
         self._in_burst = False
         self._burst_len = 0
@@ -130,25 +130,31 @@ class ImpairedTransport:
         self.inner.close()
 
     def recvfrom(self) -> tuple[bytes, Address] | None:
+        got = self.recvfrom_timestamped()
+        return None if got is None else (got[0], got[1])
+
+    def recvfrom_timestamped(self) -> tuple[bytes, Address, int | None] | None:
+        """The next datagram due, its sender and the inner transport's arrival stamp [ns] (None for
+        what the wrapper held back, delayed or made up: its arrival is when it is read)."""
         now = self.clock()
         imp = self.impairment
         if imp.idle and not self._held and self._behind is None and self.persistent_rewrite is None:
-            item = self.inner.recvfrom()
+            item = self._read_inner()
             if item is not None:
                 self._note(item)
             return item
         while True:
-            item = self.inner.recvfrom()
+            item = self._read_inner()
             if item is None:
                 break
             self._note(item)
-            self._admit(item[0], item[1], now, imp)
+            self._admit(item[0], item[1], item[2], now, imp)
         if self._behind is not None and imp.reorder == 0.0:
-            self._push(now, *self._behind)  # the fault ended: what was held back goes out now
+            self._push(now, *self._behind, None)  # the fault ended: what was held back goes out now
             self._behind = None
         if self._held and self._held[0][0] <= now + 1e-12:
-            _, _, data, src = heapq.heappop(self._held)
-            return data, src
+            _, _, data, src, stamp = heapq.heappop(self._held)
+            return data, src, stamp
         return None
 
     # ------------------------------------------------------------------ faults
@@ -158,7 +164,7 @@ class ImpairedTransport:
         (default the last real peer, so it reaches the decoder rather than a source check)."""
         src = src or self.last_peer or ("127.0.0.1", 0)
         self.counters.injected += 1
-        self._push(self.clock() if at_s is None else at_s, data, src)
+        self._push(self.clock() if at_s is None else at_s, data, src, None)
 
     def clear(self) -> None:
         """End the current impairment (held and delayed datagrams are still delivered)."""
@@ -166,16 +172,19 @@ class ImpairedTransport:
 
     # ------------------------------------------------------------------ internals
 
-    def _note(self, item: tuple[bytes, Address]) -> None:
+    def _read_inner(self) -> tuple[bytes, Address, int | None] | None:
+        return self.inner.recvfrom_timestamped()
+
+    def _note(self, item: tuple[bytes, Address, int | None]) -> None:
         self.counters.read += 1
         self.last_peer = item[1]
         self.recent.append(item[0])
 
-    def _push(self, due_s: float, data: bytes, src: Address) -> None:
+    def _push(self, due_s: float, data: bytes, src: Address, stamp: int | None) -> None:
         self._order += 1
-        heapq.heappush(self._held, (due_s, self._order, data, src))
+        heapq.heappush(self._held, (due_s, self._order, data, src, stamp))
 
-    def _admit(self, data: bytes, src: Address, now: float, imp: Impairment) -> None:
+    def _admit(self, data: bytes, src: Address, stamp: int | None, now: float, imp: Impairment) -> None:
         rng, c = self.rng, self.counters
         if self.persistent_rewrite is not None:
             new = self.persistent_rewrite(data)
@@ -198,17 +207,18 @@ class ImpairedTransport:
             if imp.delay_max_s > 0.0:
                 due = now + float(rng.uniform(0.0, imp.delay_max_s))
                 c.delayed += 1
+                stamp = None
             if imp.reorder > 0.0:
                 if self._behind is None and rng.random() < imp.reorder:
                     self._behind = (data, src)
                     c.reordered += 1
                     continue
-                self._push(due, data, src)
+                self._push(due, data, src, stamp)
                 if self._behind is not None:
-                    self._push(due, *self._behind)  # overtaken: goes out right after this one
+                    self._push(due, *self._behind, None)  # overtaken: goes out right after this one
                     self._behind = None
                 continue
-            self._push(due, data, src)
+            self._push(due, data, src, stamp)
 
     def _burst_drop(self, imp: Impairment) -> bool:
         """Two-state channel: bursts of mean ``burst_mean`` (capped at ``burst_max``), long-run
@@ -301,7 +311,8 @@ NATNET_BODY_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw", "mean_error")
 
 def natnet_non_finite(version: natnet.Version, rng: np.random.Generator, log: list | None = None) -> Rewrite:
     """One numeric field of the frame (a body's position, quaternion or mean error, or the
-    frame timestamp) becomes NaN, +inf or -inf. ``log`` collects (field, value) per rewrite."""
+    frame timestamp) becomes NaN, +inf or -inf; the frame is re-encoded as it is (the codec
+    carries non-finite floats: the receiver must judge them). ``log`` collects (field, value)."""
     def rewrite(data: bytes) -> bytes | None:
         f = _natnet_frame(data, version)
         if f is None or not f.rigid_bodies:

@@ -139,20 +139,27 @@ def _frame(n=7, bodies=((1, (0.1, 1.5, -0.2)), (2, (3.0, 1.2, 0.5)))):
         natnet.RigidBody(i, p, (0.0, 0.0, 0.0, 1.0), 0.0001, 1) for i, p in bodies), timestamp_s=1.25)
 
 
-def test_natnet_non_finite_reaches_every_field_and_the_decoder_refuses_each():
+def test_natnet_non_finite_reaches_every_field():
     v = (4, 1)
     data = natnet.encode(_frame(), v)
     log = []
     rewrite = impair.natnet_non_finite(v, np.random.default_rng(0), log)
     seen = set()
     for _ in range(400):
-        bad = rewrite(data)
-        with pytest.raises(natnet.NatNetDecodeError, match="non-finite"):
-            natnet.decode(bad, v)
-        seen.add(log[-1][0])
+        f = natnet.decode(rewrite(data), v)
+        name, value = log[-1]
+        seen.add(name)
+        if name == "timestamp_s":
+            got = f.timestamp_s
+        else:
+            body = next(b for b in f.rigid_bodies if f"body {b.body_id} " in name + " ")
+            field = name.split()[-1]
+            got = (list(body.position_m) + list(body.orientation_xyzw) + [body.mean_error_m])[
+                impair.NATNET_BODY_FIELDS.index(field)]
+        assert got == value or (math.isnan(got) and math.isnan(value))
     assert seen == {f"body {i} {f}" for i in (1, 2) for f in impair.NATNET_BODY_FIELDS} | {"timestamp_s"}
-    assert {type(x[1]) for x in log} == {float} and any(math.isnan(x[1]) for x in log) \
-        and any(x[1] == math.inf for x in log) and any(x[1] == -math.inf for x in log)
+    assert any(math.isnan(x[1]) for x in log) and any(x[1] == math.inf for x in log) \
+        and any(x[1] == -math.inf for x in log)
 
 
 def test_natnet_hidden_ball_and_renumbering():
@@ -168,8 +175,9 @@ def test_natnet_hidden_ball_and_renumbering():
 
 
 def test_natnet_client_counts_faulty_frames_and_keeps_good_ones():
-    """Garbage, truncated, oversized and non-finite frames reach the real client: each is counted,
-    the good frames between them are all delivered."""
+    """Garbage, truncated, oversized (a copy of an older frame padded with junk) and non-finite
+    frames reach the real client: each is counted, and the good frames between them are all
+    delivered with both bodies, the non-finite ones with the bad body left out."""
     net = MemoryNetwork()
     server = net.endpoint(("127.0.0.1", 1510))
     clock = Clock()
@@ -180,20 +188,24 @@ def test_natnet_client_counts_faulty_frames_and_keeps_good_ones():
     server.sendto(natnet.encode(natnet.ServerInfo("Motive", (3, 1, 0, 0), (4, 1, 0, 0))), addr)
     client.poll(0.001)
     rng = np.random.default_rng(3)
-    rewrite = impair.natnet_non_finite((4, 1), rng)
-    good = 0
+    log = []
+    rewrite = impair.natnet_non_finite((4, 1), rng, log)
     for k in range(1, 41):
-        data = natnet.encode(_frame(k), (4, 1))
+        data = natnet.encode(_frame(2 * k), (4, 1))
         server.sendto(data, addr)
-        good += 1
         wire.inject(impair.garbage(rng))
         wire.inject(impair.truncated(data, rng))
         wire.inject(impair.oversized(data, rng))
-        wire.inject(rewrite(natnet.encode(_frame(k), (4, 1))))
+        wire.inject(rewrite(natnet.encode(_frame(2 * k + 1), (4, 1))))
         frames = client.poll(0.001 + 0.005 * k)
-        assert [f.frame_number for f in frames] == [k]
+        assert [f.frame_number for f in frames] == [2 * k, 2 * k + 1]
+        assert len(frames[0].bodies) == 2
+        assert len(frames[1].bodies) == (2 if log[-1][0] == "timestamp_s" else 1)
     c = client.counters
-    assert c.garbage_dropped == 4 * 40 and c.frames_received == good
+    bodies = sum(1 for name, _ in log if name.startswith("body"))
+    assert c.garbage_dropped == 2 * 40  # the garbage and the truncated ones
+    assert c.stale_frames_dropped == 40 and c.datagrams_with_skipped_bytes == 40  # the padded copies
+    assert c.nonfinite_bodies_dropped == bodies and c.frames_received == 80
 
 
 # --------------------------------------------------------------------------- MAVLink datagrams
@@ -204,7 +216,7 @@ def _link_pair():
     net = MemoryNetwork()
     v_t = net.endpoint(("127.0.0.1", 0))
     g_t = net.endpoint(("127.0.0.1", 14540))
-    ap = Autopilot(QuadParams.from_config(cfg))
+    ap = Autopilot.from_config(QuadParams.from_config(cfg), cfg.sim.autopilot, cfg.sim.vehicle.body_rate_limit_radps)
     vehicle = VehicleLink(v_t, ap, gcs_address=g_t.address)
     link = MavlinkLink.from_transport(g_t, v_t.address, LinkSettings(), ThrustMap.from_config(cfg.vehicle.thrust_map))
     return vehicle, link, v_t, g_t, ap
@@ -253,7 +265,8 @@ def test_command_nan_only_in_used_parameters():
         rewrite(mode)
     assert rewrite(land) is None  # NaN is "unused" for NAV_LAND's params in MAVLink: not a fault
     assert {f for m, f, _ in log if m == "COMMAND_LONG"} == {"param1", "param2"}
-    ap = Autopilot(QuadParams.from_config(default_sitl_config()))
+    cfg = default_sitl_config()
+    ap = Autopilot.from_config(QuadParams.from_config(cfg), cfg.sim.autopilot, cfg.sim.vehicle.body_rate_limit_radps)
     assert ap.arm_disarm(0.0, math.nan, 0.0, QuadState.at_rest()).result.name == "DENIED"
     assert ap.set_mode(0.0, 1.0, math.inf, 0.0).result.name == "DENIED"
 

@@ -129,6 +129,10 @@ COUNTERS = {
 
 # =========================================================================== one injection
 
+COUNTING = (F.COUNTED.key, F.NONFINITE_BODY.key, F.REFUSED.key, F.OTHER_SYSTEM_IGNORED.key,
+            F.OVERSIZED_SKIPPED.key, F.OVERSIZED_JUNK.key)
+"""Reactions judged by a receiver's counter growing by at least the faulty datagrams."""
+
 
 @dataclass
 class Injection:
@@ -239,14 +243,18 @@ class Watch:
             return ("sim.mavlink.setpoints_refused",), d.get("setpoints_rewritten", 0)
         if inj.fault == "spoof_heartbeat":
             return ("gcs.mavlink.other_system",), d.get("injected", 0)
+        if inj.reaction == F.OVERSIZED_SKIPPED.key:
+            if inj.direction == F.DOWN:
+                return ("gcs.natnet.datagrams_with_skipped_bytes",), d.get("injected", 0)
+            return ("sim.natnet.skipped_bytes",), d.get("injected", 0)  # bytes: at least one per datagram
+        if inj.reaction == F.NONFINITE_BODY.key:
+            return ("gcs.natnet.nonfinite_bodies_dropped",), d.get("bodies_rewritten", 0)
         if inj.fault.endswith("non_finite"):
-            if f.link == "mocap":
-                return ("gcs.natnet.garbage_dropped",), d.get("rewritten", 0)
             return ("gcs.mavlink.non_finite",), d.get("rewritten", 0)
         return COUNTERS[(f.link, inj.direction)], d.get("injected", 0)
 
     def _counted_enough(self, c: dict[str, int]) -> bool:
-        if self.inj.reaction not in (F.COUNTED.key, F.REFUSED.key, F.OTHER_SYSTEM_IGNORED.key):
+        if self.inj.reaction not in COUNTING:
             return False
         if self.inj.end_s is None:
             return False
@@ -313,7 +321,7 @@ class Watch:
                 return False, "did not ride through: " + self._adverse_text(), None
             ok, txt = self._back_to_normal()
             return ok, "rode through" + ("" if ok else "; " + txt), None
-        if r in (F.COUNTED.key, F.REFUSED.key, F.OTHER_SYSTEM_IGNORED.key):
+        if r in COUNTING:
             names, need = self._expected()
             got = inj.detail.get("counted", 0)
             if self.adverse:
@@ -700,12 +708,15 @@ class Director:
                 inj.detail["fields"] = sorted({f"{a}.{b}" for a, b, _ in self.nan_log})
             else:
                 inj.detail["fields"] = sorted({a for a, _ in self.nan_log})
+                inj.detail["bodies_rewritten"] = sum(1 for a, _ in self.nan_log if a.startswith("body"))
         inj.end_s = t
 
 
 def _server_frame_number(world) -> int:
-    """The number of the NatNet server's last frame (before the campaign's renumbering)."""
-    return int(world.mocap.counters.frames_sent)
+    """The number of the NatNet server's last frame (before the campaign's renumbering): it numbers
+    the frames it withholds (lost on the wire) too."""
+    c = world.mocap.counters
+    return int(c.frames_sent + c.frames_withheld)
 
 
 def _signing_on(cfg: SitlConfig) -> bool:
@@ -727,7 +738,7 @@ def _new_since(items, last) -> list:
     return out
 
 
-NEEDS_COUNTERS = (F.COUNTED.key, F.REFUSED.key, F.OTHER_SYSTEM_IGNORED.key, F.RENUMBER_ACCEPTED.key)
+NEEDS_COUNTERS = COUNTING + (F.RENUMBER_ACCEPTED.key,)
 
 
 class Campaign:
