@@ -672,9 +672,9 @@ class Director:
             inj.detail["injected"] = 1
         elif name == "spoof_setpoint":
             n = int(round((duration or 0.0) * F.SPOOF_SETPOINT_RATE_HZ))
-            phase = float(rng.uniform(0.0, 1.0 / F.SPOOF_SETPOINT_RATE_HZ))  # the other station's own clock
+            # the other station's clock is not ours: each of its setpoints lands anywhere in its period
             for k in range(n):
-                at = t + phase + k / F.SPOOF_SETPOINT_RATE_HZ
+                at = t + (k + float(rng.uniform(0.0, 1.0))) / F.SPOOF_SETPOINT_RATE_HZ
                 wire.inject(impair.spoof_setpoint(self._spoof_gcs, self.cfg.sim.link.system_id,
                                                   int(at * 1000), 0.0), at, src=("127.0.0.1", 14998))
             inj.detail["injected"] = n
