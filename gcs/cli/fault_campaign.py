@@ -83,6 +83,8 @@ class Snapshot:
     mode: Mode
     new_transitions: list
     new_events: list
+    new_texts: list
+    """STATUSTEXTs the simulated vehicle sent since the last tick: (vehicle time, severity, text)."""
     ap_armed: bool
     ap_mode: ApMode
     ap_failsafes: int
@@ -108,8 +110,6 @@ def counters_of(loop: FlightLoop, world, wires: Wires) -> dict[str, int]:
     out["gcs.loop.clock_steps"] = loop.stats.clock_steps
     out["gcs.loop.rejected_vehicle_poses"] = loop.stats.rejected_vehicle_poses
     out["gcs.loop.rejected_ball_samples"] = loop.stats.rejected_ball_samples
-    out["sim.texts_refused"] = sum(1 for _, _, text in world.link.texts_sent
-                                   if "refused" in text and not text.startswith("Setpoint"))
     for w in wires.all():
         for k, v in dataclasses.asdict(w.counters).items():
             out[f"wire.{w.name}.{k}"] = v
@@ -190,6 +190,8 @@ class Watch:
         self.obeyed = 0
         self.obeyed_at: float | None = None
         self.renumbered_at: float | None = None
+        self.commands_refused = 0
+        self.denied_at: float | None = None
 
     # ------------------------------------------------------------------ per tick
 
@@ -208,6 +210,11 @@ class Watch:
                 self.adverse.append((t, f"{src} -> offboard ({reason})"))
         for t, e in s.new_events:
             self.events.append((t, e))
+        for _, _, text in s.new_texts:
+            if "refused" in text and not text.startswith("Setpoint"):
+                self.commands_refused += 1
+            if "denied" in text.lower():
+                self.denied_at = s.t if self.denied_at is None else self.denied_at
         if p.ap_mode is ApMode.OFFBOARD and s.ap_mode is not ApMode.OFFBOARD and p.ap_armed:
             if self.vehicle_failsafe_at is None:
                 self.vehicle_failsafe_at = s.t
@@ -264,8 +271,8 @@ class Watch:
         ok = need > 0 and got >= need
         if self.inj.reaction == F.REFUSED.key:
             cmds = self.inj.detail.get("commands_rewritten", 0)
-            self.inj.detail["commands_refused"] = c["sim.texts_refused"] - self.base["sim.texts_refused"]
-            ok = (need + cmds) > 0 and got >= need and self.inj.detail["commands_refused"] >= cmds
+            self.inj.detail["commands_refused"] = self.commands_refused
+            ok = (need + cmds) > 0 and got >= need and self.commands_refused >= cmds
         return ok
 
     # ------------------------------------------------------------------ closing
@@ -417,12 +424,11 @@ class Watch:
             ok, txt = self._back_to_normal()
             return ok, f"vehicle failsafe after {ttr:.3f} s, {how}; {txt}", ttr
         if r == F.DENIED_IN_AIR.key:
-            denied = [t for t, e in inj.detail.get("_texts", []) if "denied" in e.lower()]
             if self.adverse:
                 return False, "not denied: " + self._adverse_text(), None
-            if not denied:
+            if self.denied_at is None:
                 return False, "no DENIED reply seen", None
-            return True, "DENIED (not landed)", denied[0] - s0
+            return True, "DENIED (not landed)", self.denied_at - s0
         if r == F.OBEYED_UNSIGNED.key:
             if self.adverse:
                 return False, f"obeyed {self.obeyed} spoofed setpoints and: " + self._adverse_text(), None
@@ -781,11 +787,13 @@ class Campaign:
         self.departures: list[dict] = []
         self.touchdowns: list[float] = []
         self.hard_touchdowns: list[dict] = []
-        self.flights = 1
+        self.flights = 0
+        """Take-offs from the ground (a new flight after each landing)."""
         self.operator_landings = 0
         self.world.on_result = self._on_result
         self._last_tr = None
         self._last_ev = None
+        self._last_text = None
         self._prev_mode = Mode.WAIT
         self._from_ground = False
         self._lo = np.asarray(cfg.arena.volume_min_m) - profile.volume_margin_m
@@ -823,6 +831,10 @@ class Campaign:
         new_ev = _new_since(ev, self._last_ev)
         if ev:
             self._last_ev = ev[-1]
+        tx = w.link.texts_sent
+        new_tx = _new_since(tx, self._last_text)
+        if tx:
+            self._last_text = tx[-1]
         s = w.vehicle
         mode = ctrl.mode
         ap = w.autopilot
@@ -835,7 +847,7 @@ class Campaign:
                    or (mode is Mode.TAKEOFF and self._from_ground))
         departed = out_h or (below and not landing)
         normal = (mode in FLYING_MODES and ap.armed and ap.mode is ApMode.OFFBOARD and not booting)
-        return Snapshot(t, mode, new_tr, new_ev, ap.armed, ap.mode, ap.failsafes, booting, p.copy(), s.on_floor,
+        return Snapshot(t, mode, new_tr, new_ev, new_tx, ap.armed, ap.mode, ap.failsafes, booting, p.copy(), s.on_floor,
                         departed, normal)
 
     def _note_decisions(self, events: list) -> None:
@@ -935,6 +947,7 @@ class Campaign:
         for _, src, dst, _ in snap.new_transitions:
             if dst == Mode.TAKEOFF.value and src == Mode.ARM.value and snap.on_floor:
                 self._from_ground = True
+                self.flights += 1
             elif src == Mode.TAKEOFF.value or dst == Mode.FAILSAFE.value:
                 self._from_ground = False
         d = self.director
@@ -946,7 +959,6 @@ class Campaign:
             self.retired_controllers.append(ctrl)
             self.loop.controller = Controller(self.cfg, throws=0)
             self._last_tr = None
-            self.flights += 1
 
     def _direct(self, snap: Snapshot, inject: bool = True) -> None:
         d, t, w = self.director, snap.t, self.world
@@ -958,8 +970,6 @@ class Campaign:
             if inj.reaction == F.RENUMBER_ACCEPTED.key and counters is not None and watch.renumbered_at is None \
                     and counters["gcs.natnet.frames_received"] > watch.base["gcs.natnet.frames_received"]:
                 watch.renumbered_at = t
-            if inj.fault == "spoof_disarm":
-                inj.detail["_texts"] = [(tt, txt) for tt, _, txt in w.link.texts_sent[inj.detail["_texts_from"]:]]
             watch.on_tick(snap, counters)
             if inj.end_s is None:
                 self._maybe_stop(inj, watch, t)
@@ -977,7 +987,6 @@ class Campaign:
         if d.due(t):
             base = counters_of(self.loop, w, self.wires)
             inj = d.start(t, w, len(self.injections))
-            inj.detail["_texts_from"] = len(w.link.texts_sent)
             self.injections.append(inj)
             self.watch = Watch(inj, self.cfg, self.profile, base, snap)
             self._spoof_seen = None
