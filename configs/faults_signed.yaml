@@ -5,3 +5,5 @@ faults:
   - {fault: spoof_disarm_forced}
   - {fault: spoof_disarm}
   - {fault: spoof_setpoint}
+  - {fault: spoof_heartbeat}
+signing: true

@@ -79,7 +79,8 @@ REFUSED = R("refused", "refused by the vehicle at its edge (setpoint dropped and
                        "no mode change")
 DENIED_IN_AIR = R("denied_in_air", "DENIED by the vehicle (not landed; PX4 obeys a non-forced disarm only on "
                                    "the ground); no mode change")
-SIGNING_REJECTS = R("signing_rejects", "rejected by the vehicle's signing check and counted; no mode change")
+SIGNING_REJECTS = R("signing_rejects", "rejected by the receiver's signing check (unsigned) and counted; never "
+                                       "obeyed; no mode change")
 OBEYED_UNSIGNED = R("obeyed_unsigned", "obeyed by the vehicle (PX4 without signing takes any system's "
                                        "setpoints): each acts until our next setpoint; the flight rides through")
 OTHER_SYSTEM_IGNORED = R("other_system_ignored", "ignored by the GCS (counted as another system); no mode change")
@@ -109,7 +110,13 @@ class Fault:
 
     @property
     def directions(self) -> tuple[str, ...]:
-        return tuple(d for d in self.reactions if not d.startswith("signed:"))
+        """The link directions it has a stated reaction for (with signing on or off)."""
+        out: list[str] = []
+        for d in self.reactions:
+            base = d.split(":", 1)[1] if d.startswith("signed:") else d
+            if base not in out:
+                out.append(base)
+        return tuple(out)
 
     def reaction(self, direction: str, signed: bool) -> Reaction:
         if signed and f"signed:{direction}" in self.reactions:
@@ -182,7 +189,8 @@ CATALOGUE: dict[str, Fault] = {f.name: f for f in (
                                        "(idle thrust, zero rates) at 50 Hz for 0.5 s",
           {UP: OBEYED_UNSIGNED, f"signed:{UP}": SIGNING_REJECTS}, (0.5, 0.5)),
     Fault("spoof_heartbeat", "mavlink", "another vehicle (system 2) sends HEARTBEATs (disarmed, hold) at 10 Hz "
-                                        "for 0.5 s", {DOWN: OTHER_SYSTEM_IGNORED}, (0.5, 0.5)),
+                                        "for 0.5 s", {DOWN: OTHER_SYSTEM_IGNORED, f"signed:{DOWN}": SIGNING_REJECTS},
+          (0.5, 0.5)),
     Fault("vehicle_reboot", "vehicle", "the autopilot restarts (silent 1-3 s, then disarmed, hold, sequence "
                                        "and boot clock from zero); on the ground only",
           {"vehicle": REBOOT_RESTART}, (0.0, 0.0), ("ground",)),
@@ -255,6 +263,9 @@ class FaultProfile:
     description: str = setting("", doc="what the profile is for")
     config: str = setting("", doc="flight config (whole-file YAML) to fly with, relative to the profile file; "
                                   "'' = configs/default.yaml; gcs sitl --config overrides it")
+    signing: bool = setting(False, doc="fly with MAVLink 2 signing on both ends: the campaign makes a fresh random "
+                                       "key in a private temporary file (never in the repository or the summary) "
+                                       "and points mavlink.signing_key_file and sim.link.signing_key_file at it")
     faults: tuple[FaultEntry, ...] = setting((), doc="the faults and their shares")
     gap_s: tuple[float, float] = setting((0.1, 0.5), "s", 0.0, 60.0,
                                          doc="quiet time (uniform range) after one fault's observation ends and "
@@ -314,7 +325,8 @@ DETECTED_BY = {
     "oversized_junk": "GCS MAVLink garbage/bad_crc/truncated/unknown counters",
     "refused": "sim MAVLink setpoints_refused, the autopilot's refusal texts",
     "denied_in_air": "the autopilot's reply (STATUSTEXT 'Disarming denied'), autopilot armed",
-    "signing_rejects": "the vehicle's signing counters",
+    "signing_rejects": "signature_rejected counters (sim vehicle link up, GCS link down), the autopilot's setpoint "
+                       "and armed state",
     "obeyed_unsigned": "the autopilot's current setpoint after each step",
     "other_system_ignored": "GCS MAVLink other_system counter",
     "reboot_restart": "GCS event 'vehicle restarted' (time_boot_ms went back), controller transitions",
@@ -337,7 +349,7 @@ CONFIG_VALUES = {
     "oversized_junk": "",
     "refused": "",
     "denied_in_air": "",
-    "signing_rejects": "",
+    "signing_rejects": "mavlink.signing_key_file, sim.link.signing_key_file (profile: signing)",
     "obeyed_unsigned": "",
     "other_system_ignored": "mavlink.target_system",
     "reboot_restart": "mavlink.setpoint_prestream_s",

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.cli.fault_campaign import Campaign
+from gcs.cli.fault_campaign import Campaign, with_fresh_signing_key
 from gcs.config import config_with
 from sim_bridge import faults as F
 from sim_bridge import impair
@@ -80,9 +80,13 @@ def camp():
     c.close()
 
 
+SIGNED_CASES = [("spoof_disarm_forced", "up"), ("spoof_disarm", "up"), ("spoof_setpoint", "up"),
+                ("spoof_heartbeat", "down")]
+
+
 def test_catalogue_is_covered():
-    kinds = {f for f, _, _ in CASES}
-    assert kinds == set(F.FAULT_NAMES) - {"spoof_disarm_forced"}  # that one needs signing (memsign)
+    kinds = {f for f, _, _ in CASES} | {f for f, _ in SIGNED_CASES}
+    assert kinds == set(F.FAULT_NAMES)
 
 
 @pytest.mark.parametrize("fault, direction, phase", CASES)
@@ -116,3 +120,22 @@ def test_without_signing_a_forced_spoofed_disarm_drops_the_vehicle(camp):
     while not camp.world.vehicle.on_floor:
         camp.tick(inject=False)
     assert max(camp.touchdowns[-1:]) > 3.0  # a free fall from the hover height, not a landing
+
+
+@pytest.fixture(scope="module")
+def signed_camp(tmp_path_factory):
+    cfg = with_fresh_signing_key(_config(), tmp_path_factory.mktemp("key"))
+    profile = F.FaultProfile(faults=tuple(F.FaultEntry(fault=n) for n, _ in SIGNED_CASES), signing=True)
+    c = Campaign(cfg, profile, "signed", throws=10 ** 6, seed=12)
+    while c.loop.controller.mode.value != "hover":
+        assert c.tick(inject=False) and c.t < 30.0, "never reached the hover point"
+    yield c
+    c.close()
+
+
+@pytest.mark.parametrize("fault, direction", SIGNED_CASES)
+def test_with_signing_spoofs_are_rejected(signed_camp, fault, direction):
+    inj = signed_camp.inject(fault, direction, "hover")
+    assert inj.reaction == F.SIGNING_REJECTS.key
+    assert inj.met, inj.seen
+    assert signed_camp.world.autopilot.armed

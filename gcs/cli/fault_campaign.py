@@ -28,14 +28,18 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+import secrets
+import tempfile
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gcs.config import config_to_mapping
+from gcs.config import config_to_mapping, config_with
+from gcs.log import FlightLogWriter
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.transport import MemoryNetwork
 from gcs.loop import FlightLoop, percentiles
@@ -130,7 +134,7 @@ COUNTERS = {
 # =========================================================================== one injection
 
 COUNTING = (F.COUNTED.key, F.NONFINITE_BODY.key, F.REFUSED.key, F.OTHER_SYSTEM_IGNORED.key,
-            F.OVERSIZED_SKIPPED.key, F.OVERSIZED_JUNK.key)
+            F.OVERSIZED_SKIPPED.key, F.OVERSIZED_JUNK.key, F.SIGNING_REJECTS.key)
 """Reactions judged by a receiver's counter growing by at least the faulty datagrams."""
 
 
@@ -248,6 +252,10 @@ class Watch:
         d = inj.detail
         if inj.reaction == F.REFUSED.key:
             return ("sim.mavlink.setpoints_refused",), d.get("setpoints_rewritten", 0)
+        if inj.reaction == F.SIGNING_REJECTS.key:
+            if inj.direction == F.UP:
+                return ("sim.mavlink.signature_rejected",), d.get("injected", 0)
+            return ("gcs.mavlink.signature_rejected", "gcs.mavlink.other_system"), d.get("injected", 0)
         if inj.fault == "spoof_heartbeat":
             return ("gcs.mavlink.other_system",), d.get("injected", 0)
         if inj.reaction == F.OVERSIZED_SKIPPED.key:
@@ -335,6 +343,8 @@ class Watch:
                 return False, f"counted {got}/{need}, but: " + self._adverse_text(), None
             if self.first_counted_at is None:
                 return False, f"counted only {got} of {need} ({', '.join(names)})", None
+            if r == F.SIGNING_REJECTS.key and self.obeyed:
+                return False, f"counted {got}, but {self.obeyed} spoofed setpoint(s) reached the autopilot", None
             extra = ""
             if r == F.REFUSED.key:
                 extra = f", {inj.detail.get('commands_refused', 0)} command(s) refused"
@@ -444,11 +454,6 @@ class Watch:
                 return False, "the GCS did not see the restart", None
             ok, txt = self._back_to_normal()
             return ok, f"restart seen {restarts[0] - boot_end:.3f} s after the boot; {txt}", restarts[0] - boot_end
-        if r == F.SIGNING_REJECTS.key:
-            rejected = inj.detail.get("rejected", 0)
-            if self.adverse:
-                return False, "not rejected: " + self._adverse_text(), None
-            return rejected > 0, f"rejected {rejected}", None
         return False, f"no check for reaction {r}", None
 
 
@@ -718,6 +723,14 @@ class Director:
         inj.end_s = t
 
 
+def _scrubbed(mapping: dict) -> dict:
+    """The config for the summary, without key file paths (the key's whereabouts are nobody's business)."""
+    out = {}
+    for k, v in mapping.items():
+        out[k] = _scrubbed(v) if isinstance(v, dict) else ("(set)" if k == "signing_key_file" and v else v)
+    return out
+
+
 def _server_frame_number(world) -> int:
     """The number of the NatNet server's last frame (before the campaign's renumbering): it numbers
     the frames it withholds (lost on the wire) too."""
@@ -726,8 +739,8 @@ def _server_frame_number(world) -> int:
 
 
 def _signing_on(cfg: SitlConfig) -> bool:
-    """Whether this flight config runs MAVLink signing on both ends (not in this tree yet: never)."""
-    return False
+    """Whether this flight runs MAVLink signing on both ends (the spoofs' stated reactions differ)."""
+    return bool(cfg.mavlink.signing_key_file and cfg.sim.link.signing_key_file)
 
 
 # =========================================================================== the run
@@ -762,6 +775,8 @@ class Campaign:
         r_dir, r_md, r_mu, r_vd, r_vu = (np.random.default_rng(x) for x in ss.spawn(5))
         net = MemoryNetwork()
         sm, sl = cfg.sim.mocap, cfg.sim.link
+        if sm.transport != "unicast":
+            raise ValueError("the fault campaign impairs the unicast NatNet path: set sim.mocap.transport: unicast")
         self.world: Any = None
         clock = self._world_time
         mocap_up = impair.ImpairedTransport(net.endpoint((sm.server_ip, sm.command_port)), clock, r_mu, "mocap_up")
@@ -1108,25 +1123,36 @@ class Campaign:
                       rejected_vehicle_poses=self.loop.stats.rejected_vehicle_poses,
                       rejected_ball_samples=self.loop.stats.rejected_ball_samples),
             counters=counters_of(self.loop, self.world, self.wires),
-            sim_config=config_to_mapping(self.cfg.sim),
+            sim_config=_scrubbed(config_to_mapping(self.cfg.sim)),
         )
+
+
+def with_fresh_signing_key(cfg: SitlConfig, folder: Path) -> SitlConfig:
+    """``cfg`` with signing on at both ends, with a new random key in a private file in ``folder``."""
+    key = folder / "signing.key"
+    key.touch(mode=0o600)
+    key.write_text(secrets.token_hex(32) + "\n")
+    return config_with(cfg, mavlink__signing_key_file=str(key), sim__link__signing_key_file=str(key))
 
 
 def run_fault_campaign(cfg: SitlConfig, profile: F.FaultProfile, profile_name: str, throws: int, seed: int,
                        timeout_s: float, log_path: str | None = None, quiet: bool = True) -> dict:
     """Fly ``throws`` throws in lockstep with the profile's faults injected; the JSON summary."""
-    flight_log = None
-    if log_path:
-        from gcs.log import FlightLogWriter
-        flight_log = FlightLogWriter(log_path)
-    camp = Campaign(cfg, profile, profile_name, throws, seed, flight_log=flight_log, quiet=quiet)
-    try:
-        camp.run(timeout_s)
-    finally:
-        if flight_log is not None:
-            flight_log.close()
-        camp.close()
-    return camp.summary()
+    with tempfile.TemporaryDirectory(prefix="gcs-faults-") as tmp:
+        if profile.signing:
+            cfg = with_fresh_signing_key(cfg, Path(tmp))
+        flight_log = FlightLogWriter.from_config(log_path, cfg.log) if log_path else None
+        camp = Campaign(cfg, profile, profile_name, throws, seed, flight_log=flight_log, quiet=quiet)
+        try:
+            camp.run(timeout_s)
+        finally:
+            if flight_log is not None:
+                flight_log.close()
+            camp.close()
+        summary = camp.summary()
+    if profile.signing:  # the key file is gone with the temporary directory; its path means nothing
+        summary["rules"]["signing_key"] = "a fresh random key for this run"
+    return summary
 
 
 def print_summary(s: dict) -> None:
@@ -1193,7 +1219,6 @@ def combined_table(summaries: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import json
-    from pathlib import Path
 
     p = argparse.ArgumentParser(prog="gcs faults", description="sum fault-campaign summaries (gcs sitl --faults "
                                                                 "--json) into one Markdown table")

@@ -46,22 +46,29 @@ def main(argv: list[str] | None = None) -> int:
         print("gcs fly: --duration must be > 0 s", file=sys.stderr)
         return 2
     from gcs.io.mavlink import MavlinkLink
+    from gcs.io.signing import SigningKeyError, SigningMismatchError
     from gcs.log import FlightLogWriter, TlogWriter
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     os.makedirs(cfg.mavlink.tlog_dir, exist_ok=True)
     log_path = a.log or os.path.join(cfg.mavlink.tlog_dir, f"flight-{stamp}.jsonl")
     tlog_path = os.path.join(cfg.mavlink.tlog_dir, f"flight-{stamp}.tlog")
-    tlog = TlogWriter(tlog_path)
     try:
-        link = MavlinkLink.from_config(cfg, tlog=tlog)
-    except OSError as exc:
-        tlog.close()
+        link = MavlinkLink.from_config(cfg)  # a bad signing key is refused before any file is made
+    except (OSError, SigningKeyError) as exc:
         print(f"gcs fly: cannot open the MAVLink link: {exc}", file=sys.stderr)
         return 2
+    link.tlog = tlog = TlogWriter(tlog_path)
     print(f"gcs fly: MAVLink {cfg.mavlink.url}, NatNet {cfg.natnet.server_ip}:{cfg.natnet.command_port}, "
           f"log {log_path}, tlog {tlog_path}", flush=True)
-    if not preflight(cfg, link, a.skip_preflight):
+    try:
+        passed = preflight(cfg, link, a.skip_preflight)
+    except SigningMismatchError as exc:
+        link.close()
+        tlog.close()
+        print(f"gcs fly: {exc}", file=sys.stderr)
+        return 2
+    if not passed:
         link.close()
         tlog.close()
         return EXIT_PREFLIGHT_REFUSED
@@ -78,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         tlog.close()
         print(f"gcs fly: cannot open the NatNet link: {exc}", file=sys.stderr)
         return 2
-    flog = FlightLogWriter(log_path)
+    flog = FlightLogWriter.from_config(log_path, cfg.log)
     controller = Controller(cfg, throws=a.throws)
     loop = FlightLoop(cfg, natnet, link, controller, flight_log=flog)
     interrupts = [0]
@@ -99,14 +106,22 @@ def main(argv: list[str] | None = None) -> int:
         if out.event:
             print(f"[{time.strftime('%H:%M:%S')}] {out.event}", flush=True)
 
+    problem: list[str | None] = [None]
+
+    def should_stop() -> bool:
+        problem[0] = link.signing_problem(time.monotonic())  # run_realtime's clock
+        return interrupts[0] > 1 or controller.mode is Mode.DONE or problem[0] is not None
+
     try:
-        run_realtime(loop, a.duration, lambda: interrupts[0] > 1 or controller.mode is Mode.DONE,
-                     on_tick=on_tick)
+        run_realtime(loop, a.duration, should_stop, on_tick=on_tick)
     finally:
         flog.close()
         link.close()
         tlog.close()
         natnet.close()
+    if problem[0] is not None:
+        print(f"gcs fly: {problem[0]}", file=sys.stderr)
+        return 2
     lat, rep = percentiles(loop.stats.latency_ms), percentiles(loop.stats.replan_ms)
     print(f"gcs fly: {loop.stats.ticks} ticks, latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
           f"replan p50 {rep['p50']} ms p99 {rep['p99']} ms; {controller.stats}")
@@ -114,7 +129,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def preflight(cfg, link, skip: bool) -> bool:
-    """Read the parameters, print them beside the config's limits; False when the flight is refused."""
+    """Read the parameters, print them beside the config's limits; False when the flight is refused.
+
+    Raises SigningMismatchError when signing is why the vehicle does not answer."""
     from gcs.io.mavlink import read_parameters
     from gcs.mission.preflight import PARAMETERS, check_parameters, refusal, table
 
@@ -122,6 +139,10 @@ def preflight(cfg, link, skip: bool) -> bool:
     print(f"gcs fly: preflight: reading {', '.join(PARAMETERS)}", flush=True)
     got = read_parameters(link, PARAMETERS, link_wait_s=pc.link_wait_s, timeout_s=pc.read_timeout_s,
                           attempts=pc.read_attempts)
+    problem = link.signing_problem(time.monotonic())  # read_parameters' clock
+    if problem is not None:
+        from gcs.io.signing import SigningMismatchError
+        raise SigningMismatchError(problem)  # the reason no heartbeat or parameter came
     if not got.heartbeat:
         print(f"gcs fly: preflight: no HEARTBEAT from system {cfg.mavlink.target_system} within "
               f"{pc.link_wait_s:g} s", flush=True)
