@@ -17,10 +17,10 @@ position against ``arena.volume_min_m`` / ``volume_max_m``, with the
 profile's margin; below the volume's floor only while on the ground, taking
 off from it, landing or in FAILSAFE), hard touch-downs, and hits. Throws lost
 to a fault: a throw not hit while the fault was active at some time from
-``attribution_before_release_s`` before its release to its end; among them,
-those whose fault had ended before the release are the ones the target says
-must not exist (no hit lost to a fault that ended before the interception
-began).
+``attribution_before_release_s`` before its release to its end, or released
+while the fault's reaction was still under way; among them, those whose
+fault had ended before the release are the ones the target says must not
+exist (no hit lost to a fault that ended before the interception began).
 """
 
 from __future__ import annotations
@@ -70,7 +70,8 @@ class Wires:
     mavlink_up: impair.ImpairedTransport  # the sim's vehicle reads setpoints and commands
 
     def get(self, link: str, direction: str) -> impair.ImpairedTransport:
-        return getattr(self, f"{link}_{direction}")
+        return {("mocap", F.DOWN): self.mocap_down, ("mocap", F.UP): self.mocap_up,
+                ("mavlink", F.DOWN): self.mavlink_down, ("mavlink", F.UP): self.mavlink_up}[(link, direction)]
 
     def all(self) -> tuple[impair.ImpairedTransport, ...]:
         return self.mocap_down, self.mocap_up, self.mavlink_down, self.mavlink_up
