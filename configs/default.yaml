@@ -65,6 +65,7 @@ controller:
   yaw_gain_per_s: 2.0  # yaw-rate law holding yaw; 1/s; range [0.0, 50.0]
   yaw_setpoint_deg: 0.0  # yaw to hold (arena frame, from x towards y); deg; range [-180.0, 180.0]
   hover_position_gain: 1.8  # near the hover point, scale of the linear hover law; range [0.0, 10.0]
+  clock_jump_s: 1.0  # host time between ticks beyond this (or backwards) is a clock step: the loop clock absorbs it as one tick and logs it; s; range [0.2, 60.0]
 
 # Ball estimator (filterpy) settings.
 ball:
@@ -111,6 +112,7 @@ mission:
   scan_steps_per_tick: 1  # steps of the interception-time scan per tick (a step: the candidates, the reach screen and split search, or one full plan); 1 keeps each tick to about one plan's work; range [1, 100]
   ball_arena_margin_m: 3.0  # the ball's arena: the flight volume grown by this horizontally; a predicted ball outside it and moving away has left the arena (ends the throw); m; range [0.0, 100.0]
   track_match_m: 0.3  # a restarted ball track this close to the throw's prediction continues the throw (same id); farther away it is a new throw; m; range (0.0, 10.0]
+  failsafe_land_after_s: 1.0  # in FAILSAFE with the mocap track gone: hold on the dead-reckoned state this long, then level and ask the autopilot to LAND (the estimate is not predicted further); s; range [0.1, 30.0]
   throws: 0  # land after this many throws (0 = until stopped); range [0, 100000]
 
 # Files written during a flight (besides the .tlog).

@@ -111,7 +111,9 @@ class World:
         self.params = QuadParams.from_config(cfg)
         start = initial_state or QuadState.at_rest(sv.start_position_m)
         self.quad = Quad(self.params, start)
-        self.autopilot = Autopilot.from_config(self.params, cfg.sim.autopilot, sv.body_rate_limit_radps)
+        self._boot_s = 0.0  # world time of the autopilot's (last) boot: its own clock starts there
+        self._booting_until: float | None = None
+        self.reboots = 0
 
         def endpoint(given: DatagramTransport | None, addr: tuple[str, int]) -> DatagramTransport:
             if given is not None:
@@ -120,7 +122,6 @@ class World:
             self._owned.append(t)
             return t
 
-        signing = signing_from_file(sl.signing_key_file, accept_unsigned_names=sl.signing_accept_unsigned)
         mav_t = endpoint(mavlink_transport, parse_address(sl.bind_address))
         try:
             mocap_t = endpoint(mocap_transport, (sm.server_ip, sm.command_port))
@@ -129,10 +130,7 @@ class World:
             raise
         self.ned_from_arena = np.asarray(cfg.arena.ned_from_arena, dtype=float)
         self.arena_from_mocap = np.asarray(cfg.natnet.arena_from_mocap, dtype=float)
-        self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
-                                gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
-                                attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
-                                target_rate_hz=sl.target_rate_hz, signing=signing)
+        self._boot_vehicle(mav_t)
         multicast = sm.transport == "multicast"
         try:  # in UDP, the server opens and sets up its own multicast sender
             mocap_data_t = endpoint(None, (sm.server_ip, 0)) if multicast and network is not None else None
@@ -221,6 +219,43 @@ class World:
         e.g. the hover input so the command delay line does not start empty."""
         self.quad.reset(state, hold_input)
 
+    def _boot_vehicle(self, mav_t: DatagramTransport) -> None:
+        """A fresh autopilot and MAVLink endpoint: disarmed, in hold, sequence numbers from zero,
+        the signing key read again (its replay state starts over, as a rebooted PX4's does)."""
+        sv, sl = self.cfg.sim.vehicle, self.cfg.sim.link
+        signing = signing_from_file(sl.signing_key_file, accept_unsigned_names=sl.signing_accept_unsigned)
+        self.autopilot = Autopilot.from_config(self.params, self.cfg.sim.autopilot, sv.body_rate_limit_radps)
+        self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
+                                gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
+                                attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
+                                target_rate_hz=sl.target_rate_hz, signing=signing)
+
+    def reboot_vehicle(self, boot_s: float) -> None:
+        """The autopilot restarts now: motors off and nothing read or sent for boot_s, then it
+        boots disarmed in hold, with its MAVLink sequence and boot clock (time_boot_ms) from zero.
+        In the air that drops the vehicle, as a real reboot would."""
+        if not (math.isfinite(boot_s) and boot_s >= 0.0):
+            raise ValueError(f"reboot_vehicle: boot_s must be finite and >= 0 s, got {boot_s!r}")
+        self._booting_until = self.t_s + float(boot_s)
+        self.reboots += 1
+
+    @property
+    def vehicle_booting(self) -> bool:
+        """True while a rebooting autopilot is silent."""
+        return self._booting_until is not None
+
+    def _boot_step(self, t: float) -> bool:
+        """While booting: drop what arrives, motors off. Returns True while still booting."""
+        if t < self._booting_until - 1e-9:
+            while self.link.transport.recvfrom() is not None:
+                pass
+            self.quad.command(t, QuadInput())
+            return True
+        self._booting_until = None
+        self._boot_s = t
+        self._boot_vehicle(self.link.transport)
+        return False
+
     # ---------------------------------------------------------------- throws
 
     def throw_now(self, hold_s: float | None = None) -> Throw:
@@ -307,7 +342,8 @@ class World:
         self.hits += hit
         self._phase = "idle"
         self._entry_dist = None
-        self.link.send_text(self.t_s, Severity.NOTICE, res.text)
+        if not self.vehicle_booting:
+            self.link.send_text(self.t_s - self._boot_s, Severity.NOTICE, res.text)
         if self.results_file:
             try:
                 with open(self.results_file, "a") as fh:
@@ -406,12 +442,15 @@ class World:
         """One physics step from t to t + dt, with all I/O due at t."""
         t = self.t_s
         s0 = self.quad.state
-        self.link.poll(t, s0)
+        booting = self._booting_until is not None and self._boot_step(t)
+        tv = t - self._boot_s  # the autopilot's own clock: time since its boot
+        if not booting:
+            self.link.poll(tv, s0)
+            u, texts = self.autopilot.update(tv, s0)
+            if texts:
+                self.link.emit(tv, texts)
+            self.quad.command(t, u)
         self.mocap.service(t)
-        u, texts = self.autopilot.update(t, s0)
-        if texts:
-            self.link.emit(t, texts)
-        self.quad.command(t, u)
 
         h0 = s0.hit_point_m(self.params.hit_offset_m)
         b0 = self.ball
@@ -447,7 +486,8 @@ class World:
         if self._phase == "hold" and self._k >= self._release_k:
             self._release()
         t1 = self.t_s
-        self.link.send_telemetry(t1, s1)
+        if not booting:
+            self.link.send_telemetry(t1 - self._boot_s, s1)
         self._mocap_tick(t1)
         self._auto_throw()
 
