@@ -114,7 +114,7 @@ def main() -> None:
     minutes = Minutes(a.every)
     print(f"soak: {a.sim_minutes:g} simulated minutes in lockstep, seed {a.seed}, signing "
           f"{'on' if a.signing else 'off'}, flight log {'on' if a.log else 'off'}; planner warm-up "
-          f"{warm['seconds']:.1f} s; RSS before {rss_before:.1f} MB",
+          f"{warm.seconds:.1f} s; RSS before {rss_before:.1f} MB",
           flush=True)
     holder: dict = {}
 
@@ -129,7 +129,7 @@ def main() -> None:
     minutes.finish(holder["loop"], holder["world"])
     rows = minutes.rows
     first, last = rows[0], rows[-1]
-    warm = rows[1] if len(rows) > 1 else rows[0]
+    second = rows[1] if len(rows) > 1 else rows[0]
     keys = ("p50_ms", "p99_ms", "max_ms", "cpu_p50_ms", "cpu_p99_ms", "ticks")
     end_rss = rss_mb()
     out = dict(sim_minutes=a.sim_minutes, seed=a.seed, signing=a.signing, flight_log=a.log, wall_s=wall,
@@ -140,7 +140,7 @@ def main() -> None:
                tick_ms=dict(first_minute={k: first[k] for k in keys}, last_minute={k: last[k] for k in keys},
                             p99_last_over_first=last["p99_ms"] / first["p99_ms"],
                             cpu_p99_last_over_first=last["cpu_p99_ms"] / first["cpu_p99_ms"],
-                            p99_second_over_first=warm["p99_ms"] / first["p99_ms"]),
+                            p99_second_over_first=second["p99_ms"] / first["p99_ms"]),
                objects=dict(after_first_minute=first["objects"], end=last["objects"]),
                throws=summary["throws"], hits=summary["hits"], attempted=summary["attempted"],
                tick_latency_ms=summary["tick_latency_ms"], replan_ms=summary["replan_ms"],

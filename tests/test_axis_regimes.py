@@ -22,7 +22,7 @@ import pytest
 from gcs.planning import axis as ax
 from gcs.planning import family as fam
 from gcs.planning import roots
-from gcs.planning._jit import JIT_ENABLED, interpreted
+from gcs.jit import JIT_ENABLED, interpreted
 from gcs.planning import intercept, intercept_batch, reachable_interval, to_rest, to_rest_duration
 
 SEED = 4711

@@ -431,3 +431,21 @@ def test_a_restart_inside_a_flight_keeps_the_drag_estimate_and_a_new_throw_does_
     ts2, tr2 = flight(k, np.arange(0.0, 0.05, 0.005))
     feed(est, t + 0.005 + ts2, tr2[:, :3])
     assert est.state.drag == pytest.approx(est.config.drag_prior_per_m, abs=0.02)
+
+
+def test_the_compiled_prediction_grid_is_the_float_rk4():
+    """propagate_ball's grid (compiled) equals the same RK4 step iterated on Python floats, both signs."""
+    from gcs.estimation.ball import _rk4_floats, propagate_ball
+
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        p, v, k = rng.uniform(-2, 2, 3), rng.uniform(-8, 8, 3), float(rng.uniform(0.0, 0.2))
+        step = 0.01
+        for sign, n in ((1.0, 81), (-1.0, 21)):  # backwards the drag model diverges: a short span
+            dt = sign * np.arange(0, n) * step  # on grid points: no partial step
+            got_p, got_v = propagate_ball(p, v, k, dt, 9.81, step)
+            s = (*map(float, p), *map(float, v))
+            for j in range(n):
+                assert np.allclose(got_p[j], s[:3], rtol=1e-12, atol=1e-12)
+                assert np.allclose(got_v[j], s[3:], rtol=1e-12, atol=1e-12)
+                s = _rk4_floats(*s, k, 9.81, sign * step)

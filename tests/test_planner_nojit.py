@@ -22,7 +22,7 @@ SUBSET = ["test_axis_ruckig.py", "test_axis_closed_forms.py", "test_axis_bad_inp
 
 def test_interpreted_source_passes_the_planner_subset():
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
-    probe = subprocess.run([sys.executable, "-c", "from gcs.planning._jit import JIT_ENABLED; print(JIT_ENABLED)"],
+    probe = subprocess.run([sys.executable, "-c", "from gcs.jit import JIT_ENABLED; print(JIT_ENABLED)"],
                            env=env, capture_output=True, text=True, timeout=120)
     assert probe.stdout.strip() == "False", probe.stderr
     r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-p", "no:cacheprovider", "-p", "no:xdist",

@@ -18,7 +18,7 @@ import pytest
 from gcs.planning import (AxisBounds, PlanStatus, VehicleLimits, axis_bounds, intercept, plan_with_bounds,
                           reachable_interval, to_rest)
 from gcs.planning import axis, search
-from gcs.planning._jit import JIT_ENABLED
+from gcs.jit import JIT_ENABLED
 from gcs.planning.family import reach, upper_bound_to_reach
 
 LIM = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(60.0, 80.0, 50.0), omega_max=8.0, g=9.81)

@@ -197,3 +197,35 @@ def test_candidates_in_the_past_are_never_chosen():
     ch = _run(scan, 0.5)                       # planned 0.5 s later: 0.40..0.50 are gone
     assert ch.t_hat_s > 0.5 and ch.planned_at_s == 0.5
     assert all(t > 0.5 for t, (ok, _, _) in ((times[i], p) for i, p in ch.plans.items()))
+
+
+def test_the_compiled_screen_agrees_with_each_axis_reach_interval():
+    """reach_screen (one compiled loop) against the per-axis reachable intervals at the outer bounds,
+    on seeded random states and candidates (targets near the edges included)."""
+    from gcs.planning import VehicleLimits, reach_screen, reachable_interval
+
+    lim = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(60.0, 80.0, 100.0), omega_max=12.0, g=9.81)
+    lateral = float(np.sqrt(lim.a_max ** 2 - lim.g ** 2))
+    lo = [-lateral, -lateral, lim.a_min - lim.g]
+    hi = [lateral, lateral, lim.a_max - lim.g]
+    rng = np.random.default_rng(5)
+    inside = 0
+    for _ in range(60):
+        p0, v0, a0 = rng.uniform(-1, 1, 3) + [0, 0, 1.5], rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)
+        dt = rng.uniform(0.0, 1.5, 40)
+        tg = p0 + rng.uniform(-4, 4, (40, 3))
+        ok, margin = reach_screen(p0, v0, a0, dt, tg, lim)
+        ref_ok = np.ones(40, dtype=bool)
+        ref_m = np.full(40, np.inf)
+        for k in range(3):
+            q_lo, q_hi = reachable_interval(p0[k], v0[k], a0[k], dt, lo[k], hi[k], lim.j_max[k])
+            ref_m = np.minimum(ref_m, np.minimum(tg[:, k] - q_lo, q_hi - tg[:, k]) / np.maximum(q_hi - q_lo, 1e-9))
+            ref_ok &= (tg[:, k] >= q_lo) & (tg[:, k] <= q_hi)
+        assert np.array_equal(ok, ref_ok)
+        np.testing.assert_allclose(margin, ref_m, rtol=0, atol=1e-12)
+        inside += int(ok.sum())
+    assert 100 < inside < 60 * 40 - 100  # both verdicts exercised
+    with pytest.raises(ValueError):
+        reach_screen(p0, v0, a0, dt[:3], tg, lim)
+    with pytest.raises(ValueError):
+        reach_screen(p0, v0, a0, -dt, tg, lim)

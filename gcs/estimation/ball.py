@@ -29,6 +29,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from gcs.config import BallConfig, default_config
+from gcs.jit import entry, kernel
 
 __all__ = ["BallEstimator", "BallState", "UpdateResult", "UpdateStatus", "NoTrackError",
            "propagate_ball", "ball_accel", "DRAG_CARRY_S"]
@@ -112,6 +113,25 @@ def _rk4_floats(px: float, py: float, pz: float, vx: float, vy: float, vz: float
             vz + d * (a1z + 2.0 * a2z + 2.0 * a3z + a4z))
 
 
+_rk4_step = kernel(_rk4_floats)  # the same step compiled, for the grid below
+
+
+@entry
+def _rk4_grid(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k: float, g: float, h: float,
+              n: int) -> np.ndarray:
+    """(n + 1, 6) states on a fixed grid of step h from the first (compiled: the prediction's
+    sequential part, some 100 steps per second of flight, costs microseconds instead of a millisecond)."""
+    grid = np.empty((n + 1, 6))
+    s = (px, py, pz, vx, vy, vz)
+    for c in range(6):
+        grid[0, c] = s[c]
+    for j in range(1, n + 1):
+        s = _rk4_step(s[0], s[1], s[2], s[3], s[4], s[5], k, g, h)
+        for c in range(6):
+            grid[j, c] = s[c]
+    return grid
+
+
 def _rk4_arrays(p: np.ndarray, v: np.ndarray, k: float, g: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One RK4 step for many states at once: p, v (M, 3), per-state step h (M, 1) [s]."""
     a1 = ball_accel(v, k, g)
@@ -142,13 +162,7 @@ def propagate_ball(position_m: np.ndarray, velocity_mps: np.ndarray, drag_per_m:
             continue
         span = np.abs(dt[mask])
         n = int(math.ceil(float(span.max()) / step_s))
-        grid = np.empty((n + 1, 6))
-        s = (*p0, *v0)
-        grid[0] = s
-        h = sign * step_s
-        for j in range(1, n + 1):
-            s = _rk4_floats(*s, k, g_mps2, h)
-            grid[j] = s
+        grid = _rk4_grid(*p0, *v0, k, float(g_mps2), sign * step_s, n)
         idx = np.minimum((span / step_s).astype(int), max(n - 1, 0))
         rem = (sign * (span - idx * step_s))[:, None]
         p, v = _rk4_arrays(grid[idx, :3], grid[idx, 3:], k, g_mps2, rem)

@@ -42,7 +42,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from gcs.planning import InterceptionPlan, VehicleLimits, Volume, plan_interception, reachable_interval
+from gcs.planning import InterceptionPlan, VehicleLimits, Volume, plan_interception, reach_screen
 from gcs.planning.spatial import split_feasible
 
 STRATEGIES = ("middle", "earliest", "lowest_speed", "largest_margin")
@@ -124,27 +124,11 @@ def candidate_times(now_s: float, predict: Predictor, floor_height_m: float, ste
             return times[:end], pos[:end]
 
 
-def _outer_bounds(limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis acceleration bounds no effort split can exceed (for the screen)."""
-    lateral = math.sqrt(limits.a_max ** 2 - limits.g ** 2)
-    lo = np.array([-lateral, -lateral, limits.a_min - limits.g])
-    hi = np.array([lateral, lateral, limits.a_max - limits.g])
-    return lo, hi
-
-
 def screen(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, dt_s: np.ndarray, targets: np.ndarray,
            limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised necessary check: (reachable mask, normalised margin) for targets at dt_s from now."""
-    lo, hi = _outer_bounds(limits)
-    margin = np.full(len(dt_s), np.inf)
-    ok = np.ones(len(dt_s), dtype=bool)
-    for k in range(3):
-        q_lo, q_hi = reachable_interval(p0[k], v0[k], a0[k], dt_s, lo[k], hi[k], limits.j_max[k])
-        span = np.maximum(q_hi - q_lo, 1e-9)
-        m = np.minimum(targets[:, k] - q_lo, q_hi - targets[:, k]) / span
-        margin = np.minimum(margin, m)
-        ok &= (targets[:, k] >= q_lo) & (targets[:, k] <= q_hi)
-    return ok, margin
+    """Vectorised necessary check: (reachable mask, normalised margin) for targets at dt_s from now
+    (:func:`gcs.planning.reach_screen`, one compiled loop)."""
+    return reach_screen(p0, v0, a0, dt_s, targets, limits)
 
 
 def _check_candidates(times_s: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,7 @@
 
 The axis is a triple integrator ``q''' = j`` with ``|j| <= j_max`` and ``a_lo <= q'' <= a_hi``
 (``a_lo < 0 < a_hi``), no velocity bound (paper Sections III-IV). The maths lives in one place
-each, as compiled kernels (:mod:`gcs.planning._jit`):
+each, as compiled kernels (:mod:`gcs.jit`):
 
 * :mod:`gcs.planning.family`: the family of candidate maneuvers, its arcs, reach and closed forms;
 * :mod:`gcs.planning.roots`: the to-rest and interception root-finds (and their references);
@@ -11,7 +11,7 @@ each, as compiled kernels (:mod:`gcs.planning._jit`):
 
 This module validates input (a ValueError naming the argument), converts, and assembles results.
 Validation runs inside the kernels on the scalar paths (the named error is then built here), and
-the scalar paths call the compiled code without numba's type dispatch (``_jit.FloatEntries``), so
+the scalar paths call the compiled code without numba's type dispatch (``gcs.jit.FloatEntries``), so
 a good call costs one compiled call and one small object that keeps the kernel's tuple.
 """
 
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from gcs.planning import batch
-from gcs.planning._jit import FloatEntries, entry, kernel
+from gcs.jit import FloatEntries, entry, kernel
 from gcs.planning.maneuver import AxisManeuver, compact_arcs, from_kernel
 from gcs.planning.roots import intercept_solution, to_rest_solution
 

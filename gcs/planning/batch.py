@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.planning._jit import entry
+from gcs.jit import entry
 from gcs.planning.family import end_position, pre_arc, reach
 from gcs.planning.roots import intercept_solution, to_rest_solution
 
@@ -56,3 +56,24 @@ def reach_batch(q0, v0, a0, t_hat, lo, hi, J):
     for i in range(n):
         q_lo[i], q_hi[i] = reach(q0[i], v0[i], a0[i], t_hat[i], lo[i], hi[i], J[i])
     return q_lo, q_hi
+
+
+@entry
+def reach_screen_batch(st, dt, targets, lo, hi, J):
+    """(ok, margin) per candidate: is targets[i] inside the reachable box at dt[i] from state st
+    (9: p, v, a) with per-axis acceleration bounds lo, hi (3) and jerks J (3); margin is the
+    smallest per-axis distance to the box's faces over the box's width (negative outside)."""
+    n = dt.shape[0]
+    ok = np.ones(n, dtype=np.bool_)
+    margin = np.full(n, np.inf)
+    for i in range(n):
+        for k in range(3):
+            q_lo, q_hi = reach(st[k], st[3 + k], st[6 + k], dt[i], lo[k], hi[k], J[k])
+            x = targets[i, k]
+            span = max(q_hi - q_lo, 1e-9)
+            m = min(x - q_lo, q_hi - x) / span
+            if m < margin[i]:
+                margin[i] = m
+            if not (q_lo <= x <= q_hi):
+                ok[i] = False
+    return ok, margin

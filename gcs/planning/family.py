@@ -31,14 +31,14 @@ while the opposite bound is not reached) and final position P = G / J^2, where
 
 Per saturation regime this is a polynomial in a suitable variable (R1..R4 below), which the
 to-rest root-find uses. Every function here is a compiled kernel on Python floats (see
-:mod:`gcs.planning._jit`); the batch paths loop over them, so each formula exists once.
+:mod:`gcs.jit`); the batch paths loop over them, so each formula exists once.
 """
 
 from __future__ import annotations
 
 import math
 
-from gcs.planning._jit import kernel
+from gcs.jit import kernel
 
 
 @kernel

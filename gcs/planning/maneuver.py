@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.planning._jit import interpreted, kernel
+from gcs.jit import interpreted, kernel
 from gcs.planning.family import advance as _advance_kernel
 
 _advance = interpreted(_advance_kernel)  # the same formula, run on numpy arrays and single floats here

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from gcs.planning._jit import kernel
+from gcs.jit import kernel
 from gcs.planning.family import (dg_du, end_position, end_residual_scale, family_arcs, g_of_u, intercept_bracket,
                                  norm_consts, pos_slope_n, position_at, pre_arc, r1_fdf, r2_fdf, r3_fdf, r4_coeffs,
                                  r4_fdf, reach, u_min)

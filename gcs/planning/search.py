@@ -63,7 +63,7 @@ import math
 
 import numpy as np
 
-from gcs.planning._jit import entry, kernel
+from gcs.jit import entry, kernel
 from gcs.planning.family import advance, reach, upper_bound_to_reach
 from gcs.planning.maneuver import N_ARCS, compact_arcs
 from gcs.planning.roots import intercept_solution

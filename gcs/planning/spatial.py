@@ -36,7 +36,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gcs.planning import search
+from gcs.planning import batch, search
 from gcs.planning.axis import AxisManeuver, to_rest
 from gcs.planning.maneuver import from_kernel
 from gcs.planning.search import CZ_MARGIN, MAX_JERK_REDUCTIONS
@@ -366,6 +366,28 @@ def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bound
     shift = math.dist(o[search.O_AIM:search.O_AIM + 3], tg.tolist())
     return _plan_from(o, st, t, limits, "fixed split (best effort)", f"fixed split, aim moved {100 * shift:.1f} cm "
                       "into reach", "the fixed split"), shift
+
+
+def reach_screen(p0: Any, v0: Any, a0: Any, dt_s: np.ndarray, targets: np.ndarray,
+                 limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised necessary check for many (dt, target) pairs: (reachable mask, normalised margin).
+
+    Each axis alone at the accelerations no effort split can exceed (lateral sqrt(a_max^2 - g^2),
+    vertical a_min - g .. a_max - g) and full jerk: a target outside that box is out of reach for
+    any split. The margin is the smallest per-axis distance to the box's faces over its width.
+    One compiled loop (:func:`gcs.planning.batch.reach_screen_batch`) for all candidates.
+    """
+    st = np.concatenate([np.asarray(x, dtype=float).reshape(3) for x in (p0, v0, a0)])
+    dt = np.ascontiguousarray(np.asarray(dt_s, dtype=float).ravel())
+    tg = np.ascontiguousarray(np.asarray(targets, dtype=float).reshape(-1, 3))
+    if tg.shape[0] != dt.shape[0]:
+        raise ValueError(f"reach_screen: {dt.shape[0]} times and {tg.shape[0]} targets")
+    if not (np.all(np.isfinite(st)) and np.all(np.isfinite(dt)) and np.all(np.isfinite(tg)) and np.all(dt >= 0.0)):
+        raise ValueError("reach_screen: finite state and targets, times >= 0 s")
+    lateral = math.sqrt(max(limits.a_max ** 2 - limits.g ** 2, 0.0))
+    lo = np.array([-lateral, -lateral, limits.a_min - limits.g])
+    hi = np.array([lateral, lateral, limits.a_max - limits.g])
+    return batch.reach_screen_batch(st, dt, tg, lo, hi, np.asarray(limits.j_max, dtype=float))
 
 
 def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.ndarray,

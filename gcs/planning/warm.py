@@ -1,4 +1,5 @@
-"""Warm-up: compile (or load from the on-disk cache) every planner kernel before arming.
+"""Warm-up: compile (or load from the on-disk cache) every compiled kernel (the planner's, the
+ball predictor's) before arming.
 
 The first call of a numba kernel compiles it (seconds on a cold cache, milliseconds from the cache
 next to the sources); :func:`warm_up` makes those first calls, through the public API with the
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.planning._jit import JIT_ENABLED, entries
+from gcs.jit import JIT_ENABLED, entries
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,7 @@ def warm_up() -> WarmUp:
     Raises RuntimeError if an entry kernel was not compiled by it (a path the warm-up misses
     would compile in flight).
     """
+    from gcs.estimation.ball import propagate_ball
     from gcs.planning import axis, spatial
     from gcs.planning.limits import VehicleLimits, Volume
 
@@ -56,6 +58,8 @@ def warm_up() -> WarmUp:
     rest = spatial.plan_to_rest(p0, np.array([1.0, 0.0, 0.0]), z, p0, lim, vol)
     spatial.plan_with_bounds(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, spatial.axis_bounds(0.7, 0.6, lim), lim, vol)
     spatial.split_feasible(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)
+    spatial.reach_screen(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)
+    propagate_ball(p0, np.array([1.0, 0.0, 3.0]), 0.05, np.array([0.3, -0.1]))  # the ball predictor's kernel
     spatial.max_body_rate(rest.axes, lim.g, 0.3)
     missing = [k.py_func.__qualname__ for k in entries() if JIT_ENABLED and not k.signatures]
     if missing:

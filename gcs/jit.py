@@ -1,4 +1,4 @@
-"""The compiler switch for the planner's kernels (numba, no C compiler needed on the user's machine).
+"""The compiler switch for the product's kernels: the planner's and the ball predictor's (numba, no C compiler needed on the user's machine).
 
 Every formula of the planner is written once, in plain Python on floats, and decorated with
 :func:`kernel`. With numba on (the default) the kernels are compiled to machine code on first use
