@@ -2,6 +2,7 @@
 controller's throw records, counted in full, kept for the latest RESULTS_KEPT; the simulator's results
 file read incrementally."""
 
+import dataclasses
 import json
 
 from gcs.cli.sitl import RESULTS_KEPT, _Campaign, _ResultsReader
@@ -24,14 +25,15 @@ class _Records:
     def __init__(self) -> None:
         self.log: RecentLog = RecentLog(THROWS_KEPT)
 
-    def after(self, count: int) -> list:
+    def after(self, count: int) -> tuple[list, int]:
         new = min(self.log.total - count, len(self.log))
-        return list(self.log)[len(self.log) - new:] if new > 0 else []
+        return (list(self.log)[len(self.log) - new:] if new > 0 else []), self.log.total
 
 
 def test_lockstep_results_are_paired_with_records_by_release_time():
     recs = _Records()
-    c = _Campaign(4, quiet=True, records=recs.after, by_time=True)
+    c = _Campaign(5, quiet=True, records=recs.after, by_time=True)
+    recs.log.append(_record(0, 0.5, "refused", feasible=False))  # before the first release: stray
     recs.log.append(_record(1, 1.02))
     c.add(_result(1, True))
     c.add(_result(2, False, 0.4))  # never detected: no record
@@ -40,10 +42,29 @@ def test_lockstep_results_are_paired_with_records_by_release_time():
     recs.log.append(_record(3, 3.5, "refused", feasible=False))  # after throw 3's result: an extra detection
     recs.log.append(_record(4, 4.01, "refused", feasible=True))  # feasible at detection, not flown
     c.add(_result(4, False, 0.7))
-    assert [r["decision"] for r in c.results] == ["accepted", "not detected", "refused", "refused"]
-    assert (c.hits, c.attempted, c.hits_among_attempted, c.results.total) == (1, 1, 1, 4)
-    assert (c.feasible, c.feasible_not_attempted, c.extra_detections) == (2, 1, 1)
-    assert c.closest_attempted_m.count == 1 and c.closest_m.count == 4
+    recs.log.append(_record(5, 5.01))
+    c.add(_result(5, False, 0.8))  # the ball landed during the scan: "lost" is written after the result
+    recs.log.append(dataclasses.replace(_record(5, 5.01, "lost", feasible=False)))
+    assert c.received == 5 and c.results.total == 4  # the last throw waits for its records
+    c.finish()
+    assert [r["decision"] for r in c.results] == ["accepted", "not detected", "refused", "refused", "accepted"]
+    assert (c.hits, c.attempted, c.hits_among_attempted, c.results.total) == (1, 2, 1, 5)
+    assert (c.feasible, c.feasible_not_attempted, c.extra_detections, c.stray_detections) == (3, 1, 2, 1)
+    assert c.closest_attempted_m.count == 2 and c.closest_m.count == 5
+
+
+def test_a_record_written_after_its_throw_s_result_counts_for_that_throw():
+    """Lockstep: the simulator reports a landing inside world.step_until, before the tick in which the
+    controller records the scan it was running as "lost"."""
+    recs = _Records()
+    c = _Campaign(2, quiet=True, records=recs.after, by_time=True)
+    c.add(_result(1, False, 0.9))
+    recs.log.append(_record(1, 1.2, "lost", feasible=False))
+    recs.log.append(_record(2, 2.02))
+    c.add(_result(2, True))
+    c.finish()
+    assert [r["decision"] for r in c.results] == ["lost", "accepted"]
+    assert c.extra_detections == 0 and c.decisions["lost"] == 1
 
 
 def test_real_time_results_are_paired_with_records_in_order():
@@ -54,6 +75,7 @@ def test_real_time_results_are_paired_with_records_in_order():
     c.add(_result(1, True, release_s=0.0))
     c.add(_result(2, False, release_s=0.0))
     c.add(_result(3, False, release_s=0.0))
+    c.finish()
     assert [r["decision"] for r in c.results] == ["accepted", "refused", "not detected"]
 
 
@@ -63,10 +85,24 @@ def test_a_long_campaign_keeps_the_latest_results_and_counts_them_all():
     for i in range(5000):
         recs.log.append(_record(i + 1, i + 1.01))
         c.add(_result(i + 1, i % 4 != 0, 0.01 + (i % 100) / 1000))
+    c.finish()
     assert len(c.results) == RESULTS_KEPT and c.results.total == 5000
     assert c.results[0]["throw_index"] == 5000 - RESULTS_KEPT + 1
     assert (c.hits, c.attempted, c.hits_among_attempted) == (3750, 5000, 3750)
     assert c.closest_m.count == 5000 and abs(c.closest_m.quantile(0.5) - 0.0595) < 0.0006
+
+
+def test_records_read_past_the_controller_s_bound_are_not_read_twice():
+    recs = _Records()
+    c = _Campaign(2, quiet=True, records=recs.after, by_time=True)
+    for k in range(THROWS_KEPT + 50):  # more records than the controller keeps, all before one result
+        recs.log.append(_record(1, 1.0 + 1e-4 * k, "refused", feasible=False))
+    c.add(_result(1, False, release_s=1.0))
+    recs.log.append(_record(2, 3.01))
+    c.add(_result(2, True, release_s=3.0))
+    c.finish()
+    assert [r["decision"] for r in c.results] == ["refused", "accepted"]
+    assert c.extra_detections == THROWS_KEPT - 1  # the kept ones of throw 1, each read once
 
 
 def test_results_file_is_read_incrementally(tmp_path):
@@ -77,10 +113,11 @@ def test_results_file_is_read_incrementally(tmp_path):
     lines = [json.dumps(_result(i, True)) for i in range(1, 5)]
     path.write_text(lines[0] + "\n" + lines[1] + "\n" + lines[2][:10])  # the third is being written
     reader.read()
-    assert c.results.total == 2
+    assert c.received == 2
     with open(path, "a") as fh:
         fh.write(lines[2][10:] + "\n" + lines[3] + "\n")
     reader.read()
     reader.read()
+    c.finish()
     assert [r["throw_index"] for r in c.results] == [1, 2, 3, 4]
     assert reader.offset == path.stat().st_size

@@ -89,9 +89,9 @@ class _Campaign:
     the body rates while intercepting (planned and commanded, against the limit), prints progress.
 
     Matching: in lockstep (one clock) a record belongs to the last throw released at or before the tick
-    its scan started; in real time (two clocks) record k belongs to throw k. The simulator flies one
-    throw at a time, so a throw's records exist when its result arrives; a record that comes after a
-    throw's result (lockstep: before the next release) is counted as an extra detection of that throw.
+    its scan started; in real time (two clocks) record k belongs to throw k. A throw is decided when
+    the next result arrives (or at :meth:`finish`): by then every record of it exists, also one written
+    after its own result. More than one record for a throw counts as extra detections.
 
     Bounded: results are kept for the latest RESULTS_KEPT throws, tick times and distances go into
     streaming quantiles (0.5 %); every count covers all throws."""
@@ -100,10 +100,13 @@ class _Campaign:
                  by_time: bool = True, omega_max_radps: float = math.inf) -> None:
         self.n = n
         self.quiet = quiet
-        self.records = records  # Controller.throw_records_after: the records after the first k
+        self.records = records  # Controller.throw_records_after: (the records after the first k, total made)
         self.by_time = by_time
-        self._taken = 0  # records read so far
-        self._ahead: list = []  # real time: records read but not yet matched to a result
+        self._taken = 0  # records the controller has made so far (read up to here)
+        self._ahead: list = []  # records read but not yet matched to a result
+        self._pending: dict | None = None  # the latest result, decided when the next one comes (or at finish)
+        self.received = 0  # results received (results.total lags by the one pending)
+        self.stray_detections = 0  # lockstep: records before the first release
         self.results: RecentLog = RecentLog(RESULTS_KEPT)
         """The latest results, each with its "decision"; results.total counts every throw."""
         self.decisions: collections.Counter = collections.Counter()
@@ -159,16 +162,21 @@ class _Campaign:
                 self.ticks[key].append(x)
                 self.tick_max_ms[key] = max(self.tick_max_ms.get(key, x), x)
 
-    def _records_for(self, r: dict) -> list:
-        new = self.records(self._taken) if self.records is not None else []
-        self._taken += len(new)
-        if not self.by_time:
+    def _pull(self) -> None:
+        """Read the controller's new records (as soon as a result comes: its log is bounded)."""
+        if self.records is not None:
+            new, self._taken = self.records(self._taken)
             self._ahead.extend(new)
+
+    def _records_for(self, r: dict, next_release_s: float | None) -> list:
+        self._pull()
+        if not self.by_time:
             return [self._ahead.pop(0)] if self._ahead else []
         rel = r["release_time_s"]
-        late = [x for x in new if x.detected_s < rel]  # after the previous throw's result
-        self.extra_detections += len(late)
-        return [x for x in new if x.detected_s >= rel]
+        mine = [x for x in self._ahead if x.detected_s >= rel and (next_release_s is None or x.detected_s < next_release_s)]
+        self.stray_detections += sum(1 for x in self._ahead if x.detected_s < rel)  # before the first release
+        self._ahead = [x for x in self._ahead if next_release_s is not None and x.detected_s >= next_release_s]
+        return mine
 
     @staticmethod
     def decision(recs: list) -> str:
@@ -177,7 +185,23 @@ class _Campaign:
         return "accepted" if any(x.decision == "accepted" for x in recs) else recs[0].decision
 
     def add(self, r: dict) -> None:
-        recs = self._records_for(r)
+        """A simulator result. The throw before it is decided now: all of its records exist by the
+        time the next result comes (a scan still running when its ball landed writes "lost" a tick
+        after the result)."""
+        self.received += 1
+        self._pull()
+        if self._pending is not None:
+            self._decide(self._pending, r["release_time_s"])
+        self._pending = r
+
+    def finish(self) -> None:
+        """Decide the last throw (at the end of the run, every record is in)."""
+        if self._pending is not None:
+            self._decide(self._pending, None)
+            self._pending = None
+
+    def _decide(self, r: dict, next_release_s: float | None) -> None:
+        recs = self._records_for(r, next_release_s)
         dec = self.decision(recs)
         r = dict(r, decision=dec)
         self.results.append(r)
@@ -210,6 +234,7 @@ class _Campaign:
 
 def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed: int,
              hover_err: QuantileSketch) -> dict:
+    camp.finish()
     res = list(camp.results)
     n = camp.results.total
     att = camp.attempted
@@ -224,7 +249,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
         detected=n - camp.decisions["not detected"], not_detected=camp.decisions["not detected"],
         feasible_at_detection=camp.feasible, attempted=att, feasible_not_attempted=camp.feasible_not_attempted,
         refused=camp.decisions["refused"], lost_during_scan=camp.decisions["lost"],
-        extra_detections=camp.extra_detections,
+        extra_detections=camp.extra_detections, stray_detections=camp.stray_detections,
         attempted_fraction=(att / n) if n else None,
         hits=camp.hits, hits_among_attempted=camp.hits_among_attempted,
         hit_rate_among_attempted=(camp.hits_among_attempted / att) if att else None,
@@ -334,7 +359,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
             if steady and t - steady_since >= HOVER_SETTLE_S:
                 # steady hover error from true states: between throws, once the hover law has held for 1 s
                 hover_err.append(float(np.linalg.norm(world.vehicle.position_m - hp)))
-            if camp.results.total >= throws:
+            if camp.received >= throws:
                 break
     finally:
         if flight_log is not None:
@@ -422,7 +447,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
             last_check[0] = now
             reader.read()
             problem[0] = link.signing_problem(now)
-            return (camp.results.total >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
+            return (camp.received >= throws or sim.poll() is not None or loop.controller.mode is Mode.DONE
                     or problem[0] is not None)
 
         run_realtime(loop, timeout_s, should_stop,

@@ -241,12 +241,12 @@ class Controller:
         """One record per detected throw, oldest first (bounded)."""
         return list(self.m.throw_log)
 
-    def throw_records_after(self, count: int) -> list[ThrowRecord]:
-        """The records made after the first ``count`` (those still kept), oldest first: a reader that
-        remembers how many it has read gets only the new ones."""
+    def throw_records_after(self, count: int) -> tuple[list[ThrowRecord], int]:
+        """(The records made after the first ``count`` that are still kept, oldest first; how many
+        were made in all): a reader that keeps the total gets only new ones, even past the bound."""
         log = self.m.throw_log
         new = min(log.total - count, len(log))
-        return list(itertools.islice(reversed(log), max(new, 0)))[::-1]
+        return list(itertools.islice(reversed(log), max(new, 0)))[::-1], log.total
 
     def request_land(self) -> None:
         self.stop_requested = True
