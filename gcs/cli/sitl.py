@@ -514,8 +514,7 @@ def main(argv: list[str] | None = None) -> int:
         summary["wall_time_s"] = time.monotonic() - t0
         print_summary(summary)
         if a.json_out:
-            Path(a.json_out).parent.mkdir(parents=True, exist_ok=True)
-            Path(a.json_out).write_text(json.dumps(summary, indent=1, default=_json_default))
+            write_json(Path(a.json_out), summary)
         return 0 if summary["throws"] >= a.throws and not summary["crashes"]["software"] else 1
     try:
         if a.lockstep:
