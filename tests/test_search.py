@@ -131,17 +131,23 @@ def _rates_on(plan, t_end: float, g: float) -> float:
     return float((np.linalg.norm(np.cross(f, j), axis=1) / np.linalg.norm(f, axis=1) ** 2).max())
 
 
+def _best_effort_problem(rng: np.random.Generator, lim: VehicleLimits) -> tuple:
+    """A seeded best-effort case: (p0, v0, a0, target, t_hat, split bounds), often out of reach."""
+    p0 = np.array([0.0, 0.0, 1.5]) + rng.uniform(-1, 1, 3)
+    v0, a0 = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
+    target = p0 + rng.uniform(-2.5, 2.5, 3)
+    t_hat = float(rng.uniform(0.2, 1.2))
+    bounds = axis_bounds(float(rng.uniform(0.1, 0.95)), float(rng.uniform(0.6, 0.95)), lim)
+    return p0, v0, a0, target, t_hat, bounds
+
+
 @pytest.mark.parametrize("omega_max", [8.0, 2.0], ids=["limit 8", "limit 2"])
 def test_best_effort_goes_through_the_nearest_point_within_the_rate_limit(omega_max):
     lim = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(120.0, 120.0, 120.0), omega_max=omega_max, g=9.81)
     rng = np.random.default_rng(7)
     moved = over_at_full_jerk = 0
     for _ in range(150):
-        p0 = np.array([0.0, 0.0, 1.5]) + rng.uniform(-1, 1, 3)
-        v0, a0 = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
-        target = p0 + rng.uniform(-2.5, 2.5, 3)
-        t_hat = float(rng.uniform(0.2, 1.2))
-        bounds = axis_bounds(float(rng.uniform(0.1, 0.95)), float(rng.uniform(0.6, 0.95)), lim)
+        p0, v0, a0, target, t_hat, bounds = _best_effort_problem(rng, lim)
         plan, shift = plan_with_bounds(p0, v0, a0, target, t_hat, bounds, lim)
         assert plan.ok, plan.reason
         aim = np.array(plan.target)
@@ -194,11 +200,7 @@ def test_best_effort_at_full_jerk_aims_nearest_and_says_when_it_is_over_the_rate
     rng = np.random.default_rng(11)
     over = 0
     for _ in range(150):
-        p0 = np.array([0.0, 0.0, 1.5]) + rng.uniform(-1, 1, 3)
-        v0, a0 = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
-        target = p0 + rng.uniform(-2.5, 2.5, 3)
-        t_hat = float(rng.uniform(0.2, 1.2))
-        bounds = axis_bounds(float(rng.uniform(0.1, 0.95)), float(rng.uniform(0.6, 0.95)), lim)
+        p0, v0, a0, target, t_hat, bounds = _best_effort_problem(rng, lim)
         held, held_shift = plan_with_bounds(p0, v0, a0, target, t_hat, bounds, lim)
         free, free_shift = plan_with_bounds(p0, v0, a0, target, t_hat, bounds, lim, hold_rate=False)
         assert free.jerk_scales == (1.0, 1.0, 1.0)

@@ -503,21 +503,14 @@ def main(argv: list[str] | None = None) -> int:
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
     print(f"gcs sitl: {warm_up()}", flush=True)  # compile the planner before anything flies, never in the loop
     t0 = time.monotonic()
-    if profile is not None:
-        from gcs.cli.fault_campaign import print_summary, run_fault_campaign
-        timeout = a.timeout if a.timeout is not None else 60.0 + 30.0 * a.throws
-        try:
-            summary = run_fault_campaign(cfg, profile, Path(a.faults).stem, a.throws, seed, timeout, a.log, a.quiet)
-        except (SigningKeyError, SigningMismatchError) as exc:
-            print(f"gcs sitl: {exc}", file=sys.stderr)
-            return 2
-        summary["wall_time_s"] = time.monotonic() - t0
-        print_summary(summary)
-        if a.json_out:
-            write_json(Path(a.json_out), summary)
-        return 0 if summary["throws"] >= a.throws and not summary["crashes"]["software"] else 1
+    show: Callable[[dict], None] = _print_summary
     try:
-        if a.lockstep:
+        if profile is not None:
+            from gcs.cli.fault_campaign import print_summary, run_fault_campaign
+            show = print_summary
+            timeout = a.timeout if a.timeout is not None else 60.0 + 30.0 * a.throws
+            summary = run_fault_campaign(cfg, profile, Path(a.faults).stem, a.throws, seed, timeout, a.log, a.quiet)
+        elif a.lockstep:
             summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet)
         else:
             summary = run_realtime_sitl(cfg, a.config, a.throws, seed, timeout, a.log, a.quiet)
@@ -525,9 +518,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2
     summary["wall_time_s"] = time.monotonic() - t0
-    _print_summary(summary)
+    show(summary)
     if a.json_out:
         write_json(Path(a.json_out), summary)
+    if profile is not None:
+        return 0 if summary["throws"] >= a.throws and not summary["crashes"]["software"] else 1
     if a.plot:
         if not a.log:
             print("gcs sitl: --plot needs --log to draw from; skipping the plot", file=sys.stderr)
