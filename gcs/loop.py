@@ -180,12 +180,21 @@ class FlightLoop:
                 self.link.set_offboard()
             elif action == "land":
                 self.link.land()
+        # disarmed or in a mode of its own (as its heartbeat says), the vehicle ignores our setpoints:
+        # the estimator must not learn its acceleration offset from them, it predicts without the model
+        followed = not inp.link_alive or (inp.armed and inp.offboard)
+        if not followed:
+            try:
+                self.vehicle.note_no_command(now_s)
+            except ValueError as exc:
+                self.stats.events.append((now_s, f"estimator refused the no-command mark: {exc}"))
         if out.send:
             try:
                 self.link.send_attitude_target(now_s, out.thrust_mps2, out.body_rates_flu_radps)
                 if w_frame is not None:
                     self._note_latency(frames_in[-1], w_frame)
-                self.vehicle.note_command(now_s, out.thrust_mps2, out.body_rates_flu_radps)
+                if followed:
+                    self.vehicle.note_command(now_s, out.thrust_mps2, out.body_rates_flu_radps)
             except ValueError as exc:
                 self.stats.send_errors += 1
                 self.stats.events.append((now_s, f"command refused at the edge: {exc}"))

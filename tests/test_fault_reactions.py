@@ -138,3 +138,31 @@ def test_with_signing_spoofs_are_rejected(signed_camp, fault, direction):
     assert inj.reaction == F.SIGNING_REJECTS.key
     assert inj.met, inj.seen
     assert signed_camp.world.autopilot.armed
+
+
+@pytest.fixture(scope="module")
+def relanding_camp():
+    """A flight of its own: the tests above leave theirs in whatever state their faults made."""
+    profile = F.FaultProfile(faults=(F.FaultEntry(fault="mavlink_loss_for_good"),))
+    c = Campaign(_config(), profile, "relanding", throws=10 ** 6, seed=13)
+    while c.loop.controller.mode.value != "hover":
+        assert c.tick(inject=False) and c.t < 30.0, "never reached the hover point"
+    yield c
+    c.close()
+
+
+@pytest.mark.parametrize("phase", ["recover", "hover"])
+def test_the_take_off_after_the_autopilot_landed_on_its_own_stays_in_the_volume(relanding_camp, phase):
+    """Uplink lost for good: PX4's offboard-loss failsafe lands the vehicle while our loop, not yet
+    told, still flies its hover law; the link comes back on the ground and the loop takes off again.
+    Nothing learnt before may reach that take-off (a wound-up integral fed forward once climbed it
+    to 6.75 m under a 4 m ceiling). The campaign's truth check records any departure."""
+    departures, flights = len(relanding_camp.departures), relanding_camp.flights
+    inj = relanding_camp.inject("mavlink_loss_for_good", "up", phase)
+    assert inj.met and "disarmed" in inj.seen, inj.seen
+    end = relanding_camp.t + 5.0
+    while relanding_camp.t < end:
+        assert relanding_camp.tick(inject=False)
+    c = relanding_camp
+    assert c.flights == flights + 1 and c.loop.controller.mode.value in ("hover", "intercept", "recover")
+    assert len(c.departures) == departures, c.departures[departures:]

@@ -508,3 +508,40 @@ def test_rodrigues_matches_scipy():
         w, h = rng.normal(0.0, 5.0, 3), rng.uniform(-0.01, 0.01)
         ours = np.array(_expm_so3(tuple(w), h)).reshape(3, 3)
         assert np.allclose(ours, Rotation.from_rotvec(w * h).as_matrix(), rtol=0, atol=1e-15)
+
+
+def _ignored_setpoints_then_hover(marked: bool) -> list[tuple[float, float]]:
+    """A still vehicle (an autopilot holding on its own for 3 s) while full thrust is sent and ignored,
+    then hover setpoints it flies again: (t, estimated vertical acceleration) per tick."""
+    rng = np.random.default_rng(5)
+    est = make()
+    p = np.array([0.0, 0.0, 1.0])
+    out = []
+    for i in range(1400):
+        t = i * 0.005
+        if t < 1.0 or t >= 4.0:
+            est.note_command(t, G, [0.0, 0.0, 0.0])
+        elif marked:
+            est.note_no_command(t)
+        else:
+            est.note_command(t, 18.0, [0.0, 0.0, 0.0])
+        est.update_pose(t + MOCAP_LAT, p + rng.normal(0, 0.0005, 3), np.eye(3))
+        out.append((t, float(est.state_at(t + MOCAP_LAT).acceleration[2])))
+    return out
+
+
+def test_setpoints_the_vehicle_ignores_teach_the_offset_nothing():
+    """Marked as not followed (the loop does so while the heartbeat says disarmed or not offboard), the
+    ignored setpoints are no model input: the estimate stays still, and when our hover setpoints are
+    flown again the offset has not learnt -8 m/s^2 from them."""
+    marked = _ignored_setpoints_then_hover(True)
+    unmarked = _ignored_setpoints_then_hover(False)
+    resume = [a for t, a in marked if 4.0 <= t < 4.3]
+    held = np.array([a for t, a in marked if 1.0 <= t < 4.0])  # no model: the plain random-walk filter
+    assert np.sqrt(np.mean(held ** 2)) < 1.0, "a still vehicle estimated accelerating"
+    assert max(abs(a) for a in resume) < 1.0
+    assert min(a for t, a in unmarked if 4.0 <= t < 4.3) < -4.0  # what the mark prevents
+    est = make()
+    est.note_command(0.0, G, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="after the last command"):
+        est.note_no_command(0.0)

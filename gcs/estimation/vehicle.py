@@ -345,10 +345,25 @@ class VehicleEstimator:
         if self._t_last_cmd is not None and t <= self._t_last_cmd:
             self.rejected_commands += 1
             raise ValueError(f"note_command: t_s={t!r} is not after the last command (t_s={self._t_last_cmd!r})")
+        self._append_command(t, a, w)  # type: ignore[arg-type]
+
+    def note_no_command(self, t_s: float) -> None:
+        """From host time ``t_s`` (plus the command latency) the vehicle does not follow our commands
+        (disarmed, or flying in a mode of its own): predict without the thrust model until the next
+        :meth:`note_command`, so the offset ``b`` learns nothing from setpoints that were ignored."""
+        t = float(t_s)
+        if not math.isfinite(t) or (self._t_last_cmd is not None and t <= self._t_last_cmd):
+            self.rejected_commands += 1
+            raise ValueError(f"note_no_command: t_s={t_s!r} must be finite and after the last command")
+        if self._cmd_thrust and math.isnan(self._cmd_thrust[-1]):
+            return  # already without commands: one marker is enough
+        self._append_command(t, math.nan, (0.0, 0.0, 0.0))
+
+    def _append_command(self, t: float, thrust: float, rates: Vec3) -> None:
         self._t_last_cmd = t
         self._cmd_t.append(t + self.command_latency_s)
-        self._cmd_thrust.append(a)
-        self._cmd_rates.append(w)  # type: ignore[arg-type]
+        self._cmd_thrust.append(thrust)  # nan: no command in effect from then on
+        self._cmd_rates.append(rates)
         self._prune()
 
     def _prune(self) -> None:
@@ -395,6 +410,8 @@ class VehicleEstimator:
         if idx < 0:
             return None, R, thrust
         tc = self._cmd_thrust[idx]
+        if math.isnan(tc):  # the vehicle is not following our commands (note_no_command)
+            return None, R, math.nan
         w = self._cmd_rates[idx]
         tau = self.config.thrust_time_constant_s
         if not math.isfinite(thrust):

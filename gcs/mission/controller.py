@@ -36,7 +36,11 @@ track still fresh -> FAILSAFE: descend where it is on the track and disarm
 on the ground (our setpoints may still reach the vehicle); both resume when
 track and heartbeat are back. The vehicle leaving offboard while airborne
 (its own failsafe) -> keep streaming the hover command and ask for offboard
-again (never zero thrust in the air). Plan infeasible or out of volume ->
+again (never zero thrust in the air). The vehicle seen outside the flight volume
+(sides or ceiling) -> the interception, the learnt hover offset and the plan
+reference are dropped and it is flown back inside; that offset is also dropped
+whenever control is regained (it is learnt only while the vehicle flies our
+setpoints). Plan infeasible or out of volume ->
 refuse the throw (or abandon it) and keep hovering. Every change of state
 carries a reason, and MAVLink actions (offboard, arm, disarm, land) are
 requested through the output, never performed here.
@@ -180,6 +184,9 @@ LAND_SPEED_MPS = 0.4
 ACTION_RETRY_S = 1.0
 AIRBORNE_M = 0.15  # estimated height above the floor over which the vehicle counts as flying
 FAILSAFE_INSET_M = 0.5  # the FAILSAFE hold point is kept this far inside the flight volume
+GEOFENCE_MARGIN_M = 0.2  # estimated position this far outside the flight volume (sides, ceiling): react
+OFFSET_FF_MAX_MPS2 = 1.0  # per axis: the learnt offset fed forward into planned flight (a thrust map
+# wrong by more than ~10 % of g is a config error; a larger feed-forward, wrong, outruns the to-rest plans)
 
 
 class Controller:
@@ -209,8 +216,10 @@ class Controller:
         self.tick_dt = 1.0 / c.rate_hz
         self._ref_plan: InterceptionPlan | None = None  # previous plan: the acceleration reference
         self._ref_t0 = 0.0
-        self._integral = np.zeros(3)
+        self._integral = np.zeros(3)  # hover law integral: a learnt acceleration offset (thrust-map error)
         self._integral_t: float | None = None
+        self._in_control = False  # this tick, our setpoints are what the vehicle flies (armed, offboard, link)
+        self._outside = False     # the vehicle is outside the flight volume (the excursion was reported)
         self.m = _Memory()
         self.stop_requested = False
         self.throws = ThrowTracker.from_config(config)
@@ -266,6 +275,12 @@ class Controller:
             self.m.abandoned = None
             self._note_throw(self.throws.end(inp.t_s, EndReason.INTERCEPTION_PASSED, "after an abandoned attempt"))
         self._tick_scan_step = 0
+        in_control = inp.armed and inp.offboard and inp.link_alive
+        if in_control and not self._in_control:
+            # control (re)gained: what was learnt while flying our setpoints before the gap is stale (the
+            # integral may have wound up while the vehicle, unknown to us yet, flew its own failsafe)
+            self._forget_learnt()
+        self._in_control = in_control
         out = self._tick(inp)
         if self._events:
             out = dataclasses.replace(out, event="; ".join(self._events + ([out.event] if out.event else [])))
@@ -332,6 +347,9 @@ class Controller:
             self._enter(Mode.OFFBOARD, t, "vehicle left offboard; requesting it again")
             return self._hold_or_idle(inp, m.reason, self._action(t, "offboard"))
         assert inp.vehicle is not None
+        if m.mode in (Mode.TAKEOFF, Mode.HOVER, Mode.INTERCEPT, Mode.RECOVER) and self._geofence(inp):
+            if m.mode is Mode.INTERCEPT:
+                return self._stop_intercept(inp, "left the flight volume; coming to rest")
         if m.mode is Mode.TAKEOFF:
             return self._takeoff(inp)
         if m.mode is Mode.HOVER:
@@ -375,6 +393,32 @@ class Controller:
     def _new_scan(self) -> TimingScan:
         return TimingScan(self.cfg.mission.strategy, [("margin", self.choice_limits), ("full limits", self.limits)],
                           self.volume)
+
+    def _geofence(self, inp: TickInput) -> bool:
+        """True on the tick the vehicle is first seen outside the flight volume (sides or ceiling,
+        by GEOFENCE_MARGIN_M; below its floor is take-off and landing). The beliefs that may have
+        flown it there expire, so the to-rest plans that follow bring it back on the thrust map."""
+        v = inp.vehicle
+        assert v is not None
+        p = np.asarray(v.position)
+        lo, hi = np.asarray(self.volume.lo), np.asarray(self.volume.hi)
+        out = max(float(np.max(lo[:2] - p[:2])), float(np.max(p[:2] - hi[:2])), float(p[2] - hi[2]))
+        if out <= 0.0:
+            self._outside = False
+            return False
+        if self._outside or out < GEOFENCE_MARGIN_M:
+            return False
+        self._outside = True
+        self._forget_learnt()
+        self._events.append(f"outside the flight volume by {out:.2f} m: learnt offset and reference dropped, "
+                            f"returning inside")
+        return True
+
+    def _forget_learnt(self) -> None:
+        """Drop the hover law's learnt offset and the previous plan's acceleration reference."""
+        self._integral = np.zeros(3)
+        self._integral_t = None
+        self._ref_plan = None
 
     def _scan_step(self, scan: TimingScan, inp: TickInput) -> TimingChoice | None:
         v = inp.vehicle
@@ -625,7 +669,7 @@ class Controller:
         # read the plan slightly ahead so the command leads the vehicle's thrust and rate lag; the
         # acceleration offset learnt by the hover law's integral (thrust-map error) is fed forward
         _, _, acc, jerk = plan.sample(self.lookahead)
-        thrust, rates = thrust_and_rates(np.asarray(acc) - self.ki * self._integral, jerk, v.R, self.g,
+        thrust, rates = thrust_and_rates(np.asarray(acc) - self._offset_ff(), jerk, v.R, self.g,
                                          self.att_gain)
         return self._finish(thrust, rates, v)
 
@@ -634,19 +678,28 @@ class Controller:
         plan = self._ref_plan
         assert plan is not None
         _, _, acc, jerk = plan.sample(max(v.t_s - self._ref_t0, 0.0) + self.lookahead)
-        thrust, rates = thrust_and_rates(np.asarray(acc) - self.ki * self._integral, jerk, v.R, self.g,
+        thrust, rates = thrust_and_rates(np.asarray(acc) - self._offset_ff(), jerk, v.R, self.g,
                                          self.att_gain)
         return self._finish(thrust, rates, v)
 
+    def _offset_ff(self) -> np.ndarray:
+        """The learnt acceleration offset fed forward into planned flight [m/s^2], bounded."""
+        return np.clip(self.ki * self._integral, -OFFSET_FF_MAX_MPS2, OFFSET_FF_MAX_MPS2)
+
     def _linear_law(self, v: VehicleEstimate, goal: np.ndarray, v_goal: np.ndarray) -> tuple[float, tuple]:
-        """PID on position (triple pole), thrust axis steered by attitude feedback; no bang-bang."""
+        """PID on position (triple pole), thrust axis steered by attitude feedback; no bang-bang.
+
+        The integral learns only while the vehicle flies our setpoints: while it lands or holds on
+        its own (offboard lost, link down) the error says nothing about the thrust map, and an
+        integral wound up there and fed forward into the next take-off climbed past the ceiling
+        (fault campaign, issue 11). It is kept between engagements within one spell of control."""
         self._ref_plan = None
         e = v.position - goal
-        if self._integral_t is not None:  # the integral is kept between engagements: it is a learnt offset
+        if self._integral_t is not None and self._in_control:
             dt = min(max(v.t_s - self._integral_t, 0.0), 0.05)
             self._integral = np.clip(self._integral + e * dt, -0.5 / max(self.ki, 1e-9) * 4.0,
                                      0.5 / max(self.ki, 1e-9) * 4.0)
-        self._integral_t = v.t_s
+        self._integral_t = v.t_s if self._in_control else None
         a_des = -self.kp * e - self.kd * (v.velocity - v_goal) - self.ki * self._integral
         n = float(np.linalg.norm(a_des))
         if n > HOVER_ACC_LIMIT:

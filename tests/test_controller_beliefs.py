@@ -1,0 +1,90 @@
+"""What the controller learns expires: the pure tick on synthetic inputs (no simulator).
+
+The hover law's integral is a learnt acceleration offset, fed forward into planned
+flight. It may learn only while the vehicle flies our setpoints, it is forgotten
+when control is regained, and a vehicle seen outside the flight volume drops it.
+"""
+
+import numpy as np
+import pytest
+
+from gcs.config import default_config
+from gcs.mission.controller import Controller, Mode, TickInput, VehicleEstimate
+
+DT = 0.005
+
+
+def _estimate(t, p, v=(0.0, 0.0, 0.0)):
+    return VehicleEstimate(t, np.array(p, dtype=float), np.array(v, dtype=float), np.zeros(3), np.eye(3))
+
+
+class Driver:
+    """Ticks a Controller with a vehicle estimate the test chooses."""
+
+    def __init__(self):
+        self.cfg = default_config()
+        self.c = Controller(self.cfg, throws=0)
+        self.t = 0.0
+        self.hover = np.array(self.cfg.arena.hover_point_m, dtype=float)
+
+    def tick(self, p, armed=True, offboard=True, link=True, v=(0.0, 0.0, 0.0)):
+        self.t += DT
+        return self.c.tick(TickInput(self.t, _estimate(self.t, p, v), True, link, armed, offboard))
+
+    def to_takeoff(self):
+        """WAIT -> PRESTREAM -> OFFBOARD -> ARM -> TAKEOFF on the ground, as the autopilot confirms."""
+        ground = self.hover * np.array([1.0, 1.0, 0.0])
+        for _ in range(int(self.cfg.mavlink.setpoint_prestream_s / DT) + 5):
+            self.tick(ground, armed=False, offboard=False)
+        self.tick(ground, armed=False, offboard=True)
+        out = self.tick(ground, armed=True, offboard=True)
+        assert self.c.mode is Mode.TAKEOFF, self.c.mode
+        return out
+
+
+BELOW = np.array([0.0, 0.0, 0.03])  # under the hover point: the linear law, its output not clipped
+
+
+def _thrusts_below_the_hover_point(d, n, **kw):
+    """Thrust commands with the vehicle held BELOW the hover point, all from the linear law."""
+    outs = [d.tick(d.hover - BELOW, **kw) for _ in range(n)]
+    assert all("linear law" in o.reason for o in outs[1:]), outs[-1].reason
+    return [o.thrust_mps2 for o in outs]
+
+
+def test_the_offset_learns_only_while_our_setpoints_are_flown():
+    d = Driver()
+    d.to_takeoff()
+    flown = _thrusts_below_the_hover_point(d, 100)
+    assert flown[-1] > flown[1] + 0.3, "the integral did not act"  # the error is integrated: thrust grows
+    # the vehicle leaves offboard (its own failsafe): the hover command is still streamed, but learns nothing
+    ignored = _thrusts_below_the_hover_point(d, 100, offboard=False)
+    assert d.c.mode is Mode.OFFBOARD
+    assert max(ignored) - min(ignored) < 1e-9
+    # control regained: what was learnt before the gap is forgotten, the command is a fresh law's
+    d.tick(d.hover - BELOW, offboard=True)
+    fresh = Driver()
+    fresh.to_takeoff()
+    again = d.tick(d.hover - BELOW).thrust_mps2
+    first = fresh.tick(fresh.hover - BELOW).thrust_mps2
+    assert again == pytest.approx(first, abs=0.05) and again < flown[-1] - 0.3
+
+
+def test_a_vehicle_outside_the_volume_drops_the_offset_and_is_flown_back():
+    d = Driver()
+    d.to_takeoff()
+    _thrusts_below_the_hover_point(d, 200)
+    hi = np.asarray(d.c.volume.hi)
+    above = np.array([d.hover[0], d.hover[1], hi[2] + 0.3])
+    out = d.tick(above, v=(0.0, 0.0, 0.5))
+    assert "outside the flight volume by 0.30 m" in out.event
+    assert out.thrust_mps2 < d.cfg.vehicle.g_mps2  # braking the climb, then descending
+    assert "outside" not in d.tick(above, v=(0.0, 0.0, 0.4)).event  # said once per excursion
+    inside = d.tick(d.hover)
+    assert "outside" not in inside.event
+    # the drop is seen in the command: back at the hover point the law starts from no offset
+    fresh = Driver()
+    fresh.to_takeoff()
+    for _ in range(3):
+        a, b = d.tick(d.hover).thrust_mps2, fresh.tick(fresh.hover).thrust_mps2
+    assert a == pytest.approx(b, abs=0.05)
