@@ -12,13 +12,14 @@ timestamp where the socket gives one, else the moment the frame was read:
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import math
 import select
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -288,13 +289,21 @@ def run_realtime(loop: FlightLoop, duration_s: float | None, should_stop: Callab
     ~150 ms on the shared 2-core machine (measured; objects made during the
     flight are still collected).
     """
-    gc.collect()
-    gc.freeze()
-    try:
+    with frozen_heap():
         if loop.cfg.controller.tick_source == "mocap":
             _run_on_mocap(loop, duration_s, should_stop, clock, on_tick)
         else:
             _run_fixed_rate(loop, duration_s, should_stop, clock, on_tick)
+
+
+@contextlib.contextmanager
+def frozen_heap() -> Iterator[None]:
+    """The heap as it stands frozen out of the garbage collector while the block runs (a flight:
+    see :func:`run_realtime`); objects made inside are still collected."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
     finally:
         gc.unfreeze()
 

@@ -449,3 +449,27 @@ def test_the_compiled_prediction_grid_is_the_float_rk4():
                 assert np.allclose(got_p[j], s[:3], rtol=1e-12, atol=1e-12)
                 assert np.allclose(got_v[j], s[3:], rtol=1e-12, atol=1e-12)
                 s = _rk4_floats(*s, k, 9.81, sign * step)
+
+
+def test_off_grid_offsets_are_one_partial_float_rk4_step_from_the_grid_point_before():
+    """Between grid points (and mixed signs in one call) the prediction is the grid state before the
+    offset carried by one RK4 step of the remainder, as the float step computes it."""
+    from gcs.estimation.ball import _rk4_floats, propagate_ball
+
+    rng = np.random.default_rng(10)
+    step = 0.01
+    for _ in range(20):
+        p, v, k = rng.uniform(-2, 2, 3), rng.uniform(-8, 8, 3), float(rng.uniform(0.0, 0.2))
+        dt = np.concatenate([rng.uniform(0.0, 1.2, 30), -rng.uniform(0.0, 0.2, 10)])
+        rng.shuffle(dt)
+        got_p, got_v = propagate_ball(p, v, k, dt, 9.81, step)
+        for d, gp, gv in zip(dt, got_p, got_v):
+            sign = 1.0 if d >= 0 else -1.0
+            n_all = int(np.ceil(np.max(np.abs(dt[(dt >= 0) == (d >= 0)])) / step))
+            j = min(int(abs(d) / step), max(n_all - 1, 0))
+            s = (*map(float, p), *map(float, v))
+            for _ in range(j):
+                s = _rk4_floats(*s, k, 9.81, sign * step)
+            s = _rk4_floats(*s, k, 9.81, sign * (abs(d) - j * step))
+            assert np.allclose(gp, s[:3], rtol=1e-12, atol=1e-12)
+            assert np.allclose(gv, s[3:], rtol=1e-12, atol=1e-12)

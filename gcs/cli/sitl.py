@@ -34,7 +34,7 @@ from gcs.config import DEFAULT_CONFIG_PATH, ConfigError, config_to_mapping, conf
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.io.transport import MemoryNetwork, free_udp_port
-from gcs.loop import FlightLoop, percentiles, run_realtime
+from gcs.loop import FlightLoop, frozen_heap, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode, TickOutput
 from gcs.planning import warm_up
 from gcs.streaming_stats import QuantileSketch, RecentLog
@@ -341,33 +341,35 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     t = 0.0
     hp = np.asarray(cfg.arena.hover_point_m)
     steady_since = None
-    try:
-        while t < timeout_s:
-            t += dt
-            world.step_until(t)
-            w0, c0 = time.perf_counter(), time.thread_time()
-            out = loop.tick(t)
-            if on_tick is not None:
-                on_tick(t, time.perf_counter() - w0, time.thread_time() - c0, loop, world)
-            camp.note_tick(out, loop.stats.replan_ms.last, (time.perf_counter() - w0) * 1e3,
-                           (time.thread_time() - c0) * 1e3)
-            problem = link.signing_problem(t)
-            if problem is not None:
-                raise SigningMismatchError(problem)
-            steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
-            steady_since = (steady_since if steady_since is not None else t) if steady else None
-            if steady and t - steady_since >= HOVER_SETTLE_S:
-                # steady hover error from true states: between throws, once the hover law has held for 1 s
-                hover_err.append(float(np.linalg.norm(world.vehicle.position_m - hp)))
-            if camp.received >= throws:
-                break
-    finally:
-        if flight_log is not None:
-            flight_log.close()
-        link.close()
-        tlog.close()
-        natnet.close()
-        world.close()
+    # the heap frozen as the real-time loop flies (run_realtime): the tick figures are the product's
+    with frozen_heap():
+        try:
+            while t < timeout_s:
+                t += dt
+                world.step_until(t)
+                w0, c0 = time.perf_counter(), time.thread_time()
+                out = loop.tick(t)
+                if on_tick is not None:
+                    on_tick(t, time.perf_counter() - w0, time.thread_time() - c0, loop, world)
+                camp.note_tick(out, loop.stats.replan_ms.last, (time.perf_counter() - w0) * 1e3,
+                               (time.thread_time() - c0) * 1e3)
+                problem = link.signing_problem(t)
+                if problem is not None:
+                    raise SigningMismatchError(problem)
+                steady = out.mode is Mode.HOVER and "linear" in out.reason and world.phase == "idle"
+                steady_since = (steady_since if steady_since is not None else t) if steady else None
+                if steady and t - steady_since >= HOVER_SETTLE_S:
+                    # steady hover error from true states: between throws, once the hover law has held for 1 s
+                    hover_err.append(float(np.linalg.norm(world.vehicle.position_m - hp)))
+                if camp.received >= throws:
+                    break
+        finally:
+            if flight_log is not None:
+                flight_log.close()
+            link.close()
+            tlog.close()
+            natnet.close()
+            world.close()
     summary = _summary(camp, loop, cfg, "lockstep", seed, hover_err)
     summary["signing"] = _signing_summary(link, world.link)
     summary["sim"] = dict(ball_occlusions=world.ball_occlusions, ball_invalid_bursts=world.ball_invalid_bursts,

@@ -117,10 +117,21 @@ _rk4_step = kernel(_rk4_floats)  # the same step compiled, for the grid below
 
 
 @entry
-def _rk4_grid(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k: float, g: float, h: float,
-              n: int) -> np.ndarray:
-    """(n + 1, 6) states on a fixed grid of step h from the first (compiled: the prediction's
-    sequential part, some 100 steps per second of flight, costs microseconds instead of a millisecond)."""
+def _rk4_offsets(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k: float, g: float, h: float,
+                 span: np.ndarray) -> np.ndarray:
+    """(M, 6) states at the offsets ``span`` (M,) >= 0 [s] in the direction of the step ``h`` (its sign).
+
+    RK4 on a fixed grid of |h| up to the largest offset, then one partial RK4 step from the grid
+    point just before each offset (on a grid point: a step of zero, the grid state itself). Compiled:
+    the whole prediction of ~100 candidate times costs microseconds instead of half a millisecond.
+    """
+    step = abs(h)
+    sign = 1.0 if h >= 0.0 else -1.0
+    m = span.shape[0]
+    top = 0.0
+    for i in range(m):
+        top = max(top, span[i])
+    n = int(math.ceil(top / step))
     grid = np.empty((n + 1, 6))
     s = (px, py, pz, vx, vy, vz)
     for c in range(6):
@@ -129,45 +140,38 @@ def _rk4_grid(px: float, py: float, pz: float, vx: float, vy: float, vz: float, 
         s = _rk4_step(s[0], s[1], s[2], s[3], s[4], s[5], k, g, h)
         for c in range(6):
             grid[j, c] = s[c]
-    return grid
-
-
-def _rk4_arrays(p: np.ndarray, v: np.ndarray, k: float, g: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One RK4 step for many states at once: p, v (M, 3), per-state step h (M, 1) [s]."""
-    a1 = ball_accel(v, k, g)
-    a2 = ball_accel(v + 0.5 * h * a1, k, g)
-    a3 = ball_accel(v + 0.5 * h * a2, k, g)
-    a4 = ball_accel(v + h * a3, k, g)
-    return p + h * v + h * h / 6.0 * (a1 + a2 + a3), v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    out = np.empty((m, 6))
+    last = max(n - 1, 0)
+    for i in range(m):
+        j = min(int(span[i] / step), last)
+        q = _rk4_step(grid[j, 0], grid[j, 1], grid[j, 2], grid[j, 3], grid[j, 4], grid[j, 5], k, g,
+                      sign * (span[i] - j * step))
+        for c in range(6):
+            out[i, c] = q[c]
+    return out
 
 
 def propagate_ball(position_m: np.ndarray, velocity_mps: np.ndarray, drag_per_m: float,
                    dt_s: np.ndarray, g_mps2: float = 9.81, step_s: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
     """Integrate the drag model from one state to many offsets ``dt_s`` (M,) (either sign).
 
-    RK4 on a fixed grid of ``step_s`` (floats), then one vectorised partial RK4 step
-    from the grid point just before each requested offset: cost grows with the
-    horizon, not with the number of times asked for. Returns (M, 3) positions and
-    velocities.
+    RK4 on a fixed grid of ``step_s``, then one partial RK4 step from the grid point
+    just before each requested offset, in one compiled call per direction
+    (:func:`_rk4_offsets`): cost grows with the horizon, not with the number of
+    times asked for. Returns (M, 3) positions and velocities.
     """
     dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
-    p_out = np.empty((dt.size, 3))
-    v_out = np.empty((dt.size, 3))
+    out = np.empty((dt.size, 6))
     k = max(float(drag_per_m), 0.0)
     p0 = [float(x) for x in position_m]
     v0 = [float(x) for x in velocity_mps]
-    for sign in (1.0, -1.0):
-        mask = dt >= 0.0 if sign > 0 else dt < 0.0
-        if not mask.any():
-            continue
-        span = np.abs(dt[mask])
-        n = int(math.ceil(float(span.max()) / step_s))
-        grid = _rk4_grid(*p0, *v0, k, float(g_mps2), sign * step_s, n)
-        idx = np.minimum((span / step_s).astype(int), max(n - 1, 0))
-        rem = (sign * (span - idx * step_s))[:, None]
-        p, v = _rk4_arrays(grid[idx, :3], grid[idx, 3:], k, g_mps2, rem)
-        p_out[mask] = p
-        v_out[mask] = v
+    ahead = dt >= 0.0
+    for sign, mask in ((1.0, ahead), (-1.0, ~ahead)):
+        if mask.all():
+            out = _rk4_offsets(*p0, *v0, k, float(g_mps2), sign * step_s, np.abs(dt))
+        elif mask.any():
+            out[mask] = _rk4_offsets(*p0, *v0, k, float(g_mps2), sign * step_s, np.abs(dt[mask]))
+    p_out, v_out = out[:, :3], out[:, 3:]
     return p_out, v_out
 
 
