@@ -229,3 +229,16 @@ def test_the_compiled_screen_agrees_with_each_axis_reach_interval():
         reach_screen(p0, v0, a0, dt[:3], tg, lim)
     with pytest.raises(ValueError):
         reach_screen(p0, v0, a0, -dt, tg, lim)
+
+
+@pytest.mark.parametrize("strategy", ["middle", "largest_margin", "earliest", "lowest_speed"])
+@pytest.mark.parametrize("near, expected", [(0.30, 0.45), (0.62, 0.62), (1.10, 0.95), (0.775, 0.77)])
+def test_a_re_choice_takes_the_feasible_time_nearest_the_current_one(strategy, near, expected):
+    """During an interception the time is chosen again nearest the one being flown, whatever the strategy:
+    the maneuver under way changes least (feasible range 0.45..0.95 s; a tie goes to the earlier)."""
+    times, pos = _hand_made(0.45, 0.95)
+    scan = TimingScan(strategy, [("margin", LIM)], VOL, nearest_to_s=near)
+    scan.set_candidates(times, pos)
+    ch = _run(scan, 0.0)
+    assert ch.t_hat_s == pytest.approx(expected, abs=1e-9)
+    assert ch.plan is not None and ch.plan.ok

@@ -390,9 +390,13 @@ class Controller:
             return self._scan_tick(inp)
         return self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
 
-    def _new_scan(self) -> TimingScan:
+    def _new_scan(self, rechoice_from_s: float | None = None) -> TimingScan:
+        """The detection scan: the strategy's time, with the margin limits, then the full ones (a throw
+        feasible only at full limits is still taken). A re-choice during an interception takes the
+        feasible time nearest the current one: the maneuver under way changes least (the middle of the
+        feasible range, ticks into a maneuver, asked for a new one that tracking error then lost)."""
         return TimingScan(self.cfg.mission.strategy, [("margin", self.choice_limits), ("full limits", self.limits)],
-                          self.volume)
+                          self.volume, nearest_to_s=rechoice_from_s)
 
     def _geofence(self, inp: TickInput) -> bool:
         """True on the tick the vehicle is first seen outside the flight volume (sides or ceiling,
@@ -523,7 +527,7 @@ class Controller:
             # fly best effort, or on the last plan, meanwhile
             choice = None
             if self._rescan is None and dt >= BEST_EFFORT_HORIZON_S:
-                self._rescan = self._new_scan()
+                self._rescan = self._new_scan(rechoice_from_s=m.t_hat_s)
             if self._rescan is not None:
                 choice = self._scan_step(self._rescan, inp)
                 if choice is not None:

@@ -27,6 +27,10 @@ each bounded by about one 3D plan:
    plan gives: it plans ``speed_samples`` candidates spread over the feasible
    range, then refines around the slowest by halving the spacing.
 
+A re-choice during an interception (``nearest_to_s``: the time being flown) takes,
+whatever the strategy, the feasible candidate nearest that time, so that the
+maneuver under way changes least.
+
 The plan that settles the choice is made from the state passed to that step,
 so the controller can fly it in the same tick. :func:`choose_interception_time`
 runs a scan to the end at one instant (tests, benchmarks). The candidates and
@@ -152,7 +156,8 @@ class TimingScan:
     """
 
     def __init__(self, strategy: str, stages: Sequence[tuple[str, VehicleLimits]], volume: Volume | None,
-                 plan_criterion: str = "min_time_to_rest", max_tries: int = 8, speed_samples: int = 5) -> None:
+                 plan_criterion: str = "min_time_to_rest", max_tries: int = 8, speed_samples: int = 5,
+                 nearest_to_s: float | None = None) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
         if not stages:
@@ -160,6 +165,8 @@ class TimingScan:
         if max_tries < 1 or speed_samples < 2:
             raise ValueError("max_tries >= 1 and speed_samples >= 2")
         self.strategy = strategy
+        self.nearest_to_s = nearest_to_s  # a re-choice: the feasible time nearest this one [s] (strategy aside)
+        self._by_speed = strategy == "lowest_speed" and nearest_to_s is None  # plans spread, the slowest wins
         self.stages = list(stages)
         self.volume = volume
         self.criterion = plan_criterion
@@ -250,6 +257,9 @@ class TimingScan:
         """Candidates to plan, most preferred first (for lowest_speed: the first spread sample)."""
         t = self._times
         assert t is not None
+        if self.nearest_to_s is not None:
+            t_near = self.nearest_to_s
+            return sorted(feas.tolist(), key=lambda i: (abs(t[i] - t_near), i))
         if self.strategy == "middle":
             t_mid = 0.5 * (t[feas[0]] + t[feas[-1]])
             return sorted(feas.tolist(), key=lambda i: (abs(t[i] - t_mid), i))
@@ -290,11 +300,11 @@ class TimingScan:
             self._plans[i] = (plan.ok, plan.status.value, speed)
             if not plan.ok:
                 self._reasons.append(f"{label}: {plan.reason.split(':')[0]}")
-            elif self.strategy != "lowest_speed":
+            elif not self._by_speed:
                 return self._finish(i, plan, self._why(i, now_s, label), now_s)
             elif self._best is None or speed < self._best[3]:
                 self._best = (i, plan, now_s, speed)
-        if self.strategy == "lowest_speed":
+        if self._by_speed:
             return self._refine_speed(now_s, label)
         if not self._queue or len(self._tried) >= self.max_tries:
             return self._next_stage(now_s)
