@@ -257,12 +257,10 @@ class TimingScan:
         """Candidates to plan, most preferred first (for lowest_speed: the first spread sample)."""
         t = self._times
         assert t is not None
-        if self.nearest_to_s is not None:
-            t_near = self.nearest_to_s
-            return sorted(feas.tolist(), key=lambda i: (abs(t[i] - t_near), i))
-        if self.strategy == "middle":
-            t_mid = 0.5 * (t[feas[0]] + t[feas[-1]])
-            return sorted(feas.tolist(), key=lambda i: (abs(t[i] - t_mid), i))
+        if self.nearest_to_s is not None or self.strategy == "middle":
+            # nearest an anchor: the time being flown (a re-choice), else the middle of the feasible range
+            anchor = self.nearest_to_s if self.nearest_to_s is not None else 0.5 * (t[feas[0]] + t[feas[-1]])
+            return sorted(feas.tolist(), key=lambda i: (abs(t[i] - anchor), i))
         if self.strategy == "earliest":
             return feas.tolist()
         if self.strategy == "largest_margin":
