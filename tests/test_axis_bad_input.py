@@ -6,7 +6,6 @@ import math
 import re
 import signal
 from contextlib import contextmanager
-from datetime import timedelta
 
 import numpy as np
 import pytest
@@ -148,14 +147,26 @@ def extreme_problem(draw):
     return q0, v0, a0, q_f, a_lo, a_hi, j_max, t_hat, frac
 
 
+@pytest.fixture(scope="module")
+def compiled_planner():
+    """Compile the planner's kernels first, as `gcs fly` does before arming: a cold numba cache
+    makes the first call take seconds of compilation, which is not what the bound is about."""
+    from gcs.planning.warm import warm_up
+
+    return warm_up()
+
+
+# No hypothesis deadline: wall-clock per example on a shared 2-core machine measures the machine.
+# The bound that matters is `time_limit`: a call that does not return within 5 s (a loop that does
+# not terminate on extreme input) fails the example.
 @settings(
     max_examples=250,
-    deadline=timedelta(milliseconds=1000),
+    deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
     derandomize=True,
 )
-@given(extreme_problem())
-def test_extreme_finite_input_returns_in_bounded_time(problem):
+@given(problem=extreme_problem())
+def test_extreme_finite_input_returns_in_bounded_time(compiled_planner, problem):
     q0, v0, a0, q_f, a_lo, a_hi, J, t_hat, frac = problem
     with time_limit(5.0):
         m = to_rest(q0, v0, a0, q_f, a_lo, a_hi, J)
