@@ -75,7 +75,7 @@ def main() -> None:
                     est.update(t + cfg.natnet.latency_s, ball.position_m + rng.normal(0, 0.001, 3))
 
             def all_at_once():
-                scan = TimingScan(strategy, stages, ctl.volume)
+                scan = TimingScan(strategy, stages, ctl.plan_volume)
                 while (out := scan.step(t, hp, z, z, est.predict, mc.floor_height_m, mc.candidate_step_s,
                                         mc.min_lead_time_s)) is None:
                     pass
@@ -83,7 +83,7 @@ def main() -> None:
 
             _, w_all, _ = _timed(all_at_once)
             whole.append(w_all)
-            scan = TimingScan(strategy, stages, ctl.volume)
+            scan = TimingScan(strategy, stages, ctl.plan_volume)
             out = None
             while out is None:
                 kind = scan.next_step
@@ -98,7 +98,7 @@ def main() -> None:
             if out.t_hat_s is not None:
                 chosen += 1
                 target = est.predict(np.array([out.t_hat_s]))[0]
-                _, w, c = _timed(lambda: plan_interception(hp, z, z, target, out.t_hat_s - t, ctl.limits, ctl.volume,
+                _, w, c = _timed(lambda: plan_interception(hp, z, z, target, out.t_hat_s - t, ctl.limits, ctl.plan_volume,
                                                            "min_time_to_rest"))
                 peer.append(w)
                 peer_cpu.append(c)

@@ -19,6 +19,7 @@ arena:
   volume_max_m: [3.0, 3.0, 4.0]  # box corner, arena frame; m; range [-1000.0, 1000.0]
   hover_point_m: [0.0, 0.0, 1.5]  # where the vehicle waits; m; range [-1000.0, 1000.0]
   home_point_m: [0.0, 0.0, 0.0]  # take-off and landing spot; m; range [-1000.0, 1000.0]
+  plan_margin_m: 0.05  # plans keep this far inside the volume (every face), so that tracking error does not carry the vehicle out of it; m; range [0.0, 0.5]
   ned_from_arena: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]  # 3x3 rotation: NED vector = M @ arena vector (default: arena x north, y west, z up); range [-1.0, 1.0]
 
 # The MAVLink link to the autopilot (PX4 offboard).

@@ -88,6 +88,8 @@ class ArenaConfig:
     volume_max_m: tuple[float, float, float] = setting((3.0, 3.0, 4.0), "m", -1e3, 1e3, doc="box corner, arena frame")
     hover_point_m: tuple[float, float, float] = setting((0.0, 0.0, 1.5), "m", -1e3, 1e3, doc="where the vehicle waits")
     home_point_m: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "m", -1e3, 1e3, doc="take-off and landing spot")
+    plan_margin_m: float = setting(0.05, "m", 0.0, 0.5, doc="plans keep this far inside the volume (every face), "
+                                   "so that tracking error does not carry the vehicle out of it")
     ned_from_arena: tuple[tuple[float, float, float], ...] = setting(
         ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)), "", -1.0, 1.0,
         doc="3x3 rotation: NED vector = M @ arena vector (default: arena x north, y west, z up)")
@@ -96,8 +98,14 @@ class ArenaConfig:
         for i, axis in enumerate("xyz"):
             if self.volume_min_m[i] >= self.volume_max_m[i]:
                 raise ConfigError(f"{path}.volume_min_m[{i}] ({axis}, m) must be below volume_max_m[{i}]")
-            if not self.volume_min_m[i] <= self.hover_point_m[i] <= self.volume_max_m[i]:
-                raise ConfigError(f"{path}.hover_point_m[{i}] ({axis}, m) must lie inside the volume")
+        for i, axis in enumerate("xyz"):
+            if self.volume_max_m[i] - self.volume_min_m[i] <= 2.0 * self.plan_margin_m:
+                raise ConfigError(f"{path}.plan_margin_m ({self.plan_margin_m} m) leaves no room in {axis}: "
+                                  f"the volume is {self.volume_max_m[i] - self.volume_min_m[i]:g} m")
+            if not (self.volume_min_m[i] + self.plan_margin_m <= self.hover_point_m[i]
+                    <= self.volume_max_m[i] - self.plan_margin_m):
+                raise ConfigError(f"{path}.hover_point_m[{i}] ({axis}, m) must lie inside the volume, "
+                                  f"at least plan_margin_m ({self.plan_margin_m} m) from its faces")
         _check_rotation(self.ned_from_arena, f"{path}.ned_from_arena")
 
 

@@ -74,7 +74,7 @@ def test_a_vehicle_outside_the_volume_drops_the_offset_and_is_flown_back():
     d = Driver()
     d.to_takeoff()
     _thrusts_below_the_hover_point(d, 200)
-    hi = np.asarray(d.c.volume.hi)
+    hi = np.asarray(d.c.flight_volume.hi)
     above = np.array([d.hover[0], d.hover[1], hi[2] + 0.3])
     out = d.tick(above, v=(0.0, 0.0, 0.5))
     assert "outside the flight volume by 0.30 m" in out.event
@@ -88,3 +88,21 @@ def test_a_vehicle_outside_the_volume_drops_the_offset_and_is_flown_back():
     for _ in range(3):
         a, b = d.tick(d.hover).thrust_mps2, fresh.tick(fresh.hover).thrust_mps2
     assert a == pytest.approx(b, abs=0.05)
+
+
+def test_plans_keep_the_margin_inside_the_volume():
+    """Plans keep arena.plan_margin_m inside the flight volume; a vehicle that tracking error carried
+    into the margin is planned back inside it without leaving the flight volume."""
+    d = Driver()
+    d.to_takeoff()
+    margin = d.cfg.arena.plan_margin_m
+    assert margin > 0
+    lo, hi = np.asarray(d.c.flight_volume.lo), np.asarray(d.c.flight_volume.hi)
+    assert np.allclose(d.c.plan_volume.hi, hi - margin) and np.allclose(d.c.plan_volume.lo, lo + margin)
+    p = np.array([hi[0] - 0.4 * margin, d.hover[1], hi[2] - 0.4 * margin])  # in the margin, at rest
+    out = d.tick(p)
+    assert out.plan is not None and out.plan.ok, out.reason
+    ts = np.linspace(0.0, out.plan.time_to_rest, 400)
+    path = np.array([out.plan.sample(t)[0] for t in ts])
+    assert np.all(path <= hi) and np.all(path >= lo - [0, 0, np.inf])
+    assert d.c.plan_volume.contains(path[-1])

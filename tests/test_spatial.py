@@ -147,3 +147,19 @@ def test_vectorised_split_search_agrees_with_the_planner():
             plan = plan_interception(p0, v0, a0, tg[i], t[i], LIM)
             found = plan.status not in (PlanStatus.Z_UNREACHABLE, PlanStatus.XY_UNREACHABLE)
             assert ok[i] == found, (i, plan.status, plan.reason)
+
+
+def test_volume_shrunk_and_grown_to():
+    vol = Volume((-3.0, -2.0, 0.3), (3.0, 2.0, 4.0))
+    inner = vol.shrunk(0.05)
+    assert inner.lo == pytest.approx((-2.95, -1.95, 0.35)) and inner.hi == pytest.approx((2.95, 1.95, 3.95))
+    assert vol.shrunk(0.0) == vol
+    with pytest.raises(ValueError, match="margin"):
+        vol.shrunk(-0.1)
+    with pytest.raises(ValueError):
+        vol.shrunk(2.0)  # nothing left in y
+    assert inner.grown_to((0.0, 0.0, 1.0)) is inner
+    grown = inner.grown_to((2.98, 0.0, 0.0))
+    assert grown.lo == pytest.approx((-2.95, -1.95, 0.0)) and grown.hi == pytest.approx((2.98, 1.95, 3.95))
+    with pytest.raises(ValueError, match="finite"):
+        inner.grown_to((np.nan, 0.0, 0.0))

@@ -201,7 +201,11 @@ class Controller:
                                            lim.g + CHOICE_MARGIN * (lim.a_max - lim.g),
                                            tuple(CHOICE_MARGIN * j for j in lim.j_max), lim.omega_max, lim.g,
                                            lim.tilt_max)
-        self.volume = Volume.from_config(config.arena)
+        # the volume the vehicle must stay in (geofence, failsafe hold) and the smaller one plans keep
+        # to: the difference is the room left for tracking error (1 mm over the ceiling was seen
+        # with plans made to the full volume, under 50 ms of mocap delay jitter)
+        self.flight_volume = Volume.from_config(config.arena)
+        self.plan_volume = self.flight_volume.shrunk(config.arena.plan_margin_m)
         self.hover_point = np.array(config.arena.hover_point_m, dtype=float)
         self.home_point = np.array(config.arena.home_point_m, dtype=float)
         self.throws_wanted = config.mission.throws if throws is None else throws
@@ -390,13 +394,19 @@ class Controller:
             return self._scan_tick(inp)
         return self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
 
-    def _new_scan(self, rechoice_from_s: float | None = None) -> TimingScan:
+    def _new_scan(self, rechoice_from_s: float | None = None, at: np.ndarray | None = None) -> TimingScan:
         """The detection scan: the strategy's time, with the margin limits, then the full ones (a throw
         feasible only at full limits is still taken). A re-choice during an interception takes the
         feasible time nearest the current one: the maneuver under way changes least (the middle of the
         feasible range, ticks into a maneuver, asked for a new one that tracking error then lost)."""
         return TimingScan(self.cfg.mission.strategy, [("margin", self.choice_limits), ("full limits", self.limits)],
-                          self.volume, nearest_to_s=rechoice_from_s)
+                          self.plan_volume if at is None else self.plan_volume.grown_to(at),
+                          nearest_to_s=rechoice_from_s)
+
+    def _plan_volume(self, v: VehicleEstimate) -> Volume:
+        """The volume a plan from the vehicle state ``v`` keeps to: the planning volume, grown to hold
+        the vehicle where tracking error has carried it past it (the plan may not go farther out)."""
+        return self.plan_volume.grown_to(v.position)
 
     def _geofence(self, inp: TickInput) -> bool:
         """True on the tick the vehicle is first seen outside the flight volume (sides or ceiling,
@@ -405,7 +415,7 @@ class Controller:
         v = inp.vehicle
         assert v is not None
         p = np.asarray(v.position)
-        lo, hi = np.asarray(self.volume.lo), np.asarray(self.volume.hi)
+        lo, hi = np.asarray(self.flight_volume.lo), np.asarray(self.flight_volume.hi)
         out = max(float(np.max(lo[:2] - p[:2])), float(np.max(p[:2] - hi[:2])), float(p[2] - hi[2]))
         if out <= 0.0:
             self._outside = False
@@ -494,7 +504,7 @@ class Controller:
             target = np.asarray(plan.target)
         else:
             target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
-            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, self.volume)
+            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, self._plan_volume(v))
         event = ""
         best = shift = None
         split = plan.bounds if plan.flyable_over_rate else m.bounds
@@ -503,7 +513,7 @@ class Controller:
             # reachable only over the rate limit): keep a split and aim at the nearest point reachable
             # within the rate limit (the hit radius forgives centimetres)
             best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, self.limits,
-                                           self.volume)
+                                           self._plan_volume(v))
             if best.ok and shift >= BEST_EFFORT_MAX_M:
                 # within the rate limit the aim moves past what the hit radius forgives. A miss within
                 # the limit is worth less than a hit slightly over it: where the full jerk bounds still
@@ -511,7 +521,7 @@ class Controller:
                 # still follows nearly), fly over the limit, said so; farther over, the miss within it
                 if not plan.flyable_over_rate:
                     free, free_shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split,
-                                                        self.limits, self.volume, hold_rate=False)
+                                                        self.limits, self._plan_volume(v), hold_rate=False)
                     if free_shift < BEST_EFFORT_MAX_M and self._slightly_over(free):
                         plan, event = free, f"target {100 * shift:.1f} cm out of reach within the rate limit"
                 if self._slightly_over(plan):
@@ -527,7 +537,7 @@ class Controller:
             # fly best effort, or on the last plan, meanwhile
             choice = None
             if self._rescan is None and dt >= BEST_EFFORT_HORIZON_S:
-                self._rescan = self._new_scan(rechoice_from_s=m.t_hat_s)
+                self._rescan = self._new_scan(rechoice_from_s=m.t_hat_s, at=v.position)
             if self._rescan is not None:
                 choice = self._scan_step(self._rescan, inp)
                 if choice is not None:
@@ -541,7 +551,7 @@ class Controller:
                 else:
                     target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
                     plan = plan_interception(v.position, v.velocity, a0, target, m.t_hat_s - v.t_s, self.limits,
-                                             self.volume)
+                                             self._plan_volume(v))
             elif best is not None and best.ok:
                 # no other time is feasible (yet): keep flying at the nearest reachable point, the
                 # prediction may still come back (the paper saw the point move by 0.55 m)
@@ -575,7 +585,8 @@ class Controller:
                                f"interception abandoned: {plan.reason}")
         if plan.bounds is not None:
             m.bounds = plan.bounds
-        m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.volume.lo, self.volume.hi)
+        m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.plan_volume.lo,
+                              self.plan_volume.hi)
         thrust, rates = self._command_from_plan(plan, v)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
@@ -646,7 +657,8 @@ class Controller:
             return TickOutput(inp.t_s, mode, reason + " (linear law)", True, thrust, rates,
                               target_m=tuple(map(float, goal)))
         a0 = self._a0(v)
-        plan = plan_to_rest(v.position, v.velocity, a0, goal, self.limits, self.volume if use_volume else None)
+        plan = plan_to_rest(v.position, v.velocity, a0, goal, self.limits,
+                            self._plan_volume(v) if use_volume else None)
         if not plan.ok and use_volume:
             plan = plan_to_rest(v.position, v.velocity, a0, goal, self.limits, None)
         if not plan.ok:
@@ -761,7 +773,7 @@ class Controller:
         self._enter(Mode.FAILSAFE, inp.t_s, why)
         m.failsafe_heartbeat = not inp.link_alive and inp.vehicle_fresh
         # hold where the track was lost, but well inside the volume (an interception may end near its edge)
-        lo, hi = np.asarray(self.volume.lo), np.asarray(self.volume.hi)
+        lo, hi = np.asarray(self.flight_volume.lo), np.asarray(self.flight_volume.hi)
         inset = np.minimum(FAILSAFE_INSET_M, 0.5 * (hi - lo))
         m.failsafe_hold = None if inp.vehicle is None else np.clip(
             np.asarray(inp.vehicle.position, dtype=float), lo + inset, hi - inset)

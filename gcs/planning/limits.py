@@ -111,3 +111,21 @@ class Volume:
     def contains(self, p: Any, margin: float = 0.0) -> bool:
         p = np.asarray(p, dtype=float)
         return bool(np.all(p >= np.asarray(self.lo) - margin) and np.all(p <= np.asarray(self.hi) + margin))
+
+    def shrunk(self, margin_m: float) -> "Volume":
+        """This box with every face moved ``margin_m`` [m] inwards (a ValueError if nothing is left)."""
+        margin_m = float(margin_m)
+        if not (math.isfinite(margin_m) and margin_m >= 0.0):
+            raise ValueError(f"Volume margin must be finite and >= 0, got {margin_m}")
+        return Volume(tuple(x + margin_m for x in self.lo), tuple(x - margin_m for x in self.hi))
+
+    def grown_to(self, p: Any) -> "Volume":
+        """The smallest box holding this one and the point ``p`` [m] (itself when ``p`` is inside):
+        a maneuver that starts outside may not go farther out than where it starts."""
+        x, y, z = (float(c) for c in p)
+        if not all(math.isfinite(c) for c in (x, y, z)):
+            raise ValueError(f"Volume.grown_to needs a finite point, got {(x, y, z)}")
+        lo, hi = self.lo, self.hi
+        if lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]:
+            return self
+        return Volume((min(lo[0], x), min(lo[1], y), min(lo[2], z)), (max(hi[0], x), max(hi[1], y), max(hi[2], z)))
