@@ -193,8 +193,7 @@ def test_scalar_calls_use_one_compiled_specialisation_whatever_the_argument_type
 
 
 def test_best_effort_at_full_jerk_aims_nearest_and_says_when_it_is_over_the_rate_limit():
-    """hold_rate=False (the controller's alternative when holding the limit moves the aim past the hit
-    radius): full jerk bounds, the aim the target clamped into that reach, never farther than the aim
+    """hold_rate=False (the nearest aim the split reaches at all, whatever the rate): full jerk bounds, the aim the target clamped into that reach, never farther than the aim
     within the limit; OK within the limit, else the body-rate status with axes (flyable over the rate)."""
     lim = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(120.0, 120.0, 120.0), omega_max=8.0, g=9.81)
     rng = np.random.default_rng(11)

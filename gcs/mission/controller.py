@@ -172,8 +172,6 @@ class _Memory:
 CHOICE_MARGIN = 0.85  # fraction of thrust-above-hover and jerk used when choosing t_hat
 BEST_EFFORT_MAX_M = 0.08  # aim shifts up to this are flown at the fixed split (below the hit radius) ...
 BEST_EFFORT_HORIZON_S = 0.25  # ... and any shift this close to impact (re-choosing then is pointless)
-OVER_RATE_FACTOR = 1.25  # a throw under way is flown over the rate limit by at most this factor while
-# a best effort within the limit exists (with none, over it rather than abandoned)
 HOVER_ENTER_M = 0.15
 HOVER_EXIT_M = 0.35
 HOVER_ENTER_SPEED = 0.5
@@ -514,20 +512,11 @@ class Controller:
             # within the rate limit (the hit radius forgives centimetres)
             best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, self.limits,
                                            self._plan_volume(v))
-            if best.ok and shift >= BEST_EFFORT_MAX_M:
-                # within the rate limit the aim moves past what the hit radius forgives. A miss within
-                # the limit is worth less than a hit slightly over it: where the full jerk bounds still
-                # reach with a peak rate at most OVER_RATE_FACTOR times the limit (rates the autopilot
-                # still follows nearly), fly over the limit, said so; farther over, the miss within it
-                if not plan.flyable_over_rate:
-                    free, free_shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split,
-                                                        self.limits, self._plan_volume(v), hold_rate=False)
-                    if free_shift < BEST_EFFORT_MAX_M and self._slightly_over(free):
-                        plan, event = free, f"target {100 * shift:.1f} cm out of reach within the rate limit"
-                if self._slightly_over(plan):
-                    best = None  # flown over the limit below, unless another time is found
-            if best is not None and best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S
-                                                 or plan.flyable_over_rate):
+            # a plan over the rate limit is not preferred to a best effort within it, however far the aim
+            # moves (sim_hard, 200 throws: flying plans up to 1.25x the limit instead, when the aim moved
+            # 8 cm or more, put 1.6 % of interception ticks over the limit and hit 98.3 %; without,
+            # 0.1 % and 98.9 %): a far shift makes the time be chosen again below
+            if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S or plan.flyable_over_rate):
                 why = "only over the rate limit" if plan.flyable_over_rate else "out of reach"
                 plan, event = best, f"target {100 * shift:.1f} cm {why} at the fixed time: best effort"
         if plan.ok:
@@ -591,10 +580,6 @@ class Controller:
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
                           event=event)
-
-    def _slightly_over(self, plan: InterceptionPlan) -> bool:
-        """Flyable only over the rate limit, by at most OVER_RATE_FACTOR."""
-        return plan.flyable_over_rate and plan.max_body_rate <= OVER_RATE_FACTOR * self.limits.omega_max
 
     def _why_ended(self, tid: int | None) -> str:
         st = self._throw
