@@ -513,9 +513,9 @@ class Controller:
             best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, self.limits,
                                            self._plan_volume(v))
             # a plan over the rate limit is not preferred to a best effort within it, however far the aim
-            # moves (sim_hard, 200 throws: flying plans up to 1.25x the limit instead, when the aim moved
-            # 8 cm or more, put 1.6 % of interception ticks over the limit and hit 98.3 %; without,
-            # 0.1 % and 98.9 %): a far shift makes the time be chosen again below
+            # moves; a far shift makes the time be chosen again below (sim_hard, 200 throws: flying plans
+            # up to 1.25x the limit instead, when the aim moved 8 cm or more, put 1.5 % of interception
+            # ticks over the limit and hit 177/177; holding the limit, 0.1 % and 175/177)
             if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S or plan.flyable_over_rate):
                 why = "only over the rate limit" if plan.flyable_over_rate else "out of reach"
                 plan, event = best, f"target {100 * shift:.1f} cm {why} at the fixed time: best effort"
