@@ -32,3 +32,19 @@ def test_small_campaign_writes_the_summary(tmp_path):
 def test_faults_need_lockstep():
     with pytest.raises(SystemExit, match="--faults needs --lockstep"):
         sitl.main(["--faults", str(REPO / "configs" / "faults_all.yaml")])
+
+
+def test_gcs_faults_refuses_what_is_not_a_fault_summary(tmp_path, capsys):
+    from gcs.cli import fault_campaign
+
+    plain = tmp_path / "sitl.json"
+    plain.write_text(json.dumps({"mode": "lockstep", "throws": 3}))  # a `gcs sitl --json` without --faults
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    for path, why in ((plain, "not a fault-campaign summary"), (broken, "cannot read a JSON summary"),
+                      (tmp_path / "absent.json", "cannot read a JSON summary")):
+        with pytest.raises(SystemExit) as e:
+            fault_campaign.main([str(path)])
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert str(path) in err and why in err, err

@@ -1225,5 +1225,14 @@ def main(argv: list[str] | None = None) -> int:
                                                                 "--json) into one Markdown table")
     p.add_argument("summaries", nargs="+", help="JSON summaries written by gcs sitl --lockstep --faults")
     a = p.parse_args(argv)
-    print(combined_table([json.loads(Path(x).read_text()) for x in a.summaries]))
+    summaries = []
+    for x in a.summaries:
+        try:
+            s = json.loads(Path(x).read_text())
+        except (OSError, ValueError) as e:
+            p.error(f"{x}: cannot read a JSON summary ({e})")
+        if not isinstance(s, dict) or s.get("mode") != "lockstep-faults":
+            p.error(f"{x}: not a fault-campaign summary (write one with gcs sitl --lockstep --faults ... --json)")
+        summaries.append(s)
+    print(combined_table(summaries))
     return 0
