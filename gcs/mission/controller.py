@@ -210,6 +210,7 @@ class Controller:
         self.g = config.vehicle.g_mps2
         c = config.controller
         self.att_gain = c.attitude_gain_per_s
+        self.over_rate_factor = c.over_rate_factor
         self.lookahead = c.lookahead_s
         self.yaw_gain = c.yaw_gain_per_s
         self.yaw_sp = math.radians(c.yaw_setpoint_deg)
@@ -512,11 +513,22 @@ class Controller:
             # within the rate limit (the hit radius forgives centimetres)
             best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, self.limits,
                                            self._plan_volume(v))
-            # a plan over the rate limit is not preferred to a best effort within it, however far the aim
-            # moves; a far shift makes the time be chosen again below (sim_hard, 200 throws: flying plans
-            # up to 1.25x the limit instead, when the aim moved 8 cm or more, put 1.5 % of interception
-            # ticks over the limit and hit 177/177; holding the limit, 0.1 % and 175/177)
-            if best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S or plan.flyable_over_rate):
+            if best.ok and shift >= BEST_EFFORT_MAX_M and self.over_rate_factor > 1.0:
+                # within the rate limit the aim moves past what the hit radius forgives. A miss within
+                # the limit is worth less than a hit slightly over it: where the full jerk bounds still
+                # reach with a peak rate at most controller.over_rate_factor times the limit (rates the
+                # autopilot still nearly follows), fly over the limit, said so; farther over, the miss
+                # within it. sim_hard, 200 throws: with 1.25, 1.5 % of interception ticks over the
+                # limit and 177/177 hits; with 1.0 (the limit held), 0.1 % and 175/177
+                if not plan.flyable_over_rate:
+                    free, free_shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split,
+                                                        self.limits, self._plan_volume(v), hold_rate=False)
+                    if free_shift < BEST_EFFORT_MAX_M and self._slightly_over(free):
+                        plan, event = free, f"target {100 * shift:.1f} cm out of reach within the rate limit"
+                if self._slightly_over(plan):
+                    best = None  # flown over the limit below, unless another time is found
+            if best is not None and best.ok and (shift < BEST_EFFORT_MAX_M or dt < BEST_EFFORT_HORIZON_S
+                                                 or plan.flyable_over_rate):
                 why = "only over the rate limit" if plan.flyable_over_rate else "out of reach"
                 plan, event = best, f"target {100 * shift:.1f} cm {why} at the fixed time: best effort"
         if plan.ok:
@@ -580,6 +592,10 @@ class Controller:
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
                           event=event)
+
+    def _slightly_over(self, plan: InterceptionPlan) -> bool:
+        """Flyable only over the rate limit, by at most controller.over_rate_factor."""
+        return plan.flyable_over_rate and plan.max_body_rate <= self.over_rate_factor * self.limits.omega_max
 
     def _why_ended(self, tid: int | None) -> str:
         st = self._throw
