@@ -234,3 +234,31 @@ def test_an_interception_cut_short_by_a_failsafe_still_ends_its_throw_at_its_tim
         assert recs[0].ended == "interception time passed; recovering" and recs[1].decision == "accepted"
     finally:
         r.close()
+
+
+def _hard_throws_over_the_rate_limit(factor, throws=6):
+    """sim_hard throws (seed 1) flown with controller.over_rate_factor = factor: (interception ticks
+    flown over the rate limit, of them those where a best effort within the limit was passed over)."""
+    from gcs.cli.sitl import profile_path
+    from gcs.config import config_with
+    from sim_bridge.config import load_sitl_config
+
+    cfg = config_with(load_sitl_config(profile_path("sim_hard")), controller__over_rate_factor=factor)
+    r = Rig(throws=throws, seed=1, cfg=cfg)
+    try:
+        r.run(30.0 + 8.0 * throws, until=lambda o: r.world.results.total >= throws)
+        assert r.world.results.total == throws
+        over = [o.event for o in r.outputs if o.mode is Mode.INTERCEPT and "flying over the rate limit" in o.event]
+        return len(over), sum("within the rate limit" in e for e in over), r.world.results
+    finally:
+        r.close()
+
+
+def test_over_rate_factor_one_holds_the_rate_limit_where_a_best_effort_exists():
+    """The default (1.25) flies plans over the limit where the best effort within it moves the aim
+    8 cm or more; 1.0 never does, and flies over the limit only where nothing within it intercepts."""
+    over_default, passed_over_default, _ = _hard_throws_over_the_rate_limit(1.25)
+    over_held, passed_over_held, _ = _hard_throws_over_the_rate_limit(1.0)
+    assert passed_over_default > 0, "these throws no longer exercise the policy: choose others"
+    assert passed_over_held == 0
+    assert over_held < over_default
