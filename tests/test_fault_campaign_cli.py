@@ -48,3 +48,15 @@ def test_gcs_faults_refuses_what_is_not_a_fault_summary(tmp_path, capsys):
         assert e.value.code == 2
         err = capsys.readouterr().err
         assert str(path) in err and why in err, err
+
+
+def test_a_config_that_replaces_the_profile_s_flight_config_is_said(tmp_path, capsys):
+    """--config with --faults flies that config instead of the one the profile names: said on stderr."""
+    cfg = tmp_path / "mine.yaml"
+    cfg.write_text("controller:\n  over_rate_factor: 1.1\n")
+    out = tmp_path / "f.json"
+    rc = sitl.main(["--lockstep", "--faults", str(REPO / "configs" / "faults_all.yaml"), "--config", str(cfg),
+                    "--throws", "1", "--seed", "5", "--json", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 0 and out.exists()
+    assert f"warning: {cfg} replaces the flight config" in err and "fault_campaign_flight.yaml" in err, err

@@ -496,7 +496,12 @@ def main(argv: list[str] | None = None) -> int:
         if a.faults:
             from sim_bridge.faults import load_fault_profile, profile_config_path
             profile = load_fault_profile(a.faults)
-            config_path = config_path or profile_config_path(a.faults, profile)
+            named = profile_config_path(a.faults, profile)
+            if config_path and named is not None:
+                # said, not silent: the profile's stated reactions and times are for the flight config it names
+                print(f"gcs sitl: warning: {config_path} replaces the flight config {named} that the fault profile "
+                      f"{a.faults} names", file=sys.stderr)
+            config_path = config_path or named
         cfg = load_sitl_config(config_path)
     except ConfigError as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
