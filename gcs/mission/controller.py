@@ -393,14 +393,13 @@ class Controller:
             return self._scan_tick(inp)
         return self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
 
-    def _new_scan(self, rechoice_from_s: float | None = None, at: np.ndarray | None = None) -> TimingScan:
+    def _new_scan(self, rechoice_from_s: float | None = None, volume: Volume | None = None) -> TimingScan:
         """The detection scan: the strategy's time, with the margin limits, then the full ones (a throw
         feasible only at full limits is still taken). A re-choice during an interception takes the
         feasible time nearest the current one: the maneuver under way changes least (the middle of the
         feasible range, ticks into a maneuver, asked for a new one that tracking error then lost)."""
         return TimingScan(self.cfg.mission.strategy, [("margin", self.choice_limits), ("full limits", self.limits)],
-                          self.plan_volume if at is None else self.plan_volume.grown_to(at),
-                          nearest_to_s=rechoice_from_s)
+                          self.plan_volume if volume is None else volume, nearest_to_s=rechoice_from_s)
 
     def _plan_volume(self, v: VehicleEstimate) -> Volume:
         """The volume a plan from the vehicle state ``v`` keeps to: the planning volume, grown to hold
@@ -498,12 +497,13 @@ class Controller:
             self._note_throw(self.throws.end(inp.t_s, EndReason.INTERCEPTION_PASSED))
             return self._stop_intercept(inp, "interception time passed; coming to rest")
         a0 = self._a0(v)
+        vol = self._plan_volume(v)  # one volume for every plan of this tick
         if timing is not None and timing.plan is not None and timing.planned_at_s == v.t_s:
             plan = timing.plan  # made by the scan from this very state: fly it, do not plan twice
             target = np.asarray(plan.target)
         else:
             target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
-            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, self._plan_volume(v))
+            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, vol)
         event = ""
         best = shift = None
         split = plan.bounds if plan.flyable_over_rate else m.bounds
@@ -511,8 +511,7 @@ class Controller:
             # the throw is under way and the target drifted out of reach at the fixed time (or is
             # reachable only over the rate limit): keep a split and aim at the nearest point reachable
             # within the rate limit (the hit radius forgives centimetres)
-            best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, self.limits,
-                                           self._plan_volume(v))
+            best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, self.limits, vol)
             if best.ok and shift >= BEST_EFFORT_MAX_M and self.over_rate_factor > 1.0:
                 # within the rate limit the aim moves past what the hit radius forgives. A miss within
                 # the limit is worth less than a hit slightly over it: where the full jerk bounds still
@@ -522,7 +521,7 @@ class Controller:
                 # limit and 177/177 hits; with 1.0 (the limit held), 0.1 % and 175/177
                 if not plan.flyable_over_rate:
                     free, free_shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split,
-                                                        self.limits, self._plan_volume(v), hold_rate=False)
+                                                        self.limits, vol, hold_rate=False)
                     if free_shift < BEST_EFFORT_MAX_M and self._slightly_over(free):
                         plan, event = free, f"target {100 * shift:.1f} cm out of reach within the rate limit"
                 if self._slightly_over(plan):
@@ -538,7 +537,7 @@ class Controller:
             # fly best effort, or on the last plan, meanwhile
             choice = None
             if self._rescan is None and dt >= BEST_EFFORT_HORIZON_S:
-                self._rescan = self._new_scan(rechoice_from_s=m.t_hat_s, at=v.position)
+                self._rescan = self._new_scan(rechoice_from_s=m.t_hat_s, volume=vol)
             if self._rescan is not None:
                 choice = self._scan_step(self._rescan, inp)
                 if choice is not None:
@@ -552,7 +551,7 @@ class Controller:
                 else:
                     target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
                     plan = plan_interception(v.position, v.velocity, a0, target, m.t_hat_s - v.t_s, self.limits,
-                                             self._plan_volume(v))
+                                             vol)
             elif best is not None and best.ok:
                 # no other time is feasible (yet): keep flying at the nearest reachable point, the
                 # prediction may still come back (the paper saw the point move by 0.55 m)
