@@ -66,7 +66,7 @@ controller:
   yaw_gain_per_s: 2.0  # yaw-rate law holding yaw; 1/s; range [0.0, 50.0]
   yaw_setpoint_deg: 0.0  # yaw to hold (arena frame, from x towards y); deg; range [-180.0, 180.0]
   hover_position_gain: 1.8  # near the hover point, scale of the linear hover law; range [0.0, 10.0]
-  over_rate_factor: 1.25  # a throw under way whose best effort within the body-rate limit moves the aim 8 cm or more is flown on a plan up to this factor over the limit instead; 1.0 holds the limit (fewer hits on hard throws); range [1.0, 3.0]
+  over_rate_factor: 1.1  # a throw under way whose best effort within the body-rate limit moves the aim 8 cm or more is flown on a plan up to this factor over the limit instead; 1.0 holds the limit (fewer hits on hard throws); range [1.0, 3.0]
   clock_jump_s: 1.0  # host time between ticks beyond this (or backwards) is a clock step: the loop clock absorbs it as one tick and logs it; s; range [0.2, 60.0]
 
 # Ball estimator (filterpy) settings.

@@ -187,7 +187,7 @@ class ControllerConfig:
     yaw_setpoint_deg: float = setting(0.0, "deg", -180.0, 180.0, doc="yaw to hold (arena frame, from x towards y)")
     hover_position_gain: float = setting(1.8, "", 0.0, 10.0, doc="near the hover point, scale of the linear hover law")
     over_rate_factor: float = setting(
-        1.25, "", 1.0, 3.0,
+        1.1, "", 1.0, 3.0,
         doc="a throw under way whose best effort within the body-rate limit moves the aim 8 cm or more is flown "
             "on a plan up to this factor over the limit instead; 1.0 holds the limit (fewer hits on hard throws)")
     clock_jump_s: float = setting(1.0, "s", 0.2, 60.0,
