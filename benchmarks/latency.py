@@ -1,6 +1,6 @@
 """Benchmark: mocap frame to command, measured from outside the controller. Prints figures, asserts nothing.
 
-    python benchmarks/latency.py [--rates 200 360] [--hover-s 15] [--peer-s 8]
+    python benchmarks/latency.py [--rates 200 360] [--hover-s 15] [--peer-s 8] [--command-first on off]
 
 The simulator runs in this process, in real time, over loopback UDP, with two
 taps on its sockets: the time each NAT_FRAMEOFDATA's ``sendto`` returned, and
@@ -8,6 +8,9 @@ the kernel's receive timestamp (SO_TIMESTAMPNS) of each SET_ATTITUDE_TARGET
 arriving at the vehicle's MAVLink socket, both on CLOCK_REALTIME. The
 controller is ``gcs fly`` in its own process (ticking on mocap, as configured
 by default), hovering; only frames sent once it has hovered for 2 s count.
+It flies once per ``controller.command_first`` setting asked for (default:
+on, the default, which answers a frame before the tick; and off, which sends
+the tick's own command after the replan), in the same run.
 
 Printed per mocap rate:
 
@@ -118,10 +121,10 @@ class ArrivalTap:
         self.inner.close()
 
 
-def bench_config(rate_hz: float) -> SitlConfig:
+def bench_config(rate_hz: float, command_first: bool = True) -> SitlConfig:
     mocap_port, gcs_port = free_udp_port(), free_udp_port()
     return config_with(
-        default_sitl_config(),
+        default_sitl_config(), controller__command_first=command_first,
         sim__mocap__rate_hz=rate_hz, sim__mocap__drop_probability=0.0, sim__mocap__invalid_probability=0.0,
         sim__mocap__command_port=mocap_port, natnet__command_port=mocap_port,
         sim__link__gcs_address=f"127.0.0.1:{gcs_port}", mavlink__url=f"udpin:127.0.0.1:{gcs_port}",
@@ -276,6 +279,12 @@ BEFORE_SEND = ("NatNet poll + decode", "pose conversion + bookkeeping", "vehicle
                "controller (hover law / replan)", "MAVLink encode + sendto")
 AFTER_SEND = ("tlog write", "vehicle estimator note_command", "MAVLink poll", "heartbeat", "flight log write",
               "rest after the command")
+FIRST = ("NatNet poll + decode", "answer: attitude + command law", "MAVLink encode + sendto")
+"""With controller.command_first, what comes before the sendto; the rest of BEFORE_SEND follows it."""
+
+
+def after_send(command_first: bool) -> tuple[str, ...]:
+    return AFTER_SEND + (tuple(k for k in BEFORE_SEND if k not in FIRST) if command_first else ())
 
 
 def tick_phases(n: int = 600, throws: int = 0, seed: int = 1) -> dict[str, tuple[float, float]]:
@@ -327,7 +336,8 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1) -> dict[str, tuple
                     cpu[outer] = cpu.get(outer, 0.0) - dc
         return wrapper
 
-    parts = [("NatNet poll + decode", natnet, "poll"), ("pose conversion + bookkeeping", loop, "_ingest"),
+    parts = [("NatNet poll + decode", natnet, "poll"), ("answer: attitude + command law", loop, "_answer"),
+             ("pose conversion + bookkeeping", loop, "_ingest"),
              ("vehicle estimator update", loop.vehicle, "update_pose"), ("ball estimator update", loop.ball, "update"),
              ("ball prediction + tick input", loop, "_tick_input"), ("state prediction", loop.vehicle, "state_at"),
              ("controller (hover law / replan)", loop.controller, "tick"),
@@ -363,7 +373,7 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1) -> dict[str, tuple
         row["to the sendto"] = (send_w, math.nan)
         row["whole tick"] = (w1 - w0, c1 - c0)
         row["rest after the command"] = (w1 - endpoint.sent_at - sum(
-            row[k][0] for k in AFTER_SEND if k in row and k != "tlog write"), math.nan)
+            row[k][0] for k in after_send(cfg.controller.command_first) if k in row and k != "tlog write"), math.nan)
         rows.append(row)
         if len(rows) >= n:
             break
@@ -387,6 +397,8 @@ def main() -> None:
     ap.add_argument("--hover-s", type=float, default=15.0, help="hover time measured per rate [s]")
     ap.add_argument("--peer-s", type=float, default=8.0, help="I/O-floor peer time per rate [s]")
     ap.add_argument("--peer", nargs=3, type=float, metavar=("NATNET_PORT", "GCS_PORT", "SECONDS"), help=argparse.SUPPRESS)
+    ap.add_argument("--command-first", nargs="+", choices=("on", "off"), default=["on", "off"],
+                    help="controller.command_first settings to fly (default: both)")
     ap.add_argument("--json", help="also write the figures here")
     ap.add_argument("--phase-throws", type=int, default=3, help="throws for the intercepting breakdown (0: none)")
     ap.add_argument("--phases-only", action="store_true", help="only the lockstep breakdown (no real-time runs)")
@@ -395,8 +407,9 @@ def main() -> None:
         floor_peer(int(a.peer[0]), int(a.peer[1]), a.peer[2])
         return
     results = []
-    for rate in ([] if a.phases_only else a.rates):
-        cfg = bench_config(rate)
+    runs = [(rate, cf == "on") for rate in a.rates for cf in a.command_first]
+    for rate, command_first in ([] if a.phases_only else runs):
+        cfg = bench_config(rate, command_first)
         tmp = Path(cfg.mavlink.tlog_dir)
         cfg_path = tmp / "bench.yaml"
         cfg_path.write_text(yaml.safe_dump(config_to_mapping(cfg)))
@@ -413,7 +426,8 @@ def main() -> None:
         peer = outside_figures(run_sim(cfg_peer, peer_cmd, a.peer_s, need_hover=False), None)
         hover_s = sum(b - c for c, b in windows) * 1e-9
         ratio = ours["p50"] / peer["p50"] if ours.get("n") and peer.get("n") else None
-        print(f"mocap {rate:g} Hz, gcs fly hovering {hover_s:.1f} s ({ours.get('n', 0)} frames):")
+        print(f"mocap {rate:g} Hz, controller.command_first {'on' if command_first else 'off'}, gcs fly hovering "
+              f"{hover_s:.1f} s ({ours.get('n', 0)} frames):")
         print(f"  outside (frame sendto -> SET_ATTITUDE_TARGET at the vehicle): p50 {fmt(ours.get('p50'))} ms, "
               f"p99 {fmt(ours.get('p99'))} ms, max {fmt(ours.get('max'))} ms; "
               f"unanswered before the next frame: {ours.get('unanswered', 'n/a')}")
@@ -424,7 +438,7 @@ def main() -> None:
               f"p99 {fmt(peer.get('p99'))} ms; gcs / peer median ratio {fmt(ratio)}", flush=True)
         if not ours.get("n"):
             print("  (no hover measured; gcs fly said:)\n" + rec["output"][-2000:])
-        results.append(dict(rate_hz=rate, hover_s=hover_s, outside=ours, inside=inside, peer=peer, ratio=ratio))
+        results.append(dict(rate_hz=rate, command_first=command_first, hover_s=hover_s, outside=ours, inside=inside, peer=peer, ratio=ratio))
     calib = min(timeit.repeat("sum(range(1000))", number=2000, repeat=5)) / 2000 * 1e6
     phases = {}
     for label, throws in (("hovering", 0), ("intercepting", a.phase_throws)):
@@ -432,14 +446,15 @@ def main() -> None:
             continue
         ph = tick_phases(throws=throws)
         phases[label] = ph
-        print(f"{label} tick, lockstep, medians of wall / thread CPU time [ms] over {ph.pop('ticks measured')[0]:.0f} "
+        print(f"{label} tick, lockstep, command first, medians of wall / thread CPU time [ms] over "
+              f"{ph.pop('ticks measured')[0]:.0f} "
               f"ticks (this machine: sum(range(1000)) takes {calib:.1f} us; load {os.getloadavg()[0]:.1f}):")
         for name, (w, c) in ph.items():
             if name in ("to the sendto", "whole tick"):
                 print(f"  {name:40s} {w:6.3f}{'' if math.isnan(c) else f' / {c:6.3f}'}")
             else:
                 print(f"  {name:40s} {w:6.3f}{'' if math.isnan(c) else f' / {c:6.3f}'}"
-                      f"{'   (after the command)' if name in AFTER_SEND else ''}")
+                      f"{'   (after the command)' if name in after_send(True) else ''}")
     if a.json:
         Path(a.json).write_text(json.dumps(dict(rates=results, tick_phases_ms=phases, calibration_us=calib,
                                                 load=os.getloadavg()), indent=1))

@@ -4,6 +4,22 @@ One :meth:`FlightLoop.tick` reads what waits on both links, updates the
 estimators, runs the controller and sends its command. Time comes in as an
 argument (host clock seconds), so the same loop runs in real time
 (:func:`run_realtime`) or in lockstep with the simulator on a virtual clock.
+
+Command first (``controller.command_first``, the default): a tick that reads
+a frame answers it before anything else. The command is the last tick's
+command law (``Controller.reflex``: its plan read at this instant, or its
+hover law) on the frame's own attitude, carried to the command-effect time
+with the commanded rates. Only then do the estimators take the frame and the
+controller tick (throw lifecycle, modes, the replan); the law that tick
+leaves answers the next frame. So the attitude feedback acts on each frame
+within the decode and send time, while the planner's position feedback
+acts one frame later: the plan a frame's state gives is flown from the next
+frame on. To make up for that, a tick that answered its frame plans from the
+state predicted to the next tick's command-effect time (one tick interval,
+as measured, further ahead: the estimator dead-reckons it with the command
+just sent, which is what the vehicle flies until then), so that the law it
+leaves starts where the vehicle will be when it is used. Ticks without a
+frame plan for their own instant and send their own command.
 The loop measures its own latency, from the arrival of the newest mocap
 datagram a tick used to the return of the command's sendto (kernel receive
 timestamp where the socket gives one, else the moment the frame was read:
@@ -13,6 +29,7 @@ timestamp where the socket gives one, else the moment the frame was read:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import logging
 import math
@@ -62,6 +79,8 @@ class LoopStats:
     clock_steps: int = 0
     frames_coalesced: int = 0
     """Frames read in a tick together with a newer one: they got no command of their own."""
+    answered_on_arrival: int = 0
+    """Frames answered at once with the last tick's command law (controller.command_first)."""
     mocap_timeouts: int = 0
     """Ticks on the idle deadline when ticking on mocap (no datagram for MOCAP_IDLE_PERIODS)."""
     latency_clock: str = ""
@@ -99,6 +118,11 @@ class FlightLoop:
         self.stats = LoopStats()
         self.M_arena_mocap = frames.rotation_rows(config.natnet.arena_from_mocap, "natnet.arena_from_mocap")
         self.cmd_latency = config.controller.command_latency_s
+        self.command_first = config.controller.command_first
+        self.tick_interval_s = 1.0 / config.controller.rate_hz
+        """Time between ticks [s], measured (running mean): how far ahead a tick that answered plans."""
+        self._tick_interval_max_s = 2.0 * MOCAP_IDLE_PERIODS / config.controller.rate_hz
+        self._last_tick_s: float | None = None
         self._last_pose_t: float | None = None
         self._last_frame_wall: float | None = None
         self._vehicle_restarts = 0
@@ -131,7 +155,7 @@ class FlightLoop:
             except ValueError:
                 self.stats.rejected_ball_samples += 1
 
-    def _tick_input(self, now_s: float) -> TickInput:
+    def _tick_input(self, now_s: float, ahead_s: float = 0.0) -> TickInput:
         link = self.link.state
         restarts = link.counters.vehicle_restarts
         if restarts != self._vehicle_restarts:
@@ -144,7 +168,7 @@ class FlightLoop:
         horizon = self.cfg.natnet.stale_timeout_s + self.cfg.mission.failsafe_land_after_s
         expired = self._last_pose_t is not None and now_s - self._last_pose_t > horizon
         if self.vehicle.has_track and not expired:
-            s = self.vehicle.state_at(now_s + self.cmd_latency)
+            s = self.vehicle.state_at(now_s + self.cmd_latency + ahead_s)
             est = VehicleEstimate(s.t_s, np.asarray(s.position), np.asarray(s.velocity),
                                   np.asarray(s.acceleration), np.asarray(s.R))
         # the ball track expires with the stream (a ball sent untracked must not stay "in flight");
@@ -162,13 +186,20 @@ class FlightLoop:
         if step is not None:
             self.stats.clock_steps += 1
             self.stats.events.append((now_s, f"host clock stepped by {step.step_s:+.3f} s: loop clock re-based"))
+        if self._last_tick_s is not None and step is None:
+            gap = now_s - self._last_tick_s
+            if 0.0 < gap <= self._tick_interval_max_s:
+                self.tick_interval_s += 0.1 * (gap - self.tick_interval_s)
+        self._last_tick_s = now_s
         frames_in = self.natnet.poll(now_s)
         w_frame = self.wall() if frames_in else None
+        answered = self._answer(frames_in[-1], now_s, w_frame) if frames_in and self.command_first else None
         for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
             self._ingest(f, t_arr)
         self.stats.frames += len(frames_in)
         self.stats.frames_coalesced += max(0, len(frames_in) - 1)
-        inp = self._tick_input(now_s)  # link state as of the previous tick: its I/O waits until after the command
+        # link state as of the previous tick: its I/O waits until after the command
+        inp = self._tick_input(now_s, self.tick_interval_s if answered is not None else 0.0)
         w0 = self.wall()
         out = self.controller.tick(inp)
         w1 = self.wall()
@@ -189,7 +220,9 @@ class FlightLoop:
                 self.vehicle.note_no_command(now_s)
             except ValueError as exc:
                 self.stats.events.append((now_s, f"estimator refused the no-command mark: {exc}"))
-        if out.send:
+        if answered is not None:
+            out = dataclasses.replace(out, thrust_mps2=answered[0], body_rates_flu_radps=answered[1], on_arrival=True)
+        elif out.send:
             try:
                 self.link.send_attitude_target(now_s, out.thrust_mps2, out.body_rates_flu_radps)
                 if w_frame is not None:
@@ -211,6 +244,37 @@ class FlightLoop:
                                             or out.mode is Mode.INTERCEPT):
             self.flight_log.write(self._record(now_s, inp, out))
         return out
+
+    def _answer(self, frame: MocapFrame, now_s: float, w_read: float | None) -> tuple[float, tuple] | None:
+        """Command first: the last tick's law on this frame's attitude, sent at once (see the module
+        docstring). The command sent, or None (no law, no valid vehicle pose in the frame, the edge
+        refused it): then the tick sends its own."""
+        vb = frame.body("vehicle")
+        if vb is None or not vb.tracking_valid or not self.vehicle.has_track:
+            return None
+        t_eff = now_s + self.cmd_latency
+        try:
+            R = frames.R_arena_flu_rows_from_mocap_quat(vb.orientation_xyzw, self.M_arena_mocap)
+            R = self.vehicle.carry_attitude(frame.received_s - self.vehicle.mocap_latency_s, R, t_eff)
+        except ValueError:
+            return None  # the tick's estimator update rejects and counts the pose
+        cmd = self.controller.reflex(t_eff, R)
+        if cmd is None:
+            return None
+        thrust, rates = cmd
+        try:
+            self.link.send_attitude_target(now_s, thrust, rates)
+        except ValueError as exc:
+            self.stats.send_errors += 1
+            self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
+            return None
+        if w_read is not None:
+            self._note_latency(frame, w_read)
+        link = self.link.state
+        if not self.link.vehicle_alive(now_s) or (link.armed and link.offboard):
+            self.vehicle.note_command(now_s, thrust, rates)  # followed: the estimator predicts with it
+        self.stats.answered_on_arrival += 1
+        return cmd
 
     def _note_latency(self, frame: MocapFrame, w_read: float) -> None:
         """Newest frame's arrival to the command's sendto [ms], taken right after sendto returned."""

@@ -184,7 +184,9 @@ def test_an_occlusion_mid_interception_keeps_the_throw_and_its_time(occlusion_s,
         r.world.occlude_ball(occlusion_s)
         seen = []
         r.run(5.0, until=lambda o: (seen.append(o), len(r.world.results) >= 1)[1])
-        during = [o for o in seen if o.t_s < t_hat - 0.01]
+        # the interception ends when the command-effect time of the next command passes t_hat: 10 ms
+        # of command latency and, answering frames first, one tick before (the tick plans for the next)
+        during = [o for o in seen if o.t_s < t_hat - 0.01 - 1.0 / r.cfg.controller.rate_hz]
         assert during and all(o.mode is Mode.INTERCEPT and o.t_hat_s == t_hat for o in during)
         assert all(o.throw.throw_id == tid and o.throw.in_flight for o in during)
         assert (r.loop.ball.tracks > tracks) is restarts
@@ -236,15 +238,15 @@ def test_an_interception_cut_short_by_a_failsafe_still_ends_its_throw_at_its_tim
         r.close()
 
 
-def _hard_throws_over_the_rate_limit(factor, throws=6):
-    """sim_hard throws (seed 1) flown with controller.over_rate_factor = factor: (interception ticks
+def _hard_throws_over_the_rate_limit(factor, throws=6, seed=6):
+    """sim_hard throws (seed 6) flown with controller.over_rate_factor = factor: (interception ticks
     flown over the rate limit, of them those where a best effort within the limit was passed over)."""
     from gcs.cli.sitl import profile_path
     from gcs.config import config_with
     from sim_bridge.config import load_sitl_config
 
     cfg = config_with(load_sitl_config(profile_path("sim_hard")), controller__over_rate_factor=factor)
-    r = Rig(throws=throws, seed=1, cfg=cfg)
+    r = Rig(throws=throws, seed=seed, cfg=cfg)
     try:
         r.run(30.0 + 8.0 * throws, until=lambda o: r.world.results.total >= throws)
         assert r.world.results.total == throws
@@ -255,8 +257,8 @@ def _hard_throws_over_the_rate_limit(factor, throws=6):
 
 
 def test_over_rate_factor_one_holds_the_rate_limit_where_a_best_effort_exists():
-    """The default (1.25) flies plans over the limit where the best effort within it moves the aim
-    8 cm or more; 1.0 never does, and flies over the limit only where nothing within it intercepts."""
+    """1.25 flies plans over the limit where the best effort within it moves the aim 8 cm or more
+    (the default 1.1 rarely finds such a plan in six throws); 1.0 never does, and flies over the limit only where nothing within it intercepts."""
     over_default, passed_over_default, _ = _hard_throws_over_the_rate_limit(1.25)
     over_held, passed_over_held, _ = _hard_throws_over_the_rate_limit(1.0)
     assert passed_over_default > 0, "these throws no longer exercise the policy: choose others"

@@ -525,6 +525,40 @@ class VehicleEstimator:
     def has_track(self) -> bool:
         return self._tracking
 
+    def attitude_at(self, t_capture_s: float, R_arena_flu: object, t_s: float) -> np.ndarray:
+        """A measured attitude (captured at host time ``t_capture_s``) carried to ``t_s`` [s] with the
+        commanded rates in effect between, as :meth:`state_at` carries the filter's: the attitude of a
+        pose not yet fed to the filter (the loop answers a frame before it updates the estimators).
+        Changes nothing. Raises ValueError for a matrix that is not a rotation or times out of order."""
+        rows = R_arena_flu.tolist() if isinstance(R_arena_flu, np.ndarray) else R_arena_flu
+        try:
+            R = _floats([v for row in rows for v in _floats(row)]) if len(rows) == 3 else ()  # type: ignore[arg-type]
+            t0, t1 = float(t_capture_s), float(t_s)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"attitude_at: times and R must be numbers ({exc})") from None
+        if len(R) != 9 or not math.isfinite(sum(R)) or max(map(abs, R)) > 1.0 + 1e-4 or not _orthonormal(R):
+            raise ValueError("attitude_at: R_arena_flu must be a proper rotation matrix")
+        if not (math.isfinite(t0) and math.isfinite(t1)) or t1 < t0:
+            raise ValueError(f"attitude_at: t_s={t_s!r} must be finite and not before t_capture_s={t_capture_s!r}")
+        return np.array(self.carry_attitude(t0, (R[0:3], R[3:6], R[6:9]), t1))
+
+    def carry_attitude(self, t0: float, R_rows: tuple, t1: float) -> tuple:
+        """:meth:`attitude_at` for the loop's own conversion of a mocap quaternion (rows of a rotation,
+        t0 <= t1, not checked again): one rotation per command in effect, no allocation beyond tuples."""
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_rows
+        R: Mat9 = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
+        cmd_t, n = self._cmd_t, len(self._cmd_t)
+        i = bisect.bisect_right(cmd_t, t0) - 1
+        a = t0
+        while a < t1:
+            nxt = cmd_t[i + 1] if i + 1 < n else math.inf
+            b = t1 if t1 < nxt else nxt
+            if i >= 0 and not math.isnan(self._cmd_thrust[i]):
+                R = _matmul9(R, _expm_so3(self._cmd_rates[i], b - a))
+            a = b
+            i += 1
+        return (R[0:3], R[3:6], R[6:9])
+
     def state_at(self, t_s: float) -> VehicleState:
         """State predicted to host time ``t_s`` [s] from the last pose and the commands since."""
         if not self._tracking:

@@ -24,6 +24,13 @@ planner is the paper's implicit feedback law. Around it:
 * Command: thrust and body rates of eqs. (5)-(8) at the plan's start, plus an
   explicit attitude-error term (``controller.attitude_gain_per_s``) turning
   the measured thrust axis towards the planned one, and a yaw-rate law.
+* Command law: every tick also leaves how its command was made, as a
+  :class:`CommandLaw` of the attitude and the time (the plan's acceleration
+  and jerk read at the time, or the linear law's, or a fixed command).
+  :meth:`Controller.reflex` evaluates it on a fresh attitude without a tick:
+  the loop sends that the moment a mocap frame arrives and runs the tick
+  after it (``controller.command_first``; see ``gcs.loop``). Each tick checks
+  that its law reproduces its own command, bit for bit.
 
 Mission: WAIT (mocap and heartbeat) -> PRESTREAM (setpoints before offboard)
 -> OFFBOARD -> ARM -> TAKEOFF -> HOVER <-> INTERCEPT -> RECOVER -> HOVER ...
@@ -121,6 +128,40 @@ class TickOutput:
     event: str = ""  # one-off happenings worth a log line (throw accepted / refused / abandoned)
     throw: ThrowStatus | None = None  # the throw lifecycle after this tick
     scan_step: int = 0  # > 0: this tick ran that step of an interception-time scan (detection or re-choice)
+    on_arrival: bool = False
+    """Set by the loop: the command fields are what it sent when the frame arrived (the previous tick's
+    law on this frame's attitude, ``controller.command_first``), not this tick's own command."""
+
+
+@dataclass(frozen=True)
+class CommandLaw:
+    """How a tick's command follows from the attitude and the time, until the next tick replaces it.
+
+    ``kind``: "plan" (acceleration and jerk read from ``plan`` at ``t - t0_s + lookahead``, less the
+    fed-forward ``offset``), "linear" (the hover law's acceleration ``acc + jerk (t - t0_s)`` and its
+    jerk), "level" (thrust ``thrust``, attitude levelled, no yaw rate) or "fixed" (``thrust`` and
+    ``rates`` as they are). ``t0_s`` is the command-effect time of the tick that made it [s].
+    """
+
+    kind: str
+    t0_s: float = 0.0
+    plan: InterceptionPlan | None = None
+    acc: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    jerk: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    thrust: float = 0.0
+    rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+FIXED_ZERO = CommandLaw("fixed")
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+"""Minimum thrust, zero rates: the idle setpoint."""
+
+LAW_MAX_AGE_S = 0.05
+"""A law more than this [s] from its effect time is not used by :meth:`Controller.reflex`: it
+described the vehicle as a tick saw it that long ago (ticks come at least every two control
+periods, so only a stalled loop leaves one this old)."""
 
 
 @dataclass(frozen=True)
@@ -232,6 +273,9 @@ class Controller:
         self._events: list[str] = []
         self._scan_start_s = 0.0  # tick at which the detection scan in progress started
         self._tick_scan_step = 0  # scan step made in this tick (0: none)
+        self._law: CommandLaw | None = None  # how the last tick's command was made (None: it sent nothing)
+        self._made: tuple[CommandLaw, float, tuple] | None = None  # this tick's last (law, thrust, rates)
+        self.law_mismatches = 0  # ticks whose command no law reproduced (a bug: logged, the command held)
 
     # ------------------------------------------------------------------ public
 
@@ -265,9 +309,29 @@ class Controller:
     def request_land(self) -> None:
         self.stop_requested = True
 
+    @property
+    def law(self) -> CommandLaw | None:
+        """How the last tick's command was made (None: it sent none)."""
+        return self._law
+
+    def reflex(self, t_s: float, R: object) -> tuple[float, tuple[float, float, float]] | None:
+        """The last tick's command law on a fresh attitude: no planning, no change of state.
+
+        ``t_s`` is the command-effect time [s] (as ``VehicleEstimate.t_s``), ``R`` the attitude
+        (R_arena_flu) predicted to it. None when the last tick sent nothing or its law is more than
+        LAW_MAX_AGE_S from ``t_s`` (either way: a tick plans ahead to when its law will be used, and
+        a frame may come early). The loop sends this the moment a frame arrives; the tick that
+        follows replans from the frame and leaves the law for the next one.
+        """
+        law = self._law
+        if law is None or not abs(t_s - law.t0_s) <= LAW_MAX_AGE_S:
+            return None
+        return self._law_command(law, t_s, R)
+
     def tick(self, inp: TickInput) -> TickOutput:
         """One controller update: the throw lifecycle first, then the mission."""
         self._events = []
+        self._made = None
         self._note_throw(self.throws.update(inp.ball, inp.t_s))
         ab = self.m.abandoned
         if ab is not None and (self._throw.throw_id != ab[0] or not self._throw.in_flight):
@@ -285,9 +349,24 @@ class Controller:
             self._forget_learnt()
         self._in_control = in_control
         out = self._tick(inp)
+        self._keep_law(out)
         if self._events:
             out = dataclasses.replace(out, event="; ".join(self._events + ([out.event] if out.event else [])))
         return dataclasses.replace(out, throw=self._throw, scan_step=self._tick_scan_step)
+
+    def _keep_law(self, out: TickOutput) -> None:
+        """The law that made this tick's command, kept for :meth:`reflex`; checked to be the one
+        that made the command sent (a command made otherwise is held fixed, and said: a bug)."""
+        if not out.send:
+            self._law = None
+            return
+        made = self._made
+        if made is not None and made[1] == out.thrust_mps2 and made[2] == out.body_rates_flu_radps:
+            self._law = made[0]
+            return
+        self.law_mismatches += 1
+        self._events.append("command law: no law made this tick's command; held fixed until the next tick")
+        self._law = CommandLaw("fixed", out.t_s, thrust=out.thrust_mps2, rates=out.body_rates_flu_radps)
 
     def _note_throw(self, st: ThrowStatus) -> None:
         self._throw = st
@@ -634,8 +713,8 @@ class Controller:
         thrust, rates = self._linear_law(v, sp, np.array([0.0, 0.0, -LAND_SPEED_MPS]))
         if v.position[2] < self.home_point[2] + 0.03 and abs(v.velocity[2]) < 0.1:
             self._enter(Mode.DONE, inp.t_s, "landed; disarming")
-            return TickOutput(inp.t_s, Mode.DONE, "landed", True, 0.0, (0.0, 0.0, 0.0),
-                              actions=("disarm",))
+            thrust, rates = self._command(FIXED_ZERO, v.t_s, v.R)
+            return TickOutput(inp.t_s, Mode.DONE, "landed", True, thrust, rates, actions=("disarm",))
         return TickOutput(inp.t_s, Mode.LAND, "descending", True, thrust, rates)
 
     # ------------------------------------------------------------------ helpers
@@ -682,21 +761,43 @@ class Controller:
     def _command_from_plan(self, plan: InterceptionPlan, v: VehicleEstimate) -> tuple[float, tuple]:
         self._ref_plan, self._ref_t0 = plan, v.t_s
         self._integral_t = None
-        # read the plan slightly ahead so the command leads the vehicle's thrust and rate lag; the
-        # acceleration offset learnt by the hover law's integral (thrust-map error) is fed forward
-        _, _, acc, jerk = plan.sample(self.lookahead)
-        thrust, rates = thrust_and_rates(np.asarray(acc) - self._offset_ff(), jerk, v.R, self.g,
-                                         self.att_gain)
-        return self._finish(thrust, rates, v)
+        return self._command(CommandLaw("plan", v.t_s, plan, offset=tuple(self._offset_ff().tolist())), v.t_s, v.R)
 
     def _command_from_ref(self, v: VehicleEstimate) -> tuple[float, tuple]:
         """The command read from the last plan at this instant (no new plan this tick)."""
         plan = self._ref_plan
         assert plan is not None
-        _, _, acc, jerk = plan.sample(max(v.t_s - self._ref_t0, 0.0) + self.lookahead)
-        thrust, rates = thrust_and_rates(np.asarray(acc) - self._offset_ff(), jerk, v.R, self.g,
-                                         self.att_gain)
-        return self._finish(thrust, rates, v)
+        return self._command(CommandLaw("plan", self._ref_t0, plan, offset=tuple(self._offset_ff().tolist())),
+                             v.t_s, v.R)
+
+    def _command(self, law: CommandLaw, t_s: float, R: object) -> tuple[float, tuple]:
+        """The command of ``law`` at the effect time ``t_s`` and attitude ``R``, noted as this tick's."""
+        if law.kind in ("fixed", "level"):
+            law = dataclasses.replace(law, t0_s=t_s)  # the time it was made at, so that it expires
+        thrust, rates = self._law_command(law, t_s, R)
+        self._made = (law, thrust, rates)
+        return thrust, rates
+
+    def _law_command(self, law: CommandLaw, t_s: float, R: object) -> tuple[float, tuple]:
+        """Thrust [m/s^2] and FLU rates [rad/s] of a command law (see :class:`CommandLaw`)."""
+        kind = law.kind
+        if kind == "fixed":
+            return law.thrust, law.rates
+        if kind == "level":
+            _, rates = thrust_and_rates(_ZERO3, _ZERO3, R, self.g, self.att_gain)
+            return law.thrust, (float(rates[0]), float(rates[1]), 0.0)
+        if kind == "plan":
+            assert law.plan is not None
+            # read the plan slightly ahead so the command leads the vehicle's thrust and rate lag; the
+            # acceleration offset learnt by the hover law's integral (thrust-map error) is fed forward
+            _, _, acc, jerk = law.plan.sample(max(t_s - law.t0_s, 0.0) + self.lookahead)
+            acc = np.asarray(acc) - np.asarray(law.offset)
+        else:  # "linear": its acceleration carried along its own jerk
+            h = t_s - law.t0_s
+            acc = np.asarray(law.acc) + np.asarray(law.jerk) * h
+            jerk = law.jerk
+        thrust, rates = thrust_and_rates(acc, jerk, R, self.g, self.att_gain)
+        return self._finish(thrust, rates, R)
 
     def _offset_ff(self) -> np.ndarray:
         """The learnt acceleration offset fed forward into planned flight [m/s^2], bounded."""
@@ -721,21 +822,22 @@ class Controller:
         if n > HOVER_ACC_LIMIT:
             a_des *= HOVER_ACC_LIMIT / n
         j_des = -self.kp * (v.velocity - v_goal) - self.kd * v.acceleration - self.ki * e
-        thrust, rates = thrust_and_rates(a_des, j_des, v.R, self.g, self.att_gain)
-        return self._finish(thrust, rates, v)
+        return self._command(CommandLaw("linear", v.t_s, acc=tuple(a_des.tolist()), jerk=tuple(j_des.tolist())),
+                             v.t_s, v.R)
 
-    def _finish(self, thrust: float, rates: np.ndarray, v: VehicleEstimate) -> tuple[float, tuple]:
+    def _finish(self, thrust: float, rates: np.ndarray, R: object) -> tuple[float, tuple]:
+        """Thrust clamped to the limits, roll/pitch rate to 1.5x the rate limit, and the yaw-rate law
+        (on floats: the loop's answer to a frame runs this)."""
         lim = self.limits
         thrust = float(min(max(thrust, lim.a_min), lim.a_max))
-        w = np.array(rates, dtype=float)
+        wx, wy = float(rates[0]), float(rates[1])
         wmax = 1.5 * lim.omega_max
-        nxy = float(np.hypot(w[0], w[1]))
+        nxy = math.hypot(wx, wy)
         if nxy > wmax:
-            w[:2] *= wmax / nxy
-        yaw = frames.yaw_of_R_arena_flu(v.R)
+            wx, wy = wx * (wmax / nxy), wy * (wmax / nxy)
+        yaw = frames.yaw_of_R_arena_flu(R)
         err = (self.yaw_sp - yaw + math.pi) % (2 * math.pi) - math.pi
-        w[2] = self.yaw_gain * err
-        return thrust, (float(w[0]), float(w[1]), float(w[2]))
+        return thrust, (wx, wy, self.yaw_gain * err)
 
     def _settled(self, inp: TickInput, goal: np.ndarray) -> bool:
         m = self.m
@@ -752,11 +854,11 @@ class Controller:
 
     def _level_descend(self, inp: TickInput, mode: Mode, reason: str) -> TickOutput:
         """Failsafe setpoint: level the thrust axis, thrust a little under hover: a slow descent."""
-        R = inp.vehicle.R if inp.vehicle is not None else np.eye(3)
-        thrust = max(self.limits.a_min, 0.9 * self.g)
-        _, rates = thrust_and_rates(np.zeros(3), np.zeros(3), R, self.g, self.att_gain)
-        return TickOutput(inp.t_s, mode, reason + ": levelling and descending", True, thrust,
-                          (float(rates[0]), float(rates[1]), 0.0))
+        v = inp.vehicle
+        thrust, rates = self._command(CommandLaw("level", thrust=max(self.limits.a_min, 0.9 * self.g)),
+                                      inp.t_s + self.cfg.controller.command_latency_s if v is None else v.t_s,
+                                      np.eye(3) if v is None else v.R)
+        return TickOutput(inp.t_s, mode, reason + ": levelling and descending", True, thrust, rates)
 
     def _failsafe(self, inp: TickInput, why: str) -> TickOutput:
         m = self.m
@@ -801,8 +903,9 @@ class Controller:
         assert v is not None and m.failsafe_hold is not None
         floor = self.home_point[2]
         if v.position[2] < floor + 0.03 and abs(v.velocity[2]) < 0.1:
-            return TickOutput(inp.t_s, Mode.FAILSAFE, m.reason + ": on the ground, disarming", True, 0.0,
-                              (0.0, 0.0, 0.0), actions=self._action(inp.t_s, "disarm"))
+            thrust, rates = self._command(FIXED_ZERO, v.t_s, v.R)
+            return TickOutput(inp.t_s, Mode.FAILSAFE, m.reason + ": on the ground, disarming", True, thrust,
+                              rates, actions=self._action(inp.t_s, "disarm"))
         sp = np.array([m.failsafe_hold[0], m.failsafe_hold[1], v.position[2] - LAND_SPEED_MPS * 0.25])
         thrust, rates = self._linear_law(v, sp, np.array([0.0, 0.0, -LAND_SPEED_MPS]))
         return TickOutput(inp.t_s, Mode.FAILSAFE, m.reason + ": descending on the mocap track", True, thrust, rates)
@@ -818,7 +921,10 @@ class Controller:
 
     def _idle(self, inp: TickInput, send: bool, reason: str, actions: tuple[str, ...] = ()) -> TickOutput:
         """Setpoints that keep the stream alive without moving: minimum thrust, zero rates."""
-        return TickOutput(inp.t_s, self.m.mode, reason, send, 0.0, (0.0, 0.0, 0.0), actions=actions)
+        v = inp.vehicle
+        thrust, rates = self._command(FIXED_ZERO, inp.t_s + self.cfg.controller.command_latency_s if v is None
+                                      else v.t_s, None)
+        return TickOutput(inp.t_s, self.m.mode, reason, send, thrust, rates, actions=actions)
 
     def _action(self, t: float, name: str) -> tuple[str, ...]:
         if t - self.m.last_action_s >= ACTION_RETRY_S:
