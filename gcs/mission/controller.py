@@ -794,8 +794,8 @@ class Controller:
             acc = np.asarray(acc) - np.asarray(law.offset)
         else:  # "linear": its acceleration carried along its own jerk
             h = t_s - law.t0_s
-            acc = np.asarray(law.acc) + np.asarray(law.jerk) * h
-            jerk = law.jerk
+            (ax, ay, az), jerk = law.acc, law.jerk
+            acc = (ax + jerk[0] * h, ay + jerk[1] * h, az + jerk[2] * h)
         thrust, rates = thrust_and_rates(acc, jerk, R, self.g, self.att_gain)
         return self._finish(thrust, rates, R)
 

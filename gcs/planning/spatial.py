@@ -167,15 +167,24 @@ def _plan(status: PlanStatus, reason: str, target: tuple[float, float, float], t
     return p
 
 
+def _float_triple(v: Any) -> bool:
+    """A tuple of three Python floats (taken as it is: the loop's answer to a frame passes these)."""
+    return type(v) is tuple and len(v) == 3 and type(v[0]) is float and type(v[1]) is float and type(v[2]) is float
+
+
+def _float_rows(R: Any) -> bool:
+    return type(R) is tuple and len(R) == 3 and _float_triple(R[0]) and _float_triple(R[1]) and _float_triple(R[2])
+
+
 def thrust_and_rates(acc: np.ndarray, jerk: np.ndarray, R: Any, g: float,
                      attitude_gain: float = 0.0) -> tuple[float, np.ndarray]:
     """Eqs. (5)-(8) for one instant: planned acceleration and jerk [arena] to thrust and FLU rates.
 
     On Python floats (every tick calls this; numpy on 3-vectors costs a hundred microseconds here).
     """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
-    ax, ay, az = np.asarray(acc, dtype=float).tolist()
-    jx, jy, jz = np.asarray(jerk, dtype=float).tolist()
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R if _float_rows(R) else np.asarray(R, dtype=float).tolist()
+    ax, ay, az = acc if _float_triple(acc) else np.asarray(acc, dtype=float).tolist()
+    jx, jy, jz = jerk if _float_triple(jerk) else np.asarray(jerk, dtype=float).tolist()
     fz = az + g
     a = math.sqrt(ax * ax + ay * ay + fz * fz)
     bx, by, bz = ax / a, ay / a, fz / a  # the planned thrust axis f / |f|
