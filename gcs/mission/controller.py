@@ -597,7 +597,8 @@ class Controller:
                 # reach with a peak rate at most controller.over_rate_factor times the limit (rates the
                 # autopilot still nearly follows), fly over the limit, said so; farther over, the miss
                 # within it. sim_hard, 200 throws: with 1.25, 1.5 % of interception ticks over the
-                # limit and 177/177 hits; with 1.0 (the limit held), 0.1 % and 175/177
+                # limit and 177/177 hits; with 1.1 (the default), 0.6 % and 177/179; with 1.0 (the
+                # limit held), 0.1 % and 175/177 (README: controller decisions)
                 if not plan.flyable_over_rate:
                     free, free_shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split,
                                                         self.limits, vol, hold_rate=False)
