@@ -178,13 +178,15 @@ def _rot(rng) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", range(20))
-def test_attitude_at_carries_a_pose_as_the_filter_does_after_taking_it(seed):
-    """The answer's attitude (attitude_at, before the filter sees the pose) is the attitude the tick's
+def test_carry_attitude_carries_a_pose_as_the_filter_does_after_taking_it(seed):
+    """The answer's attitude (carry_attitude, before the filter sees the pose) is the attitude the tick's
     estimate has after update_pose with that pose, over random command histories."""
     rng = np.random.default_rng(seed)
     est = VehicleEstimator(mocap_latency_s=0.004, command_latency_s=0.01)
     t = 0.0
     est.update_pose(t, rng.uniform(-1, 1, 3) + [0, 0, 1.5], _rot(rng))
+    R0 = tuple(map(tuple, _rot(rng).tolist()))
+    assert est.carry_attitude(0.0, R0, 0.02) == R0  # no command in effect: the attitude stays
     for _ in range(30):
         t += rng.uniform(0.002, 0.012)
         est.note_command(t, rng.uniform(5.0, 15.0), rng.uniform(-6, 6, 3))
@@ -192,20 +194,7 @@ def test_attitude_at_carries_a_pose_as_the_filter_does_after_taking_it(seed):
             t_arr = t + rng.uniform(0.0005, 0.003)
             p, R = est.state_at(t_arr - est.mocap_latency_s).position, _rot(rng)
             t_eff = t_arr + rng.uniform(0.005, 0.02)
-            carried = est.attitude_at(t_arr - est.mocap_latency_s, R, t_eff)
+            carried = np.array(est.carry_attitude(t_arr - est.mocap_latency_s, tuple(map(tuple, R.tolist())), t_eff))
             assert est.update_pose(t_arr, p, R).status is PoseStatus.ACCEPTED
             assert np.allclose(carried, est.state_at(t_eff).R, atol=1e-12)
             t = t_arr
-
-
-def test_attitude_at_refuses_what_is_not_an_attitude_or_goes_back_in_time():
-    est = VehicleEstimator()
-    with pytest.raises(ValueError, match="rotation"):
-        est.attitude_at(0.0, np.eye(3) * 2.0, 0.01)
-    with pytest.raises(ValueError, match="rotation"):
-        est.attitude_at(0.0, [[1.0, 0.0], [0.0, 1.0]], 0.01)
-    with pytest.raises(ValueError, match="not before"):
-        est.attitude_at(0.02, np.eye(3), 0.01)
-    with pytest.raises(ValueError, match="finite"):
-        est.attitude_at(0.0, np.eye(3), math.nan)
-    assert np.array_equal(est.attitude_at(0.0, np.eye(3), 0.01), np.eye(3))  # no command: unchanged

@@ -525,26 +525,12 @@ class VehicleEstimator:
     def has_track(self) -> bool:
         return self._tracking
 
-    def attitude_at(self, t_capture_s: float, R_arena_flu: object, t_s: float) -> np.ndarray:
-        """A measured attitude (captured at host time ``t_capture_s``) carried to ``t_s`` [s] with the
-        commanded rates in effect between, as :meth:`state_at` carries the filter's: the attitude of a
-        pose not yet fed to the filter (the loop answers a frame before it updates the estimators).
-        Changes nothing. Raises ValueError for a matrix that is not a rotation or times out of order."""
-        rows = R_arena_flu.tolist() if isinstance(R_arena_flu, np.ndarray) else R_arena_flu
-        try:
-            R = _floats([v for row in rows for v in _floats(row)]) if len(rows) == 3 else ()  # type: ignore[arg-type]
-            t0, t1 = float(t_capture_s), float(t_s)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"attitude_at: times and R must be numbers ({exc})") from None
-        if len(R) != 9 or not math.isfinite(sum(R)) or max(map(abs, R)) > 1.0 + 1e-4 or not _orthonormal(R):
-            raise ValueError("attitude_at: R_arena_flu must be a proper rotation matrix")
-        if not (math.isfinite(t0) and math.isfinite(t1)) or t1 < t0:
-            raise ValueError(f"attitude_at: t_s={t_s!r} must be finite and not before t_capture_s={t_capture_s!r}")
-        return np.array(self.carry_attitude(t0, (R[0:3], R[3:6], R[6:9]), t1))
-
     def carry_attitude(self, t0: float, R_rows: tuple, t1: float) -> tuple:
-        """:meth:`attitude_at` for the loop's own conversion of a mocap quaternion (rows of a rotation,
-        t0 <= t1, not checked again): one rotation per command in effect, no allocation beyond tuples."""
+        """A measured attitude (rows of R_arena_flu, captured at host time ``t0``) carried to ``t1`` [s]
+        with the commanded rates in effect between, as :meth:`state_at` carries the filter's: the
+        attitude of a pose not yet fed to the filter (the loop answers a frame before it updates the
+        estimators). Changes nothing. For the loop's own conversion of a mocap quaternion: a rotation
+        and t0 <= t1 are not checked again. One rotation per command in effect, on floats."""
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_rows
         R: Mat9 = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
         cmd_t, n = self._cmd_t, len(self._cmd_t)
