@@ -154,9 +154,10 @@ class CommandLaw:
 
 
 FIXED_ZERO = CommandLaw("fixed")
+"""Minimum thrust, zero rates: the idle setpoint."""
+
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
-"""Minimum thrust, zero rates: the idle setpoint."""
 
 LAW_MAX_AGE_S = 0.05
 """A law more than this [s] from its effect time is not used by :meth:`Controller.reflex`: it
