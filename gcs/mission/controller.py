@@ -858,8 +858,7 @@ class Controller:
         """Failsafe setpoint: level the thrust axis, thrust a little under hover: a slow descent."""
         v = inp.vehicle
         thrust, rates = self._command(CommandLaw("level", thrust=max(self.limits.a_min, 0.9 * self.g)),
-                                      inp.t_s + self.cfg.controller.command_latency_s if v is None else v.t_s,
-                                      np.eye(3) if v is None else v.R)
+                                      self._effect_time(inp), np.eye(3) if v is None else v.R)
         return TickOutput(inp.t_s, mode, reason + ": levelling and descending", True, thrust, rates)
 
     def _failsafe(self, inp: TickInput, why: str) -> TickOutput:
@@ -923,10 +922,12 @@ class Controller:
 
     def _idle(self, inp: TickInput, send: bool, reason: str, actions: tuple[str, ...] = ()) -> TickOutput:
         """Setpoints that keep the stream alive without moving: minimum thrust, zero rates."""
-        v = inp.vehicle
-        thrust, rates = self._command(FIXED_ZERO, inp.t_s + self.cfg.controller.command_latency_s if v is None
-                                      else v.t_s, None)
+        thrust, rates = self._command(FIXED_ZERO, self._effect_time(inp), None)
         return TickOutput(inp.t_s, self.m.mode, reason, send, thrust, rates, actions=actions)
+
+    def _effect_time(self, inp: TickInput) -> float:
+        """When this tick's command takes effect [s]: the estimate's time, else tick + command latency."""
+        return inp.vehicle.t_s if inp.vehicle is not None else inp.t_s + self.cfg.controller.command_latency_s
 
     def _action(self, t: float, name: str) -> tuple[str, ...]:
         if t - self.m.last_action_s >= ACTION_RETRY_S:
