@@ -56,6 +56,10 @@ class Recorder:
         c.reflex = reflex_rec
 
 
+def _on(cfg=None):
+    return config_with(cfg or default_sitl_config(), controller__command_first=True)
+
+
 def _fly(cfg, throws: int, seconds: float, seed: int = 1) -> tuple[Rig, Recorder, list]:
     rig = Rig(throws=throws, seed=seed, cfg=cfg)
     rec = Recorder(rig)
@@ -67,7 +71,7 @@ def _fly(cfg, throws: int, seconds: float, seed: int = 1) -> tuple[Rig, Recorder
 
 
 def test_frames_are_answered_with_the_law_of_the_tick_before_and_every_command_has_its_law():
-    cfg = default_sitl_config()
+    cfg = _on()
     rig, rec, outs = _fly(cfg, throws=2, seconds=60.0)
     c = rig.loop.controller
     modes = {o.mode for o in outs}
@@ -105,7 +109,7 @@ def test_what_answering_first_costs_in_hover_is_one_frame_of_the_tick_s_command(
     attitude fresh): it is no farther from the tick's own command than that tick's command is from
     the one before (the hover command moves by tenths of m/s^2 and rad/s from frame to frame on the
     mocap noise)."""
-    rig, rec, outs = _fly(default_sitl_config(), throws=0, seconds=16.0)
+    rig, rec, outs = _fly(_on(), throws=0, seconds=16.0)
     answer_off, step = [], []
     for i, o in enumerate(outs):
         own, before = rec.ticks[i]["own"], rec.ticks[i - 1]["own"]
@@ -120,8 +124,9 @@ def test_what_answering_first_costs_in_hover_is_one_frame_of_the_tick_s_command(
     assert np.all(med_answer > 0.0)  # it is the law of the tick before, not this tick's command
 
 
-def test_command_first_off_sends_each_tick_s_own_command():
-    cfg = config_with(default_sitl_config(), controller__command_first=False)
+def test_command_first_off_the_default_sends_each_tick_s_own_command():
+    cfg = default_sitl_config()
+    assert not cfg.controller.command_first
     rig, rec, outs = _fly(cfg, throws=0, seconds=8.0)
     assert rig.loop.stats.answered_on_arrival == 0
     assert not any(o.on_arrival for o in outs)
@@ -130,7 +135,7 @@ def test_command_first_off_sends_each_tick_s_own_command():
 
 
 def test_a_frame_without_a_tracked_vehicle_is_not_answered_the_tick_sends_its_own():
-    cfg = config_with(default_sitl_config(), sim__mocap__invalid_probability=0.2)
+    cfg = _on(config_with(default_sitl_config(), sim__mocap__invalid_probability=0.2))
     rig, rec, outs = _fly(cfg, throws=0, seconds=10.0)
     untracked = 0
     for o, t in zip(outs, rec.ticks):
