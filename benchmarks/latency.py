@@ -287,7 +287,7 @@ def after_send(command_first: bool) -> tuple[str, ...]:
     return AFTER_SEND + (tuple(k for k in BEFORE_SEND if k not in FIRST) if command_first else ())
 
 
-def tick_phases(n: int = 600, throws: int = 0, seed: int = 1) -> dict[str, tuple[float, float]]:
+def tick_phases(n: int = 600, throws: int = 0, seed: int = 1, command_first: bool = True) -> dict[str, tuple[float, float]]:
     """Where a tick's time goes: the real FlightLoop.tick in lockstep with the simulator (in-memory
     network, virtual clock, flight log and tlog on as in ``gcs fly``), its collaborators timed in place.
 
@@ -304,7 +304,7 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1) -> dict[str, tuple
     from sim_bridge.vehicle_link import parse_address
     from sim_bridge.world import World
 
-    cfg = default_sitl_config()
+    cfg = config_with(default_sitl_config(), controller__command_first=command_first)
     net = MemoryNetwork()
     world = World(cfg, network=net, max_throws=throws, seed=seed, results_file="")
     endpoint = _StampedEndpoint(net.endpoint(parse_address(cfg.sim.link.gcs_address)))
@@ -455,6 +455,10 @@ def main() -> None:
             else:
                 print(f"  {name:40s} {w:6.3f}{'' if math.isnan(c) else f' / {c:6.3f}'}"
                       f"{'   (after the command)' if name in after_send(True) else ''}")
+    off = tick_phases(command_first=False)
+    phases["hovering, command first off"] = off
+    print(f"hovering tick, lockstep, command first off (the default): to the sendto {off['to the sendto'][0]:.3f} ms, "
+          f"whole tick {off['whole tick'][0]:.3f} ms")
     if a.json:
         Path(a.json).write_text(json.dumps(dict(rates=results, tick_phases_ms=phases, calibration_us=calib,
                                                 load=os.getloadavg()), indent=1))
