@@ -5,8 +5,9 @@ estimators, runs the controller and sends its command. Time comes in as an
 argument (host clock seconds), so the same loop runs in real time
 (:func:`run_realtime`) or in lockstep with the simulator on a virtual clock.
 
-Command first (``controller.command_first``, the default): a tick that reads
-a frame answers it before anything else. The command is the last tick's
+Command first (``controller.command_first``, off by default: README,
+controller decisions): a tick that reads a frame answers it before anything
+else. The command is the last tick's
 command law (``Controller.reflex``: its plan read at this instant, or its
 hover law) on the frame's own attitude, carried to the command-effect time
 with the commanded rates. Only then do the estimators take the frame and the
