@@ -215,7 +215,7 @@ class FlightLoop:
                 self.link.land()
         # disarmed or in a mode of its own (as its heartbeat says), the vehicle ignores our setpoints:
         # the estimator must not learn its acceleration offset from them, it predicts without the model
-        followed = not inp.link_alive or (inp.armed and inp.offboard)
+        followed = _follows(inp.link_alive, inp.armed, inp.offboard)
         if not followed:
             try:
                 self.vehicle.note_no_command(now_s)
@@ -224,15 +224,8 @@ class FlightLoop:
         if answered is not None:
             out = dataclasses.replace(out, thrust_mps2=answered[0], body_rates_flu_radps=answered[1], on_arrival=True)
         elif out.send:
-            try:
-                self.link.send_attitude_target(now_s, out.thrust_mps2, out.body_rates_flu_radps)
-                if w_frame is not None:
-                    self._note_latency(frames_in[-1], w_frame)
-                if followed:
-                    self.vehicle.note_command(now_s, out.thrust_mps2, out.body_rates_flu_radps)
-            except ValueError as exc:
-                self.stats.send_errors += 1
-                self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
+            self._send(now_s, out.thrust_mps2, out.body_rates_flu_radps, frames_in[-1] if frames_in else None,
+                       w_frame, lambda: followed)
         # from here on nothing waits for it: statistics, telemetry and acks, heartbeat, the flight log
         self.stats.replan_ms.append((w1 - w0) * 1e3)
         self.link.poll(now_s)
@@ -262,20 +255,36 @@ class FlightLoop:
         cmd = self.controller.reflex(t_eff, R)
         if cmd is None:
             return None
-        thrust, rates = cmd
+
+        def followed() -> bool:
+            link = self.link.state
+            return _follows(self.link.vehicle_alive(now_s), link.armed, link.offboard)
+
+        if not self._send(now_s, cmd[0], cmd[1], frame, w_read, followed):
+            return None
+        self.stats.answered_on_arrival += 1
+        return cmd
+
+    def _send(self, now_s: float, thrust: float, rates: tuple, frame: MocapFrame | None, w_read: float | None,
+              followed: Callable[[], bool]) -> bool:
+        """Send one command, then note the frame's latency and, where the vehicle follows our setpoints
+        (``followed()``, asked after the sendto: it costs the frame nothing), the estimator's input.
+        False when the edge refused the command (counted and logged; nothing was sent)."""
         try:
             self.link.send_attitude_target(now_s, thrust, rates)
         except ValueError as exc:
             self.stats.send_errors += 1
             self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
-            return None
-        if w_read is not None:
-            self._note_latency(frame, w_read)
-        link = self.link.state
-        if not self.link.vehicle_alive(now_s) or (link.armed and link.offboard):
-            self.vehicle.note_command(now_s, thrust, rates)  # followed: the estimator predicts with it
-        self.stats.answered_on_arrival += 1
-        return cmd
+            return False
+        try:
+            if w_read is not None and frame is not None:
+                self._note_latency(frame, w_read)
+            if followed():
+                self.vehicle.note_command(now_s, thrust, rates)  # the estimator predicts with it
+        except ValueError as exc:
+            self.stats.send_errors += 1
+            self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
+        return True
 
     def _note_latency(self, frame: MocapFrame, w_read: float) -> None:
         """Newest frame's arrival to the command's sendto [ms], taken right after sendto returned."""
@@ -313,6 +322,12 @@ class FlightLoop:
             rec["candidates"] = [dict(t=c.t_s, p=list(c.position), feasible=c.feasible, status=c.status)
                                  for c in out.timing.candidates]
         return rec
+
+
+def _follows(link_alive: bool, armed: bool, offboard: bool) -> bool:
+    """Whether the vehicle flies our setpoints: armed and in offboard, as its heartbeat says (with the
+    heartbeat lost we cannot know, and keep predicting with what we sent)."""
+    return not link_alive or (armed and offboard)
 
 
 def _arrival_times(frames_in: list[MocapFrame]) -> list[float]:
