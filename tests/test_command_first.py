@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from gcs.config import config_with
+from gcs.io import frames
 from gcs.estimation.vehicle import PoseStatus, VehicleEstimator
 from gcs.mission.controller import LAW_MAX_AGE_S, Controller, Mode, TickInput, VehicleEstimate
 from sim_bridge.config import default_sitl_config
@@ -174,12 +175,8 @@ def test_the_reflex_expires_with_its_law_and_says_nothing_when_the_tick_sent_not
 
 
 def _rot(rng) -> np.ndarray:
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    """A random rotation (a normal 4-vector as a quaternion, normalised by the conversion)."""
+    return np.array(frames.matrix_rows_from_quat_xyzw(rng.normal(size=4)))
 
 
 @pytest.mark.parametrize("seed", range(20))

@@ -761,9 +761,10 @@ class Controller:
         return np.asarray(self._ref_plan.sample(max(v.t_s - self._ref_t0, 0.0))[2])
 
     def _command_from_plan(self, plan: InterceptionPlan, v: VehicleEstimate) -> tuple[float, tuple]:
+        """The command from a new plan made from ``v``: it becomes the reference, read at its start."""
         self._ref_plan, self._ref_t0 = plan, v.t_s
         self._integral_t = None
-        return self._command(CommandLaw("plan", v.t_s, plan, offset=tuple(self._offset_ff().tolist())), v.t_s, v.R)
+        return self._command_from_ref(v)
 
     def _command_from_ref(self, v: VehicleEstimate) -> tuple[float, tuple]:
         """The command read from the last plan at this instant (no new plan this tick)."""
