@@ -52,7 +52,6 @@ from gcs.mission.throw import BallView
 from gcs.streaming_stats import QuantileSketch, RecentLog
 
 WallClock = Callable[[], float]
-RealtimeNs = Callable[[], int]
 
 _log = logging.getLogger(__name__)
 
@@ -105,8 +104,7 @@ class FlightLoop:
     """Estimators + controller between a NatNet client and a MAVLink link."""
 
     def __init__(self, config: Config, natnet: NatNetClient, link, controller: Controller | None = None,
-                 flight_log=None, wall: WallClock = time.perf_counter, log_every: int = 1,
-                 realtime_ns: RealtimeNs = time.time_ns) -> None:
+                 flight_log=None, wall: WallClock = time.perf_counter, log_every: int = 1) -> None:
         self.cfg = config
         self.natnet = natnet
         self.link = link
@@ -115,7 +113,6 @@ class FlightLoop:
         self.vehicle = VehicleEstimator.from_config(config)
         self.flight_log = flight_log
         self.wall = wall
-        self.realtime_ns = realtime_ns
         self.stats = LoopStats()
         self.M_arena_mocap = frames.rotation_rows(config.natnet.arena_from_mocap, "natnet.arena_from_mocap")
         self.cmd_latency = config.controller.command_latency_s
@@ -271,14 +268,14 @@ class FlightLoop:
         (``followed()``, asked after the sendto: it costs the frame nothing), the estimator's input.
         False when the edge refused the command (counted and logged; nothing was sent)."""
         try:
-            self.link.send_attitude_target(now_s, thrust, rates)
+            sent = self.link.send_attitude_target(now_s, thrust, rates)
         except ValueError as exc:
             self.stats.send_errors += 1
             self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
             return False
         try:
-            if w_read is not None and frame is not None:
-                self._note_latency(frame, w_read)
+            if w_read is not None and frame is not None and sent.sent:
+                self._note_latency(frame, w_read, sent.written_realtime_ns)
             if followed():
                 self.vehicle.note_command(now_s, thrust, rates)  # the estimator predicts with it
         except ValueError as exc:
@@ -286,10 +283,11 @@ class FlightLoop:
             self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
         return True
 
-    def _note_latency(self, frame: MocapFrame, w_read: float) -> None:
-        """Newest frame's arrival to the command's sendto [ms], taken right after sendto returned."""
-        if frame.arrival_realtime_ns is not None:
-            self.stats.latency_ms.append((self.realtime_ns() - frame.arrival_realtime_ns) * 1e-6)
+    def _note_latency(self, frame: MocapFrame, w_read: float, written_realtime_ns: int | None) -> None:
+        """Newest frame's arrival to the return of the command's sendto [ms]: from the kernel's receive
+        stamp to the link's stamp at the write (both CLOCK_REALTIME), else from the read to now."""
+        if frame.arrival_realtime_ns is not None and written_realtime_ns is not None:
+            self.stats.latency_ms.append((written_realtime_ns - frame.arrival_realtime_ns) * 1e-6)
             clock = "kernel arrival"
         else:
             self.stats.latency_ms.append((self.wall() - w_read) * 1e3)

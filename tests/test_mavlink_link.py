@@ -459,12 +459,44 @@ def test_snapshot_is_frozen() -> None:
         assert before.ack(400) is None and r.link.state.ack(400) is not None
 
 
+def test_the_write_stamp_is_taken_at_the_sendto_before_the_tlog_write() -> None:
+    """Frame-to-command latency ends at the return of the setpoint's sendto (CLOCK_REALTIME, as the
+    kernel's receive stamps), not after the tlog has recorded the packet; unsent: no stamp."""
+    events: list[tuple[str, int]] = []
+
+    class StampedUdp(UdpTransport):
+        def sendto(self, data: bytes, addr: Any) -> None:
+            events.append(("sendto called", time.time_ns()))
+            super().sendto(data, addr)
+            events.append(("sendto returned", time.time_ns()))
+
+    class RecordingTlog:
+        def write(self, packet: bytes, t_s: float) -> None:
+            events.append(("tlog write", time.time_ns()))
+            time.sleep(0.002)  # a slow disk: must not count
+
+    peer = UdpTransport(("127.0.0.1", 0))
+    t = StampedUdp(("127.0.0.1", 0))
+    link = MavlinkLink.from_transport(t, peer.address, SETTINGS, LINEAR, RecordingTlog(), owns_transport=True)
+    try:
+        for _ in range(20):
+            events.clear()
+            out = link.send_attitude_target(1.0, 9.81, (0.0, 0.1, 0.0))
+            called, returned, logged = (ns for _, ns in events)
+            assert [k for k, _ in events] == ["sendto called", "sendto returned", "tlog write"]
+            assert out.sent and returned <= out.written_realtime_ns <= logged
+    finally:
+        link.close()
+        peer.close()
+    assert link.send_attitude_target(2.0, 9.81, (0.0, 0.0, 0.0)).written_realtime_ns is None  # closed: unsent
+
+
 def test_no_vehicle_address_yet_means_unsent_not_crash() -> None:
     net = MemoryNetwork()
     g = net.endpoint()
     link = MavlinkLink.from_transport(g, None, SETTINGS, LINEAR, owns_transport=True)
     out = link.send_attitude_target(0.0, 9.81, (0.0, 0.0, 0.0))
-    assert not out.sent
+    assert not out.sent and out.written_realtime_ns is None
     assert not link.send_heartbeat(0.0)
     assert link.state.counters.unsent == 2 and link.state.counters.sent == 0
     link.close()

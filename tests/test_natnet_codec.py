@@ -496,6 +496,44 @@ def test_fuzz_mutated_valid_packets():
     assert outcomes["decoded"] > 150 and outcomes["refused"] > 150  # both paths exercised
 
 
+def test_bulk_list_reader_decodes_as_the_item_reader(monkeypatch):
+    """The frames' fixed-size lists (rigid bodies, markers) are unpacked in one call; over the seeded
+    mutations above, every outcome (the message and its skipped bytes, or the error's text) is the one
+    the item-by-item reader gives."""
+    def outcome(data, version):  # repr: a NaN in a decoded value must compare equal to itself
+        try:
+            return repr(nn.decode_datagram(data, version))
+        except nn.NatNetDecodeError as exc:
+            return f"error {exc}"
+
+    rng = random.Random(20261222)
+    packets = [pv for pv in valid_packets() if nn.peek_message_id(pv[1]) == nn.MessageId.FRAMEOFDATA]
+    cases = []
+    for _ in range(3000):
+        version, packet = rng.choice(packets)
+        data = packet if rng.random() < 0.1 else mutate(rng, packet)
+        cases.append((data, rng.choice([version, version, V30, V41, V42])))
+    # 4.1+ lists carry a byte size: a newer server's longer items leave slack after the known ones
+    bodies = tuple(nn.RigidBody(i, (0.5 * i, 1.0, -2.0), (0.0, 0.0, 0.0, 1.0), 1e-3, 1) for i in range(1, 4))
+    plain = nn.encode(nn.FrameOfData(7, rigid_bodies=bodies), V41)
+    at = 4 + 4 + 8 + 8  # header, frame number, empty marker-set and unlabelled-marker lists
+    n, size = struct.unpack_from("<ii", plain, at)
+    assert (n, size) == (3, 3 * 38)
+    for slack in range(1, 13):
+        b = bytearray(plain)
+        b[at + 8 + size:at + 8 + size] = bytes(range(slack))
+        struct.pack_into("<i", b, at + 4, size + slack)
+        struct.pack_into("<H", b, 2, len(b) - 4)
+        cases += [(bytes(b), V41), (bytes(b), V42)]
+        assert nn.decode_datagram(bytes(b), V41).skipped_bytes == slack
+    bulk = [outcome(d, v) for d, v in cases]
+    monkeypatch.setattr(nn, "_read_fixed_list", lambda r, lay, what, st, build, item: nn._read_list(r, lay, what, st.size, item))
+    itemwise = [outcome(d, v) for d, v in cases]
+    assert bulk == itemwise
+    decoded = [o for o in bulk if not o.startswith("error")]
+    assert len(decoded) > 300 and sum("rigid_bodies=(RigidBody" in o for o in decoded) > 100
+
+
 def test_largest_datagram_of_tiny_items_stays_within_the_allocation_bound():
     n = (nn.MAX_PAYLOAD_BYTES - 200) // 12
     payload = p("i", 1) + p("i", 0) + p("i", n) + bytes(12 * n) + p("i", 0) * 5 + g_suffix(V31)

@@ -320,6 +320,9 @@ class SentAttitudeTarget:
     body_rates_frd_radps: tuple[float, float, float]
     sent: bool
     """False when the packet could not be written (no vehicle address yet / socket error)."""
+    written_realtime_ns: int | None = None
+    """CLOCK_REALTIME [ns] (as kernel receive timestamps) at the return of the write, taken before
+    the tlog records the packet: where a frame-to-command latency ends. None when not written."""
 
 
 # =========================================================================== wires
@@ -455,6 +458,7 @@ class MavlinkLink:
         self._first_request_s: float | None = None
         self._now_s = 0.0
         self._last_write_ok = True
+        self._last_write_realtime_ns: int | None = None
         self._last_heartbeat_sent_s: float | None = None
         self._confirmation: dict[int, int] = {}
         self._statustext_chunks: dict[int, list[str]] = {}
@@ -827,7 +831,8 @@ class MavlinkLink:
             time_boot_ms, w, x, y, z, p, q, r, throttle, s.target_system, s.target_component,
             TYPE_MASK_BODY_RATES_THRUST)))
         return SentAttitudeTarget(time_boot_ms=time_boot_ms, thrust_mps2=float(thrust_mps2), throttle=throttle,
-                                  throttle_clipped=clipped, body_rates_frd_radps=(p, q, r), sent=ok)
+                                  throttle_clipped=clipped, body_rates_frd_radps=(p, q, r), sent=ok,
+                                  written_realtime_ns=self._last_write_realtime_ns if ok else None)
 
     def send_command_long(self, command: int, params: Iterable[float] = (), now_s: float | None = None) -> bool:
         """COMMAND_LONG to the autopilot; params (up to 7) padded with 0. The confirmation
@@ -933,6 +938,7 @@ class MavlinkLink:
     def _on_packet_out(self, buf: bytes) -> None:
         ok = self._wire.write(buf)
         self._last_write_ok = ok
+        self._last_write_realtime_ns = time.time_ns() if ok else None  # before the tlog write
         if ok:
             self._c["sent"] += 1
             self._log(buf)

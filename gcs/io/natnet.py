@@ -778,6 +778,48 @@ def _read_list(r: _Reader, lay: Layout, what: str, min_item_bytes: int, item: Ca
     return items
 
 
+def _read_fixed_list(r: _Reader, lay: Layout, what: str, st: struct.Struct, build: Callable[..., T],
+                     item: Callable[[_Reader], T]) -> tuple[T, ...]:
+    """A list of fixed-size items (``st``), all unpacked in one call: the rigid bodies and markers of
+    every frame. Decodes exactly as ``_read_list(r, lay, what, st.size, item)``, which it hands any
+    list whose header is out of bounds so that the error is that function's."""
+    data, pos, end = r.data, r.pos, r.end
+    k = st.size
+    if lay.sizes:
+        if pos + 8 > end:
+            return _read_list(r, lay, what, k, item)
+        n, size = _I32X2.unpack_from(data, pos)
+        if n < 0 or size < 0 or pos + 8 + size > end or n * k > size:
+            return _read_list(r, lay, what, k, item)
+        start = pos + 8
+        r.pos = start + size
+        r.tally[0] += size - n * k
+    else:
+        if pos + 4 > end:
+            return _read_list(r, lay, what, k, item)
+        n = _I32.unpack_from(data, pos)[0]
+        start = pos + 4
+        if n < 0 or start + n * k > end:
+            return _read_list(r, lay, what, k, item)
+        r.pos = start + n * k
+    if n == 0:
+        return ()
+    return tuple([build(*v) for v in st.iter_unpack(data[start : start + n * k])])
+
+
+def _rigid_body(body_id: int, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float,
+                err: float, params: int) -> RigidBody:
+    return RigidBody(body_id, (x, y, z), (qx, qy, qz, qw), err, params)
+
+
+def _labeled_marker(mid: int, x: float, y: float, z: float, size: float, params: int, residual: float) -> LabeledMarker:
+    return LabeledMarker(mid, (x, y, z), size, params, residual)
+
+
+def _vec3_of(x: float, y: float, z: float) -> Vec3:
+    return (x, y, z)
+
+
 def _vec3(r: _Reader) -> Vec3:
     return r.unpack(_VEC3, "marker position")  # type: ignore[return-value]
 
@@ -860,6 +902,8 @@ class _FrameReaders:
 
     rigid_body: Callable[[_Reader], RigidBody]
     rigid_body_bytes: int
+    rigid_body_fixed: bool
+    """A frame's rigid body is exactly _RIGID_BODY (no marker list, mean error and params present)."""
     skeleton: Callable[[_Reader], Skeleton]
     asset: Callable[[_Reader], Asset]
     labeled_marker: Callable[[_Reader], LabeledMarker]
@@ -885,7 +929,8 @@ def _frame_readers(version: Version) -> _FrameReaders:
         nm = s.count("asset marker", _MARKER26.size)
         return Asset(asset_id, bodies, tuple([read_asset_marker(s) for _ in range(nm)]))  # type: ignore[misc]
 
-    return _FrameReaders(read_rb, rb_bytes, read_skeleton, read_asset,
+    fixed = not lay.frame_rb_markers and lay.mean_error and lay.rb_params
+    return _FrameReaders(read_rb, rb_bytes, fixed, read_skeleton, read_asset,
                          _marker_reader(lay, LabeledMarker), _marker_bytes(lay))  # type: ignore[arg-type]
 
 
@@ -893,11 +938,19 @@ def _decode_frame(r: _Reader, lay: Layout) -> FrameOfData:
     rd = _frame_readers(lay.version)
     frame_number = r.i32("frame number")
     marker_sets = _read_list(r, lay, "marker set", 5, _read_marker_set)
-    legacy = _read_list(r, lay, "unlabelled marker", 12, _vec3)
-    rigid = _read_list(r, lay, "rigid body", rd.rigid_body_bytes, rd.rigid_body)
+    legacy = _read_fixed_list(r, lay, "unlabelled marker", _VEC3, _vec3_of, _vec3)
+    if rd.rigid_body_fixed:  # 3.0+: a body is a fixed 38 bytes
+        rigid = _read_fixed_list(r, lay, "rigid body", _RIGID_BODY, _rigid_body, rd.rigid_body)
+    else:
+        rigid = _read_list(r, lay, "rigid body", rd.rigid_body_bytes, rd.rigid_body)
     skeletons = _read_list(r, lay, "skeleton", 8, rd.skeleton) if lay.skeletons else ()
     assets = _read_list(r, lay, "asset", 12, rd.asset) if lay.assets else ()
-    labeled = _read_list(r, lay, "labelled marker", rd.marker_bytes, rd.labeled_marker) if lay.labeled_markers else ()
+    if not lay.labeled_markers:
+        labeled = ()
+    elif rd.marker_bytes == _MARKER26.size:  # 3.0+: a marker is a fixed 26 bytes
+        labeled = _read_fixed_list(r, lay, "labelled marker", _MARKER26, _labeled_marker, rd.labeled_marker)
+    else:
+        labeled = _read_list(r, lay, "labelled marker", rd.marker_bytes, rd.labeled_marker)
     plates = _read_list(r, lay, "force plate", 8, _read_analog) if lay.force_plates else ()
     devices = _read_list(r, lay, "device", 8, _read_analog) if lay.devices else ()
     software_latency = r.f32("software latency") if lay.software_latency else 0.0
