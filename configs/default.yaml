@@ -59,7 +59,7 @@ natnet:
 # The tick: rate, latency compensation and the feedback terms around the planner.
 controller:
   tick_source: mocap  # mocap: tick as each NatNet datagram arrives; fixed: tick at rate_hz; one of mocap, fixed
-  command_first: False  # answer each mocap frame at once with the last tick's command law (its plan or hover law) on the frame's attitude, then run the tick (throw lifecycle, modes, replan), whose law answers the next frame (a third of the latency; under mocap delay jitter it left the flight volume by millimetres: README); false: send the tick's own command, after the replan
+  command_first: True  # answer each mocap frame that keeps the frame rhythm at once with the last tick's command law (its plan or hover law) on the frame's attitude, then run the tick (throw lifecycle, modes, replan), whose law answers the next frame (about half the latency: README); frames off the rhythm, and false: send the tick's own command, after the replan
   rate_hz: 200.0  # fixed tick rate; ticking on mocap, the loop also ticks after two periods without a datagram; Hz; range [10.0, 2000.0]
   command_latency_s: 0.01  # command-to-effect delay; plans are evaluated this far ahead; s; range [0.0, 0.2]
   lookahead_s: 0.02  # plans are read this far ahead of their start (about the thrust/rate lag) so that the command leads the state it was planned from; s; range [0.0, 0.2]

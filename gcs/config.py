@@ -177,10 +177,10 @@ class ControllerConfig:
     tick_source: str = setting("mocap", choices=("mocap", "fixed"),
                                doc="mocap: tick as each NatNet datagram arrives; fixed: tick at rate_hz")
     command_first: bool = setting(
-        False, doc="answer each mocap frame at once with the last tick's command law (its plan or hover law) on "
-                   "the frame's attitude, then run the tick (throw lifecycle, modes, replan), whose law answers "
-                   "the next frame (a third of the latency; under mocap delay jitter it left the flight volume "
-                   "by millimetres: README); false: send the tick's own command, after the replan")
+        True, doc="answer each mocap frame that keeps the frame rhythm at once with the last tick's command law "
+                  "(its plan or hover law) on the frame's attitude, then run the tick (throw lifecycle, modes, "
+                  "replan), whose law answers the next frame (about half the latency: README); frames off the "
+                  "rhythm, and false: send the tick's own command, after the replan")
     rate_hz: float = setting(200.0, "Hz", 10.0, 2000.0,
                              doc="fixed tick rate; ticking on mocap, the loop also ticks after two periods without a datagram")
     command_latency_s: float = setting(0.010, "s", 0.0, 0.2, doc="command-to-effect delay; plans are evaluated this far ahead")

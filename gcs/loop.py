@@ -55,6 +55,12 @@ WallClock = Callable[[], float]
 
 _log = logging.getLogger(__name__)
 
+FRAME_RHYTHM_TOLERANCE = 0.25
+"""Command first answers a frame only when it came within this fraction of the frame interval (a
+running mean of arrival gaps) of the one before, and alone: the law it applies was planned for a
+frame one interval on. Off the rhythm (delay jitter, bursts, a stalled loop) the tick sends its own
+command, as with command first off (README: controller decisions)."""
+
 MOCAP_IDLE_PERIODS = 2.0
 """Ticking on mocap, the loop also ticks when no datagram came for this many
 periods of controller.rate_hz (heartbeats, failsafes, a lost mocap)."""
@@ -81,6 +87,9 @@ class LoopStats:
     """Frames read in a tick together with a newer one: they got no command of their own."""
     answered_on_arrival: int = 0
     """Frames answered at once with the last tick's command law (controller.command_first)."""
+    off_rhythm: int = 0
+    """Newest frames of a tick that came off the frame rhythm (FRAME_RHYTHM_TOLERANCE), or with others:
+    with controller.command_first, the tick sent its own command for them."""
     mocap_timeouts: int = 0
     """Ticks on the idle deadline when ticking on mocap (no datagram for MOCAP_IDLE_PERIODS)."""
     latency_clock: str = ""
@@ -120,6 +129,9 @@ class FlightLoop:
         self.tick_interval_s = 1.0 / config.controller.rate_hz
         """Time between ticks [s], measured (running mean): how far ahead a tick that answered plans."""
         self._tick_interval_max_s = 2.0 * MOCAP_IDLE_PERIODS / config.controller.rate_hz
+        self.frame_interval_s = 1.0 / config.controller.rate_hz
+        """Time between frame arrivals [s], measured (running mean): the rhythm command first keeps to."""
+        self._last_arrival_s: float | None = None
         self._last_tick_s: float | None = None
         self._last_pose_t: float | None = None
         self._last_frame_wall: float | None = None
@@ -191,7 +203,9 @@ class FlightLoop:
         self._last_tick_s = now_s
         frames_in = self.natnet.poll(now_s)
         w_frame = self.wall() if frames_in else None
-        answered = self._answer(frames_in[-1], now_s, w_frame) if frames_in and self.command_first else None
+        answered = None
+        if frames_in and self._on_rhythm(frames_in) and self.command_first:
+            answered = self._answer(frames_in[-1], now_s, w_frame)
         for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
             self._ingest(f, t_arr)
         self.stats.frames += len(frames_in)
@@ -235,6 +249,22 @@ class FlightLoop:
                                             or out.mode is Mode.INTERCEPT):
             self.flight_log.write(self._record(now_s, inp, out))
         return out
+
+    def _on_rhythm(self, frames_in: list[MocapFrame]) -> bool:
+        """Whether the newest frame came alone and one frame interval (within FRAME_RHYTHM_TOLERANCE)
+        after the previous one; keeps the interval's running mean (gaps up to the idle tick's)."""
+        arrival = frames_in[-1].received_s
+        last, self._last_arrival_s = self._last_arrival_s, arrival
+        if last is None:
+            self.stats.off_rhythm += 1
+            return False
+        gap = arrival - last
+        on = len(frames_in) == 1 and abs(gap - self.frame_interval_s) <= FRAME_RHYTHM_TOLERANCE * self.frame_interval_s
+        if 0.0 < gap <= self._tick_interval_max_s:
+            self.frame_interval_s += 0.1 * (gap - self.frame_interval_s)
+        if not on:
+            self.stats.off_rhythm += 1
+        return on
 
     def _answer(self, frame: MocapFrame, now_s: float, w_read: float | None) -> tuple[float, tuple] | None:
         """Command first: the last tick's law on this frame's attitude, sent at once (see the module

@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     lat, rep = percentiles(loop.stats.latency_ms), percentiles(loop.stats.replan_ms)
     print(f"gcs fly: {loop.stats.ticks} ticks, {loop.stats.frames} frames ({loop.stats.answered_on_arrival} answered "
-          f"on arrival), latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
+          f"on arrival, {loop.stats.off_rhythm} off the frame rhythm), latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
           f"replan p50 {rep['p50']} ms p99 {rep['p99']} ms; {controller.stats}")
     return 0
 

@@ -280,7 +280,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
                   skipped_ticks=loop.stats.skipped_ticks, send_errors=loop.stats.send_errors,
                   frames_coalesced=loop.stats.frames_coalesced, mocap_timeouts=loop.stats.mocap_timeouts,
                   tick_source=cfg.controller.tick_source, command_first=cfg.controller.command_first,
-                  answered_on_arrival=loop.stats.answered_on_arrival,
+                  answered_on_arrival=loop.stats.answered_on_arrival, off_rhythm=loop.stats.off_rhythm,
                   command_law_mismatches=loop.controller.law_mismatches,
                   rejected_vehicle_poses=loop.stats.rejected_vehicle_poses,
                   invalid_tracking=loop.stats.invalid_tracking),
@@ -571,7 +571,7 @@ def _print_summary(s: dict) -> None:
           + f"; frame {_LATENCY_FROM.get(s['tick_latency_ms'].get('clock'), 'read')} to command sendto p50/p99 "
             f"{_fmt(s['tick_latency_ms']['p50'])}/{_fmt(s['tick_latency_ms']['p99'])} ms"
           + f" ({s['loop']['answered_on_arrival']} of {s['loop']['frames']} frames answered on arrival, "
-            f"{s['loop']['frames_coalesced']} shared a tick)"
+            f"{s['loop']['off_rhythm']} off the frame rhythm, {s['loop']['frames_coalesced']} shared a tick)"
           + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
           + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))
     b = s["body_rates"]

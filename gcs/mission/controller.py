@@ -69,7 +69,7 @@ from gcs.io import frames
 from gcs.mission.throw import BallView, EndReason, ThrowStatus, ThrowTracker
 from gcs.mission.timing import TimingChoice, TimingScan
 from gcs.planning import (InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest,
-                          plan_with_bounds, thrust_and_rates)
+                          plan_with_bounds, stopping_point, thrust_and_rates)
 from gcs.streaming_stats import RecentLog
 
 class Mode(enum.Enum):
@@ -666,8 +666,6 @@ class Controller:
                                f"interception abandoned: {plan.reason}")
         if plan.bounds is not None:
             m.bounds = plan.bounds
-        m.rest_point = np.clip(np.asarray(plan.sample(plan.time_to_rest)[0]), self.plan_volume.lo,
-                              self.plan_volume.hi)
         thrust, rates = self._command_from_plan(plan, v)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
@@ -683,7 +681,13 @@ class Controller:
         return reason.value if reason is not None else "ended earlier"
 
     def _stop_intercept(self, inp: TickInput, reason: str) -> TickOutput:
+        """End the interception: come to rest where the vehicle's quickest stop ends (in the planning
+        volume), then hover. Not at the rest point of the last interception plan: a best effort's
+        weak axis may rest metres away, and recovering to it flew a replay of the fault campaign at
+        4 m/s into a wall (README: interception and recovery)."""
         m = self.m
+        if inp.vehicle is not None:
+            m.rest_point = self._quickest_rest(inp.vehicle)
         if m.t_hat_s is not None and m.intercept_throw is not None and m.t_hat_s > inp.t_s:
             m.abandoned = (m.intercept_throw, m.t_hat_s)
         m.t_hat_s = None
@@ -691,6 +695,11 @@ class Controller:
         self._rescan = None
         self._enter(Mode.RECOVER, inp.t_s, reason)
         return self._recover(inp)
+
+    def _quickest_rest(self, v: VehicleEstimate) -> np.ndarray:
+        """Where the vehicle's quickest stop from its state ends, inside the planning volume [m]."""
+        vol = self._plan_volume(v)
+        return np.clip(stopping_point(v.position, v.velocity, self._a0(v), self.limits), vol.lo, vol.hi)
 
     def _recover(self, inp: TickInput) -> TickOutput:
         m = self.m
@@ -871,6 +880,8 @@ class Controller:
         m.t_hat_s = None
         m.intercept_throw = None
         self._rescan = None
+        if m.mode is Mode.INTERCEPT and m.rest_point is None and inp.vehicle is not None:
+            m.rest_point = self._quickest_rest(inp.vehicle)  # resumed, it recovers (to the hover point)
         if self._scan is not None:
             self._record(m.handled_throw, inp.t_s, "lost", f"failsafe during the scan: {why}", None, self._scan)
             self._scan = None

@@ -5,11 +5,10 @@ from gcs.planning.axis import (AxisManeuver, intercept, intercept_batch, reachab
 from gcs.planning.limits import VehicleLimits, Volume
 from gcs.planning.spatial import (AxisBounds, InterceptionPlan, PlanStatus, axis_bounds, max_body_rate,
                                   plan_interception, plan_to_rest, plan_with_bounds, reach_screen, split_feasible,
-                                  thrust_and_rates)
+                                  stopping_point, thrust_and_rates)
 from gcs.planning.warm import warm_up
 
 __all__ = ["AxisManeuver", "to_rest", "to_rest_duration", "reachable_interval", "intercept",
            "intercept_batch", "VehicleLimits", "Volume", "AxisBounds", "InterceptionPlan", "PlanStatus",
            "axis_bounds", "max_body_rate", "plan_interception", "plan_to_rest", "plan_with_bounds", "reach_screen",
-           "split_feasible",
-           "thrust_and_rates", "warm_up"]
+           "split_feasible", "stopping_point", "thrust_and_rates", "warm_up"]

@@ -449,6 +449,54 @@ def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
 CZ_REST = 0.5  # to rest: c_z at this fraction of its range (climb and descent both well served)
 
 
+def _ramp(q: float, v: float, a: float, j: float, t: float) -> tuple[float, float, float]:
+    """(q, v, a) after t [s] at constant jerk j."""
+    return q + v * t + a * t * t / 2.0 + j * t ** 3 / 6.0, v + a * t + j * t * t / 2.0, a + j * t
+
+
+def stop_displacement(v0: float, a0: float, lo: float, hi: float, J: float) -> float:
+    """Displacement [m] of one axis's quickest stop from velocity v0 [m/s] and acceleration a0 [m/s^2]
+    to v = a = 0 (position free), with acceleration bounds lo < 0 < hi and jerk bound J.
+
+    An acceleration outside the bounds is first brought back with full jerk, as in to_rest (DESIGN
+    section 3). Then, mirrored so that the velocity left by ramping the acceleration straight to zero,
+    v + a |a| / 2J, is positive: full jerk down to the peak -sqrt(J v + a^2 / 2) (or to ``lo``,
+    held as long as it takes), and full jerk back to zero, where v reaches zero too. No to_rest
+    maneuver comes to rest sooner (tested against to_rest's durations over a grid of rest positions)."""
+    q, v, a = 0.0, float(v0), float(a0)
+    if a > hi:
+        q, v, a = _ramp(q, v, a, -J, (a - hi) / J)
+        a = hi
+    elif a < lo:
+        q, v, a = _ramp(q, v, a, J, (lo - a) / J)
+        a = lo
+    sign = 1.0
+    if v + a * abs(a) / (2.0 * J) < 0.0:  # mirror: always brake towards negative acceleration
+        sign, v, a, lo, hi = -1.0, -v, -a, -hi, -lo
+    peak = -math.sqrt(max(J * v + a * a / 2.0, 0.0))
+    hold = 0.0
+    if peak < lo:
+        peak = lo
+        hold = max((-v - a * a / (2.0 * J) + lo * lo / J) / lo, 0.0)
+    q1, v1, _ = _ramp(0.0, v, a, -J, max(a - peak, 0.0) / J)
+    q2, v2, _ = _ramp(q1, v1, peak, 0.0, hold)
+    q3, _, _ = _ramp(q2, v2, peak, J, -peak / J)
+    return q + sign * q3
+
+
+def stopping_point(p0: Any, v0: Any, a0: Any, limits: VehicleLimits) -> np.ndarray:
+    """Where the vehicle comes to rest soonest from (p0 [m], v0 [m/s], a0 [m/s^2]): per axis,
+    :func:`stop_displacement` with plan_to_rest's effort split for a stop (c_z mid-range, the lateral
+    budget shared equally). The goal of "coming to rest" after an interception: braking where the
+    vehicle is, instead of flying to the rest point of a plan made for the throw (a best effort's
+    slow axis may rest metres away)."""
+    p0, v0, a0, _ = _check_common(p0, v0, a0, p0, limits, None, "middle")
+    lo_cz = limits.g / limits.a_max
+    bounds = axis_bounds(math.sqrt(0.5), lo_cz + CZ_REST * (1.0 - lo_cz), limits)
+    return np.array([p0[k] + stop_displacement(float(v0[k]), float(a0[k]), bounds.lo[k], bounds.hi[k],
+                                               float(limits.j_max[k])) for k in range(3)])
+
+
 def _plan_to_rest_once(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, target: np.ndarray,
                        limits: VehicleLimits, volume: Volume | None, jerk_scale: float) -> InterceptionPlan:
     """One to-rest plan at fixed jerk bounds, with the split set by the remaining displacement.
