@@ -56,9 +56,9 @@ WallClock = Callable[[], float]
 _log = logging.getLogger(__name__)
 
 FRAME_RHYTHM_TOLERANCE = 0.25
-"""Command first answers a frame only when it came within this fraction of the frame interval (a
-running mean of arrival gaps) of the one before, and alone: the law it applies was planned for a
-frame one interval on. Off the rhythm (delay jitter, bursts, a stalled loop) the tick sends its own
+"""Command first answers a frame only when it came alone, next in number to the one before, and
+within this fraction of the frame interval (a running mean) of one interval after it: the law it
+applies was planned for the frame one interval on. Off the rhythm (delay jitter, bursts, a stalled loop) the tick sends its own
 command, as with command first off (README: controller decisions)."""
 
 MOCAP_IDLE_PERIODS = 2.0
@@ -131,7 +131,7 @@ class FlightLoop:
         self._tick_interval_max_s = 2.0 * MOCAP_IDLE_PERIODS / config.controller.rate_hz
         self.frame_interval_s = 1.0 / config.controller.rate_hz
         """Time between frame arrivals [s], measured (running mean): the rhythm command first keeps to."""
-        self._last_arrival_s: float | None = None
+        self._last_arrival: tuple[float, int] | None = None  # (arrival [s], frame number) of the last newest frame
         self._last_tick_s: float | None = None
         self._last_pose_t: float | None = None
         self._last_frame_wall: float | None = None
@@ -251,17 +251,20 @@ class FlightLoop:
         return out
 
     def _on_rhythm(self, frames_in: list[MocapFrame]) -> bool:
-        """Whether the newest frame came alone and one frame interval (within FRAME_RHYTHM_TOLERANCE)
-        after the previous one; keeps the interval's running mean (gaps up to the idle tick's)."""
-        arrival = frames_in[-1].received_s
-        last, self._last_arrival_s = self._last_arrival_s, arrival
+        """Whether the newest frame came alone, next in number to the previous one, and one frame
+        interval (within FRAME_RHYTHM_TOLERANCE) after it. Keeps the interval's running mean from
+        arrival gaps per frame number (so lost frames do not bias it)."""
+        f = frames_in[-1]
+        last = self._last_arrival
+        self._last_arrival = (f.received_s, f.frame_number)
         if last is None:
             self.stats.off_rhythm += 1
             return False
-        gap = arrival - last
-        on = len(frames_in) == 1 and abs(gap - self.frame_interval_s) <= FRAME_RHYTHM_TOLERANCE * self.frame_interval_s
-        if 0.0 < gap <= self._tick_interval_max_s:
-            self.frame_interval_s += 0.1 * (gap - self.frame_interval_s)
+        gap, dn = f.received_s - last[0], f.frame_number - last[1]
+        on = (len(frames_in) == 1 and dn == 1
+              and abs(gap - self.frame_interval_s) <= FRAME_RHYTHM_TOLERANCE * self.frame_interval_s)
+        if 1 <= dn <= 10 and 0.0 < gap / dn <= self._tick_interval_max_s:
+            self.frame_interval_s += 0.1 * (gap / dn - self.frame_interval_s)
         if not on:
             self.stats.off_rhythm += 1
         return on

@@ -125,14 +125,45 @@ def test_what_answering_first_costs_in_hover_is_one_frame_of_the_tick_s_command(
     assert np.all(med_answer > 0.0)  # it is the law of the tick before, not this tick's command
 
 
-def test_command_first_off_the_default_sends_each_tick_s_own_command():
-    cfg = default_sitl_config()
-    assert not cfg.controller.command_first
+def test_command_first_is_the_default_and_off_each_tick_sends_its_own_command():
+    assert default_sitl_config().controller.command_first
+    cfg = config_with(default_sitl_config(), controller__command_first=False)
     rig, rec, outs = _fly(cfg, throws=0, seconds=8.0)
     assert rig.loop.stats.answered_on_arrival == 0
     assert not any(o.on_arrival for o in outs)
     for o, t in zip(outs, rec.ticks):
         assert (o.thrust_mps2, o.body_rates_flu_radps) == (t["own"].thrust_mps2, t["own"].body_rates_flu_radps)
+
+
+def test_only_frames_on_the_rhythm_are_answered_the_others_get_the_tick_s_own_command():
+    """A frame after a lost one (or sharing a tick) came off the frame rhythm: the law of the tick
+    before was planned for the frame one interval on, so the tick sends its own command. Every frame
+    answered came alone, next in number, within FRAME_RHYTHM_TOLERANCE of one interval after the
+    frame before; the interval's running mean keeps to the frame rate with a fifth of them lost."""
+    from gcs.loop import FRAME_RHYTHM_TOLERANCE
+    cfg = _on(config_with(default_sitl_config(), sim__mocap__drop_probability=0.2))
+    rig, rec, outs = _fly(cfg, throws=0, seconds=10.0)
+    period = 1.0 / cfg.sim.mocap.rate_hz
+    answered = off = 0
+    last = None
+    for o, t in zip(outs, rec.ticks):
+        if not t["frames"]:
+            continue
+        f = t["frames"][-1]
+        before, last = last, f
+        if before is None:
+            continue
+        on = (len(t["frames"]) == 1 and f.frame_number == before.frame_number + 1
+              and abs(f.received_s - before.received_s - period) <= FRAME_RHYTHM_TOLERANCE * period)
+        if o.on_arrival:
+            answered += 1
+            assert on, (before, f)
+        elif not on:
+            off += 1
+            assert (o.thrust_mps2, o.body_rates_flu_radps) == (t["own"].thrust_mps2, t["own"].body_rates_flu_radps)
+    assert answered > 0.5 * len(outs) and off > 0.1 * len(outs)
+    assert rig.loop.stats.off_rhythm >= off
+    assert abs(rig.loop.frame_interval_s - period) < 0.02 * period
 
 
 def test_a_frame_without_a_tracked_vehicle_is_not_answered_the_tick_sends_its_own():
