@@ -106,3 +106,20 @@ def test_plans_keep_the_margin_inside_the_volume():
     path = np.array([out.plan.sample(t)[0] for t in ts])
     assert np.all(path <= hi) and np.all(path >= lo - [0, 0, np.inf])
     assert d.c.plan_volume.contains(path[-1])
+
+
+def test_an_interception_ends_coming_to_rest_at_the_quickest_stop_inside_the_planning_volume():
+    """Not at the rest point of the throw's last plan (a best effort's weak axis may rest metres away):
+    the recovery's goal is where braking from the state at the end ends, clipped to the planning volume."""
+    from gcs.planning import stopping_point
+    d = Driver()
+    d.to_takeoff()
+    for p, v in [((0.48, -0.08, 2.27), (0.62, 0.65, 1.73)), ((2.5, 0.0, 3.3), (4.0, 0.0, 3.0))]:
+        d.t += DT
+        inp = TickInput(d.t, _estimate(d.t, p, v), True, True, True, True)
+        a0 = d.c._a0(inp.vehicle)  # plans start from the reference's acceleration (DESIGN 10)
+        out = d.c._stop_intercept(inp, "interception time passed; coming to rest")
+        assert d.c.mode is Mode.RECOVER
+        want = np.clip(stopping_point(p, v, a0, d.c.limits), d.c.plan_volume.lo, d.c.plan_volume.hi)
+        assert np.allclose(d.c.m.rest_point, want) and np.allclose(out.target_m, want)
+    assert np.allclose(want[[0, 2]], [d.c.plan_volume.hi[0], d.c.plan_volume.hi[2]])  # braking past the walls: at them

@@ -163,3 +163,41 @@ def test_volume_shrunk_and_grown_to():
     assert grown.lo == pytest.approx((-2.95, -1.95, 0.0)) and grown.hi == pytest.approx((2.98, 1.95, 3.95))
     with pytest.raises(ValueError, match="finite"):
         inner.grown_to((np.nan, 0.0, 0.0))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(v0=st.floats(-8.0, 8.0), a0=st.floats(-25.0, 25.0), lo=st.floats(-15.0, -0.5), hi=st.floats(0.5, 15.0),
+       J=st.floats(5.0, 200.0))
+def test_the_quickest_stop_is_to_rest_s_shortest_maneuver_and_a_pure_brake(v0, a0, lo, hi, J):
+    """stop_displacement (closed form) against to_rest itself: no rest position on a fine grid around
+    it is reached sooner (from accelerations inside and outside the bounds); where the motion need not
+    reverse, to_rest's maneuver to it never passes it (a brake, no overshoot)."""
+    from gcs.planning import to_rest, to_rest_duration
+    from gcs.planning.spatial import stop_displacement
+    d = stop_displacement(v0, a0, lo, hi, J)
+    T = float(to_rest_duration(0.0, v0, a0, d, lo, hi, J))
+    span = 0.05 + abs(d)
+    grid = d + span * np.linspace(-1.0, 1.0, 4001)
+    Tg = to_rest_duration(0.0, v0, a0, grid, lo, hi, J)
+    assert np.all(np.isfinite(Tg)) and math.isfinite(T)
+    assert T <= Tg.min() + 1e-9 * (1.0 + T)
+    if lo <= a0 <= hi and v0 * (v0 + a0 * abs(a0) / (2.0 * J)) >= 0.0:
+        # (else the motion must reverse before the acceleration is back: to zero, or into the bounds)
+        m = to_rest(0.0, v0, a0, d, lo, hi, J)
+        q = m.sample(np.linspace(0.0, m.duration, 2001))[0]
+        assert np.all(np.sign(d) * (q - d) <= 1e-9 * (1.0 + abs(d)))
+
+
+def test_stopping_point_brakes_each_axis_with_the_stop_split():
+    from gcs.planning import stopping_point, to_rest
+    from gcs.planning.spatial import CZ_REST, stop_displacement
+    p0, v0, a0 = np.array([0.48, -0.08, 2.27]), np.array([0.62, 0.65, 1.73]), np.array([-2.1, -6.6, 2.1])
+    sp = stopping_point(p0, v0, a0, LIM)
+    lo_cz = LIM.g / LIM.a_max
+    b = axis_bounds(math.sqrt(0.5), lo_cz + CZ_REST * (1.0 - lo_cz), LIM)
+    for k in range(3):
+        assert sp[k] == p0[k] + stop_displacement(v0[k], a0[k], b.lo[k], b.hi[k], LIM.j_max[k])
+    assert np.linalg.norm(sp - p0) < 0.7  # the replay's recovery rest point was 2.4 m away
+    assert np.allclose(stopping_point(p0, np.zeros(3), np.zeros(3), LIM), p0)
+    with pytest.raises(ValueError, match="v0"):
+        stopping_point(p0, [0.0, math.nan, 0.0], a0, LIM)
