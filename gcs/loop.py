@@ -5,14 +5,16 @@ estimators, runs the controller and sends its command. Time comes in as an
 argument (host clock seconds), so the same loop runs in real time
 (:func:`run_realtime`) or in lockstep with the simulator on a virtual clock.
 
-Command first (``controller.command_first``, off by default: README,
+Command first (``controller.command_first``, on by default: README,
 controller decisions): a tick that reads a frame answers it before anything
-else. The command is the last tick's
+else, when the frame keeps the frame rhythm (FRAME_RHYTHM_TOLERANCE). The
+vehicle's attitude is read from the datagram in place (``NatNetClient.peek``),
+before the frame is decoded. The command is the last tick's
 command law (``Controller.reflex``: its plan read at this instant, or its
-hover law) on the frame's own attitude, carried to the command-effect time
-with the commanded rates. Only then do the estimators take the frame and the
-controller tick (throw lifecycle, modes, the replan); the law that tick
-leaves answers the next frame. So the attitude feedback acts on each frame
+hover law) on that attitude, carried to the command-effect time
+with the commanded rates. Only then is the frame decoded, do the estimators
+take it and the controller tick (throw lifecycle, modes, the replan); the
+law that tick leaves answers the next frame. So the attitude feedback acts on each frame
 within the decode and send time, while the planner's position feedback
 acts one frame later: the plan a frame's state gives is flown from the next
 frame on. To make up for that, a tick that answered its frame plans from the
@@ -46,7 +48,7 @@ from gcs.estimation.ball import BallEstimator
 from gcs.estimation.vehicle import VehicleEstimator
 from gcs.io import frames
 from gcs.io.clock import LoopClock
-from gcs.io.natnet_client import MocapFrame, NatNetClient
+from gcs.io.natnet_client import MocapFrame, NatNetClient, PeekedBody
 from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
 from gcs.mission.throw import BallView
 from gcs.streaming_stats import QuantileSketch, RecentLog
@@ -201,11 +203,17 @@ class FlightLoop:
             if 0.0 < gap <= self._tick_interval_max_s:
                 self.tick_interval_s += 0.1 * (gap - self.tick_interval_s)
         self._last_tick_s = now_s
-        frames_in = self.natnet.poll(now_s)
-        w_frame = self.wall() if frames_in else None
+        datagrams = self.natnet.receive(now_s)
+        w_frame = self.wall() if datagrams else None
         answered = None
-        if frames_in and self._on_rhythm(frames_in) and self.command_first:
-            answered = self._answer(frames_in[-1], now_s, w_frame)
+        if self.command_first and datagrams:
+            peeked = self.natnet.peek(datagrams, "vehicle")
+            if peeked is not None and self._fits_rhythm(peeked.frames_waiting, peeked.frame_number,
+                                                        peeked.received_s):
+                answered = self._answer(peeked, now_s, w_frame)
+        frames_in = self.natnet.take(datagrams, now_s)
+        if frames_in:
+            self._keep_rhythm(frames_in)
         for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
             self._ingest(f, t_arr)
         self.stats.frames += len(frames_in)
@@ -235,8 +243,9 @@ class FlightLoop:
         if answered is not None:
             out = dataclasses.replace(out, thrust_mps2=answered[0], body_rates_flu_radps=answered[1], on_arrival=True)
         elif out.send:
-            self._send(now_s, out.thrust_mps2, out.body_rates_flu_radps, frames_in[-1] if frames_in else None,
-                       w_frame, lambda: followed)
+            self._send(now_s, out.thrust_mps2, out.body_rates_flu_radps,
+                       frames_in[-1].arrival_realtime_ns if frames_in else None, w_frame if frames_in else None,
+                       lambda: followed)
         # from here on nothing waits for it: statistics, telemetry and acks, heartbeat, the flight log
         self.stats.replan_ms.append((w1 - w0) * 1e3)
         self.link.poll(now_s)
@@ -250,36 +259,36 @@ class FlightLoop:
             self.flight_log.write(self._record(now_s, inp, out))
         return out
 
-    def _on_rhythm(self, frames_in: list[MocapFrame]) -> bool:
-        """Whether the newest frame came alone, next in number to the previous one, and one frame
-        interval (within FRAME_RHYTHM_TOLERANCE) after it. Keeps the interval's running mean from
-        arrival gaps per frame number (so lost frames do not bias it)."""
-        f = frames_in[-1]
+    def _fits_rhythm(self, frames_waiting: int, frame_number: int, arrival_s: float) -> bool:
+        """Whether a frame came alone, next in number to the last one taken, and one frame interval
+        (within FRAME_RHYTHM_TOLERANCE) after it."""
         last = self._last_arrival
-        self._last_arrival = (f.received_s, f.frame_number)
-        if last is None:
-            self.stats.off_rhythm += 1
-            return False
-        gap, dn = f.received_s - last[0], f.frame_number - last[1]
-        on = (len(frames_in) == 1 and dn == 1
-              and abs(gap - self.frame_interval_s) <= FRAME_RHYTHM_TOLERANCE * self.frame_interval_s)
-        if 1 <= dn <= 10 and 0.0 < gap / dn <= self._tick_interval_max_s:
-            self.frame_interval_s += 0.1 * (gap / dn - self.frame_interval_s)
-        if not on:
-            self.stats.off_rhythm += 1
-        return on
+        return (last is not None and frames_waiting == 1 and frame_number == last[1] + 1
+                and abs(arrival_s - last[0] - self.frame_interval_s) <= FRAME_RHYTHM_TOLERANCE * self.frame_interval_s)
 
-    def _answer(self, frame: MocapFrame, now_s: float, w_read: float | None) -> tuple[float, tuple] | None:
-        """Command first: the last tick's law on this frame's attitude, sent at once (see the module
-        docstring). The command sent, or None (no law, no valid vehicle pose in the frame, the edge
-        refused it): then the tick sends its own."""
-        vb = frame.body("vehicle")
-        if vb is None or not vb.tracking_valid or not self.vehicle.has_track:
+    def _keep_rhythm(self, frames_in: list[MocapFrame]) -> None:
+        """After a tick's frames were taken: count a newest frame off the rhythm, keep its arrival and
+        number, and the interval's running mean from arrival gaps per frame number (so lost frames do
+        not bias it)."""
+        f = frames_in[-1]
+        if not self._fits_rhythm(len(frames_in), f.frame_number, f.received_s):
+            self.stats.off_rhythm += 1
+        last, self._last_arrival = self._last_arrival, (f.received_s, f.frame_number)
+        if last is not None:
+            gap, dn = f.received_s - last[0], f.frame_number - last[1]
+            if 1 <= dn <= 10 and 0.0 < gap / dn <= self._tick_interval_max_s:
+                self.frame_interval_s += 0.1 * (gap / dn - self.frame_interval_s)
+
+    def _answer(self, peeked: PeekedBody, now_s: float, w_read: float | None) -> tuple[float, tuple] | None:
+        """Command first: the last tick's law on the newest frame's attitude (read in place, before
+        the frame is decoded), sent at once (see the module docstring). The command sent, or None (no
+        law, no track yet, the edge refused it): then the tick sends its own."""
+        if not self.vehicle.has_track:
             return None
         t_eff = now_s + self.cmd_latency
         try:
-            R = frames.R_arena_flu_rows_from_mocap_quat(vb.orientation_xyzw, self.M_arena_mocap)
-            R = self.vehicle.carry_attitude(frame.received_s - self.vehicle.mocap_latency_s, R, t_eff)
+            R = frames.R_arena_flu_rows_from_mocap_quat(peeked.body.orientation_xyzw, self.M_arena_mocap)
+            R = self.vehicle.carry_attitude(peeked.received_s - self.vehicle.mocap_latency_s, R, t_eff)
         except ValueError:
             return None  # the tick's estimator update rejects and counts the pose
         cmd = self.controller.reflex(t_eff, R)
@@ -290,14 +299,15 @@ class FlightLoop:
             link = self.link.state
             return _follows(self.link.vehicle_alive(now_s), link.armed, link.offboard)
 
-        if not self._send(now_s, cmd[0], cmd[1], frame, w_read, followed):
+        if not self._send(now_s, cmd[0], cmd[1], peeked.arrival_realtime_ns, w_read, followed):
             return None
         self.stats.answered_on_arrival += 1
         return cmd
 
-    def _send(self, now_s: float, thrust: float, rates: tuple, frame: MocapFrame | None, w_read: float | None,
-              followed: Callable[[], bool]) -> bool:
-        """Send one command, then note the frame's latency and, where the vehicle follows our setpoints
+    def _send(self, now_s: float, thrust: float, rates: tuple, arrival_realtime_ns: int | None,
+              w_read: float | None, followed: Callable[[], bool]) -> bool:
+        """Send one command, then note the frame's latency (its kernel arrival stamp, else ``w_read``, the
+        wall time it was read; neither: no frame) and, where the vehicle follows our setpoints
         (``followed()``, asked after the sendto: it costs the frame nothing), the estimator's input.
         False when the edge refused the command (counted and logged; nothing was sent)."""
         try:
@@ -307,8 +317,8 @@ class FlightLoop:
             self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
             return False
         try:
-            if w_read is not None and frame is not None and sent.sent:
-                self._note_latency(frame, w_read, sent.written_realtime_ns)
+            if w_read is not None and sent.sent:
+                self._note_latency(arrival_realtime_ns, w_read, sent.written_realtime_ns)
             if followed():
                 self.vehicle.note_command(now_s, thrust, rates)  # the estimator predicts with it
         except ValueError as exc:
@@ -316,11 +326,11 @@ class FlightLoop:
             self.stats.events.append((now_s, f"command refused at the edge: {exc}"))
         return True
 
-    def _note_latency(self, frame: MocapFrame, w_read: float, written_realtime_ns: int | None) -> None:
+    def _note_latency(self, arrival_realtime_ns: int | None, w_read: float, written_realtime_ns: int | None) -> None:
         """Newest frame's arrival to the return of the command's sendto [ms]: from the kernel's receive
         stamp to the link's stamp at the write (both CLOCK_REALTIME), else from the read to now."""
-        if frame.arrival_realtime_ns is not None and written_realtime_ns is not None:
-            self.stats.latency_ms.append((written_realtime_ns - frame.arrival_realtime_ns) * 1e-6)
+        if arrival_realtime_ns is not None and written_realtime_ns is not None:
+            self.stats.latency_ms.append((written_realtime_ns - arrival_realtime_ns) * 1e-6)
             clock = "kernel arrival"
         else:
             self.stats.latency_ms.append((self.wall() - w_read) * 1e3)

@@ -20,7 +20,7 @@ from test_controller_lockstep import Rig
 
 
 class Recorder:
-    """Wraps the rig's controller tick and reflex and its NatNet poll: per tick, the frames read, the
+    """Wraps the rig's controller tick and reflex and its NatNet receive/take: per tick, the frames read, the
     answer's (effect time, attitude, command), the tick's own output, the law it left, and the
     attitude the estimator has for the answer's effect time once it took the frame."""
 
@@ -28,13 +28,16 @@ class Recorder:
         self.ticks: list[dict] = []
         loop = rig.loop
         c, nat = loop.controller, loop.natnet
-        tick, poll, reflex = c.tick, nat.poll, c.reflex
+        tick, receive, take, reflex = c.tick, nat.receive, nat.take, c.reflex
         self._frames: list = []
         self._answer = None
 
-        def poll_rec(now_s):
-            self._frames = poll(now_s)
+        def receive_rec(now_s):
             self._answer = None
+            return receive(now_s)
+
+        def take_rec(datagrams, now_s):
+            self._frames = take(datagrams, now_s)
             return self._frames
 
         def reflex_rec(t_s, R):
@@ -52,7 +55,8 @@ class Recorder:
                                    gated=loop.vehicle.outlier_poses + loop.vehicle.reinits))
             return out
 
-        nat.poll = poll_rec
+        nat.receive = receive_rec
+        nat.take = take_rec
         c.tick = tick_rec
         c.reflex = reflex_rec
 

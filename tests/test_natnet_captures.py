@@ -220,3 +220,27 @@ def test_session_replays_through_natnet_client(session, mode):
     first_named = frames.index(named[0])
     assert all(f.body("quad") is not None for f in frames[first_named:])
     assert named[0].body("quad").position_m == pytest.approx((0.1744466, 1.4471314, -0.734304), abs=0.01)
+
+
+def test_bodies_peeked_from_real_frames_are_the_decoded_ones(session):
+    """Command first reads the vehicle's body from the datagram in place (natnet.peek_rigid_body): on
+    every recorded Motive frame it is peeked as decoded (with the frame number), for every body id."""
+    frames = [((CAPTURES / c["file"]).read_bytes(), tuple(c["natnet_version"])) for c in SINGLE
+              if c["message"] == "FRAMEOFDATA"]
+    for entry in PCAP:
+        if entry["select"]["msg_id"] == int(nn.MessageId.FRAMEOFDATA):
+            frames += [(u.payload, tuple(entry["natnet_version"])) for u in selected(session, entry["select"])]
+    peeked = 0
+    for data, version in frames:
+        frame = nn.decode(data, version)
+        fixed = nn._frame_readers(version).rigid_body_fixed
+        for b in frame.rigid_bodies:
+            got = nn.peek_rigid_body(data, version, b.body_id)
+            if not fixed:
+                assert got is None
+                continue
+            assert got is not None and got[0] == frame.frame_number
+            assert repr(got[1]) == repr([x for x in frame.rigid_bodies if x.body_id == b.body_id][-1])
+            peeked += 1
+        assert nn.peek_rigid_body(data, version, 10**6) is None
+    assert peeked > 500

@@ -6,6 +6,7 @@ stays bounded by the datagram's size)."""
 
 from __future__ import annotations
 
+import collections
 import math
 import random
 import struct
@@ -532,6 +533,49 @@ def test_bulk_list_reader_decodes_as_the_item_reader(monkeypatch):
     assert bulk == itemwise
     decoded = [o for o in bulk if not o.startswith("error")]
     assert len(decoded) > 300 and sum("rigid_bodies=(RigidBody" in o for o in decoded) > 100
+
+
+def _peek_agrees_with_decode(data: bytes, version) -> str:
+    """'peeked', 'refused' (peek None) or 'both refused'; fails where the peek reads a body that the
+    full decode, accepting the datagram, reads otherwise (or not at all)."""
+    outcomes = []
+    for body_id in (1, 2, 7):
+        peek = nn.peek_rigid_body(data, version, body_id)
+        try:
+            frame = nn.decode_datagram(data, version).message
+        except nn.NatNetDecodeError:
+            frame = None
+        if peek is None:
+            outcomes.append("refused" if frame is not None else "both refused")
+            continue
+        if frame is None:
+            outcomes.append("peeked, decode refused")
+            continue
+        assert isinstance(frame, nn.FrameOfData)
+        same = [b for b in frame.rigid_bodies if b.body_id == body_id]
+        assert same and peek[0] == frame.frame_number and repr(peek[1]) == repr(same[-1]), (peek, frame)
+        outcomes.append("peeked")
+    return outcomes[0]
+
+
+def test_a_peeked_rigid_body_is_the_one_the_full_decode_reads():
+    """The vehicle's pose is read from a frame before its full decode (command first): over golden
+    frames of every layout and 3,000 seeded mutations of them, a body the peek returns is the one
+    decode_datagram reads, with its frame number, or decode refuses the datagram; an intact frame of a
+    fixed-size-body layout is always peeked."""
+    rng = random.Random(20261223)
+    frames = [pv for pv in valid_packets() if nn.peek_message_id(pv[1]) == nn.MessageId.FRAMEOFDATA]
+    for version, packet in frames:
+        peek = nn.peek_rigid_body(packet, version, 1)
+        fixed = nn._frame_readers(version).rigid_body_fixed
+        assert (peek is not None) == fixed, version
+        _peek_agrees_with_decode(packet, version)
+    seen = collections.Counter()
+    for _ in range(3000):
+        version, packet = rng.choice(frames)
+        seen[_peek_agrees_with_decode(mutate(rng, packet), rng.choice([version, version, V30, V41, V42]))] += 1
+    assert seen["peeked"] > 100 and seen["both refused"] > 100 and seen["refused"] > 10, seen
+    assert nn.peek_rigid_body(b"", V41, 1) is None and nn.peek_rigid_body(bytes(100), (9, 9), 1) is None
 
 
 def test_largest_datagram_of_tiny_items_stays_within_the_allocation_bound():

@@ -1195,6 +1195,78 @@ def decode(datagram: bytes | bytearray | memoryview, version: Version | None = N
     return decode_datagram(datagram, version).message
 
 
+def peek_rigid_body(datagram: bytes, version: Version, body_id: int) -> tuple[int, RigidBody] | None:
+    """(frame number, the rigid body ``body_id``) of a NAT_FRAMEOFDATA datagram, read without decoding
+    the rest: the frame's header and the lists before its rigid bodies are skipped (by their byte
+    sizes from 4.1 on, by their counts before), the bodies searched in place. For answering a frame
+    the moment it arrives; its full decode follows and is what the estimators take.
+
+    None, never an exception, wherever this is not a well-formed frame up to and including that
+    body, the body is absent, or the layout's bodies are not the fixed 38 bytes (2.x, unknown
+    layouts): then nothing may be read from it before decode_datagram. Where it returns a body,
+    decode_datagram either refuses the datagram (garbage after the body) or reads the same frame
+    number and body (tested over the captures and mutated frames)."""
+    n = len(datagram)
+    if n < 12 or n > MAX_DATAGRAM_BYTES or not is_decodable(version):
+        return None
+    msg_id, size = _HEADER.unpack_from(datagram, 0)
+    if msg_id != MessageId.FRAMEOFDATA or size + HEADER_BYTES > n:
+        return None
+    rd = _frame_readers(version)
+    if not rd.rigid_body_fixed:
+        return None
+    end = HEADER_BYTES + size
+    sizes = layout(version).sizes
+    frame_number = _I32.unpack_from(datagram, 4)[0]
+    pos = 8
+    if sizes:  # marker sets, unlabelled markers: count and byte size, skipped whole
+        for _ in range(2):
+            if pos + 8 > end:
+                return None
+            count, nbytes = _I32X2.unpack_from(datagram, pos)
+            if count < 0 or nbytes < 0 or pos + 8 + nbytes > end:
+                return None
+            pos += 8 + nbytes
+    else:
+        if pos + 4 > end:
+            return None
+        count = _I32.unpack_from(datagram, pos)[0]
+        if count < 0 or count * 5 > end - pos - 4:
+            return None
+        pos += 4
+        for _ in range(count):  # marker sets: name, count, positions
+            nul = datagram.find(b"\0", pos, end)
+            if nul < 0 or nul + 5 > end:
+                return None
+            markers = _I32.unpack_from(datagram, nul + 1)[0]
+            pos = nul + 5 + 12 * markers
+            if markers < 0 or pos > end:
+                return None
+        if pos + 4 > end:
+            return None
+        markers = _I32.unpack_from(datagram, pos)[0]
+        pos += 4 + 12 * markers
+        if markers < 0 or pos > end:
+            return None
+    if pos + (8 if sizes else 4) > end:
+        return None
+    if sizes:
+        count, nbytes = _I32X2.unpack_from(datagram, pos)
+        pos += 8
+        if count < 0 or nbytes < 0 or pos + nbytes > end or count * _RIGID_BODY.size > nbytes:
+            return None
+    else:
+        count = _I32.unpack_from(datagram, pos)[0]
+        pos += 4
+        if count < 0 or pos + count * _RIGID_BODY.size > end:
+            return None
+    found = None
+    for k in range(count):  # the last of a repeated id, as the client keeps it
+        if _I32.unpack_from(datagram, pos + k * _RIGID_BODY.size)[0] == body_id:
+            found = pos + k * _RIGID_BODY.size
+    return None if found is None else (frame_number, _rigid_body(*_RIGID_BODY.unpack_from(datagram, found)))
+
+
 def peek_message_id(datagram: bytes | bytearray | memoryview) -> int | None:
     """Message id of a datagram without decoding it (None if too short)."""
     if len(datagram) < 2:

@@ -191,6 +191,34 @@ class MocapFrame:
         return None
 
 
+@dataclass(frozen=True, slots=True)
+class Datagram:
+    """One datagram as ``NatNetClient.receive`` read it: bytes, sender, arrival on the caller's clock
+    (as ``MocapFrame.received_s``) and the kernel's CLOCK_REALTIME stamp [ns] (None without one)."""
+
+    data: bytes
+    addr: Address
+    received_s: float
+    stamp_ns: int | None
+
+
+PEEK_QUAT_NORM_TOL = 1e-3
+"""A peeked body's quaternion must have a norm within this of 1 (Motive's are unit to float32
+precision): a corrupted datagram is not answered before its decode refuses it."""
+
+
+@dataclass(frozen=True, slots=True)
+class PeekedBody:
+    """A body read from the newest frame datagram before decoding (``NatNetClient.peek``)."""
+
+    frame_number: int
+    received_s: float
+    arrival_realtime_ns: int | None
+    body: natnet.RigidBody
+    frames_waiting: int
+    """Frame datagrams in that receive (more than one: the loop fell behind)."""
+
+
 @dataclass(frozen=True)
 class NatNetClientCounters:
     """Snapshot of what the client saw; all counts since construction."""
@@ -338,13 +366,53 @@ class NatNetClient:
 
     def poll(self, now_s: float) -> list[MocapFrame]:
         """Handle all waiting datagrams and due sends; return new frames, oldest first."""
+        return self.take(self.receive(now_s), now_s)
+
+    def receive(self, now_s: float) -> list[Datagram]:
+        """Read what waits on every socket, decoding nothing (``poll`` is ``take(receive(..))``; in
+        between, ``peek`` may read one body of the newest frame)."""
+        if self._closed:
+            return []
+        out: list[Datagram] = []
+        for transport in self._transports():
+            self._drain(transport, now_s, out)
+        return out
+
+    def take(self, datagrams: list[Datagram], now_s: float) -> list[MocapFrame]:
+        """Handle datagrams from ``receive`` and the due sends; the new frames, oldest first."""
         if self._closed:
             return []
         frames: list[MocapFrame] = []
-        for transport in self._transports():
-            self._drain(transport, now_s, frames)
+        for d in datagrams:
+            self._handle(d.data, d.addr, d.received_s, d.stamp_ns, frames)
         self._timers(now_s)
         return frames
+
+    def peek(self, datagrams: list[Datagram], role: str) -> PeekedBody | None:
+        """``role``'s body in the newest frame datagram of a ``receive``, read in place before any
+        decoding (natnet.peek_rigid_body), for answering the frame the moment it came. None unless
+        that datagram is a frame from the server, in a known layout, newer than the last frame
+        taken, with the body present, tracking valid, finite and with a unit quaternion (within
+        PEEK_QUAT_NORM_TOL). Changes nothing: ``take`` decodes and counts these datagrams as always."""
+        version, body_id = self.version, self._ids.get(role)
+        if version is None or body_id is None:
+            return None
+        newest, count = None, 0
+        for d in datagrams:
+            if d.addr[0] == self._server[0] and natnet.peek_message_id(d.data) == natnet.MessageId.FRAMEOFDATA:
+                newest, count = d, count + 1
+        if newest is None:
+            return None
+        got = natnet.peek_rigid_body(newest.data, version, body_id)
+        if got is None:
+            return None
+        number, body = got
+        last = self._last_frame_number
+        (x, y, z), (qx, qy, qz, qw) = body.position_m, body.orientation_xyzw
+        if (last is not None and number <= last) or not body.tracking_valid or not math.isfinite(x + y + z) or \
+                not abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) <= PEEK_QUAT_NORM_TOL:
+            return None
+        return PeekedBody(number, newest.received_s, newest.stamp_ns, body, count)
 
     def close(self) -> None:
         """Close the sockets this client opened (injected ones stay the caller's)."""
@@ -429,7 +497,7 @@ class NatNetClient:
     def _needs_modeldef(self) -> bool:
         return self._model is None and any(isinstance(s, str) for s in self.config.bodies.values())
 
-    def _drain(self, transport: TimestampedTransport, now_s: float, frames: list[MocapFrame]) -> None:
+    def _drain(self, transport: TimestampedTransport, now_s: float, out: list[Datagram]) -> None:
         for _ in range(self.config.max_datagrams_per_poll):
             try:
                 item = transport.recvfrom_timestamped()
@@ -443,7 +511,7 @@ class NatNetClient:
             if stamp_ns is not None:
                 received_s = now_s - max(0.0, (self._realtime_ns() - stamp_ns) * 1e-9)
             self._c["datagrams_received"] += 1
-            self._handle(data, addr, received_s, stamp_ns, frames)
+            out.append(Datagram(data, addr, received_s, stamp_ns))
 
     def _handle(self, data: bytes, addr: Address, received_s: float, stamp_ns: int | None,
                 frames: list[MocapFrame]) -> None:
