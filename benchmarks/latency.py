@@ -274,12 +274,13 @@ class _StampedEndpoint:
             self.sent_at = time.perf_counter()
 
 
-BEFORE_SEND = ("NatNet poll + decode", "pose conversion + bookkeeping", "vehicle estimator update",
+BEFORE_SEND = ("NatNet receive", "NatNet decode + handle", "pose conversion + bookkeeping", "vehicle estimator update",
                "ball estimator update", "state prediction", "ball prediction + tick input",
                "controller (hover law / replan)", "MAVLink encode + sendto")
 AFTER_SEND = ("tlog write", "vehicle estimator note_command", "MAVLink poll", "heartbeat", "flight log write",
               "rest after the command")
-FIRST = ("NatNet poll + decode", "answer: attitude + command law", "MAVLink encode + sendto")
+FIRST = ("NatNet receive", "NatNet peek (the vehicle's body)", "answer: attitude + command law",
+         "MAVLink encode + sendto")
 """With controller.command_first, what comes before the sendto; the rest of BEFORE_SEND follows it."""
 
 
@@ -336,7 +337,8 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1, command_first: boo
                     cpu[outer] = cpu.get(outer, 0.0) - dc
         return wrapper
 
-    parts = [("NatNet poll + decode", natnet, "poll"), ("answer: attitude + command law", loop, "_answer"),
+    parts = [("NatNet receive", natnet, "receive"), ("NatNet peek (the vehicle's body)", natnet, "peek"),
+             ("NatNet decode + handle", natnet, "take"), ("answer: attitude + command law", loop, "_answer"),
              ("pose conversion + bookkeeping", loop, "_ingest"),
              ("vehicle estimator update", loop.vehicle, "update_pose"), ("ball estimator update", loop.ball, "update"),
              ("ball prediction + tick input", loop, "_tick_input"), ("state prediction", loop.vehicle, "state_at"),
@@ -457,7 +459,7 @@ def main() -> None:
                       f"{'   (after the command)' if name in after_send(True) else ''}")
     off = tick_phases(command_first=False)
     phases["hovering, command first off"] = off
-    print(f"hovering tick, lockstep, command first off (the default): to the sendto {off['to the sendto'][0]:.3f} ms, "
+    print(f"hovering tick, lockstep, command first off: to the sendto {off['to the sendto'][0]:.3f} ms, "
           f"whole tick {off['whole tick'][0]:.3f} ms")
     if a.json:
         Path(a.json).write_text(json.dumps(dict(rates=results, tick_phases_ms=phases, calibration_us=calib,

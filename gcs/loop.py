@@ -296,8 +296,7 @@ class FlightLoop:
             return None
 
         def followed() -> bool:
-            link = self.link.state
-            return _follows(self.link.vehicle_alive(now_s), link.armed, link.offboard)
+            return _follows(self.link.vehicle_alive(now_s), *self.link.armed_and_offboard())
 
         if not self._send(now_s, cmd[0], cmd[1], peeked.arrival_realtime_ns, w_read, followed):
             return None

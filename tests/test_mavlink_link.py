@@ -283,6 +283,7 @@ def test_gcs_heartbeat_is_1hz_when_called_every_tick(rig: Rig) -> None:
 
 def test_arm_and_offboard_with_acks(rig: Rig) -> None:
     rig.now_s = 1.0
+    assert rig.link.armed_and_offboard() == (False, False)
     assert rig.link.arm()
     s = rig.settle(lambda: rig.link.state.ack(m2.MAV_CMD_COMPONENT_ARM_DISARM) is not None
                    and rig.link.state.armed)
@@ -296,6 +297,7 @@ def test_arm_and_offboard_with_acks(rig: Rig) -> None:
     assert rig.link.set_offboard()
     s = rig.settle(lambda: rig.link.state.offboard)
     assert s.custom_main_mode == PX4_CUSTOM_MAIN_MODE_OFFBOARD and s.armed
+    assert rig.link.armed_and_offboard() == (True, True)  # the snapshot's flags, without one
     ack = s.ack_since(m2.MAV_CMD_DO_SET_MODE, 2.0)
     assert ack is not None and ack.accepted
     cmd = rig.vehicle.of_type("COMMAND_LONG")[-1]
@@ -307,6 +309,7 @@ def test_arm_and_offboard_with_acks(rig: Rig) -> None:
     rig.link.disarm()
     s = rig.settle(lambda: not rig.link.state.armed)
     assert s.ack_since(m2.MAV_CMD_COMPONENT_ARM_DISARM, 3.0) is not None
+    assert rig.link.armed_and_offboard() == (s.armed, s.offboard)
 
 
 def test_unanswered_command_counts_confirmation(rig: Rig) -> None:

@@ -569,6 +569,12 @@ class MavlinkLink:
         """A vehicle heartbeat arrived within heartbeat_timeout_s."""
         return self.heartbeat_age(now_s) <= self.settings.heartbeat_timeout_s
 
+    def armed_and_offboard(self) -> tuple[bool, bool]:
+        """(armed, in offboard) as the last heartbeat says: ``state``'s two flags without building a
+        snapshot (the loop asks after each command's sendto)."""
+        f = self._f
+        return bool(f.get("armed", False)), bool(f.get("offboard", False))
+
     def _on_bytes(self, data: bytes, addr: Address | None) -> None:
         s = self.settings
         from_vehicle = False
