@@ -79,12 +79,12 @@ def test_takeoff_and_steady_hover(rig):
 
 def test_mocap_loss_triggers_failsafe_and_recovers(rig):
     _hovering(rig)
-    real_poll = rig.natnet.poll
-    rig.natnet.poll = lambda now_s: (real_poll(now_s), [])[1]  # frames arrive but are lost at the edge
+    real_receive = rig.natnet.receive
+    rig.natnet.receive = lambda now_s: (real_receive(now_s), [])[1]  # frames arrive but are lost at the edge
     out = rig.run(1.0, until=lambda o: o.mode is Mode.FAILSAFE)
     assert out is not None and "mocap" in out.reason
     assert out.thrust_mps2 < rig.cfg.vehicle.g_mps2  # descending, not climbing
-    rig.natnet.poll = real_poll
+    rig.natnet.receive = real_receive
     out = rig.run(10.0, until=lambda o: o.mode is Mode.HOVER)
     assert out is not None, "did not resume after the track came back"
 
@@ -222,11 +222,11 @@ def test_an_interception_cut_short_by_a_failsafe_still_ends_its_throw_at_its_tim
     try:
         out = r.run(30.0, until=lambda o: o.mode is Mode.INTERCEPT)
         t_hat, tid = out.t_hat_s, out.throw.throw_id
-        real_poll = r.natnet.poll
-        r.natnet.poll = lambda now_s: (real_poll(now_s), [])[1]
+        real_receive = r.natnet.receive
+        r.natnet.receive = lambda now_s: (real_receive(now_s), [])[1]
         assert r.run(1.0, until=lambda o: o.mode is Mode.FAILSAFE) is not None
         assert r.t < t_hat - 0.1
-        r.natnet.poll = real_poll
+        r.natnet.receive = real_receive
         seen = []
         r.run(30.0, until=lambda o: (seen.append(o), len(r.world.results) >= 2)[1])
         ends = [o.event for o in seen if " ended: " in o.event]
