@@ -14,8 +14,8 @@ command law (``Controller.reflex``: its plan read at this instant, or its
 hover law) on that attitude, carried to the command-effect time
 with the commanded rates. Only then is the frame decoded, do the estimators
 take it and the controller tick (throw lifecycle, modes, the replan); the
-law that tick leaves answers the next frame. So the attitude feedback acts on each frame
-within the decode and send time, while the planner's position feedback
+law that tick leaves answers the next frame. So the attitude feedback acts on
+each frame within the peek and send time, while the planner's position feedback
 acts one frame later: the plan a frame's state gives is flown from the next
 frame on. To make up for that, a tick that answered its frame plans from the
 state predicted to the next tick's command-effect time (one tick interval,
@@ -60,8 +60,9 @@ _log = logging.getLogger(__name__)
 FRAME_RHYTHM_TOLERANCE = 0.25
 """Command first answers a frame only when it came alone, next in number to the one before, and
 within this fraction of the frame interval (a running mean) of one interval after it: the law it
-applies was planned for the frame one interval on. Off the rhythm (delay jitter, bursts, a stalled loop) the tick sends its own
-command, as with command first off (README: controller decisions)."""
+applies was planned for the frame one interval on. Off the rhythm (delay jitter, bursts, a lost
+frame, a stalled loop) the tick sends its own command, as with command first off (README:
+controller decisions)."""
 
 MOCAP_IDLE_PERIODS = 2.0
 """Ticking on mocap, the loop also ticks when no datagram came for this many

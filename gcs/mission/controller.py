@@ -684,7 +684,7 @@ class Controller:
         """End the interception: come to rest where the vehicle's quickest stop ends (in the planning
         volume), then hover. Not at the rest point of the last interception plan: a best effort's
         weak axis may rest metres away, and recovering to it flew a replay of the fault campaign at
-        4 m/s into a wall (README: interception and recovery)."""
+        4 m/s into a wall (README, controller decisions: coming to rest after an interception)."""
         m = self.m
         if inp.vehicle is not None:
             m.rest_point = self._quickest_rest(inp.vehicle)
