@@ -89,6 +89,31 @@ def test_mocap_loss_triggers_failsafe_and_recovers(rig):
     assert out is not None, "did not resume after the track came back"
 
 
+def test_a_throw_just_after_a_mocap_outage_in_hover_is_taken():
+    """faults_all seed 2, throw 136: a 1 s mocap outage in hover ended, the ball left the hand 44 ms
+    later and was refused: the resume re-ran the take-off, whose settle at the hover point took
+    0.76 s, and only HOVER takes throws. A FAILSAFE begun in the air resumes in RECOVER to the
+    quickest stop, and HOVER follows as soon as the vehicle is slow."""
+    r = Rig()  # no throws of the simulator's own: only the crafted one
+    try:
+        _hovering(r)
+        real_receive = r.natnet.receive
+        r.natnet.receive = lambda now_s: (real_receive(now_s), [])[1]  # frames arrive but are lost at the edge
+        assert r.run(1.0, until=lambda o: o.mode is Mode.FAILSAFE) is not None
+        r.run(0.9 * r.cfg.mission.failsafe_land_after_s)  # 1 s in all, as the campaign's: held, no LAND asked
+        r.natnet.receive = real_receive
+        out = r.run(1.0, until=lambda o: o.mode is not Mode.FAILSAFE)
+        assert out is not None and out.mode is Mode.RECOVER, out
+        r.run(0.04)
+        r.world.launch_ball([1.8, -3.8, 1.6], [-1.9, 3.6, 5.2], drag_per_m=0.03)
+        out = r.run(2.0, until=lambda o: "accepted" in o.event or "refused" in o.event)
+        assert out is not None and "accepted" in out.event, out
+        r.run(3.0, until=lambda o: len(r.world.results) >= 1)
+        assert r.world.results and r.world.results[0].hit, r.world.results
+    finally:
+        r.close()
+
+
 def test_heartbeat_loss_triggers_failsafe(rig):
     _hovering(rig)
     rig.link.poll = lambda now_s: rig.link.state  # nothing read: heartbeats stop arriving

@@ -41,7 +41,10 @@ and once it has been gone for ``mission.failsafe_land_after_s`` level and ask
 the autopilot to LAND (its own estimator lands it); heartbeat lost with the
 track still fresh -> FAILSAFE: descend where it is on the track and disarm
 on the ground (our setpoints may still reach the vehicle); both resume when
-track and heartbeat are back. The vehicle leaving offboard while airborne
+track and heartbeat are back: a FAILSAFE that began in the air (HOVER,
+INTERCEPT, RECOVER) with the vehicle still above the volume's floor resumes in
+RECOVER to its quickest stop, then HOVER (so a throw released just after the
+fault is taken), any other resumes the take-off. The vehicle leaving offboard while airborne
 (its own failsafe) -> keep streaming the hover command and ask for offboard
 again (never zero thrust in the air). The vehicle seen outside the flight volume
 (sides or ceiling) -> the interception, the learnt hover offset and the plan
@@ -207,6 +210,7 @@ class _Memory:
     reason: str = ""
     failsafe_heartbeat: bool = False  # the current FAILSAFE is for a lost heartbeat (track fresh)
     failsafe_hold: np.ndarray | None = None  # where the vehicle was when the FAILSAFE began
+    failsafe_airborne: bool = False  # the current FAILSAFE began in HOVER, INTERCEPT or RECOVER
     transitions: collections.deque = field(default_factory=lambda: collections.deque(maxlen=TRANSITIONS_KEPT))
     throw_log: RecentLog = field(default_factory=lambda: RecentLog(THROWS_KEPT))
 
@@ -390,10 +394,15 @@ class Controller:
         if mode is Mode.FAILSAFE:
             if inp.link_alive and inp.vehicle_fresh and inp.vehicle is not None:
                 if inp.armed and inp.offboard:
-                    self._enter(Mode.RECOVER if m.rest_point is not None else Mode.TAKEOFF, t,
-                                "track and link back: resuming")
-                    m.rest_point = None
                     m.t_hat_s = None
+                    if m.failsafe_airborne and self._above_floor(inp.vehicle):
+                        # come to rest where it can stop soonest, then hover: a throw can be taken as
+                        # soon as it is slow, not after the take-off's settle at the hover point
+                        m.rest_point = self._quickest_rest(inp.vehicle)
+                        self._enter(Mode.RECOVER, t, "track and link back: resuming in the air")
+                    else:
+                        m.rest_point = None
+                        self._enter(Mode.TAKEOFF, t, "track and link back: resuming the take-off")
                 elif inp.armed:
                     self._enter(Mode.OFFBOARD, t, "track and link back, vehicle left offboard: requesting it again")
                 else:
@@ -696,6 +705,10 @@ class Controller:
         self._enter(Mode.RECOVER, inp.t_s, reason)
         return self._recover(inp)
 
+    def _above_floor(self, v: VehicleEstimate) -> bool:
+        """Whether the vehicle is above the flight volume's floor (below it is take-off and landing)."""
+        return float(v.position[2]) >= float(self.flight_volume.lo[2])
+
     def _quickest_rest(self, v: VehicleEstimate) -> np.ndarray:
         """Where the vehicle's quickest stop from its state ends, inside the planning volume [m]."""
         vol = self._plan_volume(v)
@@ -880,8 +893,7 @@ class Controller:
         m.t_hat_s = None
         m.intercept_throw = None
         self._rescan = None
-        if m.mode is Mode.INTERCEPT and m.rest_point is None and inp.vehicle is not None:
-            m.rest_point = self._quickest_rest(inp.vehicle)  # resumed, it recovers (to the hover point)
+        m.failsafe_airborne = m.mode in (Mode.HOVER, Mode.INTERCEPT, Mode.RECOVER)
         if self._scan is not None:
             self._record(m.handled_throw, inp.t_s, "lost", f"failsafe during the scan: {why}", None, self._scan)
             self._scan = None
