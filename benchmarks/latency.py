@@ -408,6 +408,11 @@ def main() -> None:
     if a.peer:
         floor_peer(int(a.peer[0]), int(a.peer[1]), a.peer[2])
         return
+    if not a.phases_only:
+        # Fill the on-disk kernel cache first: on a cold cache gcs fly's own warm-up takes ~40 s,
+        # longer than the take-off budget below, and the first run would hover 0 s.
+        from gcs.planning import warm_up
+        print(f"benchmark: {warm_up()}", flush=True)
     results = []
     runs = [(rate, cf == "on") for rate in a.rates for cf in a.command_first]
     for rate, command_first in ([] if a.phases_only else runs):
