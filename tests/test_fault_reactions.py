@@ -11,9 +11,10 @@ the suite short; everything else is the campaign's flight (configs/fault_campaig
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from gcs.cli.fault_campaign import Campaign, with_fresh_signing_key
+from gcs.cli.fault_campaign import Campaign, print_summary, with_fresh_signing_key
 from gcs.config import config_with
 from sim_bridge import faults as F
 from sim_bridge import impair
@@ -166,3 +167,31 @@ def test_the_take_off_after_the_autopilot_landed_on_its_own_stays_in_the_volume(
     c = relanding_camp
     assert c.flights == flights + 1 and c.loop.controller.mode.value in ("hover", "intercept", "recover")
     assert len(c.departures) == departures, c.departures[departures:]
+
+
+def test_a_departure_record_keeps_its_deepest_sample(capsys):
+    """The campaign's truth check: a departure's record keeps how far out the vehicle went at its
+    worst, not only where it first was (a recovery recorded 8 mm out at its first sample had flown
+    0.22 m past the wall), and the summary prints it."""
+    profile = F.FaultProfile(faults=(F.FaultEntry(fault="mocap_loss_50ms"),))
+    c = Campaign(_config(), profile, "depth", throws=10 ** 6, seed=17)
+    try:
+        while c.loop.controller.mode.value != "hover":
+            assert c.tick(inject=False) and c.t < 30.0, "never reached the hover point"
+        x_wall = float(c.cfg.arena.volume_max_m[0])
+        for out_m in (0.02, 0.10, 0.05):  # teleported past the x wall, at rest, one tick each
+            s = c.world.vehicle
+            c.world.place_vehicle(dataclasses.replace(s, position_m=np.array([x_wall + out_m, *s.position_m[1:]]),
+                                                      velocity_mps=np.zeros(3)))
+            assert c.tick(inject=False)
+        assert len(c.departures) == 1
+        rec = c.departures[0]
+        assert rec["position_m"][0] == pytest.approx(x_wall + 0.02, abs=1e-3)
+        assert rec["depth_m"] == pytest.approx(0.10, abs=1e-3)
+        assert rec["worst_position_m"][0] == pytest.approx(x_wall + 0.10, abs=1e-3)
+        summary = c.summary()
+        assert summary["departures"] == 1 and summary["departure_records"][0]["depth_m"] == rec["depth_m"]
+        print_summary(summary)
+        assert "up to 10.0 cm out" in capsys.readouterr().out
+    finally:
+        c.close()

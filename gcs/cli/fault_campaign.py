@@ -866,6 +866,12 @@ class Campaign:
         return Snapshot(t, mode, new_tr, new_ev, new_tx, ap.armed, ap.mode, ap.failsafes, booting, p.copy(), s.on_floor,
                         departed, normal)
 
+    def _depth_outside(self, p: np.ndarray) -> float:
+        """How far [m] the true position is outside the flight volume (its margin included), at the worst
+        face: a departure record keeps its deepest sample, not only its first (a recovery once recorded
+        8 mm out at its first sample flew 0.22 m past the wall)."""
+        return float(max(0.0, np.max(self._lo - p), np.max(p - self._hi)))
+
     def _note_decisions(self, events: list) -> None:
         w = self.world
         for _, e in events:
@@ -933,11 +939,16 @@ class Campaign:
         self._track_flight(snap)
         if snap.departed:
             inj = self.watch.inj if self.watch is not None else None
+            depth = self._depth_outside(snap.position)
             if not self.departures or t - self.departures[-1]["last_s"] > 0.5:
-                self.departures.append(dict(t=t, last_s=t, position_m=snap.position.tolist(),
+                self.departures.append(dict(t=t, last_s=t, position_m=snap.position.tolist(), depth_m=depth,
+                                            worst_position_m=snap.position.tolist(),
                                             fault=inj.index if inj is not None else None))
             else:
-                self.departures[-1]["last_s"] = t
+                rec = self.departures[-1]
+                rec["last_s"] = t
+                if depth > rec["depth_m"]:
+                    rec["depth_m"], rec["worst_position_m"] = depth, snap.position.tolist()
         self._direct(snap, inject)
         return True
 
@@ -1170,6 +1181,9 @@ def print_summary(s: dict) -> None:
               + (f", LEFT THE VOLUME {e['departures']}x" if e["left_volume"] else "")
               + (f", {e['throws_lost']} throws lost" if e["throws_lost"] else "")
               + ("" if not e["not_met_seen"] else f"   NOT MET e.g. {e['not_met_seen'][0]}"))
+    for d in s["departure_records"]:
+        print(f"  left the volume at t {d['t']:.2f}-{d['last_s']:.2f} s, up to {100 * d['depth_m']:.1f} cm out "
+              f"(at {', '.join(f'{x:.2f}' for x in d['worst_position_m'])} m; fault {d['fault']})")
 
 
 # =========================================================================== `gcs faults`: the combined table
