@@ -42,8 +42,8 @@ def test_px4_defaults_rule_the_flight_out_with_one_sentence():
     assert "and 3 more problems" in sentence and ". " not in sentence and "\n" not in sentence  # one sentence
 
 
-@pytest.mark.parametrize("deg, level", [(458.0, Level.REFUSE), (458.4, Level.OK), (220.0, Level.REFUSE),
-                                        (1800.0, Level.OK)])
+@pytest.mark.parametrize("deg, level", [(458.0, Level.REFUSE), (458.4, Level.WARN), (220.0, Level.REFUSE),
+                                        (687.5, Level.WARN), (687.6, Level.OK), (1800.0, Level.OK)])
 def test_rate_limits_compare_degrees_with_the_config_radians(deg, level):
     # 8 rad/s = 458.37 deg/s: the parameter is in deg/s, the config in rad/s
     for name in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX"):
@@ -54,8 +54,17 @@ def test_rate_limits_compare_degrees_with_the_config_radians(deg, level):
 
 
 def test_rate_limit_follows_the_config():
-    cfg = config_with(CFG, vehicle__body_rate_max_radps=3.0)
+    cfg = config_with(CFG, vehicle__body_rate_max_radps=2.5)  # commands up to 3.75 rad/s = 214.9 deg/s
     assert levels(with_(MC_ROLLRATE_MAX=220.0, MC_PITCHRATE_MAX=220.0), cfg)["MC_ROLLRATE_MAX"] is Level.OK
+    cfg = config_with(CFG, vehicle__body_rate_max_radps=3.0)  # 4.5 rad/s = 257.8 deg/s
+    assert levels(with_(MC_ROLLRATE_MAX=220.0, MC_PITCHRATE_MAX=220.0), cfg)["MC_ROLLRATE_MAX"] is Level.WARN
+
+
+def test_a_rate_limit_below_the_command_clamp_warns_with_both_figures():
+    # 8 rad/s planned, 12 rad/s commanded at most (1.5x); 600 deg/s = 10.47 rad/s lies between
+    v = {x.name: x for x in check_parameters(with_(MC_PITCHRATE_MAX=600.0), CFG)}["MC_PITCHRATE_MAX"]
+    assert v.level is Level.WARN
+    assert "600 deg/s (10.47 rad/s)" in v.reason and "8 rad/s" in v.reason and "12 rad/s (1.5x)" in v.reason
 
 
 @pytest.mark.parametrize("t, level", [(0.0, Level.REFUSE), (0.09, Level.REFUSE), (0.1, Level.OK), (0.5, Level.OK),

@@ -30,7 +30,10 @@ its reason (the README's preflight table is this list):
   airframe is set up for (gyro range, mixer saturation) and what PX4's own
   modes respect when they take over mid-manoeuvre; PX4 does not clamp
   offboard rate setpoints to them, so planning faster flies past the
-  vehicle's own limit without any warning.
+  vehicle's own limit without any warning. Below COMMAND_RATE_FACTOR
+  (1.5) times it: warn. Plans keep to the limit, but the attitude feedback
+  on top of them is clamped only at 1.5x, and reaches it on a good share
+  of interception ticks.
 - A parameter the vehicle did not report: refuse. It is reported, never
   guessed.
 """
@@ -41,6 +44,8 @@ import enum
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
+
+from gcs.mission.controller import COMMAND_RATE_FACTOR
 
 PARAMETERS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_IN_MODE", "EKF2_EV_CTRL", "MC_ROLLRATE_MAX",
               "MC_PITCHRATE_MAX")
@@ -172,7 +177,13 @@ def _rate_max(name: str, v: float, cfg: Any) -> Verdict:
         return Verdict(name, v, shown, limit, Level.REFUSE,
                        f"{name} is {v:g} deg/s ({have:.2f} rad/s), below vehicle.body_rate_max_radps = {need:g} "
                        f"rad/s: the planner would command rates the vehicle is not set up for")
-    return Verdict(name, v, shown, limit, Level.OK, "the planner stays within the vehicle's rate limit")
+    peak = COMMAND_RATE_FACTOR * need
+    if have < peak:
+        return Verdict(name, v, shown, limit, Level.WARN,
+                       f"{name} is {v:g} deg/s ({have:.2f} rad/s): plans keep to {need:g} rad/s, but with the "
+                       f"attitude feedback the commands reach {peak:g} rad/s ({COMMAND_RATE_FACTOR:g}x)")
+    return Verdict(name, v, shown, limit, Level.OK,
+                   f"the planner stays within the vehicle's rate limit, and so do commands ({peak:g} rad/s at most)")
 
 
 def check_parameters(params: Mapping[str, int | float | None], config: Any) -> tuple[Verdict, ...]:
