@@ -778,33 +778,40 @@ def _read_list(r: _Reader, lay: Layout, what: str, min_item_bytes: int, item: Ca
     return items
 
 
+def _fixed_list_span(data: bytes, pos: int, end: int, sizes: bool, item_bytes: int) -> tuple[int, int, int] | None:
+    """(count, first item's offset, offset after the list) of the list whose header is at ``pos``:
+    its count and byte size (``sizes``, 4.1 on), or its count of ``item_bytes``-sized items. None
+    where the header or the list passes ``end`` or is negative, or its items do not fit its byte
+    size (``item_bytes`` 0: items of unknown size, only the byte size bounds the list)."""
+    if sizes:
+        if pos + 8 > end:
+            return None
+        n, size = _I32X2.unpack_from(data, pos)
+        if n < 0 or size < 0 or pos + 8 + size > end or n * item_bytes > size:
+            return None
+        return n, pos + 8, pos + 8 + size
+    if pos + 4 > end:
+        return None
+    n = _I32.unpack_from(data, pos)[0]
+    if n < 0 or pos + 4 + n * item_bytes > end:
+        return None
+    return n, pos + 4, pos + 4 + n * item_bytes
+
+
 def _read_fixed_list(r: _Reader, lay: Layout, what: str, st: struct.Struct, build: Callable[..., T],
                      item: Callable[[_Reader], T]) -> tuple[T, ...]:
     """A list of fixed-size items (``st``), all unpacked in one call: the rigid bodies and markers of
     every frame. Decodes exactly as ``_read_list(r, lay, what, st.size, item)``, which it hands any
     list whose header is out of bounds so that the error is that function's."""
-    data, pos, end = r.data, r.pos, r.end
     k = st.size
-    if lay.sizes:
-        if pos + 8 > end:
-            return _read_list(r, lay, what, k, item)
-        n, size = _I32X2.unpack_from(data, pos)
-        if n < 0 or size < 0 or pos + 8 + size > end or n * k > size:
-            return _read_list(r, lay, what, k, item)
-        start = pos + 8
-        r.pos = start + size
-        r.tally[0] += size - n * k
-    else:
-        if pos + 4 > end:
-            return _read_list(r, lay, what, k, item)
-        n = _I32.unpack_from(data, pos)[0]
-        start = pos + 4
-        if n < 0 or start + n * k > end:
-            return _read_list(r, lay, what, k, item)
-        r.pos = start + n * k
+    span = _fixed_list_span(r.data, r.pos, r.end, lay.sizes, k)
+    if span is None:
+        return _read_list(r, lay, what, k, item)
+    n, start, r.pos = span
+    r.tally[0] += r.pos - start - n * k  # 4.1+: a newer server's longer items leave slack
     if n == 0:
         return ()
-    return tuple([build(*v) for v in st.iter_unpack(data[start : start + n * k])])
+    return tuple([build(*v) for v in st.iter_unpack(r.data[start : start + n * k])])
 
 
 def _rigid_body(body_id: int, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float,
@@ -1221,12 +1228,10 @@ def peek_rigid_body(datagram: bytes, version: Version, body_id: int) -> tuple[in
     pos = 8
     if sizes:  # marker sets, unlabelled markers: count and byte size, skipped whole
         for _ in range(2):
-            if pos + 8 > end:
+            span = _fixed_list_span(datagram, pos, end, True, 0)
+            if span is None:
                 return None
-            count, nbytes = _I32X2.unpack_from(datagram, pos)
-            if count < 0 or nbytes < 0 or pos + 8 + nbytes > end:
-                return None
-            pos += 8 + nbytes
+            pos = span[2]
     else:
         if pos + 4 > end:
             return None
@@ -1242,24 +1247,14 @@ def peek_rigid_body(datagram: bytes, version: Version, body_id: int) -> tuple[in
             pos = nul + 5 + 12 * markers
             if markers < 0 or pos > end:
                 return None
-        if pos + 4 > end:
+        span = _fixed_list_span(datagram, pos, end, False, _VEC3.size)  # unlabelled markers
+        if span is None:
             return None
-        markers = _I32.unpack_from(datagram, pos)[0]
-        pos += 4 + 12 * markers
-        if markers < 0 or pos > end:
-            return None
-    if pos + (8 if sizes else 4) > end:
+        pos = span[2]
+    span = _fixed_list_span(datagram, pos, end, sizes, _RIGID_BODY.size)
+    if span is None:
         return None
-    if sizes:
-        count, nbytes = _I32X2.unpack_from(datagram, pos)
-        pos += 8
-        if count < 0 or nbytes < 0 or pos + nbytes > end or count * _RIGID_BODY.size > nbytes:
-            return None
-    else:
-        count = _I32.unpack_from(datagram, pos)[0]
-        pos += 4
-        if count < 0 or pos + count * _RIGID_BODY.size > end:
-            return None
+    count, pos, _ = span
     found = None
     for k in range(count):  # the last of a repeated id, as the client keeps it
         if _I32.unpack_from(datagram, pos + k * _RIGID_BODY.size)[0] == body_id:
