@@ -29,6 +29,50 @@ measured from the arrival, not from when the loop got to read it.
 
 Poses stay in the mocap frame (Motive: Y-up); `gcs.io.frames` converts them.
 Bad datagrams are dropped and counted, never raised.
+
+Unlabeled markers (a thrown ball is one: DESIGN.md section 11) are reported in
+`MocapFrame.markers` when `NatNetClientConfig.unlabeled_markers` is set (off by
+default: the frame path stays as cheap as it was). Which list of the frame
+holds them depends on the bitstream version:
+
+* 3.0 and later: the labeled-marker list. An entry is unlabeled when its params
+  have bit 0x10 set or its model id (high 16 bits of the id) is 0 (`sMarker`,
+  NatNetTypes.h). The legacy "other markers" list is NOT read: in the real
+  Motive 2.1 frame (``pn_frame_v3`` in ../shared/natnet_captures) it holds the
+  rigid body's five markers, while the one unlabeled marker (id 50007, params
+  0x12, 0.020 m) is in the labeled list; OptiTrack's SampleClient printed that
+  frame the same way (``raw/SampleClient_output.txt``: "Other Markers
+  [Count=5]" at the body's marker positions, "ModelID=0, MarkerID=50007").
+* 2.x (Motive 1.x): the legacy "other markers" list is the set, and the
+  labeled list is used only to annotate it. Sources: NatNetTypes.h 2.10
+  (NatNet SDK, mirrored in mje-nz/natnet-sdk-mirror) calls ``OtherMarkers``
+  "undefined marker data" and ``LabeledMarkers`` "labeled markers not
+  associated with a MarkerSet"; the SDK changelog adds "Stream ID of unlabeled
+  markers over NatNet" only in 2.9. The captures agree: in Motive 1.5 and
+  1.7.2 frames (NatNet 2.5, 2.7; optirx) the other-markers list holds two
+  markers away from the rigid body, while the labeled list holds the rigid
+  body's three markers *with model id 0* (so the 3.x rule would report the
+  body's markers as the ball); in the Motive 1.10 frame (NatNet 2.10,
+  python_natnet) the four other markers are repeated, bit for bit, in the
+  labeled list as model id 0 with ids and sizes. So in 2.x a marker comes from
+  the other-markers list (never twice), and takes the id, size and params of
+  a model-id-0 labeled entry at exactly the same position when there is one
+  (2.9+); otherwise its id is `NO_MARKER_ID` and its size 0.0 (unknown).
+
+Bad markers (non-finite position, negative or non-finite size, an id already
+seen in the frame) are dropped and counted, beyond `MAX_MARKERS_PER_FRAME` the
+rest of the list is dropped and counted, each kind logged once; a frame is
+never refused because of a marker. `stream_summary()` says what the stream
+carries (rigid bodies seen, unlabeled markers in the last frame), so the loop
+can tell the user when the configured ball source finds nothing.
+
+Frame time: each frame carries `exposure_server_s`, its camera mid-exposure
+stamp in seconds of the server's high-resolution clock (ticks / the frequency
+NAT_SERVERINFO announces; None from a 2.x server, which announces none, or for
+a zero stamp). The client does not map it to the local clock: that is
+`gcs.io.frame_time.FrameClock`'s job, in the loop. (4.1+ frames also carry a
+precision (PTP) timestamp, `natnet.FrameOfData.precision_timestamp_*`; the
+mid-exposure stamp is used because every 3.x and 4.x server sends it.)
 """
 
 from __future__ import annotations
@@ -81,6 +125,9 @@ class NatNetClientConfig:
     version_override: natnet.Version | None = None
     """Decode with this (major, minor) whatever NAT_SERVERINFO says, and ask for
     it in NAT_CONNECT: for a Motive whose streaming bitstream was set by hand."""
+    unlabeled_markers: bool = False
+    """Report each frame's unlabeled markers in `MocapFrame.markers` (the ball
+    as a marker); off, `markers` stays empty and costs nothing."""
 
     def __post_init__(self) -> None:
         for name in ("keepalive_period_s", "connect_retry_s", "server_timeout_s"):
@@ -97,6 +144,8 @@ class NatNetClientConfig:
             raise ValueError(f"NatNetClientConfig.version_override {self.version_override!r} has no known layout")
         if self.max_datagrams_per_poll < 1:
             raise ValueError("NatNetClientConfig.max_datagrams_per_poll must be >= 1")
+        if not isinstance(self.unlabeled_markers, bool):
+            raise ValueError(f"NatNetClientConfig.unlabeled_markers must be true or false, got {self.unlabeled_markers!r}")
         for role, sel in self.bodies.items():
             if isinstance(sel, bool) or not isinstance(sel, (str, int)):
                 raise ValueError(f"NatNetClientConfig.bodies[{role!r}] must be a rigid-body name or id")
@@ -133,7 +182,9 @@ def parse_body_selector(selector: str | int) -> str | int:
 def client_config_from(natnet_config: object, **overrides: object) -> NatNetClientConfig:
     """Build the client config from `gcs.config.NatNetConfig`. Its `data_port`
     is the group's port in multicast; in unicast frames arrive on the command
-    socket and it is not bound."""
+    socket and it is not bound. `overrides` replace fields of the result: the
+    caller passes ``unlabeled_markers=True`` when the ball comes as a marker
+    (the config's ball source is not read here)."""
     c = natnet_config
     mode = str(getattr(c, "transport"))
     kwargs: dict[str, object] = dict(
@@ -165,6 +216,53 @@ class MocapBody:
     tracking_valid: bool
 
 
+NO_MARKER_ID = -1
+"""`MocapMarker.marker_id` of a 2.x other-marker that no labeled entry names."""
+
+UNLABELED_PARAM = 0x10
+"""`sMarker.params` bit: the marker is unlabeled (NatNetTypes.h)."""
+
+MAX_MARKERS_PER_FRAME = 1000
+"""Unlabeled markers reported per frame at most; the rest are dropped and
+counted (`marker_lists_truncated`). NatNetTypes.h caps both marker lists at
+1000 per frame (MAX_LABELED_MARKERS, MAX_UNLABELED_MARKERS), so more is not a
+stream Motive sends; a ball tracker needs a handful."""
+
+
+@dataclass(frozen=True, slots=True)
+class MocapMarker:
+    """One unlabeled marker of a frame, as received (mocap frame, Y-up).
+
+    `marker_id` is the wire id (model id << 16 | member id; an unlabeled marker
+    has model id 0, so it is the member id, e.g. 50007), or `NO_MARKER_ID` for
+    a 2.x other-marker without one. Motive gives a marker a new id when it
+    loses and finds it again. `size_m` is Motive's marker diameter estimate [m]
+    (0.0 = unknown); `params` the wire's `sMarker.params` bits (occluded 0x01,
+    point-cloud solved 0x02, model filled 0x04, has model 0x08, unlabeled
+    0x10, active 0x20; 0 before 2.6)."""
+
+    marker_id: int
+    position_m: natnet.Vec3
+    size_m: float
+    params: int
+
+
+@dataclass(frozen=True)
+class StreamSummary:
+    """What the stream carries (``NatNetClient.stream_summary``)."""
+
+    frames_received: int
+    last_frame_number: int | None
+    rigid_bodies: tuple[tuple[int, str | None], ...]
+    """(id, name or None) of every rigid body in the frames of the last
+    `window_s` of arrival time, sorted by id; name from the model definitions."""
+    missing_roles: tuple[str, ...]
+    """Configured roles whose body was not in those frames (or is not resolved)."""
+    unlabeled_markers_last_frame: int
+    """Unlabeled-marker entries in the last frame, by the rules above, before
+    the bad-marker checks (counted even with `unlabeled_markers` off)."""
+
+
 @dataclass(frozen=True)
 class MocapFrame:
     """A frame of the selected bodies.
@@ -173,7 +271,11 @@ class MocapFrame:
     `now_s` of `poll`, moved back by the datagram's age when the kernel
     stamped its arrival); `arrival_realtime_ns` is that kernel stamp
     (CLOCK_REALTIME ns), None without one. `server_timestamp_s` and the tick
-    fields are Motive's clocks."""
+    fields are Motive's clocks. `exposure_server_s` is the camera mid-exposure
+    on the server's high-resolution clock [s] (ticks / its frequency), None
+    when the server announced no frequency (2.x) or sent a zero stamp; map it
+    to the local clock with `gcs.io.frame_time.FrameClock`. `markers` are the
+    frame's unlabeled markers (only with `NatNetClientConfig.unlabeled_markers`)."""
 
     frame_number: int
     received_s: float
@@ -182,6 +284,8 @@ class MocapFrame:
     transmit_ticks: int
     bodies: tuple[MocapBody, ...]
     arrival_realtime_ns: int | None = None
+    exposure_server_s: float | None = None
+    markers: tuple[MocapMarker, ...] = ()
 
     def body(self, role: str) -> MocapBody | None:
         """The body reported for `role`, None if absent from this frame."""
@@ -248,6 +352,18 @@ class NatNetClientCounters:
     keepalives_sent: int = 0
     send_errors: int = 0
     reconnects: int = 0
+    markers_reported: int = 0
+    """Unlabeled markers delivered in frames (with `unlabeled_markers` on)."""
+    markers_dropped_nonfinite: int = 0
+    """Unlabeled markers left out because a position value was NaN or infinite."""
+    markers_dropped_size: int = 0
+    """... because the size was negative or not finite."""
+    markers_dropped_duplicate: int = 0
+    """... because another marker of the same frame had that id (the first is kept)."""
+    marker_lists_truncated: int = 0
+    """Frames with more than MAX_MARKERS_PER_FRAME unlabeled markers (the rest dropped)."""
+    markers_dropped_truncated: int = 0
+    """Markers dropped by that cap."""
 
 
 class NatNetClient:
@@ -295,6 +411,11 @@ class NatNetClient:
         self._last_frame_number: int | None = None
         self._warned: set[str] = set()
         self._c = dict.fromkeys(NatNetClientCounters.__dataclass_fields__, 0)
+        self._clock_hz: int | None = None
+        self._last_msg: natnet.FrameOfData | None = None
+        self._last_msg_version: natnet.Version | None = None
+        self._last_frame_s: float | None = None
+        self._rb_seen: dict[int, float] = {}  # rigid-body id -> arrival of the last frame carrying it [s]
         self._closed = False
         if config.mode == "multicast":
             self._join(config.multicast_group, config.group_port)
@@ -318,6 +439,12 @@ class NatNetClient:
     @property
     def connected(self) -> bool:
         return self._server_info is not None
+
+    @property
+    def server_clock_frequency_hz(self) -> int | None:
+        """Ticks per second of the server's high-resolution clock, from NAT_SERVERINFO (3.0+); None
+        before it, from a 2.x server (which does not say) or when the server announced 0."""
+        return self._clock_hz
 
     @property
     def model(self) -> natnet.ModelDef | None:
@@ -413,6 +540,31 @@ class NatNetClient:
                 not abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) <= PEEK_QUAT_NORM_TOL:
             return None
         return PeekedBody(number, newest.received_s, newest.stamp_ns, body, count)
+
+    def stream_summary(self, window_s: float = 2.0) -> StreamSummary:
+        """What the stream carried lately: the rigid bodies of the frames that arrived within
+        `window_s` [s] of the last one, the configured roles not among them, and the unlabeled
+        markers of the last frame. Cheap enough for a status line, not meant for every tick."""
+        latest = self._last_frame_s
+        seen: list[int] = []
+        if latest is not None:
+            for body_id, t in list(self._rb_seen.items()):
+                if latest - t <= window_s:
+                    seen.append(body_id)
+                elif latest - t > max(window_s, 60.0):
+                    del self._rb_seen[body_id]  # forget bodies long gone
+        seen.sort()
+        seen_set = set(seen)
+        missing = tuple(r for r in self.config.bodies if self._ids.get(r) not in seen_set)
+        msg, version = self._last_msg, self._last_msg_version
+        unlabeled = len(_unlabeled_entries(msg, version)) if msg is not None and version is not None else 0
+        return StreamSummary(
+            frames_received=self._c["frames_received"],
+            last_frame_number=self._last_frame_number,
+            rigid_bodies=tuple((i, self._names_by_id.get(i)) for i in seen),
+            missing_roles=missing,
+            unlabeled_markers_last_frame=unlabeled,
+        )
 
     def close(self) -> None:
         """Close the sockets this client opened (injected ones stay the caller's)."""
@@ -573,6 +725,12 @@ class NatNetClient:
             self._model = None  # layout changed: descriptions must be re-read
             self._last_modeldef_s = None
         self._server_info = info
+        hz = None if info.connection is None else info.connection.high_res_clock_frequency_hz
+        self._clock_hz = hz if isinstance(hz, int) and hz > 0 else None
+        if self._clock_hz is None and info.connection is not None:
+            self._warn_once("clock_hz", logging.WARNING,
+                            "NatNet: the server announces no high-resolution clock frequency (%r); frames carry no "
+                            "exposure time, the loop will time them by their arrival", hz)
         self._follow_announcement(info)
 
     def _follow_announcement(self, info: natnet.ServerInfo) -> None:
@@ -622,6 +780,14 @@ class NatNetClient:
         self._last_frame_number = f.frame_number
         self._c["frames_received"] += 1
         by_id = {b.body_id: b for b in f.rigid_bodies}
+        if len(self._rb_seen) > 4096:  # a stream of ever new ids cannot grow this without bound
+            self._rb_seen.clear()
+        self._rb_seen.update(dict.fromkeys(by_id, received_s))
+        version = self.version
+        self._last_msg, self._last_msg_version, self._last_frame_s = f, version, received_s
+        hz, ticks = self._clock_hz, f.camera_mid_exposure_ticks
+        exposure = ticks / hz if hz is not None and ticks > 0 else None
+        markers = self._markers(f, version) if self.config.unlabeled_markers and version is not None else ()
         bodies = []
         for role, body_id in self._ids.items():
             b = by_id.get(body_id)
@@ -650,4 +816,67 @@ class NatNetClient:
             transmit_ticks=f.transmit_ticks,
             bodies=tuple(bodies),
             arrival_realtime_ns=stamp_ns,
+            exposure_server_s=exposure,
+            markers=markers,
         )
+
+    def _markers(self, f: natnet.FrameOfData, version: natnet.Version) -> tuple[MocapMarker, ...]:
+        """The frame's unlabeled markers (module docstring), bad ones dropped and counted."""
+        entries = _unlabeled_entries(f, version)
+        if not entries:
+            return ()
+        c = self._c
+        if len(entries) > MAX_MARKERS_PER_FRAME:
+            c["marker_lists_truncated"] += 1
+            c["markers_dropped_truncated"] += len(entries) - MAX_MARKERS_PER_FRAME
+            self._warn_once("markers_truncated", logging.WARNING,
+                            "NatNet: frame %d has %d unlabeled markers; only the first %d are kept (further such "
+                            "frames are only counted)", f.frame_number, len(entries), MAX_MARKERS_PER_FRAME)
+            entries = entries[:MAX_MARKERS_PER_FRAME]
+        out: list[MocapMarker] = []
+        ids: set[int] = set()
+        inf = math.inf
+        for m in entries:
+            x, y, z = m.position_m
+            if not math.isfinite(x + y + z):  # float32 values: no overflow
+                c["markers_dropped_nonfinite"] += 1
+                self._warn_once("marker_nonfinite", logging.WARNING,
+                                "NatNet: unlabeled marker %d with a non-finite position dropped (further ones are "
+                                "only counted)", m.marker_id)
+                continue
+            size = m.size_m
+            if not 0.0 <= size < inf:
+                c["markers_dropped_size"] += 1
+                self._warn_once("marker_size", logging.WARNING,
+                                "NatNet: unlabeled marker %d with size %r m dropped (further ones are only counted)",
+                                m.marker_id, size)
+                continue
+            mid = m.marker_id
+            if mid != NO_MARKER_ID:
+                mid &= 0xFFFFFFFF
+                if mid in ids:
+                    c["markers_dropped_duplicate"] += 1
+                    self._warn_once("marker_duplicate", logging.WARNING,
+                                    "NatNet: frame %d has unlabeled marker id %d twice; the first is kept (further "
+                                    "duplicates are only counted)", f.frame_number, mid)
+                    continue
+                ids.add(mid)
+            out.append(MocapMarker(mid, m.position_m, size, m.params))
+        c["markers_reported"] += len(out)
+        return tuple(out)
+
+
+def _unlabeled_entries(f: natnet.FrameOfData, version: natnet.Version) -> list[natnet.LabeledMarker]:
+    """A frame's unlabeled-marker entries, unchecked (module docstring: 3.0+ from the labeled list,
+    2.x from the other-markers list, annotated by a model-id-0 labeled entry at the same position)."""
+    if version >= (3, 0):
+        return [m for m in f.labeled_markers if m.params & UNLABELED_PARAM or not (m.marker_id >> 16) & 0xFFFF]
+    legacy = f.legacy_markers_m
+    if not legacy:
+        return []
+    named = {m.position_m: m for m in f.labeled_markers if not (m.marker_id >> 16) & 0xFFFF}
+    out = []
+    for p in legacy:
+        m = named.get(p)
+        out.append(m if m is not None else natnet.LabeledMarker(NO_MARKER_ID, p, 0.0, 0))
+    return out
