@@ -74,13 +74,36 @@ class SimMocapConfig:
         0.0, "", 0.0, 0.5, doc="per frame while the ball is visible: chance that a burst of tracking-invalid ball "
                                 "frames starts (positions off by 0.1-0.3 m, as with mislabelled markers)")
     ball_invalid_burst_frames: tuple[int, int] = setting((2, 10), "", 1, 1000, doc="burst length range [frames]")
+    ball_as: str = setting(
+        "rigid_body", choices=("rigid_body", "marker"),
+        doc="how the ball is streamed: rigid_body (a body named ball, id 2, sent tracking-invalid when unseen) "
+            "or marker (as Motive streams a taped ball: one unlabeled entry of the labeled-marker list, model id "
+            "0, params 0x12, size twice the ball radius, absent while unseen; no ball body is described)")
+    marker_id_change_probability: float = setting(
+        0.0, "", 0.0, 0.5, doc="per frame and visible unlabeled marker: chance that Motive gives it a new id "
+                                "(a marker lost and found always gets a new one)")
+    strays: int = setting(0, "", 0, 64, doc="static stray reflections streamed as unlabeled markers (seeded "
+                                             "positions on the floor, on the walls and near the thrower)")
+    stray_absent_probability: float = setting(0.05, "", 0.0, 0.9,
+                                              doc="per frame and stray: chance that it is not seen (flicker)")
+    ghost_rate_hz: float = setting(0.0, "Hz", 0.0, 1000.0,
+                                   doc="mean rate of ghost markers (random positions in the arena volume, some "
+                                       "near the ball or the vehicle), each 1-3 frames long with its own id")
+    stall_every_s: float = setting(0.0, "s", 0.0, 3600.0,
+                                   doc="mean interval between delivery stalls (exponential; 0 = none): frames are "
+                                       "captured and stamped as usual (truthful timestamps) but not sent")
+    stall_s: tuple[float, float] = setting((0.1, 0.2), "s", 0.0, 10.0, lo_open=True,
+                                           doc="delivery stall duration range")
+    stall_then: str = setting("burst", choices=("burst", "drop"),
+                              doc="after a stall: burst (the held frames are sent at once, each with its own "
+                                  "capture stamps) or drop (they are numbered but lost on the wire)")
 
     def validate(self, path: str) -> None:
         if tuple(self.natnet_version) not in ENCODABLE_VERSIONS:
             allowed = ", ".join(str(list(v)) for v in ENCODABLE_VERSIONS)
             raise ConfigError(f"{path}.natnet_version must be one of {allowed}, got {list(self.natnet_version)}")
         check_multicast_address(self.multicast_group, f"{path}.multicast_group")
-        _check_range(self, path, "ball_occlusion_s", "ball_invalid_burst_frames")
+        _check_range(self, path, "ball_occlusion_s", "ball_invalid_burst_frames", "stall_s")
 
 
 @dataclass(frozen=True)
@@ -118,6 +141,10 @@ class SimThrowerConfig:
             "next throw")
     untracked_below_m: float = setting(0.1, "m", 0.0, 10.0,
                                        doc="untracked: the ball is lost once its centre falls below this height")
+    hand_marker: bool = setting(
+        False, doc="a marker on the thrower's hand, streamed unlabeled: it follows the hand before release (the "
+                   "wobble and wind-up of before_release: hand, else it waits at the release point), then "
+                   "decelerates from the release velocity within about 0.1 s and stays near the release point")
 
     def validate(self, path: str) -> None:
         _check_range(self, path, "distance_m", "flight_time_s", "release_height_m", "drag_per_m")

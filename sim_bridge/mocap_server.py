@@ -227,13 +227,21 @@ class MocapServer:
                 del self._clients[addr]
                 self._c["clients_timed_out"] += 1
 
-    def send_frame(self, bodies: Sequence[BodyPose], t_s: float, transmit: bool = True) -> int:
+    def send_frame(self, bodies: Sequence[BodyPose], t_s: float, transmit: bool = True,
+                   markers: Sequence[natnet.LabeledMarker] = ()) -> int:
         """Stream one NAT_FRAMEOFDATA with `bodies` at server time `t_s` [s]: to
         the multicast group, or to every connected client. With `transmit`
         False the frame is numbered but lost on the wire (clients see the gap).
-        Returns the frame number used."""
+        `markers` go into the labeled-marker list (mocap frame, as Motive sends
+        unlabeled markers: model id 0 in the id's high 16 bits, params 0x12).
+        Every stamp of the frame is `t_s`: pass the capture time, also for a
+        frame sent late. Returns the frame number used."""
         if not math.isfinite(t_s) or t_s < 0:
             raise ValueError(f"send_frame: t_s must be finite and >= 0 s, got {t_s!r}")
+        labeled = tuple(markers)
+        for m in labeled:
+            if not isinstance(m, natnet.LabeledMarker) or not all(math.isfinite(float(v)) for v in m.position_m):
+                raise ValueError(f"send_frame: markers must be natnet.LabeledMarker with a finite position, got {m!r}")
         rigid = []
         for b in bodies:
             if b.name not in self._ids:
@@ -257,6 +265,7 @@ class MocapServer:
         frame = natnet.FrameOfData(
             frame_number=self._frame_number,
             rigid_bodies=tuple(rigid),
+            labeled_markers=labeled,
             timestamp_s=float(t_s),
             camera_mid_exposure_ticks=ticks,
             camera_data_received_ticks=ticks,

@@ -15,7 +15,16 @@ then it is knocked.
 Arena behaviours (``sim.thrower`` / ``sim.mocap`` options, all seeded): the
 ball before release hidden or visible in a moving hand, hidden for a while
 after release, lying visible after it comes down or sent untracked,
-in-flight occlusions and tracking-invalid bursts.
+in-flight occlusions and tracking-invalid bursts. As a real OptiTrack arena
+streams it (``sim.mocap.ball_as: marker``): the ball as one unlabeled marker of
+the labeled-marker list, absent while unseen, with ids that change when it is
+lost and found; stray reflections, a marker on the thrower's hand and ghost
+markers beside it; delivery stalls after which the held frames come bunched
+(or are lost), every frame stamped with its own capture time.
+
+For the harness, each ThrowResult carries the truth at a reaction point
+(TRUTH_REACTION_S after release): ball and vehicle state, from which a
+feasibility check can be run on the true path.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from typing import Callable, Deque
 import numpy as np
 
 from gcs.io import frames
+from gcs.io.natnet import LabeledMarker
 from gcs.io.signing import signing_from_file
 from gcs.io.transport import DatagramTransport, MemoryNetwork, UdpTransport
 from gcs.streaming_stats import RecentLog
@@ -53,6 +63,24 @@ THROW_TIMEOUT_S = 10.0
 """A throw whose ball has not landed after this long ends as a miss [s]."""
 RESULTS_KEPT = 1000
 """Latest throw results kept in World.results (results.total and World.hits count them all)."""
+TRUTH_REACTION_S = 0.1
+"""The truth of a throw (ball and vehicle state) is recorded this long after release [s]: a realistic
+reaction point for a feasibility check on true states."""
+UNLABELED_PARAMS = 0x12
+"""sMarker params of an unlabeled marker Motive solved from the point cloud (unlabeled 0x10 | point-cloud
+solved 0x02), as in the Motive 2.1 capture pn_frame_v3."""
+MARKER_ID_FIRST = 50000
+"""Unlabeled marker ids count up from here (Motive's were 50007 and the like), model id 0 in the high bits."""
+MARKER_ID_SPAN = 15000
+"""... and wrap after this many, staying within the 16-bit member id."""
+HAND_MARKER_OFFSET_M = (0.0, 0.0, -0.07)
+"""The hand marker sits this far from the ball's centre while holding it (arena frame) [m]."""
+HAND_MARKER_SIZE_M = 0.014
+HAND_FOLLOW_THROUGH_S = 0.04
+"""After release the hand decelerates from the release velocity with this time constant [s] (it
+travels v * this and stops: nothing like a ballistic path)."""
+GHOST_NEAR_FRACTION = 0.3
+"""Share of ghosts that appear near the ball or the vehicle (the rest anywhere in the arena volume)."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +100,16 @@ class ThrowResult:
     entry_distance_m: float | None = None
     """For a hit: the distance in the physics step where the ball entered the hit radius [m] (just inside the
     radius: not a measure of accuracy)."""
+    release_position_m: tuple[float, float, float] | None = None
+    release_velocity_mps: tuple[float, float, float] | None = None
+    truth_time_s: float | None = None
+    """World time of the truth record, TRUTH_REACTION_S after release (None: the throw ended before) [s]."""
+    truth_ball_position_m: tuple[float, float, float] | None = None
+    truth_ball_velocity_mps: tuple[float, float, float] | None = None
+    truth_vehicle_position_m: tuple[float, float, float] | None = None
+    truth_vehicle_velocity_mps: tuple[float, float, float] | None = None
+    truth_vehicle_acceleration_mps2: tuple[float, float, float] | None = None
+    """True acceleration: thrust along the body z axis, gravity and the linear drag [m/s^2]."""
 
     @property
     def text(self) -> str:
@@ -136,7 +174,8 @@ class World:
             mocap_data_t = endpoint(None, (sm.server_ip, 0)) if multicast and network is not None else None
             self.mocap = MocapServer(
                 MocapServerConfig(host=sm.server_ip, command_port=sm.command_port, version=tuple(sm.natnet_version),
-                                  bodies=(("vehicle", 1), ("ball", 2)), frame_rate_hz=sm.rate_hz,
+                                  bodies=(("vehicle", 1),) if sm.ball_as == "marker" else (("vehicle", 1), ("ball", 2)),
+                                  frame_rate_hz=sm.rate_hz,
                                   multicast_group=sm.multicast_group if multicast else None,
                                   data_port=sm.data_port, multicast_interface=sm.multicast_interface or None,
                                   multicast_ttl=sm.multicast_ttl),
@@ -181,9 +220,26 @@ class World:
 
         self._mocap_period_s = 1.0 / sm.rate_hz
         self._next_capture_s = 0.0
-        self._mocap_queue: Deque[tuple[float, float, tuple[BodyPose, ...], bool]] = collections.deque()
+        self._mocap_queue: Deque[tuple[float, float, tuple[BodyPose, ...], tuple[LabeledMarker, ...], bool]] = \
+            collections.deque()
         self.mocap_frames_captured = 0
         self.mocap_frames_dropped = 0
+        self._truth: dict | None = None  # the current throw's truth record (TRUTH_REACTION_S after release)
+
+        # unlabeled markers and delivery stalls: streams of their own, so that they change nothing else
+        self._marker_rng = np.random.default_rng([base_seed, 4])
+        self._stall_rng = np.random.default_rng([base_seed, 3])
+        self._marker_count = 0
+        self._marker_ids: dict[object, int] = {}  # source -> id of its current visible stretch
+        self._ghosts: list[list] = []  # [id, position (arena), size, frames left]
+        self.stray_positions_m, self._stray_sizes = self._place_strays(sm.strays)
+        self._hand_marker_m = self.thrower.idle_position_m() + np.array(HAND_MARKER_OFFSET_M)
+        self._hand_release: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, position, velocity)
+        self._stall_start_s = self._stall_end_s = 0.0
+        self._stall_counted = -1.0
+        self.mocap_stalls = 0
+        self.mocap_frames_stalled = 0
+        self.ghosts_made = 0
 
     # ---------------------------------------------------------------- state
 
@@ -326,6 +382,9 @@ class World:
         hidden = self._hand is None and st.before_release == "hidden"
         self._visible_from_s = self.t_s + (st.reveal_delay_s if hidden else 0.0)
         self._hand = None
+        self._truth = None
+        self._hand_release = (self.t_s, np.array(th.release_position_m) + np.array(HAND_MARKER_OFFSET_M),
+                              np.array(th.release_velocity_mps))
         self.ball_tracked = True
         self._phase = "flight"
         self._min_dist = math.inf
@@ -337,7 +396,8 @@ class World:
         th = self.throw
         assert th is not None
         res = ThrowResult(th.index, hit, float(dist), float(t), th.drag_per_m, th.release_time_s, th.aim_point_m,
-                          self._entry_dist if hit else None)
+                          self._entry_dist if hit else None, th.release_position_m, th.release_velocity_mps,
+                          **(self._truth or {}))
         self.results.append(res)
         self.hits += hit
         self._phase = "idle"
@@ -391,50 +451,183 @@ class World:
             b = b + rng.normal(0.0, sm.ball_noise_m, 3)
         veh_valid = rng.random() >= sm.invalid_probability
         ball_valid = self.ball_tracked and rng.random() >= sm.invalid_probability
-        b, ball_valid = self._ball_artifacts(t, b, ball_valid)
+        b, ball_valid, ball_seen = self._ball_artifacts(t, b, ball_valid)
         dropped = rng.random() < sm.drop_probability
+        vehicle = BodyPose("vehicle", tuple(map(float, frames.mocap_from_arena(p, M))),
+                           tuple(map(float, frames.mocap_quat_from_R_arena_flu(R, M))), veh_valid)
+        if sm.ball_as == "marker":
+            bodies: tuple[BodyPose, ...] = (vehicle,)
+        else:
+            bodies = (vehicle, BodyPose("ball", tuple(map(float, frames.mocap_from_arena(b, M))),
+                                        (0.0, 0.0, 0.0, 1.0), ball_valid))
+        markers = self._markers(t, b if sm.ball_as == "marker" and ball_seen else None)
+        due, stall_dropped = self._delivery(t + sm.latency_s)
+        dropped = dropped or stall_dropped
         self.mocap_frames_dropped += dropped
-        bodies = (BodyPose("vehicle", tuple(map(float, frames.mocap_from_arena(p, M))),
-                           tuple(map(float, frames.mocap_quat_from_R_arena_flu(R, M))), veh_valid),
-                  BodyPose("ball", tuple(map(float, frames.mocap_from_arena(b, M))), (0.0, 0.0, 0.0, 1.0),
-                           ball_valid))
-        self._mocap_queue.append((t + sm.latency_s, t, bodies, dropped))
+        self._mocap_queue.append((due, t, bodies, markers, dropped))
 
-    def _ball_artifacts(self, t: float, b: np.ndarray, valid: bool) -> tuple[np.ndarray, bool]:
-        """Reveal delay, occlusions and tracking-invalid bursts (sim.mocap / sim.thrower options)."""
+    def _ball_artifacts(self, t: float, b: np.ndarray, valid: bool) -> tuple[np.ndarray, bool, bool]:
+        """Reveal delay, occlusions and tracking-invalid bursts (sim.mocap / sim.thrower options).
+
+        Returns (position, tracking valid, seen): seen is whether a camera sees a marker there at all
+        (False hidden, occluded, untracked or randomly lost; True also in a mislabelled burst, whose
+        marker sits off the ball): the ball as a marker is sent only when seen."""
         sm, rng = self.cfg.sim.mocap, self._arena_rng
         visible = self.ball_tracked and t >= self._visible_from_s - 1e-9
         if not visible:
-            return b, False
+            return b, False, False
         if t < self._occluded_until_s:
-            return (self._occluded_at if self._occluded_at is not None else b), False
+            return (self._occluded_at if self._occluded_at is not None else b), False, False
         if self._burst_left > 0:
             self._burst_left -= 1
-            return b + self._burst_offset, False
+            return b + self._burst_offset, False, True
         if self._phase == "flight" and sm.ball_occlusion_probability > 0 \
                 and rng.random() < sm.ball_occlusion_probability:
             self.ball_occlusions += 1
             self._occluded_until_s = t + rng.uniform(*sm.ball_occlusion_s)
             self._occluded_at = self._last_ball_sent
-            return (self._occluded_at if self._occluded_at is not None else b), False
+            return (self._occluded_at if self._occluded_at is not None else b), False, False
         if sm.ball_invalid_burst_probability > 0 and rng.random() < sm.ball_invalid_burst_probability:
             self.ball_invalid_bursts += 1
             lo, hi = sm.ball_invalid_burst_frames
             self._burst_left = int(rng.integers(lo, hi + 1)) - 1
             d = rng.normal(size=3)
             self._burst_offset = rng.uniform(0.1, 0.3) * d / max(float(np.linalg.norm(d)), 1e-9)
-            return b + self._burst_offset, False
+            return b + self._burst_offset, False, True
         if valid:
             self._last_ball_sent = b
-        return b, valid
+        return b, valid, valid
+
+    # ---------------------------------------------------------------- unlabeled markers
+
+    def _place_strays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n fixed reflections, in turn on the floor, on a wall (just outside the volume) and near the
+        thrower (where throws are released from), seeded."""
+        rng = self._marker_rng
+        lo, hi = np.asarray(self.cfg.arena.volume_min_m, float), np.asarray(self.cfg.arena.volume_max_m, float)
+        st = self.cfg.sim.thrower
+        out = np.zeros((n, 3))
+        for i in range(n):
+            kind = i % 3
+            if kind == 0:  # floor: a shiny spot, anywhere under or around the volume
+                out[i] = (rng.uniform(lo[0] - 0.5, hi[0] + 0.5), rng.uniform(lo[1] - 0.5, hi[1] + 0.5), 0.003)
+            elif kind == 1:  # a wall (a fitting, a screw head) beyond one side of the volume
+                axis = int(rng.integers(0, 2))
+                side = hi[axis] + 0.3 if rng.random() < 0.5 else lo[axis] - 0.3
+                other = 1 - axis
+                out[i, axis] = side
+                out[i, other] = rng.uniform(lo[other], hi[other])
+                out[i, 2] = rng.uniform(0.1, max(hi[2], 0.2))
+            else:  # near the thrower: at a release distance from the hover point, around release height
+                heading = rng.uniform(-math.pi, math.pi)
+                d = rng.uniform(*st.distance_m) + rng.uniform(0.2, 0.6)
+                out[i] = (self.hover_point_m[0] + d * math.cos(heading), self.hover_point_m[1] + d * math.sin(heading),
+                          rng.uniform(0.3, st.release_height_m[1] + 0.3))
+        return out, rng.uniform(0.006, 0.025, n)
+
+    def _marker_id(self, source: object) -> int:
+        """The id of source's marker this frame: the id of its visible stretch, a new one when it was
+        absent in the last frame or, with marker_id_change_probability, spontaneously."""
+        p = self.cfg.sim.mocap.marker_id_change_probability
+        cur = self._marker_ids.get(source)
+        if cur is None or (p > 0.0 and self._marker_rng.random() < p):
+            cur = self._marker_ids[source] = self._new_marker_id()
+        return cur
+
+    def _new_marker_id(self) -> int:
+        self._marker_count += 1
+        return MARKER_ID_FIRST + (self._marker_count - 1) % MARKER_ID_SPAN  # model id 0: the high bits stay 0
+
+    def _hand_marker_position(self, t: float) -> np.ndarray:
+        """The hand: with the ball until release (its wobble and wind-up, or waiting at the release point),
+        then a short follow-through that stops near the release point; it stays where it stopped."""
+        if self._phase == "hold" and self.throw is not None:
+            tau = max(self._release_k * self.dt_s - t, 0.0)
+            self._hand_marker_m = self._hand_position(tau) + np.array(HAND_MARKER_OFFSET_M)
+        elif self._hand_release is not None:
+            t_rel, p_rel, v_rel = self._hand_release
+            dt = max(t - t_rel, 0.0)
+            self._hand_marker_m = p_rel + v_rel * HAND_FOLLOW_THROUGH_S * -math.expm1(-dt / HAND_FOLLOW_THROUGH_S)
+        return self._hand_marker_m
+
+    def _markers(self, t: float, ball_m: np.ndarray | None) -> tuple[LabeledMarker, ...]:
+        """This frame's unlabeled markers (mocap frame), ordered by id: the ball (ball_m, arena frame,
+        None when unseen), the hand, the strays and the ghosts."""
+        sm, st, rng = self.cfg.sim.mocap, self.cfg.sim.thrower, self._marker_rng
+        M = self.arena_from_mocap
+        seen: list[tuple[object, np.ndarray, float]] = []
+        if ball_m is not None:
+            seen.append(("ball", ball_m, 2.0 * st.ball_radius_m))
+        if st.hand_marker:
+            seen.append(("hand", self._hand_marker_position(t), HAND_MARKER_SIZE_M))
+        for i in range(len(self.stray_positions_m)):
+            if not (sm.stray_absent_probability > 0.0 and rng.random() < sm.stray_absent_probability):
+                seen.append((("stray", i), self.stray_positions_m[i], float(self._stray_sizes[i])))
+        present = {src for src, _, _ in seen}
+        for src in [k for k in self._marker_ids if k not in present]:
+            del self._marker_ids[src]  # lost: found again, it gets a new id
+        out = [LabeledMarker(self._marker_id(src), tuple(map(float, frames.mocap_from_arena(pos, M))), size,
+                             UNLABELED_PARAMS, 0.0) for src, pos, size in seen]
+        out += self._ghost_markers(rng, sm.ghost_rate_hz / sm.rate_hz, ball_m)
+        return tuple(sorted(out, key=lambda m: m.marker_id))
+
+    def _ghost_markers(self, rng: np.random.Generator, mean_new: float, ball_m: np.ndarray | None) -> list:
+        """Ghosts (a false match of rays): Poisson-many new ones per frame, each 1-3 frames long, each its id."""
+        if mean_new > 0.0:
+            lo = np.asarray(self.cfg.arena.volume_min_m, float)
+            hi = np.asarray(self.cfg.arena.volume_max_m, float)
+            for _ in range(int(rng.poisson(mean_new))):
+                u = rng.random()
+                d = rng.normal(size=3)
+                d /= max(float(np.linalg.norm(d)), 1e-9)
+                if u < 0.5 * GHOST_NEAR_FRACTION and ball_m is not None:
+                    pos = ball_m + rng.uniform(0.03, 0.3) * d
+                elif u < GHOST_NEAR_FRACTION:
+                    pos = self.quad.state.position_m + rng.uniform(0.1, 0.4) * d
+                else:
+                    pos = rng.uniform(lo, hi)
+                self._ghosts.append([self._new_marker_id(), pos, float(rng.uniform(0.008, 0.02)),
+                                     int(rng.integers(1, 4))])
+                self.ghosts_made += 1
+        M = self.arena_from_mocap
+        out = [LabeledMarker(g[0], tuple(map(float, frames.mocap_from_arena(g[1], M))), g[2], UNLABELED_PARAMS, 0.0)
+               for g in self._ghosts]
+        for g in self._ghosts:
+            g[3] -= 1
+        self._ghosts = [g for g in self._ghosts if g[3] > 0]
+        return out
+
+    # ---------------------------------------------------------------- delivery
+
+    def _delivery(self, due_s: float) -> tuple[float, bool]:
+        """Delivery stalls (sim.mocap.stall_*): (when the frame is sent, lost on the wire). A frame due
+        inside a stall waits for its end (burst) or is numbered and lost (drop); its stamps stay its
+        capture time either way."""
+        sm = self.cfg.sim.mocap
+        if sm.stall_every_s <= 0.0:
+            return due_s, False
+        rng = self._stall_rng
+        while due_s >= self._stall_end_s:  # the next stall window after this one
+            start = self._stall_end_s + float(rng.exponential(sm.stall_every_s))
+            self._stall_start_s, self._stall_end_s = start, start + float(rng.uniform(*sm.stall_s))
+        if due_s < self._stall_start_s:
+            return due_s, False
+        self.mocap_frames_stalled += 1
+        if self._stall_counted != self._stall_start_s:
+            self._stall_counted = self._stall_start_s
+            self.mocap_stalls += 1
+        if sm.stall_then == "burst":
+            return self._stall_end_s, False
+        return due_s, True
 
     def _mocap_tick(self, t: float) -> None:
         while t >= self._next_capture_s - 1e-9:
             self._capture(self._next_capture_s)
             self._next_capture_s += self._mocap_period_s
         while self._mocap_queue and self._mocap_queue[0][0] <= t + 1e-9:
-            _, t_cap, bodies, dropped = self._mocap_queue.popleft()
-            self.mocap.send_frame(bodies, t_cap, transmit=not dropped)  # a dropped frame is lost on the wire
+            _, t_cap, bodies, markers, dropped = self._mocap_queue.popleft()
+            # stamped with its capture time, however late it goes; a dropped frame is lost on the wire
+            self.mocap.send_frame(bodies, t_cap, transmit=not dropped, markers=markers)
 
     # ---------------------------------------------------------------- stepping
 
@@ -461,6 +654,9 @@ class World:
             b1 = step_ball(self.ball_params, b0, self.dt_s)
         self.ball = b1
         self._k += 1
+        if self._phase == "flight" and self._truth is None \
+                and self.t_s >= self._last_release_s + TRUTH_REACTION_S - 1e-9:
+            self._truth = self._truth_record(s1, b1)
         if self._phase == "flight":
             h1 = s1.hit_point_m(self.params.hit_offset_m)
             dist, frac = closest_approach(b0.position_m - h0, b1.position_m - h1)
@@ -490,6 +686,19 @@ class World:
             self.link.send_telemetry(t1 - self._boot_s, s1)
         self._mocap_tick(t1)
         self._auto_throw()
+
+    def _truth_record(self, s: QuadState, b: BallState) -> dict:
+        """True ball and vehicle state now (ThrowResult's truth_* fields)."""
+        acc = np.zeros(3)
+        if not s.on_floor:
+            acc = s.R_arena_flu[:, 2] * s.thrust_mps2 - np.array([0.0, 0.0, self.params.g_mps2]) \
+                - self.params.linear_drag_per_s * s.velocity_mps
+
+        def vec(x) -> tuple[float, float, float]:
+            return tuple(map(float, x))  # type: ignore[return-value]
+        return dict(truth_time_s=float(self.t_s), truth_ball_position_m=vec(b.position_m),
+                    truth_ball_velocity_mps=vec(b.velocity_mps), truth_vehicle_position_m=vec(s.position_m),
+                    truth_vehicle_velocity_mps=vec(s.velocity_mps), truth_vehicle_acceleration_mps2=vec(acc))
 
     def step_until(self, t_s: float) -> None:
         """Step on the virtual clock until the world time reaches t_s (to the step grid)."""
