@@ -34,8 +34,9 @@ PROFILES: dict[str, int] = {
     "mocap_240hz": 100,
     "mocap_360hz": 100,
     "sim_hard": 200,
+    "arena_markers_hard": 200,
 }
-HIT_TARGET = {"sim_hard": 0.97}  # hits among attempted; 0.99 elsewhere
+HIT_TARGET = {"sim_hard": 0.97, "arena_markers_hard": 0.97}  # hits among attempted; 0.99 elsewhere
 DETECTION_TICK_TARGET_MS = 2.0
 
 
@@ -78,6 +79,9 @@ def row(s: dict) -> dict:
     target = HIT_TARGET.get(s["profile"], 0.99)
     dt = s["detection_tick_ms"]
     return dict(profile=s["profile"], strategy=s["strategy"], throws=s["throws"], detected=s["detected"],
+                truth_feasible=s.get("truth_feasible"), hits_among_truth_feasible=s.get("hits_among_truth_feasible"),
+                truth_feasible_not_attempted=s.get("truth_feasible_not_attempted"),
+                truth_feasible_refused_first_look=s.get("truth_feasible_refused_first_look"),
                 feasible_at_detection=s["feasible_at_detection"], attempted=s["attempted"],
                 feasible_not_attempted=s["feasible_not_attempted"], hits_among_attempted=s["hits_among_attempted"],
                 hit_rate_among_attempted=rate, hit_target=target,
@@ -92,21 +96,30 @@ def row(s: dict) -> dict:
 
 def table(rows: list[dict]) -> str:
     """Markdown: one line per run."""
-    head = ("| profile | strategy | throws | detected | feasible at detection | attempted | hits among attempted "
+    head = ("| profile | strategy | throws | detected | truth feasible (hits / not attempted) | feasible at detection "
+            "| attempted | hits among attempted "
             "| median closest approach | detection ticks p50 / p99 | interception ticks p50 / p99 |\n"
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
     lines = []
     for r in rows:
         rate = r["hit_rate_among_attempted"]
         ca = r["closest_approach_median_m"]
         lines.append(
-            f"| {r['profile']} | {r['strategy']} | {r['throws']} | {r['detected']} | {r['feasible_at_detection']} "
+            f"| {r['profile']} | {r['strategy']} | {r['throws']} | {r['detected']} | {_truth(r)} "
+            f"| {r['feasible_at_detection']} "
             f"| {r['attempted']} | {r['hits_among_attempted']}/{r['attempted']}"
             + (f" = {100 * rate:.1f}%" if rate is not None else "")
             + f" | {'n/a' if ca is None else f'{100 * ca:.1f} cm'} "
             f"| {_ms(r['detection_tick_p50_ms'])} / {_ms(r['detection_tick_p99_ms'])} ms "
             f"| {_ms(r['intercept_tick_p50_ms'])} / {_ms(r['intercept_tick_p99_ms'])} ms |")
     return head + "\n".join(lines)
+
+
+def _truth(r: dict) -> str:
+    """Truth-feasible throws, with the hits and the not attempted among them."""
+    if r.get("truth_feasible") is None:
+        return "n/a"
+    return f"{r['truth_feasible']} ({r['hits_among_truth_feasible']} / {r['truth_feasible_not_attempted']})"
 
 
 def _ms(x) -> str:
@@ -139,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row(s))
         r = rows[-1]
         print(f"   {r['hits_among_attempted']}/{r['attempted']} hits among attempted, "
+              f"{r['truth_feasible']} truth feasible ({r['truth_feasible_not_attempted']} of them not attempted), "
               f"{r['feasible_at_detection']} feasible at detection, {r['detected']}/{r['throws']} detected, "
               f"{r['wall_time_s']:.0f} s", flush=True)
     write_json(out / "campaign.json", dict(seed=a.seed, rows=rows,

@@ -6,6 +6,11 @@ loopback ports, connects to it over UDP (NatNet + MAVLink) exactly as
 ``--lockstep``: the same controller and simulator in one process on a
 virtual clock over an in-memory network, as fast as the CPU allows.
 Hits are counted by the simulator from true states, never by the controller.
+Each throw is also checked for truth feasibility: from the true ball and
+vehicle state TRUTH_REACTION_S after release (``sim_bridge.world``), does the
+product's interception-time scan find a flyable plan within the full vehicle
+limits and the planning volume (:class:`TruthCheck`)? That separates throws no
+controller could take from throws ours did not.
 Memory does not grow with the number of throws: the summary aggregates every
 throw and lists the latest RESULTS_KEPT of them.
 """
@@ -36,9 +41,12 @@ from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.io.transport import MemoryNetwork, free_udp_port
 from gcs.loop import FlightLoop, frozen_heap, percentiles, run_realtime
 from gcs.mission.controller import Controller, Mode, TickOutput
-from gcs.planning import warm_up
+from gcs.mission.timing import candidate_times, choose_interception_time
+from gcs.planning import VehicleLimits, Volume, warm_up
 from gcs.streaming_stats import QuantileSketch, RecentLog
+from sim_bridge.ball import BallParams, propagate
 from sim_bridge.config import SitlConfig, load_sitl_config
+from sim_bridge.world import TRUTH_REACTION_S
 
 
 HOVER_SETTLE_S = 1.0  # hover RMS counts samples once the linear hover law has held this long
@@ -84,6 +92,58 @@ def _check_args(a: argparse.Namespace) -> None:
 
 
 
+class TruthCheck:
+    """Truth feasibility of a throw: the product's interception-time scan
+    (``gcs.mission.timing.choose_interception_time``, the configured strategy) run
+    once on the TRUE state at the reaction point the simulator records
+    (``truth_*`` fields of its result, TRUTH_REACTION_S after release): the
+    vehicle's true position, velocity and acceleration, candidates along the
+    ball's true path (release drag, the world's RK4 at the physics step, from
+    the recorded ball state), the full vehicle limits
+    (``VehicleLimits.from_config(cfg.vehicle)``, no choice margin) and the
+    planning volume (``Volume.from_config(cfg.arena).shrunk(arena.plan_margin_m)``,
+    grown to hold the vehicle if it is outside). Candidate spacing, lead and
+    floor height are the mission's. Feasible = a flyable plan exists.
+    Called outside the controller's ticks (when a result comes in)."""
+
+    def __init__(self, cfg: SitlConfig) -> None:
+        self.cfg = cfg
+        self.limits = VehicleLimits.from_config(cfg.vehicle)
+        self.volume = Volume.from_config(cfg.arena).shrunk(cfg.arena.plan_margin_m)
+        self.dt_s = 1.0 / cfg.sim.vehicle.physics_rate_hz
+        self.offset = np.asarray(cfg.sim.vehicle.hit_offset_m, dtype=float)  # hit point from the body, level
+
+    def __call__(self, r: dict) -> tuple[bool | None, str]:
+        """(feasible, reason) for a result dict; (None, why) when the result carries no truth record."""
+        if r.get("truth_time_s") is None or r.get("truth_ball_position_m") is None:
+            return None, "no truth record (the throw ended before the reaction point)"
+        cfg, mc = self.cfg, self.cfg.mission
+        t0 = float(r["truth_time_s"])
+        params = BallParams(cfg.vehicle.g_mps2, float(r["drag_per_m"]), cfg.sim.thrower.ball_radius_m)
+        b0 = np.asarray(r["truth_ball_position_m"], dtype=float)
+        v0 = np.asarray(r["truth_ball_velocity_mps"], dtype=float)
+        dt = self.dt_s
+
+        def predict(times: np.ndarray) -> np.ndarray:
+            out = np.empty((len(times), 3))
+            p, v, t = b0, v0, t0
+            for i, ti in enumerate(np.asarray(times, dtype=float)):
+                p, v = propagate(p, v, params, max(float(ti) - t, 0.0), dt)
+                t = float(ti)
+                out[i] = p
+            return out - self.offset
+
+        p = np.asarray(r["truth_vehicle_position_m"], dtype=float)
+        v = np.asarray(r["truth_vehicle_velocity_mps"], dtype=float)
+        a = np.asarray(r["truth_vehicle_acceleration_mps2"], dtype=float)
+        times, pos = candidate_times(t0, predict, mc.floor_height_m, mc.candidate_step_s, mc.min_lead_time_s)
+        if not len(times):
+            return False, "no candidate time: the ball falls below the floor height first"
+        choice = choose_interception_time(t0, p, v, a, times, pos, self.limits, self.volume.grown_to(p),
+                                          mc.strategy)
+        return choice.t_hat_s is not None, choice.reason
+
+
 class _Campaign:
     """Pairs the simulator's per-throw results with the controller's throw records, counts them, keeps
     the body rates while intercepting (planned and commanded, against the limit), prints progress.
@@ -97,8 +157,12 @@ class _Campaign:
     streaming quantiles (0.5 %); every count covers all throws."""
 
     def __init__(self, n: int, quiet: bool, records: Callable[[int], list] | None = None,
-                 by_time: bool = True, omega_max_radps: float = math.inf) -> None:
+                 by_time: bool = True, omega_max_radps: float = math.inf,
+                 truth: Callable[[dict], tuple[bool | None, str]] | None = None) -> None:
         self.n = n
+        self.truth = truth  # TruthCheck (None: not checked)
+        self.truth_feasible = self.hits_among_truth_feasible = 0
+        self.truth_feasible_not_attempted = self.truth_feasible_refused_first_look = self.truth_unknown = 0
         self.quiet = quiet
         self.records = records  # Controller.throw_records_after: (the records after the first k, total made)
         self.by_time = by_time
@@ -203,7 +267,17 @@ class _Campaign:
     def _decide(self, r: dict, next_release_s: float | None) -> None:
         recs = self._records_for(r, next_release_s)
         dec = self.decision(recs)
-        r = dict(r, decision=dec)
+        tf, why = self.truth(r) if self.truth is not None else (None, "not checked")
+        # every field of every controller record of this throw, whatever fields ThrowRecord has
+        r = dict(r, decision=dec, truth_feasible=tf, truth_reason=why,
+                 records=[dataclasses.asdict(x) for x in recs])
+        if tf is None:
+            self.truth_unknown += 1
+        elif tf:
+            self.truth_feasible += 1
+            self.hits_among_truth_feasible += bool(r["hit"])
+            self.truth_feasible_not_attempted += dec != "accepted"
+            self.truth_feasible_refused_first_look += bool(recs) and recs[0].decision == "refused"
         self.results.append(r)
         self.decisions[dec] += 1
         self.extra_detections += max(0, len(recs) - 1)
@@ -223,8 +297,9 @@ class _Campaign:
             dist = f"closest {r['distance_m'] * 100:5.1f} cm"
             if r.get("entry_distance_m") is not None:
                 dist += f" (entered {r['entry_distance_m'] * 100:.1f} cm)"
+            truth = {True: "truth feasible", False: "truth infeasible", None: "truth unknown"}[tf]
             print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {dist}  "
-                  f"({dec}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {self.hits}/{k}  "
+                  f"({dec}, {truth}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {self.hits}/{k}  "
                   f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
 
     def tick_stats(self, key: str) -> dict:
@@ -251,6 +326,10 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
         refused=camp.decisions["refused"], lost_during_scan=camp.decisions["lost"],
         extra_detections=camp.extra_detections, stray_detections=camp.stray_detections,
         attempted_fraction=(att / n) if n else None,
+        truth_feasible=camp.truth_feasible, hits_among_truth_feasible=camp.hits_among_truth_feasible,
+        truth_feasible_not_attempted=camp.truth_feasible_not_attempted,
+        truth_feasible_refused_first_look=camp.truth_feasible_refused_first_look,
+        truth_unknown=camp.truth_unknown, truth_reaction_s=TRUTH_REACTION_S,
         hits=camp.hits, hits_among_attempted=camp.hits_among_attempted,
         hit_rate_among_attempted=(camp.hits_among_attempted / att) if att else None,
         closest_approach_m=dict(values=dist, **(percentiles(dist, pct) if exact else camp.closest_m.percentiles(pct))),
@@ -272,6 +351,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
         thrower=config_to_mapping(cfg.sim.thrower),
         mocap=config_to_mapping(cfg.sim.mocap),
         decisions=[r["decision"] for r in res],
+        truth_feasible_per_throw=[r.get("truth_feasible") for r in res],
         throw_ends=dict(ends),
         results=res, results_kept=len(res),
         throw_records=[dataclasses.asdict(r) for r in recs[-RESULTS_KEPT:]],
@@ -336,7 +416,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     flight_log = _open_flight_log(log_path, cfg)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
     camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=True,
-                     omega_max_radps=cfg.vehicle.body_rate_max_radps)
+                     omega_max_radps=cfg.vehicle.body_rate_max_radps, truth=TruthCheck(cfg))
     world.on_result = lambda r: camp.add(_result_dict(r))
     hover_err = QuantileSketch()
     dt = 1.0 / cfg.controller.rate_hz
@@ -375,7 +455,9 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     summary = _summary(camp, loop, cfg, "lockstep", seed, hover_err)
     summary["signing"] = _signing_summary(link, world.link)
     summary["sim"] = dict(ball_occlusions=world.ball_occlusions, ball_invalid_bursts=world.ball_invalid_bursts,
-                          mocap_frames=world.mocap_frames_captured, mocap_frames_dropped=world.mocap_frames_dropped)
+                          mocap_frames=world.mocap_frames_captured, mocap_frames_dropped=world.mocap_frames_dropped,
+                          mocap_stalls=world.mocap_stalls, mocap_frames_stalled=world.mocap_frames_stalled,
+                          ghosts=world.ghosts_made, ball_as=cfg.sim.mocap.ball_as)
     return summary
 
 
@@ -440,7 +522,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
         natnet = NatNetClient(client_config_from(cfg.natnet))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
         camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=False,
-                         omega_max_radps=cfg.vehicle.body_rate_max_radps)
+                         omega_max_radps=cfg.vehicle.body_rate_max_radps, truth=TruthCheck(cfg))
         reader = _ResultsReader(results_path, camp)
         last_check = [0.0]
 
@@ -574,6 +656,13 @@ def _print_summary(s: dict) -> None:
             f"{s['loop']['off_rhythm']} off the frame rhythm, {s['loop']['frames_coalesced']} shared a tick)"
           + f"; replan p50/p99 {_fmt(s['replan_ms']['p50'])}/{_fmt(s['replan_ms']['p99'])} ms"
           + (f"; hover RMS {_fmt(s['hover_rms_m'], 1000)} mm" if s.get("hover_rms_m") is not None else ""))
+    if "truth_feasible" in s:
+        tf = s["truth_feasible"]
+        print(f"truth ({s['truth_reaction_s']:.2f} s after release, true states, full limits): {tf} of "
+              f"{s['throws']} throws feasible"
+              + (f" ({s['truth_unknown']} unknown)" if s.get("truth_unknown") else "")
+              + f"; hits among them {s['hits_among_truth_feasible']}/{tf}; not attempted "
+              f"{s['truth_feasible_not_attempted']} (refused at first look {s['truth_feasible_refused_first_look']})")
     b = s["body_rates"]
     print(f"body rates while intercepting (limit {b['omega_max_radps']:.1f} rad/s, {b['intercept_ticks']} ticks): "
           f"plan over the limit {100 * b['planned_over_fraction']:.1f}% (worst {b['planned_max_radps']:.2f}), "
