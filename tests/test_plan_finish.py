@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gcs.planning import PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest, stopping_point
 from gcs.planning.finish import (AlongPlan, StopCheck, plan_arrival, plan_arrival_along,
-                                 plan_interception_with_stop, stop_after_interception)
+                                 plan_interception_with_stop, simulate_stop, stop_after_interception)
 
 LIM = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
                     tilt_max=math.radians(60))
@@ -96,6 +96,32 @@ def test_review_the_checker_flags_exactly_the_stops_that_leave(review):
         else:
             assert chk.overshoot_m > 0.0 and abs(out - chk.overshoot_m) <= 1e-5, (case, out, chk)
             assert "leaves the volume by" in chk.reason
+
+
+def test_review_the_stop_replanned_every_tick(review):
+    """The controller replans the stop every tick (``_go_to``): with perfect tracking that flight is
+    not the first stop plan (the split and jerk scale are chosen afresh), so the first plan's check
+    and the flown stop can differ. Measured (printed) on the flagged plans and every 5th other one;
+    asserted: the oracle's own bookkeeping, and the rate limit on every replan."""
+    flagged = [r for r in review if not r[2].inside]
+    some = flagged + [r for r in review if r[2].inside][::5]
+    agree = first_only = flown_only = 0
+    worst_flown_only = 0.0
+    for case, plan, chk in some:
+        sim = simulate_stop(plan, LIM, VOL)
+        assert sim.stop_plan.axes == chk.stop_plan.axes and sim.max_body_rate <= LIM.omega_max
+        assert sim.inside == (sim.overshoot_m == 0.0) and sim.duration_s > 0.0
+        if sim.inside == chk.inside:
+            agree += 1
+        elif chk.inside:
+            flown_only += 1
+            worst_flown_only = max(worst_flown_only, sim.overshoot_m)
+        else:
+            first_only += 1
+    print(f"\nreplanned every 5 ms ({len(some)} plans: the {len(flagged)} flagged, every 5th other): {agree} agree with "
+          f"the first-plan check, {first_only} flagged but the flown stop stays in, {flown_only} passed but the "
+          f"flown stop leaves (by up to {worst_flown_only:.3f} m)")
+    assert agree >= 0.9 * len(some)
 
 
 def test_plan_interception_with_stop_refuses_the_flagged_plans(review):

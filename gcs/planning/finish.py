@@ -34,7 +34,7 @@ from gcs.planning.limits import VehicleLimits, Volume
 from gcs.planning.maneuver import AxisManeuver
 from gcs.planning.spatial import (InterceptionPlan, PlanStatus, plan_interception, plan_to_rest, stopping_point)
 
-__all__ = ["StopCheck", "stop_after_interception", "plan_interception_with_stop", "plan_arrival",
+__all__ = ["StopCheck", "stop_after_interception", "simulate_stop", "plan_interception_with_stop", "plan_arrival",
            "plan_arrival_along", "AlongPlan", "overshoot"]
 
 
@@ -103,6 +103,54 @@ def stop_after_interception(plan: InterceptionPlan, limits: VehicleLimits, volum
                          stop.max_body_rate, k, stop)
     return StopCheck(True, 0.0, sp, stop.time_to_rest, "stop after interception stays in the volume",
                      stop.max_body_rate, -1, stop)
+
+
+RECOVER_END_SPEED = 0.3  # m/s: Controller._recover hands over to HOVER below this speed
+
+
+def simulate_stop(plan: InterceptionPlan, limits: VehicleLimits, volume: Volume, tick_s: float = 0.005,
+                  max_s: float = 5.0, samples_per_tick: int = 8) -> StopCheck:
+    """The stop after ``t_hat`` as the controller flies it tick by tick, with perfect tracking: an
+    offline oracle for :func:`stop_after_interception` (milliseconds per call, not for a tick).
+
+    From the plan's state at ``t_hat``, with the goal fixed once (the clipped quickest stop, as
+    ``_stop_intercept`` sets it), every ``tick_s`` a new ``plan_to_rest`` from the previous plan's
+    state (``_go_to``; position and velocity as reached, acceleration the reference's), until the
+    speed is below ``RECOVER_END_SPEED`` (RECOVER hands over to HOVER) or ``max_s``. The overshoot
+    is from positions sampled ``samples_per_tick`` times a tick (so it can miss a hair of it);
+    ``duration_s`` the time flown, ``max_body_rate`` the largest of the plans' peaks, ``stop_plan``
+    the first plan (the one :func:`stop_after_interception` checks). The controller's replans are
+    not time-consistent (the split follows the remaining displacement, the jerk scale is chosen
+    afresh), so this can differ from the first plan's extremal points.
+    """
+    first = stop_after_interception(plan, limits, volume)
+    if first.stop_plan is None or not first.stop_plan.ok:
+        return first
+    goal = np.asarray(first.stop_point_m)
+    lo, hi = np.asarray(volume.lo), np.asarray(volume.hi)
+    cur, worst, k_worst, rate, t = first.stop_plan, 0.0, -1, first.max_body_rate, 0.0
+    ts = np.linspace(0.0, tick_s, samples_per_tick + 1)
+    while t < max_s:
+        p = cur.sample(ts)[0]
+        out = np.maximum(lo - p, p - hi).max(axis=0)
+        k = int(np.argmax(out))
+        if out[k] > worst:
+            worst, k_worst = float(out[k]), k
+        P, V, A, _ = cur.sample(float(tick_s))
+        t += tick_s
+        if float(np.linalg.norm(V)) < RECOVER_END_SPEED:
+            break
+        cur = plan_to_rest(P, V, A, goal, limits, None)
+        if not cur.ok:
+            return StopCheck(False, float("nan"), first.stop_point_m, t, f"replanned stop failed: {cur.reason}",
+                             cur.max_body_rate, -1, first.stop_plan)
+        rate = max(rate, cur.max_body_rate)
+    if worst > 0.0:
+        return StopCheck(False, worst, first.stop_point_m, t, f"stop after interception, replanned every "
+                         f"{tick_s * 1e3:.0f} ms, leaves the volume by {worst:.3f} m ({'xyz'[k_worst]})", rate,
+                         k_worst, first.stop_plan)
+    return StopCheck(True, 0.0, first.stop_point_m, t, f"stop after interception, replanned every "
+                     f"{tick_s * 1e3:.0f} ms, stays in the volume", rate, -1, first.stop_plan)
 
 
 def plan_interception_with_stop(p0: Any, v0: Any, a0: Any, target: Any, dt: float, limits: VehicleLimits,
