@@ -118,8 +118,8 @@ def test_review_the_stop_replanned_every_tick(review):
             worst_flown_only = max(worst_flown_only, sim.overshoot_m)
         else:
             first_only += 1
-    print(f"\nreplanned every 5 ms ({len(some)} plans: the {len(flagged)} flagged, every 5th other): {agree} agree with "
-          f"the first-plan check, {first_only} flagged but the flown stop stays in, {flown_only} passed but the "
+    print(f"\nreplanned every 5 ms ({len(some)} plans: the {len(flagged)} flagged, every 5th other): {agree} agree "
+          f"with the first-plan check, {first_only} flagged but the flown stop stays in, {flown_only} passed but the "
           f"flown stop leaves (by up to {worst_flown_only:.3f} m)")
     assert agree >= 0.9 * len(some)
 

@@ -274,7 +274,8 @@ def plan_arrival_along(p0: Any, v0: Any, a0: Any, target: Any, t_hat_dt: float, 
         return (dataclasses.replace(_along(rest, u), target=tgt) if explain else None)  # type: ignore[return-value]
     budget = t - lead
     if not rest.time_to_rest <= budget:
-        return (_along(_too_late(rest, budget, lead), u) if explain else None)  # type: ignore[return-value]
+        return (dataclasses.replace(_along(_too_late(rest, budget, lead), u), target=tgt)  # type: ignore[return-value]
+                if explain else None)
     if volume is not None:
         assert rest.axes is not None
         arena = tuple(AxisManeuver(ax.q0, ax.v0 + u[k], ax.a0, ax.jerks, ax.switch_times)
