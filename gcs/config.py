@@ -164,6 +164,11 @@ class NatNetConfig:
         doc="3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up)")
     latency_s: float = setting(0.005, "s", 0.0, 0.2, doc="known mocap latency, compensated by prediction")
     stale_timeout_s: float = setting(0.1, "s", 0.005, 5.0, doc="vehicle track older than this = mocap lost")
+    intercept_bridge_s: float = setting(
+        0.3, "s", 0.0, 2.0,
+        doc="during an interception, a vehicle track up to this old is flown on prediction (the estimator "
+            "dead-reckons on the commands sent) before the mocap-loss failsafe takes over; elsewhere "
+            "stale_timeout_s holds")
 
     def validate(self, path: str) -> None:
         _check_rotation(self.arena_from_mocap, f"{path}.arena_from_mocap")
@@ -282,6 +287,16 @@ class MissionConfig:
                                                "state this long, then level and ask the autopilot to LAND (the "
                                                "estimate is not predicted further)")
     throws: int = setting(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
+    rejudge: bool = setting(True, doc="a refused throw is judged again on the following ticks, on its estimate as "
+                                      "it converges, while a candidate interception time is left (one scan step "
+                                      "per tick, as the first look); false: the first judgement is final")
+    judge_position_std_m: float = setting(
+        0.25, "m", 0.0, 10.0, lo_open=True,
+        doc="a throw is first judged once the std of its predicted position at the middle of the candidate times "
+            "(ball EKF covariance, drag included) is below this ...")
+    judge_wait_max_s: float = setting(0.1, "s", 0.0, 2.0,
+                                      doc="... or once it has been in flight this long (it must not wait past "
+                                          "its chance)")
 
     def validate(self, path: str) -> None:
         if self.floor_height_m >= self.detect_height_m:

@@ -188,8 +188,9 @@ class FlightLoop:
         # what a throw is, and when it ends, is the controller's throw lifecycle
         self.ball.expire(now_s)
         ball = BallView(now_s, self.ball.in_flight, self.ball.landed, self.ball.state, self.ball.tracks)
+        age = None if self._last_pose_t is None else now_s - self._last_pose_t
         return TickInput(now_s, est, fresh, self.link.vehicle_alive(now_s), bool(link.armed),
-                         bool(link.offboard), ball)
+                         bool(link.offboard), ball, age)
 
     # ------------------------------------------------------------------ tick
 

@@ -111,6 +111,10 @@ class TickInput:
     armed: bool
     offboard: bool
     ball: BallView | None = None  # what the ball estimator says now (the throw lifecycle reads it)
+    vehicle_age_s: float | None = None
+    """Time since the last vehicle pose's frame [s] (None: none yet). ``vehicle_fresh`` is the loop's
+    natnet.stale_timeout_s rule; during an interception the controller flies on up to
+    natnet.intercept_bridge_s of silence on the dead-reckoned state."""
 
 
 @dataclass(frozen=True)
@@ -162,6 +166,11 @@ FIXED_ZERO = CommandLaw("fixed")
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
 
+WATCHING_MODES = (Mode.TAKEOFF, Mode.HOVER, Mode.RECOVER)
+"""The airborne modes that watch for throws (and keep a scan running across their changes)."""
+NO_TIME_LEFT = "no candidate time ahead"
+"""The scan's verdict when no candidate interception time is left: a refusal that is final."""
+
 LAW_MAX_AGE_S = 0.05
 """A law more than this [s] from its effect time is not used by :meth:`Controller.reflex`: it
 described the vehicle as a tick saw it that long ago (ticks come at least every two control
@@ -179,8 +188,12 @@ class ThrowRecord:
     feasible: bool                     #: the scan found a flyable plan at detection
     reachable: bool                    #: some candidate passed the split search
     t_hat_s: float | None
-    scan_steps: int                    #: ticks the scan took
+    scan_steps: int                    #: ticks the scan took (the last judgement's)
     ended: str = ""                    #: the lifecycle's end reason, once known
+    judgements: int = 1                #: scans that judged the throw (a refusal is judged again while time is left)
+    decided_s: float | None = None     #: tick of the last judgement [s]
+    first_reason: str = ""             #: the first judgement's verdict (a later one may differ)
+    mode_at_detection: str = ""        #: the mission mode the throw was first seen in (take-off, hover, recover)
 
 
 TRANSITIONS_KEPT = 1000  # mode changes remembered (t, from, to, reason); bounded for long flights
@@ -201,6 +214,10 @@ class _Memory:
     bounds: object = None  # per-axis bounds of the last interception plan (best-effort fallback)
     rest_point: np.ndarray | None = None
     handled_throw: int | None = None
+    judgements: int = 0  # scans of the handled throw so far (it is judged again while refused and time is left)
+    rejudge_reason: str = ""  # the handled throw's last refusal, while it waits to be judged again
+    passed_by: int | None = None  # a throw seen while the vehicle could not take it (below the floor), said once
+    detect_mode: str = ""  # the mode the handled throw was detected in
     intercept_throw: int | None = None  # the throw being intercepted
     abandoned: tuple[int, float] | None = None  # (throw, t_hat) of an interception given up before its time
     throws_done: int = 0
@@ -273,6 +290,7 @@ class Controller:
         self._integral_t: float | None = None
         self._in_control = False  # this tick, our setpoints are what the vehicle flies (armed, offboard, link)
         self._outside = False     # the vehicle is outside the flight volume (the excursion was reported)
+        self._bridging = False    # flying an interception on prediction through a mocap gap (said once)
         self.m = _Memory()
         self.stop_requested = False
         self.throws = ThrowTracker.from_config(config)
@@ -357,6 +375,8 @@ class Controller:
             # integral may have wound up while the vehicle, unknown to us yet, flew its own failsafe)
             self._forget_learnt()
         self._in_control = in_control
+        if inp.vehicle_fresh:
+            self._bridging = False
         out = self._tick(inp)
         self._keep_law(out)
         if self._events:
@@ -392,7 +412,7 @@ class Controller:
         if m.mode not in (Mode.WAIT, Mode.PRESTREAM, Mode.DONE):
             if not inp.link_alive and m.mode is not Mode.FAILSAFE:
                 return self._failsafe(inp, "vehicle heartbeat lost")
-            if not inp.vehicle_fresh and m.mode is not Mode.FAILSAFE:
+            if not inp.vehicle_fresh and m.mode is not Mode.FAILSAFE and not self._bridged(inp):
                 return self._failsafe(inp, "vehicle mocap track lost or stale")
         mode = m.mode
         if mode is Mode.FAILSAFE:
@@ -461,8 +481,9 @@ class Controller:
     # ------------------------------------------------------------------ states
 
     def _takeoff(self, inp: TickInput) -> TickOutput:
-        out = self._go_to(inp, self.hover_point, Mode.TAKEOFF, "taking off", use_volume=False)
-        if self.m.hover_linear and self._settled(inp, self.hover_point):
+        out = self._watch(inp, lambda why: self._go_to(inp, self.hover_point, Mode.TAKEOFF, why, use_volume=False),
+                          "taking off")
+        if out.mode is Mode.TAKEOFF and self.m.hover_linear and self._settled(inp, self.hover_point):
             self._enter(Mode.HOVER, inp.t_s, "reached the hover point")
         return out
 
@@ -470,21 +491,78 @@ class Controller:
         m = self.m
         t = inp.t_s
         st = self._throw
-        if self._scan is None and (self.stop_requested or (self.throws_wanted and m.throws_done >= self.throws_wanted
-                                                           and not st.in_flight)):
+        if self._scan is None and not m.rejudge_reason and (
+                self.stop_requested or (self.throws_wanted and m.throws_done >= self.throws_wanted
+                                        and not st.in_flight)):
             self._enter(Mode.LAND, t, "throws done" if not self.stop_requested else "landing requested")
             return self._land(inp)
+        return self._watch(inp, lambda why: self._go_to(inp, self.hover_point, Mode.HOVER, why), "hovering")
+
+    def _watch(self, inp: TickInput, hold, idle_reason: str) -> TickOutput:
+        """Watch for throws in an airborne mode (take-off, hover, recover): detect, judge (the scan,
+        spread over ticks), judge again after a refusal while time is left, and intercept once a time is
+        chosen. ``hold(reason)`` is the mode's own command, flown meanwhile.
+
+        A throw is judged once the vehicle is above the flight volume's floor (a throw seen before
+        that, during take-off, waits, and is said once) and once the throw's predicted position at the
+        candidate times is known to within mission.judge_position_std_m (or the throw has been seen for
+        mission.judge_wait_max_s). A refusal is not final: while the throw flies and a candidate time is
+        left, the next tick judges it again on the estimate as it converges (mission.rejudge), with the
+        same budget per tick as the first look (one scan step)."""
+        m = self.m
+        t = inp.t_s
+        st = self._throw
+        v = inp.vehicle
+        assert v is not None
+        mc = self.cfg.mission
+        if m.rejudge_reason and not (st.in_flight and st.throw_id == m.handled_throw):
+            self._refuse_finally(t, f"{m.rejudge_reason} (the throw ended: {self._why_ended(m.handled_throw)})")
+        if self._scan is None and m.rejudge_reason:
+            self._scan = self._new_scan()  # judged again from this tick's estimate
         if (self._scan is None and st.in_flight and m.handled_throw != st.throw_id
                 and (not self.throws_wanted or m.throws_done < self.throws_wanted)
-                and float(st.predict(np.array([t]))[0, 2]) > self.cfg.mission.detect_height_m):
-            # detected: the scan starts now and runs over the next ticks while the vehicle hovers
-            m.handled_throw = st.throw_id
-            m.throws_done += 1
-            self._scan = self._new_scan()
-            self._scan_start_s = t
+                and float(st.predict(np.array([t]))[0, 2]) > mc.detect_height_m):
+            if not self._above_floor(v):
+                if m.passed_by != st.throw_id:
+                    m.passed_by = st.throw_id
+                    self._events.append(f"throw {st.throw_id} seen while the vehicle is below the flight volume's "
+                                        f"floor ({m.mode.value}): judged once it is inside")
+            elif self._estimate_ready(st, t):
+                # detected: the scan starts now and runs over the next ticks while the mode's command flies
+                m.handled_throw = st.throw_id
+                m.throws_done += 1
+                m.judgements = 0
+                m.rejudge_reason = ""
+                m.detect_mode = m.mode.value
+                self._scan = self._new_scan()
+                self._scan_start_s = t
         if self._scan is not None:
-            return self._scan_tick(inp)
-        return self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
+            return self._scan_tick(inp, hold)
+        return hold(idle_reason)
+
+    def _bridged(self, inp: TickInput) -> bool:
+        """A mocap gap during an interception, flown on prediction (natnet.intercept_bridge_s); said once
+        per gap. A stall of 100-200 ms (frames then bunched, truly stamped) must not end a throw that the
+        dead-reckoned state still carries."""
+        age = inp.vehicle_age_s
+        ok = (self.m.mode is Mode.INTERCEPT and inp.vehicle is not None and age is not None
+              and age <= self.cfg.natnet.intercept_bridge_s)
+        if ok and not self._bridging:
+            self._events.append(f"mocap silent for {1e3 * age:.0f} ms during the interception: flying on "
+                                f"prediction (up to {1e3 * self.cfg.natnet.intercept_bridge_s:.0f} ms)")
+        self._bridging = ok
+        return ok
+
+    def _estimate_ready(self, st: ThrowStatus, t: float) -> bool:
+        """Whether the throw's prediction is good enough to judge it: its position std at the middle
+        of the candidate times below mission.judge_position_std_m, or the throw seen for
+        mission.judge_wait_max_s already (a throw must not wait past its chance)."""
+        mc = self.cfg.mission
+        if st.snapshot is None:
+            return False
+        if t - st.started_s >= mc.judge_wait_max_s:
+            return True
+        return st.position_std_m(t, mc.floor_height_m, mc.min_lead_time_s) <= mc.judge_position_std_m
 
     def _new_scan(self, rechoice_from_s: float | None = None, volume: Volume | None = None) -> TimingScan:
         """The detection scan: the strategy's time, with the margin limits, then the full ones (a throw
@@ -538,8 +616,10 @@ class Controller:
         self._tick_scan_step = scan.steps
         return out
 
-    def _scan_tick(self, inp: TickInput) -> TickOutput:
-        """One step of the detection scan; hover meanwhile, intercept once a time is chosen."""
+    def _scan_tick(self, inp: TickInput, hold) -> TickOutput:
+        """One step of the detection scan; the mode's command (``hold``) meanwhile, intercept once a
+        time is chosen. A refusal waits to be judged again (see :meth:`_watch`), unless no candidate
+        time is left."""
         m = self.m
         t = inp.t_s
         st = self._throw
@@ -548,34 +628,71 @@ class Controller:
         tid = m.handled_throw
         if not (st.in_flight and st.throw_id == tid):
             self._scan = None
+            if m.rejudge_reason:
+                self._refuse_finally(t, f"{m.rejudge_reason} (the throw ended: {self._why_ended(tid)})")
+                return hold("hovering" if m.mode is Mode.HOVER else m.reason)
             why = f"throw {tid} ended during the scan ({self._why_ended(tid)})"
             self._record(tid, t, "lost", why, None, scan)
-            return _with_event(self._go_to(inp, self.hover_point, Mode.HOVER, "hovering"), why)
+            return _with_event(hold(m.reason if m.mode is not Mode.HOVER else "hovering"), why)
         choice = self._scan_step(scan, inp)
         if choice is None:
-            return self._go_to(inp, self.hover_point, Mode.HOVER, f"hovering; choosing the interception time for "
-                               f"throw {tid} (scan step {scan.steps})")
+            return hold(f"{m.mode.value}; choosing the interception time for throw {tid} (scan step {scan.steps}"
+                        + (f", judgement {m.judgements + 1}" if m.judgements else "") + ")")
         self._scan = None
-        self._record(tid, t, "accepted" if choice.t_hat_s is not None else "refused", choice.reason, choice, scan)
-        if choice.t_hat_s is not None:
+        m.judgements += 1
+        accepted = choice.t_hat_s is not None
+        self._record(tid, t, "accepted" if accepted else "refused", choice.reason, choice, scan)
+        if accepted:
             m.attempted += 1
             m.feasible += 1
             m.bounds = None
             m.t_hat_s = choice.t_hat_s
             m.intercept_throw = tid
+            m.rejudge_reason = ""
             self._rescan = None
-            text = f"throw {tid} accepted: {choice.reason}"
+            text = (f"throw {tid} accepted: {choice.reason}"
+                    + (f" (judgement {m.judgements}, {t - self._scan_start_s:.3f} s after the first)"
+                       if m.judgements > 1 else ""))
             self._enter(Mode.INTERCEPT, t, text)
             return _with_event(self._intercept(inp, timing=choice), text)
+        out = hold("hovering" if m.mode is Mode.HOVER else m.reason)
+        if self.cfg.mission.rejudge and not choice.reason.startswith(NO_TIME_LEFT):
+            first = not m.rejudge_reason
+            m.rejudge_reason = choice.reason
+            if first:
+                return _with_event(out, f"throw {tid} not accepted at the first look: {choice.reason}; judged again "
+                                        f"as its estimate converges", timing=choice)
+            return out
+        self._refuse_finally(t, choice.reason)
+        return dataclasses.replace(out, timing=choice)
+
+    def _refuse_finally(self, t: float, reason: str) -> None:
+        """The handled throw is refused for good (no time left, the throw ended, or mission.rejudge off)."""
+        m = self.m
         m.declined += 1
-        out = self._go_to(inp, self.hover_point, Mode.HOVER, "hovering")
-        return _with_event(out, f"throw {tid} refused: {choice.reason}", timing=choice)
+        m.rejudge_reason = ""
+        self._scan = None
+        n = m.judgements
+        self._events.append(f"throw {m.handled_throw} refused: {reason}"
+                            + (f" (after {n} judgements over {t - self._scan_start_s:.3f} s)" if n > 1 else ""))
 
     def _record(self, tid: int | None, t: float, decision: str, reason: str, choice: TimingChoice | None,
                 scan: TimingScan) -> None:
-        self.m.throw_log.append(ThrowRecord(
-            int(tid or 0), self._scan_start_s, decision, reason, choice is not None and choice.t_hat_s is not None,
-            choice is not None and choice.reachable_found, None if choice is None else choice.t_hat_s, scan.steps))
+        """The throw's record, made at its first judgement and brought up to date by the later ones."""
+        m = self.m
+        log = m.throw_log
+        tid = int(tid or 0)
+        prev = log[-1] if log and log[-1].throw_id == tid else None
+        rec = ThrowRecord(
+            tid, self._scan_start_s, decision, reason,
+            (choice is not None and choice.t_hat_s is not None) or (prev is not None and prev.feasible),
+            (choice is not None and choice.reachable_found) or (prev is not None and prev.reachable),
+            None if choice is None else choice.t_hat_s, scan.steps, judgements=max(m.judgements, 1), decided_s=t,
+            first_reason=prev.first_reason if prev is not None else reason, mode_at_detection=m.detect_mode)
+        if prev is not None:
+            log[-1] = rec
+        else:
+            log.append(rec)
 
     def _intercept(self, inp: TickInput, timing: TimingChoice | None = None) -> TickOutput:
         m = self.m
@@ -721,10 +838,11 @@ class Controller:
     def _recover(self, inp: TickInput) -> TickOutput:
         m = self.m
         goal = m.rest_point if m.rest_point is not None else self.hover_point
-        out = self._go_to(inp, goal, Mode.RECOVER, "coming to rest after interception", use_volume=False)
+        out = self._watch(inp, lambda why: self._go_to(inp, goal, Mode.RECOVER, why, use_volume=False),
+                          "coming to rest after interception")
         v = inp.vehicle
         assert v is not None
-        if float(np.linalg.norm(v.velocity)) < 0.3:
+        if out.mode is Mode.RECOVER and float(np.linalg.norm(v.velocity)) < 0.3:
             m.rest_point = None
             self._enter(Mode.HOVER, inp.t_s, "at rest; returning to the hover point")
         return out
@@ -898,7 +1016,7 @@ class Controller:
         m.intercept_throw = None
         self._rescan = None
         m.failsafe_airborne = m.mode in (Mode.HOVER, Mode.INTERCEPT, Mode.RECOVER)
-        if self._scan is not None:
+        if self._scan is not None and not m.rejudge_reason:
             self._record(m.handled_throw, inp.t_s, "lost", f"failsafe during the scan: {why}", None, self._scan)
             self._scan = None
         self._enter(Mode.FAILSAFE, inp.t_s, why)
@@ -965,8 +1083,13 @@ class Controller:
 
     def _enter(self, mode: Mode, t: float, reason: str) -> None:
         m = self.m
-        if mode is not Mode.HOVER and self._scan is not None:  # left hover mid-scan: the throw is not flown
-            self._record(m.handled_throw, t, "lost", f"left hover during the scan: {reason}", None, self._scan)
+        if mode not in WATCHING_MODES and mode is not Mode.INTERCEPT:
+            # left the modes that take throws mid-scan (or with a refusal waiting): the throw is not flown
+            if self._scan is not None and not m.rejudge_reason:
+                self._record(m.handled_throw, t, "lost", f"left {m.mode.value} during the scan: {reason}", None,
+                             self._scan)
+            elif m.rejudge_reason:
+                self._refuse_finally(t, f"{m.rejudge_reason} (left {m.mode.value}: {reason})")
             self._scan = None
         if mode is not m.mode:
             m.transitions.append((t, m.mode.value, mode.value, reason))

@@ -79,6 +79,7 @@ class ThrowStatus:
     end_reason: EndReason | None = None  #: why the last throw ended (phase ENDED)
     events: tuple[str, ...] = ()       #: what changed in this update, one logged line each
     ended: tuple[tuple[int, EndReason], ...] = ()  #: (throw id, reason) of the throws that ended in this update
+    started_s: float = math.nan        #: tick the throw in flight started [s]
 
     @property
     def in_flight(self) -> bool:
@@ -100,6 +101,25 @@ class ThrowStatus:
     def predict(self, times_s: np.ndarray) -> np.ndarray:
         """Predicted ball positions (N, 3) [m] at host-clock times (N,) [s]."""
         return self.predict_states(times_s)[0]
+
+    def position_std_m(self, t_s: float, floor_height_m: float, min_lead_s: float) -> float:
+        """Standard deviation [m] (root of the covariance's trace) of the predicted ball position at the
+        middle of the candidate interception times: from ``t_s + min_lead_s`` until the ball falls below
+        ``floor_height_m`` (drag-free estimate of that time). The snapshot's covariance over (position,
+        velocity, drag k) is carried linearly: dp = dp0 + dt dv0 - dt^2/2 |v| v dk (the drag term is
+        what a young track knows least). inf without a snapshot."""
+        st = self.snapshot
+        if st is None:
+            return math.inf
+        z, vz = float(st.position[2]), float(st.velocity[2])
+        age = t_s - st.t_s
+        disc = vz * vz + 2.0 * self.g_mps2 * max(z - floor_height_m, 0.0)
+        t_end = (vz + math.sqrt(disc)) / self.g_mps2  # from the snapshot, drag-free
+        dt = max(age + min_lead_s, 0.5 * (age + min_lead_s + t_end))
+        v = np.asarray(st.velocity, dtype=float)
+        J = np.hstack([np.eye(3), dt * np.eye(3), (-0.5 * dt * dt * float(np.linalg.norm(v)) * v).reshape(3, 1)])
+        P = np.asarray(st.covariance, dtype=float)
+        return float(math.sqrt(max(float(np.trace(J @ P @ J.T)), 0.0)))
 
 
 @dataclass(frozen=True)
@@ -132,6 +152,7 @@ class _Memory:
     end_reason: EndReason | None = None
     awaiting_rest: bool = False         # an ended throw's ball may still fly: no new throw yet
     last_flying_s: float = -math.inf    # last tick the estimator said in flight
+    started_s: float = math.nan         # tick the throw in flight started
     events: list = field(default_factory=list)
     ended: list = field(default_factory=list)
 
@@ -186,6 +207,7 @@ class ThrowTracker:
         if m.phase is not ThrowPhase.IN_FLIGHT and not m.awaiting_rest and flying:
             m.throw_id += 1
             m.phase = ThrowPhase.IN_FLIGHT
+            m.started_s = t_s
             m.snapshot, m.track = view.state, view.track
             m.end_reason = None
             p = view.state.position
@@ -243,4 +265,4 @@ class ThrowTracker:
     def _status(self, t_s: float) -> ThrowStatus:
         m, r = self.m, self.rules
         return ThrowStatus(t_s, m.phase, m.throw_id, m.snapshot if m.phase is ThrowPhase.IN_FLIGHT else None,
-                           r.g_mps2, r.step_s, m.end_reason, tuple(m.events), tuple(m.ended))
+                           r.g_mps2, r.step_s, m.end_reason, tuple(m.events), tuple(m.ended), m.started_s)

@@ -1,0 +1,185 @@
+"""Decisions about a throw can change: a throw is watched in every airborne mode (take-off and
+recovery as well as hover), a refusal is judged again as the estimate converges, and an
+interception flies on prediction through a short mocap gap.
+
+The whole loop against the simulator in one process on a virtual clock (the real NatNet and
+MAVLink codecs over an in-memory network); hits are the simulator's, from true states.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs.config import config_with
+from gcs.io.mavlink import MavlinkLink
+from gcs.io.natnet_client import NatNetClient, client_config_from
+from gcs.io.transport import MemoryNetwork
+from gcs.loop import FlightLoop
+from gcs.mission.controller import Controller, Mode
+from sim_bridge.ball import BallParams
+from sim_bridge.config import default_sitl_config
+from sim_bridge.thrower import solve_release_velocity
+from sim_bridge.vehicle_link import parse_address
+from sim_bridge.world import World
+
+
+class LockstepFlight:
+    """World + FlightLoop on one virtual clock; hits from the world's truth."""
+
+    def __init__(self, cfg, throws: int = 0) -> None:
+        self.cfg = cfg
+        self.net = MemoryNetwork()
+        self.world = World(cfg, network=self.net, max_throws=throws, seed=1, results_file="")
+        self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint(parse_address(cfg.sim.link.gcs_address)),
+                                            owns_transport=True)
+        self.natnet = NatNetClient(client_config_from(cfg.natnet, command_port=self.world.mocap_address[1]),
+                                   transport=self.net.endpoint(("127.0.0.1", 0)))
+        self.loop = FlightLoop(cfg, self.natnet, self.link, Controller(cfg, throws=throws))
+        self.t = 0.0
+        self.events: list[str] = []
+
+    def run(self, seconds: float, until=None):
+        dt = 1.0 / self.cfg.controller.rate_hz
+        end = self.t + seconds
+        while self.t < end:
+            self.t += dt
+            self.world.step_until(self.t)
+            out = self.loop.tick(self.t)
+            if out.event:
+                self.events.append(out.event)
+            if until is not None and until(out):
+                return out
+        return None
+
+    def throw_at(self, aim_m, flight_time_s: float, release_m=(3.5, 0.0, 1.4), drag_per_m: float = 0.05):
+        """Release a ball now that reaches ``aim_m`` after ``flight_time_s`` (drag included)."""
+        params = BallParams(g_mps2=self.cfg.vehicle.g_mps2, drag_per_m=drag_per_m,
+                            radius_m=self.cfg.sim.thrower.ball_radius_m)
+        v0, _ = solve_release_velocity(np.array(release_m, float), np.array(aim_m, float), flight_time_s, params,
+                                    self.world.dt_s)
+        return self.world.launch_ball(release_m, v0, drag_per_m)
+
+    def close(self) -> None:
+        self.link.close()
+        self.natnet.close()
+        self.world.close()
+
+
+def _quiet(**over):
+    cfg = default_sitl_config()
+    return config_with(cfg, sim__thrower__interval_s=600.0, **over)  # no automatic throws
+
+
+@pytest.fixture
+def flight():
+    f = LockstepFlight(_quiet())
+    yield f
+    f.close()
+
+
+def test_a_throw_during_take_off_is_taken_once_the_vehicle_is_inside_the_volume(flight):
+    floor = flight.cfg.arena.volume_min_m[2]
+    out = flight.run(20.0, until=lambda o: o.mode is Mode.TAKEOFF and flight.world.vehicle.position_m[2] > floor + 0.2)
+    assert out is not None, "never climbed into the flight volume"
+    assert flight.world.vehicle.position_m[2] < flight.cfg.arena.hover_point_m[2] - 0.2  # still climbing
+    hp = np.array(flight.cfg.arena.hover_point_m)
+    flight.throw_at(hp + np.array([0.3, 0.2, 0.1]), 1.1)
+    flight.run(2.5)
+    recs = flight.loop.controller.throw_records
+    assert len(recs) == 1 and recs[0].decision == "accepted", (recs, flight.events)
+    assert recs[0].mode_at_detection == "takeoff"
+    res = list(flight.world.results)
+    assert len(res) == 1 and res[0].hit, (res, flight.events)
+
+
+def test_a_throw_seen_below_the_floor_waits_and_is_said_once(flight):
+    out = flight.run(20.0, until=lambda o: o.mode is Mode.TAKEOFF and flight.world.vehicle.position_m[2] > 0.05)
+    assert out is not None
+    assert flight.world.vehicle.position_m[2] < flight.cfg.arena.volume_min_m[2]
+    hp = np.array(flight.cfg.arena.hover_point_m)
+    flight.throw_at(hp, 1.4, release_m=(3.5, 0.0, 1.6))
+    flight.run(2.5)
+    said = [e for e in flight.events if "below the flight volume's floor" in e]
+    assert len(said) == 1, flight.events
+    recs = flight.loop.controller.throw_records
+    # once the vehicle climbed inside, the throw was judged (and, if accepted, flown)
+    assert len(recs) <= 1
+    if recs:
+        assert recs[0].mode_at_detection in ("takeoff", "hover")
+
+
+def _hover(f: LockstepFlight) -> None:
+    assert f.run(20.0, until=lambda o: o.mode is Mode.HOVER) is not None, "never reached the hover point"
+    f.run(1.0)
+
+
+def test_a_refused_throw_is_judged_again_while_time_is_left():
+    f = LockstepFlight(_quiet())
+    try:
+        _hover(f)
+        hp = np.array(f.cfg.arena.hover_point_m)
+        # aimed 2.6 m from the hover point with a long flight: out of reach at the first look, then
+        # reachable while the ball still flies? No: the vehicle does not move while it judges. So the
+        # refusal stays and the throw is judged until no candidate time is left.
+        f.throw_at(hp + np.array([0.0, 5.0, 0.0]), 0.9)
+        f.run(2.0)
+        c = f.loop.controller
+        recs = c.throw_records
+        assert len(recs) == 1, recs
+        r = recs[0]
+        assert r.decision == "refused"
+        assert r.judgements > 1, r  # judged again, not once
+        assert r.decided_s is not None and r.decided_s > r.detected_s
+        assert c.stats["declined"] == 1  # one refusal counted per throw, not per judgement
+        assert sum("not accepted at the first look" in e for e in f.events) == 1
+        assert sum(" refused: " in e for e in f.events) == 1, f.events
+    finally:
+        f.close()
+
+
+def test_rejudge_off_makes_the_first_judgement_final():
+    f = LockstepFlight(_quiet(mission__rejudge=False))
+    try:
+        _hover(f)
+        hp = np.array(f.cfg.arena.hover_point_m)
+        f.throw_at(hp + np.array([0.0, 5.0, 0.0]), 0.9)
+        f.run(2.0)
+        recs = f.loop.controller.throw_records
+        assert len(recs) == 1 and recs[0].decision == "refused" and recs[0].judgements == 1
+    finally:
+        f.close()
+
+
+def test_a_mocap_stall_during_an_interception_is_flown_on_prediction():
+    """150 ms without any mocap frame in the middle of an interception: no FAILSAFE, the ball is hit."""
+    f = LockstepFlight(_quiet())
+    try:
+        _hover(f)
+        hp = np.array(f.cfg.arena.hover_point_m)
+        f.throw_at(hp + np.array([0.5, -0.4, 0.2]), 1.0)
+        assert f.run(1.0, until=lambda o: o.mode is Mode.INTERCEPT) is not None, f.events
+        f.run(0.15)
+        # the stall: the loop ticks on (idle deadline), no frame reaches it for 150 ms
+        dt = 1.0 / f.cfg.controller.rate_hz
+        real_receive = f.natnet.receive
+        f.natnet.receive = lambda now_s: []  # frames lost on the way for the stall (the server keeps sending)
+        try:
+            end = f.t + 0.15
+            while f.t < end:
+                f.t += dt
+                f.world.step_until(f.t)
+                real_receive(f.t)  # drained and dropped
+                out = f.loop.tick(f.t)
+                if out.event:
+                    f.events.append(out.event)
+                assert out.mode is not Mode.FAILSAFE, f.events
+        finally:
+            f.natnet.receive = real_receive
+        f.run(1.5)
+        assert any("flying on prediction" in e for e in f.events), f.events
+        assert not any("FAILSAFE" in e for e in f.events), f.events
+        res = list(f.world.results)
+        assert len(res) == 1 and res[0].hit, (res, f.events)
+    finally:
+        f.close()
