@@ -156,10 +156,13 @@ class FrameClock:
         while env and env[-1][1] >= d:
             env.pop()
         env.append((server_s, d))
-        t = server_s + env[0][1]
-        last_t = self._last_t_s
-        if reason is None and last_t is not None and t < last_t:
-            t = last_t
+        if reason is not None:
+            t = arrival_s  # re-based on this frame (server_s + d would round it by ~1e-11 s)
+        else:
+            t = server_s + env[0][1]
+            last_t = self._last_t_s
+            if last_t is not None and t < last_t:
+                t = last_t
         if t > arrival_s:
             t = arrival_s
         self._last_server_s = server_s

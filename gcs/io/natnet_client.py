@@ -145,7 +145,8 @@ class NatNetClientConfig:
         if self.max_datagrams_per_poll < 1:
             raise ValueError("NatNetClientConfig.max_datagrams_per_poll must be >= 1")
         if not isinstance(self.unlabeled_markers, bool):
-            raise ValueError(f"NatNetClientConfig.unlabeled_markers must be true or false, got {self.unlabeled_markers!r}")
+            raise ValueError("NatNetClientConfig.unlabeled_markers must be true or false, "
+                             f"got {self.unlabeled_markers!r}")
         for role, sel in self.bodies.items():
             if isinstance(sel, bool) or not isinstance(sel, (str, int)):
                 raise ValueError(f"NatNetClientConfig.bodies[{role!r}] must be a rigid-body name or id")
@@ -443,8 +444,9 @@ class NatNetClient:
     @property
     def server_clock_frequency_hz(self) -> int | None:
         """Ticks per second of the server's high-resolution clock, from NAT_SERVERINFO (3.0+); None
-        before it, from a 2.x server (which does not say) or when the server announced 0."""
-        return self._clock_hz
+        before it (or after the server went silent), from a 2.x server (which does not say) or when
+        the server announced 0."""
+        return None if self._server_info is None else self._clock_hz
 
     @property
     def model(self) -> natnet.ModelDef | None:
