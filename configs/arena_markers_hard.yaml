@@ -7,8 +7,9 @@
 # vehicle), and delivery stalls of 0.1-0.2 s about every 10 s after which the held frames come
 # bunched, each stamped with its own capture time.
 # gcs sitl --lockstep --profile arena_markers_hard --throws 200 --seed 1
-# The controller must take the ball from the markers:
-# natnet: {ball_source: markers}  (added by the lead)
+# The controller takes the ball from the markers (natnet.ball_source, the GCS side):
+natnet:
+  ball_source: markers
 sim:
   thrower:
     distance_m: [3.0, 5.0]

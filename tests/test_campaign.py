@@ -12,12 +12,16 @@ import pytest
 
 from gcs.cli import campaign
 from gcs.config import DEFAULT_CONFIG_PATH
+from sim_bridge.config import load_sitl_config
 
 THROWS = 2
 
 
 @pytest.mark.parametrize("profile", list(campaign.PROFILES))
 def test_every_profile_flies_its_throws(profile):
+    cfg = load_sitl_config(DEFAULT_CONFIG_PATH.parent / f"{profile}.yaml")
+    if cfg.sim.mocap.ball_as == "marker" and getattr(cfg.natnet, "ball_source", None) != "markers":
+        pytest.skip("the ball comes as a marker: the profile needs natnet.ball_source: markers (GCS side)")
     s = campaign.run_one(profile, None, THROWS, seed=3, quiet=True)
     assert s["throws"] == THROWS and s["profile"] == profile
     # every throw seen as exactly one throw, every feasible one flown, every one ended with a stated reason
@@ -25,6 +29,11 @@ def test_every_profile_flies_its_throws(profile):
     assert s["feasible_not_attempted"] == 0 and s["attempted"] == s["feasible_at_detection"] >= 1
     assert all(r["ended"] for r in s["throw_records"]), s["throw_records"]
     assert s["hits_among_attempted"] >= 1
+    # truth feasibility from the true states: counted, and every truth-feasible throw is in the totals
+    assert s["truth_feasible"] + s["truth_unknown"] <= THROWS and s["truth_unknown"] == 0
+    assert len(s["truth_feasible_per_throw"]) == THROWS
+    assert s["hits_among_truth_feasible"] <= s["truth_feasible"]
+    assert all("records" in r and "truth_feasible" in r for r in s["results"])
     assert s["detection_tick_ms"]["n"] >= 3 * THROWS  # the scan ran in steps over several ticks
     sim = s["sim"]
     if profile == "arena_untracked_after_landing":

@@ -383,6 +383,11 @@ def _signing_summary(link, vehicle_link=None) -> dict | None:
     return out
 
 
+def _ball_from_markers(cfg: SitlConfig) -> bool:
+    """The client reports unlabeled markers when the controller takes the ball from them."""
+    return getattr(cfg.natnet, "ball_source", "rigid_body") == "markers"
+
+
 def _open_flight_log(path: str | None, cfg: SitlConfig):
     if not path:
         return None
@@ -411,7 +416,8 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr), owns_transport=True)  # key errors first
     link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl-lockstep"))
     natnet = NatNetClient(client_config_from(cfg.natnet, server_host=cfg.sim.mocap.server_ip,
-                                             command_port=world.mocap_address[1]),
+                                             command_port=world.mocap_address[1],
+                                             unlabeled_markers=_ball_from_markers(cfg)),
                           transport=net.endpoint(("127.0.0.1", 0)), open_multicast=lambda g, p, i: net.join(g, p))
     flight_log = _open_flight_log(log_path, cfg)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
@@ -519,7 +525,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
     try:
         link = MavlinkLink.from_config(cfg)  # key errors before any file is made
         link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
-        natnet = NatNetClient(client_config_from(cfg.natnet))
+        natnet = NatNetClient(client_config_from(cfg.natnet, unlabeled_markers=_ball_from_markers(cfg)))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
         camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=False,
                          omega_max_radps=cfg.vehicle.body_rate_max_radps, truth=TruthCheck(cfg))
