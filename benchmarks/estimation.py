@@ -4,7 +4,8 @@
 
 BallEstimator.update (filter updates only, start-up excluded), BallEstimator.predict
 over 100 times spread across the rest of the flight, VehicleEstimator.update_pose
-and state_at (latency prediction over the command history).
+and state_at (latency prediction over the command history), MarkerTracker.update
+(~5 markers, ~5 candidates, with and without a ball in flight).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import timeit
 import numpy as np
 
 from gcs.estimation.ball import BallEstimator, UpdateStatus, propagate_ball
+from gcs.estimation.markers import MarkerTracker
 from gcs.estimation.vehicle import VehicleEstimator
 
 
@@ -83,6 +85,33 @@ def bench_vehicle(seconds: float = 5.0) -> None:
     print(f"update_pose: filterpy / lean median ratio {medians['filterpy'] / medians['lean']:.1f}")
 
 
+def bench_markers(seconds: float = 5.0, seed: int = 2) -> None:
+    """MarkerTracker.update at 200 Hz: 4 static strays + a wobbling hand (~5 markers, ~5-6 candidates) with
+    no ball, then the same with a ball in flight (its window refit every frame)."""
+    rng = np.random.default_rng(seed)
+    strays = rng.uniform([-3, -3, 0], [3, 3, 3], size=(4, 3))
+    hand = np.array([2.5, 0.0, 1.3])
+    p0, v0 = np.array([2.5, 0.0, 1.4]), np.array([-3.0, 0.2, 6.0])
+    clock = time.perf_counter
+    for label, ball in (("no ball", False), ("ball in flight", True)):
+        tr = MarkerTracker()
+        out = []
+        n = int(seconds / 0.005)
+        for i in range(n):
+            t = i * 0.005
+            pts = [*strays, hand + 0.03 * math.sin(4 * math.pi * t) * np.array([1.0, 0.0, 0.0])]
+            if ball:
+                tb = t % 1.0           # a throw a second, 1 s of flight (no floor in this bench)
+                pts.append(p0 + v0 * tb + np.array([0.0, 0.0, -0.5 * 9.81 * tb * tb]))
+            f = np.array(pts) + rng.normal(0, 0.001, (len(pts), 3))
+            t0 = clock()
+            u = tr.update(t, f)
+            dt = clock() - t0
+            if not ball or (u.ball_track_id is not None and not u.new_ball):
+                out.append(dt)
+        print(f"MarkerTracker.update ({label:14s}) {_stats_us(out)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--throws", type=int, default=20)
@@ -92,6 +121,7 @@ def main() -> None:
           f"numpy {np.__version__}; sum(range(1000)) {calib:.1f} us, load {os.getloadavg()[0]:.1f}")
     bench_ball(args.throws)
     bench_vehicle()
+    bench_markers()
 
 
 if __name__ == "__main__":

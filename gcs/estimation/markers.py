@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from itertools import islice
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -88,18 +89,21 @@ class MarkerTrackerParams:
     """model tolerance of the fitted acceleration beyond the statistics [m/s^2]: g and drag model errors"""
     accel_sigmas: float = 3.5
     """statistical allowance, in per-axis sigmas of the fitted acceleration (from noise_std_m and the times)"""
-    accel_judge_max_mps2: float = 4.0
+    accel_judge_max_mps2: float = 3.0
     """a window is judged only when accel_sigmas * sigma_a <= this [m/s^2]: the bound then is at most
-    accel_tol + this = 5.5 m/s^2, which leaves ~4 sigma_a to the 9.81 m/s^2 that separates a
-    constant-velocity marker (a walking person, the middle of an arm wave) from a ball"""
+    accel_tol + this = 4.5 m/s^2, which leaves >= 2 m/s^2 + 4 sigma_a to a walking person's marker
+    (9.81 m/s^2 from gravity, less a head bob of ~3 m/s^2) or the middle of an arm wave; 4.0 let a
+    walker through once in 10 simulated minutes (1 mm noise, 200 Hz)"""
     drag_max_per_m: float = 0.3
     """a deceleration along -v of up to drag_max_per_m * |v|^2 [1/m] is allowed besides gravity (drag)"""
     drag_prior_per_m: float = 0.1
     """drag k [1/m] in the ball's prediction (gating only)"""
     residual_max_sigmas: float = 2.0
     """RMS per-axis residual of the quadratic fit <= this * noise_std_m (jerk: a hand, an arm wave, a hit)"""
-    min_speed_mps: float = 1.5
-    """a throw is faster [m/s] (end of the window): rejects static strays and a slow hand"""
+    min_speed_mps: float = 2.5
+    """a throw is faster [m/s] at the end of the judged window (50-100 ms after the release a 4 m/s throw
+    still has >= 3 m/s): rejects static strays, a slow hand, a walker; 1.5 let hand waves of 1.6 m/s
+    through (10 simulated minutes, 1 mm noise)"""
     max_speed_mps: float = 40.0
     """no throw is faster [m/s]: a mis-association across the arena"""
     static_speed_mps: float = 0.2
@@ -110,6 +114,9 @@ class MarkerTrackerParams:
     """a candidate with fewer samples (a ghost, a flood of bad markers) is dropped after this [s]"""
     ball_expiry_s: float = 0.25
     """the ball, unseen this long [s], is lost (an occlusion up to ~0.2 s is bridged by prediction)"""
+    backlog_fraction: float = 0.5
+    """on confirmation the newest this fraction of the judged window (at least 4 samples) is handed over:
+    its oldest samples may still be the last of a wind-up, ballistic within the noise but a few mm off"""
     end_frames: int = 3
     """this many judged windows in a row that are not ballistic end the ball (a hit, a catch, a landing)"""
     landed_height_m: float = 0.1
@@ -124,7 +131,7 @@ class MarkerTrackerParams:
     """a coordinate beyond this [m] is bad input (dropped)"""
 
     def __post_init__(self) -> None:
-        positive = ("gate_m", "gate_max_m", "noise_std_m", "min_span_s", "accel_sigmas", "accel_judge_max_mps2",
+        positive = ("backlog_fraction", "gate_m", "gate_max_m", "noise_std_m", "min_span_s", "accel_sigmas", "accel_judge_max_mps2",
                     "residual_max_sigmas", "min_speed_mps", "max_speed_mps", "expiry_s", "young_expiry_s",
                     "ball_expiry_s", "stop_speed_mps", "max_abs_position_m")
         non_negative = ("gate_speed_mps", "init_speed_max_mps", "gate_accel_mps2", "gate_ballistic_accel_mps2", "accel_tol_mps2",
@@ -142,6 +149,8 @@ class MarkerTrackerParams:
                 raise ValueError(f"MarkerTrackerParams.{f.name} must be > 0, got {v!r}")
             if f.name in non_negative and v < 0:
                 raise ValueError(f"MarkerTrackerParams.{f.name} must be >= 0, got {v!r}")
+        if self.backlog_fraction > 1.0:
+            raise ValueError(f"MarkerTrackerParams.backlog_fraction must be in (0, 1], got {self.backlog_fraction!r}")
         if self.max_fit_frames < self.min_frames:
             raise ValueError(f"MarkerTrackerParams.max_fit_frames ({self.max_fit_frames}) must be >= min_frames "
                              f"({self.min_frames})")
@@ -190,6 +199,22 @@ class _Track:
 
 
 _EMPTY: tuple = ()
+
+
+def _inv3(a: list) -> list | None:
+    """Inverse of a symmetric positive 3x3 (nested lists), None if singular."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not (det > 0.0) or not math.isfinite(det):
+        return None
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    r = 1.0 / det
+    return [[c00 * r, c01 * r, c02 * r], [c01 * r, c11 * r, c12 * r], [c02 * r, c12 * r, c22 * r]]
 
 
 class MarkerTracker:
@@ -440,22 +465,46 @@ class MarkerTracker:
         p = self.params
         h = tr.hist
         m = len(h)
-        w = np.array([h[j] for j in range(m - n, m)])
-        tau = w[:, 0] - w[-1, 0]
-        X = np.empty((n, 3))
-        X[:, 0] = 1.0
-        X[:, 1] = tau
-        X[:, 2] = 0.5 * tau * tau
-        Y = w[:, 1:]
-        A = X.T @ X
-        try:
-            Ainv = np.linalg.inv(A)
-        except np.linalg.LinAlgError:
+        w = list(islice(h, m - n, m))
+        te, xe, ye, ze = w[-1]
+        # normal equations of [1, tau, tau^2 / 2] (tau = t - t_end) on floats: small n, faster than numpy
+        s1 = s2 = s3 = s4 = 0.0
+        bx0 = bx1 = bx2 = by0 = by1 = by2 = bz0 = bz1 = bz2 = yy = 0.0
+        for tj, xj, yj, zj in w:
+            u = tj - te
+            q = 0.5 * u * u
+            dx, dy, dz = xj - xe, yj - ye, zj - ze
+            s1 += u
+            s2 += q
+            s3 += u * q
+            s4 += q * q
+            bx0 += dx
+            bx1 += u * dx
+            bx2 += q * dx
+            by0 += dy
+            by1 += u * dy
+            by2 += q * dy
+            bz0 += dz
+            bz1 += u * dz
+            bz2 += q * dz
+            yy += dx * dx + dy * dy + dz * dz
+        # X^T X = [[n, s1, s2], [s1, 2 s2, s3], [s2, s3, s4]]
+        Ainv = _inv3([[float(n), s1, s2], [s1, 2.0 * s2, s3], [s2, s3, s4]])
+        if Ainv is None:
             return "degenerate times", None
-        coef = Ainv @ (X.T @ Y)
-        r = Y - X @ coef
-        rms = math.sqrt(float((r * r).sum()) / (3.0 * max(n - 3, 1)))
-        (vx, vy, vz), (ax, ay, az) = coef[1:].tolist()
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = Ainv
+        cx0 = i00 * bx0 + i01 * bx1 + i02 * bx2
+        cy0 = i00 * by0 + i01 * by1 + i02 * by2
+        cz0 = i00 * bz0 + i01 * bz1 + i02 * bz2
+        vx = i10 * bx0 + i11 * bx1 + i12 * bx2
+        vy = i10 * by0 + i11 * by1 + i12 * by2
+        vz = i10 * bz0 + i11 * bz1 + i12 * bz2
+        ax = i20 * bx0 + i21 * bx1 + i22 * bx2
+        ay = i20 * by0 + i21 * by1 + i22 * by2
+        az = i20 * bz0 + i21 * bz1 + i22 * bz2
+        rss = yy - (cx0 * bx0 + vx * bx1 + ax * bx2 + cy0 * by0 + vy * by1 + ay * by2
+                    + cz0 * bz0 + vz * bz1 + az * bz2)
+        rms = math.sqrt(max(rss, 0.0) / (3.0 * max(n - 3, 1)))
         tr.state[4:7] = (vx, vy, vz)
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if min_speed and speed < p.min_speed_mps:
@@ -471,13 +520,14 @@ class MarkerTracker:
             s = min(max(-(rx * ux + ry * uy + rz * uz), 0.0), p.drag_max_per_m * speed * speed)
             rx, ry, rz = rx + s * ux, ry + s * uy, rz + s * uz
         dev = math.sqrt(rx * rx + ry * ry + rz * rz)
-        sigma_a = p.noise_std_m * math.sqrt(max(float(Ainv[2, 2]), 0.0))
+        sigma_a = p.noise_std_m * math.sqrt(max(i22, 0.0))
         bound = p.accel_tol_mps2 + p.accel_sigmas * sigma_a
         if dev > bound:
             return f"acceleration {dev:.1f} m/s^2 from gravity(+drag) > {bound:.1f}", None
         if not want_window:
             return "", []
-        return "", [(float(row[0]), np.array(row[1:])) for row in w.tolist()]
+        k = min(n, max(4, int(math.ceil(p.backlog_fraction * n))))
+        return "", [(tj, np.array((xj, yj, zj))) for tj, xj, yj, zj in w[n - k:]]
 
     def _judge_candidate(self, tr: _Track, events: list[str]) -> list | None:
         n = self._window_len(tr)
