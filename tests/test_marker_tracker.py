@@ -338,3 +338,72 @@ def test_no_throw_ten_minutes_no_confirmation():
         tr_stats["nonb"] += tr.non_ballistic_rejected
     assert total >= 590.0 and conf == 0
     assert tr_stats["ghosts"] > 1000 and tr_stats["static"] >= 40 and tr_stats["nonb"] >= 1
+
+
+# ---------------------------------------------------------------------------------- stalls, gaps, bad input
+
+
+def _confirmed_scene(seed=3):
+    sc = scene(seed, flight_s=0.6)
+    tr = MarkerTracker()
+    i = 0
+    while True:
+        u = tr.update(sc.times[i], sc.frames[i])
+        i += 1
+        if u.new_ball:
+            return sc, tr, u.ball_track_id, i
+
+
+@pytest.mark.parametrize("lose_frames", [False, True])
+def test_stall_or_gap_of_150ms_keeps_the_ball_track(lose_frames):
+    """A delivery stall (150 ms, then the held frames at once with true stamps) changes nothing: nothing
+    expires between calls. Frames truly lost for 150 ms (an occlusion, a dead link) are bridged by the
+    ballistic prediction with a grown gate: same track, no new ball."""
+    sc, tr, bid, i = _confirmed_scene()
+    t_stall = sc.times[i] + 0.001
+    held = [j for j in range(i, len(sc.times)) if sc.times[j] < t_stall + 0.15]
+    rest = range(held[-1] + 1, len(sc.times))
+    ups = []
+    if not lose_frames:
+        ups += [tr.update(sc.times[j], sc.frames[j]) for j in held]   # bunched, truthfully stamped
+    ups += [tr.update(sc.times[j], sc.frames[j]) for j in rest]
+    flying = [u for u, j in zip(ups[-len(rest):], rest) if sc.ball_truth[j] is not None and sc.ball_truth[j][2] > 0.3]
+    assert flying and all(u.ball_track_id == bid for u in flying)
+    assert not any(u.new_ball for u in ups)
+    assert sum(len(u.ball_samples) for u in flying) == len(flying)
+
+
+def test_bad_input_counted_never_raises():
+    tr = MarkerTracker()
+    good = np.array([[0.0, 0.0, 1.0], [1.0, 1.0, 1.0]])
+    assert tr.update(1.0, good).dropped == 0
+    u = tr.update(1.005, np.array([[np.nan, 0, 1], [np.inf, 0, 0], [2e4, 0, 0], [0.0, 0.0, 1.0], [1.0, 1.0, 1.0]]))
+    assert u.dropped == 3 and tr.dropped_markers == 3 and tr.markers_seen == 4
+    u = tr.update(1.005, good)                          # equal time
+    assert u.dropped == 2 and tr.backwards_time_dropped == 1 and "not after" in u.events[0]
+    tr.update(0.5, good)                                # backwards
+    assert tr.backwards_time_dropped == 2 and tr.frames == 2
+    for bad_t in (math.nan, math.inf, "x", None):
+        tr.update(bad_t, good)
+    assert tr.bad_frames == 4
+    for bad_p in (np.zeros((3, 2)), np.zeros(3), "junk", [[1, 2, "a"]], object()):
+        tr.update(2.0 + tr.bad_frames, bad_p)
+    assert tr.bad_frames == 9
+    assert tr.update(20.0, np.zeros((0, 3))).candidates == 0     # empty frame: everything expired
+    assert tr.update(20.1, []).dropped == 0
+    big = np.random.default_rng(0).uniform(-3, 3, (1000, 3))
+    u = tr.update(21.0, big)
+    assert u.dropped == 1000 - 256 and u.candidates == MarkerTrackerParams().max_candidates
+    assert tr.candidates_refused == 256 - 64
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                          st.lists(st.tuples(*[st.floats(allow_nan=True, allow_infinity=True)] * 3), max_size=6)),
+                max_size=25))
+def test_hypothesis_garbage_never_raises(frames):
+    tr = MarkerTracker()
+    for t, pts in frames:
+        u = tr.update(t, np.array(pts, dtype=float).reshape(-1, 3))
+        assert isinstance(u, TrackerUpdate) and u.candidates <= tr.params.max_candidates
+    assert tr.frames + tr.bad_frames + tr.backwards_time_dropped == len(frames)
