@@ -51,10 +51,12 @@ natnet:
   multicast_group: 239.255.42.99  # multicast group to join when the server does not announce one (Motive's default)
   data_port: 1511  # multicast data port when the server does not announce one (unicast data arrives on the command socket); range [1, 65535]
   vehicle_body: vehicle  # rigid-body name, or '#<id>' to select by id
-  ball_body: ball  # rigid-body name, or '#<id>' to select by id
+  ball_source: markers  # where the ball comes from: markers = the frame's unlabeled markers (a taped ball is one marker, and Motive needs three for a rigid body), found among strays, the hand and ghosts by the marker tracker (ball_markers); rigid_body = the rigid body ball_body; one of markers, rigid_body
+  ball_body: ball  # ball_source rigid_body: rigid-body name, or '#<id>' to select by id
   arena_from_mocap: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # 3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up); range [-1.0, 1.0]
   latency_s: 0.005  # known mocap latency, compensated by prediction; s; range [0.0, 0.2]
   stale_timeout_s: 0.1  # vehicle track older than this = mocap lost; s; range [0.005, 5.0]
+  intercept_bridge_s: 0.3  # during an interception, a vehicle track up to this old is flown on prediction (the estimator dead-reckons on the commands sent) before the mocap-loss failsafe takes over; elsewhere stale_timeout_s holds; s; range [0.0, 2.0]
 
 # The tick: rate, latency compensation and the feedback terms around the planner.
 controller:
@@ -91,6 +93,14 @@ ball:
   flight_nis_max: 12.0  # running mean of the innovation NIS (3 when consistent) below this = free flight; range [1.0, 1000.0]
   prediction_worth_s: 0.5  # a throw's prediction is trusted this long after its last in-flight sample: longer without one ends the throw, and after a throw ends with its ball still in the air, the ball must be out of flight this long (or seen landed) before a new throw can start; s; range [0.05, 5.0]
 
+# The marker tracker (natnet.ball_source: markers): which unlabeled marker is a thrown ball.
+ball_markers:
+  noise_std_m: 0.001  # per-axis marker noise the ballistic test's statistics use; m; range (0.0, 0.1]
+  min_frames: 8  # frames a track needs before it is judged (ghosts live 1-3); range [4, 1000]
+  min_speed_mps: 2.5  # a thrown ball is faster than this (rejects static strays and a slow hand; 1.5 let hand waves of 1.6 m/s through in the tracker's no-throw scenes); m/s; range (0.0, 100.0]
+  gate_m: 0.03  # association gate around a track's predicted position (it grows with the time the track was unseen); m; range [0.001, 1.0]
+  ball_expiry_s: 0.5  # the ball unseen this long is lost; until then its ballistic prediction takes it back when it reappears (as long as ball.prediction_worth_s: an occlusion of 0.38 s was lost, and its throw with it, at 0.25 s); s; range [0.01, 5.0]
+
 # Vehicle velocity/acceleration estimator (filterpy KF, thrust/attitude input, latency compensation).
 vehicle_estimator:
   position_std_m: 0.0005  # mocap position noise; m; range (0.0, 0.5]
@@ -117,6 +127,12 @@ mission:
   track_match_m: 0.3  # a restarted ball track this close to the throw's prediction continues the throw (same id); farther away it is a new throw; m; range (0.0, 10.0]
   failsafe_land_after_s: 1.0  # in FAILSAFE with the mocap track gone: hold on the dead-reckoned state this long, then level and ask the autopilot to LAND (the estimate is not predicted further); s; range [0.1, 30.0]
   throws: 0  # land after this many throws (0 = until stopped); range [0, 100000]
+  finish: pass_through  # how an interception ends: pass_through = through the point at t_hat (the paper's); arrive_hold = at rest at the point finish_lead_s before t_hat, then wait, where the vehicle can (else pass_through); arrive_along = at the point at t_hat moving at finish_along_mps along the ball's path, after at least finish_lead_s at that speed, where it can (README: the finish); one of pass_through, arrive_hold, arrive_along
+  finish_lead_s: 0.15  # arrive_hold / arrive_along: arrive this long before t_hat; s; range [0.0, 1.0]
+  finish_along_mps: 0.5  # arrive_along: speed along the ball's predicted velocity at t_hat; m/s; range [0.0, 5.0]
+  rejudge: True  # a refused throw is judged again on the following ticks, on its estimate as it converges, while a candidate interception time is left (one scan step per tick, as the first look); false: the first judgement is final
+  judge_position_std_m: 0.25  # a throw is first judged once the std of its predicted position at the middle of the candidate times (ball EKF covariance, drag included) is below this ...; m; range (0.0, 10.0]
+  judge_wait_max_s: 0.1  # ... or once it has been in flight this long (it must not wait past its chance); s; range [0.0, 2.0]
 
 # Files written during a flight (besides the .tlog).
 log:
@@ -156,6 +172,14 @@ sim:
     ball_occlusion_s: [0.05, 0.2]  # occlusion duration range; s; range [0.0, 2.0]
     ball_invalid_burst_probability: 0.0  # per frame while the ball is visible: chance that a burst of tracking-invalid ball frames starts (positions off by 0.1-0.3 m, as with mislabelled markers); range [0.0, 0.5]
     ball_invalid_burst_frames: [2, 10]  # burst length range [frames]; range [1, 1000]
+    ball_as: marker  # how the ball is streamed: rigid_body (a body named ball, id 2, sent tracking-invalid when unseen) or marker (as Motive streams a taped ball: one unlabeled entry of the labeled-marker list, model id 0, params 0x12, size twice the ball radius, absent while unseen; no ball body is described); one of rigid_body, marker
+    marker_id_change_probability: 0.0  # per frame and visible unlabeled marker: chance that Motive gives it a new id (a marker lost and found always gets a new one); range [0.0, 0.5]
+    strays: 0  # static stray reflections streamed as unlabeled markers (seeded positions on the floor, on the walls and near the thrower); range [0, 64]
+    stray_absent_probability: 0.05  # per frame and stray: chance that it is not seen (flicker); range [0.0, 0.9]
+    ghost_rate_hz: 0.0  # mean rate of ghost markers (random positions in the arena volume, some near the ball or the vehicle), each 1-3 frames long with its own id; Hz; range [0.0, 1000.0]
+    stall_every_s: 0.0  # mean interval between delivery stalls (exponential; 0 = none): frames are captured and stamped as usual (truthful timestamps) but not sent; s; range [0.0, 3600.0]
+    stall_s: [0.1, 0.2]  # delivery stall duration range; s; range (0.0, 10.0]
+    stall_then: burst  # after a stall: burst (the held frames are sent at once, each with its own capture stamps) or drop (they are numbered but lost on the wire); one of burst, drop
   thrower:
     distance_m: [3.0, 5.0]  # horizontal release distance range; m; range [0.5, 50.0]
     flight_time_s: [0.8, 1.5]  # time of flight range; s; range [0.2, 10.0]
@@ -175,6 +199,7 @@ sim:
     windup_s: 0.15  # hand: the wind-up accelerates the ball uniformly from rest to the release velocity over this time (ends at the release point); s; range [0.01, 2.0]
     after_landing: visible  # the ball after it comes down: lies visible on the floor, or is sent untracked (tracking-valid cleared, as Motive does for a ball under a net or out of view) from untracked_below_m until the next throw; one of visible, untracked
     untracked_below_m: 0.1  # untracked: the ball is lost once its centre falls below this height; m; range [0.0, 10.0]
+    hand_marker: False  # a marker on the thrower's hand, streamed unlabeled: it follows the hand before release (the wobble and wind-up of before_release: hand, else it waits at the release point), then decelerates from the release velocity within about 0.1 s and stays near the release point
   link:
     gcs_address: "127.0.0.1:14540"  # where the vehicle sends (a GCS listens with udpin)
     system_id: 1  # vehicle system id; range [1, 255]

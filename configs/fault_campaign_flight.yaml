@@ -4,8 +4,15 @@
 #   uplink mid-interception ended in a crash (README: faults and failsafes); with 0.1 s the vehicle's
 #   own failsafe (Land) takes over after 0.1 s and hands back to offboard when setpoints return;
 # - throws come every 2.5 s once the vehicle hovers (default 4 s): more interceptions per minute
-#   of flight to inject faults into.
+#   of flight to inject faults into;
+# - the ball is a rigid body (natnet.ball_source and sim.mocap.ball_as): the faults ball_untracked
+#   and ball_absent act on the ball body's tracking-valid flag and presence. The ball as a marker,
+#   with strays, ghosts and delivery stalls, is the arena_markers_hard profile of gcs campaign.
+natnet:
+  ball_source: rigid_body
 sim:
+  mocap:
+    ball_as: rigid_body
   autopilot:
     com_of_loss_t_s: 0.1
   thrower:

@@ -158,7 +158,12 @@ class NatNetConfig:
     multicast_group: str = setting("239.255.42.99", doc="multicast group to join when the server does not announce one (Motive's default)")
     data_port: int = setting(1511, "", 1, 65535, doc="multicast data port when the server does not announce one (unicast data arrives on the command socket)")
     vehicle_body: str = setting("vehicle", doc="rigid-body name, or '#<id>' to select by id")
-    ball_body: str = setting("ball", doc="rigid-body name, or '#<id>' to select by id")
+    ball_source: str = setting(
+        "markers", choices=("markers", "rigid_body"),
+        doc="where the ball comes from: markers = the frame's unlabeled markers (a taped ball is one marker, and "
+            "Motive needs three for a rigid body), found among strays, the hand and ghosts by the marker tracker "
+            "(ball_markers); rigid_body = the rigid body ball_body")
+    ball_body: str = setting("ball", doc="ball_source rigid_body: rigid-body name, or '#<id>' to select by id")
     arena_from_mocap: tuple[tuple[float, float, float], ...] = setting(
         ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)), "", -1.0, 1.0,
         doc="3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up)")
@@ -237,6 +242,29 @@ class BallConfig:
 
 
 @dataclass(frozen=True)
+class BallMarkersConfig:
+    """The marker tracker (natnet.ball_source: markers): which unlabeled marker is a thrown ball.
+
+    A track of markers is a ball once a least-squares quadratic over its recent frames agrees with
+    gravity (within the noise's statistics plus 1.5 m/s^2, drag allowed along the velocity), fits to
+    the noise, and moves faster than min_speed_mps: static reflections, a hand and ghosts do not
+    (gcs.estimation.markers, where every bound is stated)."""
+
+    noise_std_m: float = setting(0.001, "m", 0.0, 0.1, lo_open=True,
+                                 doc="per-axis marker noise the ballistic test's statistics use")
+    min_frames: int = setting(8, "", 4, 1000, doc="frames a track needs before it is judged (ghosts live 1-3)")
+    min_speed_mps: float = setting(2.5, "m/s", 0.0, 100.0, lo_open=True,
+                                   doc="a thrown ball is faster than this (rejects static strays and a slow hand; "
+                                       "1.5 let hand waves of 1.6 m/s through in the tracker's no-throw scenes)")
+    gate_m: float = setting(0.03, "m", 0.001, 1.0, doc="association gate around a track's predicted position "
+                                                       "(it grows with the time the track was unseen)")
+    ball_expiry_s: float = setting(0.5, "s", 0.01, 5.0,
+                                   doc="the ball unseen this long is lost; until then its ballistic prediction "
+                                       "takes it back when it reappears (as long as ball.prediction_worth_s: an "
+                                       "occlusion of 0.38 s was lost, and its throw with it, at 0.25 s)")
+
+
+@dataclass(frozen=True)
 class VehicleEstimatorConfig:
     """Vehicle velocity/acceleration estimator (filterpy KF, thrust/attitude input, latency compensation).
 
@@ -287,6 +315,15 @@ class MissionConfig:
                                                "state this long, then level and ask the autopilot to LAND (the "
                                                "estimate is not predicted further)")
     throws: int = setting(0, "", 0, 100000, doc="land after this many throws (0 = until stopped)")
+    finish: str = setting(
+        "pass_through", choices=("pass_through", "arrive_hold", "arrive_along"),
+        doc="how an interception ends: pass_through = through the point at t_hat (the paper's); arrive_hold = at "
+            "rest at the point finish_lead_s before t_hat, then wait, where the vehicle can (else pass_through); "
+            "arrive_along = at the point at t_hat moving at finish_along_mps along the ball's path, after at least "
+            "finish_lead_s at that speed, where it can (README: the finish)")
+    finish_lead_s: float = setting(0.15, "s", 0.0, 1.0, doc="arrive_hold / arrive_along: arrive this long before t_hat")
+    finish_along_mps: float = setting(0.5, "m/s", 0.0, 5.0,
+                                      doc="arrive_along: speed along the ball's predicted velocity at t_hat")
     rejudge: bool = setting(True, doc="a refused throw is judged again on the following ticks, on its estimate as "
                                       "it converges, while a candidate interception time is left (one scan step "
                                       "per tick, as the first look); false: the first judgement is final")
@@ -332,6 +369,7 @@ class Config:
     natnet: NatNetConfig = section(NatNetConfig)
     controller: ControllerConfig = section(ControllerConfig)
     ball: BallConfig = section(BallConfig)
+    ball_markers: BallMarkersConfig = section(BallMarkersConfig)
     vehicle_estimator: VehicleEstimatorConfig = section(VehicleEstimatorConfig)
     mission: MissionConfig = section(MissionConfig)
     log: LogConfig = section(LogConfig)
@@ -558,6 +596,25 @@ def config_with(cfg: Any, **overrides: Any) -> Any:
             raise ConfigError(f"unknown field {'.'.join(parts)}")
         node[parts[-1]] = value
     return config_from_mapping(data, type(cfg))
+
+
+def config_with_settings(cfg: Any, settings: list[str] | tuple[str, ...]) -> Any:
+    """A validated copy of cfg with ``section.field=value`` settings applied (a command line's
+    ``--set``); each value is read as YAML (``0.2``, ``true``, ``[1, 2]``, ``arrive_hold``)."""
+    overrides: dict[str, Any] = {}
+    for text in settings:
+        key, sep, value = str(text).partition("=")
+        key = key.strip()
+        if not sep or not key or "__" in key or key.startswith(".") or key.endswith("."):
+            raise ConfigError(f"--set {text!r}: expected section.field=value, e.g. mission.finish=arrive_hold")
+        try:
+            overrides[key.replace(".", "__")] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {text!r}: the value is not YAML ({exc})") from None
+    try:
+        return config_with(cfg, **overrides)
+    except (KeyError, TypeError):
+        raise ConfigError(f"--set: unknown section in {', '.join(settings)}") from None
 
 
 def config_to_mapping(cfg: Any) -> dict:

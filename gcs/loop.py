@@ -45,9 +45,11 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.estimation.ball import BallEstimator
+from gcs.estimation.markers import MarkerTracker, MarkerTrackerParams
 from gcs.estimation.vehicle import VehicleEstimator
 from gcs.io import frames
 from gcs.io.clock import LoopClock
+from gcs.io.frame_time import FrameClock
 from gcs.io.natnet_client import MocapFrame, NatNetClient, PeekedBody
 from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
 from gcs.mission.throw import BallView
@@ -70,6 +72,12 @@ periods of controller.rate_hz (heartbeats, failsafes, a lost mocap)."""
 
 
 EVENTS_KEPT = 1000  # recent (t, event) pairs kept; stats.events.total counts them all
+
+BALL_SOURCE_REPORT_S = 5.0
+"""While the configured ball source (natnet.ball_source) finds nothing to read in the stream, the
+loop says so this often [s of loop time], naming what the stream does carry; and once after the
+first BALL_SOURCE_FIRST_S of frames."""
+BALL_SOURCE_FIRST_S = 2.0
 
 
 @dataclass
@@ -94,6 +102,14 @@ class LoopStats:
     """Newest frames of a tick that came off the frame rhythm (FRAME_RHYTHM_TOLERANCE), or with others:
     with controller.command_first, the tick sent its own command for them."""
     mocap_timeouts: int = 0
+    frames_by_arrival: int = 0
+    """Frames timed by their arrival, their server stamp unusable (else: by their mid-exposure stamp)."""
+    frame_clock_resets: int = 0
+    """Times the server-to-local clock offset was re-based (the server's stamps jumped or went back)."""
+    ball_markers_dropped: int = 0
+    """Unlabeled markers the marker tracker dropped as bad input (non-finite, absurd, over its bound)."""
+    ball_source_silent_s: float = 0.0
+    """Longest stretch [s] the configured ball source found nothing in the stream."""
     """Ticks on the idle deadline when ticking on mocap (no datagram for MOCAP_IDLE_PERIODS)."""
     latency_clock: str = ""
     """Where latency_ms starts: "kernel arrival" (receive timestamp) or "read" (the poll that read the frame)."""
@@ -123,10 +139,21 @@ class FlightLoop:
         self.controller = controller or Controller(config)
         self.ball = BallEstimator.from_config(config)
         self.vehicle = VehicleEstimator.from_config(config)
+        self.ball_source = config.natnet.ball_source
+        self.markers = MarkerTracker(marker_params(config), config.vehicle.g_mps2) \
+            if self.ball_source == "markers" else None
+        """The ball among the frame's unlabeled markers (natnet.ball_source: markers), else None."""
+        self.frame_clock = FrameClock()
+        """Frame times from the frames' own mid-exposure stamps (gcs.io.frame_time), not their arrival."""
+        self._time_note: str | None = None  # the frame-time fallback last said (said once per change)
+        self._ball_read_t: float | None = None  # frame time the ball source last found something
+        self._first_frame_t: float | None = None
+        self._source_said_t: float | None = None  # when the silent ball source was last reported
         self.flight_log = flight_log
         self.wall = wall
         self.stats = LoopStats()
         self.M_arena_mocap = frames.rotation_rows(config.natnet.arena_from_mocap, "natnet.arena_from_mocap")
+        self.M_arena_arr = np.array(self.M_arena_mocap, dtype=float)
         self.cmd_latency = config.controller.command_latency_s
         self.command_first = config.controller.command_first
         self.tick_interval_s = 1.0 / config.controller.rate_hz
@@ -146,8 +173,29 @@ class FlightLoop:
 
     # ------------------------------------------------------------------ inputs
 
-    def _ingest(self, frame: MocapFrame, t_arr: float) -> None:
-        """One frame; ``t_arr`` is its arrival time (the estimators subtract the known mocap latency)."""
+    def _frame_time(self, frame: MocapFrame, t_arr: float, now_s: float) -> float:
+        """The frame's time on the loop clock: its mid-exposure stamp through the server-to-local offset
+        (gcs.io.frame_time.FrameClock), so that frames bunched after a delivery stall keep their true
+        spacing; its arrival ``t_arr`` when the server gives no usable stamp (said once per change).
+        Like an arrival time, it is what the estimators subtract the known mocap latency from."""
+        ft = self.frame_clock.stamp(frame.exposure_server_s, t_arr)
+        if ft.reset:
+            self.stats.frame_clock_resets += 1
+            self.stats.events.append((now_s, f"mocap frame clock re-based: {ft.reason}"))
+            _log.warning("mocap frame clock re-based: %s", ft.reason)
+        if ft.source == "arrival":
+            self.stats.frames_by_arrival += 1
+        note = ft.reason if ft.source == "arrival" else None
+        if note != self._time_note:
+            self._time_note = note
+            text = (f"mocap frames timed by their arrival: {note}" if note is not None
+                    else "mocap frames timed by their mid-exposure stamps")
+            self.stats.events.append((now_s, text))
+            (_log.warning if note is not None else _log.info)(text)
+        return ft.t_s
+
+    def _ingest(self, frame: MocapFrame, t: float) -> None:
+        """One frame at its frame time ``t`` (the estimators subtract the known mocap latency)."""
         vb = frame.body("vehicle")
         if vb is not None:
             if not vb.tracking_valid:
@@ -156,17 +204,72 @@ class FlightLoop:
                 try:
                     p = frames.arena_point_from_mocap_rows(vb.position_m, self.M_arena_mocap)
                     R = frames.R_arena_flu_rows_from_mocap_quat(vb.orientation_xyzw, self.M_arena_mocap)
-                    self.vehicle.update_pose(t_arr, p, R)
-                    self._last_pose_t = t_arr
+                    self.vehicle.update_pose(t, p, R)
+                    self._last_pose_t = t
                 except ValueError:
                     self.stats.rejected_vehicle_poses += 1
+        if self.markers is not None:
+            if frame.markers:
+                self._ball_read_t = t
+            pts = frames.arena_from_mocap(np.array([m.position_m for m in frame.markers], dtype=float).reshape(-1, 3),
+                                          self.M_arena_arr)
+            upd = self.markers.update(t, pts)
+            self.stats.ball_markers_dropped += upd.dropped
+            for e in upd.events:
+                self.stats.events.append((t, e))
+            if upd.new_ball:
+                self.ball.reset()  # a new ball: its track starts from the tracker's window
+            for ts, p in upd.ball_samples:
+                self._ball_sample(ts, p)
+            return
         bb = frame.body("ball")
+        if bb is not None:
+            self._ball_read_t = t
         if bb is not None and bb.tracking_valid:
-            try:
-                p = frames.arena_point_from_mocap_rows(bb.position_m, self.M_arena_mocap)
-                self.ball.update(t_arr, p)
-            except ValueError:
-                self.stats.rejected_ball_samples += 1
+            self._ball_sample(t, frames.arena_point_from_mocap_rows(bb.position_m, self.M_arena_mocap))
+
+    def _ball_sample(self, t: float, p) -> None:
+        try:
+            self.ball.update(t, p)
+        except ValueError:
+            self.stats.rejected_ball_samples += 1
+
+    def _check_ball_source(self, now_s: float) -> None:
+        """Say when the configured ball source finds nothing to read: once after the first frames,
+        then every BALL_SOURCE_REPORT_S while it lasts, naming what the stream carries and the option
+        that would read it (a flight whose ball the stream sends otherwise must not hover in silence)."""
+        t = self._last_pose_t if self._last_pose_t is not None else None
+        if t is None:
+            return
+        if self._first_frame_t is None:
+            self._first_frame_t = t
+        since = self._ball_read_t if self._ball_read_t is not None else self._first_frame_t
+        silent = t - since
+        self.stats.ball_source_silent_s = max(self.stats.ball_source_silent_s, silent)
+        if silent < BALL_SOURCE_FIRST_S:
+            self._source_said_t = None
+            return
+        if self._source_said_t is not None and t - self._source_said_t < BALL_SOURCE_REPORT_S:
+            return
+        self._source_said_t = t
+        s = self.natnet.stream_summary()
+        bodies = ", ".join(f"{n or '?'} (#{i})" for i, n in s.rigid_bodies) or "none"
+        if self.ball_source == "markers":
+            what = "no unlabeled marker"
+            others = [f"{n or '#' + str(i)}" for i, n in s.rigid_bodies
+                      if i != self.natnet.body_ids.get("vehicle")]
+            hint = (f"; to read the ball from a rigid body, set natnet.ball_source: rigid_body and natnet.ball_body: "
+                    f"{others[0]}" if others else "")
+        else:
+            what = f"no rigid body {self.cfg.natnet.ball_body!r}"
+            hint = ("; to read the ball from them, set natnet.ball_source: markers"
+                    if s.unlabeled_markers_last_frame else "")
+        text = (f"natnet.ball_source is {self.ball_source}, but the stream has carried {what} for {silent:.1f} s; it "
+                f"carries rigid bodies: {bodies}, and {s.unlabeled_markers_last_frame} unlabeled markers{hint}")
+        self.stats.events.append((now_s, text))
+        # a warning where the stream carries what the other source would read; else (no ball yet, e.g. in
+        # the thrower's hand out of view) it is said as information
+        (_log.warning if hint else _log.info)(text)
 
     def _tick_input(self, now_s: float, ahead_s: float = 0.0) -> TickInput:
         link = self.link.state
@@ -217,7 +320,9 @@ class FlightLoop:
         if frames_in:
             self._keep_rhythm(frames_in)
         for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
-            self._ingest(f, t_arr)
+            self._ingest(f, self._frame_time(f, t_arr, now_s))
+        if frames_in:
+            self._check_ball_source(now_s)
         self.stats.frames += len(frames_in)
         self.stats.frames_coalesced += max(0, len(frames_in) - 1)
         # link state as of the previous tick: its I/O waits until after the command
@@ -364,6 +469,15 @@ class FlightLoop:
             rec["candidates"] = [dict(t=c.t_s, p=list(c.position), feasible=c.feasible, status=c.status)
                                  for c in out.timing.candidates]
         return rec
+
+
+def marker_params(config: Config) -> MarkerTrackerParams:
+    """The marker tracker's parameters: ball_markers.* from the config, the rest its defaults."""
+    bm = config.ball_markers
+    return MarkerTrackerParams(noise_std_m=bm.noise_std_m, min_frames=bm.min_frames, min_speed_mps=bm.min_speed_mps,
+                               gate_m=bm.gate_m, gate_max_m=max(MarkerTrackerParams.gate_max_m, bm.gate_m),
+                               max_fit_frames=max(MarkerTrackerParams.max_fit_frames, bm.min_frames),
+                               ball_expiry_s=bm.ball_expiry_s)
 
 
 def _follows(link_alive: bool, armed: bool, offboard: bool) -> bool:

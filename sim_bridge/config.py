@@ -75,7 +75,7 @@ class SimMocapConfig:
                                 "frames starts (positions off by 0.1-0.3 m, as with mislabelled markers)")
     ball_invalid_burst_frames: tuple[int, int] = setting((2, 10), "", 1, 1000, doc="burst length range [frames]")
     ball_as: str = setting(
-        "rigid_body", choices=("rigid_body", "marker"),
+        "marker", choices=("rigid_body", "marker"),
         doc="how the ball is streamed: rigid_body (a body named ball, id 2, sent tracking-invalid when unseen) "
             "or marker (as Motive streams a taped ball: one unlabeled entry of the labeled-marker list, model id "
             "0, params 0x12, size twice the ball radius, absent while unseen; no ball body is described)")

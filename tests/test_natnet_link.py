@@ -390,8 +390,8 @@ def test_server_41_precision_timestamp():
 def test_config_adapter_and_selectors():
     from gcs.config import NatNetConfig
 
-    cfg = client_config_from(NatNetConfig(ball_body="#2"), keepalive_period_s=0.5)
-    assert cfg.bodies == {"vehicle": "vehicle", "ball": 2}
+    cfg = client_config_from(NatNetConfig(ball_source="rigid_body", ball_body="#2"), keepalive_period_s=0.5)
+    assert cfg.bodies == {"vehicle": "vehicle", "ball": 2} and not cfg.unlabeled_markers
     assert cfg.server_host == "127.0.0.1" and cfg.command_port == 1510 and cfg.keepalive_period_s == 0.5
     assert parse_body_selector("#7") == 7 and parse_body_selector(" quad ") == "quad"
     with pytest.raises(ValueError):

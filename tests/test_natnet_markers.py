@@ -217,9 +217,11 @@ def test_config_switch_and_adapter():
     from gcs.config import NatNetConfig
 
     assert NatNetClientConfig().unlabeled_markers is False
-    assert client_config_from(NatNetConfig()).unlabeled_markers is False
-    cfg = client_config_from(NatNetConfig(ball_body="#2"), unlabeled_markers=True)
-    assert cfg.unlabeled_markers is True and cfg.bodies == {"vehicle": "vehicle", "ball": 2}
+    # the ball as a marker (the default: a real arena's taped ball): markers on, the vehicle the only body
+    cfg = client_config_from(NatNetConfig())
+    assert cfg.unlabeled_markers is True and cfg.bodies == {"vehicle": "vehicle"}
+    cfg = client_config_from(NatNetConfig(ball_source="rigid_body", ball_body="#2"))
+    assert cfg.unlabeled_markers is False and cfg.bodies == {"vehicle": "vehicle", "ball": 2}
     with pytest.raises(ValueError, match="unlabeled_markers"):
         NatNetClientConfig(unlabeled_markers="yes")  # type: ignore[arg-type]
 

@@ -12,8 +12,10 @@ from gcs.io.transport import MemoryNetwork
 from sim_bridge.quad import QuadInput, QuadState
 from sim_bridge.world import World
 
+# these tests read the ball as a rigid body (its tracking-valid flag carries the arena behaviours); the ball
+# as an unlabeled marker (the default) is tests/test_sim_markers.py
 QUIET = {"position_noise_m": 0.0, "ball_noise_m": 0.0, "attitude_noise_rad": 0.0,
-         "drop_probability": 0.0, "invalid_probability": 0.0}
+         "drop_probability": 0.0, "invalid_probability": 0.0, "ball_as": "rigid_body"}
 
 
 class MemGcs:

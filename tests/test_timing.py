@@ -7,6 +7,7 @@ import pytest
 
 from gcs.mission.timing import candidate_times, choose_interception_time
 from gcs.planning import VehicleLimits, Volume, plan_interception
+from gcs.planning.finish import plan_interception_with_stop
 
 LIM = VehicleLimits(3.0, 18.0, (60.0, 60.0, 60.0), 8.0, 9.81, math.radians(60))
 VOL = Volume((-3.0, -3.0, 0.3), (3.0, 3.0, 4.0))
@@ -119,10 +120,11 @@ def _run(scan, now):
 
 
 def _oracle(now, times, pos):
-    """Every candidate planned in full: the flyable times and their speed at impact."""
+    """Every candidate planned in full (with the stop after it checked, as the scan plans them): the
+    flyable times and their speed at impact."""
     feas = {}
     for t, q in zip(times, pos):
-        p = plan_interception(HP, Z, Z, q, t - now, LIM, VOL, "min_time_to_rest")
+        p = plan_interception_with_stop(HP, Z, Z, q, t - now, LIM, VOL, "min_time_to_rest")
         if p.ok:
             feas[float(t)] = float(np.linalg.norm(p.sample(t - now)[1]))
     return feas
@@ -131,8 +133,9 @@ def _oracle(now, times, pos):
 def test_each_scan_step_does_at_most_one_expensive_thing(monkeypatch):
     """A step is the candidates, or the screen and split search, or one full plan: never more."""
     calls = []
-    real_plan, real_split = timing_mod.plan_interception, timing_mod.split_feasible
-    monkeypatch.setattr(timing_mod, "plan_interception", lambda *a, **k: (calls.append("plan"), real_plan(*a, **k))[1])
+    real_plan, real_split = timing_mod.plan_interception_with_stop, timing_mod.split_feasible
+    monkeypatch.setattr(timing_mod, "plan_interception_with_stop",
+                        lambda *a, **k: (calls.append("plan"), real_plan(*a, **k))[1])
     monkeypatch.setattr(timing_mod, "split_feasible", lambda *a, **k: (calls.append("split"), real_split(*a, **k))[1])
     for strategy in STRATEGIES:
         for now, times, pos in _hard_throws(4):

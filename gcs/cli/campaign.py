@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from gcs.cli.sitl import profile_path, run_lockstep, write_json
-from gcs.config import ConfigError, config_with
+from gcs.config import ConfigError, config_with, config_with_settings
 from gcs.mission.timing import STRATEGIES
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
@@ -48,6 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also run sim_hard with each interception-time strategy (the README table)")
     p.add_argument("--out", default="runs/campaign", help="folder for the JSON summaries (default runs/campaign)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override a config field in every run (repeatable), e.g. --set mission.finish=arrive_hold")
 
 
 def plan_runs(only: str | None, strategies: bool) -> list[tuple[str, str | None]]:
@@ -61,9 +63,11 @@ def plan_runs(only: str | None, strategies: bool) -> list[tuple[str, str | None]
     return runs
 
 
-def run_one(profile: str, strategy: str | None, throws: int, seed: int, quiet: bool) -> dict:
-    """One lockstep run of a profile (optionally with another strategy); the sitl JSON summary."""
-    cfg = load_sitl_config(profile_path(profile))
+def run_one(profile: str, strategy: str | None, throws: int, seed: int, quiet: bool,
+            settings: tuple[str, ...] = ()) -> dict:
+    """One lockstep run of a profile (optionally with another strategy, and ``--set`` settings); the
+    sitl JSON summary."""
+    cfg = config_with_settings(load_sitl_config(profile_path(profile)), settings)
     if strategy is not None:
         cfg = config_with(cfg, mission__strategy=strategy)
     t0 = time.monotonic()
@@ -143,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         label = profile + (f" ({strategy})" if strategy else "")
         print(f"== {label}: {n} throws, seed {a.seed}", flush=True)
         try:
-            s = run_one(profile, strategy, n, a.seed, a.quiet)
+            s = run_one(profile, strategy, n, a.seed, a.quiet, tuple(a.settings))
         except ConfigError as exc:
             print(f"gcs campaign: {profile}: {exc}", file=sys.stderr)
             return 2
@@ -155,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['truth_feasible']} truth feasible ({r['truth_feasible_not_attempted']} of them not attempted), "
               f"{r['feasible_at_detection']} feasible at detection, {r['detected']}/{r['throws']} detected, "
               f"{r['wall_time_s']:.0f} s", flush=True)
-    write_json(out / "campaign.json", dict(seed=a.seed, rows=rows,
+    write_json(out / "campaign.json", dict(seed=a.seed, settings=list(a.settings), rows=rows,
                                            targets=dict(hits_among_attempted=HIT_TARGET, default_hit_target=0.99,
                                                         detection_tick_p99_ms=DETECTION_TICK_TARGET_MS)))
     print(table(rows))

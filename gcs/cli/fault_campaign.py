@@ -303,8 +303,14 @@ class Watch:
         (mocap: the stale track; MAVLink: the vehicle's offboard loss), plus two ticks."""
         c = self.cfg
         link = F.CATALOGUE[self.inj.fault].link
-        timeout = {"mocap": c.natnet.stale_timeout_s, "mavlink": c.sim.autopilot.com_of_loss_t_s}.get(link, 0.0)
+        timeout = {"mocap": self._stale_s(), "mavlink": c.sim.autopilot.com_of_loss_t_s}.get(link, 0.0)
         return timeout + 2 * self.tick_s
+
+    def _stale_s(self) -> float:
+        """How long the controller flies on without a vehicle track before its FAILSAFE: during an
+        interception natnet.intercept_bridge_s (a gap is flown on prediction), else natnet.stale_timeout_s."""
+        n = self.cfg.natnet
+        return max(n.stale_timeout_s, n.intercept_bridge_s) if self.inj.phase == "intercept" else n.stale_timeout_s
 
     def close(self, t: float) -> None:
         inj = self.inj
@@ -331,7 +337,7 @@ class Watch:
         r = inj.reaction
         s0, end = inj.start_s, inj.end_s
         tick = self.tick_s
-        stale = c.natnet.stale_timeout_s
+        stale = self._stale_s()
         if r == F.RIDES_THROUGH.key or r == F.BALL_LOST_RIDES.key:
             if self.adverse:
                 return False, "did not ride through: " + self._adverse_text(), None
@@ -667,7 +673,11 @@ class Director:
                 imp.rewrite = impair.mavlink_non_finite(rng, self.nan_log)
             imp.rewrite_probability = F.IMPAIR_PROBABILITY
         elif name in ("ball_untracked", "ball_absent"):
-            ball_id = dict(world.mocap.config.bodies)["ball"]
+            bodies = dict(world.mocap.config.bodies)
+            if "ball" not in bodies:
+                raise ValueError(f"fault {name} acts on the ball rigid body, but this flight streams the ball as a "
+                                 f"marker (sim.mocap.ball_as: marker): fly it with ball_as rigid_body")
+            ball_id = bodies["ball"]
             imp.rewrite = impair.natnet_hide_body(version, ball_id, absent=name == "ball_absent")
         elif name in ("mocap_frames_jump", "mocap_frames_restart"):
             before = self._frame_offset

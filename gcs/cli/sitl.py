@@ -35,7 +35,7 @@ from typing import Callable
 import numpy as np
 import yaml
 
-from gcs.config import DEFAULT_CONFIG_PATH, ConfigError, config_to_mapping, config_with
+from gcs.config import DEFAULT_CONFIG_PATH, ConfigError, config_to_mapping, config_with, config_with_settings
 from gcs.io.natnet_client import NatNetClient, client_config_from
 from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.io.transport import MemoryNetwork, free_udp_port
@@ -65,6 +65,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=None,
                    help="give up after this many seconds of flight time (default: 30 + 15 per throw)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="with --lockstep: override a config field (repeatable), e.g. --set mission.finish=arrive_hold")
     p.add_argument("--faults", metavar="PROFILE",
                    help="with --lockstep: inject the faults of this profile (configs/faults_*.yaml) and report "
                         "per fault whether its stated reaction was seen (no .tlog is written)")
@@ -163,6 +165,7 @@ class _Campaign:
         self.truth = truth  # TruthCheck (None: not checked)
         self.truth_feasible = self.hits_among_truth_feasible = 0
         self.truth_feasible_not_attempted = self.truth_feasible_refused_first_look = self.truth_unknown = 0
+        self.truth_feasible_lost_to_first_look = 0  # not attempted, refused at its only judgement
         self.quiet = quiet
         self.records = records  # Controller.throw_records_after: (the records after the first k, total made)
         self.by_time = by_time
@@ -189,7 +192,7 @@ class _Campaign:
         self.tick_max_ms: dict[str, float] = {}
         self.omega_max = omega_max_radps
         self.rates = dict(intercept_ticks=0, planned_over_ticks=0, flown_over_limit_ticks=0, best_effort_ticks=0,
-                          planned_max_radps=0.0, commanded_max_radps=0.0, commanded_over_ticks=0)
+                          planned_max_radps=0.0, commanded_max_radps=0.0, commanded_over_ticks=0, arrival_ticks=0)
 
     def _note_rates(self, out: TickOutput) -> None:
         """On interception ticks: the flown plan's peak rate up to t_hat and the roll/pitch rate
@@ -204,13 +207,14 @@ class _Campaign:
         r["commanded_over_ticks"] += commanded > self.omega_max + 1e-9
         r["flown_over_limit_ticks"] += "flying over the rate limit" in out.event
         r["best_effort_ticks"] += "best effort" in out.event
+        r["arrival_ticks"] += out.finish not in ("", "pass_through")  # flown on the mission.finish arrival
         r["planned_max_radps"] = max(r["planned_max_radps"], planned)
         r["commanded_max_radps"] = max(r["commanded_max_radps"], commanded)
 
     def rate_summary(self) -> dict:
         r = dict(self.rates, omega_max_radps=self.omega_max)
         n = max(r["intercept_ticks"], 1)
-        for k in ("planned_over", "commanded_over", "best_effort", "flown_over_limit"):
+        for k in ("planned_over", "commanded_over", "best_effort", "flown_over_limit", "arrival"):
             r[k + "_fraction"] = r[k + "_ticks"] / n
         return r
 
@@ -277,7 +281,11 @@ class _Campaign:
             self.truth_feasible += 1
             self.hits_among_truth_feasible += bool(r["hit"])
             self.truth_feasible_not_attempted += dec != "accepted"
-            self.truth_feasible_refused_first_look += bool(recs) and recs[0].decision == "refused"
+            # refused at the first look: a record that was judged again, or refused at its one judgement
+            first_refused = bool(recs) and (recs[0].judgements > 1 or recs[0].decision == "refused")
+            self.truth_feasible_refused_first_look += first_refused
+            self.truth_feasible_lost_to_first_look += (dec != "accepted" and bool(recs) and recs[0].judgements == 1
+                                                       and recs[0].decision == "refused")
         self.results.append(r)
         self.decisions[dec] += 1
         self.extra_detections += max(0, len(recs) - 1)
@@ -329,6 +337,7 @@ def _summary(camp: _Campaign, loop: FlightLoop, cfg: SitlConfig, mode: str, seed
         truth_feasible=camp.truth_feasible, hits_among_truth_feasible=camp.hits_among_truth_feasible,
         truth_feasible_not_attempted=camp.truth_feasible_not_attempted,
         truth_feasible_refused_first_look=camp.truth_feasible_refused_first_look,
+        truth_feasible_lost_to_first_look=camp.truth_feasible_lost_to_first_look,
         truth_unknown=camp.truth_unknown, truth_reaction_s=TRUTH_REACTION_S,
         hits=camp.hits, hits_among_attempted=camp.hits_among_attempted,
         hit_rate_among_attempted=(camp.hits_among_attempted / att) if att else None,
@@ -383,11 +392,6 @@ def _signing_summary(link, vehicle_link=None) -> dict | None:
     return out
 
 
-def _ball_from_markers(cfg: SitlConfig) -> bool:
-    """The client reports unlabeled markers when the controller takes the ball from them."""
-    return getattr(cfg.natnet, "ball_source", "rigid_body") == "markers"
-
-
 def _open_flight_log(path: str | None, cfg: SitlConfig):
     if not path:
         return None
@@ -416,8 +420,7 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     link = MavlinkLink.from_config(cfg, transport=net.endpoint(gcs_addr), owns_transport=True)  # key errors first
     link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl-lockstep"))
     natnet = NatNetClient(client_config_from(cfg.natnet, server_host=cfg.sim.mocap.server_ip,
-                                             command_port=world.mocap_address[1],
-                                             unlabeled_markers=_ball_from_markers(cfg)),
+                                             command_port=world.mocap_address[1]),
                           transport=net.endpoint(("127.0.0.1", 0)), open_multicast=lambda g, p, i: net.join(g, p))
     flight_log = _open_flight_log(log_path, cfg)
     loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
@@ -525,7 +528,7 @@ def run_realtime_sitl(cfg: SitlConfig, config_path: str | None, throws: int, see
     try:
         link = MavlinkLink.from_config(cfg)  # key errors before any file is made
         link.tlog = tlog = TlogWriter(new_log_path(cfg.mavlink.tlog_dir, ".tlog", prefix="sitl"))
-        natnet = NatNetClient(client_config_from(cfg.natnet, unlabeled_markers=_ball_from_markers(cfg)))
+        natnet = NatNetClient(client_config_from(cfg.natnet))
         loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=flight_log)
         camp = _Campaign(throws, quiet, loop.controller.throw_records_after, by_time=False,
                          omega_max_radps=cfg.vehicle.body_rate_max_radps, truth=TruthCheck(cfg))
@@ -593,6 +596,11 @@ def main(argv: list[str] | None = None) -> int:
                       f"{a.faults} names", file=sys.stderr)
             config_path = config_path or named
         cfg = load_sitl_config(config_path)
+        if a.settings:
+            if not a.lockstep:
+                raise ConfigError("--set needs --lockstep (the real-time simulator reads the config file: put the "
+                                  "setting there)")
+            cfg = config_with_settings(cfg, a.settings)
     except ConfigError as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2
@@ -668,12 +676,14 @@ def _print_summary(s: dict) -> None:
               f"{s['throws']} throws feasible"
               + (f" ({s['truth_unknown']} unknown)" if s.get("truth_unknown") else "")
               + f"; hits among them {s['hits_among_truth_feasible']}/{tf}; not attempted "
-              f"{s['truth_feasible_not_attempted']} (refused at first look {s['truth_feasible_refused_first_look']})")
+              f"{s['truth_feasible_not_attempted']} (refused at the first look {s['truth_feasible_refused_first_look']}, "
+              f"of them never judged again {s['truth_feasible_lost_to_first_look']})")
     b = s["body_rates"]
     print(f"body rates while intercepting (limit {b['omega_max_radps']:.1f} rad/s, {b['intercept_ticks']} ticks): "
           f"plan over the limit {100 * b['planned_over_fraction']:.1f}% (worst {b['planned_max_radps']:.2f}), "
           f"command over it {100 * b['commanded_over_fraction']:.1f}% (worst {b['commanded_max_radps']:.2f}); "
-          f"best effort {100 * b['best_effort_fraction']:.1f}%")
+          f"best effort {100 * b['best_effort_fraction']:.1f}%; on an arrival (mission.finish) "
+          f"{100 * b['arrival_fraction']:.1f}%")
 
 
 _LATENCY_FROM = {"kernel arrival": "arrival (kernel timestamp)", "read": "read"}

@@ -183,11 +183,15 @@ def parse_body_selector(selector: str | int) -> str | int:
 def client_config_from(natnet_config: object, **overrides: object) -> NatNetClientConfig:
     """Build the client config from `gcs.config.NatNetConfig`. Its `data_port`
     is the group's port in multicast; in unicast frames arrive on the command
-    socket and it is not bound. `overrides` replace fields of the result: the
-    caller passes ``unlabeled_markers=True`` when the ball comes as a marker
-    (the config's ball source is not read here)."""
+    socket and it is not bound. With `ball_source` markers the frames carry the
+    unlabeled markers and only the vehicle is a rigid-body role; with rigid_body
+    the ball is the body `ball_body`. `overrides` replace fields of the result."""
     c = natnet_config
     mode = str(getattr(c, "transport"))
+    markers = str(getattr(c, "ball_source")) == "markers"
+    bodies: dict[str, str | int] = {"vehicle": parse_body_selector(getattr(c, "vehicle_body"))}
+    if not markers:
+        bodies["ball"] = parse_body_selector(getattr(c, "ball_body"))
     kwargs: dict[str, object] = dict(
         server_host=getattr(c, "server_ip"),
         local_host=getattr(c, "local_ip"),
@@ -195,10 +199,8 @@ def client_config_from(natnet_config: object, **overrides: object) -> NatNetClie
         mode=mode,
         multicast_group=str(getattr(c, "multicast_group")),
         data_port=None if mode == "unicast" else int(getattr(c, "data_port")),
-        bodies={
-            "vehicle": parse_body_selector(getattr(c, "vehicle_body")),
-            "ball": parse_body_selector(getattr(c, "ball_body")),
-        },
+        bodies=bodies,
+        unlabeled_markers=markers,
     )
     kwargs.update(overrides)
     return NatNetClientConfig(**kwargs)  # type: ignore[arg-type]

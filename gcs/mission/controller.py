@@ -73,6 +73,7 @@ from gcs.mission.throw import BallView, EndReason, ThrowStatus, ThrowTracker
 from gcs.mission.timing import TimingChoice, TimingScan
 from gcs.planning import (InterceptionPlan, PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest,
                           plan_with_bounds, stopping_point, thrust_and_rates)
+from gcs.planning.finish import plan_arrival, plan_arrival_along
 from gcs.streaming_stats import RecentLog
 
 class Mode(enum.Enum):
@@ -135,6 +136,9 @@ class TickOutput:
     event: str = ""  # one-off happenings worth a log line (throw accepted / refused / abandoned)
     throw: ThrowStatus | None = None  # the throw lifecycle after this tick
     scan_step: int = 0  # > 0: this tick ran that step of an interception-time scan (detection or re-choice)
+    finish: str = ""
+    """INTERCEPT: "pass_through" (the paper's plan through the point at t_hat), or the mission.finish
+    arrival ("arrive_hold", "arrive_along") this tick flew; "" in other modes."""
     on_arrival: bool = False
     """Set by the loop: the command fields are what it sent when the frame arrived (the previous tick's
     law on this frame's attitude, ``controller.command_first``), not this tick's own command."""
@@ -165,6 +169,9 @@ FIXED_ZERO = CommandLaw("fixed")
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+
+FINISH_TEXT = {"arrive_hold": "arriving at rest before it", "arrive_along": "arriving along the ball's path"}
+"""How an interception ends where mission.finish's arrival can be flown (else: through the point at t_hat)."""
 
 WATCHING_MODES = (Mode.TAKEOFF, Mode.HOVER, Mode.RECOVER)
 """The airborne modes that watch for throws (and keep a scan running across their changes)."""
@@ -708,12 +715,16 @@ class Controller:
             return self._stop_intercept(inp, "interception time passed; coming to rest")
         a0 = self._a0(v)
         vol = self._plan_volume(v)  # one volume for every plan of this tick
+        arrival = None
         if timing is not None and timing.plan is not None and timing.planned_at_s == v.t_s:
-            plan = timing.plan  # made by the scan from this very state: fly it, do not plan twice
-            target = np.asarray(plan.target)
+            target = np.asarray(timing.plan.target)
+            arrival = self._arrival(v, a0, target, dt, vol)
+            plan = timing.plan if arrival is None else arrival  # made by the scan from this very state
         else:
             target = np.asarray(st.predict(np.array([m.t_hat_s])), dtype=float).reshape(3)
-            plan = plan_interception(v.position, v.velocity, a0, target, dt, self.limits, vol)
+            arrival = self._arrival(v, a0, target, dt, vol)
+            plan = arrival if arrival is not None else plan_interception(v.position, v.velocity, a0, target, dt,
+                                                                         self.limits, vol)
         event = ""
         best = shift = None
         split = plan.bounds if plan.flyable_over_rate else m.bounds
@@ -797,9 +808,31 @@ class Controller:
         if plan.bounds is not None:
             m.bounds = plan.bounds
         thrust, rates = self._command_from_plan(plan, v)
-        return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}", True, thrust,
+        finish = "pass_through" if plan is not arrival else self.cfg.mission.finish
+        how = "" if plan is not arrival else f": {FINISH_TEXT[finish]}"
+        return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}{how}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
-                          event=event)
+                          event=event, finish=finish)
+
+    def _arrival(self, v: VehicleEstimate, a0: np.ndarray, target: np.ndarray, dt: float,
+                 vol: Volume) -> InterceptionPlan | None:
+        """The finish (mission.finish) where it can be flown, else None (the paper's plan through the
+        point at t_hat). ``arrive_hold``: at rest at the interception point mission.finish_lead_s
+        before t_hat, then wait (forgives timing and along-track error); ``arrive_along``: at the
+        point at t_hat moving at mission.finish_along_mps along the ball's predicted velocity, after
+        at least the lead at that velocity. Inside the lead the arrival is asked only to end by t_hat."""
+        mc = self.cfg.mission
+        if mc.finish == "pass_through":
+            return None
+        lead = mc.finish_lead_s if dt > mc.finish_lead_s else 0.0
+        if mc.finish == "arrive_hold":
+            return plan_arrival(v.position, v.velocity, a0, target, dt, lead, self.limits, vol)
+        assert self.m.t_hat_s is not None
+        _, vb = self._throw.predict_states(np.array([self.m.t_hat_s]))
+        if not float(np.linalg.norm(vb[0])) > 0.0:
+            return None
+        return plan_arrival_along(v.position, v.velocity, a0, target, dt, lead, self.limits, vol,
+                                  v_along_mps=mc.finish_along_mps, direction=vb[0])
 
     def _slightly_over(self, plan: InterceptionPlan) -> bool:
         """Flyable only over the rate limit, by at most controller.over_rate_factor."""

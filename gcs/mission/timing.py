@@ -23,7 +23,11 @@ each bounded by about one 3D plan:
    the vehicle's), and only if nothing passes, in the next step, with the
    full limits;
 3. full 3D plans (volume and body rates) of the preferred candidates, one
-   per step, until one is flyable (at most ``max_tries`` per limit set). ``lowest_speed`` needs the speed at impact, which only a
+   per step, until one is flyable (at most ``max_tries`` per limit set). A plan
+   is flyable only if the stop that follows it, the rate-limited quickest stop
+   from its state at ``t_hat`` as RECOVER flies it, stays in the volume
+   (``gcs.planning.finish.plan_interception_with_stop``): the plan's own tail
+   after ``t_hat`` keeps no rate limit and is never flown. ``lowest_speed`` needs the speed at impact, which only a
    plan gives: it plans ``speed_samples`` candidates spread over the feasible
    range, then refines around the slowest by halving the spacing.
 
@@ -46,7 +50,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from gcs.planning import InterceptionPlan, VehicleLimits, Volume, plan_interception, reach_screen
+from gcs.planning import InterceptionPlan, VehicleLimits, Volume, reach_screen
+from gcs.planning.finish import plan_interception_with_stop
 from gcs.planning.spatial import split_feasible
 
 STRATEGIES = ("middle", "earliest", "lowest_speed", "largest_margin")
@@ -292,7 +297,7 @@ class TimingScan:
             target = self._pos[i] if predict is None else \
                 np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
             dt = float(self._times[i] - now_s)
-            plan = plan_interception(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
+            plan = plan_interception_with_stop(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
             self._tried.add(i)
             speed = float(np.linalg.norm(plan.sample(dt)[1])) if plan.ok else float("nan")
             self._plans[i] = (plan.ok, plan.status.value, speed)
