@@ -56,7 +56,7 @@ natnet:
   arena_from_mocap: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # 3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up); range [-1.0, 1.0]
   latency_s: 0.005  # known mocap latency, compensated by prediction; s; range [0.0, 0.2]
   stale_timeout_s: 0.1  # vehicle track older than this = mocap lost; s; range [0.005, 5.0]
-  intercept_bridge_s: 0.3  # during an interception, a vehicle track up to this old is flown on prediction (the estimator dead-reckons on the commands sent) before the mocap-loss failsafe takes over; elsewhere stale_timeout_s holds; s; range [0.0, 2.0]
+  prediction_bridge_s: 0.3  # in the air (take-off, hover, interception, recovery) a vehicle track up to this old is flown on prediction (the estimator dead-reckons on the commands sent) before the mocap-loss failsafe takes over: a 100-200 ms delivery stall must not end a throw; on the ground and in the failsafe stale_timeout_s holds; s; range [0.0, 2.0]
 
 # The tick: rate, latency compensation and the feedback terms around the planner.
 controller:
@@ -130,6 +130,8 @@ mission:
   finish: pass_through  # how an interception ends: pass_through = through the point at t_hat (the paper's); arrive_hold = at rest at the point finish_lead_s before t_hat, then wait, where the vehicle can (else pass_through); arrive_along = at the point at t_hat moving at finish_along_mps along the ball's path, after at least finish_lead_s at that speed, where it can (README: the finish); one of pass_through, arrive_hold, arrive_along
   finish_lead_s: 0.15  # arrive_hold / arrive_along: arrive this long before t_hat; s; range [0.0, 1.0]
   finish_along_mps: 0.5  # arrive_along: speed along the ball's predicted velocity at t_hat; m/s; range [0.0, 5.0]
+  rechoose_shift_m: 0.1  # an accepted t_hat is judged again once the predicted point at it has moved this far since it was chosen (0 = never); the new time replaces it only when it is clearly better (rechoose_edge_s); m; range [0.0, 10.0]
+  rechoose_edge_s: 0.1  # clearly better: the time being flown lies within this of an end of the new feasible range (or outside it), and the new time is at least this far from it; s; range [0.0, 2.0]
   rejudge: True  # a refused throw is judged again on the following ticks, on its estimate as it converges, while a candidate interception time is left (one scan step per tick, as the first look); false: the first judgement is final
   judge_position_std_m: 0.25  # a throw is first judged once the std of its predicted position at the middle of the candidate times (ball EKF covariance, drag included) is below this ...; m; range (0.0, 10.0]
   judge_wait_max_s: 0.1  # ... or once it has been in flight this long (it must not wait past its chance); s; range [0.0, 2.0]
@@ -199,6 +201,7 @@ sim:
     windup_s: 0.15  # hand: the wind-up accelerates the ball uniformly from rest to the release velocity over this time (ends at the release point); s; range [0.01, 2.0]
     after_landing: visible  # the ball after it comes down: lies visible on the floor, or is sent untracked (tracking-valid cleared, as Motive does for a ball under a net or out of view) from untracked_below_m until the next throw; one of visible, untracked
     untracked_below_m: 0.1  # untracked: the ball is lost once its centre falls below this height; m; range [0.0, 10.0]
+    first_throw_after_takeoff_s: -1.0  # < 0: the first throw waits, like the others, until the vehicle hovers; >= 0: the first throw starts (the ball taken in the hand, hold_s before release) this long after the vehicle first rises above 0.2 m, whether it hovers yet or not (throws during take-off and settling); s; range [-1.0, 600.0]
     hand_marker: False  # a marker on the thrower's hand, streamed unlabeled: it follows the hand before release (the wobble and wind-up of before_release: hand, else it waits at the release point), then decelerates from the release velocity within about 0.1 s and stays near the release point
   link:
     gcs_address: "127.0.0.1:14540"  # where the vehicle sends (a GCS listens with udpin)

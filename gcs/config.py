@@ -169,10 +169,11 @@ class NatNetConfig:
         doc="3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up)")
     latency_s: float = setting(0.005, "s", 0.0, 0.2, doc="known mocap latency, compensated by prediction")
     stale_timeout_s: float = setting(0.1, "s", 0.005, 5.0, doc="vehicle track older than this = mocap lost")
-    intercept_bridge_s: float = setting(
+    prediction_bridge_s: float = setting(
         0.3, "s", 0.0, 2.0,
-        doc="during an interception, a vehicle track up to this old is flown on prediction (the estimator "
-            "dead-reckons on the commands sent) before the mocap-loss failsafe takes over; elsewhere "
+        doc="in the air (take-off, hover, interception, recovery) a vehicle track up to this old is flown on "
+            "prediction (the estimator dead-reckons on the commands sent) before the mocap-loss failsafe takes "
+            "over: a 100-200 ms delivery stall must not end a throw; on the ground and in the failsafe "
             "stale_timeout_s holds")
 
     def validate(self, path: str) -> None:
@@ -324,6 +325,14 @@ class MissionConfig:
     finish_lead_s: float = setting(0.15, "s", 0.0, 1.0, doc="arrive_hold / arrive_along: arrive this long before t_hat")
     finish_along_mps: float = setting(0.5, "m/s", 0.0, 5.0,
                                       doc="arrive_along: speed along the ball's predicted velocity at t_hat")
+    rechoose_shift_m: float = setting(
+        0.1, "m", 0.0, 10.0,
+        doc="an accepted t_hat is judged again once the predicted point at it has moved this far since it was "
+            "chosen (0 = never); the new time replaces it only when it is clearly better (rechoose_edge_s)")
+    rechoose_edge_s: float = setting(
+        0.1, "s", 0.0, 2.0,
+        doc="clearly better: the time being flown lies within this of an end of the new feasible range (or "
+            "outside it), and the new time is at least this far from it")
     rejudge: bool = setting(True, doc="a refused throw is judged again on the following ticks, on its estimate as "
                                       "it converges, while a candidate interception time is left (one scan step "
                                       "per tick, as the first look); false: the first judgement is final")

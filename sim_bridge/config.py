@@ -141,6 +141,11 @@ class SimThrowerConfig:
             "next throw")
     untracked_below_m: float = setting(0.1, "m", 0.0, 10.0,
                                        doc="untracked: the ball is lost once its centre falls below this height")
+    first_throw_after_takeoff_s: float = setting(
+        -1.0, "s", -1.0, 600.0,
+        doc="< 0: the first throw waits, like the others, until the vehicle hovers; >= 0: the first throw "
+            "starts (the ball taken in the hand, hold_s before release) this long after the vehicle first rises "
+            "above 0.2 m, whether it hovers yet or not (throws during take-off and settling)")
     hand_marker: bool = setting(
         False, doc="a marker on the thrower's hand, streamed unlabeled: it follows the hand before release (the "
                    "wobble and wind-up of before_release: hand, else it waits at the release point), then "

@@ -42,11 +42,12 @@ class Reaction:
 R = Reaction
 RIDES_THROUGH = R("rides_through", "rides through: no failsafe, no mode change, the vehicle stays in offboard")
 FAILSAFE_RESUME = R("failsafe_resume",
-                    "FAILSAFE within natnet.stale_timeout_s + 2 ticks (natnet.intercept_bridge_s during an "
-                    "interception: flown on prediction until then; holds on the dead-reckoned state); "
+                    "FAILSAFE within natnet.stale_timeout_s + 2 ticks (in the air natnet.prediction_bridge_s: "
+                    "flown on prediction until then, and a shorter loss rides through; holds on the "
+                    "dead-reckoned state); "
                     "resumes within 2 ticks of the track's return")
 FAILSAFE_LAND = R("failsafe_land",
-                  "FAILSAFE within natnet.stale_timeout_s + 2 ticks (intercept_bridge_s while intercepting); LAND "
+                  "FAILSAFE within natnet.stale_timeout_s + 2 ticks (natnet.prediction_bridge_s in the air); LAND "
                   "command after "
                   "mission.failsafe_land_after_s without a track; the autopilot lands and disarms; a new "
                   "flight starts when mocap is back")
@@ -339,8 +340,8 @@ DETECTED_BY = {
 
 CONFIG_VALUES = {
     "rides_through": "natnet.stale_timeout_s, mavlink.heartbeat_timeout_s, sim.autopilot.com_of_loss_t_s",
-    "failsafe_resume": "natnet.stale_timeout_s, natnet.intercept_bridge_s, controller.rate_hz",
-    "failsafe_land": "natnet.stale_timeout_s, natnet.intercept_bridge_s, mission.failsafe_land_after_s",
+    "failsafe_resume": "natnet.stale_timeout_s, natnet.prediction_bridge_s, controller.rate_hz",
+    "failsafe_land": "natnet.stale_timeout_s, natnet.prediction_bridge_s, mission.failsafe_land_after_s",
     "server_timeout_land": "the server's client timeout (5 s), natnet.stale_timeout_s, mission.failsafe_land_after_s",
     "vehicle_failsafe_retake": "sim.autopilot.com_of_loss_t_s (COM_OF_LOSS_T), sim.autopilot.com_obl_rc_act",
     "vehicle_failsafe_lands": "sim.autopilot.com_of_loss_t_s, com_obl_rc_act, com_disarm_land_s",

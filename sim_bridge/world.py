@@ -217,6 +217,7 @@ class World:
         self.on_result: Callable[[ThrowResult], None] | None = None
         self._ready_since: float | None = None
         self._last_release_s = -math.inf
+        self._airborne_since_s: float | None = None  # when the vehicle first rose above READY_MIN_HEIGHT_M
 
         self._mocap_period_s = 1.0 / sm.rate_hz
         self._next_capture_s = 0.0
@@ -422,6 +423,15 @@ class World:
 
     def _auto_throw(self) -> None:
         if self.max_throws is not None and self.thrower.count >= self.max_throws:
+            return
+        first = self.cfg.sim.thrower.first_throw_after_takeoff_s
+        if first >= 0.0 and self.thrower.count == 0 and self._phase == "idle":
+            # the first throw at a set time after take-off, whether the vehicle hovers yet or not
+            s = self.quad.state
+            if self._airborne_since_s is None and not s.on_floor and s.position_m[2] > READY_MIN_HEIGHT_M:
+                self._airborne_since_s = self.t_s
+            if self._airborne_since_s is not None and self.t_s - self._airborne_since_s >= first - 1e-9:
+                self.throw_now()
             return
         if self._phase != "idle":
             self._ready_since = None

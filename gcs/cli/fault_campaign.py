@@ -307,10 +307,10 @@ class Watch:
         return timeout + 2 * self.tick_s
 
     def _stale_s(self) -> float:
-        """How long the controller flies on without a vehicle track before its FAILSAFE: during an
-        interception natnet.intercept_bridge_s (a gap is flown on prediction), else natnet.stale_timeout_s."""
+        """How long the controller flies on without a vehicle track before its FAILSAFE: in the air
+        natnet.prediction_bridge_s (a gap is flown on prediction), else natnet.stale_timeout_s."""
         n = self.cfg.natnet
-        return max(n.stale_timeout_s, n.intercept_bridge_s) if self.inj.phase == "intercept" else n.stale_timeout_s
+        return max(n.stale_timeout_s, n.prediction_bridge_s) if self.inj.phase in F.FLYING else n.stale_timeout_s
 
     def close(self, t: float) -> None:
         inj = self.inj
@@ -338,6 +338,8 @@ class Watch:
         s0, end = inj.start_s, inj.end_s
         tick = self.tick_s
         stale = self._stale_s()
+        if r == F.FAILSAFE_RESUME.key and end is not None and end - s0 < stale - tick:
+            r = inj.reaction = F.RIDES_THROUGH.key  # shorter than the bridge in the air: flown on prediction
         if r == F.RIDES_THROUGH.key or r == F.BALL_LOST_RIDES.key:
             if self.adverse:
                 return False, "did not ride through: " + self._adverse_text(), None

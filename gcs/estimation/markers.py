@@ -263,6 +263,14 @@ class MarkerTracker:
     def ball_track_id(self) -> int | None:
         return self._ball.id if self._ball is not None else None
 
+    COUNTERS = ("frames", "markers_seen", "dropped_markers", "bad_frames", "backwards_time_dropped", "ghosts_ignored",
+                "static_rejected", "slow_rejected", "non_ballistic_rejected", "candidates_refused", "confirmations",
+                "balls_ended")
+
+    def counters(self) -> dict[str, int]:
+        """Every counter by name (for summaries)."""
+        return {k: int(getattr(self, k)) for k in self.COUNTERS}
+
     # ------------------------------------------------------------ the frame
 
     def update(self, t_s: float, positions_m: object) -> TrackerUpdate:

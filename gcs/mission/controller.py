@@ -114,8 +114,8 @@ class TickInput:
     ball: BallView | None = None  # what the ball estimator says now (the throw lifecycle reads it)
     vehicle_age_s: float | None = None
     """Time since the last vehicle pose's frame [s] (None: none yet). ``vehicle_fresh`` is the loop's
-    natnet.stale_timeout_s rule; during an interception the controller flies on up to
-    natnet.intercept_bridge_s of silence on the dead-reckoned state."""
+    natnet.stale_timeout_s rule; in the air the controller flies on up to natnet.prediction_bridge_s
+    of silence on the dead-reckoned state."""
 
 
 @dataclass(frozen=True)
@@ -225,6 +225,8 @@ class _Memory:
     rejudge_reason: str = ""  # the handled throw's last refusal, while it waits to be judged again
     passed_by: int | None = None  # a throw seen while the vehicle could not take it (below the floor), said once
     detect_mode: str = ""  # the mode the handled throw was detected in
+    choice_target: np.ndarray | None = None  # the predicted point at t_hat when t_hat was last judged
+    rechosen: int = 0  # times an accepted t_hat was chosen again as clearly better
     intercept_throw: int | None = None  # the throw being intercepted
     abandoned: tuple[int, float] | None = None  # (throw, t_hat) of an interception given up before its time
     throws_done: int = 0
@@ -304,6 +306,7 @@ class Controller:
         self._throw: ThrowStatus = self.throws.update(None, 0.0)
         self._scan: TimingScan | None = None      # the detection scan in progress
         self._rescan: TimingScan | None = None    # a re-choice in progress during an interception
+        self._better: TimingScan | None = None    # a fresh judgement of a moved prediction (mission.rechoose_*)
         self._events: list[str] = []
         self._scan_start_s = 0.0  # tick at which the detection scan in progress started
         self._tick_scan_step = 0  # scan step made in this tick (0: none)
@@ -326,7 +329,7 @@ class Controller:
     def stats(self) -> dict:
         m = self.m
         return dict(detected=m.throws_done, feasible_at_detection=m.feasible, attempted=m.attempted,
-                    declined=m.declined, throws_seen=self.throws.throw_id)
+                    declined=m.declined, throws_seen=self.throws.throw_id, t_hat_rechosen=m.rechosen)
 
     @property
     def throw_records(self) -> list[ThrowRecord]:
@@ -548,15 +551,17 @@ class Controller:
         return hold(idle_reason)
 
     def _bridged(self, inp: TickInput) -> bool:
-        """A mocap gap during an interception, flown on prediction (natnet.intercept_bridge_s); said once
-        per gap. A stall of 100-200 ms (frames then bunched, truly stamped) must not end a throw that the
-        dead-reckoned state still carries."""
+        """A mocap gap in the air (take-off, hover, interception, recovery), flown on prediction
+        (natnet.prediction_bridge_s); said once per gap. A delivery stall of 100-200 ms (frames then
+        bunched, truly stamped) must not end a throw, nor the scan that judges one, while the
+        dead-reckoned state still carries the vehicle."""
         age = inp.vehicle_age_s
-        ok = (self.m.mode is Mode.INTERCEPT and inp.vehicle is not None and age is not None
-              and age <= self.cfg.natnet.intercept_bridge_s)
+        bridge = self.cfg.natnet.prediction_bridge_s
+        ok = ((self.m.mode in WATCHING_MODES or self.m.mode is Mode.INTERCEPT) and inp.vehicle is not None
+              and age is not None and age <= bridge)
         if ok and not self._bridging:
-            self._events.append(f"mocap silent for {1e3 * age:.0f} ms during the interception: flying on "
-                                f"prediction (up to {1e3 * self.cfg.natnet.intercept_bridge_s:.0f} ms)")
+            self._events.append(f"mocap silent for {1e3 * age:.0f} ms in {self.m.mode.value}: flying on "
+                                f"prediction (up to {1e3 * bridge:.0f} ms)")
         self._bridging = ok
         return ok
 
@@ -656,7 +661,9 @@ class Controller:
             m.t_hat_s = choice.t_hat_s
             m.intercept_throw = tid
             m.rejudge_reason = ""
+            m.choice_target = None if choice.plan is None else np.asarray(choice.plan.target, dtype=float)
             self._rescan = None
+            self._better = None
             text = (f"throw {tid} accepted: {choice.reason}"
                     + (f" (judgement {m.judgements}, {t - self._scan_start_s:.3f} s after the first)"
                        if m.judgements > 1 else ""))
@@ -767,6 +774,8 @@ class Controller:
             if choice is not None and choice.t_hat_s is not None and choice.plan is not None:
                 event = f"fixed time became infeasible ({plan.reason}); new {choice.reason}"
                 m.t_hat_s = choice.t_hat_s
+                m.choice_target = np.asarray(choice.plan.target, dtype=float)
+                self._better = None
                 timing = choice
                 if choice.planned_at_s == v.t_s:
                     plan, target = choice.plan, np.asarray(choice.plan.target)
@@ -807,12 +816,51 @@ class Controller:
                                f"interception abandoned: {plan.reason}")
         if plan.bounds is not None:
             m.bounds = plan.bounds
+        if self._rescan is None:
+            event = "; ".join(x for x in (event, self._choose_better(inp, target, vol)) if x)
         thrust, rates = self._command_from_plan(plan, v)
         finish = "pass_through" if plan is not arrival else self.cfg.mission.finish
         how = "" if plan is not arrival else f": {FINISH_TEXT[finish]}"
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {m.t_hat_s:.3f}{how}", True, thrust,
                           rates, plan=plan, t_hat_s=m.t_hat_s, target_m=tuple(map(float, target)), timing=timing,
                           event=event, finish=finish)
+
+    def _choose_better(self, inp: TickInput, target: np.ndarray, vol: Volume) -> str:
+        """Choose t_hat again when the prediction has moved: once the predicted point at t_hat is
+        mission.rechoose_shift_m from where it was when the time was chosen, a scan of the strategy's
+        own (one step per tick, beside the interception) judges the throw afresh; its time replaces
+        t_hat only if it is clearly better: the time being flown lies within mission.rechoose_edge_s of
+        an end of the new feasible range (or outside it) and the new time is that far from it. Not in
+        the last BEST_EFFORT_HORIZON_S x 2. The event text, or ""."""
+        m, mc = self.m, self.cfg.mission
+        assert m.t_hat_s is not None
+        if mc.rechoose_shift_m <= 0.0 or m.t_hat_s - inp.t_s < 2.0 * BEST_EFFORT_HORIZON_S:
+            self._better = None
+            return ""
+        if self._better is None:
+            if m.choice_target is None or float(np.linalg.norm(target - m.choice_target)) < mc.rechoose_shift_m:
+                return ""
+            self._better = self._new_scan(volume=vol)
+        choice = self._scan_step(self._better, inp)
+        if choice is None:
+            return ""
+        self._better = None
+        moved = float(np.linalg.norm(target - m.choice_target)) if m.choice_target is not None else 0.0
+        m.choice_target = np.asarray(target, dtype=float)  # judged for this prediction: again after a new move
+        feas = choice.feasible_times
+        if choice.t_hat_s is None or not feas:
+            return ""
+        edge = mc.rechoose_edge_s
+        marginal = not (feas[0] + edge <= m.t_hat_s <= feas[-1] - edge)
+        if not marginal or abs(choice.t_hat_s - m.t_hat_s) < edge:
+            return ""
+        old, m.t_hat_s = m.t_hat_s, choice.t_hat_s
+        m.rechosen += 1
+        if choice.plan is not None:
+            m.choice_target = np.asarray(choice.plan.target, dtype=float)
+        return (f"t_hat chosen again: the prediction moved {100 * moved:.0f} cm, t_hat {old - inp.t_s:.3f} s ahead "
+                f"lay at the edge of the feasible {feas[0] - inp.t_s:.3f}..{feas[-1] - inp.t_s:.3f} s; now "
+                f"{choice.reason}")
 
     def _arrival(self, v: VehicleEstimate, a0: np.ndarray, target: np.ndarray, dt: float,
                  vol: Volume) -> InterceptionPlan | None:
@@ -856,6 +904,7 @@ class Controller:
         m.t_hat_s = None
         m.intercept_throw = None
         self._rescan = None
+        self._better = None
         self._enter(Mode.RECOVER, inp.t_s, reason)
         return self._recover(inp)
 
@@ -1048,6 +1097,7 @@ class Controller:
         m.t_hat_s = None
         m.intercept_throw = None
         self._rescan = None
+        self._better = None
         m.failsafe_airborne = m.mode in (Mode.HOVER, Mode.INTERCEPT, Mode.RECOVER)
         if self._scan is not None and not m.rejudge_reason:
             self._record(m.handled_throw, inp.t_s, "lost", f"failsafe during the scan: {why}", None, self._scan)
