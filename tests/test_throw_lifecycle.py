@@ -213,3 +213,31 @@ def test_rules_from_the_config():
                             cfg.arena.volume_min_m[1] - cfg.mission.ball_arena_margin_m)
     with pytest.raises(ValueError):
         ThrowTracker(ThrowRules(0.0, 0.3, 0.05, (-6, -6), (6, 6)))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_judging_std_agrees_with_monte_carlo_propagation(seed):
+    """ThrowStatus.position_std_m (the first look's gate) against sampling: states drawn from the
+    snapshot's covariance over position, velocity and drag, each propagated with the drag model to the
+    middle of the candidate times; the root of the sample covariance's trace agrees within 15 %."""
+    from gcs.estimation.ball import propagate_ball
+    from gcs.mission.throw import ThrowStatus
+    rng = np.random.default_rng(seed)
+    p0 = np.array([4.0, 0.3, 1.6]) + rng.normal(0.0, 0.2, 3)
+    v0 = np.array([-4.5, -0.5, 5.5]) + rng.normal(0.0, 0.5, 3)
+    k = 0.08
+    A = rng.normal(size=(7, 7))
+    scale = np.array([0.003, 0.003, 0.003, 0.05, 0.05, 0.05, 0.06])
+    P = (A @ A.T / 7.0) * np.outer(scale, scale)  # a young track: the drag k least known
+    st = BallState(0.0, p0, v0, k, P)
+    status = ThrowStatus(0.0, ThrowPhase.IN_FLIGHT, 1, st)
+    floor, lead = 0.5, 0.05
+    sigma = status.position_std_m(0.0, floor, lead)
+    # the same middle time the gate uses (drag-free fall to the floor height from the snapshot)
+    t_end = (v0[2] + math.sqrt(v0[2] ** 2 + 2 * 9.81 * (p0[2] - floor))) / 9.81
+    t_mid = 0.5 * (lead + t_end)
+    x = rng.multivariate_normal(np.concatenate([p0, v0, [k]]), P, size=4000)
+    ends = np.array([propagate_ball(s[:3], s[3:6], max(s[6], 0.0), np.array([t_mid]), 9.81, 0.01)[0][0]
+                     for s in x])
+    mc = math.sqrt(float(np.trace(np.cov(ends.T))))
+    assert sigma == pytest.approx(mc, rel=0.15), (sigma, mc)

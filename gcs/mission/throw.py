@@ -106,8 +106,9 @@ class ThrowStatus:
         """Standard deviation [m] (root of the covariance's trace) of the predicted ball position at the
         middle of the candidate interception times: from ``t_s + min_lead_s`` until the ball falls below
         ``floor_height_m`` (drag-free estimate of that time). The snapshot's covariance over (position,
-        velocity, drag k) is carried linearly: dp = dp0 + dt dv0 - dt^2/2 |v| v dk (the drag term is
-        what a young track knows least). inf without a snapshot."""
+        velocity, drag k) is carried through the drag model's sensitivities, by central differences of
+        the predictor over velocity and k (position enters with the identity; the drag term is what a
+        young track knows least). inf without a snapshot."""
         st = self.snapshot
         if st is None:
             return math.inf
@@ -115,9 +116,20 @@ class ThrowStatus:
         age = t_s - st.t_s
         disc = vz * vz + 2.0 * self.g_mps2 * max(z - floor_height_m, 0.0)
         t_end = (vz + math.sqrt(disc)) / self.g_mps2  # from the snapshot, drag-free
-        dt = max(age + min_lead_s, 0.5 * (age + min_lead_s + t_end))
-        v = np.asarray(st.velocity, dtype=float)
-        J = np.hstack([np.eye(3), dt * np.eye(3), (-0.5 * dt * dt * float(np.linalg.norm(v)) * v).reshape(3, 1)])
+        dt = np.array([max(age + min_lead_s, 0.5 * (age + min_lead_s + t_end))])
+        p0, v0, k = np.asarray(st.position, float), np.asarray(st.velocity, float), float(st.drag)
+        J = np.zeros((3, 7))
+        J[:, :3] = np.eye(3)
+        h_v, h_k = 1e-3, 1e-3  # [m/s], [1/m]: the maps are smooth; steps far above round-off, far below sigma
+        for i in range(3):
+            dv = np.zeros(3)
+            dv[i] = h_v
+            hi = propagate_ball(p0, v0 + dv, k, dt, self.g_mps2, self.step_s)[0][0]
+            lo = propagate_ball(p0, v0 - dv, k, dt, self.g_mps2, self.step_s)[0][0]
+            J[:, 3 + i] = (hi - lo) / (2.0 * h_v)
+        hi = propagate_ball(p0, v0, k + h_k, dt, self.g_mps2, self.step_s)[0][0]
+        lo = propagate_ball(p0, v0, max(k - h_k, 0.0), dt, self.g_mps2, self.step_s)[0][0]
+        J[:, 6] = (hi - lo) / (k + h_k - max(k - h_k, 0.0))
         P = np.asarray(st.covariance, dtype=float)
         return float(math.sqrt(max(float(np.trace(J @ P @ J.T)), 0.0)))
 
