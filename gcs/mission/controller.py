@@ -6,8 +6,9 @@ planner is the paper's implicit feedback law. Around it:
 
 * Hover: near the hover point the time-optimal bang-bang law chatters (a
   limit cycle from switching on tiny errors), so inside a small capture
-  region the command comes from a linear law instead (critically damped PD on
-  position, thrust axis steered by attitude feedback). Outside it, and for
+  region the command comes from a linear law instead (a PID on position with a
+  triple pole, its integral a learnt acceleration offset; thrust axis steered by
+  attitude feedback). Outside it, and for
   take-off and return, ``plan_to_rest``. The two are switched with hysteresis.
 * Throws: the throw lifecycle (``gcs.mission.throw``) says whether a throw is
   in flight and gives its prediction; it survives tracking-invalid frames,
