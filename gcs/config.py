@@ -19,7 +19,19 @@ from typing import Any, ClassVar, Mapping
 import yaml
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CONFIG_PATH = REPO_ROOT / "configs" / "default.yaml"
+"""The source tree's root (meaningful in a checkout or an editable install only)."""
+
+
+def shipped_dir(name: str) -> Path:
+    """A top-level folder of the source tree that the wheel ships inside the package (``configs`` as
+    ``gcs/configs``, ``benchmarks`` as ``gcs/benchmarks``, see pyproject.toml): the installed copy when
+    there is one, else the source tree's folder (checkout, editable install)."""
+    packaged = Path(__file__).resolve().parent / name
+    return packaged if packaged.is_dir() else REPO_ROOT / name
+
+
+CONFIGS_DIR = shipped_dir("configs")
+DEFAULT_CONFIG_PATH = CONFIGS_DIR / "default.yaml"
 
 
 class ConfigError(ValueError):

@@ -2,7 +2,8 @@
 
 Every formula of the planner is written once, in plain Python on floats, and decorated with
 :func:`kernel`. With numba on (the default) the kernels are compiled to machine code on first use
-and cached on disk next to the sources (``cache=True``), so a second process only loads them;
+and cached on disk (``cache=True``: next to the sources, or the user's numba cache folder when the
+sources are read-only, see :func:`kernel`), so a second process only loads them;
 :func:`gcs.planning.warm_up` does that before arming, never the flight loop. With the standard
 ``NUMBA_DISABLE_JIT=1`` in the environment the decorator returns the Python function unchanged and
 the same source runs interpreted (slow, but the same arithmetic: the test suite runs a subset that
@@ -14,6 +15,8 @@ just as it does interpreted; the formulas guard every division instead.
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Any, Callable
 
 import numba
@@ -24,9 +27,41 @@ JIT_ENABLED: bool = not numba.config.DISABLE_JIT
 _ENTRIES: list[Any] = []
 
 
+_UNCACHED: list[str] = []
+
+
 def kernel(fn: Callable) -> Callable:
-    """Compile ``fn`` in nopython mode with the on-disk cache (or leave it Python with the JIT off)."""
-    return numba.njit(cache=True)(fn)
+    """Compile ``fn`` in nopython mode with the on-disk cache (or leave it Python with the JIT off).
+
+    numba caches next to the source when it can write there, else in the user's cache folder
+    (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``; ``NUMBA_CACHE_DIR`` overrides both): an install
+    into a read-only site-packages still caches. With neither writable numba refuses ``cache=True``
+    (RuntimeError at import); the kernel is then compiled uncached, said once on stderr.
+    """
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError as exc:
+        if "cannot cache" not in str(exc):
+            raise
+        if not _UNCACHED:
+            print(f"gcs: warning: {exc}: the planner kernels are compiled on every start (tens of seconds); "
+                  f"set NUMBA_CACHE_DIR to a writable folder", file=sys.stderr, flush=True)
+        _UNCACHED.append(fn.__qualname__)
+        return numba.njit(fn)
+
+
+def cache_location() -> str:
+    """Where numba keeps the compiled kernels (the entry kernels' cache folders), for messages."""
+    if _UNCACHED:
+        return "no cache (no writable cache folder; set NUMBA_CACHE_DIR)"
+    paths = [p for k in _ENTRIES if (p := getattr(getattr(k, "_cache", None), "_cache_path", None))]
+    if not paths:
+        return "numba's cache"
+    common = os.path.commonpath(paths)
+    if len(set(paths)) == 1:
+        return common
+    in_tree = all(os.path.basename(p) == "__pycache__" for p in paths)  # next to the sources
+    return os.path.join(common, "*", "__pycache__") if in_tree else os.path.join(common, "*")
 
 
 def entry(fn: Callable) -> Callable:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
-from gcs.config import ConfigError, load_config, setting
+from gcs.config import CONFIGS_DIR, ConfigError, load_config, setting
 
 DOWN = "down"
 UP = "up"
@@ -296,6 +296,17 @@ class FaultProfile:
             raise ConfigError(f"{path}.faults: a profile needs at least one fault")
         if self.gap_s[0] > self.gap_s[1]:
             raise ConfigError(f"{path}.gap_s (s) must be [low, high] with low <= high, got {list(self.gap_s)}")
+
+
+def resolve_profile(arg: str) -> str:
+    """A fault profile argument as a file: ``arg`` itself when it is one, else the shipped profile it names
+    (``faults_mocap``, ``faults_mocap.yaml`` or ``configs/faults_mocap.yaml`` from another folder, as an
+    installed package has no configs/ of the user's), else ``arg`` unchanged (for the loader's error)."""
+    p = Path(arg)
+    if p.is_file() or p.is_absolute() or (p.parent != Path(".") and p.parent != Path("configs")):
+        return arg
+    shipped = CONFIGS_DIR / (p.name if p.suffix == ".yaml" else p.name + ".yaml")
+    return str(shipped) if shipped.is_file() else arg
 
 
 def load_fault_profile(path: str | Path) -> FaultProfile:

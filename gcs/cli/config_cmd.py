@@ -34,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     path = a.check or a.check_faults
     try:
         if a.check_faults:
-            from sim_bridge.faults import load_fault_profile
+            from sim_bridge.faults import load_fault_profile, resolve_profile
+            path = resolve_profile(path)  # a shipped profile by name, from any folder
             load_fault_profile(path)
         else:
             load_sitl_config(path)

@@ -591,7 +591,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config_path = str(profile_path(a.profile)) if a.profile else a.config
         if a.faults:
-            from sim_bridge.faults import load_fault_profile, profile_config_path
+            from sim_bridge.faults import load_fault_profile, profile_config_path, resolve_profile
+            a.faults = resolve_profile(a.faults)  # a shipped profile by name, from any folder
             profile = load_fault_profile(a.faults)
             named = profile_config_path(a.faults, profile)
             if config_path and named is not None:

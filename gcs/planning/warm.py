@@ -1,19 +1,25 @@
 """Warm-up: compile (or load from the on-disk cache) every compiled kernel (the planner's, the
 ball predictor's) before arming.
 
-The first call of a numba kernel compiles it (seconds on a cold cache, milliseconds from the cache
-next to the sources); :func:`warm_up` makes those first calls, through the public API with the
+The first call of a numba kernel compiles it (seconds on a cold cache, milliseconds from numba's
+on-disk cache, see :func:`gcs.jit.kernel`); :func:`warm_up` makes those first calls, through the public API with the
 argument types the flight code uses, so that no compilation ever happens inside the flight loop.
 """
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
 from dataclasses import dataclass
+from typing import Callable, TextIO
 
 import numpy as np
 
-from gcs.jit import JIT_ENABLED, entries
+from gcs.jit import JIT_ENABLED, cache_location, entries
+
+PROGRESS_AFTER_S = 1.0
+"""A warm-up taking longer than this [s] is compiling, not loading from the cache: it shows its progress."""
 
 
 @dataclass(frozen=True)
@@ -29,8 +35,13 @@ class WarmUp:
         return f"planner warm-up {self.seconds:.2f} s ({self.kernels} entry kernels, jit {jit})"
 
 
-def warm_up() -> WarmUp:
+def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
     """Run every public planner entry point once (compiling each kernel, or loading it from the cache).
+
+    A warm-up that compiles (the first run after an install or a change, tens of seconds) says so on
+    ``progress`` (True, the default: stderr; a stream; None or False: silent): once it has taken longer
+    than :data:`PROGRESS_AFTER_S`, a flushed line as each step starts, with the share done; one that
+    loads from the cache is silent.
 
     Raises RuntimeError if an entry kernel was not compiled by it (a path the warm-up misses
     would compile in flight).
@@ -39,28 +50,82 @@ def warm_up() -> WarmUp:
     from gcs.planning import axis, spatial
     from gcs.planning.limits import VehicleLimits, Volume
 
+    if progress is True:
+        progress = sys.stderr
+    progress = progress or None
     t0 = time.perf_counter()
     z = np.zeros(3)
-    axis.to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)
-    axis.intercept(0.0, 0.0, 0.0, 0.2, 0.5, -4.0, 6.0, 50.0)
-    axis.reachable_interval(0.0, 0.0, 0.0, 0.5, -4.0, 6.0, 50.0)
-    axis.reachable_interval(np.zeros(2), 0.0, 0.0, 0.5, -4.0, 6.0, 50.0)
-    axis.to_rest_duration(np.zeros(2), 0.0, 0.0, 1.0, -4.0, 6.0, 50.0)
-    res = axis.intercept_batch(np.zeros(2), 0.0, 0.0, 0.2, 0.5, -4.0, 6.0, 50.0)
-    axis.maneuver_from_batch(res, 0, 0.0, 0.0, 0.0, 50.0)
     lim = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(60.0, 60.0, 60.0), omega_max=12.0, tilt_max=1.0)
     vol = Volume((-3.0, -3.0, 0.2), (3.0, 3.0, 4.0))
     p0 = np.array([0.0, 0.0, 1.5])
-    for criterion in spatial.CRITERIA:
-        spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol, criterion)
-        spatial.plan_interception(p0, z, z, p0 + [1.2, 0.3, -0.4], 0.5, lim, None, criterion)
-    spatial.plan_interception(p0, z, z, p0 + [5.0, 0.0, 0.0], 0.3, lim)
-    rest = spatial.plan_to_rest(p0, np.array([1.0, 0.0, 0.0]), z, p0, lim, vol)
-    spatial.plan_with_bounds(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, spatial.axis_bounds(0.7, 0.6, lim), lim, vol)
-    spatial.split_feasible(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)
-    spatial.reach_screen(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)
-    propagate_ball(p0, np.array([1.0, 0.0, 3.0]), 0.05, np.array([0.3, -0.1]))  # the ball predictor's kernel
-    spatial.max_body_rate(rest.axes, lim.g, 0.3)
+    made: dict = {}
+
+    def interceptions() -> None:
+        for criterion in spatial.CRITERIA:
+            spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol, criterion)
+            spatial.plan_interception(p0, z, z, p0 + [1.2, 0.3, -0.4], 0.5, lim, None, criterion)
+        spatial.plan_interception(p0, z, z, p0 + [5.0, 0.0, 0.0], 0.3, lim)
+
+    steps: list[tuple[str, Callable[[], object]]] = [
+        ("axis.to_rest", lambda: axis.to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)),
+        ("axis.intercept", lambda: axis.intercept(0.0, 0.0, 0.0, 0.2, 0.5, -4.0, 6.0, 50.0)),
+        ("axis.reachable_interval", lambda: axis.reachable_interval(0.0, 0.0, 0.0, 0.5, -4.0, 6.0, 50.0)),
+        ("axis.reachable_interval (batch)",
+         lambda: axis.reachable_interval(np.zeros(2), 0.0, 0.0, 0.5, -4.0, 6.0, 50.0)),
+        ("axis.to_rest_duration", lambda: axis.to_rest_duration(np.zeros(2), 0.0, 0.0, 1.0, -4.0, 6.0, 50.0)),
+        ("axis.intercept_batch",
+         lambda: made.update(res=axis.intercept_batch(np.zeros(2), 0.0, 0.0, 0.2, 0.5, -4.0, 6.0, 50.0))),
+        ("axis.maneuver_from_batch", lambda: axis.maneuver_from_batch(made["res"], 0, 0.0, 0.0, 0.0, 50.0)),
+        ("spatial.plan_interception", interceptions),
+        ("spatial.plan_to_rest",
+         lambda: made.update(rest=spatial.plan_to_rest(p0, np.array([1.0, 0.0, 0.0]), z, p0, lim, vol))),
+        ("spatial.plan_with_bounds",
+         lambda: spatial.plan_with_bounds(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, spatial.axis_bounds(0.7, 0.6, lim),
+                                          lim, vol)),
+        ("spatial.split_feasible",
+         lambda: spatial.split_feasible(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)),
+        ("spatial.reach_screen",
+         lambda: spatial.reach_screen(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)),
+        ("ball predictor",  # the ball predictor's kernel
+         lambda: propagate_ball(p0, np.array([1.0, 0.0, 3.0]), 0.05, np.array([0.3, -0.1]))),
+        ("spatial.max_body_rate", lambda: spatial.max_body_rate(made["rest"].axes, lim.g, 0.3)),
+    ]
+    n = len(steps)
+    lock = threading.Lock()
+    state = {"said": False, "done": False, "i": 0}
+
+    def say(line: str) -> None:
+        print(f"planner warm-up: {line}", file=progress, flush=True)
+
+    def step_line() -> str:
+        i = state["i"]
+        return f"{100 * i // n:3d} % ({i}/{n} done) compiling {steps[i][0]}, {time.perf_counter() - t0:.1f} s so far"
+
+    def compiling() -> None:  # still running after PROGRESS_AFTER_S: compiling, not loading; say so
+        with lock:
+            if not state["done"] and not state["said"]:
+                state["said"] = True
+                say(f"compiling the planner kernels (the first run after an install or a change, tens of seconds; "
+                    f"cached in {cache_location()} for the next runs)")
+                say(step_line())
+
+    timer = threading.Timer(PROGRESS_AFTER_S, compiling)
+    timer.daemon = True
+    if progress is not None:
+        timer.start()
+    try:
+        for i, (_name, step) in enumerate(steps):
+            with lock:
+                state["i"] = i
+                if state["said"] and i:
+                    say(step_line())
+            step()
+    finally:
+        timer.cancel()
+        with lock:
+            state["done"] = True
+            if state["said"]:
+                say(f"100 % compiled in {time.perf_counter() - t0:.1f} s")
     missing = [k.py_func.__qualname__ for k in entries() if JIT_ENABLED and not k.signatures]
     if missing:
         raise RuntimeError(f"planner warm-up left kernels uncompiled: {missing}")
