@@ -221,6 +221,8 @@ class FlightLoop:
                 self.ball.reset()  # a new ball: its track starts from the tracker's window
             for ts, p in upd.ball_samples:
                 self._ball_sample(ts, p)
+            if upd.new_ball:
+                self.ball.vouch_flight()  # judged ballistic by the tracker: no second wait for a window
             return
         bb = frame.body("ball")
         if bb is not None:

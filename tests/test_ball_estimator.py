@@ -473,3 +473,32 @@ def test_off_grid_offsets_are_one_partial_float_rk4_step_from_the_grid_point_bef
             s = _rk4_floats(*s, k, 9.81, sign * (abs(d) - j * step))
             assert np.allclose(gp, s[:3], rtol=1e-12, atol=1e-12)
             assert np.allclose(gv, s[3:], rtol=1e-12, atol=1e-12)
+
+
+def test_a_track_the_marker_tracker_vouches_for_is_in_flight_at_once_and_still_judged_later():
+    """vouch_flight: a ball the marker tracker judged ballistic on its own window is in flight one
+    sample after its backlog, not after the estimator's own window has filled (ball.flight_window_s);
+    once that window is long enough, the window test judges it as any track, and a track that then
+    moves like a hand (a steady 15 m/s^2 push) is no longer in flight."""
+    rng = np.random.default_rng(3)
+    times = np.arange(0.0, 0.4, 0.005)
+    _, tr = flight(0.08, times)
+    z = tr[:, :3] + rng.normal(0.0, 0.001, tr[:, :3].shape)
+    plain, vouched = est0(), est0()
+    feed(plain, times[:5], z[:5])
+    feed(vouched, times[:5], z[:5])
+    vouched.vouch_flight()
+    feed(plain, times[5:6], z[5:6])
+    feed(vouched, times[5:6], z[5:6])
+    assert vouched.in_flight and not plain.in_flight
+    feed(plain, times[6:40], z[6:40])
+    feed(vouched, times[6:40], z[6:40])
+    assert vouched.in_flight and plain.in_flight  # the window test agrees once it can judge
+    # a vouched track that stops being ballistic: a push the drag model does not have
+    hand = est0()
+    t = np.arange(0.0, 0.3, 0.005)
+    p = np.column_stack([1.0 + 2.0 * t + 7.5 * t * t, np.zeros_like(t), 1.5 + 0.5 * t]) + rng.normal(0, 0.001, (len(t), 3))
+    feed(hand, t[:5], p[:5])
+    hand.vouch_flight()
+    feed(hand, t[5:], p[5:])
+    assert not hand.in_flight

@@ -273,6 +273,7 @@ class BallEstimator:
         self._nis_mean = math.inf
         self._window: deque[tuple[float, np.ndarray]] = deque()
         self._in_flight = False                 # this track's free-flight verdict (kept while unjudgeable)
+        self._vouched = False                   # this track was judged ballistic by the marker tracker
         self._last_flight: tuple[float, float, float] | None = None  # (t, k, var k) last judged in flight
         self.outliers = 0       #: samples gated as outliers (all tracks)
         self.reinits = 0        #: tracks started after the first one
@@ -335,6 +336,8 @@ class BallEstimator:
         elif len(self._window) >= c.flight_min_samples and \
                 self._window[-1][0] - self._window[0][0] >= 0.8 * c.flight_window_s:
             self._in_flight = self._window_is_ballistic()
+        elif self._vouched:
+            self._in_flight = True  # judged ballistic by the marker tracker on its own window (vouch_flight)
         # else: too few recent samples to judge: keep the verdict
         if self._in_flight:
             self._last_flight = (st.t_s, st.drag, float(st.covariance[6, 6]))
@@ -370,6 +373,18 @@ class BallEstimator:
         return self._state
 
     # ------------------------------------------------------------ write side
+
+    def vouch_flight(self) -> None:
+        """The current track is a ball in free flight, as the marker tracker judged it on a window of
+        its own (gcs.estimation.markers: a quadratic fit that agrees with gravity within the noise's
+        statistics). Until this track's own window is long enough to judge (ball.flight_window_s), that
+        verdict stands, so a throw is not judged ~60 ms after the tracker found it; from then on the
+        window test judges as for any track. A new track (a restart) is not vouched for."""
+        if self._mode in (_STARTING, _TRACKING):
+            self._vouched = True
+            if self._mode == _TRACKING and self._nis_mean <= self.config.flight_nis_max \
+                    and self._state is not None and float(self._state.position[2]) > self.config.landed_height_m:
+                self._in_flight = True
 
     def reset(self) -> None:
         """Forget the track (counters are kept)."""
@@ -437,6 +452,7 @@ class BallEstimator:
         self._nis_mean = math.inf
         self._window.clear()
         self._in_flight = False
+        self._vouched = False
         self._t_last = t
         self.accepted += 1
         if z[2] <= self.config.landed_height_m:
