@@ -283,7 +283,9 @@ class FlightLoop:
                  and now_s - self._last_pose_t <= self.cfg.natnet.stale_timeout_s)
         est = None
         # past the last pose the estimate is dead-reckoned on the commands; it expires when FAILSAFE stops using it
-        horizon = self.cfg.natnet.stale_timeout_s + self.cfg.mission.failsafe_land_after_s
+        # (the FAILSAFE may begin as late as natnet.prediction_bridge_s, in the air)
+        n = self.cfg.natnet
+        horizon = max(n.stale_timeout_s, n.prediction_bridge_s) + self.cfg.mission.failsafe_land_after_s
         expired = self._last_pose_t is not None and now_s - self._last_pose_t > horizon
         if self.vehicle.has_track and not expired:
             s = self.vehicle.state_at(now_s + self.cmd_latency + ahead_s)
