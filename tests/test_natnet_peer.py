@@ -126,6 +126,7 @@ def test_pypi_client_reads_sim_bridge(tmp_path, transport):
         "sim:\n  mocap:\n"
         f"    command_port: {cmd_port}\n    rate_hz: {RATE_HZ}\n    drop_probability: 0.0\n"
         f"    transport: {transport}\n    data_port: {data_port}\n    multicast_ttl: 0\n"
+        "    ball_as: rigid_body\n"  # the two-body stream check_stream reads (the ball as a marker: test_sim_markers)
         f"  link:\n    gcs_address: \"127.0.0.1:{mav_port}\"\n")
     proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--config", str(cfg), "--duration", "20",
                              "--throws", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
