@@ -19,10 +19,10 @@ from sim_bridge.world import World
 class LockstepFlight:
     """World + FlightLoop on one virtual clock; hits from the world's truth."""
 
-    def __init__(self, cfg, throws: int = 0) -> None:
+    def __init__(self, cfg, throws: int = 0, seed: int = 1, keep_outputs: bool = False) -> None:
         self.cfg = cfg
         self.net = MemoryNetwork()
-        self.world = World(cfg, network=self.net, max_throws=throws, seed=1, results_file="")
+        self.world = World(cfg, network=self.net, max_throws=throws, seed=seed, results_file="")
         self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint(parse_address(cfg.sim.link.gcs_address)),
                                             owns_transport=True)
         self.natnet = NatNetClient(client_config_from(cfg.natnet, command_port=self.world.mocap_address[1]),
@@ -30,6 +30,7 @@ class LockstepFlight:
         self.loop = FlightLoop(cfg, self.natnet, self.link, Controller(cfg, throws=throws))
         self.t = 0.0
         self.events: list[str] = []
+        self.outputs: list | None = [] if keep_outputs else None  # every tick's output, when asked for
 
     def run(self, seconds: float, until=None):
         dt = 1.0 / self.cfg.controller.rate_hz
@@ -38,6 +39,8 @@ class LockstepFlight:
             self.t += dt
             self.world.step_until(self.t)
             out = self.loop.tick(self.t)
+            if self.outputs is not None:
+                self.outputs.append(out)
             if out.event:
                 self.events.append(out.event)
             if until is not None and until(out):

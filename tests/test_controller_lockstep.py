@@ -8,44 +8,16 @@ import numpy as np
 import pytest
 
 from sim_bridge.config import default_sitl_config
-from gcs.io.mavlink import MavlinkLink
-from gcs.io.natnet_client import NatNetClient, client_config_from
-from gcs.io.transport import MemoryNetwork
-from gcs.loop import FlightLoop
-from gcs.mission.controller import Controller, Mode
+from gcs.mission.controller import Mode
+from lockstep_flight import LockstepFlight
 from sim_bridge.vehicle_link import parse_address
-from sim_bridge.world import World
 
 
-class Rig:
+class Rig(LockstepFlight):
+    """The lockstep flight, every tick's output kept."""
+
     def __init__(self, throws=0, seed=1, cfg=None):
-        self.cfg = cfg = cfg or default_sitl_config()
-        self.net = MemoryNetwork()
-        self.world = World(cfg, network=self.net, max_throws=throws, seed=seed, results_file="")
-        self.link = MavlinkLink.from_config(cfg, transport=self.net.endpoint(parse_address(cfg.sim.link.gcs_address)),
-                                            owns_transport=True)
-        self.natnet = NatNetClient(client_config_from(cfg.natnet, command_port=self.world.mocap_address[1]),
-                                   transport=self.net.endpoint(("127.0.0.1", 0)))
-        self.loop = FlightLoop(cfg, self.natnet, self.link, Controller(cfg, throws=throws))
-        self.t = 0.0
-        self.outputs = []
-
-    def run(self, seconds, until=None):
-        dt = 1.0 / self.cfg.controller.rate_hz
-        end = self.t + seconds
-        while self.t < end:
-            self.t += dt
-            self.world.step_until(self.t)
-            out = self.loop.tick(self.t)
-            self.outputs.append(out)
-            if until is not None and until(out):
-                return out
-        return None
-
-    def close(self):
-        self.link.close()
-        self.natnet.close()
-        self.world.close()
+        super().__init__(cfg or default_sitl_config(), throws=throws, seed=seed, keep_outputs=True)
 
 
 @pytest.fixture
