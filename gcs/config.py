@@ -188,6 +188,12 @@ class NatNetConfig:
             "over: a 100-200 ms delivery stall must not end a throw; on the ground and in the failsafe "
             "stale_timeout_s holds")
 
+    @property
+    def airborne_stale_s(self) -> float:
+        """How old the vehicle track may grow in the air before the mocap-loss FAILSAFE [s]: the
+        prediction bridge, never less than the staleness rule."""
+        return max(self.stale_timeout_s, self.prediction_bridge_s)
+
     def validate(self, path: str) -> None:
         _check_rotation(self.arena_from_mocap, f"{path}.arena_from_mocap")
         check_multicast_address(self.multicast_group, f"{path}.multicast_group")

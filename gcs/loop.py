@@ -102,6 +102,7 @@ class LoopStats:
     """Newest frames of a tick that came off the frame rhythm (FRAME_RHYTHM_TOLERANCE), or with others:
     with controller.command_first, the tick sent its own command for them."""
     mocap_timeouts: int = 0
+    """Ticks on the idle deadline when ticking on mocap (no datagram for MOCAP_IDLE_PERIODS)."""
     frames_by_arrival: int = 0
     """Frames timed by their arrival, their server stamp unusable (else: by their mid-exposure stamp)."""
     frame_clock_resets: int = 0
@@ -110,7 +111,6 @@ class LoopStats:
     """Unlabeled markers the marker tracker dropped as bad input (non-finite, absurd, over its bound)."""
     ball_source_silent_s: float = 0.0
     """Longest stretch [s] the configured ball source found nothing in the stream."""
-    """Ticks on the idle deadline when ticking on mocap (no datagram for MOCAP_IDLE_PERIODS)."""
     latency_clock: str = ""
     """Where latency_ms starts: "kernel arrival" (receive timestamp) or "read" (the poll that read the frame)."""
     latency_ms: QuantileSketch = field(default_factory=QuantileSketch)
@@ -240,7 +240,7 @@ class FlightLoop:
         """Say when the configured ball source finds nothing to read: once after the first frames,
         then every BALL_SOURCE_REPORT_S while it lasts, naming what the stream carries and the option
         that would read it (a flight whose ball the stream sends otherwise must not hover in silence)."""
-        t = self._last_pose_t if self._last_pose_t is not None else None
+        t = self._last_pose_t
         if t is None:
             return
         if self._first_frame_t is None:
@@ -284,8 +284,7 @@ class FlightLoop:
         est = None
         # past the last pose the estimate is dead-reckoned on the commands; it expires when FAILSAFE stops using it
         # (the FAILSAFE may begin as late as natnet.prediction_bridge_s, in the air)
-        n = self.cfg.natnet
-        horizon = max(n.stale_timeout_s, n.prediction_bridge_s) + self.cfg.mission.failsafe_land_after_s
+        horizon = self.cfg.natnet.airborne_stale_s + self.cfg.mission.failsafe_land_after_s
         expired = self._last_pose_t is not None and now_s - self._last_pose_t > horizon
         if self.vehicle.has_track and not expired:
             s = self.vehicle.state_at(now_s + self.cmd_latency + ahead_s)

@@ -310,7 +310,7 @@ class Watch:
         """How long the controller flies on without a vehicle track before its FAILSAFE: in the air
         natnet.prediction_bridge_s (a gap is flown on prediction), else natnet.stale_timeout_s."""
         n = self.cfg.natnet
-        return max(n.stale_timeout_s, n.prediction_bridge_s) if self.inj.phase in F.FLYING else n.stale_timeout_s
+        return n.airborne_stale_s if self.inj.phase in F.FLYING else n.stale_timeout_s
 
     def close(self, t: float) -> None:
         inj = self.inj
