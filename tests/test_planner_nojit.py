@@ -1,10 +1,12 @@
-"""The same planner source with the compiler switched off (NUMBA_DISABLE_JIT=1) passes the tests.
+"""The planner's source with numba switched off (NUMBA_DISABLE_JIT=1) passes a subset of the planner tests.
 
-The kernels are plain Python decorated for numba (gcs.planning._jit); with the standard switch
-off they run interpreted. A subset of the planner tests -- the Ruckig differential test, the
-closed forms, bad input, the regime and batch checks, the 3D plan properties, the search's pieces
-and best effort -- runs here in a subprocess with the switch set, so both ways of running the
-source are tested in every run.
+Every compiled kernel is plain Python decorated by ``gcs.jit.kernel``; with the standard switch set
+the decorator returns the function unchanged and the same source runs interpreted. With the switch
+set, this test checks that ``gcs.jit.JIT_ENABLED`` is False, then runs in a subprocess the Ruckig
+differential test, the closed forms, bad input, the 3D plan properties, the compiled search's
+pieces and best effort, and two regime checks (random problems cover every regime, batches equal
+the scalar answers): both ways of running the planner's source are tested in every run. The ball
+predictor's kernels are not in the subset.
 """
 
 from __future__ import annotations

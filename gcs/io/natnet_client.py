@@ -1,11 +1,15 @@
 """NatNet client: the mocap adapter at the edge of the GCS.
 
-It owns no thread and never blocks: the caller's tick calls `poll(now_s)`,
-which drives the handshake (NAT_CONNECT -> NAT_SERVERINFO -> NAT_REQUEST_MODELDEF
--> NAT_MODELDEF), sends NAT_KEEPALIVE every `keepalive_period_s`, drains every
-datagram waiting on its sockets and returns the decoded frames. Time is
-injected (`now_s`) and so are the datagram transports, so tests run the whole
-client on an in-memory network or on real loopback sockets.
+It owns no thread and never blocks. A tick reads in two steps so that a frame
+can be answered before it is decoded: `receive(now_s)` drains every datagram
+waiting on its sockets, decoding nothing; `peek(datagrams, role)` reads one
+rigid body of the newest frame in place (the loop's command first answers the
+frame with it); `take(datagrams, now_s)` decodes them, drives the handshake
+(NAT_CONNECT -> NAT_SERVERINFO -> NAT_REQUEST_MODELDEF -> NAT_MODELDEF), sends
+NAT_KEEPALIVE every `keepalive_period_s` and returns the decoded frames.
+`poll(now_s)` is `take(receive(now_s))`. Time is injected (`now_s`) and so are
+the datagram transports, so tests run the whole client on an in-memory network
+or on real loopback sockets.
 
 Where frames arrive (`mode`):
 
@@ -31,9 +35,11 @@ Poses stay in the mocap frame (Motive: Y-up); `gcs.io.frames` converts them.
 Bad datagrams are dropped and counted, never raised.
 
 Unlabeled markers (a thrown ball is one: DESIGN.md section 11) are reported in
-`MocapFrame.markers` when `NatNetClientConfig.unlabeled_markers` is set (off by
-default: the frame path stays as cheap as it was). Which list of the frame
-holds them depends on the bitstream version:
+`MocapFrame.markers` when `NatNetClientConfig.unlabeled_markers` is set. The
+field is off by default (the frame path then costs nothing for them), and
+`client_config_from` sets it whenever `natnet.ball_source` is markers, the
+GCS's default. Which list of the frame holds them depends on the bitstream
+version:
 
 * 3.0 and later: the labeled-marker list. An entry is unlabeled when its params
   have bit 0x10 set or its model id (high 16 bits of the id) is 0 (`sMarker`,
