@@ -58,9 +58,9 @@ def test_file_errors(tmp_path):
     assert cfg.vehicle.a_max_mps2 == 20.0 and cfg.arena == default_config().arena
 
 
-def test_readme_config_reference_is_current():
-    readme = (DEFAULT_CONFIG_PATH.parent.parent / "README.md").read_text()
-    assert config_reference(SitlConfig) in readme, "README config reference is stale: regenerate it from config_reference()"
+def test_docs_config_reference_is_current():
+    doc = (DEFAULT_CONFIG_PATH.parent.parent / "docs" / "config.md").read_text()
+    assert config_reference(SitlConfig) in doc, "docs/config.md is stale: regenerate it from config_reference()"
 
 
 def test_config_with_overrides_and_validates():

@@ -299,7 +299,7 @@ def test_loop_clock_absorbs_steps_and_keeps_stalls():
         LoopClock(0.005, 0.001)
 
 
-# --------------------------------------------------------------------------- profiles and the README
+# --------------------------------------------------------------------------- profiles and the docs
 
 def test_shipped_profiles_load_and_cover_the_catalogue():
     paths = sorted((REPO / "configs").glob("faults_*.yaml"))
@@ -329,10 +329,10 @@ def test_bad_profiles_name_the_field(tmp_path, entry, needle):
     assert needle in str(e.value)
 
 
-def test_readme_failsafe_table_and_profile_reference_are_current():
-    readme = (REPO / "README.md").read_text()
-    assert F.failsafe_table() in readme, "README table of failsafes is stale: regenerate (gcs config --faults)"
-    assert config_reference(F.FaultProfile) in readme, "README fault profile reference is stale"
+def test_docs_failsafe_table_and_profile_reference_are_current():
+    design, config = ((REPO / "docs" / name).read_text() for name in ("design.md", "config.md"))
+    assert F.failsafe_table() in design, "docs/design.md table of failsafes is stale: regenerate (gcs config --faults)"
+    assert config_reference(F.FaultProfile) in config, "docs/config.md fault profile reference is stale"
 
 
 def test_world_reboot_restarts_the_autopilot_silently_then_from_zero():
