@@ -51,6 +51,7 @@ from gcs.io import frames
 from gcs.io.clock import LoopClock
 from gcs.io.frame_time import FrameClock
 from gcs.io.natnet_client import MocapFrame, NatNetClient, PeekedBody
+from gcs.io.vehicle import VehicleLink
 from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
 from gcs.mission.throw import BallView
 from gcs.streaming_stats import QuantileSketch, RecentLog
@@ -129,10 +130,11 @@ def percentiles(xs: list | QuantileSketch, qs=(50, 99)) -> dict:
 
 
 class FlightLoop:
-    """Estimators + controller between a NatNet client and a MAVLink link."""
+    """Estimators + controller between a NatNet client and a vehicle link."""
 
-    def __init__(self, config: Config, natnet: NatNetClient, link, controller: Controller | None = None,
-                 flight_log=None, wall: WallClock = time.perf_counter, log_every: int = 1) -> None:
+    def __init__(self, config: Config, natnet: NatNetClient, link: VehicleLink,
+                 controller: Controller | None = None, flight_log=None, wall: WallClock = time.perf_counter,
+                 log_every: int = 1) -> None:
         self.cfg = config
         self.natnet = natnet
         self.link = link

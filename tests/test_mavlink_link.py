@@ -25,8 +25,8 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m2  # noqa: E402
 
 from gcs.config import config_from_mapping  # noqa: E402
-from gcs.io.mavlink import (LinkSettings, MavlinkLink, PX4_CUSTOM_MAIN_MODE_OFFBOARD,  # noqa: E402
-                            VehicleLinkState, read_parameters)
+from gcs.io.mavlink import LinkSettings, MavlinkLink, VehicleLinkState, read_parameters  # noqa: E402
+from gcs.io.px4 import MAIN_MODE_OFFBOARD as PX4_CUSTOM_MAIN_MODE_OFFBOARD  # noqa: E402
 from gcs.io.thrust_map import ThrustMap  # noqa: E402
 from gcs.io.transport import MemoryNetwork, UdpTransport, free_udp_port  # noqa: E402
 

@@ -21,6 +21,7 @@ import sys
 import time
 
 from gcs.config import ConfigError, load_config
+from gcs.io.vehicle import VehicleLink
 
 EXIT_PREFLIGHT_REFUSED = 3
 
@@ -131,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def preflight(cfg, link, skip: bool) -> bool:
+def preflight(cfg, link: VehicleLink, skip: bool) -> bool:
     """Read the parameters, print them beside the config's limits; False when the flight is refused.
 
     Raises SigningMismatchError when signing is why the vehicle does not answer."""
