@@ -3,8 +3,12 @@
 - ``quad``, ``ball``, ``thrower``: pure physics, steppable with an explicit dt.
 - ``autopilot``: PX4's commander as PX4 documents it: modes, arming, offboard, failsafes, auto-disarm (pure);
   ``px4_params``: the PX4 parameters it reports and acts on (``sim.autopilot``).
-- ``vehicle_link``: MAVLink 2 endpoint (pymavlink codec) over a DatagramTransport.
-- ``mocap_server``: NatNet server (``gcs.io.natnet`` codec).
+- ``vehicle_link``: MAVLink 2 endpoint (pymavlink codec; PX4's parameter encoding in ``param_encoding``)
+  over a DatagramTransport.
+- ``mocap_server``: NatNet server, with the simulator's own codec (``natnet_encoder`` out,
+  ``natnet_requests`` in), written apart from ``gcs.io.natnet`` so that each checks the other.
+- ``sim_frames``: the simulator's own frame conversions (arena/FLU, NED/FRD, mocap), apart from
+  ``gcs.io.frames`` for the same reason.
 - ``world``: owns all of them on one clock. In-process::
 
       net = MemoryNetwork()                      # or omit: real loopback UDP

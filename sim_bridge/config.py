@@ -15,8 +15,8 @@ from typing import Any, ClassVar, Mapping
 
 from gcs.config import (Config, ConfigError, check_multicast_address, config_from_mapping, default_config, load_config,
                         section, setting)
-from gcs.io.natnet import ENCODABLE_VERSIONS
 from gcs.io.signing import PX4_UNSIGNED_ALLOWLIST, message_ids
+from sim_bridge.natnet_encoder import ENCODABLE_VERSIONS
 
 
 def _check_range(section: object, path: str, *names: str) -> None:

@@ -15,8 +15,8 @@ does is counted in :attr:`ImpairedTransport.counters`, so a campaign can say
 how many datagrams each fault touched.
 
 The datagram makers below build the faulty datagrams: they speak NatNet
-through :mod:`gcs.io.natnet` and MAVLink through pymavlink, the codecs both
-ends use.
+through the simulator's own encoder (:mod:`sim_bridge.natnet_encoder`, whose
+frames they rewrite) and MAVLink through pymavlink.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from typing import Callable, Deque, Iterable
 import numpy as np
 from pymavlink.dialects.v20 import common as mav2
 
-from gcs.io import natnet
 from gcs.io.transport import Address, TimestampedTransport
+from sim_bridge import natnet_encoder as wire
 
 Clock = Callable[[], float]
 Rewrite = Callable[[bytes], "bytes | None"]
@@ -271,7 +271,7 @@ NATNET_HEADER_BYTES = 4
 def natnet_renumber(offset: int) -> Rewrite:
     """Frames get ``frame_number + offset`` (Motive renumbered or restarted); other messages pass."""
     def rewrite(data: bytes) -> bytes | None:
-        if natnet.peek_message_id(data) != natnet.MessageId.FRAMEOFDATA or len(data) < 8:
+        if wire.message_id(data) != wire.MessageId.FRAMEOFDATA or len(data) < 8:
             return None
         (n,) = _FRAME_NUMBER.unpack_from(data, NATNET_HEADER_BYTES)
         new = max(min(n + offset, 2 ** 31 - 1), 0)
@@ -281,20 +281,10 @@ def natnet_renumber(offset: int) -> Rewrite:
     return rewrite
 
 
-def _natnet_frame(data: bytes, version: natnet.Version) -> natnet.FrameOfData | None:
-    if natnet.peek_message_id(data) != natnet.MessageId.FRAMEOFDATA:
-        return None
-    try:
-        msg = natnet.decode(data, version)
-    except natnet.NatNetDecodeError:
-        return None
-    return msg if isinstance(msg, natnet.FrameOfData) else None
-
-
-def natnet_hide_body(version: natnet.Version, body_id: int, absent: bool) -> Rewrite:
+def natnet_hide_body(version: wire.Version, body_id: int, absent: bool) -> Rewrite:
     """The body is sent untracked (tracking-valid cleared, as Motive does) or left out of the frame."""
     def rewrite(data: bytes) -> bytes | None:
-        f = _natnet_frame(data, version)
+        f = wire.read_frame(data, version)
         if f is None:
             return None
         if absent:
@@ -302,19 +292,19 @@ def natnet_hide_body(version: natnet.Version, body_id: int, absent: bool) -> Rew
         else:
             bodies = tuple(dataclasses.replace(b, params=b.params & ~0x01) if b.body_id == body_id else b
                            for b in f.rigid_bodies)
-        return natnet.encode(dataclasses.replace(f, rigid_bodies=bodies), version)
+        return wire.encode_frame(dataclasses.replace(f, rigid_bodies=bodies), version)
     return rewrite
 
 
 NATNET_BODY_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw", "mean_error")
 
 
-def natnet_non_finite(version: natnet.Version, rng: np.random.Generator, log: list | None = None) -> Rewrite:
+def natnet_non_finite(version: wire.Version, rng: np.random.Generator, log: list | None = None) -> Rewrite:
     """One numeric field of the frame (a body's position, quaternion or mean error, or the
     frame timestamp) becomes NaN, +inf or -inf; the frame is re-encoded as it is (the codec
     carries non-finite floats: the receiver must judge them). ``log`` collects (field, value)."""
     def rewrite(data: bytes) -> bytes | None:
-        f = _natnet_frame(data, version)
+        f = wire.read_frame(data, version)
         if f is None or not f.rigid_bodies:
             return None
         value = NON_FINITE[int(rng.integers(0, 3))]
@@ -334,7 +324,7 @@ def natnet_non_finite(version: natnet.Version, rng: np.random.Generator, log: li
             name = f"body {b.body_id} {NATNET_BODY_FIELDS[fi]}"
         if log is not None:
             log.append((name, value))
-        return natnet.encode(out, version)
+        return wire.encode_frame(out, version)
     return rewrite
 
 

@@ -7,14 +7,16 @@ NAT_FRAMEOFDATA: in unicast to every connected client (as Motive does in
 unicast mode), in multicast to one group and port whoever listens (Motive's
 default, 239.255.42.99:1511), from a second socket whose interface, TTL and
 loopback are set for it. It speaks bitstreams 3.0, 3.1, 4.0, 4.1 and 4.2
-(`gcs.io.natnet.ENCODABLE_VERSIONS`) and answers what OptiTrack's SDK clients
+(`sim_bridge.natnet_encoder.ENCODABLE_VERSIONS`) and answers what OptiTrack's SDK clients
 ask on connecting (FrameRate, AnalogSamplesPerMocapFrame, Bitstream, echo
 requests, discovery); other requests get NAT_UNRECOGNIZED_REQUEST with the
 server's sender block, as Motive replies.
 
 It knows no physics: the world hands it poses already in the mocap frame
-(Y-up, like Motive's default); the axis mapping lives in `gcs.io.frames`. The
-wire format is `gcs.io.natnet`, the same codec the GCS client uses.
+(Y-up, like Motive's default; the world maps them with `sim_bridge.sim_frames`).
+The bytes are the simulator's own (`sim_bridge.natnet_encoder` out,
+`sim_bridge.natnet_requests` in), written apart from the GCS client's codec so
+that the two check each other.
 
 Non-blocking: the owner calls `service(now_s)` from its loop. Garbage or
 truncated datagrams are dropped and counted, never raised.
@@ -27,8 +29,9 @@ import struct
 from dataclasses import dataclass
 from typing import Sequence
 
-from gcs.io import natnet
 from gcs.io.transport import Address, DatagramTransport, UdpTransport, is_multicast
+from sim_bridge import natnet_encoder as wire
+from sim_bridge import natnet_requests as req
 
 
 @dataclass(frozen=True)
@@ -37,9 +40,9 @@ class MocapServerConfig:
 
     host: str = "127.0.0.1"
     command_port: int = 1510
-    version: natnet.Version = (4, 1)
+    version: wire.Version = (4, 1)
     app_name: str = "Motive"
-    app_version: natnet.Version4 = (3, 1, 0, 0)
+    app_version: wire.Version4 = (3, 1, 0, 0)
     bodies: tuple[tuple[str, int], ...] = (("vehicle", 1), ("ball", 2))
     """(name, id) of every rigid body the server describes and streams."""
     clock_frequency_hz: int = 10_000_000
@@ -62,9 +65,9 @@ class MocapServerConfig:
     """NAT_CONNECTs from further addresses are refused (counted unexpected)."""
 
     def __post_init__(self) -> None:
-        if tuple(self.version) not in natnet.ENCODABLE_VERSIONS:
+        if tuple(self.version) not in wire.ENCODABLE_VERSIONS:
             raise ValueError(
-                f"MocapServerConfig.version must be one of {natnet.ENCODABLE_VERSIONS}, got {self.version!r}"
+                f"MocapServerConfig.version must be one of {wire.ENCODABLE_VERSIONS}, got {self.version!r}"
             )
         names = [n for n, _ in self.bodies]
         ids = [i for _, i in self.bodies]
@@ -93,8 +96,8 @@ class BodyPose:
     """A rigid body's pose for one frame, in the mocap frame (Y-up)."""
 
     name: str
-    position_m: natnet.Vec3
-    orientation_xyzw: natnet.Quat = (0.0, 0.0, 0.0, 1.0)
+    position_m: wire.Vec3
+    orientation_xyzw: wire.Quat = (0.0, 0.0, 0.0, 1.0)
     tracking_valid: bool = True
     mean_error_m: float = 0.0
 
@@ -131,7 +134,7 @@ class MocapServer:
         frames (default: a UDP socket set up for the configured interface and
         TTL). Injected transports stay the caller's."""
         self.config = config
-        self._version: natnet.Version = (int(config.version[0]), int(config.version[1]))
+        self._version: wire.Version = (int(config.version[0]), int(config.version[1]))
         self._owned: list[DatagramTransport] = []
         if transport is None:
             transport = UdpTransport((config.host, config.command_port))
@@ -166,7 +169,7 @@ class MocapServer:
         return self.address[1]
 
     @property
-    def version(self) -> natnet.Version:
+    def version(self) -> wire.Version:
         return self._version
 
     @property
@@ -185,25 +188,25 @@ class MocapServer:
         return MocapServerCounters(**self._c)
 
     @property
-    def sender(self) -> natnet.Sender:
-        return natnet.Sender(self.config.app_name, self.config.app_version, (self._version[0], self._version[1], 0, 0))
+    def sender(self) -> wire.Sender:
+        app_version = tuple(int(x) for x in self.config.app_version)
+        return wire.Sender(self.config.app_name, app_version, (self._version[0], self._version[1], 0, 0))  # type: ignore[arg-type]
 
     @property
-    def server_info(self) -> natnet.ServerInfo:
+    def server_info(self) -> wire.ServerInfo:
         c = self.config
         group = tuple(int(x) for x in (c.multicast_group or "239.255.42.99").split("."))
-        connection = natnet.ConnectionInfo(
-            high_res_clock_frequency_hz=c.clock_frequency_hz,
+        connection = wire.ConnectionInfo(
+            clock_frequency_hz=c.clock_frequency_hz,
             data_port=c.data_port if c.multicast else self.port,  # unicast frames leave from the command socket
-            is_multicast=c.multicast,
+            multicast=c.multicast,
             multicast_group=group,  # type: ignore[arg-type]
         )
-        s = self.sender
-        return natnet.ServerInfo(s.app_name, s.app_version, s.natnet_version, connection)
+        return wire.ServerInfo(self.sender, connection)
 
     @property
-    def model(self) -> natnet.ModelDef:
-        return natnet.ModelDef(tuple(natnet.RigidBodyDescription(name, body_id) for name, body_id in self.config.bodies))
+    def model(self) -> wire.ModelDef:
+        return wire.ModelDef(tuple(wire.RigidBodyDescription(name, body_id) for name, body_id in self.config.bodies))
 
     # -- loop --------------------------------------------------------------
 
@@ -228,7 +231,7 @@ class MocapServer:
                 self._c["clients_timed_out"] += 1
 
     def send_frame(self, bodies: Sequence[BodyPose], t_s: float, transmit: bool = True,
-                   markers: Sequence[natnet.LabeledMarker] = ()) -> int:
+                   markers: Sequence[wire.LabeledMarker] = ()) -> int:
         """Stream one NAT_FRAMEOFDATA with `bodies` at server time `t_s` [s]: to
         the multicast group, or to every connected client. With `transmit`
         False the frame is numbered but lost on the wire (clients see the gap).
@@ -240,14 +243,15 @@ class MocapServer:
             raise ValueError(f"send_frame: t_s must be finite and >= 0 s, got {t_s!r}")
         labeled = tuple(markers)
         for m in labeled:
-            if not isinstance(m, natnet.LabeledMarker) or not all(math.isfinite(float(v)) for v in m.position_m):
-                raise ValueError(f"send_frame: markers must be natnet.LabeledMarker with a finite position, got {m!r}")
+            if not isinstance(m, wire.LabeledMarker) or not all(math.isfinite(float(v)) for v in m.position_m):
+                raise ValueError(f"send_frame: markers must be natnet_encoder.LabeledMarker with a finite position, "
+                                 f"got {m!r}")
         rigid = []
         for b in bodies:
             if b.name not in self._ids:
                 raise ValueError(f"send_frame: unknown body {b.name!r}; configured: {sorted(self._ids)}")
             rigid.append(
-                natnet.RigidBody(
+                wire.RigidBody(
                     body_id=self._ids[b.name],
                     position_m=tuple(float(v) for v in b.position_m),  # type: ignore[arg-type]
                     orientation_xyzw=tuple(float(v) for v in b.orientation_xyzw),  # type: ignore[arg-type]
@@ -258,21 +262,21 @@ class MocapServer:
         self._frame_number += 1
         ticks = int(round(t_s * self.config.clock_frequency_hz))
         extra: dict[str, int] = {}
-        if natnet.layout(self._version).precision_timestamp:
+        if self._version >= (4, 1):  # the precision (PTP) timestamp: whole seconds, fraction in 2**-32 s
             whole = int(math.floor(t_s))
             frac = min(int((t_s - whole) * 2**32), 2**32 - 1)
             extra = {"precision_timestamp_s": whole & 0xFFFFFFFF, "precision_timestamp_frac": frac}
-        frame = natnet.FrameOfData(
+        frame = wire.Frame(
             frame_number=self._frame_number,
             rigid_bodies=tuple(rigid),
             labeled_markers=labeled,
             timestamp_s=float(t_s),
-            camera_mid_exposure_ticks=ticks,
-            camera_data_received_ticks=ticks,
+            mid_exposure_ticks=ticks,
+            data_received_ticks=ticks,
             transmit_ticks=ticks,
             **extra,
         )
-        data = natnet.encode(frame, self._version)
+        data = wire.encode_frame(frame, self._version)
         self._last_frame = data
         if not transmit:
             self._c["frames_withheld"] += 1
@@ -324,43 +328,43 @@ class MocapServer:
 
     def _handle(self, data: bytes, addr: Address, now_s: float) -> None:
         try:
-            decoded = natnet.decode_datagram(data, self._version)
-        except natnet.NatNetDecodeError:
+            parsed = req.parse_request(data)
+        except req.NatNetRequestError:
             self._c["garbage_dropped"] += 1
             return
-        self._c["skipped_bytes"] += decoded.skipped_bytes
-        msg = decoded.message
-        if isinstance(msg, natnet.ConnectRequest):
+        self._c["skipped_bytes"] += parsed.skipped_bytes
+        msg = parsed.message
+        if isinstance(msg, req.Connect):
             if addr not in self._clients and len(self._clients) >= self.config.max_clients:
                 self._c["unexpected_dropped"] += 1
                 return
             self._c["connects"] += 1
             self._clients[addr] = now_s
-            self._sendto(natnet.encode(self.server_info), addr)
-        elif isinstance(msg, natnet.RequestModelDef):
+            self._sendto(wire.encode_server_info(self.server_info), addr)
+        elif isinstance(msg, req.RequestModelDef):
             self._c["modeldef_requests"] += 1
             if addr in self._clients:
                 self._clients[addr] = now_s
-            self._sendto(natnet.encode(self.model, self._version), addr)
-        elif isinstance(msg, natnet.KeepAlive):
+            self._sendto(wire.encode_model(self.model, self._version), addr)
+        elif isinstance(msg, req.KeepAlive):
             self._c["keepalives"] += 1
             if addr in self._clients:
                 self._clients[addr] = now_s
-        elif isinstance(msg, natnet.Disconnect):
+        elif isinstance(msg, req.Disconnect):
             self._clients.pop(addr, None)
-        elif isinstance(msg, natnet.Discovery):
-            self._sendto(natnet.encode(self.server_info), addr)
-        elif isinstance(msg, natnet.EchoRequest):
+        elif isinstance(msg, req.Discovery):
+            self._sendto(wire.encode_server_info(self.server_info), addr)
+        elif isinstance(msg, req.EchoRequest):
             ticks = int(now_s * self.config.clock_frequency_hz) & 0xFFFFFFFFFFFFFFFF
-            self._sendto(natnet.encode(natnet.EchoResponse(msg.request_ticks, ticks)), addr)
-        elif isinstance(msg, natnet.RequestFrameOfData) and self._last_frame is not None:
+            self._sendto(wire.encode_echo_response(msg.request_ticks, ticks), addr)
+        elif isinstance(msg, req.RequestFrameOfData) and self._last_frame is not None:
             self._c["requests_answered"] += 1
             self._sendto(self._last_frame, addr)
-        elif isinstance(msg, natnet.Request) and (reply := self._answer(msg.command)) is not None:
+        elif isinstance(msg, req.Request) and (reply := self._answer(msg.command)) is not None:
             self._c["requests_answered"] += 1
-            self._sendto(natnet.encode(natnet.Response(reply)), addr)
-        elif isinstance(msg, (natnet.Request, natnet.RequestFrameOfData)):
+            self._sendto(wire.encode_response(reply), addr)
+        elif isinstance(msg, (req.Request, req.RequestFrameOfData)):
             self._c["requests_unrecognized"] += 1
-            self._sendto(natnet.encode(natnet.UnrecognizedRequest(self.sender)), addr)
+            self._sendto(wire.encode_unrecognized_request(self.sender), addr)
         else:
             self._c["unexpected_dropped"] += 1

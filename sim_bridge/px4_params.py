@@ -3,7 +3,7 @@
 One table maps each PX4 parameter to its ``sim.autopilot`` config field; the
 range a PARAM_SET may give is that field's declared range (one declaration).
 Indices follow the names in sorted order, as ``param_index`` in PARAM_VALUE.
-The wire encoding is not done here (see ``gcs.io.mavparam`` and the
+The wire encoding is not done here (see ``sim_bridge.param_encoding`` and the
 vehicle link); values are plain ints and floats.
 """
 
@@ -14,8 +14,8 @@ import math
 from dataclasses import dataclass
 from typing import Mapping
 
-from gcs.io.mavparam import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
 from sim_bridge.config import SimAutopilotConfig
+from sim_bridge.param_encoding import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
 
 #: PX4 name -> sim.autopilot field. Enums and bitmasks are INT32 in PX4, the rest REAL32.
 _FIELDS = {

@@ -19,7 +19,7 @@ from typing import Deque
 import numpy as np
 
 from sim_bridge.config import SitlConfig
-from gcs.io import frames
+from sim_bridge.sim_frames import yaw_of
 
 E_Z = np.array([0.0, 0.0, 1.0])
 
@@ -133,7 +133,7 @@ def _lag(x0, target, tau: float, dt: float):
 
 def _level(R: np.ndarray) -> np.ndarray:
     """The yaw-only part of R (how a vehicle on its legs sits on the floor)."""
-    yaw = frames.yaw_of_R_arena_flu(R)
+    yaw = yaw_of(R)
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 

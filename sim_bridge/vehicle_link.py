@@ -4,13 +4,14 @@ pymavlink's generated codec (``pymavlink.dialects.v20.common.MAVLink``) does
 the encoding and decoding over any :class:`~gcs.io.transport.DatagramTransport`.
 It sends from its own (by default ephemeral) port to ``sim.link.gcs_address``
 like PX4 SITL's offboard link, and once a valid message arrives it talks to
-whoever sent it. Frames are converted here and only via ``gcs.io.frames``:
+whoever sent it. Frames are converted here, with the simulator's own
+conversions (``sim_bridge.sim_frames``, written apart from the controller's):
 the autopilot and the physics speak arena/FLU, the wire speaks NED/FRD.
 
 Besides setpoints and commands it answers what PX4 answers a GCS: the
 PARAM protocol (PARAM_REQUEST_READ by name or index, PARAM_REQUEST_LIST,
 PARAM_SET, each answered with PARAM_VALUE; integers encoded bytewise as PX4
-does), AUTOPILOT_VERSION on request (its capabilities say bytewise), and
+does, by ``sim_bridge.param_encoding``), AUTOPILOT_VERSION on request (its capabilities say bytewise), and
 the SET_MODE message besides DO_SET_MODE.
 
 Nothing a peer sends may crash it: garbage, truncated or oversized datagrams
@@ -37,16 +38,16 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.io import frames
-from gcs.io.mavparam import (ParamEncoding, ParamValueError, decode_param, encode_param, param_field_bytes,
-                             param_id_bytes)
 from gcs.io.signing import LinkSigning, packet_source, rejection_reason
 from gcs.io.transport import Address, DatagramTransport
 from gcs.streaming_stats import RecentLog
 from sim_bridge.autopilot import (MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND,
                                   MAV_CMD_NAV_RETURN_TO_LAUNCH, TYPE_MASK_BODY_RATES, Autopilot, MavResult, Reply,
                                   Severity, Text)
+from sim_bridge.param_encoding import ParamEncodingError, field_float, field_of, param_id, value_from_field
 from sim_bridge.quad import QuadState
+from sim_bridge.sim_frames import (DEFAULT_NED_FROM_ARENA, R_ned_frd, euler_rpy, flu_from_frd, frd_from_flu,
+                                   ned_from_arena, quat_wxyz_from_matrix, rotation)
 
 #: Largest datagram accepted. A MAVLink 2 frame is at most 280 bytes; PX4 packs
 #: several in one datagram but never more than an Ethernet MTU's worth.
@@ -59,10 +60,9 @@ REJECTION_LOG_PERIOD_S = 1.0
 log = logging.getLogger(__name__)
 
 #: What AUTOPILOT_VERSION says the sim supports; PX4 reports these among others. The parameter
-#: encoding is PX4's: an integer's bytes in the float field (see gcs.io.mavparam).
+#: encoding is PX4's: an integer's bytes in the float field (see sim_bridge.param_encoding).
 CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-PARAM_ENCODING = ParamEncoding.BYTEWISE
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MSG_ID_AUTOPILOT_VERSION = 148
@@ -133,7 +133,7 @@ class VehicleLink:
 
     def __init__(self, transport: DatagramTransport, autopilot: Autopilot, *, system_id: int = 1,
                  gcs_address: Address = ("127.0.0.1", 14540),
-                 ned_from_arena: np.ndarray = frames.DEFAULT_NED_FROM_ARENA,
+                 ned_from_arena: np.ndarray = np.array(DEFAULT_NED_FROM_ARENA),
                  attitude_rate_hz: float = 100.0, position_rate_hz: float = 50.0,
                  target_rate_hz: float = 50.0, heartbeat_rate_hz: float = 1.0,
                  signing: LinkSigning | None = None) -> None:
@@ -142,7 +142,9 @@ class VehicleLink:
         self.system_id = int(system_id)
         self.component_id = 1
         self.peer: Address = gcs_address
-        self.ned_from_arena = frames.as_matrix3(ned_from_arena, "ned_from_arena")
+        self._ned_from_arena = rotation(ned_from_arena, "ned_from_arena")
+        self.ned_from_arena = np.array(self._ned_from_arena)
+        """NED vector = ned_from_arena @ arena vector (validated proper rotation)."""
         self._sink = _Sink()
         self._tx = mavlink2.MAVLink(self._sink, srcSystem=self.system_id, srcComponent=self.component_id)
         self._rx = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
@@ -218,23 +220,23 @@ class VehicleLink:
                 status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
             self._send(self._tx.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4,
                                                  base, ap.custom_mode, status))
-        R_ned_frd = frames.R_ned_frd_from_arena_flu(s.R_arena_flu, self.ned_from_arena)
-        w_frd = frames.frd_from_flu_rates(s.rates_flu_radps)
-        q = [float(x) for x in frames.quat_wxyz_from_matrix(R_ned_frd)] if ("att" in due or "tgt" in due) else []
+        R = R_ned_frd(s.R_arena_flu, self._ned_from_arena)
+        w_frd = frd_from_flu(s.rates_flu_radps)
+        q = list(quat_wxyz_from_matrix(R)) if ("att" in due or "tgt" in due) else []
         if "att" in due:
-            roll, pitch, yaw = frames.euler_rpy_from_matrix(R_ned_frd)
-            self._send(self._tx.attitude_encode(ms, roll, pitch, yaw, *map(float, w_frd)))
-            self._send(self._tx.attitude_quaternion_encode(ms, *q, *map(float, w_frd)))
+            roll, pitch, yaw = euler_rpy(R)
+            self._send(self._tx.attitude_encode(ms, roll, pitch, yaw, *w_frd))
+            self._send(self._tx.attitude_quaternion_encode(ms, *q, *w_frd))
         if "pos" in due:
-            p = frames.ned_from_arena(s.position_m, self.ned_from_arena)
-            v = frames.ned_from_arena(s.velocity_mps, self.ned_from_arena)
-            self._send(self._tx.local_position_ned_encode(ms, *map(float, p), *map(float, v)))
+            p = ned_from_arena(s.position_m, self._ned_from_arena)
+            v = ned_from_arena(s.velocity_mps, self._ned_from_arena)
+            self._send(self._tx.local_position_ned_encode(ms, *p, *v))
         if "tgt" in due:
             sp = ap.setpoint
             if sp is None:
                 rates, thrust = (0.0, 0.0, 0.0), 0.0
             else:
-                rates, thrust = tuple(map(float, frames.frd_from_flu_rates(sp.rates_flu_radps))), sp.throttle
+                rates, thrust = frd_from_flu(sp.rates_flu_radps), sp.throttle
             self._send(self._tx.attitude_target_encode(ms, TYPE_MASK_BODY_RATES, q, *rates, float(thrust)))
 
     # ---------------------------------------------------------------- receiving
@@ -343,7 +345,7 @@ class VehicleLink:
             self._learn_peer(msg, addr)
             rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
             if all(isinstance(x, float) and math.isfinite(x) for x in rates_frd):
-                rates_flu = tuple(map(float, frames.flu_from_frd_rates(np.array(rates_frd))))
+                rates_flu = flu_from_frd(rates_frd)
             else:
                 rates_flu = (math.nan, math.nan, math.nan)
             reply = self.autopilot.attitude_target(now_s, int(msg.type_mask), rates_flu, float(msg.thrust))
@@ -409,8 +411,8 @@ class VehicleLink:
                 err = f"{name}: type {int(msg.param_type)}, need {spec.param_type}"
             else:
                 try:
-                    err = store.set(name, decode_param(param_field_bytes(msg), spec.param_type, PARAM_ENCODING))
-                except ParamValueError as exc:
+                    err = store.set(name, value_from_field(field_of(msg), spec.param_type))
+                except ParamEncodingError as exc:
                     err = f"{name}: {exc}"
             self._c["param_sets_refused" if err else "params_set"] += 1
             if err:
@@ -422,9 +424,8 @@ class VehicleLink:
         store = self.autopilot.parameters
         spec = store.at(index)
         assert spec is not None
-        value = encode_param(store.get(spec.name), spec.param_type, PARAM_ENCODING)
-        self._send(self._tx.param_value_encode(param_id_bytes(spec.name), value, spec.param_type, store.count, index),
-                   addr)
+        value = field_float(store.get(spec.name), spec.param_type)
+        self._send(self._tx.param_value_encode(param_id(spec.name), value, spec.param_type, store.count, index), addr)
 
     def _send_autopilot_version(self, addr: Address) -> None:
         self._send(self._tx.autopilot_version_encode(CAPABILITIES, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,

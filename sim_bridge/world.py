@@ -38,15 +38,15 @@ from typing import Callable, Deque
 
 import numpy as np
 
-from gcs.io import frames
-from gcs.io.natnet import LabeledMarker
 from gcs.io.signing import signing_from_file
 from gcs.io.transport import DatagramTransport, MemoryNetwork, UdpTransport
 from gcs.streaming_stats import RecentLog
 from sim_bridge.autopilot import Autopilot, Mode, Severity
 from sim_bridge.ball import BallParams, BallState, step_ball
 from sim_bridge.config import SitlConfig, default_sitl_config
+from sim_bridge import sim_frames
 from sim_bridge.mocap_server import BodyPose, MocapServer, MocapServerConfig
+from sim_bridge.natnet_encoder import LabeledMarker
 from sim_bridge.quad import Quad, QuadInput, QuadParams, QuadState, rotation_exp
 from sim_bridge.thrower import Thrower, Throw
 from sim_bridge.vehicle_link import VehicleLink, parse_address
@@ -463,13 +463,11 @@ class World:
         ball_valid = self.ball_tracked and rng.random() >= sm.invalid_probability
         b, ball_valid, ball_seen = self._ball_artifacts(t, b, ball_valid)
         dropped = rng.random() < sm.drop_probability
-        vehicle = BodyPose("vehicle", tuple(map(float, frames.mocap_from_arena(p, M))),
-                           tuple(map(float, frames.mocap_quat_from_R_arena_flu(R, M))), veh_valid)
+        vehicle = BodyPose("vehicle", sim_frames.mocap_from_arena(p, M), sim_frames.mocap_quat_xyzw(R, M), veh_valid)
         if sm.ball_as == "marker":
             bodies: tuple[BodyPose, ...] = (vehicle,)
         else:
-            bodies = (vehicle, BodyPose("ball", tuple(map(float, frames.mocap_from_arena(b, M))),
-                                        (0.0, 0.0, 0.0, 1.0), ball_valid))
+            bodies = (vehicle, BodyPose("ball", sim_frames.mocap_from_arena(b, M), (0.0, 0.0, 0.0, 1.0), ball_valid))
         markers = self._markers(t, b if sm.ball_as == "marker" and ball_seen else None)
         due, stall_dropped = self._delivery(t + sm.latency_s)
         dropped = dropped or stall_dropped
@@ -576,8 +574,8 @@ class World:
         present = {src for src, _, _ in seen}
         for src in [k for k in self._marker_ids if k not in present]:
             del self._marker_ids[src]  # lost: found again, it gets a new id
-        out = [LabeledMarker(self._marker_id(src), tuple(map(float, frames.mocap_from_arena(pos, M))), size,
-                             UNLABELED_PARAMS, 0.0) for src, pos, size in seen]
+        out = [LabeledMarker(self._marker_id(src), sim_frames.mocap_from_arena(pos, M), size, UNLABELED_PARAMS, 0.0)
+               for src, pos, size in seen]
         out += self._ghost_markers(rng, sm.ghost_rate_hz / sm.rate_hz, ball_m)
         return tuple(sorted(out, key=lambda m: m.marker_id))
 
@@ -600,7 +598,7 @@ class World:
                                      int(rng.integers(1, 4))])
                 self.ghosts_made += 1
         M = self.arena_from_mocap
-        out = [LabeledMarker(g[0], tuple(map(float, frames.mocap_from_arena(g[1], M))), g[2], UNLABELED_PARAMS, 0.0)
+        out = [LabeledMarker(g[0], sim_frames.mocap_from_arena(g[1], M), g[2], UNLABELED_PARAMS, 0.0)
                for g in self._ghosts]
         for g in self._ghosts:
             g[3] -= 1

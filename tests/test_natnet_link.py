@@ -363,7 +363,9 @@ def test_server_refuses_unknown_requests_and_bodies():
     server.service(0.0)
     reply = probe.recvfrom()
     # like Motive (see the capture): the reply carries the server's sender block
-    assert reply is not None and nn.decode(reply[0]) == nn.UnrecognizedRequest(server.sender)
+    s = server.sender  # the simulator's own sSender type, compared field by field
+    assert reply is not None and nn.decode(reply[0]) == nn.UnrecognizedRequest(nn.Sender(s.app_name, s.app_version,
+                                                                                         s.natnet_version))
     probe.sendto(nn.encode(nn.Request("Bitstream")), ("127.0.0.1", 1510))
     server.service(0.0)
     assert nn.decode(probe.recvfrom()[0]) == nn.Response(b"Bitstream,4.1\0")
