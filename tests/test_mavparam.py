@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as m2
 
-from gcs.io.mavparam import (ParamEncoding, ParamValueError, decode_param, encode_param, encoding_for_autopilot,
-                             param_field_bytes, param_id_bytes)
+from gcs.io.mavlink.parameters import (ParamEncoding, ParamValueError, decode_param, encode_param,
+                                       encoding_for_autopilot, param_field_bytes, param_id_bytes)
 
 BYTEWISE, C_CAST = ParamEncoding.BYTEWISE, ParamEncoding.C_CAST
 INT_TYPES = {m2.MAV_PARAM_TYPE_UINT8: (0, 255), m2.MAV_PARAM_TYPE_INT8: (-128, 127),
@@ -115,3 +115,14 @@ def test_param_ids():
     for bad in ("", "X" * 17, "NAMÉ", "A\x00B", 5):
         with pytest.raises(ValueError):
             param_id_bytes(bad)  # type: ignore[arg-type]
+
+
+def test_gcs_io_mavparam_keeps_the_codec_s_names():
+    """The codec moved to gcs.io.mavlink.parameters; gcs.io.mavparam still gives every name it had."""
+    from gcs.io import mavparam
+    from gcs.io.mavlink import parameters
+    assert set(mavparam.__all__) == {"ParamEncoding", "ParamValueError", "encoding_for_autopilot", "encode_param",
+                                     "decode_param", "param_field_bytes", "param_id_bytes", "MAV_PARAM_TYPE_INT32",
+                                     "MAV_PARAM_TYPE_REAL32", "PARAM_ID_LEN"}
+    for name in mavparam.__all__:
+        assert getattr(mavparam, name) is getattr(parameters, name)

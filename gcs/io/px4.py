@@ -11,8 +11,9 @@ PX4 packs HEARTBEAT.custom_mode as the union ``px4_custom_mode`` of PX4-Autopilo
   rates (FRD [rad/s]) and the thrust field as collective thrust normalised 0..1, which is what the
   link's thrust map makes of the mass-normalised thrust.
 - MAV_CMD_NAV_LAND switches to AUTO.LAND (main mode 4, sub mode 6): PX4's own estimator lands it.
-- Telemetry: PX4's MAVLink instance streams HEARTBEAT, ATTITUDE, ATTITUDE_QUATERNION,
-  LOCAL_POSITION_NED and ATTITUDE_TARGET on its own, so nothing is requested.
+- Telemetry: nothing is requested. PX4's MAVLink instances stream ATTITUDE, ATTITUDE_TARGET and
+  LOCAL_POSITION_NED on their own (ATTITUDE_QUATERNION too in onboard mode: configure_streams in
+  src/modules/mavlink/mavlink_main.cpp), and the loop flies on the mocap, not on this telemetry.
 """
 
 from __future__ import annotations

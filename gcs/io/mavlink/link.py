@@ -218,18 +218,6 @@ class _PacketSink:
         self._on_packet(bytes(buf))
 
 
-def _telemetry_handler(key: str, decode: Callable[[Any, float], Any]) -> Callable[["MavlinkLink", Any], None]:
-    """A MavlinkLink handler keeping the latest decoded record under key (non-finite: counted, dropped)."""
-
-    def handle(link: "MavlinkLink", m: Any) -> None:
-        record = decode(m, link._now_s)
-        if record is None:
-            link._c["non_finite"] += 1
-            return
-        link._telemetry[key] = record
-    return handle
-
-
 # =========================================================================== the link
 
 
@@ -492,6 +480,13 @@ class MavlinkLink:
             self._statustexts.append(text)
             self._c["statustexts_total"] += 1
 
+    def _keep_telemetry(self, key: str, record: Any) -> None:
+        """The latest decoded telemetry record under key; None (a non-finite message) is counted, dropped."""
+        if record is None:
+            self._c["non_finite"] += 1
+            return
+        self._telemetry[key] = record
+
     def _on_param_value(self, m: Any) -> None:
         hb = self._heartbeat
         if hb is None:
@@ -509,10 +504,13 @@ class MavlinkLink:
         "HEARTBEAT": _on_heartbeat,
         "COMMAND_ACK": _on_command_ack,
         "STATUSTEXT": _on_statustext,
-        "ATTITUDE": _telemetry_handler("attitude", msgs.decode_attitude),
-        "ATTITUDE_QUATERNION": _telemetry_handler("attitude_quaternion", msgs.decode_attitude_quaternion),
-        "LOCAL_POSITION_NED": _telemetry_handler("local_position", msgs.decode_local_position_ned),
-        "ATTITUDE_TARGET": _telemetry_handler("attitude_target", msgs.decode_attitude_target),
+        "ATTITUDE": lambda self, m: self._keep_telemetry("attitude", msgs.decode_attitude(m, self._now_s)),
+        "ATTITUDE_QUATERNION": lambda self, m: self._keep_telemetry(
+            "attitude_quaternion", msgs.decode_attitude_quaternion(m, self._now_s)),
+        "LOCAL_POSITION_NED": lambda self, m: self._keep_telemetry(
+            "local_position", msgs.decode_local_position_ned(m, self._now_s)),
+        "ATTITUDE_TARGET": lambda self, m: self._keep_telemetry(
+            "attitude_target", msgs.decode_attitude_target(m, self._now_s)),
         "PARAM_VALUE": _on_param_value,
     }
 
