@@ -265,13 +265,23 @@ class _StampedEndpoint:
         self.inner = inner
         self.sent_at: float | None = None
 
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
+    @property
+    def address(self):
+        return self.inner.address
 
     def sendto(self, data: bytes, addr) -> None:
         self.inner.sendto(data, addr)
         if mavlink_msgid(data) == SET_ATTITUDE_TARGET:
             self.sent_at = time.perf_counter()
+
+    def recvfrom(self):
+        return self.inner.recvfrom()
+
+    def recvfrom_timestamped(self):
+        return self.inner.recvfrom_timestamped()
+
+    def close(self) -> None:
+        self.inner.close()
 
 
 BEFORE_SEND = ("NatNet receive", "NatNet decode + handle", "pose conversion + bookkeeping", "vehicle estimator update",
@@ -296,26 +306,23 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1, command_first: boo
     over that many throws (the replan). Medians of (wall, thread CPU) [ms] per part; "to the sendto"
     is the tick's start to the return of the command's sendto (the critical path), "whole tick" all of it.
     """
-    from gcs.io.mavlink import MavlinkLink
-    from gcs.io.natnet_client import NatNetClient, client_config_from
-    from gcs.io.transport import MemoryNetwork
-    from gcs.log import FlightLogWriter, TlogWriter
-    from gcs.loop import FlightLoop
-    from gcs.mission.controller import Controller, Mode
-    from sim_bridge.vehicle_link import parse_address
-    from sim_bridge.world import World
+    from gcs.harness.lockstep import MAVLINK_DOWN, LockstepFlight
+    from gcs.mission.controller import Mode
 
-    cfg = config_with(default_sitl_config(), controller__command_first=command_first)
-    net = MemoryNetwork()
-    world = World(cfg, network=net, max_throws=throws, seed=seed, results_file="")
-    endpoint = _StampedEndpoint(net.endpoint(parse_address(cfg.sim.link.gcs_address)))
-    link = MavlinkLink.from_config(cfg, transport=endpoint, owns_transport=True)
     tmp = tempfile.mkdtemp(prefix="gcs-phases-")
-    link.tlog = tlog = TlogWriter(os.path.join(tmp, "flight.tlog"))
-    natnet = NatNetClient(client_config_from(cfg.natnet, command_port=world.mocap_address[1]),
-                          transport=net.endpoint(("127.0.0.1", 0)))
-    log = FlightLogWriter(os.path.join(tmp, "flight.jsonl"))
-    loop = FlightLoop(cfg, natnet, link, Controller(cfg, throws=throws), flight_log=log)
+    cfg = config_with(default_sitl_config(), controller__command_first=command_first, mavlink__tlog_dir=tmp)
+    stamped: list[_StampedEndpoint] = []
+
+    def stamp(name, transport):
+        if name != MAVLINK_DOWN:
+            return transport
+        stamped.append(_StampedEndpoint(transport))
+        return stamped[-1]
+
+    flight = LockstepFlight(cfg, throws, seed, wrap=stamp, tlog_prefix="phases",
+                            log_path=os.path.join(tmp, "flight.jsonl"))
+    endpoint, world, loop, natnet, link = stamped[0], flight.world, flight.loop, flight.natnet, flight.link
+    tlog, log = flight.tlog, flight.flight_log
     wall: dict[str, float] = {}
     cpu: dict[str, float] = {}
     stack: list[str] = []  # nested timings count in the innermost part only
@@ -349,17 +356,14 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1, command_first: boo
     for name, obj, attr in parts:
         setattr(obj, attr, timed(name, getattr(obj, attr)))
     rows: list[dict[str, tuple[float, float]]] = []
-    t, dt = 0.0, 1.0 / cfg.sim.mocap.rate_hz
     settled = None
-    while t < 60.0 + 20.0 * throws:
-        t += dt
-        world.step_until(t)
+    while flight.t < 60.0 + 20.0 * throws:
         wall.clear()
         cpu.clear()
         endpoint.sent_at = None
-        w0, c0 = time.perf_counter(), time.thread_time()
-        out = loop.tick(t)
-        w1, c1 = time.perf_counter(), time.thread_time()
+        out = flight.tick()
+        t, timing = flight.t, flight.last_tick
+        w0, w1, cpu_s = timing.wall_start_s, timing.wall_start_s + timing.wall_s, timing.cpu_s
         if throws:
             take = out.mode is Mode.INTERCEPT
         else:
@@ -373,17 +377,13 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1, command_first: boo
         row = {k: (wall.get(k, 0.0), cpu.get(k, 0.0)) for k, _, _ in parts}
         send_w = endpoint.sent_at - w0
         row["to the sendto"] = (send_w, math.nan)
-        row["whole tick"] = (w1 - w0, c1 - c0)
+        row["whole tick"] = (w1 - w0, cpu_s)
         row["rest after the command"] = (w1 - endpoint.sent_at - sum(
             row[k][0] for k in after_send(cfg.controller.command_first) if k in row and k != "tlog write"), math.nan)
         rows.append(row)
         if len(rows) >= n:
             break
-    log.close()
-    link.close()
-    tlog.close()
-    natnet.close()
-    world.close()
+    flight.close()
     if not rows:
         return {}
     out = {}

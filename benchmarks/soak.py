@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.config import config_with
-from gcs.cli.sitl import run_lockstep
+from gcs.harness.lockstep import run_lockstep
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 

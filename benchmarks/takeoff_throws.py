@@ -20,7 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.cli.sitl import profile_path, run_lockstep
+from gcs.cli.sitl import profile_path
+from gcs.harness.lockstep import run_lockstep
 from gcs.config import config_with
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config

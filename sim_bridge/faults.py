@@ -4,7 +4,7 @@ Each :class:`Fault` is one thing that goes wrong, on one link (mocap, MAVLink,
 the vehicle itself, the host clock), in one or both directions ("down":
 arena or vehicle to the GCS; "up": GCS to arena or vehicle), with the moments
 it may be injected at and one *stated reaction* per direction: what the
-system must do about it. The campaign (``gcs.cli.fault_campaign``) injects
+system must do about it. The campaign (``gcs.harness.faults``) injects
 faults at seeded random moments, watches what happens and reports, per
 fault, whether the stated reaction was seen.
 

@@ -12,7 +12,7 @@ import re
 
 from gcs.config import config_with
 from gcs.mission.controller import Mode
-from lockstep_flight import LockstepFlight
+from gcs.harness.lockstep import LockstepFlight
 from sim_bridge.config import default_sitl_config, load_sitl_config
 from gcs.config import DEFAULT_CONFIG_PATH
 

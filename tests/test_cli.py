@@ -60,3 +60,17 @@ def test_config_command(capsys, tmp_path):
     good = tmp_path / "g.yaml"
     good.write_text("mission:\n  strategy: earliest\n")
     assert main(["config", "--check", str(good)]) == 0
+
+
+def test_charge_compute_is_refused_where_it_cannot_apply(tmp_path, capsys):
+    """--charge-compute charges lockstep's virtual clock: refused in real time and with --faults; a bad
+    distribution file is named."""
+    with pytest.raises(SystemExit, match="--charge-compute needs --lockstep"):
+        main(["sitl", "--charge-compute", "measured"])
+    with pytest.raises(SystemExit, match="--charge-compute needs --lockstep"):
+        main(["sitl", "--lockstep", "--faults", "faults_all", "--charge-compute", "measured"])
+    bad = tmp_path / "lat.json"
+    bad.write_text("[0.002, -1]")
+    assert main(["sitl", "--lockstep", "--throws", "1", "--charge-compute", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "item 1" in err, err

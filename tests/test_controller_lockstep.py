@@ -9,7 +9,7 @@ import pytest
 
 from sim_bridge.config import default_sitl_config
 from gcs.mission.controller import Mode
-from lockstep_flight import LockstepFlight
+from gcs.harness.lockstep import LockstepFlight
 from sim_bridge.vehicle_link import parse_address
 
 

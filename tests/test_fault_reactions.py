@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.cli.fault_campaign import Campaign, print_summary, with_fresh_signing_key
+from gcs.cli.fault_campaign import print_summary
+from gcs.harness.faults import Campaign, with_fresh_signing_key
 from gcs.config import config_with
 from sim_bridge import faults as F
 from sim_bridge import impair

@@ -12,7 +12,7 @@ import struct
 import numpy as np
 import pytest
 
-from sim_rig import Rig, merge  # noqa: E402  (sets MAVLINK20 before pymavlink is imported)
+from gcs.harness.loopback import LoopbackRig as Rig, merge  # noqa: E402  (sets MAVLINK20 before pymavlink is imported)
 from pymavlink.dialects.v20 import common as mav2
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3

@@ -21,7 +21,7 @@ from sim_bridge.config import sitl_config_from_mapping
 from sim_bridge.quad import QuadState
 from sim_bridge.thrower import solve_release_velocity
 from sim_bridge.world import HAND_MARKER_OFFSET_M, MARKER_ID_FIRST, UNLABELED_PARAMS, World
-from tests.sim_rig import QUIET_MOCAP, Rig
+from gcs.harness.loopback import QUIET_MOCAP, LoopbackRig as Rig
 
 QUIET = {k: v for k, v in QUIET_MOCAP.items() if k != "command_port"}
 MARKERS = {"ball_as": "marker"}
@@ -299,7 +299,8 @@ def test_ball_marker_absent_while_unseen():
 # ---------------------------------------------------------------------------- truth feasibility
 
 def _truth_of_throw(p0, aim, flight_s: float, drag: float) -> dict:
-    from gcs.cli.sitl import TruthCheck, _result_dict
+    from gcs.harness.tally import result_dict as _result_dict
+    from gcs.harness.truth import TruthCheck
     rig = Rig()
     try:
         w = rig.world

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from sim_rig import Rig  # noqa: E402  (sets MAVLINK20 before pymavlink is imported)
+from gcs.harness.loopback import LoopbackRig as Rig  # noqa: E402  (sets MAVLINK20 before pymavlink is imported)
 from pymavlink.dialects.v20 import common as mav2
 
 from gcs.io import signing as sg

@@ -5,7 +5,8 @@ file read incrementally."""
 import dataclasses
 import json
 
-from gcs.cli.sitl import RESULTS_KEPT, _Campaign, _ResultsReader
+from gcs.harness.realtime import ResultsReader
+from gcs.harness.tally import RESULTS_KEPT, ThrowTally
 from gcs.mission.controller import THROWS_KEPT, ThrowRecord
 from gcs.streaming_stats import RecentLog
 
@@ -32,7 +33,7 @@ class _Records:
 
 def test_lockstep_results_are_paired_with_records_by_release_time():
     recs = _Records()
-    c = _Campaign(5, quiet=True, records=recs.after, by_time=True)
+    c = ThrowTally(5, quiet=True, records=recs.after, by_time=True)
     recs.log.append(_record(0, 0.5, "refused", feasible=False))  # before the first release: stray
     recs.log.append(_record(1, 1.02))
     c.add(_result(1, True))
@@ -57,7 +58,7 @@ def test_a_record_written_after_its_throw_s_result_counts_for_that_throw():
     """Lockstep: the simulator reports a landing inside world.step_until, before the tick in which the
     controller records the scan it was running as "lost"."""
     recs = _Records()
-    c = _Campaign(2, quiet=True, records=recs.after, by_time=True)
+    c = ThrowTally(2, quiet=True, records=recs.after, by_time=True)
     c.add(_result(1, False, 0.9))
     recs.log.append(_record(1, 1.2, "lost", feasible=False))
     recs.log.append(_record(2, 2.02))
@@ -69,7 +70,7 @@ def test_a_record_written_after_its_throw_s_result_counts_for_that_throw():
 
 def test_real_time_results_are_paired_with_records_in_order():
     recs = _Records()
-    c = _Campaign(3, quiet=True, records=recs.after, by_time=False)
+    c = ThrowTally(3, quiet=True, records=recs.after, by_time=False)
     recs.log.append(_record(1, 100.0))  # another clock: the times say nothing about the release
     recs.log.append(_record(2, 101.0, "refused", feasible=False))
     c.add(_result(1, True, release_s=0.0))
@@ -81,7 +82,7 @@ def test_real_time_results_are_paired_with_records_in_order():
 
 def test_a_long_campaign_keeps_the_latest_results_and_counts_them_all():
     recs = _Records()
-    c = _Campaign(5000, quiet=True, records=recs.after, by_time=True)
+    c = ThrowTally(5000, quiet=True, records=recs.after, by_time=True)
     for i in range(5000):
         recs.log.append(_record(i + 1, i + 1.01))
         c.add(_result(i + 1, i % 4 != 0, 0.01 + (i % 100) / 1000))
@@ -94,7 +95,7 @@ def test_a_long_campaign_keeps_the_latest_results_and_counts_them_all():
 
 def test_records_read_past_the_controller_s_bound_are_not_read_twice():
     recs = _Records()
-    c = _Campaign(2, quiet=True, records=recs.after, by_time=True)
+    c = ThrowTally(2, quiet=True, records=recs.after, by_time=True)
     for k in range(THROWS_KEPT + 50):  # more records than the controller keeps, all before one result
         recs.log.append(_record(1, 1.0 + 1e-4 * k, "refused", feasible=False))
     c.add(_result(1, False, release_s=1.0))
@@ -107,8 +108,8 @@ def test_records_read_past_the_controller_s_bound_are_not_read_twice():
 
 def test_results_file_is_read_incrementally(tmp_path):
     path = tmp_path / "r.jsonl"
-    c = _Campaign(4, quiet=True)
-    reader = _ResultsReader(str(path), c)
+    c = ThrowTally(4, quiet=True)
+    reader = ResultsReader(str(path), c)
     reader.read()  # no file yet: nothing, no error
     lines = [json.dumps(_result(i, True)) for i in range(1, 5)]
     path.write_text(lines[0] + "\n" + lines[1] + "\n" + lines[2][:10])  # the third is being written

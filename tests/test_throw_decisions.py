@@ -13,7 +13,7 @@ import pytest
 
 from gcs.config import config_with
 from gcs.mission.controller import Mode
-from lockstep_flight import LockstepFlight
+from gcs.harness.lockstep import LockstepFlight
 from sim_bridge.config import default_sitl_config
 
 

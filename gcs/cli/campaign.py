@@ -17,8 +17,9 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.cli.sitl import profile_path, run_lockstep, write_json
+from gcs.cli.sitl import profile_path, write_json
 from gcs.config import ConfigError, config_with, config_with_settings
+from gcs.harness.lockstep import run_lockstep
 from gcs.mission.timing import STRATEGIES
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config

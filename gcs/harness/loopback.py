@@ -1,5 +1,10 @@
-"""Test rig for sim_bridge: a World on real loopback UDP, stepped on its virtual clock,
-with a pymavlink GCS (mavutil, udpin like a real offboard GCS) and a NatNet client."""
+"""The simulator on real loopback UDP, stepped on its virtual clock, with a plain pymavlink GCS.
+
+:class:`LoopbackRig` is the simulator seen from outside, as any offboard ground station sees it:
+a World on real sockets, a pymavlink GCS (mavutil, udpin) and, if asked, our NatNet client. It
+checks sim-bridge's PX4 semantics, signing and mocap stream over UDP without our controller in
+between (that flight is :class:`gcs.harness.lockstep.LockstepFlight`).
+"""
 
 from __future__ import annotations
 
@@ -15,18 +20,20 @@ from sim_bridge.quad import QuadInput, QuadState  # noqa: E402
 from sim_bridge.world import World  # noqa: E402
 from gcs.io.transport import free_udp_port  # noqa: E402
 
+#: sim.mocap without noise, dropped or invalid frames, its command port the OS's choice
 QUIET_MOCAP = {"position_noise_m": 0.0, "ball_noise_m": 0.0, "attitude_noise_rad": 0.0,
                "drop_probability": 0.0, "invalid_probability": 0.0, "command_port": 0}
 
 
 def merge(a: dict, b: dict) -> dict:
+    """``a`` with ``b`` laid over it, nested mappings merged (config overrides)."""
     out = dict(a)
     for k, v in b.items():
         out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
-class Rig:
+class LoopbackRig:
     """World + pymavlink GCS on loopback. Everything is closed by close()."""
 
     def __init__(self, overrides: dict | None = None, mocap: bool = False, **world_kw) -> None:
@@ -137,11 +144,12 @@ class Rig:
         return got[-1] if got else None
 
     def go_offboard_and_arm(self) -> None:
+        """Stream setpoints for 1 s, then offboard and arm; raises RuntimeError if either is not accepted."""
         self.stream(1.0)
-        ack = self.command(176, 1, 6)
-        assert ack is not None and ack.result == 0, ack
-        ack = self.command(400, 1)
-        assert ack is not None and ack.result == 0, ack
+        for name, cmd, params in (("offboard", 176, (1, 6)), ("arm", 400, (1,))):
+            ack = self.command(cmd, *params)
+            if ack is None or ack.result != 0:
+                raise RuntimeError(f"the vehicle did not accept {name}: {ack}")
 
     def hover_at(self, position_m=(0.0, 0.0, 1.5)) -> None:
         """Teleport the (armed, offboard) vehicle into a hover with the true hover input."""

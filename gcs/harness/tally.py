@@ -1,0 +1,193 @@
+"""The throws of a sitl run, counted: the simulator's results paired with the controller's records.
+
+Memory does not grow with the number of throws: every count covers all throws, the results are
+kept for the latest RESULTS_KEPT, distances and tick times go into streaming quantiles.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import time
+from typing import Callable
+
+from gcs.mission.controller import Mode, TickOutput
+from gcs.streaming_stats import QuantileSketch, RecentLog
+
+RESULTS_KEPT = 1000  # per-throw results listed in the summary (the latest); the aggregates count all
+
+
+class ThrowTally:
+    """Pairs the simulator's per-throw results with the controller's throw records, counts them, keeps
+    the body rates while intercepting (planned and commanded, against the limit), prints progress.
+
+    Matching: in lockstep (one clock) a record belongs to the last throw released at or before the tick
+    its scan started; in real time (two clocks) record k belongs to throw k. A throw is decided when
+    the next result arrives (or at :meth:`finish`): by then every record of it exists, also one written
+    after its own result. More than one record for a throw counts as extra detections.
+
+    Bounded: results are kept for the latest RESULTS_KEPT throws, tick times and distances go into
+    streaming quantiles (0.5 %); every count covers all throws."""
+
+    def __init__(self, n: int, quiet: bool, records: Callable[[int], list] | None = None,
+                 by_time: bool = True, omega_max_radps: float = math.inf,
+                 truth: Callable[[dict], tuple[bool | None, str]] | None = None) -> None:
+        self.n = n
+        self.truth = truth  # TruthCheck (None: not checked)
+        self.truth_feasible = self.hits_among_truth_feasible = 0
+        self.truth_feasible_not_attempted = self.truth_feasible_refused_first_look = self.truth_unknown = 0
+        self.truth_feasible_lost_to_first_look = 0  # not attempted, refused at its only judgement
+        self.quiet = quiet
+        self.records = records  # Controller.throw_records_after: (the records after the first k, total made)
+        self.by_time = by_time
+        self._taken = 0  # records the controller has made so far (read up to here)
+        self._ahead: list = []  # records read but not yet matched to a result
+        self._pending: dict | None = None  # the latest result, decided when the next one comes (or at finish)
+        self.received = 0  # results received (results.total lags by the one pending)
+        self.stray_detections = 0  # lockstep: records before the first release
+        self.results: RecentLog = RecentLog(RESULTS_KEPT)
+        """The latest results, each with its "decision"; results.total counts every throw."""
+        self.decisions: collections.Counter = collections.Counter()
+        self.hits = self.attempted = self.hits_among_attempted = 0
+        self.feasible = self.feasible_not_attempted = self.extra_detections = 0
+        self.closest_m = QuantileSketch()
+        self.closest_attempted_m = QuantileSketch()
+        self.entry_m = QuantileSketch()
+        self.t0 = time.monotonic()
+        # ticks that ran a step of an interception-time scan, and their peer: interception ticks without one;
+        # "controller" is the controller's tick as the loop times it (wall), "loop" the whole loop tick
+        # (lockstep only: wall and thread CPU time)
+        self.ticks: dict[str, QuantileSketch] = {k: QuantileSketch() for k in (
+            "scan_controller", "scan_loop", "scan_loop_cpu", "intercept_controller", "intercept_loop",
+            "intercept_loop_cpu")}
+        self.tick_max_ms: dict[str, float] = {}
+        self.omega_max = omega_max_radps
+        self.rates = dict(intercept_ticks=0, planned_over_ticks=0, flown_over_limit_ticks=0, best_effort_ticks=0,
+                          planned_max_radps=0.0, commanded_max_radps=0.0, commanded_over_ticks=0, arrival_ticks=0)
+
+    def _note_rates(self, out: TickOutput) -> None:
+        """On interception ticks: the flown plan's peak rate up to t_hat and the roll/pitch rate
+        commanded (plan plus attitude feedback, after the controller's clamp)."""
+        if out.mode is not Mode.INTERCEPT or out.plan is None:
+            return
+        r = self.rates
+        r["intercept_ticks"] += 1
+        planned = float(out.plan.max_body_rate)
+        commanded = math.hypot(out.body_rates_flu_radps[0], out.body_rates_flu_radps[1])
+        r["planned_over_ticks"] += planned > self.omega_max + 1e-9
+        r["commanded_over_ticks"] += commanded > self.omega_max + 1e-9
+        r["flown_over_limit_ticks"] += "flying over the rate limit" in out.event
+        r["best_effort_ticks"] += "best effort" in out.event
+        r["arrival_ticks"] += out.finish not in ("", "pass_through")  # flown on the mission.finish arrival
+        r["planned_max_radps"] = max(r["planned_max_radps"], planned)
+        r["commanded_max_radps"] = max(r["commanded_max_radps"], commanded)
+
+    def rate_summary(self) -> dict:
+        r = dict(self.rates, omega_max_radps=self.omega_max)
+        n = max(r["intercept_ticks"], 1)
+        for k in ("planned_over", "commanded_over", "best_effort", "flown_over_limit", "arrival"):
+            r[k + "_fraction"] = r[k + "_ticks"] / n
+        return r
+
+    def note_tick(self, out, controller_ms: float | None, loop_ms: float | None = None,
+                  loop_cpu_ms: float | None = None) -> None:
+        self._note_rates(out)
+        kind = "scan" if out.scan_step else ("intercept" if out.mode is Mode.INTERCEPT else None)
+        if kind is None or controller_ms is None:
+            return
+        for part, x in (("controller", controller_ms), ("loop", loop_ms), ("loop_cpu", loop_cpu_ms)):
+            if x is not None:
+                key = f"{kind}_{part}"
+                self.ticks[key].append(x)
+                self.tick_max_ms[key] = max(self.tick_max_ms.get(key, x), x)
+
+    def _pull(self) -> None:
+        """Read the controller's new records (as soon as a result comes: its log is bounded)."""
+        if self.records is not None:
+            new, self._taken = self.records(self._taken)
+            self._ahead.extend(new)
+
+    def _records_for(self, r: dict, next_release_s: float | None) -> list:
+        self._pull()
+        if not self.by_time:
+            return [self._ahead.pop(0)] if self._ahead else []
+        rel = r["release_time_s"]
+        mine = [x for x in self._ahead if x.detected_s >= rel and (next_release_s is None or x.detected_s < next_release_s)]
+        self.stray_detections += sum(1 for x in self._ahead if x.detected_s < rel)  # before the first release
+        self._ahead = [x for x in self._ahead if next_release_s is not None and x.detected_s >= next_release_s]
+        return mine
+
+    @staticmethod
+    def decision(recs: list) -> str:
+        if not recs:
+            return "not detected"
+        return "accepted" if any(x.decision == "accepted" for x in recs) else recs[0].decision
+
+    def add(self, r: dict) -> None:
+        """A simulator result. The throw before it is decided now: all of its records exist by the
+        time the next result comes (a scan still running when its ball landed writes "lost" a tick
+        after the result)."""
+        self.received += 1
+        self._pull()
+        if self._pending is not None:
+            self._decide(self._pending, r["release_time_s"])
+        self._pending = r
+
+    def finish(self) -> None:
+        """Decide the last throw (at the end of the run, every record is in)."""
+        if self._pending is not None:
+            self._decide(self._pending, None)
+            self._pending = None
+
+    def _decide(self, r: dict, next_release_s: float | None) -> None:
+        recs = self._records_for(r, next_release_s)
+        dec = self.decision(recs)
+        tf, why = self.truth(r) if self.truth is not None else (None, "not checked")
+        # every field of every controller record of this throw, whatever fields ThrowRecord has
+        r = dict(r, decision=dec, truth_feasible=tf, truth_reason=why,
+                 records=[dataclasses.asdict(x) for x in recs])
+        if tf is None:
+            self.truth_unknown += 1
+        elif tf:
+            self.truth_feasible += 1
+            self.hits_among_truth_feasible += bool(r["hit"])
+            self.truth_feasible_not_attempted += dec != "accepted"
+            # refused at the first look: a record that was judged again, or refused at its one judgement
+            first_refused = bool(recs) and (recs[0].judgements > 1 or recs[0].decision == "refused")
+            self.truth_feasible_refused_first_look += first_refused
+            self.truth_feasible_lost_to_first_look += (dec != "accepted" and bool(recs) and recs[0].judgements == 1
+                                                       and recs[0].decision == "refused")
+        self.results.append(r)
+        self.decisions[dec] += 1
+        self.extra_detections += max(0, len(recs) - 1)
+        feasible = any(x.feasible for x in recs)
+        self.feasible += feasible
+        self.feasible_not_attempted += feasible and dec != "accepted"
+        self.hits += bool(r["hit"])
+        self.attempted += dec == "accepted"
+        self.hits_among_attempted += dec == "accepted" and bool(r["hit"])
+        self.closest_m.append(r["distance_m"])
+        if dec == "accepted":
+            self.closest_attempted_m.append(r["distance_m"])
+        if r.get("entry_distance_m") is not None:
+            self.entry_m.append(r["entry_distance_m"])
+        if not self.quiet:
+            k = self.results.total
+            dist = f"closest {r['distance_m'] * 100:5.1f} cm"
+            if r.get("entry_distance_m") is not None:
+                dist += f" (entered {r['entry_distance_m'] * 100:.1f} cm)"
+            truth = {True: "truth feasible", False: "truth infeasible", None: "truth unknown"}[tf]
+            print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {dist}  "
+                  f"({dec}, {truth}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {self.hits}/{k}  "
+                  f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
+
+    def tick_stats(self, key: str) -> dict:
+        s = self.ticks[key]
+        return dict(n=s.count, **s.percentiles((50, 90, 99)), max=self.tick_max_ms.get(key))
+
+
+def result_dict(r) -> dict:
+    """A simulator result (a ThrowResult or a results-file line) as a JSON-ready dict: tuples as lists."""
+    d = dataclasses.asdict(r) if dataclasses.is_dataclass(r) else dict(r)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}

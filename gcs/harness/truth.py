@@ -1,0 +1,66 @@
+"""Truth feasibility of a throw: could any controller have taken it, judged from true states?
+
+That separates throws no controller could take from throws ours did not: the product's own
+interception-time scan, run once on the simulator's true record of the throw.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.mission.timing import candidate_times, choose_interception_time
+from gcs.planning import VehicleLimits, Volume
+from sim_bridge.ball import BallParams, propagate
+from sim_bridge.config import SitlConfig
+
+
+class TruthCheck:
+    """Truth feasibility of a throw: the product's interception-time scan
+    (``gcs.mission.timing.choose_interception_time``, the configured strategy) run
+    once on the TRUE state at the reaction point the simulator records
+    (``truth_*`` fields of its result, TRUTH_REACTION_S after release): the
+    vehicle's true position, velocity and acceleration, candidates along the
+    ball's true path (release drag, the world's RK4 at the physics step, from
+    the recorded ball state), the full vehicle limits
+    (``VehicleLimits.from_config(cfg.vehicle)``, no choice margin) and the
+    planning volume (``Volume.from_config(cfg.arena).shrunk(arena.plan_margin_m)``,
+    grown to hold the vehicle if it is outside). Candidate spacing, lead and
+    floor height are the mission's. Feasible = a flyable plan exists.
+    Called outside the controller's ticks (when a result comes in)."""
+
+    def __init__(self, cfg: SitlConfig) -> None:
+        self.cfg = cfg
+        self.limits = VehicleLimits.from_config(cfg.vehicle)
+        self.volume = Volume.from_config(cfg.arena).shrunk(cfg.arena.plan_margin_m)
+        self.dt_s = 1.0 / cfg.sim.vehicle.physics_rate_hz
+        self.offset = np.asarray(cfg.sim.vehicle.hit_offset_m, dtype=float)  # hit point from the body, level
+
+    def __call__(self, r: dict) -> tuple[bool | None, str]:
+        """(feasible, reason) for a result dict; (None, why) when the result carries no truth record."""
+        if r.get("truth_time_s") is None or r.get("truth_ball_position_m") is None:
+            return None, "no truth record (the throw ended before the reaction point)"
+        cfg, mc = self.cfg, self.cfg.mission
+        t0 = float(r["truth_time_s"])
+        params = BallParams(cfg.vehicle.g_mps2, float(r["drag_per_m"]), cfg.sim.thrower.ball_radius_m)
+        b0 = np.asarray(r["truth_ball_position_m"], dtype=float)
+        v0 = np.asarray(r["truth_ball_velocity_mps"], dtype=float)
+        dt = self.dt_s
+
+        def predict(times: np.ndarray) -> np.ndarray:
+            out = np.empty((len(times), 3))
+            p, v, t = b0, v0, t0
+            for i, ti in enumerate(np.asarray(times, dtype=float)):
+                p, v = propagate(p, v, params, max(float(ti) - t, 0.0), dt)
+                t = float(ti)
+                out[i] = p
+            return out - self.offset
+
+        p = np.asarray(r["truth_vehicle_position_m"], dtype=float)
+        v = np.asarray(r["truth_vehicle_velocity_mps"], dtype=float)
+        a = np.asarray(r["truth_vehicle_acceleration_mps2"], dtype=float)
+        times, pos = candidate_times(t0, predict, mc.floor_height_m, mc.candidate_step_s, mc.min_lead_time_s)
+        if not len(times):
+            return False, "no candidate time: the ball falls below the floor height first"
+        choice = choose_interception_time(t0, p, v, a, times, pos, self.limits, self.volume.grown_to(p),
+                                          mc.strategy)
+        return choice.t_hat_s is not None, choice.reason
