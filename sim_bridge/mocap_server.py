@@ -189,8 +189,8 @@ class MocapServer:
 
     @property
     def sender(self) -> wire.Sender:
-        app_version = tuple(int(x) for x in self.config.app_version)
-        return wire.Sender(self.config.app_name, app_version, (self._version[0], self._version[1], 0, 0))  # type: ignore[arg-type]
+        app_version: wire.Version4 = tuple(int(x) for x in self.config.app_version)  # type: ignore[assignment]
+        return wire.Sender(self.config.app_name, app_version, (self._version[0], self._version[1], 0, 0))
 
     @property
     def server_info(self) -> wire.ServerInfo:

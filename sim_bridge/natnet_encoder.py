@@ -268,7 +268,7 @@ class _Writer:
     def raw(self, data: bytes) -> None:
         self.parts.append(bytes(data))
 
-    def bytes(self) -> bytes:
+    def value(self) -> bytes:
         return b"".join(self.parts)
 
 
@@ -284,13 +284,13 @@ def _list(w: _Writer, lay: _Layout, items: list[bytes]) -> None:
 def _rigid_body(b: RigidBody) -> bytes:
     w = _Writer()
     w.put("i3f4ffh", b.body_id, *b.position_m, *b.orientation_xyzw, b.mean_error_m, b.params)
-    return w.bytes()
+    return w.value()
 
 
 def _labeled_marker(m: LabeledMarker) -> bytes:
     w = _Writer()
     w.put("i3ffhf", m.marker_id, *m.position_m, m.size_m, m.params, m.residual)
-    return w.bytes()
+    return w.value()
 
 
 def _marker_set(m: MarkerSet) -> bytes:
@@ -299,7 +299,7 @@ def _marker_set(m: MarkerSet) -> bytes:
     w.put("i", len(m.positions_m))
     for p in m.positions_m:
         w.put("3f", *p)
-    return w.bytes()
+    return w.value()
 
 
 def _datagram(mid: MessageId, payload: bytes) -> bytes:
@@ -329,7 +329,7 @@ def encode_frame(frame: Frame, version: Version) -> bytes:
     if lay.precision_timestamp:
         w.put("II", frame.precision_timestamp_s, frame.precision_timestamp_frac)
     w.put("hi", frame.params, 0)
-    return _datagram(MessageId.FRAMEOFDATA, w.bytes())
+    return _datagram(MessageId.FRAMEOFDATA, w.value())
 
 
 def _rigid_body_description(d: RigidBodyDescription, lay: _Layout) -> bytes:
@@ -350,7 +350,7 @@ def _rigid_body_description(d: RigidBodyDescription, lay: _Layout) -> bytes:
             w.text(m.name)
     elif any(m.name for m in d.markers):
         raise NatNetEncodeError("rigid-body markers are named only from NatNet 4.0")
-    return w.bytes()
+    return w.value()
 
 
 def encode_model(model: ModelDef, version: Version) -> bytes:
@@ -367,14 +367,14 @@ def encode_model(model: ModelDef, version: Version) -> bytes:
             sub.put("i", len(d.marker_names))
             for name in d.marker_names:
                 sub.text(name)
-            kind, body = 0, sub.bytes()
+            kind, body = 0, sub.value()
         else:
             raise NatNetEncodeError(f"not a description the simulator sends: {d!r}")
         w.put("i", kind)
         if lay.sized_lists:
             w.put("i", len(body))
         w.raw(body)
-    return _datagram(MessageId.MODELDEF, w.bytes())
+    return _datagram(MessageId.MODELDEF, w.value())
 
 
 def _sender(s: Sender) -> bytes:
@@ -384,7 +384,7 @@ def _sender(s: Sender) -> bytes:
     w = _Writer()
     w.raw(name.ljust(NAME_FIELD_BYTES, b"\0"))
     w.put("4B4B", *s.app_version, *s.natnet_version)
-    return w.bytes()
+    return w.value()
 
 
 def encode_server_info(info: ServerInfo) -> bytes:
@@ -394,7 +394,7 @@ def encode_server_info(info: ServerInfo) -> bytes:
     if c is not None:
         w = _Writer()
         w.put("QH?4B", c.clock_frequency_hz, c.data_port, c.multicast, *c.multicast_group)
-        payload += w.bytes()
+        payload += w.value()
     return _datagram(MessageId.SERVERINFO, payload)
 
 
@@ -412,7 +412,7 @@ def encode_echo_response(request_ticks: int, server_ticks: int) -> bytes:
     """NAT_ECHORESPONSE: the client's probe stamp back, with the server's clock [ticks]."""
     w = _Writer()
     w.put("QQ", request_ticks, server_ticks)
-    return _datagram(MessageId.ECHORESPONSE, w.bytes())
+    return _datagram(MessageId.ECHORESPONSE, w.value())
 
 
 # ------------------------------------------------------------------ reading back

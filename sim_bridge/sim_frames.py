@@ -87,24 +87,8 @@ def transpose(a: Sequence[Sequence[float]]) -> Mat3:
 def matmul(a: Sequence[Sequence[float]], b: Sequence[Sequence[float]]) -> Mat3:
     """``a @ b``: entry (i, j) is row i of a times column j of b."""
     A, B = _mat(a), _mat(b)
-    return tuple(tuple(A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j] for j in range(3))  # type: ignore[misc]
-                 for i in range(3))
-
-
-def apply(a: Sequence[Sequence[float]], v: Sequence[float]) -> Vec3:
-    """``a @ v``."""
-    A, (x, y, z) = _mat(a), _vec(v)
-    return (A[0][0] * x + A[0][1] * y + A[0][2] * z,
-            A[1][0] * x + A[1][1] * y + A[1][2] * z,
-            A[2][0] * x + A[2][1] * y + A[2][2] * z)
-
-
-def apply_transposed(a: Sequence[Sequence[float]], v: Sequence[float]) -> Vec3:
-    """``a^T @ v`` (the inverse map, for a rotation)."""
-    A, (x, y, z) = _mat(a), _vec(v)
-    return (A[0][0] * x + A[1][0] * y + A[2][0] * z,
-            A[0][1] * x + A[1][1] * y + A[2][1] * z,
-            A[0][2] * x + A[1][2] * y + A[2][2] * z)
+    rows = (tuple(A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j] for j in range(3)) for i in range(3))
+    return tuple(rows)  # type: ignore[return-value]
 
 
 def determinant(a: Sequence[Sequence[float]]) -> float:
@@ -214,7 +198,7 @@ def yaw_of(R_arena_flu: Sequence[Sequence[float]]) -> float:
     return math.atan2(float(R_arena_flu[1][0]), float(R_arena_flu[0][0]))
 
 
-__all__ = ["DEFAULT_NED_FROM_ARENA", "IDENTITY", "Mat3", "Quat", "Vec3", "R_ned_frd", "apply", "apply_transposed",
-           "determinant", "euler_rpy", "flu_from_frd", "frd_from_flu", "matmul", "matrix_from_quat_xyzw",
+__all__ = ["DEFAULT_NED_FROM_ARENA", "IDENTITY", "Mat3", "Quat", "Vec3", "R_ned_frd", "determinant", "euler_rpy",
+           "flu_from_frd", "frd_from_flu", "matmul", "matrix_from_quat_xyzw",
            "mocap_from_arena", "mocap_quat_xyzw", "ned_from_arena", "quat_wxyz_from_matrix", "quat_xyzw_from_matrix",
            "rotation", "transpose", "yaw_of"]

@@ -427,7 +427,8 @@ def test_read_frame_takes_only_whole_frames_of_its_version(version):
         assert wire.read_frame(short, version) is None
     longer = data + b"\0"
     assert wire.read_frame(longer, version) is None
-    assert wire.read_frame(struct.pack("<HH", wire.MessageId.FRAMEOFDATA, len(longer) - 4) + longer[4:], version) is None
+    resized = struct.pack("<HH", wire.MessageId.FRAMEOFDATA, len(longer) - 4) + longer[4:]
+    assert wire.read_frame(resized, version) is None  # a byte after the end-of-data tag
     assert wire.read_frame(wire.encode_server_info(wire.ServerInfo(wire.Sender("M", (1, 0, 0, 0), (4, 1, 0, 0)))),
                            version) is None
     skeleton = nn.encode(nn.FrameOfData(1, skeletons=(nn.Skeleton(3),)), version)
