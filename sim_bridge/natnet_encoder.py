@@ -458,7 +458,9 @@ class _Reader:
 
 def read_frame(datagram: bytes, version: Version) -> Frame | None:
     """A frame this encoder wrote in bitstream ``version``, read back; None for anything else
-    (another message, a cut or garbled frame, lists the simulator never fills)."""
+    (another message, a cut or garbled frame, lists the simulator never fills). The frame is the
+    payload the header gives: it must hold the frame exactly; what the datagram has past it is not
+    the frame's."""
     try:
         lay = _layout(version)
     except NatNetEncodeError:
@@ -466,9 +468,10 @@ def read_frame(datagram: bytes, version: Version) -> Frame | None:
     data = bytes(datagram)
     if len(data) < HEADER_BYTES or message_id(data) != MessageId.FRAMEOFDATA:
         return None
-    if HEADER_BYTES + int.from_bytes(data[2:4], "little") != len(data):
+    end = HEADER_BYTES + int.from_bytes(data[2:4], "little")  # bytes past the header's size are not the frame's
+    if end > len(data):
         return None
-    r = _Reader(data, len(data))
+    r = _Reader(data, end)
 
     def marker_set() -> MarkerSet:
         name = r.text()

@@ -426,13 +426,51 @@ def test_read_frame_takes_only_whole_frames_of_its_version(version):
         short = struct.pack("<HH", wire.MessageId.FRAMEOFDATA, cut - 4) + data[4:cut]
         assert wire.read_frame(short, version) is None
     longer = data + b"\0"
-    assert wire.read_frame(longer, version) is None
+    assert wire.read_frame(longer, version) == wire.read_frame(data, version)  # past the header's size: not read
     resized = struct.pack("<HH", wire.MessageId.FRAMEOFDATA, len(longer) - 4) + longer[4:]
     assert wire.read_frame(resized, version) is None  # a byte after the end-of-data tag
     assert wire.read_frame(wire.encode_server_info(wire.ServerInfo(wire.Sender("M", (1, 0, 0, 0), (4, 1, 0, 0)))),
                            version) is None
     skeleton = nn.encode(nn.FrameOfData(1, skeletons=(nn.Skeleton(3),)), version)
     assert wire.read_frame(skeleton, version) is None  # the simulator has none: not one of its frames
+
+
+@pytest.mark.parametrize("version", VERSIONS, ids=VERSION_IDS)
+def test_frame_rewrites_of_the_impairments_read_as_meant(version):
+    """sim_bridge.impair rewrites frames in flight with this encoder (read back, changed, encoded):
+    the controller's decoder must see exactly the change meant and nothing else."""
+    from sim_bridge import impair
+    rng = np.random.default_rng([14, *version])
+    for _ in range(150):
+        f = random_frame(rng, version)
+        ids = [b.body_id for b in f.rigid_bodies]
+        if not ids or len(set(ids)) != len(ids):  # the log names a body by its id
+            continue
+        data = wire.encode_frame(f, version)
+        before = nn.decode(data, version)
+        body = f.rigid_bodies[int(rng.integers(0, len(f.rigid_bodies)))].body_id
+        untracked = nn.decode(impair.natnet_hide_body(version, body, absent=False)(data), version)
+        want = tuple(nn.RigidBody(b.body_id, b.position_m, b.orientation_xyzw, b.mean_error_m, b.params & ~1)
+                     if b.body_id == body else b for b in before.rigid_bodies)
+        assert repr(untracked.rigid_bodies) == repr(want)  # repr: NaN fields compare equal
+        absent = nn.decode(impair.natnet_hide_body(version, body, absent=True)(data), version)
+        assert [b.body_id for b in absent.rigid_bodies] == [b.body_id for b in before.rigid_bodies if b.body_id != body]
+        log: list = []
+        spoiled = nn.decode(impair.natnet_non_finite(version, np.random.default_rng(int(rng.integers(0, 2**31))),
+                                                     log)(data), version)
+        (field, value), = log
+        assert not math.isfinite(value)
+        if field == "timestamp_s":
+            assert same_float(spoiled.timestamp_s, value) and repr(spoiled.rigid_bodies) == repr(before.rigid_bodies)
+        else:
+            _, bid, name = field.split(" ")
+            k = ids.index(int(bid))
+            vals = lambda b: b.position_m + b.orientation_xyzw + (b.mean_error_m,)  # noqa: E731
+            changed = [i for i, (x, y) in enumerate(zip(vals(spoiled.rigid_bodies[k]), vals(before.rigid_bodies[k])))
+                       if not same_float(x, y)]
+            assert changed in ([impair.NATNET_BODY_FIELDS.index(name)], []) and \
+                same_float(vals(spoiled.rigid_bodies[k])[impair.NATNET_BODY_FIELDS.index(name)], value)
+        assert (spoiled.frame_number, spoiled.transmit_ticks) == (before.frame_number, before.transmit_ticks)
 
 
 def _client_datagrams(rng: np.random.Generator) -> list[bytes]:
