@@ -22,9 +22,10 @@ arena:
   plan_margin_m: 0.05  # plans keep this far inside the volume (every face), so that tracking error does not carry the vehicle out of it; m; range [0.0, 0.5]
   ned_from_arena: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]  # 3x3 rotation: NED vector = M @ arena vector (default: arena x north, y west, z up); range [-1.0, 1.0]
 
-# The MAVLink link to the autopilot (PX4 offboard).
+# The MAVLink link to the autopilot (PX4 offboard, ArduPilot Copter GUIDED_NOGPS).
 mavlink:
   url: "udpin:127.0.0.1:14540"  # pymavlink connection string
+  autopilot: auto  # the autopilot's dialect (modes, arming, what the thrust field means, telemetry, parameters, the preflight rules): auto = as the vehicle's HEARTBEAT names it (MAV_AUTOPILOT 12 PX4, 3 ArduPilot); a vehicle that names another autopilot, or changes it, is refused and nothing is armed; one of auto, px4, ardupilot
   target_system: 1  # vehicle system id; range [1, 255]
   target_component: 1  # autopilot component id; range [0, 255]
   source_system: 255  # our (GCS) system id; range [1, 255]

@@ -123,9 +123,14 @@ class ArenaConfig:
 
 @dataclass(frozen=True)
 class MavlinkConfig:
-    """The MAVLink link to the autopilot (PX4 offboard)."""
+    """The MAVLink link to the autopilot (PX4 offboard, ArduPilot Copter GUIDED_NOGPS)."""
 
     url: str = setting("udpin:127.0.0.1:14540", doc="pymavlink connection string")
+    autopilot: str = setting("auto", choices=("auto", "px4", "ardupilot"),
+                             doc="the autopilot's dialect (modes, arming, what the thrust field means, telemetry, "
+                                 "parameters, the preflight rules): auto = as the vehicle's HEARTBEAT names it "
+                                 "(MAV_AUTOPILOT 12 PX4, 3 ArduPilot); a vehicle that names another autopilot, or "
+                                 "changes it, is refused and nothing is armed")
     target_system: int = setting(1, "", 1, 255, doc="vehicle system id")
     target_component: int = setting(1, "", 0, 255, doc="autopilot component id")
     source_system: int = setting(255, "", 1, 255, doc="our (GCS) system id")

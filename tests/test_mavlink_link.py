@@ -651,16 +651,15 @@ def test_read_parameters_gives_up_on_a_silent_vehicle() -> None:
     link.close()
 
 
-def test_ardupilot_integers_are_c_cast_and_bad_values_are_counted() -> None:
+def test_a_px4_link_refuses_a_vehicle_turned_ardupilot_and_decodes_none_of_its_parameters() -> None:
+    """(C-cast decoding on an ArduPilot link: tests/test_ardupilot_link.py.)"""
     with memory_rig() as r:
         r.vehicle.autopilot = m2.MAV_AUTOPILOT_ARDUPILOTMEGA
         r.vehicle.heartbeat()
         r.vehicle.send_param("ARMING_CHECK", 4, INT32)
-        r.vehicle.mav.param_value_send(b"HALF", 2.5, INT32, 1, 0)  # not a whole number: cannot be an INT32
-        r.vehicle.mav.param_value_send(b"WIDE", 1.0, m2.MAV_PARAM_TYPE_INT64, 1, 0)  # does not fit 4 bytes
         s = r.drain()
-        assert s.parameters["ARMING_CHECK"].value == 4 and set(s.parameters) == {"ARMING_CHECK"}
-        assert s.counters.bad_param == 2
+        assert "ARMING_CHECK" not in s.parameters and s.counters.bad_param == 1 and s.counters.wrong_autopilot == 1
+        assert "MAV_AUTOPILOT_ARDUPILOTMEGA (3)" in r.link.autopilot_problem() and not r.link.arm()
 
 
 class _Packets:

@@ -7,12 +7,12 @@ import math
 import pytest
 
 from gcs.config import ConfigError, config_with, default_config
-from gcs.mission.preflight import PARAMETERS, Level, check_parameters, refusal, table
+from gcs.mission.preflight import (ARDUPILOT_RULES, PARAMETERS, PX4_RULES, Level, check_parameters, fixes, refusal,
+                                   rules_for, table)
 
 CFG = default_config()  # body_rate_max_radps 8.0, offboard loss 0.1 .. 0.5 s
 
-GOOD = {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 4, "COM_RC_IN_MODE": 4, "EKF2_EV_CTRL": 11,
-        "MC_ROLLRATE_MAX": 720.0, "MC_PITCHRATE_MAX": 720.0}
+GOOD = {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 4, "COM_RC_IN_MODE": 4, "EKF2_EV_CTRL": 11}
 PX4_DEFAULTS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "COM_RC_IN_MODE": 3, "EKF2_EV_CTRL": 0,
                 "MC_ROLLRATE_MAX": 220.0, "MC_PITCHRATE_MAX": 220.0}
 
@@ -36,35 +36,20 @@ def test_px4_defaults_rule_the_flight_out_with_one_sentence():
     verdicts = check_parameters(PX4_DEFAULTS, CFG)
     lv = {v.name: v.level for v in verdicts}
     assert lv == {"COM_OF_LOSS_T": Level.REFUSE, "COM_OBL_RC_ACT": Level.WARN, "COM_RC_IN_MODE": Level.WARN,
-                  "EKF2_EV_CTRL": Level.REFUSE, "MC_ROLLRATE_MAX": Level.REFUSE, "MC_PITCHRATE_MAX": Level.REFUSE}
+                  "EKF2_EV_CTRL": Level.REFUSE}
     sentence = refusal(verdicts)
     assert sentence.startswith("refusing to arm: COM_OF_LOSS_T is 1 s") and sentence.endswith("above).")
-    assert "and 3 more problems" in sentence and ". " not in sentence and "\n" not in sentence  # one sentence
+    assert "and 1 more problem above" in sentence and ". " not in sentence and "\n" not in sentence  # one sentence
 
 
-@pytest.mark.parametrize("deg, level", [(458.0, Level.REFUSE), (458.4, Level.WARN), (220.0, Level.REFUSE),
-                                        (687.5, Level.WARN), (687.6, Level.OK), (1800.0, Level.OK)])
-def test_rate_limits_compare_degrees_with_the_config_radians(deg, level):
-    # 8 rad/s = 458.37 deg/s: the parameter is in deg/s, the config in rad/s
-    for name in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX"):
-        v = {x.name: x for x in check_parameters(with_(**{name: deg}), CFG)}[name]
-        assert v.level is level
-        if level is Level.REFUSE:
-            assert f"{deg:g} deg/s ({math.radians(deg):.2f} rad/s)" in v.reason and "8 rad/s" in v.reason
-
-
-def test_rate_limit_follows_the_config():
-    cfg = config_with(CFG, vehicle__body_rate_max_radps=2.5)  # commands up to 3.75 rad/s = 214.9 deg/s
-    assert levels(with_(MC_ROLLRATE_MAX=220.0, MC_PITCHRATE_MAX=220.0), cfg)["MC_ROLLRATE_MAX"] is Level.OK
-    cfg = config_with(CFG, vehicle__body_rate_max_radps=3.0)  # 4.5 rad/s = 257.8 deg/s
-    assert levels(with_(MC_ROLLRATE_MAX=220.0, MC_PITCHRATE_MAX=220.0), cfg)["MC_ROLLRATE_MAX"] is Level.WARN
-
-
-def test_a_rate_limit_below_the_command_clamp_warns_with_both_figures():
-    # 8 rad/s planned, 12 rad/s commanded at most (1.5x); 600 deg/s = 10.47 rad/s lies between
-    v = {x.name: x for x in check_parameters(with_(MC_PITCHRATE_MAX=600.0), CFG)}["MC_PITCHRATE_MAX"]
-    assert v.level is Level.WARN
-    assert "600 deg/s (10.47 rad/s)" in v.reason and "8 rad/s" in v.reason and "12 rad/s (1.5x)" in v.reason
+def test_px4_rate_limits_are_not_read_they_limit_no_offboard_setpoint():
+    """MC_ROLLRATE_MAX / MC_PITCHRATE_MAX clamp PX4's attitude loop, not an offboard body-rate setpoint
+    (MulticopterRateControl::Run takes it as it comes): no rule, so the table neither reads nor judges them."""
+    assert not {"MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_ACRO_R_MAX"} & set(PARAMETERS)
+    assert refusal(check_parameters(with_(MC_ROLLRATE_MAX=1.0, MC_PITCHRATE_MAX=1.0), CFG)) is None
+    assert rules_for("px4") is PX4_RULES and rules_for("ardupilot") is ARDUPILOT_RULES
+    with pytest.raises(ValueError, match="no preflight rules"):
+        rules_for("betaflight")
 
 
 @pytest.mark.parametrize("t, level", [(0.0, Level.REFUSE), (0.09, Level.REFUSE), (0.1, Level.OK), (0.5, Level.OK),
@@ -117,9 +102,126 @@ def test_a_missing_or_non_finite_parameter_refuses_and_is_not_guessed(name):
 
 
 def test_table_puts_each_value_beside_the_config_limit():
-    text = table(check_parameters(with_(MC_ROLLRATE_MAX=220.0, COM_RC_IN_MODE=3), CFG))
+    text = table(check_parameters(with_(COM_OF_LOSS_T=0.8, COM_RC_IN_MODE=3), CFG))
     lines = text.splitlines()
     assert len(lines) == 1 + len(PARAMETERS)
-    roll = next(line for line in lines if "MC_ROLLRATE_MAX" in line)
-    assert "220 deg/s (3.84 rad/s)" in roll and ">= 8 rad/s (458 deg/s" in roll and "REFUSE" in roll
+    loss = next(line for line in lines if "COM_OF_LOSS_T" in line)
+    assert "0.8 s" in loss and "0.1 .. 0.5 s (preflight.offboard_loss_*)" in loss and "REFUSE" in loss
     assert "3 (RC or MAVLink, first)" in text and "4 (Land)" in text and "11 (hpos + vpos + yaw)" in text
+
+
+# --------------------------------------------------------------------------- ArduPilot Copter
+
+AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.2, "FS_GCS_ENABLE": 5, "SYSID_MYGCS": 255, "ATC_ANGLE_BOOST": 0,
+           "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0}
+AP_DEFAULTS = {"GUID_OPTIONS": 0, "GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 0, "SYSID_MYGCS": 255, "ATC_ANGLE_BOOST": 1,
+               "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0}
+"""A fresh Copter: GUID_OPTIONS 0, GUID_TIMEOUT 3 s, FS_GCS_ENABLE 0 (ArduCopter/Parameters.cpp), SYSID_MYGCS 255,
+ATC_ANGLE_BOOST 1 (AC_AttitudeControl.cpp); the acceleration limits are the medium setting of their value lists."""
+
+
+def ap(params, cfg=CFG):
+    return {v.name: v for v in check_parameters(params, cfg, ARDUPILOT_RULES)}
+
+
+def ap_with(**kw):
+    return {**AP_GOOD, **kw}
+
+
+def test_an_ardupilot_copter_set_up_as_docs_ardupilot_says_may_fly():
+    verdicts = check_parameters(AP_GOOD, CFG, ARDUPILOT_RULES)
+    assert [v.name for v in verdicts] == ["GUID_OPTIONS", "GUID_TIMEOUT", "FS_GCS_ENABLE", "SYSID_MYGCS",
+                                          "ATC_ANGLE_BOOST", "ATC_RATE_FF_ENAB", "ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX"]
+    assert all(v.level is Level.OK for v in verdicts) and refusal(verdicts) is None and not fixes(verdicts)
+
+
+def test_ardupilot_defaults_are_refused_and_three_of_them_have_a_fix():
+    verdicts = check_parameters(AP_DEFAULTS, CFG, ARDUPILOT_RULES)
+    assert {v.name: v.level for v in verdicts} == {
+        "GUID_OPTIONS": Level.REFUSE, "GUID_TIMEOUT": Level.REFUSE, "FS_GCS_ENABLE": Level.REFUSE,
+        "SYSID_MYGCS": Level.OK, "ATC_ANGLE_BOOST": Level.REFUSE, "ATC_RATE_FF_ENAB": Level.OK,
+        "ATC_ACCEL_R_MAX": Level.WARN, "ATC_ACCEL_P_MAX": Level.WARN}
+    assert {v.name: v.fix for v in fixes(verdicts)} == {"GUID_OPTIONS": 8, "ATC_ANGLE_BOOST": 0}
+    sentence = refusal(verdicts)
+    assert sentence.startswith("refusing to arm: GUID_OPTIONS is 0: bit 3 (8) is clear") and "climb-rate" in sentence
+    assert "set GUID_OPTIONS to 8" in sentence and "and 3 more problems above" in sentence
+
+
+@pytest.mark.parametrize("value, level, fix", [(8, Level.OK, None), (9, Level.OK, None), (255, Level.OK, None),
+                                               (0, Level.REFUSE, 8), (7, Level.REFUSE, 15), (-1, Level.REFUSE, None),
+                                               (8.5, Level.REFUSE, None)])
+def test_guid_options_bit_3_makes_the_thrust_field_throttle(value, level, fix):
+    v = ap(ap_with(GUID_OPTIONS=value))["GUID_OPTIONS"]
+    assert (v.level, v.fix) == (level, fix)
+
+
+@pytest.mark.parametrize("t, level", [(0.0, Level.OK), (0.05, Level.OK), (0.1, Level.OK), (0.5, Level.OK),
+                                      (0.51, Level.REFUSE), (3.0, Level.REFUSE)])
+def test_guid_timeout_is_taken_as_at_least_0_1_s_and_held_to_the_window(t, level):
+    v = ap(ap_with(GUID_TIMEOUT=t))["GUID_TIMEOUT"]
+    assert v.level is level
+    assert ("taken as 0.1 s" in v.shown) == (t < 0.1)
+    cfg = config_with(CFG, preflight__offboard_loss_min_s=0.2)
+    assert ap(ap_with(GUID_TIMEOUT=t), cfg)["GUID_TIMEOUT"].level is (Level.OK if 0.2 <= t <= 0.5 else Level.REFUSE)
+
+
+@pytest.mark.parametrize("action, level", [(5, Level.OK), (7, Level.OK), (1, Level.WARN), (3, Level.WARN),
+                                           (4, Level.WARN), (6, Level.WARN), (2, Level.WARN), (0, Level.REFUSE),
+                                           (8, Level.REFUSE), (-1, Level.REFUSE)])
+def test_fs_gcs_enable(action, level):
+    v = ap(ap_with(FS_GCS_ENABLE=action))["FS_GCS_ENABLE"]
+    assert v.level is level
+    if action == 0:
+        assert "nothing to land it" in v.reason and "set FS_GCS_ENABLE to 5" in v.reason
+    if level is Level.WARN:
+        assert "RTL_ALT" in v.reason
+
+
+@pytest.mark.parametrize("name", ["SYSID_MYGCS", "MAV_GCS_SYSID"])
+def test_the_gcs_failsafe_must_watch_our_system_id_under_either_name(name):
+    base = {k: v for k, v in AP_GOOD.items() if k != "SYSID_MYGCS"}
+    assert ap({**base, name: 255})[name].level is Level.OK
+    v = ap({**base, name: 254})[name]
+    assert v.level is Level.REFUSE and v.fix == 255 and "we are system 255" in v.reason
+    cfg = config_with(CFG, mavlink__source_system=254)
+    assert ap({**base, name: 254}, cfg)[name].level is Level.OK
+    missing = {x.name: x for x in check_parameters(base, CFG, ARDUPILOT_RULES)}["SYSID_MYGCS / MAV_GCS_SYSID"]
+    assert missing.level is Level.REFUSE and "did not report SYSID_MYGCS / MAV_GCS_SYSID" in missing.reason
+    assert ("SYSID_MYGCS", "MAV_GCS_SYSID") in ARDUPILOT_RULES.alternatives
+    assert {"SYSID_MYGCS", "MAV_GCS_SYSID"} <= set(ARDUPILOT_RULES.parameters)
+
+
+@pytest.mark.parametrize("value, level", [(0, Level.OK), (1, Level.REFUSE), (2, Level.REFUSE)])
+def test_angle_boost_is_refused_because_our_thrust_is_already_along_the_tilted_axis(value, level):
+    v = ap(ap_with(ATC_ANGLE_BOOST=value))["ATC_ANGLE_BOOST"]
+    assert v.level is level
+    if value == 1:
+        assert v.fix == 0 and "cosine of the tilt" in v.reason
+
+
+@pytest.mark.parametrize("value, level", [(1, Level.OK), (0, Level.REFUSE), (3, Level.REFUSE)])
+def test_rate_feedforward_must_be_on(value, level):
+    assert ap(ap_with(ATC_RATE_FF_ENAB=value))["ATC_RATE_FF_ENAB"].level is level
+
+
+def test_the_rate_acceleration_limit_warns_with_the_time_to_the_planning_rate():
+    # 110000 cdeg/s^2 = 1100 deg/s^2 = 19.2 rad/s^2: 8 rad/s takes 0.42 s
+    v = ap(ap_with(ATC_ACCEL_R_MAX=110000.0))["ATC_ACCEL_R_MAX"]
+    assert v.level is Level.WARN and "roll-rate commands at 1100 deg/s^2" in v.reason and "0.42 s" in v.reason
+    v = ap(ap_with(ATC_ACCEL_P_MAX=180000.0), config_with(CFG, vehicle__body_rate_max_radps=4.0))["ATC_ACCEL_P_MAX"]
+    assert v.level is Level.WARN and "pitch-rate" in v.reason and f"{4.0 / math.radians(1800.0):.2f} s" in v.reason
+    assert ap(ap_with(ATC_ACCEL_P_MAX=-1.0))["ATC_ACCEL_P_MAX"].level is Level.REFUSE
+    # 0: no limit before 4.7 (SYSID_MYGCS reported), 1800 deg/s^2 in 4.7 (MAV_GCS_SYSID reported)
+    assert ap(AP_GOOD)["ATC_ACCEL_R_MAX"].level is Level.OK
+    v47 = ap({**{k: v for k, v in AP_GOOD.items() if k != "SYSID_MYGCS"}, "MAV_GCS_SYSID": 255})["ATC_ACCEL_R_MAX"]
+    assert v47.level is Level.WARN and "1800 deg/s^2" in v47.reason and "0.25 s" in v47.reason
+
+
+@pytest.mark.parametrize("name", ARDUPILOT_RULES.parameters)
+def test_an_unreported_or_non_finite_ardupilot_parameter_refuses(name):
+    if name in ("SYSID_MYGCS", "MAV_GCS_SYSID"):
+        return  # one of the two names is enough: test_the_gcs_failsafe_must_watch_our_system_id_under_either_name
+    params = {k: v for k, v in AP_GOOD.items() if k != name}
+    assert ap(params)[name].level is Level.REFUSE and ap(params)[name].value is None
+    for bad in (float("nan"), "8", True):
+        assert ap(ap_with(**{name: bad}))[name].level is Level.REFUSE

@@ -14,6 +14,14 @@ PX4 packs HEARTBEAT.custom_mode as the union ``px4_custom_mode`` of PX4-Autopilo
 - Telemetry: nothing is requested. PX4's MAVLink instances stream ATTITUDE, ATTITUDE_TARGET and
   LOCAL_POSITION_NED on their own (ATTITUDE_QUATERNION too in onboard mode: configure_streams in
   src/modules/mavlink/mavlink_main.cpp), and the loop flies on the mocap, not on this telemetry.
+- Parameters: integers travel bytewise in PARAM_VALUE's float (PX4 reports
+  MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE).
+- Body-rate limits: nothing in PX4 limits an offboard body-rate setpoint.
+  MulticopterRateControl::Run (src/modules/mc_rate_control) takes vehicle_rates_setpoint as it comes
+  (a non-finite axis replaced by the measured rate); MC_ACRO_R/P/Y_MAX scale the sticks in Acro only,
+  and MC_ROLLRATE_MAX / MC_PITCHRATE_MAX go to AttitudeControl::setRateLimit
+  (MulticopterAttitudeControl::parameters_updated, src/modules/mc_att_control), which clamps the
+  attitude loop's output: PX4's own modes, not offboard rates. The preflight has no rule on them.
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ import types
 
 from pymavlink.dialects.v20 import common as mav2
 
-from gcs.io.vehicle import AutopilotDialect
+from gcs.io.vehicle import AutopilotDialect, ParamEncoding
 
 MAIN_MODE_MANUAL = 1
 MAIN_MODE_ALTCTL = 2
@@ -49,6 +57,17 @@ def custom_mode(main_mode: int, sub_mode: int = 0) -> int:
     return int.from_bytes(_CUSTOM_MODE.pack(0, main_mode, sub_mode), "little")
 
 
+MODE_NAMES = types.MappingProxyType({
+    (MAIN_MODE_MANUAL, 0): "MANUAL", (MAIN_MODE_ALTCTL, 0): "ALTCTL", (MAIN_MODE_POSCTL, 0): "POSCTL",
+    (MAIN_MODE_AUTO, 0): "AUTO", (MAIN_MODE_AUTO, SUB_MODE_AUTO_READY): "AUTO.READY",
+    (MAIN_MODE_AUTO, SUB_MODE_AUTO_TAKEOFF): "AUTO.TAKEOFF", (MAIN_MODE_AUTO, SUB_MODE_AUTO_LOITER): "AUTO.LOITER",
+    (MAIN_MODE_AUTO, SUB_MODE_AUTO_MISSION): "AUTO.MISSION", (MAIN_MODE_AUTO, SUB_MODE_AUTO_RTL): "AUTO.RTL",
+    (MAIN_MODE_AUTO, SUB_MODE_AUTO_LAND): "AUTO.LAND", (MAIN_MODE_ACRO, 0): "ACRO",
+    (MAIN_MODE_OFFBOARD, 0): "OFFBOARD", (MAIN_MODE_STABILIZED, 0): "STABILIZED",
+    (MAIN_MODE_RATTITUDE, 0): "RATTITUDE"})
+"""(main mode, sub mode) -> the name px4_custom_mode.h gives it (AUTO's sub modes as AUTO.<sub>)."""
+
+
 PX4 = AutopilotDialect(
     name="PX4",
     mav_autopilot=mav2.MAV_AUTOPILOT_PX4,
@@ -58,10 +77,13 @@ PX4 = AutopilotDialect(
     set_mode_params=(float(mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MAIN_MODE_OFFBOARD), 0.0),
     attitude_target_type_mask=mav2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
     telemetry_hz=types.MappingProxyType({}),
+    key="px4",
+    param_encoding=ParamEncoding.BYTEWISE,
+    mode_names=MODE_NAMES,
 )
 """The PX4 dialect (the link's default)."""
 
-__all__ = ["PX4", "custom_mode", "MAIN_MODE_MANUAL", "MAIN_MODE_ALTCTL", "MAIN_MODE_POSCTL", "MAIN_MODE_AUTO",
-           "MAIN_MODE_ACRO", "MAIN_MODE_OFFBOARD", "MAIN_MODE_STABILIZED", "MAIN_MODE_RATTITUDE",
+__all__ = ["PX4", "MODE_NAMES", "custom_mode", "MAIN_MODE_MANUAL", "MAIN_MODE_ALTCTL", "MAIN_MODE_POSCTL",
+           "MAIN_MODE_AUTO", "MAIN_MODE_ACRO", "MAIN_MODE_OFFBOARD", "MAIN_MODE_STABILIZED", "MAIN_MODE_RATTITUDE",
            "SUB_MODE_AUTO_READY", "SUB_MODE_AUTO_TAKEOFF", "SUB_MODE_AUTO_LOITER", "SUB_MODE_AUTO_MISSION",
            "SUB_MODE_AUTO_RTL", "SUB_MODE_AUTO_LAND"]

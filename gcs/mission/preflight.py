@@ -1,41 +1,62 @@
 """Preflight: do the autopilot's parameters allow this flight? Parameters in, verdicts out.
 
-``gcs fly`` reads the parameters below from PX4 (``gcs.io.mavlink.read_parameters``)
-and hands them here with the config. Nothing here does I/O. Each rule and
-its reason (the README's preflight table is this list):
+``gcs fly`` reads the parameters of the rule table its autopilot's dialect names
+(``AutopilotDialect.key``: :data:`TABLES`, :func:`rules_for`) with
+``gcs.io.mavlink.read_parameters`` and hands them here with the config. Nothing here does I/O. A rule
+stays only where the parameter does what the rule assumes, checked in the autopilot's source
+(docs/ardupilot.md for ArduPilot; gcs/io/px4.py for the PX4 rate limits that have no rule).
 
-- COM_OF_LOSS_T [s] above ``preflight.offboard_loss_max_s``: refuse. When
-  the ground station stops, PX4 keeps flying the last body-rate setpoint
-  until this timeout; at interception rates a second of that is a crash.
-- COM_OF_LOSS_T below ``preflight.offboard_loss_min_s``: refuse. A short
-  stall of the ground station (a GC pause, a busy core) would trigger the
-  failsafe; 0 makes offboard impossible.
-- COM_OBL_RC_ACT (offboard-loss action): 4 Land and 5 Hold are fine (PX4
-  flies them on the mocap position). 0-2 are stick modes (Position,
-  Altitude, Stabilized): refuse when COM_RC_IN_MODE is 4 (sticks disabled:
-  nobody can fly them), warn otherwise (a pilot must take over). 3 Return:
-  warn (it climbs towards RTL_RETURN_ALT: check it against the ceiling).
-  6 Terminate and 7 Disarm: warn (the vehicle falls). Other values: refuse.
-- COM_RC_IN_MODE: 4 (no manual control) is fine; the other documented
-  values 0-8 warn, a judgement call: PX4 then expects a transmitter, and
-  losing one that was on at arming triggers NAV_RCL_ACT unless
-  COM_RCL_EXCEPT exempts Offboard. Other values: refuse.
-- EKF2_EV_CTRL (bitmask): bits 0 and 1 (horizontal and vertical position)
-  must be set, else refuse: PX4's own estimate then ignores the mocap, and
-  its failsafe modes (Land, Hold) have no position to fly on. Bit 3 (yaw)
-  clear: warn (heading from the magnetometer, unreliable indoors).
-  Values outside 0-15: refuse.
-- MC_ROLLRATE_MAX, MC_PITCHRATE_MAX [deg/s] below
-  ``vehicle.body_rate_max_radps``: refuse. They are the rate limits the
-  airframe is set up for (gyro range, mixer saturation) and what PX4's own
-  modes respect when they take over mid-manoeuvre; PX4 does not clamp
-  offboard rate setpoints to them, so planning faster flies past the
-  vehicle's own limit without any warning. Below COMMAND_RATE_FACTOR
-  (1.5) times it: warn. Plans keep to the limit, but the attitude feedback
-  on top of them is clamped only at 1.5x, and reaches it on a good share
-  of interception ticks.
-- A parameter the vehicle did not report: refuse. It is reported, never
-  guessed.
+PX4 (:data:`PX4_RULES`):
+
+- COM_OF_LOSS_T [s] above ``preflight.offboard_loss_max_s``: refuse. When the ground station stops,
+  PX4 keeps flying the last body-rate setpoint until this timeout; at interception rates a second of
+  that is a crash. Below ``preflight.offboard_loss_min_s``: refuse. A short stall of the ground
+  station (a GC pause, a busy core) would trigger the failsafe; 0 makes offboard impossible.
+- COM_OBL_RC_ACT (offboard-loss action): 4 Land and 5 Hold are fine (PX4 flies them on the mocap
+  position). 0-2 are stick modes (Position, Altitude, Stabilized): refuse when COM_RC_IN_MODE is 4
+  (sticks disabled: nobody can fly them), warn otherwise (a pilot must take over). 3 Return: warn (it
+  climbs towards RTL_RETURN_ALT: check it against the ceiling). 6 Terminate and 7 Disarm: warn (the
+  vehicle falls). Other values: refuse.
+- COM_RC_IN_MODE: 4 (no manual control) is fine; the other documented values 0-8 warn, a judgement
+  call: PX4 then expects a transmitter, and losing one that was on at arming triggers NAV_RCL_ACT
+  unless COM_RCL_EXCEPT exempts Offboard. Other values: refuse.
+- EKF2_EV_CTRL (bitmask): bits 0 and 1 (horizontal and vertical position) must be set, else refuse:
+  PX4's own estimate then ignores the mocap, and its failsafe modes (Land, Hold) have no position to
+  fly on. Bit 3 (yaw) clear: warn (heading from the magnetometer, unreliable indoors). Values outside
+  0-15: refuse.
+- No rule on MC_ROLLRATE_MAX / MC_PITCHRATE_MAX: they clamp PX4's attitude loop
+  (AttitudeControl::setRateLimit), not an offboard body-rate setpoint, which nothing in PX4 limits
+  (MulticopterRateControl::Run); a rule on them checked nothing.
+
+ArduPilot Copter (:data:`ARDUPILOT_RULES`; ArduCopter/... and libraries/... files of ArduPilot):
+
+- GUID_OPTIONS bit 3 (8) clear: refuse (``--set-params`` sets it). Without it
+  GCS_MAVLINK_Copter::handle_message_set_attitude_target reads the thrust field as a climb-rate
+  demand (0.5 holds altitude), not throttle (ModeGuided::set_attitude_target_provides_thrust).
+- GUID_TIMEOUT [s] (taken as at least 0.1 s, ModeGuided::get_timeout_ms) outside
+  ``preflight.offboard_loss_min_s`` .. ``offboard_loss_max_s``: refuse. Until it runs out ArduPilot
+  flies the last body-rate setpoint; then angle_control_run levels the vehicle and holds altitude in
+  the mode; too short, a stall of the ground station levels it mid-interception.
+- FS_GCS_ENABLE: 5 Land and 7 Brake-or-Land are fine; 1-4 and 6 (RTL and its variants) warn (RTL
+  climbs to RTL_ALT where it has a position); 0 refuses: after an uplink loss the vehicle would only
+  level and hold altitude after GUID_TIMEOUT, drifting, with nothing to land it
+  (Copter::failsafe_gcs_check). Other values: refuse.
+- SYSID_MYGCS (4.7: MAV_GCS_SYSID) not our ``mavlink.source_system``: refuse (``--set-params`` sets
+  it). The GCS failsafe counts only heartbeats from that system (sysid_mygcs_last_seen_time_ms), so
+  losing us would never trigger it.
+- ATC_ANGLE_BOOST 1: refuse (``--set-params`` sets 0). set_throttle_out applies
+  AC_AttitudeControl_Multi::get_throttle_boosted, which divides the throttle by the cosine of the
+  thrust angle; our thrust already is the collective thrust along the tilted axis, so it would fly
+  1/cos(tilt) too much. Not compensated in the thrust map instead: the boost uses ArduPilot's own
+  target thrust angle at its own rate, which the link does not know.
+- ATC_RATE_FF_ENAB 0: refuse. input_rate_bf_roll_pitch_yaw then only turns our rates into an attitude
+  target that the angle loop chases, its correction clipped to ATC_RATE_R/P_MAX.
+- ATC_ACCEL_R_MAX, ATC_ACCEL_P_MAX [cdeg/s^2]: warn with the time a rate command takes to reach
+  ``vehicle.body_rate_max_radps`` (the input shaping limits the acceleration of our rate target;
+  0 means no limit before 4.7 and 1800 deg/s^2 in 4.7's attitude_command_model). ATC_RATE_R/P_MAX do
+  not clip a GUIDED body-rate target (they limit the angle loop's correction), so no rule on them.
+
+A parameter the vehicle did not report: refuse. It is reported, never guessed.
 """
 
 from __future__ import annotations
@@ -43,21 +64,9 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
-from gcs.mission.controller import COMMAND_RATE_FACTOR
-
-PARAMETERS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RC_IN_MODE", "EKF2_EV_CTRL", "MC_ROLLRATE_MAX",
-              "MC_PITCHRATE_MAX")
-"""What the preflight reads, in the order it prints them."""
-
-OBL_ACTIONS = {0: "Position mode", 1: "Altitude mode", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold",
-               6: "Terminate", 7: "Disarm"}
-RC_IN_MODES = {0: "RC only", 1: "MAVLink only", 2: "RC or MAVLink, fallback", 3: "RC or MAVLink, first",
-               4: "no manual control", 5: "RC > MAVLink 1 > 2", 6: "MAVLink 1 > 2 > RC", 7: "RC > MAVLink 2 > 1",
-               8: "MAVLink 2 > 1 > RC"}
-RC_DISABLED = 4
-EV_HPOS, EV_VPOS, EV_VEL, EV_YAW = 1, 2, 4, 8
+Params = Mapping[str, "int | float | None"]
 
 
 class Level(enum.IntEnum):
@@ -80,6 +89,39 @@ class Verdict:
     level: Level
     reason: str
     """One sentence."""
+    fix: int | float | None = None
+    """The value ``gcs fly --set-params`` writes to lift a refusal (None: none is offered)."""
+
+
+Judge = Callable[[str, "int | float", Params, Any], Verdict]
+"""(the name reported, its value, every parameter read, the config) -> the verdict."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A rule on one parameter. Several names: the names it has had across firmware versions; the
+    first one the vehicle reports is judged."""
+
+    names: tuple[str, ...]
+    judge: Judge
+
+
+@dataclass(frozen=True)
+class RuleTable:
+    """One autopilot's preflight rules, in the order they are printed."""
+
+    autopilot: str
+    rules: tuple[Rule, ...]
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """Every name to read (each name of a renamed parameter)."""
+        return tuple(n for r in self.rules for n in r.names)
+
+    @property
+    def alternatives(self) -> tuple[tuple[str, ...], ...]:
+        """The groups of names that are one parameter (one of them reported is enough)."""
+        return tuple(r.names for r in self.rules if len(r.names) > 1)
 
 
 def _int(value: Any) -> int | None:
@@ -89,124 +131,260 @@ def _int(value: Any) -> int | None:
     return int(value)
 
 
-def _offboard_loss(v: float, cfg: Any) -> Verdict:
-    p = cfg.preflight
-    limit = f"{p.offboard_loss_min_s:g} .. {p.offboard_loss_max_s:g} s (preflight.offboard_loss_*)"
-    shown = f"{v:g} s"
-    if v > p.offboard_loss_max_s:
-        return Verdict("COM_OF_LOSS_T", v, shown, limit, Level.REFUSE,
-                       f"COM_OF_LOSS_T is {v:g} s, longer than preflight.offboard_loss_max_s = "
-                       f"{p.offboard_loss_max_s:g} s: PX4 would fly the last body-rate setpoint that long after "
-                       f"the ground station stops")
-    if v < p.offboard_loss_min_s:
-        return Verdict("COM_OF_LOSS_T", v, shown, limit, Level.REFUSE,
-                       f"COM_OF_LOSS_T is {v:g} s, shorter than preflight.offboard_loss_min_s = "
-                       f"{p.offboard_loss_min_s:g} s: a short stall of the ground station would trigger the failsafe")
-    return Verdict("COM_OF_LOSS_T", v, shown, limit, Level.OK, "offboard loss is noticed in time")
-
-
-def _enum(param: str, v: Any, names: Mapping[int, str], limit: str) -> tuple[int, str, str] | Verdict:
-    """(value, its name, how it is shown), or the refusal of a value PX4 does not document."""
+def _enum(param: str, v: Any, names: Mapping[int, str], limit: str, autopilot: str) -> tuple[int, str, str] | Verdict:
+    """(value, its name, how it is shown), or the refusal of a value the autopilot does not document."""
     m = _int(v)
     label = names.get(m) if m is not None else None
     if label is None:
         return Verdict(param, v, repr(v), limit, Level.REFUSE,
-                       f"{param} is {v!r}, not a value PX4 documents ({min(names)}-{max(names)})")
+                       f"{param} is {v!r}, not a value {autopilot} documents ({', '.join(map(str, sorted(names)))})")
     return m, label, f"{m} ({label})"
 
 
-def _obl_action(v: Any, rc_mode: Any) -> Verdict:
+def _link_loss_window(param: str, autopilot: str, v: float, shown: str, effective: float, cfg: Any,
+                      after: str) -> Verdict:
+    """A timeout after which the autopilot stops flying our last setpoint, against preflight.offboard_loss_*."""
+    p = cfg.preflight
+    limit = f"{p.offboard_loss_min_s:g} .. {p.offboard_loss_max_s:g} s (preflight.offboard_loss_*)"
+    if effective > p.offboard_loss_max_s:
+        return Verdict(param, v, shown, limit, Level.REFUSE,
+                       f"{param} is {v:g} s, longer than preflight.offboard_loss_max_s = {p.offboard_loss_max_s:g} s: "
+                       f"{autopilot} would fly the last body-rate setpoint that long after the ground station stops")
+    if effective < p.offboard_loss_min_s:
+        return Verdict(param, v, shown, limit, Level.REFUSE,
+                       f"{param} is {v:g} s, shorter than preflight.offboard_loss_min_s = {p.offboard_loss_min_s:g} s: "
+                       f"a short stall of the ground station would {after}")
+    return Verdict(param, v, shown, limit, Level.OK, "a lost uplink is noticed in time")
+
+
+# --------------------------------------------------------------------------- PX4
+
+OBL_ACTIONS = {0: "Position mode", 1: "Altitude mode", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold",
+               6: "Terminate", 7: "Disarm"}
+RC_IN_MODES = {0: "RC only", 1: "MAVLink only", 2: "RC or MAVLink, fallback", 3: "RC or MAVLink, first",
+               4: "no manual control", 5: "RC > MAVLink 1 > 2", 6: "MAVLink 1 > 2 > RC", 7: "RC > MAVLink 2 > 1",
+               8: "MAVLink 2 > 1 > RC"}
+RC_DISABLED = 4
+EV_HPOS, EV_VPOS, EV_VEL, EV_YAW = 1, 2, 4, 8
+
+
+def _offboard_loss(name: str, v: float, params: Params, cfg: Any) -> Verdict:
+    return _link_loss_window(name, "PX4", v, f"{v:g} s", v, cfg, "trigger the failsafe")
+
+
+def _obl_action(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
     limit = "4 Land or 5 Hold"
-    e = _enum("COM_OBL_RC_ACT", v, OBL_ACTIONS, limit)
+    e = _enum(name, v, OBL_ACTIONS, limit, "PX4")
     if isinstance(e, Verdict):
         return e
-    a, name, shown = e
+    a, label, shown = e
     if a in (4, 5):
-        return Verdict("COM_OBL_RC_ACT", a, shown, limit, Level.OK, f"on offboard loss PX4 flies {name} itself")
+        return Verdict(name, a, shown, limit, Level.OK, f"on offboard loss PX4 flies {label} itself")
     if a in (0, 1, 2):
-        if _int(rc_mode) == RC_DISABLED:
-            return Verdict("COM_OBL_RC_ACT", a, shown, limit, Level.REFUSE,
-                           f"COM_OBL_RC_ACT is {a} ({name}), a stick mode, but COM_RC_IN_MODE is 4 (sticks "
+        if _int(params.get("COM_RC_IN_MODE")) == RC_DISABLED:
+            return Verdict(name, a, shown, limit, Level.REFUSE,
+                           f"{name} is {a} ({label}), a stick mode, but COM_RC_IN_MODE is 4 (sticks "
                            f"disabled): after an offboard loss nobody could fly the vehicle")
-        return Verdict("COM_OBL_RC_ACT", a, shown, limit, Level.WARN,
-                       f"on offboard loss PX4 hands over to {name}: a pilot must be on the sticks")
+        return Verdict(name, a, shown, limit, Level.WARN,
+                       f"on offboard loss PX4 hands over to {label}: a pilot must be on the sticks")
     if a == 3:
-        return Verdict("COM_OBL_RC_ACT", a, shown, limit, Level.WARN,
+        return Verdict(name, a, shown, limit, Level.WARN,
                        "on offboard loss PX4 returns, climbing towards RTL_RETURN_ALT: check it against the ceiling")
-    return Verdict("COM_OBL_RC_ACT", a, shown, limit, Level.WARN,
-                   f"on offboard loss PX4 will {name.lower()}: the motors stop and the vehicle falls")
+    return Verdict(name, a, shown, limit, Level.WARN,
+                   f"on offboard loss PX4 will {label.lower()}: the motors stop and the vehicle falls")
 
 
-def _rc_in_mode(v: Any) -> Verdict:
+def _rc_in_mode(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
     limit = "4 when flying without RC"
-    e = _enum("COM_RC_IN_MODE", v, RC_IN_MODES, limit)
+    e = _enum(name, v, RC_IN_MODES, limit, "PX4")
     if isinstance(e, Verdict):
         return e
     m, _, shown = e
     if m == RC_DISABLED:
-        return Verdict("COM_RC_IN_MODE", m, shown, limit, Level.OK, "no stick input is expected")
-    return Verdict("COM_RC_IN_MODE", m, shown, limit, Level.WARN,
+        return Verdict(name, m, shown, limit, Level.OK, "no stick input is expected")
+    return Verdict(name, m, shown, limit, Level.WARN,
                    "PX4 expects a transmitter: keep it on, or set COM_RCL_EXCEPT bit 2 (Offboard), since losing "
                    "it mid-flight triggers NAV_RCL_ACT")
 
 
-def _ev_ctrl(v: Any) -> Verdict:
+def _ev_ctrl(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
     m = _int(v)
     shown = repr(v) if m is None else f"{m} (" + (" + ".join(
-        n for b, n in ((EV_HPOS, "hpos"), (EV_VPOS, "vpos"), (EV_VEL, "vel"), (EV_YAW, "yaw")) if m & b) or "none") + ")"
+        n for b, n in ((EV_HPOS, "hpos"), (EV_VPOS, "vpos"), (EV_VEL, "vel"), (EV_YAW, "yaw")) if m & b)
+        or "none") + ")"
     limit = "bits 0, 1 (positions), 3 (yaw)"
     if m is None or not 0 <= m <= 15:
-        return Verdict("EKF2_EV_CTRL", v, shown, limit, Level.REFUSE,
-                       f"EKF2_EV_CTRL is {v!r}, not a bitmask PX4 documents (0-15)")
+        return Verdict(name, v, shown, limit, Level.REFUSE, f"{name} is {v!r}, not a bitmask PX4 documents (0-15)")
     if (m & (EV_HPOS | EV_VPOS)) != (EV_HPOS | EV_VPOS):
-        return Verdict("EKF2_EV_CTRL", m, shown, limit, Level.REFUSE,
-                       f"EKF2_EV_CTRL is {m}: PX4 does not fuse the mocap position (bits 0 and 1), so its own "
+        return Verdict(name, m, shown, limit, Level.REFUSE,
+                       f"{name} is {m}: PX4 does not fuse the mocap position (bits 0 and 1), so its own "
                        f"failsafe modes would have no position to fly on")
     if not m & EV_YAW:
-        return Verdict("EKF2_EV_CTRL", m, shown, limit, Level.WARN,
+        return Verdict(name, m, shown, limit, Level.WARN,
                        "PX4 takes its heading from the magnetometer, not the mocap (bit 3)")
-    return Verdict("EKF2_EV_CTRL", m, shown, limit, Level.OK, "PX4 fuses the mocap pose")
+    return Verdict(name, m, shown, limit, Level.OK, "PX4 fuses the mocap pose")
 
 
-def _rate_max(name: str, v: float, cfg: Any) -> Verdict:
+PX4_RULES = RuleTable("PX4", (
+    Rule(("COM_OF_LOSS_T",), _offboard_loss),
+    Rule(("COM_OBL_RC_ACT",), _obl_action),
+    Rule(("COM_RC_IN_MODE",), _rc_in_mode),
+    Rule(("EKF2_EV_CTRL",), _ev_ctrl),
+))
+
+# --------------------------------------------------------------------------- ArduPilot Copter
+
+GUID_OPTIONS_THRUST_AS_THRUST = 8
+"""GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust is throttle (ModeGuided::Option, ArduCopter/mode.h)."""
+GUID_TIMEOUT_MIN_S = 0.1
+"""ModeGuided::get_timeout_ms takes GUID_TIMEOUT as at least this [s]."""
+FS_GCS_ACTIONS = {0: "disabled", 1: "RTL", 2: "RTL, or continue a mission (before 4.0)", 3: "SmartRTL or RTL",
+                  4: "SmartRTL or Land", 5: "Land", 6: "DO_LAND_START or RTL", 7: "Brake or Land"}
+"""FS_GCS_ENABLE's values (ArduCopter/Parameters.cpp)."""
+ACCEL_DEFAULT_47_DEGPS2 = 1800.0
+"""What ArduPilot 4.7's attitude_command_model uses for an ATC_ACCEL_*_MAX of 0 [deg/s^2]."""
+SYSID_NAMES = ("SYSID_MYGCS", "MAV_GCS_SYSID")
+"""The ground station's system id, before and from ArduPilot 4.7."""
+
+
+def _guid_options(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+    m = _int(v)
+    limit = "bit 3 (8) set: thrust is throttle"
+    if m is None or m < 0:
+        return Verdict(name, v, repr(v), limit, Level.REFUSE, f"{name} is {v!r}, not a bitmask ArduPilot documents")
+    on = bool(m & GUID_OPTIONS_THRUST_AS_THRUST)
+    shown = f"{m} (bit 3 {'set' if on else 'clear'})"
+    if on:
+        return Verdict(name, m, shown, limit, Level.OK, "SET_ATTITUDE_TARGET's thrust is flown as throttle")
+    fixed = m | GUID_OPTIONS_THRUST_AS_THRUST
+    return Verdict(name, m, shown, limit, Level.REFUSE,
+                   f"{name} is {m}: bit 3 (8) is clear, so ArduPilot reads SET_ATTITUDE_TARGET's thrust as a "
+                   f"climb-rate demand (0.5 holds altitude), not as throttle: set {name} to {fixed} (or let gcs fly "
+                   f"--set-params set it)", fix=fixed)
+
+
+def _guid_timeout(name: str, v: float, params: Params, cfg: Any) -> Verdict:
+    eff = max(v, GUID_TIMEOUT_MIN_S)
+    shown = f"{v:g} s" + (f" (taken as {GUID_TIMEOUT_MIN_S:g} s)" if v < GUID_TIMEOUT_MIN_S else "")
+    return _link_loss_window(name, "ArduPilot", v, shown, eff, cfg, "level the vehicle mid-flight")
+
+
+def _fs_gcs_enable(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+    limit = "5 Land or 7 Brake or Land"
+    e = _enum(name, v, FS_GCS_ACTIONS, limit, "ArduPilot")
+    if isinstance(e, Verdict):
+        return e
+    a, label, shown = e
+    if a in (5, 7):
+        return Verdict(name, a, shown, limit, Level.OK, f"without our heartbeat ArduPilot flies {label} itself")
+    if a == 0:
+        return Verdict(name, a, shown, limit, Level.REFUSE,
+                       f"{name} is 0 (GCS failsafe off): after an uplink loss ArduPilot would only level the "
+                       f"vehicle after GUID_TIMEOUT and hold altitude in GUIDED_NOGPS, drifting, with nothing to "
+                       f"land it: set {name} to 5 (Land)")
+    return Verdict(name, a, shown, limit, Level.WARN,
+                   f"without our heartbeat ArduPilot flies {label}: RTL climbs to RTL_ALT where it has a position "
+                   f"(check it against the ceiling) and lands where it has none")
+
+
+def _gcs_sysid(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+    ours = cfg.mavlink.source_system
+    m = _int(v)
+    limit = f"= {ours} (mavlink.source_system)"
+    if m == ours:
+        return Verdict(name, m, str(m), limit, Level.OK, "ArduPilot's GCS failsafe watches our heartbeat")
+    return Verdict(name, v, repr(v) if m is None else str(m), limit, Level.REFUSE,
+                   f"{name} is {v!r}, but we are system {ours} (mavlink.source_system): ArduPilot's GCS failsafe "
+                   f"counts only that system's heartbeats, so losing us would never trigger it", fix=ours)
+
+
+def _angle_boost(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+    e = _enum(name, v, {0: "off", 1: "on"}, "0 (off)", "ArduPilot")
+    if isinstance(e, Verdict):
+        return e
+    m, _, shown = e
+    if m == 0:
+        return Verdict(name, m, shown, "0 (off)", Level.OK, "our throttle is flown as sent")
+    return Verdict(name, m, shown, "0 (off)", Level.REFUSE,
+                   f"{name} is 1: ArduPilot divides our throttle by the cosine of the tilt (get_throttle_boosted), "
+                   f"but our thrust already is the collective thrust along the tilted axis, so it would fly "
+                   f"1/cos(tilt) too much (twice at 60 deg): set {name} to 0 (or let gcs fly --set-params set it)",
+                   fix=0)
+
+
+def _rate_ff(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+    e = _enum(name, v, {0: "off", 1: "on"}, "1 (on)", "ArduPilot")
+    if isinstance(e, Verdict):
+        return e
+    m, _, shown = e
+    if m == 1:
+        return Verdict(name, m, shown, "1 (on)", Level.OK, "our body rates are fed forward to the rate loop")
+    return Verdict(name, m, shown, "1 (on)", Level.REFUSE,
+                   f"{name} is 0: ArduPilot then only turns our body rates into an attitude target that its angle "
+                   f"loop chases, the correction clipped to ATC_RATE_R/P_MAX, instead of flying the rates: set "
+                   f"{name} to 1")
+
+
+def _accel_max(name: str, v: float, params: Params, cfg: Any) -> Verdict:
     need = cfg.vehicle.body_rate_max_radps
-    have = math.radians(v)
-    shown = f"{v:g} deg/s ({have:.2f} rad/s)"
-    limit = f">= {need:g} rad/s ({math.degrees(need):.0f} deg/s, vehicle.body_rate_max_radps)"
-    if have < need:
-        return Verdict(name, v, shown, limit, Level.REFUSE,
-                       f"{name} is {v:g} deg/s ({have:.2f} rad/s), below vehicle.body_rate_max_radps = {need:g} "
-                       f"rad/s: the planner would command rates the vehicle is not set up for")
-    peak = COMMAND_RATE_FACTOR * need
-    if have < peak:
-        return Verdict(name, v, shown, limit, Level.WARN,
-                       f"{name} is {v:g} deg/s ({have:.2f} rad/s): plans keep to {need:g} rad/s, but with the "
-                       f"attitude feedback the commands reach {peak:g} rad/s ({COMMAND_RATE_FACTOR:g}x)")
-    return Verdict(name, v, shown, limit, Level.OK,
-                   f"the planner stays within the vehicle's rate limit, and so do commands ({peak:g} rad/s at most)")
+    axis = "roll" if name.endswith("_R_MAX") else "pitch"
+    limit = f"time to {need:g} rad/s (vehicle.body_rate_max_radps)"
+    if v < 0:
+        return Verdict(name, v, f"{v:g} cdeg/s^2", limit, Level.REFUSE, f"{name} is {v:g}, not a limit ArduPilot "
+                       f"documents (0 or more cdeg/s^2)")
+    v47 = any(params.get(n) is not None for n in SYSID_NAMES[1:])
+    if v == 0 and not v47:
+        return Verdict(name, v, "0 (no limit)", limit, Level.OK,
+                       f"ArduPilot passes our {axis}-rate commands on without an acceleration limit")
+    accel_degps2 = v / 100.0 if v > 0 else ACCEL_DEFAULT_47_DEGPS2
+    ramp_s = need / math.radians(accel_degps2)
+    shown = f"{v:g} cdeg/s^2" if v > 0 else f"0 ({ACCEL_DEFAULT_47_DEGPS2:g} deg/s^2 in ArduPilot 4.7)"
+    return Verdict(name, v, shown, limit, Level.WARN,
+                   f"ArduPilot slews our {axis}-rate commands at {accel_degps2:g} deg/s^2, so one takes {ramp_s:.2f} s "
+                   f"to reach {need:g} rad/s from rest (raise {name}, up to 180000)")
 
 
-def check_parameters(params: Mapping[str, int | float | None], config: Any) -> tuple[Verdict, ...]:
-    """Judge PARAMETERS (name -> value as the vehicle reports it; missing or None = not reported)
-    against a ``gcs.config.Config``. One verdict per parameter, in PARAMETERS order."""
+ARDUPILOT_RULES = RuleTable("ArduPilot Copter", (
+    Rule(("GUID_OPTIONS",), _guid_options),
+    Rule(("GUID_TIMEOUT",), _guid_timeout),
+    Rule(("FS_GCS_ENABLE",), _fs_gcs_enable),
+    Rule(SYSID_NAMES, _gcs_sysid),
+    Rule(("ATC_ANGLE_BOOST",), _angle_boost),
+    Rule(("ATC_RATE_FF_ENAB",), _rate_ff),
+    Rule(("ATC_ACCEL_R_MAX",), _accel_max),
+    Rule(("ATC_ACCEL_P_MAX",), _accel_max),
+))
+
+TABLES: Mapping[str, RuleTable] = {"px4": PX4_RULES, "ardupilot": ARDUPILOT_RULES}
+"""``AutopilotDialect.key`` -> its rule table."""
+PARAMETERS = PX4_RULES.parameters
+"""What the PX4 preflight reads, in the order it prints them."""
+
+
+def rules_for(key: str) -> RuleTable:
+    """The rule table of the autopilot a dialect key names; ValueError for one without a table."""
+    try:
+        return TABLES[key]
+    except KeyError:
+        raise ValueError(f"no preflight rules for autopilot {key!r} (known: {', '.join(TABLES)})") from None
+
+
+def check_parameters(params: Params, config: Any, rules: RuleTable = PX4_RULES) -> tuple[Verdict, ...]:
+    """Judge a rule table's parameters (name -> value as the vehicle reports it; missing or None = not
+    reported) against a ``gcs.config.Config``. One verdict per rule, in the table's order."""
     out = []
-    for name in PARAMETERS:
-        v = params.get(name)
-        if v is None:
-            out.append(Verdict(name, None, "(not reported)", "", Level.REFUSE,
-                               f"the vehicle did not report {name}, so the flight cannot be checked"))
-        elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    for rule in rules.rules:
+        name = next((n for n in rule.names if params.get(n) is not None), None)
+        if name is None:
+            names = " / ".join(rule.names)
+            out.append(Verdict(names, None, "(not reported)", "", Level.REFUSE,
+                               f"the vehicle did not report {names}, so the flight cannot be checked"))
+            continue
+        v = params[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             out.append(Verdict(name, v, repr(v), "", Level.REFUSE, f"{name} is {v!r}, not a finite number"))
-        elif name == "COM_OF_LOSS_T":
-            out.append(_offboard_loss(float(v), config))
-        elif name == "COM_OBL_RC_ACT":
-            out.append(_obl_action(v, params.get("COM_RC_IN_MODE")))
-        elif name == "COM_RC_IN_MODE":
-            out.append(_rc_in_mode(v))
-        elif name == "EKF2_EV_CTRL":
-            out.append(_ev_ctrl(v))
         else:
-            out.append(_rate_max(name, float(v), config))
+            out.append(rule.judge(name, v, params, config))
     return tuple(out)
 
 
@@ -219,6 +397,11 @@ def refusal(verdicts: tuple[Verdict, ...]) -> str | None:
     return f"refusing to arm: {refused[0].reason}{more}."
 
 
+def fixes(verdicts: tuple[Verdict, ...]) -> tuple[Verdict, ...]:
+    """The refusals that ``gcs fly --set-params`` can lift by writing ``Verdict.fix``."""
+    return tuple(v for v in verdicts if v.level is Level.REFUSE and v.fix is not None)
+
+
 def table(verdicts: tuple[Verdict, ...]) -> str:
     """The parameters beside the config's limits, one line each."""
     rows = [("parameter", "vehicle", "config / rule", "verdict")]
@@ -226,3 +409,7 @@ def table(verdicts: tuple[Verdict, ...]) -> str:
              for v in verdicts]
     w = [max(len(r[i]) for r in rows) for i in range(3)]
     return "\n".join(f"  {a:<{w[0]}}  {b:<{w[1]}}  {c:<{w[2]}}  {d}" for a, b, c, d in rows)
+
+
+__all__ = ["ARDUPILOT_RULES", "Level", "PARAMETERS", "PX4_RULES", "Rule", "RuleTable", "TABLES", "Verdict",
+           "check_parameters", "fixes", "refusal", "rules_for", "table"]

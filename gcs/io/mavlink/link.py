@@ -15,8 +15,14 @@ Two ways to reach the vehicle, one message handling (the wires: :mod:`gcs.io.mav
   is learnt from the first packet of the vehicle.
 
 What differs between autopilots (the custom mode, how the setpoint mode is asked for, the setpoint's
-type mask, which telemetry to ask for) is the link's :class:`gcs.io.vehicle.AutopilotDialect`, PX4's
-(:data:`gcs.io.px4.PX4`) by default. Messages and their records: :mod:`gcs.io.mavlink.messages`;
+type mask, which telemetry to ask for and when, the parameter encoding, where arming refusals are
+explained) is the link's :class:`gcs.io.vehicle.AutopilotDialect`: PX4's (:data:`gcs.io.px4.PX4`) by
+default, the one ``mavlink.autopilot`` names with :meth:`MavlinkLink.from_config`, or an
+:class:`gcs.io.vehicle.AutoDialect` that the vehicle's first HEARTBEAT resolves. A HEARTBEAT from another
+autopilot than the link's (or one the automatic choice does not know, or a change of autopilot) is
+refused: not counted as the vehicle's, said once by :meth:`MavlinkLink.autopilot_problem`, and the link
+arms nothing and asks for no mode from then on; until the autopilot is known the link sends no
+setpoint and asks for nothing. Messages and their records: :mod:`gcs.io.mavlink.messages`;
 parameters: :mod:`gcs.io.mavlink.parameters`.
 
 Commands take FLU body rates and mass-normalised thrust [m/s^2] and convert through
@@ -51,14 +57,16 @@ from gcs.io import frames
 from gcs.io.mavlink import messages as msgs
 from gcs.io.mavlink.messages import (AttitudeQuaternionTelemetry, AttitudeTargetTelemetry, AttitudeTelemetry,
                                      CommandAck, Heartbeat, LocalPositionNed, SentAttitudeTarget, StatusText)
-from gcs.io.mavlink.parameters import ParameterValue, ParamValueError, decode_param_value, param_id_bytes
+from gcs.io.mavlink.autopilots import dialect_for
+from gcs.io.mavlink.parameters import (ParameterValue, ParamValueError, decode_param_value, encode_param,
+                                       param_id_bytes)
 from gcs.io.mavlink.wire import MavutilWire, PacketParser, TransportWire, Wire
 from gcs.io.px4 import PX4
 from gcs.io.signing import (BAD_SIGNATURE, UNSIGNED, LinkSigning, packet_source, rejection_reason,
                             signing_from_file)
 from gcs.io.thrust_map import ThrustMap
 from gcs.io.transport import Address, DatagramTransport
-from gcs.io.vehicle import AutopilotDialect
+from gcs.io.vehicle import AutoDialect, AutopilotDialect
 
 RESTART_BACKSTEP_MS = 1000
 """time_boot_ms going back by more than this [ms] is a vehicle restart, not a late packet."""
@@ -161,6 +169,8 @@ class LinkCounters:
     """Signed packets from the vehicle while we have no key (signing is on at the vehicle)."""
     vehicle_restarts: int = 0
     """Times the vehicle's boot clock (time_boot_ms) went back by more than RESTART_BACKSTEP_MS: it rebooted."""
+    wrong_autopilot: int = 0
+    """Vehicle HEARTBEATs refused for their MAV_AUTOPILOT (not the link's autopilot; see autopilot_problem)."""
 
 
 @dataclass(frozen=True)
@@ -172,9 +182,11 @@ class VehicleLinkState:
     vehicle_type: int | None = None
     """MAV_TYPE from HEARTBEAT."""
     autopilot: int | None = None
-    """MAV_AUTOPILOT from HEARTBEAT (12 = PX4)."""
+    """MAV_AUTOPILOT from HEARTBEAT (12 = PX4, 3 = ArduPilot)."""
     base_mode: int = 0
     custom_mode: int = 0
+    mode_name: str | None = None
+    """The autopilot's name for the mode (None: no heartbeat, or a mode the dialect does not document)."""
     custom_main_mode: int = 0
     """The main mode in custom_mode, as the link's autopilot dialect reads it (PX4: bits 16-23, 6 = offboard)."""
     custom_sub_mode: int = 0
@@ -228,14 +240,17 @@ class MavlinkLink:
 
     def __init__(self, wire: Wire, settings: LinkSettings, thrust_map: ThrustMap,
                  tlog: TlogSink | None = None, signing: LinkSigning | None = None,
-                 dialect: AutopilotDialect = PX4) -> None:
+                 dialect: AutopilotDialect | AutoDialect = PX4) -> None:
         self.settings = settings
         self.thrust_map = thrust_map
         self.tlog = tlog
         self.signing = signing
         """None: signing off (we send unsigned and accept signed packets unchecked)."""
-        self.dialect = dialect
-        """What the autopilot makes of modes and setpoints."""
+        self._auto = dialect if isinstance(dialect, AutoDialect) else None
+        self._dialect: AutopilotDialect | None = None if isinstance(dialect, AutoDialect) else dialect
+        self._autopilot_problem: str | None = None
+        self._telemetry_asked = False
+        self._arm_sent: tuple[float, int] | None = None  # (when, STATUSTEXTs received until then)
         self._wire = wire
         self._parser = PacketParser(wire.datagram, signing)
         self._codec = mav2.MAVLink(_PacketSink(self._on_packet_out), settings.source_system,
@@ -272,7 +287,7 @@ class MavlinkLink:
     @classmethod
     def from_url(cls, url: str, settings: LinkSettings, thrust_map: ThrustMap,
                  tlog: TlogSink | None = None, signing: LinkSigning | None = None,
-                 dialect: AutopilotDialect = PX4) -> "MavlinkLink":
+                 dialect: AutopilotDialect | AutoDialect = PX4) -> "MavlinkLink":
         """Open a pymavlink connection string (udpin:/udpout:/tcp:/serial device); MAVLink 2 only."""
         from pymavlink import mavutil
 
@@ -286,7 +301,7 @@ class MavlinkLink:
     def from_transport(cls, transport: DatagramTransport, remote: Address | None, settings: LinkSettings,
                        thrust_map: ThrustMap, tlog: TlogSink | None = None,
                        owns_transport: bool = False, signing: LinkSigning | None = None,
-                       dialect: AutopilotDialect = PX4) -> "MavlinkLink":
+                       dialect: AutopilotDialect | AutoDialect = PX4) -> "MavlinkLink":
         """Speak over a datagram transport to ``remote`` (None: learn it from the vehicle's first packet).
 
         The caller keeps ownership of the transport unless owns_transport."""
@@ -297,10 +312,14 @@ class MavlinkLink:
     @classmethod
     def from_config(cls, config: Any, transport: DatagramTransport | None = None,
                     remote: Address | None = None, tlog: TlogSink | None = None,
-                    owns_transport: bool = False, dialect: AutopilotDialect = PX4) -> "MavlinkLink":
-        """From a ``gcs.config.Config``: over ``transport`` if given, else ``config.mavlink.url``.
+                    owns_transport: bool = False,
+                    dialect: AutopilotDialect | AutoDialect | None = None) -> "MavlinkLink":
+        """From a ``gcs.config.Config``: over ``transport`` if given, else ``config.mavlink.url``; the
+        autopilot ``mavlink.autopilot`` names unless ``dialect`` is given.
 
         Raises gcs.io.signing.SigningKeyError when mavlink.signing_key_file is set but unusable."""
+        if dialect is None:
+            dialect = dialect_for(config.mavlink.autopilot)
         settings = LinkSettings.from_config(config.mavlink)
         tm = ThrustMap.from_config(config.vehicle.thrust_map)
         signing = signing_from_file(config.mavlink.signing_key_file)
@@ -325,6 +344,11 @@ class MavlinkLink:
     def remote(self) -> Address | None:
         """The vehicle's datagram address (transport links), None if not known / not applicable."""
         return self._wire.remote
+
+    @property
+    def dialect(self) -> AutopilotDialect | None:
+        """The autopilot the link speaks to; None until the vehicle's first HEARTBEAT chose it (auto)."""
+        return self._dialect
 
     # ------------------------------------------------------------------ receiving
 
@@ -406,6 +430,7 @@ class MavlinkLink:
                 last = self._time_boot_ms
                 if last is not None and boot_ms + RESTART_BACKSTEP_MS < last:
                     self._c["vehicle_restarts"] += 1
+                    self._telemetry_asked = False  # a rebooted autopilot forgets the intervals asked for
                 self._time_boot_ms = boot_ms
             handler = self._handlers.get(mtype)
             if handler is not None:
@@ -457,12 +482,48 @@ class MavlinkLink:
                     f"vehicle but mavlink.signing_key_file is empty (set it to the vehicle's key)")
         return None
 
+    def autopilot_problem(self) -> str | None:
+        """Why the vehicle's autopilot rules it out, in one sentence; None when it does not. Once said it
+        stays: from then on the vehicle's heartbeats are refused and the link arms nothing."""
+        return self._autopilot_problem
+
+    def _autopilot_of(self, autopilot: int) -> AutopilotDialect | None:
+        """The dialect for a vehicle HEARTBEAT's MAV_AUTOPILOT (the automatic choice made at the first one),
+        or None after saying why the vehicle is refused."""
+        d = self._dialect
+        if self._autopilot_problem is None:
+            sysid = self.settings.target_system
+            if d is None and self._auto is not None:
+                d = self._auto.for_autopilot(autopilot)
+                if d is None:
+                    self._autopilot_problem = (
+                        f"the vehicle (system {sysid}) runs {_autopilot_name(autopilot)}, neither of "
+                        f"{self._auto.names} (mavlink.autopilot: auto): its modes and setpoints are unknown here")
+                else:
+                    self._dialect = d
+            elif d is not None and autopilot != d.mav_autopilot:
+                was = ("its autopilot changed under us" if self._auto is not None and self._heartbeats
+                       else f"mavlink.autopilot is {d.key or d.name}")
+                self._autopilot_problem = (
+                    f"the vehicle (system {sysid}) says it runs {_autopilot_name(autopilot)}, not {d.name} "
+                    f"({was}): its heartbeats are refused and nothing is armed")
+        if self._autopilot_problem is not None:
+            self._c["wrong_autopilot"] += 1
+            return None
+        return d
+
     def _on_heartbeat(self, m: Any) -> None:
         self._refused_since_s = None  # heard (and, with a key, verified): no mismatch
         self._refused.clear()
+        dialect = self._autopilot_of(int(m.autopilot))
+        if dialect is None:
+            return
         self._last_heartbeat_s = self._now_s
         self._heartbeats += 1
-        self._heartbeat = msgs.decode_heartbeat(m, self.dialect)
+        self._heartbeat = msgs.decode_heartbeat(m, dialect)
+        if dialect.telemetry_at_link_up and not self._telemetry_asked:
+            self._telemetry_asked = True
+            self.request_telemetry(self._now_s)
 
     def _on_command_ack(self, m: Any) -> None:
         if int(m.target_system) not in (0, self.settings.source_system):
@@ -488,12 +549,12 @@ class MavlinkLink:
         self._telemetry[key] = record
 
     def _on_param_value(self, m: Any) -> None:
-        hb = self._heartbeat
-        if hb is None:
+        d = self._dialect
+        if d is None or self._heartbeat is None or self._autopilot_problem is not None:
             self._c["bad_param"] += 1  # the encoding of integers depends on the autopilot
             return
         try:
-            p = decode_param_value(m, hb.autopilot, self._now_s)
+            p = decode_param_value(m, d.param_encoding, self._now_s)
         except ParamValueError:
             self._c["bad_param"] += 1
             return
@@ -527,7 +588,7 @@ class MavlinkLink:
         beat: dict[str, Any] = {} if hb is None else dict(
             vehicle_type=hb.vehicle_type, autopilot=hb.autopilot, base_mode=hb.base_mode,
             custom_mode=hb.custom_mode, custom_main_mode=hb.custom_main_mode, custom_sub_mode=hb.custom_sub_mode,
-            armed=hb.armed, offboard=hb.offboard, system_status=hb.system_status)
+            mode_name=hb.mode_name, armed=hb.armed, offboard=hb.offboard, system_status=hb.system_status)
         return VehicleLinkState(
             last_heartbeat_s=self._last_heartbeat_s, heartbeats=self._heartbeats, **beat,
             acks=self._acks_view, commands_sent_s=self._sent_view,
@@ -572,9 +633,15 @@ class MavlinkLink:
         s = self.settings
         if clipped:
             self._c["thrust_clipped"] += 1
-        ok = self._send_packed(msgs.pack_set_attitude_target(
-            self._codec, boot_ms, rates_frd, throttle, s.target_system, s.target_component,
-            self.dialect.attitude_target_type_mask))
+        d = self._dialect
+        if d is None:  # the autopilot is not known yet: whose type mask and thrust?
+            self._c["unsent"] += 1
+            self._snapshot = None
+            ok = False
+        else:
+            ok = self._send_packed(msgs.pack_set_attitude_target(
+                self._codec, boot_ms, rates_frd, throttle, s.target_system, s.target_component,
+                d.attitude_target_type_mask))
         return SentAttitudeTarget(time_boot_ms=boot_ms, thrust_mps2=float(thrust_mps2), throttle=throttle,
                                   throttle_clipped=clipped, body_rates_frd_radps=rates_frd, sent=ok,
                                   written_realtime_ns=self._last_write_realtime_ns if ok else None)
@@ -595,8 +662,33 @@ class MavlinkLink:
                                                           min(conf, 255), *ps))
 
     def arm(self, now_s: float | None = None) -> bool:
-        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1."""
-        return self.send_command_long(mav2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0), now_s)
+        """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 1; not sent (False) while the autopilot is unknown
+        or ruled out (:meth:`autopilot_problem`)."""
+        if self._dialect is None or self._autopilot_problem is not None:
+            return False
+        ok = self.send_command_long(mav2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0), now_s)
+        self._arm_sent = (self._now_s, int(self._c["statustexts_total"]))
+        return ok
+
+    def arming_refusal(self) -> str | None:
+        """Why the autopilot refused our last arm request, in one sentence: its COMMAND_ACK result and
+        the STATUSTEXTs since the request that begin with one of the dialect's refusal prefixes
+        (ArduPilot: "PreArm:", "Arm:"); None while no refusal has come."""
+        sent, d = self._arm_sent, self._dialect
+        if sent is None or d is None:
+            return None
+        sent_s, texts_before = sent
+        ack = self._acks.get(mav2.MAV_CMD_COMPONENT_ARM_DISARM)
+        if ack is None or ack.received_s < sent_s or ack.result in (mav2.MAV_RESULT_ACCEPTED,
+                                                                   mav2.MAV_RESULT_IN_PROGRESS):
+            return None
+        result = mav2.enums["MAV_RESULT"][ack.result].name if ack.result in mav2.enums["MAV_RESULT"] \
+            else f"result {ack.result}"
+        since = list(self._statustexts)[max(0, len(self._statustexts) - (int(self._c["statustexts_total"])
+                                                                       - texts_before)):]
+        reasons = list(dict.fromkeys(t.text for t in since if t.text.startswith(d.arming_refusal_prefixes)))
+        why = f": {'; '.join(reasons)}" if reasons else " (it gave no reason)"
+        return f"{d.name} refused to arm ({result}){why}"
 
     def disarm(self, now_s: float | None = None, force: bool = False) -> bool:
         """MAV_CMD_COMPONENT_ARM_DISARM (400), param1 = 0; force (param2 = 21196) disarms in flight."""
@@ -609,8 +701,11 @@ class MavlinkLink:
 
     def set_offboard(self, now_s: float | None = None) -> bool:
         """MAV_CMD_DO_SET_MODE (176) to the mode that flies our setpoints, with the dialect's params
-        (PX4: MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main mode 6 = offboard, sub mode 0)."""
-        return self.send_command_long(mav2.MAV_CMD_DO_SET_MODE, self.dialect.set_mode_params, now_s)
+        (PX4: MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main mode 6 = offboard, sub mode 0; ArduPilot: mode 20,
+        GUIDED_NOGPS); not sent (False) while the autopilot is unknown or ruled out."""
+        if self._dialect is None or self._autopilot_problem is not None:
+            return False
+        return self.send_command_long(mav2.MAV_CMD_DO_SET_MODE, self._dialect.set_mode_params, now_s)
 
     def request_parameter(self, name: str, now_s: float | None = None) -> bool:
         """PARAM_REQUEST_READ by name (param_index -1); the answer arrives in ``state.parameters``.
@@ -622,6 +717,22 @@ class MavlinkLink:
         self._note_request()
         s = self.settings
         return self._send(self._codec.param_request_read_encode(s.target_system, s.target_component, raw, -1))
+
+    def set_parameter(self, name: str, value: int | float, param_type: int, now_s: float | None = None) -> bool:
+        """PARAM_SET of a value of MAV_PARAM_TYPE param_type, encoded as the dialect says; the vehicle's
+        PARAM_VALUE echo arrives in ``state.parameters``. False (nothing sent) while the autopilot is
+        unknown; ValueError for a name param_id cannot carry or a value its type cannot."""
+        raw = param_id_bytes(name)
+        d = self._dialect
+        if d is None:
+            return False
+        field = encode_param(value, param_type, d.param_encoding)
+        if now_s is not None:
+            self._set_now(now_s)
+        self._note_request()
+        s = self.settings
+        return self._send(self._codec.param_set_encode(s.target_system, s.target_component, raw, field,
+                                                       int(param_type)))
 
     def request_parameter_list(self, now_s: float | None = None) -> bool:
         """PARAM_REQUEST_LIST: the vehicle answers with a PARAM_VALUE for every parameter."""
@@ -641,8 +752,12 @@ class MavlinkLink:
 
     def request_telemetry(self, now_s: float | None = None) -> int:
         """Ask for every stream of the dialect's telemetry_hz; how many requests were written
-        (PX4: none are needed)."""
-        return sum(self.request_message_interval(mid, hz, now_s) for mid, hz in self.dialect.telemetry_hz.items())
+        (PX4: none are needed; none either while the autopilot is unknown). A dialect with
+        telemetry_at_link_up is asked by the link itself at the first heartbeat and after a restart."""
+        d = self._dialect
+        if d is None:
+            return 0
+        return sum(self.request_message_interval(mid, hz, now_s) for mid, hz in d.telemetry_hz.items())
 
     # ------------------------------------------------------------------ internals
 
@@ -692,6 +807,12 @@ class MavlinkLink:
     def _log(self, buf: bytes | bytearray) -> None:
         if self.tlog is not None:
             self.tlog.write(buf, self._now_s)
+
+
+def _autopilot_name(autopilot: int) -> str:
+    """A MAV_AUTOPILOT for messages: its enum name with the number."""
+    entry = mav2.enums["MAV_AUTOPILOT"].get(autopilot)
+    return f"{entry.name} ({autopilot})" if entry is not None else f"MAV_AUTOPILOT {autopilot}"
 
 
 __all__ = ["RESTART_BACKSTEP_MS", "SIGNING_DIAGNOSIS_S", "TlogSink", "LinkSettings", "LinkCounters",

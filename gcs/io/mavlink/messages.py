@@ -44,11 +44,13 @@ class Heartbeat:
     vehicle_type: int
     """MAV_TYPE."""
     autopilot: int
-    """MAV_AUTOPILOT (12 = PX4)."""
+    """MAV_AUTOPILOT (12 = PX4, 3 = ArduPilot)."""
     base_mode: int
     custom_mode: int
     custom_main_mode: int
     custom_sub_mode: int
+    mode_name: str | None
+    """The dialect's name for the mode; None for one it does not document."""
     armed: bool
     offboard: bool
     """In the mode that flies our setpoints (PX4 offboard)."""
@@ -155,7 +157,7 @@ def decode_heartbeat(m: Any, dialect: AutopilotDialect) -> Heartbeat:
     return Heartbeat(
         vehicle_type=int(m.type), autopilot=int(m.autopilot), base_mode=base_mode, custom_mode=custom_mode,
         custom_main_mode=dialect.main_mode(custom_mode), custom_sub_mode=dialect.sub_mode(custom_mode),
-        armed=bool(base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED),
+        mode_name=dialect.mode_name(custom_mode), armed=bool(base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED),
         offboard=dialect.flies_setpoints(bool(base_mode & mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), custom_mode),
         system_status=int(m.system_status))
 

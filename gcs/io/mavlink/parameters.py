@@ -1,8 +1,9 @@
 """The MAVLink parameter protocol: how a typed parameter travels in PARAM_VALUE's float field, the
-decoded PARAM_VALUE, and the one blocking helper that reads parameters by name.
+decoded PARAM_VALUE, and the blocking helpers that read parameters by name and write one.
 
 PARAM_VALUE and PARAM_SET carry every parameter in one 4-byte float field
-plus a MAV_PARAM_TYPE. Autopilots disagree on integers:
+plus a MAV_PARAM_TYPE. Autopilots disagree on integers
+(:class:`gcs.io.vehicle.ParamEncoding`):
 
 - PX4 copies the integer's bytes into the field (it reports
   MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE in AUTOPILOT_VERSION); an
@@ -10,9 +11,11 @@ plus a MAV_PARAM_TYPE. Autopilots disagree on integers:
 - ArduPilot converts the number (C cast, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST):
   4 arrives as 4.0.
 
-MAVSDK picks by the HEARTBEAT's autopilot (C cast for ArduPilot, bytewise
-for everything else); :func:`encoding_for_autopilot` does the same, and the link
-decodes with the encoding of the autopilot its vehicle's HEARTBEAT names.
+The link decodes and encodes with the encoding of its autopilot dialect
+(``AutopilotDialect.param_encoding``), so a link that does not yet know its
+autopilot decodes nothing. :func:`encoding_for_autopilot` is MAVSDK's rule
+(C cast for ArduPilot, bytewise for everything else), which the shipped
+dialects agree with.
 Decoding reads the field's four bytes from the frame itself
 (:func:`param_field_bytes`): going through a Python float would turn the
 bit patterns of signalling NaNs into quiet ones and change the integer. For
@@ -21,12 +24,12 @@ the same reason encoding refuses the integers whose bytes are such a pattern
 
 The link sends PARAM_REQUEST_READ (:meth:`gcs.io.mavlink.MavlinkLink.request_parameter`) and keeps
 the latest :class:`ParameterValue` per name in its state. :func:`read_parameters` (``gcs fly``'s
-preflight) waits for the vehicle, asks, retries what did not come, and reports what is still missing.
+preflight) waits for the vehicle, asks, retries what did not come, and reports what is still missing;
+:func:`write_parameter` (``gcs fly --set-params``) sets one and waits for the vehicle to confirm it.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 import struct
 import time
@@ -36,7 +39,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping
 
 from pymavlink.dialects.v20 import common as mav2
 
-from gcs.io.vehicle import VehicleLink
+from gcs.io.vehicle import ParamEncoding, VehicleLink
 
 if TYPE_CHECKING:
     from gcs.io.mavlink.link import VehicleLinkState
@@ -56,11 +59,6 @@ _FORMATS = {
 }
 _MAGIC_V2 = mav2.PROTOCOL_MARKER_V2
 _HEADER_LEN_V2, _HEADER_LEN_V1 = 10, 6
-
-
-class ParamEncoding(enum.Enum):
-    BYTEWISE = "bytewise"
-    C_CAST = "c-cast"
 
 
 class ParamValueError(ValueError):
@@ -162,11 +160,11 @@ class ParameterValue:
     received_s: float
 
 
-def decode_param_value(m: Any, autopilot: int, received_s: float) -> ParameterValue:
-    """A pymavlink PARAM_VALUE decoded with the encoding of MAV_AUTOPILOT ``autopilot``.
+def decode_param_value(m: Any, encoding: ParamEncoding, received_s: float) -> ParameterValue:
+    """A pymavlink PARAM_VALUE decoded with the autopilot's encoding.
 
     Raises ParamValueError for a value or type the field cannot carry."""
-    value = decode_param(param_field_bytes(m), int(m.param_type), encoding_for_autopilot(autopilot))
+    value = decode_param(param_field_bytes(m), int(m.param_type), encoding)
     return ParameterValue(name=str(m.param_id), value=value, param_type=int(m.param_type),
                           index=int(m.param_index), count=int(m.param_count), received_s=received_s)
 
@@ -185,15 +183,25 @@ class ParameterReadout:
     """Request rounds sent."""
 
 
-def read_parameters(link: VehicleLink, names: Iterable[str], *, link_wait_s: float = 10.0,
-                    timeout_s: float = 1.0, attempts: int = 3, clock: Callable[[], float] = time.monotonic,
-                    sleep: Callable[[float], Any] = time.sleep, poll_period_s: float = 0.01) -> ParameterReadout:
+def read_parameters(link: VehicleLink, names: Iterable[str], *, alternatives: Iterable[Iterable[str]] = (),
+                    link_wait_s: float = 10.0, timeout_s: float = 1.0, attempts: int = 3,
+                    clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], Any] = time.sleep,
+                    poll_period_s: float = 0.01) -> ParameterReadout:
     """Read parameters by name, blocking: wait up to link_wait_s [s] for a vehicle HEARTBEAT (its
     autopilot decides how integers are encoded), then send PARAM_REQUEST_READ for each missing name,
     wait up to timeout_s [s] for the answers, and ask again for what is missing, up to attempts rounds.
 
+    ``alternatives``: groups of names one parameter has had across firmware versions (ArduPilot 4.7's
+    MAV_GCS_SYSID was SYSID_MYGCS); once one name of a group is answered the others are not waited
+    for, and they count as missing only when none was. No names: just the wait for the vehicle.
+
     Sends our GCS heartbeat meanwhile. A name never answered is reported in ``missing``, never guessed."""
     wanted = list(dict.fromkeys(names))
+    siblings: dict[str, tuple[str, ...]] = {}
+    for group in alternatives:
+        group = tuple(group)
+        for name in group:
+            siblings[name] = group
     for name in wanted:
         param_id_bytes(name)  # validates before anything is sent
     if not timeout_s > 0 or not link_wait_s >= 0 or attempts < 1:
@@ -212,26 +220,55 @@ def read_parameters(link: VehicleLink, names: Iterable[str], *, link_wait_s: flo
     if state.autopilot is None:
         return ParameterReadout(types.MappingProxyType({}), tuple(wanted), False, 0)
     got: dict[str, ParameterValue] = {}
+
+    def answered(name: str) -> bool:
+        return any(n in got for n in siblings.get(name, (name,)))
+
     rounds = 0
     while rounds < attempts:
-        missing = [n for n in wanted if n not in got]
+        missing = [n for n in wanted if not answered(n)]
         if not missing:
             break
         rounds += 1
         asked_s = clock()
         for name in missing:
             link.request_parameter(name, asked_s)
-        while clock() - asked_s < timeout_s and any(n not in got for n in missing):
+        while clock() - asked_s < timeout_s and not all(answered(n) for n in missing):
             sleep(poll_period_s)
             state = tick()
             for name in missing:
                 p = state.parameters.get(name)
                 if p is not None and p.received_s >= asked_s:  # an answer to this round, not an old value
                     got[name] = p
-    return ParameterReadout(types.MappingProxyType(dict(got)), tuple(n for n in wanted if n not in got), True,
+    return ParameterReadout(types.MappingProxyType(dict(got)), tuple(n for n in wanted if not answered(n)), True,
                             rounds)
+
+
+def write_parameter(link: VehicleLink, name: str, value: int | float, param_type: int, *, timeout_s: float = 1.0,
+                    attempts: int = 3, clock: Callable[[], float] = time.monotonic,
+                    sleep: Callable[[float], Any] = time.sleep, poll_period_s: float = 0.01) -> ParameterValue | None:
+    """Set one parameter, blocking: PARAM_SET, then wait up to timeout_s [s] for the vehicle's
+    PARAM_VALUE of that name carrying the value, up to attempts times. The confirmed value, or None
+    (not confirmed: the vehicle kept another value or did not answer). Raises ParamValueError for a
+    value its type cannot carry, before anything is sent."""
+    if not timeout_s > 0 or attempts < 1:
+        raise ValueError("write_parameter: timeout_s (s) must be > 0, attempts >= 1")
+    encode_param(value, param_type, ParamEncoding.C_CAST)  # the value fits its type (either encoding)
+    # what the vehicle echoes: an integer as it is, a float as the float32 the field carries
+    echoed = value if _format(param_type) != "<f" else struct.unpack("<f", struct.pack("<f", float(value)))[0]
+    for _ in range(attempts):
+        sent_s = clock()
+        link.set_parameter(name, value, param_type, sent_s)
+        while clock() - sent_s < timeout_s:
+            sleep(poll_period_s)
+            now = clock()
+            link.send_heartbeat(now)
+            p = link.poll(now).parameters.get(name)
+            if p is not None and p.received_s >= sent_s and p.value == echoed:
+                return p
+    return None
 
 
 __all__ = ["ParamEncoding", "ParamValueError", "encoding_for_autopilot", "encode_param", "decode_param",
            "param_field_bytes", "param_id_bytes", "MAV_PARAM_TYPE_INT32", "MAV_PARAM_TYPE_REAL32", "PARAM_ID_LEN",
-           "ParameterValue", "decode_param_value", "ParameterReadout", "read_parameters"]
+           "ParameterValue", "decode_param_value", "ParameterReadout", "read_parameters", "write_parameter"]
