@@ -50,9 +50,9 @@ from gcs.estimation.vehicle import VehicleEstimator
 from gcs.io import frames
 from gcs.io.clock import LoopClock
 from gcs.io.frame_time import FrameClock
-from gcs.io.natnet_client import MocapFrame, NatNetClient, PeekedBody
+from gcs.io.natnet_client import Datagram, MocapFrame, NatNetClient, PeekedBody
 from gcs.io.vehicle import VehicleLink
-from gcs.mission.controller import Controller, Mode, TickInput, TickOutput, VehicleEstimate
+from gcs.mission.controller import Action, Controller, Mode, TickInput, TickOutput, VehicleEstimate
 from gcs.mission.throw import BallView
 from gcs.streaming_stats import QuantileSketch, RecentLog
 
@@ -127,6 +127,59 @@ def percentiles(xs: list | QuantileSketch, qs=(50, 99)) -> dict:
         return {f"p{q}": None for q in qs}
     a = np.asarray(xs, dtype=float)
     return {f"p{q}": float(np.percentile(a, q)) for q in qs}
+
+
+@dataclass(frozen=True)
+class Arrivals:
+    """What a tick found waiting on the NatNet sockets, not yet decoded."""
+
+    datagrams: list[Datagram]
+    read_wall_s: float | None
+    """Wall time [s] they were read (None: nothing came)."""
+
+
+@dataclass(frozen=True)
+class Answer:
+    """The command sent the moment a frame arrived (command first): the last tick's law on its attitude."""
+
+    thrust_mps2: float
+    body_rates_flu_radps: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class TakenFrames:
+    """The frames a tick decoded and gave to the estimators, as the command's latency needs them."""
+
+    count: int
+    newest_arrival_realtime_ns: int | None
+    """The newest frame's kernel receive stamp (None: none, or no frames)."""
+    read_wall_s: float | None
+    """Wall time [s] the frames were read (None: no frames)."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The controller's tick: what it saw, what it decided, and how long it took."""
+
+    inp: TickInput
+    out: TickOutput
+    replan_ms: float
+    """Wall time of the controller's tick [ms]."""
+
+
+def perform_action(link: VehicleLink, action: Action) -> None:
+    """Make the MAVLink request the controller asked for; every :class:`Action` has its request."""
+    match action:
+        case Action.ARM:
+            link.arm()
+        case Action.DISARM:
+            link.disarm()
+        case Action.OFFBOARD:
+            link.set_offboard()
+        case Action.LAND:
+            link.land()
+        case _:
+            raise ValueError(f"no request for controller action {action!r}")
 
 
 class FlightLoop:
@@ -303,8 +356,28 @@ class FlightLoop:
     # ------------------------------------------------------------------ tick
 
     def tick(self, now_s: float) -> TickOutput:
-        """Read, estimate, decide, send. ``now_s`` is the host clock [s]."""
-        now_s, step = self.clock(now_s)
+        """Read, answer, take, estimate, decide, send. ``now_s`` is the host clock [s].
+
+        The stages in order, each a method: the loop clock; the datagrams waiting; command first's
+        answer to a frame that keeps the rhythm (before anything else); the frames decoded, stamped
+        and given to the estimators; the controller's input; its tick and the actions it asks for;
+        its command sent (unless the frame was answered); and what nothing waits for."""
+        now_s = self._advance_clock(now_s)
+        arrivals = self._receive(now_s)
+        answer = self._reflex(arrivals, now_s)
+        taken = self._take_frames(arrivals, now_s)
+        # link state as of the previous tick: its I/O waits until after the command
+        inp = self._tick_input(now_s, self.tick_interval_s if answer is not None else 0.0)
+        decision = self._decide(inp)
+        self._request_actions(decision.out.actions)
+        out = self._send_command(now_s, decision, answer, taken)
+        self._after_send(now_s, decision, out)
+        return out
+
+    def _advance_clock(self, host_s: float) -> float:
+        """Host time to loop time (a host clock step re-bases it, said), and the tick interval's
+        running mean. The loop time [s]."""
+        now_s, step = self.clock(host_s)
         if step is not None:
             self.stats.clock_steps += 1
             self.stats.events.append((now_s, f"host clock stepped by {step.step_s:+.3f} s: loop clock re-based"))
@@ -313,15 +386,28 @@ class FlightLoop:
             if 0.0 < gap <= self._tick_interval_max_s:
                 self.tick_interval_s += 0.1 * (gap - self.tick_interval_s)
         self._last_tick_s = now_s
+        return now_s
+
+    def _receive(self, now_s: float) -> Arrivals:
+        """The datagrams waiting on the NatNet sockets, not yet decoded, and when they were read."""
         datagrams = self.natnet.receive(now_s)
-        w_frame = self.wall() if datagrams else None
-        answered = None
-        if self.command_first and datagrams:
-            peeked = self.natnet.peek(datagrams, "vehicle")
-            if peeked is not None and self._fits_rhythm(peeked.frames_waiting, peeked.frame_number,
-                                                        peeked.received_s):
-                answered = self._answer(peeked, now_s, w_frame)
-        frames_in = self.natnet.take(datagrams, now_s)
+        return Arrivals(datagrams, self.wall() if datagrams else None)
+
+    def _reflex(self, arrivals: Arrivals, now_s: float) -> Answer | None:
+        """Command first: a frame that keeps the rhythm is answered before anything else (see the
+        module docstring). The answer sent, or None (command first off, no frame, off the rhythm, or
+        :meth:`_answer` sent nothing): then the tick sends its own command."""
+        if not (self.command_first and arrivals.datagrams):
+            return None
+        peeked = self.natnet.peek(arrivals.datagrams, "vehicle")
+        if peeked is None or not self._fits_rhythm(peeked.frames_waiting, peeked.frame_number, peeked.received_s):
+            return None
+        return self._answer(peeked, now_s, arrivals.read_wall_s)
+
+    def _take_frames(self, arrivals: Arrivals, now_s: float) -> TakenFrames:
+        """Decode the datagrams, keep the frame rhythm, stamp each frame with its frame time and give it
+        to the estimators; check the ball source; count the frames."""
+        frames_in = self.natnet.take(arrivals.datagrams, now_s)
         if frames_in:
             self._keep_rhythm(frames_in)
         for f, t_arr in zip(frames_in, _arrival_times(frames_in)):
@@ -330,20 +416,26 @@ class FlightLoop:
             self._check_ball_source(now_s)
         self.stats.frames += len(frames_in)
         self.stats.frames_coalesced += max(0, len(frames_in) - 1)
-        # link state as of the previous tick: its I/O waits until after the command
-        inp = self._tick_input(now_s, self.tick_interval_s if answered is not None else 0.0)
+        if not frames_in:
+            return TakenFrames(0, None, None)
+        return TakenFrames(len(frames_in), frames_in[-1].arrival_realtime_ns, arrivals.read_wall_s)
+
+    def _decide(self, inp: TickInput) -> Decision:
+        """The controller's tick on ``inp``, timed (wall clock)."""
         w0 = self.wall()
         out = self.controller.tick(inp)
         w1 = self.wall()
-        for action in out.actions:
-            if action == "arm":
-                self.link.arm()
-            elif action == "disarm":
-                self.link.disarm()
-            elif action == "offboard":
-                self.link.set_offboard()
-            elif action == "land":
-                self.link.land()
+        return Decision(inp, out, (w1 - w0) * 1e3)
+
+    def _request_actions(self, actions: tuple[Action, ...]) -> None:
+        """The MAVLink requests the controller asked for (arm, offboard, ...), before its command."""
+        for action in actions:
+            perform_action(self.link, action)
+
+    def _send_command(self, now_s: float, decision: Decision, answer: Answer | None, taken: TakenFrames) -> TickOutput:
+        """Tell the estimator whether the vehicle flies our setpoints, then send the tick's command,
+        unless the frame was answered on arrival: the output then carries the answer. The output."""
+        inp, out = decision.inp, decision.out
         # disarmed or in a mode of its own (as its heartbeat says), the vehicle ignores our setpoints:
         # the estimator must not learn its acceleration offset from them, it predicts without the model
         followed = _follows(inp.link_alive, inp.armed, inp.offboard)
@@ -352,14 +444,17 @@ class FlightLoop:
                 self.vehicle.note_no_command(now_s)
             except ValueError as exc:
                 self.stats.events.append((now_s, f"estimator refused the no-command mark: {exc}"))
-        if answered is not None:
-            out = dataclasses.replace(out, thrust_mps2=answered[0], body_rates_flu_radps=answered[1], on_arrival=True)
-        elif out.send:
-            self._send(now_s, out.thrust_mps2, out.body_rates_flu_radps,
-                       frames_in[-1].arrival_realtime_ns if frames_in else None, w_frame if frames_in else None,
-                       lambda: followed)
-        # from here on nothing waits for it: statistics, telemetry and acks, heartbeat, the flight log
-        self.stats.replan_ms.append((w1 - w0) * 1e3)
+        if answer is not None:
+            return dataclasses.replace(out, thrust_mps2=answer.thrust_mps2,
+                                       body_rates_flu_radps=answer.body_rates_flu_radps, on_arrival=True)
+        if out.send:
+            self._send(now_s, out.thrust_mps2, out.body_rates_flu_radps, taken.newest_arrival_realtime_ns,
+                       taken.read_wall_s, lambda: followed)
+        return out
+
+    def _after_send(self, now_s: float, decision: Decision, out: TickOutput) -> None:
+        """What nothing waits for: statistics, telemetry and acks, heartbeat, the flight log."""
+        self.stats.replan_ms.append(decision.replan_ms)
         self.link.poll(now_s)
         self.link.send_heartbeat(now_s)
         if out.event:
@@ -368,8 +463,7 @@ class FlightLoop:
         self.last_output = out
         if self.flight_log is not None and (self.stats.ticks % self._log_every == 0 or out.event
                                             or out.mode is Mode.INTERCEPT):
-            self.flight_log.write(self._record(now_s, inp, out))
-        return out
+            self.flight_log.write(self._record(now_s, decision.inp, out))
 
     def _fits_rhythm(self, frames_waiting: int, frame_number: int, arrival_s: float) -> bool:
         """Whether a frame came alone, next in number to the last one taken, and one frame interval
@@ -391,7 +485,7 @@ class FlightLoop:
             if 1 <= dn <= 10 and 0.0 < gap / dn <= self._tick_interval_max_s:
                 self.frame_interval_s += 0.1 * (gap / dn - self.frame_interval_s)
 
-    def _answer(self, peeked: PeekedBody, now_s: float, w_read: float | None) -> tuple[float, tuple] | None:
+    def _answer(self, peeked: PeekedBody, now_s: float, w_read: float | None) -> Answer | None:
         """Command first: the last tick's law on the newest frame's attitude (read in place, before
         the frame is decoded), sent at once (see the module docstring). The command sent, or None (no
         law, no track yet, the edge refused it): then the tick sends its own."""
@@ -413,7 +507,7 @@ class FlightLoop:
         if not self._send(now_s, cmd[0], cmd[1], peeked.arrival_realtime_ns, w_read, followed):
             return None
         self.stats.answered_on_arrival += 1
-        return cmd
+        return Answer(cmd[0], cmd[1])
 
     def _send(self, now_s: float, thrust: float, rates: tuple, arrival_realtime_ns: int | None,
               w_read: float | None, followed: Callable[[], bool]) -> bool:

@@ -92,7 +92,7 @@ def test_frames_are_answered_with_the_law_of_the_tick_before_and_every_command_h
         t_eff, R, cmd = now["answer"]
         assert t_eff == pytest.approx(now["inp"].t_s + rig.cfg.controller.command_latency_s, abs=1e-12)
         # the command sent is the previous tick's law at this effect time and attitude
-        assert (outs[i].thrust_mps2, outs[i].body_rates_flu_radps) == cmd == c._law_command(prev["law"], t_eff, R)
+        assert (outs[i].thrust_mps2, outs[i].body_rates_flu_radps) == cmd == c.hover_law.law_command(prev["law"], t_eff, R)
         assert prev["own"].send
         if now["gated"] != prev["gated"]:
             continue  # the estimator gated this frame's pose (touch-down): the answer used it all the same
@@ -106,7 +106,7 @@ def test_frames_are_answered_with_the_law_of_the_tick_before_and_every_command_h
     for t in rec.ticks:
         if t["own"].send and t["inp"].vehicle is not None:
             v = t["inp"].vehicle
-            assert c._law_command(t["law"], v.t_s, v.R) == (t["own"].thrust_mps2, t["own"].body_rates_flu_radps)
+            assert c.hover_law.law_command(t["law"], v.t_s, v.R) == (t["own"].thrust_mps2, t["own"].body_rates_flu_radps)
 
 
 def test_what_answering_first_costs_in_hover_is_one_frame_of_the_tick_s_command():

@@ -117,9 +117,9 @@ def test_an_interception_ends_coming_to_rest_at_the_quickest_stop_inside_the_pla
     for p, v in [((0.48, -0.08, 2.27), (0.62, 0.65, 1.73)), ((2.5, 0.0, 3.3), (4.0, 0.0, 3.0))]:
         d.t += DT
         inp = TickInput(d.t, _estimate(d.t, p, v), True, True, True, True)
-        a0 = d.c._a0(inp.vehicle)  # plans start from the reference's acceleration (DESIGN 10)
-        out = d.c._stop_intercept(inp, "interception time passed; coming to rest")
+        a0 = d.c.hover_law.a0(inp.vehicle)  # plans start from the reference's acceleration (DESIGN 10)
+        out = d.c.recovery.stop_intercept(inp, "interception time passed; coming to rest")
         assert d.c.mode is Mode.RECOVER
         want = np.clip(stopping_point(p, v, a0, d.c.limits), d.c.plan_volume.lo, d.c.plan_volume.hi)
-        assert np.allclose(d.c.m.rest_point, want) and np.allclose(out.target_m, want)
+        assert np.allclose(d.c.recovery.state.rest_point, want) and np.allclose(out.target_m, want)
     assert np.allclose(want[[0, 2]], [d.c.plan_volume.hi[0], d.c.plan_volume.hi[2]])  # braking past the walls: at them

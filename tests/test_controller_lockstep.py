@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.config import default_sitl_config
-from gcs.mission.controller import Mode
+from gcs.mission.controller import Action, Mode
 from gcs.harness.lockstep import LockstepFlight
 from sim_bridge.vehicle_link import parse_address
 
@@ -120,7 +120,7 @@ def test_lands_and_disarms_after_the_last_throw():
     try:
         out = r.run(60.0, until=lambda o: o.mode is Mode.DONE)
         assert out is not None, "never landed"
-        assert "disarm" in out.actions
+        assert Action.DISARM in out.actions
         r.run(2.0)
         assert len(r.world.results) == 1
         assert r.world.vehicle.position_m[2] < 0.05
