@@ -85,7 +85,7 @@ def test_a_recorded_30_ms_charge_delays_every_command_by_30_ms():
     # the loop was busy 30 ms a tick: the next tick waited for it (its frames queued meanwhile)
     assert np.diff(ticks).min() >= 0.030 - 1e-9
     s = f.charger.summary()
-    assert s["ticks"] == len(ticks) and s["charged_ms"]["p50"] == pytest.approx(30.0)
+    assert s["ticks"] == len(ticks) and s["charged_ms"]["p50"] == pytest.approx(30.0, rel=0.01)
     assert s["ticks_late"] == len(ticks) - 1
 
 
@@ -97,7 +97,7 @@ def test_measured_charge_delays_commands_by_this_machine_s_compute():
     # later than uncharged, and never later than the tick's whole (charged) time plus that step
     step = 1.0 / f.cfg.sim.vehicle.physics_rate_hz
     assert d.min() >= step - 1e-9
-    assert d.max() <= max(f.charger.charged_s) + 2 * step + 1e-3
+    assert d.max() <= f.charger.charged_max_s + 2 * step + 1e-3
 
 
 def test_recorded_charges_are_drawn_with_the_seed():
@@ -105,10 +105,12 @@ def test_recorded_charges_are_drawn_with_the_seed():
 
     def draws(seed):
         c = Charger(charge, 1e-3, seed)
+        out = []
         for k in range(50):
             c.begin(0.0)
             c.end(k * 0.005, 0.0)
-        return c.charged_s
+            out.append(c.last_charge_s)
+        return out
 
     assert draws(1) == draws(1) != draws(2)
     assert set(draws(1)) == {0.001, 0.002, 0.004}

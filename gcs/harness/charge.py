@@ -29,6 +29,7 @@ from typing import Callable
 import numpy as np
 
 from gcs.io.transport import Address, DatagramTransport
+from gcs.streaming_stats import QuantileSketch
 
 OFF, MEASURED, RECORDED = "off", "measured", "recorded"
 
@@ -134,8 +135,10 @@ class Charger:
         self.pending: list[Release] = []
         self.busy_until_s = -math.inf
         """The virtual time the last charged tick ended (the next tick runs no earlier)."""
-        self.charged_s: list[float] = []
-        """Every tick's charge [s] (the tick's busy time)."""
+        self.charged_ms = QuantileSketch()
+        """The ticks' charges (their busy times) [ms], bounded in memory."""
+        self.charged_max_s = 0.0
+        self.last_charge_s: float | None = None
         self.ticks_late = 0
         """Ticks that began after their grid time because the tick before was still busy."""
         self._order = 0
@@ -167,7 +170,9 @@ class Charger:
                 self._order += 1
             ep.held.clear()
         self.pending.sort(key=lambda r: (r.at_s, r.order))
-        self.charged_s.append(busy)
+        self.charged_ms.append(busy * 1e3)
+        self.charged_max_s = max(self.charged_max_s, busy)
+        self.last_charge_s = busy
         self.busy_until_s = self.on_grid(t_s + busy)
 
     def due(self, t_s: float) -> list[Release]:
@@ -179,7 +184,8 @@ class Charger:
         return out
 
     def summary(self) -> dict:
-        c = np.asarray(self.charged_s, dtype=float) * 1e3
-        pct = {f"p{q}": (float(np.percentile(c, q)) if c.size else None) for q in (50, 90, 99)}
-        return dict(mode=self.charge.mode, source=self.charge.source or None, ticks=int(c.size),
-                    charged_ms=dict(pct, max=float(c.max()) if c.size else None), ticks_late=self.ticks_late)
+        """For the sitl summary: the charge, how much was charged [ms] and how often a tick ran late."""
+        n = self.charged_ms.count
+        return dict(mode=self.charge.mode, source=self.charge.source or None, ticks=n,
+                    charged_ms=dict(self.charged_ms.percentiles((50, 90, 99)),
+                                    max=self.charged_max_s * 1e3 if n else None), ticks_late=self.ticks_late)

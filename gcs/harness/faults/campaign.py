@@ -72,8 +72,7 @@ class Campaign:
             return impaired[name]
 
         self.flight = LockstepFlight(cfg, throws, seed, controller_throws=0, wrap=wrap, log_path=log_path)
-        self.world, self.loop, self.link, self.natnet = self.flight.world, self.flight.loop, self.flight.link, \
-            self.flight.natnet
+        self.world, self.loop = self.flight.world, self.flight.loop
         self.wires = Wires(impaired[MOCAP_DOWN], impaired[MOCAP_UP], impaired[MAVLINK_DOWN], impaired[MAVLINK_UP])
         self.director = Director(profile, cfg, self.wires, r_dir, self.world)
         self.injections: list[Injection] = []
