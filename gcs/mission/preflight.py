@@ -47,8 +47,8 @@ ArduPilot Copter (:data:`ARDUPILOT_RULES`; ArduCopter/... and libraries/... file
 - ATC_ANGLE_BOOST 1: refuse (``--set-params`` sets 0). set_throttle_out applies
   AC_AttitudeControl_Multi::get_throttle_boosted, which divides the throttle by the cosine of the
   thrust angle; our thrust already is the collective thrust along the tilted axis, so it would fly
-  1/cos(tilt) too much. Not compensated in the thrust map instead: the boost uses ArduPilot's own
-  target thrust angle at its own rate, which the link does not know.
+  1/cos(tilt) too much. Not compensated in the thrust map instead: the boost uses ArduPilot's own lean
+  angle as its attitude controller last computed it, at its own loop rate, which the link does not know.
 - ATC_RATE_FF_ENAB 0: refuse. input_rate_bf_roll_pitch_yaw then only turns our rates into an attitude
   target that the angle loop chases, its correction clipped to ATC_RATE_R/P_MAX.
 - ATC_ACCEL_R_MAX, ATC_ACCEL_P_MAX [cdeg/s^2]: warn with the time a rate command takes to reach
