@@ -1,0 +1,303 @@
+"""What a flight-log record shows: the vehicle, the ball and its predicted path, the plan, the series.
+
+Pure (no I/O, no Foxglove): :class:`FlightViewer` turns the records of one flight, in order, into
+:class:`TickView` s that :mod:`gcs.live.channels` publishes. It keeps what a single record cannot
+say: the previous mode (a change is a log line), the current throw's recent ball estimates, whether
+a plan or a ball was shown (its end is a deletion) and when the static arena was last sent.
+
+The record (``gcs.loop.FlightLoop._record``) carries no vehicle attitude, no ball velocity and no
+ball covariance, so three things are derived here, and named for what they are:
+
+- the vehicle's orientation is its tilt from the estimated acceleration (thrust along
+  ``a + g e_z``), yaw left at zero;
+- the ball's velocity is that of a quadratic fit of the throw's last :data:`FIT_RECORDS` estimates;
+  the predicted path integrates the drag model (``propagate_ball``, the controller's own predictor)
+  from the estimate with that velocity and the estimated drag;
+- the ball's uncertainty is the RMS residual of that fit [m]: how much the estimate still jumps
+  about a smooth flight, not the filter's covariance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from gcs.estimation.ball import propagate_ball
+
+Vec3 = tuple[float, float, float]
+
+FIT_RECORDS = 10
+"""Ball estimates of the current throw fitted for its velocity and spread (at 200 Hz: the last 45 ms)."""
+FIT_MIN_RECORDS = 4
+"""Fewer estimates than this: no velocity, no predicted path, no spread yet."""
+PATH_SAMPLES = 25
+PATH_HORIZON_S = 1.0
+"""The ball's predicted path runs to the interception time, or this far ahead when there is none [s]."""
+ARENA_PERIOD_S = 1.0
+"""The static scene (flight volume, hover point) is sent again this often [s of flight time], so that
+a viewer that connects mid-flight sees it within a second."""
+FLOOR_Z_M = 0.0
+"""The predicted path stops at the arena floor [m]."""
+
+
+@dataclass(frozen=True)
+class SceneSettings:
+    """What the records do not carry but the view draws: from the flight's config."""
+
+    volume_min_m: Vec3
+    volume_max_m: Vec3
+    hover_point_m: Vec3
+    ball_radius_m: float
+    body_rate_limit_radps: float
+    """The planner's roll/pitch rate limit (``vehicle.body_rate_max_radps``)."""
+    g_mps2: float
+
+    @classmethod
+    def from_config(cls, cfg: Any) -> "SceneSettings":
+        """From a ``gcs.config.Config`` (or a ``SitlConfig``)."""
+        a = cfg.arena
+        return cls(tuple(a.volume_min_m), tuple(a.volume_max_m), tuple(a.hover_point_m), float(cfg.ball.radius_m),
+                   float(cfg.vehicle.body_rate_max_radps), float(cfg.vehicle.g_mps2))
+
+
+@dataclass(frozen=True)
+class VehiclePose:
+    """The vehicle's estimated position [m] and its tilt from the acceleration (quaternion x, y, z, w)."""
+
+    position_m: Vec3
+    orientation_xyzw: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class BallTrackView:
+    """One throw's ball: the estimate, the fitted velocity and the predicted path (arena frame)."""
+
+    throw_id: int
+    position_m: Vec3
+    velocity_mps: Vec3 | None
+    """From the quadratic fit; None with fewer than FIT_MIN_RECORDS estimates."""
+    predicted_path_m: tuple[Vec3, ...]
+    spread_m: float | None
+    """RMS residual of the fit [m] (None: too few estimates yet)."""
+
+
+@dataclass(frozen=True)
+class PlanView:
+    """The plan of this tick: its sampled path and, when intercepting, the interception point."""
+
+    status: str
+    path_m: tuple[Vec3, ...]
+    interception_m: Vec3 | None
+    t_hat_s: float | None
+    """Planned interception time [s, flight clock]."""
+
+
+@dataclass(frozen=True)
+class CandidateView:
+    """A candidate interception point of the tick that scanned them."""
+
+    position_m: Vec3
+    feasible: bool
+
+
+@dataclass(frozen=True)
+class LogLine:
+    """A mode change or an event; ``warning`` for those of the FAILSAFE mode."""
+
+    warning: bool
+    text: str
+
+
+@dataclass(frozen=True)
+class SeriesSample:
+    """The numbers to plot, one sample a record (None where the record has none)."""
+
+    t_s: float
+    mode: str
+    distance_to_ball_m: float | None
+    body_rate_roll_radps: float | None
+    body_rate_pitch_radps: float | None
+    body_rate_yaw_radps: float | None
+    body_rate_roll_pitch_radps: float | None
+    """The commanded roll/pitch rate, hypot(p, q): what the limit bounds."""
+    body_rate_planned_max_radps: float | None
+    body_rate_limit_radps: float
+    thrust_mps2: float | None
+    tick_latency_ms: float | None
+    replan_ms: float | None
+    ball_spread_m: float | None
+
+
+@dataclass(frozen=True)
+class TickView:
+    """Everything one record shows."""
+
+    t_s: float
+    vehicle: VehiclePose | None
+    ball: BallTrackView | None
+    balls_ended: tuple[int, ...]
+    """Throws whose ball was shown until the previous record (to be deleted from the scene)."""
+    plan: PlanView | None
+    plan_ended: bool
+    """The previous record showed a plan and this one has none."""
+    candidates: tuple[CandidateView, ...]
+    series: SeriesSample
+    log_lines: tuple[LogLine, ...]
+    arena_due: bool
+    """Send the static scene (volume, hover point) with this record."""
+
+
+class FlightViewer:
+    """Records of one flight, in order, to views (see the module docstring for what is derived)."""
+
+    def __init__(self, settings: SceneSettings) -> None:
+        self.settings = settings
+        self._mode: str | None = None
+        self._throw: int | None = None
+        self._ball_t: deque[float] = deque(maxlen=FIT_RECORDS)
+        self._ball_p: deque[Sequence[float]] = deque(maxlen=FIT_RECORDS)
+        self._had_plan = False
+        self._arena_t: float | None = None
+
+    def view(self, rec: Mapping[str, Any]) -> TickView:
+        t = float(rec["t_s"])
+        mode = str(rec.get("mode", ""))
+        lines = []
+        if mode != self._mode:
+            reason = rec.get("reason")
+            lines.append(LogLine(mode == "failsafe", f"mode {mode}: {reason}" if reason else f"mode {mode}"))
+            self._mode = mode
+        if rec.get("event"):
+            lines.append(LogLine(mode == "failsafe", str(rec["event"])))
+        vehicle = _vehicle_pose(rec, self.settings.g_mps2)
+        ball, ended = self._ball(rec, t)
+        plan = _plan_view(rec)
+        plan_ended, self._had_plan = self._had_plan and plan is None, plan is not None
+        arena_due = self._arena_t is None or not 0.0 <= t - self._arena_t < ARENA_PERIOD_S
+        if arena_due:
+            self._arena_t = t
+        candidates = tuple(CandidateView(_vec(c["p"]), bool(c["feasible"])) for c in rec.get("candidates") or ()
+                           if c.get("p") is not None)
+        return TickView(t, vehicle, ball, ended, plan, plan_ended, candidates, self._series(rec, t, mode, ball),
+                        tuple(lines), arena_due)
+
+    def _ball(self, rec: Mapping[str, Any], t: float) -> tuple[BallTrackView | None, tuple[int, ...]]:
+        p = rec.get("ball")
+        throw = rec.get("throw")
+        ended: tuple[int, ...] = ()
+        if self._throw is not None and (p is None or throw != self._throw):
+            ended = (self._throw,)
+            self._throw = None
+            self._ball_t.clear()
+            self._ball_p.clear()
+        if p is None or throw is None or not _finite(p):
+            return None, ended
+        self._throw = int(throw)
+        self._ball_t.append(t)
+        self._ball_p.append(p)
+        velocity, spread = _fit(self._ball_t, self._ball_p, t)
+        path: tuple[Vec3, ...] = ()
+        if velocity is not None:
+            t_hat = rec.get("t_hat")
+            end_s = t_hat - t if _is_num(t_hat) and t_hat > t else PATH_HORIZON_S
+            path = _predicted_path(p, velocity, rec.get("ball_drag"), end_s, self.settings.g_mps2)
+        return BallTrackView(self._throw, _vec(p), velocity, path, spread), ended
+
+    def _series(self, rec: Mapping[str, Any], t: float, mode: str, ball: BallTrackView | None) -> SeriesSample:
+        rates = rec.get("rates")
+        p = rec.get("p")
+        plan = rec.get("plan")
+        distance = math.dist(p, ball.position_m) if ball is not None and p is not None and _finite(p) else None
+        roll = pitch = yaw = None
+        if rates is not None and len(rates) == 3:
+            roll, pitch, yaw = (_num(x) for x in rates)
+        return SeriesSample(
+            t_s=t, mode=mode, distance_to_ball_m=distance, body_rate_roll_radps=roll, body_rate_pitch_radps=pitch,
+            body_rate_yaw_radps=yaw,
+            body_rate_roll_pitch_radps=math.hypot(roll, pitch) if roll is not None and pitch is not None else None,
+            body_rate_planned_max_radps=_num(plan.get("max_body_rate")) if plan else None,
+            body_rate_limit_radps=self.settings.body_rate_limit_radps, thrust_mps2=_num(rec.get("thrust")),
+            tick_latency_ms=_num(rec.get("latency_ms")), replan_ms=_num(rec.get("replan_ms")),
+            ball_spread_m=ball.spread_m if ball is not None else None)
+
+
+def _vehicle_pose(rec: Mapping[str, Any], g_mps2: float) -> VehiclePose | None:
+    p, a = rec.get("p"), rec.get("a")
+    if p is None or not _finite(p):
+        return None
+    q = (0.0, 0.0, 0.0, 1.0)
+    if a is not None and _finite(a):
+        q = tilt_quaternion((a[0], a[1], a[2] + g_mps2))
+    return VehiclePose(_vec(p), q)
+
+
+def tilt_quaternion(thrust_dir: Sequence[float]) -> tuple[float, float, float, float]:
+    """The rotation (x, y, z, w) that takes e_z to ``thrust_dir`` about a horizontal axis (no yaw);
+    identity for a direction of zero length or pointing down (a free fall shows no tilt)."""
+    n = math.sqrt(thrust_dir[0] ** 2 + thrust_dir[1] ** 2 + thrust_dir[2] ** 2)
+    if n < 1e-9:
+        return (0.0, 0.0, 0.0, 1.0)
+    zx, zy, zz = thrust_dir[0] / n, thrust_dir[1] / n, thrust_dir[2] / n
+    # half-way quaternion between e_z and z: (e_z x z, 1 + e_z . z), normalised
+    x, y, w = -zy, zx, 1.0 + zz
+    m = math.sqrt(x * x + y * y + w * w)
+    if m < 1e-9:
+        return (0.0, 0.0, 0.0, 1.0)
+    return (x / m, y / m, 0.0, w / m)
+
+
+def _fit(times: Sequence[float], positions: Sequence[Sequence[float]],
+         t_now: float) -> tuple[Vec3 | None, float | None]:
+    """Velocity at t_now [m/s] and RMS residual [m] of a per-axis quadratic fit (None, None if too few)."""
+    if len(times) < FIT_MIN_RECORDS:
+        return None, None
+    tau = np.asarray(times, dtype=float) - t_now
+    if np.ptp(tau) <= 0.0:
+        return None, None
+    pos = np.asarray(positions, dtype=float)
+    coef = np.polyfit(tau, pos, 2)  # rows: tau^2, tau, 1
+    resid = pos - (np.outer(tau * tau, coef[0]) + np.outer(tau, coef[1]) + coef[2])
+    spread = float(math.sqrt(np.mean(np.sum(resid * resid, axis=1))))
+    return _vec(coef[1]), spread
+
+
+def _predicted_path(p: Sequence[float], v: Vec3, drag: Any, horizon_s: float, g_mps2: float) -> tuple[Vec3, ...]:
+    k = float(drag) if _is_num(drag) else 0.0
+    offsets = np.linspace(0.0, horizon_s, PATH_SAMPLES)
+    pts, _ = propagate_ball(np.asarray(p, dtype=float), np.asarray(v, dtype=float), k, offsets, g_mps2)
+    below = np.nonzero(pts[:, 2] < FLOOR_Z_M)[0]
+    if below.size:
+        pts = pts[: max(int(below[0]), 1)]
+    return tuple(_vec(x) for x in pts)
+
+
+def _plan_view(rec: Mapping[str, Any]) -> PlanView | None:
+    plan = rec.get("plan")
+    if not plan:
+        return None
+    path = tuple(_vec(x) for x in plan.get("path") or () if x is not None and _finite(x))
+    t_hat, target = rec.get("t_hat"), rec.get("target")
+    intercepting = _is_num(t_hat) and target is not None and _finite(target)
+    return PlanView(str(plan.get("status", "")), path, _vec(target) if intercepting else None,
+                    float(t_hat) if intercepting else None)
+
+
+def _vec(x: Sequence[float]) -> Vec3:
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _num(x: Any) -> float | None:
+    """A finite number as float, else None (the loop's records may hold NaN, the JSON log null)."""
+    return float(x) if _is_num(x) else None
+
+
+def _finite(xs: Sequence[Any]) -> bool:
+    return all(_is_num(x) for x in xs)
