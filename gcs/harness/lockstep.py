@@ -44,6 +44,11 @@ def _as_is(name: str, transport: MemoryTransport) -> DatagramTransport:
     return transport
 
 
+def _log_as_is(flight_log):
+    """wrap_log's default: the loop writes to the JSON-lines flight log (or nothing) alone."""
+    return flight_log
+
+
 @dataclass(frozen=True)
 class TickTiming:
     """Wall and thread-CPU time of the last loop tick (perf_counter / thread_time) [s]."""
@@ -58,12 +63,13 @@ class LockstepFlight:
 
     ``throws``: the simulator's throws (0: none of its own); ``controller_throws``: the throws the
     controller flies before it lands (default ``throws``). ``tlog_prefix``: write a .tlog in
-    ``mavlink.tlog_dir`` under that prefix; ``log_path``: the per-tick flight log. Everything is
-    closed by :meth:`close`."""
+    ``mavlink.tlog_dir`` under that prefix; ``log_path``: the per-tick flight log; ``wrap_log``: the
+    sink the loop writes its records to, made from that log or None (gcs.live adds its own). Everything
+    is closed by :meth:`close`."""
 
     def __init__(self, cfg: SitlConfig, throws: int = 0, seed: int = 1, *, controller_throws: int | None = None,
                  wrap: Wrap = _as_is, tlog_prefix: str | None = None, log_path: str | None = None,
-                 keep_outputs: bool = False, charge: ComputeCharge = NO_CHARGE) -> None:
+                 keep_outputs: bool = False, charge: ComputeCharge = NO_CHARGE, wrap_log=_log_as_is) -> None:
         from gcs.io.mavlink import MavlinkLink
         from gcs.log import FlightLogWriter, TlogWriter, new_log_path
         from sim_bridge.vehicle_link import parse_address
@@ -94,7 +100,7 @@ class LockstepFlight:
                                                       command_port=self.world.mocap_address[1]),
                                    transport=endpoint(MOCAP_DOWN, ("127.0.0.1", 0)),
                                    open_multicast=lambda g, p, i: net.join(g, p))
-        self.flight_log = FlightLogWriter.from_config(log_path, cfg.log) if log_path else None
+        self.flight_log = wrap_log(FlightLogWriter.from_config(log_path, cfg.log) if log_path else None)
         self.loop = FlightLoop(cfg, self.natnet, self.link,
                                Controller(cfg, throws=throws if controller_throws is None else controller_throws),
                                flight_log=self.flight_log)
@@ -182,11 +188,13 @@ lockstep tick (benchmarks)."""
 
 
 def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_path: str | None,
-                 quiet: bool, on_tick: TickHook | None = None, charge: ComputeCharge = NO_CHARGE) -> dict:
+                 quiet: bool, on_tick: TickHook | None = None, charge: ComputeCharge = NO_CHARGE,
+                 wrap_log=_log_as_is) -> dict:
     """``gcs sitl --lockstep``: controller and simulator in one process on a virtual clock; the summary.
 
     Raises SigningMismatchError when signing keeps the vehicle from being heard or obeyed before it is armed."""
-    f = LockstepFlight(cfg, throws, seed, tlog_prefix="sitl-lockstep", log_path=log_path, charge=charge)
+    f = LockstepFlight(cfg, throws, seed, tlog_prefix="sitl-lockstep", log_path=log_path, charge=charge,
+                       wrap_log=wrap_log)
     loop, world = f.loop, f.world
     tally = ThrowTally(throws, quiet, loop.controller.throw_records_after, by_time=True,
                        omega_max_radps=cfg.vehicle.body_rate_max_radps, truth=TruthCheck(cfg))

@@ -54,8 +54,10 @@ class ResultsReader:
 
 
 def run_realtime_sitl(cfg: SitlConfig, throws: int, seed: int, timeout_s: float,
-                      log_path: str | None, quiet: bool) -> dict:
-    """Start sim-bridge in its own process on free loopback ports and fly against it over UDP."""
+                      log_path: str | None, quiet: bool, wrap_log=lambda flight_log: flight_log) -> dict:
+    """Start sim-bridge in its own process on free loopback ports and fly against it over UDP.
+
+    ``wrap_log``: the sink the loop writes its records to, made from the JSON-lines log or None."""
     from gcs.io.mavlink import MavlinkLink
     from gcs.log import FlightLogWriter, TlogWriter, new_log_path
 
@@ -77,7 +79,7 @@ def run_realtime_sitl(cfg: SitlConfig, throws: int, seed: int, timeout_s: float,
     with open(sim_log_path, "w") as sim_out:  # a file, not a pipe nobody reads: a long run cannot block on it
         sim = subprocess.Popen(cmd, stdout=sim_out, stderr=subprocess.STDOUT, text=True)
     link = natnet = tlog = None
-    flight_log = FlightLogWriter.from_config(log_path, cfg.log) if log_path else None
+    flight_log = wrap_log(FlightLogWriter.from_config(log_path, cfg.log) if log_path else None)
     tally: ThrowTally | None = None
     problem: list[str | None] = [None]
     try:
