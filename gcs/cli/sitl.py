@@ -35,6 +35,7 @@ from gcs.harness.charge import charge_from_arg
 from gcs.harness.lockstep import run_lockstep
 from gcs.harness.realtime import run_realtime_sitl
 from gcs.io.signing import SigningKeyError, SigningMismatchError
+from gcs.live.options import add_arguments as add_live_arguments, open_live
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 
@@ -61,6 +62,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "reaches the simulated vehicle that much later: measured (this machine's wall time, "
                         "not reproducible) or FILE, a recorded latency distribution (a JSON list of seconds, "
                         "sampled with the seed); default off")
+    add_live_arguments(p)
 
 
 def profile_path(name: str) -> Path:
@@ -81,6 +83,8 @@ def _check_args(a: argparse.Namespace) -> None:
         raise SystemExit("gcs sitl: --timeout must be a positive number of seconds")
     if a.faults and not a.lockstep:
         raise SystemExit("gcs sitl: --faults needs --lockstep (faults are injected on the virtual clock)")
+    if a.faults and (a.live or a.mcap):
+        raise SystemExit("gcs sitl: --live and --mcap fly without --faults")
     if a.charge_compute != "off" and (not a.lockstep or a.faults):
         raise SystemExit("gcs sitl: --charge-compute needs --lockstep (and no --faults): it charges the virtual "
                          "clock")
@@ -123,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     seed = cfg.sim.thrower.seed if a.seed is None else a.seed
     timeout = a.timeout if a.timeout is not None else 30.0 + 15.0 * a.throws
+    live = open_live(cfg, a, "gcs sitl")  # the server up (or refused) before anything flies
     print(f"gcs sitl: {warm_up()}", flush=True)  # compile the planner before anything flies, never in the loop
     t0 = time.monotonic()
     show: Callable[[dict], None] = _print_summary
@@ -134,13 +139,14 @@ def main(argv: list[str] | None = None) -> int:
             timeout = a.timeout if a.timeout is not None else 60.0 + 30.0 * a.throws
             summary = run_fault_campaign(cfg, profile, Path(a.faults).stem, a.throws, seed, timeout, a.log, a.quiet)
         elif a.lockstep:
-            summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet, charge=charge)
+            summary = run_lockstep(cfg, a.throws, seed, timeout, a.log, a.quiet, charge=charge, wrap_log=live.wrap)
         else:
-            summary = run_realtime_sitl(cfg, a.throws, seed, timeout, a.log, a.quiet)
+            summary = run_realtime_sitl(cfg, a.throws, seed, timeout, a.log, a.quiet, wrap_log=live.wrap)
     except (SigningKeyError, SigningMismatchError) as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2
     summary["wall_time_s"] = time.monotonic() - t0
+    live.report("gcs sitl")
     show(summary)
     if a.json_out:
         write_json(Path(a.json_out), summary)
