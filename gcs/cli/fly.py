@@ -29,6 +29,7 @@ import time
 
 from gcs.config import ConfigError, config_with, load_config
 from gcs.io.vehicle import VehicleLink
+from gcs.live.options import add_arguments as add_live_arguments, open_live
 
 EXIT_PREFLIGHT_REFUSED = 3
 
@@ -43,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="the autopilot's dialect (default: mavlink.autopilot; auto = as the vehicle's HEARTBEAT says)")
     p.add_argument("--skip-preflight", action="store_true",
                    help="fly even when the autopilot's parameters rule the flight out (they are still read and shown)")
+    add_live_arguments(p)
     p.add_argument("--set-params", action="store_true",
                    help="write the parameter values that lift the preflight's refusals where the fix is unambiguous "
                         "(each write is printed), then judge again")
@@ -60,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.duration is not None and not a.duration > 0:
         print("gcs fly: --duration must be > 0 s", file=sys.stderr)
         return 2
+    live = open_live(cfg, a, "gcs fly")  # the server up (or refused) before anything is opened or armed
     from gcs.io.mavlink import MavlinkLink
     from gcs.io.signing import SigningKeyError, SigningMismatchError
     from gcs.log import FlightLogWriter, TlogWriter
@@ -102,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         tlog.close()
         print(f"gcs fly: cannot open the NatNet link: {exc}", file=sys.stderr)
         return 2
-    flog = FlightLogWriter.from_config(log_path, cfg.log)
+    flog = live.wrap(FlightLogWriter.from_config(log_path, cfg.log))
     controller = Controller(cfg, throws=a.throws)
     loop = FlightLoop(cfg, natnet, link, controller, flight_log=flog)
     interrupts = [0]
@@ -154,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     if problem[0] is not None:
         print(f"gcs fly: {problem[0]}", file=sys.stderr)
         return 2
+    live.report("gcs fly")
     lat, rep = percentiles(loop.stats.latency_ms), percentiles(loop.stats.replan_ms)
     print(f"gcs fly: {loop.stats.ticks} ticks, {loop.stats.frames} frames ({loop.stats.answered_on_arrival} answered "
           f"on arrival, {loop.stats.off_rhythm} off the frame rhythm), latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
