@@ -9,6 +9,7 @@ COMMANDS = {
     "sitl": ("gcs.cli.sitl", "fly N throws against the built-in simulator"),
     "campaign": ("gcs.cli.campaign", "lockstep sitl over every named profile in configs/, one table"),
     "plot": ("gcs.cli.plot", "plot a flight log: planned vs flown path and the ball"),
+    "export": ("gcs.cli.export", "a flight log as an MCAP recording, for Foxglove"),
     "bench": ("gcs.cli.bench", "planner and estimator benchmarks"),
     "config": ("gcs.cli.config_cmd", "check a config file, or print the defaults / the reference"),
     "faults": ("gcs.cli.fault_campaign", "sum fault-campaign summaries (gcs sitl --faults) into one table"),
