@@ -67,6 +67,7 @@ from gcs.jit import entry, kernel
 from gcs.planning.family import advance, reach, upper_bound_to_reach
 from gcs.planning.maneuver import N_ARCS, compact_arcs
 from gcs.planning.roots import intercept_solution
+from gcs.planning.status import PlanStatus
 
 EDGE = 1e-12            # split parameters stay this far (relative) inside their open ranges
 CZ_MARGIN = 0.1         # c_z above its lowest feasible value, as a fraction of the rest of its range
@@ -77,8 +78,11 @@ RATE_AIM = 0.9          # a reduction aims the rate at this fraction of the limi
 N_MIN_TIME = 9          # theta grid of the "min_time_to_rest" criterion
 NUDGES = 8              # attempts to move a closed-form edge inwards past rounding
 
-# status codes (spatial.PlanStatus by index; BAD_INPUT: non-finite input, the caller names it)
-OK, Z_UNREACHABLE, XY_UNREACHABLE, Z_LEAVES_VOLUME, XY_LEAVES_VOLUME, BODY_RATES = 0, 1, 2, 3, 4, 5
+# status codes: gcs.planning.status.PlanStatus's, as the plain ints the kernels return; BAD_INPUT (no
+# status: non-finite input, the caller names it)
+OK, Z_UNREACHABLE, XY_UNREACHABLE, Z_LEAVES_VOLUME, XY_LEAVES_VOLUME, BODY_RATES = (
+    PlanStatus.OK.code, PlanStatus.Z_UNREACHABLE.code, PlanStatus.XY_UNREACHABLE.code,
+    PlanStatus.Z_LEAVES_VOLUME.code, PlanStatus.XY_LEAVES_VOLUME.code, PlanStatus.BODY_RATES.code)
 BAD_INPUT = -1
 MIDDLE, MIN_TIME = 0, 1
 

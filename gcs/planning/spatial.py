@@ -29,7 +29,6 @@ Choices the paper leaves open, made here:
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -41,23 +40,9 @@ from gcs.planning.axis import AxisManeuver, to_rest
 from gcs.planning.maneuver import from_kernel
 from gcs.planning.search import CZ_MARGIN, MAX_JERK_REDUCTIONS
 from gcs.planning.limits import VehicleLimits, Volume
+from gcs.planning.status import STATUS_BY_CODE, PlanStatus
 
 CRITERIA = ("middle", "min_time_to_rest")  # in the order of search.MIDDLE, search.MIN_TIME
-
-
-class PlanStatus(enum.Enum):
-    """Why a plan is (not) flyable."""
-
-    OK = "ok"
-    Z_UNREACHABLE = "z unreachable at t_hat"
-    XY_UNREACHABLE = "x/y unreachable at t_hat"
-    Z_LEAVES_VOLUME = "z maneuver leaves the volume"
-    XY_LEAVES_VOLUME = "x/y maneuver leaves the volume"
-    BODY_RATES = "body rates above the limit even with reduced jerk"
-
-
-_STATUS = (PlanStatus.OK, PlanStatus.Z_UNREACHABLE, PlanStatus.XY_UNREACHABLE, PlanStatus.Z_LEAVES_VOLUME,
-           PlanStatus.XY_LEAVES_VOLUME, PlanStatus.BODY_RATES)  # by search's status codes
 
 
 @dataclass(frozen=True)
@@ -316,7 +301,7 @@ def _plan_from(o: list, st: np.ndarray, t_hat: float, limits: VehicleLimits, cri
     """InterceptionPlan from the output vector (as a list) of the search kernels (layout search.O_*)."""
     S = search
     code = int(o[S.O_STATUS])
-    status = _STATUS[code]
+    status = STATUS_BY_CODE[code]
     aim = (o[S.O_AIM], o[S.O_AIM + 1], o[S.O_AIM + 2])
     scales = (o[S.O_SCALE], o[S.O_SCALE + 1], o[S.O_SCALE + 2])
     common = dict(jerk_scale=min(scales), jerk_scales=scales, g=limits.g, n_candidates=int(o[S.O_EVALS]))
