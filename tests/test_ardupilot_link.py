@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import common as m2  # noqa: E402
 from gcs.io import ardupilot  # noqa: E402
 from gcs.io.ardupilot import ARDUPILOT_COPTER  # noqa: E402
 from gcs.io.mavlink import LinkSettings, MavlinkLink, write_parameter  # noqa: E402
+from gcs.io.mavlink.link import TELEMETRY_RETRY_S  # noqa: E402
 from gcs.io.mavlink.autopilots import AUTO, dialect_for  # noqa: E402
 from gcs.io.mavlink.parameters import encoding_for_autopilot  # noqa: E402
 from gcs.io.px4 import PX4  # noqa: E402
@@ -184,9 +185,13 @@ def test_telemetry_is_asked_for_at_link_up_and_again_after_a_restart(rig: Rig) -
                       if c.command == m2.MAV_CMD_SET_MESSAGE_INTERVAL)
     rig.settle(lambda: len(asked()) == len(want))
     assert asked() == want
-    for _ in range(3):  # more heartbeats ask nothing more
+
+    def beat() -> None:
+        n = rig.link.state.heartbeats
         rig.copter.heartbeat()
-    rig.settle(lambda: rig.link.state.heartbeats >= 4)
+        rig.settle(lambda: rig.link.state.heartbeats > n)
+    for _ in range(3):  # more heartbeats ask nothing more
+        beat()
     assert len(asked()) == len(want)
     # the autopilot reboots: its boot clock goes back; the next heartbeat asks again
     rig.copter.conn.mav.attitude_send(600_000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -194,6 +199,16 @@ def test_telemetry_is_asked_for_at_link_up_and_again_after_a_restart(rig: Rig) -
     rig.copter.heartbeat()
     rig.settle(lambda: len(asked()) == 2 * len(want))
     assert rig.link.counters.vehicle_restarts == 1 and asked() == sorted(want * 2)
+    # streaming, it is not asked again; silent for TELEMETRY_RETRY_S (a reboot shows in no heartbeat), it is
+    rig.now_s += TELEMETRY_RETRY_S - 1.0
+    rig.copter.conn.mav.attitude_send(2_000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    rig.settle(lambda: rig.link.state.attitude is not None and rig.link.state.attitude.time_boot_ms == 2_000)
+    rig.now_s += TELEMETRY_RETRY_S - 1.0
+    beat()
+    assert len(asked()) == 2 * len(want)
+    rig.now_s += 1.5
+    beat()
+    rig.settle(lambda: len(asked()) == 3 * len(want))
 
 
 def test_guided_nogps_is_asked_for_and_its_heartbeat_read_as_the_setpoint_mode(rig: Rig) -> None:

@@ -33,8 +33,9 @@ up a vehicle for this GCS):
   spooled down, it disarms by itself after DISARM_DELAY [s] (Copter::auto_disarm_check).
 - MAV_CMD_NAV_LAND switches to LAND (9) (GCS_MAVLINK_Copter::handle_command_int_packet).
 - Telemetry: nothing but HEARTBEAT is counted on; the link asks for :data:`TELEMETRY_HZ` with
-  MAV_CMD_SET_MESSAGE_INTERVAL (GCS_MAVLINK::set_message_interval) at the vehicle's first HEARTBEAT
-  and after it restarts. REQUEST_DATA_STREAM is not sent: it rewrites the SRn_ stream-rate parameters.
+  MAV_CMD_SET_MESSAGE_INTERVAL (GCS_MAVLINK::set_message_interval) at the vehicle's first HEARTBEAT,
+  after it restarts, and again while none of it arrives (gcs.io.mavlink.link.TELEMETRY_RETRY_S).
+  REQUEST_DATA_STREAM is not sent: it sets the SRn_ stream-rate parameters.
 - Parameters: integers travel as plain floats (C cast), 4 as 4.0.
 """
 

@@ -70,6 +70,10 @@ from gcs.io.vehicle import AutoDialect, AutopilotDialect
 
 RESTART_BACKSTEP_MS = 1000
 """time_boot_ms going back by more than this [ms] is a vehicle restart, not a late packet."""
+TELEMETRY_RETRY_S = 5.0
+"""A dialect that streams only when asked (``telemetry_at_link_up``) is asked again once neither a request
+nor any of its telemetry has been seen for this long [s]: the request or its answer was lost, or the
+autopilot rebooted and forgot it (a HEARTBEAT carries no boot clock to tell)."""
 SIGNING_DIAGNOSIS_S = 2.0
 """Refused packets from the vehicle for this long with no heartbeat accepted = a signing mismatch [s]
 (two PX4 heartbeat periods)."""
@@ -249,7 +253,8 @@ class MavlinkLink:
         self._auto = dialect if isinstance(dialect, AutoDialect) else None
         self._dialect: AutopilotDialect | None = None if isinstance(dialect, AutoDialect) else dialect
         self._autopilot_problem: str | None = None
-        self._telemetry_asked = False
+        self._telemetry_asked_s: float | None = None
+        self._telemetry_seen_s: float | None = None
         self._arm_sent: tuple[float, int] | None = None  # (when, STATUSTEXTs received until then)
         self._wire = wire
         self._parser = PacketParser(wire.datagram, signing)
@@ -430,7 +435,7 @@ class MavlinkLink:
                 last = self._time_boot_ms
                 if last is not None and boot_ms + RESTART_BACKSTEP_MS < last:
                     self._c["vehicle_restarts"] += 1
-                    self._telemetry_asked = False  # a rebooted autopilot forgets the intervals asked for
+                    self._telemetry_asked_s = None  # a rebooted autopilot forgets the intervals asked for
                 self._time_boot_ms = boot_ms
             handler = self._handlers.get(mtype)
             if handler is not None:
@@ -521,9 +526,16 @@ class MavlinkLink:
         self._last_heartbeat_s = self._now_s
         self._heartbeats += 1
         self._heartbeat = msgs.decode_heartbeat(m, dialect)
-        if dialect.telemetry_at_link_up and not self._telemetry_asked:
-            self._telemetry_asked = True
+        if dialect.telemetry_at_link_up and self._telemetry_due():
+            self._telemetry_asked_s = self._now_s
             self.request_telemetry(self._now_s)
+
+    def _telemetry_due(self) -> bool:
+        """Never asked (or the vehicle restarted), or neither a request nor telemetry for TELEMETRY_RETRY_S."""
+        asked, seen = self._telemetry_asked_s, self._telemetry_seen_s
+        if asked is None:
+            return True
+        return self._now_s - max(asked, seen if seen is not None else asked) >= TELEMETRY_RETRY_S
 
     def _on_command_ack(self, m: Any) -> None:
         if int(m.target_system) not in (0, self.settings.source_system):
@@ -547,6 +559,7 @@ class MavlinkLink:
             self._c["non_finite"] += 1
             return
         self._telemetry[key] = record
+        self._telemetry_seen_s = self._now_s
 
     def _on_param_value(self, m: Any) -> None:
         d = self._dialect
@@ -815,5 +828,5 @@ def _autopilot_name(autopilot: int) -> str:
     return f"{entry.name} ({autopilot})" if entry is not None else f"MAV_AUTOPILOT {autopilot}"
 
 
-__all__ = ["RESTART_BACKSTEP_MS", "SIGNING_DIAGNOSIS_S", "TlogSink", "LinkSettings", "LinkCounters",
+__all__ = ["RESTART_BACKSTEP_MS", "TELEMETRY_RETRY_S", "SIGNING_DIAGNOSIS_S", "TlogSink", "LinkSettings", "LinkCounters",
            "VehicleLinkState", "MavlinkLink"]
