@@ -298,31 +298,31 @@ def _gcs_sysid(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
                    f"counts only that system's heartbeats, so losing us would never trigger it", fix=ours)
 
 
-def _angle_boost(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
-    e = _enum(name, v, {0: "off", 1: "on"}, "0 (off)", "ArduPilot")
-    if isinstance(e, Verdict):
-        return e
-    m, _, shown = e
-    if m == 0:
-        return Verdict(name, m, shown, "0 (off)", Level.OK, "our throttle is flown as sent")
-    return Verdict(name, m, shown, "0 (off)", Level.REFUSE,
-                   f"{name} is 1: ArduPilot divides our throttle by the cosine of the tilt (get_throttle_boosted), "
-                   f"but our thrust already is the collective thrust along the tilted axis, so it would fly "
-                   f"1/cos(tilt) too much (twice at 60 deg): set {name} to 0 (or let gcs fly --set-params set it)",
-                   fix=0)
+def _switch(want: int, ok: str, refused: str, fix: int | None = None) -> Judge:
+    """A rule on an ArduPilot on/off parameter that must be ``want``: ``refused`` says why otherwise
+    ("{name}" in it is the parameter); ``fix``: the value ``--set-params`` writes."""
+    limit = f"{want} ({'on' if want else 'off'})"
+
+    def judge(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+        e = _enum(name, v, {0: "off", 1: "on"}, limit, "ArduPilot")
+        if isinstance(e, Verdict):
+            return e
+        m, _, shown = e
+        if m == want:
+            return Verdict(name, m, shown, limit, Level.OK, ok)
+        return Verdict(name, m, shown, limit, Level.REFUSE, refused.format(name=name), fix=fix)
+    return judge
 
 
-def _rate_ff(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
-    e = _enum(name, v, {0: "off", 1: "on"}, "1 (on)", "ArduPilot")
-    if isinstance(e, Verdict):
-        return e
-    m, _, shown = e
-    if m == 1:
-        return Verdict(name, m, shown, "1 (on)", Level.OK, "our body rates are fed forward to the rate loop")
-    return Verdict(name, m, shown, "1 (on)", Level.REFUSE,
-                   f"{name} is 0: ArduPilot then only turns our body rates into an attitude target that its angle "
-                   f"loop chases, the correction clipped to ATC_RATE_R/P_MAX, instead of flying the rates: set "
-                   f"{name} to 1")
+_angle_boost = _switch(
+    0, "our throttle is flown as sent",
+    "{name} is 1: ArduPilot divides our throttle by the cosine of the tilt (get_throttle_boosted), but our thrust "
+    "already is the collective thrust along the tilted axis, so it would fly 1/cos(tilt) too much (twice at 60 "
+    "deg): set {name} to 0 (or let gcs fly --set-params set it)", fix=0)
+_rate_ff = _switch(
+    1, "our body rates are fed forward to the rate loop",
+    "{name} is 0: ArduPilot then only turns our body rates into an attitude target that its angle loop chases, "
+    "the correction clipped to ATC_RATE_R/P_MAX, instead of flying the rates: set {name} to 1")
 
 
 def _accel_max(name: str, v: float, params: Params, cfg: Any) -> Verdict:
