@@ -1,0 +1,417 @@
+"""The live view (--live) and the recording (--mcap, gcs export), read by independent readers.
+
+The MCAP is read with the ``mcap`` library and its messages decoded with ``protobuf`` from the
+schemas the file carries; the live view is read by a plain ``websockets`` client speaking the
+Foxglove WebSocket protocol v1. Both are checked against the flight log of the same run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import errno
+import io
+import json
+import logging
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("foxglove")
+mcap_reader = pytest.importorskip("mcap.reader")
+websockets = pytest.importorskip("websockets")
+pytest.importorskip("google.protobuf")
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
+
+from gcs.config import load_config  # noqa: E402
+from gcs.live.publisher import RecordPublisher  # noqa: E402
+from gcs.live.tee import TeeSink  # noqa: E402
+from gcs.live.views import FlightViewer, SceneSettings, tilt_quaternion  # noqa: E402
+
+EXPECTED_SCHEMAS = {
+    "/arena": ("foxglove.SceneUpdate", "protobuf"),
+    "/tf": ("foxglove.FrameTransform", "protobuf"),
+    "/vehicle/pose": ("foxglove.PoseInFrame", "protobuf"),
+    "/ball": ("foxglove.SceneUpdate", "protobuf"),
+    "/plan": ("foxglove.SceneUpdate", "protobuf"),
+    "/series": ("gcs.Series", "jsonschema"),
+    "/log": ("foxglove.Log", "protobuf"),
+}
+SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]  # the SDK's server names protocol v1 the latter
+
+
+def gcs(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs.cli.main", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=cwd)
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def decoder(schema_name: str, file_descriptor_set: bytes):
+    """The protobuf message class of ``schema_name`` from a serialized FileDescriptorSet."""
+    pool = descriptor_pool.DescriptorPool()
+    pending = list(descriptor_pb2.FileDescriptorSet.FromString(file_descriptor_set).file)
+    while pending:  # dependencies first, in whatever order the set lists them
+        fd = pending.pop(0)
+        try:
+            pool.Add(fd)
+        except TypeError:
+            pending.append(fd)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
+
+
+def per_throw(summary: dict) -> tuple:
+    """What a lockstep flight decided and hit, throw by throw (no wall-clock figures)."""
+    return summary["results"], summary["decisions"], summary["throw_records"]
+
+
+def read_mcap(path: Path) -> tuple[dict, dict, dict]:
+    """(topic -> schema/encoding/count, topic -> [(log_time, data)], metadata)."""
+    with open(path, "rb") as f:
+        reader = mcap_reader.make_reader(f)
+        summary = reader.get_summary()
+        channels = {ch.topic: dict(schema=summary.schemas[ch.schema_id].name,
+                                   schema_encoding=summary.schemas[ch.schema_id].encoding,
+                                   schema_data=summary.schemas[ch.schema_id].data,
+                                   encoding=ch.message_encoding,
+                                   count=summary.statistics.channel_message_counts.get(cid, 0))
+                    for cid, ch in summary.channels.items()}
+        messages: dict[str, list] = {t: [] for t in channels}
+        for _, ch, m in reader.iter_messages(log_time_order=False):
+            messages[ch.topic].append((m.log_time, m.data))
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    return channels, messages, meta
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One lockstep throw with --log, --mcap and --json (no viewer connected)."""
+    d = tmp_path_factory.mktemp("recorded")
+    r = gcs("sitl", "--lockstep", "--throws", "1", "--seed", "1", "--quiet", "--log", "f.jsonl", "--mcap", "f.mcap",
+            "--json", "s.json", cwd=d)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    records = [json.loads(line) for line in (d / "f.jsonl").read_text().splitlines()]
+    return dict(dir=d, stdout=r.stdout, records=records, summary=json.loads((d / "s.json").read_text()))
+
+
+def expected_counts(records: list[dict]) -> dict[str, int]:
+    """Messages per topic the flight log calls for, counted from the log alone."""
+    n_ball = n_plan = n_log = 0
+    mode = shown_ball = shown_plan = None
+    for r in records:
+        ball = r.get("ball") is not None
+        n_ball += ball or (shown_ball is not None and r.get("throw") != shown_ball)
+        shown_ball = r.get("throw") if ball else None
+        plan = bool(r.get("plan"))
+        n_plan += plan or bool(r.get("candidates")) or bool(shown_plan and not plan)
+        shown_plan = plan
+        n_log += (r["mode"] != mode) + bool(r.get("event"))
+        mode = r["mode"]
+    posed = sum(r.get("p") is not None for r in records)
+    return {"/series": len(records), "/vehicle/pose": posed, "/tf": posed, "/ball": n_ball, "/plan": n_plan,
+            "/log": n_log}
+
+
+def test_the_mcap_holds_the_flight_logs_records_on_foxglove_schemas(recorded):
+    channels, messages, meta = read_mcap(recorded["dir"] / "f.mcap")
+    records = recorded["records"]
+    assert {t: (c["schema"], c["schema_encoding"]) for t, c in channels.items()} == EXPECTED_SCHEMAS
+    assert all(c["encoding"] == ("json" if t == "/series" else "protobuf") for t, c in channels.items())
+    assert meta["gcs"]["records_dropped"] == "0" and int(meta["gcs"]["records_handled"]) == len(records)
+    counts = {t: c["count"] for t, c in channels.items()}
+    assert {t: counts[t] for t in expected_counts(records)} == expected_counts(records)
+    assert counts["/ball"] > 100 and counts["/log"] >= 8  # the throw was seen, the modes changed
+    offset = int(meta["gcs"]["epoch_offset_ns"])
+    assert abs(offset + records[0]["t_s"] * 1e9 - time.time_ns()) < 3600e9  # wall time, as the tlog's
+    series = messages["/series"]
+    assert [lt - offset for lt, _ in series] == [round(r["t_s"] * 1e9) for r in records]
+    for (_, data), r in zip(series, records):
+        s = json.loads(data)
+        assert s["t_s"] == r["t_s"] and s["mode"] == r["mode"] and s["thrust_mps2"] == r["thrust"]
+    # the protobuf messages, decoded from the schemas the file carries
+    Pose = decoder("foxglove.PoseInFrame", channels["/vehicle/pose"]["schema_data"])
+    posed = [r for r in records if r.get("p") is not None]
+    for (lt, data), r in zip(messages["/vehicle/pose"][::97], posed[::97]):
+        m = Pose.FromString(data)
+        assert m.frame_id == "arena" and lt - offset == round(r["t_s"] * 1e9)
+        assert (m.pose.position.x, m.pose.position.y, m.pose.position.z) == tuple(r["p"])
+        assert m.timestamp.seconds * 10**9 + m.timestamp.nanos == lt
+    Log = decoder("foxglove.Log", channels["/log"]["schema_data"])
+    texts = [Log.FromString(d).message for _, d in messages["/log"]]
+    events = [r["event"] for r in records if r.get("event")]
+    assert [t for t in texts if not t.startswith("mode ")] == events
+    assert any(t.startswith("mode intercept") for t in texts) and any("accepted" in t for t in events)
+    Scene = decoder("foxglove.SceneUpdate", channels["/ball"]["schema_data"])
+    balls = [r for r in records if r.get("ball") is not None]
+    first = Scene.FromString(messages["/ball"][0][1])
+    assert first.entities[0].id == f"ball/{balls[0]['throw']}"
+    sphere = first.entities[0].spheres[0].pose.position
+    assert (sphere.x, sphere.y, sphere.z) == tuple(balls[0]["ball"])
+    last = Scene.FromString(messages["/ball"][-1][1])
+    assert [d.id for d in last.deletions] == [f"ball/{balls[0]['throw']}"]  # the throw ended
+    paths = [Scene.FromString(d).entities[0].lines for _, d in messages["/ball"][10:-1]]
+    assert all(len(lines) == 1 and len(lines[0].points) >= 2 for lines in paths)  # each has its predicted path
+    arena = Scene.FromString(messages["/arena"][0][1])
+    volume = next(e for e in arena.entities if e.id == "flight_volume")
+    cfg = load_config(None)
+    xs = {p.x for p in volume.lines[0].points}
+    assert xs == {cfg.arena.volume_min_m[0], cfg.arena.volume_max_m[0]} and len(volume.lines[0].points) == 24
+
+
+def test_gcs_export_writes_the_same_channels_from_the_flight_log(recorded):
+    d = recorded["dir"]
+    r = gcs("export", "f.jsonl", "--mcap", "e.mcap", cwd=d, timeout=120)
+    assert r.returncode == 0, r.stderr
+    live, live_msgs, live_meta = read_mcap(d / "f.mcap")
+    exported, exp_msgs, exp_meta = read_mcap(d / "e.mcap")
+    assert {t: (c["schema"], c["count"]) for t, c in exported.items()} == \
+        {t: (c["schema"], c["count"]) for t, c in live.items()}
+    offset = int(live_meta["gcs"]["epoch_offset_ns"])
+    assert exp_meta["gcs"]["epoch_offset_ns"] == "0"
+    for topic in ("/series", "/ball", "/log"):
+        assert [(lt - offset, data) for lt, data in live_msgs[topic]] != []
+        assert [lt for lt, _ in exp_msgs[topic]] == [lt - offset for lt, _ in live_msgs[topic]]
+    assert [json.loads(x) for _, x in exp_msgs["/series"]] == [json.loads(x) for _, x in live_msgs["/series"]]
+    assert gcs("export", "missing.jsonl", "--mcap", "x.mcap", cwd=d, timeout=60).returncode == 2
+
+
+async def watch(port: int, out: dict) -> None:
+    """Subscribe to every channel; leave as soon as the ball is on the scene (during the throw)."""
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None) as ws:
+        out["subprotocol"] = ws.subprotocol
+        channels: dict[int, dict] = {}
+        while not any(c["topic"] == "/log" for c in channels.values()):
+            msg = json.loads(await asyncio.wait_for(ws.recv(), 30))
+            if msg["op"] == "advertise":
+                channels.update({c["id"]: c for c in msg["channels"]})
+        out["channels"] = channels
+        subs = {i: c["topic"] for i, c in enumerate(channels.values(), start=1)}
+        by_topic = {c["topic"]: c["id"] for c in channels.values()}
+        await ws.send(json.dumps({"op": "subscribe",
+                                  "subscriptions": [{"id": i, "channelId": by_topic[t]} for i, t in subs.items()]}))
+        got: dict[str, list] = {t: [] for t in subs.values()}
+        out["messages"] = got
+        while not got["/ball"]:
+            frame = await asyncio.wait_for(ws.recv(), 60)
+            if isinstance(frame, bytes) and frame[0] == 0x01:
+                sub, stamp = struct.unpack_from("<IQ", frame, 1)
+                got[subs[sub]].append((stamp, frame[13:]))
+
+
+def test_a_viewer_sees_the_flight_live_and_leaving_mid_throw_changes_nothing(recorded, tmp_path):
+    port = free_tcp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "gcs.cli.main", "sitl", "--lockstep", "--throws", "1", "--seed",
+                             "1", "--quiet", "--json", "s.json", "--live", f"127.0.0.1:{port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        first = proc.stdout.readline()
+        assert first.startswith(f"gcs sitl: live view at ws://127.0.0.1:{port}"), first + proc.stderr.read()
+        out: dict = {}
+        asyncio.run(watch(port, out))  # connected before the warm-up line: the server was up before the flight
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, stderr[-2000:]
+    assert "planner warm-up" in stdout and "0 dropped" in stdout
+    assert out["subprotocol"] in SUBPROTOCOLS
+    assert {c["topic"]: (c["schemaName"], c["encoding"]) for c in out["channels"].values()} == \
+        {t: (s, "json" if e == "jsonschema" else e) for t, (s, e) in EXPECTED_SCHEMAS.items()}
+    got = out["messages"]
+    series = [json.loads(data) for _, data in got["/series"]]
+    assert len(series) > 100 and all(b["t_s"] > a["t_s"] for a, b in zip(series, series[1:]))
+    stamps = [s for s, _ in got["/series"]]
+    assert stamps == sorted(stamps) and stamps[-1] - stamps[0] == pytest.approx(
+        (series[-1]["t_s"] - series[0]["t_s"]) * 1e9, abs=2)
+    pose_cls = decoder("foxglove.PoseInFrame", base64.b64decode(
+        next(c["schema"] for c in out["channels"].values() if c["topic"] == "/vehicle/pose")))
+    pose = pose_cls.FromString(got["/vehicle/pose"][-1][1])
+    logged = {round(r["t_s"] * 1e9): r for r in recorded["records"]}  # the flight without a viewer
+    t_ns = pose.timestamp.seconds * 10**9 + pose.timestamp.nanos - (stamps[0] - round(series[0]["t_s"] * 1e9))
+    assert (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z) == tuple(logged[t_ns]["p"])
+    assert per_throw(json.loads((tmp_path / "s.json").read_text())) == per_throw(recorded["summary"])
+
+
+def test_a_port_in_use_is_refused_before_anything_flies(tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        r = gcs("sitl", "--lockstep", "--throws", "1", "--live", f"127.0.0.1:{port}", cwd=tmp_path, timeout=120)
+    assert r.returncode == 2
+    assert f"--live 127.0.0.1:{port}" in r.stderr and "in use" in r.stderr
+    assert "warm-up" not in r.stdout and not (tmp_path / "runs").exists()
+    r = gcs("sitl", "--lockstep", "--throws", "1", "--live", "nohost", cwd=tmp_path, timeout=120)
+    assert r.returncode == 2 and "HOST:PORT" in r.stderr
+
+
+def test_the_server_listens_when_the_live_view_is_open():
+    from gcs.live.outputs import LiveOutputs
+    live = LiveOutputs.open(load_config(None), "127.0.0.1:0", None)
+    try:
+        port = int(live.url.rsplit(":", 1)[1])
+        socket.create_connection(("127.0.0.1", port), timeout=1).close()
+    finally:
+        live.close()
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=1).close()
+
+
+class FullDisk(io.RawIOBase):
+    """A file that takes ``room`` bytes, then fails every write with ENOSPC (as a full disk does)."""
+
+    def __init__(self, room: int) -> None:
+        self.data = bytearray()
+        self.room = room
+        self.pos = 0
+        self.refused = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:
+        if self.pos + len(b) > self.room:
+            self.refused += 1
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.data[self.pos:self.pos + len(b)] = b
+        self.pos += len(b)
+        return len(b)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        self.pos = offset if whence == 0 else (self.pos + offset if whence == 1 else len(self.data) + offset)
+        return self.pos
+
+
+def test_a_full_disk_stops_the_recording_once_and_the_flight_goes_on(recorded, tmp_path, monkeypatch, caplog):
+    from gcs.cli.sitl import write_json
+    from gcs.harness.lockstep import run_lockstep
+    from gcs.live.outputs import LiveOutputs
+    from sim_bridge.config import load_sitl_config
+
+    monkeypatch.chdir(tmp_path)
+    cfg = load_sitl_config(None)
+    disk = FullDisk(room=64 * 1024)
+    live = LiveOutputs.open(cfg, None, disk)
+    log = tmp_path / "f.jsonl"
+    with caplog.at_level(logging.WARNING):
+        summary = run_lockstep(cfg, 1, 1, 45.0, str(log), True, wrap_log=live.wrap)
+    write_json(tmp_path / "s.json", summary)  # as gcs sitl --json writes it
+    errors = [r for r in caplog.records if r.levelno >= logging.WARNING and r.name.startswith(("gcs.live", "foxglove"))]
+    assert len(errors) == 1 and "No space left on device" in errors[0].getMessage(), [r.getMessage() for r in errors]
+    assert "recording stopped" in errors[0].getMessage() and disk.refused == 1
+    assert live.recording.stopped_at_s is not None and live.publisher.failure is None
+    assert live.publisher.handled == live.publisher.written == len(log.read_text().splitlines())
+    assert per_throw(json.loads((tmp_path / "s.json").read_text())) == per_throw(recorded["summary"])  # unchanged
+    assert disk.pos <= disk.room and disk.data[:8] == b"\x89MCAP0\r\n"
+
+
+def test_the_publisher_drops_and_counts_rather_than_blocks():
+    entered, release = threading.Event(), threading.Event()
+    handled = []
+
+    def slow(record):
+        entered.set()
+        release.wait(10)
+        handled.append(record["n"])
+
+    p = RecordPublisher(slow, capacity=4)
+    p.write({"n": 0})
+    assert entered.wait(5)  # the worker holds record 0
+    t0 = time.perf_counter()
+    for n in range(1, 10):
+        p.write({"n": n})
+    assert time.perf_counter() - t0 < 0.05  # nine writes against a full queue, none waited
+    assert p.dropped == 5 and p.written == 10
+    release.set()
+    p.close()
+    assert handled == [0, 1, 2, 3, 4] and p.handled == 5
+
+
+def test_a_failing_view_is_reported_once_and_the_writes_go_on(caplog):
+    def broken(record):
+        raise KeyError("t_s")
+
+    p = RecordPublisher(broken)
+    with caplog.at_level(logging.ERROR):
+        p.write({})
+        deadline = time.monotonic() + 5
+        while p.failure is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for _ in range(3):
+            p.write({})
+        p.close()
+    assert isinstance(p.failure, KeyError) and p.dropped == 3 and p.handled == 0
+    assert len([r for r in caplog.records if r.levelno >= logging.ERROR]) == 1 and caplog.records[0].exc_info
+
+
+def test_the_tee_writes_every_sink_and_closes_all():
+    class Sink:
+        def __init__(self, fail: bool = False) -> None:
+            self.records, self.closed, self.fail = [], False, fail
+
+        def write(self, r):
+            self.records.append(r)
+
+        def close(self):
+            self.closed = True
+            if self.fail:
+                raise OSError("disk")
+
+    a, b = Sink(fail=True), Sink()
+    tee = TeeSink(a, b)
+    tee.write({"t_s": 1.0})
+    with pytest.raises(OSError):
+        tee.close()
+    assert a.records == b.records == [{"t_s": 1.0}] and a.closed and b.closed
+
+
+@pytest.mark.parametrize("direction", [(0.0, 0.0, 1.0), (1.0, 0.0, 9.0), (-2.0, 3.0, 8.0), (0.3, -0.2, 0.1)])
+def test_the_tilt_takes_the_vertical_to_the_thrust_direction_without_yaw(direction):
+    from scipy.spatial.transform import Rotation
+    q = tilt_quaternion(direction)
+    d = Rotation.from_quat(q).apply([0.0, 0.0, 1.0])
+    assert d == pytest.approx([x / sum(y * y for y in direction) ** 0.5 for x in direction], abs=1e-12)
+    assert Rotation.from_quat(q).as_rotvec()[2] == pytest.approx(0.0, abs=1e-12)  # about a horizontal axis
+
+
+def test_the_view_fits_the_balls_velocity_and_predicts_its_path():
+    cfg = load_config(None)
+    g = cfg.vehicle.g_mps2
+    viewer = FlightViewer(SceneSettings.from_config(cfg))
+    p0, v0 = (3.0, 0.5, 1.5), (-4.0, -0.5, 4.0)
+
+    def ball(t):  # drag-free flight from p0 at t = 0
+        return [p0[0] + v0[0] * t, p0[1] + v0[1] * t, p0[2] + v0[2] * t - 0.5 * g * t * t]
+
+    t_hat = 0.9
+    views = [viewer.view(dict(t_s=0.005 * k, mode="intercept", p=[0.0, 0.0, 1.5], a=[0.0, 0.0, 0.0],
+                              ball=ball(0.005 * k), ball_drag=0.0, throw=7, t_hat=t_hat, target=ball(t_hat),
+                              rates=[3.0, 4.0, 0.0], plan=dict(status="ok", path=[[0, 0, 1.5], [0.1, 0, 1.6]])))
+             for k in range(12)]
+    b = views[-1].ball
+    t = 0.005 * 11
+    assert b.velocity_mps == pytest.approx([v0[0], v0[1], v0[2] - g * t], abs=1e-9)
+    assert b.spread_m == pytest.approx(0.0, abs=1e-9)
+    assert b.predicted_path_m[-1] == pytest.approx(ball(t_hat), abs=1e-6)
+    assert views[-1].plan.interception_m == pytest.approx(ball(t_hat))
+    assert views[-1].series.body_rate_roll_pitch_radps == 5.0
+    assert views[-1].series.distance_to_ball_m == pytest.approx(
+        sum((x - y) ** 2 for x, y in zip(ball(t), (0.0, 0.0, 1.5))) ** 0.5)
+    assert [v.ball.velocity_mps is None for v in views[:4]] == [True, True, True, False]
+    after = viewer.view(dict(t_s=0.1, mode="recover", reason="throw ended", p=[0.0, 0.0, 1.5]))
+    assert after.ball is None and after.balls_ended == (7,) and after.plan_ended
+    assert [x.text for x in after.log_lines] == ["mode recover: throw ended"]
