@@ -99,7 +99,7 @@ class FlightChannels:
         if (view.plan is not None or view.plan_ended or view.candidates) and self.plan.has_sinks():
             self.plan.log(self._plan(view, stamp), log_time=log_time_ns)
         if self.series.has_sinks():
-            self.series.log(dataclasses.asdict(view.series), log_time=log_time_ns)
+            self.series.log(vars(view.series), log_time=log_time_ns)  # its fields, no copy
         if view.log_lines and self.log.has_sinks():
             for line in view.log_lines:
                 self.log.log(Log(timestamp=stamp, level=LogLevel.Warning if line.warning else LogLevel.Info,

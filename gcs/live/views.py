@@ -34,7 +34,7 @@ FIT_RECORDS = 10
 """Ball estimates of the current throw fitted for its velocity and spread (at 200 Hz: the last 45 ms)."""
 FIT_MIN_RECORDS = 4
 """Fewer estimates than this: no velocity, no predicted path, no spread yet."""
-PATH_SAMPLES = 25
+PATH_SAMPLES = 15
 PATH_HORIZON_S = 1.0
 """The ball's predicted path runs to the interception time, or this far ahead when there is none [s]."""
 ARENA_PERIOD_S = 1.0
@@ -55,13 +55,15 @@ class SceneSettings:
     body_rate_limit_radps: float
     """The planner's roll/pitch rate limit (``vehicle.body_rate_max_radps``)."""
     g_mps2: float
+    ball_step_s: float = 0.01
+    """RK4 step of the ball's predicted path (``ball.step_s``, as the controller predicts) [s]."""
 
     @classmethod
     def from_config(cls, cfg: Any) -> "SceneSettings":
         """From a ``gcs.config.Config`` (or a ``SitlConfig``)."""
         a = cfg.arena
         return cls(tuple(a.volume_min_m), tuple(a.volume_max_m), tuple(a.hover_point_m), float(cfg.ball.radius_m),
-                   float(cfg.vehicle.body_rate_max_radps), float(cfg.vehicle.g_mps2))
+                   float(cfg.vehicle.body_rate_max_radps), float(cfg.vehicle.g_mps2), float(cfg.ball.step_s))
 
 
 @dataclass(frozen=True)
@@ -181,7 +183,7 @@ class FlightViewer:
         if arena_due:
             self._arena_t = t
         candidates = tuple(CandidateView(_vec(c["p"]), bool(c["feasible"])) for c in rec.get("candidates") or ()
-                           if c.get("p") is not None)
+                           if _finite3(c.get("p")))
         return TickView(t, vehicle, ball, ended, plan, plan_ended, candidates, self._series(rec, t, mode, ball),
                         tuple(lines), arena_due)
 
@@ -194,7 +196,7 @@ class FlightViewer:
             self._throw = None
             self._ball_t.clear()
             self._ball_p.clear()
-        if p is None or throw is None or not _finite(p):
+        if throw is None or not _finite3(p):
             return None, ended
         self._throw = int(throw)
         self._ball_t.append(t)
@@ -204,14 +206,14 @@ class FlightViewer:
         if velocity is not None:
             t_hat = rec.get("t_hat")
             end_s = t_hat - t if _is_num(t_hat) and t_hat > t else PATH_HORIZON_S
-            path = _predicted_path(p, velocity, rec.get("ball_drag"), end_s, self.settings.g_mps2)
+            path = _predicted_path(p, velocity, rec.get("ball_drag"), end_s, self.settings)
         return BallTrackView(self._throw, _vec(p), velocity, path, spread), ended
 
     def _series(self, rec: Mapping[str, Any], t: float, mode: str, ball: BallTrackView | None) -> SeriesSample:
         rates = rec.get("rates")
         p = rec.get("p")
         plan = rec.get("plan")
-        distance = math.dist(p, ball.position_m) if ball is not None and p is not None and _finite(p) else None
+        distance = math.dist(p, ball.position_m) if ball is not None and _finite3(p) else None
         roll = pitch = yaw = None
         if rates is not None and len(rates) == 3:
             roll, pitch, yaw = (_num(x) for x in rates)
@@ -227,10 +229,10 @@ class FlightViewer:
 
 def _vehicle_pose(rec: Mapping[str, Any], g_mps2: float) -> VehiclePose | None:
     p, a = rec.get("p"), rec.get("a")
-    if p is None or not _finite(p):
+    if not _finite3(p):
         return None
     q = (0.0, 0.0, 0.0, 1.0)
-    if a is not None and _finite(a):
+    if _finite3(a):
         q = tilt_quaternion((a[0], a[1], a[2] + g_mps2))
     return VehiclePose(_vec(p), q)
 
@@ -259,29 +261,35 @@ def _fit(times: Sequence[float], positions: Sequence[Sequence[float]],
     if np.ptp(tau) <= 0.0:
         return None, None
     pos = np.asarray(positions, dtype=float)
-    coef = np.polyfit(tau, pos, 2)  # rows: tau^2, tau, 1
-    resid = pos - (np.outer(tau * tau, coef[0]) + np.outer(tau, coef[1]) + coef[2])
-    spread = float(math.sqrt(np.mean(np.sum(resid * resid, axis=1))))
+    basis = np.stack((np.ones_like(tau), tau, tau * tau), axis=1)  # p(tau) = c0 + c1 tau + c2 tau^2, per axis
+    coef = np.linalg.solve(basis.T @ basis, basis.T @ pos)  # 3x3 normal equations: tau spans ~50 ms, well posed
+    resid = pos - basis @ coef
+    spread = math.sqrt(float(np.einsum("ij,ij->", resid, resid)) / len(tau))
     return _vec(coef[1]), spread
 
 
-def _predicted_path(p: Sequence[float], v: Vec3, drag: Any, horizon_s: float, g_mps2: float) -> tuple[Vec3, ...]:
+def _predicted_path(p: Sequence[float], v: Vec3, drag: Any, horizon_s: float,
+                    settings: SceneSettings) -> tuple[Vec3, ...]:
     k = float(drag) if _is_num(drag) else 0.0
     offsets = np.linspace(0.0, horizon_s, PATH_SAMPLES)
-    pts, _ = propagate_ball(np.asarray(p, dtype=float), np.asarray(v, dtype=float), k, offsets, g_mps2)
+    pts, _ = propagate_ball(np.asarray(p, dtype=float), np.asarray(v, dtype=float), k, offsets, settings.g_mps2,
+                            settings.ball_step_s)
     below = np.nonzero(pts[:, 2] < FLOOR_Z_M)[0]
     if below.size:
         pts = pts[: max(int(below[0]), 1)]
-    return tuple(_vec(x) for x in pts)
+    return tuple(map(tuple, pts.tolist()))
 
 
 def _plan_view(rec: Mapping[str, Any]) -> PlanView | None:
     plan = rec.get("plan")
     if not plan:
         return None
-    path = tuple(_vec(x) for x in plan.get("path") or () if x is not None and _finite(x))
+    path: tuple[Vec3, ...] = ()
+    if plan.get("path"):
+        pts = np.asarray(plan["path"], dtype=float)  # a null (NaN in the JSON log) becomes NaN
+        path = tuple(map(tuple, pts[np.isfinite(pts).all(axis=1)].tolist()))
     t_hat, target = rec.get("t_hat"), rec.get("target")
-    intercepting = _is_num(t_hat) and target is not None and _finite(target)
+    intercepting = _is_num(t_hat) and _finite3(target)
     return PlanView(str(plan.get("status", "")), path, _vec(target) if intercepting else None,
                     float(t_hat) if intercepting else None)
 
@@ -291,7 +299,7 @@ def _vec(x: Sequence[float]) -> Vec3:
 
 
 def _is_num(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    return (type(x) is float or isinstance(x, (int, float)) and not isinstance(x, bool)) and math.isfinite(x)
 
 
 def _num(x: Any) -> float | None:
@@ -299,5 +307,6 @@ def _num(x: Any) -> float | None:
     return float(x) if _is_num(x) else None
 
 
-def _finite(xs: Sequence[Any]) -> bool:
-    return all(_is_num(x) for x in xs)
+def _finite3(x: Any) -> bool:
+    """A 3-vector of finite numbers (not None, no null, NaN or infinity in it)."""
+    return x is not None and len(x) == 3 and None not in x and math.isfinite(x[0] + x[1] + x[2])

@@ -1,0 +1,166 @@
+"""Benchmark: what --live and --mcap cost the loop. Prints figures, asserts nothing.
+
+    python benchmarks/live_cost.py [--throws 2] [--rounds 2] [--modes off log live mcap live+mcap]
+
+The same flight once per mode, the modes interleaved round by round so that the shared machine's
+load falls on all of them alike:
+
+* off: no flight-log sink (the loop builds no records); log: the JSON-lines flight log only;
+  live: the WebSocket server with a viewer subscribed to every channel (a plain ``websockets``
+  client in its own process, discarding what it gets); mcap: the MCAP recording; live+mcap: both.
+* real time: ``gcs sitl`` over loopback UDP against ``sim-bridge`` in its own process (the loop
+  waits on the mocap socket between frames, as ``gcs fly`` does); per mode the frame-to-command
+  latency (kernel arrival stamp of the frame to the return of the command's sendto) p50/p99 [ms]
+  and the controller's replan p50/p99, each the mean over the rounds of a flight's own figure,
+  and the records the live view dropped.
+* lockstep: one process on a virtual clock, as fast as the CPU allows: there the publisher's
+  thread has work at every tick and competes with it for the interpreter lock, the worst case for
+  the tick; per mode the tick's wall time p50/p99 [ms] (``LockstepFlight.last_tick``).
+
+The records the loop writes are decimated by ``FlightLoop(log_every=...)``, 1 (every tick) in
+``gcs fly`` and ``gcs sitl``: the live view gets every tick (200 Hz by default).
+On a shared machine run it with a real-time priority (``chrt -f 20 python benchmarks/live_cost.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gcs.config import config_with
+from gcs.harness.lockstep import run_lockstep
+from gcs.harness.realtime import run_realtime_sitl
+from gcs.log import FlightLogWriter
+from gcs.planning import warm_up
+from sim_bridge.config import load_sitl_config
+
+MODES = ("off", "log", "live", "mcap", "live+mcap")
+
+VIEWER = textwrap.dedent("""
+    import asyncio, json, sys
+    import websockets
+
+    async def main(url):
+        async with websockets.connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
+                                      max_size=None) as ws:
+            subscribed = False
+            async for msg in ws:
+                if isinstance(msg, str) and not subscribed:
+                    m = json.loads(msg)
+                    if m["op"] == "advertise" and any(c["topic"] == "/log" for c in m["channels"]):
+                        subs = [{"id": c["id"], "channelId": c["id"]} for c in m["channels"]]
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                        subscribed = True
+
+    try:
+        asyncio.run(main(sys.argv[1]))
+    except websockets.ConnectionClosed:
+        pass
+""")
+
+
+class Sinks:
+    """The flight-log sink of one mode, its viewer process, and what it dropped."""
+
+    def __init__(self, mode: str, cfg, folder: Path) -> None:
+        self.mode, self.cfg, self.folder = mode, cfg, folder
+        self.live = None
+        self.viewer: subprocess.Popen | None = None
+        if "live" in mode or "mcap" in mode:
+            from gcs.live.outputs import LiveOutputs
+            self.live = LiveOutputs.open(cfg, "127.0.0.1:0" if "live" in mode else None,
+                                         folder / f"{mode}-{time.monotonic_ns()}.mcap" if "mcap" in mode else None)
+        if "live" in mode:
+            self.viewer = subprocess.Popen([sys.executable, "-c", VIEWER, self.live.url])
+            deadline = time.monotonic() + 20.0
+            while not self.live.channels.series.has_sinks():
+                if time.monotonic() > deadline or self.viewer.poll() is not None:
+                    raise RuntimeError("the viewer did not subscribe")
+                time.sleep(0.05)
+
+    def wrap(self, flight_log):
+        if self.mode == "log":
+            return FlightLogWriter(self.folder / f"log-{time.monotonic_ns()}.jsonl")
+        return self.live.wrap(flight_log) if self.live is not None else flight_log
+
+    def dropped(self) -> int:
+        return self.live.publisher.dropped if self.live is not None else 0
+
+    def finish(self) -> None:
+        if self.viewer is not None:
+            self.viewer.wait(10)  # it leaves when the server stops (the flight's end closed the sink)
+
+
+def realtime(mode: str, cfg, throws: int, seed: int, folder: Path) -> tuple[float, float, float, float, int]:
+    """One real-time flight: latency p50, p99, replan p50, p99 [ms] (the summary's), records dropped."""
+    sinks = Sinks(mode, cfg, folder)
+    s = run_realtime_sitl(cfg, throws, seed, 30.0 + 15.0 * throws, None, True, wrap_log=sinks.wrap)
+    sinks.finish()
+    lat, rep = s["tick_latency_ms"], s["replan_ms"]
+    return lat["p50"], lat["p99"], rep["p50"], rep["p99"], sinks.dropped()
+
+
+def lockstep(mode: str, cfg, throws: int, seed: int, folder: Path) -> tuple[list[float], int]:
+    sinks = Sinks(mode, cfg, folder)
+    ticks: list[float] = []
+    run_lockstep(cfg, throws, seed, 30.0 + 15.0 * throws, None, True,
+                 on_tick=lambda t, wall_s, cpu_s, loop, world: ticks.append(wall_s * 1e3), wrap_log=sinks.wrap)
+    sinks.finish()
+    return ticks, sinks.dropped()
+
+
+def pct(xs: list[float]) -> tuple[float, float]:
+    return (float(np.percentile(xs, 50)), float(np.percentile(xs, 99))) if xs else (float("nan"), float("nan"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--throws", type=int, default=2, help="throws per real-time flight (default 2)")
+    ap.add_argument("--lockstep-throws", type=int, default=1, help="throws per lockstep flight (0: none)")
+    ap.add_argument("--rounds", type=int, default=2, help="flights per mode, interleaved (default 2)")
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args()
+    print(f"live_cost: {warm_up()}", flush=True)
+    folder = Path(tempfile.mkdtemp(prefix="gcs-live-cost-"))
+    cfg = config_with(load_sitl_config(None), mavlink__tlog_dir=str(folder))
+    rt: dict[str, list] = {m: [] for m in a.modes}
+    ls: dict[str, list] = {m: [[], 0] for m in a.modes}
+    for r in range(a.rounds):
+        for mode in a.modes:
+            f = realtime(mode, cfg, a.throws, a.seed + r, folder)
+            rt[mode].append(f)
+            print(f"  round {r + 1} real time {mode}: latency p50 {f[0]:.3f} ms p99 {f[1]:.3f} ms", flush=True)
+            if a.lockstep_throws:
+                ticks, dropped = lockstep(mode, cfg, a.lockstep_throws, a.seed + r, folder)
+                ls[mode][0] += ticks
+                ls[mode][1] += dropped
+    base = "off" if "off" in a.modes else a.modes[0]
+    print(f"\nreal time, {a.rounds} x {a.throws} throws a mode: frame to command sendto [ms], replan [ms]")
+    print(f"  {'mode':10s} {'p50':>7s} {'p99':>7s} {'p99 vs ' + base:>11s} {'replan p50':>10s} {'p99':>7s} "
+          f"{'dropped':>8s}")
+    b99 = float(np.mean([f[1] for f in rt[base]]))
+    for mode in a.modes:
+        p50, p99, r50, r99 = (float(np.mean([f[i] for f in rt[mode]])) for i in range(4))
+        dropped = sum(f[4] for f in rt[mode])
+        print(f"  {mode:10s} {p50:7.3f} {p99:7.3f} {100 * (p99 / b99 - 1):+10.1f}% {r50:10.3f} {r99:7.3f} "
+              f"{dropped:8d}")
+    if a.lockstep_throws:
+        print(f"\nlockstep, {a.rounds} x {a.lockstep_throws} throws a mode: the loop tick's wall time [ms]")
+        print(f"  {'mode':10s} {'ticks':>7s} {'p50':>7s} {'p99':>7s} {'p99 vs ' + base:>11s} {'dropped':>8s}")
+        b99 = pct(ls[base][0])[1]
+        for mode in a.modes:
+            ticks, dropped = ls[mode]
+            p50, p99 = pct(ticks)
+            print(f"  {mode:10s} {len(ticks):7d} {p50:7.3f} {p99:7.3f} {100 * (p99 / b99 - 1):+10.1f}% {dropped:8d}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
