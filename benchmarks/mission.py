@@ -6,9 +6,9 @@ For each of N seeded throws from the simulator's thrower (``--hard``: the
 sim_hard envelope), the ball estimator is fed 0.15 s of 1 mm-noise mocap
 samples, then the controller's scan runs (candidates every 10 ms until the
 ball falls below the floor height, about 100 of them): once as a whole at one
-instant (what one tick did before issue 8), and once as the controller runs
-it, step by step, one step per tick (candidates; screen and split search;
-one full plan per step). Each step is timed (wall and thread CPU
+instant (what one tick once did), and once as the controller runs
+it, step by step, one step per tick (candidates with the screen and split
+search; one full plan per step). Each step is timed (wall and thread CPU
 time), next to its peer measured in the same run: one ``plan_interception``
 to the chosen point, which is what every interception tick does anyway.
 """

@@ -16,7 +16,7 @@ simulated time with the thrower's automatic throws, and reports:
 
 --signing: MAVLink signing on at both ends (keys made in a temporary folder).
 --log: the per-tick flight log too, rotated by the config (log.flight_log_max_mb).
-Targets (issue 11): RSS grows by less than 10 MB over the hour; the tick p99 does not grow.
+Targets (long flights): RSS grows by less than 10 MB over the hour; the tick p99 does not grow.
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ natnet:
 # The tick: rate, latency compensation and the feedback terms around the planner.
 controller:
   tick_source: mocap  # mocap: tick as each NatNet datagram arrives; fixed: tick at rate_hz; one of mocap, fixed
-  command_first: True  # answer each mocap frame that keeps the frame rhythm at once with the last tick's command law (its plan or hover law) on the frame's attitude, then run the tick (throw lifecycle, modes, replan), whose law answers the next frame (about half the latency: README); frames off the rhythm, and false: send the tick's own command, after the replan
+  command_first: True  # answer each mocap frame that keeps the frame rhythm at once with the last tick's command law (its plan or hover law) on the frame's attitude, then run the tick (throw lifecycle, modes, replan), whose law answers the next frame (about half the latency: docs/results.md); frames off the rhythm, and false: send the tick's own command, after the replan
   rate_hz: 200.0  # fixed tick rate; ticking on mocap, the loop also ticks after two periods without a datagram; Hz; range [10.0, 2000.0]
   command_latency_s: 0.01  # command-to-effect delay; plans are evaluated this far ahead; s; range [0.0, 0.2]
   lookahead_s: 0.02  # plans are read this far ahead of their start (about the thrust/rate lag) so that the command leads the state it was planned from; s; range [0.0, 0.2]
@@ -128,7 +128,7 @@ mission:
   track_match_m: 0.3  # a restarted ball track this close to the throw's prediction continues the throw (same id); farther away it is a new throw; m; range (0.0, 10.0]
   failsafe_land_after_s: 1.0  # in FAILSAFE with the mocap track gone: hold on the dead-reckoned state this long, then level and ask the autopilot to LAND (the estimate is not predicted further); s; range [0.1, 30.0]
   throws: 0  # land after this many throws (0 = until stopped); range [0, 100000]
-  finish: pass_through  # how an interception ends: pass_through = through the point at t_hat (the paper's); arrive_hold = at rest at the point finish_lead_s before t_hat, then wait, where the vehicle can (else pass_through); arrive_along = at the point at t_hat moving at finish_along_mps along the ball's path, after at least finish_lead_s at that speed, where it can (README: the finish); one of pass_through, arrive_hold, arrive_along
+  finish: pass_through  # how an interception ends: pass_through = through the point at t_hat (the paper's); arrive_hold = at rest at the point finish_lead_s before t_hat, then wait, where the vehicle can (else pass_through); arrive_along = at the point at t_hat moving at finish_along_mps along the ball's path, after at least finish_lead_s at that speed, where it can (docs/design.md: the finish); one of pass_through, arrive_hold, arrive_along
   finish_lead_s: 0.15  # arrive_hold / arrive_along: arrive this long before t_hat; s; range [0.0, 1.0]
   finish_along_mps: 0.5  # arrive_along: speed along the ball's predicted velocity at t_hat; m/s; range [0.0, 5.0]
   rechoose_shift_m: 0.1  # an accepted t_hat is judged again once the predicted point at it has moved this far since it was chosen (0 = never); the new time replaces it only when it is clearly better (rechoose_edge_s); m; range [0.0, 10.0]

@@ -1,4 +1,4 @@
-# The hard throw envelope (issue 8): released 3-5 m away from 1-2 m high, 0.6-1.1 s of flight, aimed
+# The hard throw envelope: released 3-5 m away from 1-2 m high, 0.6-1.1 s of flight, aimed
 # within 1.6 m of the hover point (horizontally; height within +-0.3 m of it), drag 0.01-0.15 1/m.
 # gcs sitl --lockstep --profile sim_hard --throws 200 --seed 1   (strategies: gcs campaign --strategies)
 sim:

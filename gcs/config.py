@@ -213,7 +213,7 @@ class ControllerConfig:
     command_first: bool = setting(
         True, doc="answer each mocap frame that keeps the frame rhythm at once with the last tick's command law "
                   "(its plan or hover law) on the frame's attitude, then run the tick (throw lifecycle, modes, "
-                  "replan), whose law answers the next frame (about half the latency: README); frames off the "
+                  "replan), whose law answers the next frame (about half the latency: docs/results.md); frames off the "
                   "rhythm, and false: send the tick's own command, after the replan")
     rate_hz: float = setting(200.0, "Hz", 10.0, 2000.0,
                              doc="fixed tick rate; ticking on mocap, the loop also ticks after two periods without a datagram")
@@ -344,7 +344,7 @@ class MissionConfig:
         doc="how an interception ends: pass_through = through the point at t_hat (the paper's); arrive_hold = at "
             "rest at the point finish_lead_s before t_hat, then wait, where the vehicle can (else pass_through); "
             "arrive_along = at the point at t_hat moving at finish_along_mps along the ball's path, after at least "
-            "finish_lead_s at that speed, where it can (README: the finish)")
+            "finish_lead_s at that speed, where it can (docs/design.md: the finish)")
     finish_lead_s: float = setting(0.15, "s", 0.0, 1.0, doc="arrive_hold / arrive_along: arrive this long before t_hat")
     finish_along_mps: float = setting(0.5, "m/s", 0.0, 5.0,
                                       doc="arrive_along: speed along the ball's predicted velocity at t_hat")
@@ -550,9 +550,9 @@ def default_config(schema: type = Config) -> Any:
 
 
 def config_reference(schema: type) -> str:
-    """A Markdown table of every field of ``schema``: path, default, unit/range, meaning (for the README).
+    """A Markdown table of every field of ``schema``: path, default, unit/range, meaning (for docs/config.md).
 
-    The README's table is made from the whole file's schema, ``sim_bridge.config.SitlConfig``.
+    docs/config.md's table is made from the whole file's schema, ``sim_bridge.config.SitlConfig``.
     """
     lines = ["| field | default | unit / range | meaning |", "| --- | --- | --- | --- |"]
 

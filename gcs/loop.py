@@ -5,7 +5,7 @@ estimators, runs the controller and sends its command. Time comes in as an
 argument (host clock seconds), so the same loop runs in real time
 (:func:`run_realtime`) or in lockstep with the simulator on a virtual clock.
 
-Command first (``controller.command_first``, on by default: README,
+Command first (``controller.command_first``, on by default: docs/design.md,
 controller decisions): a tick that reads a frame answers it before anything
 else, when the frame keeps the frame rhythm (FRAME_RHYTHM_TOLERANCE). The
 vehicle's attitude is read from the datagram in place (``NatNetClient.peek``),
@@ -64,7 +64,7 @@ FRAME_RHYTHM_TOLERANCE = 0.25
 """Command first answers a frame only when it came alone, next in number to the one before, and
 within this fraction of the frame interval (a running mean) of one interval after it: the law it
 applies was planned for the frame one interval on. Off the rhythm (delay jitter, bursts, a lost
-frame, a stalled loop) the tick sends its own command, as with command first off (README:
+frame, a stalled loop) the tick sends its own command, as with command first off (docs/design.md:
 controller decisions)."""
 
 MOCAP_IDLE_PERIODS = 2.0

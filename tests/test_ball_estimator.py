@@ -359,7 +359,7 @@ def test_fuzzed_input_raises_only_value_error_and_state_stays_finite():
     check()
 
 
-# --------------------------------------------------------------------- expiry (issue 8)
+# --------------------------------------------------------------------- expiry
 
 
 def test_a_ball_that_leaves_the_stream_stops_being_in_flight():

@@ -194,7 +194,7 @@ def test_fuzzed_mavlink_never_crashes_the_vehicle():
         gcs.t.close()
 
 
-# ------------------------------------------------------------------ arena behaviours (issue 8)
+# ------------------------------------------------------------------ arena behaviours
 
 
 class _Stream:

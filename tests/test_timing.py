@@ -89,7 +89,7 @@ def test_bad_input():
         choose_interception_time(0.0, HP, Z, Z, times[:-1], pos, LIM, VOL)
 
 
-# --------------------------------------------------------------------- the scan spread over ticks (issue 8)
+# --------------------------------------------------------------------- the scan spread over ticks
 
 from gcs.config import DEFAULT_CONFIG_PATH  # noqa: E402
 from gcs.estimation.ball import propagate_ball  # noqa: E402

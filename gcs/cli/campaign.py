@@ -5,9 +5,10 @@ rate, the hard throw envelope); each run is exactly ``gcs sitl --lockstep
 --profile NAME --throws N --seed S``, one after the other in this process.
 ``--strategies`` adds the four interception-time strategies on ``sim_hard``
 (its ``middle`` run is the profile's own). Hits are the simulator's. Prints a
-Markdown table (the README's) and writes one JSON summary per run plus
-``campaign.json`` to ``--out``. The targets of issue 8 are printed next to
-the figures; the command reports them and never fails on them.
+Markdown table (docs/results.md's) and writes one JSON summary per run plus
+``campaign.json`` to ``--out``. The campaign targets (HIT_TARGET: 99 % of
+attempted, 97 % on the hard profiles) are printed next to the figures; the
+command reports them and never fails on them.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from gcs.mission.timing import STRATEGIES
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 
-#: profile -> throws per run (issue 8: >= 100 seeded throws per profile, 200 on sim_hard)
+#: profile -> throws per run (>= 100 seeded throws per profile, 200 on the hard ones)
 PROFILES: dict[str, int] = {
     "default": 100,
     "arena_untracked_after_landing": 100,
@@ -46,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--throws", type=int, default=None, help="throws per run instead of the profile's count")
     p.add_argument("--seed", type=int, default=1, help="thrower seed of every run (default 1)")
     p.add_argument("--strategies", action="store_true",
-                   help="also run sim_hard with each interception-time strategy (the README table)")
+                   help="also run sim_hard with each interception-time strategy (the table in docs/results.md)")
     p.add_argument("--out", default="runs/campaign", help="folder for the JSON summaries (default runs/campaign)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",

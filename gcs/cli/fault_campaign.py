@@ -34,7 +34,7 @@ def print_summary(s: dict) -> None:
 
 
 def combined_table(summaries: list[dict]) -> str:
-    """Per fault and direction, summed over campaign summaries: the README's campaign table."""
+    """Per fault and direction, summed over campaign summaries: the campaign table in docs/results.md."""
     rows: dict[str, dict] = {}
     for s in summaries:
         for key, e in s["faults"].items():

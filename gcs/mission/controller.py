@@ -35,7 +35,7 @@ planner is the paper's implicit feedback law. Around it:
 
 Mission: WAIT (mocap and heartbeat) -> PRESTREAM (setpoints before offboard)
 -> OFFBOARD -> ARM -> TAKEOFF -> HOVER <-> INTERCEPT -> RECOVER -> HOVER ...
--> LAND -> DONE. Faults (DESIGN section 7, README table of failsafes):
+-> LAND -> DONE. Faults (DESIGN section 7, docs/design.md table of failsafes):
 vehicle track stale -> FAILSAFE: hold the position where the track was lost
 on the dead-reckoned state (the estimator predicts with the commands sent),
 and once it has been gone for ``mission.failsafe_land_after_s`` level and ask

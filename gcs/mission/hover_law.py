@@ -35,8 +35,9 @@ HOVER_ENTER_SPEED = 0.5
 HOVER_ACC_LIMIT = 4.0  # m/s^2, linear-law acceleration clip
 COMMAND_RATE_FACTOR = 1.5
 """Roll/pitch-rate commands are clamped to this times vehicle.body_rate_max_radps: plans keep to the
-limit, the attitude feedback on top may pass it (17-19 % of interception ticks in the default
-profile reach the clamp), and the preflight warns when the airframe's rate limits lie below it."""
+limit, the attitude feedback on top may pass it (over the limit on 16-21 % of interception
+ticks, at the clamp on about 1 % or fewer: docs/results.md), and the preflight warns when the
+airframe's rate limits lie below it."""
 OFFSET_FF_MAX_MPS2 = 1.0  # per axis: the learnt offset fed forward into planned flight (a thrust map
 # wrong by more than ~10 % of g is a config error; a larger feed-forward, wrong, outruns the to-rest plans)
 

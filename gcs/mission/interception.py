@@ -207,12 +207,14 @@ class Interception:
 
     def _new_scan(self, rechoice_from_s: float | None = None, volume: Volume | None = None) -> TimingScan:
         """The detection scan: the strategy's time, with the margin limits, then the full ones (a throw
-        feasible only at full limits is still taken). A re-choice during an interception takes the
+        feasible only at full limits is still taken; a candidate the margin refuses is planned at full
+        limits on the next step, before time shrinks what they reach). A re-choice during an interception takes the
         feasible time nearest the current one: the maneuver under way changes least (the middle of the
         feasible range, ticks into a maneuver, asked for a new one that tracking error then lost)."""
         ctl = self.ctl
         return TimingScan(ctl.cfg.mission.strategy, [("margin", ctl.choice_limits), ("full limits", ctl.limits)],
-                          ctl.plan_volume if volume is None else volume, nearest_to_s=rechoice_from_s)
+                          ctl.plan_volume if volume is None else volume, nearest_to_s=rechoice_from_s,
+                          fallback_each=True)
 
     def _scan_step(self, scan: TimingScan, inp: TickInput) -> TimingChoice | None:
         v = inp.vehicle
@@ -383,7 +385,7 @@ class Interception:
                 # autopilot still nearly follows), fly over the limit, said so; farther over, the miss
                 # within it. sim_hard, 200 throws: with 1.25, 1.5 % of interception ticks over the
                 # limit and 177/177 hits; with 1.1 (the default), 0.6 % and 177/179; with 1.0 (the
-                # limit held), 0.1 % and 175/177 (README: controller decisions)
+                # limit held), 0.1 % and 175/177 (docs/design.md: controller decisions)
                 if not plan.flyable_over_rate:
                     free, free_shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split,
                                                         limits, vol, hold_rate=False)

@@ -40,7 +40,7 @@ class Recovery:
         """End the interception: come to rest where the vehicle's quickest stop ends (in the planning
         volume), then hover. Not at the rest point of the last interception plan: a best effort's
         weak axis may rest metres away, and recovering to it flew a replay of the fault campaign at
-        4 m/s into a wall (README, controller decisions: coming to rest after an interception)."""
+        4 m/s into a wall (docs/design.md, controller decisions: coming to rest after an interception)."""
         ctl = self.ctl
         if inp.vehicle is not None:
             self.state.rest_point = self.quickest_rest(inp.vehicle)

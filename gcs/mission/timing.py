@@ -15,7 +15,7 @@ steps (the caller runs ``mission.scan_steps_per_tick`` of them per tick),
 each bounded by about one 3D plan:
 
 1. the candidates: the ball's predicted path until it falls below the floor
-   height;
+   height, and in the same step
 2. the vectorised reachable-set screen (a necessary condition, with the
    largest per-axis bounds any effort split can give) and the planner's
    vectorised split search over what passes it (``split_feasible``: the same
@@ -23,7 +23,16 @@ each bounded by about one 3D plan:
    the vehicle's), and only if nothing passes, in the next step, with the
    full limits;
 3. full 3D plans (volume and body rates) of the preferred candidates, one
-   per step, until one is flyable (at most ``max_tries`` per limit set). A plan
+   per step, until one is flyable (at most ``max_tries`` per limit set). With
+   ``fallback_each`` (the controller's choice), a candidate whose plan fails
+   with one limit set is planned with the next set at the very next step, and
+   taken if flyable: the preference is per candidate (margin first), not per
+   limit set, because every tick spent searching the margin set shrinks what
+   the full set can still reach (a throw whose middle candidates fail with the
+   margin by body rate was still flyable at full limits on the first plan
+   step, and no longer 40 ms later, when the margin set had been tried to the
+   end). Candidates already planned with a set are not planned again with it.
+   A plan
    is flyable only if the stop that follows it, the rate-limited quickest stop
    from its state at ``t_hat`` as RECOVER flies it, stays in the volume
    (``gcs.planning.finish.plan_interception_with_stop``): the plan's own tail
@@ -162,7 +171,7 @@ class TimingScan:
 
     def __init__(self, strategy: str, stages: Sequence[tuple[str, VehicleLimits]], volume: Volume | None,
                  plan_criterion: str = "min_time_to_rest", max_tries: int = 8, speed_samples: int = 5,
-                 nearest_to_s: float | None = None) -> None:
+                 nearest_to_s: float | None = None, fallback_each: bool = False) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
         if not stages:
@@ -192,6 +201,10 @@ class TimingScan:
         self._best: tuple | None = None              # lowest_speed: (index, plan, planned at, speed)
         self._reachable_found = False
         self._reasons: list[str] = []
+        # fallback_each: a candidate that failed with stage k is planned next with stage k + 1
+        self._fallback_each = bool(fallback_each) and not self._by_speed
+        self._fallback: int | None = None            # candidate to plan with the next stage, next step
+        self._tried_at: dict[int, set[int]] = {}     # stage -> candidates planned with it (as a fallback too)
 
     # ------------------------------------------------------------------ input
 
@@ -205,7 +218,7 @@ class TimingScan:
 
     @property
     def next_step(self) -> str:
-        """What the next step does: "candidates", "split" (screen and split search), "plan" or "done"."""
+        """What the next step does: "candidates" (with the screen and split search), "split", "plan" or "done"."""
         if self.result is not None:
             return "done"
         if self._times is None:
@@ -228,7 +241,7 @@ class TimingScan:
             self.set_candidates(*candidate_times(now_s, predict, floor_height_m, candidate_step_s, min_lead_s))
             if not np.any(self._times > now_s):
                 return self._finish(None, None, "no candidate time ahead", now_s)
-            return None
+            # the screen and split search follow in the same step: both together cost less than one plan
         if self._split is None:
             return self._split_step(now_s, p0, v0, a0)
         return self._plan_step(now_s, p0, v0, a0, predict)
@@ -245,15 +258,18 @@ class TimingScan:
         self._reach[self._stage], self._margin[self._stage] = ok & ahead, margin
         idx = np.flatnonzero(ok & ahead)
         split = np.zeros(len(dt), dtype=bool)
+        done_here = self._tried_at.get(self._stage, set())  # planned with this stage already, as fallbacks
         if idx.size:
             split[idx] = split_feasible(p0, v0, a0, dt[idx], self._pos[idx], lim)
         self._split = split
         feas = np.flatnonzero(split)
         if feas.size:
             self._reachable_found = True
-            self._queue = self._order(feas)
-            self._tried = set()
-            return None
+            self._queue = [i for i in self._order(feas) if i not in done_here]
+            self._tried = set(done_here) & set(feas.tolist())
+            if self._queue:
+                return None
+            return self._next_stage(now_s)
         self._reasons.append(f"{label}: " + ("outside the reachable set" if not idx.size
                                              else "no effort split reaches it"))
         return self._next_stage(now_s)
@@ -289,24 +305,45 @@ class TimingScan:
         why = "; ".join(r + (f" (x{n})" if n > 1 else "") for r, n in counts.items()) or "nothing flyable"
         return self._finish(None, None, "no feasible interception time: " + why, now_s)
 
+    def _plan(self, i: int, stage: int, now_s, p0, v0, a0, predict) -> InterceptionPlan:
+        """Candidate ``i`` planned from (p0, v0, a0) at ``now_s`` with ``stage``'s limits; its verdict kept."""
+        assert self._times is not None
+        label, lim = self.stages[stage]
+        target = self._pos[i] if predict is None else \
+            np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
+        dt = float(self._times[i] - now_s)
+        plan = plan_interception_with_stop(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
+        self._tried_at.setdefault(stage, set()).add(i)
+        speed = float(np.linalg.norm(plan.sample(dt)[1])) if plan.ok else float("nan")
+        self._plans[i] = (plan.ok, plan.status.value, speed)
+        if not plan.ok:
+            self._reasons.append(f"{label}: {plan.reason.split(':')[0]}")
+        return plan
+
     def _plan_step(self, now_s, p0, v0, a0, predict) -> TimingChoice | None:
         assert self._times is not None
-        label, lim = self.stages[self._stage]
+        label = self.stages[self._stage][0]
+        nxt = self._stage + 1
+        j, self._fallback = self._fallback, None
+        if j is not None and self._times[j] > now_s:
+            plan = self._plan(j, nxt, now_s, p0, v0, a0, predict)
+            if plan.ok:
+                return self._finish(j, plan, self._why(j, now_s, self.stages[nxt][0], nxt), now_s, nxt)
+            if self._queue and len(self._tried) < self.max_tries:
+                return None
+            return self._next_stage(now_s)
         i = self._pop_live(now_s)
         if i is not None:
-            target = self._pos[i] if predict is None else \
-                np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
-            dt = float(self._times[i] - now_s)
-            plan = plan_interception_with_stop(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
+            plan = self._plan(i, self._stage, now_s, p0, v0, a0, predict)
             self._tried.add(i)
-            speed = float(np.linalg.norm(plan.sample(dt)[1])) if plan.ok else float("nan")
-            self._plans[i] = (plan.ok, plan.status.value, speed)
             if not plan.ok:
-                self._reasons.append(f"{label}: {plan.reason.split(':')[0]}")
+                if self._fallback_each and nxt < len(self.stages) and i not in self._tried_at.get(nxt, ()):
+                    self._fallback = i
+                    return None
             elif not self._by_speed:
                 return self._finish(i, plan, self._why(i, now_s, label), now_s)
-            elif self._best is None or speed < self._best[3]:
-                self._best = (i, plan, now_s, speed)
+            elif self._best is None or self._plans[i][2] < self._best[3]:
+                self._best = (i, plan, now_s, self._plans[i][2])
         if self._by_speed:
             return self._refine_speed(now_s, label)
         if not self._queue or len(self._tried) >= self.max_tries:
@@ -339,21 +376,23 @@ class TimingScan:
         i, plan, t_plan, _ = self._best
         return self._finish(i, plan, self._why(i, t_plan, label), t_plan)
 
-    def _why(self, i: int, now_s: float, label: str) -> str:
+    def _why(self, i: int, now_s: float, label: str, stage: int | None = None) -> str:
         assert self._times is not None and self._split is not None
         feas = np.flatnonzero(self._split)
         t = self._times
-        extra = "" if self._stage == 0 else f" (only at {label}: no margin)"
+        extra = "" if (self._stage if stage is None else stage) == 0 else f" (only at {label}: no margin)"
         return (f"{self.strategy}: t_hat {t[i] - now_s:.3f} s ahead, feasible {t[feas[0]] - now_s:.3f}.."
                 f"{t[feas[-1]] - now_s:.3f} s{extra}")
 
-    def _finish(self, i: int | None, plan: InterceptionPlan | None, reason: str, now_s: float) -> TimingChoice:
+    def _finish(self, i: int | None, plan: InterceptionPlan | None, reason: str, now_s: float,
+                stage: int | None = None) -> TimingChoice:
         times = self._times if self._times is not None else np.zeros(0)
-        stage = min(self._stage, len(self.stages) - 1)
+        stage = min(self._stage if stage is None else stage, len(self.stages) - 1)
+        screened = stage if stage in self._reach else min(self._stage, len(self.stages) - 1)  # a fallback's stage
         n = len(times)
         self.result = TimingChoice(
             None if i is None else float(times[i]), plan, self.strategy, reason, times, self._pos,
-            self._reach.get(stage, np.zeros(n, bool)), self._margin.get(stage, np.full(n, np.nan)),
+            self._reach.get(screened, np.zeros(n, bool)), self._margin.get(screened, np.full(n, np.nan)),
             self._split if self._split is not None else np.zeros(n, bool), dict(self._plans),
             self.stages[stage][0] if i is not None else "", now_s if plan is not None else None, self.steps,
             self._reachable_found)
