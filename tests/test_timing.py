@@ -1,5 +1,6 @@
 """Interception-time choice (paper VI-B) on candidate sets built by hand."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -190,6 +191,38 @@ def test_a_later_stage_is_used_only_when_the_first_finds_nothing():
     scan.set_candidates(times, pos)
     ch = _run(scan, 0.0)
     assert ch.limits_label == "margin" and scan.steps == 2  # the screen and split search, then one plan
+
+
+def test_fallback_each_plans_a_refused_candidate_at_full_limits_on_the_next_step():
+    """With fallback_each, a candidate the first limit set refuses is planned with the next set at
+    once: here the margin set's body-rate limit refuses every plan (its split search, which knows no
+    rates, passes), and the full limits fly the first candidate. Without it, the full limits come
+    only after the margin set has planned max_tries candidates, one step each."""
+    no_rates = dataclasses.replace(LIM, omega_max=0.05)
+    times, pos = _hand_made(0.40, 0.70)
+    runs = {}
+    for fallback in (False, True):
+        scan = TimingScan("middle", [("margin", no_rates), ("full limits", LIM)], VOL, fallback_each=fallback)
+        scan.set_candidates(times, pos)
+        ch = _run(scan, 0.0)
+        assert ch.t_hat_s is not None and ch.limits_label == "full limits" and "no margin" in ch.reason
+        runs[fallback] = (scan.steps, ch.t_hat_s)
+    assert runs[True][0] == 3                      # split search, margin plan (refused), full-limits plan
+    assert runs[False][0] == 1 + scan.max_tries + 2  # the margin stage to its end, then split and one plan
+    assert runs[True][1] == runs[False][1]          # the same preferred candidate either way
+
+
+def test_fallback_each_never_plans_a_candidate_twice_with_one_limit_set():
+    """Both sets refuse everything: each candidate is planned at most once per set, and the scan ends."""
+    no_rates = dataclasses.replace(LIM, omega_max=0.05)
+    times, pos = _hand_made(0.40, 0.70)
+    scan = TimingScan("middle", [("margin", no_rates), ("full limits", no_rates)], VOL, fallback_each=True)
+    scan.set_candidates(times, pos)
+    ch = _run(scan, 0.0)
+    assert ch.t_hat_s is None and ch.reason.startswith("no feasible interception time")
+    # the split search, max_tries margin plans each followed by its full-limits plan, then the full
+    # stage's split search finds every candidate it may plan already planned, and the scan ends
+    assert scan.steps == 2 + 2 * scan.max_tries
 
 
 def test_candidates_in_the_past_are_never_chosen():

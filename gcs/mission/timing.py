@@ -267,7 +267,7 @@ class TimingScan:
             self._reachable_found = True
             self._queue = [i for i in self._order(feas) if i not in done_here]
             self._tried = set(done_here) & set(feas.tolist())
-            if self._queue:
+            if self._queue and len(self._tried) < self.max_tries:
                 return None
             return self._next_stage(now_s)
         self._reasons.append(f"{label}: " + ("outside the reachable set" if not idx.size
