@@ -215,7 +215,8 @@ sim:
     signing_key_file: ""  # MAVLink 2 signing like PX4 with a key: file with the key as 64 hex characters ('' = off: everything accepted, nothing signed)
     signing_accept_unsigned: [HEARTBEAT, RADIO_STATUS]  # with signing on, messages accepted unsigned (PX4 v1.18: HEARTBEAT, RADIO_STATUS; [] = none); an unsigned packet never moves the telemetry peer
   autopilot:
-    com_of_loss_t_s: 0.5  # COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost (PX4 default 1.0); s; range [0.0, 60.0]
+    kind: px4  # the autopilot the simulator plays: px4 (PX4 commander, parameters below) or ardupilot (ArduPilot Copter, parameters in sim.ardupilot); the vehicle physics is the same; one of px4, ardupilot
+    com_of_loss_t_s: 0.5  # COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost; armed, offboard is only entered with a setpoint younger than this (PX4 default 1.0); s; range [0.0, 60.0]
     com_obl_rc_act: 4  # COM_OBL_RC_ACT: offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized (no RC in the sim: Return, as PX4 1.17+ does by NAV_RCL_ACT's default), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm (PX4 default 0); range [0, 7]
     com_rc_in_mode: 4  # COM_RC_IN_MODE: reported only, the sim has no RC (4 = no manual control; PX4 default 3); range [0, 8]
     ekf2_ev_ctrl: 11  # EKF2_EV_CTRL: reported only (bit values 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; PX4 default 0); range [0, 15]
@@ -224,4 +225,37 @@ sim:
     mc_yawrate_max_degps: 200.0  # MC_YAWRATE_MAX: reported only (PX4 default 200); deg/s; range [0.0, 1800.0]
     com_disarm_prflt_s: 10.0  # COM_DISARM_PRFLT: disarm when no take-off follows arming within this (<= 0: never; PX4 default 10); s; range [-1.0, 600.0]
     com_disarm_land_s: 2.0  # COM_DISARM_LAND: disarm after landing for this long, in any mode (<= 0: never; PX4 default 2); s; range [-1.0, 600.0]
-    offboard_prestream_s: 1.0  # not a PX4 parameter: offboard is accepted after setpoints streamed above 2 Hz this long (PX4's documented 1 s; 0 = PX4's code: one setpoint within COM_OF_LOSS_T); s; range [0.0, 10.0]
+  ardupilot:
+    parameter_names: v4.6  # the parameter names reported: v4.6 (Copter 4.6 and earlier: ANGLE_MAX in cdeg, SYSID_MYGCS, ARMING_CHECK, SYSID_THISMAV) or v4.7 (Copter 4.7: ATC_ANGLE_MAX in deg, MAV_GCS_SYSID, ARMING_SKIPCHK, MAV_SYSID); one of v4.6, v4.7
+    position_estimate: True  # the vehicle's EKF has a position (e.g. mocap fed as external navigation): without one GUIDED, LOITER, RTL and BRAKE are refused when armed, cannot be armed in, and LAND does not hold position
+    failing_prearm_check: ""  # a pre-arm check that fails with this text ('PreArm: <text>', 'Arm: <text>' on an arm attempt), e.g. 'Compass not calibrated' ('' = every simulated check passes)
+    guid_options: 8  # GUID_OPTIONS bitmask: bit 3 (8) = SET_ATTITUDE_TARGET's thrust is throttle; unset, thrust is a climb-rate demand, 0.5 holding altitude (ArduPilot default 0); range [0, 2147483647]
+    guid_timeout_s: 3.0  # GUID_TIMEOUT: no setpoint this long in GUIDED/GUIDED_NOGPS angle control = level, hold altitude, stay in the mode, say nothing (at least 0.1 s is used; ArduPilot default 3); s; range [0.0, 60.0]
+    fs_gcs_enable: 5  # FS_GCS_ENABLE: action when the SYSID_MYGCS heartbeat is gone FS_GCS_TIMEOUT: 0 none, 1 RTL, 3 SmartRTL or RTL, 4 SmartRTL or Land, 5 Land, 6 DO_LAND_START or RTL, 7 Brake or Land (ArduPilot default 0); range [0, 7]
+    fs_gcs_timeout_s: 5.0  # FS_GCS_TIMEOUT: GCS failsafe timeout (ArduPilot default 5); s; range [0.0, 120.0]
+    fs_options: 16  # FS_OPTIONS bitmask: 3 (8) continue landing on any failsafe, 4 (16) continue in pilot-controlled modes on GCS failsafe (ArduPilot default 16); range [0, 2147483647]
+    sysid_mygcs: 255  # SYSID_MYGCS (v4.7: MAV_GCS_SYSID): the ground station whose heartbeats feed the GCS failsafe (ArduPilot default 255); range [1, 255]
+    fs_thr_enable: 0  # FS_THR_ENABLE: throttle (RC) failsafe; the sim has no RC receiver, so anything but 0 fails the pre-arm check 'RC not found' (ArduPilot default 1); range [0, 7]
+    arming_check: 1  # ARMING_CHECK (names v4.6): checks run, bitmask: 1 all, 0 none (only the mandatory ones), else bits 4 (16) INS, 5 (32) parameters, 6 (64) RC (ArduPilot default 1); range [0, 2147483647]
+    arming_skipchk: 0  # ARMING_SKIPCHK (names v4.7): checks skipped, bitmask of the same bits; -1 skips all but the mandatory ones (ArduPilot default 0); range [-1, 2147483647]
+    angle_max_deg: 30.0  # ANGLE_MAX (v4.6, reported in cdeg) / ATC_ANGLE_MAX (v4.7, deg): lean limit of the own modes and of the 'Leaning' arming check (ArduPilot default 30 deg); deg; range [10.0, 80.0]
+    atc_angle_boost: 1  # ATC_ANGLE_BOOST: throttle divided by the cosine of the tilt (get_throttle_boosted), also a throttle sent with GUID_OPTIONS bit 3 (ArduPilot default 1); range [0, 1]
+    atc_rate_r_max_degps: 0.0  # ATC_RATE_R_MAX: limits the angle loop's roll-rate correction, not a GUIDED body-rate target (0 = off; ArduPilot default 0); deg/s; range [0.0, 1080.0]
+    atc_rate_p_max_degps: 0.0  # ATC_RATE_P_MAX: as ATC_RATE_R_MAX, pitch (ArduPilot default 0); deg/s; range [0.0, 1080.0]
+    atc_rate_y_max_degps: 0.0  # ATC_RATE_Y_MAX: as ATC_RATE_R_MAX, yaw (ArduPilot default 0); deg/s; range [0.0, 1080.0]
+    atc_accel_r_max_cdegps2: 0.0  # ATC_ACCEL_R_MAX: the roll-rate target ramps at most this fast (input shaping; 0 = off; ArduPilot default 110000); cdeg/s^2; range [0.0, 180000.0]
+    atc_accel_p_max_cdegps2: 0.0  # ATC_ACCEL_P_MAX: as ATC_ACCEL_R_MAX, pitch (ArduPilot default 110000); cdeg/s^2; range [0.0, 180000.0]
+    atc_accel_y_max_cdegps2: 0.0  # ATC_ACCEL_Y_MAX: as ATC_ACCEL_R_MAX, yaw (ArduPilot default 27000); cdeg/s^2; range [0.0, 72000.0]
+    atc_rate_ff_enab: 1  # ATC_RATE_FF_ENAB: body-rate feedforward; 0 = the rate target only moves the attitude target, the angle loop flies it (ArduPilot default 1); range [0, 1]
+    atc_ang_rll_p: 4.5  # ATC_ANG_RLL_P: angle-loop gain, roll (ArduPilot default 4.5); 1/s; range [0.0, 12.0]
+    atc_ang_pit_p: 4.5  # ATC_ANG_PIT_P: angle-loop gain, pitch (ArduPilot default 4.5); 1/s; range [0.0, 12.0]
+    atc_ang_yaw_p: 4.5  # ATC_ANG_YAW_P: angle-loop gain, yaw (ArduPilot default 4.5); 1/s; range [0.0, 12.0]
+    wpnav_speed_up_cmps: 250.0  # WPNAV_SPEED_UP: climb rate at thrust 1 in the climb-rate reading (ArduPilot default 250); cm/s; range [10.0, 1000.0]
+    wpnav_speed_dn_cmps: 150.0  # WPNAV_SPEED_DN: descent rate at thrust 0 in the climb-rate reading (ArduPilot default 150); cm/s; range [10.0, 500.0]
+    wpnav_accel_z_cmps2: 100.0  # WPNAV_ACCEL_Z: vertical acceleration of the climb-rate demand (ArduPilot default 100); cm/s^2; range [50.0, 500.0]
+    land_speed_cmps: 50  # LAND_SPEED: final descent speed of LAND (ArduPilot default 50); cm/s; range [30, 200]
+    disarm_delay_s: 10  # DISARM_DELAY: disarm after this long landed with the motors at ground idle (0 = never; LAND disarms at touch-down; ArduPilot default 10); s; range [0, 127]
+    mot_thst_hover: 0.35  # MOT_THST_HOVER: hover throttle the altitude controller starts from (learned in flight with MOT_HOVER_LEARN; ArduPilot default 0.35); range [0.125, 0.6875]
+    mot_hover_learn: 2  # MOT_HOVER_LEARN: 0 off, 1 learn, 2 learn and save (ArduPilot default 2); range [0, 2]
+    mot_spool_time_s: 0.5  # MOT_SPOOL_TIME: spool-up before a take-off (ArduPilot default 0.5); s; range [0.05, 2.0]
+    initial_mode: 0  # INITIAL_MODE: mode at boot (ArduPilot default 0, STABILIZE); range [0, 28]

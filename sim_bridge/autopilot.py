@@ -17,11 +17,17 @@ framework, mode requirements):
   Offboard (there only while setpoints arrive: newest younger than
   COM_OF_LOSS_T); denied in Land and Return ("mode not suitable for
   arming") and in Manual (the sim has no RC). param2 = 21196 forces it.
-- Offboard (DO_SET_MODE 176 main mode 6, or the SET_MODE message) is
-  accepted after setpoints streamed above 2 Hz (no gap of 0.5 s) for
-  ``offboard_prestream_s`` (PX4's documented 1 s; PX4's code itself only
-  asks for a setpoint within COM_OF_LOSS_T, which a prestream of 0 gives).
-  So both "arm, then offboard" and "offboard, then arm" work.
+- Offboard (DO_SET_MODE 176 main mode 6, or the SET_MODE message) follows
+  PX4's code, not its documentation's "a second of setpoints above 2 Hz":
+  disarmed, every mode change is accepted (UserModeIntention::change:
+  "Always allow mode change while disarmed"); armed, offboard must be able
+  to run (HealthAndArmingChecks::canRun), and its one requirement is the
+  offboard signal, which OffboardChecks::checkAndReport (checks/
+  offboardCheck.cpp) sets from the newest offboard_control_mode being
+  younger than COM_OF_LOSS_T, with no count or rate of setpoints. A refused
+  switch is TEMPORARILY_REJECTED (Commander::handle_command, DO_SET_MODE).
+  So "arm, set a setpoint, start offboard" (MAVSDK's documented flow) and
+  "offboard, then arm" both work.
 - Auto-disarm: COM_DISARM_PRFLT after arming when no take-off follows,
   COM_DISARM_LAND after landing (in any mode, Offboard included).
 - Offboard loss (armed in Offboard, newest setpoint older than
@@ -91,8 +97,6 @@ FORCE_MAGIC = 21196
 #: SET_ATTITUDE_TARGET type_mask: attitude ignored, body rates and thrust used.
 TYPE_MASK_BODY_RATES = 128
 
-MAX_STREAM_GAP_S = 0.5
-"""A gap this long or longer breaks the setpoint stream (the rate must be above 2 Hz) [s]."""
 LAND_SPEED_MPS = 0.5
 """Descent speed of Land and of Return's landing (PX4's MPC_LAND_SPEED, not simulated as a parameter) [m/s]."""
 TILT_MAX_RAD = math.radians(20.0)
@@ -193,7 +197,6 @@ class Autopilot:
 
     quad: QuadParams
     parameters: ParamStore
-    prestream_s: float = 1.0
     rate_limit_radps: float = 12.0
     armed: bool = False
     intent: Mode = Mode.HOLD
@@ -202,7 +205,6 @@ class Autopilot:
     """The offboard-loss failsafe mode while it is active."""
     terminated: bool = False
     setpoint: Setpoint | None = None
-    stream_start_s: float | None = None
     last_setpoint_s: float | None = None
     failsafes: int = 0
     _armed_s: float = 0.0
@@ -230,16 +232,15 @@ class Autopilot:
     def in_failsafe(self) -> bool:
         return self.terminated or self.fallback is not None
 
+    @property
+    def flying_setpoints(self) -> bool:
+        """In the mode that flies the ground station's setpoints (Offboard, not a failsafe fallback)."""
+        return self.mode is Mode.OFFBOARD
+
     def offboard_signal(self, now_s: float) -> bool:
         """PX4's offboard proof of life: the newest setpoint is younger than COM_OF_LOSS_T."""
         return (self.last_setpoint_s is not None
                 and now_s - self.last_setpoint_s < self.parameters.get("COM_OF_LOSS_T"))
-
-    def stream_ok(self, now_s: float) -> bool:
-        """Setpoints have streamed above 2 Hz for the last prestream_s (and still arrive)."""
-        return (self.offboard_signal(now_s) and self.stream_start_s is not None
-                and now_s - self.last_setpoint_s < MAX_STREAM_GAP_S
-                and now_s - self.stream_start_s >= self.prestream_s - 1e-3)
 
     def _say_once(self, now_s: float, key: str, sev: Severity, text: str) -> tuple[Text, ...]:
         last = self._said.get(key)
@@ -297,9 +298,8 @@ class Autopilot:
         if main == PX4_MAIN_OFFBOARD:
             if self.intent is Mode.OFFBOARD and self.fallback is None:
                 return Reply(MavResult.ACCEPTED, accepted=True)
-            if not self.stream_ok(now_s):
-                return _denied(f"Offboard refused: stream setpoints >2 Hz for {self.prestream_s:g} s",
-                               MavResult.TEMPORARILY_REJECTED)
+            if self.armed and not self.offboard_signal(now_s):
+                return _denied("Offboard refused: no setpoint within COM_OF_LOSS_T", MavResult.TEMPORARILY_REJECTED)
             return self._switch(Mode.OFFBOARD, "Switched to offboard")
         if main == PX4_MAIN_AUTO:
             sub = int(param3) if _finite(param3) else -1
@@ -358,8 +358,6 @@ class Autopilot:
         lim = self.rate_limit_radps
         w = tuple(min(max(x, -lim), lim) for x in w)
         u = min(max(float(thrust), 0.0), 1.0)
-        if self.last_setpoint_s is None or now_s - self.last_setpoint_s >= MAX_STREAM_GAP_S:
-            self.stream_start_s = now_s
         self.last_setpoint_s = now_s
         self.setpoint = Setpoint(w, u, now_s)  # type: ignore[arg-type]
         return Reply(None, (), True)
@@ -471,6 +469,5 @@ class Autopilot:
 
     @classmethod
     def from_config(cls, quad: QuadParams, autopilot_cfg, rate_limit_radps: float) -> "Autopilot":
-        """From ``sim.autopilot`` (parameters and prestream) and the airframe's rate clamp."""
-        return cls(quad, ParamStore.from_config(autopilot_cfg), prestream_s=autopilot_cfg.offboard_prestream_s,
-                   rate_limit_radps=rate_limit_radps)
+        """From ``sim.autopilot`` (its parameters) and the airframe's rate clamp."""
+        return cls(quad, ParamStore.from_config(autopilot_cfg), rate_limit_radps=rate_limit_radps)

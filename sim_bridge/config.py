@@ -183,17 +183,22 @@ class SimLinkConfig:
 
 @dataclass(frozen=True)
 class SimAutopilotConfig:
-    """The simulated PX4: the parameters it reports (PARAM protocol) and acts on.
+    """The simulated autopilot: which one it is, and the PX4 parameters it reports and acts on.
 
-    Each field is one PX4 parameter, named after it, in PX4's unit. The
-    defaults are a vehicle set up as the README's PX4 section says, not PX4's
-    own defaults (given in each doc); a campaign can give the vehicle values
-    that disagree with the controller's config. PARAM_SET changes them for
-    the running simulator only.
+    ``kind`` picks the autopilot the simulator plays: PX4 (the fields below)
+    or ArduPilot Copter (``sim.ardupilot``). Each PX4 field is one PX4
+    parameter, named after it, in PX4's unit. The defaults are a vehicle set
+    up as the README's PX4 section says, not PX4's own defaults (given in each
+    doc); a campaign can give the vehicle values that disagree with the
+    controller's config. PARAM_SET changes them for the running simulator only.
     """
 
+    kind: str = setting("px4", choices=("px4", "ardupilot"), doc=(
+        "the autopilot the simulator plays: px4 (PX4 commander, parameters below) or ardupilot (ArduPilot Copter, "
+        "parameters in sim.ardupilot); the vehicle physics is the same"))
     com_of_loss_t_s: float = setting(0.5, "s", 0.0, 60.0, doc=(
-        "COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost (PX4 default 1.0)"))
+        "COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost; armed, offboard is only entered "
+        "with a setpoint younger than this (PX4 default 1.0)"))
     com_obl_rc_act: int = setting(4, "", 0, 7, doc=(
         "COM_OBL_RC_ACT: offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized (no RC in the sim: Return, "
         "as PX4 1.17+ does by NAV_RCL_ACT's default), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm "
@@ -213,9 +218,93 @@ class SimAutopilotConfig:
         "COM_DISARM_PRFLT: disarm when no take-off follows arming within this (<= 0: never; PX4 default 10)"))
     com_disarm_land_s: float = setting(2.0, "s", -1.0, 600.0, doc=(
         "COM_DISARM_LAND: disarm after landing for this long, in any mode (<= 0: never; PX4 default 2)"))
-    offboard_prestream_s: float = setting(1.0, "s", 0.0, 10.0, doc=(
-        "not a PX4 parameter: offboard is accepted after setpoints streamed above 2 Hz this long (PX4's documented "
-        "1 s; 0 = PX4's code: one setpoint within COM_OF_LOSS_T)"))
+
+
+@dataclass(frozen=True)
+class SimArduPilotConfig:
+    """The simulated ArduPilot Copter (``sim.autopilot.kind: ardupilot``): its parameters and set-up.
+
+    Each parameter field is one ArduPilot parameter in ArduPilot's unit. The
+    defaults are ArduPilot's own (each doc says so), except for a Copter set up
+    to be flown by this ground station without RC: GUID_OPTIONS 8 (thrust as
+    throttle), FS_THR_ENABLE 0 (no RC receiver), ATC_ACCEL_R/P/Y_MAX 0 (body-rate
+    targets not acceleration-shaped) and FS_GCS_ENABLE 5 (land when the ground
+    station's heartbeat stops). PARAM_SET changes them for the running simulator
+    only.
+    """
+
+    parameter_names: str = setting("v4.6", choices=("v4.6", "v4.7"), doc=(
+        "the parameter names reported: v4.6 (Copter 4.6 and earlier: ANGLE_MAX in cdeg, SYSID_MYGCS, ARMING_CHECK, "
+        "SYSID_THISMAV) or v4.7 (Copter 4.7: ATC_ANGLE_MAX in deg, MAV_GCS_SYSID, ARMING_SKIPCHK, MAV_SYSID)"))
+    position_estimate: bool = setting(True, doc=(
+        "the vehicle's EKF has a position (e.g. mocap fed as external navigation): without one GUIDED, LOITER, RTL "
+        "and BRAKE are refused when armed, cannot be armed in, and LAND does not hold position"))
+    failing_prearm_check: str = setting("", doc=(
+        "a pre-arm check that fails with this text ('PreArm: <text>', 'Arm: <text>' on an arm attempt), e.g. "
+        "'Compass not calibrated' ('' = every simulated check passes)"))
+    guid_options: int = setting(8, "", 0, 2**31 - 1, doc=(
+        "GUID_OPTIONS bitmask: bit 3 (8) = SET_ATTITUDE_TARGET's thrust is throttle; unset, thrust is a climb-rate "
+        "demand, 0.5 holding altitude (ArduPilot default 0)"))
+    guid_timeout_s: float = setting(3.0, "s", 0.0, 60.0, doc=(
+        "GUID_TIMEOUT: no setpoint this long in GUIDED/GUIDED_NOGPS angle control = level, hold altitude, stay in "
+        "the mode, say nothing (at least 0.1 s is used; ArduPilot default 3)"))
+    fs_gcs_enable: int = setting(5, "", 0, 7, doc=(
+        "FS_GCS_ENABLE: action when the SYSID_MYGCS heartbeat is gone FS_GCS_TIMEOUT: 0 none, 1 RTL, 3 SmartRTL or "
+        "RTL, 4 SmartRTL or Land, 5 Land, 6 DO_LAND_START or RTL, 7 Brake or Land (ArduPilot default 0)"))
+    fs_gcs_timeout_s: float = setting(5.0, "s", 0.0, 120.0, doc="FS_GCS_TIMEOUT: GCS failsafe timeout (ArduPilot default 5)")
+    fs_options: int = setting(16, "", 0, 2**31 - 1, doc=(
+        "FS_OPTIONS bitmask: 3 (8) continue landing on any failsafe, 4 (16) continue in pilot-controlled modes on "
+        "GCS failsafe (ArduPilot default 16)"))
+    sysid_mygcs: int = setting(255, "", 1, 255, doc=(
+        "SYSID_MYGCS (v4.7: MAV_GCS_SYSID): the ground station whose heartbeats feed the GCS failsafe "
+        "(ArduPilot default 255)"))
+    fs_thr_enable: int = setting(0, "", 0, 7, doc=(
+        "FS_THR_ENABLE: throttle (RC) failsafe; the sim has no RC receiver, so anything but 0 fails the pre-arm "
+        "check 'RC not found' (ArduPilot default 1)"))
+    arming_check: int = setting(1, "", 0, 2**31 - 1, doc=(
+        "ARMING_CHECK (names v4.6): checks run, bitmask: 1 all, 0 none (only the mandatory ones), else bits "
+        "4 (16) INS, 5 (32) parameters, 6 (64) RC (ArduPilot default 1)"))
+    arming_skipchk: int = setting(0, "", -1, 2**31 - 1, doc=(
+        "ARMING_SKIPCHK (names v4.7): checks skipped, bitmask of the same bits; -1 skips all but the mandatory ones "
+        "(ArduPilot default 0)"))
+    angle_max_deg: float = setting(30.0, "deg", 10.0, 80.0, doc=(
+        "ANGLE_MAX (v4.6, reported in cdeg) / ATC_ANGLE_MAX (v4.7, deg): lean limit of the own modes and of the "
+        "'Leaning' arming check (ArduPilot default 30 deg)"))
+    atc_angle_boost: int = setting(1, "", 0, 1, doc=(
+        "ATC_ANGLE_BOOST: throttle divided by the cosine of the tilt (get_throttle_boosted), also a throttle sent "
+        "with GUID_OPTIONS bit 3 (ArduPilot default 1)"))
+    atc_rate_r_max_degps: float = setting(0.0, "deg/s", 0.0, 1080.0, doc=(
+        "ATC_RATE_R_MAX: limits the angle loop's roll-rate correction, not a GUIDED body-rate target (0 = off; "
+        "ArduPilot default 0)"))
+    atc_rate_p_max_degps: float = setting(0.0, "deg/s", 0.0, 1080.0, doc="ATC_RATE_P_MAX: as ATC_RATE_R_MAX, pitch (ArduPilot default 0)")
+    atc_rate_y_max_degps: float = setting(0.0, "deg/s", 0.0, 1080.0, doc="ATC_RATE_Y_MAX: as ATC_RATE_R_MAX, yaw (ArduPilot default 0)")
+    atc_accel_r_max_cdegps2: float = setting(0.0, "cdeg/s^2", 0.0, 180000.0, doc=(
+        "ATC_ACCEL_R_MAX: the roll-rate target ramps at most this fast (input shaping; 0 = off; ArduPilot "
+        "default 110000)"))
+    atc_accel_p_max_cdegps2: float = setting(0.0, "cdeg/s^2", 0.0, 180000.0, doc="ATC_ACCEL_P_MAX: as ATC_ACCEL_R_MAX, pitch (ArduPilot default 110000)")
+    atc_accel_y_max_cdegps2: float = setting(0.0, "cdeg/s^2", 0.0, 72000.0, doc="ATC_ACCEL_Y_MAX: as ATC_ACCEL_R_MAX, yaw (ArduPilot default 27000)")
+    atc_rate_ff_enab: int = setting(1, "", 0, 1, doc=(
+        "ATC_RATE_FF_ENAB: body-rate feedforward; 0 = the rate target only moves the attitude target, the angle "
+        "loop flies it (ArduPilot default 1)"))
+    atc_ang_rll_p: float = setting(4.5, "1/s", 0.0, 12.0, doc="ATC_ANG_RLL_P: angle-loop gain, roll (ArduPilot default 4.5)")
+    atc_ang_pit_p: float = setting(4.5, "1/s", 0.0, 12.0, doc="ATC_ANG_PIT_P: angle-loop gain, pitch (ArduPilot default 4.5)")
+    atc_ang_yaw_p: float = setting(4.5, "1/s", 0.0, 12.0, doc="ATC_ANG_YAW_P: angle-loop gain, yaw (ArduPilot default 4.5)")
+    wpnav_speed_up_cmps: float = setting(250.0, "cm/s", 10.0, 1000.0, doc=(
+        "WPNAV_SPEED_UP: climb rate at thrust 1 in the climb-rate reading (ArduPilot default 250)"))
+    wpnav_speed_dn_cmps: float = setting(150.0, "cm/s", 10.0, 500.0, doc=(
+        "WPNAV_SPEED_DN: descent rate at thrust 0 in the climb-rate reading (ArduPilot default 150)"))
+    wpnav_accel_z_cmps2: float = setting(100.0, "cm/s^2", 50.0, 500.0, doc=(
+        "WPNAV_ACCEL_Z: vertical acceleration of the climb-rate demand (ArduPilot default 100)"))
+    land_speed_cmps: int = setting(50, "cm/s", 30, 200, doc="LAND_SPEED: final descent speed of LAND (ArduPilot default 50)")
+    disarm_delay_s: int = setting(10, "s", 0, 127, doc=(
+        "DISARM_DELAY: disarm after this long landed with the motors at ground idle (0 = never; LAND disarms at "
+        "touch-down; ArduPilot default 10)"))
+    mot_thst_hover: float = setting(0.35, "", 0.125, 0.6875, doc=(
+        "MOT_THST_HOVER: hover throttle the altitude controller starts from (learned in flight with "
+        "MOT_HOVER_LEARN; ArduPilot default 0.35)"))
+    mot_hover_learn: int = setting(2, "", 0, 2, doc="MOT_HOVER_LEARN: 0 off, 1 learn, 2 learn and save (ArduPilot default 2)")
+    mot_spool_time_s: float = setting(0.5, "s", 0.05, 2.0, doc="MOT_SPOOL_TIME: spool-up before a take-off (ArduPilot default 0.5)")
+    initial_mode: int = setting(0, "", 0, 28, doc="INITIAL_MODE: mode at boot (ArduPilot default 0, STABILIZE)")
 
 
 @dataclass(frozen=True)
@@ -227,6 +316,7 @@ class SimConfig:
     thrower: SimThrowerConfig = section(SimThrowerConfig)
     link: SimLinkConfig = section(SimLinkConfig)
     autopilot: SimAutopilotConfig = section(SimAutopilotConfig)
+    ardupilot: SimArduPilotConfig = section(SimArduPilotConfig)
 
 
 @dataclass(frozen=True)

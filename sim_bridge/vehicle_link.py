@@ -1,4 +1,4 @@
-"""The simulated vehicle's MAVLink 2 endpoint: the edge between bytes and the autopilot.
+"""The simulated vehicle's MAVLink 2 endpoint: the edge between bytes and the autopilot (PX4's habits).
 
 pymavlink's generated codec (``pymavlink.dialects.v20.common.MAVLink``) does
 the encoding and decoding over any :class:`~gcs.io.transport.DatagramTransport`.
@@ -7,6 +7,10 @@ like PX4 SITL's offboard link, and once a valid message arrives it talks to
 whoever sent it. Frames are converted here, with the simulator's own
 conversions (``sim_bridge.sim_frames``, written apart from the controller's):
 the autopilot and the physics speak arena/FLU, the wire speaks NED/FRD.
+
+Each received message type has one handler (``_routes``); the ArduPilot
+Copter endpoint (``sim_bridge.ardupilot_link``) is this endpoint with
+ArduPilot's handlers, telemetry and parameter encoding put in.
 
 Besides setpoints and commands it answers what PX4 answers a GCS: the
 PARAM protocol (PARAM_REQUEST_READ by name or index, PARAM_REQUEST_LIST,
@@ -129,7 +133,7 @@ class _Sink:
 
 
 class VehicleLink:
-    """MAVLink endpoint of the simulated PX4. Time is always an argument."""
+    """MAVLink endpoint of the simulated PX4 (and the base of the ArduPilot one). Time is always an argument."""
 
     def __init__(self, transport: DatagramTransport, autopilot: Autopilot, *, system_id: int = 1,
                  gcs_address: Address = ("127.0.0.1", 14540),
@@ -164,6 +168,7 @@ class VehicleLink:
         self.texts_sent: RecentLog = RecentLog(TEXTS_KEPT)
         """The latest STATUSTEXTs sent: (time [s], severity, text) -- for tests and logs."""
         self.on_message: Callable[[object], None] | None = None
+        self._handlers = self._routes()
 
     @property
     def address(self) -> Address:
@@ -323,52 +328,67 @@ class VehicleLink:
         self._c["foreign_target_ignored"] += 1
         return False
 
+    def _routes(self) -> dict[str, Callable]:
+        """Message type -> handler(now_s, msg, addr, vehicle). A message with a target_system is handled only
+        when it is ours (0 or our id); its sender then becomes the telemetry peer (_learn_peer)."""
+        params = self._on_param_message
+        return {"COMMAND_LONG": self._on_command_long, "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
+                "SET_MODE": self._on_set_mode, "PARAM_REQUEST_READ": params, "PARAM_REQUEST_LIST": params,
+                "PARAM_SET": params, "HEARTBEAT": self._on_heartbeat}
+
     def _handle(self, now_s: float, msg, addr: Address, vehicle: QuadState) -> None:
         self._c["messages_received"] += 1
         if self.on_message is not None:
             self.on_message(msg)
-        kind = msg.get_type()
-        if kind == "COMMAND_LONG":
-            if not self._for_us(msg.target_system):
-                return
-            self._learn_peer(msg, addr)
-            self._c["commands_received"] += 1
-            reply = self._command(now_s, msg, vehicle)
-            self._send(self._tx.command_ack_encode(msg.command, int(reply.result), 0, 0,
-                                                   msg.get_srcSystem(), msg.get_srcComponent()), addr)
-            self._send_texts(now_s, reply.texts, addr)
-            if reply.accepted and _asks_for_version(msg):
-                self._send_autopilot_version(addr)  # after the ACK, as PX4 does
-        elif kind == "SET_ATTITUDE_TARGET":
-            if not self._for_us(msg.target_system):
-                return
-            self._learn_peer(msg, addr)
-            rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
-            if all(isinstance(x, float) and math.isfinite(x) for x in rates_frd):
-                rates_flu = flu_from_frd(rates_frd)
-            else:
-                rates_flu = (math.nan, math.nan, math.nan)
-            reply = self.autopilot.attitude_target(now_s, int(msg.type_mask), rates_flu, float(msg.thrust))
-            self._c["setpoints_accepted" if reply.accepted else "setpoints_refused"] += 1
-            self._send_texts(now_s, reply.texts, addr)
-        elif kind == "SET_MODE":
-            # The older way to change mode (MAVROS uses it); PX4 answers it as DO_SET_MODE.
-            if not self._for_us(msg.target_system):
-                return
-            self._learn_peer(msg, addr)
-            cm = int(msg.custom_mode)
-            reply = self.autopilot.set_mode(now_s, float(msg.base_mode), float((cm >> 16) & 0xFF),
-                                            float((cm >> 24) & 0xFF))
-            self._send(self._tx.command_ack_encode(MAV_CMD_DO_SET_MODE, int(reply.result), 0, 0,
-                                                   msg.get_srcSystem(), msg.get_srcComponent()), addr)
-            self._send_texts(now_s, reply.texts, addr)
-        elif kind in ("PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "PARAM_SET"):
-            if not self._for_us(msg.target_system):
-                return
-            self._learn_peer(msg, addr)
-            self._param_message(now_s, kind, msg, addr)
-        elif kind == "HEARTBEAT":
-            self._learn_peer(msg, addr)  # a GCS announcing itself becomes the telemetry peer
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            return
+        if hasattr(msg, "target_system") and not self._for_us(msg.target_system):
+            return
+        self._learn_peer(msg, addr)
+        handler(now_s, msg, addr, vehicle)
+
+    def _ack(self, command: int, reply: Reply, msg, addr: Address) -> None:
+        self._send(self._tx.command_ack_encode(command, int(reply.result), 0, 0,
+                                               msg.get_srcSystem(), msg.get_srcComponent()), addr)
+
+    def _on_command_long(self, now_s: float, msg, addr: Address, vehicle: QuadState) -> None:
+        self._c["commands_received"] += 1
+        reply = self._command(now_s, msg, vehicle)
+        self._ack(msg.command, reply, msg, addr)
+        self._send_texts(now_s, reply.texts, addr)
+        if reply.accepted and _asks_for_version(msg):
+            self._send_autopilot_version(addr)  # after the ACK, as PX4 does
+
+    @staticmethod
+    def _rates_flu(msg) -> tuple[float, float, float]:
+        """SET_ATTITUDE_TARGET's body rates in FLU (NaN when any is not finite)."""
+        rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        if all(isinstance(x, float) and math.isfinite(x) for x in rates_frd):
+            return flu_from_frd(rates_frd)
+        return (math.nan, math.nan, math.nan)
+
+    def _count_setpoint(self, now_s: float, reply: Reply, addr: Address) -> None:
+        self._c["setpoints_accepted" if reply.accepted else "setpoints_refused"] += 1
+        self._send_texts(now_s, reply.texts, addr)
+
+    def _on_set_attitude_target(self, now_s: float, msg, addr: Address, vehicle: QuadState) -> None:
+        reply = self.autopilot.attitude_target(now_s, int(msg.type_mask), self._rates_flu(msg), float(msg.thrust))
+        self._count_setpoint(now_s, reply, addr)
+
+    def _on_set_mode(self, now_s: float, msg, addr: Address, vehicle: QuadState) -> None:
+        """The older way to change mode (MAVROS uses it); PX4 answers it as DO_SET_MODE."""
+        cm = int(msg.custom_mode)
+        reply = self.autopilot.set_mode(now_s, float(msg.base_mode), float((cm >> 16) & 0xFF),
+                                        float((cm >> 24) & 0xFF))
+        self._ack(MAV_CMD_DO_SET_MODE, reply, msg, addr)
+        self._send_texts(now_s, reply.texts, addr)
+
+    def _on_param_message(self, now_s: float, msg, addr: Address, vehicle: QuadState) -> None:
+        self._param_message(now_s, msg.get_type(), msg, addr)
+
+    def _on_heartbeat(self, now_s: float, msg, addr: Address, vehicle: QuadState) -> None:
+        """A GCS announcing itself becomes the telemetry peer (done by _handle)."""
 
     def _command(self, now_s: float, msg, vehicle: QuadState) -> Reply:
         ap = self.autopilot

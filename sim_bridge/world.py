@@ -41,7 +41,9 @@ import numpy as np
 from gcs.io.signing import signing_from_file
 from gcs.io.transport import DatagramTransport, MemoryNetwork, UdpTransport
 from gcs.streaming_stats import RecentLog
-from sim_bridge.autopilot import Autopilot, Mode, Severity
+from sim_bridge.ardupilot import ArduCopter
+from sim_bridge.ardupilot_link import ArduPilotLink
+from sim_bridge.autopilot import Autopilot, Severity
 from sim_bridge.ball import BallParams, BallState, step_ball
 from sim_bridge.config import SitlConfig, default_sitl_config
 from sim_bridge import sim_frames
@@ -281,8 +283,13 @@ class World:
         the signing key read again (its replay state starts over, as a rebooted PX4's does)."""
         sv, sl = self.cfg.sim.vehicle, self.cfg.sim.link
         signing = signing_from_file(sl.signing_key_file, accept_unsigned_names=sl.signing_accept_unsigned)
-        self.autopilot = Autopilot.from_config(self.params, self.cfg.sim.autopilot, sv.body_rate_limit_radps)
-        self.link = VehicleLink(mav_t, self.autopilot, system_id=sl.system_id,
+        if self.cfg.sim.autopilot.kind == "ardupilot":
+            self.autopilot = ArduCopter.from_config(self.params, self.cfg.sim.ardupilot, sl.system_id)
+            link_class: type[VehicleLink] = ArduPilotLink
+        else:
+            self.autopilot = Autopilot.from_config(self.params, self.cfg.sim.autopilot, sv.body_rate_limit_radps)
+            link_class = VehicleLink
+        self.link = link_class(mav_t, self.autopilot, system_id=sl.system_id,
                                 gcs_address=parse_address(sl.gcs_address), ned_from_arena=self.ned_from_arena,
                                 attitude_rate_hz=sl.attitude_rate_hz, position_rate_hz=sl.position_rate_hz,
                                 target_rate_hz=sl.target_rate_hz, signing=signing)
@@ -416,7 +423,7 @@ class World:
 
     def _ready(self) -> bool:
         s, ap = self.quad.state, self.autopilot
-        return (ap.armed and ap.mode is Mode.OFFBOARD and not s.on_floor
+        return (ap.armed and ap.flying_setpoints and not s.on_floor
                 and s.position_m[2] > READY_MIN_HEIGHT_M
                 and float(np.linalg.norm(s.velocity_mps)) < READY_SPEED_MPS
                 and float(np.linalg.norm(s.position_m - self.hover_point_m)) < READY_RADIUS_M)

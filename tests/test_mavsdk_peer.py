@@ -5,10 +5,13 @@ in the wheel; no ``mavsdk_server``, no gRPC). It listens with
 ``udpin://127.0.0.1:PORT`` and answers whoever sends; sim-bridge sends to
 ``sim.link.gcs_address``, as PX4 SITL sends to its offboard port.
 
-The order is MAVSDK's offboard example: arm (on the ground, in Hold), set a
-setpoint, start offboard; then climb, roll right, land and disarm. What is
-asserted is the simulator's true state, recorded in its own thread, and what
-MAVSDK itself decodes (parameters, flight modes): an independent peer.
+The order is MAVSDK's documented offboard flow: arm (on the ground, in Hold),
+set a setpoint, start offboard at once. PX4's code asks only for a setpoint
+younger than COM_OF_LOSS_T (not the second of setpoints its documentation
+speaks of), and so does the simulator: the flow is run several times and every
+try must succeed. Then the vehicle climbs, rolls right, lands and disarms.
+What is asserted is the simulator's true state, recorded in its own thread, and
+what MAVSDK itself decodes (parameters, flight modes): an independent peer.
 """
 
 from __future__ import annotations
@@ -31,6 +34,9 @@ from sim_bridge.config import sitl_config_from_mapping
 from sim_bridge.world import World
 
 pytestmark = pytest.mark.realtime
+
+#: How often the documented flow (arm, set a setpoint, start offboard) is run; every try must succeed.
+FLOW_TRIES = 5
 
 #: A light simulator (250 Hz physics, few mocap frames: MAVSDK does not read them), so that it keeps up with
 #: real time on a busy machine.
@@ -104,15 +110,18 @@ def test_mavsdk_arms_flies_offboard_rates_and_lands_the_simulator():
             assert param.get_param_float("COM_OF_LOSS_T") == pytest.approx(cfg.sim.autopilot.com_of_loss_t_s)
             rec.wait_for(lambda: telemetry.flight_mode() == FlightMode.HOLD, 5.0, "MAVSDK to see Hold")
 
-            action.arm()  # on the ground in Hold, as MAVSDK's example does it
-            assert world.autopilot.armed and world.vehicle.on_floor
-            offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.0))
-            # PX4 documents a second of setpoints before offboard (MAVSDK streams them at 20 Hz); a second of
-            # the vehicle's time, which may lag the wall clock on a busy machine.
-            t_set = world.t_s
-            rec.wait_for(lambda: world.t_s - t_set > 1.3, 5.0, "1.3 s of setpoints")
-            offboard.start()
-            rec.wait_for(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 3.0, "MAVSDK to see Offboard")
+            for attempt in range(FLOW_TRIES):
+                action.arm()  # on the ground in Hold, as MAVSDK's example does it
+                assert world.autopilot.armed and world.vehicle.on_floor
+                offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.0))
+                offboard.start()  # at once: raises OffboardError (a COMMAND_DENIED) if refused
+                rec.wait_for(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 3.0,
+                             f"MAVSDK to see Offboard (try {attempt + 1})")
+                assert world.autopilot.mode.name == "OFFBOARD"
+                if attempt < FLOW_TRIES - 1:
+                    offboard.stop()  # back to Hold, disarmed, for the next try
+                    action.disarm()
+                    rec.wait_for(lambda: not telemetry.armed(), 3.0, f"MAVSDK to see it disarmed (try {attempt + 1})")
             t_climb = world.t_s
 
             offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 1.2 * hover))

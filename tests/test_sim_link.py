@@ -1,7 +1,7 @@
 """The simulated PX4 over real loopback UDP with pymavlink as the GCS (virtual clock).
 
-Modes, arming in both orders, offboard prestream, auto-disarm, offboard-loss
-failsafes, the PARAM protocol and AUTOPILOT_VERSION, as PX4 behaves.
+Modes, arming in both orders, offboard entry as PX4's code has it, auto-disarm,
+offboard-loss failsafes, the PARAM protocol and AUTOPILOT_VERSION, as PX4 behaves.
 """
 
 from __future__ import annotations
@@ -86,20 +86,19 @@ def test_telemetry_rates(rig):
 
 
 def test_offboard_then_arm_with_acks_and_refusals(rig):
-    # Offboard without setpoints: refused, and the reason is said.
-    ack = rig.command(176, 1, 6)
-    assert ack.result == TEMP_REJECTED
-    assert any("Offboard refused" in t for t in rig.texts())
-    # Half a second of setpoints is not enough ...
-    rig.stream(0.5)
-    assert rig.command(176, 1, 6).result == TEMP_REJECTED
-    # ... one second at 50 Hz is.
-    rig.stream(1.0)
-    ack = rig.command(176, 1, 6, NAN, NAN, NAN, NAN, NAN)  # NaN in unused params, as MAVSDK sends
+    # Disarmed, PX4 takes every mode change (UserModeIntention::change), offboard with no setpoint yet included;
+    # NaN in unused params, as MAVSDK sends them.
+    ack = rig.command(176, 1, 6, NAN, NAN, NAN, NAN, NAN, keep_streaming=False)
     assert ack.result == ACCEPTED and ack.target_system == 255 and ack.target_component == 190
-    rig.stream(1.0)
+    rig.step(1.0)
     assert modes(rig.last("HEARTBEAT")) == OFFBOARD and not armed(rig.last("HEARTBEAT"))
-    ack = rig.command(400, 1, NAN, NAN, NAN, NAN, NAN, NAN)
+    # Arming there waits for the offboard signal, and says so ...
+    assert rig.command(400, 1, keep_streaming=False).result == TEMP_REJECTED
+    assert any("no offboard signal" in t for t in rig.texts())
+    # ... which one setpoint younger than COM_OF_LOSS_T is: no count or rate of setpoints.
+    rig.setpoint()
+    rig.step(0.4)
+    ack = rig.command(400, 1, NAN, NAN, NAN, NAN, NAN, NAN, keep_streaming=False)
     assert ack.result == ACCEPTED
     rig.stream(1.0)
     assert armed(rig.last("HEARTBEAT")) and rig.last("HEARTBEAT").system_status == mav2.MAV_STATE_ACTIVE
@@ -134,20 +133,23 @@ def test_arm_in_hold_then_offboard_flies(rig):
     assert rig.world.vehicle.position_m[2] > 0.3
 
 
-def test_setpoint_rate_must_exceed_2_hz_for_offboard(rig):
-    rig.stream(2.0, rate_hz=1.9)  # gaps above 0.5 s: never a stream
-    assert rig.command(176, 1, 6).result == TEMP_REJECTED
-    rig.stream(1.2, rate_hz=2.5)
-    assert rig.command(176, 1, 6).result == ACCEPTED
-
-
-def test_prestream_zero_accepts_offboard_on_one_setpoint():
-    """sim.autopilot.offboard_prestream_s = 0 is PX4's code: a setpoint within COM_OF_LOSS_T is enough."""
-    r = Rig({"sim": {"autopilot": {"offboard_prestream_s": 0.0}}})
+@pytest.mark.parametrize("loss_t", [0.5, 0.2])
+def test_armed_offboard_needs_one_setpoint_younger_than_com_of_loss_t(loss_t):
+    """PX4's code (OffboardChecks::checkAndReport, then canRun): armed, offboard is entered while the newest
+    setpoint is younger than COM_OF_LOSS_T, whatever came before it; not on the documented second of setpoints."""
+    r = Rig({"sim": {"autopilot": {"com_of_loss_t_s": loss_t}}})
     try:
+        assert r.command(400, 1, keep_streaming=False).result == ACCEPTED  # in Hold, on the ground
+        t0 = r.world.t_s
+        assert r.command(176, 1, 6, keep_streaming=False).result == TEMP_REJECTED  # no setpoint ever
+        assert any("Offboard refused" in t and "COM_OF_LOSS_T" in t for t in r.texts(t0))
         r.setpoint()
-        r.step(0.01)
-        assert r.command(176, 1, 6).result == ACCEPTED
+        r.step(loss_t + 0.06)  # one setpoint, now older than COM_OF_LOSS_T
+        assert r.command(176, 1, 6, keep_streaming=False).result == TEMP_REJECTED
+        r.setpoint()
+        r.step(loss_t - 0.06)  # one setpoint, younger than COM_OF_LOSS_T
+        assert r.command(176, 1, 6, keep_streaming=False).result == ACCEPTED
+        assert r.world.autopilot.mode.name == "OFFBOARD" and r.world.autopilot.armed
     finally:
         r.close()
 
