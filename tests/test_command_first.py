@@ -1,7 +1,7 @@
 """Command first (``controller.command_first``, gcs.loop): a frame is answered at once with the last
 tick's command law on the frame's own attitude; the tick runs after it.
 
-Flown in lockstep against the simulator through the real codecs (test_controller_lockstep's rig).
+Flown in lockstep against the simulator through the real codecs (the rig of tests/support/lockstep_rig.py).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from gcs.io import frames
 from gcs.estimation.vehicle import PoseStatus, VehicleEstimator
 from gcs.mission.controller import LAW_MAX_AGE_S, Controller, Mode, TickInput, VehicleEstimate
 from sim_bridge.config import default_sitl_config
-from test_controller_lockstep import Rig
+from support.lockstep_rig import Rig
 
 
 class Recorder:

@@ -7,57 +7,35 @@ through the real codecs over an in-memory network; hits are the simulator's.
 import numpy as np
 import pytest
 
-from sim_bridge.config import default_sitl_config
 from gcs.mission.controller import Action, Mode
-from gcs.harness.lockstep import LockstepFlight
 from sim_bridge.vehicle_link import parse_address
+from support.lockstep_rig import Rig, hovering
 
 
-class Rig(LockstepFlight):
-    """The lockstep flight, every tick's output kept."""
-
-    def __init__(self, throws=0, seed=1, cfg=None):
-        super().__init__(cfg or default_sitl_config(), throws=throws, seed=seed, keep_outputs=True)
-
-
-@pytest.fixture
-def rig():
-    r = Rig()
-    yield r
-    r.close()
-
-
-def _hovering(r):
-    out = r.run(20.0, until=lambda o: o.mode is Mode.HOVER)
-    assert out is not None, "never reached the hover point"
-    r.run(1.0)
-    return out
-
-
-def test_takeoff_and_steady_hover(rig):
-    _hovering(rig)
-    hp = np.array(rig.cfg.arena.hover_point_m)
+def test_takeoff_and_steady_hover(lockstep_rig):
+    hovering(lockstep_rig)
+    hp = np.array(lockstep_rig.cfg.arena.hover_point_m)
     errs = []
     for _ in range(400):  # 2 s at 200 Hz
-        rig.run(0.005)
-        errs.append(np.linalg.norm(rig.world.vehicle.position_m - hp))
+        lockstep_rig.run(0.005)
+        errs.append(np.linalg.norm(lockstep_rig.world.vehicle.position_m - hp))
     rms = float(np.sqrt(np.mean(np.square(errs))))
-    assert rig.loop.controller.mode is Mode.HOVER
+    assert lockstep_rig.loop.controller.mode is Mode.HOVER
     assert rms < 0.01, f"hover RMS {rms * 1000:.1f} mm"  # the issue-5 target
     # steady: no bang-bang limit cycle, the command stays near hover thrust
-    thrusts = [o.thrust_mps2 for o in rig.outputs[-400:]]
+    thrusts = [o.thrust_mps2 for o in lockstep_rig.outputs[-400:]]
     assert max(thrusts) - min(thrusts) < 3.0
 
 
-def test_mocap_loss_triggers_failsafe_and_recovers(rig):
-    _hovering(rig)
-    real_receive = rig.natnet.receive
-    rig.natnet.receive = lambda now_s: (real_receive(now_s), [])[1]  # frames arrive but are lost at the edge
-    out = rig.run(1.0, until=lambda o: o.mode is Mode.FAILSAFE)
+def test_mocap_loss_triggers_failsafe_and_recovers(lockstep_rig):
+    hovering(lockstep_rig)
+    real_receive = lockstep_rig.natnet.receive
+    lockstep_rig.natnet.receive = lambda now_s: (real_receive(now_s), [])[1]  # frames arrive but are lost at the edge
+    out = lockstep_rig.run(1.0, until=lambda o: o.mode is Mode.FAILSAFE)
     assert out is not None and "mocap" in out.reason
-    assert out.thrust_mps2 < rig.cfg.vehicle.g_mps2  # descending, not climbing
-    rig.natnet.receive = real_receive
-    out = rig.run(10.0, until=lambda o: o.mode is Mode.HOVER)
+    assert out.thrust_mps2 < lockstep_rig.cfg.vehicle.g_mps2  # descending, not climbing
+    lockstep_rig.natnet.receive = real_receive
+    out = lockstep_rig.run(10.0, until=lambda o: o.mode is Mode.HOVER)
     assert out is not None, "did not resume after the track came back"
 
 
@@ -68,7 +46,7 @@ def test_a_throw_just_after_a_mocap_outage_in_hover_is_taken():
     quickest stop, and HOVER follows as soon as the vehicle is slow."""
     r = Rig()  # no throws of the simulator's own: only the crafted one
     try:
-        _hovering(r)
+        hovering(r)
         real_receive = r.natnet.receive
         r.natnet.receive = lambda now_s: (real_receive(now_s), [])[1]  # frames arrive but are lost at the edge
         assert r.run(1.0, until=lambda o: o.mode is Mode.FAILSAFE) is not None
@@ -86,18 +64,18 @@ def test_a_throw_just_after_a_mocap_outage_in_hover_is_taken():
         r.close()
 
 
-def test_heartbeat_loss_triggers_failsafe(rig):
-    _hovering(rig)
-    rig.link.poll = lambda now_s: rig.link.state  # nothing read: heartbeats stop arriving
-    out = rig.run(rig.cfg.mavlink.heartbeat_timeout_s + 1.0, until=lambda o: o.mode is Mode.FAILSAFE)
+def test_heartbeat_loss_triggers_failsafe(lockstep_rig):
+    hovering(lockstep_rig)
+    lockstep_rig.link.poll = lambda now_s: lockstep_rig.link.state  # nothing read: heartbeats stop arriving
+    out = lockstep_rig.run(lockstep_rig.cfg.mavlink.heartbeat_timeout_s + 1.0, until=lambda o: o.mode is Mode.FAILSAFE)
     assert out is not None and "heartbeat" in out.reason
 
 
-def test_infeasible_throw_is_refused_with_a_reason(rig):
-    _hovering(rig)
+def test_infeasible_throw_is_refused_with_a_reason(lockstep_rig):
+    hovering(lockstep_rig)
     # a lob far outside the arena: the vehicle must not try it
-    rig.world.launch_ball([5.5, 5.5, 1.0], [0.5, 0.5, 6.0], drag_per_m=0.05)
-    out = rig.run(1.5, until=lambda o: "refused" in o.event)
+    lockstep_rig.world.launch_ball([5.5, 5.5, 1.0], [0.5, 0.5, 6.0], drag_per_m=0.05)
+    out = lockstep_rig.run(1.5, until=lambda o: "refused" in o.event)
     assert out is not None, "throw not refused"
     assert "no feasible interception time" in out.event
     assert out.mode is Mode.HOVER
@@ -129,23 +107,25 @@ def test_lands_and_disarms_after_the_last_throw():
         r.close()
 
 
-def test_garbage_on_both_links_is_counted_and_survived(rig):
-    _hovering(rig)
-    attacker = rig.net.endpoint(("127.0.0.1", 0))
-    gcs_address = parse_address(rig.cfg.sim.link.gcs_address)
+def test_garbage_on_both_links_is_counted_and_survived(lockstep_rig):
+    hovering(lockstep_rig)
+    attacker = lockstep_rig.net.endpoint(("127.0.0.1", 0))
+    gcs_address = parse_address(lockstep_rig.cfg.sim.link.gcs_address)
     rng = np.random.default_rng(3)
     for k in range(200):
         attacker.sendto(rng.bytes(int(rng.integers(1, 300))), gcs_address)
-        attacker.sendto(rng.bytes(int(rng.integers(1, 300))), rig.natnet.local_address)
+        attacker.sendto(rng.bytes(int(rng.integers(1, 300))), lockstep_rig.natnet.local_address)
         if k % 20 == 0:
-            attacker.sendto(b"\x07\x00\xff\xff" + rng.bytes(40), rig.natnet.local_address)  # frame header, lies
-        rig.run(0.005)
-    rig.run(1.0)
-    assert rig.loop.controller.mode is Mode.HOVER
-    assert rig.natnet.counters.garbage_dropped >= 200
-    assert rig.link.state.counters.garbage + rig.link.state.counters.bad_crc + rig.link.state.counters.truncated > 0
-    hp = np.array(rig.cfg.arena.hover_point_m)
-    assert np.linalg.norm(rig.world.vehicle.position_m - hp) < 0.02
+            # a frame header, and lies after it
+            attacker.sendto(b"\x07\x00\xff\xff" + rng.bytes(40), lockstep_rig.natnet.local_address)
+        lockstep_rig.run(0.005)
+    lockstep_rig.run(1.0)
+    assert lockstep_rig.loop.controller.mode is Mode.HOVER
+    assert lockstep_rig.natnet.counters.garbage_dropped >= 200
+    counters = lockstep_rig.link.state.counters
+    assert counters.garbage + counters.bad_crc + counters.truncated > 0
+    hp = np.array(lockstep_rig.cfg.arena.hover_point_m)
+    assert np.linalg.norm(lockstep_rig.world.vehicle.position_m - hp) < 0.02
     attacker.close()
 
 

@@ -1,5 +1,5 @@
 """`gcs fly`'s preflight end to end: a sim-bridge process whose PX4 parameters rule the flight out, and a
-scripted ArduPilot Copter (tests/test_ardupilot_link.py) whose defaults do.
+scripted ArduPilot Copter (tests/support/scripted_copter.py) whose defaults do.
 
 The refusal reads parameters over real UDP and exits before arming, so it is
 quick; flying with allowed parameters (and with --skip-preflight) is in
@@ -15,74 +15,18 @@ import threading
 import time
 from pathlib import Path
 
-import yaml
-
 os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil  # noqa: E402
 
 from pymavlink.dialects.v20 import common as m2  # noqa: E402
 
-from gcs.config import config_to_mapping, config_with  # noqa: E402
-from gcs.io.transport import free_udp_port  # noqa: E402
-from sim_bridge.config import default_sitl_config  # noqa: E402
+from support.fly_process import PX4_DEFAULTS, arena_config, sent_commands  # noqa: E402
+from support.scripted_copter import ScriptedCopter  # noqa: E402
 
-#: PX4's own defaults for the parameters that matter (the sim's defaults are a vehicle set up for us).
-PX4_DEFAULTS = dict(sim__autopilot__com_of_loss_t_s=1.0, sim__autopilot__com_obl_rc_act=0,
-                    sim__autopilot__com_rc_in_mode=3, sim__autopilot__ekf2_ev_ctrl=0,
-                    sim__autopilot__mc_rollrate_max_degps=220.0, sim__autopilot__mc_pitchrate_max_degps=220.0)
-
-
-def arena_config(tmp_path: Path, **overrides) -> tuple[Path, object]:
-    """A YAML file pointing gcs fly and sim-bridge at each other on free ports (as a user would write it)."""
-    mav, mocap = free_udp_port(), free_udp_port()
-    cfg = config_with(default_sitl_config(), sim__link__gcs_address=f"127.0.0.1:{mav}",
-                      sim__mocap__command_port=mocap, natnet__command_port=mocap,
-                      mavlink__url=f"udpin:127.0.0.1:{mav}", mavlink__tlog_dir=str(tmp_path / "runs"), **overrides)
-    path = tmp_path / "arena.yaml"
-    path.write_text(yaml.safe_dump(config_to_mapping(cfg)))
-    return path, cfg
-
-
-def start_sim(path: Path, duration_s: float = 30.0) -> subprocess.Popen:
-    """sim-bridge as a process; returns once it says where it sends MAVLink."""
-    sim = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--config", str(path), "--duration", str(duration_s),
-                            "--throws", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 30.0
-    assert sim.stdout is not None
-    while time.monotonic() < deadline:
-        line = sim.stdout.readline()
-        if "MAVLink 2 from" in line:
-            return sim
-        if not line and sim.poll() is not None:
-            break
-    sim.kill()
-    raise AssertionError("sim-bridge did not start")
-
-
-def sent_commands(tlog_dir: Path) -> list[int]:
-    """MAV_CMDs gcs sent, from its .tlog."""
-    out = []
-    for path in tlog_dir.glob("*.tlog"):
-        conn = mavutil.mavlink_connection(str(path), dialect="common")
-        try:
-            while (m := conn.recv_match(type="COMMAND_LONG")) is not None:
-                if m.get_srcSystem() == 255:
-                    out.append(int(m.command))
-        finally:
-            conn.close()
-    return out
-
-
-def test_gcs_fly_refuses_to_arm_a_vehicle_with_px4_default_parameters(tmp_path):
+def test_gcs_fly_refuses_to_arm_a_vehicle_with_px4_default_parameters(tmp_path, sim_bridge):
     path, cfg = arena_config(tmp_path, **PX4_DEFAULTS)
-    sim = start_sim(path)
-    try:
-        r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", "--config", str(path), "--duration", "20"],
-                           capture_output=True, text=True, timeout=60)
-    finally:
-        sim.terminate()
-        sim.wait(10)
+    sim_bridge(path)
+    r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", "--config", str(path), "--duration", "20"],
+                       capture_output=True, text=True, timeout=60)
     assert r.returncode == 3, r.stdout[-2000:] + r.stderr[-2000:]
     # the parameters beside the config's limits (the rate limits are no rule: they limit no offboard setpoint)
     assert "preflight (PX4): reading COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_RC_IN_MODE, EKF2_EV_CTRL" in r.stdout
@@ -127,10 +71,9 @@ COPTER_DEFAULTS = {"GUID_OPTIONS": (0, m2.MAV_PARAM_TYPE_INT32), "GUID_TIMEOUT":
 
 
 class CopterThread:
-    """The scripted copter of test_ardupilot_link, sending to gcs fly's udpin port from a thread."""
+    """The scripted copter, sending to gcs fly's udpin port from a thread."""
 
     def __init__(self, port: int) -> None:
-        from test_ardupilot_link import ScriptedCopter
         self.copter = ScriptedCopter(f"udpout:127.0.0.1:{port}")
         self.copter.params = dict(COPTER_DEFAULTS)
         self._stop = threading.Event()

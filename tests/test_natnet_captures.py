@@ -1,5 +1,5 @@
 """The codec and the client against real Motive traffic: the recorded captures in
-``../shared/natnet_captures/`` (see tests/natnet_captures.py for where they are looked for).
+``../shared/natnet_captures/`` (see tests/support/natnet_captures.py for where they are looked for).
 
 Every single-packet capture must decode to the values its manifest entry gives (read by other
 decoders or by OptiTrack's SampleClient); the recorded Motive 2.1 session (raw/traffic.pcapng) must
@@ -16,8 +16,8 @@ import pytest
 from gcs.io import natnet as nn
 from gcs.io.natnet_client import NatNetClient, NatNetClientConfig
 from gcs.io.transport import MemoryNetwork
-from natnet_captures import as_manifest, captures_dir, check_expect, load_manifest, mismatch, skip_reason
-from pcapng import read_udp
+from support.natnet_captures import as_manifest, captures_dir, check_expect, load_manifest, mismatch, skip_reason
+from support.pcapng import read_udp
 
 CAPTURES = captures_dir()
 pytestmark = pytest.mark.skipif(CAPTURES is None, reason=skip_reason())

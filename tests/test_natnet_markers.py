@@ -25,7 +25,7 @@ from gcs.io.natnet_client import (
     client_config_from,
 )
 from gcs.io.transport import MemoryNetwork
-import natnet_captures as caps
+from support import natnet_captures as caps
 
 SERVER = ("127.0.0.1", 1510)
 WALL_TIMEOUT_S = 2.0

@@ -1,6 +1,6 @@
 """Acceptance: the planner refuses no target that the minimum-jerk primitive flies within the same limits.
 
-Oracle: tests/min_jerk_primitive.py, written from Mueller, Hehn & D'Andrea, "A computationally
+Oracle: tests/support/min_jerk_primitive.py, written from Mueller, Hehn & D'Andrea, "A computationally
 efficient motion primitive for quadrocopter trajectory generation" (IEEE T-RO 2015): per axis the
 minimum-jerk polynomial to the target position at t_hat, final velocity and acceleration free.
 
@@ -34,7 +34,7 @@ import collections
 import numpy as np
 
 from gcs.planning import PlanStatus, VehicleLimits, plan_interception
-from min_jerk_primitive import N_SAMPLES, check, primitive
+from support.min_jerk_primitive import N_SAMPLES, check, primitive
 
 LIM = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(60.0, 60.0, 60.0), omega_max=12.0, g=9.81)
 SEED = 2015

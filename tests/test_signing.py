@@ -16,19 +16,7 @@ from pymavlink.dialects.v20 import common as mav2  # noqa: E402
 
 from gcs.io import signing as sg  # noqa: E402
 from gcs.log import TlogWriter  # noqa: E402
-
-KEY = bytes(range(1, 33))
-
-
-class PacketSink:
-    """What a pymavlink codec writes, kept packet by packet (tests use it as the codec's file)."""
-
-    def __init__(self) -> None:
-        self.packets: list[bytes] = []
-
-    def write(self, b) -> None:
-        self.packets.append(bytes(b))
-
+from support.signing import KEY, PacketSink, write_key  # noqa: E402
 
 def _sender(key: bytes | None = KEY, sysid: int = 255, compid: int = 190, **kw):
     """A codec whose packets we keep; signed by a LinkSigning when key is given."""
@@ -55,12 +43,6 @@ def _setpoint(m) -> bytes:
 
 def _kinds(msgs) -> list[str]:
     return [sg.rejection_reason(x) or x.get_type() for x in msgs]
-
-
-def write_key(path, key: bytes = KEY, mode: int = 0o600) -> str:
-    path.write_text(key.hex() + "\n")
-    os.chmod(path, mode)
-    return str(path)
 
 
 # ---------------------------------------------------------------- key file
@@ -113,7 +95,7 @@ def test_what_we_sign_pymavlink_verifies_and_the_reverse():
     theirs = mav2.MAVLink(None, 1, 1)  # pymavlink's own check, an independent implementation
     theirs.signing.secret_key = KEY
     msg = theirs.parse_buffer(pkt)[0]
-    assert msg.get_type() == "SET_ATTITUDE_TARGET" and msg._signed and msg.thrust == pytest.approx(0.55)
+    assert msg.get_type() == "SET_ATTITUDE_TARGET" and msg.get_signed() and msg.thrust == pytest.approx(0.55)
 
     tx = mav2.MAVLink(PacketSink(), 255, 190)
     tx.signing.secret_key, tx.signing.sign_outgoing = KEY, True
@@ -256,4 +238,4 @@ def test_tlog_holds_neither_the_key_nor_signatures(tmp_path):
     while (msg := conn.recv_match()) is not None:
         got.append(msg)
     assert len(got) == 20 and {x.get_type() for x in got} == {"SET_ATTITUDE_TARGET"}
-    assert all(not x._header.incompat_flags & mav2.MAVLINK_IFLAG_SIGNED for x in got)
+    assert all(not x.get_header().incompat_flags & mav2.MAVLINK_IFLAG_SIGNED for x in got)

@@ -26,8 +26,9 @@ from gcs.io.mavlink import SIGNING_DIAGNOSIS_S  # noqa: E402
 from gcs.mission.controller import Mode  # noqa: E402
 from sim_bridge.config import default_sitl_config  # noqa: E402
 from sim_bridge.vehicle_link import parse_address  # noqa: E402
-from test_controller_lockstep import Rig, _hovering  # noqa: E402
-from test_signing import KEY, PacketSink, write_key  # noqa: E402
+from support.fly_process import arena_config, sent_commands  # noqa: E402
+from support.lockstep_rig import Rig, hovering  # noqa: E402
+from support.signing import KEY, PacketSink, write_key  # noqa: E402
 
 OTHER_KEY = bytes(range(101, 133))
 
@@ -73,7 +74,7 @@ def _spoof(rig, signed: bool) -> dict:
 def test_a_signed_flight_ignores_spoofs_in_both_directions(tmp_path):
     rig = Rig(cfg=_signed_cfg(tmp_path))
     try:
-        _hovering(rig)
+        hovering(rig)
         seen = _spoof(rig, signed=True)
         assert seen["min_throttle"] > 0.3  # the vehicle never took a spoofed zero-thrust setpoint
         assert seen["max_err_m"] < 0.02 and seen["modes"] == {Mode.HOVER}
@@ -87,16 +88,12 @@ def test_a_signed_flight_ignores_spoofs_in_both_directions(tmp_path):
         rig.close()
 
 
-def test_without_signing_the_same_spoofs_take_hold():
+def test_without_signing_the_same_spoofs_take_hold(lockstep_rig):
     """The control: the identical spoof against an unsigned pair reaches both ends."""
-    rig = Rig()
-    try:
-        _hovering(rig)
-        seen = _spoof(rig, signed=False)
-        assert seen["min_throttle"] == 0.0 and seen["armed_seen_false"]
-        assert seen["modes"] != {Mode.HOVER}
-    finally:
-        rig.close()
+    hovering(lockstep_rig)
+    seen = _spoof(lockstep_rig, signed=False)
+    assert seen["min_throttle"] == 0.0 and seen["armed_seen_false"]
+    assert seen["modes"] != {Mode.HOVER}
 
 
 @pytest.mark.parametrize("gcs_key, sim_key, needles", [
@@ -156,7 +153,7 @@ def _assert_tlog_unsigned(tmp_path) -> None:
     conn = mavutil.mavlink_connection(str(tlogs[0]), dialect="common")
     kinds, n = set(), 0
     while (m := conn.recv_match()) is not None:
-        assert not m._header.incompat_flags & mav2.MAVLINK_IFLAG_SIGNED
+        assert not m.get_header().incompat_flags & mav2.MAVLINK_IFLAG_SIGNED
         kinds.add((m.get_srcSystem(), m.get_type()))
         n += 1
     assert n > 1000 and {(1, "HEARTBEAT"), (255, "SET_ATTITUDE_TARGET"), (1, "STATUSTEXT")} <= kinds
@@ -208,21 +205,17 @@ def test_gcs_sitl_realtime_signed_at_both_ends_flies_and_hits(tmp_path):
     (KEY, OTHER_KEY, "does not share our key"),
     (None, KEY, "has answered none of our unsigned commands or parameter requests"),
 ], ids=["other-key", "gcs-unsigned"])
-def test_gcs_fly_against_a_sim_bridge_with_another_key_says_so_before_arming(tmp_path, gcs_key, sim_key, needle):
+def test_gcs_fly_against_a_sim_bridge_with_another_key_says_so_before_arming(tmp_path, gcs_key, sim_key, needle,
+                                                                            sim_bridge):
     """Over real UDP, the preflight is where gcs fly first needs the vehicle: the mismatch is its one error."""
-    from test_fly_preflight import arena_config, sent_commands, start_sim
     kw = dict(preflight__link_wait_s=3.0)
     if gcs_key is not None:
         kw["mavlink__signing_key_file"] = write_key(tmp_path / "gcs.key", gcs_key)
     kw["sim__link__signing_key_file"] = write_key(tmp_path / "vehicle.key", sim_key)
     path, cfg = arena_config(tmp_path, **kw)
-    sim = start_sim(path)
-    try:
-        r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", "--config", str(path), "--duration", "20"],
-                           capture_output=True, text=True, timeout=90)
-    finally:
-        sim.terminate()
-        sim.wait(10)
+    sim_bridge(path)
+    r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "fly", "--config", str(path), "--duration", "20"],
+                       capture_output=True, text=True, timeout=90)
     assert r.returncode == 2, r.stdout[-2000:] + r.stderr[-2000:]
     err = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(err) == 1 and err[0].startswith("gcs fly: MAVLink signing: the vehicle (system 1)"), r.stderr

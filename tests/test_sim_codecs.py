@@ -32,8 +32,8 @@ from scipy.spatial.transform import Rotation
 from gcs.io import frames
 from gcs.io import mavparam
 from gcs.io import natnet as nn
-from natnet_captures import captures_dir, skip_reason
-from pcapng import read_udp
+from support.natnet_captures import captures_dir, skip_reason
+from support.pcapng import read_udp
 from sim_bridge import natnet_encoder as wire
 from sim_bridge import natnet_requests as req
 from sim_bridge import param_encoding as pe

@@ -15,7 +15,7 @@ from gcs.harness.loopback import LoopbackRig as Rig  # noqa: E402  (sets MAVLINK
 from pymavlink.dialects.v20 import common as mav2
 
 from gcs.io import signing as sg
-from test_signing import KEY, PacketSink, write_key
+from support.signing import KEY, PacketSink, write_key
 
 ARM, DISARM, SET_MODE = 400, 400, 176
 
@@ -99,7 +99,7 @@ def test_the_vehicle_signs_what_it_sends(rig):
     rig.msgs.clear()  # what came before setup_signing was parsed without the key
     rig.step(1.1)
     got = [m for _, m in rig.msgs]
-    assert len(got) > 100 and all(m._signed for m in got)  # verified by pymavlink's own check
+    assert len(got) > 100 and all(m.get_signed() for m in got)  # verified by pymavlink's own check
     assert {m.get_type() for m in got} >= {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED"}
     assert rig.world.link.signing.timestamp >= sg.timestamp_now() - 10
 

@@ -21,7 +21,7 @@ from typing import Any
 
 from gcs.io import natnet as nn
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 ENV_VAR = "NATNET_CAPTURES_DIR"
 
 

@@ -1,0 +1,49 @@
+"""Fixtures shared by several test files: things a test starts and that must end with it.
+
+Plain helpers (rigs, peers, oracles, readers) are in ``tests/support/`` and imported as ``support.<module>``;
+pytest puts this folder on ``sys.path`` (it has no ``__init__.py``, so the conftest's folder is prepended),
+also under pytest-xdist's workers. The fixtures import them when first used, not here: a conftest is
+imported before any test file, and pymavlink reads ``MAVLINK20`` when it is first imported, which several
+test files set before they import it.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pytest
+
+if TYPE_CHECKING:
+    from support.lockstep_rig import Rig
+
+
+@pytest.fixture
+def lockstep_rig() -> Iterator[Rig]:
+    """The lockstep controller and simulator with no throws of the simulator's own, closed after the test."""
+    from support.lockstep_rig import Rig
+
+    r = Rig()
+    yield r
+    r.close()
+
+
+@pytest.fixture
+def sim_bridge() -> Iterator[Callable[..., subprocess.Popen]]:
+    """Starts sim-bridge processes (``sim_bridge(config_path, duration_s=30.0)``, returning once the sim says where
+    it sends MAVLink) and ends each after the test, so none outlives a failed assertion."""
+    from support.fly_process import start_sim
+
+    started: list[subprocess.Popen] = []
+
+    def start(path: Path, duration_s: float = 30.0) -> subprocess.Popen:
+        sim = start_sim(path, duration_s)
+        started.append(sim)
+        return sim
+
+    yield start
+    for sim in started:
+        sim.terminate()
+        sim.wait(10)
