@@ -1,0 +1,359 @@
+"""The chained planner (gcs.planning.chain): a chain of one is the single-ball plan, the search
+against brute force over its free parameters, the per-axis family against a brute force over the
+intermediate state, and the limits along random chains (hypothesis)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from gcs.planning import PlanStatus, VehicleLimits, Volume, intercept
+from gcs.planning.chain import (MARGIN_STEP, WARM_STEP, ChainScore, Interception, plan_chain,
+                                plan_chain_with_frames)
+from gcs.planning.finish import plan_interception_with_stop
+
+LIM = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
+                    tilt_max=math.radians(60))
+VOL = Volume((-2.95, -2.95, 0.35), (2.95, 2.95, 3.95))
+HOVER = np.array([0.0, 0.0, 1.5])
+Z = np.zeros(3)
+
+
+def random_chain(rng, count, t_first=(0.4, 0.8), gap=(0.3, 1.0), spread=0.8):
+    """(p0, v0, interceptions): ``count`` points near the hover point, ``gap`` s apart."""
+    p0 = HOVER + rng.uniform(-0.3, 0.3, 3)
+    v0 = rng.uniform(-1.0, 1.0, 3) * (rng.uniform() < 0.5)
+    t = rng.uniform(*t_first)
+    items = []
+    for i in range(count):
+        target = HOVER + np.array([rng.uniform(-spread, spread), rng.uniform(-spread, spread), rng.uniform(-0.3, 0.4)])
+        items.append(Interception(tuple(target), t, f"b{i + 1}"))
+        t += rng.uniform(*gap)
+    return p0, v0, items
+
+
+def flyable_alone(p0, v0, items):
+    """Each interception flyable by itself (the first from (p0, v0), the others from rest at hover)."""
+    return all(plan_interception_with_stop(p0 if i == 0 else HOVER, v0 if i == 0 else Z, Z, it.target_m, it.t_s,
+                                           LIM, VOL).ok for i, it in enumerate(items))
+
+
+def heading(items):
+    return (np.array(items[1].target_m) - np.array(items[0].target_m)) / (items[1].t_s - items[0].t_s)
+
+
+# --------------------------------------------------------------------------- a chain of one
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_chain_of_one_is_plan_interception_with_stop(seed):
+    rng = np.random.default_rng(seed)
+    statuses = set()
+    for _ in range(20):
+        p0, v0, items = random_chain(rng, 1, t_first=(0.2, 1.0), spread=1.5)
+        single = plan_interception_with_stop(p0, v0, Z, items[0].target_m, items[0].t_s, LIM, VOL)
+        chain = plan_chain(p0, v0, Z, items, LIM, VOL)
+        statuses.add(single.status)
+        assert chain.status is single.status
+        if not single.ok:
+            assert single.reason in chain.reason and chain.failed_leg == 0 and not chain.legs
+            continue
+        (leg,) = chain.legs
+        assert leg.plan.axes == single.axes and leg.plan.time_to_rest == single.time_to_rest
+        assert chain.time_to_rest_s == single.time_to_rest
+        t = np.linspace(0.0, single.time_to_rest, 7)
+        for a, b in zip(chain.sample(t), single.sample(t)):
+            np.testing.assert_array_equal(a, b)
+    assert PlanStatus.OK in statuses and len(statuses) > 1  # both kinds were seen
+
+
+# --------------------------------------------------------------------------- the search against brute force
+
+
+def test_the_gain_search_matches_a_brute_force_over_the_gain():
+    """Pairs flyable ball by ball: the search's chain has the brute force's number of legs and margin
+    (41 gains from 0 to 2), and its time to rest is within 10 % (1 % at the median)."""
+    rng = np.random.default_rng(11)
+    ratios, cases, flyable = [], 0, 0
+    while cases < 14:
+        p0, v0, items = random_chain(rng, 2)
+        if not flyable_alone(p0, v0, items):
+            continue
+        cases += 1
+        d = heading(items)
+        found = plan_chain(p0, v0, Z, items, LIM, VOL, check_stop=False)
+        brute = max((plan_chain_with_frames(p0, v0, Z, items, [b * d], LIM, VOL, check_stop=False)
+                     for b in np.linspace(0.0, 2.0, 41)), key=lambda c: c.score)
+        assert found.score.legs_ok == brute.score.legs_ok, (found.reason, brute.reason)
+        assert found.score.margin_key >= brute.score.margin_key - MARGIN_STEP / 2
+        if brute.ok:
+            flyable += 1
+            ratios.append(found.time_to_rest_s / brute.time_to_rest_s)
+    assert flyable >= 7
+    assert max(ratios) <= 1.10 and np.median(ratios) <= 1.01, ratios
+
+
+def test_the_shared_gain_against_a_brute_force_over_each_axis_frame_velocity():
+    """The frame velocity along the next leg's mean velocity, against a grid over each axis's own
+    frame gain (5^3): never fewer legs or less margin, time to rest within 10 %."""
+    rng = np.random.default_rng(5)
+    cases = 0
+    grid = np.linspace(0.0, 1.6, 5)
+    while cases < 6:
+        p0, v0, items = random_chain(rng, 2)
+        if not flyable_alone(p0, v0, items):
+            continue
+        cases += 1
+        d = heading(items)
+        found = plan_chain(p0, v0, Z, items, LIM, VOL, check_stop=False)
+        brute = max((plan_chain_with_frames(p0, v0, Z, items, [np.array([gx, gy, gz]) * d], LIM, VOL,
+                                            check_stop=False)
+                     for gx in grid for gy in grid for gz in grid), key=lambda c: c.score)
+        assert found.score.legs_ok >= brute.score.legs_ok
+        if brute.ok:
+            assert found.score.margin_key >= brute.score.margin_key - MARGIN_STEP / 2
+            assert found.time_to_rest_s <= 1.10 * brute.time_to_rest_s, (found.reason, brute.reason)
+
+
+ruckig = pytest.importorskip("ruckig")
+
+
+class ExactTime:
+    """Ruckig as the oracle of one axis: can (q1, v1, a1) be reached from (q0, v0, a0) in exactly t [s]?"""
+
+    def __init__(self):
+        self.otg, self.inp, self.traj = ruckig.Ruckig(1), ruckig.InputParameter(1), ruckig.Trajectory(1)
+
+    def __call__(self, s0, s1, t, lo, hi, J):
+        inp = self.inp
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [s0[0]], [s0[1]], [s0[2]]
+        inp.target_position, inp.target_velocity = [s1[0]], [s1[1]]
+        inp.target_acceleration = [min(max(s1[2], lo), hi)]
+        inp.max_velocity, inp.max_acceleration, inp.min_acceleration, inp.max_jerk = [1e4], [hi], [lo], [J]
+        inp.minimum_duration = t
+        res = self.otg.calculate(inp, self.traj)
+        return res in (ruckig.Result.Working, ruckig.Result.Finished) and abs(self.traj.duration - t) < 1e-7
+
+
+def test_one_axis_the_frame_family_is_as_good_as_a_grid_over_the_intermediate_state():
+    """One axis at fixed bounds: the best over frame velocities u of the second leg's time to rest,
+    against the best over a grid of intermediate (v1, a1) that Ruckig can reach at exactly t1. The
+    family finds a chain whenever the grid does and is at most 2 % slower (measured: within about
+    1 % either way; the grid is coarse, so the family is often the faster)."""
+    rng = np.random.default_rng(0)
+    exact = ExactTime()
+    both = 0
+    for _ in range(30):
+        lo, hi, J = -rng.uniform(3, 8), rng.uniform(3, 8), rng.uniform(30, 80)
+        s0 = (0.0, rng.uniform(-1, 1), 0.0)
+        t1, dT = rng.uniform(0.4, 0.8), rng.uniform(0.3, 1.0)
+        q1 = rng.uniform(-0.8, 0.8)
+        q2 = q1 + rng.uniform(-1.2, 1.2)
+        family = np.inf
+        for u in np.linspace(-3.0, 3.0, 61):
+            m = intercept(s0[0], s0[1] - u, s0[2], q1 - u * t1, t1, lo, hi, J)
+            if m is None:
+                continue
+            q, v, a, _ = m.sample(t1)
+            m2 = intercept(q + u * t1, v + u, a, q2, dT, lo, hi, J)
+            if m2 is not None:
+                family = min(family, m2.duration)
+        grid = np.inf
+        for v1 in np.linspace(-4.0, 4.0, 81):
+            for a1 in np.linspace(lo, hi, 21):
+                m2 = intercept(q1, v1, a1, q2, dT, lo, hi, J)
+                if m2 is not None and m2.duration < grid and exact(s0, (q1, v1, a1), t1, lo, hi, J):
+                    grid = m2.duration
+        if math.isfinite(grid):
+            both += 1
+            assert family <= grid + 0.02 * (t1 + grid), (family, grid)
+    assert both >= 12
+
+
+def test_the_state_a_leg_hands_on_is_reached_by_a_maneuver_within_the_bounds():
+    """One axis: the leg in the frame moving at u, seen in the arena frame, is a jerk-bounded maneuver
+    within the acceleration bounds through q1 at t1 (so its state at t1 is reachable: this is the
+    construction's proof, checked). Ruckig is no oracle here: the leg is often time-optimal to the
+    state it reaches, which then lies on the edge of what is reachable at t1, and there Ruckig's
+    tolerances can call it unreachable (seen: 0.69 s for a state this maneuver reaches in 0.43 s)."""
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(20):
+        lo, hi, J = -rng.uniform(3, 8), rng.uniform(3, 8), rng.uniform(30, 80)
+        v0 = rng.uniform(-1, 1)
+        t1, q1 = rng.uniform(0.4, 0.8), rng.uniform(-0.5, 0.5)
+        for u in (-1.0, 0.0, 0.7, 1.5):
+            m = intercept(0.0, v0 - u, 0.0, q1 - u * t1, t1, lo, hi, J)
+            if m is None:
+                continue
+            t = np.linspace(0.0, t1, 2001)
+            q, v, a, j = m.sample(t)
+            assert abs(q[-1] + u * t1 - q1) < 1e-9 and abs(v[0] + u - v0) < 1e-12
+            assert a.min() >= lo - 1e-9 and a.max() <= hi + 1e-9 and np.abs(j).max() <= J + 1e-9
+            # the arena-frame position is the integral of its velocity: q + u t, v + u
+            np.testing.assert_allclose(np.diff(q + u * t), 0.5 * (v[1:] + v[:-1] + 2 * u) * np.diff(t), atol=1e-9)
+            checked += 1
+    assert checked >= 50
+
+
+# --------------------------------------------------------------------------- the limits along the chain
+
+
+def _check_limits(chain, lim, vol):
+    """Through every target at its time; state continuous across the legs; thrust, tilt, jerk and
+    body rates within the limits and positions inside the volume on the flown part (to the last
+    interception), the junctions included (where a leg brings the acceleration back into its own
+    split's bounds)."""
+    for item in chain.interceptions:
+        np.testing.assert_allclose(chain.sample(item.t_s)[0], item.target_m, atol=1e-7)
+    for leg in chain.legs[:-1]:
+        before = leg.plan.sample(leg.end_s - leg.start_s)
+        after = chain.sample(np.array([leg.end_s]))
+        for k in range(3):
+            np.testing.assert_allclose(before[k], after[k][0], atol=1e-7)
+    t_end = chain.interceptions[-1].t_s
+    t = np.linspace(0.0, t_end, 4001)[:-1]  # at t_end itself the plan is on its tail (not flown, no rate limit)
+    p, v, a, j = chain.sample(t)
+    f = a + np.array([0.0, 0.0, lim.g])
+    nf = np.linalg.norm(f, axis=1)
+    assert nf.min() >= lim.a_min - 1e-7 and nf.max() <= lim.a_max + 1e-7
+    tilt = np.arccos(np.clip(f[:, 2] / nf, -1.0, 1.0))
+    assert tilt.max() <= lim.tilt_max + 1e-7
+    assert np.all(np.abs(j) <= np.asarray(lim.j_max) + 1e-7)
+    w = np.linalg.norm(np.cross(f, j), axis=1) / nf ** 2
+    assert w.max() <= lim.omega_max + 1e-7
+    assert np.all(p >= np.asarray(vol.lo) - 1e-7) and np.all(p <= np.asarray(vol.hi) + 1e-7)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), count=st.sampled_from([2, 2, 3]))
+def test_random_chains_hold_every_limit(seed, count):
+    p0, v0, items = random_chain(np.random.default_rng(seed), count)
+    chain = plan_chain(p0, v0, Z, items, LIM, VOL)
+    if not chain.ok:
+        assert chain.failed_leg >= 0 and f"interception {chain.failed_leg + 1} of {count}" in chain.reason
+        assert len(chain.legs) == chain.failed_leg
+        return
+    assert len(chain.legs) == count and chain.failed_leg == -1
+    _check_limits(chain, LIM, VOL)
+    assert chain.max_body_rate <= LIM.omega_max + 1e-9
+
+
+def test_chains_are_found_for_most_pairs_flyable_ball_by_ball():
+    """Not a timed target: pairs 0.3-1 s apart that the single-ball planner flies one by one are
+    mostly flyable as one chain (measured 70 %: the rest cannot be, close in time and far apart)."""
+    rng = np.random.default_rng(21)
+    ok = n = 0
+    while n < 30:
+        p0, v0, items = random_chain(rng, 2)
+        if flyable_alone(p0, v0, items):
+            n += 1
+            ok += plan_chain(p0, v0, Z, items, LIM, VOL).ok
+    assert ok >= 15
+
+
+# --------------------------------------------------------------------------- replanning, failures, input
+
+
+def test_a_warm_replan_keeps_the_gain_within_a_step_and_scores_no_worse_from_the_same_state():
+    rng = np.random.default_rng(8)
+    done = 0
+    while done < 5:
+        p0, v0, items = random_chain(rng, 2)
+        full = plan_chain(p0, v0, Z, items, LIM, VOL)
+        if not full.ok:
+            continue
+        done += 1
+        warm = plan_chain(p0, v0, Z, items, LIM, VOL, warm_gains=full.gains)
+        assert warm.ok and warm.score >= full.score
+        assert abs(warm.gains[0] - full.gains[0]) <= WARM_STEP + 1e-12
+        assert warm.evaluations <= 3 < full.evaluations
+
+
+def test_an_unreachable_second_ball_is_named_and_the_first_leg_kept():
+    items = [Interception((0.3, 0.2, 1.7), 0.6, "a"), Interception((2.8, -2.8, 1.5), 0.8, "b")]
+    chain = plan_chain(HOVER, Z, Z, items, LIM, VOL)
+    assert not chain.ok and chain.failed_leg == 1 and len(chain.legs) == 1
+    assert chain.status in (PlanStatus.XY_UNREACHABLE, PlanStatus.Z_UNREACHABLE)
+    assert chain.reason.startswith("interception 2 of 2 (ball b) at 0.800 s")
+    assert chain.score == ChainScore(1, chain.score.margin_key, -math.inf) and chain.score.margin_key < 0.0
+
+
+def test_an_unreachable_first_ball_ends_the_search_at_once():
+    items = [Interception((2.9, 2.9, 3.9), 0.2, "a"), Interception((0.0, 0.0, 1.6), 1.0, "b")]
+    chain = plan_chain(HOVER, Z, Z, items, LIM, VOL)
+    assert not chain.ok and chain.failed_leg == 0 and chain.evaluations == 1
+    assert "interception 1 of 2 (ball a)" in chain.reason
+
+
+def test_scores_order_legs_first_then_margin_then_time_to_rest():
+    assert ChainScore(2, 0.0, -9.0) > ChainScore(1, 0.3, -1.0)
+    assert ChainScore(2, 0.3, -2.0) > ChainScore(2, 0.28, -1.0)
+    assert ChainScore(2, 0.3, -1.0) > ChainScore(2, 0.3, -2.0)
+
+
+def test_sampling_arrays_and_scalars_agree_across_the_legs():
+    items = [Interception((0.4, 0.3, 1.8), 0.6, "a"), Interception((-0.4, 0.5, 1.6), 1.4, "b")]
+    chain = plan_chain(HOVER, Z, Z, items, LIM, VOL)
+    assert chain.ok, chain.reason
+    ts = np.array([0.0, 0.3, 0.6, 0.61, 1.0, 1.4, 2.5])
+    arr = chain.sample(ts)
+    for i, t in enumerate(ts):
+        one = chain.sample(float(t))
+        for k in range(4):
+            np.testing.assert_allclose(arr[k][i], one[k], atol=1e-12)
+    assert chain.leg_at(0.59) == 0 and chain.leg_at(0.6) == 1 and chain.leg_at(5.0) == 1
+    assert chain.path(20).shape == (20, 3)
+    thrust, rates = chain.command(0.1, np.eye(3))
+    assert LIM.a_min <= thrust <= LIM.a_max and rates.shape == (3,)
+
+
+def test_bad_input_is_refused_with_the_argument_named():
+    a = Interception((0.0, 0.0, 1.5), 0.5)
+    with pytest.raises(ValueError, match="increase strictly"):
+        plan_chain(HOVER, Z, Z, [a, Interception((0.0, 0.0, 1.5), 0.5)], LIM, VOL)
+    with pytest.raises(ValueError, match="at least one"):
+        plan_chain(HOVER, Z, Z, [], LIM, VOL)
+    with pytest.raises(ValueError, match="p0"):
+        plan_chain([0.0, math.nan, 1.0], Z, Z, [a], LIM, VOL)
+    with pytest.raises(ValueError, match="target_m"):
+        Interception((0.0, math.inf, 1.0), 0.5)
+    with pytest.raises(ValueError, match="t_s"):
+        Interception((0.0, 0.0, 1.0), -0.1)
+    with pytest.raises(ValueError, match="warm_gains"):
+        plan_chain(HOVER, Z, Z, [a, Interception((0.0, 0.0, 1.5), 0.9)], LIM, VOL, warm_gains=(0.1, 0.2))
+
+
+def test_the_junction_check_is_the_exact_maximum_of_the_sampled_violation():
+    """Legs that start with an acceleration outside their split's bounds (the state another leg hands
+    on): junction_violation against thrust and tilt sampled densely over the bring-back arcs."""
+    from gcs.planning import plan_interception
+    from gcs.planning.chain import junction_violation
+
+    rng = np.random.default_rng(146)
+    seen = 0
+    tan = math.tan(LIM.tilt_max)
+    for _ in range(600):
+        tilt, heading, size = rng.uniform(0.8, 1.0) * LIM.tilt_max, rng.uniform(-np.pi, np.pi), rng.uniform(6.0, 14.0)
+        a0 = size * np.array([math.sin(tilt) * math.cos(heading), math.sin(tilt) * math.sin(heading),
+                              math.cos(tilt)]) - np.array([0.0, 0.0, LIM.g])  # near the edge of the thrust cone
+        target = HOVER + rng.uniform(-0.8, 0.8, 3) * np.array([1.0, 1.0, 0.4])
+        plan = plan_interception(HOVER, rng.uniform(-1, 1, 3), a0, target, rng.uniform(0.3, 0.9), LIM, None)
+        if not plan.ok:
+            continue
+        exact = junction_violation(plan, LIM)
+        out = [k for k in range(3) if not plan.bounds.lo[k] <= a0[k] <= plan.bounds.hi[k]]
+        if not out:
+            assert exact == 0.0
+            continue
+        t_back = max(plan.axes[k].switch_times[0] for k in out)
+        t = np.linspace(0.0, t_back, 2001)
+        f = plan.sample(t)[2] + np.array([0.0, 0.0, LIM.g])
+        nf = np.linalg.norm(f, axis=1)
+        sampled = np.max(np.maximum.reduce([LIM.a_min - nf, nf - LIM.a_max,
+                                             np.hypot(f[:, 0], f[:, 1]) - tan * f[:, 2]]))
+        assert exact >= sampled - 1e-9
+        assert exact <= max(sampled, 0.0) + 1e-3
+        seen += sampled > 0.0
+    assert seen >= 3
