@@ -65,7 +65,8 @@ class RuckigAxis:
         self.inp.max_velocity = [V_LIMIT]
         self.inp.min_velocity = [-V_LIMIT]
 
-    def _set(self, q0, v0, a0, a_lo, a_hi, j_max):
+    def set_start(self, q0, v0, a0, a_lo, a_hi, j_max):
+        """The start state (position, velocity, acceleration) and the acceleration and jerk limits of the next solve."""
         inp = self.inp
         inp.current_position = [q0]
         inp.current_velocity = [v0]
@@ -75,7 +76,7 @@ class RuckigAxis:
         inp.max_jerk = [j_max]
 
     def to_rest(self, q0, v0, a0, q_f, a_lo, a_hi, j_max):
-        self._set(q0, v0, a0, a_lo, a_hi, j_max)
+        self.set_start(q0, v0, a0, a_lo, a_hi, j_max)
         self.inp.control_interface = ruckig.ControlInterface.Position
         self.inp.target_position = [q_f]
         res = self.otg.calculate(self.inp, self.traj)
@@ -84,7 +85,7 @@ class RuckigAxis:
 
     def fastest_stop(self, q0, v0, a0, a_lo, a_hi, j_max):
         """Position where the fastest stop (v = a = 0, position free) ends: argmin over q_f of T(q_f)."""
-        self._set(q0, v0, a0, a_lo, a_hi, j_max)
+        self.set_start(q0, v0, a0, a_lo, a_hi, j_max)
         self.inp.control_interface = ruckig.ControlInterface.Velocity
         res = self.otg.calculate(self.inp, self.traj)
         assert res in (ruckig.Result.Working, ruckig.Result.Finished), res
@@ -241,7 +242,7 @@ def full_effort_state(q0, v0, a0, t, bound, J):
 
 def velocity_stop_duration(ra: RuckigAxis, q0, v0, a0, a_lo, a_hi, J):
     """Ruckig's velocity interface to v = a = 0: the fastest stop, position free (well-conditioned)."""
-    ra._set(q0, v0, a0, a_lo, a_hi, J)
+    ra.set_start(q0, v0, a0, a_lo, a_hi, J)
     ra.inp.control_interface = ruckig.ControlInterface.Velocity
     res = ra.otg.calculate(ra.inp, ra.traj)
     ra.inp.control_interface = ruckig.ControlInterface.Position

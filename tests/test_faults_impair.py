@@ -37,6 +37,13 @@ class Clock:
         return self.t
 
 
+def pymavlink_messages(data: bytes) -> list:
+    """The MAVLink 2 messages in ``data`` as pymavlink's robust parser reads them, BAD_DATA left out."""
+    p = mav2.MAVLink(None, 0, 0)
+    p.robust_parsing = True
+    return [m for m in (p.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+
+
 def pair(seed=1):
     net = MemoryNetwork()
     a = net.endpoint(("127.0.0.1", 0))
@@ -234,7 +241,7 @@ def test_mavlink_non_finite_packets_are_valid_packets_that_both_edges_refuse():
         enc.seq = k
         good = enc.set_attitude_target_encode(k, 1, 1, 128, [1, 0, 0, 0], 0.1, 0.2, 0.3, 0.5).pack(enc)
         bad = rewrite(bytes(good))
-        msg = impair._mav_parse(bad)[0]  # a valid packet (CRC checks), same sender and sequence
+        msg = pymavlink_messages(bad)[0]  # a valid packet (CRC checks), same sender and sequence
         assert msg.get_srcSystem() == 255 and msg.get_seq() == k
         g_t.sendto(bad, v_t.address)
     vehicle.poll(0.0, s)
@@ -273,9 +280,9 @@ def test_command_nan_only_in_used_parameters():
 
 def test_spoofed_packets_come_from_their_own_systems():
     enc = impair.spoof_encoder(200)
-    msgs = impair._mav_parse(impair.spoof_disarm(enc, 1, force=True))
+    msgs = pymavlink_messages(impair.spoof_disarm(enc, 1, force=True))
     assert msgs[0].get_srcSystem() == 200 and msgs[0].param1 == 0.0 and msgs[0].param2 == 21196.0
-    hb = impair._mav_parse(impair.spoof_heartbeat(impair.spoof_encoder(2, 1)))[0]
+    hb = pymavlink_messages(impair.spoof_heartbeat(impair.spoof_encoder(2, 1)))[0]
     assert hb.get_srcSystem() == 2 and not hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED
 
 

@@ -277,7 +277,7 @@ def test_gcs_heartbeat_is_1hz_when_called_every_tick(rig: Rig) -> None:
     for hb in hbs:
         assert hb.type == m2.MAV_TYPE_GCS and hb.autopilot == m2.MAV_AUTOPILOT_INVALID
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (255, 190)
-        assert hb.get_header().mlen >= 0 and hb._header.incompat_flags == 0  # noqa: SLF001
+        assert hb.get_header().mlen >= 0 and hb.get_header().incompat_flags == 0
     assert all(bytes(hb.get_msgbuf())[0] == 0xFD for hb in hbs)  # MAVLink 2 on the wire
 
 

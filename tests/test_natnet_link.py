@@ -314,9 +314,12 @@ def test_server_forgets_silent_clients_and_client_reconnects():
 
 
 def test_disconnect_stops_the_stream():
-    net, client, server = memory_pair()
+    net = MemoryNetwork()
+    server = MocapServer(MocapServerConfig(version=(4, 1)), transport=net.endpoint(("127.0.0.1", 1510)))
+    client_transport = net.endpoint(("127.0.0.1", 0))
+    client = NatNetClient(NatNetClientConfig(), transport=client_transport)
     step(client, server, 0.0, 0.1)
-    client._cmd.sendto(nn.encode(nn.Disconnect()), ("127.0.0.1", 1510))
+    client_transport.sendto(nn.encode(nn.Disconnect()), ("127.0.0.1", 1510))
     server.service(0.2)
     assert server.clients == ()
 
