@@ -2,7 +2,12 @@
 
 Each profile is a YAML file in ``configs/`` (an arena behaviour or a mocap
 rate, the hard throw envelope); each run is exactly ``gcs sitl --lockstep
---profile NAME --throws N --seed S``, one after the other in this process.
+--profile NAME --throws N --seed S``. The runs are tasks of ``gcs.harness.runner``: on
+a process pool over every core by default (``--workers``, ``--engine ray --address``),
+one flight per run unless ``--chunk K`` splits each run into flights of K throws
+(chunk i seeded from (seed, i)); the JSON results are the same for any engine and
+worker count. Each finished task is kept in ``--out``/tasks; ``--resume`` reads those
+instead of flying them again (after a Ctrl-C).
 ``--strategies`` adds the four interception-time strategies on ``sim_hard``
 (its ``middle`` run is the profile's own). Hits are the simulator's. Prints a
 Markdown table (docs/results.md's) and writes one JSON summary per run plus
@@ -14,15 +19,16 @@ command reports them and never fails on them.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
 from pathlib import Path
 
 from gcs.cli.sitl import profile_path, write_json
 from gcs.config import ConfigError, config_with, config_with_settings
+from gcs.harness import runner
 from gcs.harness.lockstep import run_lockstep
 from gcs.mission.timing import STRATEGIES
-from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 
 #: profile -> throws per run (>= 100 seeded throws per profile, 200 on the hard ones)
@@ -52,6 +58,47 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override a config field in every run (repeatable), e.g. --set mission.finish=arrive_hold")
+    add_engine_arguments(p)
+
+
+def add_engine_arguments(p: argparse.ArgumentParser, resume: bool = True) -> None:
+    """--engine, --workers, --address, --chunk (and --resume): how a campaign's tasks are run."""
+    p.add_argument("--engine", choices=runner.ENGINES, default="local",
+                   help="local: this machine (a process pool); ray: a Ray cluster (the [cluster] extra)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: every core; 1: in this process, one task after another)")
+    p.add_argument("--address", default=None, help="with --engine ray: the cluster to join (default: a local one)")
+    p.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="fly each run as flights of K consecutive throws, each from take-off, chunk i seeded from "
+                        "(seed, i), chunk 0 with the seed itself (default: one flight per run)")
+    if resume:
+        p.add_argument("--resume", action="store_true",
+                       help="read the tasks already kept in --out/tasks instead of flying them again")
+
+
+def engine_options(a: argparse.Namespace, prog: str) -> runner.EngineOptions:
+    """The engine options of parsed --engine/--workers/--address/--chunk, checked."""
+    if a.workers is not None and a.workers < 1:
+        raise SystemExit(f"{prog}: --workers must be at least 1")
+    if a.chunk is not None and a.chunk < 1:
+        raise SystemExit(f"{prog}: --chunk must be at least 1")
+    if a.address and a.engine != "ray":
+        raise SystemExit(f"{prog}: --address joins a Ray cluster: it needs --engine ray")
+    return runner.EngineOptions(a.engine, a.workers, a.address)
+
+
+def task_fn(options: runner.EngineOptions, quiet: bool):
+    """run_task with per-throw lines only where they cannot interleave: one local worker, in this process."""
+    serial = options.engine == "local" and options.workers == 1
+    return functools.partial(runner.run_task, quiet=quiet or not serial)
+
+
+def interrupted(prog: str, exc: runner.Interrupted) -> int:
+    """Ctrl-C: what was kept and the command that goes on from there."""
+    kept = f"kept in {exc.store.folder}" if exc.store is not None else "not kept (no --out)"
+    print(f"\n{prog}: {exc}; the finished tasks are {kept}. Resume with:\n  {runner.resume_hint(sys.argv[1:])}",
+          file=sys.stderr)
+    return 130
 
 
 def plan_runs(only: str | None, strategies: bool) -> list[tuple[str, str | None]]:
@@ -141,26 +188,39 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 <= a.seed < 2 ** 31:
         raise SystemExit("gcs campaign: --seed must be in [0, 2^31)")
     runs = plan_runs(a.only, a.strategies)
-    warm_up()  # planner kernels compiled (or loaded) before flying, never inside a tick
+    options = engine_options(a, "gcs campaign")
     out = Path(a.out)
-    rows = []
+    specs, profile_of = [], {}
     for profile, strategy in runs:
         n = a.throws if a.throws is not None else PROFILES.get(profile, 100)
-        label = profile + (f" ({strategy})" if strategy else "")
-        print(f"== {label}: {n} throws, seed {a.seed}", flush=True)
+        name = profile + (f"-{strategy}" if strategy else "")
+        settings = tuple(a.settings) + ((f"mission.strategy={strategy}",) if strategy else ())
         try:
-            s = run_one(profile, strategy, n, a.seed, a.quiet, tuple(a.settings))
+            config_with_settings(load_sitl_config(profile_path(profile)), settings)  # a bad --set before any flight
         except ConfigError as exc:
             print(f"gcs campaign: {profile}: {exc}", file=sys.stderr)
             return 2
-        name = profile + (f"-{strategy}" if strategy else "")
-        write_json(out / f"{name}.json", s)
-        rows.append(row(s))
-        r = rows[-1]
-        print(f"   {r['hits_among_attempted']}/{r['attempted']} hits among attempted, "
-              f"{r['truth_feasible']} truth feasible ({r['truth_feasible_not_attempted']} of them not attempted), "
-              f"{r['feasible_at_detection']} feasible at detection, {r['detected']}/{r['throws']} detected, "
-              f"{r['wall_time_s']:.0f} s", flush=True)
+        specs.append(runner.RunSpec(name, str(profile_path(profile)), n, a.seed, settings))
+        profile_of[name] = profile
+        print(f"== {name}: {n} throws, seed {a.seed}", flush=True)
+    bar = runner.Progress(sum(r.throws for r in specs), len(runner.plan_tasks(specs, a.chunk)))
+
+    def finished(run: runner.RunSpec, s: dict) -> None:
+        s["profile"] = profile_of[run.name]
+        write_json(out / f"{run.name}.json", s)
+        r = row(s)
+        bar.message(f"   {run.name}: {r['hits_among_attempted']}/{r['attempted']} hits among attempted, "
+                    f"{r['truth_feasible']} truth feasible ({r['truth_feasible_not_attempted']} of them not "
+                    f"attempted), {r['feasible_at_detection']} feasible at detection, {r['detected']}/{r['throws']} "
+                    f"detected, {r['wall_time_s']:.0f} s")
+
+    try:
+        merged = runner.run_campaign(specs, options, chunk_throws=a.chunk, store=runner.TaskStore(out),
+                                     resume=a.resume, progress=bar, on_run=finished,
+                                     fn=task_fn(options, a.quiet))
+    except runner.Interrupted as exc:
+        return interrupted("gcs campaign", exc)
+    rows = [row(dict(merged[r.name], profile=profile_of[r.name])) for r in specs]
     write_json(out / "campaign.json", dict(seed=a.seed, settings=list(a.settings), rows=rows,
                                            targets=dict(hits_among_attempted=HIT_TARGET, default_hit_target=0.99,
                                                         detection_tick_p99_ms=DETECTION_TICK_TARGET_MS)))

@@ -8,6 +8,7 @@ COMMANDS = {
     "fly": ("gcs.cli.fly", "fly a real vehicle in a mocap arena"),
     "sitl": ("gcs.cli.sitl", "fly N throws against the built-in simulator"),
     "campaign": ("gcs.cli.campaign", "lockstep sitl over every named profile in configs/, one table"),
+    "sweep": ("gcs.cli.sweep", "grid or random search over design parameters, tuning and reporting seeds apart"),
     "plot": ("gcs.cli.plot", "plot a flight log: planned vs flown path and the ball"),
     "export": ("gcs.cli.export", "a flight log as an MCAP recording, for Foxglove"),
     "bench": ("gcs.cli.bench", "planner and estimator benchmarks"),

@@ -62,6 +62,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "reaches the simulated vehicle that much later: measured (this machine's wall time, "
                         "not reproducible) or FILE, a recorded latency distribution (a JSON list of seconds, "
                         "sampled with the seed); default off")
+    from gcs.cli.campaign import add_engine_arguments
+    add_engine_arguments(p)  # with --lockstep: the runner's tasks (gcs.harness.runner)
+    p.add_argument("--out", default="runs/sitl-tasks",
+                   help="with --chunk, --engine ray or --resume: folder of the finished tasks (default runs/sitl-tasks)")
     add_live_arguments(p)
 
 
@@ -88,6 +92,32 @@ def _check_args(a: argparse.Namespace) -> None:
     if a.charge_compute != "off" and (not a.lockstep or a.faults):
         raise SystemExit("gcs sitl: --charge-compute needs --lockstep (and no --faults): it charges the virtual "
                          "clock")
+    if _on_runner(a):
+        if not a.lockstep:
+            raise SystemExit("gcs sitl: --chunk, --engine ray and --resume need --lockstep")
+        if a.log or a.plot or a.live or a.mcap or a.charge_compute != "off":
+            raise SystemExit("gcs sitl: --log, --plot, --live, --mcap and --charge-compute fly one flight in this "
+                             "process: leave out --chunk, --engine ray and --resume")
+
+
+def _on_runner(a: argparse.Namespace) -> bool:
+    """Fly as the runner's tasks (else one flight in this process, as without these flags)."""
+    return a.engine == "ray" or a.chunk is not None or a.resume
+
+
+def _run_tasks(a: argparse.Namespace, config_path: str | None, seed: int) -> dict | None:
+    """The run as tasks of gcs.harness.runner; its merged summary (None: interrupted, said so)."""
+    from gcs.cli.campaign import engine_options, interrupted, task_fn
+    from gcs.harness import runner
+    options = engine_options(a, "gcs sitl")
+    spec = runner.RunSpec(Path(config_path or DEFAULT_CONFIG_PATH).stem, str(config_path or DEFAULT_CONFIG_PATH),
+                          a.throws, seed, tuple(a.settings), a.faults or None, a.timeout)
+    try:
+        return runner.run_campaign([spec], options, chunk_throws=a.chunk, store=runner.TaskStore(a.out),
+                                   resume=a.resume, progress=True, fn=task_fn(options, a.quiet))[spec.name]
+    except runner.Interrupted as exc:
+        interrupted("gcs sitl", exc)
+        return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,7 +162,14 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     show: Callable[[dict], None] = _print_summary
     try:
-        if profile is not None:
+        if _on_runner(a):
+            summary = _run_tasks(a, config_path, seed)
+            if summary is None:
+                return 130
+            if profile is not None:
+                from gcs.cli.fault_campaign import print_summary
+                show = print_summary
+        elif profile is not None:
             from gcs.cli.fault_campaign import print_summary
             from gcs.harness.faults import run_fault_campaign
             show = print_summary
