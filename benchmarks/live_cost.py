@@ -13,9 +13,9 @@ load falls on all of them alike:
   latency (kernel arrival stamp of the frame to the return of the command's sendto) p50/p99 [ms]
   and the controller's replan p50/p99, each the mean over the rounds of a flight's own figure,
   and the records the live view dropped.
-* lockstep: one process on a virtual clock, as fast as the CPU allows: there the publisher's
-  thread has work at every tick and competes with it for the interpreter lock, the worst case for
-  the tick; per mode the tick's wall time p50/p99 [ms] (``LockstepFlight.last_tick``).
+* lockstep: one process on a virtual clock, as fast as the CPU allows: there the live view's
+  process has work at every tick and competes with the flight for the machine's cores, the worst
+  case for the tick; per mode the tick's wall time p50/p99 [ms] (``LockstepFlight.last_tick``).
 
 The records the loop writes are decimated by ``FlightLoop(log_every=...)``, 1 (every tick) in
 ``gcs fly`` and ``gcs sitl``: the live view gets every tick (200 Hz by default).
@@ -91,7 +91,7 @@ class Sinks:
         return self.live.wrap(flight_log) if self.live is not None else flight_log
 
     def dropped(self) -> int:
-        return self.live.publisher.dropped if self.live is not None else 0
+        return self.live.records.dropped if self.live is not None else 0
 
     def finish(self) -> None:
         if self.viewer is not None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import dataclasses
 import errno
 import io
 import json
@@ -17,7 +18,6 @@ import socket
 import struct
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -30,7 +30,7 @@ pytest.importorskip("google.protobuf")
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
 
 from gcs.config import load_config  # noqa: E402
-from gcs.live.publisher import RecordPublisher  # noqa: E402
+from gcs.live.outputs import RecordSocket  # noqa: E402
 from gcs.live.tee import TeeSink  # noqa: E402
 from gcs.live.views import FlightViewer, SceneSettings, tilt_quaternion  # noqa: E402
 
@@ -296,66 +296,70 @@ class FullDisk(io.RawIOBase):
         return self.pos
 
 
-def test_a_full_disk_stops_the_recording_once_and_the_flight_goes_on(recorded, tmp_path, monkeypatch, caplog):
-    from gcs.cli.sitl import write_json
-    from gcs.harness.lockstep import run_lockstep
-    from gcs.live.outputs import LiveOutputs
-    from sim_bridge.config import load_sitl_config
-
-    monkeypatch.chdir(tmp_path)
-    cfg = load_sitl_config(None)
+def test_a_full_disk_mid_recording_is_reported_once_and_the_records_go_on(recorded, caplog):
+    from gcs.live.publishing import Publisher
     disk = FullDisk(room=64 * 1024)
-    live = LiveOutputs.open(cfg, None, disk)
-    log = tmp_path / "f.jsonl"
+    pub = Publisher(SceneSettings.from_config(load_config(None)), mcap=disk)
     with caplog.at_level(logging.WARNING):
-        summary = run_lockstep(cfg, 1, 1, 45.0, str(log), True, wrap_log=live.wrap)
-    write_json(tmp_path / "s.json", summary)  # as gcs sitl --json writes it
-    errors = [r for r in caplog.records if r.levelno >= logging.WARNING and r.name.startswith(("gcs.live", "foxglove"))]
+        for r in recorded["records"]:
+            pub.handle(r)  # never raises: the recording stops, the records keep coming
+        pub.close(len(recorded["records"]), 0)
+    errors = [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert len(errors) == 1 and "No space left on device" in errors[0].getMessage(), [r.getMessage() for r in errors]
     assert "recording stopped" in errors[0].getMessage() and disk.refused == 1
-    assert live.recording.stopped_at_s is not None and live.publisher.failure is None
-    assert live.publisher.handled == live.publisher.written == len(log.read_text().splitlines())
-    assert per_throw(json.loads((tmp_path / "s.json").read_text())) == per_throw(recorded["summary"])  # unchanged
+    assert pub.handled == len(recorded["records"]) and recorded["records"][0]["t_s"] < pub.recording.stopped_at_s
     assert disk.pos <= disk.room and disk.data[:8] == b"\x89MCAP0\r\n"
 
 
-def test_the_publisher_drops_and_counts_rather_than_blocks():
-    entered, release = threading.Event(), threading.Event()
-    handled = []
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (every write: ENOSPC)")
+def test_a_flight_recording_to_a_full_disk_says_so_once_and_flies_on(recorded, tmp_path):
+    r = gcs("sitl", "--lockstep", "--throws", "1", "--seed", "1", "--quiet", "--mcap", "/dev/full", "--json", "s.json",
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stderr.count("No space left on device") == 1 and "recording stopped" in r.stderr, r.stderr[-2000:]
+    assert "MCAP /dev/full stopped at" in r.stdout
+    assert per_throw(json.loads((tmp_path / "s.json").read_text())) == per_throw(recorded["summary"])
 
-    def slow(record):
-        entered.set()
-        release.wait(10)
-        handled.append(record["n"])
 
-    p = RecordPublisher(slow, capacity=4)
-    p.write({"n": 0})
-    assert entered.wait(5)  # the worker holds record 0
+def test_the_record_socket_drops_and_counts_rather_than_blocks():
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    q = RecordSocket(ours, send_buffer_bytes=64 * 1024)
+    record = {"t_s": 1.0, "plan": {"path": [[0.1, 0.2, 0.3]] * 20}}
     t0 = time.perf_counter()
-    for n in range(1, 10):
-        p.write({"n": n})
-    assert time.perf_counter() - t0 < 0.05  # nine writes against a full queue, none waited
-    assert p.dropped == 5 and p.written == 10
-    release.set()
-    p.close()
-    assert handled == [0, 1, 2, 3, 4] and p.handled == 5
+    for _ in range(2000):  # nobody reads: the buffer fills
+        q.write(record)
+    assert time.perf_counter() - t0 < 2.0  # no send waited for the reader
+    theirs.setblocking(False)
+    got = []
+    while True:
+        try:
+            got.append(json.loads(theirs.recv(1 << 20)))
+        except BlockingIOError:
+            break
+    assert q.written == 2000 and 0 < q.dropped < 2000 and len(got) == 2000 - q.dropped
+    assert all(g == record for g in got)
+    theirs.close()
+    q.write(record)  # the reader is gone: dropped, said once
+    q.write(record)
+    assert q.lost is not None and q.dropped == 2000 - len(got) + 2
+    ours.close()
 
 
-def test_a_failing_view_is_reported_once_and_the_writes_go_on(caplog):
-    def broken(record):
-        raise KeyError("t_s")
-
-    p = RecordPublisher(broken)
+def test_the_worker_reports_a_failing_view_once_and_reads_on(capsys, caplog):
+    from gcs.live import worker
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    settings = json.dumps(dataclasses.asdict(SceneSettings.from_config(load_config(None))))
+    for rec in ({"t_s": "not a time"}, {"t_s": 1.0}, {"t_s": 2.0}):
+        ours.send(json.dumps(rec).encode())
+    ours.send(json.dumps({worker.STOP_KEY: {"written": 3, "dropped": 0}}).encode())
     with caplog.at_level(logging.ERROR):
-        p.write({})
-        deadline = time.monotonic() + 5
-        while p.failure is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        for _ in range(3):
-            p.write({})
-        p.close()
-    assert isinstance(p.failure, KeyError) and p.dropped == 3 and p.handled == 0
-    assert len([r for r in caplog.records if r.levelno >= logging.ERROR]) == 1 and caplog.records[0].exc_info
+        assert worker.main(["--fd", str(theirs.detach()), "--settings", settings]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert lines[0] == {"ready": True, "url": None}
+    assert lines[-1]["done"] and lines[-1]["handled"] == 0 and "ValueError" in lines[-1]["failure"]
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1 and errors[0].exc_info
+    ours.close()
 
 
 def test_the_tee_writes_every_sink_and_closes_all():
@@ -415,3 +419,19 @@ def test_the_view_fits_the_balls_velocity_and_predicts_its_path():
     after = viewer.view(dict(t_s=0.1, mode="recover", reason="throw ended", p=[0.0, 0.0, 1.5]))
     assert after.ball is None and after.balls_ended == (7,) and after.plan_ended
     assert [x.text for x in after.log_lines] == ["mode recover: throw ended"]
+
+
+def test_the_shipped_foxglove_layout_names_the_published_channels():
+    from gcs.live.channels import SERIES_FIELDS, TOPICS
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove_layout.json").read_text())
+    panels = layout["configById"]
+    paths = [p["value"] for c in panels.values() for p in c.get("paths", ())]
+    assert paths and all(p.startswith("/series.") and p.split(".", 1)[1] in SERIES_FIELDS for p in paths)
+    scene = next(c for k, c in panels.items() if k.startswith("3D!"))
+    assert set(scene["topics"]) == {t for t, s in TOPICS.items() if s in ("foxglove.SceneUpdate",
+                                                                          "foxglove.PoseInFrame")}
+    assert next(c for k, c in panels.items() if k.startswith("RosOut!"))["topicToRender"] == "/log"
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+    assert sorted(leaves(layout["layout"])) == sorted(panels)  # every panel placed, none missing

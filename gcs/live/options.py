@@ -10,6 +10,7 @@ use, the file not writable, foxglove-sdk missing) ends the command with one sent
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from typing import Any
 
@@ -48,13 +49,10 @@ def open_live(cfg: Any, args: argparse.Namespace, prog: str) -> Any:
     said on stdout; SystemExit(2) with the reason on stderr when they cannot be."""
     if args.live is None and args.mcap is None:
         return NO_LIVE
-    try:
-        from gcs.live.outputs import LiveOutputs
-    except ModuleNotFoundError as exc:
-        if exc.name != "foxglove" and not (exc.name or "").startswith("foxglove."):
-            raise
+    if importlib.util.find_spec("foxglove") is None:  # the live view's process would fail on its import
         print(f"{prog}: --live and --mcap need foxglove-sdk: pip install -e '.[live]'", file=sys.stderr)
-        raise SystemExit(2) from None
+        raise SystemExit(2)
+    from gcs.live.outputs import LiveOutputs
     try:
         live = LiveOutputs.open(cfg, args.live, args.mcap)
     except LiveSetupError as exc:

@@ -1,115 +1,179 @@
 """The live view and the recording of one flight, as one flight-log sink (see :mod:`gcs.live.options`).
 
-:class:`LiveOutputs` holds one Foxglove context with its sinks (the WebSocket server, the MCAP
-recording, or both), the channels on it, and the :class:`~gcs.live.publisher.RecordPublisher`
-whose worker thread turns records into messages. It is itself a sink (``write`` queues,
-``close`` drains and finishes); :meth:`LiveOutputs.wrap` puts it after the JSON-lines log when
-``--log`` is asked for too. The server listens before the constructor returns.
-
-Timestamps: a message's log time is the record's ``t_s`` (the loop's clock; virtual in lockstep)
-plus an offset fixed at the first record so that it reads as wall time, as the .tlog does; the
-MCAP's ``gcs`` metadata record holds that offset (``epoch_offset_ns``) and the record counts.
+:class:`LiveOutputs` starts the live view's own process (:mod:`gcs.live.worker`: the WebSocket
+server, the MCAP recording, the views and their messages) and returns once it says the server
+listens and the file is open. The loop's side is :class:`RecordSocket`: ``write`` turns the
+record into JSON (as the flight log does) and sends it on a non-blocking ``SOCK_SEQPACKET``
+socket whose send buffer is the bounded queue: a full buffer drops the record and counts it,
+nothing ever waits. The work per record happens in the other process, so it takes no time and no
+interpreter lock from the tick; ``close`` sends the stop message and waits for the process to
+publish what is queued and finish the recording. :meth:`LiveOutputs.wrap` puts the sink after the
+JSON-lines log when ``--log`` is asked for too.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import logging
 import os
+import select
+import socket
+import subprocess
+import sys
 import time
-from typing import Any, BinaryIO, Mapping
+from typing import Any, Mapping
 
-import foxglove
-
-from gcs.live.channels import FlightChannels
-from gcs.live.publisher import DEFAULT_CAPACITY, RecordPublisher
-from gcs.live.recording import McapRecording
-from gcs.live.server import parse_address, start_live_server, ws_url
+from gcs.live.errors import LiveSetupError
 from gcs.live.tee import RecordSink, TeeSink
-from gcs.live.views import FlightViewer, SceneSettings
+from gcs.live.views import SceneSettings
+from gcs.live.worker import MAX_RECORD_BYTES, STOP_KEY
+from gcs.log import to_jsonable
+
+_log = logging.getLogger(__name__)
+
+SEND_BUFFER_BYTES = 4 * 1024 * 1024
+"""The queue's size: the socket's send buffer (the kernel caps it at net.core.wmem_max) [bytes]."""
+START_TIMEOUT_S = 60.0
+STOP_TIMEOUT_S = 60.0
 
 
-def log_time_ns(t_s: float, epoch_offset_ns: int) -> int:
-    """A record's flight time [s] as a message's log time [ns]."""
-    return round(t_s * 1e9) + epoch_offset_ns
+class RecordSocket:
+    """Records out as JSON datagrams on a non-blocking socket: a full buffer drops, never blocks."""
+
+    def __init__(self, sock: socket.socket, send_buffer_bytes: int = SEND_BUFFER_BYTES) -> None:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, send_buffer_bytes)
+        sock.setblocking(False)
+        self.sock = sock
+        self.buffer_bytes = sock.getsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF)
+        self.written = 0
+        self.dropped = 0
+        """Records not sent: the buffer was full, the record too large, or the other side gone."""
+        self.lost: OSError | None = None
+        """Why the other side is gone (None while it reads)."""
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        """Send one record (the tick's thread): JSON, then a send that fails rather than waits."""
+        self.written += 1
+        if self.lost is not None:
+            self.dropped += 1
+            return
+        data = json.dumps(record, default=to_jsonable, separators=(",", ":")).encode()
+        if len(data) > MAX_RECORD_BYTES:
+            self.dropped += 1
+            return
+        try:
+            self.sock.send(data)
+        except BlockingIOError:
+            self.dropped += 1
+        except OSError as exc:  # the live view's process ended: said once, its records dropped from now on
+            self.lost = exc
+            self.dropped += 1
+            _log.error("the live view's process is gone (%s): its records are dropped, the flight goes on", exc)
+
+    def send_stop(self, timeout_s: float) -> None:
+        """The stop message with the counts, after every record (this one may wait: the flight is over)."""
+        if self.lost is not None:
+            return
+        self.sock.settimeout(timeout_s)
+        try:
+            self.sock.send(json.dumps({STOP_KEY: {"written": self.written, "dropped": self.dropped}}).encode())
+        except OSError as exc:
+            self.lost = exc
 
 
 class LiveOutputs:
-    """The live view and/or the recording of one flight, fed from the loop's records."""
+    """The live view and/or the recording of one flight, in a process of their own."""
 
-    def __init__(self, settings: SceneSettings, live_address: str | None,
-                 mcap: str | os.PathLike[str] | BinaryIO | None, capacity: int = DEFAULT_CAPACITY,
-                 epoch_offset_ns: int | None = None) -> None:
-        """``epoch_offset_ns`` None: fixed at the first record (wall time)."""
-        self.context = foxglove.Context()
-        self.server: foxglove.WebSocketServer | None = None
-        self.url: str | None = None
+    def __init__(self, settings: SceneSettings, live_address: str | None, mcap: str | os.PathLike[str] | None,
+                 start_timeout_s: float = START_TIMEOUT_S) -> None:
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        cmd = [sys.executable, "-m", "gcs.live.worker", "--fd", str(theirs.fileno()),
+               "--settings", json.dumps(dataclasses.asdict(settings))]
         if live_address is not None:
-            host, port = parse_address(live_address)
-            self.server = start_live_server(self.context, host, port)
-            self.url = ws_url(self.server, host)
-        try:
-            self.recording = McapRecording(mcap, self.context) if mcap is not None else None
-        except Exception:
-            self._stop_server()
-            raise
-        self.channels = FlightChannels(self.context, settings)
-        self.viewer = FlightViewer(settings)
-        self.epoch_offset_ns = epoch_offset_ns
-        self._last_t_s = float("nan")
+            cmd += ["--live", live_address]
+        if mcap is not None:
+            cmd += ["--mcap", os.fspath(mcap)]
+        self.mcap = None if mcap is None else os.fspath(mcap)
+        self.proc = subprocess.Popen(cmd, pass_fds=(theirs.fileno(),), stdout=subprocess.PIPE)  # stderr: ours
+        theirs.close()
+        self.done: dict | None = None
         self._closed = False
-        self.publisher = RecordPublisher(self._handle, capacity)
-        self.write = self.publisher.write
-        """Queue one record (the tick's thread): :meth:`RecordPublisher.write`."""
+        try:
+            ready = self._read_message(start_timeout_s)
+        except LiveSetupError:
+            self._end_process()
+            ours.close()
+            raise
+        if "error" in ready:
+            self._end_process()
+            ours.close()
+            raise LiveSetupError(ready["error"])
+        self.url: str | None = ready["url"]
+        self.records = RecordSocket(ours)
+        self.write = self.records.write
+        """Send one record (the tick's thread): :meth:`RecordSocket.write`."""
 
     @classmethod
-    def open(cls, cfg: Any, live_address: str | None, mcap: str | os.PathLike[str] | BinaryIO | None,
-             capacity: int = DEFAULT_CAPACITY) -> "LiveOutputs":
-        """For a ``gcs.config.Config``. Raises LiveServerError / RecordingError with a sentence."""
-        return cls(SceneSettings.from_config(cfg), live_address, mcap, capacity)
+    def open(cls, cfg: Any, live_address: str | None, mcap: str | os.PathLike[str] | None) -> "LiveOutputs":
+        """For a ``gcs.config.Config``. Raises LiveSetupError with a sentence (port in use, file not made)."""
+        return cls(SceneSettings.from_config(cfg), live_address, mcap)
 
     def wrap(self, flight_log: RecordSink | None) -> RecordSink:
         """The sink for ``FlightLoop(flight_log=...)``: the JSON log (if any) first, then this."""
         return self if flight_log is None else TeeSink(flight_log, self)
 
-    def _handle(self, record: Mapping[str, Any]) -> None:
-        """Worker thread: one record to messages on every sink."""
-        view = self.viewer.view(record)
-        if self.epoch_offset_ns is None:
-            self.epoch_offset_ns = time.time_ns() - round(view.t_s * 1e9)
-        self.channels.publish(view, log_time_ns(view.t_s, self.epoch_offset_ns))
-        self._last_t_s = view.t_s
-        if self.recording is not None:
-            self.recording.check(view.t_s)
-
     def close(self) -> None:
-        """After the flight: publish what is queued, finish the recording, stop the server."""
+        """After the flight: the process publishes what is queued, finishes the recording, stops the server."""
         if self._closed:
             return
         self._closed = True
-        p = self.publisher
-        p.close()
+        self.records.send_stop(STOP_TIMEOUT_S)
         try:
-            if self.recording is not None:
-                self.recording.write_metadata("gcs", {
-                    "epoch_offset_ns": str(self.epoch_offset_ns or 0), "records_written": str(p.written),
-                    "records_handled": str(p.handled), "records_dropped": str(p.dropped)})
-                self.recording.close(self._last_t_s)
+            self.done = self._read_message(STOP_TIMEOUT_S)
+        except LiveSetupError as exc:
+            _log.error("%s", exc)
         finally:
-            self.channels.close()
-            self._stop_server()
+            self.records.sock.close()
+            self._end_process()
 
-    def _stop_server(self) -> None:
-        if self.server is not None:
-            self.server.stop()
-            self.server = None
+    def _read_message(self, timeout_s: float) -> dict:
+        """The worker's next line (JSON), or LiveSetupError when it ends or says nothing in time."""
+        assert self.proc.stdout is not None
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self.proc.stdout], [], [], left)[0]:
+                raise LiveSetupError(f"the live view's process said nothing within {timeout_s:.0f} s")
+            line = self.proc.stdout.readline()
+            if not line:
+                raise LiveSetupError(f"the live view's process ended (exit code {self.proc.wait()})")
+            try:
+                return json.loads(line)
+            except ValueError:  # a stray line (a library's print): not ours
+                sys.stdout.write(line.decode(errors="replace"))
+
+    def _end_process(self) -> None:
+        try:
+            self.proc.wait(STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            _log.error("the live view's process did not end; killing it")
+            self.proc.kill()
+            self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
 
     def report(self, prog: str) -> None:
-        """One line on stdout after the flight: what was published, dropped, recorded."""
-        p = self.publisher
-        parts = [f"{p.handled} of {p.written} records published, {p.dropped} dropped (queue of {p.capacity})"]
-        if p.failure is not None:
-            parts.append(f"stopped on an error: {p.failure}")
-        if self.recording is not None:
-            r = self.recording
-            parts.append(f"MCAP {r.name} " + (f"stopped at {r.stopped_at_s:.2f} s: {r.failure}"
-                                              if r.failure is not None else "written"))
+        """One line on stdout after the flight: what was sent, dropped, published, recorded."""
+        r, d = self.records, self.done or {}
+        parts = [f"{d.get('handled', 0)} of {r.written} records published, {r.dropped} dropped "
+                 f"(a {r.buffer_bytes // 1024} kB queue)"]
+        if d.get("failure"):
+            parts.append(f"stopped on an error: {d['failure']}")
+        if self.mcap is not None:
+            if d.get("recording_failure"):
+                parts.append(f"MCAP {self.mcap} stopped at {d['recording_stopped_at_s']:.2f} s: "
+                             f"{d['recording_failure']}")
+            else:
+                parts.append(f"MCAP {self.mcap} written")
         print(f"{prog}: live view: " + "; ".join(parts), flush=True)
