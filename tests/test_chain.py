@@ -357,3 +357,84 @@ def test_the_junction_check_is_the_exact_maximum_of_the_sampled_violation():
         assert exact <= max(sampled, 0.0) + 1e-3
         seen += sampled > 0.0
     assert seen >= 3
+
+
+# --------------------------------------------------------------------------- the choice and how it degrades
+
+from gcs.mission.chain_choice import BallWindow, choose_chain  # noqa: E402
+
+
+def ballistic(ball_id, p_release, v_release, t_release, floor=0.5, step=0.02, committed_at=None):
+    """A drag-free ball's candidate times [s] and positions from its release until below ``floor``."""
+    t = np.arange(0.0, 3.0, step)
+    p = np.asarray(p_release) + np.outer(t, v_release) + np.outer(0.5 * t * t, [0.0, 0.0, -9.81])
+    live = p[:, 2] >= floor
+    times, pos = t[live] + t_release, p[live]
+    if committed_at is not None:
+        committed_at = float(times[np.argmin(np.abs(times - committed_at))])
+    return BallWindow(ball_id, times, pos, committed_at)
+
+
+def toward(aim, p_release, flight_s):
+    """Release velocity [m/s] that reaches ``aim`` after ``flight_s`` (no drag)."""
+    return (np.asarray(aim) - np.asarray(p_release)) / flight_s + np.array([0.0, 0.0, 0.5 * 9.81 * flight_s])
+
+
+def test_a_pair_thrown_0_8_s_apart_is_caught_together_in_time_order():
+    a = ballistic("a", (3.5, 0.0, 1.8), toward((0.3, 0.2, 1.7), (3.5, 0.0, 1.8), 0.9), 0.0)
+    b = ballistic("b", (-3.5, 1.0, 1.8), toward((-0.3, 0.2, 1.6), (-3.5, 1.0, 1.8), 0.9), 0.8)
+    choice = choose_chain(0.3, HOVER, Z, Z, [b, a], LIM, VOL)
+    assert choice.ok and choice.order == ("a", "b") and not choice.dropped, choice.reason
+    assert choice.times_s[0] < choice.times_s[1]
+    for ball, t in zip((a, b), choice.times_s):
+        i = int(np.argmin(np.abs(ball.times_s - t)))
+        np.testing.assert_allclose(choice.plan.sample(t - 0.3)[0], ball.positions_m[i], atol=1e-7)
+    assert choice.reason.startswith("chain of 2 (a, b): ok")
+
+
+def test_a_ball_being_intercepted_is_kept_and_the_newcomer_dropped_with_the_reason():
+    a = ballistic("a", (3.5, 0.0, 1.8), toward((0.3, 0.0, 1.7), (3.5, 0.0, 1.8), 0.9), 0.0, committed_at=0.9)
+    far = ballistic("c", (-3.5, -3.0, 1.8), toward((-2.6, -2.6, 1.5), (-3.5, -3.0, 1.8), 0.6), 0.5)
+    choice = choose_chain(0.3, HOVER, Z, Z, [a, far], LIM, VOL)
+    assert choice.ok and choice.order == ("a",)
+    assert choice.times_s == (a.committed_t_s,)
+    assert choice.reason_for("c").startswith("no chain with a, c flies: interception 2 of 2 (ball c)")
+
+
+def test_a_ball_being_intercepted_is_dropped_only_when_no_chain_with_it_flies():
+    lost = ballistic("a", (3.5, 3.0, 3.0), toward((2.9, 2.9, 3.9), (3.5, 3.0, 3.0), 0.4), 0.0, committed_at=0.5)
+    b = ballistic("b", (-3.5, 1.0, 1.8), toward((-0.3, 0.2, 1.6), (-3.5, 1.0, 1.8), 0.9), 0.5)
+    choice = choose_chain(0.3, HOVER, Z, Z, [lost, b], LIM, VOL)
+    assert choice.ok and choice.order == ("b",)
+    assert choice.reason_for("a").startswith("being intercepted, no chain with")
+    assert "dropped a although being intercepted" in choice.reason
+
+
+def test_keeping_the_ball_being_intercepted_comes_before_catching_more():
+    """a is being intercepted; b and c could be caught together, but not with a: a alone is chosen."""
+    def still(ball_id, where, t, committed=False):
+        return BallWindow(ball_id, np.array([t]), np.array([where]), t if committed else None)
+
+    a = still("a", (-1.4, 0.0, 1.5), 0.9, committed=True)
+    b = still("b", (1.4, 0.0, 1.5), 1.2)
+    c = still("c", (1.5, 0.3, 1.6), 1.5)
+    assert choose_chain(0.0, HOVER, Z, Z, [b, c], LIM, VOL).order == ("b", "c")  # b and c fly together
+    choice = choose_chain(0.0, HOVER, Z, Z, [a, b, c], LIM, VOL)
+    assert choice.order == ("a",), choice.subsets
+    assert {bid for bid, _ in choice.dropped} == {"b", "c"}
+    assert all("no chain with a," in why for _, why in choice.dropped)
+
+
+def test_one_ball_is_the_single_ball_plan_and_no_ball_is_said():
+    a = ballistic("a", (3.5, 0.0, 1.8), toward((0.3, 0.2, 1.7), (3.5, 0.0, 1.8), 0.9), 0.0)
+    choice = choose_chain(0.3, HOVER, Z, Z, [a], LIM, VOL)
+    (t,) = choice.times_s
+    i = int(np.argmin(np.abs(a.times_s - t)))
+    single = plan_interception_with_stop(HOVER, Z, Z, a.positions_m[i], t - 0.3, LIM, VOL)
+    assert choice.ok and choice.plan.legs[0].plan.axes == single.axes
+    gone = ballistic("x", (3.5, 3.0, 3.0), toward((2.9, 2.9, 3.9), (3.5, 3.0, 3.0), 0.4), 0.0)
+    none = choose_chain(0.3, HOVER, Z, Z, [gone], LIM, VOL)
+    assert not none.ok and none.plan is None and none.reason == "no ball can be caught"
+    assert none.reason_for("x")
+    with pytest.raises(ValueError, match="unique"):
+        choose_chain(0.3, HOVER, Z, Z, [a, a], LIM, VOL)
