@@ -204,6 +204,8 @@ sim:
     untracked_below_m: 0.1  # untracked: the ball is lost once its centre falls below this height; m; range [0.0, 10.0]
     first_throw_after_takeoff_s: -1.0  # < 0: the first throw waits, like the others, until the vehicle hovers; >= 0: the first throw starts (the ball taken in the hand, hold_s before release) this long after the vehicle first rises above 0.2 m, whether it hovers yet or not (throws during take-off and settling); s; range [-1.0, 600.0]
     hand_marker: False  # a marker on the thrower's hand, streamed unlabeled: it follows the hand before release (the wobble and wind-up of before_release: hand, else it waits at the release point), then decelerates from the release velocity within about 0.1 s and stays near the release point
+    burst: 1  # balls per throw: the first is the throw a burst of 1 makes, each other one is drawn like a throw (its own release point, aim, flight time and drag) and released burst_gap_s after the one before; every ball has its own result, hit or miss from true states (as a marker or, with sim.mocap.ball_as: rigid_body, the bodies ball, ball2, ball3, ...); range [1, 8]
+    burst_gap_s: [0.8, 0.8]  # time between the releases of a burst's balls (drawn uniformly in the range); s; range [0.05, 10.0]
   link:
     gcs_address: "127.0.0.1:14540"  # where the vehicle sends (a GCS listens with udpin)
     system_id: 1  # vehicle system id; range [1, 255]

@@ -151,8 +151,18 @@ class SimThrowerConfig:
                    "wobble and wind-up of before_release: hand, else it waits at the release point), then "
                    "decelerates from the release velocity within about 0.1 s and stays near the release point")
 
+    burst: int = setting(1, "", 1, 8,
+                         doc="balls per throw: the first is the throw a burst of 1 makes, each other one is "
+                             "drawn like a throw (its own release point, aim, flight time and drag) and released "
+                             "burst_gap_s after the one before; every ball has its own result, hit or miss from "
+                             "true states (as a marker or, with sim.mocap.ball_as: rigid_body, the bodies ball, "
+                             "ball2, ball3, ...)")
+    burst_gap_s: tuple[float, float] = setting((0.8, 0.8), "s", 0.05, 10.0,
+                                               doc="time between the releases of a burst's balls (drawn "
+                                                   "uniformly in the range)")
+
     def validate(self, path: str) -> None:
-        _check_range(self, path, "distance_m", "flight_time_s", "release_height_m", "drag_per_m")
+        _check_range(self, path, "distance_m", "flight_time_s", "release_height_m", "drag_per_m", "burst_gap_s")
         if self.before_release == "hand" and self.windup_s > self.hold_s:
             raise ConfigError(f"{path}.windup_s (s) must not exceed hold_s={self.hold_s} with before_release: hand")
 
