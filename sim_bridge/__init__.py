@@ -1,8 +1,10 @@
 """sim_bridge: the vehicle and the arena, simulated, behind the same sockets as the real ones.
 
 - ``quad``, ``ball``, ``thrower``: pure physics, steppable with an explicit dt.
-- ``autopilot``: PX4's commander as PX4 documents it: modes, arming, offboard, failsafes, auto-disarm (pure);
+- ``autopilot``: PX4's commander as PX4's code has it: modes, arming, offboard, failsafes, auto-disarm (pure);
   ``px4_params``: the PX4 parameters it reports and acts on (``sim.autopilot``).
+- ``ardupilot``: ArduPilot Copter as its source has it (``sim.autopilot.kind: ardupilot``), its parameters in
+  ``ardupilot_params`` (``sim.ardupilot``) and its endpoint in ``ardupilot_link``; the same physics.
 - ``vehicle_link``: MAVLink 2 endpoint (pymavlink codec; PX4's parameter encoding in ``param_encoding``)
   over a DatagramTransport.
 - ``mocap_server``: NatNet server, with the simulator's own codec (``natnet_encoder`` out,

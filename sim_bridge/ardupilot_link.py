@@ -92,6 +92,8 @@ class ArduPilotLink(VehicleLink):
         self._interval_s: dict[int, float | None] = {m: DEFAULT_INTERVAL_S.get(m) for m in SIMULATED_MESSAGES}
         self._due_s: dict[int, float] = dict.fromkeys(SIMULATED_MESSAGES, 0.0)
         self._heartbeat_now = False
+        """A mode change was accepted: a HEARTBEAT goes out at the next telemetry tick."""
+        self._last_mode_change_ok = False
 
     # ---------------------------------------------------------------- sending
 
@@ -170,8 +172,6 @@ class ArduPilotLink(VehicleLink):
         if command in (MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MSG_ID_SET_MODE) \
                 and self._last_mode_change_ok:
             self._heartbeat_now = True
-
-    _last_mode_change_ok = False
 
     def _on_set_attitude_target(self, now_s: float, msg, addr, vehicle: QuadState) -> None:
         q = [float(x) for x in msg.q]

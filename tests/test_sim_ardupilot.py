@@ -290,6 +290,7 @@ def test_angle_boost_divides_the_throttle_by_the_cosine_of_the_tilt():
         try:
             take_off(r)
             hover = hover_throttle(r)
+            assert command(r, SET_INTERVAL, mav2.MAVLINK_MSG_ID_ATTITUDE_TARGET, 20000).result == ACCEPTED
             r.stream(0.2, rates_frd=(0.0, math.radians(30.0) / 0.2, 0.0), thrust=hover)
             r.stream(0.5, thrust=hover)  # pitched 30 deg, the hover throttle sent
             s = r.world.vehicle
@@ -297,8 +298,10 @@ def test_angle_boost_divides_the_throttle_by_the_cosine_of_the_tilt():
             vertical = s.thrust_mps2 * s.R_arena_flu[2, 2] - r.world.params.g_mps2
             expected = 0.0 if boost else r.world.params.g_mps2 * (math.cos(math.radians(30.0)) - 1.0)
             assert vertical == pytest.approx(expected, abs=0.25)
+            # ATTITUDE_TARGET: the controller's target, nothing ignored, thrust the throttle before the boost.
             tgt = r.last("ATTITUDE_TARGET")
-            assert tgt is None  # not asked for
+            assert tgt.type_mask == 0 and tgt.thrust == pytest.approx(hover, abs=1e-6)
+            assert abs(tgt.q[0] - math.cos(math.radians(15.0))) < 0.02  # 30 deg from level
         finally:
             r.close()
 
