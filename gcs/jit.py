@@ -51,17 +51,22 @@ def kernel(fn: Callable) -> Callable:
 
 
 def cache_location() -> str:
-    """Where numba keeps the compiled kernels (the entry kernels' cache folders), for messages."""
+    """Where numba keeps the compiled kernels, for messages: NUMBA_CACHE_DIR when set, else the
+    ``__pycache__`` beside the kernels' sources when numba can write there, else the user's numba
+    cache folder (numba's own rule, see :func:`kernel`; worked out from public attributes only)."""
     if _UNCACHED:
         return "no cache (no writable cache folder; set NUMBA_CACHE_DIR)"
-    paths = [p for k in _ENTRIES if (p := getattr(getattr(k, "_cache", None), "_cache_path", None))]
-    if not paths:
+    if not JIT_ENABLED:
+        return "no cache (NUMBA_DISABLE_JIT: the kernels run interpreted)"
+    if numba.config.CACHE_DIR:
+        return str(numba.config.CACHE_DIR)
+    dirs = sorted({os.path.dirname(os.path.abspath(k.py_func.__code__.co_filename)) for k in _ENTRIES})
+    if not dirs:
         return "numba's cache"
-    common = os.path.commonpath(paths)
-    if len(set(paths)) == 1:
-        return common
-    in_tree = all(os.path.basename(p) == "__pycache__" for p in paths)  # next to the sources
-    return os.path.join(common, "*", "__pycache__") if in_tree else os.path.join(common, "*")
+    if all(os.access(d, os.W_OK) for d in dirs):
+        common = os.path.commonpath(dirs)
+        return os.path.join(dirs[0], "__pycache__") if len(dirs) == 1 else os.path.join(common, "*", "__pycache__")
+    return "the user's numba cache folder ($XDG_CACHE_HOME/numba or ~/.cache/numba)"
 
 
 def entry(fn: Callable) -> Callable:
