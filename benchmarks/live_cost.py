@@ -7,12 +7,15 @@ load falls on all of them alike:
 
 * off: no flight-log sink (the loop builds no records); log: the JSON-lines flight log only;
   live: the WebSocket server with a viewer subscribed to every channel (a plain ``websockets``
-  client in its own process, discarding what it gets); mcap: the MCAP recording; live+mcap: both.
+  client in its own process, discarding what it gets); mcap: the MCAP recording; and their
+  combinations (``gcs fly`` always writes the log: its case is log+live+mcap against log).
 * real time: ``gcs sitl`` over loopback UDP against ``sim-bridge`` in its own process (the loop
   waits on the mocap socket between frames, as ``gcs fly`` does); per mode the frame-to-command
   latency (kernel arrival stamp of the frame to the return of the command's sendto) p50/p99 [ms]
   and the controller's replan p50/p99, each the mean over the rounds of a flight's own figure,
-  and the records the live view dropped.
+  the records the live view dropped, and what the loop's side of the live view costs the tick
+  itself: the wall time of each record's ``write`` (JSON and the non-blocking send, after the
+  command is out), p50/p99 [us].
 * lockstep: one process on a virtual clock, as fast as the CPU allows: there the live view's
   process has work at every tick and competes with the flight for the machine's cores, the worst
   case for the tick; per mode the tick's wall time p50/p99 [ms] (``LockstepFlight.last_tick``).
@@ -41,11 +44,13 @@ from gcs.log import FlightLogWriter
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 
-MODES = ("off", "log", "live", "mcap", "live+mcap")
+MODES = ("off", "log", "live", "mcap", "live+mcap", "log+live+mcap")
 
 VIEWER = textwrap.dedent("""
-    import asyncio, json, sys
+    import asyncio, json, os, sys
     import websockets
+
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # a viewer, not part of the flight
 
     async def main(url):
         async with websockets.connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
@@ -58,6 +63,7 @@ VIEWER = textwrap.dedent("""
                         subs = [{"id": c["id"], "channelId": c["id"]} for c in m["channels"]]
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                         subscribed = True
+                        print("subscribed", flush=True)
 
     try:
         asyncio.run(main(sys.argv[1]))
@@ -70,25 +76,36 @@ class Sinks:
     """The flight-log sink of one mode, its viewer process, and what it dropped."""
 
     def __init__(self, mode: str, cfg, folder: Path) -> None:
-        self.mode, self.cfg, self.folder = mode, cfg, folder
+        self.parts = set(mode.split("+")) - {"off"}
+        self.folder = folder
         self.live = None
         self.viewer: subprocess.Popen | None = None
-        if "live" in mode or "mcap" in mode:
+        if self.parts & {"live", "mcap"}:
             from gcs.live.outputs import LiveOutputs
-            self.live = LiveOutputs.open(cfg, "127.0.0.1:0" if "live" in mode else None,
-                                         folder / f"{mode}-{time.monotonic_ns()}.mcap" if "mcap" in mode else None)
-        if "live" in mode:
-            self.viewer = subprocess.Popen([sys.executable, "-c", VIEWER, self.live.url])
-            deadline = time.monotonic() + 20.0
-            while not self.live.channels.series.has_sinks():
-                if time.monotonic() > deadline or self.viewer.poll() is not None:
-                    raise RuntimeError("the viewer did not subscribe")
-                time.sleep(0.05)
+            mcap = folder / f"{mode}-{time.monotonic_ns()}.mcap" if "mcap" in self.parts else None
+            self.live = LiveOutputs.open(cfg, "127.0.0.1:0" if "live" in self.parts else None, mcap)
+        if "live" in self.parts:
+            self.viewer = subprocess.Popen([sys.executable, "-c", VIEWER, self.live.url], stdout=subprocess.PIPE,
+                                           text=True)
+            if self.viewer.stdout.readline().strip() != "subscribed":
+                raise RuntimeError("the viewer did not subscribe")
+            time.sleep(0.5)  # the server takes the subscription
 
     def wrap(self, flight_log):
-        if self.mode == "log":
-            return FlightLogWriter(self.folder / f"log-{time.monotonic_ns()}.jsonl")
-        return self.live.wrap(flight_log) if self.live is not None else flight_log
+        if "log" in self.parts:
+            flight_log = FlightLogWriter(self.folder / f"log-{time.monotonic_ns()}.jsonl")
+        if self.live is None:
+            return flight_log
+        send = self.live.write
+        self.write_us: list[float] = []
+
+        def timed_write(record) -> None:  # the tick's share of the live view, as the loop pays it
+            t0 = time.perf_counter()
+            send(record)
+            self.write_us.append((time.perf_counter() - t0) * 1e6)
+
+        self.live.write = timed_write
+        return self.live.wrap(flight_log)
 
     def dropped(self) -> int:
         return self.live.records.dropped if self.live is not None else 0
@@ -98,13 +115,14 @@ class Sinks:
             self.viewer.wait(10)  # it leaves when the server stops (the flight's end closed the sink)
 
 
-def realtime(mode: str, cfg, throws: int, seed: int, folder: Path) -> tuple[float, float, float, float, int]:
-    """One real-time flight: latency p50, p99, replan p50, p99 [ms] (the summary's), records dropped."""
+def realtime(mode: str, cfg, throws: int, seed: int, folder: Path) -> tuple:
+    """One real-time flight: latency p50, p99, replan p50, p99 [ms] (the summary's), records dropped,
+    the write times [us]."""
     sinks = Sinks(mode, cfg, folder)
     s = run_realtime_sitl(cfg, throws, seed, 30.0 + 15.0 * throws, None, True, wrap_log=sinks.wrap)
     sinks.finish()
     lat, rep = s["tick_latency_ms"], s["replan_ms"]
-    return lat["p50"], lat["p99"], rep["p50"], rep["p99"], sinks.dropped()
+    return lat["p50"], lat["p99"], rep["p50"], rep["p99"], sinks.dropped(), getattr(sinks, "write_us", [])
 
 
 def lockstep(mode: str, cfg, throws: int, seed: int, folder: Path) -> tuple[list[float], int]:
@@ -142,24 +160,32 @@ def main() -> None:
                 ticks, dropped = lockstep(mode, cfg, a.lockstep_throws, a.seed + r, folder)
                 ls[mode][0] += ticks
                 ls[mode][1] += dropped
-    base = "off" if "off" in a.modes else a.modes[0]
+    def base_of(mode: str) -> str:
+        """What a mode is compared with: the log alone for a mode with the log, else no sink."""
+        if "log" in mode.split("+") and mode != "log" and "log" in a.modes:
+            return "log"
+        return "off" if "off" in a.modes else a.modes[0]
+
     print(f"\nreal time, {a.rounds} x {a.throws} throws a mode: frame to command sendto [ms], replan [ms]")
-    print(f"  {'mode':10s} {'p50':>7s} {'p99':>7s} {'p99 vs ' + base:>11s} {'replan p50':>10s} {'p99':>7s} "
-          f"{'dropped':>8s}")
-    b99 = float(np.mean([f[1] for f in rt[base]]))
+    print(f"  {'mode':14s} {'p50':>7s} {'p99':>7s} {'p99 vs':>15s} {'replan p50':>10s} {'p99':>7s} {'dropped':>8s}"
+          f" {'write p50/p99 [us]':>19s}")
     for mode in a.modes:
         p50, p99, r50, r99 = (float(np.mean([f[i] for f in rt[mode]])) for i in range(4))
+        b99 = float(np.mean([f[1] for f in rt[base_of(mode)]]))
         dropped = sum(f[4] for f in rt[mode])
-        print(f"  {mode:10s} {p50:7.3f} {p99:7.3f} {100 * (p99 / b99 - 1):+10.1f}% {r50:10.3f} {r99:7.3f} "
-              f"{dropped:8d}")
+        w = [x for f in rt[mode] for x in f[5]]
+        writes = f"{pct(w)[0]:.1f}/{pct(w)[1]:.1f}" if w else "-"
+        print(f"  {mode:14s} {p50:7.3f} {p99:7.3f} {base_of(mode):>6s} {100 * (p99 / b99 - 1):+7.1f}% {r50:10.3f} "
+              f"{r99:7.3f} {dropped:8d} {writes:>19s}")
     if a.lockstep_throws:
         print(f"\nlockstep, {a.rounds} x {a.lockstep_throws} throws a mode: the loop tick's wall time [ms]")
-        print(f"  {'mode':10s} {'ticks':>7s} {'p50':>7s} {'p99':>7s} {'p99 vs ' + base:>11s} {'dropped':>8s}")
-        b99 = pct(ls[base][0])[1]
+        print(f"  {'mode':14s} {'ticks':>7s} {'p50':>7s} {'p99':>7s} {'p99 vs':>15s} {'dropped':>8s}")
         for mode in a.modes:
             ticks, dropped = ls[mode]
             p50, p99 = pct(ticks)
-            print(f"  {mode:10s} {len(ticks):7d} {p50:7.3f} {p99:7.3f} {100 * (p99 / b99 - 1):+10.1f}% {dropped:8d}")
+            b99 = pct(ls[base_of(mode)][0])[1]
+            print(f"  {mode:14s} {len(ticks):7d} {p50:7.3f} {p99:7.3f} {base_of(mode):>6s} "
+                  f"{100 * (p99 / b99 - 1):+7.1f}% {dropped:8d}")
 
 
 if __name__ == "__main__":

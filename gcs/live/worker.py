@@ -6,7 +6,8 @@ the recording is open (or ``{"error": SENTENCE}`` and exit code 2), then, after 
 ``{"done": ...}`` with what it handled. Each datagram is one record as JSON; the stop message is
 ``{STOP_KEY: {"written": N, "dropped": M}}`` (the loop's counts, for the MCAP's metadata). A view
 that raises is logged once with its traceback; the records after it are read and not handled,
-so the loop's side never fills up because of it.
+so the loop's side never fills up because of it. The process runs below the flight loop
+(:func:`run_below_the_loop`): it must never take a core from it.
 """
 
 from __future__ import annotations
@@ -14,12 +15,14 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import socket
 import sys
 
 STOP_KEY = "gcs.live.stop"
 MAX_RECORD_BYTES = 1 << 20
 """Largest record the socket carries [bytes] (a tick's record is 1-20 kB)."""
+NICENESS = 10
 
 _log = logging.getLogger("gcs.live")
 
@@ -69,9 +72,18 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def run_below_the_loop() -> None:
+    """Leave a real-time policy inherited from the flight (``chrt``) for the normal one, and be nice
+    (NICENESS): on a busy machine the loop gets the core first."""
+    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    os.nice(NICENESS)
+
+
 def say(**message) -> None:
     print(json.dumps(message), flush=True)
 
 
 if __name__ == "__main__":
+    run_below_the_loop()
     sys.exit(main())
