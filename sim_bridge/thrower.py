@@ -6,10 +6,16 @@ a random horizontal direction, at ``release_height_m``), an aim point within
 flight time and a drag coefficient k the controller cannot know. The release
 velocity is solved *with* the drag by Newton iterations on the same RK4 the
 world integrates, so the ball passes the aim point at the drawn time.
+
+Bursts (``burst`` > 1): the first ball of a burst is the throw a burst of one
+makes (the same draws from the same stream); the others, and the gaps between
+their releases, come from a stream of their own, so bursts change nothing of
+the first balls' sequence.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -34,6 +40,10 @@ class Throw:
     drag_per_m: float
     aim_error_m: float
     """Residual of the velocity solve at the aim point [m]."""
+    burst_index: int | None = None
+    """1-based burst counter (None: a throw of one ball, sim.thrower.burst 1)."""
+    ball_in_burst: int | None = None
+    """1-based place of the ball in its burst (None: not a burst)."""
 
     @property
     def aim_time_s(self) -> float:
@@ -82,11 +92,35 @@ class Thrower:
         self.hover_point_m = np.asarray(hover_point_m, dtype=float)
         self.g_mps2 = float(g_mps2)
         self.dt_s = float(dt_s)
-        self._rng = np.random.default_rng(cfg.seed if seed is None else seed)
+        base = cfg.seed if seed is None else seed
+        self._rng = np.random.default_rng(base)
+        self._burst_rng = np.random.default_rng([base, 5])  # the later balls of bursts: their own stream
         self.count = 0
+        self.bursts = 0
 
     def draw(self, release_time_s: float) -> Throw:
-        c, rng = self.cfg, self._rng
+        """The next throw (a burst's first ball when ``burst`` > 1)."""
+        return self._draw(self._rng, release_time_s)
+
+    def draw_burst(self, release_time_s: float, max_balls: int | None = None) -> list[Throw]:
+        """A burst of ``cfg.burst`` balls (at most ``max_balls``: the last burst of a run with a number of
+        throws), the first released at ``release_time_s`` [s] and each next one a gap from
+        ``burst_gap_s`` later; for ``burst`` 1, ``[draw(release_time_s)]`` unmarked."""
+        first = self.draw(release_time_s)
+        if self.cfg.burst <= 1:
+            return [first]
+        self.bursts += 1
+        balls = [dataclasses.replace(first, burst_index=self.bursts, ball_in_burst=1)]
+        t = release_time_s
+        n = self.cfg.burst if max_balls is None else max(1, min(self.cfg.burst, int(max_balls)))
+        for i in range(2, n + 1):
+            t += float(self._burst_rng.uniform(*self.cfg.burst_gap_s))
+            t = round(t / self.dt_s) * self.dt_s  # on the physics step grid, like every release
+            balls.append(dataclasses.replace(self._draw(self._burst_rng, t), burst_index=self.bursts, ball_in_burst=i))
+        return balls
+
+    def _draw(self, rng: np.random.Generator, release_time_s: float) -> Throw:
+        c = self.cfg
         self.count += 1
         heading = rng.uniform(-math.pi, math.pi)
         dist = rng.uniform(*c.distance_m)

@@ -25,6 +25,16 @@ markers beside it; delivery stalls after which the held frames come bunched
 For the harness, each ThrowResult carries the truth at a reaction point
 (TRUTH_REACTION_S after release): ball and vehicle state, from which a
 feasibility check can be run on the true path.
+
+Bursts (``sim.thrower.burst`` > 1): a throw releases several balls, the first
+as a single throw does, each next one ``burst_gap_s`` after the one before.
+The later balls fly and are decided like the first (each its own
+ThrowResult, hit or miss from true states, knocked after a hit), are hidden
+until their release (whatever ``before_release``) and are streamed as further
+unlabeled markers or, as rigid bodies, as ``ball2``, ``ball3``, ...; their
+mocap noise comes from a stream of their own and the in-flight artefacts
+(occlusions, invalid bursts, ghosts beside the ball) act on the first ball
+only. The next throw waits until every ball of a burst is decided.
 """
 
 from __future__ import annotations
@@ -34,7 +44,7 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass
-from typing import Callable, Deque
+from typing import Callable, Deque, Sequence
 
 import numpy as np
 
@@ -112,12 +122,34 @@ class ThrowResult:
     truth_vehicle_velocity_mps: tuple[float, float, float] | None = None
     truth_vehicle_acceleration_mps2: tuple[float, float, float] | None = None
     """True acceleration: thrust along the body z axis, gravity and the linear drag [m/s^2]."""
+    burst_index: int | None = None
+    """1-based burst of this ball (None: sim.thrower.burst 1)."""
+    ball_in_burst: int | None = None
+    """1-based place of the ball in its burst (None: not a burst)."""
 
     @property
     def text(self) -> str:
         word = "HIT" if self.hit else "MISS"
         entry = f" (entered {self.entry_distance_m:.3f} m)" if self.entry_distance_m is not None else ""
-        return f"{word} throw {self.throw_index} closest {self.distance_m:.3f} m{entry}"
+        ball = f" (burst {self.burst_index} ball {self.ball_in_burst})" if self.burst_index is not None else ""
+        return f"{word} throw {self.throw_index}{ball} closest {self.distance_m:.3f} m{entry}"
+
+
+@dataclass
+class BurstBall:
+    """A burst's later ball (mutable, the world's): its throw, when it is released (physics step) and
+    its flight as the hit decision follows it; ``tracked``: the mocap sees it (from its release)."""
+
+    throw: Throw
+    release_k: int
+    ball: BallState | None = None
+    params: BallParams | None = None
+    phase: str = "hold"  # hold (not released yet) -> flight -> done (decided; it falls on, visible)
+    tracked: bool = False
+    min_dist: float = math.inf
+    min_t: float = 0.0
+    entry_dist: float | None = None
+    truth: dict | None = None
 
 
 def closest_approach(r0: np.ndarray, r1: np.ndarray) -> tuple[float, float]:
@@ -176,7 +208,9 @@ class World:
             mocap_data_t = endpoint(None, (sm.server_ip, 0)) if multicast and network is not None else None
             self.mocap = MocapServer(
                 MocapServerConfig(host=sm.server_ip, command_port=sm.command_port, version=tuple(sm.natnet_version),
-                                  bodies=(("vehicle", 1),) if sm.ball_as == "marker" else (("vehicle", 1), ("ball", 2)),
+                                  bodies=(("vehicle", 1),) if sm.ball_as == "marker" else
+                                  (("vehicle", 1), ("ball", 2)) + tuple((f"ball{i}", i + 1)
+                                                                          for i in range(2, st.burst + 1)),
                                   frame_rate_hz=sm.rate_hz,
                                   multicast_group=sm.multicast_group if multicast else None,
                                   data_port=sm.data_port, multicast_interface=sm.multicast_interface or None,
@@ -189,6 +223,9 @@ class World:
         base_seed = st.seed if seed is None else seed
         self.thrower = Thrower(st, cfg.arena.hover_point_m, cfg.vehicle.g_mps2, self.dt_s, seed=base_seed)
         self._mocap_rng = np.random.default_rng([base_seed, 1])
+        self._burst_mocap_rng = np.random.default_rng([base_seed, 6])  # later balls of bursts: their own noise
+        self.burst_balls: list[BurstBall] = []
+        """The current (or last) burst's later balls (empty with sim.thrower.burst 1)."""
         self.hover_point_m = np.asarray(cfg.arena.hover_point_m, dtype=float)
         self.ball_params = BallParams(cfg.vehicle.g_mps2, 0.0, st.ball_radius_m)
         self.ball = BallState(self.thrower.idle_position_m(), np.zeros(3), on_floor=False)
@@ -326,10 +363,17 @@ class World:
         """Start a throw now: hidden in the hand for hold_s (default sim.thrower.hold_s), then released."""
         if self._phase == "flight":
             self._finish(False, self._min_dist, self._min_t)  # interrupted by a new throw: a miss
+        self._end_burst()
         st = self.cfg.sim.thrower
         hold = st.hold_s if hold_s is None else float(hold_s)
         release_k = self._k + int(round(hold / self.dt_s))
-        self.throw = self.thrower.draw(release_k * self.dt_s)
+        if st.burst > 1:
+            left = None if self.max_throws is None else max(self.max_throws - self.thrower.count, 1)
+            first, *later = self.thrower.draw_burst(release_k * self.dt_s, left)
+            self.throw = first
+            self.burst_balls = [BurstBall(th, int(round(th.release_time_s / self.dt_s))) for th in later]
+        else:
+            self.throw = self.thrower.draw(release_k * self.dt_s)
         self._release_k = release_k
         self._phase = "hold"
         self.ball_tracked = st.before_release == "hand"
@@ -364,6 +408,7 @@ class World:
         """Release a crafted ball now (tests): it counts as a throw with its own result."""
         if self._phase == "flight":
             self._finish(False, self._min_dist, self._min_t)
+        self._end_burst()
         self.thrower.count += 1
         p = tuple(map(float, position_m))
         self.throw = Throw(self.thrower.count, self.t_s, p, tuple(map(float, velocity_mps)), p, 0.0,
@@ -405,11 +450,15 @@ class World:
         assert th is not None
         res = ThrowResult(th.index, hit, float(dist), float(t), th.drag_per_m, th.release_time_s, th.aim_point_m,
                           self._entry_dist if hit else None, th.release_position_m, th.release_velocity_mps,
-                          **(self._truth or {}))
-        self.results.append(res)
-        self.hits += hit
+                          **(self._truth or {}), burst_index=th.burst_index, ball_in_burst=th.ball_in_burst)
         self._phase = "idle"
         self._entry_dist = None
+        self._publish(res)
+
+    def _publish(self, res: ThrowResult) -> None:
+        """A ball decided: kept, counted, said to the GCS, written to the results file, passed on."""
+        self.results.append(res)
+        self.hits += res.hit
         if not self.vehicle_booting:
             self.link.send_text(self.t_s - self._boot_s, Severity.NOTICE, res.text)
         if self.results_file:
@@ -440,7 +489,7 @@ class World:
             if self._airborne_since_s is not None and self.t_s - self._airborne_since_s >= first - 1e-9:
                 self.throw_now()
             return
-        if self._phase != "idle":
+        if self._phase != "idle" or self.burst_busy:
             self._ready_since = None
             return
         if not self._ready():
@@ -451,6 +500,78 @@ class World:
         if (self.t_s - self._ready_since >= READY_SETTLE_S
                 and self.t_s - self._last_release_s >= self.cfg.sim.thrower.interval_s):
             self.throw_now()
+
+    # ---------------------------------------------------------------- bursts
+
+    @property
+    def burst_busy(self) -> bool:
+        """A burst's later ball is still to be released or in flight (the next throw waits)."""
+        return any(f.phase != "done" for f in self.burst_balls)
+
+    def _end_burst(self) -> None:
+        """A new throw: the last burst's balls still undecided end as misses (a ball not yet released
+        is never thrown and has no result)."""
+        for f in self.burst_balls:
+            if f.phase == "flight":
+                self._finish_burst_ball(f, False)
+        self.burst_balls = []
+
+    def _step_burst(self, t: float, h0: np.ndarray, s1: QuadState) -> None:
+        """The later balls of a burst over the step from t: released on their step, flown, decided as
+        the first ball is (closest approach of the hit point on the continuous path, knocked after a hit)."""
+        st = self.cfg.sim.thrower
+        h1 = s1.hit_point_m(self.params.hit_offset_m)
+        for f in self.burst_balls:
+            if f.phase == "hold":
+                if self._k >= f.release_k:
+                    th = f.throw
+                    f.ball = BallState(np.array(th.release_position_m), np.array(th.release_velocity_mps), False)
+                    f.params = BallParams(self.cfg.vehicle.g_mps2, th.drag_per_m, st.ball_radius_m)
+                    f.phase, f.tracked, f.min_t = "flight", True, self.t_s
+                continue
+            assert f.ball is not None and f.params is not None
+            b0 = f.ball
+            b1 = f.ball = step_ball(f.params, b0, self.dt_s)
+            if f.phase == "flight":
+                if f.truth is None and self.t_s >= f.throw.release_time_s + TRUTH_REACTION_S - 1e-9:
+                    f.truth = self._truth_record(s1, b1)
+                dist, frac = closest_approach(b0.position_m - h0, b1.position_m - h1)
+                if dist < f.min_dist:
+                    f.min_dist, f.min_t = dist, t + frac * self.dt_s
+                if f.entry_dist is None and dist <= st.hit_radius_m:
+                    f.entry_dist = dist
+                if f.entry_dist is not None and (frac < 1.0 or b1.on_floor):
+                    f.ball = BallState(b1.position_m, np.array(s1.velocity_mps), b1.on_floor)
+                    self._finish_burst_ball(f, True)
+                elif f.entry_dist is None and (b1.on_floor or self.t_s - f.throw.release_time_s > THROW_TIMEOUT_S):
+                    self._finish_burst_ball(f, False)
+            if st.after_landing == "untracked" and f.tracked and f.ball.position_m[2] < st.untracked_below_m:
+                f.tracked = False
+
+    def _finish_burst_ball(self, f: BurstBall, hit: bool) -> None:
+        th = f.throw
+        self._publish(ThrowResult(th.index, hit, float(f.min_dist), float(f.min_t), th.drag_per_m, th.release_time_s,
+                                  th.aim_point_m, f.entry_dist if hit else None, th.release_position_m,
+                                  th.release_velocity_mps, **(f.truth or {}), burst_index=th.burst_index,
+                                  ball_in_burst=th.ball_in_burst))
+        f.phase = "done"
+
+    def _burst_poses(self, M: np.ndarray) -> list[tuple[object, np.ndarray, BodyPose]]:
+        """The later balls of a burst this frame, ball 2 to ``burst``: (marker source, arena position with
+        noise, body pose, tracking-valid when the mocap sees it). A ball not released yet (or not in
+        this burst, or before the first) is not seen: its body is sent untracked, as the first ball's is."""
+        sm, rng = self.cfg.sim.mocap, self._burst_mocap_rng
+        mine = {f.throw.ball_in_burst: f for f in self.burst_balls}
+        out = []
+        for i in range(2, self.cfg.sim.thrower.burst + 1):
+            f = mine.get(i)
+            seen = f is not None and f.tracked and f.ball is not None
+            pos = f.ball.position_m if f is not None and f.ball is not None else self.thrower.idle_position_m()
+            if seen and sm.ball_noise_m > 0:
+                pos = pos + rng.normal(0.0, sm.ball_noise_m, 3)
+            out.append((("ball", i), pos, BodyPose(f"ball{i}", sim_frames.mocap_from_arena(pos, M),
+                                                   (0.0, 0.0, 0.0, 1.0), seen)))
+        return out
 
     # ---------------------------------------------------------------- mocap
 
@@ -475,7 +596,11 @@ class World:
             bodies: tuple[BodyPose, ...] = (vehicle,)
         else:
             bodies = (vehicle, BodyPose("ball", sim_frames.mocap_from_arena(b, M), (0.0, 0.0, 0.0, 1.0), ball_valid))
-        markers = self._markers(t, b if sm.ball_as == "marker" and ball_seen else None)
+        others = self._burst_poses(M) if self.cfg.sim.thrower.burst > 1 else []
+        if sm.ball_as != "marker":
+            bodies += tuple(pose for _, _, pose in others)
+        seen_others = [(src, pos) for src, pos, pose in others if pose.tracking_valid] if sm.ball_as == "marker" else []
+        markers = self._markers(t, b if sm.ball_as == "marker" and ball_seen else None, seen_others)
         due, stall_dropped = self._delivery(t + sm.latency_s)
         dropped = dropped or stall_dropped
         self.mocap_frames_dropped += dropped
@@ -565,14 +690,18 @@ class World:
             self._hand_marker_m = p_rel + v_rel * HAND_FOLLOW_THROUGH_S * -math.expm1(-dt / HAND_FOLLOW_THROUGH_S)
         return self._hand_marker_m
 
-    def _markers(self, t: float, ball_m: np.ndarray | None) -> tuple[LabeledMarker, ...]:
+    def _markers(self, t: float, ball_m: np.ndarray | None,
+                 other_balls: Sequence[tuple[object, np.ndarray]] = ()) -> tuple[LabeledMarker, ...]:
         """This frame's unlabeled markers (mocap frame), ordered by id: the ball (ball_m, arena frame,
-        None when unseen), the hand, the strays and the ghosts."""
+        None when unseen), a burst's other balls seen (source, arena position), the hand, the strays
+        and the ghosts."""
         sm, st, rng = self.cfg.sim.mocap, self.cfg.sim.thrower, self._marker_rng
         M = self.arena_from_mocap
         seen: list[tuple[object, np.ndarray, float]] = []
         if ball_m is not None:
             seen.append(("ball", ball_m, 2.0 * st.ball_radius_m))
+        for src, pos in other_balls:
+            seen.append((src, pos, 2.0 * st.ball_radius_m))
         if st.hand_marker:
             seen.append(("hand", self._hand_marker_position(t), HAND_MARKER_SIZE_M))
         for i in range(len(self.stray_positions_m)):
@@ -693,6 +822,8 @@ class World:
         if (st.after_landing == "untracked" and self._phase != "hold" and self.ball_tracked
                 and self.ball.position_m[2] < st.untracked_below_m):
             self.ball_tracked = False  # under the net / out of view: Motive sends it untracked until the next throw
+        if self.burst_balls:
+            self._step_burst(t, h0, s1)
 
         if self._phase == "hold" and self._k >= self._release_k:
             self._release()
