@@ -18,7 +18,7 @@ from sim_bridge.config import load_sitl_config
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="sim-bridge", description="Simulated PX4 quadrocopter, NatNet mocap and ball thrower")
+    ap = argparse.ArgumentParser(prog="sim-bridge", description="Simulated quadrocopter (PX4 or ArduPilot Copter), NatNet mocap and ball thrower")
     ap.add_argument("--config", default=None, help="YAML config (default: configs/default.yaml)")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)")
     ap.add_argument("--throws", type=int, default=None,
