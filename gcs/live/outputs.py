@@ -13,6 +13,7 @@ JSON-lines log when ``--log`` is asked for too.
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import json
 import logging
@@ -111,6 +112,7 @@ class LiveOutputs:
             raise LiveSetupError(ready["error"])
         self.url: str | None = ready["url"]
         self.records = RecordSocket(ours)
+        atexit.register(self.close)  # a command that returns early still finishes the recording
         self.write = self.records.write
         """Send one record (the tick's thread): :meth:`RecordSocket.write`."""
 

@@ -66,9 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     written = counts["written"] if counts["written"] is not None else pub.handled
     pub.close(written, counts["dropped"] or 0)
     r = pub.recording
-    say(done=True, handled=pub.handled, failure=None if failure is None else repr(failure),
-        recording_failure=None if r is None or r.failure is None else str(r.failure),
-        recording_stopped_at_s=None if r is None else r.stopped_at_s)
+    try:
+        say(done=True, handled=pub.handled, failure=None if failure is None else repr(failure),
+            recording_failure=None if r is None or r.failure is None else str(r.failure),
+            recording_stopped_at_s=None if r is None else r.stopped_at_s)
+    except BrokenPipeError:  # the flight's process ended without the stop message: nobody to tell
+        return 1
     return 0
 
 
