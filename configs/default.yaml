@@ -241,7 +241,7 @@ sim:
     arming_check: 1  # ARMING_CHECK (names v4.6): checks run, bitmask: 1 all, 0 none (only the mandatory ones), else bits 4 (16) INS, 5 (32) parameters, 6 (64) RC (ArduPilot default 1); range [0, 2147483647]
     arming_skipchk: 0  # ARMING_SKIPCHK (names v4.7): checks skipped, bitmask of the same bits; -1 skips all but the mandatory ones (ArduPilot default 0); range [-1, 2147483647]
     angle_max_deg: 30.0  # ANGLE_MAX (v4.6, reported in cdeg) / ATC_ANGLE_MAX (v4.7, deg): lean limit of the own modes and of the 'Leaning' arming check (ArduPilot default 30 deg); deg; range [10.0, 80.0]
-    atc_angle_boost: 1  # ATC_ANGLE_BOOST: throttle divided by the cosine of the tilt (get_throttle_boosted), also a throttle sent with GUID_OPTIONS bit 3 (ArduPilot default 1); range [0, 1]
+    atc_angle_boost: 0  # ATC_ANGLE_BOOST: throttle divided by the cosine of the tilt (get_throttle_boosted), also a throttle sent with GUID_OPTIONS bit 3 (ArduPilot default 1; 0 here, as docs/ardupilot.md sets the vehicle up: this ground station sends a thrust already along the tilted axis, so the boost would compensate twice); range [0, 1]
     atc_rate_r_max_degps: 0.0  # ATC_RATE_R_MAX: limits the angle loop's roll-rate correction, not a GUIDED body-rate target (0 = off; ArduPilot default 0); deg/s; range [0.0, 1080.0]
     atc_rate_p_max_degps: 0.0  # ATC_RATE_P_MAX: as ATC_RATE_R_MAX, pitch (ArduPilot default 0); deg/s; range [0.0, 1080.0]
     atc_rate_y_max_degps: 0.0  # ATC_RATE_Y_MAX: as ATC_RATE_R_MAX, yaw (ArduPilot default 0); deg/s; range [0.0, 1080.0]

@@ -237,9 +237,10 @@ class SimArduPilotConfig:
     Each parameter field is one ArduPilot parameter in ArduPilot's unit. The
     defaults are ArduPilot's own (each doc says so), except for a Copter set up
     to be flown by this ground station without RC: GUID_OPTIONS 8 (thrust as
-    throttle), FS_THR_ENABLE 0 (no RC receiver), ATC_ACCEL_R/P/Y_MAX 0 (body-rate
-    targets not acceleration-shaped) and FS_GCS_ENABLE 5 (land when the ground
-    station's heartbeat stops). PARAM_SET changes them for the running simulator
+    throttle), ATC_ANGLE_BOOST 0 (no second tilt compensation), FS_THR_ENABLE 0
+    (no RC receiver), ATC_ACCEL_R/P/Y_MAX 0 (body-rate targets not
+    acceleration-shaped) and FS_GCS_ENABLE 5 (land when the ground station's
+    heartbeat stops). PARAM_SET changes them for the running simulator
     only.
     """
 
@@ -280,9 +281,10 @@ class SimArduPilotConfig:
     angle_max_deg: float = setting(30.0, "deg", 10.0, 80.0, doc=(
         "ANGLE_MAX (v4.6, reported in cdeg) / ATC_ANGLE_MAX (v4.7, deg): lean limit of the own modes and of the "
         "'Leaning' arming check (ArduPilot default 30 deg)"))
-    atc_angle_boost: int = setting(1, "", 0, 1, doc=(
+    atc_angle_boost: int = setting(0, "", 0, 1, doc=(
         "ATC_ANGLE_BOOST: throttle divided by the cosine of the tilt (get_throttle_boosted), also a throttle sent "
-        "with GUID_OPTIONS bit 3 (ArduPilot default 1)"))
+        "with GUID_OPTIONS bit 3 (ArduPilot default 1; 0 here, as docs/ardupilot.md sets the vehicle up: this "
+        "ground station sends a thrust already along the tilted axis, so the boost would compensate twice)"))
     atc_rate_r_max_degps: float = setting(0.0, "deg/s", 0.0, 1080.0, doc=(
         "ATC_RATE_R_MAX: limits the angle loop's roll-rate correction, not a GUIDED body-rate target (0 = off; "
         "ArduPilot default 0)"))

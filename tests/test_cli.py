@@ -74,3 +74,24 @@ def test_charge_compute_is_refused_where_it_cannot_apply(tmp_path, capsys):
     assert main(["sitl", "--lockstep", "--throws", "1", "--charge-compute", str(bad)]) == 2
     err = capsys.readouterr().err
     assert str(bad) in err and "item 1" in err, err
+
+
+def test_sitl_autopilot_ardupilot_flies_the_ardupilot_personality_end_to_end(tmp_path):
+    """--autopilot ardupilot sets both sides: the simulator answers as an ArduPilot Copter (HEARTBEAT
+    autopilot 3, GUIDED_NOGPS = custom mode 20 once flying) and the ground station flies it."""
+    from pymavlink import mavutil
+    out = tmp_path / "s.json"
+    r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "sitl", "--lockstep", "--autopilot", "ardupilot",
+                        "--throws", "1", "--seed", "3", "--quiet", "--json", str(out)],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    s = json.loads(out.read_text())
+    assert s["throws"] == 1 and s["hits"] == 1
+    tlog = next((tmp_path / "runs").glob("*.tlog"))
+    m = mavutil.mavlink_connection(str(tlog))
+    beats = []
+    while (msg := m.recv_match(type="HEARTBEAT")) is not None:
+        if msg.get_srcSystem() == 1:
+            beats.append((msg.autopilot, msg.custom_mode))
+    assert beats and {a for a, _ in beats} == {mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA}
+    assert 20 in {c for _, c in beats}  # GUIDED_NOGPS

@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override a config field in every run (repeatable), e.g. --set mission.finish=arrive_hold")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default=None,
+                   help="fly every run with this autopilot on both sides (sim.autopilot.kind and mavlink.autopilot; "
+                        "default: each profile's, PX4)")
     add_engine_arguments(p)
 
 
@@ -179,6 +182,19 @@ def _ms(x) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
 
+AUTOPILOTS = ("px4", "ardupilot")
+
+
+def autopilot_settings(autopilot: str | None) -> tuple[str, ...]:
+    """The settings that fly ``autopilot`` on both sides: the simulator's personality and the ground
+    station's dialect (none: the config's own)."""
+    if autopilot is None:
+        return ()
+    if autopilot not in AUTOPILOTS:
+        raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {autopilot!r}")
+    return (f"sim.autopilot.kind={autopilot}", f"mavlink.autopilot={autopilot}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="gcs campaign", description=__doc__.splitlines()[0])
     add_arguments(p)
@@ -194,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     for profile, strategy in runs:
         n = a.throws if a.throws is not None else PROFILES.get(profile, 100)
         name = profile + (f"-{strategy}" if strategy else "")
-        settings = tuple(a.settings) + ((f"mission.strategy={strategy}",) if strategy else ())
+        settings = (tuple(a.settings) + autopilot_settings(a.autopilot)
+                    + ((f"mission.strategy={strategy}",) if strategy else ()))
         try:
             config_with_settings(load_sitl_config(profile_path(profile)), settings)  # a bad --set before any flight
         except ConfigError as exc:

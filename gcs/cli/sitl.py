@@ -52,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=None,
                    help="give up after this many seconds of flight time (default: 30 + 15 per throw)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
+                   help="fly this autopilot on both sides: the simulator's personality (sim.autopilot.kind) and "
+                        "the ground station's dialect (mavlink.autopilot); default: the config's")
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="with --lockstep: override a config field (repeatable), e.g. --set mission.finish=arrive_hold")
     p.add_argument("--faults", metavar="PROFILE",
@@ -87,6 +90,9 @@ def _check_args(a: argparse.Namespace) -> None:
         raise SystemExit("gcs sitl: --timeout must be a positive number of seconds")
     if a.faults and not a.lockstep:
         raise SystemExit("gcs sitl: --faults needs --lockstep (faults are injected on the virtual clock)")
+    if a.faults and a.autopilot == "ardupilot":
+        raise SystemExit("gcs sitl: --faults judges PX4's stated reactions (COM_OF_LOSS_T, its modes); the fault "
+                         "campaign has no ArduPilot judgements yet")
     if a.faults and (a.live or a.mcap):
         raise SystemExit("gcs sitl: --live and --mcap fly without --faults")
     if a.charge_compute != "off" and (not a.lockstep or a.faults):
@@ -107,11 +113,12 @@ def _on_runner(a: argparse.Namespace) -> bool:
 
 def _run_tasks(a: argparse.Namespace, config_path: str | None, seed: int) -> dict | None:
     """The run as tasks of gcs.harness.runner; its merged summary (None: interrupted, said so)."""
-    from gcs.cli.campaign import engine_options, interrupted, task_fn
+    from gcs.cli.campaign import autopilot_settings, engine_options, interrupted, task_fn
     from gcs.harness import runner
     options = engine_options(a, "gcs sitl")
     spec = runner.RunSpec(Path(config_path or DEFAULT_CONFIG_PATH).stem, str(config_path or DEFAULT_CONFIG_PATH),
-                          a.throws, seed, tuple(a.settings), a.faults or None, a.timeout)
+                          a.throws, seed, tuple(a.settings) + autopilot_settings(a.autopilot), a.faults or None,
+                          a.timeout)
     try:
         return runner.run_campaign([spec], options, chunk_throws=a.chunk, store=runner.TaskStore(a.out),
                                    resume=a.resume, progress=True, fn=task_fn(options, a.quiet))[spec.name]
@@ -147,6 +154,10 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError("--set needs --lockstep (the real-time simulator reads the config file: put the "
                                   "setting there)")
             cfg = config_with_settings(cfg, a.settings)
+        if a.autopilot:
+            from gcs.cli.campaign import autopilot_settings
+            # the real-time simulator reads the config this process writes for it, so this holds there too
+            cfg = config_with_settings(cfg, list(autopilot_settings(a.autopilot)))
     except ConfigError as exc:
         print(f"gcs sitl: {exc}", file=sys.stderr)
         return 2
