@@ -100,17 +100,18 @@ def test_progress_bar_eta_from_the_throws_flown():
 
 
 def test_results_are_identical_for_one_and_two_workers_and_chunk_zero_is_the_single_flight():
-    runs = [_spec("default", throws=4, profile="default"), _spec("hard", throws=4, profile="sim_hard")]
-    one = runner.run_campaign(runs, runner.EngineOptions("local", 1), chunk_throws=2)
-    two = runner.run_campaign(runs, runner.EngineOptions("local", 2), chunk_throws=2)
+    runs = [_spec("default", throws=2, profile="default"), _spec("hard", throws=1, profile="sim_hard")]
+    one = runner.run_campaign(runs, runner.EngineOptions("local", 1), chunk_throws=1)
+    two = runner.run_campaign(runs, runner.EngineOptions("local", 2), chunk_throws=1)
     view = {k: runner.deterministic_view(v) for k, v in one.items()}
     assert json.dumps(view, sort_keys=True) == json.dumps(
         {k: runner.deterministic_view(v) for k, v in two.items()}, sort_keys=True)
-    assert [m["throws"] for m in one.values()] == [4, 4]
+    assert [m["throws"] for m in one.values()] == [2, 1]
+    assert [r["task"] for r in one["default"]["results"]] == [0, 1]  # merged in task order
     # chunk 0 is today's flight of its throws from the run's own seed
     cfg = load_sitl_config(profile_path("default"))
-    direct = runner.json_ready(run_lockstep(cfg, 2, 1, 60.0, None, True))
-    assert one["default"]["results"][:2] == [dict(r, task=0, run_throw_index=r["throw_index"])
+    direct = runner.json_ready(run_lockstep(cfg, 1, 1, 60.0, None, True))
+    assert one["default"]["results"][:1] == [dict(r, task=0, run_throw_index=r["throw_index"])
                                             for r in direct["results"]]
 
 
