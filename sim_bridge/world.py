@@ -879,11 +879,9 @@ class World:
             time.sleep(sleep_s)
 
     def close(self) -> None:
-        """Close every socket this world opened."""
-        try:
-            self.mocap.close()
-        except Exception:
-            pass
+        """Close every socket this world opened (a socket whose close fails with OSError is gone
+        already; anything else is a bug and is raised)."""
+        self.mocap.close()  # closes its own sockets, OSError included
         for t in self._owned:
             try:
                 t.close()
