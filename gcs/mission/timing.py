@@ -30,10 +30,9 @@ each bounded by about one 3D plan:
    limit set, because every tick spent searching the margin set shrinks what
    the full set can still reach (a throw whose middle candidates fail with the
    margin by body rate was still flyable at full limits on the first plan
-   step, and no longer 40 ms later, when the margin set had been tried to the
-   end). Candidates already planned with a set are not planned again with it.
-   A plan
-   is flyable only if the stop that follows it, the rate-limited quickest stop
+   step, and no longer 30 ms later, long before the margin set had been
+   tried to the end). Candidates already planned with a set are not planned
+   again with it. A plan is flyable only if the stop that follows it, the rate-limited quickest stop
    from its state at ``t_hat`` as RECOVER flies it, stays in the volume
    (``gcs.planning.finish.plan_interception_with_stop``): the plan's own tail
    after ``t_hat`` keeps no rate limit and is never flown. ``lowest_speed`` needs the speed at impact, which only a
