@@ -24,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.cli.sitl import profile_path, write_json
+from gcs.cli.sitl import AUTOPILOTS, autopilot_settings, profile_path, write_json
 from gcs.config import ConfigError, config_with, config_with_settings
 from gcs.harness import runner
 from gcs.harness.lockstep import run_lockstep
@@ -180,19 +180,6 @@ def _truth(r: dict) -> str:
 
 def _ms(x) -> str:
     return "n/a" if x is None else f"{x:.2f}"
-
-
-AUTOPILOTS = ("px4", "ardupilot")
-
-
-def autopilot_settings(autopilot: str | None) -> tuple[str, ...]:
-    """The settings that fly ``autopilot`` on both sides: the simulator's personality and the ground
-    station's dialect (none: the config's own)."""
-    if autopilot is None:
-        return ()
-    if autopilot not in AUTOPILOTS:
-        raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {autopilot!r}")
-    return (f"sim.autopilot.kind={autopilot}", f"mavlink.autopilot={autopilot}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,9 +28,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from gcs.config import DEFAULT_CONFIG_PATH, ConfigError, config_with_settings
+from gcs.harness import runner
 from gcs.harness.charge import charge_from_arg
 from gcs.harness.lockstep import run_lockstep
 from gcs.harness.realtime import run_realtime_sitl
@@ -38,6 +37,19 @@ from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.live.options import add_arguments as add_live_arguments, open_live
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
+
+
+AUTOPILOTS = ("px4", "ardupilot")
+
+
+def autopilot_settings(autopilot: str | None) -> tuple[str, ...]:
+    """The settings that fly ``autopilot`` on both sides: the simulator's personality and the ground
+    station's dialect (none: the config's own)."""
+    if autopilot is None:
+        return ()
+    if autopilot not in AUTOPILOTS:
+        raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {autopilot!r}")
+    return (f"sim.autopilot.kind={autopilot}", f"mavlink.autopilot={autopilot}")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -52,7 +64,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=None,
                    help="give up after this many seconds of flight time (default: 30 + 15 per throw)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default=None,
                    help="fly this autopilot on both sides: the simulator's personality (sim.autopilot.kind) and "
                         "the ground station's dialect (mavlink.autopilot); default: the config's")
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
@@ -113,8 +125,7 @@ def _on_runner(a: argparse.Namespace) -> bool:
 
 def _run_tasks(a: argparse.Namespace, config_path: str | None, seed: int) -> dict | None:
     """The run as tasks of gcs.harness.runner; its merged summary (None: interrupted, said so)."""
-    from gcs.cli.campaign import autopilot_settings, engine_options, interrupted, task_fn
-    from gcs.harness import runner
+    from gcs.cli.campaign import engine_options, interrupted, task_fn
     options = engine_options(a, "gcs sitl")
     spec = runner.RunSpec(Path(config_path or DEFAULT_CONFIG_PATH).stem, str(config_path or DEFAULT_CONFIG_PATH),
                           a.throws, seed, tuple(a.settings) + autopilot_settings(a.autopilot), a.faults or None,
@@ -155,7 +166,6 @@ def main(argv: list[str] | None = None) -> int:
                                   "setting there)")
             cfg = config_with_settings(cfg, a.settings)
         if a.autopilot:
-            from gcs.cli.campaign import autopilot_settings
             # the real-time simulator reads the config this process writes for it, so this holds there too
             cfg = config_with_settings(cfg, list(autopilot_settings(a.autopilot)))
     except ConfigError as exc:
@@ -213,15 +223,7 @@ def main(argv: list[str] | None = None) -> int:
 def write_json(path: Path, data: dict) -> None:
     """A summary as JSON (numpy numbers included), its folder made if needed."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1, default=_json_default))
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
+    path.write_text(json.dumps(data, indent=1, default=runner.json_default))
 
 
 def _print_summary(s: dict) -> None:

@@ -139,10 +139,11 @@ def run_task(task: Task, quiet: bool = True) -> dict:
 
 def json_ready(data: dict) -> dict:
     """``data`` through JSON (numpy numbers as Python's, tuples as lists): what every engine returns."""
-    return json.loads(json.dumps(data, default=_json_default))
+    return json.loads(json.dumps(data, default=json_default))
 
 
-def _json_default(o):
+def json_default(o):
+    """json.dumps' ``default`` for summaries: numpy numbers and arrays as Python's, anything else as its str."""
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
     if isinstance(o, np.ndarray):
@@ -176,7 +177,7 @@ class TaskStore:
     def save(self, task: Task, summary: dict) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
         tmp = self.path(task).with_suffix(".part")
-        tmp.write_text(json.dumps(dict(task=dataclasses.asdict(task), summary=summary), default=_json_default))
+        tmp.write_text(json.dumps(dict(task=dataclasses.asdict(task), summary=summary), default=json_default))
         tmp.replace(self.path(task))  # whole or absent, also when interrupted mid-write
 
 
