@@ -266,9 +266,7 @@ class TimingScan:
             self._reachable_found = True
             self._queue = [i for i in self._order(feas) if i not in done_here]
             self._tried = set(done_here) & set(feas.tolist())
-            if self._queue and len(self._tried) < self.max_tries:
-                return None
-            return self._next_stage(now_s)
+            return self._stage_goes_on(now_s)
         self._reasons.append(f"{label}: " + ("outside the reachable set" if not idx.size
                                              else "no effort split reaches it"))
         return self._next_stage(now_s)
@@ -328,9 +326,7 @@ class TimingScan:
             plan = self._plan(j, nxt, now_s, p0, v0, a0, predict)
             if plan.ok:
                 return self._finish(j, plan, self._why(j, now_s, self.stages[nxt][0], nxt), now_s, nxt)
-            if self._queue and len(self._tried) < self.max_tries:
-                return None
-            return self._next_stage(now_s)
+            return self._stage_goes_on(now_s)
         i = self._pop_live(now_s)
         if i is not None:
             plan = self._plan(i, self._stage, now_s, p0, v0, a0, predict)
@@ -345,9 +341,13 @@ class TimingScan:
                 self._best = (i, plan, now_s, self._plans[i][2])
         if self._by_speed:
             return self._refine_speed(now_s, label)
-        if not self._queue or len(self._tried) >= self.max_tries:
-            return self._next_stage(now_s)
-        return None
+        return self._stage_goes_on(now_s)
+
+    def _stage_goes_on(self, now_s: float) -> TimingChoice | None:
+        """None while the stage has candidates to plan and tries left, else the next stage (or the end)."""
+        if self._queue and len(self._tried) < self.max_tries:
+            return None
+        return self._next_stage(now_s)
 
     def _pop_live(self, now_s: float) -> int | None:
         assert self._times is not None
