@@ -60,3 +60,22 @@ def test_a_config_that_replaces_the_profile_s_flight_config_is_said(tmp_path, ca
     err = capsys.readouterr().err
     assert rc == 0 and out.exists()
     assert f"warning: {cfg} replaces the flight config" in err and "fault_campaign_flight.yaml" in err, err
+
+
+def test_a_small_ardupilot_campaign_is_judged_as_ardupilot_reacts(tmp_path):
+    """`--autopilot ardupilot`: the simulator plays ArduPilot Copter, and each reaction is judged by what
+    ArduPilot does (uplink loss: GUID_TIMEOUT levels it in GUIDED_NOGPS; a spoofed disarm: COMMAND_ACK
+    FAILED, no text). Judged by PX4's fields, the uplink losses would not be met."""
+    profile = tmp_path / "faults_ardupilot.yaml"
+    profile.write_text(f"config: {REPO / 'configs' / 'fault_campaign_flight.yaml'}\nfaults:\n"
+                       "  - {fault: mavlink_loss_300ms, direction: up}\n  - {fault: mavlink_loss_1s, direction: up}\n"
+                       "  - {fault: spoof_disarm}\n  - {fault: spoof_heartbeat}\n")
+    out = tmp_path / "faults.json"
+    rc = sitl.main(["--lockstep", "--faults", str(profile), "--autopilot", "ardupilot", "--throws", "2",
+                    "--seed", "5", "--json", str(out), "--quiet"])
+    s = json.loads(out.read_text())
+    assert rc == 0 and s["autopilot"] == "ardupilot"
+    assert s["injected"] >= 3 and {i["fault"] for i in s["injections"]} >= {"mavlink_loss_300ms", "mavlink_loss_1s"}
+    assert s["reactions_met"] == s["injected"], [(i["fault"], i["seen"]) for i in s["injections"] if not i["met"]]
+    assert s["crashes"] == {"software": 0, "hard_touchdowns": 0} and s["departures"] == 0
+    assert "GUID_TIMEOUT" in s["faults"]["mavlink_loss_300ms/up"]["stated_reaction"]

@@ -16,9 +16,11 @@ import pytest
 
 from gcs.cli.fault_campaign import print_summary
 from gcs.harness.faults import Campaign, with_fresh_signing_key
+from gcs.harness.faults.autopilots import VIEWS
 from gcs.config import config_with
 from sim_bridge import faults as F
 from sim_bridge import impair
+from sim_bridge.ardupilot import CopterMode
 from sim_bridge.config import load_sitl_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -196,3 +198,55 @@ def test_a_departure_record_keeps_its_deepest_sample(capsys):
         assert "up to 10.0 cm out" in capsys.readouterr().out
     finally:
         c.close()
+
+
+# --------------------------------------------------------------------------- ArduPilot Copter
+
+
+def _ardupilot_config():
+    return config_with(_config(), sim__autopilot__kind="ardupilot", mavlink__autopilot="ardupilot")
+
+
+@pytest.fixture(scope="module")
+def ardupilot_camp():
+    """The campaign's flight with the ArduPilot personality (GUID_TIMEOUT 0.1 s, FS_GCS_ENABLE Land); a
+    reaction not seen is given up on after 3 s (the judge that must fail waits no longer)."""
+    profile = F.FaultProfile(faults=tuple(F.FaultEntry(fault=n) for n in F.FAULT_NAMES), observe_s=3.0)
+    c = Campaign(_ardupilot_config(), profile, "ardupilot", throws=10 ** 6, seed=14)
+    while c.loop.controller.mode.value != "hover":
+        assert c.tick(inject=False) and c.t < 30.0, "never reached the hover point"
+    yield c
+    c.close()
+
+
+def test_ardupilot_guided_timeout_is_the_vehicle_s_reaction(ardupilot_camp):
+    """Uplink lost 0.3 s: GUID_TIMEOUT after our last setpoint ArduPilot levels and holds altitude in
+    GUIDED_NOGPS, saying nothing; our next setpoint is flown again. Judged as ArduPilot does it."""
+    c = ardupilot_camp
+    texts = len(c.world.link.texts_sent)
+    inj = c.inject("mavlink_loss_300ms", "up", "hover")
+    assert inj.reaction == F.VEHICLE_FAILSAFE_RETAKE.key
+    assert inj.met and "setpoints flown again" in inj.seen, inj.seen
+    tick = 1.0 / c.cfg.controller.rate_hz
+    assert inj.time_to_react_s <= c.cfg.sim.ardupilot.guid_timeout_s + 2 * tick
+    assert c.world.autopilot.mode is CopterMode.GUIDED_NOGPS and c.world.autopilot.armed
+    assert len(c.world.link.texts_sent) == texts  # without a message
+    assert "GUID_TIMEOUT" in c.summary()["faults"]["mavlink_loss_300ms/up"]["stated_reaction"]
+
+
+@pytest.mark.parametrize("fault, direction", [("spoof_disarm", "up"), ("spoof_setpoint", "up")])
+def test_ardupilot_stated_reaction_is_seen(ardupilot_camp, fault, direction):
+    inj = ardupilot_camp.inject(fault, direction, "hover")
+    assert not ardupilot_camp.crashes, ardupilot_camp.crashes
+    assert inj.met, f"{fault}/{direction}: seen: {inj.seen}"
+    if fault == "spoof_disarm":  # ArduPilot refuses without a text: the ACK says it
+        assert inj.detail["ack_result"] == "MAV_RESULT_FAILED" and ardupilot_camp.world.autopilot.armed
+
+
+def test_a_judge_reading_px4_fields_fails_an_ardupilot_flight(ardupilot_camp, monkeypatch):
+    """Judged through PX4's view (Offboard, COM_OF_LOSS_T), the ArduPilot flight never flies our
+    setpoints: the same fault that meets its reaction above must not be met."""
+    monkeypatch.setitem(VIEWS, "ardupilot", VIEWS["px4"])
+    monkeypatch.setattr(ardupilot_camp, "autopilot", VIEWS["px4"])
+    inj = ardupilot_camp.inject("mavlink_loss_300ms", "up", "hover")
+    assert inj.met is False, inj.seen

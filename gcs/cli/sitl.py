@@ -102,9 +102,6 @@ def _check_args(a: argparse.Namespace) -> None:
         raise SystemExit("gcs sitl: --timeout must be a positive number of seconds")
     if a.faults and not a.lockstep:
         raise SystemExit("gcs sitl: --faults needs --lockstep (faults are injected on the virtual clock)")
-    if a.faults and a.autopilot == "ardupilot":
-        raise SystemExit("gcs sitl: --faults judges PX4's stated reactions (COM_OF_LOSS_T, its modes); the fault "
-                         "campaign has no ArduPilot judgements yet")
     if a.faults and (a.live or a.mcap):
         raise SystemExit("gcs sitl: --live and --mcap fly without --faults")
     if a.charge_compute != "off" and (not a.lockstep or a.faults):

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.config import config_to_mapping, config_with
+from gcs.harness.faults.autopilots import view_of
 from gcs.harness.faults.director import PHASE_WAIT_MAX_S, Director, Planned
 from gcs.harness.faults.judge import NEEDS_COUNTERS
 from gcs.harness.faults.records import FLYING_MODES, PREFLIGHT, Injection, Snapshot
@@ -29,7 +30,6 @@ from gcs.loop import percentiles
 from gcs.mission.controller import Controller, Mode
 from sim_bridge import faults as F
 from sim_bridge import impair
-from sim_bridge.autopilot import Mode as ApMode
 from sim_bridge.config import SitlConfig
 
 
@@ -74,7 +74,9 @@ class Campaign:
         self.flight = LockstepFlight(cfg, throws, seed, controller_throws=0, wrap=wrap, log_path=log_path)
         self.world, self.loop = self.flight.world, self.flight.loop
         self.wires = Wires(impaired[MOCAP_DOWN], impaired[MOCAP_UP], impaired[MAVLINK_DOWN], impaired[MAVLINK_UP])
-        self.director = Director(profile, cfg, self.wires, r_dir, self.world)
+        self.director = Director(profile, cfg, self.wires, r_dir, self.world, network=self.flight.net)
+        self.autopilot = view_of(cfg)
+        """What the truth checks read of the simulated autopilot, whichever it is."""
         self.injections: list[Injection] = []
         self.watch: Watch | None = None
         self.results: list[dict] = []
@@ -139,13 +141,15 @@ class Campaign:
         p = s.position_m
         out_h = bool(np.any(p[:2] < self._lo[:2]) or np.any(p[:2] > self._hi[:2]) or p[2] > self._hi[2])
         below = p[2] < self._lo[2]
-        landing = (s.on_floor or not ap.armed or booting or ap.mode in (ApMode.LAND, ApMode.RETURN)
+        view = self.autopilot
+        flies, ap_landing = view.flies_setpoints(ap), view.landing(ap)
+        landing = (s.on_floor or not ap.armed or booting or ap_landing
                    or mode in PREFLIGHT or mode in (Mode.LAND, Mode.DONE, Mode.FAILSAFE)
                    or (mode is Mode.TAKEOFF and self._from_ground))
         departed = out_h or (below and not landing)
-        normal = (mode in FLYING_MODES and ap.armed and ap.mode is ApMode.OFFBOARD and not booting)
-        return Snapshot(t, mode, new_tr, new_ev, new_tx, ap.armed, ap.mode, ap.failsafes, booting, p.copy(), s.on_floor,
-                        departed, normal)
+        normal = (mode in FLYING_MODES and ap.armed and flies and not booting)
+        return Snapshot(t, mode, new_tr, new_ev, new_tx, ap.armed, view.mode_name(ap), flies, ap_landing,
+                        view.land_mode(ap), booting, p.copy(), s.on_floor, departed, normal)
 
     def _depth_outside(self, p: np.ndarray) -> float:
         """How far [m] the true position is outside the flight volume (its margin included), at the worst
@@ -313,6 +317,7 @@ class Campaign:
 
     def close(self) -> None:
         """Close the flight: its log and every endpoint."""
+        self.director.stage.close()
         self.flight.close()
 
     # ------------------------------------------------------------------ figures
@@ -353,7 +358,8 @@ class Campaign:
             key = f"{inj.fault}/{inj.direction}"
             f = F.CATALOGUE[inj.fault]
             e = per.setdefault(key, dict(fault=inj.fault, direction=inj.direction, link=f.link,
-                                         stated_reaction=f.reaction(inj.direction, self.director.signed).text,
+                                         stated_reaction=self.autopilot.stated(f.reaction(inj.direction,
+                                                                                          self.director.signed)),
                                          injected=0, met=0, not_met=0, time_to_react_worst_s=None,
                                          left_volume=False, departures=0, hard_touchdowns=0, throws_lost=0,
                                          phases={}, seen=[], not_met_seen=[]))
@@ -375,7 +381,8 @@ class Campaign:
         n_inj = len(self.injections)
         met = sum(1 for i in self.injections if i.met)
         return dict(
-            mode="lockstep-faults", profile=self.profile_name, seed=self.seed, throws=len(res),
+            mode="lockstep-faults", profile=self.profile_name, seed=self.seed, autopilot=self.cfg.sim.autopilot.kind,
+            throws=len(res),
             hits=sum(r["hit"] for r in res),
             attempted=sum(1 for v in self.decisions.values() if v == "accepted"),
             injected=n_inj, reactions_met=met, reactions_not_met=n_inj - met,

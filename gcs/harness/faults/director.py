@@ -15,6 +15,7 @@ import numpy as np
 from gcs.harness.faults.kinds import KINDS, Stage
 from gcs.harness.faults.records import PREFLIGHT, Injection
 from gcs.harness.faults.wires import Wires
+from gcs.io.transport import MemoryNetwork
 from gcs.mission.controller import Mode
 from sim_bridge import faults as F
 from sim_bridge.config import SitlConfig
@@ -39,7 +40,7 @@ class Director:
     """Chooses the next fault, its direction, phase and moment (seeded), and starts and stops it."""
 
     def __init__(self, profile: F.FaultProfile, cfg: SitlConfig, wires: Wires, rng: np.random.Generator,
-                 world) -> None:
+                 world, network: MemoryNetwork | None = None) -> None:
         self.profile = profile
         self.cfg = cfg
         self.rng = rng
@@ -51,7 +52,7 @@ class Director:
         self.signed = signing_on(cfg)
         self.planned: Planned | None = None
         self.quiet_until = float(rng.uniform(*profile.gap_s)) + 1.0
-        self.stage = Stage(cfg, wires, rng, world)
+        self.stage = Stage(cfg, wires, rng, world, network=network)
         """What the injections act on (the kinds draw from the director's generator)."""
         self.want_landing = False
         self.phase_counts = dict.fromkeys(F.PHASES, 0)

@@ -74,7 +74,7 @@ def failsafe_resume(w: "Watch") -> Verdict:
     if ttr > limit:
         return Verdict(False, f"FAILSAFE late: {ttr:.3f} s > {limit:.3f} s", ttr)
     if w.vehicle_failsafe_at is not None:
-        return Verdict(False, f"FAILSAFE after {ttr:.3f} s, but the vehicle left offboard", ttr)
+        return Verdict(False, f"FAILSAFE after {ttr:.3f} s, but the vehicle stopped flying our setpoints", ttr)
     if w.resumed_at is None:
         return Verdict(False, f"FAILSAFE after {ttr:.3f} s, never resumed", ttr)
     late = w.resumed_at - inj.end_s
@@ -123,12 +123,13 @@ def heartbeat_failsafe_land(w: "Watch") -> Verdict:
 
 
 def vehicle_failsafe(w: "Watch") -> Verdict:
-    """The vehicle's own offboard-loss failsafe: it lands, or offboard is taken back."""
-    inj = w.inj
+    """The vehicle's own uplink-loss reaction (PX4: out of Offboard; ArduPilot: levelled in GUIDED_NOGPS):
+    it lands, or our setpoints are flown again."""
+    inj, ap = w.inj, w.autopilot
     if w.vehicle_failsafe_at is None:
-        return Verdict(False, "the vehicle never left offboard")
+        return Verdict(False, f"the vehicle never stopped flying our setpoints ({ap.name}, {ap.setpoint_mode})")
     ttr = w.vehicle_failsafe_at - inj.start_s
-    limit = w.cfg.sim.autopilot.com_of_loss_t_s + 2 * w.tick_s
+    limit = ap.uplink_timeout_s(w.cfg) + 2 * w.tick_s
     if ttr > limit:
         return Verdict(False, f"vehicle failsafe late: {ttr:.3f} s > {limit:.3f} s", ttr)
     if inj.reaction == F.VEHICLE_FAILSAFE_LANDS.key:
@@ -136,9 +137,9 @@ def vehicle_failsafe(w: "Watch") -> Verdict:
             return Verdict(False, f"vehicle failsafe after {ttr:.3f} s, never down and disarmed", ttr)
         how = f"down and disarmed after {w.down_at - inj.start_s:.1f} s"
     elif w.retaken_at is not None:
-        how = f"offboard taken back {w.retaken_at - inj.end_s:.2f} s after the end"
+        how = f"our setpoints flown again {w.retaken_at - inj.end_s:.2f} s after the end"
     elif w.down_at is not None:
-        how = f"touched down and disarmed before offboard came back ({w.down_at - inj.start_s:.1f} s)"
+        how = f"touched down and disarmed before our setpoints were flown again ({w.down_at - inj.start_s:.1f} s)"
     else:
         return Verdict(False, f"vehicle failsafe after {ttr:.3f} s, neither taken back nor down", ttr)
     ok, txt = w.back_to_normal()
@@ -149,8 +150,9 @@ def denied_in_air(w: "Watch") -> Verdict:
     if w.adverse:
         return Verdict(False, "not denied: " + w.adverse_text())
     if w.denied_at is None:
-        return Verdict(False, "no DENIED reply seen")
-    return Verdict(True, "DENIED (not landed)", w.denied_at - w.inj.start_s)
+        got = w.inj.detail.get("ack_result")
+        return Verdict(False, "no refusal seen" + (f" (COMMAND_ACK {got})" if got else " (no COMMAND_ACK)"))
+    return Verdict(True, f"refused, COMMAND_ACK {w.inj.detail['ack_result']} (not landed)", w.denied_at - w.inj.start_s)
 
 
 def obeyed_unsigned(w: "Watch") -> Verdict:

@@ -18,10 +18,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.harness.faults.judge import JUDGES
 from gcs.harness.faults.records import Injection, Verdict
 from gcs.harness.faults.wires import Wires
+from gcs.io.transport import MemoryNetwork, MemoryTransport
 from sim_bridge import faults as F
 from sim_bridge import impair
 from sim_bridge.config import SitlConfig
@@ -59,11 +61,20 @@ class Stage:
     spoof_gcs: object = None
     spoof_cmd: object = None
     spoof_vehicle: object = None
+    network: MemoryNetwork | None = None
+    """The flight's in-memory network (the spoofing command station listens on it for the vehicle's reply)."""
+    spoof_cmd_inbox: MemoryTransport | None = None
+    """The spoofing command station's endpoint, opened at its first command."""
 
     def __post_init__(self) -> None:
         self.spoof_gcs = impair.spoof_encoder(F.SPOOF_GCS_SYSTEM)
         self.spoof_cmd = impair.spoof_encoder(F.SPOOF_COMMAND_SYSTEM)
         self.spoof_vehicle = impair.spoof_encoder(F.SPOOF_VEHICLE_SYSTEM, 1)
+
+    def close(self) -> None:
+        if self.spoof_cmd_inbox is not None:
+            self.spoof_cmd_inbox.close()
+            self.spoof_cmd_inbox = None
 
 
 class FaultKind:
@@ -154,6 +165,9 @@ class Loss(WireKind):
         if inj.reaction == F.FAILSAFE_RESUME.key and inj.end_s is not None \
                 and inj.end_s - inj.start_s < watch.stale_s() - watch.tick_s:
             inj.reaction = F.RIDES_THROUGH.key  # shorter than the bridge in the air: flown on prediction
+        if inj.reaction == F.VEHICLE_FAILSAFE_RETAKE.key and inj.end_s is not None \
+                and inj.end_s - inj.start_s < watch.autopilot.uplink_timeout_s(watch.cfg) - watch.tick_s:
+            inj.reaction = F.RIDES_THROUGH.key  # shorter than the autopilot's timeout: it flies our last setpoint
         return JUDGES[inj.reaction](watch)
 
 
@@ -276,12 +290,37 @@ class Spoof(WireKind):
         return ("gcs.mavlink.signature_rejected", "gcs.mavlink.other_system"), inj.detail.get("injected", 0)
 
 
+SPOOF_COMMAND_ADDRESS = ("127.0.0.1", 14999)
+"""Where the spoofing command station sends from, and reads the vehicle's replies."""
+
+
 class SpoofDisarm(Spoof):
+    """A disarm from another system; the vehicle's answer is read from its COMMAND_ACK to that system
+    (PX4 DENIED with a text, ArduPilot FAILED without one: AP_Arming_Copter::disarm in the air)."""
+
     def impairment(self, stage, inj, wire, t, duration) -> impair.Impairment:
+        if stage.network is not None:
+            if stage.spoof_cmd_inbox is None:
+                stage.spoof_cmd_inbox = stage.network.endpoint(SPOOF_COMMAND_ADDRESS)
+            while stage.spoof_cmd_inbox.recvfrom() is not None:  # what an earlier spoof's answer left
+                pass
+            inj.detail["_replies"] = (mavlink2.MAVLink(None), stage.spoof_cmd_inbox)
         wire.inject(impair.spoof_disarm(stage.spoof_cmd, stage.cfg.sim.link.system_id,
-                                        force=self.name.endswith("forced")), t, src=("127.0.0.1", 14999))
+                                        force=self.name.endswith("forced")), t, src=SPOOF_COMMAND_ADDRESS)
         inj.detail["injected"] = 1
         return super().impairment(stage, inj, wire, t, duration)
+
+    def on_tick(self, watch: "Watch", counters: dict[str, int] | None, t: float) -> None:
+        replies = watch.inj.detail.get("_replies")
+        if replies is None:
+            return
+        parser, inbox = replies
+        while (got := inbox.recvfrom()) is not None:
+            for msg in parser.parse_buffer(got[0]) or ():
+                if msg.get_type() == "COMMAND_ACK" and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+                    watch.inj.detail["ack_result"] = mavlink2.enums["MAV_RESULT"][msg.result].name
+                    if msg.result != mavlink2.MAV_RESULT_ACCEPTED and watch.denied_at is None:
+                        watch.denied_at = t
 
 
 class SpoofSetpoint(Spoof):

@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.mission.controller import Mode
-from sim_bridge.autopilot import Mode as ApMode
 
 PREFLIGHT = (Mode.WAIT, Mode.PRESTREAM, Mode.OFFBOARD, Mode.ARM)
 FLYING_MODES = (Mode.TAKEOFF, Mode.HOVER, Mode.INTERCEPT, Mode.RECOVER)
@@ -55,14 +54,20 @@ class Snapshot:
     new_texts: list
     """STATUSTEXTs the simulated vehicle sent since the last tick: (vehicle time, severity, text)."""
     ap_armed: bool
-    ap_mode: ApMode
-    ap_failsafes: int
+    ap_mode: str
+    """The simulated autopilot's mode, by its name (PX4's or ArduPilot's)."""
+    ap_flies_setpoints: bool
+    """The autopilot flies our setpoints (``AutopilotView.flies_setpoints``), not a reaction of its own."""
+    ap_landing: bool
+    """In the autopilot's own landing or return mode."""
+    ap_land_mode: bool
+    """In the autopilot's land mode."""
     booting: bool
     position: np.ndarray
     on_floor: bool
     departed: bool
     normal: bool
-    """Flying as usual: a flying mode, the autopilot armed in offboard, not in FAILSAFE."""
+    """Flying as usual: a flying mode, the autopilot armed and flying our setpoints, not in FAILSAFE."""
 
 
 @dataclass(frozen=True)

@@ -7,12 +7,12 @@ kind judges it when it closes (``kinds.FaultKind.judge``).
 
 from __future__ import annotations
 
+from gcs.harness.faults.autopilots import view_of
 from gcs.harness.faults.judge import COUNTING
 from gcs.harness.faults.kinds import KINDS
 from gcs.harness.faults.records import FLYING_MODES, Injection, Snapshot
 from gcs.mission.controller import Mode
 from sim_bridge import faults as F
-from sim_bridge.autopilot import Mode as ApMode
 from sim_bridge.config import SitlConfig
 
 
@@ -24,6 +24,8 @@ class Watch:
         self.inj = inj
         self.kind = KINDS[inj.fault]
         self.cfg = cfg
+        self.autopilot = view_of(cfg)
+        """What the judges read of the simulated autopilot (PX4's or ArduPilot's reactions)."""
         self.profile = profile
         self.base = base
         self.tick_s = 1.0 / cfg.controller.rate_hz
@@ -47,6 +49,7 @@ class Watch:
         self.renumbered_at: float | None = None
         self.commands_refused = 0
         self.denied_at: float | None = None
+        """When the vehicle refused the spoofed command (its COMMAND_ACK, read by the kind)."""
 
     # ------------------------------------------------------------------ per tick
 
@@ -69,17 +72,15 @@ class Watch:
         for _, _, text in s.new_texts:
             if "refused" in text and not text.startswith("Setpoint"):
                 self.commands_refused += 1
-            if "denied" in text.lower():
-                self.denied_at = s.t if self.denied_at is None else self.denied_at
-        if p.ap_mode is ApMode.OFFBOARD and s.ap_mode is not ApMode.OFFBOARD and p.ap_armed:
+        if p.ap_flies_setpoints and not s.ap_flies_setpoints and p.ap_armed:
             if self.vehicle_failsafe_at is None:
                 self.vehicle_failsafe_at = s.t
-            self.adverse.append((s.t, f"vehicle left offboard for {s.ap_mode.name}"))
-        if s.ap_mode is ApMode.LAND and self.land_mode_at is None:
+            self.adverse.append((s.t, self._left_setpoints_text(p, s)))
+        if s.ap_land_mode and self.land_mode_at is None:
             self.land_mode_at = s.t
         if p.ap_armed and not s.ap_armed:
             self.adverse.append((s.t, "vehicle disarmed"))
-        if self.vehicle_failsafe_at is not None and self.retaken_at is None and s.ap_mode is ApMode.OFFBOARD \
+        if self.vehicle_failsafe_at is not None and self.retaken_at is None and s.ap_flies_setpoints \
                 and s.ap_armed:
             self.retaken_at = s.t
         if s.on_floor and not s.ap_armed and self.down_at is None:
@@ -96,6 +97,13 @@ class Watch:
         if counters is not None and self.first_counted_at is None and self._counted_enough(counters):
             self.first_counted_at = s.t
         self.prev = s
+
+    def _left_setpoints_text(self, p: Snapshot, s: Snapshot) -> str:
+        """What the vehicle did when it stopped flying our setpoints: left their mode, or (ArduPilot's
+        guided timeout) stayed in it on a reaction of its own."""
+        if s.ap_mode != p.ap_mode:
+            return f"vehicle left {p.ap_mode} for {s.ap_mode}"
+        return f"vehicle stopped flying our setpoints in {s.ap_mode} (its own uplink-loss reaction)"
 
     def _counted_enough(self, c: dict[str, int]) -> bool:
         if self.inj.reaction not in COUNTING:
@@ -127,10 +135,9 @@ class Watch:
 
     def _grace(self) -> float:
         """How long after its end a fault may still cause something: the timeout of the link it hit
-        (mocap: the stale track; MAVLink: the vehicle's offboard loss), plus two ticks."""
-        c = self.cfg
+        (mocap: the stale track; MAVLink: the autopilot's uplink-loss timeout), plus two ticks."""
         link = F.CATALOGUE[self.inj.fault].link
-        timeout = {"mocap": self.stale_s(), "mavlink": c.sim.autopilot.com_of_loss_t_s}.get(link, 0.0)
+        timeout = {"mocap": self.stale_s(), "mavlink": self.autopilot.uplink_timeout_s(self.cfg)}.get(link, 0.0)
         return timeout + 2 * self.tick_s
 
     def stale_s(self) -> float:
