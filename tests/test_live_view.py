@@ -18,10 +18,13 @@ import socket
 import struct
 import subprocess
 import sys
+import math
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 pytest.importorskip("foxglove")
 mcap_reader = pytest.importorskip("mcap.reader")
@@ -138,6 +141,11 @@ def test_the_mcap_holds_the_flight_logs_records_on_foxglove_schemas(recorded):
     for (_, data), r in zip(series, records):
         s = json.loads(data)
         assert s["t_s"] == r["t_s"] and s["mode"] == r["mode"] and s["thrust_mps2"] == r["thrust"]
+        if r.get("ball") is not None:
+            assert s["ball_std_m"] == pytest.approx(math.sqrt(sum(r["ball_cov"][i][i] for i in range(3))), rel=1e-12)
+            assert s["ball_path_end_std_m"] == r["ball_path_std"][-1][1]
+        else:
+            assert s["ball_std_m"] is None and s["ball_path_end_std_m"] is None
     # the protobuf messages, decoded from the schemas the file carries
     Pose = decoder("foxglove.PoseInFrame", channels["/vehicle/pose"]["schema_data"])
     posed = [r for r in records if r.get("p") is not None]
@@ -146,6 +154,16 @@ def test_the_mcap_holds_the_flight_logs_records_on_foxglove_schemas(recorded):
         assert m.frame_id == "arena" and lt - offset == round(r["t_s"] * 1e9)
         assert (m.pose.position.x, m.pose.position.y, m.pose.position.z) == tuple(r["p"])
         assert m.timestamp.seconds * 10**9 + m.timestamp.nanos == lt
+    # the vehicle's attitude: the record's quaternion (a unit one), on the pose and the transform alike
+    Tf = decoder("foxglove.FrameTransform", channels["/tf"]["schema_data"])
+    assert all(len(r["q_xyzw"]) == 4 for r in posed)
+    assert max(abs(sum(x * x for x in r["q_xyzw"]) - 1.0) for r in posed) < 1e-12
+    tilted = 0
+    for (_, pose_data), (_, tf_data), r in zip(messages["/vehicle/pose"], messages["/tf"], posed):
+        o, rot = Pose.FromString(pose_data).pose.orientation, Tf.FromString(tf_data).rotation
+        assert (o.x, o.y, o.z, o.w) == (rot.x, rot.y, rot.z, rot.w) == pytest.approx(r["q_xyzw"], abs=1e-15)
+        tilted += abs(o.x) + abs(o.y) > 0.05  # tilted by more than ~6 degrees
+    assert tilted > 10  # the attitude moves during the interception: not a constant
     Log = decoder("foxglove.Log", channels["/log"]["schema_data"])
     texts = [Log.FromString(d).message for _, d in messages["/log"]]
     events = [r["event"] for r in records if r.get("event")]
@@ -166,6 +184,130 @@ def test_the_mcap_holds_the_flight_logs_records_on_foxglove_schemas(recorded):
     cfg = load_config(None)
     xs = {p.x for p in volume.lines[0].points}
     assert xs == {cfg.arena.volume_min_m[0], cfg.arena.volume_max_m[0]} and len(volume.lines[0].points) == 24
+
+
+def test_the_mcap_shows_each_balls_uncertainty_as_the_flight_log_has_it(recorded):
+    channels, messages, meta = read_mcap(recorded["dir"] / "f.mcap")
+    offset = int(meta["gcs"]["epoch_offset_ns"])
+    r_ball = load_config(None).ball.radius_m
+    balls = {round(r["t_s"] * 1e9): r for r in recorded["records"] if r.get("ball") is not None}
+    Scene = decoder("foxglove.SceneUpdate", channels["/ball"]["schema_data"])
+    shown = 0
+    for lt, data in messages["/ball"]:
+        r = balls.get(lt - offset)
+        if r is None:
+            continue  # the deletion after the throw
+        shown += 1
+        spheres = Scene.FromString(data).entities[0].spheres
+        cov = np.array(r["ball_cov"])
+        assert np.allclose(cov, cov.T, rtol=0, atol=1e-18) and np.linalg.eigvalsh(cov).min() > 0.0
+        # the ellipsoid: the covariance's principal axes, ball radius + 3 std along each
+        axes_std = np.sqrt(np.linalg.eigvalsh(cov))
+        e = spheres[1]
+        assert sorted((e.size.x, e.size.y, e.size.z)) == pytest.approx(sorted(2 * (r_ball + 3 * axes_std)), rel=1e-9)
+        q = (e.pose.orientation.x, e.pose.orientation.y, e.pose.orientation.z, e.pose.orientation.w)
+        R = Rotation.from_quat(q).as_matrix()
+        assert R @ np.diag(((np.array([e.size.x, e.size.y, e.size.z]) / 2 - r_ball) / 3) ** 2) @ R.T == \
+            pytest.approx(cov, rel=1e-6, abs=1e-12)
+        # a sphere at each std point along the predicted path (those above the floor), sized by its std
+        path = spheres[2:]
+        assert 1 <= len(path) <= len(r["ball_path_std"]) == 4
+        assert [p.size.x for p in path] == pytest.approx([2 * (r_ball + 3 * sd) for _, sd in
+                                                          r["ball_path_std"][:len(path)]], rel=1e-12)
+    assert shown == len(balls) > 100
+    # positive, and shrinking as the ball is tracked: now, and at the path's end (the interception)
+    recs = list(balls.values())
+    now_std = [math.sqrt(np.trace(r["ball_cov"])) for r in recs]
+    end_std = [r["ball_path_std"][-1][1] for r in recs]
+    assert min(now_std) > 0.0 and min(end_std) > 0.0
+    third = len(recs) // 3
+    assert max(now_std[-third:]) < min(now_std[:5]) and np.median(now_std[-third:]) < 0.7 * now_std[0]
+    assert np.median(end_std[-third:]) < 0.2 * np.median(end_std[:third])
+    assert all(sd[1] < later[1] for r in recs for sd, later in zip(r["ball_path_std"], r["ball_path_std"][1:]))
+
+
+def test_the_ball_covariance_carries_the_snapshots_as_the_predictor_does():
+    """Against central differences of the controller's predictor (as ThrowStatus.position_std_m)."""
+    from gcs.estimation.ball import BallState, propagate_ball
+    from gcs.loop import ball_position_covariances
+    from gcs.mission.throw import ThrowPhase, ThrowStatus
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        scale = np.array([0.002] * 3 + [0.1] * 3 + [0.03])  # std ~ mm, 0.1 m/s, 0.03 /m, correlated
+        L = rng.normal(size=(7, 7)) * scale[:, None]
+        P = L @ L.T / 7
+        p0, v0, k = np.array([3.0, 0.5, 1.5]), np.array([-4.0, -0.5, 4.0]) + rng.normal(size=3), rng.uniform(0.01, 0.15)
+        st = ThrowStatus(0.01, ThrowPhase.IN_FLIGHT, 1, BallState(0.0, p0, v0, k, P))
+        times = np.array([0.01, 0.2, 0.35, 0.5])
+        got = ball_position_covariances(st, times)
+        assert np.array_equal(got.position_m, st.predict(times[:1])[0])
+        assert np.array_equal(got.velocity_mps, st.predict_states(times[:1])[1][0])
+        J = np.zeros((4, 3, 7))
+        J[:, :, :3] = np.eye(3)
+        for i in range(4):
+            d = np.zeros(4)
+            d[i] = 1e-4
+            hi = propagate_ball(p0, v0 + d[:3], k + d[3], times, st.g_mps2, st.step_s)[0]
+            lo = propagate_ball(p0, v0 - d[:3], k - d[3], times, st.g_mps2, st.step_s)[0]
+            J[:, :, 3 + i] = (hi - lo) / 2e-4
+        want = J @ P @ J.transpose(0, 2, 1)
+        std, want_std = (np.sqrt(np.trace(c, axis1=1, axis2=2)) for c in (got.covariances_m2, want))
+        assert std == pytest.approx(want_std, rel=0.05)  # the kernel's worst, half a second ahead
+        assert got.covariances_m2[0] == pytest.approx(want[0], rel=1e-3, abs=1e-12)
+    at_snapshot = ball_position_covariances(st, np.array([0.0]))
+    assert np.array_equal(at_snapshot.covariances_m2[0], P[:3, :3])
+
+
+def test_the_flight_log_ball_kernel_is_compiled_once_before_the_flight():
+    from gcs import jit
+    from gcs.estimation.ball import BallState
+    from gcs.loop import _ball_cov_kernel, ball_position_covariances, flight_log_ball_covariance_warm_up
+    from gcs.mission.throw import ThrowPhase, ThrowStatus
+    if not jit.JIT_ENABLED:
+        pytest.skip("the kernels run interpreted")
+    flight_log_ball_covariance_warm_up()
+    compiled = list(_ball_cov_kernel.signatures)
+    P = np.eye(7) * 1e-4
+    for a in (P, np.asarray(P)[:, :]):
+        a = a.copy()
+        a.setflags(write=False)  # read-only, as the estimator's states are
+        v = np.array([-4.0, 0.0, 4.0])
+        v.setflags(write=False)
+        st = ThrowStatus(0.01, ThrowPhase.IN_FLIGHT, 1, BallState(0.0, np.array([3.0, 0.0, 1.5]), v, 0.1, a))
+        ball_position_covariances(st, np.linspace(0.01, 0.6, 5))
+    assert _ball_cov_kernel.signatures == compiled and len(compiled) == 1  # nothing compiled in flight
+
+
+def old_flight_log(records: list[dict]) -> list[dict]:
+    """The records as the flight log held them before the attitude, the ball's velocity and covariance."""
+    new = ("q_xyzw", "ball_v", "ball_cov", "ball_path_std")
+    return [{k: v for k, v in r.items() if k not in new} for r in records]
+
+
+def test_an_old_flight_log_without_attitude_or_covariance_still_exports_and_shows(recorded):
+    d = recorded["dir"]
+    old = old_flight_log(recorded["records"])
+    (d / "old.jsonl").write_text("".join(json.dumps(r) + "\n" for r in old))
+    r = gcs("export", "old.jsonl", "--mcap", "old.mcap", cwd=d, timeout=120)
+    assert r.returncode == 0, r.stderr
+    live, _, _ = read_mcap(d / "f.mcap")
+    channels, messages, _ = read_mcap(d / "old.mcap")
+    assert {t: (c["schema"], c["count"]) for t, c in channels.items()} == \
+        {t: (c["schema"], c["count"]) for t, c in live.items()}
+    g = load_config(None).vehicle.g_mps2
+    Pose = decoder("foxglove.PoseInFrame", channels["/vehicle/pose"]["schema_data"])
+    posed = [x for x in old if x.get("p") is not None]
+    for (_, data), rec in zip(messages["/vehicle/pose"][::97], posed[::97]):
+        o = Pose.FromString(data).pose.orientation
+        a = rec["a"]
+        assert (o.x, o.y, o.z, o.w) == pytest.approx(tilt_quaternion((a[0], a[1], a[2] + g)), abs=1e-15)
+    Scene = decoder("foxglove.SceneUpdate", channels["/ball"]["schema_data"])
+    entities = [Scene.FromString(data).entities for _, data in messages["/ball"][:-1]]
+    assert [len(e[0].spheres) for e in entities[:3]] == [1, 1, 1]  # the ball; too few estimates for a fit
+    assert all(len(e[0].spheres) == 2 for e in entities[10:])  # the ball and the fit's spread sphere
+    series = [json.loads(x) for _, x in messages["/series"]]
+    assert all(s["ball_std_m"] is None and s["ball_path_end_std_m"] is None for s in series)
+    assert any(s["ball_spread_m"] is not None for s in series)
 
 
 def test_gcs_export_writes_the_same_channels_from_the_flight_log(recorded):
@@ -238,8 +380,23 @@ def test_a_viewer_sees_the_flight_live_and_leaving_mid_throw_changes_nothing(rec
         next(c["schema"] for c in out["channels"].values() if c["topic"] == "/vehicle/pose")))
     pose = pose_cls.FromString(got["/vehicle/pose"][-1][1])
     logged = {round(r["t_s"] * 1e9): r for r in recorded["records"]}  # the flight without a viewer
-    t_ns = pose.timestamp.seconds * 10**9 + pose.timestamp.nanos - (stamps[0] - round(series[0]["t_s"] * 1e9))
+    epoch_ns = stamps[0] - round(series[0]["t_s"] * 1e9)
+    t_ns = pose.timestamp.seconds * 10**9 + pose.timestamp.nanos - epoch_ns
     assert (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z) == tuple(logged[t_ns]["p"])
+    o = pose.pose.orientation
+    assert (o.x, o.y, o.z, o.w) == pytest.approx(logged[t_ns]["q_xyzw"], abs=1e-15)
+    # the ball's uncertainty on the first /ball message: the ellipsoid and the path's std spheres
+    scene_cls = decoder("foxglove.SceneUpdate", base64.b64decode(
+        next(c["schema"] for c in out["channels"].values() if c["topic"] == "/ball")))
+    stamp, data = got["/ball"][0]
+    ball = logged[stamp - epoch_ns]
+    spheres = scene_cls.FromString(data).entities[0].spheres
+    r_ball = load_config(None).ball.radius_m
+    axes = sorted(2 * (r_ball + 3 * np.sqrt(np.linalg.eigvalsh(np.array(ball["ball_cov"])))))
+    assert sorted((spheres[1].size.x, spheres[1].size.y, spheres[1].size.z)) == pytest.approx(axes, rel=1e-9)
+    assert [p.size.x for p in spheres[2:]] == pytest.approx(
+        [2 * (r_ball + 3 * sd) for _, sd in ball["ball_path_std"][:len(spheres) - 2]], rel=1e-12)
+    assert len(spheres) > 2
     assert per_throw(json.loads((tmp_path / "s.json").read_text())) == per_throw(recorded["summary"])
 
 

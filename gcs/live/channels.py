@@ -9,9 +9,13 @@ Topics (:data:`TOPICS`):
 
 - ``/arena`` SceneUpdate: the flight volume, the hover point, the vehicle's body (in ``vehicle``);
   sent with the first record and every ``ARENA_PERIOD_S`` after it;
-- ``/tf`` FrameTransform ``arena`` -> ``vehicle``; ``/vehicle/pose`` PoseInFrame;
-- ``/ball`` SceneUpdate: an entity per throw (``ball/<id>``): the ball, a sphere of its spread
-  (ball radius + 3 RMS residuals), the predicted path; deleted when the throw ends;
+- ``/tf`` FrameTransform ``arena`` -> ``vehicle``; ``/vehicle/pose`` PoseInFrame: the vehicle's
+  position and attitude (a log without the attitude: its tilt from the acceleration);
+- ``/ball`` SceneUpdate: an entity per throw (``ball/<id>``): the ball, its uncertainty now (the
+  ellipsoid of the predicted position's covariance, semi-axes ball radius + 3 std along each
+  principal axis), the predicted path with a sphere of ball radius + 3 std at each of the record's
+  std points along it; deleted when the throw ends. A log without the covariance: one sphere of
+  ball radius + 3 RMS residuals of the fit instead;
 - ``/plan`` SceneUpdate: the sampled plan, the interception point, the candidates of a scan;
 - ``/series`` JSON (:class:`~gcs.live.views.SeriesSample`'s fields); ``/log`` Log.
 """
@@ -56,6 +60,9 @@ _HOVER_COLOR = Color(r=0.2, g=0.6, b=1.0, a=0.8)
 _BODY_COLOR = Color(r=0.9, g=0.9, b=0.9, a=1.0)
 _BALL_COLOR = Color(r=1.0, g=0.5, b=0.0, a=1.0)
 _SPREAD_COLOR = Color(r=1.0, g=0.5, b=0.0, a=0.25)
+_PATH_STD_COLOR = Color(r=1.0, g=0.7, b=0.2, a=0.15)
+UNCERTAINTY_SIGMAS = 3.0
+"""The ball's uncertainty is drawn this many std beyond its radius."""
 _BALL_PATH_COLOR = Color(r=1.0, g=0.7, b=0.2, a=0.9)
 _PLAN_COLOR = Color(r=0.2, g=0.5, b=1.0, a=1.0)
 _INTERCEPT_COLOR = Color(r=0.1, g=0.9, b=0.2, a=1.0)
@@ -136,11 +143,19 @@ class FlightChannels:
         entities = []
         b = view.ball
         if b is not None:
-            r = self.settings.ball_radius_m
+            r, n = self.settings.ball_radius_m, UNCERTAINTY_SIGMAS
             spheres = [SpherePrimitive(pose=_at(b.position_m), size=_size(2.0 * r), color=_BALL_COLOR)]
-            if b.spread_m is not None:
-                spheres.append(SpherePrimitive(pose=_at(b.position_m), size=_size(2.0 * (r + 3.0 * b.spread_m)),
+            if b.ellipsoid is not None:
+                x, y, z, w = b.ellipsoid.orientation_xyzw
+                sx, sy, sz = (2.0 * (r + n * sd) for sd in b.ellipsoid.axes_std_m)
+                spheres.append(SpherePrimitive(pose=Pose(position=_v3(b.position_m),
+                                                         orientation=Quaternion(x=x, y=y, z=z, w=w)),
+                                               size=Vector3(x=sx, y=sy, z=sz), color=_SPREAD_COLOR))
+            elif b.spread_m is not None:
+                spheres.append(SpherePrimitive(pose=_at(b.position_m), size=_size(2.0 * (r + n * b.spread_m)),
                                                color=_SPREAD_COLOR))
+            spheres.extend(SpherePrimitive(pose=_at(q.position_m), size=_size(2.0 * (r + n * q.std_m)),
+                                           color=_PATH_STD_COLOR) for q in b.path_std)
             lines = [LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_origin(), thickness=0.01,
                                    color=_BALL_PATH_COLOR, points=[_p3(p) for p in b.predicted_path_m])] \
                 if len(b.predicted_path_m) >= 2 else []

@@ -5,16 +5,20 @@ Pure (no I/O, no Foxglove): :class:`FlightViewer` turns the records of one fligh
 say: the previous mode (a change is a log line), the current throw's recent ball estimates, whether
 a plan or a ball was shown (its end is a deletion) and when the static arena was last sent.
 
-The record (``gcs.loop.FlightLoop._record``) carries no vehicle attitude, no ball velocity and no
-ball covariance, so three things are derived here, and named for what they are:
+The record (``gcs.loop.FlightLoop._record``) carries the vehicle's attitude (``q_xyzw``), the
+ball's predicted velocity (``ball_v``) and the covariance of its predicted position now and along
+its path (``ball_cov``, ``ball_path_std``). Flight logs written before it carried them still show,
+with these derived instead, and named for what they are:
 
 - the vehicle's orientation is its tilt from the estimated acceleration (thrust along
   ``a + g e_z``), yaw left at zero;
 - the ball's velocity is that of a quadratic fit of the throw's last :data:`FIT_RECORDS` estimates;
-  the predicted path integrates the drag model (``propagate_ball``, the controller's own predictor)
-  from the estimate with that velocity and the estimated drag;
 - the ball's uncertainty is the RMS residual of that fit [m]: how much the estimate still jumps
   about a smooth flight, not the filter's covariance.
+
+The predicted path integrates the drag model (``propagate_ball``, the controller's own predictor)
+from the estimate with the velocity and the estimated drag. The fit's residual is computed for every
+log (the series' ``ball_spread_m``).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from gcs.estimation.ball import propagate_ball
+from gcs.io.frames import quat_xyzw_from_matrix_rows
 
 Vec3 = tuple[float, float, float]
 
@@ -42,6 +47,7 @@ ARENA_PERIOD_S = 1.0
 a viewer that connects mid-flight sees it within a second."""
 FLOOR_Z_M = 0.0
 """The predicted path stops at the arena floor [m]."""
+Quat = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -68,10 +74,31 @@ class SceneSettings:
 
 @dataclass(frozen=True)
 class VehiclePose:
-    """The vehicle's estimated position [m] and its tilt from the acceleration (quaternion x, y, z, w)."""
+    """The vehicle's estimated position [m] and orientation (FLU body in arena, quaternion x, y, z, w)."""
 
     position_m: Vec3
-    orientation_xyzw: tuple[float, float, float, float]
+    orientation_xyzw: Quat
+    attitude_measured: bool
+    """True: the record's attitude (mocap-measured); False: a log without it, the tilt from the
+    acceleration (yaw zero)."""
+
+
+@dataclass(frozen=True)
+class Ellipsoid:
+    """A position covariance as its principal axes: the std along each [m] and their orientation
+    (the rotation taking x, y, z to the axes, quaternion x, y, z, w)."""
+
+    axes_std_m: Vec3
+    orientation_xyzw: Quat
+
+
+@dataclass(frozen=True)
+class PathStdPoint:
+    """A point of the ball's predicted path and the std of the predicted position there [m]."""
+
+    t_s: float
+    position_m: Vec3
+    std_m: float
 
 
 @dataclass(frozen=True)
@@ -81,10 +108,17 @@ class BallTrackView:
     throw_id: int
     position_m: Vec3
     velocity_mps: Vec3 | None
-    """From the quadratic fit; None with fewer than FIT_MIN_RECORDS estimates."""
+    """The record's predicted velocity; in a log without it, from the quadratic fit (None with fewer
+    than FIT_MIN_RECORDS estimates)."""
     predicted_path_m: tuple[Vec3, ...]
     spread_m: float | None
     """RMS residual of the fit [m] (None: too few estimates yet)."""
+    std_m: float | None = None
+    """Std of the predicted position now [m] (root of the covariance's trace; None: a log without it)."""
+    ellipsoid: Ellipsoid | None = None
+    """The covariance now as an ellipsoid (None: a log without it)."""
+    path_std: tuple[PathStdPoint, ...] = ()
+    """The record's std points along the predicted path (above the floor)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +166,10 @@ class SeriesSample:
     tick_latency_ms: float | None
     replan_ms: float | None
     ball_spread_m: float | None
+    ball_std_m: float | None
+    """Std of the ball's predicted position now [m] (root of the covariance's trace)."""
+    ball_path_end_std_m: float | None
+    """That std at the end of the predicted path (the interception time, or the horizon) [m]."""
 
 
 @dataclass(frozen=True)
@@ -201,13 +239,23 @@ class FlightViewer:
         self._throw = int(throw)
         self._ball_t.append(t)
         self._ball_p.append(p)
-        velocity, spread = _fit(self._ball_t, self._ball_p, t)
+        fitted, spread = _fit(self._ball_t, self._ball_p, t)
+        velocity = _vec(rec["ball_v"]) if _finite3(rec.get("ball_v")) else fitted
+        std_times = [(float(ts), float(sd)) for ts, sd in rec.get("ball_path_std") or ()
+                     if _is_num(ts) and _is_num(sd) and ts >= t]
         path: tuple[Vec3, ...] = ()
+        path_std: tuple[PathStdPoint, ...] = ()
         if velocity is not None:
             t_hat = rec.get("t_hat")
             end_s = t_hat - t if _is_num(t_hat) and t_hat > t else PATH_HORIZON_S
-            path = _predicted_path(p, velocity, rec.get("ball_drag"), end_s, self.settings)
-        return BallTrackView(self._throw, _vec(p), velocity, path, spread), ended
+            path, at_std = _predicted_path(p, velocity, rec.get("ball_drag"), end_s,
+                                           [ts - t for ts, _ in std_times], self.settings)
+            path_std = tuple(PathStdPoint(ts, q, sd) for (ts, sd), q in zip(std_times, at_std)
+                             if q[2] >= FLOOR_Z_M)
+        cov = _covariance(rec.get("ball_cov"))
+        std = math.sqrt(max(float(np.trace(cov)), 0.0)) if cov is not None else None
+        return BallTrackView(self._throw, _vec(p), velocity, path, spread, std,
+                             ellipsoid(cov) if cov is not None else None, path_std), ended
 
     def _series(self, rec: Mapping[str, Any], t: float, mode: str, ball: BallTrackView | None) -> SeriesSample:
         rates = rec.get("rates")
@@ -224,17 +272,43 @@ class FlightViewer:
             body_rate_planned_max_radps=_num(plan.get("max_body_rate")) if plan else None,
             body_rate_limit_radps=self.settings.body_rate_limit_radps, thrust_mps2=_num(rec.get("thrust")),
             tick_latency_ms=_num(rec.get("latency_ms")), replan_ms=_num(rec.get("replan_ms")),
-            ball_spread_m=ball.spread_m if ball is not None else None)
+            ball_spread_m=ball.spread_m if ball is not None else None,
+            ball_std_m=ball.std_m if ball is not None else None,
+            ball_path_end_std_m=_path_end_std(rec) if ball is not None else None)
 
 
 def _vehicle_pose(rec: Mapping[str, Any], g_mps2: float) -> VehiclePose | None:
-    p, a = rec.get("p"), rec.get("a")
+    p, a, q = rec.get("p"), rec.get("a"), rec.get("q_xyzw")
     if not _finite3(p):
         return None
-    q = (0.0, 0.0, 0.0, 1.0)
+    if q is not None and len(q) == 4 and None not in q and math.isfinite(sum(q)) and sum(x * x for x in q) > 0.0:
+        n = math.sqrt(sum(x * x for x in q))
+        return VehiclePose(_vec(p), (q[0] / n, q[1] / n, q[2] / n, q[3] / n), True)
+    tilt = (0.0, 0.0, 0.0, 1.0)
     if _finite3(a):
-        q = tilt_quaternion((a[0], a[1], a[2] + g_mps2))
-    return VehiclePose(_vec(p), q)
+        tilt = tilt_quaternion((a[0], a[1], a[2] + g_mps2))
+    return VehiclePose(_vec(p), tilt, False)
+
+
+def ellipsoid(cov: np.ndarray) -> Ellipsoid:
+    """A 3x3 position covariance [m^2] as its principal axes (a negative eigenvalue of round-off: 0)."""
+    w, U = np.linalg.eigh(cov)
+    if np.linalg.det(U) < 0.0:
+        U[:, 2] = -U[:, 2]  # a rotation, not a reflection: the axes are the same either way
+    std = np.sqrt(np.maximum(w, 0.0))
+    return Ellipsoid(_vec(std), quat_xyzw_from_matrix_rows(U.tolist()))
+
+
+def _covariance(c: Any) -> np.ndarray | None:
+    """The record's 3x3 covariance, if it has a finite one."""
+    if c is None or len(c) != 3 or not all(_finite3(row) for row in c):
+        return None
+    return np.asarray(c, dtype=float)
+
+
+def _path_end_std(rec: Mapping[str, Any]) -> float | None:
+    pts = rec.get("ball_path_std")
+    return _num(pts[-1][1]) if pts else None
 
 
 def tilt_quaternion(thrust_dir: Sequence[float]) -> tuple[float, float, float, float]:
@@ -268,16 +342,18 @@ def _fit(times: Sequence[float], positions: Sequence[Sequence[float]],
     return _vec(coef[1]), spread
 
 
-def _predicted_path(p: Sequence[float], v: Vec3, drag: Any, horizon_s: float,
-                    settings: SceneSettings) -> tuple[Vec3, ...]:
+def _predicted_path(p: Sequence[float], v: Vec3, drag: Any, horizon_s: float, also_s: Sequence[float],
+                    settings: SceneSettings) -> tuple[tuple[Vec3, ...], tuple[Vec3, ...]]:
+    """The path's samples to ``horizon_s`` (cut at the floor) and the points at the offsets ``also_s`` [s]."""
     k = float(drag) if _is_num(drag) else 0.0
-    offsets = np.linspace(0.0, horizon_s, PATH_SAMPLES)
+    offsets = np.concatenate((np.linspace(0.0, horizon_s, PATH_SAMPLES), np.asarray(also_s, dtype=float)))
     pts, _ = propagate_ball(np.asarray(p, dtype=float), np.asarray(v, dtype=float), k, offsets, settings.g_mps2,
                             settings.ball_step_s)
-    below = np.nonzero(pts[:, 2] < FLOOR_Z_M)[0]
+    path, also = pts[:PATH_SAMPLES], pts[PATH_SAMPLES:]
+    below = np.nonzero(path[:, 2] < FLOOR_Z_M)[0]
     if below.size:
-        pts = pts[: max(int(below[0]), 1)]
-    return tuple(map(tuple, pts.tolist()))
+        path = path[: max(int(below[0]), 1)]
+    return tuple(map(tuple, path.tolist())), tuple(map(tuple, also.tolist()))
 
 
 def _plan_view(rec: Mapping[str, Any]) -> PlanView | None:
