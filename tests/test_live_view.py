@@ -278,6 +278,17 @@ def test_the_flight_log_ball_kernel_is_compiled_once_before_the_flight():
     assert _ball_cov_kernel.signatures == compiled and len(compiled) == 1  # nothing compiled in flight
 
 
+def export_beside_the_flights_recording(d: Path, log: str, out: str) -> tuple[tuple, tuple]:
+    """``gcs export log --mcap out`` in ``d``; the flight's own recording (f.mcap) and the export, read,
+    after checking that they have the same channels with the same message counts."""
+    r = gcs("export", log, "--mcap", out, cwd=d, timeout=120)
+    assert r.returncode == 0, r.stderr
+    live, exported = read_mcap(d / "f.mcap"), read_mcap(d / out)
+    assert {t: (c["schema"], c["count"]) for t, c in exported[0].items()} == \
+        {t: (c["schema"], c["count"]) for t, c in live[0].items()}
+    return live, exported
+
+
 def old_flight_log(records: list[dict]) -> list[dict]:
     """The records as the flight log held them before the attitude, the ball's velocity and covariance."""
     new = ("q_xyzw", "ball_v", "ball_cov", "ball_path_std")
@@ -288,12 +299,7 @@ def test_an_old_flight_log_without_attitude_or_covariance_still_exports_and_show
     d = recorded["dir"]
     old = old_flight_log(recorded["records"])
     (d / "old.jsonl").write_text("".join(json.dumps(r) + "\n" for r in old))
-    r = gcs("export", "old.jsonl", "--mcap", "old.mcap", cwd=d, timeout=120)
-    assert r.returncode == 0, r.stderr
-    live, _, _ = read_mcap(d / "f.mcap")
-    channels, messages, _ = read_mcap(d / "old.mcap")
-    assert {t: (c["schema"], c["count"]) for t, c in channels.items()} == \
-        {t: (c["schema"], c["count"]) for t, c in live.items()}
+    _, (channels, messages, _) = export_beside_the_flights_recording(d, "old.jsonl", "old.mcap")
     g = load_config(None).vehicle.g_mps2
     Pose = decoder("foxglove.PoseInFrame", channels["/vehicle/pose"]["schema_data"])
     posed = [x for x in old if x.get("p") is not None]
@@ -312,12 +318,8 @@ def test_an_old_flight_log_without_attitude_or_covariance_still_exports_and_show
 
 def test_gcs_export_writes_the_same_channels_from_the_flight_log(recorded):
     d = recorded["dir"]
-    r = gcs("export", "f.jsonl", "--mcap", "e.mcap", cwd=d, timeout=120)
-    assert r.returncode == 0, r.stderr
-    live, live_msgs, live_meta = read_mcap(d / "f.mcap")
-    exported, exp_msgs, exp_meta = read_mcap(d / "e.mcap")
-    assert {t: (c["schema"], c["count"]) for t, c in exported.items()} == \
-        {t: (c["schema"], c["count"]) for t, c in live.items()}
+    (live, live_msgs, live_meta), (_, exp_msgs, exp_meta) = export_beside_the_flights_recording(d, "f.jsonl",
+                                                                                                 "e.mcap")
     offset = int(live_meta["gcs"]["epoch_offset_ns"])
     assert exp_meta["gcs"]["epoch_offset_ns"] == "0"
     for topic in ("/series", "/ball", "/log"):

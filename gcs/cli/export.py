@@ -4,6 +4,8 @@ The flight log (``--log``, or ``gcs fly``'s default in ``mavlink.tlog_dir``) hol
 config gives what they do not: the flight volume, the hover point, the ball radius and the rate
 limit (the one the flight used: ``--config`` or ``--profile``; default configs/default.yaml).
 A rotated log is exported whole by naming its files oldest first (``F.jsonl.2 F.jsonl.1 F.jsonl``).
+A log from before the records carried the vehicle's attitude and the ball's covariance exports too,
+with what :mod:`gcs.live.views` derives in their place (the tilt, the spread of a fit).
 """
 
 from __future__ import annotations
