@@ -581,15 +581,16 @@ class FlightLoop:
         th = out.throw
         if th is not None and th.in_flight:
             t_end = out.t_hat_s if out.t_hat_s is not None and out.t_hat_s > now_s else now_s + BALL_PATH_HORIZON_S
-            times = np.linspace(now_s, t_end, BALL_PATH_STD_POINTS + 1)
+            times = now_s + (t_end - now_s) * _PATH_STD_FRACTIONS
             pred = ball_position_covariances(th, times)
             rec["ball"] = pred.position_m.tolist()
             rec["ball_v"] = pred.velocity_mps.tolist()
             rec["ball_drag"] = float(th.snapshot.drag)
             rec["throw"] = th.throw_id
-            rec["ball_cov"] = pred.covariances_m2[0].tolist()
-            std = np.sqrt(np.trace(pred.covariances_m2[1:], axis1=1, axis2=2))
-            rec["ball_path_std"] = np.column_stack((times[1:], std)).tolist()
+            cov = pred.covariances_m2.tolist()
+            rec["ball_cov"] = cov[0]
+            rec["ball_path_std"] = [[t, math.sqrt(max(c[0][0] + c[1][1] + c[2][2], 0.0))]
+                                    for t, c in zip(times[1:].tolist(), cov[1:])]
         if plan is not None:
             rec["plan"] = dict(status=plan.status.value, reason=plan.reason, c_x=plan.c_x, c_z=plan.c_z,
                                time_to_rest=plan.time_to_rest, max_body_rate=plan.max_body_rate,
@@ -613,8 +614,10 @@ class BallPrediction:
     """(N, 3, 3) of the predicted position at each time."""
 
 
+_PATH_STD_FRACTIONS = np.linspace(0.0, 1.0, BALL_PATH_STD_POINTS + 1)
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(BALL_COV_NODES)
 _GAUSS_X, _GAUSS_W = 0.5 * (_GAUSS_X + 1.0), 0.5 * _GAUSS_W  # on [0, 1]
+_LEAD_AND_NODES = np.concatenate(((1.0,), _GAUSS_X))  # each lead's own time, then its quadrature nodes
 
 
 def ball_position_covariances(throw: ThrowStatus, times_s: np.ndarray) -> BallPrediction:
@@ -628,12 +631,13 @@ def ball_position_covariances(throw: ThrowStatus, times_s: np.ndarray) -> BallPr
     if st is None:
         raise ValueError("no throw in flight: nothing to predict")
     tau = np.asarray(times_s, dtype=float) - st.t_s  # leads from the snapshot [s], (N,)
-    nodes = np.multiply.outer(tau, _GAUSS_X).ravel()
-    nodes += st.t_s
-    pos, vel = throw.predict_states(np.concatenate(((times_s[0],), nodes)))
+    offsets = np.multiply.outer(tau, _LEAD_AND_NODES).ravel()
+    offsets += st.t_s
+    offsets[0] = times_s[0]  # exactly: the ball now is the controller's prediction for now
+    pos, vel = throw.predict_states(offsets)  # (N * (1 + M), 3): at each time, then at its nodes
     v0 = st.velocity
     # writable C-contiguous arrays, as the warm-up's: the kernel's one compiled signature
-    cov = _ball_cov_kernel(tau, _GAUSS_X, _GAUSS_W, np.ascontiguousarray(vel[1:]), float(v0[0]), float(v0[1]),
+    cov = _ball_cov_kernel(tau, _GAUSS_X, _GAUSS_W, np.ascontiguousarray(vel), float(v0[0]), float(v0[1]),
                            float(v0[2]), float(st.drag), np.array(st.covariance, dtype=float))
     return BallPrediction(pos[0], vel[0], cov)
 
@@ -641,7 +645,7 @@ def ball_position_covariances(throw: ThrowStatus, times_s: np.ndarray) -> BallPr
 def flight_log_ball_covariance_warm_up() -> None:
     """Compile (or load from the cache) the records' ball covariance kernel, with the argument types
     :func:`ball_position_covariances` passes: :func:`gcs.planning.warm_up` calls it before a flight."""
-    _ball_cov_kernel(np.zeros(1), _GAUSS_X, _GAUSS_W, np.ones((BALL_COV_NODES, 3)), 1.0, 0.0, 1.0, 0.1, np.eye(7))
+    _ball_cov_kernel(np.zeros(1), _GAUSS_X, _GAUSS_W, np.ones((1 + BALL_COV_NODES, 3)), 1.0, 0.0, 1.0, 0.1, np.eye(7))
 
 
 @entry
@@ -653,8 +657,8 @@ def _ball_cov_kernel(tau: np.ndarray, gx: np.ndarray, gw: np.ndarray, V: np.ndar
     Kk(u)) du`` in k, with ``A = -k (|v| I + v v^T / |v|)`` and ``a = -|v| v`` the drag
     acceleration's derivatives on the predicted path, to second order in the drag's feedback
     (``Kv(u) = I + u (A(0) + A(u)) / 2``, ``Kk(u) = u (a(0) + a(u)) / 2``), by Gauss-Legendre
-    quadrature on the nodes ``tau gx`` (weights ``gw``, both on [0, 1]) where ``V`` (N * M, 3) holds
-    the path's velocities. Against central differences of the predictor (as
+    quadrature on the nodes ``tau gx`` (weights ``gw``, both on [0, 1]); ``V`` (N * (1 + M), 3) holds
+    the path's velocities at each lead, then at its M nodes. Against central differences of the predictor (as
     ``ThrowStatus.position_std_m`` takes them) on the snapshots of lockstep throws, the std is within
     0.4 % (median; 5 % worst) half a second ahead and 4 % (25 %) a second ahead."""
     n, m = tau.shape[0], gx.shape[0]
@@ -678,7 +682,8 @@ def _ball_cov_kernel(tau: np.ndarray, gx: np.ndarray, gw: np.ndarray, V: np.ndar
         for b in range(m):
             u = t * gx[b]
             w = (t - u) * t * gw[b]
-            vx, vy, vz = V[a_ * m + b, 0], V[a_ * m + b, 1], V[a_ * m + b, 2]
+            row = a_ * (m + 1) + 1 + b
+            vx, vy, vz = V[row, 0], V[row, 1], V[row, 2]
             v = (vx, vy, vz)
             s = math.sqrt(vx * vx + vy * vy + vz * vz)
             for i in range(3):

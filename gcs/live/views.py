@@ -41,7 +41,8 @@ FIT_MIN_RECORDS = 4
 """Fewer estimates than this: no velocity, no predicted path, no spread yet."""
 PATH_SAMPLES = 15
 PATH_HORIZON_S = 1.0
-"""The ball's predicted path runs to the interception time, or this far ahead when there is none [s]."""
+"""The ball's predicted path runs to the interception time, or this far ahead when there is none [s]
+(a record with ``ball_path_std``: to its last point, the loop's own rule)."""
 ARENA_PERIOD_S = 1.0
 """The static scene (flight volume, hover point) is sent again this often [s of flight time], so that
 a viewer that connects mid-flight sees it within a second."""
@@ -248,6 +249,8 @@ class FlightViewer:
         if velocity is not None:
             t_hat = rec.get("t_hat")
             end_s = t_hat - t if _is_num(t_hat) and t_hat > t else PATH_HORIZON_S
+            if std_times:
+                end_s = std_times[-1][0] - t  # the path the record's std points are on, to its end
             path, at_std = _predicted_path(p, velocity, rec.get("ball_drag"), end_s,
                                            [ts - t for ts, _ in std_times], self.settings)
             path_std = tuple(PathStdPoint(ts, q, sd) for (ts, sd), q in zip(std_times, at_std)
