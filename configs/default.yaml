@@ -37,8 +37,8 @@ mavlink:
 
 # ``gcs fly``'s preflight: how the autopilot's parameters are read and what they must allow
 preflight:
-  offboard_loss_max_s: 0.5  # longest COM_OF_LOSS_T accepted: PX4 flies the last body-rate setpoint this long after gcs stops; s; range [0.05, 10.0]
-  offboard_loss_min_s: 0.1  # shortest COM_OF_LOSS_T accepted: below it a short stall of the ground station triggers the failsafe; s; range [0.0, 5.0]
+  offboard_loss_max_s: 0.1  # longest COM_OF_LOSS_T (PX4) / GUID_TIMEOUT (ArduPilot) accepted: the autopilot flies the last body-rate setpoint this long after gcs stops; 0.1 is the longest the fault campaign's uplink losses ended without hard touch-downs (docs/failsafe_timeouts.md); a longer one allowed here is flown with a warning; s; range [0.05, 10.0]
+  offboard_loss_min_s: 0.1  # shortest COM_OF_LOSS_T / GUID_TIMEOUT accepted: below it a short stall of the ground station triggers the failsafe; s; range [0.0, 5.0]
   link_wait_s: 10.0  # wait this long for the vehicle's HEARTBEAT; s; range [0.0, 600.0]
   read_timeout_s: 1.0  # wait this long for the answers to one round of requests; s; range [0.05, 60.0]
   read_attempts: 3  # request rounds before a parameter counts as missing; range [1, 100]
@@ -218,7 +218,7 @@ sim:
     signing_accept_unsigned: [HEARTBEAT, RADIO_STATUS]  # with signing on, messages accepted unsigned (PX4 v1.18: HEARTBEAT, RADIO_STATUS; [] = none); an unsigned packet never moves the telemetry peer
   autopilot:
     kind: px4  # the autopilot the simulator plays: px4 (PX4 commander, parameters below) or ardupilot (ArduPilot Copter, parameters in sim.ardupilot); the vehicle physics is the same; one of px4, ardupilot
-    com_of_loss_t_s: 0.5  # COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost; armed, offboard is only entered with a setpoint younger than this (PX4 default 1.0); s; range [0.0, 60.0]
+    com_of_loss_t_s: 0.1  # COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost; armed, offboard is only entered with a setpoint younger than this (PX4 default 1.0; 0.1 as docs/failsafe_timeouts.md measured); s; range [0.0, 60.0]
     com_obl_rc_act: 4  # COM_OBL_RC_ACT: offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized (no RC in the sim: Return, as PX4 1.17+ does by NAV_RCL_ACT's default), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm (PX4 default 0); range [0, 7]
     com_rc_in_mode: 4  # COM_RC_IN_MODE: reported only, the sim has no RC (4 = no manual control; PX4 default 3); range [0, 8]
     ekf2_ev_ctrl: 11  # EKF2_EV_CTRL: reported only (bit values 1 horizontal position, 2 vertical position, 4 velocity, 8 yaw; PX4 default 0); range [0, 15]

@@ -148,17 +148,20 @@ class PreflightConfig:
     """``gcs fly``'s preflight: how the autopilot's parameters are read and what they must allow
     (the rules are in gcs/mission/preflight.py)."""
 
-    offboard_loss_max_s: float = setting(0.5, "s", 0.05, 10.0, doc=(
-        "longest COM_OF_LOSS_T accepted: PX4 flies the last body-rate setpoint this long after gcs stops"))
+    offboard_loss_max_s: float = setting(0.1, "s", 0.05, 10.0, doc=(
+        "longest COM_OF_LOSS_T (PX4) / GUID_TIMEOUT (ArduPilot) accepted: the autopilot flies the last body-rate "
+        "setpoint this long after gcs stops; 0.1 is the longest the fault campaign's uplink losses ended without "
+        "hard touch-downs (docs/failsafe_timeouts.md); a longer one allowed here is flown with a warning"))
     offboard_loss_min_s: float = setting(0.1, "s", 0.0, 5.0, doc=(
-        "shortest COM_OF_LOSS_T accepted: below it a short stall of the ground station triggers the failsafe"))
+        "shortest COM_OF_LOSS_T / GUID_TIMEOUT accepted: below it a short stall of the ground station triggers the "
+        "failsafe"))
     link_wait_s: float = setting(10.0, "s", 0.0, 600.0, doc="wait this long for the vehicle's HEARTBEAT")
     read_timeout_s: float = setting(1.0, "s", 0.05, 60.0, doc="wait this long for the answers to one round of requests")
     read_attempts: int = setting(3, "", 1, 100, doc="request rounds before a parameter counts as missing")
 
     def validate(self, path: str) -> None:
-        if self.offboard_loss_min_s >= self.offboard_loss_max_s:
-            raise ConfigError(f"{path}.offboard_loss_min_s (s) must be below offboard_loss_max_s="
+        if self.offboard_loss_min_s > self.offboard_loss_max_s:
+            raise ConfigError(f"{path}.offboard_loss_min_s (s) must not be above offboard_loss_max_s="
                               f"{self.offboard_loss_max_s}")
 
 

@@ -206,9 +206,9 @@ class SimAutopilotConfig:
     kind: str = setting("px4", choices=("px4", "ardupilot"), doc=(
         "the autopilot the simulator plays: px4 (PX4 commander, parameters below) or ardupilot (ArduPilot Copter, "
         "parameters in sim.ardupilot); the vehicle physics is the same"))
-    com_of_loss_t_s: float = setting(0.5, "s", 0.0, 60.0, doc=(
+    com_of_loss_t_s: float = setting(0.1, "s", 0.0, 60.0, doc=(
         "COM_OF_LOSS_T: newest offboard setpoint older than this = offboard lost; armed, offboard is only entered "
-        "with a setpoint younger than this (PX4 default 1.0)"))
+        "with a setpoint younger than this (PX4 default 1.0; 0.1 as docs/failsafe_timeouts.md measured)"))
     com_obl_rc_act: int = setting(4, "", 0, 7, doc=(
         "COM_OBL_RC_ACT: offboard-loss action: 0 Position, 1 Altitude, 2 Stabilized (no RC in the sim: Return, "
         "as PX4 1.17+ does by NAV_RCL_ACT's default), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm "

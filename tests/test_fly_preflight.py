@@ -32,7 +32,7 @@ def test_gcs_fly_refuses_to_arm_a_vehicle_with_px4_default_parameters(tmp_path, 
     assert "preflight (PX4): reading COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_RC_IN_MODE, EKF2_EV_CTRL" in r.stdout
     table = {line.split()[0]: line for line in r.stdout.splitlines() if line.startswith("  ")}
     assert "MC_ROLLRATE_MAX" not in table and "MC_PITCHRATE_MAX" not in table
-    assert "1 s" in table["COM_OF_LOSS_T"] and "0.1 .. 0.5 s" in table["COM_OF_LOSS_T"]
+    assert "1 s" in table["COM_OF_LOSS_T"] and "0.1 .. 0.1 s" in table["COM_OF_LOSS_T"]
     assert "0 (Position mode)" in table["COM_OBL_RC_ACT"] and "WARN" in table["COM_OBL_RC_ACT"]
     assert "3 (RC or MAVLink, first)" in table["COM_RC_IN_MODE"]
     assert table["EKF2_EV_CTRL"].split()[1] == "0"
@@ -132,7 +132,7 @@ def test_gcs_fly_set_params_writes_the_fixes_says_so_and_judges_again(tmp_path):
     assert c.copter.params["GUID_OPTIONS"][0] == 8 and c.copter.params["GUID_TIMEOUT"][0] == 3.0
     second = r.stdout.split("--set-params: ATC_ANGLE_BOOST")[1]  # the table read again
     assert "8 (bit 3 set)" in second and "GUID_TIMEOUT" in second
-    assert "Refusing to arm: GUID_TIMEOUT is 3 s, longer than preflight.offboard_loss_max_s = 0.5 s" in r.stderr
+    assert "Refusing to arm: GUID_TIMEOUT is 3 s, longer than preflight.offboard_loss_max_s = 0.1 s" in r.stderr
 
 
 def test_gcs_fly_refuses_a_vehicle_of_another_autopilot_than_configured(tmp_path):

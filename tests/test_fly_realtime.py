@@ -23,7 +23,7 @@ def test_gcs_fly_passes_the_preflight_takes_off_and_hovers_from_its_config(tmp_p
     log = tmp_path / "flight.jsonl"
     r = fly(path, log, duration_s=14.0)  # generous: a loaded 2-core machine ticks both slowly
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert "gcs fly: preflight passed" in r.stdout and "0.1 .. 0.5 s (preflight.offboard_loss_*)" in r.stdout
+    assert "gcs fly: preflight passed" in r.stdout and "0.1 .. 0.1 s (preflight.offboard_loss_*)" in r.stdout
     assert "vehicle mode: OFFBOARD" in r.stdout  # the vehicle's mode, by its autopilot's name
     modes = [json.loads(line)["mode"] for line in log.read_text().splitlines()]
     assert "takeoff" in modes and modes[-1] == "hover", sorted(set(modes))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import pytest
 
@@ -10,9 +11,14 @@ from gcs.config import ConfigError, config_with, default_config
 from gcs.mission.preflight import (ARDUPILOT_RULES, PARAMETERS, PX4_RULES, Level, check_parameters, fixes, refusal,
                                    rules_for, table)
 
-CFG = default_config()  # body_rate_max_radps 8.0, offboard loss 0.1 .. 0.5 s
+def float32(x: float) -> float:
+    """x as the vehicle reports it: a 32-bit float."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
 
-GOOD = {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 4, "COM_RC_IN_MODE": 4, "EKF2_EV_CTRL": 11}
+
+CFG = default_config()  # body_rate_max_radps 8.0, offboard loss 0.1 .. 0.1 s
+
+GOOD = {"COM_OF_LOSS_T": 0.1, "COM_OBL_RC_ACT": 4, "COM_RC_IN_MODE": 4, "EKF2_EV_CTRL": 11}
 PX4_DEFAULTS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "COM_RC_IN_MODE": 3, "EKF2_EV_CTRL": 0,
                 "MC_ROLLRATE_MAX": 220.0, "MC_PITCHRATE_MAX": 220.0}
 
@@ -52,15 +58,39 @@ def test_px4_rate_limits_are_not_read_they_limit_no_offboard_setpoint():
         rules_for("betaflight")
 
 
-@pytest.mark.parametrize("t, level", [(0.0, Level.REFUSE), (0.09, Level.REFUSE), (0.1, Level.OK), (0.5, Level.OK),
-                                      (0.51, Level.REFUSE), (60.0, Level.REFUSE)])
+@pytest.mark.parametrize("t, level", [(0.0, Level.REFUSE), (0.09, Level.REFUSE), (0.1, Level.OK),
+                                      (float32(0.1), Level.OK), (0.11, Level.REFUSE), (0.5, Level.REFUSE),
+                                      (60.0, Level.REFUSE)])
 def test_offboard_loss_timeout_window(t, level):
+    """0.1 s, as the vehicle reports it (a 32-bit float, 0.10000000149 s), is inside the 0.1 .. 0.1 s window."""
     assert levels(with_(COM_OF_LOSS_T=t))["COM_OF_LOSS_T"] is level
+
+
+def test_a_timeout_above_the_measured_bound_is_refused_with_its_risk_and_how_to_allow_it():
+    v = {x.name: x for x in check_parameters(with_(COM_OF_LOSS_T=0.5), CFG)}["COM_OF_LOSS_T"]
+    assert v.level is Level.REFUSE
+    assert "hard touch-downs" in v.reason and "departures" in v.reason and "docs/failsafe_timeouts.md" in v.reason
+    assert "set COM_OF_LOSS_T to 0.1 s or less" in v.reason and "raising preflight.offboard_loss_max_s" in v.reason
+
+
+@pytest.mark.parametrize("t, level", [(0.1, Level.OK), (0.3, Level.WARN), (1.0, Level.WARN), (1.6, Level.REFUSE)])
+def test_a_longer_timeout_the_config_allows_is_flown_with_a_warning_that_names_the_risk(t, level):
+    """The config may allow what the fault campaign found unsafe; the preflight then warns, and says why."""
+    cfg = config_with(CFG, preflight__offboard_loss_max_s=1.5)
+    v = {x.name: x for x in check_parameters(with_(COM_OF_LOSS_T=t), cfg)}["COM_OF_LOSS_T"]
+    assert v.level is level
+    assert (refusal(check_parameters(with_(COM_OF_LOSS_T=t), cfg)) is None) == (level is not Level.REFUSE)
+    if level is Level.WARN:
+        assert f"{t:g} s, allowed by preflight.offboard_loss_max_s = 1.5 s but longer than the 0.1 s measured" \
+            in v.reason
+        assert "flies the last body-rate setpoint that long" in v.reason and "hard touch-downs" in v.reason
 
 
 def test_offboard_loss_window_is_the_config():
     cfg = config_with(CFG, preflight__offboard_loss_max_s=1.5)
-    assert levels(with_(COM_OF_LOSS_T=1.0), cfg)["COM_OF_LOSS_T"] is Level.OK
+    assert levels(with_(COM_OF_LOSS_T=1.5), cfg)["COM_OF_LOSS_T"] is Level.WARN
+    assert levels(with_(COM_OF_LOSS_T=0.09), config_with(CFG, preflight__offboard_loss_min_s=0.05))["COM_OF_LOSS_T"] \
+        is Level.OK
     with pytest.raises(ConfigError, match="offboard_loss_min_s"):
         config_with(CFG, preflight__offboard_loss_min_s=0.6)
 
@@ -106,13 +136,13 @@ def test_table_puts_each_value_beside_the_config_limit():
     lines = text.splitlines()
     assert len(lines) == 1 + len(PARAMETERS)
     loss = next(line for line in lines if "COM_OF_LOSS_T" in line)
-    assert "0.8 s" in loss and "0.1 .. 0.5 s (preflight.offboard_loss_*)" in loss and "REFUSE" in loss
+    assert "0.8 s" in loss and "0.1 .. 0.1 s (preflight.offboard_loss_*)" in loss and "REFUSE" in loss
     assert "3 (RC or MAVLink, first)" in text and "4 (Land)" in text and "11 (hpos + vpos + yaw)" in text
 
 
 # --------------------------------------------------------------------------- ArduPilot Copter
 
-AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.2, "FS_GCS_ENABLE": 5, "SYSID_MYGCS": 255, "ATC_ANGLE_BOOST": 0,
+AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.1, "FS_GCS_ENABLE": 5, "SYSID_MYGCS": 255, "ATC_ANGLE_BOOST": 0,
            "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0}
 AP_DEFAULTS = {"GUID_OPTIONS": 0, "GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 0, "SYSID_MYGCS": 255, "ATC_ANGLE_BOOST": 1,
                "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0}
@@ -155,14 +185,17 @@ def test_guid_options_bit_3_makes_the_thrust_field_throttle(value, level, fix):
     assert (v.level, v.fix) == (level, fix)
 
 
-@pytest.mark.parametrize("t, level", [(0.0, Level.OK), (0.05, Level.OK), (0.1, Level.OK), (0.5, Level.OK),
-                                      (0.51, Level.REFUSE), (3.0, Level.REFUSE)])
+@pytest.mark.parametrize("t, level", [(0.0, Level.OK), (0.05, Level.OK), (0.1, Level.OK), (float32(0.1), Level.OK),
+                                      (0.2, Level.REFUSE), (0.5, Level.REFUSE), (3.0, Level.REFUSE)])
 def test_guid_timeout_is_taken_as_at_least_0_1_s_and_held_to_the_window(t, level):
     v = ap(ap_with(GUID_TIMEOUT=t))["GUID_TIMEOUT"]
     assert v.level is level
     assert ("taken as 0.1 s" in v.shown) == (t < 0.1)
-    cfg = config_with(CFG, preflight__offboard_loss_min_s=0.2)
-    assert ap(ap_with(GUID_TIMEOUT=t), cfg)["GUID_TIMEOUT"].level is (Level.OK if 0.2 <= t <= 0.5 else Level.REFUSE)
+    cfg = config_with(CFG, preflight__offboard_loss_max_s=0.5, preflight__offboard_loss_min_s=0.2)
+    assert ap(ap_with(GUID_TIMEOUT=t), cfg)["GUID_TIMEOUT"].level is (
+        Level.WARN if 0.2 <= t <= 0.5 else Level.REFUSE)  # allowed by the config, above the 0.1 s measured
+    if level is Level.REFUSE:
+        assert "ArduPilot flies the last body-rate setpoint" in v.reason and "hard touch-downs" in v.reason
 
 
 @pytest.mark.parametrize("action, level", [(5, Level.OK), (7, Level.OK), (1, Level.WARN), (3, Level.WARN),

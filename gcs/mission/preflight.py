@@ -9,8 +9,11 @@ stays only where the parameter does what the rule assumes, checked in the autopi
 PX4 (:data:`PX4_RULES`):
 
 - COM_OF_LOSS_T [s] above ``preflight.offboard_loss_max_s``: refuse. When the ground station stops,
-  PX4 keeps flying the last body-rate setpoint until this timeout; at interception rates a second of
-  that is a crash. Below ``preflight.offboard_loss_min_s``: refuse. A short stall of the ground
+  PX4 keeps flying the last body-rate setpoint until this timeout; at interception rates a fifth of a
+  second of that already ended uplink losses in hard touch-downs (the timeout study of
+  docs/failsafe_timeouts.md: 0.1 s none, 0.2 s and longer some). A value above that measured bound
+  (:data:`UPLINK_LOSS_MEASURED_MAX_S`) that the config allows by a larger ``offboard_loss_max_s``:
+  warn, naming the risk. Below ``preflight.offboard_loss_min_s``: refuse. A short stall of the ground
   station (a GC pause, a busy core) would trigger the failsafe; 0 makes offboard impossible.
 - COM_OBL_RC_ACT (offboard-loss action): 4 Land and 5 Hold are fine (PX4 flies them on the mocap
   position). 0-2 are stick modes (Position, Altitude, Stabilized): refuse when COM_RC_IN_MODE is 4
@@ -34,9 +37,10 @@ ArduPilot Copter (:data:`ARDUPILOT_RULES`; ArduCopter/... and libraries/... file
   GCS_MAVLINK_Copter::handle_message_set_attitude_target reads the thrust field as a climb-rate
   demand (0.5 holds altitude), not throttle (ModeGuided::set_attitude_target_provides_thrust).
 - GUID_TIMEOUT [s] (taken as at least 0.1 s, ModeGuided::get_timeout_ms) outside
-  ``preflight.offboard_loss_min_s`` .. ``offboard_loss_max_s``: refuse. Until it runs out ArduPilot
-  flies the last body-rate setpoint; then angle_control_run levels the vehicle and holds altitude in
-  the mode; too short, a stall of the ground station levels it mid-interception.
+  ``preflight.offboard_loss_min_s`` .. ``offboard_loss_max_s``: refuse; above the measured bound
+  within a larger window: warn, as COM_OF_LOSS_T. Until it runs out ArduPilot flies the last
+  body-rate setpoint; then angle_control_run levels the vehicle and holds altitude in the mode; too
+  short, a stall of the ground station levels it mid-interception.
 - FS_GCS_ENABLE: 5 Land and 7 Brake-or-Land are fine; 1-4 and 6 (RTL and its variants) warn (RTL
   climbs to RTL_ALT where it has a position); 0 refuses: after an uplink loss the vehicle would only
   level and hold altitude after GUID_TIMEOUT, drifting, with nothing to land it
@@ -63,6 +67,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
@@ -141,19 +146,41 @@ def _enum(param: str, v: Any, names: Mapping[int, str], limit: str, autopilot: s
     return m, label, f"{m} ({label})"
 
 
+UPLINK_LOSS_MEASURED_MAX_S = 0.1
+"""The longest uplink-loss timeout (COM_OF_LOSS_T, GUID_TIMEOUT) [s] under which the fault campaign's
+uplink losses ended without hard touch-downs (docs/failsafe_timeouts.md: the timeout study); the default
+of ``preflight.offboard_loss_max_s``. A longer one the config allows is flown with a warning that says so."""
+
+
+def _float32(x: float) -> float:
+    """x as a 32-bit float: parameters travel so, and 0.1 s comes back as 0.10000000149 s; a bound is
+    compared at the precision of the value it bounds."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
 def _link_loss_window(param: str, autopilot: str, v: float, shown: str, effective: float, cfg: Any,
                       after: str) -> Verdict:
-    """A timeout after which the autopilot stops flying our last setpoint, against preflight.offboard_loss_*."""
+    """A timeout after which the autopilot stops flying our last setpoint, against preflight.offboard_loss_*
+    and against what the fault campaign measured (:data:`UPLINK_LOSS_MEASURED_MAX_S`)."""
     p = cfg.preflight
     limit = f"{p.offboard_loss_min_s:g} .. {p.offboard_loss_max_s:g} s (preflight.offboard_loss_*)"
-    if effective > p.offboard_loss_max_s:
+    t = _float32(effective)
+    risk = (f"{autopilot} flies the last body-rate setpoint that long after the ground station stops, and in the "
+            f"fault campaign uplink losses under timeouts above {UPLINK_LOSS_MEASURED_MAX_S:g} s ended in hard "
+            f"touch-downs and departures from the flight volume (docs/failsafe_timeouts.md)")
+    if t > _float32(p.offboard_loss_max_s):
         return Verdict(param, v, shown, limit, Level.REFUSE,
                        f"{param} is {v:g} s, longer than preflight.offboard_loss_max_s = {p.offboard_loss_max_s:g} s: "
-                       f"{autopilot} would fly the last body-rate setpoint that long after the ground station stops")
-    if effective < p.offboard_loss_min_s:
+                       f"{risk}; set {param} to {UPLINK_LOSS_MEASURED_MAX_S:g} s or less, or accept the risk by "
+                       f"raising preflight.offboard_loss_max_s in the config")
+    if t < _float32(p.offboard_loss_min_s):
         return Verdict(param, v, shown, limit, Level.REFUSE,
                        f"{param} is {v:g} s, shorter than preflight.offboard_loss_min_s = {p.offboard_loss_min_s:g} s: "
                        f"a short stall of the ground station would {after}")
+    if t > _float32(UPLINK_LOSS_MEASURED_MAX_S):
+        return Verdict(param, v, shown, limit, Level.WARN,
+                       f"{param} is {v:g} s, allowed by preflight.offboard_loss_max_s = {p.offboard_loss_max_s:g} s "
+                       f"but longer than the {UPLINK_LOSS_MEASURED_MAX_S:g} s measured: {risk}")
     return Verdict(param, v, shown, limit, Level.OK, "a lost uplink is noticed in time")
 
 
