@@ -25,13 +25,17 @@ FAST = {"sim": {"vehicle": {"physics_rate_hz": 250.0}, "mocap": {"rate_hz": 20.0
                 "link": {"attitude_rate_hz": 25.0, "position_rate_hz": 25.0, "target_rate_hz": 10.0}}}
 
 
+#: The timings below are written for COM_OF_LOSS_T 0.5 s (the simulator's default is 0.1 s).
+LOSS_T = {"com_of_loss_t_s": 0.5}
+
+
 def fast_rig(autopilot: dict | None = None) -> Rig:
-    return Rig(merge(FAST, {"sim": {"autopilot": autopilot or {}}}))
+    return Rig(merge(FAST, {"sim": {"autopilot": {**LOSS_T, **(autopilot or {})}}}))
 
 
 @pytest.fixture
 def rig():
-    r = Rig()
+    r = Rig({"sim": {"autopilot": LOSS_T}})
     yield r
     r.close()
 
