@@ -338,7 +338,8 @@ DETECTED_BY = {
     "oversized_skipped": "GCS NatNet datagrams_with_skipped_bytes (and stale_frames_dropped); sim NatNet skipped_bytes",
     "oversized_junk": "GCS MAVLink garbage/bad_crc/truncated/unknown counters",
     "refused": "sim MAVLink setpoints_refused, the autopilot's refusal texts",
-    "denied_in_air": "the autopilot's reply (STATUSTEXT 'Disarming denied'), autopilot armed",
+    "denied_in_air": "the autopilot's COMMAND_ACK to the spoofing station (not ACCEPTED: PX4 DENIED, ArduPilot "
+                     "FAILED), autopilot armed",
     "signing_rejects": "signature_rejected counters (sim vehicle link up, GCS link down), the autopilot's setpoint "
                        "and armed state",
     "obeyed_unsigned": "the autopilot's current setpoint after each step",
