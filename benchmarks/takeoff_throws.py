@@ -22,14 +22,14 @@ from pathlib import Path
 
 from gcs.cli.sitl import profile_path
 from gcs.harness.lockstep import run_lockstep
-from gcs.config import config_with
+from gcs.config import config_with, config_with_settings
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 
 
-def fly(profile: str, delay: float | None, seed: int) -> dict:
+def fly(profile: str, delay: float | None, seed: int, settings: tuple[str, ...] = ()) -> dict:
     """One one-throw flight; the throw's summary entry (or {} when the throw never came)."""
-    cfg = load_sitl_config(profile_path(profile))
+    cfg = config_with_settings(load_sitl_config(profile_path(profile)), settings)
     cfg = config_with(cfg, sim__thrower__first_throw_after_takeoff_s=-1.0 if delay is None else delay,
                       mavlink__tlog_dir="")
     s = run_lockstep(cfg, 1, seed, 40.0, None, True)
@@ -54,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flights", type=int, default=20, help="flights (seeds) per profile and delay")
     p.add_argument("--seed", type=int, default=1, help="first seed")
     p.add_argument("--json", help="write every flight's entry here")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override a config field of every flight (repeatable), e.g. --set mission.scan_steps_per_tick=2")
     a = p.parse_args(argv)
     delays = [None if d.strip() == "hover" else float(d) for d in a.delays.split(",")]
     print(warm_up(), flush=True)
@@ -62,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         for d in delays:
             label = "hover" if d is None else f"{d:.2f} s"
             t0 = time.monotonic()
-            rows = [fly(profile, d, a.seed + k) for k in range(a.flights)]
+            rows = [fly(profile, d, a.seed + k, tuple(a.settings)) for k in range(a.flights)]
             hits = sum(bool(r.get("hit")) for r in rows)
             feas = [r for r in rows if r.get("truth_feasible")]
             dec = collections.Counter(decision(r) for r in rows)

@@ -134,7 +134,7 @@ mission:
   rechoose_shift_m: 0.1  # an accepted t_hat is judged again once the predicted point at it has moved this far since it was chosen (0 = never); the new time replaces it only when it is clearly better (rechoose_edge_s); m; range [0.0, 10.0]
   rechoose_edge_s: 0.1  # clearly better: the time being flown lies within this of an end of the new feasible range (or outside it), and the new time is at least this far from it; s; range [0.0, 2.0]
   rejudge: True  # a refused throw is judged again on the following ticks, on its estimate as it converges, while a candidate interception time is left (one scan step per tick, as the first look); false: the first judgement is final
-  judge_position_std_m: 0.25  # a throw is first judged once the std of its predicted position at the middle of the candidate times (ball EKF covariance, drag included) is below this ...; m; range (0.0, 10.0]
+  judge_position_std_m: 0.6  # a throw is first judged once the std of its predicted position at the middle of the candidate times (ball EKF covariance, drag included) is below this ... (0.6: a marker ball is judged at its confirmation, where the std is 0.2-0.55 m, nearly all of it the drag prior; 0.25 waited 25 ms more and lost the throws whose window closes by then: docs/results.md); m; range (0.0, 10.0]
   judge_wait_max_s: 0.1  # ... or once it has been in flight this long (it must not wait past its chance); s; range [0.0, 2.0]
 
 # Files written during a flight (besides the .tlog).

@@ -363,9 +363,11 @@ class MissionConfig:
                                       "it converges, while a candidate interception time is left (one scan step "
                                       "per tick, as the first look); false: the first judgement is final")
     judge_position_std_m: float = setting(
-        0.25, "m", 0.0, 10.0, lo_open=True,
+        0.6, "m", 0.0, 10.0, lo_open=True,
         doc="a throw is first judged once the std of its predicted position at the middle of the candidate times "
-            "(ball EKF covariance, drag included) is below this ...")
+            "(ball EKF covariance, drag included) is below this ... (0.6: a marker ball is judged at its "
+            "confirmation, where the std is 0.2-0.55 m, nearly all of it the drag prior; 0.25 waited 25 ms "
+            "more and lost the throws whose window closes by then: docs/results.md)")
     judge_wait_max_s: float = setting(0.1, "s", 0.0, 2.0,
                                       doc="... or once it has been in flight this long (it must not wait past "
                                           "its chance)")

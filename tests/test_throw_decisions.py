@@ -65,6 +65,34 @@ def _hover(f: LockstepFlight) -> None:
     f.run(1.0)
 
 
+def test_the_first_look_waits_for_a_prediction_within_its_bound():
+    """A bound the young estimate cannot meet holds the first look back until mission.judge_wait_max_s
+    after the throw started; the default bound is met at the start (the marker tracker's confirmation),
+    so the default judges at once. The same throw both times; both taken."""
+    wait_s = 0.06
+    tick_s = 1.0 / default_sitl_config().controller.rate_hz
+    delays = {}
+    for bound in (1e-3, None):
+        over = dict(mission__judge_wait_max_s=wait_s)
+        if bound is not None:
+            over["mission__judge_position_std_m"] = bound
+        f = LockstepFlight(_quiet(**over))
+        try:
+            _hover(f)
+            hp = np.array(f.cfg.arena.hover_point_m)
+            f.throw_at(hp + np.array([0.4, -0.3, 0.1]), 1.1)
+            assert f.run(1.0, until=lambda o: o.mode is Mode.INTERCEPT) is not None, f.events
+            c = f.loop.controller
+            started = c.interception.throw.started_s
+            recs = c.throw_records
+            assert len(recs) == 1 and recs[0].decision == "accepted", recs
+            delays[bound] = recs[0].detected_s - started
+        finally:
+            f.close()
+    assert delays[None] <= tick_s + 1e-9, delays   # judged on the tick the throw started, or the next
+    assert wait_s - 1e-9 <= delays[1e-3] <= wait_s + 2 * tick_s, delays
+
+
 def test_a_refused_throw_is_judged_again_while_time_is_left():
     f = LockstepFlight(_quiet())
     try:
