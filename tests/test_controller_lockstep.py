@@ -149,8 +149,10 @@ def test_a_stall_of_the_ground_station_mid_throw_is_survived():
 @pytest.mark.parametrize("occlusion_s, restarts", [(0.2, False), (0.38, True)])
 def test_an_occlusion_mid_interception_keeps_the_throw_and_its_time(occlusion_s, restarts):
     """Issue 8 item 2: the ball vanishes for 0.2 s (the filter bridges it) or 0.38 s (the filter restarts,
-    drag estimate kept): the controller flies on the prediction, keeps its fixed interception time and the
-    throw's id, and the simulator counts a hit."""
+    drag estimate kept): the controller flies on the prediction, keeps its fixed interception time through
+    the occlusion and the throw's id to the end, and the simulator counts a hit. After the ball is back, a
+    new time may replace the fixed one only as a re-choice that says why (the prediction moved: a throw
+    judged at its confirmation carries a young drag estimate)."""
     r = Rig(throws=1, seed=1)
     try:
         out = r.run(30.0, until=lambda o: o.mode is Mode.INTERCEPT)
@@ -158,14 +160,20 @@ def test_an_occlusion_mid_interception_keeps_the_throw_and_its_time(occlusion_s,
         t_hat, tid = out.t_hat_s, out.throw.throw_id
         tracks = r.loop.ball.tracks
         r.run(0.15)
+        back_s = out.t_s + 0.15 + occlusion_s + 0.1   # the ball seen again, with room for its track to settle
         r.world.occlude_ball(occlusion_s)
         seen = []
         r.run(5.0, until=lambda o: (seen.append(o), len(r.world.results) >= 1)[1])
         # the interception ends when the command-effect time of the next command passes t_hat: 10 ms
         # of command latency and, answering frames first, one tick before (the tick plans for the next)
-        during = [o for o in seen if o.t_s < t_hat - 0.01 - 1.0 / r.cfg.controller.rate_hz]
+        flying = [o for o in seen if o.t_s < min(o.t_hat_s or t_hat, t_hat) - 0.01 - 1.0 / r.cfg.controller.rate_hz]
+        during = [o for o in flying if o.t_s < back_s]
         assert during and all(o.mode is Mode.INTERCEPT and o.t_hat_s == t_hat for o in during)
-        assert all(o.throw.throw_id == tid and o.throw.in_flight for o in during)
+        assert all(o.mode is Mode.INTERCEPT for o in flying)
+        assert all(o.throw.throw_id == tid and o.throw.in_flight for o in flying)
+        changed = [(a, b) for a, b in zip(flying, flying[1:]) if b.t_hat_s != a.t_hat_s]
+        assert all("fixed time became infeasible" in b.event or "choosing the time again" in a.event
+                   for a, b in changed), [(a.event, b.event) for a, b in changed]
         assert (r.loop.ball.tracks > tracks) is restarts
         assert any("ball track restarted" in o.event for o in seen) is restarts
         ends = [o.event for o in seen if " ended: " in o.event]
