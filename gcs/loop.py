@@ -52,9 +52,8 @@ from gcs.io.clock import LoopClock
 from gcs.io.frame_time import FrameClock
 from gcs.io.natnet_client import Datagram, MocapFrame, NatNetClient, PeekedBody
 from gcs.io.vehicle import VehicleLink
-from gcs.jit import entry
 from gcs.mission.controller import Action, Controller, Mode, TickInput, TickOutput, VehicleEstimate
-from gcs.mission.throw import BallView, ThrowStatus
+from gcs.mission.throw import BallView
 from gcs.streaming_stats import QuantileSketch, RecentLog
 
 WallClock = Callable[[], float]
@@ -85,8 +84,7 @@ BALL_PATH_STD_POINTS = 4
 """Points along the ball's predicted path whose position std each record holds (``ball_path_std``)."""
 BALL_PATH_HORIZON_S = 1.0
 """The ball's predicted path runs to the interception time, or this far ahead when none is [s]."""
-BALL_COV_NODES = 3
-"""Gauss-Legendre nodes per lead time of the ball covariance's sensitivity integrals (``_ball_cov_kernel``)."""
+_PATH_STD_FRACTIONS = np.linspace(0.0, 1.0, BALL_PATH_STD_POINTS + 1)
 
 
 @dataclass
@@ -567,7 +565,7 @@ class FlightLoop:
           ``ball_path_std``, ``[t_s, std_m]`` of the predicted position (std: root of the covariance's
           trace) at BALL_PATH_STD_POINTS times evenly spaced from now to the path's end (the
           interception time when it is ahead, else BALL_PATH_HORIZON_S on): the snapshot's
-          covariance carried by :func:`ball_position_covariances`.
+          covariance carried by ``ThrowStatus.position_covariances``.
         """
         v = inp.vehicle
         plan = out.plan
@@ -582,7 +580,7 @@ class FlightLoop:
         if th is not None and th.in_flight:
             t_end = out.t_hat_s if out.t_hat_s is not None and out.t_hat_s > now_s else now_s + BALL_PATH_HORIZON_S
             times = now_s + (t_end - now_s) * _PATH_STD_FRACTIONS
-            pred = ball_position_covariances(th, times)
+            pred = th.position_covariances(times)
             rec["ball"] = pred.position_m.tolist()
             rec["ball_v"] = pred.velocity_mps.tolist()
             rec["ball_drag"] = float(th.snapshot.drag)
@@ -600,117 +598,6 @@ class FlightLoop:
             rec["candidates"] = [dict(t=c.t_s, p=list(c.position), feasible=c.feasible, status=c.status)
                                  for c in out.timing.candidates]
         return rec
-
-
-@dataclass(frozen=True)
-class BallPrediction:
-    """The throw's ball predicted to the first of some times, and its position's covariance at each."""
-
-    position_m: np.ndarray
-    """(3,) at the first time."""
-    velocity_mps: np.ndarray
-    """(3,) at the first time."""
-    covariances_m2: np.ndarray
-    """(N, 3, 3) of the predicted position at each time."""
-
-
-_PATH_STD_FRACTIONS = np.linspace(0.0, 1.0, BALL_PATH_STD_POINTS + 1)
-_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(BALL_COV_NODES)
-_GAUSS_X, _GAUSS_W = 0.5 * (_GAUSS_X + 1.0), 0.5 * _GAUSS_W  # on [0, 1]
-_LEAD_AND_NODES = np.concatenate(((1.0,), _GAUSS_X))  # each lead's own time, then its quadrature nodes
-
-
-def ball_position_covariances(throw: ThrowStatus, times_s: np.ndarray) -> BallPrediction:
-    """The predicted ball at ``times_s[0]`` and the covariance of its predicted position at each of
-    ``times_s`` (N,) [s], from the snapshot's covariance over (position, velocity, drag k).
-
-    Cheap enough for every record: one call of the controller's predictor (the throw's
-    ``predict_states``, for the path's velocities at the quadrature nodes) and a compiled kernel
-    (:func:`_ball_cov_kernel`) of microseconds."""
-    st = throw.snapshot
-    if st is None:
-        raise ValueError("no throw in flight: nothing to predict")
-    tau = np.asarray(times_s, dtype=float) - st.t_s  # leads from the snapshot [s], (N,)
-    offsets = np.multiply.outer(tau, _LEAD_AND_NODES).ravel()
-    offsets += st.t_s
-    offsets[0] = times_s[0]  # exactly: the ball now is the controller's prediction for now
-    pos, vel = throw.predict_states(offsets)  # (N * (1 + M), 3): at each time, then at its nodes
-    v0 = st.velocity
-    # writable C-contiguous arrays, as the warm-up's: the kernel's one compiled signature
-    cov = _ball_cov_kernel(tau, _GAUSS_X, _GAUSS_W, np.ascontiguousarray(vel), float(v0[0]), float(v0[1]),
-                           float(v0[2]), float(st.drag), np.array(st.covariance, dtype=float))
-    return BallPrediction(pos[0], vel[0], cov)
-
-
-def flight_log_ball_covariance_warm_up() -> None:
-    """Compile (or load from the cache) the records' ball covariance kernel, with the argument types
-    :func:`ball_position_covariances` passes: :func:`gcs.planning.warm_up` calls it before a flight."""
-    _ball_cov_kernel(np.zeros(1), _GAUSS_X, _GAUSS_W, np.ones((1 + BALL_COV_NODES, 3)), 1.0, 0.0, 1.0, 0.1, np.eye(7))
-
-
-@entry
-def _ball_cov_kernel(tau: np.ndarray, gx: np.ndarray, gw: np.ndarray, V: np.ndarray, v0x: float, v0y: float,
-                     v0z: float, k: float, P: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) covariances ``J P J^T`` of the predicted position at the leads ``tau`` (N,) [s] after
-    the snapshot, J its sensitivity to the snapshot's (position, velocity, k): identity in position;
-    ``tau I + int_0^tau (tau - u) A(u) Kv(u) du`` in velocity and ``int_0^tau (tau - u) (a(u) + A(u)
-    Kk(u)) du`` in k, with ``A = -k (|v| I + v v^T / |v|)`` and ``a = -|v| v`` the drag
-    acceleration's derivatives on the predicted path, to second order in the drag's feedback
-    (``Kv(u) = I + u (A(0) + A(u)) / 2``, ``Kk(u) = u (a(0) + a(u)) / 2``), by Gauss-Legendre
-    quadrature on the nodes ``tau gx`` (weights ``gw``, both on [0, 1]); ``V`` (N * (1 + M), 3) holds
-    the path's velocities at each lead, then at its M nodes. Against central differences of the predictor (as
-    ``ThrowStatus.position_std_m`` takes them) on the snapshots of lockstep throws, the std is within
-    0.4 % (median; 5 % worst) half a second ahead and 4 % (25 %) a second ahead."""
-    n, m = tau.shape[0], gx.shape[0]
-    v0 = (v0x, v0y, v0z)
-    s0 = math.sqrt(v0x * v0x + v0y * v0y + v0z * v0z)
-    A0 = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            A0[i, j] = -k * ((s0 if i == j else 0.0) + v0[i] * v0[j] / max(s0, 1e-9))
-    A = np.empty((3, 3))
-    Kv = np.empty((3, 3))
-    J = np.empty((3, 7))
-    out = np.empty((n, 3, 3))
-    for a_ in range(n):
-        t = tau[a_]
-        for i in range(3):
-            for j in range(7):
-                J[i, j] = 0.0
-            J[i, i] = 1.0
-            J[i, 3 + i] = t
-        for b in range(m):
-            u = t * gx[b]
-            w = (t - u) * t * gw[b]
-            row = a_ * (m + 1) + 1 + b
-            vx, vy, vz = V[row, 0], V[row, 1], V[row, 2]
-            v = (vx, vy, vz)
-            s = math.sqrt(vx * vx + vy * vy + vz * vz)
-            for i in range(3):
-                for j in range(3):
-                    A[i, j] = -k * ((s if i == j else 0.0) + v[i] * v[j] / max(s, 1e-9))
-            hu = 0.5 * u
-            for i in range(3):
-                for j in range(3):
-                    Kv[i, j] = (1.0 if i == j else 0.0) + hu * (A0[i, j] + A[i, j])
-            for i in range(3):
-                for j in range(3):
-                    acc = 0.0
-                    for c in range(3):
-                        acc += A[i, c] * Kv[c, j]
-                    J[i, 3 + j] += w * acc
-                acc = -s * v[i]
-                for c in range(3):
-                    acc += A[i, c] * hu * (-s0 * v0[c] - s * v[c])
-                J[i, 6] += w * acc
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for c in range(7):
-                    for d in range(7):
-                        acc += J[i, c] * P[c, d] * J[j, d]
-                out[a_, i, j] = acc
-    return out
 
 
 def marker_params(config: Config) -> MarkerTrackerParams:

@@ -229,7 +229,6 @@ def test_the_mcap_shows_each_balls_uncertainty_as_the_flight_log_has_it(recorded
 def test_the_ball_covariance_carries_the_snapshots_as_the_predictor_does():
     """Against central differences of the controller's predictor (as ThrowStatus.position_std_m)."""
     from gcs.estimation.ball import BallState, propagate_ball
-    from gcs.loop import ball_position_covariances
     from gcs.mission.throw import ThrowPhase, ThrowStatus
     rng = np.random.default_rng(5)
     for _ in range(10):
@@ -239,7 +238,7 @@ def test_the_ball_covariance_carries_the_snapshots_as_the_predictor_does():
         p0, v0, k = np.array([3.0, 0.5, 1.5]), np.array([-4.0, -0.5, 4.0]) + rng.normal(size=3), rng.uniform(0.01, 0.15)
         st = ThrowStatus(0.01, ThrowPhase.IN_FLIGHT, 1, BallState(0.0, p0, v0, k, P))
         times = np.array([0.01, 0.2, 0.35, 0.5])
-        got = ball_position_covariances(st, times)
+        got = st.position_covariances(times)
         assert np.array_equal(got.position_m, st.predict(times[:1])[0])
         assert np.array_equal(got.velocity_mps, st.predict_states(times[:1])[1][0])
         J = np.zeros((4, 3, 7))
@@ -254,18 +253,18 @@ def test_the_ball_covariance_carries_the_snapshots_as_the_predictor_does():
         std, want_std = (np.sqrt(np.trace(c, axis1=1, axis2=2)) for c in (got.covariances_m2, want))
         assert std == pytest.approx(want_std, rel=0.05)  # the kernel's worst, half a second ahead
         assert got.covariances_m2[0] == pytest.approx(want[0], rel=1e-3, abs=1e-12)
-    at_snapshot = ball_position_covariances(st, np.array([0.0]))
+    at_snapshot = st.position_covariances(np.array([0.0]))
     assert np.array_equal(at_snapshot.covariances_m2[0], P[:3, :3])
 
 
 def test_the_flight_log_ball_kernel_is_compiled_once_before_the_flight():
     from gcs import jit
     from gcs.estimation.ball import BallState
-    from gcs.loop import _ball_cov_kernel, ball_position_covariances, flight_log_ball_covariance_warm_up
+    from gcs.estimation.ball import _ball_cov_kernel, position_covariance_warm_up
     from gcs.mission.throw import ThrowPhase, ThrowStatus
     if not jit.JIT_ENABLED:
         pytest.skip("the kernels run interpreted")
-    flight_log_ball_covariance_warm_up()
+    position_covariance_warm_up()
     compiled = list(_ball_cov_kernel.signatures)
     P = np.eye(7) * 1e-4
     for a in (P, np.asarray(P)[:, :]):
@@ -274,7 +273,7 @@ def test_the_flight_log_ball_kernel_is_compiled_once_before_the_flight():
         v = np.array([-4.0, 0.0, 4.0])
         v.setflags(write=False)
         st = ThrowStatus(0.01, ThrowPhase.IN_FLIGHT, 1, BallState(0.0, np.array([3.0, 0.0, 1.5]), v, 0.1, a))
-        ball_position_covariances(st, np.linspace(0.01, 0.6, 5))
+        st.position_covariances(np.linspace(0.01, 0.6, 5))
     assert _ball_cov_kernel.signatures == compiled and len(compiled) == 1  # nothing compiled in flight
 
 

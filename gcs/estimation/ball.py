@@ -32,7 +32,7 @@ from gcs.config import BallConfig, default_config
 from gcs.jit import entry, kernel
 
 __all__ = ["BallEstimator", "BallState", "UpdateResult", "UpdateStatus", "NoTrackError",
-           "propagate_ball", "ball_accel", "DRAG_CARRY_S"]
+           "propagate_ball", "ball_accel", "DRAG_CARRY_S", "position_covariances", "COV_NODES"]
 
 _H = np.hstack([np.eye(3), np.zeros((3, 4))])
 _I3 = np.eye(3)
@@ -176,6 +176,95 @@ def propagate_ball(position_m: np.ndarray, velocity_mps: np.ndarray, drag_per_m:
 
 
 # ------------------------------------------------------------------ filterpy EKF with an RK4 mean
+
+
+COV_NODES = 3
+"""Gauss-Legendre nodes per lead time of the predicted position's sensitivity integrals (:func:`_ball_cov_kernel`)."""
+COV_GAUSS_X, COV_GAUSS_W = np.polynomial.legendre.leggauss(COV_NODES)
+COV_GAUSS_X, COV_GAUSS_W = 0.5 * (COV_GAUSS_X + 1.0), 0.5 * COV_GAUSS_W  # on [0, 1]
+
+
+def position_covariances(tau: np.ndarray, path_velocities: np.ndarray, v0: np.ndarray, drag_per_m: float,
+                         covariance: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) covariances [m^2] of the predicted position at the leads ``tau`` (N,) [s] after a state
+    with velocity ``v0``, drag k and 7x7 ``covariance`` over (position, velocity, k); ``path_velocities``
+    (N * (1 + COV_NODES), 3): the predicted velocities at each lead, then at its quadrature nodes
+    ``tau * COV_GAUSS_X`` (see :func:`_ball_cov_kernel`)."""
+    # writable C-contiguous arrays, as the warm-up's: the kernel's one compiled signature
+    return _ball_cov_kernel(np.asarray(tau, dtype=float), COV_GAUSS_X, COV_GAUSS_W,
+                            np.ascontiguousarray(path_velocities, dtype=float), float(v0[0]), float(v0[1]),
+                            float(v0[2]), float(drag_per_m), np.array(covariance, dtype=float))
+
+
+def position_covariance_warm_up() -> None:
+    """Compile (or load from the cache) :func:`_ball_cov_kernel` with the argument types
+    :func:`position_covariances` passes: :func:`gcs.planning.warm_up` calls it before a flight."""
+    position_covariances(np.zeros(1), np.ones((1 + COV_NODES, 3)), np.array([1.0, 0.0, 1.0]), 0.1, np.eye(7))
+
+
+@entry
+def _ball_cov_kernel(tau: np.ndarray, gx: np.ndarray, gw: np.ndarray, V: np.ndarray, v0x: float, v0y: float,
+                     v0z: float, k: float, P: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) covariances ``J P J^T`` of the predicted position at the leads ``tau`` (N,) [s] after
+    the snapshot, J its sensitivity to the snapshot's (position, velocity, k): identity in position;
+    ``tau I + int_0^tau (tau - u) A(u) Kv(u) du`` in velocity and ``int_0^tau (tau - u) (a(u) + A(u)
+    Kk(u)) du`` in k, with ``A = -k (|v| I + v v^T / |v|)`` and ``a = -|v| v`` the drag
+    acceleration's derivatives on the predicted path, to second order in the drag's feedback
+    (``Kv(u) = I + u (A(0) + A(u)) / 2``, ``Kk(u) = u (a(0) + a(u)) / 2``), by Gauss-Legendre
+    quadrature on the nodes ``tau gx`` (weights ``gw``, both on [0, 1]); ``V`` (N * (1 + M), 3) holds
+    the path's velocities at each lead, then at its M nodes. Against central differences of the predictor (as
+    ``gcs.mission.throw.ThrowStatus.position_std_m`` takes them) on the snapshots of lockstep throws, the std is within
+    0.4 % (median; 5 % worst) half a second ahead and 4 % (25 %) a second ahead."""
+    n, m = tau.shape[0], gx.shape[0]
+    v0 = (v0x, v0y, v0z)
+    s0 = math.sqrt(v0x * v0x + v0y * v0y + v0z * v0z)
+    A0 = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            A0[i, j] = -k * ((s0 if i == j else 0.0) + v0[i] * v0[j] / max(s0, 1e-9))
+    A = np.empty((3, 3))
+    Kv = np.empty((3, 3))
+    J = np.empty((3, 7))
+    out = np.empty((n, 3, 3))
+    for a_ in range(n):
+        t = tau[a_]
+        for i in range(3):
+            for j in range(7):
+                J[i, j] = 0.0
+            J[i, i] = 1.0
+            J[i, 3 + i] = t
+        for b in range(m):
+            u = t * gx[b]
+            w = (t - u) * t * gw[b]
+            row = a_ * (m + 1) + 1 + b
+            vx, vy, vz = V[row, 0], V[row, 1], V[row, 2]
+            v = (vx, vy, vz)
+            s = math.sqrt(vx * vx + vy * vy + vz * vz)
+            for i in range(3):
+                for j in range(3):
+                    A[i, j] = -k * ((s if i == j else 0.0) + v[i] * v[j] / max(s, 1e-9))
+            hu = 0.5 * u
+            for i in range(3):
+                for j in range(3):
+                    Kv[i, j] = (1.0 if i == j else 0.0) + hu * (A0[i, j] + A[i, j])
+            for i in range(3):
+                for j in range(3):
+                    acc = 0.0
+                    for c in range(3):
+                        acc += A[i, c] * Kv[c, j]
+                    J[i, 3 + j] += w * acc
+                acc = -s * v[i]
+                for c in range(3):
+                    acc += A[i, c] * hu * (-s0 * v0[c] - s * v[c])
+                J[i, 6] += w * acc
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for c in range(7):
+                    for d in range(7):
+                        acc += J[i, c] * P[c, d] * J[j, d]
+                out[a_, i, j] = acc
+    return out
 
 
 class _DragEKF(ExtendedKalmanFilter):

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.config import Config
-from gcs.estimation.ball import BallState, propagate_ball
+from gcs.estimation.ball import COV_GAUSS_X, BallState, position_covariances, propagate_ball
 
 
 class ThrowPhase(enum.Enum):
@@ -64,6 +64,21 @@ class BallView:
     landed: bool               #: the estimator's current track rests on the ground
     state: BallState | None    #: its filtered state (None without a track)
     track: int                 #: tracks the estimator has started so far (changes on every restart)
+
+
+@dataclass(frozen=True)
+class BallPrediction:
+    """The throw's ball predicted to the first of some times, and its position's covariance at each."""
+
+    position_m: np.ndarray
+    """(3,) at the first time."""
+    velocity_mps: np.ndarray
+    """(3,) at the first time."""
+    covariances_m2: np.ndarray
+    """(N, 3, 3) of the predicted position at each time."""
+
+
+_LEAD_AND_NODES = np.concatenate(((1.0,), COV_GAUSS_X))  # each lead's own time, then its quadrature nodes
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +116,23 @@ class ThrowStatus:
     def predict(self, times_s: np.ndarray) -> np.ndarray:
         """Predicted ball positions (N, 3) [m] at host-clock times (N,) [s]."""
         return self.predict_states(times_s)[0]
+
+    def position_covariances(self, times_s: np.ndarray) -> BallPrediction:
+        """The predicted ball at ``times_s[0]`` and the covariance of its predicted position at each of
+        ``times_s`` (N,) [s], from the snapshot's covariance over (position, velocity, drag k).
+
+        Cheap enough for every flight-log record: one call of the predictor (for the path's velocities
+        at the quadrature nodes) and a compiled kernel of microseconds
+        (:func:`gcs.estimation.ball.position_covariances`)."""
+        st = self.snapshot
+        if st is None:
+            raise ValueError("no throw in flight: nothing to predict")
+        tau = np.asarray(times_s, dtype=float) - st.t_s  # leads from the snapshot [s], (N,)
+        offsets = np.multiply.outer(tau, _LEAD_AND_NODES).ravel()
+        offsets += st.t_s
+        offsets[0] = times_s[0]  # exactly: the ball now is the controller's prediction for now
+        pos, vel = self.predict_states(offsets)  # (N * (1 + M), 3): at each time, then at its nodes
+        return BallPrediction(pos[0], vel[0], position_covariances(tau, vel, st.velocity, st.drag, st.covariance))
 
     def position_std_m(self, t_s: float, floor_height_m: float, min_lead_s: float) -> float:
         """Standard deviation [m] (root of the covariance's trace) of the predicted ball position at the
