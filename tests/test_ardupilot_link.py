@@ -27,7 +27,7 @@ from gcs.io.mavlink.autopilots import AUTO, dialect_for  # noqa: E402
 from gcs.io.mavlink.parameters import encoding_for_autopilot  # noqa: E402
 from gcs.io.px4 import PX4  # noqa: E402
 from gcs.io.thrust_map import ThrustMap  # noqa: E402
-from gcs.io.transport import free_udp_port  # noqa: E402
+from gcs.io.transport import UdpTransport, free_udp_port  # noqa: E402
 from gcs.io.vehicle import AutoDialect, ParamEncoding  # noqa: E402
 from support.scripted_copter import ScriptedCopter  # noqa: E402
 
@@ -39,10 +39,19 @@ ACM_RETIRED_OR_NEWER = {8: "POSITION", 10: "OF_LOITER", 29: "RATE_ACRO"}
 class Rig:
     """A link listening on a free 127.0.0.1 port and a scripted copter sending to it."""
 
-    def __init__(self, dialect: Any = ARDUPILOT_COPTER, autopilot: int = m2.MAV_AUTOPILOT_ARDUPILOTMEGA) -> None:
-        port = free_udp_port()
-        self.link = MavlinkLink.from_url(f"udpin:127.0.0.1:{port}", LinkSettings(), ThrustMap("linear", 20.0),
-                                         dialect=dialect)
+    def __init__(self, dialect: Any = ARDUPILOT_COPTER, autopilot: int = m2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                 over_transport: bool = False) -> None:
+        """over_transport: the link on a UdpTransport that learns the copter's address (as gcs sitl's),
+        else on a pymavlink udpin connection."""
+        tm = ThrustMap("linear", 20.0)
+        if over_transport:
+            transport = UdpTransport(("127.0.0.1", 0))
+            port = transport.address[1]
+            self.link = MavlinkLink.from_transport(transport, None, LinkSettings(), tm, owns_transport=True,
+                                                   dialect=dialect)
+        else:
+            port = free_udp_port()
+            self.link = MavlinkLink.from_url(f"udpin:127.0.0.1:{port}", LinkSettings(), tm, dialect=dialect)
         self.copter = ScriptedCopter(f"udpout:127.0.0.1:{port}", autopilot)
         self.now_s = 0.0
 
@@ -134,6 +143,34 @@ def test_telemetry_is_asked_for_at_link_up_and_again_after_a_restart(rig: Rig) -
     rig.now_s += 1.5
     beat()
     rig.settle(lambda: len(asked()) == 3 * len(want))
+
+
+@pytest.mark.parametrize("over_transport", [True, False], ids=["learnt-address", "udpin"])
+def test_the_first_heartbeat_asks_for_telemetry_at_once(over_transport: bool) -> None:
+    # a link that learns the copter's address learns it from that heartbeat: the request it answers with
+    # must reach the copter then, not TELEMETRY_RETRY_S later (the link's clock stands still here)
+    rig = Rig(over_transport=over_transport)
+    try:
+        _first_heartbeat_asks_at_once(rig)
+    finally:
+        rig.close()
+
+
+def _first_heartbeat_asks_at_once(rig: Rig) -> None:
+    rig.copter.heartbeat()
+    deadline = time.monotonic() + 3.0
+    while rig.link.state.heartbeats < 1:
+        assert time.monotonic() < deadline, "heartbeat not heard over UDP"
+        rig.link.poll(rig.now_s)
+        time.sleep(0.002)
+    sent_s = rig.now_s
+    deadline = time.monotonic() + 3.0
+    while len([c for c in rig.copter.of_type("COMMAND_LONG") if c.command == m2.MAV_CMD_SET_MESSAGE_INTERVAL]) \
+            < len(ardupilot.TELEMETRY_HZ):
+        assert time.monotonic() < deadline, "no telemetry request reached the copter after its first heartbeat"
+        rig.copter.pump()
+        time.sleep(0.002)
+    assert rig.now_s == sent_s and rig.link.counters.unsent == 0
 
 
 def test_guided_nogps_is_asked_for_and_its_heartbeat_read_as_the_setpoint_mode(rig: Rig) -> None:

@@ -424,6 +424,8 @@ class MavlinkLink:
             if msg.get_srcSystem() != s.target_system:
                 self._c["other_system"] += 1
                 continue
+            if not from_vehicle and addr is not None:
+                self._wire.heard_vehicle_at(addr)  # before any handler answers (the request at the first heartbeat)
             from_vehicle = True
             if self.signing is None and msg.get_header().incompat_flags & mav2.MAVLINK_IFLAG_SIGNED:
                 self._c["signed_unchecked"] += 1
@@ -440,8 +442,6 @@ class MavlinkLink:
             handler = self._handlers.get(mtype)
             if handler is not None:
                 handler(self, msg)
-        if from_vehicle and addr is not None:
-            self._wire.heard_vehicle_at(addr)
 
     def _on_refused(self, reason: str, bad: Any) -> None:
         """A packet signing refused; from the vehicle it counts towards a mismatch diagnosis."""
@@ -526,9 +526,8 @@ class MavlinkLink:
         self._last_heartbeat_s = self._now_s
         self._heartbeats += 1
         self._heartbeat = msgs.decode_heartbeat(m, dialect)
-        if dialect.telemetry_at_link_up and self._telemetry_due():
-            self._telemetry_asked_s = self._now_s
-            self.request_telemetry(self._now_s)
+        if dialect.telemetry_at_link_up and self._telemetry_due() and self.request_telemetry(self._now_s):
+            self._telemetry_asked_s = self._now_s  # a request that could not be written is tried at the next heartbeat
 
     def _telemetry_due(self) -> bool:
         """Never asked (or the vehicle restarted), or neither a request nor telemetry for TELEMETRY_RETRY_S."""
