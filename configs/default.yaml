@@ -254,6 +254,7 @@ sim:
     atc_ang_yaw_p: 4.5  # ATC_ANG_YAW_P: angle-loop gain, yaw (ArduPilot default 4.5); 1/s; range [0.0, 12.0]
     wpnav_speed_up_cmps: 250.0  # WPNAV_SPEED_UP: climb rate at thrust 1 in the climb-rate reading (ArduPilot default 250); cm/s; range [10.0, 1000.0]
     wpnav_speed_dn_cmps: 150.0  # WPNAV_SPEED_DN: descent rate at thrust 0 in the climb-rate reading (ArduPilot default 150); cm/s; range [10.0, 500.0]
+    wpnav_accel_cmps2: 250.0  # WPNAV_ACCEL: horizontal acceleration limit of LAND's position controller, so the deceleration with which LAND (with a position) stops the vehicle before it descends (ArduPilot default 250); cm/s^2; range [50.0, 500.0]
     wpnav_accel_z_cmps2: 100.0  # WPNAV_ACCEL_Z: vertical acceleration of the climb-rate demand (ArduPilot default 100); cm/s^2; range [50.0, 500.0]
     land_speed_cmps: 50  # LAND_SPEED: final descent speed of LAND (ArduPilot default 50); cm/s; range [30, 200]
     disarm_delay_s: 10  # DISARM_DELAY: disarm after this long landed with the motors at ground idle (0 = never; LAND disarms at touch-down; ArduPilot default 10); s; range [0, 127]

@@ -76,14 +76,20 @@ Land detector and disarming (land_detector.cpp, Copter::auto_disarm_check):
 landed after 1 s with the throttle at its lower limit, still and slow;
 disarmed DISARM_DELAY after landing with the motors at ground idle; LAND
 disarms at once when landed (ModeLand). LAND descends at LAND_SPEED (after a
-4 s pause when a failsafe chose it), holding position when it has one; RTL
-flies above home at its height, then lands (RTL_ALT and the cone are not
-simulated); LOITER and BRAKE hold position, ALT_HOLD holds height (no RC:
-no pilot input), STABILIZE has zero pilot throttle.
+4 s pause when a failsafe chose it); with a position it first stops at
+WPNAV_ACCEL and holds where it stopped (ModeLand::init, init_NE_controller;
+:class:`StoppingTarget`), without one it levels and drifts on
+(ModeLand::nogps_run: no pilot input). BRAKE stops at BRAKE_MODE_DECEL_RATE
+(7.5 m/s^2) and holds there (ModeBrake; a failsafe's Brake stays in BRAKE).
+RTL flies above home at its height, then lands (RTL_ALT and the cone are not
+simulated); LOITER holds position, ALT_HOLD holds height (no RC: no pilot
+input), STABILIZE has zero pilot throttle.
 
-GCS failsafe (Copter::failsafe_gcs_check, failsafe_gcs_on_event, events.cpp):
+GCS failsafe (Copter::failsafe_gcs_check, failsafe_gcs_on_event, events.cpp),
+checked at 3 Hz (three_hz_loop), so it acts up to 1/3 s after the timeout:
 with FS_GCS_ENABLE set and a heartbeat from SYSID_MYGCS seen once, none for
-FS_GCS_TIMEOUT starts it: disarmed, "GCS Failsafe" only; landed, disarm;
+FS_GCS_TIMEOUT starts it (the timeout is only held to 0 or more in the code,
+the 2-120 s of its documentation are not enforced): disarmed, "GCS Failsafe" only; landed, disarm;
 landing with FS_OPTIONS bit 3, continue; in a pilot-controlled mode with
 FS_OPTIONS bit 4, continue; else the action (RTL, SmartRTL and DO_LAND_START
 unavailable here, so RTL or LAND; Brake or Land). "GCS Failsafe Cleared"
@@ -172,6 +178,10 @@ PREARM_DISPLAY_PERIOD_S = 30.0
 GUIDED_TIMEOUT_MIN_S = 0.1
 LAND_WITH_PAUSE_S = 4.0
 """A failsafe's LAND waits this long before it descends (LAND_WITH_DELAY_MS)."""
+BRAKE_MODE_DECEL_MPS2 = 7.5
+"""BRAKE's horizontal deceleration (BRAKE_MODE_DECEL_RATE, 750 cm/s^2; ModeBrake::init)."""
+GCS_FAILSAFE_CHECK_PERIOD_S = 1.0 / 3.0
+"""Copter::failsafe_gcs_check runs in three_hz_loop (3 Hz in Copter's scheduler table)."""
 LAND_DETECTOR_TRIGGER_S = 1.0
 LAND_DETECTOR_ACCEL_MAX_MPS2 = 1.0
 LAND_DETECTOR_VEL_Z_MAX_MPS = 1.0
@@ -189,6 +199,10 @@ POS_Z_ERROR_MAX_M = 1.0
 """The height target stays this close to the vehicle (the simulator's stand-in for AC_PosControl's limits)."""
 KP_XY_PER_S2, KD_XY_PER_S = 1.0, 2.0
 """Horizontal position hold of LOITER, BRAKE, RTL, LAND and GUIDED's hold (simplified) [1/s^2], [1/s]."""
+PSC_POSXY_P, PSC_VELXY_P = 1.0, 2.0
+"""AC_PosControl's horizontal position and velocity gains (defaults) [1/s]: the stopping target's cascade."""
+PSC_JERK_XY_MPS3 = 5.0
+"""AC_PosControl's horizontal jerk limit (PSC_JERK_XY default) [m/s^3]."""
 RTL_ARRIVED_M, RTL_ARRIVED_SPEED_MPS = 0.15, 0.3
 
 
@@ -346,6 +360,51 @@ class AltitudeController:
 
 
 @dataclass
+class StoppingTarget:
+    """AC_PosControl's horizontal controller brought to zero velocity at a deceleration limit, simplified.
+
+    ModeLand::init with a position (init_NE_controller at the vehicle's position and velocity, the
+    acceleration target zero; speed and acceleration WPNAV_SPEED / WPNAV_ACCEL) and ModeBrake::init (at
+    BRAKE_MODE_DECEL_RATE) then ask the controller for zero velocity every tick
+    (land_run_horizontal_control, ModeBrake::run). The target's acceleration turns from zero
+    towards ``decel_mps2`` against its velocity at PSC_JERK_XY, its velocity runs down to zero, and the
+    vehicle is held where the target stops, not brought back to where the mode began. Simplified: the
+    jerk-limited shaping (shape_vel_accel_xy) as a vector slew, stopping at once when the target's
+    velocity would reverse; the deceleration held to what the lean limit (ANGLE_MAX) allows."""
+
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    accel_mps2: np.ndarray
+    decel_mps2: float
+
+    @classmethod
+    def at(cls, s: QuadState, decel_mps2: float) -> "StoppingTarget":
+        """At the vehicle's position and velocity, acceleration zero (init_NE_controller: "raw acceleration
+        is prone to noise")."""
+        return cls(np.array(s.position_m[:2], dtype=float), np.array(s.velocity_mps[:2], dtype=float),
+                   np.zeros(2), float(decel_mps2))
+
+    def step(self, dt: float) -> np.ndarray:
+        """Advance the target by dt [s]; its acceleration (fed forward) [m/s^2]."""
+        speed = float(np.linalg.norm(self.velocity_mps))
+        if speed <= 0.0 or dt <= 0.0:
+            self.accel_mps2 = np.zeros(2)
+            return self.accel_mps2
+        want = -self.decel_mps2 * self.velocity_mps / speed
+        change = want - self.accel_mps2
+        n = float(np.linalg.norm(change))
+        step = PSC_JERK_XY_MPS3 * dt
+        self.accel_mps2 = want if n <= step else self.accel_mps2 + change * (step / n)
+        v_next = self.velocity_mps + self.accel_mps2 * dt
+        if float(np.dot(v_next, self.velocity_mps)) <= 0.0:  # stopped within this step
+            v_next = np.zeros(2)
+            self.accel_mps2 = -self.velocity_mps / dt
+        self.position_m = self.position_m + 0.5 * (self.velocity_mps + v_next) * dt
+        self.velocity_mps = v_next
+        return self.accel_mps2
+
+
+@dataclass
 class GuidedAngleTarget:
     """guided_angle_state: the attitude (None: rates only), body rates FLU [rad/s], thrust or climb, when set."""
 
@@ -397,6 +456,8 @@ class ArduCopter:
     _armed_s: float = 0.0
     _home_m: np.ndarray | None = None
     _hold_m: np.ndarray | None = None
+    _stop: StoppingTarget | None = None
+    """LAND's (with a position) and BRAKE's horizontal target."""
     _hold_yaw_rad: float = 0.0
     _returned: bool = False
     _land_pause_until_s: float = -math.inf
@@ -405,6 +466,7 @@ class ArduCopter:
     _land_count_s: float = 0.0
     _disarm_timer_s: float | None = None
     _gcs_seen_s: float | None = None
+    _gcs_check_due_s: float = -math.inf
     _prearm_said_s: float = 0.0
     _altitude_reinit: bool = False
 
@@ -589,6 +651,12 @@ class ArduCopter:
         """The new mode's init()."""
         self.mode = mode
         self._hold_m = np.array(s.position_m, dtype=float)
+        self._stop = None
+        lean_mps2 = self.quad.g_mps2 * math.tan(math.radians(self._p("angle_max_deg")))
+        if mode is M.LAND and self.position_estimate:
+            self._stop = StoppingTarget.at(s, min(self._p("wpnav_accel_cmps2") * 0.01, lean_mps2))
+        elif mode is M.BRAKE:
+            self._stop = StoppingTarget.at(s, min(BRAKE_MODE_DECEL_MPS2, lean_mps2))
         self._hold_yaw_rad = yaw_of(self._attitude.R_target)
         self._returned = False
         self._land_pause_until_s = -math.inf
@@ -657,7 +725,10 @@ class ArduCopter:
         """Failsafes, pre-arm display, the flight mode, land detector and auto-disarm; the motor input."""
         dt = 0.0 if self._last_s is None else max(now_s - self._last_s, 0.0)
         self._last_s = now_s
-        texts = self._gcs_failsafe_check(now_s, vehicle)
+        texts: tuple[Text, ...] = ()
+        if now_s >= self._gcs_check_due_s - 1e-9:  # three_hz_loop
+            self._gcs_check_due_s = max(self._gcs_check_due_s + GCS_FAILSAFE_CHECK_PERIOD_S, now_s)
+            texts = self._gcs_failsafe_check(now_s, vehicle)
         if not self.armed:
             if now_s - self._prearm_said_s > PREARM_DISPLAY_PERIOD_S:
                 self._prearm_said_s = now_s
@@ -706,10 +777,12 @@ class ArduCopter:
         if mode is M.LAND:
             paused = now_s < self._land_pause_until_s
             speed = 0.0 if paused else self._p("land_speed_cmps") * 0.01
-            return self._hold(s, dt, self._hold_m if self.position_estimate else None, -speed)
+            return self._hold(s, dt, None, -speed, self._stop)  # without a position: level (nogps_run)
         if mode is M.RTL:
             return self._rtl(s, dt)
-        return self._hold(s, dt, self._hold_m, 0.0)  # LOITER, BRAKE, GUIDED without an angle target
+        if mode is M.BRAKE:
+            return self._hold(s, dt, None, 0.0, self._stop)
+        return self._hold(s, dt, self._hold_m, 0.0)  # LOITER, GUIDED without an angle target
 
     def _angle_control(self, now_s: float, s: QuadState, dt: float) -> Output:
         """ModeGuided::angle_control_run."""
@@ -760,12 +833,19 @@ class ArduCopter:
             out = throttle_in * inverted_factor / min(max(self._attitude.thrust_cos(), 0.1), 1.0)
         return min(max(out, 0.0), 1.0)
 
-    def _hold(self, s: QuadState, dt: float, target_m: np.ndarray | None, climb_mps: float) -> Output:
-        """Level (or lean towards target_m's horizontal position) at the held heading; climb at climb_mps."""
+    def _hold(self, s: QuadState, dt: float, target_m: np.ndarray | None, climb_mps: float,
+              stop: StoppingTarget | None = None) -> Output:
+        """Level, or lean towards target_m's horizontal position or after a stopping target; at the held
+        heading; climb at climb_mps."""
         g = self.quad.g_mps2
         a_xy = np.zeros(2)
-        if target_m is not None:
+        if stop is not None:
+            a_ff = stop.step(dt)
+            v_target = stop.velocity_mps + PSC_POSXY_P * (stop.position_m - s.position_m[:2])
+            a_xy = a_ff + PSC_VELXY_P * (v_target - s.velocity_mps[:2])  # AC_PosControl::update_NE_controller
+        elif target_m is not None:
             a_xy = KP_XY_PER_S2 * (target_m[:2] - s.position_m[:2]) - KD_XY_PER_S * s.velocity_mps[:2]
+        if stop is not None or target_m is not None:
             a_max = g * math.tan(math.radians(self._p("angle_max_deg")))
             n = float(np.linalg.norm(a_xy))
             if n > a_max:

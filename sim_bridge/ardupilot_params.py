@@ -85,6 +85,7 @@ ROWS: tuple[ParamRow, ...] = (
     ParamRow("ATC_ANG_YAW_P", "ATC_ANG_YAW_P", REAL32, "atc_ang_yaw_p"),
     ParamRow("WPNAV_SPEED_UP", "WPNAV_SPEED_UP", REAL32, "wpnav_speed_up_cmps"),
     ParamRow("WPNAV_SPEED_DN", "WPNAV_SPEED_DN", REAL32, "wpnav_speed_dn_cmps"),
+    ParamRow("WPNAV_ACCEL", "WPNAV_ACCEL", REAL32, "wpnav_accel_cmps2"),
     ParamRow("WPNAV_ACCEL_Z", "WPNAV_ACCEL_Z", REAL32, "wpnav_accel_z_cmps2"),
     ParamRow("LAND_SPEED", "LAND_SPEED", INT16, "land_speed_cmps"),
     ParamRow("DISARM_DELAY", "DISARM_DELAY", INT8, "disarm_delay_s"),

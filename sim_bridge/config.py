@@ -305,6 +305,9 @@ class SimArduPilotConfig:
         "WPNAV_SPEED_UP: climb rate at thrust 1 in the climb-rate reading (ArduPilot default 250)"))
     wpnav_speed_dn_cmps: float = setting(150.0, "cm/s", 10.0, 500.0, doc=(
         "WPNAV_SPEED_DN: descent rate at thrust 0 in the climb-rate reading (ArduPilot default 150)"))
+    wpnav_accel_cmps2: float = setting(250.0, "cm/s^2", 50.0, 500.0, doc=(
+        "WPNAV_ACCEL: horizontal acceleration limit of LAND's position controller, so the deceleration with "
+        "which LAND (with a position) stops the vehicle before it descends (ArduPilot default 250)"))
     wpnav_accel_z_cmps2: float = setting(100.0, "cm/s^2", 50.0, 500.0, doc=(
         "WPNAV_ACCEL_Z: vertical acceleration of the climb-rate demand (ArduPilot default 100)"))
     land_speed_cmps: int = setting(50, "cm/s", 30, 200, doc="LAND_SPEED: final descent speed of LAND (ArduPilot default 50)")

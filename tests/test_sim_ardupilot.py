@@ -31,7 +31,7 @@ from sim_bridge.world import World
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 ARM, SET_MODE, NAV_LAND, RUN_PREARM, SET_INTERVAL, REQUEST_MESSAGE = 400, 176, 21, 401, 511, 512
-GUIDED, LAND, GUIDED_NOGPS, STABILIZE = 4, 9, 20, 0
+GUIDED, LAND, GUIDED_NOGPS, STABILIZE, BRAKE = 4, 9, 20, 0, 17
 INT8, INT16, INT32, REAL32 = (mav2.MAV_PARAM_TYPE_INT8, mav2.MAV_PARAM_TYPE_INT16, mav2.MAV_PARAM_TYPE_INT32,
                               mav2.MAV_PARAM_TYPE_REAL32)
 NAN = float("nan")
@@ -482,11 +482,91 @@ def test_gcs_failsafe_lands_when_the_sysid_mygcs_heartbeat_stops():
         r.stream(1.0, thrust=0.5)
         assert z - r.world.vehicle.position_m[2] == pytest.approx(0.5, abs=0.1)  # ... then descends
         _heartbeat(r)
-        r.stream(0.1, thrust=0.5)
+        r.stream(0.4, thrust=0.5)  # the next 3 Hz check sees it
         assert "GCS Failsafe Cleared" in texts_since(r, t0) and r.world.autopilot.mode is CopterMode.LAND
     finally:
         other.close()
         r.close()
+
+
+def _flying_sideways(r: Rig) -> tuple[float, list[float]]:
+    """Taken off, then rolled 0.3 rad for 1 s: the horizontal speed [m/s] and where it is [m]."""
+    take_off(r)
+    hover = hover_throttle(r)
+    r.stream(0.3, rates_frd=(1.0, 0.0, 0.0), thrust=hover)
+    r.stream(1.0, thrust=hover / math.cos(0.3))
+    v = r.world.vehicle.velocity_mps
+    return math.hypot(v[0], v[1]), list(r.world.vehicle.position_m[:2])
+
+
+def _stopping_distance_m(speed_mps: float, decel_mps2: float, jerk_mps3: float) -> float:
+    """From speed, the deceleration ramped up from zero at jerk_mps3 to decel_mps2, then held: the distance [m]."""
+    t1 = decel_mps2 / jerk_mps3
+    v1 = speed_mps - 0.5 * decel_mps2 * t1
+    if v1 <= 0.0:  # stopped while the deceleration still ramps
+        return 2.0 / 3.0 * speed_mps * math.sqrt(2.0 * speed_mps / jerk_mps3)
+    return speed_mps * t1 - jerk_mps3 * t1 ** 3 / 6.0 + v1 ** 2 / (2.0 * decel_mps2)
+
+
+@pytest.mark.parametrize("mode, wpnav_accel_cmps2, decel_mps2", [
+    (LAND, 250.0, 2.5), (LAND, 500.0, 5.0), (BRAKE, 250.0, 7.5)], ids=["land", "land-wpnav500", "brake"])
+def test_land_and_brake_stop_at_their_deceleration_and_hold_where_they_stopped(mode, wpnav_accel_cmps2, decel_mps2):
+    r = ardupilot_rig({"guid_options": 8, "wpnav_accel_cmps2": wpnav_accel_cmps2})
+    try:
+        speed, start = _flying_sideways(r)
+        assert speed > 1.5
+        assert command(r, SET_MODE, 1, mode).result == ACCEPTED
+        farthest = 0.0
+        for _ in range(60):
+            r.step(0.1)
+            p = r.world.vehicle.position_m
+            farthest = max(farthest, math.hypot(p[0] - start[0], p[1] - start[1]))
+        v, p = r.world.vehicle.velocity_mps, r.world.vehicle.position_m
+        stopped = math.hypot(p[0] - start[0], p[1] - start[1])
+        assert math.hypot(v[0], v[1]) < 0.1
+        # the target's stop (jerk-limited from zero acceleration, the deceleration held to the 30 deg lean
+        # limit); the vehicle's attitude lag adds to it; held near there, not brought back to the start
+        lean_mps2 = r.world.params.g_mps2 * math.tan(math.radians(30.0))
+        want = _stopping_distance_m(speed, min(decel_mps2, lean_mps2), 5.0)
+        assert want - 0.1 <= farthest <= want + 0.8
+        assert stopped > 0.75 * farthest
+    finally:
+        r.close()
+
+
+def test_land_without_a_position_levels_and_drifts_on():
+    r = ardupilot_rig({"guid_options": 8})
+    try:
+        speed, start = _flying_sideways(r)
+        r.world.autopilot.position_estimate = False  # the EKF loses its position source in flight
+        assert command(r, NAV_LAND).result == ACCEPTED
+        r.step(2.0)
+        v, p = r.world.vehicle.velocity_mps, r.world.vehicle.position_m
+        assert math.acos(r.world.vehicle.R_arena_flu[2, 2]) < 0.05  # level ...
+        assert math.hypot(v[0], v[1]) > 0.7 * speed  # ... and still moving (only drag slows it)
+        assert math.hypot(p[0] - start[0], p[1] - start[1]) > 1.5 * speed
+    finally:
+        r.close()
+
+
+def test_the_gcs_failsafe_is_checked_at_3_hz():
+    latencies = []
+    for phase_s in (0.0, 0.1, 0.2):
+        r = ardupilot_rig({"fs_gcs_enable": 5, "fs_gcs_timeout_s": 1.0})
+        try:
+            r.step(1.0 + phase_s)
+            _heartbeat(r)
+            r.step(0.02)
+            t_hb = r.world.t_s
+            while not r.world.autopilot.gcs_failsafe:
+                assert r.world.t_s < t_hb + 2.0
+                r.step(0.01)
+            latencies.append(r.world.t_s - t_hb)
+        finally:
+            r.close()
+    # failsafe_gcs_check runs in three_hz_loop: after the 1 s timeout, on the 3 Hz grid, not at the next tick
+    assert all(1.0 < x <= 1.0 + 1.0 / 3.0 + 0.05 for x in latencies)
+    assert max(latencies) - min(latencies) > 0.05
 
 
 # ---------------------------------------------------------------------- MAVProxy
