@@ -135,6 +135,19 @@ class ThrowResult:
         return f"{word} throw {self.throw_index}{ball} closest {self.distance_m:.3f} m{entry}"
 
 
+@dataclass(frozen=True)
+class StepStart:
+    """The true state at the start of a physics step: a frame captured inside the step is interpolated
+    from it to its stamp (``World._true_at``)."""
+
+    t_s: float
+    vehicle_position_m: np.ndarray
+    R_arena_flu: np.ndarray
+    ball_position_m: np.ndarray
+    burst_positions_m: dict[int, np.ndarray]
+    """A burst's later balls in flight, by their index in the burst."""
+
+
 @dataclass
 class BurstBall:
     """A burst's later ball (mutable, the world's): its throw, when it is released (physics step) and
@@ -260,6 +273,7 @@ class World:
 
         self._mocap_period_s = 1.0 / sm.rate_hz
         self._next_capture_s = 0.0
+        self._step_start: StepStart | None = None  # the true state at the start of the step under way
         self._mocap_queue: Deque[tuple[float, float, tuple[BodyPose, ...], tuple[LabeledMarker, ...], bool]] = \
             collections.deque()
         self.mocap_frames_captured = 0
@@ -556,7 +570,19 @@ class World:
                                   ball_in_burst=th.ball_in_burst))
         f.phase = "done"
 
-    def _burst_poses(self, M: np.ndarray) -> list[tuple[object, np.ndarray, BodyPose]]:
+    def _burst_true_at(self, t: float, f: BurstBall) -> np.ndarray:
+        """A burst ball's true position at the capture instant t [s], as :meth:`_true_at` takes the first's."""
+        assert f.ball is not None
+        b, start = f.ball.position_m, self._step_start
+        b0 = None if start is None else start.burst_positions_m.get(f.throw.ball_in_burst)
+        if start is None or b0 is None:
+            return b
+        frac = (t - start.t_s) / self.dt_s
+        if frac >= 1.0 - 1e-6:
+            return b
+        return b0 + max(frac, 0.0) * (b - b0)
+
+    def _burst_poses(self, t: float, M: np.ndarray) -> list[tuple[object, np.ndarray, BodyPose]]:
         """The later balls of a burst this frame, ball 2 to ``burst``: (marker source, arena position with
         noise, body pose, tracking-valid when the mocap sees it). A ball not released yet (or not in
         this burst, or before the first) is not seen: its body is sent untracked, as the first ball's is."""
@@ -566,7 +592,7 @@ class World:
         for i in range(2, self.cfg.sim.thrower.burst + 1):
             f = mine.get(i)
             seen = f is not None and f.tracked and f.ball is not None
-            pos = f.ball.position_m if f is not None and f.ball is not None else self.thrower.idle_position_m()
+            pos = self._burst_true_at(t, f) if f is not None and f.ball is not None else self.thrower.idle_position_m()
             if seen and sm.ball_noise_m > 0:
                 pos = pos + rng.normal(0.0, sm.ball_noise_m, 3)
             out.append((("ball", i), pos, BodyPose(f"ball{i}", sim_frames.mocap_from_arena(pos, M),
@@ -578,13 +604,11 @@ class World:
     def _capture(self, t: float) -> None:
         sm, rng = self.cfg.sim.mocap, self._mocap_rng
         self.mocap_frames_captured += 1
-        s = self.quad.state
+        p_true, R, b = self._true_at(t)
         M = self.arena_from_mocap
-        p = s.position_m + rng.normal(0.0, sm.position_noise_m, 3) if sm.position_noise_m > 0 else s.position_m
-        R = s.R_arena_flu
+        p = p_true + rng.normal(0.0, sm.position_noise_m, 3) if sm.position_noise_m > 0 else p_true
         if sm.attitude_noise_rad > 0:
             R = R @ rotation_exp(rng.normal(0.0, sm.attitude_noise_rad, 3))
-        b = self.ball.position_m
         if sm.ball_noise_m > 0:
             b = b + rng.normal(0.0, sm.ball_noise_m, 3)
         veh_valid = rng.random() >= sm.invalid_probability
@@ -596,7 +620,7 @@ class World:
             bodies: tuple[BodyPose, ...] = (vehicle,)
         else:
             bodies = (vehicle, BodyPose("ball", sim_frames.mocap_from_arena(b, M), (0.0, 0.0, 0.0, 1.0), ball_valid))
-        others = self._burst_poses(M) if self.cfg.sim.thrower.burst > 1 else []
+        others = self._burst_poses(t, M) if self.cfg.sim.thrower.burst > 1 else []
         if sm.ball_as != "marker":
             bodies += tuple(pose for _, _, pose in others)
         seen_others = [(src, pos) for src, pos, pose in others if pose.tracking_valid] if sm.ball_as == "marker" else []
@@ -764,6 +788,29 @@ class World:
             return self._stall_end_s, False
         return due_s, True
 
+    def _true_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The true vehicle position, attitude and ball position at the capture instant t [s], which lies in
+        the physics step just taken: interpolated between the step's ends. A frame is stamped with its
+        capture time, so it must show the world at that time: sampled at the step's end instead, a frame
+        rate that is not a divisor of the physics rate (240 or 360 Hz against 1 kHz) would show the ball
+        up to one step late in a repeating pattern (7 mm at 7 m/s), which an estimator reads as a drag
+        that swings with the pattern. On the step grid (frame rates dividing the physics rate) the
+        step's end state is taken as it is."""
+        s, b = self.quad.state, self.ball.position_m
+        start = self._step_start
+        if start is None:
+            return s.position_m, s.R_arena_flu, b
+        frac = (t - start.t_s) / self.dt_s
+        if frac >= 1.0 - 1e-6:
+            return s.position_m, s.R_arena_flu, b
+        frac = max(frac, 0.0)
+        p = start.vehicle_position_m + frac * (s.position_m - start.vehicle_position_m)
+        R0 = start.R_arena_flu
+        D = R0.T @ s.R_arena_flu  # the step's rotation, milliradians: its small-angle vector is exact enough
+        phi = 0.5 * np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]])
+        R = R0 @ rotation_exp(frac * phi)
+        return p, R, start.ball_position_m + frac * (b - start.ball_position_m)
+
     def _mocap_tick(self, t: float) -> None:
         while t >= self._next_capture_s - 1e-9:
             self._capture(self._next_capture_s)
@@ -791,6 +838,9 @@ class World:
 
         h0 = s0.hit_point_m(self.params.hit_offset_m)
         b0 = self.ball
+        self._step_start = StepStart(t, s0.position_m, s0.R_arena_flu, b0.position_m,
+                                     {f.throw.ball_in_burst: f.ball.position_m for f in self.burst_balls
+                                      if f.ball is not None})
         s1 = self.quad.step(t, self.dt_s)
         if self._phase == "hold":  # in the hand: moved by the hand, not by physics
             b1 = BallState(self._hand_position((self._release_k - self._k - 1) * self.dt_s), np.zeros(3), False)

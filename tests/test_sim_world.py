@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import common as mav2
 from sim_bridge.config import sitl_config_from_mapping
 from gcs.io.natnet_client import NatNetClient, NatNetClientConfig
 from gcs.io.transport import MemoryNetwork
+from sim_bridge.ball import BallParams, propagate
 from sim_bridge.quad import QuadInput, QuadState
 from sim_bridge.world import World
 
@@ -334,6 +335,31 @@ def test_mocap_at_motive_rates(rate):
         stamps = np.array([r[0] for r in s.rows])
         assert np.allclose(np.diff(stamps[-50:]), 1.0 / rate, atol=1.1e-3)  # on the 1 kHz physics grid
         assert abs(len(stamps[stamps > 0.5]) - 0.5 * rate) <= 2
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("rate", [200.0, 240.0, 360.0])
+def test_a_frame_shows_the_ball_where_it_was_at_the_frame_stamp(rate):
+    """A frame is stamped with its capture time, so it shows the world at that time, also between the
+    physics steps (240 and 360 Hz against a 1 kHz physics): sampled at the next step instead, the ball
+    is up to 1 ms late in a repeating pattern (7 mm at 7 m/s), which a drag estimate reads as a
+    swinging drag. The reference is the ball's own flight from its release, integrated to each stamp."""
+    s = _Stream(mocap={"rate_hz": rate})
+    try:
+        s.run(0.3)
+        th = s.w.throw_now(hold_s=0.1)
+        s.run(0.6)
+        cfg = s.w.cfg
+        params = BallParams(cfg.vehicle.g_mps2, th.drag_per_m, cfg.sim.thrower.ball_radius_m)
+        flight = [r for r in s.since(th.release_time_s + 0.005) if r[1] and r[0] < th.release_time_s + 0.45]
+        assert len(flight) >= 0.4 * rate
+        err = [np.linalg.norm(p - propagate(th.release_position_m, th.release_velocity_mps, params,
+                                            t - th.release_time_s, s.w.dt_s)[0]) for t, _, p, _ in flight]
+        speed = float(np.linalg.norm(th.release_velocity_mps))
+        assert speed > 3.0
+        # linear interpolation inside a 1 ms step: |a| dt^2 / 8, about 2 um; a step late: mm
+        assert max(err) < 2e-5, f"worst {max(err) * 1e3:.3f} mm off the ball's position at the stamp"
     finally:
         s.close()
 
