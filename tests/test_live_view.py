@@ -35,7 +35,8 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # 
 from gcs.config import load_config  # noqa: E402
 from gcs.live.outputs import RecordSocket  # noqa: E402
 from gcs.live.tee import TeeSink  # noqa: E402
-from gcs.live.views import FlightViewer, SceneSettings, tilt_quaternion  # noqa: E402
+from gcs.live.views import DEFAULT_SCENE_RATE_HZ, FlightViewer, SceneSettings, tilt_quaternion  # noqa: E402
+from gcs.live.worker import decode_record, encode_record  # noqa: E402
 
 EXPECTED_SCHEMAS = {
     "/arena": ("foxglove.SceneUpdate", "protobuf"),
@@ -107,16 +108,28 @@ def recorded(tmp_path_factory):
     return dict(dir=d, stdout=r.stdout, records=records, summary=json.loads((d / "s.json").read_text()))
 
 
-def expected_counts(records: list[dict]) -> dict[str, int]:
+def scene_due(records: list[dict], rate_hz: float = DEFAULT_SCENE_RATE_HZ) -> list[bool]:
+    """Per record, whether it draws the ball and the plan: the first in its 1/rate s slot of flight time,
+    or one that starts a throw's ball or a plan (every record at rate 0), from the log alone."""
+    due, slot, shown_ball, shown_plan = [], None, None, False
+    for r in records:
+        ball, plan = r.get("ball") is not None, bool(r.get("plan"))
+        now = math.floor(r["t_s"] * rate_hz) if rate_hz > 0 else len(due)
+        due.append(now != slot or (ball and r.get("throw") != shown_ball) or (plan and not shown_plan))
+        slot, shown_ball, shown_plan = now, r.get("throw") if ball else None, plan
+    return due
+
+
+def expected_counts(records: list[dict], rate_hz: float = DEFAULT_SCENE_RATE_HZ) -> dict[str, int]:
     """Messages per topic the flight log calls for, counted from the log alone."""
     n_ball = n_plan = n_log = 0
     mode = shown_ball = shown_plan = None
-    for r in records:
+    for r, due in zip(records, scene_due(records, rate_hz)):
         ball = r.get("ball") is not None
-        n_ball += ball or (shown_ball is not None and r.get("throw") != shown_ball)
+        n_ball += (ball and due) or (shown_ball is not None and r.get("throw") != shown_ball)
         shown_ball = r.get("throw") if ball else None
         plan = bool(r.get("plan"))
-        n_plan += plan or bool(r.get("candidates")) or bool(shown_plan and not plan)
+        n_plan += (plan and due) or bool(r.get("candidates")) or bool(shown_plan and not plan)
         shown_plan = plan
         n_log += (r["mode"] != mode) + bool(r.get("event"))
         mode = r["mode"]
@@ -133,7 +146,7 @@ def test_the_mcap_holds_the_flight_logs_records_on_foxglove_schemas(recorded):
     assert meta["gcs"]["records_dropped"] == "0" and int(meta["gcs"]["records_handled"]) == len(records)
     counts = {t: c["count"] for t, c in channels.items()}
     assert {t: counts[t] for t in expected_counts(records)} == expected_counts(records)
-    assert counts["/ball"] > 100 and counts["/log"] >= 8  # the throw was seen, the modes changed
+    assert counts["/ball"] > 25 and counts["/log"] >= 8  # the throw was seen, the modes changed
     offset = int(meta["gcs"]["epoch_offset_ns"])
     assert abs(offset + records[0]["t_s"] * 1e9 - time.time_ns()) < 3600e9  # wall time, as the tlog's
     series = messages["/series"]
@@ -190,7 +203,9 @@ def test_the_mcap_shows_each_balls_uncertainty_as_the_flight_log_has_it(recorded
     channels, messages, meta = read_mcap(recorded["dir"] / "f.mcap")
     offset = int(meta["gcs"]["epoch_offset_ns"])
     r_ball = load_config(None).ball.radius_m
-    balls = {round(r["t_s"] * 1e9): r for r in recorded["records"] if r.get("ball") is not None}
+    records = recorded["records"]
+    balls = {round(r["t_s"] * 1e9): r for r in records if r.get("ball") is not None}
+    drawn = {round(r["t_s"] * 1e9) for r, due in zip(records, scene_due(records)) if due and r.get("ball") is not None}
     Scene = decoder("foxglove.SceneUpdate", channels["/ball"]["schema_data"])
     shown = 0
     for lt, data in messages["/ball"]:
@@ -214,7 +229,8 @@ def test_the_mcap_shows_each_balls_uncertainty_as_the_flight_log_has_it(recorded
         assert 1 <= len(path) <= len(r["ball_path_std"]) == 4
         assert [p.size.x for p in path] == pytest.approx([2 * (r_ball + 3 * sd) for _, sd in
                                                           r["ball_path_std"][:len(path)]], rel=1e-12)
-    assert shown == len(balls) > 100
+    assert shown == len(drawn) > 25 and {lt - offset for lt, _ in messages["/ball"]} - drawn == \
+        {lt - offset for lt, _ in messages["/ball"][-1:]}  # the scene rate's records, then the deletion
     # positive, and shrinking as the ball is tracked: now, and at the path's end (the interception)
     recs = list(balls.values())
     now_std = [math.sqrt(np.trace(r["ball_cov"])) for r in recs]
@@ -308,8 +324,8 @@ def test_an_old_flight_log_without_attitude_or_covariance_still_exports_and_show
         assert (o.x, o.y, o.z, o.w) == pytest.approx(tilt_quaternion((a[0], a[1], a[2] + g)), abs=1e-15)
     Scene = decoder("foxglove.SceneUpdate", channels["/ball"]["schema_data"])
     entities = [Scene.FromString(data).entities for _, data in messages["/ball"][:-1]]
-    assert [len(e[0].spheres) for e in entities[:3]] == [1, 1, 1]  # the ball; too few estimates for a fit
-    assert all(len(e[0].spheres) == 2 for e in entities[10:])  # the ball and the fit's spread sphere
+    assert len(entities[0][0].spheres) == 1  # the ball; too few estimates for a fit
+    assert all(len(e[0].spheres) == 2 for e in entities[3:])  # the ball and the fit's spread sphere (at 50 Hz)
     series = [json.loads(x) for _, x in messages["/series"]]
     assert all(s["ball_std_m"] is None and s["ball_path_end_std_m"] is None for s in series)
     assert any(s["ball_spread_m"] is not None for s in series)
@@ -491,7 +507,7 @@ def test_the_record_socket_drops_and_counts_rather_than_blocks():
     got = []
     while True:
         try:
-            got.append(json.loads(theirs.recv(1 << 20)))
+            got.append(decode_record(theirs.recv(1 << 20)))
         except BlockingIOError:
             break
     assert q.written == 2000 and 0 < q.dropped < 2000 and len(got) == 2000 - q.dropped
@@ -508,8 +524,8 @@ def test_the_worker_reports_a_failing_view_once_and_reads_on(capsys, caplog):
     ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     settings = json.dumps(dataclasses.asdict(SceneSettings.from_config(load_config(None))))
     for rec in ({"t_s": "not a time"}, {"t_s": 1.0}, {"t_s": 2.0}):
-        ours.send(json.dumps(rec).encode())
-    ours.send(json.dumps({worker.STOP_KEY: {"written": 3, "dropped": 0}}).encode())
+        ours.send(encode_record(rec))
+    ours.send(encode_record({worker.STOP_KEY: {"written": 3, "dropped": 0}}))
     with caplog.at_level(logging.ERROR):
         assert worker.main(["--fd", str(theirs.detach()), "--settings", settings]) == 0
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
@@ -553,7 +569,7 @@ def test_the_tilt_takes_the_vertical_to_the_thrust_direction_without_yaw(directi
 def test_the_view_fits_the_balls_velocity_and_predicts_its_path():
     cfg = load_config(None)
     g = cfg.vehicle.g_mps2
-    viewer = FlightViewer(SceneSettings.from_config(cfg))
+    viewer = FlightViewer(SceneSettings.from_config(cfg, scene_rate_hz=0.0))  # every record draws its scene
     p0, v0 = (3.0, 0.5, 1.5), (-4.0, -0.5, 4.0)
 
     def ball(t):  # drag-free flight from p0 at t = 0
@@ -593,3 +609,57 @@ def test_the_shipped_foxglove_layout_names_the_published_channels():
     def leaves(node):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
     assert sorted(leaves(layout["layout"])) == sorted(panels)  # every panel placed, none missing
+
+
+def test_the_scene_rate_is_honoured_and_the_series_stays_at_every_record(recorded):
+    """``gcs export --scene-hz``: /ball and /plan drawn once a slot of 1/rate s (and where a throw or a plan
+    starts), against the flight log; the time series, the vehicle and the log unchanged at every record."""
+    d, records = recorded["dir"], recorded["records"]
+    read = {}
+    for hz in (0.0, 20.0, DEFAULT_SCENE_RATE_HZ):
+        r = gcs("export", "f.jsonl", "--mcap", f"r{hz:g}.mcap", "--scene-hz", f"{hz:g}", cwd=d, timeout=120)
+        assert r.returncode == 0, r.stderr
+        channels, messages, _ = read_mcap(d / f"r{hz:g}.mcap")
+        assert {t: c["count"] for t, c in channels.items() if t != "/arena"} == expected_counts(records, hz)
+        read[hz] = messages
+    every, slow = read[0.0], read[20.0]
+    for topic in ("/series", "/tf", "/vehicle/pose", "/log"):
+        assert slow[topic] == every[topic] == read[DEFAULT_SCENE_RATE_HZ][topic]
+    balls = [r for r in records if r.get("ball") is not None]
+    assert len(every["/ball"]) == len(balls) + 1  # every record, then the deletion
+    drawn = [lt for lt, _ in slow["/ball"][:-1]]
+    slots = [math.floor(lt * 1e-9 * 20.0) for lt in drawn]
+    assert slots == sorted(set(slots))  # at most one a slot
+    assert set(slots) == {math.floor(r["t_s"] * 20.0) for r in balls}  # and one in each slot the ball is in
+    assert drawn[0] == round(balls[0]["t_s"] * 1e9)  # the throw's ball at once, not at its slot's next start
+    assert len(drawn) < len(balls) / 5  # the 200 Hz records drawn at 20 Hz: about a tenth of them
+    assert slow["/ball"][-1] == every["/ball"][-1]  # the throw's end is not decimated
+    assert gcs("export", "f.jsonl", "--mcap", "x.mcap", "--scene-hz", "-1", cwd=d, timeout=60).returncode == 2
+
+
+def test_the_view_skips_the_scene_between_its_slots():
+    viewer = FlightViewer(SceneSettings.from_config(load_config(None), scene_rate_hz=50.0))
+    ball = dict(ball=[3.0, 0.0, 1.5], ball_v=[-4.0, 0.0, 2.0], ball_drag=0.05, throw=3,
+                ball_cov=[[1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-4]], ball_path_std=[[1.0 + 0.1 * i, 0.02] for i in (1, 2)])
+    recs = [dict(t_s=0.005 * k, mode="hover", p=[0.0, 0.0, 1.5]) for k in range(2, 10)]  # no ball yet
+    recs += [dict(t_s=0.005 * k, mode="intercept", p=[0.0, 0.0, 1.5], **ball) for k in range(10, 30)]
+    views = [viewer.view(r) for r in recs]
+    due = [v.scene_due for v in views]
+    # slots of 20 ms begin at k = 4, 8, 12, ...; k = 10 starts the throw's ball
+    assert [k for k, d in zip(range(2, 30), due) if d] == [2, 4, 8, 10, 12, 16, 20, 24, 28]
+    shown = [v.ball for v in views if v.ball is not None]
+    assert len(shown) == 20 and all(b.std_m == pytest.approx(math.sqrt(3e-4)) for b in shown)
+    assert all(v.series.distance_to_ball_m == pytest.approx(3.0) for v in views[8:])
+    assert all((len(v.ball.predicted_path_m) >= 2 and v.ball.ellipsoid is not None) == v.scene_due for v in views[8:])
+
+
+def test_a_record_crosses_the_socket_as_it_was():
+    from gcs.mission.controller import Mode
+    record = {"t_s": 1.25, "mode": "intercept", "latency_ms": float("nan"), "rates": [0.1, -0.2, 0.0],
+              "plan": {"path": [[0.0, 0.1, 1.5]] * 3, "status": "ok"}, "event": None, "throw": 2}
+    back = decode_record(encode_record(record))
+    assert math.isnan(back.pop("latency_ms")) and back == {k: v for k, v in record.items() if k != "latency_ms"}
+    odd = {"t_s": 2.0, "p": np.array([1.0, 2.0, 3.0]), "n": np.int64(4), "mode": Mode.HOVER}
+    back = decode_record(encode_record(odd))  # as they were, not as bytes (marshal would take them so)
+    assert type(back["p"]) is np.ndarray and back["p"].tolist() == [1.0, 2.0, 3.0]
+    assert type(back["n"]) is np.int64 and back["n"] == 4 and back["mode"] is Mode.HOVER

@@ -16,6 +16,7 @@ import sys
 
 from gcs.config import ConfigError, load_config
 from gcs.live.errors import LiveSetupError
+from gcs.live.options import add_scene_rate_argument
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,6 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mcap", required=True, metavar="OUT", help="the MCAP file to write (replaced if it exists)")
     p.add_argument("--config", help="the flight's YAML config (default: configs/default.yaml)")
     p.add_argument("--profile", help="the flight's named profile: configs/NAME.yaml (instead of --config)")
+    add_scene_rate_argument(p)
     a = p.parse_args(argv)
     if a.profile and a.config:
         print("gcs export: --profile and --config are exclusive", file=sys.stderr)
@@ -52,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gcs export: no records in {' '.join(a.logs)}", file=sys.stderr)
         return 2
     try:
-        result = records_to_mcap(records, SceneSettings.from_config(cfg), a.mcap)
+        result = records_to_mcap(records, SceneSettings.from_config(cfg, a.scene_hz), a.mcap)
     except LiveSetupError as exc:
         print(f"gcs export: {exc}", file=sys.stderr)
         return 2

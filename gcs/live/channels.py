@@ -11,6 +11,8 @@ Topics (:data:`TOPICS`):
   sent with the first record and every ``ARENA_PERIOD_S`` after it;
 - ``/tf`` FrameTransform ``arena`` -> ``vehicle``; ``/vehicle/pose`` PoseInFrame: the vehicle's
   position and attitude (a log without the attitude: its tilt from the acceleration);
+- ``/ball`` and ``/plan`` are drawn at the scene rate (``SceneSettings.scene_rate_hz``, the view's
+  ``scene_due``), their deletions and a scan's candidates when they come; the rest at every record;
 - ``/ball`` SceneUpdate: an entity per throw (``ball/<id>``): the ball, its uncertainty now (the
   ellipsoid of the predicted position's covariance, semi-axes ball radius + 3 std along each
   principal axis), the predicted path with a sphere of ball radius + 3 std at each of the record's
@@ -101,9 +103,10 @@ class FlightChannels:
                 self.pose.log(PoseInFrame(timestamp=stamp, frame_id=ARENA_FRAME,
                                           pose=Pose(position=position, orientation=orientation)),
                               log_time=log_time_ns)
-        if (view.ball is not None or view.balls_ended) and self.ball.has_sinks():
+        if (view.scene_due and view.ball is not None or view.balls_ended) and self.ball.has_sinks():
             self.ball.log(self._ball(view, stamp), log_time=log_time_ns)
-        if (view.plan is not None or view.plan_ended or view.candidates) and self.plan.has_sinks():
+        if (view.scene_due and view.plan is not None or view.plan_ended or view.candidates) \
+                and self.plan.has_sinks():
             self.plan.log(self._plan(view, stamp), log_time=log_time_ns)
         if self.series.has_sinks():
             self.series.log(vars(view.series), log_time=log_time_ns)  # its fields, no copy
@@ -141,7 +144,7 @@ class FlightChannels:
     def _ball(self, view: TickView, stamp: Timestamp) -> SceneUpdate:
         deletions = [SceneEntityDeletion(timestamp=stamp, id=f"ball/{n}") for n in view.balls_ended]
         entities = []
-        b = view.ball
+        b = view.ball if view.scene_due else None
         if b is not None:
             r, n = self.settings.ball_radius_m, UNCERTAINTY_SIGMAS
             spheres = [SpherePrimitive(pose=_at(b.position_m), size=_size(2.0 * r), color=_BALL_COLOR)]
@@ -166,7 +169,7 @@ class FlightChannels:
     def _plan(self, view: TickView, stamp: Timestamp) -> SceneUpdate:
         deletions = [SceneEntityDeletion(timestamp=stamp, id="plan")] if view.plan_ended else []
         entities = []
-        plan = view.plan
+        plan = view.plan if view.scene_due else None
         if plan is not None:
             lines = [LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_origin(), thickness=0.015,
                                    color=_PLAN_COLOR, points=[_p3(p) for p in plan.path_m])] \

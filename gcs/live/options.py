@@ -15,6 +15,7 @@ import sys
 from typing import Any
 
 from gcs.live.errors import LiveSetupError
+from gcs.live.views import DEFAULT_SCENE_RATE_HZ
 
 DEFAULT_LIVE_ADDRESS = "127.0.0.1:8765"
 """Foxglove's own default."""
@@ -26,6 +27,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_LIVE_ADDRESS}; needs the [live] extra)")
     p.add_argument("--mcap", metavar="FILE",
                    help="record the live view's channels to this MCAP file (needs the [live] extra)")
+    add_scene_rate_argument(p)
+
+
+def add_scene_rate_argument(p: argparse.ArgumentParser) -> None:
+    """``--scene-hz``: the rate of the ball's and the plan's scene (``/ball``, ``/plan``)."""
+    p.add_argument("--scene-hz", type=scene_rate_hz, default=DEFAULT_SCENE_RATE_HZ, metavar="HZ",
+                   help=f"draw the ball and the plan this often [Hz of flight time] in the live view and the "
+                        f"recording, the time series and the vehicle at every tick (default "
+                        f"{DEFAULT_SCENE_RATE_HZ:g}; 0: every tick)")
+
+
+def scene_rate_hz(text: str) -> float:
+    """``--scene-hz``'s value: a finite rate >= 0 [Hz]."""
+    try:
+        hz = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= hz < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: a rate >= 0 [Hz] (0: every tick)")
+    return hz
 
 
 class _NoLive:
@@ -54,7 +75,7 @@ def open_live(cfg: Any, args: argparse.Namespace, prog: str) -> Any:
         raise SystemExit(2)
     from gcs.live.outputs import LiveOutputs
     try:
-        live = LiveOutputs.open(cfg, args.live, args.mcap)
+        live = LiveOutputs.open(cfg, args.live, args.mcap, args.scene_hz)
     except LiveSetupError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -19,6 +19,11 @@ with these derived instead, and named for what they are:
 The predicted path integrates the drag model (``propagate_ball``, the controller's own predictor)
 from the estimate with the velocity and the estimated drag. The fit's residual is computed for every
 log (the series' ``ball_spread_m``).
+
+The scene of the ball and the plan is drawn at ``SceneSettings.scene_rate_hz`` (the first record in
+each slot of 1/rate s of flight time, and a record that starts a throw's ball or a plan), the time
+series, the vehicle and the log lines at every record: the ball's predicted path and its ellipsoid
+are most of the process's work per record (the path's integration alone some 0.3 ms).
 """
 
 from __future__ import annotations
@@ -49,6 +54,8 @@ a viewer that connects mid-flight sees it within a second."""
 FLOOR_Z_M = 0.0
 """The predicted path stops at the arena floor [m]."""
 Quat = tuple[float, float, float, float]
+DEFAULT_SCENE_RATE_HZ = 50.0
+"""The ball's and the plan's scene rate of ``--live`` and ``--mcap`` (a quarter of the 200 Hz records)."""
 
 
 @dataclass(frozen=True)
@@ -64,13 +71,16 @@ class SceneSettings:
     g_mps2: float
     ball_step_s: float = 0.01
     """RK4 step of the ball's predicted path (``ball.step_s``, as the controller predicts) [s]."""
+    scene_rate_hz: float = DEFAULT_SCENE_RATE_HZ
+    """The ball's and the plan's scene is drawn this often [Hz of flight time] (0: at every record)."""
 
     @classmethod
-    def from_config(cls, cfg: Any) -> "SceneSettings":
+    def from_config(cls, cfg: Any, scene_rate_hz: float = DEFAULT_SCENE_RATE_HZ) -> "SceneSettings":
         """From a ``gcs.config.Config`` (or a ``SitlConfig``)."""
         a = cfg.arena
         return cls(tuple(a.volume_min_m), tuple(a.volume_max_m), tuple(a.hover_point_m), float(cfg.ball.radius_m),
-                   float(cfg.vehicle.body_rate_max_radps), float(cfg.vehicle.g_mps2), float(cfg.ball.step_s))
+                   float(cfg.vehicle.body_rate_max_radps), float(cfg.vehicle.g_mps2), float(cfg.ball.step_s),
+                   float(scene_rate_hz))
 
 
 @dataclass(frozen=True)
@@ -112,6 +122,8 @@ class BallTrackView:
     """The record's predicted velocity; in a log without it, from the quadratic fit (None with fewer
     than FIT_MIN_RECORDS estimates)."""
     predicted_path_m: tuple[Vec3, ...]
+    """Empty in a view whose scene is not drawn (``TickView.scene_due`` False), as are ``ellipsoid``
+    (None) and ``path_std``: they are not computed there."""
     spread_m: float | None
     """RMS residual of the fit [m] (None: too few estimates yet)."""
     std_m: float | None = None
@@ -190,6 +202,10 @@ class TickView:
     log_lines: tuple[LogLine, ...]
     arena_due: bool
     """Send the static scene (volume, hover point) with this record."""
+    scene_due: bool = True
+    """Draw the ball and the plan with this record (the scene rate's slot begins, or a throw's ball or
+    a plan starts); their ends (``balls_ended``, ``plan_ended``) and a scan's candidates are sent
+    whenever they come."""
 
 
 class FlightViewer:
@@ -203,6 +219,7 @@ class FlightViewer:
         self._ball_p: deque[Sequence[float]] = deque(maxlen=FIT_RECORDS)
         self._had_plan = False
         self._arena_t: float | None = None
+        self._scene_slot: int | None = None
 
     def view(self, rec: Mapping[str, Any]) -> TickView:
         t = float(rec["t_s"])
@@ -215,8 +232,9 @@ class FlightViewer:
         if rec.get("event"):
             lines.append(LogLine(mode == "failsafe", str(rec["event"])))
         vehicle = _vehicle_pose(rec, self.settings.g_mps2)
-        ball, ended = self._ball(rec, t)
         plan = _plan_view(rec)
+        scene_due = self._scene_due(t, plan is not None and not self._had_plan, self._starts_throw(rec))
+        ball, ended = self._ball(rec, t, scene_due)
         plan_ended, self._had_plan = self._had_plan and plan is None, plan is not None
         arena_due = self._arena_t is None or not 0.0 <= t - self._arena_t < ARENA_PERIOD_S
         if arena_due:
@@ -224,9 +242,25 @@ class FlightViewer:
         candidates = tuple(CandidateView(_vec(c["p"]), bool(c["feasible"])) for c in rec.get("candidates") or ()
                            if _finite3(c.get("p")))
         return TickView(t, vehicle, ball, ended, plan, plan_ended, candidates, self._series(rec, t, mode, ball),
-                        tuple(lines), arena_due)
+                        tuple(lines), arena_due, scene_due)
 
-    def _ball(self, rec: Mapping[str, Any], t: float) -> tuple[BallTrackView | None, tuple[int, ...]]:
+    def _scene_due(self, t: float, plan_starts: bool, throw_starts: bool) -> bool:
+        """Whether this record draws the ball and the plan: the first in its slot of the scene rate, or
+        one that starts a plan or a throw's ball (so that neither waits a slot to appear)."""
+        rate = self.settings.scene_rate_hz
+        if rate <= 0.0:
+            return True
+        slot = math.floor(t * rate)
+        new_slot, self._scene_slot = slot != self._scene_slot, slot
+        return new_slot or plan_starts or throw_starts
+
+    def _starts_throw(self, rec: Mapping[str, Any]) -> bool:
+        """The record shows a throw's ball that the previous record did not."""
+        throw = rec.get("throw")
+        return throw is not None and _finite3(rec.get("ball")) and throw != self._throw
+
+    def _ball(self, rec: Mapping[str, Any], t: float,
+              scene_due: bool) -> tuple[BallTrackView | None, tuple[int, ...]]:
         p = rec.get("ball")
         throw = rec.get("throw")
         ended: tuple[int, ...] = ()
@@ -242,6 +276,10 @@ class FlightViewer:
         self._ball_p.append(p)
         fitted, spread = _fit(self._ball_t, self._ball_p, t)
         velocity = _vec(rec["ball_v"]) if _finite3(rec.get("ball_v")) else fitted
+        cov = _covariance(rec.get("ball_cov"))
+        std = math.sqrt(max(float(np.trace(cov)), 0.0)) if cov is not None else None
+        if not scene_due:  # the series' figures only: the path and the ellipsoid are not drawn now
+            return BallTrackView(self._throw, _vec(p), velocity, (), spread, std), ended
         std_times = [(float(ts), float(sd)) for ts, sd in rec.get("ball_path_std") or ()
                      if _is_num(ts) and _is_num(sd) and ts >= t]
         path: tuple[Vec3, ...] = ()
@@ -255,8 +293,6 @@ class FlightViewer:
                                            [ts - t for ts, _ in std_times], self.settings)
             path_std = tuple(PathStdPoint(ts, q, sd) for (ts, sd), q in zip(std_times, at_std)
                              if q[2] >= FLOOR_Z_M)
-        cov = _covariance(rec.get("ball_cov"))
-        std = math.sqrt(max(float(np.trace(cov)), 0.0)) if cov is not None else None
         return BallTrackView(self._throw, _vec(p), velocity, path, spread, std,
                              ellipsoid(cov) if cov is not None else None, path_std), ended
 
@@ -357,6 +393,12 @@ def _predicted_path(p: Sequence[float], v: Vec3, drag: Any, horizon_s: float, al
     if below.size:
         path = path[: max(int(below[0]), 1)]
     return tuple(map(tuple, path.tolist())), tuple(map(tuple, also.tolist()))
+
+
+def warm_up(settings: SceneSettings) -> None:
+    """Compile (or load from the cache) the ball path's integrator: its first call takes about a second,
+    which the live view's process pays before the flight rather than at the first throw's ball."""
+    _predicted_path((0.0, 0.0, 1.0), (1.0, 0.0, 1.0), 0.1, 0.5, [0.1], settings)
 
 
 def _plan_view(rec: Mapping[str, Any]) -> PlanView | None:

@@ -3,11 +3,15 @@
 Started by :class:`gcs.live.outputs.LiveOutputs`, which keeps the other end of the socket. It
 says on stdout, one JSON object a line: ``{"ready": ..., "url": ...}`` once the server listens and
 the recording is open (or ``{"error": SENTENCE}`` and exit code 2), then, after the stop message,
-``{"done": ...}`` with what it handled. Each datagram is one record as JSON; the stop message is
-``{STOP_KEY: {"written": N, "dropped": M}}`` (the loop's counts, for the MCAP's metadata). A view
-that raises is logged once with its traceback; the records after it are read and not handled,
-so the loop's side never fills up because of it. The process runs below the flight loop
-(:func:`run_below_the_loop`): it must never take a core from it.
+``{"done": ...}`` with what it handled. Each datagram is one record (:func:`encode_record`); the stop
+message is ``{STOP_KEY: {"written": N, "dropped": M}}`` (the loop's counts, for the MCAP's metadata).
+A view that raises is logged once with its traceback; the records after it are read and not handled,
+so the loop's side never fills up because of it.
+
+The process must never take a core or a cache from the loop: it runs below it
+(:func:`run_below_the_loop`), and it does not wait on the socket but reads what is queued every
+DRAIN_PERIOD_S, so the loop's send wakes nobody and the process runs in a few bursts a second
+rather than after every tick.
 """
 
 from __future__ import annotations
@@ -16,13 +20,19 @@ import argparse
 import json
 import logging
 import os
+import pickle
 import socket
 import sys
+import time
+from typing import Any, Iterator, Mapping
 
 STOP_KEY = "gcs.live.stop"
 MAX_RECORD_BYTES = 1 << 20
-"""Largest record the socket carries [bytes] (a tick's record is 1-20 kB)."""
+"""Largest record the socket carries [bytes] (a tick's record is 0.3-20 kB)."""
 NICENESS = 10
+DRAIN_PERIOD_S = 0.02
+"""The process reads the queued records this often [s]: the live view lags the flight by up to this,
+and the queue holds some 4 records at 200 Hz between reads (of the socket's megabytes)."""
 
 _log = logging.getLogger("gcs.live")
 
@@ -37,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     from gcs.live.errors import LiveSetupError
     from gcs.live.publishing import Publisher
-    from gcs.live.views import SceneSettings
+    from gcs.live.views import SceneSettings, warm_up
 
     settings = SceneSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(a.settings).items()})
     try:
@@ -45,15 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     except LiveSetupError as exc:
         say(error=str(exc))
         return 2
+    warm_up(settings)  # before the flight, not at the first throw's ball: the loop's busiest time
     say(ready=True, url=pub.url)
     sock = socket.socket(fileno=a.fd)
     counts = {"written": None, "dropped": None}
     failure: BaseException | None = None
-    while True:
-        data = sock.recv(MAX_RECORD_BYTES)
-        if not data:  # the loop's side closed without a stop message (it ended abruptly)
-            break
-        record = json.loads(data)
+    for record in queued_records(sock, DRAIN_PERIOD_S):
         if STOP_KEY in record:
             counts = record[STOP_KEY]
             break
@@ -73,6 +80,35 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # the flight's process ended without the stop message: nobody to tell
         return 1
     return 0
+
+
+def encode_record(record: Mapping[str, Any]) -> bytes:
+    """A record as the bytes the socket carries: a pickle, a twentieth of JSON's time on the loop's side
+    (5 against 50 us for a tick's record, 10 against 200 us with the ball in flight). The socket is a
+    private pair between two processes of one interpreter, so what comes out of it is trusted;
+    ``marshal`` would be as fast but takes any buffer (a numpy array or scalar) silently as bytes."""
+    return pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def decode_record(data: bytes) -> Any:
+    """The record :func:`encode_record` sent."""
+    return pickle.loads(data)
+
+
+def queued_records(sock: socket.socket, period_s: float) -> Iterator[dict]:
+    """The records on ``sock`` in order, read without waiting on it: what is queued, then a sleep of
+    ``period_s``, again; ends when the other side has closed."""
+    sock.setblocking(False)
+    while True:
+        try:
+            while True:
+                data = sock.recv(MAX_RECORD_BYTES)
+                if not data:  # the loop's side closed (without a stop message: it ended abruptly)
+                    return
+                yield decode_record(data)
+        except BlockingIOError:
+            pass
+        time.sleep(period_s)
 
 
 def run_below_the_loop() -> None:
