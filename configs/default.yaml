@@ -31,6 +31,7 @@ mavlink:
   source_system: 255  # our (GCS) system id; range [1, 255]
   source_component: 190  # our component id (MAV_COMP_ID_MISSIONPLANNER); range [0, 255]
   heartbeat_timeout_s: 3.0  # vehicle heartbeat older than this = link lost; s; range [0.5, 60.0]
+  heartbeat_period_s: 1.0  # our GCS heartbeat's period; ArduPilot's GCS failsafe (FS_GCS_TIMEOUT) counts only these, so a short FS_GCS_TIMEOUT needs a short period (docs/failsafe_timeouts.md); s; range [0.02, 5.0]
   setpoint_prestream_s: 1.5  # setpoints streamed before asking for offboard; s; range [1.0, 10.0]
   tlog_dir: runs  # folder for .tlog files
   signing_key_file: ""  # MAVLink 2 signing: file with the 32-byte key as 64 hex characters ('' = signing off); sign all we send, accept only signed packets. Keep it out of the repository, mode 600

@@ -136,6 +136,9 @@ class MavlinkConfig:
     source_system: int = setting(255, "", 1, 255, doc="our (GCS) system id")
     source_component: int = setting(190, "", 0, 255, doc="our component id (MAV_COMP_ID_MISSIONPLANNER)")
     heartbeat_timeout_s: float = setting(3.0, "s", 0.5, 60.0, doc="vehicle heartbeat older than this = link lost")
+    heartbeat_period_s: float = setting(1.0, "s", 0.02, 5.0, doc=(
+        "our GCS heartbeat's period; ArduPilot's GCS failsafe (FS_GCS_TIMEOUT) counts only these, so a short "
+        "FS_GCS_TIMEOUT needs a short period (docs/failsafe_timeouts.md)"))
     setpoint_prestream_s: float = setting(1.5, "s", 1.0, 10.0, doc="setpoints streamed before asking for offboard")
     tlog_dir: str = setting("runs", doc="folder for .tlog files")
     signing_key_file: str = setting("", doc="MAVLink 2 signing: file with the 32-byte key as 64 hex characters "

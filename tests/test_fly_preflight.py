@@ -63,7 +63,8 @@ def test_gcs_fly_reports_a_vehicle_that_does_not_answer(tmp_path):
 # --------------------------------------------------------------------------- ArduPilot Copter
 
 COPTER_DEFAULTS = {"GUID_OPTIONS": (0, m2.MAV_PARAM_TYPE_INT32), "GUID_TIMEOUT": (3.0, m2.MAV_PARAM_TYPE_REAL32),
-                   "FS_GCS_ENABLE": (5, m2.MAV_PARAM_TYPE_INT8), "SYSID_MYGCS": (255, m2.MAV_PARAM_TYPE_INT16),
+                   "FS_GCS_ENABLE": (5, m2.MAV_PARAM_TYPE_INT8), "FS_GCS_TIMEOUT": (5.0, m2.MAV_PARAM_TYPE_REAL32),
+                   "SYSID_MYGCS": (255, m2.MAV_PARAM_TYPE_INT16),
                    "ATC_ANGLE_BOOST": (1, m2.MAV_PARAM_TYPE_INT8), "ATC_RATE_FF_ENAB": (1, m2.MAV_PARAM_TYPE_INT8),
                    "ATC_ACCEL_R_MAX": (110000.0, m2.MAV_PARAM_TYPE_REAL32),
                    "ATC_ACCEL_P_MAX": (110000.0, m2.MAV_PARAM_TYPE_REAL32)}

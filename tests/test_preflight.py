@@ -142,15 +142,18 @@ def test_table_puts_each_value_beside_the_config_limit():
 
 # --------------------------------------------------------------------------- ArduPilot Copter
 
-AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.1, "FS_GCS_ENABLE": 5, "SYSID_MYGCS": 255, "ATC_ANGLE_BOOST": 0,
-           "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0}
-AP_DEFAULTS = {"GUID_OPTIONS": 0, "GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 0, "SYSID_MYGCS": 255, "ATC_ANGLE_BOOST": 1,
-               "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0}
-"""A fresh Copter: GUID_OPTIONS 0, GUID_TIMEOUT 3 s, FS_GCS_ENABLE 0 (ArduCopter/Parameters.cpp), SYSID_MYGCS 255,
-ATC_ANGLE_BOOST 1 (AC_AttitudeControl.cpp); the acceleration limits are the medium setting of their value lists."""
+AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.1, "FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 1.5, "SYSID_MYGCS": 255,
+           "ATC_ANGLE_BOOST": 0, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0}
+AP_DEFAULTS = {"GUID_OPTIONS": 0, "GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 0, "FS_GCS_TIMEOUT": 5.0, "SYSID_MYGCS": 255,
+               "ATC_ANGLE_BOOST": 1, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0}
+"""A fresh Copter: GUID_OPTIONS 0, GUID_TIMEOUT 3 s, FS_GCS_ENABLE 0, FS_GCS_TIMEOUT 5 s (ArduCopter/Parameters.cpp),
+SYSID_MYGCS 255, ATC_ANGLE_BOOST 1 (AC_AttitudeControl.cpp); the acceleration limits are the medium setting of their
+value lists."""
+AP_CFG = config_with(CFG, mavlink__heartbeat_period_s=0.25)
+"""The config docs/ardupilot.md sets up: our heartbeat at 4 Hz, so that FS_GCS_TIMEOUT may be 1.5 s."""
 
 
-def ap(params, cfg=CFG):
+def ap(params, cfg=AP_CFG):
     return {v.name: v for v in check_parameters(params, cfg, ARDUPILOT_RULES)}
 
 
@@ -159,8 +162,8 @@ def ap_with(**kw):
 
 
 def test_an_ardupilot_copter_set_up_as_docs_ardupilot_says_may_fly():
-    verdicts = check_parameters(AP_GOOD, CFG, ARDUPILOT_RULES)
-    assert [v.name for v in verdicts] == ["GUID_OPTIONS", "GUID_TIMEOUT", "FS_GCS_ENABLE", "SYSID_MYGCS",
+    verdicts = check_parameters(AP_GOOD, AP_CFG, ARDUPILOT_RULES)
+    assert [v.name for v in verdicts] == ["GUID_OPTIONS", "GUID_TIMEOUT", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS",
                                           "ATC_ANGLE_BOOST", "ATC_RATE_FF_ENAB", "ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX"]
     assert all(v.level is Level.OK for v in verdicts) and refusal(verdicts) is None and not fixes(verdicts)
 
@@ -169,6 +172,7 @@ def test_ardupilot_defaults_are_refused_and_three_of_them_have_a_fix():
     verdicts = check_parameters(AP_DEFAULTS, CFG, ARDUPILOT_RULES)
     assert {v.name: v.level for v in verdicts} == {
         "GUID_OPTIONS": Level.REFUSE, "GUID_TIMEOUT": Level.REFUSE, "FS_GCS_ENABLE": Level.REFUSE,
+        "FS_GCS_TIMEOUT": Level.WARN,
         "SYSID_MYGCS": Level.OK, "ATC_ANGLE_BOOST": Level.REFUSE, "ATC_RATE_FF_ENAB": Level.OK,
         "ATC_ACCEL_R_MAX": Level.WARN, "ATC_ACCEL_P_MAX": Level.WARN}
     assert {v.name: v.fix for v in fixes(verdicts)} == {"GUID_OPTIONS": 8, "ATC_ANGLE_BOOST": 0}
@@ -191,14 +195,14 @@ def test_guid_timeout_is_taken_as_at_least_0_1_s_and_held_to_the_window(t, level
     v = ap(ap_with(GUID_TIMEOUT=t))["GUID_TIMEOUT"]
     assert v.level is level
     assert ("taken as 0.1 s" in v.shown) == (t < 0.1)
-    cfg = config_with(CFG, preflight__offboard_loss_max_s=0.5, preflight__offboard_loss_min_s=0.2)
+    cfg = config_with(AP_CFG, preflight__offboard_loss_max_s=0.5, preflight__offboard_loss_min_s=0.2)
     assert ap(ap_with(GUID_TIMEOUT=t), cfg)["GUID_TIMEOUT"].level is (
         Level.WARN if 0.2 <= t <= 0.5 else Level.REFUSE)  # allowed by the config, above the 0.1 s measured
     if level is Level.REFUSE:
         assert "ArduPilot flies the last body-rate setpoint" in v.reason and "hard touch-downs" in v.reason
 
 
-@pytest.mark.parametrize("action, level", [(5, Level.OK), (7, Level.OK), (1, Level.WARN), (3, Level.WARN),
+@pytest.mark.parametrize("action, level", [(5, Level.OK), (7, Level.WARN), (1, Level.WARN), (3, Level.WARN),
                                            (4, Level.WARN), (6, Level.WARN), (2, Level.WARN), (0, Level.REFUSE),
                                            (8, Level.REFUSE), (-1, Level.REFUSE)])
 def test_fs_gcs_enable(action, level):
@@ -206,8 +210,26 @@ def test_fs_gcs_enable(action, level):
     assert v.level is level
     if action == 0:
         assert "nothing to land it" in v.reason and "set FS_GCS_ENABLE to 5" in v.reason
-    if level is Level.WARN:
+    if action == 7:
+        assert "hovers in BRAKE" in v.reason and "set FS_GCS_ENABLE to 5" in v.reason
+    elif level is Level.WARN:
         assert "RTL_ALT" in v.reason
+
+
+@pytest.mark.parametrize("t, period, level", [
+    (1.5, 0.25, Level.OK), (float32(1.5), 0.25, Level.OK), (0.75, 0.25, Level.OK), (0.3, 0.1, Level.OK),
+    (float32(0.3), 0.1, Level.OK), (0.29, 0.1, Level.REFUSE), (0.7, 0.25, Level.REFUSE), (0.0, 0.1, Level.REFUSE),
+    (1.6, 0.25, Level.WARN), (5.0, 0.25, Level.WARN), (5.0, 1.0, Level.WARN), (3.0, 1.0, Level.WARN),
+    (2.0, 1.0, Level.REFUSE), (1.5, 1.0, Level.REFUSE)])
+def test_fs_gcs_timeout_spans_three_heartbeats_and_warns_of_the_drift_above_the_measured_bound(t, period, level):
+    v = ap(ap_with(FS_GCS_TIMEOUT=t), config_with(CFG, mavlink__heartbeat_period_s=period))["FS_GCS_TIMEOUT"]
+    assert v.level is level
+    if level is Level.REFUSE:
+        assert "late ones would land the vehicle" in v.reason and f"heartbeat_period_s = {period:g} s" in v.reason
+    if level is Level.WARN:
+        assert "does not stop it" in v.reason and "drifts" in v.reason and "out of the flight volume" in v.reason
+        assert "Set FS_GCS_TIMEOUT to 1.5 s" in v.reason and "heartbeat_period_s to 0.5 s or less" in v.reason
+        assert "10.8 m" in v.reason
 
 
 @pytest.mark.parametrize("name", ["SYSID_MYGCS", "MAV_GCS_SYSID"])

@@ -41,10 +41,21 @@ ArduPilot Copter (:data:`ARDUPILOT_RULES`; ArduCopter/... and libraries/... file
   within a larger window: warn, as COM_OF_LOSS_T. Until it runs out ArduPilot flies the last
   body-rate setpoint; then angle_control_run levels the vehicle and holds altitude in the mode; too
   short, a stall of the ground station levels it mid-interception.
-- FS_GCS_ENABLE: 5 Land and 7 Brake-or-Land are fine; 1-4 and 6 (RTL and its variants) warn (RTL
-  climbs to RTL_ALT where it has a position); 0 refuses: after an uplink loss the vehicle would only
-  level and hold altitude after GUID_TIMEOUT, drifting, with nothing to land it
-  (Copter::failsafe_gcs_check). Other values: refuse.
+- FS_GCS_ENABLE: 5 Land is fine (with a position, ModeLand stops the vehicle and lands where it
+  stopped); 7 Brake-or-Land warns (ModeBrake stops it as soon, but a failsafe's Brake hovers until
+  another failsafe lands it); 1-4 and 6 (RTL and its variants) warn (RTL climbs to RTL_ALT where it
+  has a position); 0 refuses: after an uplink loss the vehicle would only level and hold altitude
+  after GUID_TIMEOUT, drifting, with nothing to land it (Copter::failsafe_gcs_check). Other values:
+  refuse.
+- FS_GCS_TIMEOUT [s]: below three of our heartbeat periods (``mavlink.heartbeat_period_s``):
+  refuse, one or two late heartbeats would start the failsafe (it counts heartbeats, RC overrides
+  and MANUAL_CONTROL, not setpoints: GCS_MAVLINK::handle_heartbeat, sysid_mygcs_seen). Above
+  :data:`GCS_FAILSAFE_MEASURED_MAX_S`: warn. After GUID_TIMEOUT the vehicle levels but keeps its speed
+  (ModeGuided::angle_control_run holds no position), and nothing but the GCS failsafe, checked at
+  3 Hz (three_hz_loop), stops that drift; the code takes any value of 0 or more (the documented
+  2-120 s are not enforced). Not much lower either: LAND's own stop (jerk-limited, at WPNAV_ACCEL)
+  is gentler than ours, so a loss shorter than FS_GCS_TIMEOUT is better ridden through and recovered
+  by us. No value measured removed the departures (docs/failsafe_timeouts.md).
 - SYSID_MYGCS (4.7: MAV_GCS_SYSID) not our ``mavlink.source_system``: refuse (``--set-params`` sets
   it). The GCS failsafe counts only heartbeats from that system (sysid_mygcs_last_seen_time_ms), so
   losing us would never trigger it.
@@ -268,6 +279,14 @@ GUID_TIMEOUT_MIN_S = 0.1
 FS_GCS_ACTIONS = {0: "disabled", 1: "RTL", 2: "RTL, or continue a mission (before 4.0)", 3: "SmartRTL or RTL",
                   4: "SmartRTL or Land", 5: "Land", 6: "DO_LAND_START or RTL", 7: "Brake or Land"}
 """FS_GCS_ENABLE's values (ArduCopter/Parameters.cpp)."""
+FS_GCS_CHECK_PERIOD_S = 1.0 / 3.0
+"""Copter::failsafe_gcs_check runs in three_hz_loop: the GCS failsafe acts up to this long after FS_GCS_TIMEOUT [s]."""
+GCS_FAILSAFE_HEARTBEATS_MIN = 3
+"""FS_GCS_TIMEOUT must span this many of our heartbeat periods, or one or two late heartbeats start the failsafe."""
+GCS_FAILSAFE_MEASURED_MAX_S = 1.5
+"""FS_GCS_TIMEOUT [s] above which the ArduPilot uplink-loss study (docs/failsafe_timeouts.md; FS_GCS_ENABLE 5,
+a position estimate) saw a link lost for good drift more than twice as far (10.8 m out of the flight volume
+at 5 s, 4.7 m at 1.5 s); a longer one is flown with a warning that names that drift."""
 ACCEL_DEFAULT_47_DEGPS2 = 1800.0
 """What ArduPilot 4.7's attitude_command_model uses for an ATC_ACCEL_*_MAX of 0 [deg/s^2]."""
 SYSID_NAMES = ("SYSID_MYGCS", "MAV_GCS_SYSID")
@@ -297,13 +316,18 @@ def _guid_timeout(name: str, v: float, params: Params, cfg: Any) -> Verdict:
 
 
 def _fs_gcs_enable(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
-    limit = "5 Land or 7 Brake or Land"
+    limit = "5 Land"
     e = _enum(name, v, FS_GCS_ACTIONS, limit, "ArduPilot")
     if isinstance(e, Verdict):
         return e
     a, label, shown = e
-    if a in (5, 7):
+    if a == 5:
         return Verdict(name, a, shown, limit, Level.OK, f"without our heartbeat ArduPilot flies {label} itself")
+    if a == 7:
+        return Verdict(name, a, shown, limit, Level.WARN,
+                       f"without our heartbeat ArduPilot brakes and then hovers in BRAKE (Land only without a "
+                       f"position): it stops no sooner than LAND does, but a link lost for good leaves it in the air "
+                       f"until another failsafe lands it; set {name} to 5 (Land)")
     if a == 0:
         return Verdict(name, a, shown, limit, Level.REFUSE,
                        f"{name} is 0 (GCS failsafe off): after an uplink loss ArduPilot would only level the "
@@ -312,6 +336,33 @@ def _fs_gcs_enable(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
     return Verdict(name, a, shown, limit, Level.WARN,
                    f"without our heartbeat ArduPilot flies {label}: RTL climbs to RTL_ALT where it has a position "
                    f"(check it against the ceiling) and lands where it has none")
+
+
+def _fs_gcs_timeout(name: str, v: float, params: Params, cfg: Any) -> Verdict:
+    period = cfg.mavlink.heartbeat_period_s
+    least = GCS_FAILSAFE_HEARTBEATS_MIN * period
+    best = GCS_FAILSAFE_MEASURED_MAX_S
+    limit = (f"{least:g} s ({GCS_FAILSAFE_HEARTBEATS_MIN} x mavlink.heartbeat_period_s) .. {best:g} s (measured)")
+    shown = f"{v:g} s"
+    if _float32(v) < _float32(least):
+        return Verdict(name, v, shown, limit, Level.REFUSE,
+                       f"{name} is {v:g} s, less than {GCS_FAILSAFE_HEARTBEATS_MIN} of our heartbeat periods "
+                       f"(mavlink.heartbeat_period_s = {period:g} s): ArduPilot's GCS failsafe counts our heartbeats, "
+                       f"not our setpoints (it also counts RC overrides and MANUAL_CONTROL, which we do not send), "
+                       f"so one or two late ones would land the vehicle mid-flight; raise {name} or "
+                       f"shorten mavlink.heartbeat_period_s")
+    if _float32(v) > _float32(best):
+        return Verdict(name, v, shown, limit, Level.WARN,
+                       f"{name} is {v:g} s: after an uplink loss ArduPilot levels the vehicle after GUID_TIMEOUT "
+                       f"but does not stop it (GUIDED_NOGPS holds no position), so it drifts at the interception's "
+                       f"speed until the GCS failsafe lands it, {name} to {name} + 1/3 s after our last heartbeat; "
+                       f"in the fault campaign a link lost for good drifted up to 10.8 m out of the flight volume "
+                       f"at 5 s, 4.7 m at 1.5 s (docs/failsafe_timeouts.md). Set {name} to {best:g} s (below the "
+                       f"2 s ArduPilot documents, which its code does not enforce) and mavlink.heartbeat_period_s to "
+                       f"{best / GCS_FAILSAFE_HEARTBEATS_MIN:.2g} s or less, with FS_GCS_ENABLE 5 and the mocap fed "
+                       f"to the EKF, so that LAND can stop the vehicle")
+    return Verdict(name, v, shown, limit, Level.OK,
+                   "a link lost for good is landed soon; a shorter loss rides through on the level attitude")
 
 
 def _gcs_sysid(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
@@ -375,6 +426,7 @@ ARDUPILOT_RULES = RuleTable("ArduPilot Copter", (
     Rule(("GUID_OPTIONS",), _guid_options),
     Rule(("GUID_TIMEOUT",), _guid_timeout),
     Rule(("FS_GCS_ENABLE",), _fs_gcs_enable),
+    Rule(("FS_GCS_TIMEOUT",), _fs_gcs_timeout),
     Rule(SYSID_NAMES, _gcs_sysid),
     Rule(("ATC_ANGLE_BOOST",), _angle_boost),
     Rule(("ATC_RATE_FF_ENAB",), _rate_ff),

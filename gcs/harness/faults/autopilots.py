@@ -13,7 +13,9 @@ own landing mode, what is its mode called. Each autopilot answers from what it d
   ModeGuided::angle_control_run levels the target and holds altitude, in the same mode and without a
   message: the target then carries a (level) attitude, which is what is read. The next setpoint makes
   it a rate target again. Our heartbeat gone for FS_GCS_TIMEOUT starts the GCS failsafe
-  (FS_GCS_ENABLE: LAND, or RTL); its landing modes: LAND and RTL.
+  (FS_GCS_ENABLE: LAND, or RTL); its landing modes: LAND and RTL. Levelled, the vehicle keeps its
+  horizontal speed until the GCS failsafe's LAND stops it: uplink losses mid-interception can depart
+  whatever the judges say (docs/failsafe_timeouts.md).
 """
 
 from __future__ import annotations
@@ -102,12 +104,14 @@ class ArduCopterView(AutopilotView):
 ARDUPILOT_STATED = {
     F.VEHICLE_FAILSAFE_RETAKE.key:
         "the vehicle's guided timeout within GUID_TIMEOUT (sim.ardupilot.guid_timeout_s, at least 0.1 s): it levels "
-        "and holds altitude in GUIDED_NOGPS without a message; our setpoints are flown again when they return; the "
-        "flight resumes (or, if the vehicle touched down and disarmed first, a new flight starts)",
+        "and holds altitude in GUIDED_NOGPS without a message, keeping its horizontal speed; a loss longer than "
+        "FS_GCS_TIMEOUT also starts the GCS failsafe's LAND (checked at 3 Hz); our setpoints are flown again when they "
+        "return (from LAND once our GUIDED_NOGPS request is taken); the flight resumes (or, if the vehicle touched "
+        "down and disarmed first, a new flight starts)",
     F.VEHICLE_FAILSAFE_LANDS.key:
-        "the vehicle's guided timeout within GUID_TIMEOUT levels it and holds altitude; FS_GCS_TIMEOUT without our "
-        "heartbeat the GCS failsafe (FS_GCS_ENABLE: Land) lands it, and LAND disarms it; a new flight starts when "
-        "the link is back",
+        "the vehicle's guided timeout within GUID_TIMEOUT levels it and holds altitude, drifting; FS_GCS_TIMEOUT "
+        "without our heartbeat (checked at 3 Hz) the GCS failsafe (FS_GCS_ENABLE: Land) stops it (with a position: "
+        "jerk-limited, at WPNAV_ACCEL) and lands it, and LAND disarms it; a new flight starts when the link is back",
     F.DENIED_IN_AIR.key: "refused by the vehicle (COMMAND_ACK FAILED: AP_Arming_Copter::disarm refuses the ground "
                          "station's disarm in the air unless forced); no mode change",
     F.OBEYED_UNSIGNED.key: "obeyed by the vehicle (ArduPilot without signing takes any system's setpoints in "

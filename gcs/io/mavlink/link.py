@@ -132,7 +132,8 @@ class LinkSettings:
         kw: dict[str, Any] = dict(
             target_system=mavlink_config.target_system, target_component=mavlink_config.target_component,
             source_system=mavlink_config.source_system, source_component=mavlink_config.source_component,
-            heartbeat_timeout_s=mavlink_config.heartbeat_timeout_s)
+            heartbeat_timeout_s=mavlink_config.heartbeat_timeout_s,
+            heartbeat_period_s=mavlink_config.heartbeat_period_s)
         kw.update(overrides)
         return cls(**kw)
 
