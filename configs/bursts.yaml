@@ -1,10 +1,13 @@
 # Bursts: two balls a throw, the second released 0.8 s after the first, in the easy envelope (the
 # default thrower: released 3-5 m away from 1.0-1.6 m high, 0.8-1.5 s of flight, aimed within 0.8 m
 # of the hover point), the balls streamed as unlabeled markers. Every ball has its own result, hit
-# or miss from true states (sim.thrower.burst). The controller does not fly chains yet
-# (docs/multi_interception.md: the planner and the choice are there, the loop is not): it
-# intercepts one ball at a time, so this profile measures that.
+# or miss from true states (sim.thrower.burst), and counts as a throw: --throws 20 is 10 pairs.
+# The harness matches each ball's result to the controller's record of that ball by where its track
+# was first seen (gcs/harness/matching.py) and gives per-ball and per-burst figures (the summary's
+# "bursts"). The controller does not fly chains yet (docs/multi_interception.md: the planner and the
+# choice are there, the loop is not): it intercepts one ball at a time, so this profile measures that.
 # gcs sitl --lockstep --profile bursts --throws 20 --seed 1
+# gcs campaign --only bursts --throws 20 --seed 1     (gcs campaign --bursts: 200 pairs, the target's run)
 natnet:
   ball_source: markers
 sim:

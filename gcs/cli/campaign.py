@@ -9,11 +9,14 @@ one flight per run unless ``--chunk K`` splits each run into flights of K throws
 worker count. Each finished task is kept in ``--out``/tasks; ``--resume`` reads those
 instead of flying them again (after a Ctrl-C).
 ``--strategies`` adds the four interception-time strategies on ``sim_hard``
-(its ``middle`` run is the profile's own). Hits are the simulator's. Prints a
-Markdown table (docs/results.md's) and writes one JSON summary per run plus
-``campaign.json`` to ``--out``. The campaign targets (HIT_TARGET: 99 % of
-attempted, 97 % on the hard profiles) are printed next to the figures; the
-command reports them and never fails on them.
+(its ``middle`` run is the profile's own). ``--bursts`` adds the burst profiles
+(BURST_PROFILES: several balls a throw, each ball a throw of the count; also by
+name with ``--only``), whose per-ball and per-burst figures are a second table.
+Hits are the simulator's. Prints a Markdown table (docs/results.md's) and writes
+one JSON summary per run plus ``campaign.json`` to ``--out``. The campaign
+targets (HIT_TARGET: 99 % of attempted, 97 % on the hard profiles; BURST_TARGET:
+every ball hit in 95 % of the bursts whose every ball is truth feasible) are
+printed next to the figures; the command reports them and never fails on them.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from pathlib import Path
 from gcs.cli.sitl import AUTOPILOTS, autopilot_settings, profile_path, write_json
 from gcs.config import ConfigError, config_with, config_with_settings
 from gcs.harness import runner
+from gcs.harness.bursts import describe as describe_bursts
 from gcs.harness.lockstep import run_lockstep
 from gcs.mission.timing import STRATEGIES
 from sim_bridge.config import load_sitl_config
@@ -44,7 +48,12 @@ PROFILES: dict[str, int] = {
     "sim_hard": 200,
     "arena_markers_hard": 200,
 }
+#: burst profile -> balls per run (200 pairs); not in the default set, whose figures are single balls: --bursts
+BURST_PROFILES: dict[str, int] = {
+    "bursts": 400,
+}
 HIT_TARGET = {"sim_hard": 0.97, "arena_markers_hard": 0.97}  # hits among attempted; 0.99 elsewhere
+BURST_TARGET = {"bursts": 0.95}  # bursts with every ball hit, among those whose every ball is truth feasible
 DETECTION_TICK_TARGET_MS = 2.0
 
 
@@ -54,6 +63,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1, help="thrower seed of every run (default 1)")
     p.add_argument("--strategies", action="store_true",
                    help="also run sim_hard with each interception-time strategy (the table in docs/results.md)")
+    p.add_argument("--bursts", action="store_true",
+                   help="also run the burst profiles (" + ", ".join(BURST_PROFILES) + "): several balls a throw, "
+                        "per-ball and per-burst figures")
     p.add_argument("--out", default="runs/campaign", help="folder for the JSON summaries (default runs/campaign)")
     p.add_argument("--quiet", action="store_true", help="no per-throw lines")
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.FIELD=VALUE",
@@ -104,15 +116,22 @@ def interrupted(prog: str, exc: runner.Interrupted) -> int:
     return 130
 
 
-def plan_runs(only: str | None, strategies: bool) -> list[tuple[str, str | None]]:
+def plan_runs(only: str | None, strategies: bool, bursts: bool = False) -> list[tuple[str, str | None]]:
     """(profile, strategy override or None) in the order they run."""
     names = list(PROFILES) if not only else [n.strip() for n in only.split(",") if n.strip()]
+    if bursts:
+        names += [n for n in BURST_PROFILES if n not in names]
     for n in names:
         profile_path(n)  # a clear error for an unknown name, before anything runs
     runs: list[tuple[str, str | None]] = [(n, None) for n in names]
     if strategies:
         runs += [("sim_hard", s) for s in STRATEGIES if s != "middle"]
     return runs
+
+
+def throws_of(profile: str) -> int:
+    """A profile's throws per run (balls, for a burst profile); 100 for a profile not listed."""
+    return PROFILES.get(profile, BURST_PROFILES.get(profile, 100))
 
 
 def run_one(profile: str, strategy: str | None, throws: int, seed: int, quiet: bool,
@@ -147,7 +166,18 @@ def row(s: dict) -> dict:
                 intercept_tick_p50_ms=s["intercept_tick_ms"]["p50"], intercept_tick_p99_ms=s["intercept_tick_ms"]["p99"],
                 detection_loop_tick_cpu_p99_ms=s["detection_loop_tick_cpu_ms"]["p99"],
                 intercept_loop_tick_cpu_p99_ms=s["intercept_loop_tick_cpu_ms"]["p99"],
-                wall_time_s=s.get("wall_time_s"))
+                wall_time_s=s.get("wall_time_s"), **burst_row(s))
+
+
+def burst_row(s: dict) -> dict:
+    """The per-ball and per-burst figures of a run that threw bursts (``bursts``: None otherwise),
+    with the burst target: every ball hit among the bursts whose every ball is truth feasible."""
+    f = s.get("bursts")
+    if f is None:
+        return dict(bursts=None)
+    target = BURST_TARGET.get(s["profile"], BURST_TARGET["bursts"])
+    n, k = f["bursts_all_truth_feasible"], f["bursts_all_hit_among_all_truth_feasible"]
+    return dict(bursts=f, burst_target=target, burst_target_met=bool(n) and k / n >= target)
 
 
 def table(rows: list[dict]) -> str:
@@ -171,6 +201,32 @@ def table(rows: list[dict]) -> str:
     return head + "\n".join(lines)
 
 
+def burst_table(rows: list[dict]) -> str:
+    """Markdown: one line per run that threw bursts (empty without one)."""
+    rows = [r for r in rows if r.get("bursts") is not None]
+    if not rows:
+        return ""
+    n = max(r["bursts"]["balls_per_burst"] for r in rows)
+    head = ("| profile | strategy | balls | balls hit | complete bursts | every ball hit | every ball hit, among "
+            "bursts all truth feasible | " + " | ".join(f"ball {i + 1} hit / detected / truth feasible"
+                                                      for i in range(n)) + " |\n"
+            "| --- | --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in range(n)) + " |\n")
+    lines = []
+    for r in rows:
+        f = r["bursts"]
+        balls = [f"{c['hits']}/{c['thrown']} / {c['detected']} / {c['truth_feasible']}" for c in f["per_ball"]]
+        balls += [""] * (n - len(balls))
+        lines.append(f"| {r['profile']} | {r['strategy']} | {f['balls']} | {f['balls_hit']} | {f['complete_bursts']} "
+                     f"| {_frac(f['bursts_all_hit'], f['complete_bursts'])} "
+                     f"| {_frac(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])} "
+                     f"| " + " | ".join(balls) + " |")
+    return head + "\n".join(lines)
+
+
+def _frac(k: int, n: int) -> str:
+    return f"{k}/{n}" + (f" = {100 * k / n:.1f}%" if n else "")
+
+
 def _truth(r: dict) -> str:
     """Truth-feasible throws, with the hits and the not attempted among them."""
     if r.get("truth_feasible") is None:
@@ -190,12 +246,12 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("gcs campaign: --throws must be between 1 and 100000")
     if not 0 <= a.seed < 2 ** 31:
         raise SystemExit("gcs campaign: --seed must be in [0, 2^31)")
-    runs = plan_runs(a.only, a.strategies)
+    runs = plan_runs(a.only, a.strategies, a.bursts)
     options = engine_options(a, "gcs campaign")
     out = Path(a.out)
     specs, profile_of = [], {}
     for profile, strategy in runs:
-        n = a.throws if a.throws is not None else PROFILES.get(profile, 100)
+        n = a.throws if a.throws is not None else throws_of(profile)
         name = profile + (f"-{strategy}" if strategy else "")
         settings = (tuple(a.settings) + autopilot_settings(a.autopilot)
                     + ((f"mission.strategy={strategy}",) if strategy else ()))
@@ -217,6 +273,9 @@ def main(argv: list[str] | None = None) -> int:
                     f"{r['truth_feasible']} truth feasible ({r['truth_feasible_not_attempted']} of them not "
                     f"attempted), {r['feasible_at_detection']} feasible at detection, {r['detected']}/{r['throws']} "
                     f"detected, {r['wall_time_s']:.0f} s")
+        if r["bursts"] is not None:
+            for line in describe_bursts(r["bursts"]):
+                bar.message(f"   {run.name}: {line.strip()}")
 
     try:
         merged = runner.run_campaign(specs, options, chunk_throws=a.chunk, store=runner.TaskStore(out),
@@ -227,11 +286,21 @@ def main(argv: list[str] | None = None) -> int:
     rows = [row(dict(merged[r.name], profile=profile_of[r.name])) for r in specs]
     write_json(out / "campaign.json", dict(seed=a.seed, settings=list(a.settings), rows=rows,
                                            targets=dict(hits_among_attempted=HIT_TARGET, default_hit_target=0.99,
-                                                        detection_tick_p99_ms=DETECTION_TICK_TARGET_MS)))
+                                                        detection_tick_p99_ms=DETECTION_TICK_TARGET_MS,
+                                                        bursts_all_hit_among_all_truth_feasible=BURST_TARGET)))
     print(table(rows))
+    bursts = burst_table(rows)
+    if bursts:
+        print("\nper ball and per burst (truth feasible: each ball alone, from its own reaction point)\n" + bursts)
     missed = [r for r in rows if not r["hit_target_met"] or r["feasible_not_attempted"]]
     for r in missed:
         print(f"target missed: {r['profile']} ({r['strategy']}): hits among attempted "
               f"{r['hits_among_attempted']}/{r['attempted']} (target {100 * r['hit_target']:.0f}%), "
               f"{r['feasible_not_attempted']} feasible throws not attempted")
+    for r in rows:
+        if r["bursts"] is not None and not r["burst_target_met"]:
+            f = r["bursts"]
+            print(f"target missed: {r['profile']} ({r['strategy']}): every ball hit in "
+                  f"{_frac(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])} of the "
+                  f"bursts whose every ball is truth feasible (target {100 * r['burst_target']:.0f}%)")
     return 0

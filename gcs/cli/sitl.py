@@ -30,6 +30,7 @@ from typing import Callable
 
 from gcs.config import DEFAULT_CONFIG_PATH, ConfigError, config_with_settings
 from gcs.harness import runner
+from gcs.harness.bursts import describe as describe_bursts
 from gcs.harness.charge import charge_from_arg
 from gcs.harness.lockstep import run_lockstep
 from gcs.harness.realtime import run_realtime_sitl
@@ -249,6 +250,8 @@ def _print_summary(s: dict) -> None:
               + f"; hits among them {s['hits_among_truth_feasible']}/{tf}; not attempted "
               f"{s['truth_feasible_not_attempted']} (refused at the first look {s['truth_feasible_refused_first_look']}, "
               f"of them never judged again {s['truth_feasible_lost_to_first_look']})")
+    if s.get("bursts") is not None:
+        print("\n".join(describe_bursts(s["bursts"])))
     if "compute_charge" in s:
         c = s["compute_charge"]
         ms = c["charged_ms"]

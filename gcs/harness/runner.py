@@ -31,6 +31,7 @@ from typing import Callable, Iterable, Iterator, TextIO
 
 import numpy as np
 
+from gcs.harness.bursts import merge_figures as merge_burst_figures
 from gcs.loop import percentiles
 
 ENGINES = ("local", "ray")
@@ -388,6 +389,7 @@ def merge_run(run: RunSpec, chunk_throws: int | None, parts: dict[int, dict]) ->
                                                     (50, 90, 99))
     m["throw_ends"] = _sum_counters(p.get("throw_ends", {}) for p in order)
     m["body_rates"] = _merge_rates([p["body_rates"] for p in order])
+    m["bursts"] = merge_burst_figures([p.get("bursts") for p in order])
     for k in _TICK_KEYS + ("tick_latency_ms", "replan_ms"):
         if k in first:
             m[k] = _merge_ticks([p[k] for p in order])

@@ -79,6 +79,7 @@ def flight_summary(tally: ThrowTally, loop: FlightLoop, cfg: SitlConfig, mode: s
         ball_estimator=dict(tracks=loop.ball.tracks, expired=loop.ball.expired, outliers=loop.ball.outliers),
         controller=loop.controller.stats,
         body_rates=tally.rate_summary(),
+        bursts=None if tally.bursts is None else tally.bursts.figures(),
         events=[dict(t=t, event=e) for t, e in loop.stats.events], events_total=loop.stats.events.total,
         transitions=[dict(t=t, source=a, target=b, reason=r) for t, a, b, r in loop.controller.transitions],
     )

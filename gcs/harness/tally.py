@@ -12,6 +12,8 @@ import math
 import time
 from typing import Callable
 
+from gcs.harness.bursts import BurstCounts
+from gcs.harness.matching import BallPosition, TrackSighting, assign_records
 from gcs.mission.controller import Mode, TickOutput
 from gcs.streaming_stats import QuantileSketch, RecentLog
 
@@ -24,16 +26,25 @@ class ThrowTally:
 
     Matching: in lockstep (one clock) a record belongs to the last throw released at or before the tick
     its scan started; in real time (two clocks) record k belongs to throw k. A throw is decided when
-    the next result arrives (or at :meth:`finish`): by then every record of it exists, also one written
-    after its own result. More than one record for a throw counts as extra detections.
+    the next throw's first result arrives (or at :meth:`finish`): by then every record of it exists,
+    also one written after its own result. More than one record for a ball counts as extra detections.
+    A burst (results with a ``burst_index``: several balls a throw, their results in any order) is one
+    throw here: its records are shared among its balls by where each record's track was first seen
+    (:mod:`gcs.harness.matching`, the sightings noted from every tick's output), a ball without one
+    is not detected; each ball is then decided as a throw of its own, in its order in the burst.
 
     Bounded: results are kept for the latest RESULTS_KEPT throws, tick times and distances go into
     streaming quantiles (0.5 %); every count covers all throws."""
 
     def __init__(self, n: int, quiet: bool, records: Callable[[int], list] | None = None,
                  by_time: bool = True, omega_max_radps: float = math.inf,
-                 truth: Callable[[dict], tuple[bool | None, str]] | None = None) -> None:
+                 truth: Callable[[dict], tuple[bool | None, str]] | None = None,
+                 ball_position: BallPosition | None = None, balls_per_burst: int = 1) -> None:
         self.n = n
+        self.ball_position = ball_position  # a burst ball's true position at a time (None: bursts by time)
+        self.sightings: dict[int, TrackSighting] = {}  # by throw id: where its track was first seen
+        self.bursts = BurstCounts(balls_per_burst) if balls_per_burst > 1 else None
+        """Per-ball and per-burst figures (None: one ball a throw)."""
         self.truth = truth  # TruthCheck (None: not checked)
         self.truth_feasible = self.hits_among_truth_feasible = 0
         self.truth_feasible_not_attempted = self.truth_feasible_refused_first_look = self.truth_unknown = 0
@@ -43,7 +54,7 @@ class ThrowTally:
         self.by_time = by_time
         self._taken = 0  # records the controller has made so far (read up to here)
         self._ahead: list = []  # records read but not yet matched to a result
-        self._pending: dict | None = None  # the latest result, decided when the next one comes (or at finish)
+        self._pending: list[dict] = []  # the latest throw's results (a burst's balls), decided when the next comes
         self.received = 0  # results received (results.total lags by the one pending)
         self.stray_detections = 0  # lockstep: records before the first release
         self.results: RecentLog = RecentLog(RESULTS_KEPT)
@@ -93,6 +104,7 @@ class ThrowTally:
     def note_tick(self, out, controller_ms: float | None, loop_ms: float | None = None,
                   loop_cpu_ms: float | None = None) -> None:
         self._note_rates(out)
+        self._note_sighting(out)
         kind = "scan" if out.scan_step else ("intercept" if out.mode is Mode.INTERCEPT else None)
         if kind is None or controller_ms is None:
             return
@@ -102,6 +114,16 @@ class ThrowTally:
                 self.ticks[key].append(x)
                 self.tick_max_ms[key] = max(self.tick_max_ms.get(key, x), x)
 
+    def _note_sighting(self, out: TickOutput) -> None:
+        """The first in-flight snapshot of each throw id (bursts' records are matched by it; forgotten
+        once the throw's records are decided)."""
+        th = out.throw
+        if th is None or th.snapshot is None or th.throw_id in self.sightings:
+            return
+        snap = th.snapshot
+        self.sightings[th.throw_id] = TrackSighting(th.throw_id, float(snap.t_s),
+                                                    tuple(float(x) for x in snap.position))
+
     def _pull(self) -> None:
         """Read the controller's new records (as soon as a result comes: its log is bounded)."""
         if self.records is not None:
@@ -109,6 +131,7 @@ class ThrowTally:
             self._ahead.extend(new)
 
     def _records_for(self, r: dict, next_release_s: float | None) -> list:
+        """The records of a throw (a burst: of all its balls; ``r`` its first ball's result)."""
         self._pull()
         if not self.by_time:
             return [self._ahead.pop(0)] if self._ahead else []
@@ -125,28 +148,52 @@ class ThrowTally:
         return "accepted" if any(x.decision == "accepted" for x in recs) else recs[0].decision
 
     def add(self, r: dict) -> None:
-        """A simulator result. The throw before it is decided now: all of its records exist by the
-        time the next result comes (a scan still running when its ball landed writes "lost" a tick
-        after the result)."""
+        """A simulator result. The throw before it is decided when this one starts a new throw: all of
+        its records exist by the time the next throw's result comes (a scan still running when its ball
+        landed writes "lost" a tick after the result). A burst's later balls join their first."""
         self.received += 1
         self._pull()
-        if self._pending is not None:
-            self._decide(self._pending, r["release_time_s"])
-        self._pending = r
+        if self._pending and not _same_throw(self._pending[0], r):
+            self._decide_throw(self._pending, r["release_time_s"])
+            self._pending = []
+        self._pending.append(r)
 
     def finish(self) -> None:
         """Decide the last throw (at the end of the run, every record is in)."""
-        if self._pending is not None:
-            self._decide(self._pending, None)
-            self._pending = None
+        if self._pending:
+            self._decide_throw(self._pending, None)
+            self._pending = []
 
-    def _decide(self, r: dict, next_release_s: float | None) -> None:
-        recs = self._records_for(r, next_release_s)
+    def _decide_throw(self, balls: list[dict], next_release_s: float | None) -> None:
+        """A throw's records shared among its balls (one ball: all of them), each ball decided."""
+        balls = sorted(balls, key=_ball_order)
+        if not self.by_time:
+            for r in balls:
+                self._decide(r, self._records_for(r, next_release_s))
+            return
+        first = min(balls, key=lambda b: b["release_time_s"])
+        recs = self._records_for(first, next_release_s)
+        matches = assign_records(recs, balls, self.sightings, self.ball_position)
+        for rec in recs:
+            self.sightings.pop(rec.throw_id, None)
+        for tid in [k for k, s in self.sightings.items() if next_release_s is None or s.t_s < next_release_s]:
+            del self.sightings[tid]  # tracks seen in this throw's window that made no record
+        decided = []
+        for i, r in enumerate(balls):
+            mine = [(rec, m) for rec, m in zip(recs, matches) if m.ball == i]
+            extra = {} if r.get("burst_index") is None else dict(record_matches=[
+                dict(throw_id=rec.throw_id, by=m.by, distance_m=m.distance_m) for rec, m in mine])
+            decided.append(self._decide(r, [rec for rec, _ in mine], extra))
+        if self.bursts is not None and balls[0].get("burst_index") is not None:
+            self.bursts.add_burst(decided)
+
+    def _decide(self, r: dict, recs: list, extra: dict | None = None) -> dict:
+        """One ball decided with its records; the result as kept (with its decision and truth)."""
         dec = self.decision(recs)
         tf, why = self.truth(r) if self.truth is not None else (None, "not checked")
         # every field of every controller record of this throw, whatever fields ThrowRecord has
         r = dict(r, decision=dec, truth_feasible=tf, truth_reason=why,
-                 records=[dataclasses.asdict(x) for x in recs])
+                 records=[dataclasses.asdict(x) for x in recs], **(extra or {}))
         if tf is None:
             self.truth_unknown += 1
         elif tf:
@@ -178,13 +225,24 @@ class ThrowTally:
             if r.get("entry_distance_m") is not None:
                 dist += f" (entered {r['entry_distance_m'] * 100:.1f} cm)"
             truth = {True: "truth feasible", False: "truth infeasible", None: "truth unknown"}[tf]
-            print(f"throw {k:4d}/{self.n}: {'HIT ' if r['hit'] else 'miss'} {dist}  "
+            ball = "" if r.get("burst_index") is None else f" burst {r['burst_index']} ball {r['ball_in_burst']}"
+            print(f"throw {k:4d}/{self.n}{ball}: {'HIT ' if r['hit'] else 'miss'} {dist}  "
                   f"({dec}, {truth}; drag {r['drag_per_m']:.3f} 1/m)   hits so far {self.hits}/{k}  "
                   f"[{time.monotonic() - self.t0:.0f} s]", flush=True)
+        return r
 
     def tick_stats(self, key: str) -> dict:
         s = self.ticks[key]
         return dict(n=s.count, **s.percentiles((50, 90, 99)), max=self.tick_max_ms.get(key))
+
+
+def _same_throw(a: dict, b: dict) -> bool:
+    """Two results of one throw: balls of the same burst (results without a burst are throws of one)."""
+    return a.get("burst_index") is not None and a.get("burst_index") == b.get("burst_index")
+
+
+def _ball_order(r: dict) -> tuple:
+    return (r.get("ball_in_burst") or 0, r["release_time_s"])
 
 
 def result_dict(r) -> dict:

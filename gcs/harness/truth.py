@@ -64,3 +64,23 @@ class TruthCheck:
         choice = choose_interception_time(t0, p, v, a, times, pos, self.limits, self.volume.grown_to(p),
                                           mc.strategy)
         return choice.t_hat_s is not None, choice.reason
+
+
+class TruePath:
+    """A ball's true position at a time, from its result's release state: the world's free flight
+    (release drag, RK4 at the physics step; no floor, and a hit ball's knock is not followed).
+    For matching a track's first sighting, which comes early in the flight, to its ball."""
+
+    def __init__(self, cfg: SitlConfig) -> None:
+        self.g_mps2 = cfg.vehicle.g_mps2
+        self.radius_m = cfg.sim.thrower.ball_radius_m
+        self.dt_s = 1.0 / cfg.sim.vehicle.physics_rate_hz
+
+    def __call__(self, r: dict, t_s: float) -> np.ndarray:
+        """The ball of result ``r`` at world time ``t_s`` [s] (at its release point before release) [m]."""
+        if r.get("release_position_m") is None or r.get("release_velocity_mps") is None:
+            raise ValueError(f"TruePath: result of throw {r.get('throw_index')} carries no release state")
+        params = BallParams(self.g_mps2, float(r["drag_per_m"]), self.radius_m)
+        p, _ = propagate(r["release_position_m"], r["release_velocity_mps"], params,
+                         max(float(t_s) - float(r["release_time_s"]), 0.0), self.dt_s)
+        return p

@@ -1,0 +1,98 @@
+"""Per-ball and per-burst figures of a run whose thrower throws bursts (``sim.thrower.burst`` > 1).
+
+Counted as each burst is decided, so they cover every ball however many results are kept. A burst
+is *complete* when it has as many balls as the thrower throws (the last burst of a run can be cut
+short by the number of throws); the per-burst figures count complete bursts only. Truth feasibility
+of a burst here is every ball's own (``gcs.harness.truth``: each ball judged alone, from the
+vehicle's true state at that ball's reaction point), not the feasibility of a chain through all.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Sequence
+
+BALL_KEYS = ("thrown", "detected", "attempted", "hits", "truth_feasible", "hits_among_truth_feasible",
+             "truth_unknown")
+BURST_KEYS = ("bursts", "complete_bursts", "bursts_all_hit", "bursts_all_truth_feasible",
+              "bursts_all_hit_among_all_truth_feasible", "bursts_truth_unknown")
+
+
+class BurstCounts:
+    """The figures of ``balls_per_burst``-ball bursts, fed one decided burst at a time."""
+
+    def __init__(self, balls_per_burst: int) -> None:
+        if balls_per_burst < 2:
+            raise ValueError(f"BurstCounts: a burst has at least 2 balls, got {balls_per_burst}")
+        self.balls_per_burst = balls_per_burst
+        self.per_ball = [dict.fromkeys(BALL_KEYS, 0) for _ in range(balls_per_burst)]
+        self.burst = dict.fromkeys(BURST_KEYS, 0)
+        self.hits_per_burst = [0] * (balls_per_burst + 1)  # complete bursts by how many of their balls were hit
+
+    def add_burst(self, balls: Sequence[dict]) -> None:
+        """One burst's decided results (``ball_in_burst``, ``hit``, ``decision``, ``truth_feasible``)."""
+        for r in balls:
+            c = self.per_ball[int(r["ball_in_burst"]) - 1]
+            tf = r["truth_feasible"]
+            c["thrown"] += 1
+            c["detected"] += r["decision"] != "not detected"
+            c["attempted"] += r["decision"] == "accepted"
+            c["hits"] += bool(r["hit"])
+            c["truth_feasible"] += tf is True
+            c["hits_among_truth_feasible"] += tf is True and bool(r["hit"])
+            c["truth_unknown"] += tf is None
+        b = self.burst
+        b["bursts"] += 1
+        if len(balls) != self.balls_per_burst:
+            return
+        hits = sum(bool(r["hit"]) for r in balls)
+        all_tf = all(r["truth_feasible"] is True for r in balls)
+        b["complete_bursts"] += 1
+        b["bursts_all_hit"] += hits == len(balls)
+        b["bursts_all_truth_feasible"] += all_tf
+        b["bursts_all_hit_among_all_truth_feasible"] += all_tf and hits == len(balls)
+        b["bursts_truth_unknown"] += any(r["truth_feasible"] is None for r in balls)
+        self.hits_per_burst[hits] += 1
+
+    def figures(self) -> dict:
+        """JSON-ready: the burst counts, the balls, complete bursts by hits and one entry per ball index."""
+        balls = sum(c["thrown"] for c in self.per_ball)
+        return dict(balls_per_burst=self.balls_per_burst, balls=balls,
+                    balls_hit=sum(c["hits"] for c in self.per_ball), **self.burst,
+                    complete_bursts_by_hits=list(self.hits_per_burst),
+                    per_ball=[dict(ball=i + 1, **c) for i, c in enumerate(self.per_ball)])
+
+
+def merge_figures(parts: Iterable[dict | None]) -> dict | None:
+    """The figures of several flights of one run (chunks) summed; None when none has any."""
+    parts = [p for p in parts if p is not None]
+    if not parts:
+        return None
+    n = parts[0]["balls_per_burst"]
+    if any(p["balls_per_burst"] != n for p in parts):
+        raise ValueError("merge_figures: the flights throw bursts of different sizes")
+    m = dict(balls_per_burst=n, **{k: sum(p[k] for p in parts) for k in ("balls", "balls_hit") + BURST_KEYS})
+    m["complete_bursts_by_hits"] = [sum(p["complete_bursts_by_hits"][h] for p in parts) for h in range(n + 1)]
+    m["per_ball"] = [dict(ball=i + 1, **{k: sum(p["per_ball"][i][k] for p in parts) for k in BALL_KEYS})
+                     for i in range(n)]
+    return m
+
+
+def describe(f: dict) -> list[str]:
+    """The figures as text lines (``gcs sitl`` and ``gcs campaign``)."""
+    n = f["balls_per_burst"]
+    lines = [f"bursts of {n}: {f['balls_hit']}/{f['balls']} balls hit; every ball hit in {f['bursts_all_hit']} of "
+             f"{f['complete_bursts']} complete bursts ({_share(f['bursts_all_hit'], f['complete_bursts'])}); "
+             f"in {f['bursts_all_hit_among_all_truth_feasible']} of {f['bursts_all_truth_feasible']} whose every ball "
+             f"is truth feasible alone ({_share(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])})"
+             f"; complete bursts by balls hit " + ", ".join(f"{h}: {c}" for h, c in
+                                                            enumerate(f["complete_bursts_by_hits"]))]
+    for c in f["per_ball"]:
+        lines.append(f"  ball {c['ball']}: {c['hits']}/{c['thrown']} hit, {c['detected']} detected, "
+                     f"{c['attempted']} attempted; truth feasible {c['truth_feasible']} (hits among them "
+                     f"{c['hits_among_truth_feasible']}" + (f", {c['truth_unknown']} unknown" if c["truth_unknown"]
+                                                            else "") + ")")
+    return lines
+
+
+def _share(k: int, n: int) -> str:
+    return f"{100 * k / n:.1f}%" if n else "n/a"
