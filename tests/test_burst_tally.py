@@ -12,12 +12,15 @@ from gcs.estimation.ball import BallState
 from gcs.harness.bursts import BurstCounts, describe, merge_figures
 from gcs.harness.matching import BY_ONLY_BALL, BY_TIME, BY_TRACK, TrackSighting, assign_records
 from gcs.harness.tally import ThrowTally
-from gcs.harness.truth import TruePath
+from gcs.harness.truth import BurstTruthCheck, TruePath
 from gcs.mission.boundary import ThrowRecord, TickOutput
 from gcs.mission.modes import Mode
 from gcs.mission.throw import ThrowPhase, ThrowStatus
 from gcs.streaming_stats import RecentLog
+from sim_bridge.ball import BallParams, propagate
 from sim_bridge.config import sitl_config_from_mapping
+from sim_bridge.thrower import solve_release_velocity
+from sim_bridge.world import TRUTH_REACTION_S
 
 CFG = sitl_config_from_mapping({})
 PATH = TruePath(CFG)
@@ -148,6 +151,44 @@ def test_burst_figures_merge_over_flights_and_read_as_one_line_per_ball():
         merge_figures([a.figures(), BurstCounts(3).figures()])
 
 
+def _thrown(ball: int, release_s: float, p0, aim, flight_s: float) -> dict:
+    """A burst ball's result with its truth record: released at ``release_s`` towards ``aim`` (reached
+    after ``flight_s``), the vehicle hovering at the hover point at its reaction point."""
+    params = BallParams(CFG.vehicle.g_mps2, 0.05, CFG.sim.thrower.ball_radius_m)
+    dt = 1.0 / CFG.sim.vehicle.physics_rate_hz
+    v0, _ = solve_release_velocity(np.array(p0, float), np.array(aim, float), flight_s, params, dt)
+    pb, vb = propagate(p0, v0, params, TRUTH_REACTION_S, dt)
+    r = _ball(ball, 1, ball, release_s, p0, v0, hit=False)
+    return dict(r, truth_time_s=release_s + TRUTH_REACTION_S, truth_ball_position_m=list(pb),
+                truth_ball_velocity_mps=list(vb), truth_vehicle_position_m=list(CFG.arena.hover_point_m),
+                truth_vehicle_velocity_mps=[0.0, 0.0, 0.0], truth_vehicle_acceleration_mps2=[0.0, 0.0, 0.0])
+
+
+def test_a_burst_is_truth_feasible_as_a_chain_only_if_a_chain_through_every_ball_flies():
+    check = BurstTruthCheck(CFG)
+    h = np.array(CFG.arena.hover_point_m)
+    one = _thrown(1, 5.0, (3.5, 0.0, 1.4), h + (0.3, 0.0, 0.0), 1.0)
+    two = _thrown(2, 5.8, (-3.5, 0.5, 1.2), h + (-0.2, 0.3, 0.0), 1.0)
+    ok, why = check([two, one])  # any order
+    assert ok is True and why.startswith("a chain flies: ball 1, ball 2")
+    # the second ball released just above the floor, falling: no candidate time, so no chain through both
+    low = _thrown(2, 5.8, (-0.5, 0.0, 0.25), (-0.6, 0.0, 0.05), 0.3)
+    ok, why = check([one, low])
+    assert ok is False and "ball 2: no candidate time" in why
+    ok, why = check([one, dict(two, truth_time_s=None)])
+    assert ok is None
+    # in the tally: every ball of the burst carries the chain's verdict, and the figures count it
+    recs = _Records()
+    c = ThrowTally(2, quiet=True, records=recs.after, by_time=True, ball_position=PATH, balls_per_burst=2,
+                   burst_truth=check)
+    c.add(two)
+    c.add(one)
+    c.finish()
+    assert [r["burst_truth_feasible"] for r in c.results] == [True, True]
+    f = c.bursts.figures()
+    assert (f["bursts_chain_truth_feasible"], f["bursts_all_hit_among_chain_truth_feasible"]) == (1, 0)
+
+
 def test_a_lockstep_burst_flight_tallies_what_the_simulator_decided_per_ball(tmp_path, monkeypatch):
     """Two pairs and a half on the bursts profile: every ball of the simulator's own results is in the
     tally once, with its hit and distance; each record goes to the ball its track was seen on (sighting
@@ -179,7 +220,9 @@ def test_a_lockstep_burst_flight_tallies_what_the_simulator_decided_per_ball(tmp
         if r["hit"] and r["decision"] == "accepted":
             t_hat = [x["t_hat_s"] for x in r["records"] if x["decision"] == "accepted"][-1]
             assert abs(t_hat - r["time_s"]) < 0.15
+    assert all(r["burst_truth_feasible"] in (True, False) and r["burst_truth_reason"] for r in s["results"])
     f = s["bursts"]
+    assert f["bursts_chain_truth_feasible"] == sum(mine[(b, 1)]["burst_truth_feasible"] for b in (1, 2, 3))
     assert f["balls"] == 6 and f["balls_hit"] == sum(r.hit for r in sim) == s["hits"]
     assert f["complete_bursts"] == 3
     assert f["bursts_all_hit"] == sum(all(theirs[(b, i)].hit for i in (1, 2)) for b in (1, 2, 3))

@@ -15,7 +15,7 @@ name with ``--only``), whose per-ball and per-burst figures are a second table.
 Hits are the simulator's. Prints a Markdown table (docs/results.md's) and writes
 one JSON summary per run plus ``campaign.json`` to ``--out``. The campaign
 targets (HIT_TARGET: 99 % of attempted, 97 % on the hard profiles; BURST_TARGET:
-every ball hit in 95 % of the bursts whose every ball is truth feasible) are
+every ball hit in 95 % of the bursts truth feasible as one chain) are
 printed next to the figures; the command reports them and never fails on them.
 """
 
@@ -53,7 +53,7 @@ BURST_PROFILES: dict[str, int] = {
     "bursts": 400,
 }
 HIT_TARGET = {"sim_hard": 0.97, "arena_markers_hard": 0.97}  # hits among attempted; 0.99 elsewhere
-BURST_TARGET = {"bursts": 0.95}  # bursts with every ball hit, among those whose every ball is truth feasible
+BURST_TARGET = {"bursts": 0.95}  # bursts with every ball hit, among those truth feasible as one chain
 DETECTION_TICK_TARGET_MS = 2.0
 
 
@@ -171,12 +171,12 @@ def row(s: dict) -> dict:
 
 def burst_row(s: dict) -> dict:
     """The per-ball and per-burst figures of a run that threw bursts (``bursts``: None otherwise),
-    with the burst target: every ball hit among the bursts whose every ball is truth feasible."""
+    with the burst target: every ball hit among the bursts truth feasible as one chain."""
     f = s.get("bursts")
     if f is None:
         return dict(bursts=None)
     target = BURST_TARGET.get(s["profile"], BURST_TARGET["bursts"])
-    n, k = f["bursts_all_truth_feasible"], f["bursts_all_hit_among_all_truth_feasible"]
+    n, k = f["bursts_chain_truth_feasible"], f["bursts_all_hit_among_chain_truth_feasible"]
     return dict(bursts=f, burst_target=target, burst_target_met=bool(n) and k / n >= target)
 
 
@@ -208,9 +208,9 @@ def burst_table(rows: list[dict]) -> str:
         return ""
     n = max(r["bursts"]["balls_per_burst"] for r in rows)
     head = ("| profile | strategy | balls | balls hit | complete bursts | every ball hit | every ball hit, among "
-            "bursts all truth feasible | " + " | ".join(f"ball {i + 1} hit / detected / truth feasible"
+            "bursts all truth feasible | every ball hit, among bursts truth feasible as a chain | " + " | ".join(f"ball {i + 1} hit / detected / truth feasible"
                                                       for i in range(n)) + " |\n"
-            "| --- | --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in range(n)) + " |\n")
+            "| --- | --- | --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in range(n)) + " |\n")
     lines = []
     for r in rows:
         f = r["bursts"]
@@ -219,6 +219,7 @@ def burst_table(rows: list[dict]) -> str:
         lines.append(f"| {r['profile']} | {r['strategy']} | {f['balls']} | {f['balls_hit']} | {f['complete_bursts']} "
                      f"| {_frac(f['bursts_all_hit'], f['complete_bursts'])} "
                      f"| {_frac(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])} "
+                     f"| {_frac(f['bursts_all_hit_among_chain_truth_feasible'], f['bursts_chain_truth_feasible'])} "
                      f"| " + " | ".join(balls) + " |")
     return head + "\n".join(lines)
 
@@ -291,7 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     print(table(rows))
     bursts = burst_table(rows)
     if bursts:
-        print("\nper ball and per burst (truth feasible: each ball alone, from its own reaction point)\n" + bursts)
+        print("\nper ball and per burst (truth feasible alone: each ball from its own reaction point; as a chain: "
+              "every ball, from the first one's)\n" + bursts)
     missed = [r for r in rows if not r["hit_target_met"] or r["feasible_not_attempted"]]
     for r in missed:
         print(f"target missed: {r['profile']} ({r['strategy']}): hits among attempted "
@@ -301,6 +303,6 @@ def main(argv: list[str] | None = None) -> int:
         if r["bursts"] is not None and not r["burst_target_met"]:
             f = r["bursts"]
             print(f"target missed: {r['profile']} ({r['strategy']}): every ball hit in "
-                  f"{_frac(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])} of the "
-                  f"bursts whose every ball is truth feasible (target {100 * r['burst_target']:.0f}%)")
+                  f"{_frac(f['bursts_all_hit_among_chain_truth_feasible'], f['bursts_chain_truth_feasible'])} of the "
+                  f"bursts truth feasible as one chain (target {100 * r['burst_target']:.0f}%)")
     return 0

@@ -2,9 +2,10 @@
 
 Counted as each burst is decided, so they cover every ball however many results are kept. A burst
 is *complete* when it has as many balls as the thrower throws (the last burst of a run can be cut
-short by the number of throws); the per-burst figures count complete bursts only. Truth feasibility
-of a burst here is every ball's own (``gcs.harness.truth``: each ball judged alone, from the
-vehicle's true state at that ball's reaction point), not the feasibility of a chain through all.
+short by the number of throws); the per-burst figures count complete bursts only. A burst's truth
+comes two ways: every ball truth feasible alone (``gcs.harness.truth.TruthCheck``, each from the
+vehicle's true state at that ball's own reaction point), and a chain through every ball feasible
+(``BurstTruthCheck``, the results' ``burst_truth_feasible``): the campaign's target counts the latter.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from typing import Iterable, Sequence
 BALL_KEYS = ("thrown", "detected", "attempted", "hits", "truth_feasible", "hits_among_truth_feasible",
              "truth_unknown")
 BURST_KEYS = ("bursts", "complete_bursts", "bursts_all_hit", "bursts_all_truth_feasible",
-              "bursts_all_hit_among_all_truth_feasible", "bursts_truth_unknown")
+              "bursts_all_hit_among_all_truth_feasible", "bursts_truth_unknown", "bursts_chain_truth_feasible",
+              "bursts_all_hit_among_chain_truth_feasible", "bursts_chain_truth_unknown")
 
 
 class BurstCounts:
@@ -29,7 +31,8 @@ class BurstCounts:
         self.hits_per_burst = [0] * (balls_per_burst + 1)  # complete bursts by how many of their balls were hit
 
     def add_burst(self, balls: Sequence[dict]) -> None:
-        """One burst's decided results (``ball_in_burst``, ``hit``, ``decision``, ``truth_feasible``)."""
+        """One burst's decided results (``ball_in_burst``, ``hit``, ``decision``, ``truth_feasible``, and
+        ``burst_truth_feasible`` when the burst was checked as a chain)."""
         for r in balls:
             c = self.per_ball[int(r["ball_in_burst"]) - 1]
             tf = r["truth_feasible"]
@@ -51,6 +54,10 @@ class BurstCounts:
         b["bursts_all_truth_feasible"] += all_tf
         b["bursts_all_hit_among_all_truth_feasible"] += all_tf and hits == len(balls)
         b["bursts_truth_unknown"] += any(r["truth_feasible"] is None for r in balls)
+        chain = balls[0].get("burst_truth_feasible")
+        b["bursts_chain_truth_feasible"] += chain is True
+        b["bursts_all_hit_among_chain_truth_feasible"] += chain is True and hits == len(balls)
+        b["bursts_chain_truth_unknown"] += chain is None
         self.hits_per_burst[hits] += 1
 
     def figures(self) -> dict:
@@ -84,6 +91,9 @@ def describe(f: dict) -> list[str]:
              f"{f['complete_bursts']} complete bursts ({_share(f['bursts_all_hit'], f['complete_bursts'])}); "
              f"in {f['bursts_all_hit_among_all_truth_feasible']} of {f['bursts_all_truth_feasible']} whose every ball "
              f"is truth feasible alone ({_share(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])})"
+             f", in {f['bursts_all_hit_among_chain_truth_feasible']} of {f['bursts_chain_truth_feasible']} truth "
+             f"feasible as one chain ({_share(f['bursts_all_hit_among_chain_truth_feasible'], f['bursts_chain_truth_feasible'])}"
+             + (f", {f['bursts_chain_truth_unknown']} unknown" if f["bursts_chain_truth_unknown"] else "") + ")"
              f"; complete bursts by balls hit " + ", ".join(f"{h}: {c}" for h, c in
                                                             enumerate(f["complete_bursts_by_hits"]))]
     for c in f["per_ball"]:

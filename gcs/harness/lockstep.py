@@ -26,7 +26,7 @@ from gcs.streaming_stats import QuantileSketch
 from gcs.harness.charge import NO_CHARGE, Charger, ComputeCharge
 from gcs.harness.summary import flight_summary, signing_summary, sim_summary
 from gcs.harness.tally import ThrowTally, result_dict
-from gcs.harness.truth import TruePath, TruthCheck
+from gcs.harness.truth import BurstTruthCheck, TruePath, TruthCheck
 from sim_bridge.config import SitlConfig
 
 MOCAP_DOWN, MOCAP_UP, MAVLINK_DOWN, MAVLINK_UP = "mocap_down", "mocap_up", "mavlink_down", "mavlink_up"
@@ -198,7 +198,8 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     loop, world = f.loop, f.world
     tally = ThrowTally(throws, quiet, loop.controller.throw_records_after, by_time=True,
                        omega_max_radps=cfg.vehicle.body_rate_max_radps, truth=TruthCheck(cfg),
-                       ball_position=TruePath(cfg), balls_per_burst=cfg.sim.thrower.burst)
+                       ball_position=TruePath(cfg), balls_per_burst=cfg.sim.thrower.burst,
+                       burst_truth=BurstTruthCheck(cfg))
     world.on_result = lambda r: tally.add(result_dict(r))
     hover_err = QuantileSketch()
     hp = np.asarray(cfg.arena.hover_point_m)

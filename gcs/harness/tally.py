@@ -39,8 +39,10 @@ class ThrowTally:
     def __init__(self, n: int, quiet: bool, records: Callable[[int], list] | None = None,
                  by_time: bool = True, omega_max_radps: float = math.inf,
                  truth: Callable[[dict], tuple[bool | None, str]] | None = None,
-                 ball_position: BallPosition | None = None, balls_per_burst: int = 1) -> None:
+                 ball_position: BallPosition | None = None, balls_per_burst: int = 1,
+                 burst_truth: Callable[[list[dict]], tuple[bool | None, str]] | None = None) -> None:
         self.n = n
+        self.burst_truth = burst_truth  # BurstTruthCheck: a burst as one chain (None: not checked)
         self.ball_position = ball_position  # a burst ball's true position at a time (None: bursts by time)
         self.sightings: dict[int, TrackSighting] = {}  # by throw id: where its track was first seen
         self.bursts = BurstCounts(balls_per_burst) if balls_per_burst > 1 else None
@@ -178,13 +180,18 @@ class ThrowTally:
             self.sightings.pop(rec.throw_id, None)
         for tid in [k for k, s in self.sightings.items() if next_release_s is None or s.t_s < next_release_s]:
             del self.sightings[tid]  # tracks seen in this throw's window that made no record
+        burst = balls[0].get("burst_index") is not None
+        chain: dict = {}
+        if burst and len(balls) > 1:
+            btf, bwhy = self.burst_truth(balls) if self.burst_truth is not None else (None, "not checked")
+            chain = dict(burst_truth_feasible=btf, burst_truth_reason=bwhy)
         decided = []
         for i, r in enumerate(balls):
             mine = [(rec, m) for rec, m in zip(recs, matches) if m.ball == i]
-            extra = {} if r.get("burst_index") is None else dict(record_matches=[
+            extra = {} if not burst else dict(chain, record_matches=[
                 dict(throw_id=rec.throw_id, by=m.by, distance_m=m.distance_m) for rec, m in mine])
             decided.append(self._decide(r, [rec for rec, _ in mine], extra))
-        if self.bursts is not None and balls[0].get("burst_index") is not None:
+        if self.bursts is not None and burst:
             self.bursts.add_burst(decided)
 
     def _decide(self, r: dict, recs: list, extra: dict | None = None) -> dict:

@@ -1,13 +1,15 @@
 """Truth feasibility of a throw: could any controller have taken it, judged from true states?
 
 That separates throws no controller could take from throws ours did not: the product's own
-interception-time scan, run once on the simulator's true record of the throw.
+interception-time scan, run once on the simulator's true record of the throw; for a burst, the
+product's chain choice through all its balls (:class:`BurstTruthCheck`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from gcs.mission.chain_choice import BallWindow, choose_chain
 from gcs.mission.timing import candidate_times, choose_interception_time
 from gcs.planning import VehicleLimits, Volume
 from sim_bridge.ball import BallParams, propagate
@@ -39,6 +41,18 @@ class TruthCheck:
         """(feasible, reason) for a result dict; (None, why) when the result carries no truth record."""
         if r.get("truth_time_s") is None or r.get("truth_ball_position_m") is None:
             return None, "no truth record (the throw ended before the reaction point)"
+        t0 = float(r["truth_time_s"])
+        times, pos = self.candidates(r)
+        if not len(times):
+            return False, "no candidate time: the ball falls below the floor height first"
+        p, v, a = self.vehicle(r)
+        choice = choose_interception_time(t0, p, v, a, times, pos, self.limits, self.volume.grown_to(p),
+                                          self.cfg.mission.strategy)
+        return choice.t_hat_s is not None, choice.reason
+
+    def candidates(self, r: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The mission's candidate times [s] from the result's reaction point along the ball's true path,
+        and the vehicle positions that put the hit point on the ball then [m, (n, 3)]."""
         cfg, mc = self.cfg, self.cfg.mission
         t0 = float(r["truth_time_s"])
         params = BallParams(cfg.vehicle.g_mps2, float(r["drag_per_m"]), cfg.sim.thrower.ball_radius_m)
@@ -55,15 +69,50 @@ class TruthCheck:
                 out[i] = p
             return out - self.offset
 
-        p = np.asarray(r["truth_vehicle_position_m"], dtype=float)
-        v = np.asarray(r["truth_vehicle_velocity_mps"], dtype=float)
-        a = np.asarray(r["truth_vehicle_acceleration_mps2"], dtype=float)
-        times, pos = candidate_times(t0, predict, mc.floor_height_m, mc.candidate_step_s, mc.min_lead_time_s)
-        if not len(times):
-            return False, "no candidate time: the ball falls below the floor height first"
-        choice = choose_interception_time(t0, p, v, a, times, pos, self.limits, self.volume.grown_to(p),
-                                          mc.strategy)
-        return choice.t_hat_s is not None, choice.reason
+        return candidate_times(t0, predict, mc.floor_height_m, mc.candidate_step_s, mc.min_lead_time_s)
+
+    @staticmethod
+    def vehicle(r: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The vehicle's true position, velocity and acceleration at the result's reaction point."""
+        return tuple(np.asarray(r[k], dtype=float) for k in (  # type: ignore[return-value]
+            "truth_vehicle_position_m", "truth_vehicle_velocity_mps", "truth_vehicle_acceleration_mps2"))
+
+
+class BurstTruthCheck:
+    """Truth feasibility of a burst as one chain: could any controller have taken every ball?
+
+    The product's chain choice (``gcs.mission.chain_choice.choose_chain``, the configured strategy)
+    run once from the vehicle's true state at the first ball's reaction point (the vehicle hovers
+    then: the thrower waits for it), each ball's candidates along its true path from its own
+    reaction point (:meth:`TruthCheck.candidates`: a controller cannot have seen a ball earlier),
+    the full limits, the planning volume grown to hold the vehicle. Feasible = a chain through
+    every ball flies. It knows every ball's path from the first reaction point on, which no
+    controller does: an upper bound on what a chain can take, and a heuristic one where the chain
+    choice's search is (docs/multi_interception.md)."""
+
+    def __init__(self, cfg: SitlConfig) -> None:
+        self.single = TruthCheck(cfg)
+
+    def __call__(self, balls: list[dict]) -> tuple[bool | None, str]:
+        """(feasible, reason) for a burst's result dicts (any order)."""
+        balls = sorted(balls, key=lambda b: float(b["release_time_s"]))
+        if any(b.get("truth_time_s") is None or b.get("truth_ball_position_m") is None for b in balls):
+            return None, "a ball without a truth record (it ended before its reaction point)"
+        windows = []
+        for b in balls:
+            times, pos = self.single.candidates(b)
+            if not len(times):
+                return False, f"ball {b.get('ball_in_burst')}: no candidate time (below the floor height first)"
+            windows.append(BallWindow(f"ball {b.get('ball_in_burst')}", times, pos))
+        first = balls[0]
+        p, v, a = self.single.vehicle(first)
+        choice = choose_chain(float(first["truth_time_s"]), p, v, a, windows, self.single.limits,
+                              self.single.volume.grown_to(p), self.single.cfg.mission.strategy)
+        caught = choice.ok and len(choice.order) == len(balls)
+        if caught:
+            return True, f"a chain flies: {', '.join(choice.order)} at " + ", ".join(f"{t:.2f}" for t in choice.times_s)
+        dropped = "; ".join(f"{k}: {why}" for k, why in choice.dropped)
+        return False, f"no chain through every ball ({choice.reason}; {dropped})"
 
 
 class TruePath:
