@@ -83,7 +83,8 @@ def test_results_out_of_order_are_matched_to_their_records_by_the_track():
         1, "accepted", 2, "refused")
     assert [m["throw_id"] for m in first["record_matches"]] == [1, 3]
     assert [m["throw_id"] for m in second["record_matches"]] == [2]
-    assert all(m["by"] == BY_TRACK and m["distance_m"] < 0.05 for m in first["record_matches"] + second["record_matches"])
+    matched = first["record_matches"] + second["record_matches"]
+    assert all(m["by"] == BY_TRACK and m["distance_m"] < 0.05 for m in matched)
     assert c.extra_detections == 1 and c.stray_detections == 0
     c.finish()
     assert c.results[2]["decision"] == "not detected"
@@ -146,6 +147,7 @@ def test_burst_figures_merge_over_flights_and_read_as_one_line_per_ball():
     assert [(x["hits"], x["truth_feasible"], x["truth_unknown"]) for x in m["per_ball"]] == [(2, 3, 0), (2, 1, 1)]
     lines = describe(m)
     assert len(lines) == 3 and lines[1].strip().startswith("ball 1: 2/3 hit") and "ball 2: 2/3 hit" in lines[2]
+    assert "every ball hit in 1 of 3 complete bursts" in lines[0] and "in 1 of 1 whose every ball" in lines[0]
     assert merge_figures([None]) is None
     with pytest.raises(ValueError):
         merge_figures([a.figures(), BurstCounts(3).figures()])

@@ -207,10 +207,11 @@ def burst_table(rows: list[dict]) -> str:
     if not rows:
         return ""
     n = max(r["bursts"]["balls_per_burst"] for r in rows)
+    balls = " | ".join(f"ball {i + 1}: hit / detected / truth feasible alone" for i in range(n))
     head = ("| profile | strategy | balls | balls hit | complete bursts | every ball hit | every ball hit, among "
-            "bursts all truth feasible | every ball hit, among bursts truth feasible as a chain | " + " | ".join(f"ball {i + 1} hit / detected / truth feasible"
-                                                      for i in range(n)) + " |\n"
-            "| --- | --- | --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in range(n)) + " |\n")
+            "the bursts truth feasible as a chain | every ball hit, among those with every ball truth feasible alone "
+            f"| {balls} |\n| --- | --- | --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in range(n))
+            + " |\n")
     lines = []
     for r in rows:
         f = r["bursts"]
@@ -218,8 +219,8 @@ def burst_table(rows: list[dict]) -> str:
         balls += [""] * (n - len(balls))
         lines.append(f"| {r['profile']} | {r['strategy']} | {f['balls']} | {f['balls_hit']} | {f['complete_bursts']} "
                      f"| {_frac(f['bursts_all_hit'], f['complete_bursts'])} "
-                     f"| {_frac(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])} "
                      f"| {_frac(f['bursts_all_hit_among_chain_truth_feasible'], f['bursts_chain_truth_feasible'])} "
+                     f"| {_frac(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])} "
                      f"| " + " | ".join(balls) + " |")
     return head + "\n".join(lines)
 

@@ -85,22 +85,21 @@ def merge_figures(parts: Iterable[dict | None]) -> dict | None:
 
 
 def describe(f: dict) -> list[str]:
-    """The figures as text lines (``gcs sitl`` and ``gcs campaign``)."""
-    n = f["balls_per_burst"]
-    lines = [f"bursts of {n}: {f['balls_hit']}/{f['balls']} balls hit; every ball hit in {f['bursts_all_hit']} of "
-             f"{f['complete_bursts']} complete bursts ({_share(f['bursts_all_hit'], f['complete_bursts'])}); "
-             f"in {f['bursts_all_hit_among_all_truth_feasible']} of {f['bursts_all_truth_feasible']} whose every ball "
-             f"is truth feasible alone ({_share(f['bursts_all_hit_among_all_truth_feasible'], f['bursts_all_truth_feasible'])})"
-             f", in {f['bursts_all_hit_among_chain_truth_feasible']} of {f['bursts_chain_truth_feasible']} truth "
-             f"feasible as one chain ({_share(f['bursts_all_hit_among_chain_truth_feasible'], f['bursts_chain_truth_feasible'])}"
-             + (f", {f['bursts_chain_truth_unknown']} unknown" if f["bursts_chain_truth_unknown"] else "") + ")"
-             f"; complete bursts by balls hit " + ", ".join(f"{h}: {c}" for h, c in
-                                                            enumerate(f["complete_bursts_by_hits"]))]
+    """The figures as text lines (``gcs sitl`` and ``gcs campaign``): the bursts, then one per ball index."""
+    hit, n = f["bursts_all_hit"], f["complete_bursts"]
+    alone, n_alone = f["bursts_all_hit_among_all_truth_feasible"], f["bursts_all_truth_feasible"]
+    chain, n_chain = f["bursts_all_hit_among_chain_truth_feasible"], f["bursts_chain_truth_feasible"]
+    unknown = f", {f['bursts_chain_truth_unknown']} unknown" if f["bursts_chain_truth_unknown"] else ""
+    by_hits = ", ".join(f"{h}: {c}" for h, c in enumerate(f["complete_bursts_by_hits"]))
+    lines = [f"bursts of {f['balls_per_burst']}: {f['balls_hit']}/{f['balls']} balls hit; every ball hit in "
+             f"{hit} of {n} complete bursts ({_share(hit, n)}); in {chain} of {n_chain} truth feasible as one "
+             f"chain ({_share(chain, n_chain)}{unknown}); in {alone} of {n_alone} whose every ball is truth "
+             f"feasible alone ({_share(alone, n_alone)}); complete bursts by balls hit {by_hits}"]
     for c in f["per_ball"]:
+        unknown = f", {c['truth_unknown']} unknown" if c["truth_unknown"] else ""
         lines.append(f"  ball {c['ball']}: {c['hits']}/{c['thrown']} hit, {c['detected']} detected, "
-                     f"{c['attempted']} attempted; truth feasible {c['truth_feasible']} (hits among them "
-                     f"{c['hits_among_truth_feasible']}" + (f", {c['truth_unknown']} unknown" if c["truth_unknown"]
-                                                            else "") + ")")
+                     f"{c['attempted']} attempted; truth feasible alone {c['truth_feasible']} (hits among them "
+                     f"{c['hits_among_truth_feasible']}{unknown})")
     return lines
 
 
