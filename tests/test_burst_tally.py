@@ -10,7 +10,8 @@ import pytest
 
 from gcs.estimation.ball import BallState
 from gcs.harness.bursts import BurstCounts, describe, merge_figures
-from gcs.harness.matching import BY_ONLY_BALL, BY_TIME, BY_TRACK, TrackSighting, assign_records
+from gcs.harness.matching import (BY_ONLY_BALL, BY_TIME, BY_TRACK, MATCH_GATE_M, NO_BALL, TrackSighting,
+                                  assign_records)
 from gcs.harness.tally import ThrowTally
 from gcs.harness.truth import BurstTruthCheck, TruePath
 from gcs.mission.boundary import ThrowRecord, TickOutput
@@ -73,6 +74,9 @@ def test_results_out_of_order_are_matched_to_their_records_by_the_track():
     # ball 1 seen again after ball 2's release (a new track): by time it would be ball 2's
     c.note_tick(_seen(3, 2.0, B1), None)
     recs.log.append(_record(3, 2.05, "refused"))
+    # a track seen after both balls came down, far from both free paths (a knocked ball): no ball's
+    c.note_tick(_seen(4, 2.9, B1, offset_m=1.0), None)
+    recs.log.append(_record(4, 2.95, "refused"))
     c.add(B2)  # the later ball lands first
     c.add(B1)
     assert c.results.total == 0  # a burst waits for the next throw
@@ -86,12 +90,14 @@ def test_results_out_of_order_are_matched_to_their_records_by_the_track():
     matched = first["record_matches"] + second["record_matches"]
     assert all(m["by"] == BY_TRACK and m["distance_m"] < 0.05 for m in matched)
     assert c.extra_detections == 1 and c.stray_detections == 0
+    assert [x["throw_id"] for x in first["no_ball_records"]] == [4] and "no_ball_records" not in second
     c.finish()
     assert c.results[2]["decision"] == "not detected"
     f = c.bursts.figures()
     assert (f["balls"], f["balls_hit"], f["bursts"], f["complete_bursts"], f["bursts_all_hit"]) == (3, 1, 2, 1, 0)
     assert f["complete_bursts_by_hits"] == [0, 1, 0]  # the last burst has one ball: cut short, not complete
     assert [b["thrown"] for b in f["per_ball"]] == [2, 1] and [b["detected"] for b in f["per_ball"]] == [1, 1]
+    assert f["no_ball_detections"] == 1
 
 
 def test_a_ball_the_controller_never_saw_is_not_detected_whatever_arrives_first():
@@ -125,9 +131,13 @@ def test_assign_records_by_track_among_the_balls_released_by_the_sighting():
     seen = {1: TrackSighting(1, 1.85, tuple(PATH(B1, 1.85))), 2: TrackSighting(2, 1.85, tuple(PATH(B2, 1.85) + 0.02)),
             3: TrackSighting(3, 1.45, tuple(PATH(B2, 1.85)))}  # 3: where ball 2 will be, but only ball 1 is out
     m = assign_records(recs, balls, seen, PATH)
-    assert [x.ball for x in m] == [1, 0, 1] and [x.by for x in m] == [BY_TRACK] * 3
+    assert [x.ball for x in m] == [1, 0, None] and [x.by for x in m] == [BY_TRACK, BY_TRACK, NO_BALL]
     assert m[0].distance_m == pytest.approx(0.0, abs=1e-9) and m[1].distance_m == pytest.approx(0.02 * 3 ** 0.5)
     assert [x.by for x in assign_records(recs, [B1], seen, PATH)] == [BY_ONLY_BALL] * 3
+    # a track first seen far from every ball (a knocked ball, a bounce) is no ball's
+    far = {1: TrackSighting(1, 1.85, tuple(PATH(B1, 1.85) + (0.0, 0.0, 2 * MATCH_GATE_M)))}
+    (m,) = assign_records(recs[:1], balls, far, PATH)
+    assert m.ball is None and m.by == NO_BALL and m.distance_m > MATCH_GATE_M
     with pytest.raises(ValueError):
         assign_records(recs, [], seen, PATH)
 
@@ -213,8 +223,12 @@ def test_a_lockstep_burst_flight_tallies_what_the_simulator_decided_per_ball(tmp
     for k, r in theirs.items():
         assert (mine[k]["hit"], mine[k]["distance_m"], mine[k]["throw_index"]) == (r.hit, r.distance_m, r.throw_index)
     matched = [m for r in s["results"] for m in r["record_matches"]]
-    assert len(matched) == len(s["throw_records"]) == sum(len(r["records"]) for r in s["results"])
+    n_no_ball = sum(len(r.get("no_ball_records", [])) for r in s["results"])
+    assert len(matched) + n_no_ball == len(s["throw_records"]) and len(matched) == sum(len(r["records"])
+                                                                                       for r in s["results"])
     assert all(m["by"] == BY_TRACK and m["distance_m"] < 0.1 for m in matched)
+    no_ball = [x for r in s["results"] for x in r.get("no_ball_records", [])]
+    assert all(x["distance_m"] > MATCH_GATE_M for x in no_ball) and s["bursts"]["no_ball_detections"] == len(no_ball)
     both = [b for b in {r["burst_index"] for r in s["results"]}
             if all(mine[(b, i)]["records"] for i in (1, 2))]
     assert both, "no burst with a record for each ball: the matching between balls is not exercised"

@@ -16,7 +16,7 @@ BALL_KEYS = ("thrown", "detected", "attempted", "hits", "truth_feasible", "hits_
              "truth_unknown")
 BURST_KEYS = ("bursts", "complete_bursts", "bursts_all_hit", "bursts_all_truth_feasible",
               "bursts_all_hit_among_all_truth_feasible", "bursts_truth_unknown", "bursts_chain_truth_feasible",
-              "bursts_all_hit_among_chain_truth_feasible", "bursts_chain_truth_unknown")
+              "bursts_all_hit_among_chain_truth_feasible", "bursts_chain_truth_unknown", "no_ball_detections")
 
 
 class BurstCounts:
@@ -30,9 +30,10 @@ class BurstCounts:
         self.burst = dict.fromkeys(BURST_KEYS, 0)
         self.hits_per_burst = [0] * (balls_per_burst + 1)  # complete bursts by how many of their balls were hit
 
-    def add_burst(self, balls: Sequence[dict]) -> None:
+    def add_burst(self, balls: Sequence[dict], no_ball_detections: int = 0) -> None:
         """One burst's decided results (``ball_in_burst``, ``hit``, ``decision``, ``truth_feasible``, and
-        ``burst_truth_feasible`` when the burst was checked as a chain)."""
+        ``burst_truth_feasible`` when the burst was checked as a chain); ``no_ball_detections``: its
+        records whose track no ball's true path explains (``gcs.harness.matching.NO_BALL``)."""
         for r in balls:
             c = self.per_ball[int(r["ball_in_burst"]) - 1]
             tf = r["truth_feasible"]
@@ -45,6 +46,7 @@ class BurstCounts:
             c["truth_unknown"] += tf is None
         b = self.burst
         b["bursts"] += 1
+        b["no_ball_detections"] += no_ball_detections
         if len(balls) != self.balls_per_burst:
             return
         hits = sum(bool(r["hit"]) for r in balls)
@@ -91,10 +93,11 @@ def describe(f: dict) -> list[str]:
     chain, n_chain = f["bursts_all_hit_among_chain_truth_feasible"], f["bursts_chain_truth_feasible"]
     unknown = f", {f['bursts_chain_truth_unknown']} unknown" if f["bursts_chain_truth_unknown"] else ""
     by_hits = ", ".join(f"{h}: {c}" for h, c in enumerate(f["complete_bursts_by_hits"]))
+    no_ball = f"; {f['no_ball_detections']} records near no ball" if f["no_ball_detections"] else ""
     lines = [f"bursts of {f['balls_per_burst']}: {f['balls_hit']}/{f['balls']} balls hit; every ball hit in "
              f"{hit} of {n} complete bursts ({_share(hit, n)}); in {chain} of {n_chain} truth feasible as one "
              f"chain ({_share(chain, n_chain)}{unknown}); in {alone} of {n_alone} whose every ball is truth "
-             f"feasible alone ({_share(alone, n_alone)}); complete bursts by balls hit {by_hits}"]
+             f"feasible alone ({_share(alone, n_alone)}); complete bursts by balls hit {by_hits}{no_ball}"]
     for c in f["per_ball"]:
         unknown = f", {c['truth_unknown']} unknown" if c["truth_unknown"] else ""
         lines.append(f"  ball {c['ball']}: {c['hits']}/{c['thrown']} hit, {c['detected']} detected, "

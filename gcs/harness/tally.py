@@ -185,14 +185,18 @@ class ThrowTally:
         if burst and len(balls) > 1:
             btf, bwhy = self.burst_truth(balls) if self.burst_truth is not None else (None, "not checked")
             chain = dict(burst_truth_feasible=btf, burst_truth_reason=bwhy)
+        no_ball = [dict(dataclasses.asdict(rec), distance_m=m.distance_m) for rec, m in zip(recs, matches)
+                   if m.ball is None]  # kept with the burst's first ball
         decided = []
         for i, r in enumerate(balls):
             mine = [(rec, m) for rec, m in zip(recs, matches) if m.ball == i]
             extra = {} if not burst else dict(chain, record_matches=[
                 dict(throw_id=rec.throw_id, by=m.by, distance_m=m.distance_m) for rec, m in mine])
+            if burst and i == 0:
+                extra["no_ball_records"] = no_ball
             decided.append(self._decide(r, [rec for rec, _ in mine], extra))
         if self.bursts is not None and burst:
-            self.bursts.add_burst(decided)
+            self.bursts.add_burst(decided, no_ball_detections=len(no_ball))
 
     def _decide(self, r: dict, recs: list, extra: dict | None = None) -> dict:
         """One ball decided with its records; the result as kept (with its decision and truth)."""
