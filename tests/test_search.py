@@ -214,3 +214,93 @@ def test_best_effort_at_full_jerk_aims_nearest_and_says_when_it_is_over_the_rate
             over += 1
             assert free.flyable_over_rate and not free.ok
     assert over >= 20
+
+
+def _brute_force_within_rate(p0, v0, a0, tgt, t_hat, lim: VehicleLimits) -> bool:
+    """An independent reference for the rate-limited search: a plain grid over the split (c_z, theta)
+    and the three axes' jerk scales, each axis planned alone (``intercept``) and the body rate of the
+    three together checked exactly (``max_body_rate``)."""
+    from gcs.planning.spatial import max_body_rate
+
+    A = lim.as_array
+    scales = (1.0, 0.7, 0.5, 0.35)
+    for cz in np.linspace(lim.g / lim.a_max + 1e-6, 1.0 - 1e-6, 12):
+        zl, zh, L = search.z_bounds(float(cz), A[0], A[1], A[2], A[3])
+        for sz in scales:
+            az = intercept(p0[2], v0[2], a0[2], tgt[2], t_hat, zl, zh, lim.j_max[2] * sz)
+            if az is None:
+                continue
+            for th in np.linspace(1e-6, math.pi / 2 - 1e-6, 12):
+                bx, by = math.cos(th) * L, math.sin(th) * L
+                for sx in scales:
+                    ax = intercept(p0[0], v0[0], a0[0], tgt[0], t_hat, -bx, bx, lim.j_max[0] * sx)
+                    if ax is None:
+                        continue
+                    for sy in scales:
+                        ay = intercept(p0[1], v0[1], a0[1], tgt[1], t_hat, -by, by, lim.j_max[1] * sy)
+                        if ay is not None and max_body_rate((ax, ay, az), lim.g, t_hat) <= lim.omega_max:
+                            return True
+    return False
+
+
+def test_the_search_finds_a_plan_within_the_rate_limit_wherever_a_brute_force_grid_does():
+    """Seeded problems from a hover (the first look at a throw): of the problems that the search solves
+    or the brute-force grid solves within the rate limit, the search solves at least 99 % (the
+    blamed jerk reductions alone solved 97.2 % of these: they lower the axes carrying the peak's
+    ``|f x j|``, while the peak also moves with ``|f|``, which the z jerk sets), and every plan it
+    returns holds the limit, checked again from its axes."""
+    from gcs.config import default_config
+    from gcs.planning import plan_interception
+    from gcs.planning.spatial import max_body_rate
+
+    lim = VehicleLimits.from_config(default_config().vehicle)
+    rng = np.random.default_rng(7)
+    solved = missed = refused = 0
+    for _ in range(1200):
+        p0 = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.05, 3)
+        v0, a0 = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
+        tgt = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(0.6, 2.8)])
+        t_hat = float(rng.uniform(0.3, 1.0))
+        plan = plan_interception(p0, v0, a0, tgt, t_hat, lim)
+        if plan.ok:
+            solved += 1
+            assert plan.max_body_rate <= lim.omega_max + 1e-9
+            assert max_body_rate(plan.axes, lim.g, t_hat) <= lim.omega_max + 1e-9
+            assert np.allclose(plan.sample(t_hat)[0], tgt, atol=1e-6)
+        elif plan.status is PlanStatus.BODY_RATES:
+            refused += 1
+            missed += _brute_force_within_rate(p0, v0, a0, tgt, t_hat, lim)
+    assert refused > 0 and solved > 400
+    assert solved >= 0.99 * (solved + missed), f"{missed} problems solvable within the rate limit refused"
+
+
+def test_a_jerk_hint_is_validated_and_a_replan_at_the_hint_finds_the_same_kind_of_plan():
+    from gcs.config import default_config
+    from gcs.planning import plan_interception
+
+    lim = VehicleLimits.from_config(default_config().vehicle)
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(3000):
+        p0 = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.05, 3)
+        v0, a0 = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
+        tgt = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(0.6, 2.8)])
+        t_hat = float(rng.uniform(0.3, 1.0))
+        plan = plan_interception(p0, v0, a0, tgt, t_hat, lim)
+        if not (plan.ok and plan.n_candidates > search.TRIAL_EVALS_MAX // 4 and plan.jerk_scale < 1.0):
+            continue
+        # the same problem a tick later along its own plan: the hint (its jerk scales) is found at once
+        dt = 0.005
+        p, v, a, _ = plan.sample(dt)
+        again = plan_interception(p, v, a, tgt, t_hat - dt, lim, jerk_hint=plan.jerk_scales)
+        blind = plan_interception(p, v, a, tgt, t_hat - dt, lim)
+        assert again.ok and again.max_body_rate <= lim.omega_max + 1e-9
+        if not blind.ok or blind.n_candidates > again.n_candidates:
+            assert again.jerk_scales == pytest.approx(plan.jerk_scales)  # found at the hint, before phase 4
+        checked += 1
+        if checked >= 5:
+            break
+    assert checked >= 3
+    for bad in ((0.0, 1.0, 1.0), (1.0, 1.2, 1.0), (1.0, float("nan"), 1.0), (1.0, 1.0)):
+        with pytest.raises(ValueError, match="jerk_hint"):
+            plan_interception([0, 0, 1.5], [0, 0, 0], [0, 0, 0], [1, 1, 2], 0.6, lim, jerk_hint=bad)

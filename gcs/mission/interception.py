@@ -92,6 +92,9 @@ class InterceptState:
     """The throw being intercepted."""
     bounds: object = None
     """Per-axis bounds of the last interception plan (best-effort fallback)."""
+    jerk_hint: tuple[float, float, float] | None = None
+    """Jerk scales of the last interception plan flown: the next tick's replan tries them where its own
+    reductions find nothing within the rate limit (``plan_interception(jerk_hint=...)``)."""
     choice_target: np.ndarray | None = None
     """The predicted point at t_hat when t_hat was last judged [m]."""
     rescan: TimingScan | None = None
@@ -260,6 +263,7 @@ class Interception:
             self.tally.attempted += 1
             self.tally.feasible += 1
             s.bounds = None
+            s.jerk_hint = None
             s.t_hat_s = choice.t_hat_s
             s.intercept_throw = tid
             j.rejudge_reason = ""
@@ -369,7 +373,7 @@ class Interception:
             target = np.asarray(st.predict(np.array([s.t_hat_s])), dtype=float).reshape(3)
             arrival = self._arrival(v, a0, target, dt, vol)
             plan = arrival if arrival is not None else plan_interception(v.position, v.velocity, a0, target, dt,
-                                                                         limits, vol)
+                                                                         limits, vol, jerk_hint=s.jerk_hint)
         event = ""
         best = shift = None
         split = plan.bounds if plan.flyable_over_rate else s.bounds
@@ -419,7 +423,8 @@ class Interception:
                     plan, target = choice.plan, np.asarray(choice.plan.target)
                 else:
                     target = np.asarray(st.predict(np.array([s.t_hat_s])), dtype=float).reshape(3)
-                    plan = plan_interception(v.position, v.velocity, a0, target, s.t_hat_s - v.t_s, limits, vol)
+                    plan = plan_interception(v.position, v.velocity, a0, target, s.t_hat_s - v.t_s, limits, vol,
+                                             jerk_hint=s.jerk_hint)
             elif best is not None and best.ok:
                 # no other time is feasible (yet): keep flying at the nearest reachable point, the
                 # prediction may still come back (the paper saw the point move by 0.55 m)
@@ -453,6 +458,7 @@ class Interception:
                               f"interception abandoned: {plan.reason}")
         if plan.bounds is not None:
             s.bounds = plan.bounds
+        s.jerk_hint = plan.jerk_scales if plan.axes is not None else None
         if s.rescan is None:
             event = "; ".join(x for x in (event, self._choose_better(inp, target, vol)) if x)
         thrust, rates = law.command_from_plan(plan, v)

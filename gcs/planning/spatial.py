@@ -242,6 +242,7 @@ def _in_volume(m: AxisManeuver, k: int, volume: Volume | None) -> bool:
 _CRITERION_CODE = {c: i for i, c in enumerate(CRITERIA)}
 _CRITERION_TEXT = {c: f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {c}" for c in CRITERIA}
 _NO_VOLUME = np.zeros(7)
+_NO_HINT = np.ones(3)  # plan_search: no jerk scales from a previous plan (never written)
 
 
 def _state_target(p0: Any, v0: Any, a0: Any, target: Any) -> tuple[np.ndarray, np.ndarray] | None:
@@ -280,17 +281,29 @@ def _bad_input(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: Any
     raise ValueError(f"t_hat must be finite and >= 0 s, got {t_hat!r}")
 
 
+def _jerk_hint(h: Any) -> np.ndarray:
+    a = np.array(h, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(a <= 0.0) or np.any(a > 1.0):
+        raise ValueError(f"jerk_hint must be 3 jerk scales in (0, 1], got {h!r}")
+    return a
+
+
 def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: VehicleLimits,
-                      volume: Volume | None = None, criterion: str = "middle") -> InterceptionPlan:
+                      volume: Volume | None = None, criterion: str = "middle",
+                      jerk_hint: tuple[float, float, float] | None = None) -> InterceptionPlan:
     """Plan through ``target`` [m] at ``t_hat`` [s from now], then to rest as early as possible.
 
     p0, v0, a0: current position [m], velocity [m/s], acceleration [m/s^2]
-    (arena frame, z up). Failure is a status with a reason, never an exception;
+    (arena frame, z up). ``jerk_hint``: the jerk scales of the plan flown before this one (its
+    ``jerk_scales``): where the search's own reductions find nothing within the rate limit, those
+    bounds are tried before the costlier trial search (a replan of the same maneuver then finds
+    the same kind of plan). Failure is a status with a reason, never an exception;
     bad input raises ValueError naming the argument. The search (split, body rates
     and jerk bounds) is :func:`gcs.planning.search.plan_search`.
     """
     st, tg, t, lim, vol = _kernel_args(p0, v0, a0, target, t_hat, limits, volume, criterion)
-    o = search.plan_search(st, tg, t, lim, vol, _CRITERION_CODE[criterion]).tolist()
+    hint = _NO_HINT if jerk_hint is None else _jerk_hint(jerk_hint)
+    o = search.plan_search(st, tg, t, lim, vol, _CRITERION_CODE[criterion], hint).tolist()
     if o[search.O_STATUS] == search.BAD_INPUT:
         _bad_input(p0, v0, a0, target, t_hat, limits, volume, criterion)
     return _plan_from(o, st, t, limits, _CRITERION_TEXT[criterion])
