@@ -116,6 +116,8 @@ def test_results_are_identical_for_one_and_two_workers_and_chunk_zero_is_the_sin
 
 
 def test_ray_local_cluster_gives_the_local_json():
+    """Only with the [cluster] extra: a local Ray cluster listens on every interface, so Ray is not in the
+    [test] extra that CI installs (docs/sweep.md)."""
     ray = pytest.importorskip("ray", reason="ray is not installed (the [cluster] extra)")
     ray.init(num_cpus=2, include_dashboard=False)
     try:
