@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as m2  # noqa: E402
 from gcs.io import ardupilot  # noqa: E402
 from gcs.io.ardupilot import ARDUPILOT_COPTER  # noqa: E402
 from gcs.io.mavlink import LinkSettings, MavlinkLink, write_parameter  # noqa: E402
-from gcs.io.mavlink.link import TELEMETRY_RETRY_S  # noqa: E402
+from gcs.io.mavlink.link import HEARTBEAT_GAP_S, TELEMETRY_RETRY_S  # noqa: E402
 from gcs.io.mavlink.autopilots import AUTO, dialect_for  # noqa: E402
 from gcs.io.mavlink.parameters import encoding_for_autopilot  # noqa: E402
 from gcs.io.px4 import PX4  # noqa: E402
@@ -133,15 +133,18 @@ def test_telemetry_is_asked_for_at_link_up_and_again_after_a_restart(rig: Rig) -
     rig.copter.heartbeat()
     rig.settle(lambda: len(asked()) == 2 * len(want))
     assert rig.link.counters.vehicle_restarts == 1 and asked() == sorted(want * 2)
-    # streaming, it is not asked again; silent for TELEMETRY_RETRY_S (a reboot shows in no heartbeat), it is
-    rig.now_s += TELEMETRY_RETRY_S - 1.0
+    # streaming, it is not asked again; its telemetry silent for TELEMETRY_RETRY_S while its heartbeats go on
+    # (a reboot shows in no heartbeat), it is
+    def beats_for(seconds: float) -> None:
+        for _ in range(int(round(seconds))):
+            rig.now_s += 1.0
+            beat()
+    beats_for(TELEMETRY_RETRY_S - 1.0)
     rig.copter.conn.mav.attitude_send(2_000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     rig.settle(lambda: rig.link.state.attitude is not None and rig.link.state.attitude.time_boot_ms == 2_000)
-    rig.now_s += TELEMETRY_RETRY_S - 1.0
-    beat()
+    beats_for(TELEMETRY_RETRY_S - 1.0)
     assert len(asked()) == 2 * len(want)
-    rig.now_s += 1.5
-    beat()
+    beats_for(2.0)
     rig.settle(lambda: len(asked()) == 3 * len(want))
 
 
@@ -171,6 +174,33 @@ def _first_heartbeat_asks_at_once(rig: Rig) -> None:
         rig.copter.pump()
         time.sleep(0.002)
     assert rig.now_s == sent_s and rig.link.counters.unsent == 0
+
+
+def test_a_heartbeat_after_a_silence_asks_again_and_a_reboot_then_shows(rig: Rig) -> None:
+    rig.linked()
+
+    def asked() -> int:
+        return len([c for c in rig.copter.of_type("COMMAND_LONG") if c.command == m2.MAV_CMD_SET_MESSAGE_INTERVAL])
+    n = len(ardupilot.TELEMETRY_HZ)
+    rig.settle(lambda: asked() == n)
+    rig.copter.conn.mav.attitude_send(30_000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # streaming, 30 s after its boot
+    rig.settle(lambda: rig.link.state.attitude is not None)
+    # silent for longer than HEARTBEAT_GAP_S (rebooting: ArduPilot then streams nothing until asked)
+    rig.now_s += HEARTBEAT_GAP_S + 0.1
+    n_beats = rig.link.state.heartbeats
+    rig.copter.heartbeat()
+    rig.settle(lambda: rig.link.state.heartbeats > n_beats and asked() == 2 * n)
+    rig.copter.conn.mav.attitude_send(200, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # the answer, from a fresh boot clock
+    rig.settle(lambda: rig.link.counters.vehicle_restarts == 1)
+    # the restart seen, the next heartbeat asks once more (a rebooted autopilot forgot the first request);
+    # heartbeats at their period ask nothing more
+    for _ in range(3):
+        n_beats = rig.link.state.heartbeats
+        rig.now_s += 1.0
+        rig.copter.heartbeat()
+        rig.settle(lambda: rig.link.state.heartbeats > n_beats)
+    rig.settle(lambda: asked() >= 3 * n)
+    assert asked() == 3 * n
 
 
 def test_guided_nogps_is_asked_for_and_its_heartbeat_read_as_the_setpoint_mode(rig: Rig) -> None:

@@ -234,10 +234,16 @@ def test_ardupilot_guided_timeout_is_the_vehicle_s_reaction(ardupilot_camp):
     assert "GUID_TIMEOUT" in c.summary()["faults"]["mavlink_loss_300ms/up"]["stated_reaction"]
 
 
-@pytest.mark.parametrize("fault, direction", [("spoof_disarm", "up"), ("spoof_setpoint", "up")])
-def test_ardupilot_stated_reaction_is_seen(ardupilot_camp, fault, direction):
-    inj = ardupilot_camp.inject(fault, direction, "hover")
+@pytest.mark.parametrize("fault, direction, phase", [("spoof_disarm", "up", "hover"), ("spoof_setpoint", "up", "hover"),
+                                                     ("vehicle_reboot", "vehicle", "ground")])
+def test_ardupilot_stated_reaction_is_seen(ardupilot_camp, fault, direction, phase):
+    # a reboot: ArduPilot streams nothing until asked again, so the GCS sees it only by asking at the
+    # heartbeat after the silence (the boot clock then reads back)
+    inj = ardupilot_camp.inject(fault, direction, phase)
     assert not ardupilot_camp.crashes, ardupilot_camp.crashes
+    if fault == "vehicle_reboot":  # the fixture observes 3 s: too short to take off again, long enough to see it
+        assert inj.seen.startswith("restart seen") and inj.time_to_react_s < 0.5, inj.seen
+        return
     assert inj.met, f"{fault}/{direction}: seen: {inj.seen}"
     if fault == "spoof_disarm":  # ArduPilot refuses without a text: the ACK says it
         assert inj.detail["ack_result"] == "MAV_RESULT_FAILED" and ardupilot_camp.world.autopilot.armed

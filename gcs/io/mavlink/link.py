@@ -74,6 +74,10 @@ TELEMETRY_RETRY_S = 5.0
 """A dialect that streams only when asked (``telemetry_at_link_up``) is asked again once neither a request
 nor any of its telemetry has been seen for this long [s]: the request or its answer was lost, or the
 autopilot rebooted and forgot it (a HEARTBEAT carries no boot clock to tell)."""
+HEARTBEAT_GAP_S = 1.5
+"""A dialect that streams only when asked is asked again at a heartbeat after this long without one [s] (one
+and a half periods of ArduPilot's 1 Hz heartbeat): a silent vehicle may have rebooted and forgotten the
+request, and its boot clock then shows the restart."""
 SIGNING_DIAGNOSIS_S = 2.0
 """Refused packets from the vehicle for this long with no heartbeat accepted = a signing mismatch [s]
 (two PX4 heartbeat periods)."""
@@ -524,10 +528,11 @@ class MavlinkLink:
         dialect = self._autopilot_of(int(m.autopilot))
         if dialect is None:
             return
+        silent = self._last_heartbeat_s is not None and self._now_s - self._last_heartbeat_s > HEARTBEAT_GAP_S
         self._last_heartbeat_s = self._now_s
         self._heartbeats += 1
         self._heartbeat = msgs.decode_heartbeat(m, dialect)
-        if dialect.telemetry_at_link_up and self._telemetry_due() and self.request_telemetry(self._now_s):
+        if dialect.telemetry_at_link_up and (silent or self._telemetry_due()) and self.request_telemetry(self._now_s):
             self._telemetry_asked_s = self._now_s  # a request that could not be written is tried at the next heartbeat
 
     def _telemetry_due(self) -> bool:
