@@ -84,7 +84,7 @@ BLAME_SHARE = 0.2       # an axis whose share of the peak rate is at least this 
 RATE_AIM = 0.9          # a reduction aims the rate at this fraction of the limit
 TRIAL_FACTOR = 0.7      # phase 4: a trial lowers one axis's jerk bound by this factor
 MIN_JERK_SCALE = 0.1    # phase 4: no jerk bound below this fraction of the vehicle's
-TRIAL_EVALS_MAX = 160   # phase 4 starts no step once the search has evaluated this many plans (about 1 ms)
+TRIAL_EVALS_MAX = 160   # phase 4 starts no trial once the search has evaluated this many plans (about 1 ms)
 N_MIN_TIME = 9          # theta grid of the "min_time_to_rest" criterion
 NUDGES = 8              # attempts to move a closed-form edge inwards past rounding
 
@@ -573,11 +573,14 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
 
     # phase 3: every split at every jerk bound, from full jerk
     sc[:] = 1.0
+    full_rate = full_b0 = full_b1 = full_b2 = 0.0  # the full-jerk scan's lowest rate and blame (phase 4 starts there)
     for attempt in range(MAX_JERK_REDUCTIONS + 1):
         what, cz_min, rate, b0, b1, b2, best_rate, k, status = _scan(st, tgt, t_hat, lim, vol, criterion, sc, n,
                                                                      jerks, ends, best_n, best_j, best_e, best_par,
                                                                      best_rate)
         evals += k
+        if attempt == 0:
+            full_rate, full_b0, full_b1, full_b2 = rate, b0, b1, b2
         if what == FOUND:
             return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, st, g, t_hat, cz_min, evals)
         if what == NO_Z and attempt == 0:
@@ -607,7 +610,8 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
         if what == FOUND:
             return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, st, g, t_hat, cz_min, evals)
     found, cz_min, best_rate, k = _lower_by_trial(st, tgt, t_hat, lim, vol, criterion, n, jerks, ends, best_n,
-                                                  best_j, best_e, best_par, best_rate, TRIAL_EVALS_MAX - evals)
+                                                  best_j, best_e, best_par, best_rate, TRIAL_EVALS_MAX - evals,
+                                                  full_rate, full_b0, full_b1, full_b2)
     evals += k
     if found:
         return _write(out, OK, best_par, best_rate, best_n, best_j, best_e, st, g, t_hat, cz_min, evals)
@@ -617,13 +621,14 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
 @kernel
 def _lower_by_trial(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray, criterion: int,
                     n: np.ndarray, jerks: np.ndarray, ends: np.ndarray, best_n: np.ndarray, best_j: np.ndarray,
-                    best_e: np.ndarray, best_par: np.ndarray, best_rate: float,
-                    budget: int) -> tuple[bool, float, float, int]:
-    """Phase 4, after the blamed reductions failed: from full jerk, each step tries lowering each axis's
-    jerk bound alone by TRIAL_FACTOR, and the blamed ones together, with every split (:func:`_scan`),
-    and goes on from the trial with the lowest rate, at most MAX_JERK_REDUCTIONS steps and at most
-    ``budget`` plans evaluated (a step that starts within the budget is finished). The first trial
-    within the rate limit wins. (found, cz_min, best_rate, plans evaluated).
+                    best_e: np.ndarray, best_par: np.ndarray, best_rate: float, budget: int, rate: float,
+                    b0: float, b1: float, b2: float) -> tuple[bool, float, float, int]:
+    """Phase 4, after the blamed reductions failed: from full jerk (``rate`` and the blame ``b0..b2``:
+    phase 3's scan there), each step tries lowering each axis's jerk bound alone by TRIAL_FACTOR, and
+    the blamed ones together, with every split (:func:`_scan`), and goes on from the trial with the
+    lowest rate, at most MAX_JERK_REDUCTIONS steps; no trial starts once ``budget`` plans have been
+    evaluated (one scan may go past it). The first trial within the rate limit wins. (found, cz_min,
+    best_rate, plans evaluated).
 
     Why: the blame is each axis's share of ``|f x j|`` at the peak, but the peak also depends on ``|f|``
     there, which the z jerk (and the axes' timing) moves. On random problems the blamed reductions
@@ -634,18 +639,10 @@ def _lower_by_trial(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarr
     sc = np.ones(3)
     trial = np.ones(3)
     evals = 0
-    if budget <= 0:
-        return False, 0.0, best_rate, evals
-    what, cz_min, rate, b0, b1, b2, best_rate, k, _ = _scan(st, tgt, t_hat, lim, vol, criterion, sc, n, jerks, ends,
-                                                            best_n, best_j, best_e, best_par, best_rate)
-    evals += k
-    if what == FOUND:
-        return True, cz_min, best_rate, evals
-    if what != OVER:
+    cz_min = 0.0
+    if budget <= 0 or not math.isfinite(rate):
         return False, cz_min, best_rate, evals
     for _ in range(MAX_JERK_REDUCTIONS):
-        if evals >= budget:
-            break
         next_rate = math.inf
         nb0 = nb1 = nb2 = 0.0
         nsc0, nsc1, nsc2 = sc[0], sc[1], sc[2]
@@ -657,9 +654,12 @@ def _lower_by_trial(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarr
                 _lower_blamed(trial, b0, b1, b2, rate, omega_max)
             if trial[0] < MIN_JERK_SCALE or trial[1] < MIN_JERK_SCALE or trial[2] < MIN_JERK_SCALE:
                 continue
+            if evals >= budget:
+                return False, cz_min, best_rate, evals
             what, czm, w, t0, t1, t2, best_rate, k, _ = _scan(st, tgt, t_hat, lim, vol, criterion, trial, n, jerks,
                                                               ends, best_n, best_j, best_e, best_par, best_rate)
             evals += k
+            cz_min = czm
             if what == FOUND:
                 return True, czm, best_rate, evals
             if what == OVER and w < next_rate:
