@@ -27,7 +27,7 @@ it comes from the jerk of the axes across ``f`` (mostly x and y while ``f`` is n
 Rather than lowering every jerk bound together (which costs x/y reach for nothing when z is not to
 blame), the jerk bound of each axis that carries at least ``BLAME_SHARE`` of the peak
 (``|j_k| |f x e_k| / |f|^2`` at the peak) is lowered in proportion to the excess, the others are
-kept. The search runs in three phases, the first plan within the rate limit wins:
+kept. The search runs in four phases, the first plan within the rate limit wins:
 
 1. descent: the paper's split (``c_z`` a margin above its lowest feasible value, ``theta`` by the
    criterion) at full jerk, then, while the rate is over the limit, the same rule for the split at
@@ -41,14 +41,15 @@ kept. The search runs in three phases, the first plan within the rate limit wins
    moves the switches and the thrust at them);
 3. if that fails too, the full search from full jerk again: every candidate split, then the blamed
    jerk bounds lowered (by the best candidate's blame) and every split again at the new bounds, at
-   most ``MAX_JERK_REDUCTIONS`` times. So the jerk scale and the split are searched together.
-
-4. if that fails too, the jerk bound to lower is chosen by trial (:func:`_lower_by_trial`): from full
-   jerk, each step lowers each axis's bound alone, and the blamed ones together, scans every split
-   for each, and goes on from the lowest rate. The blame misses where the peak moves with ``|f|``
-   (the z jerk moves it): on random problems that phase 3 refused for body rates, from a hover and
-   from moving starts, this finds a plan within the limit for 61-74 % (the cost: up to four split
-   scans per step, only for problems phases 1-3 refuse).
+   most ``MAX_JERK_REDUCTIONS`` times. So the jerk scale and the split are searched together;
+4. if that fails too, the previous plan's jerk bounds (``hint``: an interception replanned tick after
+   tick finds the same kind of plan at once), then the jerk bound to lower chosen by trial
+   (:func:`_lower_by_trial`): from full jerk, each step lowers each axis's bound alone, and the
+   blamed ones together, scans every split for each, and goes on from the lowest rate, within
+   ``TRIAL_EVALS_MAX`` plan evaluations. The blame misses where the peak moves with ``|f|`` (the z
+   jerk moves it): on random problems that phase 3 refused for body rates, from a hover and from
+   moving starts, this finds a plan within the limit for 61-74 % (the cost: up to four split scans
+   per step, only for problems phases 1-3 refuse).
 
 Phase 3 alone was the search of the first compiled version: phases 1 and 2 only return plans that
 meet every limit, so they never refuse a target phase 3 would reach, they only answer most problems
