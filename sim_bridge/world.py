@@ -573,14 +573,11 @@ class World:
     def _burst_true_at(self, t: float, f: BurstBall) -> np.ndarray:
         """A burst ball's true position at the capture instant t [s], as :meth:`_true_at` takes the first's."""
         assert f.ball is not None
-        b, start = f.ball.position_m, self._step_start
+        b, start, frac = f.ball.position_m, self._step_start, self._step_fraction(t)
         b0 = None if start is None else start.burst_positions_m.get(f.throw.ball_in_burst)
-        if start is None or b0 is None:
+        if b0 is None or frac is None:
             return b
-        frac = (t - start.t_s) / self.dt_s
-        if frac >= 1.0 - 1e-6:
-            return b
-        return b0 + max(frac, 0.0) * (b - b0)
+        return b0 + frac * (b - b0)
 
     def _burst_poses(self, t: float, M: np.ndarray) -> list[tuple[object, np.ndarray, BodyPose]]:
         """The later balls of a burst this frame, ball 2 to ``burst``: (marker source, arena position with
@@ -788,6 +785,15 @@ class World:
             return self._stall_end_s, False
         return due_s, True
 
+    def _step_fraction(self, t: float) -> float | None:
+        """Where the capture instant t [s] lies in the physics step just taken, 0 at its start; None at its
+        end (on the step grid) or before the first step: the step's end state is then taken as it is."""
+        start = self._step_start
+        if start is None:
+            return None
+        frac = (t - start.t_s) / self.dt_s
+        return None if frac >= 1.0 - 1e-6 else max(frac, 0.0)
+
     def _true_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The true vehicle position, attitude and ball position at the capture instant t [s], which lies in
         the physics step just taken: interpolated between the step's ends. A frame is stamped with its
@@ -797,13 +803,9 @@ class World:
         that swings with the pattern. On the step grid (frame rates dividing the physics rate) the
         step's end state is taken as it is."""
         s, b = self.quad.state, self.ball.position_m
-        start = self._step_start
-        if start is None:
+        start, frac = self._step_start, self._step_fraction(t)
+        if start is None or frac is None:
             return s.position_m, s.R_arena_flu, b
-        frac = (t - start.t_s) / self.dt_s
-        if frac >= 1.0 - 1e-6:
-            return s.position_m, s.R_arena_flu, b
-        frac = max(frac, 0.0)
         p = start.vehicle_position_m + frac * (s.position_m - start.vehicle_position_m)
         R0 = start.R_arena_flu
         D = R0.T @ s.R_arena_flu  # the step's rotation, milliradians: its small-angle vector is exact enough

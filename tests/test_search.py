@@ -243,6 +243,14 @@ def _brute_force_within_rate(p0, v0, a0, tgt, t_hat, lim: VehicleLimits) -> bool
     return False
 
 
+def _hover_problem(rng):
+    """A seeded interception problem from near a hover (the first look at a throw): p0, v0, a0, target, t_hat."""
+    p0 = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.05, 3)
+    v0, a0 = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
+    tgt = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(0.6, 2.8)])
+    return p0, v0, a0, tgt, float(rng.uniform(0.3, 1.0))
+
+
 def test_the_search_finds_a_plan_within_the_rate_limit_wherever_a_brute_force_grid_does():
     """Seeded problems from a hover (the first look at a throw): of the problems that the search solves
     or the brute-force grid solves within the rate limit, the search solves at least 99 % (the
@@ -257,10 +265,7 @@ def test_the_search_finds_a_plan_within_the_rate_limit_wherever_a_brute_force_gr
     rng = np.random.default_rng(7)
     solved = missed = refused = 0
     for _ in range(1200):
-        p0 = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.05, 3)
-        v0, a0 = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
-        tgt = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(0.6, 2.8)])
-        t_hat = float(rng.uniform(0.3, 1.0))
+        p0, v0, a0, tgt, t_hat = _hover_problem(rng)
         plan = plan_interception(p0, v0, a0, tgt, t_hat, lim)
         if plan.ok:
             solved += 1
@@ -282,10 +287,7 @@ def test_a_jerk_hint_is_validated_and_a_replan_at_the_hint_finds_the_same_kind_o
     rng = np.random.default_rng(11)
     checked = 0
     for _ in range(3000):
-        p0 = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.05, 3)
-        v0, a0 = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
-        tgt = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(0.6, 2.8)])
-        t_hat = float(rng.uniform(0.3, 1.0))
+        p0, v0, a0, tgt, t_hat = _hover_problem(rng)
         plan = plan_interception(p0, v0, a0, tgt, t_hat, lim)
         if not (plan.ok and plan.n_candidates > search.TRIAL_EVALS_MAX // 4 and plan.jerk_scale < 1.0):
             continue
