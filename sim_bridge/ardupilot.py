@@ -101,6 +101,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -108,6 +109,9 @@ from sim_bridge.ardupilot_params import ArduParamStore
 from sim_bridge.autopilot import MavResult, Reply, Setpoint, Severity, Text
 from sim_bridge.config import SimArduPilotConfig
 from sim_bridge.quad import QuadInput, QuadParams, QuadState, rotation_exp
+
+if TYPE_CHECKING:
+    from sim_bridge.ardupilot_scripting import LuaScript
 
 
 class CopterMode(IntEnum):
@@ -469,6 +473,8 @@ class ArduCopter:
     _gcs_check_due_s: float = -math.inf
     _prearm_said_s: float = 0.0
     _altitude_reinit: bool = False
+    scripting: "LuaScript | None" = None
+    """The Lua script running on the vehicle (SCR_ENABLE 1; :mod:`sim_bridge.ardupilot_scripting`), or None."""
 
     @classmethod
     def from_config(cls, quad: QuadParams, cfg: SimArduPilotConfig, system_id: int) -> "ArduCopter":
@@ -713,6 +719,24 @@ class ArduCopter:
         self.setpoint = Setpoint(tuple(map(float, rates)), float(thrust), now_s)  # type: ignore[arg-type]
         return Reply(None, (), True)
 
+    def script_angle_target(self, now_s: float, R_arena_flu: np.ndarray, climb_mps: float) -> bool:
+        """A script's attitude and climb rate (Copter::set_target_angle_and_climbrate: False outside the guided
+        modes, else ModeGuided::set_angle with the thrust field unused: a climb rate, as without GUID_OPTIONS
+        bit 3). Like our setpoints it restarts GUID_TIMEOUT; our next setpoint replaces it."""
+        if self.mode not in GUIDED_MODES:
+            return False
+        if self.guided is None:
+            self._angle_control_start(now_s)
+        elif self.guided.use_thrust:
+            self._altitude_reinit = True  # set_angle: from thrust to climb rate, init_U_controller
+        self.guided = GuidedAngleTarget(np.array(R_arena_flu, dtype=float), np.zeros(3), False, 0.0,
+                                        float(climb_mps), now_s)
+        return True
+
+    def script_set_mode(self, now_s: float, number: int, vehicle: QuadState) -> tuple[bool, tuple[Text, ...]]:
+        """A script's vehicle:set_mode (Copter::set_mode, as from the ground station)."""
+        return self._set_mode(now_s, number, vehicle)
+
     def gcs_heartbeat(self, now_s: float, system_id: int) -> None:
         """A HEARTBEAT from ``system_id``: the GCS failsafe's proof of life when it is SYSID_MYGCS
         (GCS_MAVLINK::handle_heartbeat, sysid_mygcs_seen)."""
@@ -726,6 +750,8 @@ class ArduCopter:
         dt = 0.0 if self._last_s is None else max(now_s - self._last_s, 0.0)
         self._last_s = now_s
         texts: tuple[Text, ...] = ()
+        if self.scripting is not None:
+            texts += self.scripting.run_due(now_s, vehicle)
         if now_s >= self._gcs_check_due_s - 1e-9:  # three_hz_loop
             self._gcs_check_due_s = max(self._gcs_check_due_s + GCS_FAILSAFE_CHECK_PERIOD_S, now_s)
             texts = self._gcs_failsafe_check(now_s, vehicle)

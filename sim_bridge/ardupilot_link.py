@@ -36,6 +36,9 @@ said here, from ArduPilot's source:
   param_index -1 (65535 on the wire), as is a PARAM_SET; an unknown name, or a
   PARAM_SET's NaN, gets no answer. AUTOPILOT_VERSION says PARAM_ENCODE_C_CAST.
 - HEARTBEATs from the ground station feed the GCS failsafe (its SYSID_MYGCS).
+- Scripting: with SCR_ENABLE 1 at boot the shipped ardupilot/scripts/gcs_link_stop.lua runs on the
+  vehicle (:mod:`sim_bridge.ardupilot_scripting`); every SET_ATTITUDE_TARGET received is offered to its
+  MAVLink queue before the vehicle's own handler, as GCS_MAVLINK::packetReceived does.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sim_bridge.ardupilot import ArduCopter
+from sim_bridge.ardupilot_scripting import LINK_STOP_SCRIPT, LuaScript
 from sim_bridge.autopilot import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, \
     MAV_CMD_NAV_RETURN_TO_LAUNCH, MavResult, Reply
 from sim_bridge.ardupilot_params import float32
@@ -60,6 +64,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_RUN_PREARM_CHECKS = 401
 MSG_ID_HEARTBEAT, MSG_ID_SET_MODE = 0, 11
 MSG_ID_ATTITUDE, MSG_ID_ATTITUDE_QUATERNION, MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE_TARGET = 30, 31, 32, 83
+MSG_ID_SET_ATTITUDE_TARGET = 82
 SIMULATED_MESSAGES = (MSG_ID_HEARTBEAT, MSG_ID_ATTITUDE, MSG_ID_ATTITUDE_QUATERNION, MSG_ID_LOCAL_POSITION_NED,
                       MSG_ID_ATTITUDE_TARGET)
 DEFAULT_INTERVAL_S = {MSG_ID_HEARTBEAT: 1.0}
@@ -94,6 +99,8 @@ class ArduPilotLink(VehicleLink):
         self._heartbeat_now = False
         """A mode change was accepted: a HEARTBEAT goes out at the next telemetry tick."""
         self._last_mode_change_ok = False
+        if int(self.autopilot.parameters.field("scr_enable")) and self.autopilot.scripting is None:
+            self.autopilot.scripting = LuaScript.load(self.autopilot, LINK_STOP_SCRIPT, self.ned_from_arena)
 
     # ---------------------------------------------------------------- sending
 
@@ -174,6 +181,8 @@ class ArduPilotLink(VehicleLink):
             self._heartbeat_now = True
 
     def _on_set_attitude_target(self, now_s: float, msg, addr, vehicle: QuadState) -> None:
+        if self.autopilot.scripting is not None:  # packetReceived: the scripts' copy before the vehicle's handler
+            self.autopilot.scripting.on_message(MSG_ID_SET_ATTITUDE_TARGET, bytes(msg.get_msgbuf()), now_s)
         q = [float(x) for x in msg.q]
         R_target = None
         if all(math.isfinite(x) for x in q) and abs(math.sqrt(sum(x * x for x in q)) - 1.0) <= 1e-3:

@@ -55,6 +55,9 @@ class ParamRow:
     scale: float = 1.0
 
 
+SCRIPT_FIELD_PREFIX = "script:"
+"""The field name of a scripting parameter (no ``sim.ardupilot`` field: the script adds it at boot)."""
+
 #: SYSID_THISMAV / MAV_SYSID is the vehicle's system id (sim.link.system_id); ArduPilot applies a change
 #: after a reboot, and so the simulator only reports it.
 THIS_MAV_FIELD = "system_id"
@@ -93,6 +96,7 @@ ROWS: tuple[ParamRow, ...] = (
     ParamRow("MOT_HOVER_LEARN", "MOT_HOVER_LEARN", INT8, "mot_hover_learn"),
     ParamRow("MOT_SPOOL_TIME", "MOT_SPOOL_TIME", REAL32, "mot_spool_time_s"),
     ParamRow("INITIAL_MODE", "INITIAL_MODE", INT8, "initial_mode"),
+    ParamRow("SCR_ENABLE", "SCR_ENABLE", INT8, "scr_enable"),
 )
 
 
@@ -182,6 +186,18 @@ class ArduParamStore:
             return False
         spec = self._specs[self._index[name]]
         self._values[name] = stored_value(value, spec.param_type)
+        return True
+
+    def add_script_param(self, name: str, default: float) -> bool:
+        """A scripting parameter (param:add_param: an AP_Float in the script's table), reported after the table's
+        others; False when the name exists already."""
+        if name in self._index:
+            return False
+        spec = ParamSpec(name, REAL32, SCRIPT_FIELD_PREFIX + name, 1.0)
+        self._specs = self._specs + (spec,)
+        self._index[name] = len(self._specs) - 1
+        self._by_field[spec.field] = spec
+        self._values[name] = stored_value(default, REAL32)
         return True
 
     def set_field(self, field: str, value: float) -> None:

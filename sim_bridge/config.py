@@ -320,6 +320,9 @@ class SimArduPilotConfig:
     mot_hover_learn: int = setting(2, "", 0, 2, doc="MOT_HOVER_LEARN: 0 off, 1 learn, 2 learn and save (ArduPilot default 2)")
     mot_spool_time_s: float = setting(0.5, "s", 0.05, 2.0, doc="MOT_SPOOL_TIME: spool-up before a take-off (ArduPilot default 0.5)")
     initial_mode: int = setting(0, "", 0, 28, doc="INITIAL_MODE: mode at boot (ArduPilot default 0, STABILIZE)")
+    scr_enable: int = setting(0, "", 0, 1, doc=(
+        "SCR_ENABLE: Lua scripting; 1 runs the repository's ardupilot/scripts/gcs_link_stop.lua on the vehicle (the "
+        "on-vehicle stop when our setpoints stop, docs/ardupilot.md), read at boot (ArduPilot default 0)"))
 
 
 @dataclass(frozen=True)

@@ -143,9 +143,13 @@ def test_table_puts_each_value_beside_the_config_limit():
 # --------------------------------------------------------------------------- ArduPilot Copter
 
 AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.1, "FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 1.5, "SYSID_MYGCS": 255,
-           "ATC_ANGLE_BOOST": 0, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0}
+           "ATC_ANGLE_BOOST": 0, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0,
+           "SCR_ENABLE": 1, "GLS_ENABLE": 1.0, "GLS_TIMEOUT": 0.1}
 AP_DEFAULTS = {"GUID_OPTIONS": 0, "GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 0, "FS_GCS_TIMEOUT": 5.0, "SYSID_MYGCS": 255,
-               "ATC_ANGLE_BOOST": 1, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0}
+               "ATC_ANGLE_BOOST": 1, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0,
+               "SCR_ENABLE": 0}
+LINK_STOP_PARAMS = ("SCR_ENABLE", "GLS_ENABLE", "GLS_TIMEOUT")
+"""Absent, they warn (the link stop script: tests/test_ardupilot_link_stop.py)."""
 """A fresh Copter: GUID_OPTIONS 0, GUID_TIMEOUT 3 s, FS_GCS_ENABLE 0, FS_GCS_TIMEOUT 5 s (ArduCopter/Parameters.cpp),
 SYSID_MYGCS 255, ATC_ANGLE_BOOST 1 (AC_AttitudeControl.cpp); the acceleration limits are the medium setting of their
 value lists."""
@@ -164,7 +168,8 @@ def ap_with(**kw):
 def test_an_ardupilot_copter_set_up_as_docs_ardupilot_says_may_fly():
     verdicts = check_parameters(AP_GOOD, AP_CFG, ARDUPILOT_RULES)
     assert [v.name for v in verdicts] == ["GUID_OPTIONS", "GUID_TIMEOUT", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS",
-                                          "ATC_ANGLE_BOOST", "ATC_RATE_FF_ENAB", "ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX"]
+                                          "ATC_ANGLE_BOOST", "ATC_RATE_FF_ENAB", "ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX",
+                                          *LINK_STOP_PARAMS]
     assert all(v.level is Level.OK for v in verdicts) and refusal(verdicts) is None and not fixes(verdicts)
 
 
@@ -174,7 +179,7 @@ def test_ardupilot_defaults_are_refused_and_three_of_them_have_a_fix():
         "GUID_OPTIONS": Level.REFUSE, "GUID_TIMEOUT": Level.REFUSE, "FS_GCS_ENABLE": Level.REFUSE,
         "FS_GCS_TIMEOUT": Level.WARN,
         "SYSID_MYGCS": Level.OK, "ATC_ANGLE_BOOST": Level.REFUSE, "ATC_RATE_FF_ENAB": Level.OK,
-        "ATC_ACCEL_R_MAX": Level.WARN, "ATC_ACCEL_P_MAX": Level.WARN}
+        "ATC_ACCEL_R_MAX": Level.WARN, "ATC_ACCEL_P_MAX": Level.WARN, **dict.fromkeys(LINK_STOP_PARAMS, Level.WARN)}
     assert {v.name: v.fix for v in fixes(verdicts)} == {"GUID_OPTIONS": 8, "ATC_ANGLE_BOOST": 0}
     sentence = refusal(verdicts)
     assert sentence.startswith("refusing to arm: GUID_OPTIONS is 0: bit 3 (8) is clear") and "climb-rate" in sentence
@@ -277,6 +282,7 @@ def test_an_unreported_or_non_finite_ardupilot_parameter_refuses(name):
     if name in ("SYSID_MYGCS", "MAV_GCS_SYSID"):
         return  # one of the two names is enough: test_the_gcs_failsafe_must_watch_our_system_id_under_either_name
     params = {k: v for k, v in AP_GOOD.items() if k != name}
-    assert ap(params)[name].level is Level.REFUSE and ap(params)[name].value is None
+    absent = Level.WARN if name in LINK_STOP_PARAMS else Level.REFUSE
+    assert ap(params)[name].level is absent and ap(params)[name].value is None
     for bad in (float("nan"), "8", True):
         assert ap(ap_with(**{name: bad}))[name].level is Level.REFUSE

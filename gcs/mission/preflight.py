@@ -71,7 +71,16 @@ ArduPilot Copter (:data:`ARDUPILOT_RULES`; ArduCopter/... and libraries/... file
   0 means no limit before 4.7 and 1800 deg/s^2 in 4.7's attitude_command_model). ATC_RATE_R/P_MAX do
   not clip a GUIDED body-rate target (they limit the angle loop's correction), so no rule on them.
 
-A parameter the vehicle did not report: refuse. It is reported, never guessed.
+- SCR_ENABLE not 1, or not reported, and the GLS_ parameters of ardupilot/scripts/gcs_link_stop.lua
+  (GLS_ENABLE, GLS_TIMEOUT) not reported: warn, naming what is missing and how to install it. The
+  script is the only stop that does not depend on the uplink: after an uplink loss it leans the vehicle
+  against its velocity GLS_TIMEOUT after our last setpoint (docs/ardupilot.md); without it the vehicle
+  drifts until the GCS failsafe. GLS_ENABLE 0: warn. GLS_TIMEOUT outside ``preflight.offboard_loss_min_s``
+  .. ``offboard_loss_max_s``: warn (too short: a stall of the ground station stops the vehicle; too long:
+  the drift before the stop). Warnings, not refusals: a vehicle without the script flies as before.
+
+A parameter the vehicle did not report: refuse (it is reported, never guessed), except where a rule
+says what its absence means (the link stop's parameters above).
 """
 
 from __future__ import annotations
@@ -113,13 +122,20 @@ Judge = Callable[[str, "int | float", Params, Any], Verdict]
 """(the name reported, its value, every parameter read, the config) -> the verdict."""
 
 
+Absent = Callable[[str, Params, Any], "Verdict"]
+"""(the names, every parameter read, the config) -> the verdict on a parameter the vehicle did not report."""
+
+
 @dataclass(frozen=True)
 class Rule:
     """A rule on one parameter. Several names: the names it has had across firmware versions; the
-    first one the vehicle reports is judged."""
+    first one the vehicle reports is judged. ``absent``: the verdict when none is reported (None: refuse,
+    it is reported, never guessed); for a parameter that exists only with an optional part, such as a
+    script's."""
 
     names: tuple[str, ...]
     judge: Judge
+    absent: Absent | None = None
 
 
 @dataclass(frozen=True)
@@ -422,6 +438,65 @@ def _accel_max(name: str, v: float, params: Params, cfg: Any) -> Verdict:
                    f"to reach {need:g} rad/s from rest (raise {name}, up to 180000)")
 
 
+LINK_STOP_SCRIPT = "ardupilot/scripts/gcs_link_stop.lua"
+"""The on-vehicle stop this repository ships (docs/ardupilot.md): it stops the Copter when our setpoints stop."""
+LINK_STOP_PREFIX = "GLS_"
+LINK_STOP_INSTALL = (f"copy {LINK_STOP_SCRIPT} to the SD card's APM/scripts/, set SCR_ENABLE 1 and reboot "
+                     f"(docs/ardupilot.md)")
+LINK_STOP_MISSING = ("without it an uplink loss leaves the vehicle levelled but moving at the interception's speed "
+                     "until the GCS failsafe (FS_GCS_TIMEOUT) lands it: in the fault campaign up to 6.7 m out of the "
+                     "flight volume (docs/failsafe_timeouts.md)")
+
+
+def _scr_enable(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+    limit = f"1 (Lua), to run {LINK_STOP_SCRIPT}"
+    m = _int(v)
+    if m == 1:
+        return Verdict(name, m, "1 (Lua)", limit, Level.OK, "Lua scripts run on the vehicle")
+    return Verdict(name, v, repr(v) if m is None else str(m), limit, Level.WARN,
+                   f"{name} is {v!r}, so the on-vehicle link stop ({LINK_STOP_SCRIPT}) cannot run: "
+                   f"{LINK_STOP_MISSING}; {LINK_STOP_INSTALL}")
+
+
+def _scr_enable_absent(names: str, params: Params, cfg: Any) -> Verdict:
+    return Verdict(names, None, "(not reported)", f"1 (Lua), to run {LINK_STOP_SCRIPT}", Level.WARN,
+                   f"the vehicle did not report {names} (firmware without Lua scripting?), so the on-vehicle link "
+                   f"stop ({LINK_STOP_SCRIPT}) cannot run: {LINK_STOP_MISSING}")
+
+
+def _link_stop_absent(names: str, params: Params, cfg: Any) -> Verdict:
+    why = ("SCR_ENABLE is 1, but the script did not add its parameters: it is not in APM/scripts/, failed "
+           "(its STATUSTEXT says why), or the vehicle was not rebooted since SCR_ENABLE was set"
+           if _int(params.get("SCR_ENABLE")) == 1 else "the script is not running")
+    return Verdict(names, None, "(not reported)", LINK_STOP_SCRIPT, Level.WARN,
+                   f"the vehicle did not report {names}: {why}; {LINK_STOP_MISSING}; {LINK_STOP_INSTALL}")
+
+
+def _link_stop_enable(name: str, v: Any, params: Params, cfg: Any) -> Verdict:
+    limit = "1 (the script stops the vehicle)"
+    if v >= 0.5:
+        return Verdict(name, v, f"{v:g}", limit, Level.OK,
+                       f"{LINK_STOP_SCRIPT} stops the vehicle when our setpoints stop for {LINK_STOP_PREFIX}TIMEOUT")
+    return Verdict(name, v, f"{v:g}", limit, Level.WARN,
+                   f"{name} is {v:g}: {LINK_STOP_SCRIPT} runs but never acts; {LINK_STOP_MISSING}; set {name} to 1")
+
+
+def _link_stop_timeout(name: str, v: float, params: Params, cfg: Any) -> Verdict:
+    lo, hi = cfg.preflight.offboard_loss_min_s, cfg.preflight.offboard_loss_max_s
+    limit = f"{lo:g} .. {hi:g} s (preflight.offboard_loss_min_s .. max_s)"
+    shown = f"{v:g} s"
+    if _float32(v) < _float32(lo):
+        return Verdict(name, v, shown, limit, Level.WARN,
+                       f"{name} is {v:g} s, shorter than preflight.offboard_loss_min_s: a stall of the ground "
+                       f"station that long stops the vehicle mid-interception (our next setpoint takes over again)")
+    if _float32(v) > _float32(hi):
+        return Verdict(name, v, shown, limit, Level.WARN,
+                       f"{name} is {v:g} s: after an uplink loss the vehicle flies levelled at the interception's "
+                       f"speed that long before the script stops it; set {name} to {hi:g} s")
+    return Verdict(name, v, shown, limit, Level.OK,
+                   "the script stops the vehicle this long after our last setpoint, on the vehicle")
+
+
 ARDUPILOT_RULES = RuleTable("ArduPilot Copter", (
     Rule(("GUID_OPTIONS",), _guid_options),
     Rule(("GUID_TIMEOUT",), _guid_timeout),
@@ -432,6 +507,9 @@ ARDUPILOT_RULES = RuleTable("ArduPilot Copter", (
     Rule(("ATC_RATE_FF_ENAB",), _rate_ff),
     Rule(("ATC_ACCEL_R_MAX",), _accel_max),
     Rule(("ATC_ACCEL_P_MAX",), _accel_max),
+    Rule(("SCR_ENABLE",), _scr_enable, _scr_enable_absent),
+    Rule((LINK_STOP_PREFIX + "ENABLE",), _link_stop_enable, _link_stop_absent),
+    Rule((LINK_STOP_PREFIX + "TIMEOUT",), _link_stop_timeout, _link_stop_absent),
 ))
 
 TABLES: Mapping[str, RuleTable] = {"px4": PX4_RULES, "ardupilot": ARDUPILOT_RULES}
@@ -456,6 +534,9 @@ def check_parameters(params: Params, config: Any, rules: RuleTable = PX4_RULES) 
         name = next((n for n in rule.names if params.get(n) is not None), None)
         if name is None:
             names = " / ".join(rule.names)
+            if rule.absent is not None:
+                out.append(rule.absent(names, params, config))
+                continue
             out.append(Verdict(names, None, "(not reported)", "", Level.REFUSE,
                                f"the vehicle did not report {names}, so the flight cannot be checked"))
             continue
@@ -490,5 +571,5 @@ def table(verdicts: tuple[Verdict, ...]) -> str:
     return "\n".join(f"  {a:<{w[0]}}  {b:<{w[1]}}  {c:<{w[2]}}  {d}" for a, b, c, d in rows)
 
 
-__all__ = ["ARDUPILOT_RULES", "Level", "PARAMETERS", "PX4_RULES", "Rule", "RuleTable", "TABLES", "Verdict",
+__all__ = ["ARDUPILOT_RULES", "LINK_STOP_SCRIPT", "Level", "PARAMETERS", "PX4_RULES", "Rule", "RuleTable", "TABLES", "Verdict",
            "check_parameters", "fixes", "refusal", "rules_for", "table"]

@@ -15,7 +15,11 @@ own landing mode, what is its mode called. Each autopilot answers from what it d
   it a rate target again. Our heartbeat gone for FS_GCS_TIMEOUT starts the GCS failsafe
   (FS_GCS_ENABLE: LAND, or RTL); its landing modes: LAND and RTL. Levelled, the vehicle keeps its
   horizontal speed until the GCS failsafe's LAND stops it: uplink losses mid-interception can depart
-  whatever the judges say (docs/failsafe_timeouts.md).
+  whatever the judges say (docs/failsafe_timeouts.md). With the on-vehicle link stop
+  (``sim.ardupilot.scr_enable`` 1: ardupilot/scripts/gcs_link_stop.lua) the script's own angle target
+  takes over GLS_TIMEOUT after our last setpoint and leans the vehicle against its velocity until it
+  stands still, in the same mode: also not our setpoints, so it reads as the same reaction, and our next
+  setpoint takes over from it as from the levelled target.
 """
 
 from __future__ import annotations
@@ -104,12 +108,15 @@ class ArduCopterView(AutopilotView):
 ARDUPILOT_STATED = {
     F.VEHICLE_FAILSAFE_RETAKE.key:
         "the vehicle's guided timeout within GUID_TIMEOUT (sim.ardupilot.guid_timeout_s, at least 0.1 s): it levels "
-        "and holds altitude in GUIDED_NOGPS without a message, keeping its horizontal speed; a loss longer than "
+        "and holds altitude in GUIDED_NOGPS without a message, keeping its horizontal speed (with the link-stop "
+        "script, SCR_ENABLE 1: GLS_TIMEOUT after our last setpoint it leans against its velocity until it stands "
+        "still, in the mode); a loss longer than "
         "FS_GCS_TIMEOUT also starts the GCS failsafe's LAND (checked at 3 Hz); our setpoints are flown again when they "
         "return (from LAND once our GUIDED_NOGPS request is taken); the flight resumes (or, if the vehicle touched "
         "down and disarmed first, a new flight starts)",
     F.VEHICLE_FAILSAFE_LANDS.key:
-        "the vehicle's guided timeout within GUID_TIMEOUT levels it and holds altitude, drifting; FS_GCS_TIMEOUT "
+        "the vehicle's guided timeout within GUID_TIMEOUT levels it and holds altitude, drifting (with the "
+        "link-stop script: stopped by it GLS_TIMEOUT after our last setpoint); FS_GCS_TIMEOUT "
         "without our heartbeat (checked at 3 Hz) the GCS failsafe (FS_GCS_ENABLE: Land) stops it (with a position: "
         "jerk-limited, at WPNAV_ACCEL) and lands it, and LAND disarms it; a new flight starts when the link is back",
     F.DENIED_IN_AIR.key: "refused by the vehicle (COMMAND_ACK FAILED: AP_Arming_Copter::disarm refuses the ground "
