@@ -245,3 +245,30 @@ def test_preflight_judges_gls_timeout_against_the_offboard_loss_window(timeout_s
 def test_preflight_warns_when_gls_enable_is_0():
     v = verdicts({**AP_GOOD, **GLS_GOOD, "GLS_ENABLE": 0.0})["GLS_ENABLE"]
     assert v.level is Level.WARN and "never acts" in v.reason
+
+
+# ---------------------------------------------------------------------- in the fault campaign
+
+
+def test_an_uplink_loss_mid_interception_is_stopped_by_the_script_and_judged_met():
+    from pathlib import Path
+
+    from gcs.config import config_with
+    from gcs.harness.faults import Campaign
+    from sim_bridge import faults as F
+    from sim_bridge.config import load_sitl_config
+    cfg = config_with(load_sitl_config(Path(__file__).resolve().parents[1] / "configs" / "fault_campaign_flight.yaml"),
+                      sim__vehicle__physics_rate_hz=500.0, sim__autopilot__kind="ardupilot",
+                      mavlink__autopilot="ardupilot", sim__ardupilot__scr_enable=1)
+    profile = F.FaultProfile(faults=(F.FaultEntry(fault="mavlink_loss_1s"),), observe_s=4.0)
+    c = Campaign(cfg, profile, "ardupilot", throws=10 ** 6, seed=3)
+    try:
+        inj = c.inject("mavlink_loss_1s", "up", "intercept")
+        said = [text for _, _, text in c.world.link.texts_sent]
+        assert not c.crashes, c.crashes
+        assert inj.met and "setpoints flown again" in inj.seen and not inj.departed, inj.seen
+        assert any(t.startswith("GLS: no setpoint for 0.1") for t in said)
+        assert "GLS: setpoints back, stop ended" in said
+        assert "link-stop script" in c.summary()["faults"]["mavlink_loss_1s/up"]["stated_reaction"]
+    finally:
+        c.close()
