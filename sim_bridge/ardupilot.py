@@ -94,6 +94,10 @@ landing with FS_OPTIONS bit 3, continue; in a pilot-controlled mode with
 FS_OPTIONS bit 4, continue; else the action (RTL, SmartRTL and DO_LAND_START
 unavailable here, so RTL or LAND; Brake or Land). "GCS Failsafe Cleared"
 when heartbeats return; the mode stays.
+
+Scripting (SCR_ENABLE 1 at boot; :mod:`sim_bridge.ardupilot_scripting`): the shipped Lua script runs in
+the tick when due; its angle targets are ModeGuided::set_angle's (:meth:`ArduCopter.script_angle_target`:
+a climb rate, GUID_TIMEOUT restarted, our next setpoint replaces it) and its mode changes Copter::set_mode's.
 """
 
 from __future__ import annotations
