@@ -134,6 +134,7 @@ mission:
   finish_along_mps: 0.5  # arrive_along: speed along the ball's predicted velocity at t_hat; m/s; range [0.0, 5.0]
   rechoose_shift_m: 0.1  # an accepted t_hat is judged again once the predicted point at it has moved this far since it was chosen (0 = never); the new time replaces it only when it is clearly better (rechoose_edge_s); m; range [0.0, 10.0]
   rechoose_edge_s: 0.1  # clearly better: the time being flown lies within this of an end of the new feasible range (or outside it), and the new time is at least this far from it; s; range [0.0, 2.0]
+  keep_split: True  # during an interception each tick first plans the maneuver being flown again (its effort split and jerk bounds kept, then the split with the rate held) and searches afresh only where that misses the predicted point by 5 mm; false: a fresh search every tick (the paper's replan)
   rejudge: True  # a refused throw is judged again on the following ticks, on its estimate as it converges, while a candidate interception time is left (one scan step per tick, as the first look); false: the first judgement is final
   judge_position_std_m: 0.6  # a throw is first judged once the std of its predicted position at the middle of the candidate times (ball EKF covariance, drag included) is below this ... (0.6: a marker ball is judged at its confirmation, where the std is 0.2-0.55 m, nearly all of it the drag prior; 0.25 waited 25 ms more and lost the throws whose window closes by then: docs/results.md); m; range (0.0, 10.0]
   judge_wait_max_s: 0.1  # ... or once it has been in flight this long (it must not wait past its chance); s; range [0.0, 2.0]
@@ -263,3 +264,4 @@ sim:
     mot_hover_learn: 2  # MOT_HOVER_LEARN: 0 off, 1 learn, 2 learn and save (ArduPilot default 2); range [0, 2]
     mot_spool_time_s: 0.5  # MOT_SPOOL_TIME: spool-up before a take-off (ArduPilot default 0.5); s; range [0.05, 2.0]
     initial_mode: 0  # INITIAL_MODE: mode at boot (ArduPilot default 0, STABILIZE); range [0, 28]
+    scr_enable: 0  # SCR_ENABLE: Lua scripting; 1 runs the repository's ardupilot/scripts/gcs_link_stop.lua on the vehicle (the on-vehicle stop when our setpoints stop, docs/ardupilot.md), read at boot (ArduPilot default 0); range [0, 1]

@@ -362,6 +362,10 @@ class MissionConfig:
         0.1, "s", 0.0, 2.0,
         doc="clearly better: the time being flown lies within this of an end of the new feasible range (or "
             "outside it), and the new time is at least this far from it")
+    keep_split: bool = setting(True, doc="during an interception each tick first plans the maneuver being flown "
+                                         "again (its effort split and jerk bounds kept, then the split with the "
+                                         "rate held) and searches afresh only where that misses the predicted "
+                                         "point by 5 mm; false: a fresh search every tick (the paper's replan)")
     rejudge: bool = setting(True, doc="a refused throw is judged again on the following ticks, on its estimate as "
                                       "it converges, while a candidate interception time is left (one scan step "
                                       "per tick, as the first look); false: the first judgement is final")

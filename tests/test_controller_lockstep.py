@@ -223,8 +223,9 @@ def test_an_interception_cut_short_by_a_failsafe_still_ends_its_throw_at_its_tim
         r.close()
 
 
-def _hard_throws_over_the_rate_limit(factor, throws=6, seed=6):
-    """sim_hard throws (seed 6) flown with controller.over_rate_factor = factor: (interception ticks
+def _hard_throws_over_the_rate_limit(factor, throws=6, seed=3):
+    """sim_hard throws (seed 3; seed 6 stopped exercising the policy once the interception continues
+    the maneuver it flies, mission.keep_split) flown with controller.over_rate_factor = factor: (interception ticks
     flown over the rate limit, of them those where a best effort within the limit was passed over)."""
     from gcs.cli.sitl import profile_path
     from gcs.config import config_with

@@ -201,3 +201,76 @@ def test_stopping_point_brakes_each_axis_with_the_stop_split():
     assert np.allclose(stopping_point(p0, np.zeros(3), np.zeros(3), LIM), p0)
     with pytest.raises(ValueError, match="v0"):
         stopping_point(p0, [0.0, math.nan, 0.0], a0, LIM)
+
+
+# --------------------------------------------------------------------------- the maneuver continued
+
+def _continue_from_along(plan, tgt, t_hat, d, lim, vol=None):
+    """``plan`` planned again from its own state ``d`` seconds along it, at its split and jerk bounds."""
+    from gcs.planning import plan_continued
+
+    p, v, a, _ = plan.sample(d)
+    return plan_continued(p, v, a, tgt, t_hat - d, plan.bounds, plan.jerk_scales, lim, vol)
+
+
+def test_a_plan_continued_from_a_state_along_it_is_its_own_remainder():
+    """Seeded interception problems in bulk: from states 5 ms, 50 ms and 200 ms along an accepted plan,
+    the same split and jerk bounds give the same plan (principle of optimality, per axis): the aim
+    on the target, the same path and no higher peak body rate, to machine precision.
+    A fresh search from the same states is a new maneuver on some of them (another split or jerk)."""
+    rng = np.random.default_rng(3)
+    checked = fresh_differs = 0
+    for _ in range(600):
+        p0 = np.array([0.0, 0.0, 1.5]) + rng.normal(0, 0.05, 3)
+        v0, a0 = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
+        tgt = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(0.6, 2.8)])
+        t_hat = float(rng.uniform(0.3, 1.0))
+        plan = plan_interception(p0, v0, a0, tgt, t_hat, LIM, VOL)
+        if not plan.ok:
+            continue
+        for d in (0.005, 0.05, 0.2):
+            if d >= t_hat - 0.02:
+                continue
+            same, shift = _continue_from_along(plan, tgt, t_hat, d, LIM, VOL)
+            assert same.ok, (same.reason, plan.jerk_scales)
+            assert shift < 1e-9
+            assert same.jerk_scales == plan.jerk_scales
+            assert same.max_body_rate <= plan.max_body_rate + 1e-9
+            q_new = np.column_stack([ax.sample(np.linspace(0.0, t_hat - d, 80))[0] for ax in same.axes])
+            q_old = plan.sample(np.linspace(d, t_hat, 80))[0]
+            np.testing.assert_allclose(q_new, q_old, atol=1e-9)
+            fresh = plan_interception(*plan.sample(d)[:3], tgt, t_hat - d, LIM, VOL)
+            fresh_differs += fresh.ok and (fresh.bounds != plan.bounds or fresh.jerk_scales != plan.jerk_scales)
+            checked += 1
+    assert checked > 300
+    assert fresh_differs > 0  # the fresh search is not the continuation: the test tells them apart
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(dp=vec, v0=vec, t_hat=st.floats(0.3, 1.2), d=st.floats(0.001, 0.25), move=vec)
+def test_a_continued_plan_aims_at_the_target_while_its_bounds_reach_it(dp, v0, t_hat, d, move):
+    """Property: continued from a state along its plan towards a target that moved by up to 2 cm, the
+    plan aims at the new target whenever that lies in the kept bounds' reach; otherwise its aim is
+    the nearest reachable point and the shift says how far (never negative, never NaN)."""
+    p0 = np.array([0.0, 0.0, 1.5])
+    tgt = p0 + np.array(dp) * np.array([2.0, 2.0, 0.8])
+    plan = plan_interception(p0, np.array(v0), np.zeros(3), tgt, t_hat, LIM, VOL)
+    if not plan.ok or d >= t_hat - 0.01:
+        return
+    moved = tgt + 0.02 * np.array(move)
+    same, shift = _continue_from_along(plan, moved, t_hat, d, LIM, VOL)
+    assert math.isfinite(shift) and shift >= 0.0
+    if same.axes is not None:
+        aim = np.array(same.target)
+        assert math.dist(aim, moved) == pytest.approx(shift, abs=1e-9)
+        np.testing.assert_allclose(same.sample(t_hat - d)[0], aim, atol=1e-6)
+
+
+def test_plan_continued_refuses_jerk_scales_outside_0_1():
+    from gcs.planning import plan_continued
+
+    plan = plan_interception([0, 0, 1.5], [0, 0, 0], [0, 0, 0], [1.0, 0.5, 2.0], 0.7, LIM, VOL)
+    assert plan.ok
+    for bad in ((0.0, 1.0, 1.0), (1.0, 1.5, 1.0), (1.0, float("nan"), 1.0), (1.0, 1.0)):
+        with pytest.raises(ValueError, match="jerk_scales"):
+            plan_continued([0, 0, 1.5], [0, 0, 0], [0, 0, 0], [1.0, 0.5, 2.0], 0.7, plan.bounds, bad, LIM, VOL)

@@ -162,3 +162,31 @@ def test_a_mocap_stall_during_an_interception_is_flown_on_prediction():
         assert len(res) == 1 and res[0].hit, (res, f.events)
     finally:
         f.close()
+
+
+@pytest.mark.parametrize("keep_split", [True, False])
+def test_an_interception_continues_the_maneuver_it_flies(keep_split):
+    """mission.keep_split: after the first interception tick each tick plans the maneuver being flown
+    again from the estimated state (its split and jerk bounds kept), and plans afresh only where that
+    misses the predicted point; off, every tick is a fresh search (the paper's replan). Both hit."""
+    f = LockstepFlight(_quiet(mission__keep_split=keep_split), keep_outputs=True)
+    try:
+        _hover(f)
+        hp = np.array(f.cfg.arena.hover_point_m)
+        f.throw_at(hp + np.array([0.6, -0.4, 0.2]), 1.0)
+        f.run(2.0)
+        plans = [o.plan for o in f.outputs if o.mode is Mode.INTERCEPT and o.plan is not None]
+        assert len(plans) > 20, f.events
+        continued = [p for p in plans[1:] if p.criterion == "the maneuver continued"]
+        if keep_split:
+            assert len(continued) >= 0.8 * (len(plans) - 1), [p.criterion for p in plans]
+            # the same split as the plan before it, every time
+            for before, p in zip(plans, plans[1:]):
+                if p.criterion == "the maneuver continued":
+                    assert p.bounds == before.bounds
+        else:
+            assert not continued
+        res = list(f.world.results)
+        assert len(res) == 1 and res[0].hit, (res, f.events)
+    finally:
+        f.close()

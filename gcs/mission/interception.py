@@ -25,7 +25,8 @@ from gcs.mission.boundary import ThrowRecord, TickInput, TickOutput, VehicleEsti
 from gcs.mission.modes import Mode
 from gcs.mission.throw import EndReason, ThrowStatus, ThrowTracker
 from gcs.mission.timing import TimingChoice, TimingScan
-from gcs.planning import InterceptionPlan, PlanStatus, Volume, plan_interception, plan_with_bounds
+from gcs.planning import (AxisBounds, InterceptionPlan, PlanStatus, Volume, plan_continued, plan_interception,
+                          plan_with_bounds)
 from gcs.planning.finish import plan_arrival, plan_arrival_along
 from gcs.streaming_stats import RecentLog
 
@@ -39,9 +40,13 @@ THROWS_KEPT = 10000  # throw records remembered; bounded for long flights
 CHOICE_MARGIN = 0.85  # fraction of thrust-above-hover and jerk used when choosing t_hat
 BEST_EFFORT_MAX_M = 0.08  # aim shifts up to this are flown at the fixed split (below the hit radius) ...
 BEST_EFFORT_HORIZON_S = 0.25  # ... and any shift this close to impact (re-choosing then is pointless)
+KEEP_SPLIT_AIM_M = 0.005  # mission.keep_split: the kept split's plan is flown when its aim is this near the target
 
 FINISH_TEXT = {"arrive_hold": "arriving at rest before it", "arrive_along": "arriving along the ball's path"}
 """How an interception ends where mission.finish's arrival can be flown (else: through the point at t_hat)."""
+
+MARGIN_LABEL = "margin"
+"""The scan's first limit set: the choice's, a margin below the vehicle's (Controller.choice_limits)."""
 
 NO_TIME_LEFT = "no candidate time ahead"
 """The scan's verdict when no candidate interception time is left: a refusal that is final."""
@@ -90,10 +95,12 @@ class InterceptState:
     t_hat_s: float | None = None
     intercept_throw: int | None = None
     """The throw being intercepted."""
-    bounds: object = None
-    """Per-axis bounds of the last interception plan (best-effort fallback)."""
-    jerk_hint: tuple[float, float, float] | None = None
-    """Jerk scales of the last interception plan flown: the next tick's replan tries them where its own
+    bounds: AxisBounds | None = None
+    """Per-axis acceleration bounds (the effort split) of the last interception plan flown: the next
+    tick continues it (mission.keep_split) or keeps it for best effort."""
+    jerk_mps3: tuple[float, float, float] | None = None
+    """Per-axis jerk bounds [m/s^3] of the last interception plan flown: the next tick continues the
+    maneuver with them (mission.keep_split), and a fresh search tries them as its hint where its own
     reductions find nothing within the rate limit (``plan_interception(jerk_hint=...)``)."""
     choice_target: np.ndarray | None = None
     """The predicted point at t_hat when t_hat was last judged [m]."""
@@ -215,7 +222,7 @@ class Interception:
         feasible time nearest the current one: the maneuver under way changes least (the middle of the
         feasible range, ticks into a maneuver, asked for a new one that tracking error then lost)."""
         ctl = self.ctl
-        return TimingScan(ctl.cfg.mission.strategy, [("margin", ctl.choice_limits), ("full limits", ctl.limits)],
+        return TimingScan(ctl.cfg.mission.strategy, [(MARGIN_LABEL, ctl.choice_limits), ("full limits", ctl.limits)],
                           ctl.plan_volume if volume is None else volume, nearest_to_s=rechoice_from_s,
                           fallback_each=True)
 
@@ -263,7 +270,7 @@ class Interception:
             self.tally.attempted += 1
             self.tally.feasible += 1
             s.bounds = None
-            s.jerk_hint = None
+            s.jerk_mps3 = None
             s.t_hat_s = choice.t_hat_s
             s.intercept_throw = tid
             j.rejudge_reason = ""
@@ -372,8 +379,7 @@ class Interception:
         else:
             target = np.asarray(st.predict(np.array([s.t_hat_s])), dtype=float).reshape(3)
             arrival = self._arrival(v, a0, target, dt, vol)
-            plan = arrival if arrival is not None else plan_interception(v.position, v.velocity, a0, target, dt,
-                                                                         limits, vol, jerk_hint=s.jerk_hint)
+            plan = arrival if arrival is not None else self._replan(v, a0, target, dt, vol)
         event = ""
         best = shift = None
         split = plan.bounds if plan.flyable_over_rate else s.bounds
@@ -424,7 +430,7 @@ class Interception:
                 else:
                     target = np.asarray(st.predict(np.array([s.t_hat_s])), dtype=float).reshape(3)
                     plan = plan_interception(v.position, v.velocity, a0, target, s.t_hat_s - v.t_s, limits, vol,
-                                             jerk_hint=s.jerk_hint)
+                                             jerk_hint=self._jerk_hint())
             elif best is not None and best.ok:
                 # no other time is feasible (yet): keep flying at the nearest reachable point, the
                 # prediction may still come back (the paper saw the point move by 0.55 m)
@@ -458,7 +464,12 @@ class Interception:
                               f"interception abandoned: {plan.reason}")
         if plan.bounds is not None:
             s.bounds = plan.bounds
-        s.jerk_hint = plan.jerk_scales if plan.axes is not None else None
+        if plan.axes is None:
+            s.jerk_mps3 = None
+        else:  # the scan's plans are made at the choice's limits, every other one at the vehicle's
+            made_with = ctl.choice_limits if timing is not None and plan is timing.plan and \
+                timing.limits_label == MARGIN_LABEL else limits
+            s.jerk_mps3 = tuple(float(x * j) for x, j in zip(plan.jerk_scales, made_with.j_max))
         if s.rescan is None:
             event = "; ".join(x for x in (event, self._choose_better(inp, target, vol)) if x)
         thrust, rates = law.command_from_plan(plan, v)
@@ -525,6 +536,37 @@ class Interception:
             return None
         return plan_arrival_along(v.position, v.velocity, a0, target, dt, lead, limits, vol,
                                   v_along_mps=mc.finish_along_mps, direction=vb[0])
+
+    def _replan(self, v: VehicleEstimate, a0: np.ndarray, target: np.ndarray, dt: float,
+                vol: Volume) -> InterceptionPlan:
+        """This tick's plan through the point at the fixed t_hat, from the estimated state.
+
+        With mission.keep_split: first the maneuver being flown, continued (the last flown plan's
+        split and jerk bounds, ``plan_continued``), then that split with the rate held (the jerk
+        lowered where it binds), each taken when it is within the volume and the rate limit and aims
+        within KEEP_SPLIT_AIM_M of the target. Else, and without keep_split, the search afresh (the
+        paper's replan: a new split and new jerk bounds each tick, a new maneuver each tick, whose
+        patchwork used up the choice's margin near the edge of the reach: docs/design.md)."""
+        s = self.state
+        limits = self.ctl.limits
+        scales = self._jerk_hint()
+        if self.ctl.cfg.mission.keep_split and s.bounds is not None and scales is not None:
+            same, shift = plan_continued(v.position, v.velocity, a0, target, dt, s.bounds, scales, limits, vol)
+            if same.ok and shift < KEEP_SPLIT_AIM_M:
+                return same
+            kept, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, s.bounds, limits, vol,
+                                           criterion="the split kept")
+            if kept.ok and shift < KEEP_SPLIT_AIM_M:
+                return kept
+        return plan_interception(v.position, v.velocity, a0, target, dt, limits, vol, jerk_hint=scales)
+
+    def _jerk_hint(self) -> tuple[float, float, float] | None:
+        """The last flown plan's jerk bounds as factors of the vehicle's (the search's hint and the
+        continued maneuver's), or None."""
+        j = self.state.jerk_mps3
+        if j is None:
+            return None
+        return tuple(min(x / jm, 1.0) for x, jm in zip(j, self.ctl.limits.j_max))
 
     def _slightly_over(self, plan: InterceptionPlan) -> bool:
         """Flyable only over the rate limit, by at most controller.over_rate_factor."""

@@ -347,7 +347,8 @@ def _plan_from(o: list, st: np.ndarray, t_hat: float, limits: VehicleLimits, cri
 
 def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bounds: AxisBounds,
                      limits: VehicleLimits, volume: Volume | None = None,
-                     hold_rate: bool = True) -> tuple[InterceptionPlan, float]:
+                     hold_rate: bool = True, criterion: str = "fixed split (best effort)"
+                     ) -> tuple[InterceptionPlan, float]:
     """Best effort at a fixed split: each axis aims at the point of its reach nearest the target.
 
     For a throw already under way whose target drifted just out of reach: with the split kept
@@ -357,7 +358,8 @@ def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bound
     Returns the plan (``target`` is the aim) and how far [m] the aim moved from the target. The
     plan's status is OK only if it stays in the volume and within the rate limit.
     ``hold_rate=False`` keeps the full jerk bounds: the aim nearest the target, and a plan over the
-    rate limit has the body-rate status (``flyable_over_rate``).
+    rate limit has the body-rate status (``flyable_over_rate``). ``criterion`` names the use in
+    the plan (best effort; the controller's kept split).
     """
     st, tg, t, lim, vol = _kernel_args(p0, v0, a0, target, t_hat, limits, volume, "middle")
     if not isinstance(bounds, AxisBounds):
@@ -371,8 +373,29 @@ def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bound
             raise ValueError(f"bounds need finite lo < 0 < hi, got {bounds!r}")
         _bad_input(p0, v0, a0, target, t_hat, limits, volume, "middle")
     shift = math.dist(o[search.O_AIM:search.O_AIM + 3], tg.tolist())
-    return _plan_from(o, st, t, limits, "fixed split (best effort)", f"fixed split, aim moved {100 * shift:.1f} cm "
+    return _plan_from(o, st, t, limits, criterion, f"fixed split, aim moved {100 * shift:.1f} cm "
                       "into reach", "the fixed split"), shift
+
+
+def plan_continued(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bounds: AxisBounds,
+                   jerk_scales: tuple[float, float, float], limits: VehicleLimits,
+                   volume: Volume | None = None) -> tuple[InterceptionPlan, float]:
+    """The maneuver being flown, planned again from a state along it: the same split and the same
+    per-axis jerk bounds (``jerk_scales`` of ``limits.j_max``), no search.
+
+    Each axis's plan through its point at ``t_hat`` and then to rest soonest is time-optimal for its
+    bounds, so from any state along it the same bounds give its own remainder (the principle of
+    optimality): the same target, the same body rates, to machine precision (tested). A fresh search
+    from that state may pick another split and other jerk bounds, a new maneuver. Returns the plan
+    (OK only within the volume and the rate limit; ``jerk_scales`` as given) and how far [m] its aim
+    lies from ``target`` (0 while the target is inside the kept bounds' reach)."""
+    scales = tuple(float(x) for x in jerk_scales)
+    if len(scales) != 3 or not all(0.0 < x <= 1.0 for x in scales):
+        raise ValueError(f"jerk_scales must be three factors in (0, 1], got {jerk_scales!r}")
+    kept = dataclasses.replace(limits, j_max=tuple(j * x for j, x in zip(limits.j_max, scales)))
+    plan, shift = plan_with_bounds(p0, v0, a0, target, t_hat, bounds, kept, volume, hold_rate=False,
+                                   criterion="the maneuver continued")
+    return dataclasses.replace(plan, jerk_scales=scales, jerk_scale=min(scales)), shift
 
 
 def reach_screen(p0: Any, v0: Any, a0: Any, dt_s: np.ndarray, targets: np.ndarray,
