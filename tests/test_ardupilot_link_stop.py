@@ -208,7 +208,7 @@ def test_a_script_error_stops_the_flight_with_the_scripts_words():
 
 AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.1, "FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 1.5, "SYSID_MYGCS": 255,
            "ATC_ANGLE_BOOST": 0, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0}
-GLS_GOOD = {"SCR_ENABLE": 1, "GLS_ENABLE": 1.0, "GLS_TIMEOUT": 0.1}
+GLS_GOOD = {"SCR_ENABLE": 1, "GLS_ENABLE": 1.0, "GLS_TIMEOUT": 0.1, "WPNAV_ACCEL_Z": 500.0}
 CFG = sitl_config_from_mapping({"mavlink": {"heartbeat_period_s": 0.25}})
 
 
@@ -222,7 +222,7 @@ def test_preflight_passes_the_link_stop_as_installed():
 
 
 def test_preflight_says_what_is_missing_for_the_link_stop_and_flies_without_it():
-    fresh = verdicts(AP_GOOD)  # firmware without scripting: nothing reported
+    fresh = verdicts({**AP_GOOD, "WPNAV_ACCEL_Z": 500.0})  # firmware without scripting: nothing reported
     assert {n: fresh[n].level for n in ("SCR_ENABLE", "GLS_ENABLE", "GLS_TIMEOUT")} == dict.fromkeys(
         ("SCR_ENABLE", "GLS_ENABLE", "GLS_TIMEOUT"), Level.WARN)
     assert "firmware without Lua scripting" in fresh["SCR_ENABLE"].reason
@@ -272,3 +272,11 @@ def test_an_uplink_loss_mid_interception_is_stopped_by_the_script_and_judged_met
         assert "link-stop script" in c.summary()["faults"]["mavlink_loss_1s/up"]["stated_reaction"]
     finally:
         c.close()
+
+
+@pytest.mark.parametrize("accel_cmps2, level, words", [(100.0, Level.WARN, "rises 2.0 m more"),
+                                                        (500.0, Level.OK, "within 0.4 m"),
+                                                        (0.0, Level.REFUSE, "not an acceleration")])
+def test_preflight_judges_how_fast_a_climb_is_stopped_after_an_uplink_loss(accel_cmps2, level, words):
+    v = verdicts({**AP_GOOD, **GLS_GOOD, "WPNAV_ACCEL_Z": accel_cmps2})["WPNAV_ACCEL_Z"]
+    assert v.level is level and words in v.reason

@@ -144,12 +144,12 @@ def test_table_puts_each_value_beside_the_config_limit():
 
 AP_GOOD = {"GUID_OPTIONS": 8, "GUID_TIMEOUT": 0.1, "FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 1.5, "SYSID_MYGCS": 255,
            "ATC_ANGLE_BOOST": 0, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 0.0, "ATC_ACCEL_P_MAX": 0.0,
-           "SCR_ENABLE": 1, "GLS_ENABLE": 1.0, "GLS_TIMEOUT": 0.1}
+           "SCR_ENABLE": 1, "GLS_ENABLE": 1.0, "GLS_TIMEOUT": 0.1, "WPNAV_ACCEL_Z": 500.0}
 AP_DEFAULTS = {"GUID_OPTIONS": 0, "GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 0, "FS_GCS_TIMEOUT": 5.0, "SYSID_MYGCS": 255,
                "ATC_ANGLE_BOOST": 1, "ATC_RATE_FF_ENAB": 1, "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0,
-               "SCR_ENABLE": 0}
-LINK_STOP_PARAMS = ("SCR_ENABLE", "GLS_ENABLE", "GLS_TIMEOUT")
-"""Absent, they warn (the link stop script: tests/test_ardupilot_link_stop.py)."""
+               "SCR_ENABLE": 0, "WPNAV_ACCEL_Z": 100.0}
+LINK_STOP_PARAMS = ("SCR_ENABLE", "GLS_ENABLE", "GLS_TIMEOUT", "WPNAV_ACCEL_Z")
+"""Absent, they warn (the link stop script and the climb's stop: tests/test_ardupilot_link_stop.py)."""
 """A fresh Copter: GUID_OPTIONS 0, GUID_TIMEOUT 3 s, FS_GCS_ENABLE 0, FS_GCS_TIMEOUT 5 s (ArduCopter/Parameters.cpp),
 SYSID_MYGCS 255, ATC_ANGLE_BOOST 1 (AC_AttitudeControl.cpp); the acceleration limits are the medium setting of their
 value lists."""

@@ -78,6 +78,10 @@ ArduPilot Copter (:data:`ARDUPILOT_RULES`; ArduCopter/... and libraries/... file
   drifts until the GCS failsafe. GLS_ENABLE 0: warn. GLS_TIMEOUT outside ``preflight.offboard_loss_min_s``
   .. ``offboard_loss_max_s``: warn (too short: a stall of the ground station stops the vehicle; too long:
   the drift before the stop). Warnings, not refusals: a vehicle without the script flies as before.
+- WPNAV_ACCEL_Z [cm/s^2] below 500 (or not reported): warn. After an uplink loss GUIDED_NOGPS holds a
+  climb rate of 0 (GUID_TIMEOUT, the link stop), and ModeGuided::angle_control_start gives its altitude
+  controller WPNAV_ACCEL_Z: at the default 100 a 2 m/s climb rises 2 m more (through the ceiling in the
+  fault campaign); our own setpoints never use it. 0 or less: refuse.
 
 A parameter the vehicle did not report: refuse (it is reported, never guessed), except where a rule
 says what its absence means (the link stop's parameters above).
@@ -497,6 +501,34 @@ def _link_stop_timeout(name: str, v: float, params: Params, cfg: Any) -> Verdict
                    "the script stops the vehicle this long after our last setpoint, on the vehicle")
 
 
+CLIMB_STOP_ACCEL_MIN_CMPS2 = 500.0
+"""WPNAV_ACCEL_Z [cm/s^2] (its documented maximum) below which a climb caught by an uplink loss overshoots: the fault
+campaign with the link stop and the default 100 saw vehicles rise up to 0.8 m through the ceiling."""
+CLIMB_EXAMPLE_MPS = 2.0
+
+
+def _climb_stop_accel(name: str, v: float, params: Params, cfg: Any) -> Verdict:
+    limit = f">= {CLIMB_STOP_ACCEL_MIN_CMPS2:g} cm/s^2"
+    shown = f"{v:g} cm/s^2"
+    if v <= 0.0:
+        return Verdict(name, v, shown, limit, Level.REFUSE, f"{name} is {v:g}, not an acceleration ArduPilot can use")
+    rise_m = CLIMB_EXAMPLE_MPS ** 2 / (2.0 * v * 0.01)
+    if _float32(v) < _float32(CLIMB_STOP_ACCEL_MIN_CMPS2):
+        return Verdict(name, v, shown, limit, Level.WARN,
+                       f"{name} is {v:g} cm/s^2: after an uplink loss GUIDED_NOGPS's altitude controller (its limits "
+                       f"set in ModeGuided::angle_control_start) stops a climb at only that, so a vehicle climbing at "
+                       f"{CLIMB_EXAMPLE_MPS:g} m/s rises {rise_m:.1f} m more; in the fault campaign with the link stop "
+                       f"and 100 cm/s^2 climbs went up to 0.8 m through the ceiling (docs/failsafe_timeouts.md): set "
+                       f"{name} to {CLIMB_STOP_ACCEL_MIN_CMPS2:g}")
+    return Verdict(name, v, shown, limit, Level.OK,
+                   f"after an uplink loss a {CLIMB_EXAMPLE_MPS:g} m/s climb is stopped within {rise_m:.1f} m")
+
+
+def _climb_stop_accel_absent(names: str, params: Params, cfg: Any) -> Verdict:
+    return Verdict(names, None, "(not reported)", f">= {CLIMB_STOP_ACCEL_MIN_CMPS2:g} cm/s^2", Level.WARN,
+                   f"the vehicle did not report {names}, so how fast it stops a climb after an uplink loss is unknown")
+
+
 ARDUPILOT_RULES = RuleTable("ArduPilot Copter", (
     Rule(("GUID_OPTIONS",), _guid_options),
     Rule(("GUID_TIMEOUT",), _guid_timeout),
@@ -510,6 +542,7 @@ ARDUPILOT_RULES = RuleTable("ArduPilot Copter", (
     Rule(("SCR_ENABLE",), _scr_enable, _scr_enable_absent),
     Rule((LINK_STOP_PREFIX + "ENABLE",), _link_stop_enable, _link_stop_absent),
     Rule((LINK_STOP_PREFIX + "TIMEOUT",), _link_stop_timeout, _link_stop_absent),
+    Rule(("WPNAV_ACCEL_Z",), _climb_stop_accel, _climb_stop_accel_absent),
 ))
 
 TABLES: Mapping[str, RuleTable] = {"px4": PX4_RULES, "ardupilot": ARDUPILOT_RULES}
