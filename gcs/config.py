@@ -22,12 +22,13 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 """The source tree's root (meaningful in a checkout or an editable install only)."""
 
 
-def shipped_dir(name: str) -> Path:
-    """A top-level folder of the source tree that the wheel ships inside the package (``configs`` as
-    ``gcs/configs``, ``benchmarks`` as ``gcs/benchmarks``, see pyproject.toml): the installed copy when
-    there is one, else the source tree's folder (checkout, editable install)."""
+def shipped_dir(name: str, source: str | None = None) -> Path:
+    """A folder of the source tree that the wheel ships inside the package as ``gcs/<name>``
+    (``configs``, ``benchmarks``, and ``ardupilot/scripts`` as ``gcs/ardupilot_scripts``: see
+    pyproject.toml): the installed copy when there is one, else the source tree's folder ``source``
+    (default ``name``; checkout, editable install)."""
     packaged = Path(__file__).resolve().parent / name
-    return packaged if packaged.is_dir() else REPO_ROOT / name
+    return packaged if packaged.is_dir() else REPO_ROOT / (source or name)
 
 
 CONFIGS_DIR = shipped_dir("configs")

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.config import shipped_dir
 from sim_bridge.autopilot import Severity, Text
 from sim_bridge.quad import QuadState
 from sim_bridge.sim_frames import R_ned_frd
@@ -46,8 +47,9 @@ from sim_bridge.sim_frames import R_ned_frd
 if TYPE_CHECKING:
     from sim_bridge.ardupilot import ArduCopter
 
-SCRIPTS_DIR = Path(__file__).resolve().parents[1] / "ardupilot" / "scripts"
-"""The repository's ArduPilot scripts (what a user copies to the SD card's APM/scripts/)."""
+SCRIPTS_DIR = shipped_dir("ardupilot_scripts", "ardupilot/scripts")
+"""The repository's ArduPilot scripts (what a user copies to the SD card's APM/scripts/), shipped in the
+wheel as gcs/ardupilot_scripts."""
 LINK_STOP_SCRIPT = SCRIPTS_DIR / "gcs_link_stop.lua"
 """The on-vehicle stop when our setpoints stop (docs/ardupilot.md)."""
 MAX_QUEUE_DEPTH = 25
@@ -132,10 +134,10 @@ class LuaScript:
         """Messages dropped because the script's queue was full."""
         self.runs = 0
         try:
-            from lupa import lua53  # only a simulator that runs a script needs Lua (the [test] extra has it)
+            from lupa import lua53  # only a simulator that runs a script needs Lua ([scripting] and [test] extras)
         except ImportError as exc:
             raise ScriptError(f"{name}: sim.ardupilot.scr_enable 1 runs Lua scripts through lupa, which is not "
-                              f"installed (pip install lupa, or the project's [test] extra)") from exc
+                              f"installed (pip install -e '.[scripting]', or pip install lupa)") from exc
         self._lua = lua53.LuaRuntime(unpack_returned_tuples=True, register_eval=False, register_builtins=False)
         self._lua.execute(_GLUE, self._bindings())
         chunk = self._lua.eval("function(src, name) return assert(load(src, '@' .. name)) end")(source, name)

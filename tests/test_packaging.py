@@ -27,3 +27,9 @@ def test_the_configs_the_package_reads_are_the_repositorys():
     from gcs.config import CONFIGS_DIR, DEFAULT_CONFIG_PATH
     assert DEFAULT_CONFIG_PATH.parent == CONFIGS_DIR and DEFAULT_CONFIG_PATH.is_file()
     assert {p.name for p in (ROOT / "configs").glob("*.yaml")} <= {p.name for p in CONFIGS_DIR.glob("*.yaml")}
+
+
+def test_the_ardupilot_script_the_simulator_runs_is_the_repositorys():
+    from sim_bridge.ardupilot_scripting import LINK_STOP_SCRIPT
+    assert LINK_STOP_SCRIPT.is_file()
+    assert LINK_STOP_SCRIPT.read_bytes() == (ROOT / "ardupilot" / "scripts" / LINK_STOP_SCRIPT.name).read_bytes()
