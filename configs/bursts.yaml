@@ -10,6 +10,8 @@
 # gcs campaign --only bursts --throws 20 --seed 1     (gcs campaign --bursts: 200 pairs, the target's run)
 natnet:
   ball_source: markers
+ball_markers:
+  max_balls: 3
 sim:
   thrower:
     burst: 2

@@ -186,7 +186,8 @@ class NatNetConfig:
         doc="where the ball comes from: markers = the frame's unlabeled markers (a taped ball is one marker, and "
             "Motive needs three for a rigid body), found among strays, the hand and ghosts by the marker tracker "
             "(ball_markers); rigid_body = the rigid body ball_body")
-    ball_body: str = setting("ball", doc="ball_source rigid_body: rigid-body name, or '#<id>' to select by id")
+    ball_body: str = setting("ball", doc="ball_source rigid_body: rigid-body name, or '#<id>' to select by id; "
+                                         "several balls in flight at once: a comma-separated list (ball,ball2)")
     arena_from_mocap: tuple[tuple[float, float, float], ...] = setting(
         ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)), "", -1.0, 1.0,
         doc="3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up)")
@@ -292,6 +293,8 @@ class BallMarkersConfig:
                                    doc="the ball unseen this long is lost; until then its ballistic prediction "
                                        "takes it back when it reappears (as long as ball.prediction_worth_s: an "
                                        "occlusion of 0.38 s was lost, and its throw with it, at 0.25 s)")
+    max_balls: int = setting(1, "", 1, 8, doc="balls tracked in flight at once, each with its own estimate and throw "
+                                              "(several thrown one after the other: the controller plans a chain)")
 
 
 @dataclass(frozen=True)

@@ -45,12 +45,13 @@ import numpy as np
 
 from gcs.config import Config
 from gcs.estimation.ball import BallEstimator
+from gcs.estimation.ball_slots import BallSlots
 from gcs.estimation.markers import MarkerTracker, MarkerTrackerParams
 from gcs.estimation.vehicle import VehicleEstimator
 from gcs.io import frames
 from gcs.io.clock import LoopClock
 from gcs.io.frame_time import FrameClock
-from gcs.io.natnet_client import Datagram, MocapFrame, NatNetClient, PeekedBody
+from gcs.io.natnet_client import Datagram, MocapFrame, NatNetClient, PeekedBody, ball_roles
 from gcs.io.vehicle import VehicleLink
 from gcs.mission.controller import Action, Controller, Mode, TickInput, TickOutput, VehicleEstimate
 from gcs.mission.throw import BallView
@@ -204,6 +205,13 @@ class FlightLoop:
         self.markers = MarkerTracker(marker_params(config), config.vehicle.g_mps2) \
             if self.ball_source == "markers" else None
         """The ball among the frame's unlabeled markers (natnet.ball_source: markers), else None."""
+        self.ball_roles = [r for r, _ in ball_roles(config.natnet.ball_body)]
+        """The rigid-body roles of the balls (natnet.ball_source: rigid_body), slot by slot."""
+        n_slots = config.ball_markers.max_balls if self.markers is not None else len(self.ball_roles)
+        self.balls = [self.ball] + [BallEstimator.from_config(config) for _ in range(n_slots - 1)]
+        """One estimator per ball in flight at once (slot 0 is ``ball``; one slot unless several balls)."""
+        self.ball_slots = BallSlots(n_slots)
+        """Which estimator each of the marker tracker's balls feeds."""
         self.frame_clock = FrameClock()
         """Frame times from the frames' own mid-exposure stamps (gcs.io.frame_time), not their arrival."""
         self._time_note: str | None = None  # the frame-time fallback last said (said once per change)
@@ -278,22 +286,29 @@ class FlightLoop:
             self.stats.ball_markers_dropped += upd.dropped
             for e in upd.events:
                 self.stats.events.append((t, e))
-            if upd.new_ball:
-                self.ball.reset()  # a new ball: its track starts from the tracker's window
-            for ts, p in upd.ball_samples:
-                self._ball_sample(ts, p)
-            if upd.new_ball:
-                self.ball.vouch_flight()  # judged ballistic by the tracker: no second wait for a window
+            slot_of = self.ball_slots.assign([b.track_id for b in upd.balls], [b.track_id for b in upd.balls if b.new])
+            for b in upd.balls:
+                k = slot_of.get(b.track_id)
+                if k is None:
+                    continue
+                est = self.balls[k]
+                if b.new:
+                    est.reset()  # a new ball: its track starts from the tracker's window
+                for ts, p in b.samples:
+                    self._ball_sample(ts, p, est)
+                if b.new:
+                    est.vouch_flight()  # judged ballistic by the tracker: no second wait for a window
             return
-        bb = frame.body("ball")
-        if bb is not None:
-            self._ball_read_t = t
-        if bb is not None and bb.tracking_valid:
-            self._ball_sample(t, frames.arena_point_from_mocap_rows(bb.position_m, self.M_arena_mocap))
+        for role, est in zip(self.ball_roles, self.balls):
+            bb = frame.body(role)
+            if bb is not None:
+                self._ball_read_t = t
+            if bb is not None and bb.tracking_valid:
+                self._ball_sample(t, frames.arena_point_from_mocap_rows(bb.position_m, self.M_arena_mocap), est)
 
-    def _ball_sample(self, t: float, p) -> None:
+    def _ball_sample(self, t: float, p, est: BallEstimator) -> None:
         try:
-            self.ball.update(t, p)
+            est.update(t, p)
         except ValueError:
             self.stats.rejected_ball_samples += 1
 
@@ -353,11 +368,13 @@ class FlightLoop:
                                   np.asarray(s.acceleration), np.asarray(s.R))
         # the ball track expires with the stream (a ball sent untracked must not stay "in flight");
         # what a throw is, and when it ends, is the controller's throw lifecycle
-        self.ball.expire(now_s)
-        ball = BallView(now_s, self.ball.in_flight, self.ball.landed, self.ball.state, self.ball.tracks)
+        views = []
+        for b in self.balls:
+            b.expire(now_s)
+            views.append(BallView(now_s, b.in_flight, b.landed, b.state, b.tracks))
         age = None if self._last_pose_t is None else now_s - self._last_pose_t
         return TickInput(now_s, est, fresh, self.link.vehicle_alive(now_s), bool(link.armed),
-                         bool(link.offboard), ball, age)
+                         bool(link.offboard), views[0], age, tuple(views[1:]))
 
     # ------------------------------------------------------------------ tick
 
@@ -606,7 +623,7 @@ def marker_params(config: Config) -> MarkerTrackerParams:
     return MarkerTrackerParams(noise_std_m=bm.noise_std_m, min_frames=bm.min_frames, min_speed_mps=bm.min_speed_mps,
                                gate_m=bm.gate_m, gate_max_m=max(MarkerTrackerParams.gate_max_m, bm.gate_m),
                                max_fit_frames=max(MarkerTrackerParams.max_fit_frames, bm.min_frames),
-                               ball_expiry_s=bm.ball_expiry_s)
+                               ball_expiry_s=bm.ball_expiry_s, max_balls=bm.max_balls)
 
 
 def _follows(link_alive: bool, armed: bool, offboard: bool) -> bool:

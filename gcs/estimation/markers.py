@@ -39,7 +39,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["MarkerTracker", "MarkerTrackerParams", "TrackerUpdate", "accel_sigma_uniform"]
+__all__ = ["BallTrackUpdate", "MarkerTracker", "MarkerTrackerParams", "TrackerUpdate", "accel_sigma_uniform"]
 
 
 def accel_sigma_uniform(noise_std_m: float, n: int, span_s: float) -> float:
@@ -129,14 +129,22 @@ class MarkerTrackerParams:
     """live candidate tracks at most (work bound); markers beyond start no track"""
     max_abs_position_m: float = 1e4
     """a coordinate beyond this [m] is bad input (dropped)"""
+    max_balls: int = 1
+    """balls kept in flight at once: a further track judged ballistic while fewer are kept becomes a ball of
+    its own (several balls thrown one after the other); at the bound the rule of one ball holds (a ball
+    seen in that frame is kept, one only coasting is superseded)"""
+    duplicate_m: float = 0.3
+    """with several balls: a ballistic track within this [m] of a kept ball's prediction is that ball's
+    double (a ghost riding along), not a ball of its own; it stays a candidate"""
 
     def __post_init__(self) -> None:
         positive = ("backlog_fraction", "gate_m", "gate_max_m", "noise_std_m", "min_span_s", "accel_sigmas", "accel_judge_max_mps2",
                     "residual_max_sigmas", "min_speed_mps", "max_speed_mps", "expiry_s", "young_expiry_s",
-                    "ball_expiry_s", "stop_speed_mps", "max_abs_position_m")
+                    "ball_expiry_s", "stop_speed_mps", "max_abs_position_m", "duplicate_m")
         non_negative = ("gate_speed_mps", "init_speed_max_mps", "gate_accel_mps2", "gate_ballistic_accel_mps2", "accel_tol_mps2",
                         "drag_max_per_m", "drag_prior_per_m", "static_speed_mps")
-        counts = {"min_frames": 4, "max_fit_frames": 4, "end_frames": 1, "max_markers": 1, "max_candidates": 1}
+        counts = {"min_frames": 4, "max_fit_frames": 4, "end_frames": 1, "max_markers": 1, "max_candidates": 1,
+                  "max_balls": 1}
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in counts:
@@ -162,6 +170,16 @@ class MarkerTrackerParams:
 
 
 @dataclass(frozen=True, eq=False)
+class BallTrackUpdate:
+    """One ball's part of a frame: its samples for its own ``BallEstimator`` (as ``TrackerUpdate``'s)."""
+
+    track_id: int
+    samples: tuple[tuple[float, np.ndarray], ...]
+    new: bool
+    """confirmed in this update (a new throw for its estimator)"""
+
+
+@dataclass(frozen=True, eq=False)
 class TrackerUpdate:
     """What one frame did. Positions are (3,) arena frame, z up [m]; times the frame's ``t_s`` [s]."""
 
@@ -178,6 +196,9 @@ class TrackerUpdate:
     """markers dropped as bad input in this update (non-finite, absurd, over max_markers, or the whole frame)"""
     events: tuple[str, ...]
     """what changed, one log line each"""
+    balls: tuple[BallTrackUpdate, ...] = ()
+    """every ball kept after this update, oldest confirmation first, with its samples of this update
+    (one entry, the same as the fields above, while at most one ball is kept)"""
 
 
 class _Track:
@@ -218,11 +239,13 @@ def _inv3(a: list) -> list | None:
 
 
 class MarkerTracker:
-    """Candidate tracks over unlabeled markers; one of them may be judged the ball.
+    """Candidate tracks over unlabeled markers; up to ``max_balls`` of them may be judged balls.
 
-    If a second candidate turns ballistic while there is a ball, the ball is kept
+    If a candidate turns ballistic while ``max_balls`` balls are kept, a ball is kept
     when it was seen in that frame (the other stays a candidate, reported in
-    ``events``); a ball that is only coasting (unseen) is superseded by it.
+    ``events``); a ball that is only coasting (unseen) is superseded by it. Below the
+    bound it is a ball of its own, unless it is within ``duplicate_m`` of a kept ball.
+    Every ball is associated by its own ballistic prediction, never by marker id.
     """
 
     def __init__(self, params: MarkerTrackerParams | None = None, g_mps2: float = 9.81) -> None:
@@ -233,7 +256,7 @@ class MarkerTracker:
         self._tracks: list[_Track] = []
         self._next_id = 1
         self._t_last: float | None = None
-        self._ball: _Track | None = None
+        self._balls: list[_Track] = []   # oldest confirmation first
         self._hist_len = self.params.max_fit_frames
         p = self.params
         # gate = gate0 + gate1 dt + gate2 dt^2 (dt since last seen)
@@ -261,7 +284,12 @@ class MarkerTracker:
 
     @property
     def ball_track_id(self) -> int | None:
-        return self._ball.id if self._ball is not None else None
+        return self._balls[0].id if self._balls else None
+
+    @property
+    def ball_track_ids(self) -> tuple[int, ...]:
+        """The tracker's ids of every ball kept, oldest confirmation first."""
+        return tuple(b.id for b in self._balls)
 
     COUNTERS = ("frames", "markers_seen", "dropped_markers", "bad_frames", "backwards_time_dropped", "ghosts_ignored",
                 "static_rejected", "slow_rejected", "non_ballistic_rejected", "candidates_refused", "confirmations",
@@ -293,12 +321,13 @@ class MarkerTracker:
             self.dropped_markers += n
             why = "non-finite t_s" if not math.isfinite(t) else f"positions of shape {getattr(pos, 'shape', None)}"
             return TrackerUpdate(_EMPTY, self.ball_track_id, False, len(self._tracks), n,
-                                 (f"frame dropped: {why}",))
+                                 (f"frame dropped: {why}",), self._ball_updates({}, set()))
         if self._t_last is not None and t <= self._t_last:
             self.backwards_time_dropped += 1
             self.dropped_markers += len(pos)
             return TrackerUpdate(_EMPTY, self.ball_track_id, False, len(self._tracks), len(pos),
-                                 (f"frame dropped: t_s={t!r} not after the previous frame's {self._t_last!r}",))
+                                 (f"frame dropped: t_s={t!r} not after the previous frame's {self._t_last!r}",),
+                                 self._ball_updates({}, set()))
         self._t_last = t
         self.frames += 1
         dropped = 0
@@ -346,8 +375,7 @@ class MarkerTracker:
             dt = t - st[:, 0]
             pred = st[:, 1:4] + st[:, 4:7] * dt[:, None]
             gate = np.minimum(st[:, 7] + (st[:, 8] + st[:, 9] * dt) * dt, p.gate_max_m)
-            ball = self._ball
-            if ball is not None:   # gravity and the drag prior
+            for ball in self._balls:   # gravity and the drag prior
                 i = tracks.index(ball)
                 vx, vy, vz = ball.state[4:7]
                 kv = p.drag_prior_per_m * math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -411,36 +439,74 @@ class MarkerTracker:
                 tracks.append(tr)
                 self._next_id += 1
 
-        # judge: the ball (every frame it is seen) and the fast candidates
-        ball = self._ball
-        if ball is not None and ball.t == t:
-            self._judge_ball(ball, events)
-            if ball.ball:
-                samples.append((t, np.array(ball.state[1:4])))
+        # judge: the balls (every frame each is seen) and the fast candidates
+        per_ball: dict[int, list[tuple[float, np.ndarray]]] = {}
+        confirmed: set[int] = set()
+        for ball in list(self._balls):
+            if ball.t == t:
+                self._judge_ball(ball, events)
+                if ball.ball:
+                    per_ball[ball.id] = [(t, np.array(ball.state[1:4]))]
         for tr in fast:
             if tr.ball:
                 continue
             win = self._judge_candidate(tr, events)
             if win is None:
                 continue
-            cur = self._ball
-            if cur is not None and cur.t == t:
-                events.append(f"track {tr.id} is ballistic too; ball track {cur.id} kept, {tr.id} stays a candidate")
-                continue
-            if cur is not None:
-                self._end_ball(cur, f"superseded by ballistic track {tr.id} while unseen", events)
+            if len(self._balls) >= p.max_balls:
+                # at the bound: a ball seen in this frame is kept, the oldest coasting one is superseded
+                coasting = [b for b in self._balls if b.t != t]
+                if not coasting:
+                    kept = self._balls[0] if p.max_balls == 1 else None
+                    events.append(f"track {tr.id} is ballistic too; ball track {kept.id} kept, {tr.id} stays a "
+                                  f"candidate" if kept is not None else
+                                  f"track {tr.id} is ballistic too; {p.max_balls} balls kept (max_balls), "
+                                  f"{tr.id} stays a candidate")
+                    continue
+                self._end_ball(coasting[0], f"superseded by ballistic track {tr.id} while unseen", events)
+                per_ball.pop(coasting[0].id, None)
+            elif self._balls:
+                double = self._double_of(tr, t)
+                if double is not None:
+                    if tr.verdict != "double":
+                        tr.verdict = "double"
+                        events.append(f"track {tr.id} is ballistic too, within duplicate_m of ball track "
+                                      f"{double.id}: its double, {tr.id} stays a candidate")
+                    continue
             tr.ball = True
             tr.fails = 0
             tr.state[7:] = self._gate_ball
-            self._ball = tr
+            self._balls.append(tr)
             self.confirmations += 1
             new_ball = True
-            samples = win
+            per_ball[tr.id] = win
+            confirmed.add(tr.id)
             vx, vy, vz = tr.state[4:7]
             events.append(f"ball confirmed: track {tr.id}, {len(win)} samples over "
-                          f"{win[-1][0] - win[0][0]:.3f} s, speed {math.sqrt(vx * vx + vy * vy + vz * vz):.2f} m/s")
-        return TrackerUpdate(tuple(samples), self.ball_track_id, new_ball, len(self._tracks), dropped,
-                             tuple(events))
+                          f"{win[-1][0] - win[0][0]:.3f} s, speed {math.sqrt(vx * vx + vy * vy + vz * vz):.2f} m/s"
+                          + (f" ({len(self._balls)} balls in flight)" if len(self._balls) > 1 else ""))
+        balls = self._ball_updates(per_ball, confirmed)
+        first = balls[0] if balls else None
+        samples = list(first.samples) if first is not None else samples
+        return TrackerUpdate(tuple(samples), self.ball_track_id, first is not None and first.new,
+                             len(self._tracks), dropped, tuple(events), balls)
+
+    def _ball_updates(self, per_ball: dict[int, list], confirmed: set[int]) -> tuple[BallTrackUpdate, ...]:
+        return tuple(BallTrackUpdate(b.id, tuple(per_ball.get(b.id, _EMPTY)), b.id in confirmed)
+                     for b in self._balls)
+
+    def _double_of(self, tr: _Track, t: float) -> _Track | None:
+        """The kept ball whose prediction at ``t`` lies within duplicate_m of track ``tr`` (None: none)."""
+        p = self.params
+        x, y, z = tr.state[1:4]
+        for b in self._balls:
+            bt, bx, by, bz, vx, vy, vz = b.state[:7]
+            dt = t - bt
+            d2 = ((bx + vx * dt - x) ** 2 + (by + vy * dt - y) ** 2
+                  + (bz + vz * dt - 0.5 * self.g_mps2 * dt * dt - z) ** 2)
+            if d2 <= p.duplicate_m ** 2:
+                return b
+        return None
 
     #: velocity smoothing gain of unconfirmed tracks: v += gain (finite difference - v); at 1 mm and 200 Hz
     #: the speed noise is ~0.14 m/s per axis, the lag under acceleration ~1.5 frames
@@ -576,6 +642,6 @@ class MarkerTracker:
         tr.fails = 0
         tr.verdict = "ended ball"
         tr.state[7:] = self._gate_cand
-        self._ball = None
+        self._balls.remove(tr)
         self.balls_ended += 1
         events.append(f"ball track {tr.id} ended: {why}")

@@ -50,6 +50,9 @@ def flight_summary(tally: ThrowTally, loop: FlightLoop, cfg: SitlConfig, mode: s
         detection_loop_tick_cpu_ms=tally.tick_stats("scan_loop_cpu"),
         intercept_loop_tick_ms=tally.tick_stats("intercept_loop"),
         intercept_loop_tick_cpu_ms=tally.tick_stats("intercept_loop_cpu"),
+        **({} if not tally.ticks["chain_choice_controller"].count else
+           dict(chain_choice_tick_ms=tally.tick_stats("chain_choice_controller"),
+                chain_choice_loop_tick_ms=tally.tick_stats("chain_choice_loop"))),
         tick_latency_ms=dict(percentiles(loop.stats.latency_ms), clock=loop.stats.latency_clock or None),
         replan_ms=percentiles(loop.stats.replan_ms),
         hover_rms_m=hover_err.rms,

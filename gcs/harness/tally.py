@@ -73,7 +73,7 @@ class ThrowTally:
         # (lockstep only: wall and thread CPU time)
         self.ticks: dict[str, QuantileSketch] = {k: QuantileSketch() for k in (
             "scan_controller", "scan_loop", "scan_loop_cpu", "intercept_controller", "intercept_loop",
-            "intercept_loop_cpu")}
+            "intercept_loop_cpu", "chain_choice_controller", "chain_choice_loop", "chain_choice_loop_cpu")}
         self.tick_max_ms: dict[str, float] = {}
         self.omega_max = omega_max_radps
         self.rates = dict(intercept_ticks=0, planned_over_ticks=0, flown_over_limit_ticks=0, best_effort_ticks=0,
@@ -107,7 +107,8 @@ class ThrowTally:
                   loop_cpu_ms: float | None = None) -> None:
         self._note_rates(out)
         self._note_sighting(out)
-        kind = "scan" if out.scan_step else ("intercept" if out.mode is Mode.INTERCEPT else None)
+        kind = ("chain_choice" if out.chain_choice else "scan" if out.scan_step
+                else ("intercept" if out.mode is Mode.INTERCEPT else None))
         if kind is None or controller_ms is None:
             return
         for part, x in (("controller", controller_ms), ("loop", loop_ms), ("loop_cpu", loop_cpu_ms)):
@@ -119,12 +120,12 @@ class ThrowTally:
     def _note_sighting(self, out: TickOutput) -> None:
         """The first in-flight snapshot of each throw id (bursts' records are matched by it; forgotten
         once the throw's records are decided)."""
-        th = out.throw
-        if th is None or th.snapshot is None or th.throw_id in self.sightings:
-            return
-        snap = th.snapshot
-        self.sightings[th.throw_id] = TrackSighting(th.throw_id, float(snap.t_s),
-                                                    tuple(float(x) for x in snap.position))
+        for th in out.throws or (out.throw,):   # several balls: every lifecycle's
+            if th is None or th.snapshot is None or th.throw_id in self.sightings:
+                continue
+            snap = th.snapshot
+            self.sightings[th.throw_id] = TrackSighting(th.throw_id, float(snap.t_s),
+                                                        tuple(float(x) for x in snap.position))
 
     def _pull(self) -> None:
         """Read the controller's new records (as soon as a result comes: its log is bounded)."""

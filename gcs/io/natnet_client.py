@@ -186,6 +186,15 @@ def parse_body_selector(selector: str | int) -> str | int:
     return text
 
 
+def ball_roles(ball_body: str) -> list[tuple[str, str]]:
+    """(role, selector) of each ball rigid body in ``natnet.ball_body`` (comma-separated: several balls
+    in flight at once): the first is role "ball", the k-th (k >= 2) "ball<k>"."""
+    names = [x.strip() for x in str(ball_body).split(",")]
+    if any(not x for x in names):
+        raise ValueError(f"natnet.ball_body: expected a name, '#<id>' or a comma-separated list, got {ball_body!r}")
+    return [("ball" if k == 0 else f"ball{k + 1}", x) for k, x in enumerate(names)]
+
+
 def client_config_from(natnet_config: object, **overrides: object) -> NatNetClientConfig:
     """Build the client config from `gcs.config.NatNetConfig`. Its `data_port`
     is the group's port in multicast; in unicast frames arrive on the command
@@ -197,7 +206,8 @@ def client_config_from(natnet_config: object, **overrides: object) -> NatNetClie
     markers = str(getattr(c, "ball_source")) == "markers"
     bodies: dict[str, str | int] = {"vehicle": parse_body_selector(getattr(c, "vehicle_body"))}
     if not markers:
-        bodies["ball"] = parse_body_selector(getattr(c, "ball_body"))
+        for role, selector in ball_roles(getattr(c, "ball_body")):
+            bodies[role] = parse_body_selector(selector)
     kwargs: dict[str, object] = dict(
         server_host=getattr(c, "server_ip"),
         local_host=getattr(c, "local_ip"),

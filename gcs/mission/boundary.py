@@ -17,6 +17,7 @@ import numpy as np
 from gcs.mission.throw import BallView, ThrowStatus
 from gcs.mission.timing import TimingChoice
 from gcs.planning import InterceptionPlan
+from gcs.planning.chain import ChainPlan
 
 if TYPE_CHECKING:
     from gcs.mission.modes import Mode
@@ -57,6 +58,9 @@ class TickInput:
     """Time since the last vehicle pose's frame [s] (None: none yet). ``vehicle_fresh`` is the loop's
     natnet.stale_timeout_s rule; in the air the controller flies on up to natnet.prediction_bridge_s
     of silence on the dead-reckoned state."""
+    other_balls: tuple[BallView, ...] = ()
+    """Several balls in flight at once (ball_markers.max_balls, a list in natnet.ball_body): what each
+    further ball estimator says, slot 1 on (``ball`` is slot 0); each has its own throw lifecycle."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,13 @@ class TickOutput:
     on_arrival: bool = False
     """Set by the loop: the command fields are what it sent when the frame arrived (the previous tick's
     law on this frame's attitude, ``controller.command_first``), not this tick's own command."""
+    throws: tuple[ThrowStatus, ...] = ()
+    """Several balls: the lifecycle of every ball estimator after this tick, in flight or not (``throw``
+    is the one the controller judges or intercepts); () with one ball source."""
+    chain: ChainPlan | None = None
+    """Several balls: the chained plan this tick flew (``plan`` is its first leg), else None."""
+    chain_choice: bool = False
+    """This tick chose a chain (``gcs.mission.chain_choice.choose_chain``) for a ball newly detected."""
 
 
 def with_event(out: TickOutput, event: str, timing: TimingChoice | None = None) -> TickOutput:
@@ -140,3 +151,4 @@ class ThrowRecord:
     decided_s: float | None = None     #: tick of the last judgement [s]
     first_reason: str = ""             #: the first judgement's verdict (a later one may differ)
     mode_at_detection: str = ""        #: the mission mode the throw was first seen in (take-off, hover, recover)
+    dropped: str = ""                  #: several balls: why it was left out of the chain flown (once it was)

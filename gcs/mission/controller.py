@@ -182,7 +182,10 @@ class Controller:
         if self.events:
             out = dataclasses.replace(out, event="; ".join(self.events + ([out.event] if out.event else [])))
         ic = self.interception
-        return dataclasses.replace(out, throw=ic.throw, scan_step=ic.judging.tick_scan_step)
+        if not ic.multi.several:
+            return dataclasses.replace(out, throw=ic.throw, scan_step=ic.judging.tick_scan_step)
+        return dataclasses.replace(out, throw=ic.throw, scan_step=ic.judging.tick_scan_step,
+                                   throws=ic.multi.in_flight(), chain_choice=ic.multi.tick_choice)
 
     # ------------------------------------------------------------------ shared by the parts
 

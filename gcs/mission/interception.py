@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from gcs.mission.boundary import ThrowRecord, TickInput, TickOutput, VehicleEstimate, with_event
+from gcs.mission.chaining import MultiBall
 from gcs.mission.modes import Mode
 from gcs.mission.throw import EndReason, ThrowStatus, ThrowTracker
 from gcs.mission.timing import TimingChoice, TimingScan
@@ -36,6 +37,7 @@ Hold = Callable[[str], TickOutput]
 """A mode's own command for a reason, flown while a throw is judged."""
 
 THROWS_KEPT = 10000  # throw records remembered; bounded for long flights
+RECORDS_SEARCHED = 8  # newest records searched for a throw's own (several balls in the air interleave them)
 CHOICE_MARGIN = 0.85  # fraction of thrust-above-hover and jerk used when choosing t_hat
 BEST_EFFORT_MAX_M = 0.08  # aim shifts up to this are flown at the fixed split (below the hit radius) ...
 BEST_EFFORT_HORIZON_S = 0.25  # ... and any shift this close to impact (re-choosing then is pointless)
@@ -116,12 +118,16 @@ class Interception:
         self.tally = ThrowTally()
         self.judging = JudgingState()
         self.state = InterceptState()
+        self.multi = MultiBall(self)
+        """Several balls in the air: their lifecycles, the focus and the chain (idle with one ball source)."""
 
     # ------------------------------------------------------------------ the throw lifecycle
 
     def begin_tick(self, inp: TickInput) -> None:
-        """The throw lifecycle first; an interception given up early still ends its throw at its time."""
-        self.note_throw(self.tracker.update(inp.ball, inp.t_s))
+        """The throw lifecycle first (every ball's, with several); an interception given up early still
+        ends its throw at its time."""
+        if not self.multi.begin_tick(inp):
+            self.note_throw(self.tracker.update(inp.ball, inp.t_s))
         s = self.state
         ab = s.abandoned
         if ab is not None and (self.throw.throw_id != ab[0] or not self.throw.in_flight):
@@ -135,11 +141,22 @@ class Interception:
 
     def note_throw(self, st: ThrowStatus) -> None:
         self.throw = st
+        self.multi.note_passed(st)
         self.ctl.events.extend(st.events)
         log = self.tally.log
         for tid, reason in st.ended:  # the end reason goes into the record of that throw
-            if log and log[-1].throw_id == tid and not log[-1].ended:
-                log[-1] = dataclasses.replace(log[-1], ended=reason.value)
+            i = self.record_index(tid)
+            if i is not None and not log[i].ended:
+                log[i] = dataclasses.replace(log[i], ended=reason.value)
+
+    def record_index(self, tid: int | None) -> int | None:
+        """Index (negative, from the newest) of the record of throw ``tid`` among the newest few (with
+        several balls in the air their records interleave), None without one."""
+        log = self.tally.log
+        for i in range(-1, -min(len(log), RECORDS_SEARCHED) - 1, -1):
+            if log[i].throw_id == tid:
+                return i
+        return None
 
     def why_ended(self, tid: int | None) -> str:
         st = self.throw
@@ -177,17 +194,18 @@ class Interception:
         if j.scan is None and j.rejudge_reason:
             j.scan = self._new_scan()  # judged again from this tick's estimate
         if (j.scan is None and st.in_flight and j.handled_throw != st.throw_id
-                and (not ctl.throws_wanted or self.tally.detected < ctl.throws_wanted)
+                and (not ctl.throws_wanted or self.tally.detected < ctl.throws_wanted
+                     or st.throw_id in self.multi.counted)
                 and float(st.predict(np.array([t]))[0, 2]) > mc.detect_height_m):
             if not ctl.modes.above_floor(v):
                 if j.passed_by != st.throw_id:
                     j.passed_by = st.throw_id
                     ctl.events.append(f"throw {st.throw_id} seen while the vehicle is below the flight volume's "
                                       f"floor ({mode.value}): judged once it is inside")
-            elif self._estimate_ready(st, t):
+            elif self.estimate_ready(st, t):
                 # detected: the scan starts now and runs over the next ticks while the mode's command flies
                 j.handled_throw = st.throw_id
-                self.tally.detected += 1
+                self.tally.detected += self.multi.count_detection(st.throw_id) if self.multi.several else 1
                 j.judgements = 0
                 j.rejudge_reason = ""
                 j.detect_mode = mode.value
@@ -197,7 +215,7 @@ class Interception:
             return self._scan_tick(inp, hold)
         return hold(idle_reason)
 
-    def _estimate_ready(self, st: ThrowStatus, t: float) -> bool:
+    def estimate_ready(self, st: ThrowStatus, t: float) -> bool:
         """Whether the throw's prediction is good enough to judge it: its position std at the middle
         of the candidate times below mission.judge_position_std_m, or the throw seen for
         mission.judge_wait_max_s already (a throw must not wait past its chance)."""
@@ -302,15 +320,16 @@ class Interception:
         j = self.judging
         log = self.tally.log
         tid = int(tid or 0)
-        prev = log[-1] if log and log[-1].throw_id == tid else None
+        i = self.record_index(tid)
+        prev = log[i] if i is not None else None
         rec = ThrowRecord(
             tid, j.scan_start_s, decision, reason,
             (choice is not None and choice.t_hat_s is not None) or (prev is not None and prev.feasible),
             (choice is not None and choice.reachable_found) or (prev is not None and prev.reachable),
             None if choice is None else choice.t_hat_s, scan.steps, judgements=max(j.judgements, 1), decided_s=t,
             first_reason=prev.first_reason if prev is not None else reason, mode_at_detection=j.detect_mode)
-        if prev is not None:
-            log[-1] = rec
+        if i is not None:
+            log[i] = dataclasses.replace(rec, dropped=log[i].dropped)
         else:
             log.append(rec)
 
@@ -343,10 +362,15 @@ class Interception:
         s.intercept_throw = None
         s.rescan = None
         s.better = None
+        self.multi.chain = None
 
     def intercept(self, inp: TickInput, timing: TimingChoice | None = None) -> TickOutput:
         """INTERCEPT: the plan to the ball at the fixed t_hat (or its finish), best effort, choosing the
-        time again, or abandoning the attempt (see the module docstring)."""
+        time again, or abandoning the attempt (see the module docstring). With several balls in the air,
+        a chain through them where one is chosen (``gcs.mission.chaining``)."""
+        chained = self.multi.intercept(inp)
+        if chained is not None:
+            return chained
         ctl = self.ctl
         law = ctl.hover_law
         s = self.state

@@ -32,6 +32,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -209,6 +210,12 @@ class ThrowTracker:
             raise ValueError("ThrowRules: prediction_worth_s and track_match_m must be > 0")
         self.rules = rules
         self.m = _Memory()
+        self._next_id: Callable[[], int] | None = None  # ids shared with other lifecycles (None: its own count)
+
+    def share_ids(self, next_id: Callable[[], int]) -> None:
+        """Take new throw ids from ``next_id()`` from now on: several lifecycles at once (one per ball
+        estimator) number their throws in one sequence."""
+        self._next_id = next_id
 
     @classmethod
     def from_config(cls, cfg: Config) -> "ThrowTracker":
@@ -249,7 +256,7 @@ class ThrowTracker:
             elif t_s - m.last_flying_s > r.prediction_worth_s:
                 m.awaiting_rest = False
         if m.phase is not ThrowPhase.IN_FLIGHT and not m.awaiting_rest and flying:
-            m.throw_id += 1
+            m.throw_id = self._next_id() if self._next_id is not None else m.throw_id + 1
             m.phase = ThrowPhase.IN_FLIGHT
             m.started_s = t_s
             m.snapshot, m.track = view.state, view.track

@@ -1,0 +1,474 @@
+"""Several balls in the air: one throw lifecycle per ball estimator, and the chained interception.
+
+With one ball source (one estimator) nothing here runs: the controller is the single-ball one, tick
+for tick. With several (``ball_markers.max_balls``, a list in ``natnet.ball_body``) each estimator
+has its own lifecycle (:class:`gcs.mission.throw.ThrowTracker`, throw ids in one sequence), and
+the single-ball code works on one of them at a time, the *focus*: the throw it judges and
+intercepts. The focus moves to another ball in flight once its own throw is neither judged nor
+intercepted (it ended, or was refused for good).
+
+While the focus is intercepted, a ball newly detected in another lifecycle (the single-ball
+detection rule: above ``mission.detect_height_m``, its estimate ready) is judged together with
+it: :func:`gcs.mission.chain_choice.choose_chain` (docs/multi_interception.md), the focus ball at
+its fixed time, the new ball over its candidate times, at the choice's margin limits and, where
+that drops a ball, at the full ones. A chain that keeps the focus ball and catches more is flown:
+every tick :func:`gcs.planning.chain.plan_chain` from the vehicle's state with each interception
+time fixed (from the last tick's frame gains; the full gain search where that fails), its first
+leg flown as the single-ball plan is. When no chain with the fixed times flies, the choice runs
+again with the first interception's time fixed and the later ones free (the single-ball code
+chooses a time again where its fixed one fails): a ball under interception is dropped only when
+no chain with it flies, said in the log and in its throw record (``ThrowRecord.dropped``). When
+the first interception time passes, that throw ends (interception passed) and the chain goes on
+with the next; the last ball is handed to the single-ball code (its time fixed, as if it had chosen
+it), which flies it to the end and recovers. A ball the choice leaves out stays in flight
+unhandled: once the focus is free, the single-ball code judges it like any throw.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from gcs.mission.boundary import ThrowRecord, TickInput, TickOutput
+from gcs.mission.chain_choice import BallWindow, ChainChoice, choose_chain
+from gcs.mission.modes import Mode
+from gcs.mission.throw import EndReason, ThrowStatus, ThrowTracker
+from gcs.mission.timing import candidate_times
+from gcs.planning.chain import ChainPlan, Interception as ChainTarget, plan_chain
+
+if TYPE_CHECKING:
+    from gcs.mission.interception import Interception
+
+__all__ = ["ChainItem", "KNOCKED_RADIUS_M", "KNOCKED_WITHIN_S", "MultiBall", "ThrowIds"]
+
+KNOCKED_RADIUS_M = 1.0
+KNOCKED_WITHIN_S = 1.0
+"""A throw that starts within KNOCKED_RADIUS_M of the vehicle and KNOCKED_WITHIN_S after an interception
+time passed is the ball just hit, knocked away (the single-ball lifecycle waits for it to come to rest;
+with several lifecycles it would open one of its own): not a new throw. A thrown ball is released
+metres away."""
+
+
+class ThrowIds:
+    """One sequence of throw ids for several lifecycles."""
+
+    def __init__(self, last: int) -> None:
+        self.last = last
+
+    def __call__(self) -> int:
+        self.last += 1
+        return self.last
+
+
+@dataclass(frozen=True)
+class ChainItem:
+    """One interception of the chain flown: the lifecycle (slot) and throw, at ``t_s`` [s, absolute]."""
+
+    slot: int
+    throw_id: int
+    t_s: float
+
+    @property
+    def label(self) -> str:
+        return f"throw {self.throw_id}"
+
+
+class MultiBall:
+    """The lifecycles of every ball estimator, the focus, and the chain under way (see the module)."""
+
+    def __init__(self, ic: Interception) -> None:
+        self.ic = ic
+        self.trackers: list[ThrowTracker] = [ic.tracker]
+        """One lifecycle per ball estimator, slot 0 first (slot 0 is the single-ball one)."""
+        self.statuses: list[ThrowStatus] = [ic.throw]
+        """Each lifecycle's status as of this tick (the focus's: ``ic.throw``)."""
+        self.focus = 0
+        self.ids: ThrowIds | None = None
+        self.chain: list[ChainItem] | None = None
+        """The interceptions of the chain flown, in time order (None: no chain)."""
+        self.gains: tuple[float, ...] | None = None
+        """The frame gains of the last chain flown (the next tick's warm start)."""
+        self.judged: set[int] = set()
+        """Throws judged for a chain while another was intercepted (each once)."""
+        self.tick_choice = False
+        """This tick ran a chain choice."""
+        self.counted: set[int] = set()
+        """Throws counted as detected (ThrowTally.detected)."""
+        self.knocked: set[int] = set()
+        """Throws that are a ball just hit, knocked away (never judged)."""
+        self.passed_s = -float("inf")
+        """The last time an interception time passed [s]."""
+        self.choices = 0
+
+    def count_detection(self, tid: int) -> int:
+        """1 the first time throw ``tid`` is detected, else 0 (a ball judged for a chain and left out
+        is detected again by the single-ball code: one throw, counted once)."""
+        if tid in self.counted:
+            return 0
+        self.counted.add(tid)
+        return 1
+
+    @property
+    def several(self) -> bool:
+        return len(self.trackers) > 1
+
+    def status(self, slot: int) -> ThrowStatus:
+        return self.ic.throw if slot == self.focus else self.statuses[slot]
+
+    def in_flight(self) -> tuple[ThrowStatus, ...]:
+        """Every lifecycle's status, slot by slot (for the tick's output)."""
+        return tuple(self.status(k) for k in range(len(self.trackers)))
+
+    # ------------------------------------------------------------------ lifecycles
+
+    def begin_tick(self, inp: TickInput) -> bool:
+        """Every lifecycle updated with its estimator's view and the focus moved where it is free.
+        False (nothing done) with one ball source: the single-ball code updates its own."""
+        self.tick_choice = False
+        if not inp.other_balls and not self.several:
+            return False
+        views = (inp.ball, *inp.other_balls)
+        while len(self.trackers) < len(views):
+            if self.ids is None:
+                self.ids = ThrowIds(max(tr.throw_id for tr in self.trackers))
+                for tr in self.trackers:
+                    tr.share_ids(self.ids)
+            tr = ThrowTracker(self.trackers[0].rules)
+            tr.share_ids(self.ids)
+            self.trackers.append(tr)
+            self.statuses.append(tr.update(None, inp.t_s))
+        for k, tr in enumerate(self.trackers):
+            before = self.status(k).throw_id
+            st = tr.update(views[k] if k < len(views) else None, inp.t_s)
+            self.statuses[k] = st
+            if k == self.focus:
+                self.ic.note_throw(st)
+            else:
+                self._note_other(st)
+            if st.in_flight and st.throw_id != before:
+                self._check_knocked(k, st, inp)
+        self._refocus()
+        return True
+
+    def _check_knocked(self, slot: int, st: ThrowStatus, inp: TickInput) -> None:
+        """A new throw next to the vehicle just after an interception: the ball it hit (see KNOCKED_*)."""
+        v = inp.vehicle
+        if v is None or inp.t_s - self.passed_s > KNOCKED_WITHIN_S or st.snapshot is None:
+            return
+        d = float(np.linalg.norm(np.asarray(st.snapshot.position) - v.position))
+        if d <= KNOCKED_RADIUS_M:
+            self.knocked.add(st.throw_id)
+            if slot == self.focus and self._focus_free():
+                self.ic.judging.handled_throw = st.throw_id  # the single-ball code does not judge it
+            self.ic.ctl.events.append(f"throw {st.throw_id}: {d:.2f} m from the vehicle "
+                                      f"{inp.t_s - self.passed_s:.2f} s after an interception: the ball knocked "
+                                      f"away, not a new throw")
+
+    def note_passed(self, st: ThrowStatus) -> None:
+        """An interception time passed in ``st`` (its ends): the moment a knocked ball may start a throw."""
+        if any(r is EndReason.INTERCEPTION_PASSED for _, r in st.ended):
+            self.passed_s = st.t_s
+
+    def _note_other(self, st: ThrowStatus) -> None:
+        """A lifecycle other than the focus: its events logged, its ends in its throw's record."""
+        self.note_passed(st)
+        ic = self.ic
+        ic.ctl.events.extend(st.events)
+        log = ic.tally.log
+        for tid, reason in st.ended:
+            i = ic.record_index(tid)
+            if i is not None and not log[i].ended:
+                log[i] = dataclasses.replace(log[i], ended=reason.value)
+
+    def _focus_free(self) -> bool:
+        ic = self.ic
+        st, j, s = ic.throw, ic.judging, ic.state
+        return (self.chain is None and j.scan is None and not j.rejudge_reason and s.intercept_throw is None
+                and s.abandoned is None and (not st.in_flight or j.handled_throw == st.throw_id))
+
+    def _refocus(self) -> None:
+        if not self._focus_free():
+            return
+        ic = self.ic
+        waiting = [k for k in range(len(self.trackers)) if k != self.focus and self.statuses[k].in_flight
+                   and self.statuses[k].throw_id != ic.judging.handled_throw
+                   and self.statuses[k].throw_id not in self.knocked]
+        if waiting:
+            self._set_focus(min(waiting, key=lambda k: (self.statuses[k].started_s, k)))
+
+    def _set_focus(self, slot: int) -> None:
+        ic = self.ic
+        if slot == self.focus:
+            return
+        self.statuses[self.focus] = ic.throw
+        self.focus = slot
+        ic.tracker = self.trackers[slot]
+        ic.throw = self.statuses[slot]
+
+    def end_throw(self, slot: int, t_s: float, reason: EndReason, detail: str = "") -> None:
+        """End a lifecycle's throw (the focus's through the single-ball code's own note)."""
+        st = self.trackers[slot].end(t_s, reason, detail)
+        self.statuses[slot] = st
+        if slot == self.focus:
+            self.ic.note_throw(st)
+        else:
+            self._note_other(st)
+
+    # ------------------------------------------------------------------ the chain
+
+    def intercept(self, inp: TickInput) -> TickOutput | None:
+        """INTERCEPT with several balls: the chain under way, or a chain chosen for a ball newly
+        detected; None: the single-ball interception flies (nothing to chain)."""
+        if not self.several:
+            return None
+        if self.chain is not None:
+            return self._fly(inp, "")
+        new = self._detected(inp)
+        if not new:
+            return None
+        return self._choose(inp, new)
+
+    def _detected(self, inp: TickInput) -> list[int]:
+        """Slots whose throw is newly detected while the focus is intercepted (the single-ball rule)."""
+        ic = self.ic
+        s, st = ic.state, ic.throw
+        v = inp.vehicle
+        if v is None or s.t_hat_s is None or not (st.in_flight and st.throw_id == s.intercept_throw):
+            return []
+        mc = ic.ctl.cfg.mission
+        out = []
+        for k in range(len(self.trackers)):
+            o = self.statuses[k]
+            if (k == self.focus or not o.in_flight or o.throw_id in self.judged or o.throw_id in self.knocked
+                    or o.throw_id == ic.judging.handled_throw):
+                continue
+            if float(o.predict(np.array([inp.t_s]))[0, 2]) > mc.detect_height_m and ic.estimate_ready(o, inp.t_s):
+                out.append(k)
+        return out
+
+    def _window(self, slot: int, now_s: float, committed_t_s: float | None = None) -> BallWindow | None:
+        """A ball's candidate times and points (its fixed time alone when ``committed_t_s``)."""
+        st = self.status(slot)
+        label = f"throw {st.throw_id}"
+        if committed_t_s is not None:
+            t = np.array([committed_t_s])
+            return BallWindow(label, t, st.predict(t), committed_t_s=committed_t_s)
+        mc = self.ic.ctl.cfg.mission
+        times, pos = candidate_times(now_s, st.predict, mc.floor_height_m, mc.candidate_step_s, mc.min_lead_time_s)
+        return BallWindow(label, times, pos) if len(times) else None
+
+    def _choice(self, inp: TickInput, windows: Sequence[BallWindow], keep: str) -> ChainChoice:
+        """choose_chain at the margin limits; at the full limits where that leaves out ``keep`` or a ball."""
+        ctl = self.ic.ctl
+        v = inp.vehicle
+        assert v is not None
+        a0 = ctl.hover_law.a0(v)
+        vol = ctl.plan_volume_at(v)
+        self.tick_choice = True
+        self.choices += 1
+        choice = choose_chain(v.t_s, v.position, v.velocity, a0, windows, ctl.choice_limits, vol)
+        if keep not in choice.order or len(choice.order) < len(windows):
+            full = choose_chain(v.t_s, v.position, v.velocity, a0, windows, ctl.limits, vol)
+            if (keep in full.order, len(full.order)) > (keep in choice.order, len(choice.order)):
+                choice = full
+        return choice
+
+    def _choose(self, inp: TickInput, new: list[int]) -> TickOutput | None:
+        """A ball newly detected while the focus is intercepted: the chain choice (see the module)."""
+        ic = self.ic
+        s, st = ic.state, ic.throw
+        v = inp.vehicle
+        assert v is not None and s.t_hat_s is not None
+        t = inp.t_s
+        slot_of = {f"throw {self.status(k).throw_id}": k for k in (self.focus, *new)}
+        windows = [self._window(self.focus, v.t_s, s.t_hat_s)]
+        self.judged.add(st.throw_id)
+        for k in new:
+            self.judged.add(self.status(k).throw_id)
+            ic.tally.detected += self.count_detection(self.status(k).throw_id)
+            w = self._window(k, v.t_s)
+            if w is not None:
+                windows.append(w)
+        keep = f"throw {st.throw_id}"
+        choice = self._choice(inp, [w for w in windows if w is not None], keep)
+        ok = choice.ok and keep in choice.order and len(choice.order) >= 2
+        for k in new:
+            o = self.status(k)
+            label = f"throw {o.throw_id}"
+            why = choice.reason_for(label) if ok else (choice.reason_for(label) or choice.reason)
+            if ok and label in choice.order:
+                self._record(o.throw_id, t, "accepted", f"in a chain with {keep}: {choice.reason}", True,
+                             choice.times_s[choice.order.index(label)])
+                ic.tally.attempted += 1
+                ic.tally.feasible += 1
+            else:
+                text = why if why is not None else "no chain with it keeps the ball being intercepted"
+                self._record(o.throw_id, t, "refused", f"while {keep} is intercepted: {text}", False, None)
+                ic.ctl.events.append(f"throw {o.throw_id} detected while {keep} is intercepted; left out: {text} "
+                                     f"(judged again once {keep} is done)")
+        if not ok:
+            return None
+        self.chain = [ChainItem(slot_of[b], int(b.split()[1]), tt) for b, tt in zip(choice.order, choice.times_s)]
+        self.gains = choice.plan.gains if choice.plan is not None else None
+        text = f"chain chosen: {choice.reason}"
+        return self._fly(inp, text, choice.plan if choice.planned_at_s == v.t_s else None)
+
+    def _fly(self, inp: TickInput, event: str, plan: ChainPlan | None = None) -> TickOutput:
+        """One tick of the chain: throws ended or passed taken out, the chain replanned with its times
+        fixed, its first leg flown; the last ball handed to the single-ball code."""
+        ic = self.ic
+        ctl = ic.ctl
+        v = inp.vehicle
+        assert v is not None and self.chain is not None
+        events = [event] if event else []
+        items = []
+        for it in self.chain:
+            o = self.status(it.slot)
+            if o.in_flight and o.throw_id == it.throw_id:
+                items.append(it)
+            else:
+                why = ic.why_ended(it.throw_id) if it.slot == self.focus else self._why_ended(it.slot, it.throw_id)
+                events.append(f"{it.label} ended ({why}): out of the chain")
+        while items and items[0].t_s - v.t_s <= 0.0:
+            done = items.pop(0)
+            self.end_throw(done.slot, inp.t_s, EndReason.INTERCEPTION_PASSED, "in a chain")
+            events.append(f"{done.label}: interception time passed; the chain goes on")
+            plan = None
+        self.chain = items
+        if len(items) >= 2:
+            if plan is None:
+                plan = self._replan(inp, items)
+            if not plan.ok:
+                plan = self._rechoose(inp, items, plan, events)
+        if self.chain is None or len(self.chain) < 2:
+            return self._hand_over(inp, events)
+        assert plan is not None and plan.ok
+        self.gains = plan.gains
+        leg = plan.legs[0].plan
+        if leg.bounds is not None:
+            ic.state.bounds = leg.bounds
+        ic.state.jerk_hint = None
+        thrust, rates = ctl.hover_law.command_from_plan(leg, v)
+        first = self.chain[0]
+        target = tuple(float(x) for x in plan.interceptions[0].target_m)
+        names = ", ".join(f"{it.label} at {it.t_s:.3f}" for it in self.chain)
+        return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {first.t_s:.3f}: chain of "
+                          f"{len(self.chain)} ({names})", True, thrust, rates, plan=leg, t_hat_s=first.t_s,
+                          target_m=target, event="; ".join(events), finish="pass_through", chain=plan)
+
+    def _targets(self, items: Sequence[ChainItem], now_s: float) -> list[ChainTarget]:
+        out = []
+        for it in items:
+            p = self.status(it.slot).predict(np.array([it.t_s]))[0]
+            out.append(ChainTarget(tuple(float(x) for x in p), it.t_s - now_s, it.label))
+        return out
+
+    def _replan(self, inp: TickInput, items: Sequence[ChainItem]) -> ChainPlan:
+        """The chain with its times fixed: from the last gains, the full gain search where that fails."""
+        ctl = self.ic.ctl
+        v = inp.vehicle
+        assert v is not None
+        a0 = ctl.hover_law.a0(v)
+        vol = ctl.plan_volume_at(v)
+        targets = self._targets(items, v.t_s)
+        warm = self.gains if self.gains is not None and len(self.gains) == len(items) - 1 else None
+        plan = plan_chain(v.position, v.velocity, a0, targets, ctl.limits, vol, warm_gains=warm, check_stop=False)
+        if not plan.ok and warm is not None:
+            plan = plan_chain(v.position, v.velocity, a0, targets, ctl.limits, vol, check_stop=False)
+        return plan
+
+    def _rechoose(self, inp: TickInput, items: list[ChainItem], failed: ChainPlan, events: list[str]) -> ChainPlan:
+        """No chain with the fixed times flies: the first time kept, the later ones chosen again; what the
+        choice leaves out is dropped, said why. Where the first interception itself cannot be flown (no
+        frame velocity helps it: no chain through it flies) its ball goes to the single-ball code (best
+        effort, a new time, or abandoned), the others dropped until it is done. The plan flown (not ok:
+        the chain is given up)."""
+        v = inp.vehicle
+        assert v is not None
+        if failed.failed_leg == 0:
+            for it in items[1:]:
+                text = (f"{it.label} dropped from the chain: its first interception ({items[0].label}) cannot be "
+                        f"flown ({failed.reason}); {items[0].label} flown alone, {it.label} judged again after it")
+                events.append(text)
+                self._mark_dropped(it.throw_id, text)
+            self.chain = [items[0]]
+            return failed
+        windows = [self._window(items[0].slot, v.t_s, items[0].t_s)]
+        windows += [self._window(it.slot, v.t_s) for it in items[1:]]
+        by_label = {it.label: it for it in items}
+        choice = self._choice(inp, [w for w in windows if w is not None], items[0].label)
+        kept = [by_label[b] for b in choice.order] if choice.ok else []
+        kept = [dataclasses.replace(it, t_s=tt) for it, tt in zip(kept, choice.times_s)]
+        for it in items:
+            if any(k.label == it.label for k in kept):
+                continue
+            why = choice.reason_for(it.label) or choice.reason
+            text = f"{it.label} dropped from the chain: the chain with the fixed times fails ({failed.reason}); {why}"
+            events.append(text)
+            self._mark_dropped(it.throw_id, text)
+        if not kept:
+            # nothing flies: the first ball goes to the single-ball code (best effort, or abandoned, said why)
+            self.chain = [items[0]]
+            return failed
+        moved = [k.label for k in kept if k.t_s != by_label[k.label].t_s]
+        if moved:
+            events.append(f"chain times chosen again ({', '.join(moved)}): {choice.reason}")
+        self.chain = kept
+        if len(kept) < 2 or choice.plan is None:
+            return failed
+        self.gains = choice.plan.gains
+        return choice.plan if choice.planned_at_s == v.t_s else self._replan(inp, kept)
+
+    def _hand_over(self, inp: TickInput, events: list[str]) -> TickOutput:
+        """The chain is down to one ball (or none): the single-ball code flies it from here, its time
+        fixed (it becomes the focus); with none left, the vehicle comes to rest."""
+        ic = self.ic
+        items = self.chain or []
+        self.chain = None
+        self.gains = None
+        event = "; ".join(events)
+        if not items:
+            ic.state.intercept_throw = None
+            out = ic.ctl.recovery.stop_intercept(inp, "chain done; coming to rest")
+            return dataclasses.replace(out, event="; ".join(x for x in (event, out.event) if x))
+        last = items[0]
+        self._set_focus(last.slot)
+        s, j = ic.state, ic.judging
+        s.t_hat_s = last.t_s
+        s.intercept_throw = last.throw_id
+        j.handled_throw = last.throw_id
+        j.scan = None
+        j.rejudge_reason = ""
+        s.choice_target = np.asarray(ic.throw.predict(np.array([last.t_s]))[0], dtype=float)
+        s.rescan = None
+        s.better = None
+        s.jerk_hint = None
+        out = ic.intercept(inp)
+        return dataclasses.replace(out, event="; ".join(x for x in (event, f"{last.label}: the last of the chain",
+                                                                    out.event) if x))
+
+    # ------------------------------------------------------------------ records
+
+    def _why_ended(self, slot: int, tid: int) -> str:
+        st = self.status(slot)
+        reason = next((r for i, r in st.ended if i == tid), st.end_reason)
+        return reason.value if reason is not None else "ended earlier"
+
+    def _record(self, tid: int, t: float, decision: str, reason: str, feasible: bool, t_hat: float | None) -> None:
+        ic = self.ic
+        rec = ThrowRecord(tid, t, decision, reason, feasible, feasible, t_hat, 1, decided_s=t, first_reason=reason,
+                          mode_at_detection=Mode.INTERCEPT.value)
+        i = ic.record_index(tid)
+        if i is None:
+            ic.tally.log.append(rec)
+        else:
+            ic.tally.log[i] = rec
+
+    def _mark_dropped(self, tid: int, why: str) -> None:
+        ic = self.ic
+        i = ic.record_index(tid)
+        if i is not None:
+            ic.tally.log[i] = dataclasses.replace(ic.tally.log[i], dropped=why)

@@ -1,0 +1,149 @@
+"""Several balls in flight at once: the marker tracker keeps more than one ball, each ball feeds its own
+estimator (slots), ball rigid bodies as a list, throw ids shared by several lifecycles, and the
+controller flying a chain through a pair thrown 0.8 s apart (lockstep, the bursts profile)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.estimation.ball_slots import BallSlots
+from gcs.estimation.markers import MarkerTracker, MarkerTrackerParams
+from gcs.io.natnet_client import ball_roles, client_config_from
+from gcs.config import default_config
+from gcs.mission.throw import BallView, ThrowRules, ThrowTracker
+from gcs.estimation.ball import BallEstimator
+
+G = 9.81
+
+
+def _path(p0, v0, t):
+    """Drag-free ballistic positions (N, 3) at times t [s] after release."""
+    t = np.asarray(t, dtype=float)[:, None]
+    return np.asarray(p0) + np.asarray(v0) * t + 0.5 * np.array([0.0, 0.0, -G]) * t * t
+
+
+def _two_balls(seed=1, gap_s=0.4, rate_hz=200.0, ghost_off_m=None):
+    """Frames (t, (N, 3)) of two balls released gap_s apart from opposite sides, 1 mm noise, a static stray,
+    markers shuffled; ``ghost_off_m``: a marker riding that far beside the first ball."""
+    rng = np.random.default_rng(seed)
+    b1 = (np.array([4.0, 0.3, 1.6]), np.array([-4.0, -0.3, 3.5]))
+    b2 = (np.array([-3.8, 2.0, 1.8]), np.array([3.6, -1.8, 3.2]))
+    frames = []
+    for t in np.arange(0.0, 1.2, 1.0 / rate_hz):
+        pts = [np.array([0.5, -1.0, 0.02])]
+        for (p0, v0), t0 in ((b1, 0.0), (b2, gap_s)):
+            if t >= t0:
+                p = _path(p0, v0, [t - t0])[0]
+                if p[2] > 0.05:
+                    pts.append(p)
+                    if ghost_off_m is not None and t0 == 0.0:
+                        pts.append(p + np.array([0.0, ghost_off_m, 0.0]))
+        pts = np.array(pts) + rng.normal(0.0, 0.001, (len(pts), 3))
+        frames.append((float(t), pts[rng.permutation(len(pts))]))
+    return frames, b1, b2
+
+
+def test_two_balls_in_flight_are_both_kept_each_with_its_own_samples():
+    frames, b1, b2 = _two_balls()
+    tr = MarkerTracker(MarkerTrackerParams(max_balls=2))
+    confirmed, samples = [], {}
+    for t, pts in frames:
+        u = tr.update(t, pts)
+        for b in u.balls:
+            if b.new:
+                confirmed.append((t, b.track_id))
+            samples.setdefault(b.track_id, []).extend(b.samples)
+        assert len(u.balls) <= 2
+    assert len(confirmed) == 2 and confirmed[0][1] != confirmed[1][1]
+    assert 0.0 < confirmed[0][0] < 0.2 and 0.4 < confirmed[1][0] < 0.6
+    for (_, tid), ((p0, v0), t0) in zip(confirmed, ((b1, 0.0), (b2, 0.4))):
+        ts = np.array([s[0] for s in samples[tid]])
+        ps = np.array([s[1] for s in samples[tid]])
+        err = np.linalg.norm(ps - _path(p0, v0, ts - t0), axis=1)
+        assert len(ts) > 60 and err.max() < 0.01, "each ball's samples are its own"
+
+
+def test_with_one_ball_kept_the_second_stays_a_candidate_as_before():
+    frames, _, _ = _two_balls()
+    tr = MarkerTracker(MarkerTrackerParams())  # max_balls 1: the tracker of one ball
+    ups = [tr.update(t, pts) for t, pts in frames]
+    news = [u for u in ups if u.new_ball]
+    assert len(news) >= 1 and all(len(u.balls) <= 1 for u in ups)
+    assert any("is ballistic too; ball track" in e for u in ups for e in u.events)
+    for u in ups:  # the old fields are the one ball's
+        assert u.ball_track_id == (u.balls[0].track_id if u.balls else None)
+        assert list(u.ball_samples) == (list(u.balls[0].samples) if u.balls else [])
+
+
+def test_a_ghost_riding_along_the_ball_is_its_double_not_a_second_ball():
+    frames, _, _ = _two_balls(gap_s=5.0, ghost_off_m=0.05)
+    tr = MarkerTracker(MarkerTrackerParams(max_balls=2))
+    ups = [tr.update(t, pts) for t, pts in frames]
+    assert sum(b.new for u in ups for b in u.balls) == 1
+    assert max(len(u.balls) for u in ups) == 1
+
+
+def test_ball_slots_keep_a_ball_in_its_slot_and_give_a_new_one_the_lowest_free():
+    s = BallSlots(3)
+    assert s.assign([5], [5]) == {5: 0}
+    assert s.assign([5, 7], [7]) == {5: 0, 7: 1}
+    assert s.assign([7], []) == {7: 1}           # 5 ended: slot 0 is free again
+    assert s.assign([7, 9], [9]) == {7: 1, 9: 0}
+    assert s.assign([7, 9, 11, 12], [11, 12]) == {7: 1, 9: 0, 11: 2} and s.refused == 1
+
+
+def test_ball_bodies_as_a_list_are_roles_ball_ball2():
+    assert ball_roles("ball") == [("ball", "ball")]
+    assert ball_roles("ball, ball2,#9") == [("ball", "ball"), ("ball2", "ball2"), ("ball3", "#9")]
+    cfg = default_config()
+    nat = cfg.natnet.__class__(**{**cfg.natnet.__dict__, "ball_source": "rigid_body", "ball_body": "ball,#9"})
+    bodies = client_config_from(nat).bodies
+    assert bodies["ball"] == "ball" and bodies["ball2"] == 9
+
+
+def test_lifecycles_share_one_sequence_of_throw_ids():
+    rules = ThrowRules(0.5, 0.3, 0.1, (-10.0, -10.0), (10.0, 10.0))
+    n = [0]
+
+    def next_id():
+        n[0] += 1
+        return n[0]
+
+    a, b = ThrowTracker(rules), ThrowTracker(rules)
+    a.share_ids(next_id)
+    b.share_ids(next_id)
+    est = BallEstimator.from_config(default_config())
+    p0, v0 = np.array([3.0, 0.0, 1.5]), np.array([-3.0, 0.0, 3.0])
+    for t in np.arange(0.0, 0.2, 0.01):
+        est.update(float(t), _path(p0, v0, [t])[0])
+    view = BallView(0.2, True, False, est.state, est.tracks)
+    assert est.in_flight
+    assert a.update(view, 0.2).throw_id == 1 and b.update(view, 0.2).throw_id == 2
+
+
+def test_a_pair_thrown_0_8_s_apart_is_flown_as_a_chain(tmp_path, monkeypatch):
+    """Lockstep, the bursts profile, two pairs: a chain is chosen while the first ball is intercepted,
+    every throw id is named in the ticks' output, and each ball has a record of its own."""
+    from gcs.cli.sitl import profile_path
+    from gcs.harness.lockstep import run_lockstep
+    from sim_bridge.config import load_sitl_config
+
+    monkeypatch.chdir(tmp_path)
+    cfg = load_sitl_config(profile_path("bursts"))
+    seen: set[int] = set()
+    chains: list = []
+
+    def on_tick(t, w, c, loop, world):
+        out = loop.last_output
+        seen.update(th.throw_id for th in out.throws if th.in_flight)
+        if out.chain is not None:
+            chains.append(out.chain)
+
+    s = run_lockstep(cfg, 4, 1, 120.0, None, True, on_tick=on_tick)
+    assert chains and all(len(c.legs) >= 2 and c.ok for c in chains)
+    assert any("chain chosen" in e for _, e in s.get("events", [])) or chains
+    recs = s["throw_records"]
+    assert len({r["throw_id"] for r in recs}) == len(recs) and len(recs) >= 4
+    assert {r["throw_id"] for r in recs} <= seen
+    both = [r for r in s["results"] if r["ball_in_burst"] == 2 and r["records"]]
+    assert both, "no second ball with a record of its own"
