@@ -54,7 +54,7 @@ natnet:
   data_port: 1511  # multicast data port when the server does not announce one (unicast data arrives on the command socket); range [1, 65535]
   vehicle_body: vehicle  # rigid-body name, or '#<id>' to select by id
   ball_source: markers  # where the ball comes from: markers = the frame's unlabeled markers (a taped ball is one marker, and Motive needs three for a rigid body), found among strays, the hand and ghosts by the marker tracker (ball_markers); rigid_body = the rigid body ball_body; one of markers, rigid_body
-  ball_body: ball  # ball_source rigid_body: rigid-body name, or '#<id>' to select by id
+  ball_body: ball  # ball_source rigid_body: rigid-body name, or '#<id>' to select by id; several balls in flight at once: a comma-separated list (ball,ball2)
   arena_from_mocap: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # 3x3 rotation: arena vector = M @ mocap vector (default: Motive Y-up); range [-1.0, 1.0]
   latency_s: 0.005  # known mocap latency, compensated by prediction; s; range [0.0, 0.2]
   stale_timeout_s: 0.1  # vehicle track older than this = mocap lost; s; range [0.005, 5.0]
@@ -102,6 +102,7 @@ ball_markers:
   min_speed_mps: 2.5  # a thrown ball is faster than this (rejects static strays and a slow hand; 1.5 let hand waves of 1.6 m/s through in the tracker's no-throw scenes); m/s; range (0.0, 100.0]
   gate_m: 0.03  # association gate around a track's predicted position (it grows with the time the track was unseen); m; range [0.001, 1.0]
   ball_expiry_s: 0.5  # the ball unseen this long is lost; until then its ballistic prediction takes it back when it reappears (as long as ball.prediction_worth_s: an occlusion of 0.38 s was lost, and its throw with it, at 0.25 s); s; range [0.01, 5.0]
+  max_balls: 1  # balls tracked in flight at once, each with its own estimate and throw (several thrown one after the other: the controller plans a chain); range [1, 8]
 
 # Vehicle velocity/acceleration estimator (filterpy KF, thrust/attitude input, latency compensation).
 vehicle_estimator:
