@@ -147,3 +147,31 @@ def test_a_pair_thrown_0_8_s_apart_is_flown_as_a_chain(tmp_path, monkeypatch):
     assert {r["throw_id"] for r in recs} <= seen
     both = [r for r in s["results"] if r["ball_in_burst"] == 2 and r["records"]]
     assert both, "no second ball with a record of its own"
+
+
+def test_a_choice_made_step_by_step_is_the_choice_made_at_once():
+    from gcs.mission.chain_choice import BallWindow, choose_chain, choose_chain_steps
+    from gcs.planning import VehicleLimits, Volume
+
+    cfg = default_config()
+    limits, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
+    hover = np.array(cfg.arena.hover_point_m, dtype=float)
+    balls = []
+    for name, (p0, v0), t0 in (("a", (np.array([4.0, 0.3, 1.6]), np.array([-4.0, -0.3, 3.5])), 0.0),
+                               ("b", (np.array([-3.8, 2.0, 1.8]), np.array([3.6, -1.8, 3.2])), 0.8)):
+        t = np.arange(1.0, 2.2, 0.01)
+        p = _path(p0, v0, t - t0)
+        keep = p[:, 2] > 0.5
+        balls.append(BallWindow(name, t[keep], p[keep]))
+    at_once = choose_chain(0.9, hover, np.zeros(3), np.zeros(3), balls, limits, vol)
+    steps = choose_chain_steps(0.9, hover, np.zeros(3), np.zeros(3), balls, limits, vol)
+    kinds = []
+    while True:
+        try:
+            kinds.append(next(steps))
+        except StopIteration as done:
+            spread = done.value
+            break
+    assert len(kinds) == spread.chains_planned > 1 and any(kinds) and not all(kinds)
+    assert (spread.order, spread.times_s, spread.reason, spread.dropped) == (
+        at_once.order, at_once.times_s, at_once.reason, at_once.dropped)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Generator, Sequence
 
 import numpy as np
 
@@ -33,7 +33,8 @@ from gcs.planning import VehicleLimits, Volume, reach_screen
 from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, plan_chain,
                                 plan_chain_with_frames)
 
-__all__ = ["BallWindow", "ChainChoice", "choose_chain", "MAX_TIMES", "MIN_GAP_S", "SWEEPS", "FINALISTS"]
+__all__ = ["BallWindow", "ChainChoice", "choose_chain", "choose_chain_steps", "ChoiceSteps", "MAX_TIMES", "MIN_GAP_S",
+           "SWEEPS", "FINALISTS"]
 
 MAX_TIMES = 5
 """Candidate times per ball the time search looks at (spread over its reachable candidates)."""
@@ -164,20 +165,25 @@ def _ordered(picks: Sequence[tuple[BallWindow, int]]) -> list[tuple[BallWindow, 
 _NONE = ChainScore(-1, -math.inf, -math.inf)
 
 
-def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str, list[int]]
-                ) -> list[tuple[ChainScore, list[tuple[BallWindow, int]]]]:
+ChoiceSteps = Generator[bool, None, Any]
+"""A choice made step by step: it yields after every chain it plans (True: planned in full, False:
+cheap) and returns its result; :func:`choose_chain_steps` spreads a choice over ticks this way."""
+
+
+def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str, list[int]]) -> ChoiceSteps:
     """Coordinate sweeps over the balls' candidate times (cheap chains); every ordered pick planned,
-    best first."""
+    best first (the generator's return value)."""
     current = {b.ball_id: options[b.ball_id][0] for b in subset}
     seen: dict[tuple, tuple[ChainScore, list[tuple[BallWindow, int]]]] = {}
 
-    def score(choice: dict[str, int]) -> ChainScore:
+    def score(choice: dict[str, int]) -> ChoiceSteps:
         picks = _ordered([(b, choice[b.ball_id]) for b in subset])
         if picks is None:
             return _NONE
         key = tuple((b.ball_id, i) for b, i in picks)
         if key not in seen:
             seen[key] = (search.chain(picks, full=False).score, picks)
+            yield False
         return seen[key][0]
 
     # a start in time order: each ball's middle candidate may not be; take, ball by ball in the order
@@ -189,14 +195,14 @@ def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str
         if after:
             current[b.ball_id] = after[0] if b.committed else min(after, key=lambda i: abs(i - options[b.ball_id][0]))
             t_prev = b.times_s[current[b.ball_id]]
-    score(current)
+    yield from score(current)
     for _ in range(SWEEPS if len(subset) > 1 else 1):
         for b in subset:
             if b.committed or len(options[b.ball_id]) < 2:
                 continue
-            best_i, best_s = current[b.ball_id], score(current)
+            best_i, best_s = current[b.ball_id], (yield from score(current))
             for i in options[b.ball_id]:
-                s = score({**current, b.ball_id: i})
+                s = yield from score({**current, b.ball_id: i})
                 if s > best_s:
                     best_i, best_s = i, s
             current[b.ball_id] = best_i
@@ -210,6 +216,19 @@ def choose_chain(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWi
     ``now_s``: the planning instant [s, absolute, the clock of the balls' times]; p0, v0, a0 the
     vehicle's state then [m, m/s, m/s^2]. Balls with duplicate ids are a ValueError.
     """
+    steps = choose_chain_steps(now_s, p0, v0, a0, balls, limits, volume, criterion)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def choose_chain_steps(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWindow],
+                       limits: VehicleLimits, volume: Volume | None = None, criterion: str = "middle") -> ChoiceSteps:
+    """:func:`choose_chain` one chain at a time: a generator that yields after every chain it plans
+    (True: in full, False: cheap) and returns the :class:`ChainChoice`, the same as choose_chain's;
+    the controller spreads a choice over ticks with it."""
     ids = [b.ball_id for b in balls]
     if len(set(ids)) != len(ids):
         raise ValueError(f"ball ids must be unique, got {ids}")
@@ -230,7 +249,7 @@ def choose_chain(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWi
         found = None
         for subset in group:
             names = tuple(b.ball_id for b in subset)
-            plan, picks = _plan_subset(search, subset, options, failure_of)
+            plan, picks = yield from _plan_subset(search, subset, options, failure_of)
             why = plan.reason if plan is not None else f"no chain flies: {failure_of[frozenset(names)]}"
             tried.append((names, why))
             if plan is not None and (found is None or plan.score > found[0].score):
@@ -243,14 +262,17 @@ def choose_chain(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWi
 
 
 def _plan_subset(search: _Search, subset: Sequence[BallWindow], options: dict[str, list[int]],
-                 failure_of: dict[frozenset, str]) -> tuple[ChainPlan | None, list[tuple[BallWindow, int]] | None]:
+                 failure_of: dict[frozenset, str]) -> ChoiceSteps:
     """The best flyable chain through ``subset`` (times searched cheaply, then up to FINALISTS planned in
-    full, best first), or (None, None) with the reason kept in ``failure_of``."""
+    full, best first), or (None, None) with the reason kept in ``failure_of`` (the generator's return value)."""
     names = frozenset(b.ball_id for b in subset)
-    ranked = _best_times(search, subset, options)
+    ranked = yield from _best_times(search, subset, options)
     first_reason = None
     for _, cand in ranked[:FINALISTS]:
+        cached = (tuple((b.ball_id, i) for b, i in cand), True) in search.cache
         full = search.chain(cand, full=True)
+        if not cached:
+            yield True
         if full.ok:
             return full, cand
         first_reason = first_reason or full.reason

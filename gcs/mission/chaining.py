@@ -11,7 +11,10 @@ While the focus is intercepted, a ball newly detected in another lifecycle (the 
 detection rule: above ``mission.detect_height_m``, its estimate ready) is judged together with
 it: :func:`gcs.mission.chain_choice.choose_chain` (docs/multi_interception.md), the focus ball at
 its fixed time, the new ball over its candidate times, at the choice's margin limits and, where
-that drops a ball, at the full ones. A chain that keeps the focus ball and catches more is flown:
+that drops a ball, at the full ones. The choice is spread over ticks (``choose_chain_steps``, a
+budget of chains per tick, CHOICE_BUDGET_PER_TICK) from the state of its first tick, while the
+focus ball is flown alone; a choice that took more than one tick is replanned from the state now
+before it is flown. A chain that keeps the focus ball and catches more is flown:
 every tick :func:`gcs.planning.chain.plan_chain` from the vehicle's state with each interception
 time fixed (from the last tick's frame gains; the full gain search where that fails), its first
 leg flown as the single-ball plan is. When no chain with the fixed times flies, the choice runs
@@ -33,7 +36,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from gcs.mission.boundary import ThrowRecord, TickInput, TickOutput
-from gcs.mission.chain_choice import BallWindow, ChainChoice, choose_chain
+from gcs.mission.chain_choice import BallWindow, ChainChoice, ChoiceSteps, choose_chain_steps
 from gcs.mission.modes import Mode
 from gcs.mission.throw import EndReason, ThrowStatus, ThrowTracker
 from gcs.mission.timing import candidate_times
@@ -50,6 +53,37 @@ KNOCKED_WITHIN_S = 1.0
 time passed is the ball just hit, knocked away (the single-ball lifecycle waits for it to come to rest;
 with several lifecycles it would open one of its own): not a new throw. A thrown ball is released
 metres away."""
+
+
+ALONE_HORIZON_S = 0.25
+"""A chain that stopped flying this close [s] to its first interception is not tried again before it
+(the single-ball code's best-effort horizon, ``interception.BEST_EFFORT_HORIZON_S``)."""
+
+CHOICE_BUDGET_PER_TICK = 6
+FULL_CHAIN_COST = 6
+"""A chain choice is spread over ticks: each tick spends up to CHOICE_BUDGET_PER_TICK on it, a cheap
+chain counting 1 and a chain planned in full (its gain search: about six chains, and the stop)
+FULL_CHAIN_COST. Counted, not timed, so that a lockstep flight is the same on any machine."""
+
+
+@dataclass
+class PendingChoice:
+    """A chain choice under way (mutable, inside the controller only)."""
+
+    windows: tuple[BallWindow, ...]
+    keep: str
+    """The ball under way (its label)."""
+    new: tuple[int, ...]
+    """Slots of the balls newly detected."""
+    committed_t_s: float | None
+    focus_throw: int
+    started_s: float
+    state: tuple
+    """(t [s], p, v, a, volume) the choice plans from: the vehicle at its first tick."""
+    steps: ChoiceSteps
+    margin: ChainChoice | None = None
+    """The choice at the margin limits, once made, while the full limits are tried."""
+    ticks: int = 0
 
 
 class ThrowIds:
@@ -87,6 +121,12 @@ class MultiBall:
         """Each lifecycle's status as of this tick (the focus's: ``ic.throw``)."""
         self.focus = 0
         self.ids: ThrowIds | None = None
+        self.alone = False
+        """This tick the single-ball code flies the chain's first ball (the chain does not fly now)."""
+        self.failing: str = ""
+        """Why the chain under way does not fly (since the tick it stopped), "" while it flies."""
+        self.pending: PendingChoice | None = None
+        """A chain choice under way (spread over ticks)."""
         self.chain: list[ChainItem] | None = None
         """The interceptions of the chain flown, in time order (None: no chain)."""
         self.gains: tuple[float, ...] | None = None
@@ -114,6 +154,11 @@ class MultiBall:
     @property
     def several(self) -> bool:
         return len(self.trackers) > 1
+
+    def others_in_flight(self) -> bool:
+        """A throw other than the focus's is in flight (and is not a ball knocked away)."""
+        return any(st.in_flight and st.throw_id not in self.knocked
+                   for k, st in enumerate(self.statuses) if k != self.focus)
 
     def status(self, slot: int) -> ThrowStatus:
         return self.ic.throw if slot == self.focus else self.statuses[slot]
@@ -186,8 +231,10 @@ class MultiBall:
     def _focus_free(self) -> bool:
         ic = self.ic
         st, j, s = ic.throw, ic.judging, ic.state
-        return (self.chain is None and j.scan is None and not j.rejudge_reason and s.intercept_throw is None
-                and s.abandoned is None and (not st.in_flight or j.handled_throw == st.throw_id))
+        given_up = s.abandoned is not None and st.in_flight and s.abandoned[0] == st.throw_id
+        return (self.chain is None and self.pending is None and j.scan is None and not j.rejudge_reason
+                and s.intercept_throw is None and not given_up
+                and (not st.in_flight or j.handled_throw == st.throw_id))
 
     def _refocus(self) -> None:
         if not self._focus_free():
@@ -224,12 +271,16 @@ class MultiBall:
         detected; None: the single-ball interception flies (nothing to chain)."""
         if not self.several:
             return None
+        if self.alone:
+            return None  # the chain's first ball flown by the single-ball code this tick
         if self.chain is not None:
             return self._fly(inp, "")
+        if self.pending is not None:
+            return self._continue(inp)
         new = self._detected(inp)
         if not new:
             return None
-        return self._choose(inp, new)
+        return self._begin(inp, new)
 
     def _detected(self, inp: TickInput) -> list[int]:
         """Slots whose throw is newly detected while the focus is intercepted (the single-ball rule)."""
@@ -261,60 +312,134 @@ class MultiBall:
         return BallWindow(label, times, pos) if len(times) else None
 
     def _choice(self, inp: TickInput, windows: Sequence[BallWindow], keep: str) -> ChainChoice:
-        """choose_chain at the margin limits; at the full limits where that leaves out ``keep`` or a ball."""
+        """choose_chain at the margin limits, and at the full ones where that leaves out ``keep`` or a
+        ball, all in this tick (a re-choice of a chain that stopped flying)."""
+        pending = self._start_choice(inp, windows, keep, (), None)
+        while True:
+            done = self._advance(pending, budget=None)
+            if done is not None:
+                return done
+
+    def _start_choice(self, inp: TickInput, windows: Sequence[BallWindow], keep: str, new: Sequence[int],
+                      committed_t_s: float | None) -> PendingChoice:
         ctl = self.ic.ctl
         v = inp.vehicle
         assert v is not None
-        a0 = ctl.hover_law.a0(v)
-        vol = ctl.plan_volume_at(v)
-        self.tick_choice = True
+        state = (v.t_s, v.position, v.velocity, ctl.hover_law.a0(v), ctl.plan_volume_at(v))
         self.choices += 1
-        choice = choose_chain(v.t_s, v.position, v.velocity, a0, windows, ctl.choice_limits, vol)
-        if keep not in choice.order or len(choice.order) < len(windows):
-            full = choose_chain(v.t_s, v.position, v.velocity, a0, windows, ctl.limits, vol)
-            if (keep in full.order, len(full.order)) > (keep in choice.order, len(choice.order)):
-                choice = full
-        return choice
+        steps = choose_chain_steps(state[0], *state[1:4], windows, ctl.choice_limits, state[4])
+        return PendingChoice(tuple(windows), keep, tuple(new), committed_t_s, self.status(self.focus).throw_id,
+                             inp.t_s, state, steps)
 
-    def _choose(self, inp: TickInput, new: list[int]) -> TickOutput | None:
-        """A ball newly detected while the focus is intercepted: the chain choice (see the module)."""
+    def _advance(self, pending: PendingChoice, budget: int | None = CHOICE_BUDGET_PER_TICK) -> ChainChoice | None:
+        """Spend up to ``budget`` (None: no limit) of this tick on the choice: cheap chains count 1, chains
+        planned in full FULL_CHAIN_COST. The choice when it is done, else None."""
+        self.tick_choice = True
+        ctl = self.ic.ctl
+        spent = 0
+        while budget is None or spent < budget:
+            try:
+                spent += FULL_CHAIN_COST if next(pending.steps) else 1
+                continue
+            except StopIteration as done:
+                result: ChainChoice = done.value
+            keep, n = pending.keep, len(pending.windows)
+            if pending.margin is None and (keep not in result.order or len(result.order) < n):
+                pending.margin = result  # the full limits may keep the ball under way, or catch more
+                t, p, vv, a, vol = pending.state
+                pending.steps = choose_chain_steps(t, p, vv, a, pending.windows, ctl.limits, vol)
+                continue
+            best = result
+            if pending.margin is not None:
+                m = pending.margin
+                best = result if (keep in result.order, len(result.order)) > (keep in m.order, len(m.order)) else m
+            return best
+        pending.ticks += 1
+        return None
+
+    def _begin(self, inp: TickInput, new: list[int]) -> TickOutput | None:
+        """Balls newly detected while the focus is intercepted: the chain choice starts, spread over ticks
+        (the focus flown alone meanwhile); its first part in this tick."""
         ic = self.ic
-        s, st = ic.state, ic.throw
+        s = ic.state
         v = inp.vehicle
         assert v is not None and s.t_hat_s is not None
-        t = inp.t_s
-        slot_of = {f"throw {self.status(k).throw_id}": k for k in (self.focus, *new)}
         windows = [self._window(self.focus, v.t_s, s.t_hat_s)]
-        self.judged.add(st.throw_id)
         for k in new:
+            windows.append(self._window(k, v.t_s))
+        self.pending = self._start_choice(inp, [w for w in windows if w is not None],
+                                          f"throw {ic.throw.throw_id}", new, s.t_hat_s)
+        return self._continue(inp)
+
+    def _continue(self, inp: TickInput) -> TickOutput | None:
+        """The choice under way: on, or given up where what it was asked changed (the ball under way, its
+        time); once done, concluded (see :meth:`_conclude`)."""
+        pending = self.pending
+        assert pending is not None
+        ic = self.ic
+        st, s = ic.throw, ic.state
+        if not (st.in_flight and st.throw_id == pending.focus_throw and s.intercept_throw == st.throw_id
+                and s.t_hat_s == pending.committed_t_s):
+            self.pending = None
+            ic.ctl.events.append(f"chain choice given up: {pending.keep}'s interception changed while it ran "
+                                 f"({pending.ticks} ticks); judged again")
+            return None
+        choice = self._advance(pending)
+        if choice is None:
+            return None
+        self.pending = None
+        return self._conclude(inp, pending, choice)
+
+    def _conclude(self, inp: TickInput, pending: PendingChoice, choice: ChainChoice) -> TickOutput | None:
+        """The choice made: the new balls' records (in the chain, or left out and why); a chain that
+        keeps the ball under way and catches more is flown from this tick, replanned from the state now
+        where the choice took more than this tick."""
+        ic = self.ic
+        v = inp.vehicle
+        assert v is not None
+        t = inp.t_s
+        keep = pending.keep
+        self.judged.add(pending.focus_throw)
+        for k in pending.new:
             self.judged.add(self.status(k).throw_id)
             ic.tally.detected += self.count_detection(self.status(k).throw_id)
-            w = self._window(k, v.t_s)
-            if w is not None:
-                windows.append(w)
-        keep = f"throw {st.throw_id}"
-        choice = self._choice(inp, [w for w in windows if w is not None], keep)
         ok = choice.ok and keep in choice.order and len(choice.order) >= 2
-        for k in new:
+        plan = None
+        slot_of = {f"throw {self.status(k).throw_id}": k for k in (self.focus, *pending.new)}
+        items = [ChainItem(slot_of[b], int(b.split()[1]), tt) for b, tt in zip(choice.order, choice.times_s)
+                 if b in slot_of] if ok else []
+        when = "" if pending.started_s == t else f" (chosen over {pending.ticks + 1} ticks)"
+        if ok and len(items) == len(choice.order):
+            if choice.planned_at_s == v.t_s:
+                plan = choice.plan
+            else:
+                self.gains = choice.plan.gains if choice.plan is not None else None
+                plan = self._replan(inp, items)
+                if not plan.ok:
+                    ok = False
+                    choice = dataclasses.replace(choice, reason=f"the chain chosen{when} no longer flies from the "
+                                                                f"state now: {plan.reason}")
+        for k in pending.new:
             o = self.status(k)
             label = f"throw {o.throw_id}"
-            why = choice.reason_for(label) if ok else (choice.reason_for(label) or choice.reason)
             if ok and label in choice.order:
-                self._record(o.throw_id, t, "accepted", f"in a chain with {keep}: {choice.reason}", True,
+                self._record(o.throw_id, t, "accepted", f"in a chain with {keep}{when}: {choice.reason}", True,
                              choice.times_s[choice.order.index(label)])
                 ic.tally.attempted += 1
                 ic.tally.feasible += 1
             else:
-                text = why if why is not None else "no chain with it keeps the ball being intercepted"
+                why = (choice.reason_for(label) if ok else None) or choice.reason_for(label) or choice.reason
+                text = why if why else "no chain with it keeps the ball being intercepted"
                 self._record(o.throw_id, t, "refused", f"while {keep} is intercepted: {text}", False, None)
-                ic.ctl.events.append(f"throw {o.throw_id} detected while {keep} is intercepted; left out: {text} "
-                                     f"(judged again once {keep} is done)")
-        if not ok:
+                ic.ctl.events.append(f"throw {o.throw_id} detected while {keep} is intercepted; left out{when}: "
+                                     f"{text} (judged again once {keep} is done)")
+        if not ok or plan is None:
+            self.gains = None
             return None
-        self.chain = [ChainItem(slot_of[b], int(b.split()[1]), tt) for b, tt in zip(choice.order, choice.times_s)]
-        self.gains = choice.plan.gains if choice.plan is not None else None
-        text = f"chain chosen: {choice.reason}"
-        return self._fly(inp, text, choice.plan if choice.planned_at_s == v.t_s else None)
+        self.chain = items
+        self.gains = plan.gains
+        self.failing = ""
+        return self._fly(inp, f"chain chosen{when}: {choice.reason}", plan)
 
     def _fly(self, inp: TickInput, event: str, plan: ChainPlan | None = None) -> TickOutput:
         """One tick of the chain: throws ended or passed taken out, the chain replanned with its times
@@ -339,13 +464,23 @@ class MultiBall:
             plan = None
         self.chain = items
         if len(items) >= 2:
+            if (plan is None and self.failing and items[0].slot == self.focus
+                    and items[0].t_s - v.t_s < ALONE_HORIZON_S):
+                # this close to the first interception the chain that stopped flying is not tried again:
+                # switching between its leg and the single-ball plan would shake the vehicle before impact
+                return self._first_alone(inp, None, events)
             if plan is None:
                 plan = self._replan(inp, items)
+            if not plan.ok and items[0].slot == self.focus:
+                return self._first_alone(inp, plan, events)
             if not plan.ok:
                 plan = self._rechoose(inp, items, plan, events)
         if self.chain is None or len(self.chain) < 2:
             return self._hand_over(inp, events)
         assert plan is not None and plan.ok
+        if self.failing:
+            events.append(f"the chain flies again (it did not: {self.failing})")
+            self.failing = ""
         self.gains = plan.gains
         leg = plan.legs[0].plan
         if leg.bounds is not None:
@@ -358,6 +493,31 @@ class MultiBall:
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {first.t_s:.3f}: chain of "
                           f"{len(self.chain)} ({names})", True, thrust, rates, plan=leg, t_hat_s=first.t_s,
                           target_m=target, event="; ".join(events), finish="pass_through", chain=plan)
+
+    def _first_alone(self, inp: TickInput, failed: ChainPlan | None, events: list[str]) -> TickOutput:
+        """No chain with the fixed times flies this tick: the first ball (the focus) is flown alone by the
+        single-ball code (best effort, a new time where its own fails, or abandoned, as for one ball), the
+        chain kept: it flies again where the predictions come back, and once the first time passes the
+        next ball is handed over. Said when it starts."""
+        ic = self.ic
+        assert self.chain is not None
+        if not self.failing and failed is not None:
+            self.failing = failed.reason
+            events.append(f"the chain does not fly ({failed.reason}): {self.chain[0].label} flown alone until it "
+                          f"does")
+        self.alone = True
+        try:
+            out = ic.intercept(inp)
+        finally:
+            self.alone = False
+        s = ic.state
+        if self.chain is not None and s.t_hat_s is not None and s.intercept_throw == self.chain[0].throw_id \
+                and s.t_hat_s != self.chain[0].t_s:
+            self.chain[0] = dataclasses.replace(self.chain[0], t_s=s.t_hat_s)  # its time chosen again
+        if self.chain is None:  # the single-ball code gave the interception up: the others are judged again
+            events.append("the chain is given up with it")
+        event = "; ".join(x for x in (*events, out.event) if x)
+        return dataclasses.replace(out, event=event)
 
     def _targets(self, items: Sequence[ChainItem], now_s: float) -> list[ChainTarget]:
         out = []
@@ -429,6 +589,7 @@ class MultiBall:
         items = self.chain or []
         self.chain = None
         self.gains = None
+        self.failing = ""
         event = "; ".join(events)
         if not items:
             ic.state.intercept_throw = None

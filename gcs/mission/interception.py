@@ -196,7 +196,8 @@ class Interception:
         if (j.scan is None and st.in_flight and j.handled_throw != st.throw_id
                 and (not ctl.throws_wanted or self.tally.detected < ctl.throws_wanted
                      or st.throw_id in self.multi.counted)
-                and float(st.predict(np.array([t]))[0, 2]) > mc.detect_height_m):
+                and (float(st.predict(np.array([t]))[0, 2]) > mc.detect_height_m
+                     or st.throw_id in self.multi.counted)):  # seen above it while another was intercepted
             if not ctl.modes.above_floor(v):
                 if j.passed_by != st.throw_id:
                     j.passed_by = st.throw_id
@@ -363,6 +364,7 @@ class Interception:
         s.rescan = None
         s.better = None
         self.multi.chain = None
+        self.multi.pending = None
 
     def intercept(self, inp: TickInput, timing: TimingChoice | None = None) -> TickOutput:
         """INTERCEPT: the plan to the ball at the fixed t_hat (or its finish), best effort, choosing the

@@ -179,7 +179,7 @@ class ModeMachine:
         st = ctl.interception.throw
         if not ctl.interception.busy and (
                 ctl.stop_requested or (ctl.throws_wanted and ctl.interception.tally.detected >= ctl.throws_wanted
-                                       and not st.in_flight)):
+                                       and not st.in_flight and not ctl.interception.multi.others_in_flight())):
             self.enter(Mode.LAND, t, "throws done" if not ctl.stop_requested else "landing requested")
             return self._land(inp)
         return ctl.interception.watch(inp, lambda why: ctl.hover_law.go_to(inp, ctl.hover_point, Mode.HOVER, why),
