@@ -59,6 +59,15 @@ ALONE_HORIZON_S = 0.25
 """A chain that stopped flying this close [s] to its first interception is not tried again before it
 (the single-ball code's best-effort horizon, ``interception.BEST_EFFORT_HORIZON_S``)."""
 
+CHOICE_LEAD_S = 0.1
+"""A chain is chosen only while the interception under way is at least this far ahead [s] (a choice
+takes a few ticks, and the chain needs time to change what the vehicle does); a ball detected later
+is judged by the single-ball code once that interception is done."""
+
+MOVE_FIRST_S = 0.15
+"""Where no chain with the time of the ball under way fixed catches the new ball too, its time may
+move by up to this [s] for a chain that does (MultiBall._advance)."""
+
 CHOICE_BUDGET_PER_TICK = 6
 FULL_CHAIN_COST = 6
 """A chain choice is spread over ticks: each tick spends up to CHOICE_BUDGET_PER_TICK on it, a cheap
@@ -81,8 +90,9 @@ class PendingChoice:
     state: tuple
     """(t [s], p, v, a, volume) the choice plans from: the vehicle at its first tick."""
     steps: ChoiceSteps
-    margin: ChainChoice | None = None
-    """The choice at the margin limits, once made, while the full limits are tried."""
+    best: ChainChoice | None = None
+    """The best choice of the stages done (see MultiBall._advance)."""
+    stage: int = 0
     ticks: int = 0
 
 
@@ -287,7 +297,8 @@ class MultiBall:
         ic = self.ic
         s, st = ic.state, ic.throw
         v = inp.vehicle
-        if v is None or s.t_hat_s is None or not (st.in_flight and st.throw_id == s.intercept_throw):
+        if v is None or s.t_hat_s is None or not (st.in_flight and st.throw_id == s.intercept_throw) \
+                or s.t_hat_s - v.t_s < CHOICE_LEAD_S:
             return []
         mc = ic.ctl.cfg.mission
         out = []
@@ -333,7 +344,13 @@ class MultiBall:
 
     def _advance(self, pending: PendingChoice, budget: int | None = CHOICE_BUDGET_PER_TICK) -> ChainChoice | None:
         """Spend up to ``budget`` (None: no limit) of this tick on the choice: cheap chains count 1, chains
-        planned in full FULL_CHAIN_COST. The choice when it is done, else None."""
+        planned in full FULL_CHAIN_COST. The choice when it is done, else None.
+
+        In stages, each only where the ones before left out the ball under way or a ball: the margin
+        limits; the full limits; the full limits with the time of the ball under way free within
+        MOVE_FIRST_S of its own (at least CHOICE_LEAD_S ahead): a chain that catches one more ball is
+        what makes another time clearly better, as a moved prediction does for the single-ball code.
+        A later stage is taken only where it keeps the ball under way and catches more."""
         self.tick_choice = True
         ctl = self.ic.ctl
         spent = 0
@@ -344,18 +361,36 @@ class MultiBall:
             except StopIteration as done:
                 result: ChainChoice = done.value
             keep, n = pending.keep, len(pending.windows)
-            if pending.margin is None and (keep not in result.order or len(result.order) < n):
-                pending.margin = result  # the full limits may keep the ball under way, or catch more
-                t, p, vv, a, vol = pending.state
+            rank = lambda c: (keep in c.order, len(c.order))  # noqa: E731
+            if pending.best is None or rank(result) > rank(pending.best):
+                pending.best = result
+            best = pending.best
+            t, p, vv, a, vol = pending.state
+            pending.stage += 1
+            if rank(best) == (True, n):
+                return best
+            if pending.stage == 1:
                 pending.steps = choose_chain_steps(t, p, vv, a, pending.windows, ctl.limits, vol)
                 continue
-            best = result
-            if pending.margin is not None:
-                m = pending.margin
-                best = result if (keep in result.order, len(result.order)) > (keep in m.order, len(m.order)) else m
+            if pending.stage == 2 and pending.committed_t_s is not None:
+                free = self._window_near(self.focus, t, pending.committed_t_s)
+                if free is not None:
+                    windows = (free, *pending.windows[1:])
+                    pending.steps = choose_chain_steps(t, p, vv, a, windows, ctl.limits, vol)
+                    continue
             return best
         pending.ticks += 1
         return None
+
+    def _window_near(self, slot: int, now_s: float, t_s: float) -> BallWindow | None:
+        """The ball's candidate times within MOVE_FIRST_S of ``t_s`` and CHOICE_LEAD_S or more ahead."""
+        w = self._window(slot, now_s)
+        if w is None:
+            return None
+        keep = (np.abs(w.times_s - t_s) <= MOVE_FIRST_S + 1e-9) & (w.times_s >= now_s + CHOICE_LEAD_S)
+        if not keep.any():
+            return None
+        return BallWindow(w.ball_id, w.times_s[keep], w.positions_m[keep])
 
     def _begin(self, inp: TickInput, new: list[int]) -> TickOutput | None:
         """Balls newly detected while the focus is intercepted: the chain choice starts, spread over ticks
@@ -378,11 +413,12 @@ class MultiBall:
         assert pending is not None
         ic = self.ic
         st, s = ic.throw, ic.state
+        v = inp.vehicle
         if not (st.in_flight and st.throw_id == pending.focus_throw and s.intercept_throw == st.throw_id
-                and s.t_hat_s == pending.committed_t_s):
+                and s.t_hat_s == pending.committed_t_s and v is not None and s.t_hat_s - v.t_s > 0.0):
             self.pending = None
-            ic.ctl.events.append(f"chain choice given up: {pending.keep}'s interception changed while it ran "
-                                 f"({pending.ticks} ticks); judged again")
+            ic.ctl.events.append(f"chain choice given up: {pending.keep}'s interception changed or came while "
+                                 f"it ran ({pending.ticks} ticks); judged again")
             return None
         choice = self._advance(pending)
         if choice is None:
@@ -409,21 +445,30 @@ class MultiBall:
         items = [ChainItem(slot_of[b], int(b.split()[1]), tt) for b, tt in zip(choice.order, choice.times_s)
                  if b in slot_of] if ok else []
         when = "" if pending.started_s == t else f" (chosen over {pending.ticks + 1} ticks)"
+        late = ""
         if ok and len(items) == len(choice.order):
             if choice.planned_at_s == v.t_s:
                 plan = choice.plan
             else:
                 self.gains = choice.plan.gains if choice.plan is not None else None
                 plan = self._replan(inp, items)
-                if not plan.ok:
+                if not plan.ok and items[0].slot != self.focus:
                     ok = False
+                    choice = dataclasses.replace(choice, reason=f"the chain chosen{when} no longer flies from the "
+                                                                f"state now: {plan.reason}")
+                elif not plan.ok and all(it.t_s == pending.committed_t_s for it in items
+                                         if it.throw_id == pending.focus_throw):
+                    late = plan.reason  # kept, its first ball flown alone until it flies (as under way)
+                elif not plan.ok:
+                    ok = False  # it moved the time of the ball under way: not without a chain that flies
                     choice = dataclasses.replace(choice, reason=f"the chain chosen{when} no longer flies from the "
                                                                 f"state now: {plan.reason}")
         for k in pending.new:
             o = self.status(k)
             label = f"throw {o.throw_id}"
             if ok and label in choice.order:
-                self._record(o.throw_id, t, "accepted", f"in a chain with {keep}{when}: {choice.reason}", True,
+                self._record(o.throw_id, t, "accepted", f"in a chain with {keep}{when}: {choice.reason}"
+                             + (f" (from the state now it does not fly yet: {late})" if late else ""), True,
                              choice.times_s[choice.order.index(label)])
                 ic.tally.attempted += 1
                 ic.tally.feasible += 1
@@ -439,7 +484,19 @@ class MultiBall:
         self.chain = items
         self.gains = plan.gains
         self.failing = ""
-        return self._fly(inp, f"chain chosen{when}: {choice.reason}", plan)
+        text = f"chain chosen{when}: {choice.reason}"
+        s = ic.state
+        mine = next((it for it in items if it.throw_id == pending.focus_throw), None)
+        if mine is not None and s.t_hat_s is not None and mine.t_s != s.t_hat_s:
+            text += (f"; {pending.keep}'s time moved {mine.t_s - s.t_hat_s:+.3f} s for it (no chain with its "
+                     f"time fixed catches both)")
+            s.t_hat_s = mine.t_s
+            s.choice_target = np.asarray(ic.throw.predict(np.array([mine.t_s]))[0], dtype=float)
+            s.rescan = None
+            s.better = None
+        if late:
+            return self._first_alone(inp, plan, [text])
+        return self._fly(inp, text, plan)
 
     def _fly(self, inp: TickInput, event: str, plan: ChainPlan | None = None) -> TickOutput:
         """One tick of the chain: throws ended or passed taken out, the chain replanned with its times
