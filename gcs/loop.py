@@ -576,6 +576,9 @@ class FlightLoop:
           ``q_xyzw``: its attitude at that time, the rotation of the FLU body in the arena frame as a
           scalar-last unit quaternion (x, y, z, w): the mocap-measured attitude the estimate holds
           (carried with the commanded rates from the frame to that time);
+        - several balls (``ball_markers.max_balls``): ``balls``, every ball in flight (throw id, position
+          predicted now), and while a chain is flown ``chain``: its path to rest (40 points), its
+          interceptions' targets and times [s after ``t0``] and labels;
         - while a throw is in flight: ``ball`` and ``ball_v``, the ball's predicted position [m] and
           velocity [m/s] now (from the throw's snapshot, as the controller predicts), ``ball_drag``
           (k [1/m]), ``throw`` (its id); ``ball_cov``, the 3x3 covariance [m^2] of that position, and
@@ -606,6 +609,14 @@ class FlightLoop:
             rec["ball_cov"] = cov[0]
             rec["ball_path_std"] = [[t, math.sqrt(max(c[0][0] + c[1][1] + c[2][2], 0.0))]
                                     for t, c in zip(times[1:].tolist(), cov[1:])]
+        if out.throws:  # several balls: every lifecycle's ball in flight, predicted now
+            rec["balls"] = [dict(throw=st.throw_id, p=st.predict(np.array([now_s]))[0].tolist())
+                            for st in out.throws if st.in_flight]
+        if out.chain is not None:
+            rec["chain"] = dict(path=out.chain.path(40).tolist(), t0=v.t_s if v is not None else now_s,
+                                targets=[list(x.target_m) for x in out.chain.interceptions],
+                                t_s=[x.t_s for x in out.chain.interceptions],
+                                labels=[x.label for x in out.chain.interceptions])
         if plan is not None:
             rec["plan"] = dict(status=plan.status.value, reason=plan.reason, c_x=plan.c_x, c_z=plan.c_z,
                                time_to_rest=plan.time_to_rest, max_body_rate=plan.max_body_rate,
