@@ -83,13 +83,17 @@ def test_a_ghost_riding_along_the_ball_is_its_double_not_a_second_ball():
     assert max(len(u.balls) for u in ups) == 1
 
 
-def test_ball_slots_keep_a_ball_in_its_slot_and_give_a_new_one_the_lowest_free():
+def test_ball_slots_keep_a_ball_in_its_slot_and_give_a_new_one_the_slot_free_longest():
     s = BallSlots(3)
     assert s.assign([5], [5]) == {5: 0}
     assert s.assign([5, 7], [7]) == {5: 0, 7: 1}
-    assert s.assign([7], []) == {7: 1}           # 5 ended: slot 0 is free again
-    assert s.assign([7, 9], [9]) == {7: 1, 9: 0}
-    assert s.assign([7, 9, 11, 12], [11, 12]) == {7: 1, 9: 0, 11: 2} and s.refused == 1
+    assert s.assign([7], []) == {7: 1}           # 5 ended: slot 0 is free, slot 2 never used
+    assert s.assign([7, 9], [9]) == {7: 1, 9: 2}  # the slot of the ball just ended waits
+    assert s.assign([9], []) == {9: 2}            # 7 ended after 5: slot 0 is free the longest
+    assert s.assign([9, 11], [11]) == {9: 2, 11: 0}
+    assert s.assign([9, 11, 12, 13], [12, 13]) == {9: 2, 11: 0, 12: 1} and s.refused == 1
+    one = BallSlots(1)
+    assert [one.assign([t], [t]) for t in (1, 2)] == [{1: 0}, {2: 0}]  # one slot: every ball in it
 
 
 def test_ball_bodies_as_a_list_are_roles_ball_ball2():
