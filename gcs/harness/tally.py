@@ -128,10 +128,18 @@ class ThrowTally:
                                                         tuple(float(x) for x in snap.position))
 
     def _pull(self) -> None:
-        """Read the controller's new records (as soon as a result comes: its log is bounded)."""
+        """Read the controller's new records (as soon as a result comes: its log is bounded), and the
+        records read but not yet matched as they stand now: with several balls in the air a record
+        can be read while its ball is still judged (another ball's result came), and is brought up
+        to date in place by the controller."""
         if self.records is not None:
-            new, self._taken = self.records(self._taken)
-            self._ahead.extend(new)
+            n = len(self._ahead)
+            fresh, total = self.records(self._taken - n)
+            if n and len(fresh) == n + total - self._taken:  # none of them fell out of the bound
+                now = {x.throw_id: x for x in fresh[:n]}
+                self._ahead = [now.get(x.throw_id, x) for x in self._ahead]
+            self._ahead.extend(fresh[len(fresh) - (total - self._taken):] if total > self._taken else [])
+            self._taken = total
 
     def _records_for(self, r: dict, next_release_s: float | None) -> list:
         """The records of a throw (a burst: of all its balls; ``r`` its first ball's result)."""
