@@ -191,8 +191,10 @@ class MultiBall:
                 self.ids = ThrowIds(max(tr.throw_id for tr in self.trackers))
                 for tr in self.trackers:
                     tr.share_ids(self.ids)
+                    tr.end_wait_on_new_track()
             tr = ThrowTracker(self.trackers[0].rules)
             tr.share_ids(self.ids)
+            tr.end_wait_on_new_track()
             self.trackers.append(tr)
             self.statuses.append(tr.update(None, inp.t_s))
         for k, tr in enumerate(self.trackers):

@@ -211,6 +211,13 @@ class ThrowTracker:
         self.rules = rules
         self.m = _Memory()
         self._next_id: Callable[[], int] | None = None  # ids shared with other lifecycles (None: its own count)
+        self._new_track_ends_wait = False
+
+    def end_wait_on_new_track(self) -> None:
+        """From now on a new estimator track in free flight also ends the wait for an ended throw's ball
+        to come to rest: with several estimators, a new track in this one is another ball (the next
+        thrown; a ball knocked away by a hit is told apart by the controller, gcs.mission.chaining)."""
+        self._new_track_ends_wait = True
 
     def share_ids(self, next_id: Callable[[], int]) -> None:
         """Take new throw ids from ``next_id()`` from now on: several lifecycles at once (one per ball
@@ -254,6 +261,8 @@ class ThrowTracker:
             if view is not None and view.landed:
                 m.awaiting_rest = False
             elif t_s - m.last_flying_s > r.prediction_worth_s:
+                m.awaiting_rest = False
+            elif self._new_track_ends_wait and flying and view.track != m.track:
                 m.awaiting_rest = False
         if m.phase is not ThrowPhase.IN_FLIGHT and not m.awaiting_rest and flying:
             m.throw_id = self._next_id() if self._next_id is not None else m.throw_id + 1
