@@ -4,8 +4,8 @@
 # or miss from true states (sim.thrower.burst), and counts as a throw: --throws 20 is 10 pairs.
 # The harness matches each ball's result to the controller's record of that ball by where its track
 # was first seen (gcs/harness/matching.py) and gives per-ball and per-burst figures (the summary's
-# "bursts"). The controller does not fly chains yet (docs/multi_interception.md: the planner and the
-# choice are there, the loop is not): it intercepts one ball at a time, so this profile measures that.
+# "bursts"). With ball_markers.max_balls 3 the controller tracks every ball and flies chains
+# (docs/multi_interception.md: the controller, flying chains).
 # gcs sitl --lockstep --profile bursts --throws 20 --seed 1
 # gcs campaign --only bursts --throws 20 --seed 1     (gcs campaign --bursts: 200 pairs, the target's run)
 natnet:
