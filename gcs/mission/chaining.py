@@ -544,7 +544,7 @@ class MultiBall:
         leg = plan.legs[0].plan
         if leg.bounds is not None:
             ic.state.bounds = leg.bounds
-        ic.state.jerk_hint = None
+        ic.state.jerk_mps3 = None
         thrust, rates = ctl.hover_law.command_from_plan(leg, v)
         first = self.chain[0]
         target = tuple(float(x) for x in plan.interceptions[0].target_m)
@@ -665,7 +665,7 @@ class MultiBall:
         s.choice_target = np.asarray(ic.throw.predict(np.array([last.t_s]))[0], dtype=float)
         s.rescan = None
         s.better = None
-        s.jerk_hint = None
+        s.jerk_mps3 = None
         out = ic.intercept(inp)
         return dataclasses.replace(out, event="; ".join(x for x in (event, f"{last.label}: the last of the chain",
                                                                     out.event) if x))

@@ -54,7 +54,7 @@ NO_TIME_LEFT = "no candidate time ahead"
 """The scan's verdict when no candidate interception time is left: a refusal that is final."""
 
 
-@dataclass
+@dataclass(slots=True)  # a misspelt field is an AttributeError, not a silent new one
 class ThrowTally:
     """What became of the throws so far (mutable, inside the controller only)."""
 
@@ -68,7 +68,7 @@ class ThrowTally:
     """One :class:`ThrowRecord` per detected throw, oldest first (bounded)."""
 
 
-@dataclass
+@dataclass(slots=True)  # a misspelt field is an AttributeError, not a silent new one
 class JudgingState:
     """The throw being judged (mutable, inside the controller only)."""
 
@@ -90,7 +90,7 @@ class JudgingState:
     """Scan step made in this tick (0: none)."""
 
 
-@dataclass
+@dataclass(slots=True)  # a misspelt field is an AttributeError, not a silent new one
 class InterceptState:
     """The interception being flown (mutable, inside the controller only)."""
 
