@@ -138,7 +138,10 @@ class ThrowTally:
             if n and len(fresh) == n + total - self._taken:  # none of them fell out of the bound
                 now = {x.throw_id: x for x in fresh[:n]}
                 self._ahead = [now.get(x.throw_id, x) for x in self._ahead]
-            self._ahead.extend(fresh[len(fresh) - (total - self._taken):] if total > self._taken else [])
+            # the records made since the last read: the last (total - taken) of fresh, or all of fresh when
+            # the controller made more than its bounded log keeps
+            if total > self._taken:
+                self._ahead.extend(fresh[max(len(fresh) - (total - self._taken), 0):])
             self._taken = total
 
     def _records_for(self, r: dict, next_release_s: float | None) -> list:
