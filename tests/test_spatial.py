@@ -177,7 +177,9 @@ def test_the_quickest_stop_is_to_rest_s_shortest_maneuver_and_a_pure_brake(v0, a
     d = stop_displacement(v0, a0, lo, hi, J)
     T = float(to_rest_duration(0.0, v0, a0, d, lo, hi, J))
     span = 0.05 + abs(d)
-    grid = d + span * np.linspace(-1.0, 1.0, 4001)
+    from gcs.jit import JIT_ENABLED
+    # interpreted (test_planner_nojit runs this file without numba), a coarser grid: the same checks
+    grid = d + span * np.linspace(-1.0, 1.0, 4001 if JIT_ENABLED else 401)
     Tg = to_rest_duration(0.0, v0, a0, grid, lo, hi, J)
     assert np.all(np.isfinite(Tg)) and math.isfinite(T)
     assert T <= Tg.min() + 1e-9 * (1.0 + T)
