@@ -8,14 +8,8 @@
 # (docs/multi_interception.md: the controller, flying chains).
 # gcs sitl --lockstep --profile bursts --throws 20 --seed 1
 # gcs campaign --only bursts --throws 20 --seed 1     (gcs campaign --bursts: 200 pairs, the target's run)
-# The finish is arrive_hold (at rest at a single-ball interception point 0.15 s early, where it can;
-# a chain's legs pass through): 160 throws (80 pairs) at seeds 1 and 2, every ball hit in 69/79 and
-# 68/78 of the pairs truth feasible as a chain, against 66/79 and 62/77 passing through
-# (docs/multi_interception.md, the controller's figures).
 natnet:
   ball_source: markers
-mission:
-  finish: arrive_hold
 ball_markers:
   max_balls: 3
 sim:
