@@ -18,29 +18,15 @@ import sys
 import numpy as np
 
 
-def chain_segments(recs: list[dict]) -> list[list[dict]]:
-    """The flight's chains: runs of interception ticks from a tick with a chain to the end of the
-    interception of its last ball (the tick the mode leaves INTERCEPT)."""
-    out, cur = [], []
-    for r in recs:
-        if r.get("mode") == "intercept" and (cur or r.get("chain")):
-            cur.append(r)
-        elif cur:
-            out.append(cur)
-            cur = []
-    if cur:
-        out.append(cur)
-    return out
-
-
 def plot_chain_flight(log_path: str, out_png: str, which: int = 1, every: int = 8) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gcs.log import read_flight_log
+    from gcs.log import intercept_runs, read_flight_log
 
-    segs = chain_segments(read_flight_log(log_path))
+    # the flight's chains: from a tick that flew a chain to the end of the interception of its last ball
+    segs = intercept_runs(read_flight_log(log_path), starts=lambda r: bool(r.get("chain")))
     if not segs:
         raise ValueError(f"{log_path}: no chain flown in this log")
     if which < 1:  # the chain flown for the most ticks

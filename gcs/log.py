@@ -343,3 +343,22 @@ def read_flight_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
             raise ValueError(f"{path}: line {i + 1} is not a flight-log record: {exc}") from None
         out.append(rec)
     return out
+
+
+def intercept_runs(records: Sequence[Mapping[str, Any]],
+                   starts: Callable[[Mapping[str, Any]], bool] | None = None) -> list[list[Mapping[str, Any]]]:
+    """A flight log's runs of consecutive ``mode == "intercept"`` records (one per interception, or per
+    chain), in order; with ``starts``, a run begins only at a record for which it is true (a chain's:
+    its first tick that flew one) and then goes on to the end of the interception."""
+    out: list[list[Mapping[str, Any]]] = []
+    cur: list[Mapping[str, Any]] = []
+    for r in records:
+        if r.get("mode") == "intercept" and (cur or starts is None or starts(r)):
+            cur.append(r)
+        elif cur:
+            out.append(cur)
+            cur = []
+    if cur:
+        out.append(cur)
+    return out
+

@@ -332,3 +332,15 @@ def test_flight_log_fast_path_writes_what_the_walk_writes() -> None:
         except (TypeError, ValueError):
             pass
     assert 300 < fast < 2700  # both paths were taken
+
+
+def test_intercept_runs_split_a_log_at_each_interception_and_a_start_rule_begins_them_later() -> None:
+    from gcs.log import intercept_runs
+    modes = ["hover", "intercept", "intercept", "recover", "intercept", "intercept", "intercept", "hover",
+             "intercept"]
+    chain = [False, False, False, False, False, True, False, False, False]
+    recs = [dict(t_s=float(k), mode=m, chain=c) for k, (m, c) in enumerate(zip(modes, chain))]
+    assert [[r["t_s"] for r in run] for run in intercept_runs(recs)] == [[1.0, 2.0], [4.0, 5.0, 6.0], [8.0]]
+    runs = intercept_runs(recs, starts=lambda r: r["chain"])
+    assert [[r["t_s"] for r in run] for run in runs] == [[5.0, 6.0]]
+    assert intercept_runs([]) == [] and intercept_runs(recs[:1]) == []

@@ -14,18 +14,9 @@ def plot_flight(log_path: str, out_png: str, throw: int = 1) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gcs.log import read_flight_log
+    from gcs.log import intercept_runs, read_flight_log
 
-    recs = read_flight_log(log_path)
-    segments, cur = [], []
-    for r in recs:
-        if r.get("mode") == "intercept":
-            cur.append(r)
-        elif cur:
-            segments.append(cur)
-            cur = []
-    if cur:
-        segments.append(cur)
+    segments = intercept_runs(read_flight_log(log_path))
     if not segments:
         raise ValueError(f"{log_path}: no interception in this log")
     seg = segments[min(max(throw, 1), len(segments)) - 1]

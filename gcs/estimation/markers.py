@@ -345,8 +345,6 @@ class MarkerTracker:
         self.dropped_markers += dropped
         self.markers_seen += n_pos
         events: list[str] = []
-        samples: list[tuple[float, np.ndarray]] = []
-        new_ball = False
         tracks = self._tracks
 
         # expiry (frame time only)
@@ -478,7 +476,6 @@ class MarkerTracker:
             tr.state[7:] = self._gate_ball
             self._balls.append(tr)
             self.confirmations += 1
-            new_ball = True
             per_ball[tr.id] = win
             confirmed.add(tr.id)
             vx, vy, vz = tr.state[4:7]
@@ -487,9 +484,8 @@ class MarkerTracker:
                           + (f" ({len(self._balls)} balls in flight)" if len(self._balls) > 1 else ""))
         balls = self._ball_updates(per_ball, confirmed)
         first = balls[0] if balls else None
-        samples = list(first.samples) if first is not None else samples
-        return TrackerUpdate(tuple(samples), self.ball_track_id, first is not None and first.new,
-                             len(self._tracks), dropped, tuple(events), balls)
+        return TrackerUpdate(first.samples if first is not None else _EMPTY, self.ball_track_id,
+                             first is not None and first.new, len(self._tracks), dropped, tuple(events), balls)
 
     def _ball_updates(self, per_ball: dict[int, list], confirmed: set[int]) -> tuple[BallTrackUpdate, ...]:
         return tuple(BallTrackUpdate(b.id, tuple(per_ball.get(b.id, _EMPTY)), b.id in confirmed)

@@ -204,7 +204,7 @@ class MultiBall:
             if k == self.focus:
                 self.ic.note_throw(st)
             else:
-                self._note_other(st)
+                self.ic.note_ends(st)  # a lifecycle other than the focus
             if st.in_flight and st.throw_id != before:
                 self._check_knocked(k, st, inp)
         self._refocus()
@@ -228,17 +228,6 @@ class MultiBall:
         """An interception time passed in ``st`` (its ends): the moment a knocked ball may start a throw."""
         if any(r is EndReason.INTERCEPTION_PASSED for _, r in st.ended):
             self.passed_s = st.t_s
-
-    def _note_other(self, st: ThrowStatus) -> None:
-        """A lifecycle other than the focus: its events logged, its ends in its throw's record."""
-        self.note_passed(st)
-        ic = self.ic
-        ic.ctl.events.extend(st.events)
-        log = ic.tally.log
-        for tid, reason in st.ended:
-            i = ic.record_index(tid)
-            if i is not None and not log[i].ended:
-                log[i] = dataclasses.replace(log[i], ended=reason.value)
 
     def _focus_free(self) -> bool:
         ic = self.ic
@@ -274,7 +263,7 @@ class MultiBall:
         if slot == self.focus:
             self.ic.note_throw(st)
         else:
-            self._note_other(st)
+            self.ic.note_ends(st)  # a lifecycle other than the focus
 
     # ------------------------------------------------------------------ the chain
 

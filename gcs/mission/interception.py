@@ -148,6 +148,11 @@ class Interception:
 
     def note_throw(self, st: ThrowStatus) -> None:
         self.throw = st
+        self.note_ends(st)
+
+    def note_ends(self, st: ThrowStatus) -> None:
+        """A lifecycle's status (the focus's, or with several balls any other's): its events logged, the
+        moment an interception time passed noted, and each end in its throw's record."""
         self.multi.note_passed(st)
         self.ctl.events.extend(st.events)
         log = self.tally.log
