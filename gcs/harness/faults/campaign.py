@@ -93,6 +93,9 @@ class Campaign:
         self._last_tr = None
         self._last_ev = None
         self._last_text = None
+        self._heartbeats_at_close = 0
+        """The controller's count of vehicle heartbeats when the last observation closed: the next fault
+        starts only after one more arrived (see :meth:`_links_settled`)."""
         self._prev_mode = Mode.WAIT
         self._from_ground = False
         self._lo = np.asarray(cfg.arena.volume_min_m) - profile.volume_margin_m
@@ -282,6 +285,7 @@ class Campaign:
                 watch.close(t)
                 self.watch = None
                 d.quiet_until = t + float(d.rng.uniform(*self.profile.gap_s))
+                self._heartbeats_at_close = self.loop.link.state.heartbeats
             return
         if inject:
             if t < d.quiet_until:
@@ -289,11 +293,18 @@ class Campaign:
             on_ground = snap.on_floor and snap.mode in PREFLIGHT + (Mode.DONE, Mode.LAND)
             if d.planned is None or t - d.planned.since_s > PHASE_WAIT_MAX_S:
                 d.plan(t, on_ground)
-        if d.due(t):
+        if d.due(t) and self._links_settled():
             base = counters_of(self.loop, w, self.wires)
             inj = d.start(t, len(self.injections))
             self.injections.append(inj)
             self.watch = Watch(inj, self.cfg, self.profile, base, snap)
+
+    def _links_settled(self) -> bool:
+        """A vehicle heartbeat arrived since the last observation closed. An observation may close while
+        the last heartbeat is still one period old (a downlink fault lost one near its end); a 1 s loss
+        started then would outlast the 3 s heartbeat timeout and be judged for a failsafe the previous
+        fault half caused. Both paths (the director's and :meth:`inject`) wait for it."""
+        return self.loop.link.state.heartbeats > self._heartbeats_at_close
 
     def _maybe_stop(self, inj: Injection, watch: Watch, t: float) -> None:
         dur = inj.detail.get("duration_s")
