@@ -16,3 +16,9 @@ sim:
   thrower:
     burst: 2
     burst_gap_s: [0.8, 0.8]
+mission:
+  # the first ball's time late in its window (0.5: the middle, the single-ball default): a second ball
+  # thrown 0.8 s later is then seen while the first interception is still far enough ahead to choose a
+  # chain through both. 80 pairs (docs/multi_interception.md): seed 1 0.5 66/79, 0.7 71/79, 0.85 72/78,
+  # 1.0 67/78; seed 2 0.5 62/77, 0.85 67/79; held out, seed 3: 0.5 67/79, 0.85 73/80
+  window_fraction: 0.85

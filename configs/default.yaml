@@ -120,6 +120,7 @@ vehicle_estimator:
 # Throw detection, interception-time choice and mission flow.
 mission:
   strategy: middle  # how the interception time is chosen among the feasible candidates; one of middle, earliest, lowest_speed, largest_margin
+  window_fraction: 0.5  # strategy middle: where in the feasible range the time is chosen, 0 its start, 0.5 its middle (the paper's), 1 its end; range [0.0, 1.0]
   detect_height_m: 1.0  # ball rising above this = throw detected; m; range [-10.0, 100.0]
   floor_height_m: 0.5  # candidates stop when the ball falls below this; m; range [-10.0, 100.0]
   candidate_step_s: 0.01  # spacing of candidate interception times; s; range [0.001, 0.5]

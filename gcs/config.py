@@ -328,6 +328,9 @@ class MissionConfig:
 
     strategy: str = setting("middle", choices=("middle", "earliest", "lowest_speed", "largest_margin"),
                        doc="how the interception time is chosen among the feasible candidates")
+    window_fraction: float = setting(0.5, "", 0.0, 1.0,
+                                     doc="strategy middle: where in the feasible range the time is chosen, 0 its "
+                                         "start, 0.5 its middle (the paper's), 1 its end")
     detect_height_m: float = setting(1.0, "m", -10.0, 100.0, doc="ball rising above this = throw detected")
     floor_height_m: float = setting(0.5, "m", -10.0, 100.0, doc="candidates stop when the ball falls below this")
     candidate_step_s: float = setting(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")

@@ -179,3 +179,96 @@ def test_a_choice_made_step_by_step_is_the_choice_made_at_once():
     assert len(kinds) == spread.chains_planned > 1 and any(kinds) and not all(kinds)
     assert (spread.order, spread.times_s, spread.reason, spread.dropped) == (
         at_once.order, at_once.times_s, at_once.reason, at_once.dropped)
+
+
+
+def _in_flight(tid, now, p0, v0, released_s, offset_m=np.zeros(3)):
+    """A ball lifecycle in flight at ``now``: the drag-free path of (p0, v0) released at ``released_s``
+    [s], moved by ``offset_m``."""
+    from gcs.estimation.ball import BallState
+    from gcs.mission.throw import ThrowPhase, ThrowStatus
+
+    dt = now - released_s
+    p = _path(p0, v0, [dt])[0] + np.asarray(offset_m)
+    v = np.asarray(v0) + np.array([0.0, 0.0, -G]) * dt
+    return ThrowStatus(now, ThrowPhase.IN_FLIGHT, tid, BallState(now, p, v, 0.0, np.eye(7) * 1e-6), started_s=now)
+
+
+def test_a_chain_whose_first_point_drifts_just_out_of_reach_flies_through_its_last_aim():
+    """MultiBall._best_effort: the first ball's prediction moved a little out of the first leg's reach;
+    the chain through the point the last chain aimed at (within the hit radius) flies, the second ball at
+    its prediction; a drift past BEST_EFFORT_MAX_M, or an aim made for another time, gives nothing."""
+    from gcs.mission.boundary import TickInput, VehicleEstimate
+    from gcs.mission.chain_choice import BallWindow, choose_chain
+    from gcs.mission.chaining import BEST_EFFORT_TEXT, ChainItem
+    from gcs.mission.controller import Controller
+    from gcs.mission.interception import BEST_EFFORT_MAX_M
+    from gcs.planning import VehicleLimits, Volume
+
+    cfg = default_config()
+    ctl = Controller(cfg, throws=0)
+    ic, mb = ctl.interception, ctl.interception.multi
+    limits, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
+    hover = np.array(cfg.arena.hover_point_m, dtype=float)
+    b1 = (np.array([4.0, 0.3, 1.6]), np.array([-3.0, -0.2, 5.5]), 0.0)
+    b2 = (np.array([-3.8, 2.0, 1.8]), np.array([3.6, -1.8, 3.2]), 0.8)
+    now = 0.5  # the second ball's path known ahead of its release (only the prediction matters here)
+    windows = []
+    for name, (p0, v0, t0) in (("throw 1", b1), ("throw 2", b2)):
+        t = np.arange(now + 0.1, 2.2, 0.01)
+        t = t[t > t0]
+        p = _path(p0, v0, t - t0)
+        keep = p[:, 2] > cfg.mission.floor_height_m
+        windows.append(BallWindow(name, t[keep], p[keep]))
+    chosen = choose_chain(now, hover, np.zeros(3), np.zeros(3), windows, limits, vol)
+    assert chosen.ok and chosen.order == ("throw 1", "throw 2")
+    t1, t2 = chosen.times_s
+    # 0.15 s before the first interception, on the chain chosen: the first leg's reach is small there
+    p, v, a, _ = chosen.plan.sample(t1 - 0.15 - now)
+    now = t1 - 0.15
+    inp = TickInput(now, VehicleEstimate(now, p, v, a, np.eye(3)), True, True, True, True)
+    second = _in_flight(2, now, *b2)
+    assert np.allclose(second.predict(np.array([t2]))[0], _path(b2[0], b2[1], [t2 - 0.8])[0], atol=1e-6)
+
+    away = np.zeros(3)
+
+    def setup(offset_m):
+        ic.throw = _in_flight(1, now, *b1, offset_m * away)
+        mb.statuses = [ic.throw, second]
+        items = [ChainItem(0, 1, t1), ChainItem(1, 2, t2)]
+        mb.chain = items
+        return items
+
+    # a drift of the first ball (in some direction) at which the chain with its times fixed first fails at its
+    # first leg, and the largest drift before it at which it flies
+    found = None
+    for away in np.vstack([np.eye(3), -np.eye(3)]):
+        flies = None
+        for cm in range(0, 150):
+            items = setup(cm / 100.0)
+            plan = mb._replan(inp, items)
+            if not plan.ok:
+                break
+            flies = (cm, plan)
+        if not plan.ok and plan.failed_leg == 0 and flies is not None and flies[0] >= 1:
+            found = (away, flies, plan)
+            break
+    assert found is not None, "no drift takes the first leg out of reach first"
+    away, (cm_ok, plan_ok), plan = found
+    items = setup((cm_ok + 1) / 100.0)
+    aim = np.asarray(plan_ok.interceptions[0].target_m)
+    mb.last_aim = (1, t1, aim)
+    events: list[str] = []
+    best = mb._best_effort(inp, items, plan, events)
+    assert best is not None and best.ok
+    assert np.allclose(best.interceptions[0].target_m, aim)
+    assert np.linalg.norm(np.asarray(ic.throw.predict(np.array([t1]))[0]) - aim) < BEST_EFFORT_MAX_M
+    assert np.allclose(best.interceptions[1].target_m, second.predict(np.array([t2]))[0])
+    assert len(events) == 1 and events[0].startswith(BEST_EFFORT_TEXT) and "throw 1" in events[0]
+    # an aim farther than the hit radius forgives, or made for another time: no best effort
+    far = setup(cm_ok / 100.0 + BEST_EFFORT_MAX_M + 0.01)
+    failed = mb._replan(inp, far)
+    assert not failed.ok and mb._best_effort(inp, far, failed, []) is None
+    items = setup((cm_ok + 1) / 100.0)
+    mb.last_aim = (1, t1 + 0.01, aim)
+    assert mb._best_effort(inp, items, plan, []) is None

@@ -37,6 +37,22 @@ def test_middle_of_the_feasible_range(t_a, t_b):
     assert all(not c.feasible for c in ch.candidates if c.t_s < t_a - 1e-9 or c.t_s > t_b + 1e-9)
 
 
+@pytest.mark.parametrize("fraction", [0.0, 0.25, 0.5, 0.85, 1.0])
+@pytest.mark.parametrize("t_a, t_b", [(0.40, 0.70), (0.45, 1.00), (0.50, 0.50)])
+def test_window_fraction_places_the_time_along_the_feasible_range(t_a, t_b, fraction):
+    times, pos = _hand_made(t_a, t_b)
+    ch = choose_interception_time(0.0, HP, Z, Z, times, pos, LIM, VOL, "middle", window_fraction=fraction)
+    assert ch.plan is not None and ch.plan.ok
+    assert abs(ch.t_hat_s - (t_a + fraction * (t_b - t_a))) <= 0.5 * 0.01 + 1e-9
+
+
+def test_window_fraction_outside_0_1_is_refused():
+    times, pos = _hand_made(0.4, 0.7)
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="window_fraction"):
+            choose_interception_time(0.0, HP, Z, Z, times, pos, LIM, VOL, "middle", window_fraction=bad)
+
+
 def _exhaustive_speeds(times, pos, now=0.0, p0=HP, v0=Z, a0=Z):
     """Speed at impact of every candidate with a flyable plan: the independent oracle for lowest_speed."""
     out = []

@@ -193,8 +193,11 @@ def run_lockstep(cfg: SitlConfig, throws: int, seed: int, timeout_s: float, log_
     """``gcs sitl --lockstep``: controller and simulator in one process on a virtual clock; the summary.
 
     Raises SigningMismatchError when signing keeps the vehicle from being heard or obeyed before it is armed."""
-    f = LockstepFlight(cfg, throws, seed, tlog_prefix="sitl-lockstep", log_path=log_path, charge=charge,
-                       wrap_log=wrap_log)
+    # the controller does not land on its own count of throws (controller_throws 0): a track it counts as a
+    # throw that is no ball (a hit ball seen again after a loss) would end the flight before the thrower's
+    # last throw, and the figures are the thrower's throws; the run ends when their results are in
+    f = LockstepFlight(cfg, throws, seed, controller_throws=0, tlog_prefix="sitl-lockstep", log_path=log_path,
+                       charge=charge, wrap_log=wrap_log)
     loop, world = f.loop, f.world
     tally = ThrowTally(throws, quiet, loop.controller.throw_records_after, by_time=True,
                        omega_max_radps=cfg.vehicle.body_rate_max_radps, truth=TruthCheck(cfg),

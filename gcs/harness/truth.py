@@ -47,7 +47,8 @@ class TruthCheck:
             return False, "no candidate time: the ball falls below the floor height first"
         p, v, a = self.vehicle(r)
         choice = choose_interception_time(t0, p, v, a, times, pos, self.limits, self.volume.grown_to(p),
-                                          self.cfg.mission.strategy)
+                                          self.cfg.mission.strategy,
+                                          window_fraction=self.cfg.mission.window_fraction)
         return choice.t_hat_s is not None, choice.reason
 
     def candidates(self, r: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -55,6 +55,9 @@ with several lifecycles it would open one of its own): not a new throw. A thrown
 metres away."""
 
 
+BEST_EFFORT_TEXT = "chain best effort"
+"""How a tick's event names a chain flown through its last aim (:meth:`MultiBall._best_effort`)."""
+
 ALONE_HORIZON_S = 0.25
 """A chain that stopped flying this close [s] to its first interception is not tried again before it
 (the single-ball code's best-effort horizon, ``interception.BEST_EFFORT_HORIZON_S``)."""
@@ -141,6 +144,9 @@ class MultiBall:
         """The interceptions of the chain flown, in time order (None: no chain)."""
         self.gains: tuple[float, ...] | None = None
         """The frame gains of the last chain flown (the next tick's warm start)."""
+        self.last_aim: tuple[int, float, np.ndarray] | None = None
+        """(throw id, time [s], point [m]) of the first interception of the last chain that flew (the
+        chain's best effort aims there when the prediction drifts out of reach, :meth:`_best_effort`)."""
         self.judged: set[int] = set()
         """Throws judged for a chain while another was intercepted (each once)."""
         self.tick_choice = False
@@ -520,7 +526,10 @@ class MultiBall:
             if plan is None:
                 plan = self._replan(inp, items)
             if not plan.ok and items[0].slot == self.focus:
-                return self._first_alone(inp, plan, events)
+                best = self._best_effort(inp, items, plan, events)
+                if best is None:
+                    return self._first_alone(inp, plan, events)
+                plan = best
             if not plan.ok:
                 plan = self._rechoose(inp, items, plan, events)
         if self.chain is None or len(self.chain) < 2:
@@ -530,17 +539,54 @@ class MultiBall:
             events.append(f"the chain flies again (it did not: {self.failing})")
             self.failing = ""
         self.gains = plan.gains
+        first = self.chain[0]
+        if not any(x.startswith(BEST_EFFORT_TEXT) for x in events):
+            self.last_aim = (first.throw_id, first.t_s, np.asarray(plan.interceptions[0].target_m, dtype=float))
         leg = plan.legs[0].plan
         if leg.bounds is not None:
             ic.state.bounds = leg.bounds
         ic.state.jerk_mps3 = None
         thrust, rates = ctl.hover_law.command_from_plan(leg, v)
-        first = self.chain[0]
         target = tuple(float(x) for x in plan.interceptions[0].target_m)
         names = ", ".join(f"{it.label} at {it.t_s:.3f}" for it in self.chain)
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {first.t_s:.3f}: chain of "
                           f"{len(self.chain)} ({names})", True, thrust, rates, plan=leg, t_hat_s=first.t_s,
                           target_m=target, event="; ".join(events), finish="pass_through", chain=plan)
+
+    def _best_effort(self, inp: TickInput, items: Sequence[ChainItem], failed: ChainPlan,
+                     events: list[str]) -> ChainPlan | None:
+        """The chain's counterpart of the single-ball best effort: its first interception drifted out of
+        reach at the fixed time, so the chain is planned through the point the last chain that flew aimed
+        at, where that lies within BEST_EFFORT_MAX_M of the prediction (the hit radius forgives it), the
+        later balls at their predictions. Flying the first ball alone instead (:meth:`_first_alone`) hands
+        the next ball a state made for stopping: a chain through both, 1.4 cm out of reach 0.09 s before
+        the first interception, then missed the second by half a metre. None: no such chain flies.
+
+        Tried and dropped (docs/multi_interception.md): also flying the chain over the rate limit
+        (controller.over_rate_factor), aiming into the first leg's reach box, and moving a failing later
+        interception's time by up to 0.1 s gave fewer pairs, not more."""
+        from gcs.mission.interception import BEST_EFFORT_MAX_M  # the single-ball bound (that module imports this)
+
+        aim = self.last_aim
+        first = items[0]
+        if failed.failed_leg != 0 or aim is None or aim[0] != first.throw_id or aim[1] != first.t_s:
+            return None
+        ctl = self.ic.ctl
+        v = inp.vehicle
+        assert v is not None
+        targets = self._targets(items, v.t_s)
+        shift = float(np.linalg.norm(np.asarray(targets[0].target_m) - aim[2]))
+        if shift >= BEST_EFFORT_MAX_M:
+            return None
+        targets[0] = dataclasses.replace(targets[0], target_m=tuple(float(x) for x in aim[2]))
+        warm = self.gains if self.gains is not None and len(self.gains) == len(items) - 1 else None
+        plan = plan_chain(v.position, v.velocity, ctl.hover_law.a0(v), targets, ctl.limits, ctl.plan_volume_at(v),
+                          warm_gains=warm, check_stop=False)
+        if not plan.ok:
+            return None
+        events.append(f"{BEST_EFFORT_TEXT}: {first.label}'s target {100 * shift:.1f} cm out of reach at the fixed "
+                      f"time ({failed.reason}), aimed where the chain last flew")
+        return plan
 
     def _first_alone(self, inp: TickInput, failed: ChainPlan | None, events: list[str]) -> TickOutput:
         """No chain with the fixed times flies this tick: the first ball (the focus) is flown alone by the

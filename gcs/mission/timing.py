@@ -4,7 +4,8 @@ When a throw is detected the ball's path is predicted at discrete times up to
 the moment it falls below the floor height. The interception time is then
 fixed by ``strategy`` among the feasible candidates:
 
-* ``middle``: the middle of the feasible range (the paper's choice);
+* ``middle``: the middle of the feasible range (the paper's choice), or with
+  ``window_fraction`` another point of it (0 its start, 1 its end);
 * ``earliest``: the first feasible time;
 * ``lowest_speed``: the feasible time with the lowest vehicle speed at impact;
 * ``largest_margin``: the feasible time whose target lies deepest inside the
@@ -170,9 +171,13 @@ class TimingScan:
 
     def __init__(self, strategy: str, stages: Sequence[tuple[str, VehicleLimits]], volume: Volume | None,
                  plan_criterion: str = "min_time_to_rest", max_tries: int = 8, speed_samples: int = 5,
-                 nearest_to_s: float | None = None, fallback_each: bool = False) -> None:
+                 nearest_to_s: float | None = None, fallback_each: bool = False,
+                 window_fraction: float = 0.5) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+        if not 0.0 <= window_fraction <= 1.0:
+            raise ValueError(f"window_fraction must be in [0, 1], got {window_fraction!r}")
+        self.window_fraction = window_fraction  # middle: where in the feasible range (0.5 its middle)
         if not stages:
             raise ValueError("TimingScan needs at least one (label, limits) stage")
         if max_tries < 1 or speed_samples < 2:
@@ -277,7 +282,9 @@ class TimingScan:
         assert t is not None
         if self.nearest_to_s is not None or self.strategy == "middle":
             # nearest an anchor: the time being flown (a re-choice), else the middle of the feasible range
-            anchor = self.nearest_to_s if self.nearest_to_s is not None else 0.5 * (t[feas[0]] + t[feas[-1]])
+            # (or the point window_fraction along it)
+            lo, hi = t[feas[0]], t[feas[-1]]
+            anchor = self.nearest_to_s if self.nearest_to_s is not None else lo + self.window_fraction * (hi - lo)
             return sorted(feas.tolist(), key=lambda i: (abs(t[i] - anchor), i))
         if self.strategy == "earliest":
             return feas.tolist()
@@ -401,12 +408,12 @@ class TimingScan:
 def choose_interception_time(now_s: float, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray,
                              times_s: np.ndarray, positions: np.ndarray, limits: VehicleLimits,
                              volume: Volume | None, strategy: str = "middle",
-                             plan_criterion: str = "min_time_to_rest") -> TimingChoice:
+                             plan_criterion: str = "min_time_to_rest", window_fraction: float = 0.5) -> TimingChoice:
     """Fix the interception time among ``times_s`` (absolute) with predicted ball ``positions``.
 
     The whole scan at one instant (the vehicle state p0, v0, a0 is at ``now_s``).
     """
-    scan = TimingScan(strategy, [("limits", limits)], volume, plan_criterion)
+    scan = TimingScan(strategy, [("limits", limits)], volume, plan_criterion, window_fraction=window_fraction)
     scan.set_candidates(times_s, positions)
     while True:
         out = scan.step(now_s, p0, v0, a0)
