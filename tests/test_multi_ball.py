@@ -4,7 +4,10 @@ controller flying a chain through a pair thrown 0.8 s apart (lockstep, the burst
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import pytest
 
 from gcs.estimation.ball_slots import BallSlots
 from gcs.estimation.markers import MarkerTracker, MarkerTrackerParams
@@ -194,13 +197,14 @@ def _in_flight(tid, now, p0, v0, released_s, offset_m=np.zeros(3)):
     return ThrowStatus(now, ThrowPhase.IN_FLIGHT, tid, BallState(now, p, v, 0.0, np.eye(7) * 1e-6), started_s=now)
 
 
-def test_a_chain_whose_first_point_drifts_just_out_of_reach_flies_through_its_last_aim():
-    """MultiBall._best_effort: the first ball's prediction moved a little out of the first leg's reach;
-    the chain through the point the last chain aimed at (within the hit radius) flies, the second ball at
-    its prediction; a drift past BEST_EFFORT_MAX_M, or an aim made for another time, gives nothing."""
+def test_a_chain_that_stops_flying_just_before_its_first_interception_is_flown_on_its_last_plan():
+    """MultiBall._ride_last: 0.15 s before the first interception the first ball's prediction moves a
+    little out of the first leg's reach; the chain's last plan is flown on (the law's reference, said
+    once), not the first ball alone; a drift past BEST_EFFORT_MAX_M, a failure farther ahead than
+    RIDE_HORIZON_S, or a chain that already stopped flying before, gives nothing."""
     from gcs.mission.boundary import TickInput, VehicleEstimate
     from gcs.mission.chain_choice import BallWindow, choose_chain
-    from gcs.mission.chaining import BEST_EFFORT_TEXT, ChainItem
+    from gcs.mission.chaining import RIDE_HORIZON_S, ChainItem
     from gcs.mission.controller import Controller
     from gcs.mission.interception import BEST_EFFORT_MAX_M
     from gcs.planning import VehicleLimits, Volume
@@ -257,18 +261,26 @@ def test_a_chain_whose_first_point_drifts_just_out_of_reach_flies_through_its_la
     away, (cm_ok, plan_ok), plan = found
     items = setup((cm_ok + 1) / 100.0)
     aim = np.asarray(plan_ok.interceptions[0].target_m)
+    law = ctl.hover_law
+    law.command_from_plan(plan_ok.legs[0].plan, inp.vehicle)  # the chain flew the tick before
+    want = law.command_from_ref(inp.vehicle)
     mb.last_aim = (1, t1, aim)
-    events: list[str] = []
-    best = mb._best_effort(inp, items, plan, events)
-    assert best is not None and best.ok
-    assert np.allclose(best.interceptions[0].target_m, aim)
     assert np.linalg.norm(np.asarray(ic.throw.predict(np.array([t1]))[0]) - aim) < BEST_EFFORT_MAX_M
-    assert np.allclose(best.interceptions[1].target_m, second.predict(np.array([t2]))[0])
-    assert len(events) == 1 and events[0].startswith(BEST_EFFORT_TEXT) and "throw 1" in events[0]
-    # an aim farther than the hit radius forgives, or made for another time: no best effort
+    events: list[str] = []
+    out = mb._ride_last(inp, items, plan, events)
+    assert out is not None and mb.riding and "on its last plan" in out.reason
+    assert out.thrust_mps2 == pytest.approx(want[0]) and np.allclose(out.body_rates_flu_radps, want[1])
+    assert np.allclose(out.target_m, aim) and out.t_hat_s == t1
+    assert len(events) == 1 and "flown on its last plan" in events[0] and plan.reason in events[0]
+    again: list[str] = []
+    assert mb._ride_last(inp, items, plan, again) is not None and again == []  # said once
+    # past the hit radius: the first ball goes alone
     far = setup(cm_ok / 100.0 + BEST_EFFORT_MAX_M + 0.01)
-    failed = mb._replan(inp, far)
-    assert not failed.ok and mb._best_effort(inp, far, failed, []) is None
-    items = setup((cm_ok + 1) / 100.0)
-    mb.last_aim = (1, t1 + 0.01, aim)
-    assert mb._best_effort(inp, items, plan, []) is None
+    assert mb._ride_last(inp, far, mb._replan(inp, far), []) is None
+    # farther ahead than the horizon, or after the chain stopped flying and the first ball went alone
+    mb.riding = False
+    late = TickInput(t1 - RIDE_HORIZON_S - 0.01, dataclasses.replace(inp.vehicle, t_s=t1 - RIDE_HORIZON_S - 0.01),
+                     True, True, True, True)
+    assert mb._ride_last(late, setup((cm_ok + 1) / 100.0), plan, []) is None
+    mb.failing = plan.reason
+    assert mb._ride_last(inp, setup((cm_ok + 1) / 100.0), plan, []) is None

@@ -55,8 +55,9 @@ with several lifecycles it would open one of its own): not a new throw. A thrown
 metres away."""
 
 
-BEST_EFFORT_TEXT = "chain best effort"
-"""How a tick's event names a chain flown through its last aim (:meth:`MultiBall._best_effort`)."""
+RIDE_HORIZON_S = 0.3
+"""A chain that stops flying this close [s] to its first interception may be flown on along its last plan
+(MultiBall._ride_last)."""
 
 ALONE_HORIZON_S = 0.25
 """A chain that stopped flying this close [s] to its first interception is not tried again before it
@@ -136,6 +137,8 @@ class MultiBall:
         self.ids: ThrowIds | None = None
         self.alone = False
         """This tick the single-ball code flies the chain's first ball (the chain does not fly now)."""
+        self.riding = False
+        """The chain does not fly and its last plan is flown on to its first interception (:meth:`_ride_last`)."""
         self.failing: str = ""
         """Why the chain under way does not fly (since the tick it stopped), "" while it flies."""
         self.pending: PendingChoice | None = None
@@ -145,8 +148,8 @@ class MultiBall:
         self.gains: tuple[float, ...] | None = None
         """The frame gains of the last chain flown (the next tick's warm start)."""
         self.last_aim: tuple[int, float, np.ndarray] | None = None
-        """(throw id, time [s], point [m]) of the first interception of the last chain that flew (the
-        chain's best effort aims there when the prediction drifts out of reach, :meth:`_best_effort`)."""
+        """(throw id, time [s], point [m]) of the first interception of the last chain that flew (where its
+        last plan, flown on by :meth:`_ride_last`, leads)."""
         self.judged: set[int] = set()
         """Throws judged for a chain while another was intercepted (each once)."""
         self.tick_choice = False
@@ -526,10 +529,8 @@ class MultiBall:
             if plan is None:
                 plan = self._replan(inp, items)
             if not plan.ok and items[0].slot == self.focus:
-                best = self._best_effort(inp, items, plan, events)
-                if best is None:
-                    return self._first_alone(inp, plan, events)
-                plan = best
+                ride = self._ride_last(inp, items, plan, events)
+                return ride if ride is not None else self._first_alone(inp, plan, events)
             if not plan.ok:
                 plan = self._rechoose(inp, items, plan, events)
         if self.chain is None or len(self.chain) < 2:
@@ -539,9 +540,9 @@ class MultiBall:
             events.append(f"the chain flies again (it did not: {self.failing})")
             self.failing = ""
         self.gains = plan.gains
+        self.riding = False
         first = self.chain[0]
-        if not any(x.startswith(BEST_EFFORT_TEXT) for x in events):
-            self.last_aim = (first.throw_id, first.t_s, np.asarray(plan.interceptions[0].target_m, dtype=float))
+        self.last_aim = (first.throw_id, first.t_s, np.asarray(plan.interceptions[0].target_m, dtype=float))
         leg = plan.legs[0].plan
         if leg.bounds is not None:
             ic.state.bounds = leg.bounds
@@ -553,40 +554,37 @@ class MultiBall:
                           f"{len(self.chain)} ({names})", True, thrust, rates, plan=leg, t_hat_s=first.t_s,
                           target_m=target, event="; ".join(events), finish="pass_through", chain=plan)
 
-    def _best_effort(self, inp: TickInput, items: Sequence[ChainItem], failed: ChainPlan,
-                     events: list[str]) -> ChainPlan | None:
-        """The chain's counterpart of the single-ball best effort: its first interception drifted out of
-        reach at the fixed time, so the chain is planned through the point the last chain that flew aimed
-        at, where that lies within BEST_EFFORT_MAX_M of the prediction (the hit radius forgives it), the
-        later balls at their predictions. Flying the first ball alone instead (:meth:`_first_alone`) hands
-        the next ball a state made for stopping: a chain through both, 1.4 cm out of reach 0.09 s before
-        the first interception, then missed the second by half a metre. None: no such chain flies.
-
-        Tried and dropped (docs/multi_interception.md): also flying the chain over the rate limit
-        (controller.over_rate_factor), aiming into the first leg's reach box, and moving a failing later
-        interception's time by up to 0.1 s gave fewer pairs, not more."""
+    def _ride_last(self, inp: TickInput, items: Sequence[ChainItem], failed: ChainPlan,
+                   events: list[str]) -> TickOutput | None:
+        """A chain that stops flying within RIDE_HORIZON_S of its first interception, right after it flew,
+        is flown on along its last plan (the law's reference, as the single-ball code flies its last plan)
+        while the first ball's prediction stays within BEST_EFFORT_MAX_M of the point that plan aims at:
+        the vehicle then meets the next ball's leg in the state the chain handed on. Flown alone, the
+        single-ball plan's last 0.3 s turned towards a stop and left the next ball half a metre out of
+        reach (bursts, seed 3, throws 159/160). None: not so (the first ball is flown alone)."""
         from gcs.mission.interception import BEST_EFFORT_MAX_M  # the single-ball bound (that module imports this)
 
-        aim = self.last_aim
-        first = items[0]
-        if failed.failed_leg != 0 or aim is None or aim[0] != first.throw_id or aim[1] != first.t_s:
-            return None
-        ctl = self.ic.ctl
+        ic = self.ic
+        law = ic.ctl.hover_law
         v = inp.vehicle
         assert v is not None
-        targets = self._targets(items, v.t_s)
-        shift = float(np.linalg.norm(np.asarray(targets[0].target_m) - aim[2]))
+        first, aim = items[0], self.last_aim
+        if (self.failing and not self.riding) or first.t_s - v.t_s > RIDE_HORIZON_S or law.state.ref_plan is None:
+            return None
+        if aim is None or aim[0] != first.throw_id or aim[1] != first.t_s:
+            return None
+        shift = float(np.linalg.norm(self.status(first.slot).predict(np.array([first.t_s]))[0] - aim[2]))
         if shift >= BEST_EFFORT_MAX_M:
             return None
-        targets[0] = dataclasses.replace(targets[0], target_m=tuple(float(x) for x in aim[2]))
-        warm = self.gains if self.gains is not None and len(self.gains) == len(items) - 1 else None
-        plan = plan_chain(v.position, v.velocity, ctl.hover_law.a0(v), targets, ctl.limits, ctl.plan_volume_at(v),
-                          warm_gains=warm, check_stop=False)
-        if not plan.ok:
-            return None
-        events.append(f"{BEST_EFFORT_TEXT}: {first.label}'s target {100 * shift:.1f} cm out of reach at the fixed "
-                      f"time ({failed.reason}), aimed where the chain last flew")
-        return plan
+        if not self.riding:
+            events.append(f"the chain does not fly ({failed.reason}): flown on its last plan to {first.label}'s "
+                          f"interception ({100 * shift:.1f} cm from its point)")
+        self.riding = True
+        thrust, rates = law.command_from_ref(v)
+        names = ", ".join(f"{it.label} at {it.t_s:.3f}" for it in items)
+        return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {first.t_s:.3f}: chain of {len(items)} "
+                          f"({names}) on its last plan", True, thrust, rates, t_hat_s=first.t_s,
+                          target_m=tuple(float(x) for x in aim[2]), event="; ".join(events), finish="pass_through")
 
     def _first_alone(self, inp: TickInput, failed: ChainPlan | None, events: list[str]) -> TickOutput:
         """No chain with the fixed times flies this tick: the first ball (the focus) is flown alone by the
@@ -599,6 +597,7 @@ class MultiBall:
             self.failing = failed.reason
             events.append(f"the chain does not fly ({failed.reason}): {self.chain[0].label} flown alone until it "
                           f"does")
+        self.riding = False
         self.alone = True
         try:
             out = ic.intercept(inp)
@@ -684,6 +683,7 @@ class MultiBall:
         self.chain = None
         self.gains = None
         self.failing = ""
+        self.riding = False
         event = "; ".join(events)
         if not items:
             ic.state.intercept_throw = None
