@@ -284,3 +284,86 @@ def test_a_chain_that_stops_flying_just_before_its_first_interception_is_flown_o
     assert mb._ride_last(late, setup((cm_ok + 1) / 100.0), plan, []) is None
     mb.failing = plan.reason
     assert mb._ride_last(inp, setup((cm_ok + 1) / 100.0), plan, []) is None
+
+
+def test_a_later_interception_that_stops_flying_has_its_time_moved():
+    """MultiBall._move_later: the second ball's prediction moves so that the chain with its times fixed
+    fails at the second leg; the chain with that ball's time moved by one of MOVE_FAILED_LEG_S (the
+    nearest that flies) is flown, the chain's item changed and said so; not once the chain has stopped
+    flying (the first ball flown alone), and not for a failure at the first leg."""
+    from gcs.mission.boundary import TickInput, VehicleEstimate
+    from gcs.mission.chain_choice import BallWindow, choose_chain
+    from gcs.mission.chaining import MOVE_FAILED_LEG_S, ChainItem
+    from gcs.mission.controller import Controller
+    from gcs.planning import VehicleLimits, Volume
+    from gcs.planning.chain import plan_chain
+
+    cfg = default_config()
+    ctl = Controller(cfg, throws=0)
+    ic, mb = ctl.interception, ctl.interception.multi
+    limits, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
+    hover = np.array(cfg.arena.hover_point_m, dtype=float)
+    b1 = (np.array([4.0, 0.3, 1.6]), np.array([-3.0, -0.2, 5.5]), 0.0)
+    b2 = (np.array([-3.8, 2.0, 1.8]), np.array([3.6, -1.8, 3.2]), 0.8)
+    now = 0.5
+    windows = []
+    for name, (p0, v0, t0) in (("throw 1", b1), ("throw 2", b2)):
+        t = np.arange(now + 0.1, 2.2, 0.01)
+        t = t[t > t0]
+        p = _path(p0, v0, t - t0)
+        keep = p[:, 2] > cfg.mission.floor_height_m
+        windows.append(BallWindow(name, t[keep], p[keep]))
+    chosen = choose_chain(now, hover, np.zeros(3), np.zeros(3), windows, limits, vol)
+    assert chosen.ok and chosen.order == ("throw 1", "throw 2")
+    t1, t2 = chosen.times_s
+    p, v, a, _ = chosen.plan.sample(t1 - 0.15 - now)
+    now = t1 - 0.15
+    inp = TickInput(now, VehicleEstimate(now, p, v, a, np.eye(3)), True, True, True, True)
+    ic.throw = _in_flight(1, now, *b1)
+
+    def setup(offset_m):
+        mb.statuses = [ic.throw, _in_flight(2, now, *b2, offset_m)]
+        mb.chain = [ChainItem(0, 1, t1), ChainItem(1, 2, t2)]
+        mb.failing, mb.riding = "", False
+        return mb.chain
+
+    # a drift of the second ball at which the chain fails at its second leg and a moved time flies
+    found = None
+    for away in np.vstack([np.eye(3), -np.eye(3)]):
+        for cm in range(1, 100):
+            items = setup(cm / 100.0 * away)
+            plan = mb._replan(inp, items)
+            if plan.ok:
+                continue
+            if plan.failed_leg == 1:
+                events: list[str] = []
+                moved = mb._move_later(inp, items, plan, events)
+                if moved is not None:
+                    found = (cm, away, plan, moved, events)
+            break
+        if found is not None:
+            break
+    assert found is not None, "no drift of the second ball that a moved time catches"
+    cm, away, failed, moved, events = found
+    assert moved.ok and mb.chain[0].t_s == t1
+    step = mb.chain[1].t_s - t2
+    assert any(abs(step - s) < 1e-9 for s in MOVE_FAILED_LEG_S)
+    # the nearest move that flies: every nearer one in the order fails from the same state
+    nearer = MOVE_FAILED_LEG_S[:[abs(step - s) < 1e-9 for s in MOVE_FAILED_LEG_S].index(True)]
+    st2 = mb.statuses[1]
+    for s in nearer:
+        items = setup(cm / 100.0 * away)
+        tt = t2 + s
+        if st2.predict(np.array([tt]))[0][2] <= cfg.mission.floor_height_m:
+            continue
+        ic_targets = mb._targets([items[0], dataclasses.replace(items[1], t_s=tt)], now)
+        assert not plan_chain(p, v, ctl.hover_law.a0(inp.vehicle), ic_targets, ctl.limits, ctl.plan_volume_at(inp.vehicle),
+                              check_stop=False).ok
+    assert np.allclose(moved.interceptions[1].target_m, st2.predict(np.array([t2 + step]))[0])
+    assert len(events) == 1 and "throw 2's time moved" in events[0] and failed.reason in events[0]
+    # not once the chain stopped flying, nor for a failure at the first leg
+    items = setup(cm / 100.0 * away)
+    mb.failing = failed.reason
+    assert mb._move_later(inp, items, failed, []) is None
+    items = setup(cm / 100.0 * away)
+    assert mb._move_later(inp, items, dataclasses.replace(failed, failed_leg=0), []) is None

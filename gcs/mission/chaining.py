@@ -59,6 +59,10 @@ RIDE_HORIZON_S = 0.3
 """A chain that stops flying this close [s] to its first interception may be flown on along its last plan
 (MultiBall._ride_last)."""
 
+MOVE_FAILED_LEG_S = (-0.03, 0.03, -0.06, 0.06, -0.1, 0.1)
+"""The moves [s] tried for the time of a later interception of a chain that stopped flying, nearest
+first (MultiBall._move_later)."""
+
 ALONE_HORIZON_S = 0.25
 """A chain that stopped flying this close [s] to its first interception is not tried again before it
 (the single-ball code's best-effort horizon, ``interception.BEST_EFFORT_HORIZON_S``)."""
@@ -529,8 +533,11 @@ class MultiBall:
             if plan is None:
                 plan = self._replan(inp, items)
             if not plan.ok and items[0].slot == self.focus:
-                ride = self._ride_last(inp, items, plan, events)
-                return ride if ride is not None else self._first_alone(inp, plan, events)
+                moved = self._move_later(inp, items, plan, events)
+                if moved is None:
+                    ride = self._ride_last(inp, items, plan, events)
+                    return ride if ride is not None else self._first_alone(inp, plan, events)
+                plan = moved
             if not plan.ok:
                 plan = self._rechoose(inp, items, plan, events)
         if self.chain is None or len(self.chain) < 2:
@@ -553,6 +560,44 @@ class MultiBall:
         return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {first.t_s:.3f}: chain of "
                           f"{len(self.chain)} ({names})", True, thrust, rates, plan=leg, t_hat_s=first.t_s,
                           target_m=target, event="; ".join(events), finish="pass_through", chain=plan)
+
+    def _move_later(self, inp: TickInput, items: Sequence[ChainItem], failed: ChainPlan,
+                    events: list[str]) -> ChainPlan | None:
+        """A later interception of the chain no longer flies (its ball's prediction moved: lower than
+        the volume lets the vehicle go, or over the rate limit): that ball's time moved by
+        MOVE_FAILED_LEG_S steps, nearest first, within its window, the others kept; the chain's item
+        changed, said so. Only right after the chain flew (at most len(MOVE_FAILED_LEG_S) chain plans a
+        failure). None: no such chain flies."""
+        k = failed.failed_leg
+        if self.failing or self.riding or k < 1 or k >= len(items):
+            return None
+        ctl = self.ic.ctl
+        v = inp.vehicle
+        assert v is not None
+        mc = ctl.cfg.mission
+        targets = self._targets(items, v.t_s)
+        st = self.status(items[k].slot)
+        lo = max(items[k - 1].t_s, v.t_s + mc.min_lead_time_s)
+        hi = items[k + 1].t_s if k + 1 < len(items) else float("inf")
+        a0, vol = ctl.hover_law.a0(v), ctl.plan_volume_at(v)
+        warm = self.gains if self.gains is not None and len(self.gains) == len(items) - 1 else None
+        for step in MOVE_FAILED_LEG_S:
+            t = items[k].t_s + step
+            if not lo < t < hi:
+                continue
+            point = st.predict(np.array([t]))[0]
+            if point[2] <= mc.floor_height_m:
+                continue  # past the ball's window
+            moved = list(targets)
+            moved[k] = ChainTarget(tuple(float(x) for x in point), t - v.t_s, items[k].label)
+            plan = plan_chain(v.position, v.velocity, a0, moved, ctl.limits, vol, warm_gains=warm, check_stop=False)
+            if plan.ok:
+                events.append(f"{items[k].label}'s time moved {step:+.3f} s: the chain with it fixed does not fly "
+                              f"({failed.reason})")
+                assert self.chain is items
+                self.chain[k] = dataclasses.replace(items[k], t_s=t)
+                return plan
+        return None
 
     def _ride_last(self, inp: TickInput, items: Sequence[ChainItem], failed: ChainPlan,
                    events: list[str]) -> TickOutput | None:
