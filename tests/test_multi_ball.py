@@ -197,28 +197,27 @@ def _in_flight(tid, now, p0, v0, released_s, offset_m=np.zeros(3)):
     return ThrowStatus(now, ThrowPhase.IN_FLIGHT, tid, BallState(now, p, v, 0.0, np.eye(7) * 1e-6), started_s=now)
 
 
-def test_a_chain_that_stops_flying_just_before_its_first_interception_is_flown_on_its_last_plan():
-    """MultiBall._ride_last: 0.15 s before the first interception the first ball's prediction moves a
-    little out of the first leg's reach; the chain's last plan is flown on (the law's reference, said
-    once), not the first ball alone; a drift past BEST_EFFORT_MAX_M, a failure farther ahead than
-    RIDE_HORIZON_S, or a chain that already stopped flying before, gives nothing."""
+_PAIR = ((np.array([4.0, 0.3, 1.6]), np.array([-3.0, -0.2, 5.5]), 0.0),
+         (np.array([-3.8, 2.0, 1.8]), np.array([3.6, -1.8, 3.2]), 0.8))
+"""Two balls (p0, v0, release [s]) that a chain from the hover point catches in this order."""
+
+
+def _pair_on_its_chain():
+    """A controller (default config) 0.15 s before the first interception of the chain chosen for _PAIR
+    from the hover at 0.5 s (the second ball's path known ahead of its release: only its prediction
+    matters), the vehicle on that chain: (ctl, t1, t2, inp). The first leg's reach is small there."""
     from gcs.mission.boundary import TickInput, VehicleEstimate
     from gcs.mission.chain_choice import BallWindow, choose_chain
-    from gcs.mission.chaining import RIDE_HORIZON_S, ChainItem
     from gcs.mission.controller import Controller
-    from gcs.mission.interception import BEST_EFFORT_MAX_M
     from gcs.planning import VehicleLimits, Volume
 
     cfg = default_config()
     ctl = Controller(cfg, throws=0)
-    ic, mb = ctl.interception, ctl.interception.multi
     limits, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
     hover = np.array(cfg.arena.hover_point_m, dtype=float)
-    b1 = (np.array([4.0, 0.3, 1.6]), np.array([-3.0, -0.2, 5.5]), 0.0)
-    b2 = (np.array([-3.8, 2.0, 1.8]), np.array([3.6, -1.8, 3.2]), 0.8)
-    now = 0.5  # the second ball's path known ahead of its release (only the prediction matters here)
+    now = 0.5
     windows = []
-    for name, (p0, v0, t0) in (("throw 1", b1), ("throw 2", b2)):
+    for name, (p0, v0, t0) in zip(("throw 1", "throw 2"), _PAIR):
         t = np.arange(now + 0.1, 2.2, 0.01)
         t = t[t > t0]
         p = _path(p0, v0, t - t0)
@@ -227,10 +226,24 @@ def test_a_chain_that_stops_flying_just_before_its_first_interception_is_flown_o
     chosen = choose_chain(now, hover, np.zeros(3), np.zeros(3), windows, limits, vol)
     assert chosen.ok and chosen.order == ("throw 1", "throw 2")
     t1, t2 = chosen.times_s
-    # 0.15 s before the first interception, on the chain chosen: the first leg's reach is small there
     p, v, a, _ = chosen.plan.sample(t1 - 0.15 - now)
     now = t1 - 0.15
-    inp = TickInput(now, VehicleEstimate(now, p, v, a, np.eye(3)), True, True, True, True)
+    return ctl, t1, t2, TickInput(now, VehicleEstimate(now, p, v, a, np.eye(3)), True, True, True, True)
+
+
+def test_a_chain_that_stops_flying_just_before_its_first_interception_is_flown_on_its_last_plan():
+    """MultiBall._ride_last: 0.15 s before the first interception the first ball's prediction moves a
+    little out of the first leg's reach; the chain's last plan is flown on (the law's reference, said
+    once), not the first ball alone; a drift past BEST_EFFORT_MAX_M, a failure farther ahead than
+    RIDE_HORIZON_S, or a chain that already stopped flying before, gives nothing."""
+    from gcs.mission.boundary import TickInput
+    from gcs.mission.chaining import RIDE_HORIZON_S, ChainItem
+    from gcs.mission.interception import BEST_EFFORT_MAX_M
+
+    ctl, t1, t2, inp = _pair_on_its_chain()
+    ic, mb = ctl.interception, ctl.interception.multi
+    b1, b2 = _PAIR
+    now = inp.t_s
     second = _in_flight(2, now, *b2)
     assert np.allclose(second.predict(np.array([t2]))[0], _path(b2[0], b2[1], [t2 - 0.8])[0], atol=1e-6)
 
@@ -291,34 +304,15 @@ def test_a_later_interception_that_stops_flying_has_its_time_moved():
     fails at the second leg; the chain with that ball's time moved by one of MOVE_FAILED_LEG_S (the
     nearest that flies) is flown, the chain's item changed and said so; not once the chain has stopped
     flying (the first ball flown alone), and not for a failure at the first leg."""
-    from gcs.mission.boundary import TickInput, VehicleEstimate
-    from gcs.mission.chain_choice import BallWindow, choose_chain
     from gcs.mission.chaining import MOVE_FAILED_LEG_S, ChainItem
-    from gcs.mission.controller import Controller
-    from gcs.planning import VehicleLimits, Volume
     from gcs.planning.chain import plan_chain
 
-    cfg = default_config()
-    ctl = Controller(cfg, throws=0)
+    ctl, t1, t2, inp = _pair_on_its_chain()
     ic, mb = ctl.interception, ctl.interception.multi
-    limits, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
-    hover = np.array(cfg.arena.hover_point_m, dtype=float)
-    b1 = (np.array([4.0, 0.3, 1.6]), np.array([-3.0, -0.2, 5.5]), 0.0)
-    b2 = (np.array([-3.8, 2.0, 1.8]), np.array([3.6, -1.8, 3.2]), 0.8)
-    now = 0.5
-    windows = []
-    for name, (p0, v0, t0) in (("throw 1", b1), ("throw 2", b2)):
-        t = np.arange(now + 0.1, 2.2, 0.01)
-        t = t[t > t0]
-        p = _path(p0, v0, t - t0)
-        keep = p[:, 2] > cfg.mission.floor_height_m
-        windows.append(BallWindow(name, t[keep], p[keep]))
-    chosen = choose_chain(now, hover, np.zeros(3), np.zeros(3), windows, limits, vol)
-    assert chosen.ok and chosen.order == ("throw 1", "throw 2")
-    t1, t2 = chosen.times_s
-    p, v, a, _ = chosen.plan.sample(t1 - 0.15 - now)
-    now = t1 - 0.15
-    inp = TickInput(now, VehicleEstimate(now, p, v, a, np.eye(3)), True, True, True, True)
+    b1, b2 = _PAIR
+    now = inp.t_s
+    cfg = ctl.cfg
+    p, v = inp.vehicle.position, inp.vehicle.velocity
     ic.throw = _in_flight(1, now, *b1)
 
     def setup(offset_m):

@@ -556,10 +556,9 @@ class MultiBall:
         ic.state.jerk_mps3 = None
         thrust, rates = ctl.hover_law.command_from_plan(leg, v)
         target = tuple(float(x) for x in plan.interceptions[0].target_m)
-        names = ", ".join(f"{it.label} at {it.t_s:.3f}" for it in self.chain)
-        return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {first.t_s:.3f}: chain of "
-                          f"{len(self.chain)} ({names})", True, thrust, rates, plan=leg, t_hat_s=first.t_s,
-                          target_m=target, event="; ".join(events), finish="pass_through", chain=plan)
+        return TickOutput(inp.t_s, Mode.INTERCEPT, self._flying(self.chain), True, thrust, rates, plan=leg,
+                          t_hat_s=first.t_s, target_m=target, event="; ".join(events), finish="pass_through",
+                          chain=plan)
 
     def _move_later(self, inp: TickInput, items: Sequence[ChainItem], failed: ChainPlan,
                     events: list[str]) -> ChainPlan | None:
@@ -580,7 +579,7 @@ class MultiBall:
         lo = max(items[k - 1].t_s, v.t_s + mc.min_lead_time_s)
         hi = items[k + 1].t_s if k + 1 < len(items) else float("inf")
         a0, vol = ctl.hover_law.a0(v), ctl.plan_volume_at(v)
-        warm = self.gains if self.gains is not None and len(self.gains) == len(items) - 1 else None
+        warm = self._warm_gains(len(items))
         for step in MOVE_FAILED_LEG_S:
             t = items[k].t_s + step
             if not lo < t < hi:
@@ -626,10 +625,9 @@ class MultiBall:
                           f"interception ({100 * shift:.1f} cm from its point)")
         self.riding = True
         thrust, rates = law.command_from_ref(v)
-        names = ", ".join(f"{it.label} at {it.t_s:.3f}" for it in items)
-        return TickOutput(inp.t_s, Mode.INTERCEPT, f"intercepting at t_hat {first.t_s:.3f}: chain of {len(items)} "
-                          f"({names}) on its last plan", True, thrust, rates, t_hat_s=first.t_s,
-                          target_m=tuple(float(x) for x in aim[2]), event="; ".join(events), finish="pass_through")
+        return TickOutput(inp.t_s, Mode.INTERCEPT, self._flying(items, " on its last plan"), True, thrust, rates,
+                          t_hat_s=first.t_s, target_m=tuple(float(x) for x in aim[2]), event="; ".join(events),
+                          finish="pass_through")
 
     def _first_alone(self, inp: TickInput, failed: ChainPlan | None, events: list[str]) -> TickOutput:
         """No chain with the fixed times flies this tick: the first ball (the focus) is flown alone by the
@@ -672,11 +670,21 @@ class MultiBall:
         a0 = ctl.hover_law.a0(v)
         vol = ctl.plan_volume_at(v)
         targets = self._targets(items, v.t_s)
-        warm = self.gains if self.gains is not None and len(self.gains) == len(items) - 1 else None
+        warm = self._warm_gains(len(items))
         plan = plan_chain(v.position, v.velocity, a0, targets, ctl.limits, vol, warm_gains=warm, check_stop=False)
         if not plan.ok and warm is not None:
             plan = plan_chain(v.position, v.velocity, a0, targets, ctl.limits, vol, check_stop=False)
         return plan
+
+    def _warm_gains(self, n_items: int) -> tuple[float, ...] | None:
+        """The last chain's frame gains as a warm start for a chain of ``n_items`` (None: they do not fit)."""
+        return self.gains if self.gains is not None and len(self.gains) == n_items - 1 else None
+
+    @staticmethod
+    def _flying(items: Sequence[ChainItem], how: str = "") -> str:
+        """The reason of a tick that flies the chain ``items`` (``how``: appended, e.g. on its last plan)."""
+        names = ", ".join(f"{it.label} at {it.t_s:.3f}" for it in items)
+        return f"intercepting at t_hat {items[0].t_s:.3f}: chain of {len(items)} ({names}){how}"
 
     def _rechoose(self, inp: TickInput, items: list[ChainItem], failed: ChainPlan, events: list[str]) -> ChainPlan:
         """No chain with the fixed times flies: the first time kept, the later ones chosen again; what the
