@@ -17,6 +17,7 @@ import argparse
 import collections
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -30,9 +31,10 @@ from sim_bridge.config import load_sitl_config
 def fly(profile: str, delay: float | None, seed: int, settings: tuple[str, ...] = ()) -> dict:
     """One one-throw flight; the throw's summary entry (or {} when the throw never came)."""
     cfg = config_with_settings(load_sitl_config(profile_path(profile)), settings)
-    cfg = config_with(cfg, sim__thrower__first_throw_after_takeoff_s=-1.0 if delay is None else delay,
-                      mavlink__tlog_dir="")
-    s = run_lockstep(cfg, 1, seed, 40.0, None, True)
+    with tempfile.TemporaryDirectory(prefix="takeoff-throws-") as tlogs:  # one tlog a flight: not kept
+        cfg = config_with(cfg, sim__thrower__first_throw_after_takeoff_s=-1.0 if delay is None else delay,
+                          mavlink__tlog_dir=tlogs)
+        s = run_lockstep(cfg, 1, seed, 40.0, None, True)
     return s["results"][0] if s["results"] else {}
 
 

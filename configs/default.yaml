@@ -126,6 +126,7 @@ mission:
   candidate_step_s: 0.01  # spacing of candidate interception times; s; range [0.001, 0.5]
   min_lead_time_s: 0.05  # earliest candidate after now; s; range [0.0, 2.0]
   settle_time_s: 0.3  # steady at the hover point this long before take-off ends; s; range [0.0, 60.0]
+  takeoff_thrust_fraction: 0.4  # the take-off plans with a thrust ceiling of g + this fraction of (vehicle.a_max_mps2 - g), 1 = the full limits: a time-optimal climb at full thrust has no room left to absorb a thrust-map error the hover law has not learnt yet (at 1, a 3 % error overshot the hover point by 28 cm; docs/results.md); range (0.0, 1.0]
   scan_steps_per_tick: 1  # steps of the interception-time scan per tick (a step: the candidates, the reach screen and split search, or one full plan); 1 keeps each tick to about one plan's work; range [1, 100]
   ball_arena_margin_m: 3.0  # the ball's arena: the flight volume grown by this horizontally; a predicted ball outside it and moving away has left the arena (ends the throw); m; range [0.0, 100.0]
   track_match_m: 0.3  # a restarted ball track this close to the throw's prediction continues the throw (same id); farther away it is a new throw; m; range (0.0, 10.0]

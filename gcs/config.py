@@ -336,6 +336,11 @@ class MissionConfig:
     candidate_step_s: float = setting(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")
     min_lead_time_s: float = setting(0.05, "s", 0.0, 2.0, doc="earliest candidate after now")
     settle_time_s: float = setting(0.3, "s", 0.0, 60.0, doc="steady at the hover point this long before take-off ends")
+    takeoff_thrust_fraction: float = setting(
+        0.4, "", 0.0, 1.0, lo_open=True,
+        doc="the take-off plans with a thrust ceiling of g + this fraction of (vehicle.a_max_mps2 - g), 1 = the "
+            "full limits: a time-optimal climb at full thrust has no room left to absorb a thrust-map error the "
+            "hover law has not learnt yet (at 1, a 3 % error overshot the hover point by 28 cm; docs/results.md)")
     scan_steps_per_tick: int = setting(1, "", 1, 100,
                                        doc="steps of the interception-time scan per tick (a step: the candidates, "
                                            "the reach screen and split search, or one full plan); 1 keeps each "

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gcs.planning import PlanStatus, VehicleLimits, Volume, intercept
-from gcs.planning.chain import (MARGIN_STEP, WARM_STEP, ChainScore, Interception, plan_chain,
-                                plan_chain_with_frames)
+from gcs.planning.chain import (MARGIN_STEP, MAX_STOP_CHECKS, WARM_STEP, ChainScore, Interception, plan_chain,
+                                plan_chain_steps, plan_chain_with_frames)
 from gcs.planning.finish import plan_interception_with_stop
 
 LIM = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
@@ -269,6 +269,28 @@ def test_a_warm_replan_keeps_the_gain_within_a_step_and_scores_no_worse_from_the
         assert warm.ok and warm.score >= full.score
         assert abs(warm.gains[0] - full.gains[0]) <= WARM_STEP + 1e-12
         assert warm.evaluations <= 3 < full.evaluations
+
+
+@pytest.mark.parametrize("count", [1, 2, 3])
+def test_a_chain_planned_step_by_step_is_the_chain_planned_at_once_one_step_per_evaluation(count):
+    rng = np.random.default_rng(40 + count)
+    for _ in range(12):
+        p0, v0, items = random_chain(rng, count)
+        at_once = plan_chain(p0, v0, Z, items, LIM, VOL)
+        steps, n = plan_chain_steps(p0, v0, Z, items, LIM, VOL), 0
+        while True:
+            try:
+                next(steps)
+                n += 1
+            except StopIteration as done:
+                stepped = done.value
+                break
+        assert (stepped.status, stepped.reason, stepped.gains, stepped.score) == (
+            at_once.status, at_once.reason, at_once.gains, at_once.score)
+        # each evaluation is a step, and so is each stop checked (a chain of one: its one plan, stop included)
+        stops = n - stepped.evaluations
+        assert stops == 0 if count == 1 else 0 <= stops <= MAX_STOP_CHECKS
+        assert stops >= 1 or count == 1 or not stepped.ok  # a chain that flies had its stop checked
 
 
 def test_an_unreachable_second_ball_is_named_and_the_first_leg_kept():

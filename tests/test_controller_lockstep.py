@@ -27,6 +27,39 @@ def test_takeoff_and_steady_hover(lockstep_rig):
     assert max(thrusts) - min(thrusts) < 3.0
 
 
+@pytest.mark.parametrize("fraction, a_full, bound_m", [(None, None, 0.08), (None, 21.5, 0.12), (1.0, None, None)])
+def test_the_take_off_climbs_to_the_hover_point_without_overshooting_the_thrust_map_error(fraction, a_full, bound_m):
+    """The simulator's thrust is 3 % above the controller's thrust map (7.5 % in sim_harsh), which the
+    hover law learns only once it hovers. A take-off planned at the full thrust limit (fraction 1)
+    climbs at its bounds, and over seeds 1-5 overshot the hover point by 5-32 cm (33-58 cm at 7.5 %);
+    below the limit (mission.takeoff_thrust_fraction, 0.4 by default) it has room to absorb the error:
+    3-6 cm (5-9 cm). Truth heights, three seeds each."""
+    from gcs.config import config_with
+    from sim_bridge.config import default_sitl_config
+
+    cfg = default_sitl_config()
+    if fraction is not None:
+        cfg = config_with(cfg, mission__takeoff_thrust_fraction=fraction)
+    if a_full is not None:
+        cfg = config_with(cfg, sim__vehicle__a_full_mps2=a_full)
+    z_hover = cfg.arena.hover_point_m[2]
+    overshoots = []
+    for seed in (1, 2, 3):
+        rig = Rig(cfg=cfg, seed=seed)
+        try:
+            zs = []
+            out = rig.run(20.0, until=lambda o: (zs.append(rig.world.vehicle.position_m[2]), o.mode is Mode.HOVER)[1])
+            assert out is not None, "never reached the hover point"
+            overshoots.append(max(zs) - z_hover)
+        finally:
+            rig.close()
+    shown = ", ".join(f"{x * 100:.1f}" for x in overshoots)
+    if bound_m is None:
+        assert max(overshoots) > 0.15, f"the full-limit take-off overshot only {shown} cm"
+    else:
+        assert max(overshoots) < bound_m, f"overshot the hover point by {shown} cm"
+
+
 def test_mocap_loss_triggers_failsafe_and_recovers(lockstep_rig):
     hovering(lockstep_rig)
     real_receive = lockstep_rig.natnet.receive

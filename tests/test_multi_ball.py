@@ -179,7 +179,10 @@ def test_a_choice_made_step_by_step_is_the_choice_made_at_once():
         except StopIteration as done:
             spread = done.value
             break
-    assert len(kinds) == spread.chains_planned > 1 and any(kinds) and not all(kinds)
+    # a cheap chain is one step (False), a chain planned in full one per evaluation of its gain search and
+    # stop check (True each)
+    assert len(kinds) >= spread.chains_planned > 1 and any(kinds) and not all(kinds)
+    assert kinds.count(False) < spread.chains_planned
     assert (spread.order, spread.times_s, spread.reason, spread.dropped) == (
         at_once.order, at_once.times_s, at_once.reason, at_once.dropped)
 

@@ -30,7 +30,7 @@ from typing import Any, Generator, Sequence
 import numpy as np
 
 from gcs.planning import VehicleLimits, Volume, reach_screen
-from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, plan_chain,
+from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, plan_chain_steps,
                                 plan_chain_with_frames)
 
 __all__ = ["BallWindow", "ChainChoice", "choose_chain", "choose_chain_steps", "ChoiceSteps", "MAX_TIMES", "MIN_GAP_S",
@@ -110,21 +110,30 @@ class _Search:
     chains: int = 0
     cache: dict = field(default_factory=dict)
 
-    def chain(self, picks: Sequence[tuple[BallWindow, int]], full: bool) -> ChainPlan:
-        """The chain through the picked candidates (ball, candidate index), in time order."""
+    def chain(self, picks: Sequence[tuple[BallWindow, int]], full: bool) -> ChoiceSteps:
+        """The chain through the picked candidates (ball, candidate index), in time order; a cheap chain
+        is one step (yielding False), a full one the steps of its gain search and stop (True each)."""
         key = (tuple((b.ball_id, i) for b, i in picks), full)
         if key in self.cache:
             return self.cache[key]
         items = [Interception(tuple(b.positions_m[i]), float(b.times_s[i] - self.now_s), b.ball_id) for b, i in picks]
         self.chains += 1
         if full:
-            plan = plan_chain(*self.state, items, self.limits, self.volume, self.criterion)
+            steps = plan_chain_steps(*self.state, items, self.limits, self.volume, self.criterion)
+            while True:
+                try:
+                    next(steps)
+                except StopIteration as done:
+                    plan = done.value
+                    break
+                yield True
         else:  # one chain at the search's starting gains, the stop not checked
             targets = [np.asarray(x.target_m) for x in items]
             frames = [START_GAIN * (targets[k + 1] - targets[k]) / (items[k + 1].t_s - items[k].t_s)
                       for k in range(len(items) - 1)]
             plan = plan_chain_with_frames(*self.state, items, frames, self.limits, self.volume, self.criterion,
                                           check_stop=False)
+            yield False
         self.cache[key] = plan
         return plan
 
@@ -166,8 +175,10 @@ _NONE = ChainScore(-1, -math.inf, -math.inf)
 
 
 ChoiceSteps = Generator[bool, None, Any]
-"""A choice made step by step: it yields after every chain it plans (True: planned in full, False:
-cheap) and returns its result; :func:`choose_chain_steps` spreads a choice over ticks this way."""
+"""A choice made step by step: it yields after every chain evaluation (a cheap chain is one, False; a
+chain planned in full yields True after each evaluation of its gain search and its stop check) and
+returns its result; :func:`choose_chain_steps` spreads a choice over ticks this way, each step about
+the same cost (:data:`gcs.planning.chain.PlanSteps`)."""
 
 
 def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str, list[int]]) -> ChoiceSteps:
@@ -182,8 +193,7 @@ def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str
             return _NONE
         key = tuple((b.ball_id, i) for b, i in picks)
         if key not in seen:
-            seen[key] = (search.chain(picks, full=False).score, picks)
-            yield False
+            seen[key] = ((yield from search.chain(picks, full=False)).score, picks)
         return seen[key][0]
 
     # a start in time order: each ball's middle candidate may not be; take, ball by ball in the order
@@ -226,9 +236,8 @@ def choose_chain(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWi
 
 def choose_chain_steps(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWindow],
                        limits: VehicleLimits, volume: Volume | None = None, criterion: str = "middle") -> ChoiceSteps:
-    """:func:`choose_chain` one chain at a time: a generator that yields after every chain it plans
-    (True: in full, False: cheap) and returns the :class:`ChainChoice`, the same as choose_chain's;
-    the controller spreads a choice over ticks with it."""
+    """:func:`choose_chain` a step at a time (:data:`ChoiceSteps`): a generator that returns the
+    :class:`ChainChoice`, the same as choose_chain's; the controller spreads a choice over ticks with it."""
     ids = [b.ball_id for b in balls]
     if len(set(ids)) != len(ids):
         raise ValueError(f"ball ids must be unique, got {ids}")
@@ -269,10 +278,7 @@ def _plan_subset(search: _Search, subset: Sequence[BallWindow], options: dict[st
     ranked = yield from _best_times(search, subset, options)
     first_reason = None
     for _, cand in ranked[:FINALISTS]:
-        cached = (tuple((b.ball_id, i) for b, i in cand), True) in search.cache
-        full = search.chain(cand, full=True)
-        if not cached:
-            yield True
+        full = yield from search.chain(cand, full=True)
         if full.ok:
             return full, cand
         first_reason = first_reason or full.reason

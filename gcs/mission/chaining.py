@@ -12,7 +12,7 @@ detection rule: above ``mission.detect_height_m``, its estimate ready) is judged
 it: :func:`gcs.mission.chain_choice.choose_chain` (docs/multi_interception.md), the focus ball at
 its fixed time, the new ball over its candidate times, at the choice's margin limits and, where
 that drops a ball, at the full ones. The choice is spread over ticks (``choose_chain_steps``, a
-budget of chains per tick, CHOICE_BUDGET_PER_TICK) from the state of its first tick, while the
+budget of chain evaluations per tick, CHOICE_BUDGET_PER_TICK) from the state of its first tick, while the
 focus ball is flown alone; a choice that took more than one tick is replanned from the state now
 before it is flown. A chain that keeps the focus ball and catches more is flown:
 every tick :func:`gcs.planning.chain.plan_chain` from the vehicle's state with each interception
@@ -77,10 +77,15 @@ MOVE_FIRST_S = 0.15
 move by up to this [s] for a chain that does (MultiBall._advance)."""
 
 CHOICE_BUDGET_PER_TICK = 6
-FULL_CHAIN_COST = 6
-"""A chain choice is spread over ticks: each tick spends up to CHOICE_BUDGET_PER_TICK on it, a cheap
-chain counting 1 and a chain planned in full (its gain search: about six chains, and the stop)
-FULL_CHAIN_COST. Counted, not timed, so that a lockstep flight is the same on any machine."""
+FIRST_TICK_BUDGET = 5
+CONCLUDE_COST = 3
+"""A chain choice is spread over ticks: each tick spends up to CHOICE_BUDGET_PER_TICK steps of it
+(``ChoiceSteps``: a chain evaluation or a stop check, 0.17 ms at the median for a chain of two, 0.6 ms
+at p99), the tick that starts it FIRST_TICK_BUDGET (it has judged the new ball and predicted every
+ball's window); a choice done in a tick concludes in it only where CONCLUDE_COST more fit (its replan
+from the state now: a warm chain, three evaluations), else on the next tick. Counted, not timed, so
+that a lockstep flight is the same on any machine. Half the budget (3, 1) held the ticks nearer 2 ms
+but chose later and lost pairs (docs/multi_interception.md)."""
 
 
 @dataclass
@@ -98,6 +103,8 @@ class PendingChoice:
     state: tuple
     """(t [s], p, v, a, volume) the choice plans from: the vehicle at its first tick."""
     steps: ChoiceSteps
+    done: ChainChoice | None = None
+    """The choice, made in a tick with no room left to conclude it (see CONCLUDE_COST)."""
     best: ChainChoice | None = None
     """The best choice of the stages done (see MultiBall._advance)."""
     stage: int = 0
@@ -347,8 +354,8 @@ class MultiBall:
                              inp.t_s, state, steps)
 
     def _advance(self, pending: PendingChoice, budget: int | None = CHOICE_BUDGET_PER_TICK) -> ChainChoice | None:
-        """Spend up to ``budget`` (None: no limit) of this tick on the choice: cheap chains count 1, chains
-        planned in full FULL_CHAIN_COST. The choice when it is done, else None.
+        """Spend up to ``budget`` steps (None: no limit) of this tick on the choice. The choice when it is
+        done and CONCLUDE_COST more steps fit in this tick (or none was spent), else None.
 
         In stages, each only where the ones before left out the ball under way or a ball: the margin
         limits; the full limits; the full limits with the time of the ball under way free within
@@ -356,11 +363,14 @@ class MultiBall:
         what makes another time clearly better, as a moved prediction does for the single-ball code.
         A later stage is taken only where it keeps the ball under way and catches more."""
         self.tick_choice = True
+        if pending.done is not None:
+            return pending.done
         ctl = self.ic.ctl
         spent = 0
         while budget is None or spent < budget:
             try:
-                spent += FULL_CHAIN_COST if next(pending.steps) else 1
+                next(pending.steps)
+                spent += 1
                 continue
             except StopIteration as done:
                 result: ChainChoice = done.value
@@ -371,18 +381,20 @@ class MultiBall:
             best = pending.best
             t, p, vv, a, vol = pending.state
             pending.stage += 1
-            if rank(best) == (True, n):
-                return best
-            if pending.stage == 1:
-                pending.steps = choose_chain_steps(t, p, vv, a, pending.windows, ctl.limits, vol)
-                continue
-            if pending.stage == 2 and pending.committed_t_s is not None:
-                free = self._window_near(self.focus, t, pending.committed_t_s)
-                if free is not None:
-                    windows = (free, *pending.windows[1:])
-                    pending.steps = choose_chain_steps(t, p, vv, a, windows, ctl.limits, vol)
+            if rank(best) != (True, n):
+                if pending.stage == 1:
+                    pending.steps = choose_chain_steps(t, p, vv, a, pending.windows, ctl.limits, vol)
                     continue
-            return best
+                if pending.stage == 2 and pending.committed_t_s is not None:
+                    free = self._window_near(self.focus, t, pending.committed_t_s)
+                    if free is not None:
+                        windows = (free, *pending.windows[1:])
+                        pending.steps = choose_chain_steps(t, p, vv, a, windows, ctl.limits, vol)
+                        continue
+            if budget is None or spent == 0 or spent + CONCLUDE_COST <= budget:
+                return best
+            pending.done = best
+            break
         pending.ticks += 1
         return None
 
@@ -408,9 +420,9 @@ class MultiBall:
             windows.append(self._window(k, v.t_s))
         self.pending = self._start_choice(inp, [w for w in windows if w is not None],
                                           f"throw {ic.throw.throw_id}", new, s.t_hat_s)
-        return self._continue(inp)
+        return self._continue(inp, FIRST_TICK_BUDGET)
 
-    def _continue(self, inp: TickInput) -> TickOutput | None:
+    def _continue(self, inp: TickInput, budget: int = CHOICE_BUDGET_PER_TICK) -> TickOutput | None:
         """The choice under way: on, or given up where what it was asked changed (the ball under way, its
         time); once done, concluded (see :meth:`_conclude`)."""
         pending = self.pending
@@ -424,7 +436,7 @@ class MultiBall:
             ic.ctl.events.append(f"chain choice given up: {pending.keep}'s interception changed or came while "
                                  f"it ran ({pending.ticks} ticks); judged again")
             return None
-        choice = self._advance(pending)
+        choice = self._advance(pending, budget)
         if choice is None:
             return None
         self.pending = None

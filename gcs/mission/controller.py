@@ -111,6 +111,10 @@ class Controller:
         """This tick's one-off happenings, joined into its output's event."""
         self.throws = ThrowTracker.from_config(config)
         self.hover_law = HoverLaw(config, self.limits, self.plan_volume)
+        # the take-off's climb below the thrust limit (mission.takeoff_thrust_fraction): no deadline to
+        # meet, and room for the thrust-map error not yet learnt
+        self.takeoff_limits = dataclasses.replace(
+            lim, a_max=lim.g + config.mission.takeoff_thrust_fraction * (lim.a_max - lim.g))
         self.modes = ModeMachine(self)
         self.interception = Interception(self, self.throws)
         self.recovery = Recovery(self)

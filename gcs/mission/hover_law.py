@@ -145,8 +145,9 @@ class HoverLaw:
     # ------------------------------------------------------------------ commands
 
     def go_to(self, inp: TickInput, goal: np.ndarray, mode: Mode, reason: str,
-              use_volume: bool = True) -> TickOutput:
-        """plan_to_rest far from the goal, the linear law near it (with hysteresis)."""
+              use_volume: bool = True, limits: VehicleLimits | None = None) -> TickOutput:
+        """plan_to_rest far from the goal (within ``limits``, default the vehicle's), the linear law near it
+        (with hysteresis)."""
         s = self.state
         v = inp.vehicle
         assert v is not None
@@ -161,10 +162,11 @@ class HoverLaw:
             return TickOutput(inp.t_s, mode, reason + " (linear law)", True, thrust, rates,
                               target_m=tuple(map(float, goal)))
         a0 = self.a0(v)
-        plan = plan_to_rest(v.position, v.velocity, a0, goal, self.limits,
+        lim = self.limits if limits is None else limits
+        plan = plan_to_rest(v.position, v.velocity, a0, goal, lim,
                             self.plan_volume.grown_to(v.position) if use_volume else None)
         if not plan.ok and use_volume:
-            plan = plan_to_rest(v.position, v.velocity, a0, goal, self.limits, None)
+            plan = plan_to_rest(v.position, v.velocity, a0, goal, lim, None)
         if not plan.ok:
             thrust, rates = self.linear_law(v, goal, np.zeros(3))
             return TickOutput(inp.t_s, mode, f"{reason}: to-rest plan failed ({plan.reason}); linear law", True,

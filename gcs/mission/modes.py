@@ -167,7 +167,8 @@ class ModeMachine:
     def _takeoff(self, inp: TickInput) -> TickOutput:
         ctl = self.ctl
         out = ctl.interception.watch(
-            inp, lambda why: ctl.hover_law.go_to(inp, ctl.hover_point, Mode.TAKEOFF, why, use_volume=False),
+            inp, lambda why: ctl.hover_law.go_to(inp, ctl.hover_point, Mode.TAKEOFF, why, use_volume=False,
+                                                 limits=ctl.takeoff_limits),
             "taking off")
         if out.mode is Mode.TAKEOFF and ctl.hover_law.state.hover_linear and self._settled(inp, ctl.hover_point):
             self.enter(Mode.HOVER, inp.t_s, "reached the hover point")

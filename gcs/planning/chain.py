@@ -30,7 +30,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Generator, Sequence
 
 import numpy as np
 
@@ -41,7 +41,8 @@ from gcs.planning.maneuver import AxisManeuver
 from gcs.planning.spatial import (AxisBounds, InterceptionPlan, PlanStatus, plan_interception, plan_with_bounds,
                                   thrust_and_rates)
 
-__all__ = ["Interception", "ChainLeg", "ChainPlan", "ChainScore", "plan_chain", "plan_chain_with_frames",
+__all__ = ["Interception", "ChainLeg", "ChainPlan", "ChainScore", "plan_chain", "plan_chain_steps", "PlanSteps",
+           "plan_chain_with_frames",
            "chain_margin", "reach_margins", "junction_violation", "GAIN_GRID", "MARGIN_ENOUGH", "MARGIN_STEP"]
 
 GAIN_GRID = (0.0, 0.6, 1.2, 1.8)
@@ -475,12 +476,14 @@ class _Problem:
                                   trial.gains, trial.legs[:-1], margins[:-1])
         return trial
 
-    def by_gains(self, gains: Sequence[float]) -> _Trial:
+    def by_gains(self, gains: Sequence[float]) -> PlanSteps:
+        """The chain with these gains, evaluated once (a step) and then kept."""
         key = tuple(round(float(b), 12) for b in gains)
         trial = self.cache.get(key)
         if trial is None:
             trial = self.evaluate(key)
             self.cache[key] = trial
+            yield
         return trial
 
 
@@ -502,29 +505,31 @@ def _vec3(name: str, x: Any) -> np.ndarray:
 # --------------------------------------------------------------------------- the search
 
 
-def _line_search(prob: _Problem, gains: list[float], k: int, grid: Sequence[float], refine: int) -> None:
+def _line_search(prob: _Problem, gains: list[float], k: int, grid: Sequence[float], refine: int) -> PlanSteps:
     """Gain k: the best of ``grid`` (the others fixed), then ``refine`` halvings around it; in place."""
-    def score(b: float) -> ChainScore:
+    def score(b: float) -> PlanSteps:
         g = list(gains)
         g[k] = b
-        return prob.by_gains(g).score
+        return (yield from prob.by_gains(g)).score
 
     pts = sorted(set(float(b) for b in grid))
-    scores = [score(b) for b in pts]
+    scores = []
+    for b in pts:
+        scores.append((yield from score(b)))
     i = max(range(len(pts)), key=lambda j: scores[j])
     best, best_score = pts[i], scores[i]
     step = min([abs(pts[j] - best) for j in (i - 1, i + 1) if 0 <= j < len(pts)], default=WARM_STEP) / 2.0
     for _ in range(refine):
         for cand in (best - step, best + step):
-            if cand >= 0.0 and (s := score(cand)) > best_score:
+            if cand >= 0.0 and (s := (yield from score(cand))) > best_score:
                 best, best_score = cand, s
         step /= 2.0
     gains[k] = best
 
 
-def _choose(prob: _Problem, trials: Sequence[_Trial], check_stop: bool) -> ChainPlan:
+def _choose(prob: _Problem, trials: Sequence[_Trial], check_stop: bool) -> PlanSteps:
     """The best chain that passes :meth:`_Problem.verify` (at most ``MAX_STOP_CHECKS`` stops checked, in
-    rank order), as a ChainPlan; the best failure if none does."""
+    rank order, each a step), as a ChainPlan; the best failure if none does."""
     ranked = sorted(trials, key=lambda t: t.score, reverse=True)
     failures: list[_Trial] = []
     checks = 0
@@ -536,6 +541,8 @@ def _choose(prob: _Problem, trials: Sequence[_Trial], check_stop: bool) -> Chain
             break
         checks += check_stop
         done = prob.verify(trial, check_stop)
+        if check_stop:
+            yield
         if done.failed < 0:
             return _plan(prob, done)
         failures.append(done)
@@ -554,9 +561,21 @@ def _plan(prob: _Problem, trial: _Trial) -> ChainPlan:
                      trial.time_to_rest_s, -1, g, prob.evaluations)
 
 
+PlanSteps = Generator[None, None, Any]
+"""A chain planned step by step: it yields after every chain evaluation (two or more 3D plans) and
+every stop checked, and returns its result; a caller with a budget per tick stops between steps."""
+
+
 def plan_chain(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
                volume: Volume | None = None, criterion: str = "middle",
                warm_gains: Sequence[float] | None = None, check_stop: bool = True) -> ChainPlan:
+    """:func:`plan_chain_steps` done at once: see there."""
+    return _run(plan_chain_steps(p0, v0, a0, interceptions, limits, volume, criterion, warm_gains, check_stop))
+
+
+def plan_chain_steps(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
+                     volume: Volume | None = None, criterion: str = "middle",
+                     warm_gains: Sequence[float] | None = None, check_stop: bool = True) -> PlanSteps:
     """Plan through every interception in order (times fixed), then to rest, best first by ChainScore.
 
     p0, v0, a0: the vehicle's state now [m, m/s, m/s^2]. One interception is exactly
@@ -567,7 +586,8 @@ def plan_chain(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
     ``check_stop=False`` leaves out the check of the stop after the last interception (the
     single-ball controller's per-tick replan, :func:`gcs.planning.plan_interception`, does not
     check it either: the choice of the interceptions did). Failure is a status with a reason
-    naming the interception that cannot be flown, never an exception; bad input raises ValueError.
+    naming the interception that cannot be flown, never an exception; bad input raises ValueError
+    (at the first step). A generator (:data:`PlanSteps`); :func:`plan_chain` runs it at once.
     """
     prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion)
     n = len(prob.items)
@@ -575,6 +595,7 @@ def plan_chain(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
         single = plan_interception_with_stop if check_stop else plan_interception
         plan = single(*prob.state, prob.targets[0], prob.dts[0], limits, volume, criterion)
         prob.evaluations = 1
+        yield
         if not plan.ok:
             return _plan(prob, prob._fail(0, 0.0, plan.reason, plan.status, prob.first_margin, (), (), ()))
         leg = ChainLeg(plan, 0.0, prob.dts[0], (0.0, 0.0, 0.0), prob.first_margin)
@@ -587,15 +608,15 @@ def plan_chain(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
             raise ValueError(f"warm_gains must be {n - 1} finite gains >= 0, got {warm_gains!r}")
         for k in range(n - 1):
             b = gains[k]
-            _line_search(prob, gains, k, (max(b - WARM_STEP, 0.0), b, b + WARM_STEP), 0)
+            yield from _line_search(prob, gains, k, (max(b - WARM_STEP, 0.0), b, b + WARM_STEP), 0)
     else:
         gains = [START_GAIN] * (n - 1)
-        first = prob.by_gains(gains)
+        first = yield from prob.by_gains(gains)
         if not (first.failed == 0 and first.status in _UNREACHABLE):  # else no gain can help: leg 1 is out of reach
             for _ in range(1 if n == 2 else SWEEPS):
                 for k in range(n - 1):
-                    _line_search(prob, gains, k, GAIN_GRID, REFINE_STEPS if n == 2 else 1)
-    return _choose(prob, list(prob.cache.values()), check_stop)
+                    yield from _line_search(prob, gains, k, GAIN_GRID, REFINE_STEPS if n == 2 else 1)
+    return (yield from _choose(prob, list(prob.cache.values()), check_stop))
 
 
 def plan_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
@@ -611,4 +632,13 @@ def plan_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[In
         raise ValueError(f"need {len(prob.items) - 1} frame velocities, got {len(frames)}")
     if len(prob.items) == 1:
         return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=check_stop)
-    return _choose(prob, [prob.evaluate((), frames)], check_stop)
+    return _run(_choose(prob, [prob.evaluate((), frames)], check_stop))
+
+
+def _run(steps: PlanSteps) -> Any:
+    """A stepped computation done at once: its result."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
