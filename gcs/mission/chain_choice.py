@@ -31,7 +31,7 @@ import numpy as np
 
 from gcs.planning import VehicleLimits, Volume, reach_screen
 from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, plan_chain_steps,
-                                plan_chain_with_frames)
+                                plan_chain_with_frames, run_steps)
 
 __all__ = ["BallWindow", "ChainChoice", "choose_chain", "choose_chain_steps", "ChoiceSteps", "MAX_TIMES", "MIN_GAP_S",
            "SWEEPS", "FINALISTS"]
@@ -226,12 +226,7 @@ def choose_chain(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWi
     ``now_s``: the planning instant [s, absolute, the clock of the balls' times]; p0, v0, a0 the
     vehicle's state then [m, m/s, m/s^2]. Balls with duplicate ids are a ValueError.
     """
-    steps = choose_chain_steps(now_s, p0, v0, a0, balls, limits, volume, criterion)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
+    return run_steps(choose_chain_steps(now_s, p0, v0, a0, balls, limits, volume, criterion))
 
 
 def choose_chain_steps(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWindow],

@@ -42,8 +42,8 @@ from gcs.planning.spatial import (AxisBounds, InterceptionPlan, PlanStatus, plan
                                   thrust_and_rates)
 
 __all__ = ["Interception", "ChainLeg", "ChainPlan", "ChainScore", "plan_chain", "plan_chain_steps", "PlanSteps",
-           "plan_chain_with_frames",
-           "chain_margin", "reach_margins", "junction_violation", "GAIN_GRID", "MARGIN_ENOUGH", "MARGIN_STEP"]
+           "run_steps", "plan_chain_with_frames", "chain_margin", "reach_margins", "junction_violation", "GAIN_GRID",
+           "MARGIN_ENOUGH", "MARGIN_STEP"]
 
 GAIN_GRID = (0.0, 0.6, 1.2, 1.8)
 """Frame gains beta tried for each intermediate interception (then refined around the best)."""
@@ -570,7 +570,7 @@ def plan_chain(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
                volume: Volume | None = None, criterion: str = "middle",
                warm_gains: Sequence[float] | None = None, check_stop: bool = True) -> ChainPlan:
     """:func:`plan_chain_steps` done at once: see there."""
-    return _run(plan_chain_steps(p0, v0, a0, interceptions, limits, volume, criterion, warm_gains, check_stop))
+    return run_steps(plan_chain_steps(p0, v0, a0, interceptions, limits, volume, criterion, warm_gains, check_stop))
 
 
 def plan_chain_steps(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
@@ -632,11 +632,11 @@ def plan_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[In
         raise ValueError(f"need {len(prob.items) - 1} frame velocities, got {len(frames)}")
     if len(prob.items) == 1:
         return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=check_stop)
-    return _run(_choose(prob, [prob.evaluate((), frames)], check_stop))
+    return run_steps(_choose(prob, [prob.evaluate((), frames)], check_stop))
 
 
-def _run(steps: PlanSteps) -> Any:
-    """A stepped computation done at once: its result."""
+def run_steps(steps: Generator[Any, None, Any]) -> Any:
+    """A computation made step by step (:data:`PlanSteps`, a chain choice's steps) done at once: its result."""
     while True:
         try:
             next(steps)
