@@ -2,7 +2,9 @@
 
     python benchmarks/chain.py [--n N] [--seed S] [--passes P] [--plot FILE.png]
 
-Prints figures, asserts nothing. The problems are pairs (and triples) of interception points near
+Prints figures, asserts nothing; also the cost of one step of a stepped chain
+(:func:`gcs.planning.chain.plan_chain_steps`: an evaluation, or a stop checked), the unit of a chain
+choice's budget per tick (timed once each, not the best of passes). The problems are pairs (and triples) of interception points near
 the hover point, 0.3-1.0 s apart, each flyable alone (the first from a vehicle at rest or moving,
 the others from rest at the hover point): the situations of a burst of throws. Each call is timed
 ``--passes`` times and the best kept (a scheduler stall on a shared machine is not the planner's
@@ -26,7 +28,7 @@ import time
 import numpy as np
 
 from gcs.planning import VehicleLimits, Volume
-from gcs.planning.chain import Interception, plan_chain
+from gcs.planning.chain import Interception, plan_chain, plan_chain_steps
 from gcs.mission.chain_choice import choose_chain
 from gcs.planning.finish import plan_interception_with_stop
 
@@ -144,6 +146,21 @@ def figures(name: str, us: np.ndarray) -> str:
             f"max {us.max():8.1f} us   (n={len(us)})")
 
 
+def step_us(p0, v0, items) -> tuple[list[float], int]:
+    """The wall time [us] of each step of :func:`plan_chain_steps` (what a chain choice's budget per tick
+    counts) and how many of them are chain evaluations (the rest: stops checked)."""
+    steps, out = plan_chain_steps(p0, v0, np.zeros(3), items, LIMITS, VOLUME), []
+    t0 = time.perf_counter_ns()
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return out, done.value.evaluations
+        t1 = time.perf_counter_ns()
+        out.append((t1 - t0) / 1e3)
+        t0 = t1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=200, help="problems per chain length")
@@ -167,11 +184,19 @@ def main() -> int:
                 g = chain.gains
                 warm.append(best_us(lambda: plan_chain(p0, v0, z, items, LIMITS, VOLUME, warm_gains=g,
                                                        check_stop=False), a.passes))
+        evaluation_us, stop_us = [], []
+        for p0, v0, items in problems(a.n, a.seed + count, count):
+            us, n_eval = step_us(p0, v0, items)
+            evaluation_us += us[:n_eval]
+            stop_us += us[n_eval:]
         print(f"-- chains of {count}: {ok}/{a.n} flyable, {np.median(evals):.0f} chains evaluated per plan (median)")
         print(figures("single-ball plan (with its stop)", np.array(single)))
         print(figures(f"chain of {count}, full search + stop", np.array(full)))
         if warm:
             print(figures(f"chain of {count}, warm replan", np.array(warm)))
+        print(figures(f"chain of {count}, a step: an evaluation", np.array(evaluation_us)))
+        if stop_us:
+            print(figures(f"chain of {count}, a step: a stop checked", np.array(stop_us)))
     a_ball, b_ball = pair_0_8_s_apart()
     choice_us = [best_us(lambda: choose_chain(1.0, HOVER, z, z, [a_ball, b_ball], LIMITS, VOLUME), 1)
                  for _ in range(max(5, a.n // 20))]
