@@ -173,7 +173,8 @@ def main() -> int:
     print(f"chained planner: {a.n} problems per length, best of {a.passes} timings per call")
     for count in (2, 3):
         single, full, warm, ok, evals = [], [], [], 0, []
-        for p0, v0, items in problems(a.n, a.seed + count, count):
+        cases = problems(a.n, a.seed + count, count)
+        for p0, v0, items in cases:
             single.append(best_us(lambda: plan_interception_with_stop(p0, v0, z, items[0].target_m, items[0].t_s,
                                                                       LIMITS, VOLUME), a.passes))
             chain = plan_chain(p0, v0, z, items, LIMITS, VOLUME)
@@ -185,7 +186,7 @@ def main() -> int:
                 warm.append(best_us(lambda: plan_chain(p0, v0, z, items, LIMITS, VOLUME, warm_gains=g,
                                                        check_stop=False), a.passes))
         evaluation_us, stop_us = [], []
-        for p0, v0, items in problems(a.n, a.seed + count, count):
+        for p0, v0, items in cases:
             us, n_eval = step_us(p0, v0, items)
             evaluation_us += us[:n_eval]
             stop_us += us[n_eval:]
