@@ -16,6 +16,7 @@ import pytest
 
 from gcs.cli.fault_campaign import print_summary
 from gcs.harness.faults import Campaign, with_fresh_signing_key
+from gcs.harness.faults.campaign import AFTERMATH_S
 from gcs.harness.faults.autopilots import VIEWS
 from gcs.config import config_with
 from sim_bridge import faults as F
@@ -24,6 +25,7 @@ from sim_bridge.ardupilot import CopterMode
 from sim_bridge.config import load_sitl_config
 
 REPO = Path(__file__).resolve().parents[1]
+DT_TICK = 0.005  # the campaign flight's control period [s] (controller.rate_hz 200)
 
 CASES = [
     # (fault, direction, phase)
@@ -196,6 +198,44 @@ def test_a_departure_record_keeps_its_deepest_sample(capsys):
         assert summary["departures"] == 1 and summary["departure_records"][0]["depth_m"] == rec["depth_m"]
         print_summary(summary)
         assert "up to 10.0 cm out" in capsys.readouterr().out
+    finally:
+        c.close()
+
+
+def test_a_departure_soon_after_a_faults_observation_closed_is_that_faults():
+    """An observation closes once the flight has been normal for settle_s; a vehicle handed back in a bad
+    state may leave the volume after that (PX4, a 1 s uplink loss: the re-take-off left it 0.6 s after
+    the close, and the departure was counted with no fault). Within AFTERMATH_S of the close it is the
+    fault's, judged not met; later it is nobody's."""
+    profile = F.FaultProfile(faults=(F.FaultEntry(fault="mocap_loss_50ms"),))
+    c = Campaign(_config(), profile, "aftermath", throws=10 ** 6, seed=18)
+
+    def out_and_back() -> None:
+        s = c.world.vehicle
+        x_wall = float(c.cfg.arena.volume_max_m[0])
+        c.world.place_vehicle(dataclasses.replace(s, position_m=np.array([x_wall + 0.05, *s.position_m[1:]]),
+                                                  velocity_mps=np.zeros(3)))
+        assert c.tick(inject=False)
+        c.world.place_vehicle(dataclasses.replace(c.world.vehicle, position_m=s.position_m.copy(),
+                                                  velocity_mps=np.zeros(3)))
+        for _ in range(int(1.0 / DT_TICK)):  # longer than a departure record's 0.5 s join
+            assert c.tick(inject=False)
+
+    try:
+        while c.loop.controller.mode.value != "hover":
+            assert c.tick(inject=False) and c.t < 30.0, "never reached the hover point"
+        first = c.inject("mocap_loss_50ms", "down", "hover")
+        assert first.met and first.closed_s is not None and c.t - first.closed_s < AFTERMATH_S - 0.1
+        out_and_back()
+        assert c.departures[-1]["fault"] == first.index
+        assert first.met is False and first.departed and "after its observation closed" in first.seen
+        second = c.inject("mocap_loss_50ms", "down", "hover")
+        assert second.met
+        while c.t - second.closed_s <= AFTERMATH_S:
+            assert c.tick(inject=False)
+        out_and_back()
+        assert len(c.departures) == 2 and c.departures[-1]["fault"] is None and second.met
+        assert c.summary()["reactions_met"] == 1
     finally:
         c.close()
 

@@ -32,6 +32,12 @@ from sim_bridge import faults as F
 from sim_bridge import impair
 from sim_bridge.config import SitlConfig
 
+AFTERMATH_S = 3.0
+"""A departure that begins with no fault open, within this [s] of the last observation's close, is that
+fault's: an observation closes once the flight has been back to normal for the profile's settle_s, and a
+vehicle handed back in a bad state can leave the volume after that (PX4, a 1 s uplink loss: the
+re-take-off left it 0.6 s after the close)."""
+
 
 def _scrubbed(mapping: dict) -> dict:
     """The config for the summary, without key file paths (the key's whereabouts are nobody's business)."""
@@ -225,6 +231,8 @@ class Campaign:
             inj = self.watch.inj if self.watch is not None else None
             depth = self._depth_outside(snap.position)
             if not self.departures or t - self.departures[-1]["last_s"] > 0.5:
+                if inj is None:
+                    inj = self._aftermath_of(t)
                 self.departures.append(dict(t=t, last_s=t, position_m=snap.position.tolist(), depth_m=depth,
                                             worst_position_m=snap.position.tolist(),
                                             fault=inj.index if inj is not None else None))
@@ -235,6 +243,17 @@ class Campaign:
                     rec["depth_m"], rec["worst_position_m"] = depth, snap.position.tolist()
         self._direct(snap, inject)
         return True
+
+    def _aftermath_of(self, t: float) -> Injection | None:
+        """The fault whose observation closed within AFTERMATH_S before t (no other opened since), judged
+        again as not met: the departure beginning at t is its doing (None: no such fault)."""
+        last = self.injections[-1] if self.injections else None
+        if last is None or last.closed_s is None or t - last.closed_s > AFTERMATH_S:
+            return None
+        last.departed = True
+        last.met = False
+        last.seen += f"; LEFT THE FLIGHT VOLUME {t - last.closed_s:.2f} s after its observation closed"
+        return last
 
     def inject(self, fault: str, direction: str, phase: str = "hover", timeout_s: float = 120.0) -> Injection:
         """Inject one fault at the next ``phase`` (delay 0), fly until its observation closes, return it."""
