@@ -125,29 +125,29 @@ def test_an_interception_ends_coming_to_rest_at_the_quickest_stop_inside_the_pla
     assert np.allclose(want[[0, 2]], [d.c.plan_volume.hi[0], d.c.plan_volume.hi[2]])  # braking past the walls: at them
 
 
-def test_while_the_vehicle_flies_its_own_failsafe_the_streamed_setpoint_is_a_fresh_plans_not_a_chains():
-    """Plans start from the last plan's acceleration reference only while the vehicle flies them. While it
-    does not (offboard lost: PX4 lands on its own), the hover command is still streamed, and the vehicle
-    flies it the moment it switches back; chained on a reference nobody flew, it had wound up to full thrust
-    and a roll rate of 6-8 rad/s within 0.3 s (PX4 fault campaign: a 1 s uplink loss, then 0.8 m out of
-    the volume). It must be the command of a fresh plan from the state the vehicle is in."""
+def test_while_the_vehicle_flies_its_own_failsafe_the_streamed_setpoint_is_the_bounded_hover_law():
+    """While the vehicle flies a failsafe of its own (offboard lost: PX4 lands on its own), the hover
+    command is still streamed, and the vehicle flies it the moment it switches back. As to-rest plans,
+    each started from the last one's acceleration reference that nobody flew, it had wound up to full
+    thrust and a roll rate of 6-8 rad/s within 0.3 s (PX4 fault campaign: a 1 s uplink loss, then 0.8 m
+    out of the volume). It must be a law of the measured state alone, bounded, learning nothing."""
     away = np.array([-0.15, 0.7, 0.8])  # where the autopilot's own landing holds it, 0.8 m from the hover point
     d = Driver()
     d.to_takeoff()
     for _ in range(40):  # flying our plans towards the hover point
-        d.tick(d.hover - np.array([0.0, 0.0, 0.6]))
+        assert "linear law" not in d.tick(d.hover - np.array([0.0, 0.0, 0.6])).reason
     streamed = [d.tick(away, offboard=False) for _ in range(200)]  # 1 s of the vehicle's own failsafe
     assert d.c.mode is Mode.OFFBOARD and all(o.send for o in streamed)
-    assert all("linear law" not in o.reason for o in streamed)  # the to-rest plans, not the hover law
+    assert all("linear law" in o.reason for o in streamed)
     thrusts = [o.thrust_mps2 for o in streamed]
     rates = [float(np.max(np.abs(o.body_rates_flu_radps[:2]))) for o in streamed]
     # nothing changes while the state does not: the command is the same at every tick...
-    assert max(thrusts[1:]) - min(thrusts[1:]) < 1e-6 and max(rates[1:]) - min(rates[1:]) < 1e-6
-    # ...and it is the first instant of a plan from rest at that state, as a controller that never flew gives
+    assert max(thrusts) - min(thrusts) < 1e-6 and max(rates) - min(rates) < 1e-6
+    # ...the one a controller that never flew streams from that state...
     fresh = Driver()
     fresh.to_takeoff()
     first = fresh.tick(away, offboard=False)
     assert thrusts[-1] == pytest.approx(first.thrust_mps2, abs=1e-6)
     assert np.allclose(streamed[-1].body_rates_flu_radps, first.body_rates_flu_radps, atol=1e-6)
-    # (a plan's first instant: the thrust near hover, the rates its jerk's, within the rate limit)
-    assert thrusts[-1] < d.cfg.vehicle.g_mps2 + 2.0 and rates[-1] <= d.cfg.vehicle.body_rate_max_radps
+    # ...and bounded: the linear law's acceleration clip, the rate limit
+    assert thrusts[-1] <= d.cfg.vehicle.g_mps2 + 4.0 + 1e-9 and rates[-1] <= d.cfg.vehicle.body_rate_max_radps

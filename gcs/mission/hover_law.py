@@ -180,17 +180,9 @@ class HoverLaw:
         Planning from the measured (lagged) acceleration makes successive plans
         fight the vehicle's thrust and rate lag; position and velocity come
         from the estimate, so the loop is closed through them (DESIGN 10).
-
-        The reference is a belief that the vehicle flies our plans, so it holds only while
-        it does (``in_control``). While it flies a failsafe of its own, plans start from the
-        measured acceleration: the setpoint streamed meanwhile, which the vehicle flies the
-        moment it switches back, is then a fresh plan's from the state it is in. Chained on a
-        reference nobody flew it had wound up to full thrust and a 6-8 rad/s roll within
-        0.3 s (PX4 fault campaign, a 1 s uplink loss: 0.8 m out of the volume on regaining
-        offboard).
         """
         s = self.state
-        if s.ref_plan is None or not s.in_control:
+        if s.ref_plan is None:
             return v.acceleration
         return np.asarray(s.ref_plan.sample(max(v.t_s - s.ref_t0_s, 0.0))[2])
 

@@ -321,13 +321,23 @@ class ModeMachine:
     # ------------------------------------------------------------------ helpers
 
     def _hold_or_idle(self, inp: TickInput, reason: str, actions: tuple[Action, ...]) -> TickOutput:
-        """While asking for offboard: armed and airborne, stream the hover command (the vehicle
-        may switch at any moment and follows our last setpoint); on the ground, idle setpoints."""
+        """While asking for offboard: armed and airborne, stream the hover law towards the hover point;
+        on the ground, idle setpoints.
+
+        The vehicle flies a failsafe of its own meanwhile, switches back at any moment and then
+        follows our last setpoint, before its heartbeat tells us so. The setpoint must be right
+        whether it is flown or not: the linear law is, from the measured state alone, its acceleration
+        bounded (HOVER_ACC_LIMIT) and its integral frozen. A to-rest plan is not: each starts from the
+        last one's acceleration reference, which nobody flew, and that chain had wound up within 0.3 s
+        to full thrust and a 6-8 rad/s roll, which PX4, given offboard back after a 1 s uplink loss,
+        flew 0.79 m out of the volume (fault campaign); started from the measured acceleration instead,
+        the plans fought the vehicle's lag once it flew them and climbed it to 9-12 m."""
         ctl = self.ctl
         v = inp.vehicle
         if inp.armed and inp.vehicle_fresh and v is not None and v.position[2] > ctl.home_point[2] + AIRBORNE_M:
-            out = ctl.hover_law.go_to(inp, ctl.hover_point, self.state.mode, reason, use_volume=False)
-            return dataclasses.replace(out, actions=actions)
+            thrust, rates = ctl.hover_law.linear_law(v, ctl.hover_point, np.zeros(3))
+            return TickOutput(inp.t_s, self.state.mode, reason + " (linear law)", True, thrust, rates,
+                              actions=actions, target_m=tuple(map(float, ctl.hover_point)))
         return self.idle(inp, True, reason, actions)
 
     def idle(self, inp: TickInput, send: bool, reason: str, actions: tuple[Action, ...] = ()) -> TickOutput:
