@@ -25,7 +25,6 @@ from sim_bridge.ardupilot import CopterMode
 from sim_bridge.config import load_sitl_config
 
 REPO = Path(__file__).resolve().parents[1]
-DT_TICK = 0.005  # the campaign flight's control period [s] (controller.rate_hz 200)
 
 CASES = [
     # (fault, direction, phase)
@@ -218,7 +217,7 @@ def test_a_departure_soon_after_a_faults_observation_closed_is_that_faults():
         assert c.tick(inject=False)
         c.world.place_vehicle(dataclasses.replace(c.world.vehicle, position_m=s.position_m.copy(),
                                                   velocity_mps=np.zeros(3)))
-        for _ in range(int(1.0 / DT_TICK)):  # longer than a departure record's 0.5 s join
+        for _ in range(int(c.cfg.controller.rate_hz)):  # 1 s: longer than a departure record's 0.5 s join
             assert c.tick(inject=False)
 
     try:
