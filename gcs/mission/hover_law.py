@@ -158,9 +158,7 @@ class HoverLaw:
         elif not s.hover_linear and err < HOVER_ENTER_M and speed < HOVER_ENTER_SPEED:
             s.hover_linear = True
         if s.hover_linear:
-            thrust, rates = self.linear_law(v, goal, np.zeros(3))
-            return TickOutput(inp.t_s, mode, reason + " (linear law)", True, thrust, rates,
-                              target_m=tuple(map(float, goal)))
+            return self.linear_to(inp, goal, mode, reason)
         a0 = self.a0(v)
         lim = self.limits if limits is None else limits
         plan = plan_to_rest(v.position, v.velocity, a0, goal, lim,
@@ -173,6 +171,13 @@ class HoverLaw:
                               thrust, rates, plan=plan, target_m=tuple(map(float, goal)))
         thrust, rates = self.command_from_plan(plan, v)
         return TickOutput(inp.t_s, mode, reason, True, thrust, rates, plan=plan, target_m=tuple(map(float, goal)))
+
+    def linear_to(self, inp: TickInput, goal: np.ndarray, mode: Mode, reason: str) -> TickOutput:
+        """The linear law to ``goal`` at rest, as this tick's output (the vehicle estimate must be there)."""
+        assert inp.vehicle is not None
+        thrust, rates = self.linear_law(inp.vehicle, goal, np.zeros(3))
+        return TickOutput(inp.t_s, mode, reason + " (linear law)", True, thrust, rates,
+                          target_m=tuple(map(float, goal)))
 
     def a0(self, v: VehicleEstimate) -> np.ndarray:
         """Initial acceleration for a plan: the previous plan's reference at this instant.

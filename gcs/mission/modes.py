@@ -335,9 +335,8 @@ class ModeMachine:
         ctl = self.ctl
         v = inp.vehicle
         if inp.armed and inp.vehicle_fresh and v is not None and v.position[2] > ctl.home_point[2] + AIRBORNE_M:
-            thrust, rates = ctl.hover_law.linear_law(v, ctl.hover_point, np.zeros(3))
-            return TickOutput(inp.t_s, self.state.mode, reason + " (linear law)", True, thrust, rates,
-                              actions=actions, target_m=tuple(map(float, ctl.hover_point)))
+            out = ctl.hover_law.linear_to(inp, ctl.hover_point, self.state.mode, reason)
+            return dataclasses.replace(out, actions=actions)
         return self.idle(inp, True, reason, actions)
 
     def idle(self, inp: TickInput, send: bool, reason: str, actions: tuple[Action, ...] = ()) -> TickOutput:

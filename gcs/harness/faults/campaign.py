@@ -251,8 +251,7 @@ class Campaign:
         if last is None or last.closed_s is None or t - last.closed_s > AFTERMATH_S:
             return None
         last.departed = True
-        last.met = False
-        last.seen += f"; LEFT THE FLIGHT VOLUME {t - last.closed_s:.2f} s after its observation closed"
+        last.not_met(f"LEFT THE FLIGHT VOLUME {t - last.closed_s:.2f} s after its observation closed")
         return last
 
     def inject(self, fault: str, direction: str, phase: str = "hover", timeout_s: float = 120.0) -> Injection:

@@ -36,6 +36,11 @@ class Injection:
     crash: str | None = None
     throws_lost: list = field(default_factory=list)
 
+    def not_met(self, why: str) -> None:
+        """Judge it not met, saying why after what was seen."""
+        self.met = False
+        self.seen += f"; {why}"
+
     def record(self) -> dict:
         """JSON-ready (the detail's private keys hold live objects and are left out)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "detail"}

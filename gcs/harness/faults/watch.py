@@ -153,11 +153,9 @@ class Watch:
         v = self.kind.judge(self)
         inj.met, inj.seen, inj.time_to_react_s = v.met, v.seen, v.time_to_react_s
         if inj.departed:
-            inj.met = False
-            inj.seen += "; LEFT THE FLIGHT VOLUME"
+            inj.not_met("LEFT THE FLIGHT VOLUME")
         if inj.hard_touchdown:
-            inj.met = False
-            inj.seen += "; HARD TOUCH-DOWN"
+            inj.not_met("HARD TOUCH-DOWN")
 
     def adverse_text(self) -> str:
         return "; ".join(f"{w} at +{t - self.inj.start_s:.3f} s" for t, w in self.adverse[:3])
