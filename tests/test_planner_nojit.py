@@ -4,9 +4,9 @@ Every compiled kernel is plain Python decorated by ``gcs.jit.kernel``; with the 
 the decorator returns the function unchanged and the same source runs interpreted. With the switch
 set, this test checks that ``gcs.jit.JIT_ENABLED`` is False, then runs in a subprocess the Ruckig
 differential test, the closed forms, bad input, the 3D plan properties, the compiled search's
-pieces and best effort, and two regime checks (random problems cover every regime, batches equal
-the scalar answers): both ways of running the planner's source are tested in every run. The ball
-predictor's kernels are not in the subset.
+pieces and best effort, two regime checks (random problems cover every regime, batches equal
+the scalar answers) and the ball filter's kernels against their matrix forms: both ways of running
+the source are tested in every run. The ball predictor's other kernels are not in the subset.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 TESTS = Path(__file__).parent
 SUBSET = ["test_axis_ruckig.py", "test_axis_closed_forms.py", "test_axis_bad_input.py", "test_spatial.py",
           "test_search.py", "test_axis_regimes.py::test_random_problems_cover_every_regime_and_agree",
-          "test_axis_regimes.py::test_batches_of_any_size_are_the_scalar_answers"]
+          "test_axis_regimes.py::test_batches_of_any_size_are_the_scalar_answers", "test_ball_kernels.py"]
 
 
 def test_interpreted_source_passes_the_planner_subset():

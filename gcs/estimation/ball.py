@@ -32,7 +32,7 @@ from gcs.config import BallConfig, default_config
 from gcs.jit import entry, kernel
 
 __all__ = ["BallEstimator", "BallState", "UpdateResult", "UpdateStatus", "NoTrackError",
-           "propagate_ball", "ball_accel", "DRAG_CARRY_S", "position_covariances", "COV_NODES"]
+           "propagate_ball", "ball_accel", "DRAG_CARRY_S", "position_covariances", "COV_NODES", "filter_warm_up"]
 
 _H = np.hstack([np.eye(3), np.zeros((3, 4))])
 _I3 = np.eye(3)
@@ -202,6 +202,15 @@ def position_covariance_warm_up() -> None:
     position_covariances(np.zeros(1), np.ones((1 + COV_NODES, 3)), np.array([1.0, 0.0, 1.0]), 0.1, np.eye(7))
 
 
+def filter_warm_up() -> None:
+    """Compile (or load from the cache) the filter's kernels (:func:`_step_kernel`, :func:`_window_curvature`)
+    with the argument types :class:`BallEstimator` passes: :func:`gcs.planning.warm_up` calls it before a flight."""
+    est = BallEstimator()
+    for i in range(40):  # 0.2 s of flight at 200 Hz: past the window the free-flight check needs
+        t = 0.005 * i
+        est.update(t, (1.0 + 2.0 * t, 0.5, 1.5 + 3.0 * t - 4.905 * t * t))
+
+
 @entry
 def _ball_cov_kernel(tau: np.ndarray, gx: np.ndarray, gw: np.ndarray, V: np.ndarray, v0x: float, v0y: float,
                      v0z: float, k: float, P: np.ndarray) -> np.ndarray:
@@ -280,35 +289,136 @@ class _DragEKF(ExtendedKalmanFilter):
 
 def _step_matrices(x: np.ndarray, dt: float, g: float, step_s: float, q_acc: float,
                    q_drag: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean (RK4), transition F and process noise Q over ``dt`` in sub-steps <= ``step_s``."""
+    """Mean (RK4), transition F and process noise Q over ``dt`` in sub-steps <= ``step_s``
+    (:func:`_step_kernel`, compiled: the numpy form of the same sums cost a fifth of a frame's work)."""
+    c = x[:, 0]
+    xn, F, Q = _step_kernel(float(c[0]), float(c[1]), float(c[2]), float(c[3]), float(c[4]), float(c[5]),
+                            float(c[6]), float(dt), float(g), float(step_s), float(q_acc), float(q_drag))
+    return xn.reshape(7, 1), F, Q
+
+
+@entry
+def _step_kernel(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k_raw: float, dt: float,
+                 g: float, step_s: float, q_acc: float, q_drag: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The EKF's prediction over ``dt`` [s] from the state (position, velocity, k): per sub-step of at
+    most ``step_s``, the RK4 mean, and the transition Fi = I + A h + (A h)^2 / 2 of the drag model's
+    Jacobian A at the sub-step's start (second order in h), chained as F <- Fi F and
+    Q <- Fi Q Fi^T + Qd, with Qd the white-acceleration (``q_acc`` [m^2/s^3]) and drag random-walk
+    (``q_drag``) noise of one sub-step. k is clipped at 0 for the dynamics, kept as it is in the mean.
+    Returns (x_next (7,), F (7, 7), Q (7, 7))."""
     n = max(1, int(math.ceil(dt / step_s - 1e-9)))
     h = dt / n
-    s = tuple(float(c) for c in x[:6, 0])
-    k = max(float(x[6, 0]), 0.0)
+    k = max(k_raw, 0.0)
+    qa, qb, qc, qk = q_acc * h ** 3 / 3.0, q_acc * h * h / 2.0, q_acc * h, q_drag * h
     F = np.eye(7)
     Q = np.zeros((7, 7))
-    qd = np.zeros((7, 7))
-    qd[:3, :3] = _I3 * (q_acc * h ** 3 / 3.0)
-    qd[:3, 3:6] = qd[3:6, :3] = _I3 * (q_acc * h * h / 2.0)
-    qd[3:6, 3:6] = _I3 * (q_acc * h)
-    qd[6, 6] = q_drag * h
-    A = np.zeros((7, 7))
-    A[:3, 3:6] = _I3
+    Ah = np.zeros((7, 7))
+    Fi = np.empty((7, 7))
+    T = np.empty((7, 7))
+    for i in range(3):
+        Ah[i, 3 + i] = h
     for _ in range(n):
-        v = np.array(s[3:6])
-        speed = math.sqrt(float(v @ v))
-        if speed > 1e-9:
-            A[3:6, 3:6] = -k * (speed * _I3 + np.outer(v, v) / speed)
-        else:
-            A[3:6, 3:6] = 0.0
-        A[3:6, 6] = -speed * v
-        Ah = A * h
-        Fi = np.eye(7) + Ah + 0.5 * (Ah @ Ah)
-        F = Fi @ F
-        Q = Fi @ Q @ Fi.T + qd
-        s = _rk4_floats(*s, k, g, h)
-    x_next = np.array([*s, x[6, 0]]).reshape(7, 1)
+        v = (vx, vy, vz)
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        for i in range(3):
+            for j in range(3):
+                Ah[3 + i, 3 + j] = -k * ((speed if i == j else 0.0) + v[i] * v[j] / speed) * h \
+                    if speed > 1e-9 else 0.0
+            Ah[3 + i, 6] = -speed * v[i] * h
+        for i in range(7):           # Fi = I + Ah + (Ah Ah) / 2
+            for j in range(7):
+                acc = 0.0
+                for m in range(7):
+                    acc += Ah[i, m] * Ah[m, j]
+                Fi[i, j] = (1.0 if i == j else 0.0) + Ah[i, j] + 0.5 * acc
+        for i in range(7):           # F <- Fi F
+            for j in range(7):
+                acc = 0.0
+                for m in range(7):
+                    acc += Fi[i, m] * F[m, j]
+                T[i, j] = acc
+        F[:, :] = T
+        for i in range(7):           # T = Fi Q
+            for j in range(7):
+                acc = 0.0
+                for m in range(7):
+                    acc += Fi[i, m] * Q[m, j]
+                T[i, j] = acc
+        for i in range(7):           # Q <- T Fi^T + Qd
+            for j in range(7):
+                acc = 0.0
+                for m in range(7):
+                    acc += T[i, m] * Fi[j, m]
+                Q[i, j] = acc
+        for i in range(3):
+            Q[i, i] += qa
+            Q[i, 3 + i] += qb
+            Q[3 + i, i] += qb
+            Q[3 + i, 3 + i] += qc
+        Q[6, 6] += qk
+        px, py, pz, vx, vy, vz = _rk4_step(px, py, pz, vx, vy, vz, k, g, h)
+    x_next = np.array([px, py, pz, vx, vy, vz, k_raw])
     return x_next, F, Q
+
+
+@entry
+def _window_curvature(ts: np.ndarray, zs: np.ndarray, px: float, py: float, pz: float, vx: float, vy: float,
+                      vz: float, k: float, t0: float, g: float, step_s: float) -> float:
+    """|c2| [m/s^2] of the least-squares quadratic c0 + c1 tau + c2 tau^2 / 2 (tau: time from the
+    window's mean) through the residuals between the samples ``zs`` (M, 3) at ``ts`` (M,) and the drag
+    model's path from the state at ``t0``: the acceleration the model does not explain. The fit is
+    solved on tau scaled to [-1, 1] (normal equations, well conditioned there). M >= 3 distinct times."""
+    m = ts.shape[0]
+    model = np.empty((m, 3))
+    behind = np.empty(m)
+    ahead = np.empty(m)
+    nb = 0
+    na = 0
+    for i in range(m):
+        d = ts[i] - t0
+        if d >= 0.0:
+            ahead[na] = d
+            na += 1
+        else:
+            behind[nb] = -d
+            nb += 1
+    fwd = _rk4_offsets(px, py, pz, vx, vy, vz, k, g, step_s, ahead[:na]) if na else np.empty((0, 6))
+    bwd = _rk4_offsets(px, py, pz, vx, vy, vz, k, g, -step_s, behind[:nb]) if nb else np.empty((0, 6))
+    ia = 0
+    ib = 0
+    for i in range(m):
+        if ts[i] - t0 >= 0.0:
+            for c in range(3):
+                model[i, c] = fwd[ia, c]
+            ia += 1
+        else:
+            for c in range(3):
+                model[i, c] = bwd[ib, c]
+            ib += 1
+    mean = 0.0
+    for i in range(m):
+        mean += ts[i]
+    mean /= m
+    scale = 0.0
+    for i in range(m):
+        scale = max(scale, abs(ts[i] - mean))
+    if scale <= 0.0:
+        return math.inf
+    G = np.zeros((3, 3))
+    B = np.zeros((3, 3))
+    for i in range(m):
+        s = (ts[i] - mean) / scale
+        row = (1.0, s, 0.5 * s * s)
+        for a in range(3):
+            for b in range(3):
+                G[a, b] += row[a] * row[b]
+            for c in range(3):
+                B[a, c] += row[a] * (zs[i, c] - model[i, c])
+    coef = np.linalg.solve(G, B)
+    c2 = 0.0
+    for c in range(3):
+        c2 += coef[2, c] * coef[2, c]
+    return math.sqrt(c2) / (scale * scale)
 
 
 # ------------------------------------------------------------------ the estimator
@@ -436,11 +546,11 @@ class BallEstimator:
         st = self._state
         ts = np.array([w[0] for w in self._window])
         zs = np.array([w[1] for w in self._window])
-        model, _ = propagate_ball(st.position, st.velocity, st.drag, ts - st.t_s, self.g_mps2, c.step_s)
-        tau = ts - ts.mean()
-        X = np.column_stack([np.ones_like(tau), tau, 0.5 * tau * tau])
-        coef, *_ = np.linalg.lstsq(X, zs - model, rcond=None)
-        return float(np.linalg.norm(coef[2])) <= c.flight_accel_tol_mps2
+        p, v = st.position, st.velocity
+        curvature = _window_curvature(ts, zs, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
+                                      float(v[2]), max(float(st.drag), 0.0), float(st.t_s), self.g_mps2,
+                                      float(c.step_s))
+        return curvature <= c.flight_accel_tol_mps2
 
     def predict_states(self, times_s: object) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (N, 3) at host-clock times (N,) [s], drag model, RK4."""

@@ -46,7 +46,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
     Raises RuntimeError if an entry kernel was not compiled by it (a path the warm-up misses
     would compile in flight).
     """
-    from gcs.estimation.ball import position_covariance_warm_up, propagate_ball
+    from gcs.estimation.ball import filter_warm_up, position_covariance_warm_up, propagate_ball
     from gcs.planning import axis, spatial
     from gcs.planning.limits import VehicleLimits, Volume
 
@@ -89,6 +89,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         ("ball predictor",  # the ball predictor's kernel
          lambda: propagate_ball(p0, np.array([1.0, 0.0, 3.0]), 0.05, np.array([0.3, -0.1]))),
         ("ball covariance", position_covariance_warm_up),  # the flight log's (ThrowStatus.position_covariances)
+        ("ball filter", filter_warm_up),  # the ball estimator's prediction step and free-flight check
         ("spatial.max_body_rate", lambda: spatial.max_body_rate(made["rest"].axes, lim.g, 0.3)),
     ]
     n = len(steps)
