@@ -9,6 +9,7 @@ the volume, the checker validated against densely sampled stop maneuvers.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -17,7 +18,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gcs.planning import PlanStatus, VehicleLimits, Volume, plan_interception, plan_to_rest, stopping_point
 from gcs.planning.finish import (AlongPlan, StopCheck, plan_arrival, plan_arrival_along,
-                                 plan_interception_with_stop, simulate_stop, stop_after_interception)
+                                 plan_interception_with_stop, simulate_stop, stop_after_interception, stop_verdict)
 
 LIM = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
                     tilt_max=math.radians(60))
@@ -96,6 +97,34 @@ def test_review_the_checker_flags_exactly_the_stops_that_leave(review):
         else:
             assert chk.overshoot_m > 0.0 and abs(out - chk.overshoot_m) <= 1e-5, (case, out, chk)
             assert "leaves the volume by" in chk.reason
+
+
+def test_the_compiled_stop_verdict_is_the_python_check_bit_for_bit(review):
+    """stop_verdict (one kernel: the state at t_hat, the quickest stop, plan_to_rest's jerk loop, the
+    extremal points) gives every field of stop_after_interception exactly, on the review's plans and
+    on plans from a tighter volume (more stops leave it) and lower rate limits (more jerk reductions)."""
+    tight = Volume((-1.6, -1.6, 0.9), (1.6, 1.6, 3.1))
+    slow = dataclasses.replace(LIM, omega_max=3.0)
+    rows = [(plan, LIM, VOL) for _, plan, _ in review]
+    rng = np.random.default_rng(SEED + 1)
+    for _ in range(400):
+        case = throw_case(rng)
+        for lim, vol in ((LIM, tight), (slow, VOL)):
+            plan = plan_interception(*case, lim, VOL)
+            if plan.ok:
+                rows.append((plan, lim, vol))
+    kinds = set()
+    for plan, lim, vol in rows:
+        want, got = stop_after_interception(plan, lim, vol), stop_verdict(plan, lim, vol)
+        assert got.stop_plan is None
+        assert dataclasses.replace(want, stop_plan=None) == got or (
+            math.isnan(want.overshoot_m) and math.isnan(got.overshoot_m)
+            and dataclasses.replace(want, stop_plan=None, overshoot_m=0.0) == dataclasses.replace(got, overshoot_m=0.0)), \
+            (want, got)
+        kinds.add("inside" if want.inside else "no stop" if math.isnan(want.overshoot_m) else "out")
+        if want.stop_plan is not None and want.stop_plan.jerk_scale < 1.0:
+            kinds.add("jerk lowered")
+    assert {"inside", "out", "jerk lowered"} <= kinds, kinds  # a stop beyond the jerk loop is not seen
 
 
 def test_review_the_stop_replanned_every_tick(review):

@@ -35,7 +35,7 @@ from typing import Any, Generator, Sequence
 import numpy as np
 
 from gcs.planning import batch
-from gcs.planning.finish import AlongPlan, plan_interception_with_stop, stop_after_interception
+from gcs.planning.finish import AlongPlan, plan_interception_with_stop, stop_verdict
 from gcs.planning.limits import VehicleLimits, Volume
 from gcs.planning.maneuver import AxisManeuver
 from gcs.planning.spatial import (AxisBounds, InterceptionPlan, PlanStatus, plan_interception, plan_with_bounds,
@@ -468,7 +468,7 @@ class _Problem:
                                   margins[:k])
         if check_stop:
             last = trial.legs[-1]
-            chk = stop_after_interception(last.plan, lim, vol)
+            chk = stop_verdict(last.plan, lim, vol)
             if not chk.inside:
                 status = (PlanStatus.BODY_RATES if math.isnan(chk.overshoot_m) else
                           PlanStatus.Z_LEAVES_VOLUME if chk.axis == 2 else PlanStatus.XY_LEAVES_VOLUME)

@@ -30,12 +30,17 @@ from typing import Any
 
 import numpy as np
 
+from gcs.jit import entry, kernel
+from gcs.planning.axis import _to_rest_kernel
+from gcs.planning.family import advance
 from gcs.planning.limits import VehicleLimits, Volume
-from gcs.planning.maneuver import AxisManeuver
-from gcs.planning.spatial import (InterceptionPlan, PlanStatus, plan_interception, plan_to_rest, stopping_point)
+from gcs.planning.maneuver import N_ARCS, AxisManeuver
+from gcs.planning.search import MAX_JERK_REDUCTIONS, max_rate, z_bounds
+from gcs.planning.spatial import (CZ_REST, InterceptionPlan, PlanStatus, plan_interception, plan_to_rest,
+                                  stop_displacement, stopping_point)
 
-__all__ = ["StopCheck", "stop_after_interception", "simulate_stop", "plan_interception_with_stop", "plan_arrival",
-           "plan_arrival_along", "AlongPlan", "overshoot"]
+__all__ = ["StopCheck", "stop_after_interception", "stop_verdict", "simulate_stop", "plan_interception_with_stop",
+           "plan_arrival", "plan_arrival_along", "AlongPlan", "overshoot"]
 
 
 def overshoot(axes: Any, volume: Volume) -> tuple[float, int]:
@@ -105,6 +110,152 @@ def stop_after_interception(plan: InterceptionPlan, limits: VehicleLimits, volum
                      stop.max_body_rate, -1, stop)
 
 
+def stop_verdict(plan: InterceptionPlan, limits: VehicleLimits, volume: Volume | None) -> StopCheck:
+    """:func:`stop_after_interception`'s verdict, compiled (:func:`_stop_kernel`): the same
+    arithmetic, the same fields, without the stop plan itself (``stop_plan`` None). What the
+    detection scan and the chain planner check on every candidate (the check in Python cost six times
+    the interception plan it checks); tests/test_plan_finish.py compares the two on random plans."""
+    if volume is None or plan.axes is None or plan.t_hat is None:
+        chk = stop_after_interception(plan, limits, volume)
+        return dataclasses.replace(chk, stop_plan=None)
+    arcs = np.array([ax.kernel_tuple for ax in plan.axes], dtype=float)
+    code, out, k, gx, gy, gz, duration, rate = _stop_kernel(arcs, float(plan.t_hat), limits.as_array,
+                                                             volume.as_array, MAX_JERK_REDUCTIONS, CZ_REST)
+    sp = (gx, gy, gz)
+    if code == _STOP_RATE:
+        return StopCheck(False, float("nan"), sp, float("inf"), f"no stop after interception: body rate {rate:.2f} "
+                         f"rad/s > {limits.omega_max:.2f} after {MAX_JERK_REDUCTIONS} jerk reductions", rate, -1)
+    if code == _STOP_OUT:
+        return StopCheck(False, out, sp, duration,
+                         f"stop after interception leaves the volume by {out:.3f} m ({'xyz'[int(k)]})", rate, int(k))
+    return StopCheck(True, 0.0, sp, duration, "stop after interception stays in the volume", rate, -1)
+
+
+_STOP_INSIDE, _STOP_OUT, _STOP_RATE = 0, 1, 2
+
+
+@entry
+def _stop_kernel(arcs: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray, max_reductions: int,
+                 cz_rest: float) -> tuple[int, float, int, float, float, float, float, float]:
+    """The quickest rate-limited stop from the state of three axis maneuvers ``arcs`` (3, 16: their
+    kernel tuples) at ``t_hat`` [s], checked against the volume ``vol`` (Volume.as_array), as
+    :func:`stop_after_interception` makes it in Python: the goal ``stopping_point`` clipped into the
+    volume, ``plan_to_rest`` to it without a volume (the split by the remaining displacement, c_z at
+    ``cz_rest`` of its range, the jerk bounds lowered until the body rate is within ``lim``'s
+    omega_max, at most ``max_reductions`` times), then the stop's extremal points per axis.
+    (code, overshoot [m], axis, goal x, y, z [m], duration [s], peak body rate [rad/s]); code 0
+    inside, 1 out of the volume (by overshoot, along axis), 2 no stop within the rate limit."""
+    a_min, a_max, g, tan_tilt, omega_max = lim[0], lim[1], lim[2], lim[3], lim[4]
+    p = np.empty(3)
+    v = np.empty(3)
+    a = np.empty(3)
+    for k in range(3):  # the state at t_hat (AxisManeuver._sample_scalar)
+        n = int(arcs[k, 0])
+        q, vk, ak = arcs[k, 1], arcs[k, 2], arcs[k, 3]
+        prev = 0.0
+        done = False
+        for i in range(n):
+            j, end = arcs[k, 4 + i], arcs[k, 4 + N_ARCS + i]
+            if t_hat < end:
+                q, vk, ak = advance(q, vk, ak, j, max(t_hat - prev, 0.0))
+                done = True
+                break
+            q, vk, ak = advance(q, vk, ak, j, end - prev)
+            prev = end
+        if not done:
+            vk, ak = 0.0, 0.0
+        p[k], v[k], a[k] = q, vk, ak
+    lo_cz = g / a_max
+    cz = lo_cz + cz_rest * (1.0 - lo_cz)
+    z_lo, z_hi, L = z_bounds(cz, a_min, a_max, g, tan_tilt)
+    c = math.sqrt(0.5)
+    c_y = math.sqrt(max(1.0 - c * c, 0.0))
+    lo = (-c * L, -c_y * L, z_lo)
+    hi = (c * L, c_y * L, z_hi)
+    goal = np.empty(3)
+    for k in range(3):  # stopping_point, clipped into the volume
+        gk = p[k] + stop_displacement(v[k], a[k], lo[k], hi[k], lim[5 + k])
+        goal[k] = min(max(gk, vol[1 + k]), vol[4 + k])
+    n_out = np.zeros(3, dtype=np.int64)
+    jerks = np.zeros((3, N_ARCS))
+    ends = np.zeros((3, N_ARCS))
+    a0s = np.empty(3)
+    rs = np.zeros((3, 16))
+    scale = 1.0
+    rate = 0.0
+    for _ in range(max_reductions + 1):  # plan_to_rest with no volume
+        J = (scale * lim[5], scale * lim[6], math.sqrt(scale) * lim[7]) if scale != 1.0 else (lim[5], lim[6], lim[7])
+        s0 = v[0] * abs(v[0]) / (2.0 * max(L, 1e-9))
+        s1 = v[1] * abs(v[1]) / (2.0 * max(L, 1e-9))
+        d0 = abs(goal[0] - p[0] - s0) + 1e-3
+        d1 = abs(goal[1] - p[1] - s1) + 1e-3
+        theta = min(max(math.atan2(d1, d0), 0.05), math.pi / 2 - 0.05)
+        cx = math.cos(theta)
+        cy = math.sqrt(max(1.0 - cx * cx, 0.0))
+        blo = (-cx * L, -cy * L, z_lo)
+        bhi = (cx * L, cy * L, z_hi)
+        duration = 0.0
+        for k in range(3):
+            r = _to_rest_kernel(p[k], v[k], a[k], goal[k], blo[k], bhi[k], J[k])
+            nk = int(r[0])
+            n_out[k] = nk
+            a0s[k] = r[3]
+            row = (float(r[0]), r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11], r[12],
+                   r[13], r[14], r[15])  # a tuple of one type: indexed in the loop below
+            for i in range(16):
+                rs[k, i] = row[i]
+            for i in range(N_ARCS):
+                jerks[k, i] = rs[k, 4 + i]
+                ends[k, i] = rs[k, 4 + N_ARCS + i]
+            if nk > 0:
+                duration = max(duration, ends[k, nk - 1])
+        rate = max_rate(a0s, n_out, jerks, ends, g, 0.0, duration)[0]
+        if rate <= omega_max:
+            worst, k_worst = 0.0, -1
+            for k in range(3):  # AxisManeuver.extrema against the volume (overshoot)
+                qlo, qhi = _extrema(rs[k])
+                out = max(vol[1 + k] - qlo, qhi - vol[4 + k])
+                if out > worst:
+                    worst, k_worst = out, k
+            if worst > 0.0:
+                return 1, worst, k_worst, goal[0], goal[1], goal[2], duration, rate
+            return 0, 0.0, -1, goal[0], goal[1], goal[2], duration, rate
+        scale *= max(0.3, min(0.9, 0.95 * omega_max / rate))  # spatial._rate_step
+    return 2, math.nan, -1, goal[0], goal[1], goal[2], math.inf, rate
+
+
+@kernel
+def _extrema(r: np.ndarray) -> tuple[float, float]:
+    """:meth:`gcs.planning.maneuver.AxisManeuver.extrema` of the maneuver whose kernel tuple is ``r`` (16,)."""
+    n = int(r[0])
+    q, v, a = r[1], r[2], r[3]
+    lo = hi = q
+    prev = 0.0
+    for i in range(n):
+        j, end = r[4 + i], r[4 + N_ARCS + i]
+        T = end - prev
+        q1, v1, a1 = advance(q, v, a, j, T)
+        if T > 0.0:
+            lo, hi = min(lo, q1), max(hi, q1)
+            if j == 0.0:
+                if a != 0.0:
+                    tau = -v / a
+                    if 0.0 < tau < T:
+                        x = advance(q, v, a, j, tau)[0]
+                        lo, hi = min(lo, x), max(hi, x)
+            else:
+                disc = a * a - 2.0 * j * v
+                if disc >= 0.0:
+                    rt = math.sqrt(disc)
+                    for tau in ((-a - rt) / j, (-a + rt) / j):
+                        if 0.0 < tau < T:
+                            x = advance(q, v, a, j, tau)[0]
+                            lo, hi = min(lo, x), max(hi, x)
+        q, v, a = q1, v1, a1
+        prev = end
+    return min(lo, q), max(hi, q)
+
+
 RECOVER_END_SPEED = 0.3  # m/s: Controller._recover hands over to HOVER below this speed
 
 
@@ -164,7 +315,7 @@ def plan_interception_with_stop(p0: Any, v0: Any, a0: Any, target: Any, dt: floa
     plan = plan_interception(p0, v0, a0, target, dt, limits, volume, criterion)
     if not plan.ok or volume is None:
         return plan
-    chk = stop_after_interception(plan, limits, volume)
+    chk = stop_verdict(plan, limits, volume)
     if chk.inside:
         return plan
     if math.isnan(chk.overshoot_m):

@@ -99,6 +99,12 @@ class AxisManeuver:
                 f"switch_times={self.switch_times!r})")
 
     @property
+    def kernel_tuple(self) -> tuple:
+        """(n, q0, v0, a0, jerks[6], ends[6]): the maneuver as the compiled kernels read it (see
+        :func:`from_kernel`; e.g. :func:`gcs.planning.finish.stop_verdict`)."""
+        return self._r
+
+    @property
     def duration(self) -> float:
         """Time to rest [s]."""
         n = self._r[0]

@@ -35,6 +35,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from gcs.jit import entry, kernel
 from gcs.planning import batch, search
 from gcs.planning.axis import AxisManeuver, to_rest
 from gcs.planning.maneuver import from_kernel
@@ -470,11 +471,13 @@ def plan_to_rest(p0: Any, v0: Any, a0: Any, target: Any, limits: VehicleLimits,
 CZ_REST = 0.5  # to rest: c_z at this fraction of its range (climb and descent both well served)
 
 
+@kernel
 def _ramp(q: float, v: float, a: float, j: float, t: float) -> tuple[float, float, float]:
     """(q, v, a) after t [s] at constant jerk j."""
     return q + v * t + a * t * t / 2.0 + j * t ** 3 / 6.0, v + a * t + j * t * t / 2.0, a + j * t
 
 
+@entry
 def stop_displacement(v0: float, a0: float, lo: float, hi: float, J: float) -> float:
     """Displacement [m] of one axis's quickest stop from velocity v0 [m/s] and acceleration a0 [m/s^2]
     to v = a = 0 (position free), with acceleration bounds lo < 0 < hi and jerk bound J.
@@ -483,8 +486,9 @@ def stop_displacement(v0: float, a0: float, lo: float, hi: float, J: float) -> f
     section 3). Then, mirrored so that the velocity left by ramping the acceleration straight to zero,
     v + a |a| / 2J, is positive: full jerk down to the peak -sqrt(J v + a^2 / 2) (or to ``lo``,
     held as long as it takes), and full jerk back to zero, where v reaches zero too. No to_rest
-    maneuver comes to rest sooner (tested against to_rest's durations over a grid of rest positions)."""
-    q, v, a = 0.0, float(v0), float(a0)
+    maneuver comes to rest sooner (tested against to_rest's durations over a grid of rest positions).
+    Compiled: the stop check's kernel (gcs.planning.finish.stop_verdict) calls it too."""
+    q, v, a = 0.0, v0, a0
     if a > hi:
         q, v, a = _ramp(q, v, a, -J, (a - hi) / J)
         a = hi

@@ -47,7 +47,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
     would compile in flight).
     """
     from gcs.estimation.ball import filter_warm_up, position_covariance_warm_up, propagate_ball
-    from gcs.planning import axis, spatial
+    from gcs.planning import axis, finish, spatial
     from gcs.planning.limits import VehicleLimits, Volume
 
     if progress is True:
@@ -65,6 +65,11 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
             spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol, criterion)
             spatial.plan_interception(p0, z, z, p0 + [1.2, 0.3, -0.4], 0.5, lim, None, criterion)
         spatial.plan_interception(p0, z, z, p0 + [5.0, 0.0, 0.0], 0.3, lim)
+
+    def stop_checks() -> None:
+        plan = spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol)
+        finish.stop_after_interception(plan, lim, vol)  # spatial.stopping_point's compiled stop_displacement
+        finish.stop_verdict(plan, lim, vol)
 
     steps: list[tuple[str, Callable[[], object]]] = [
         ("axis.to_rest", lambda: axis.to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)),
@@ -91,6 +96,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         ("ball covariance", position_covariance_warm_up),  # the flight log's (ThrowStatus.position_covariances)
         ("ball filter", filter_warm_up),  # the ball estimator's prediction step and free-flight check
         ("spatial.max_body_rate", lambda: spatial.max_body_rate(made["rest"].axes, lim.g, 0.3)),
+        ("finish.stop_verdict", stop_checks),  # the stop after t_hat: compiled, and its Python oracle
     ]
     n = len(steps)
     lock = threading.Lock()
