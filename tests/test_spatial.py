@@ -28,7 +28,9 @@ def _dense_check(plan, lim):
     nf = np.linalg.norm(f, axis=1)
     assert nf.min() >= lim.a_min - 1e-9 and nf.max() <= lim.a_max + 1e-9
     w = np.linalg.norm(np.cross(f, j), axis=1) / nf ** 2
-    flown = t <= (plan.t_hat if plan.t_hat is not None else T)
+    # an interception flies [0, t_hat): at t_hat itself a sample reads the jerk of the arc that starts there,
+    # the tail's (where an axis switches exactly at t_hat), which max_body_rate_tail bounds
+    flown = t < plan.t_hat if plan.t_hat is not None else t <= T
     assert w[flown].max() <= lim.omega_max + 1e-9
     assert w[flown].max() <= plan.max_body_rate + 1e-9  # the exact per-arc maximum bounds every sample
     if plan.t_hat is not None and (~flown).any():

@@ -474,7 +474,9 @@ CZ_REST = 0.5  # to rest: c_z at this fraction of its range (climb and descent b
 @kernel
 def _ramp(q: float, v: float, a: float, j: float, t: float) -> tuple[float, float, float]:
     """(q, v, a) after t [s] at constant jerk j."""
-    return q + v * t + a * t * t / 2.0 + j * t ** 3 / 6.0, v + a * t + j * t * t / 2.0, a + j * t
+    # t ** 3.0, not t ** 3: compiled, an integer power is multiplied out and rounds otherwise than
+    # the pow() that Python calls for either (the stop check and the controller keep the same bits)
+    return q + v * t + a * t * t / 2.0 + j * t ** 3.0 / 6.0, v + a * t + j * t * t / 2.0, a + j * t
 
 
 @entry
