@@ -335,3 +335,18 @@ def test_arrival_along_at_zero_speed_is_the_arrival():
     assert b.axes == a.axes and b.time_to_rest == a.time_to_rest
     with pytest.raises(ValueError, match="direction"):
         plan_arrival_along(p0, v0, a0, tgt, 1.2, LEAD, LIM, VOL, 0.3, (0.0, 0.0, 0.0))
+
+
+def test_the_compiled_stop_check_reports_bad_input_instead_of_a_verdict():
+    """A jerk bound that is no number (limits are validated before they get here) makes to_rest refuse
+    an axis: the kernel returns its bad-input code (stop_verdict raises on it), not a verdict."""
+    from gcs.planning import finish
+
+    plan = plan_interception(HOVER, np.zeros(3), np.zeros(3), HOVER + [1.0, 0.5, 0.2], 0.7, LIM, VOL)
+    assert plan.ok
+    lim = LIM.as_array.copy()
+    lim[5] = float("nan")
+    arcs = np.array([ax.kernel_tuple for ax in plan.axes], dtype=float)
+    out = finish._stop_kernel(arcs, float(plan.t_hat), lim, VOL.as_array, 12, 0.5)
+    assert out[0] == finish._STOP_BAD and out[2] == 0
+    assert finish._stop_kernel(arcs, float(plan.t_hat), LIM.as_array, VOL.as_array, 12, 0.5)[0] == finish._STOP_INSIDE

@@ -122,16 +122,19 @@ def stop_verdict(plan: InterceptionPlan, limits: VehicleLimits, volume: Volume |
     code, out, k, gx, gy, gz, duration, rate = _stop_kernel(arcs, float(plan.t_hat), limits.as_array,
                                                              volume.as_array, MAX_JERK_REDUCTIONS, CZ_REST)
     sp = (gx, gy, gz)
+    if code == _STOP_BAD:  # not seen: a valid plan's state and limits always make a stop
+        raise ValueError(f"stop_verdict: to_rest refused the stop from the plan's state at t_hat (limits {limits})")
     if code == _STOP_RATE:
         return StopCheck(False, float("nan"), sp, float("inf"), f"no stop after interception: body rate {rate:.2f} "
                          f"rad/s > {limits.omega_max:.2f} after {MAX_JERK_REDUCTIONS} jerk reductions", rate, -1)
     if code == _STOP_OUT:
         return StopCheck(False, out, sp, duration,
                          f"stop after interception leaves the volume by {out:.3f} m ({'xyz'[int(k)]})", rate, int(k))
+    assert code == _STOP_INSIDE, code
     return StopCheck(True, 0.0, sp, duration, "stop after interception stays in the volume", rate, -1)
 
 
-_STOP_INSIDE, _STOP_OUT, _STOP_RATE = 0, 1, 2
+_STOP_INSIDE, _STOP_OUT, _STOP_RATE, _STOP_BAD = 0, 1, 2, 3  # _stop_kernel's codes
 
 
 @entry
@@ -144,7 +147,8 @@ def _stop_kernel(arcs: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarra
     ``cz_rest`` of its range, the jerk bounds lowered until the body rate is within ``lim``'s
     omega_max, at most ``max_reductions`` times), then the stop's extremal points per axis.
     (code, overshoot [m], axis, goal x, y, z [m], duration [s], peak body rate [rad/s]); code 0
-    inside, 1 out of the volume (by overshoot, along axis), 2 no stop within the rate limit."""
+    inside, 1 out of the volume (by overshoot, along axis), 2 no stop within the rate limit, 3 an axis
+    that to_rest refused as bad input (where the Python check raises)."""
     a_min, a_max, g, tan_tilt, omega_max = lim[0], lim[1], lim[2], lim[3], lim[4]
     p = np.empty(3)
     v = np.empty(3)
@@ -198,6 +202,8 @@ def _stop_kernel(arcs: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarra
         for k in range(3):
             r = _to_rest_kernel(p[k], v[k], a[k], goal[k], blo[k], bhi[k], J[k])
             nk = int(r[0])
+            if nk < 0:
+                return 3, math.nan, k, goal[0], goal[1], goal[2], math.inf, math.nan
             n_out[k] = nk
             a0s[k] = r[3]
             row = (float(r[0]), r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11], r[12],
