@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from gcs.jit import entry, kernel
+from gcs.jit import entry
 from gcs.planning.axis import _to_rest_kernel
 from gcs.planning.family import advance
 from gcs.planning.limits import VehicleLimits, Volume
-from gcs.planning.maneuver import N_ARCS, AxisManeuver
+from gcs.planning.maneuver import N_ARCS, AxisManeuver, arc_extrema
 from gcs.planning.search import MAX_JERK_REDUCTIONS, max_rate, z_bounds
 from gcs.planning.spatial import (CZ_REST, InterceptionPlan, PlanStatus, plan_interception, plan_to_rest,
                                   stop_displacement, stopping_point)
@@ -219,7 +219,7 @@ def _stop_kernel(arcs: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarra
         if rate <= omega_max:
             worst, k_worst = 0.0, -1
             for k in range(3):  # AxisManeuver.extrema against the volume (overshoot)
-                qlo, qhi = _extrema(rs[k])
+                qlo, qhi = arc_extrema(rs[k])
                 out = max(vol[1 + k] - qlo, qhi - vol[4 + k])
                 if out > worst:
                     worst, k_worst = out, k
@@ -228,38 +228,6 @@ def _stop_kernel(arcs: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarra
             return 0, 0.0, -1, goal[0], goal[1], goal[2], duration, rate
         scale *= max(0.3, min(0.9, 0.95 * omega_max / rate))  # spatial._rate_step
     return 2, math.nan, -1, goal[0], goal[1], goal[2], math.inf, rate
-
-
-@kernel
-def _extrema(r: np.ndarray) -> tuple[float, float]:
-    """:meth:`gcs.planning.maneuver.AxisManeuver.extrema` of the maneuver whose kernel tuple is ``r`` (16,)."""
-    n = int(r[0])
-    q, v, a = r[1], r[2], r[3]
-    lo = hi = q
-    prev = 0.0
-    for i in range(n):
-        j, end = r[4 + i], r[4 + N_ARCS + i]
-        T = end - prev
-        q1, v1, a1 = advance(q, v, a, j, T)
-        if T > 0.0:
-            lo, hi = min(lo, q1), max(hi, q1)
-            if j == 0.0:
-                if a != 0.0:
-                    tau = -v / a
-                    if 0.0 < tau < T:
-                        x = advance(q, v, a, j, tau)[0]
-                        lo, hi = min(lo, x), max(hi, x)
-            else:
-                disc = a * a - 2.0 * j * v
-                if disc >= 0.0:
-                    rt = math.sqrt(disc)
-                    for tau in ((-a - rt) / j, (-a + rt) / j):
-                        if 0.0 < tau < T:
-                            x = advance(q, v, a, j, tau)[0]
-                            lo, hi = min(lo, x), max(hi, x)
-        q, v, a = q1, v1, a1
-        prev = end
-    return min(lo, q), max(hi, q)
 
 
 RECOVER_END_SPEED = 0.3  # m/s: Controller._recover hands over to HOVER below this speed

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.jit import interpreted, kernel
+from gcs.jit import entry, interpreted, kernel
 from gcs.planning.family import advance as _advance_kernel
 
 _advance = interpreted(_advance_kernel)  # the same formula, run on numpy arrays and single floats here
@@ -172,31 +172,44 @@ class AxisManeuver:
         return q, 0.0, 0.0, 0.0
 
     def extrema(self) -> tuple[float, float]:
-        """(q_min, q_max) [m] over the whole maneuver, from the piecewise-cubic form."""
-        starts, q, v, a, jerk = self.knots()
-        cands = [float(q[0]), float(q[-1])]
-        for i in range(len(self.jerks)):
-            T = starts[i + 1] - starts[i]
-            if T <= 0.0:
-                continue
-            j, ai, vi, qi = jerk[i], a[i], v[i], q[i]
-            cands.append(float(q[i + 1]))
-            # v(tau) = vi + ai tau + j tau^2 / 2 = 0 inside the arc
-            if j == 0.0:
-                roots = [-vi / ai] if ai != 0.0 else []
-            else:
-                disc = ai * ai - 2.0 * j * vi
-                if disc < 0.0:
-                    roots = []
-                else:
-                    r = math.sqrt(disc)
-                    roots = [(-ai - r) / j, (-ai + r) / j]
-            for tau in roots:
-                if 0.0 < tau < T:
-                    cands.append(float(_advance(qi, vi, ai, j, tau)[0]))
-        return min(cands), max(cands)
+        """(q_min, q_max) [m] over the whole maneuver, from the piecewise-cubic form (:func:`arc_extrema`)."""
+        lo, hi = arc_extrema(np.array(self._r, dtype=float))
+        return float(lo), float(hi)
 
     def state_at(self, t: float) -> tuple[float, float, float]:
         """(q, v, a) at scalar time t [s]."""
         q, v, a, _ = self.sample(float(t))
         return q, v, a
+
+
+@entry
+def arc_extrema(r: np.ndarray) -> tuple[float, float]:
+    """(q_min, q_max) [m] of the maneuver whose kernel tuple is ``r`` (16,): the arc ends and the zeros of
+    the velocity inside each arc (:meth:`AxisManeuver.extrema`; the stop check's kernel calls it too)."""
+    n = int(r[0])
+    q, v, a = r[1], r[2], r[3]
+    lo = hi = q
+    prev = 0.0
+    for i in range(n):
+        j, end = r[4 + i], r[4 + N_ARCS + i]
+        T = end - prev
+        q1, v1, a1 = _advance_kernel(q, v, a, j, T)
+        if T > 0.0:
+            lo, hi = min(lo, q1), max(hi, q1)
+            if j == 0.0:
+                if a != 0.0:
+                    tau = -v / a
+                    if 0.0 < tau < T:
+                        x = _advance_kernel(q, v, a, j, tau)[0]
+                        lo, hi = min(lo, x), max(hi, x)
+            else:
+                disc = a * a - 2.0 * j * v
+                if disc >= 0.0:
+                    rt = math.sqrt(disc)
+                    for tau in ((-a - rt) / j, (-a + rt) / j):
+                        if 0.0 < tau < T:
+                            x = _advance_kernel(q, v, a, j, tau)[0]
+                            lo, hi = min(lo, x), max(hi, x)
+        q, v, a = q1, v1, a1
+        prev = end
+    return min(lo, q), max(hi, q)
