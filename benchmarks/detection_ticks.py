@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 
 import numpy as np
 
 from gcs.cli.sitl import profile_path
 from gcs.config import config_with
 from gcs.harness.lockstep import LockstepFlight
+from gcs.harness.part_times import PartTimes
 from gcs.planning import warm_up
 from sim_bridge.config import load_sitl_config
 
@@ -36,24 +36,7 @@ def detection_ticks(profile: str, throws: int, seed: int) -> list[dict[str, floa
         cfg = config_with(load_sitl_config(profile_path(profile)), mavlink__tlog_dir=tlogs)
         flight = LockstepFlight(cfg, throws, seed, tlog_prefix="detection-ticks")
         loop, world = flight.loop, flight.world
-        spent: dict[str, float] = {}
-        stack: list[str] = []
-
-        def timed(name, fn):
-            def wrapper(*args, **kwargs):
-                outer = stack[-1] if stack else None
-                stack.append(name)
-                c0 = time.thread_time()
-                try:
-                    return fn(*args, **kwargs)
-                finally:
-                    dc = time.thread_time() - c0
-                    stack.pop()
-                    spent[name] = spent.get(name, 0.0) + dc
-                    if outer is not None:
-                        spent[outer] = spent.get(outer, 0.0) - dc
-            return wrapper
-
+        times = PartTimes()
         parts = [("NatNet receive", flight.natnet, "receive"), ("NatNet peek", flight.natnet, "peek"),
                  ("NatNet decode + handle", flight.natnet, "take"), ("answer (command first)", loop, "_answer"),
                  ("frame intake (the rest)", loop, "_ingest"), ("vehicle estimator update", loop.vehicle, "update_pose"),
@@ -64,15 +47,14 @@ def detection_ticks(profile: str, throws: int, seed: int) -> list[dict[str, floa
         if loop.markers is not None:
             parts.append(("marker tracker", loop.markers, "update"))
         parts += [(f"ball estimator {i} update", b, "update") for i, b in enumerate(loop.balls)]
-        for name, obj, attr in parts:
-            setattr(obj, attr, timed(name, getattr(obj, attr)))
+        times.wrap(parts)
         rows = []
         try:
             while world.results.total < throws and flight.t < 60.0 + 30.0 * throws:
-                spent.clear()
+                times.clear()
                 out = flight.tick()
                 if out.scan_step and world.results.total >= 1:
-                    rows.append(dict(spent, **{"whole tick": flight.last_tick.cpu_s}))
+                    rows.append(dict(times.cpu, **{"whole tick": flight.last_tick.cpu_s}))
         finally:
             flight.close()
     return rows

@@ -51,6 +51,7 @@ import numpy as np
 import yaml
 
 from gcs.config import config_to_mapping, config_with
+from gcs.harness.part_times import PartTimes
 from gcs.io.transport import UdpTransport, free_udp_port
 from sim_bridge.config import SitlConfig, default_sitl_config
 
@@ -323,27 +324,8 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1, command_first: boo
                             log_path=os.path.join(tmp, "flight.jsonl"))
     endpoint, world, loop, natnet, link = stamped[0], flight.world, flight.loop, flight.natnet, flight.link
     tlog, log = flight.tlog, flight.flight_log
-    wall: dict[str, float] = {}
-    cpu: dict[str, float] = {}
-    stack: list[str] = []  # nested timings count in the innermost part only
-
-    def timed(name, fn):
-        def wrapper(*args, **kwargs):
-            outer = stack[-1] if stack else None
-            stack.append(name)
-            w0, c0 = time.perf_counter(), time.thread_time()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                dw, dc = time.perf_counter() - w0, time.thread_time() - c0
-                stack.pop()
-                wall[name] = wall.get(name, 0.0) + dw
-                cpu[name] = cpu.get(name, 0.0) + dc
-                if outer is not None:
-                    wall[outer] = wall.get(outer, 0.0) - dw
-                    cpu[outer] = cpu.get(outer, 0.0) - dc
-        return wrapper
-
+    times = PartTimes()
+    wall, cpu = times.wall, times.cpu
     parts = [("NatNet receive", natnet, "receive"), ("NatNet peek (the vehicle's body)", natnet, "peek"),
              ("NatNet decode + handle", natnet, "take"), ("answer: attitude + command law", loop, "_answer"),
              ("pose conversion + bookkeeping", loop, "_ingest"),
@@ -353,13 +335,11 @@ def tick_phases(n: int = 600, throws: int = 0, seed: int = 1, command_first: boo
              ("MAVLink encode + sendto", link, "send_attitude_target"), ("tlog write", tlog, "write"),
              ("vehicle estimator note_command", loop.vehicle, "note_command"), ("MAVLink poll", link, "poll"),
              ("heartbeat", link, "send_heartbeat"), ("flight log write", log, "write")]
-    for name, obj, attr in parts:
-        setattr(obj, attr, timed(name, getattr(obj, attr)))
+    times.wrap(parts)
     rows: list[dict[str, tuple[float, float]]] = []
     settled = None
     while flight.t < 60.0 + 20.0 * throws:
-        wall.clear()
-        cpu.clear()
+        times.clear()
         endpoint.sent_at = None
         out = flight.tick()
         t, timing = flight.t, flight.last_tick
