@@ -116,7 +116,7 @@ def _rk4_floats(px: float, py: float, pz: float, vx: float, vy: float, vz: float
 _rk4_step = kernel(_rk4_floats)  # the same step compiled, for the grid below
 
 
-@entry
+@kernel
 def _rk4_offsets(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k: float, g: float, h: float,
                  span: np.ndarray) -> np.ndarray:
     """(M, 6) states at the offsets ``span`` (M,) >= 0 [s] in the direction of the step ``h`` (its sign).
@@ -151,26 +151,56 @@ def _rk4_offsets(px: float, py: float, pz: float, vx: float, vy: float, vz: floa
     return out
 
 
+@entry
+def _rk4_signed(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k: float, g: float, step: float,
+                dt: np.ndarray) -> np.ndarray:
+    """(M, 6) states at the offsets ``dt`` (M,) of either sign: :func:`_rk4_offsets` once ahead (offsets
+    >= 0) and once behind, each on its own grid of ``step``, put back in the offsets' order."""
+    m = dt.shape[0]
+    ahead = np.empty(m)
+    behind = np.empty(m)
+    na = 0
+    nb = 0
+    for i in range(m):
+        if dt[i] >= 0.0:
+            ahead[na] = dt[i]
+            na += 1
+        else:
+            behind[nb] = -dt[i]
+            nb += 1
+    if nb == 0:
+        return _rk4_offsets(px, py, pz, vx, vy, vz, k, g, step, ahead[:na])
+    if na == 0:
+        return _rk4_offsets(px, py, pz, vx, vy, vz, k, g, -step, behind[:nb])
+    fwd = _rk4_offsets(px, py, pz, vx, vy, vz, k, g, step, ahead[:na])
+    bwd = _rk4_offsets(px, py, pz, vx, vy, vz, k, g, -step, behind[:nb])
+    out = np.empty((m, 6))
+    ia = 0
+    ib = 0
+    for i in range(m):
+        if dt[i] >= 0.0:
+            out[i, :] = fwd[ia, :]
+            ia += 1
+        else:
+            out[i, :] = bwd[ib, :]
+            ib += 1
+    return out
+
+
 def propagate_ball(position_m: np.ndarray, velocity_mps: np.ndarray, drag_per_m: float,
                    dt_s: np.ndarray, g_mps2: float = 9.81, step_s: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
     """Integrate the drag model from one state to many offsets ``dt_s`` (M,) (either sign).
 
     RK4 on a fixed grid of ``step_s``, then one partial RK4 step from the grid point
-    just before each requested offset, in one compiled call per direction
-    (:func:`_rk4_offsets`): cost grows with the horizon, not with the number of
+    just before each requested offset, per direction, in one compiled call
+    (:func:`_rk4_signed`): cost grows with the horizon, not with the number of
     times asked for. Returns (M, 3) positions and velocities.
     """
-    dt = np.atleast_1d(np.asarray(dt_s, dtype=float))
-    out = np.empty((dt.size, 6))
+    dt = np.ascontiguousarray(np.atleast_1d(np.asarray(dt_s, dtype=float)))
     k = max(float(drag_per_m), 0.0)
     p0 = [float(x) for x in position_m]
     v0 = [float(x) for x in velocity_mps]
-    ahead = dt >= 0.0
-    for sign, mask in ((1.0, ahead), (-1.0, ~ahead)):
-        if mask.all():
-            out = _rk4_offsets(*p0, *v0, k, float(g_mps2), sign * step_s, np.abs(dt))
-        elif mask.any():
-            out[mask] = _rk4_offsets(*p0, *v0, k, float(g_mps2), sign * step_s, np.abs(dt[mask]))
+    out = _rk4_signed(*p0, *v0, k, float(g_mps2), float(step_s), dt)
     p_out, v_out = out[:, :3], out[:, 3:]
     return p_out, v_out
 
@@ -297,6 +327,17 @@ def _step_matrices(x: np.ndarray, dt: float, g: float, step_s: float, q_acc: flo
     return xn.reshape(7, 1), F, Q
 
 
+@kernel
+def _mul7(A: np.ndarray, B: np.ndarray, b_transposed: bool, out: np.ndarray) -> None:
+    """out = A B (or A B^T) of 7 x 7 matrices, each entry summed in the order of the shared index."""
+    for i in range(7):
+        for j in range(7):
+            acc = 0.0
+            for m in range(7):
+                acc += A[i, m] * (B[j, m] if b_transposed else B[m, j])
+            out[i, j] = acc
+
+
 @entry
 def _step_kernel(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k_raw: float, dt: float,
                  g: float, step_s: float, q_acc: float, q_drag: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -325,31 +366,14 @@ def _step_kernel(px: float, py: float, pz: float, vx: float, vy: float, vz: floa
                 Ah[3 + i, 3 + j] = -k * ((speed if i == j else 0.0) + v[i] * v[j] / speed) * h \
                     if speed > 1e-9 else 0.0
             Ah[3 + i, 6] = -speed * v[i] * h
-        for i in range(7):           # Fi = I + Ah + (Ah Ah) / 2
+        _mul7(Ah, Ah, False, T)      # Fi = I + Ah + (Ah Ah) / 2
+        for i in range(7):
             for j in range(7):
-                acc = 0.0
-                for m in range(7):
-                    acc += Ah[i, m] * Ah[m, j]
-                Fi[i, j] = (1.0 if i == j else 0.0) + Ah[i, j] + 0.5 * acc
-        for i in range(7):           # F <- Fi F
-            for j in range(7):
-                acc = 0.0
-                for m in range(7):
-                    acc += Fi[i, m] * F[m, j]
-                T[i, j] = acc
+                Fi[i, j] = (1.0 if i == j else 0.0) + Ah[i, j] + 0.5 * T[i, j]
+        _mul7(Fi, F, False, T)       # F <- Fi F
         F[:, :] = T
-        for i in range(7):           # T = Fi Q
-            for j in range(7):
-                acc = 0.0
-                for m in range(7):
-                    acc += Fi[i, m] * Q[m, j]
-                T[i, j] = acc
-        for i in range(7):           # Q <- T Fi^T + Qd
-            for j in range(7):
-                acc = 0.0
-                for m in range(7):
-                    acc += T[i, m] * Fi[j, m]
-                Q[i, j] = acc
+        _mul7(Fi, Q, False, T)       # Q <- (Fi Q) Fi^T + Qd
+        _mul7(T, Fi, True, Q)
         for i in range(3):
             Q[i, i] += qa
             Q[i, 3 + i] += qb
@@ -369,32 +393,7 @@ def _window_curvature(ts: np.ndarray, zs: np.ndarray, px: float, py: float, pz: 
     model's path from the state at ``t0``: the acceleration the model does not explain. The fit is
     solved on tau scaled to [-1, 1] (normal equations, well conditioned there). M >= 3 distinct times."""
     m = ts.shape[0]
-    model = np.empty((m, 3))
-    behind = np.empty(m)
-    ahead = np.empty(m)
-    nb = 0
-    na = 0
-    for i in range(m):
-        d = ts[i] - t0
-        if d >= 0.0:
-            ahead[na] = d
-            na += 1
-        else:
-            behind[nb] = -d
-            nb += 1
-    fwd = _rk4_offsets(px, py, pz, vx, vy, vz, k, g, step_s, ahead[:na]) if na else np.empty((0, 6))
-    bwd = _rk4_offsets(px, py, pz, vx, vy, vz, k, g, -step_s, behind[:nb]) if nb else np.empty((0, 6))
-    ia = 0
-    ib = 0
-    for i in range(m):
-        if ts[i] - t0 >= 0.0:
-            for c in range(3):
-                model[i, c] = fwd[ia, c]
-            ia += 1
-        else:
-            for c in range(3):
-                model[i, c] = bwd[ib, c]
-            ib += 1
+    model = _rk4_signed(px, py, pz, vx, vy, vz, k, g, step_s, ts - t0)
     mean = 0.0
     for i in range(m):
         mean += ts[i]
