@@ -118,6 +118,14 @@ def entries() -> list[Any]:
     return list(_ENTRIES)
 
 
+def signature_counts() -> dict[str, int]:
+    """How many compiled signatures each entry kernel has now (by qualified name; empty with the JIT off).
+    A count that grows after the warm-up is a compilation in flight: an argument type the warm-up missed."""
+    if not JIT_ENABLED:
+        return {}
+    return {f"{k.py_func.__module__}.{k.py_func.__qualname__}": len(k.signatures) for k in _ENTRIES}
+
+
 def interpreted(k: Any) -> Callable:
     """The Python function behind a kernel (the same source, for numpy arrays and cold paths)."""
     return getattr(k, "py_func", k)

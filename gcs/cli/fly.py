@@ -96,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     from gcs.loop import FlightLoop, percentiles, run_realtime
     from gcs.mission.controller import Controller, Mode
     from gcs.planning import warm_up
+    from gcs.planning.warm import warn_compiled_in_flight
 
     print(f"gcs fly: {warm_up()}", flush=True)  # compile the planner before anything arms, never in the loop
     try:
@@ -162,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"gcs fly: {loop.stats.ticks} ticks, {loop.stats.frames} frames ({loop.stats.answered_on_arrival} answered "
           f"on arrival, {loop.stats.off_rhythm} off the frame rhythm), latency p50 {lat['p50']} ms p99 {lat['p99']} ms, "
           f"replan p50 {rep['p50']} ms p99 {rep['p99']} ms; {controller.stats}")
+    warn_compiled_in_flight("gcs fly")
     return 0
 
 

@@ -37,6 +37,7 @@ from gcs.harness.realtime import run_realtime_sitl
 from gcs.io.signing import SigningKeyError, SigningMismatchError
 from gcs.live.options import add_arguments as add_live_arguments, open_live
 from gcs.planning import warm_up
+from gcs.planning.warm import warn_compiled_in_flight
 from sim_bridge.config import load_sitl_config
 
 
@@ -204,6 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     summary["wall_time_s"] = time.monotonic() - t0
     live.report("gcs sitl")
     show(summary)
+    warn_compiled_in_flight("gcs sitl")
     if a.json_out:
         write_json(Path(a.json_out), summary)
     if profile is not None:

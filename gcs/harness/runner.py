@@ -117,6 +117,7 @@ def run_task(task: Task, quiet: bool = True) -> dict:
     from gcs.config import config_with_settings
     from gcs.harness.lockstep import run_lockstep
     from gcs.planning import warm_up
+    from gcs.planning.warm import warn_compiled_in_flight
     from sim_bridge.config import load_sitl_config
 
     if not _warmed:
@@ -135,6 +136,7 @@ def run_task(task: Task, quiet: bool = True) -> dict:
         timeout = run.timeout_s if run.timeout_s is not None else 30.0 + 15.0 * task.throws
         summary = run_lockstep(cfg, task.throws, task.seed, timeout, None, quiet)
     summary["wall_time_s"] = time.monotonic() - t0
+    warn_compiled_in_flight(f"task {run.name} #{task.index}")
     return json_ready(summary)
 
 

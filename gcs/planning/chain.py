@@ -496,7 +496,9 @@ def _t3(u: Any) -> tuple[float, float, float]:
 
 
 def _vec3(name: str, x: Any) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
+    """``x`` as a new writable float64 3-vector: the compiled kernels it is passed to are typed by
+    writability, and the vehicle estimate's arrays are read-only (a view would compile in flight)."""
+    a = np.array(x, dtype=np.float64)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be a finite 3-vector, got {x!r}")
     return a

@@ -16,10 +16,13 @@ from typing import Callable, TextIO
 
 import numpy as np
 
-from gcs.jit import JIT_ENABLED, cache_location, entries
+from gcs.jit import JIT_ENABLED, cache_location, entries, signature_counts
 
 PROGRESS_AFTER_S = 1.0
 """A warm-up taking longer than this [s] is compiling, not loading from the cache: it shows its progress."""
+
+_AT_WARM_UP: dict[str, int] | None = None
+"""The entry kernels' signature counts when the last warm-up ended (None: none ran in this process)."""
 
 
 @dataclass(frozen=True)
@@ -137,4 +140,25 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
     missing = [k.py_func.__qualname__ for k in entries() if JIT_ENABLED and not k.signatures]
     if missing:
         raise RuntimeError(f"planner warm-up left kernels uncompiled: {missing}")
+    global _AT_WARM_UP
+    _AT_WARM_UP = signature_counts()
     return WarmUp(time.perf_counter() - t0, len(entries()), JIT_ENABLED)
+
+
+def compiled_since_warm_up() -> list[str]:
+    """The entry kernels compiled again since the last warm-up: each was called with argument types
+    (dtype, layout, writability) the warm-up did not make, so it compiled (or loaded from the cache,
+    about 10 ms) inside the loop. Empty where no warm-up ran or the JIT is off. Flights report it."""
+    if _AT_WARM_UP is None:
+        return []
+    return sorted(name for name, n in signature_counts().items() if n > _AT_WARM_UP.get(name, 0))
+
+
+def warn_compiled_in_flight(prog: str, out: TextIO | None = None) -> bool:
+    """Say on stderr (or ``out``) which entry kernels compiled after the warm-up, if any (a bug: a
+    tick that took the compilation's time); True if it said so."""
+    late = compiled_since_warm_up()
+    if late:
+        print(f"{prog}: warning: kernels compiled during the flight, not in the warm-up (a tick waited for "
+              f"each): {', '.join(late)}", file=out or sys.stderr, flush=True)
+    return bool(late)
