@@ -19,7 +19,8 @@ from pathlib import Path
 TESTS = Path(__file__).parent
 SUBSET = ["test_axis_ruckig.py", "test_axis_closed_forms.py", "test_axis_bad_input.py", "test_spatial.py",
           "test_search.py", "test_axis_regimes.py::test_random_problems_cover_every_regime_and_agree",
-          "test_axis_regimes.py::test_batches_of_any_size_are_the_scalar_answers", "test_ball_kernels.py"]
+          "test_axis_regimes.py::test_batches_of_any_size_are_the_scalar_answers", "test_ball_kernels.py",
+          "test_chain.py::test_the_junction_check_is_the_exact_maximum_of_the_sampled_violation"]
 
 
 def test_interpreted_source_passes_the_planner_subset():

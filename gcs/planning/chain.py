@@ -34,10 +34,12 @@ from typing import Any, Generator, Sequence
 
 import numpy as np
 
+from gcs.jit import entry
 from gcs.planning import batch
+from gcs.planning.family import advance
 from gcs.planning.finish import AlongPlan, plan_interception_with_stop, stop_verdict
 from gcs.planning.limits import VehicleLimits, Volume
-from gcs.planning.maneuver import AxisManeuver
+from gcs.planning.maneuver import N_ARCS, AxisManeuver
 from gcs.planning.spatial import (AxisBounds, InterceptionPlan, PlanStatus, plan_interception, plan_with_bounds,
                                   thrust_and_rates)
 
@@ -240,7 +242,8 @@ def junction_violation(plan: InterceptionPlan, limits: VehicleLimits) -> float:
     tilt cap); a leg that starts where the previous one left the acceleration, outside its own
     split, first brings each such axis back with full jerk, and on the way the vector can leave
     the thrust cone. Exact: on each interval between switches of any axis f is affine in time, so
-    |f|^2 and |f_xy|^2 - tan^2 f_z^2 are quadratics whose extremes are closed form."""
+    |f|^2 and |f_xy|^2 - tan^2 f_z^2 are quadratics whose extremes are closed form
+    (:func:`_junction_kernel`, compiled: every later leg of every chain evaluated is checked)."""
     assert plan.axes is not None and plan.bounds is not None
     lo, hi = plan.bounds.lo, plan.bounds.hi
     t_back = 0.0  # when every axis is back inside its bounds
@@ -249,32 +252,85 @@ def junction_violation(plan: InterceptionPlan, limits: VehicleLimits) -> float:
             t_back = max(t_back, ax.switch_times[0] if ax.switch_times else 0.0)
     if t_back <= 0.0:
         return 0.0
-    cuts = sorted({0.0, t_back} | {t for ax in plan.axes for t in ax.switch_times if 0.0 < t < t_back})
     tan2 = math.tan(limits.tilt_max) ** 2 if limits.tilt_max is not None else math.inf
+    arcs = np.array([ax.kernel_tuple for ax in plan.axes], dtype=np.float64)
+    return float(_junction_kernel(arcs, t_back, limits.a_min, limits.a_max, limits.g, tan2))
+
+
+@entry
+def _junction_kernel(arcs: np.ndarray, t_back: float, a_min: float, a_max: float, g: float, tan2: float) -> float:
+    """:func:`junction_violation` over [0, t_back] of the three axis maneuvers ``arcs`` (3, 16: their
+    kernel tuples): on each interval between switches (of any axis) the jerk is constant, so the
+    thrust vector f = a + (0, 0, g) is affine there; its norm against [a_min, a_max] and its tilt
+    against tan2 = tan(tilt_max)^2 (inf: none) at the interval's ends and interior extremes."""
+    cuts = np.empty(2 + 3 * N_ARCS)
+    cuts[0], cuts[1] = 0.0, t_back
+    m = 2
+    for k in range(3):
+        for i in range(int(arcs[k, 0])):
+            t = arcs[k, 4 + N_ARCS + i]
+            if 0.0 < t < t_back:
+                cuts[m] = t
+                m += 1
+    cuts = np.sort(cuts[:m])
     worst = 0.0
-    for t0, t1 in zip(cuts, cuts[1:]):
+    f0 = np.empty(3)
+    j = np.empty(3)
+    tan = math.sqrt(tan2)
+    for c in range(m - 1):
+        t0, t1 = cuts[c], cuts[c + 1]
+        if t1 == t0:  # a switch time two axes share: one cut
+            continue
         mid = 0.5 * (t0 + t1)
-        f0, j = [0.0, 0.0, limits.g], [0.0, 0.0, 0.0]
-        for k, ax in enumerate(plan.axes):
-            _, _, a, jk = ax.sample(mid)
+        for k in range(3):
+            q, v, a = arcs[k, 1], arcs[k, 2], arcs[k, 3]
+            jk = 0.0
+            start = 0.0
+            n = int(arcs[k, 0])
+            hit = False
+            for i in range(n):
+                jj, end = arcs[k, 4 + i], arcs[k, 4 + N_ARCS + i]
+                if mid < end:
+                    q, v, a = advance(q, v, a, jj, max(mid - start, 0.0))
+                    jk = jj
+                    hit = True
+                    break
+                q, v, a = advance(q, v, a, jj, end - start)
+                start = end
+            if not hit:
+                a = 0.0
             j[k] = jk
-            f0[k] += a - jk * (mid - t0)  # f at t0 on this interval's own arc
+            f0[k] = (g if k == 2 else 0.0) + (a - jk * (mid - t0))  # f at t0 on this interval's own arc
         span = t1 - t0
-        jj = j[0] * j[0] + j[1] * j[1] + j[2] * j[2]
+        jj2 = j[0] * j[0] + j[1] * j[1] + j[2] * j[2]
         fj = f0[0] * j[0] + f0[1] * j[1] + f0[2] * j[2]
-        taus = [0.0, span] + ([min(max(-fj / jj, 0.0), span)] if jj > 0.0 else [])
-        for tau in taus:
-            fx, fy, fz = (f0[k] + j[k] * tau for k in range(3))
+        for w in range(3):
+            if w == 0:
+                tau = 0.0
+            elif w == 1:
+                tau = span
+            elif jj2 > 0.0:
+                tau = min(max(-fj / jj2, 0.0), span)
+            else:
+                break
+            fx, fy, fz = f0[0] + j[0] * tau, f0[1] + j[1] * tau, f0[2] + j[2] * tau
             norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-            worst = max(worst, limits.a_min - norm, norm - limits.a_max)
+            worst = max(worst, a_min - norm, norm - a_max)
         if tan2 < math.inf:
             # h(tau) = |f_xy|^2 - tan^2 f_z^2 = A tau^2 + B tau + C; its largest value on [0, span]
             A = j[0] ** 2 + j[1] ** 2 - tan2 * j[2] ** 2
             B = 2.0 * (f0[0] * j[0] + f0[1] * j[1] - tan2 * f0[2] * j[2])
-            ts = [0.0, span] + ([-B / (2.0 * A)] if A < 0.0 and 0.0 < -B / (2.0 * A) < span else [])
-            for tau in ts:
-                fx, fy, fz = (f0[k] + j[k] * tau for k in range(3))
-                worst = max(worst, math.hypot(fx, fy) - math.sqrt(tan2) * fz)
+            for w in range(3):
+                if w == 0:
+                    tau = 0.0
+                elif w == 1:
+                    tau = span
+                elif A < 0.0 and 0.0 < -B / (2.0 * A) < span:
+                    tau = -B / (2.0 * A)
+                else:
+                    break
+                fx, fy, fz = f0[0] + j[0] * tau, f0[1] + j[1] * tau, f0[2] + j[2] * tau
+                worst = max(worst, math.hypot(fx, fy) - tan * fz)
     return worst
 
 

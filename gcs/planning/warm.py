@@ -50,7 +50,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
     would compile in flight).
     """
     from gcs.estimation.ball import filter_warm_up, position_covariance_warm_up, propagate_ball
-    from gcs.planning import axis, finish, spatial
+    from gcs.planning import axis, chain, finish, spatial
     from gcs.planning.limits import VehicleLimits, Volume
 
     if progress is True:
@@ -73,6 +73,12 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         plan = spatial.plan_interception(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol)
         finish.stop_after_interception(plan, lim, vol)  # spatial.stopping_point's compiled stop_displacement
         finish.stop_verdict(plan, lim, vol)
+
+    def junction() -> None:
+        # a leg starting with an acceleration outside its split's bounds (10 m/s^2 along x, where the
+        # split gives x less): its bring-back arc is checked against the thrust cone (the kernel runs)
+        plan = spatial.plan_interception(p0, z, np.array([10.0, 0.0, 0.0]), p0 + [0.2, 0.8, 0.1], 0.6, lim, vol)
+        chain.junction_violation(plan, lim)
 
     steps: list[tuple[str, Callable[[], object]]] = [
         ("axis.to_rest", lambda: axis.to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)),
@@ -100,6 +106,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         ("ball filter", filter_warm_up),  # the ball estimator's prediction step and free-flight check
         ("spatial.max_body_rate", lambda: spatial.max_body_rate(made["rest"].axes, lim.g, 0.3)),
         ("finish.stop_verdict", stop_checks),  # the stop after t_hat: compiled, and its Python oracle
+        ("chain.junction_violation", junction),  # a later leg of a chain, its bring-back arc
     ]
     n = len(steps)
     lock = threading.Lock()
