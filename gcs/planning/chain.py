@@ -344,11 +344,36 @@ def _as_along(plan: InterceptionPlan, u: np.ndarray, target: tuple[float, float,
 
 
 def _state_at(plan: InterceptionPlan, u: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p, v, a) [arena] at t [s] of a moving-frame plan: each axis on floats, the frame's motion added."""
+    """(p, v, a) [arena] at t [s] of a moving-frame plan: each axis sampled (:meth:`AxisManeuver.sample`'s
+    arithmetic, compiled: the next leg of every chain evaluated starts there), the frame's motion added."""
     assert plan.axes is not None
-    x, y, z = (ax.sample(t) for ax in plan.axes)
-    return (np.array((x[0] + u[0] * t, y[0] + u[1] * t, z[0] + u[2] * t)),
-            np.array((x[1] + u[0], y[1] + u[1], z[1] + u[2])), np.array((x[2], y[2], z[2])))
+    pva = _state_kernel(np.array([ax.kernel_tuple for ax in plan.axes], dtype=np.float64), u, float(t))
+    return pva[0], pva[1], pva[2]
+
+
+@entry
+def _state_kernel(arcs: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
+    """(3, 3): rows p, v, a at t of the three axis maneuvers ``arcs`` (3, 16: kernel tuples) in a frame
+    moving at u [m/s], in the arena frame; at rest (in the frame) after an axis's end."""
+    out = np.empty((3, 3))
+    for k in range(3):
+        q, v, a = arcs[k, 1], arcs[k, 2], arcs[k, 3]
+        start = 0.0
+        rest = True
+        for i in range(int(arcs[k, 0])):
+            j, end = arcs[k, 4 + i], arcs[k, 4 + N_ARCS + i]
+            if t < end:
+                q, v, a = advance(q, v, a, j, max(t - start, 0.0))
+                rest = False
+                break
+            q, v, a = advance(q, v, a, j, end - start)
+            start = end
+        if rest:
+            v, a = 0.0, 0.0
+        out[0, k] = q + u[k] * t
+        out[1, k] = v + u[k]
+        out[2, k] = a
+    return out
 
 
 def reach_margins(p: np.ndarray, v: np.ndarray, a: np.ndarray, target: Sequence[float], dt: float,

@@ -74,11 +74,13 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         finish.stop_after_interception(plan, lim, vol)  # spatial.stopping_point's compiled stop_displacement
         finish.stop_verdict(plan, lim, vol)
 
-    def junction() -> None:
+    def chains() -> None:
         # a leg starting with an acceleration outside its split's bounds (10 m/s^2 along x, where the
         # split gives x less): its bring-back arc is checked against the thrust cone (the kernel runs)
         plan = spatial.plan_interception(p0, z, np.array([10.0, 0.0, 0.0]), p0 + [0.2, 0.8, 0.1], 0.6, lim, vol)
         chain.junction_violation(plan, lim)
+        chain.plan_chain(p0, z, z, [chain.Interception(tuple(p0 + [0.3, 0.2, 0.1]), 0.5),
+                                    chain.Interception(tuple(p0 + [-0.2, 0.4, 0.0]), 1.2)], lim, vol)
 
     steps: list[tuple[str, Callable[[], object]]] = [
         ("axis.to_rest", lambda: axis.to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)),
@@ -106,7 +108,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         ("ball filter", filter_warm_up),  # the ball estimator's prediction step and free-flight check
         ("spatial.max_body_rate", lambda: spatial.max_body_rate(made["rest"].axes, lim.g, 0.3)),
         ("finish.stop_verdict", stop_checks),  # the stop after t_hat: compiled, and its Python oracle
-        ("chain.junction_violation", junction),  # a later leg of a chain, its bring-back arc
+        ("chain.plan_chain", chains),  # a chain of two; a later leg's bring-back arc
     ]
     n = len(steps)
     lock = threading.Lock()
