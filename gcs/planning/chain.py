@@ -36,10 +36,9 @@ import numpy as np
 
 from gcs.jit import entry
 from gcs.planning import batch
-from gcs.planning.family import advance
 from gcs.planning.finish import AlongPlan, plan_interception_with_stop, stop_verdict
 from gcs.planning.limits import VehicleLimits, Volume
-from gcs.planning.maneuver import N_ARCS, AxisManeuver
+from gcs.planning.maneuver import N_ARCS, AxisManeuver, sample_arcs
 from gcs.planning.spatial import (AxisBounds, InterceptionPlan, PlanStatus, plan_interception, plan_with_bounds,
                                   thrust_and_rates)
 
@@ -283,22 +282,7 @@ def _junction_kernel(arcs: np.ndarray, t_back: float, a_min: float, a_max: float
             continue
         mid = 0.5 * (t0 + t1)
         for k in range(3):
-            q, v, a = arcs[k, 1], arcs[k, 2], arcs[k, 3]
-            jk = 0.0
-            start = 0.0
-            n = int(arcs[k, 0])
-            hit = False
-            for i in range(n):
-                jj, end = arcs[k, 4 + i], arcs[k, 4 + N_ARCS + i]
-                if mid < end:
-                    q, v, a = advance(q, v, a, jj, max(mid - start, 0.0))
-                    jk = jj
-                    hit = True
-                    break
-                q, v, a = advance(q, v, a, jj, end - start)
-                start = end
-            if not hit:
-                a = 0.0
+            _, _, a, jk = sample_arcs(arcs[k], mid)
             j[k] = jk
             f0[k] = (g if k == 2 else 0.0) + (a - jk * (mid - t0))  # f at t0 on this interval's own arc
         span = t1 - t0
@@ -357,19 +341,7 @@ def _state_kernel(arcs: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
     moving at u [m/s], in the arena frame; at rest (in the frame) after an axis's end."""
     out = np.empty((3, 3))
     for k in range(3):
-        q, v, a = arcs[k, 1], arcs[k, 2], arcs[k, 3]
-        start = 0.0
-        rest = True
-        for i in range(int(arcs[k, 0])):
-            j, end = arcs[k, 4 + i], arcs[k, 4 + N_ARCS + i]
-            if t < end:
-                q, v, a = advance(q, v, a, j, max(t - start, 0.0))
-                rest = False
-                break
-            q, v, a = advance(q, v, a, j, end - start)
-            start = end
-        if rest:
-            v, a = 0.0, 0.0
+        q, v, a, _ = sample_arcs(arcs[k], t)
         out[0, k] = q + u[k] * t
         out[1, k] = v + u[k]
         out[2, k] = a

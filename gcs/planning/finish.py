@@ -32,9 +32,8 @@ import numpy as np
 
 from gcs.jit import entry
 from gcs.planning.axis import _to_rest_kernel
-from gcs.planning.family import advance
 from gcs.planning.limits import VehicleLimits, Volume
-from gcs.planning.maneuver import N_ARCS, AxisManeuver, arc_extrema
+from gcs.planning.maneuver import N_ARCS, AxisManeuver, arc_extrema, sample_arcs
 from gcs.planning.search import MAX_JERK_REDUCTIONS, max_rate, z_bounds
 from gcs.planning.spatial import (CZ_REST, InterceptionPlan, PlanStatus, plan_interception, plan_to_rest,
                                   stop_displacement, stopping_point)
@@ -153,22 +152,8 @@ def _stop_kernel(arcs: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarra
     p = np.empty(3)
     v = np.empty(3)
     a = np.empty(3)
-    for k in range(3):  # the state at t_hat (AxisManeuver._sample_scalar)
-        n = int(arcs[k, 0])
-        q, vk, ak = arcs[k, 1], arcs[k, 2], arcs[k, 3]
-        prev = 0.0
-        done = False
-        for i in range(n):
-            j, end = arcs[k, 4 + i], arcs[k, 4 + N_ARCS + i]
-            if t_hat < end:
-                q, vk, ak = advance(q, vk, ak, j, max(t_hat - prev, 0.0))
-                done = True
-                break
-            q, vk, ak = advance(q, vk, ak, j, end - prev)
-            prev = end
-        if not done:
-            vk, ak = 0.0, 0.0
-        p[k], v[k], a[k] = q, vk, ak
+    for k in range(3):  # the state at t_hat
+        p[k], v[k], a[k], _ = sample_arcs(arcs[k], t_hat)
     lo_cz = g / a_max
     cz = lo_cz + cz_rest * (1.0 - lo_cz)
     z_lo, z_hi, L = z_bounds(cz, a_min, a_max, g, tan_tilt)

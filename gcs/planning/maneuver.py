@@ -182,6 +182,22 @@ class AxisManeuver:
         return q, v, a
 
 
+@kernel
+def sample_arcs(r: np.ndarray, t: float) -> tuple[float, float, float, float]:
+    """(q, v, a, j) at t [s] of the maneuver whose kernel tuple is ``r`` (16,), the rest state after its
+    end: :meth:`AxisManeuver._sample_scalar`'s arithmetic, for the kernels that read maneuvers."""
+    q, v, a = r[1], r[2], r[3]
+    prev = 0.0
+    for i in range(int(r[0])):
+        j, end = r[4 + i], r[4 + N_ARCS + i]
+        if t < end:
+            q, v, a = _advance_kernel(q, v, a, j, max(t - prev, 0.0))
+            return q, v, a, j
+        q, v, a = _advance_kernel(q, v, a, j, end - prev)
+        prev = end
+    return q, 0.0, 0.0, 0.0
+
+
 @entry
 def arc_extrema(r: np.ndarray) -> tuple[float, float]:
     """(q_min, q_max) [m] of the maneuver whose kernel tuple is ``r`` (16,): the arc ends and the zeros of
