@@ -113,9 +113,12 @@ def test_a_key_mismatch_is_one_clear_error_at_connect(tmp_path, gcs_key, sim_key
     r = subprocess.run([sys.executable, "-m", "gcs.cli.main", "sitl", "--lockstep", "--config", str(cfg_path),
                         "--throws", "1", "--timeout", "30"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 2, r.stdout[-2000:] + r.stderr[-2000:]
-    ours = [ln for ln in r.stderr.splitlines() if not ln.startswith("sim_bridge.vehicle_link: signing: ")]
+    # the warm-up's progress lines come whenever loading the kernels takes over a second (a cold cache, a
+    # loaded machine): not part of what the mismatch says
+    lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("planner warm-up: ")]
+    ours = [ln for ln in lines if not ln.startswith("sim_bridge.vehicle_link: signing: ")]
     assert len(ours) == 1 and ours[0].startswith("gcs sitl: MAVLink signing: the vehicle (system 1)"), r.stderr
-    assert len(r.stderr.splitlines()) <= 5  # the simulated vehicle's own log of what it refused stays short
+    assert len(lines) <= 5  # the simulated vehicle's own log of what it refused stays short
     for n in needles:
         assert n in ours[0]
     seconds = float(re.search(r" in (\d+\.\d) s", ours[0]).group(1))
