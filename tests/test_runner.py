@@ -146,3 +146,16 @@ def test_sweep_configurations_front_and_recommendation():
     assert sweep.pareto_front(figs) == ["c01", "c03"]  # c02 is beaten by all; c00 by c03
     assert sweep.recommend(figs, "c00") == "c01"
     assert sweep.recommend({"c00": figs["c00"], "c02": figs["c02"]}, "c00") == "c00"
+
+
+def test_sweep_figures_take_the_peak_rate_the_plans_asked_for():
+    """The commanded rates carry the attitude feedback and reach the airframe's clamp (12 rad/s in the
+    simulator) in every flight: the sweep's peak body rate is the flown plans' own, the largest over
+    the runs."""
+    def summary(planned, hits, dists):
+        return dict(throws=len(dists), hits=hits, attempted=len(dists), hits_among_attempted=hits, hit_radius_m=0.1,
+                    results=[dict(decision="accepted", distance_m=d) for d in dists],
+                    body_rates=dict(planned_max_radps=planned, commanded_max_radps=12.0))
+    f = sweep.figures([summary(8.5, 2, [0.01, 0.03]), summary(9.2, 1, [0.02])])
+    assert f.peak_body_rate_radps == 9.2 and f.hits == 3 and f.throws == 3
+    assert f.margin_m == pytest.approx(0.1 - 0.02)

@@ -11,7 +11,9 @@ campaign``; ``--resume`` reads the tasks already kept in ``--out``).
 
 Figures per configuration (summed over its runs): hits among throws; margin = hit radius minus the median
 closest approach of the attempted throws [m] (the larger, the more of the hit sphere is left); peak body
-rate = the largest roll/pitch rate commanded while intercepting [rad/s]. Output in ``--out``: sweep.csv,
+rate = the largest roll/pitch rate the flown interception plans asked for [rad/s] (the plans', not the
+commands': the attitude feedback on top of them reaches the airframe's clamp, 12 rad/s in the simulator,
+in every flight, which left the figure the same for every configuration). Output in ``--out``: sweep.csv,
 sweep.md and pareto.png (with matplotlib: the ``[plot]`` extra).
 """
 
@@ -101,7 +103,7 @@ def figures(summaries: list[dict]) -> Figures:
                    attempted=sum(s["attempted"] for s in summaries),
                    hits_among_attempted=sum(s["hits_among_attempted"] for s in summaries),
                    margin_m=(radius - statistics.median(dist)) if dist and radius is not None else None,
-                   peak_body_rate_radps=max((s["body_rates"]["commanded_max_radps"] for s in summaries), default=0.0))
+                   peak_body_rate_radps=max((s["body_rates"]["planned_max_radps"] for s in summaries), default=0.0))
 
 
 def pareto_front(figs: dict[str, Figures]) -> list[str]:
