@@ -381,6 +381,89 @@ def test_the_junction_check_is_the_exact_maximum_of_the_sampled_violation():
     assert seen >= 3
 
 
+def _chain_leg_by_leg(p0, v0, a0, items, frames, lim, vol):
+    """The chain restated leg by leg from the public planners, as the planner read before its legs were
+    one compiled call: (the legs that fly as (plan, frame velocity), the failing leg or -1)."""
+    from gcs.planning import plan_interception, plan_with_bounds
+    from gcs.planning.chain import JUNCTION_TOL, chain_margin, junction_violation
+
+    p, v, a = (np.array(x, dtype=float) for x in (p0, v0, a0))
+    ts = [it.t_s for it in items]
+    dts = [ts[0]] + [b - a_ for a_, b in zip(ts, ts[1:])]
+    legs, bounds = [], None
+    for k, (it, dt) in enumerate(zip(items, dts)):
+        target, last = np.array(it.target_m), k == len(items) - 1
+        if chain_margin(p, v, a, target, dt, lim) < 0.0:
+            return legs, k
+        u = np.zeros(3) if last else np.asarray(frames[k], dtype=float)
+        plan = plan_interception(p, v - u, a, target - u * dt, dt, lim, vol if last else None)
+        if k > 0 and plan.ok and junction_violation(plan, lim) > JUNCTION_TOL:
+            plan, shift = plan_with_bounds(p, v - u, a, target - u * dt, dt, bounds, lim, vol if last else None)
+            if not (plan.ok and shift <= 1e-9):
+                return legs, k
+        if not plan.ok:
+            return legs, k
+        legs.append((plan, u))
+        bounds = plan.bounds
+        if not last:
+            q, w, acc, _ = plan.sample(float(dt))
+            p, v, a = q + u * dt, w + u, acc
+    return legs, -1
+
+
+@pytest.mark.parametrize("count", [2, 3])
+def test_the_compiled_chain_is_the_chain_of_the_public_planners_leg_by_leg(count):
+    """Every leg of a chain is one compiled call (chain._chain_kernel); restated leg by leg from
+    plan_interception, plan_with_bounds, junction_violation and the plans' own sampling, the same legs
+    to the last bit (arcs, bounds, rates), the same failing leg, over random states (moving, accelerating)
+    and random frame velocities: bring-back junctions, fixed-split legs and every kind of failure."""
+    rng = np.random.default_rng(40 + count)
+    kinds = set()
+    for _ in range(250):
+        p0, v0, items = random_chain(rng, count, spread=1.2)
+        a0 = rng.uniform(-6.0, 6.0, 3) * (rng.uniform() < 0.5)
+        frames = [rng.uniform(-2.0, 2.0, 3) for _ in range(count - 1)]
+        chain = plan_chain_with_frames(p0, v0, a0, items, frames, LIM, VOL, check_stop=False)
+        legs, failed = _chain_leg_by_leg(p0, v0, a0, items, frames, LIM, VOL)
+        assert chain.failed_leg in (failed, *range(len(legs)))  # or a later check: the volume of a leg
+        assert len(chain.legs) == (len(legs) if chain.failed_leg == failed else chain.failed_leg)
+        for leg, (plan, u) in zip(chain.legs, legs):
+            assert [ax.kernel_tuple for ax in leg.plan.axes] == [ax.kernel_tuple for ax in plan.axes]
+            assert (leg.plan.bounds, leg.plan.max_body_rate, leg.plan.status) == (plan.bounds, plan.max_body_rate,
+                                                                                  plan.status)
+            assert leg.frame_velocity_mps == tuple(u)
+            kinds.add("fixed split" if "fixed split" in plan.reason else "planned")
+        kinds.add("ok" if chain.ok else chain.status.name)
+    assert {"ok", "planned", "XY_UNREACHABLE"} <= kinds and len(kinds) >= 4, kinds
+
+
+def test_the_volume_check_of_a_leg_is_its_exact_extent():
+    """The intermediate legs' check against the volume (chain._leaves_kernel, the extremes of a
+    piecewise cubic in closed form, in the arena frame) against the legs sampled densely."""
+    from gcs.planning.chain import _leaves_kernel
+
+    rng = np.random.default_rng(77)
+    box = np.array([1.0, -0.4, -0.4, 1.2, 0.4, 0.4, 1.8])  # a small volume, so that legs leave it
+    seen = 0
+    for _ in range(120):
+        p0, v0, items = random_chain(rng, 2)
+        chain = plan_chain_with_frames(p0, v0, Z, items, [rng.uniform(-1.5, 1.5, 3)], LIM, None, check_stop=False)
+        if not chain.legs:
+            continue
+        leg = chain.legs[0]
+        T = leg.end_s - leg.start_s
+        arcs = np.array([ax.kernel_tuple for ax in leg.plan.axes])
+        out, axis = _leaves_kernel(arcs, np.array(leg.frame_velocity_mps), T, box)
+        q = leg.plan.sample(np.linspace(0.0, T, 4001))[0]
+        past = np.maximum(box[1:4] - q, q - box[4:7]).max(axis=0)
+        assert out >= max(past.max(), 0.0) - 1e-12
+        assert out <= max(past.max(), 0.0) + 1e-5
+        if out > 0.0:
+            assert axis == int(np.argmax(past))
+            seen += 1
+    assert seen >= 20
+
+
 # --------------------------------------------------------------------------- the choice and how it degrades
 
 from gcs.mission.chain_choice import BallWindow, choose_chain  # noqa: E402

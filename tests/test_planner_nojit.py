@@ -20,7 +20,9 @@ TESTS = Path(__file__).parent
 SUBSET = ["test_axis_ruckig.py", "test_axis_closed_forms.py", "test_axis_bad_input.py", "test_spatial.py",
           "test_search.py", "test_axis_regimes.py::test_random_problems_cover_every_regime_and_agree",
           "test_axis_regimes.py::test_batches_of_any_size_are_the_scalar_answers", "test_ball_kernels.py",
-          "test_chain.py::test_the_junction_check_is_the_exact_maximum_of_the_sampled_violation"]
+          "test_chain.py::test_the_junction_check_is_the_exact_maximum_of_the_sampled_violation",
+          "test_chain.py::test_the_compiled_chain_is_the_chain_of_the_public_planners_leg_by_leg",
+          "test_chain.py::test_the_volume_check_of_a_leg_is_its_exact_extent"]
 
 
 def test_interpreted_source_passes_the_planner_subset():

@@ -30,8 +30,8 @@ from typing import Any, Generator, Sequence
 import numpy as np
 
 from gcs.planning import VehicleLimits, Volume, reach_screen
-from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, plan_chain_steps,
-                                plan_chain_with_frames, run_steps)
+from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, plan_chain_steps, run_steps,
+                                score_chain_with_frames)
 
 __all__ = ["BallWindow", "ChainChoice", "choose_chain", "choose_chain_steps", "ChoiceSteps", "MAX_TIMES", "MIN_GAP_S",
            "SWEEPS", "FINALISTS"]
@@ -108,34 +108,45 @@ class _Search:
     volume: Volume | None
     criterion: str
     chains: int = 0
-    cache: dict = field(default_factory=dict)
+    plans: dict = field(default_factory=dict)
+    scores: dict = field(default_factory=dict)
 
-    def chain(self, picks: Sequence[tuple[BallWindow, int]], full: bool) -> ChoiceSteps:
-        """The chain through the picked candidates (ball, candidate index), in time order; a cheap chain
-        is one step (yielding False), a full one the steps of its gain search and stop (True each)."""
-        key = (tuple((b.ball_id, i) for b, i in picks), full)
-        if key in self.cache:
-            return self.cache[key]
-        items = [Interception(tuple(b.positions_m[i]), float(b.times_s[i] - self.now_s), b.ball_id) for b, i in picks]
+    def chain(self, picks: Sequence[tuple[BallWindow, int]]) -> ChoiceSteps:
+        """The chain through the picked candidates (ball, candidate index), in time order, planned in
+        full: the steps of its gain search and its stop (yielding True each); kept."""
+        key = tuple((b.ball_id, i) for b, i in picks)
+        if key in self.plans:
+            return self.plans[key]
         self.chains += 1
-        if full:
-            steps = plan_chain_steps(*self.state, items, self.limits, self.volume, self.criterion)
-            while True:
-                try:
-                    next(steps)
-                except StopIteration as done:
-                    plan = done.value
-                    break
-                yield True
-        else:  # one chain at the search's starting gains, the stop not checked
-            targets = [np.asarray(x.target_m) for x in items]
-            frames = [START_GAIN * (targets[k + 1] - targets[k]) / (items[k + 1].t_s - items[k].t_s)
-                      for k in range(len(items) - 1)]
-            plan = plan_chain_with_frames(*self.state, items, frames, self.limits, self.volume, self.criterion,
-                                          check_stop=False)
-            yield False
-        self.cache[key] = plan
+        steps = plan_chain_steps(*self.state, self._items(picks), self.limits, self.volume, self.criterion)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as done:
+                plan = done.value
+                break
+            yield True
+        self.plans[key] = plan
         return plan
+
+    def cheap_score(self, picks: Sequence[tuple[BallWindow, int]]) -> ChoiceSteps:
+        """The score of the chain through ``picks`` at the gain search's starting gains, the stop not
+        checked: one step (yielding False)."""
+        key = tuple((b.ball_id, i) for b, i in picks)
+        if key in self.scores:
+            return self.scores[key]
+        items = self._items(picks)
+        self.chains += 1
+        targets = [np.asarray(x.target_m) for x in items]
+        frames = [START_GAIN * (targets[k + 1] - targets[k]) / (items[k + 1].t_s - items[k].t_s)
+                  for k in range(len(items) - 1)]
+        score = score_chain_with_frames(*self.state, items, frames, self.limits, self.volume, self.criterion)
+        yield False
+        self.scores[key] = score
+        return score
+
+    def _items(self, picks: Sequence[tuple[BallWindow, int]]) -> list[Interception]:
+        return [Interception(tuple(b.positions_m[i]), float(b.times_s[i] - self.now_s), b.ball_id) for b, i in picks]
 
 
 def _spread(idx: np.ndarray, n: int) -> list[int]:
@@ -143,7 +154,9 @@ def _spread(idx: np.ndarray, n: int) -> list[int]:
     if len(idx) <= n:
         picked = list(idx)
     else:
-        picked = [int(idx[int(round(q * (len(idx) - 1)))]) for q in np.linspace(0.0, 1.0, n)]
+        # np.linspace(0, 1, n)'s points without its cost (i * step, the last one 1; 0 alone for n = 1)
+        qs = [i * (1.0 / (n - 1)) if i < n - 1 else 1.0 for i in range(n)] if n > 1 else [0.0]
+        picked = [int(idx[int(round(q * (len(idx) - 1)))]) for q in qs]
     mid = int(idx[len(idx) // 2])
     out = [mid] + [i for i in dict.fromkeys(int(x) for x in picked) if i != mid]
     return out
@@ -193,7 +206,7 @@ def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str
             return _NONE
         key = tuple((b.ball_id, i) for b, i in picks)
         if key not in seen:
-            seen[key] = ((yield from search.chain(picks, full=False)).score, picks)
+            seen[key] = ((yield from search.cheap_score(picks)), picks)
         return seen[key][0]
 
     # a start in time order: each ball's middle candidate may not be; take, ball by ball in the order
@@ -273,7 +286,7 @@ def _plan_subset(search: _Search, subset: Sequence[BallWindow], options: dict[st
     ranked = yield from _best_times(search, subset, options)
     first_reason = None
     for _, cand in ranked[:FINALISTS]:
-        full = yield from search.chain(cand, full=True)
+        full = yield from search.chain(cand)
         if full.ok:
             return full, cand
         first_reason = first_reason or full.reason

@@ -80,8 +80,8 @@ CHOICE_BUDGET_PER_TICK = 6
 FIRST_TICK_BUDGET = 5
 CONCLUDE_COST = 3
 """A chain choice is spread over ticks: each tick spends up to CHOICE_BUDGET_PER_TICK steps of it
-(``ChoiceSteps``: a chain evaluation or a stop check, 0.17 ms at the median for a chain of two, 0.6 ms
-at p99), the tick that starts it FIRST_TICK_BUDGET (it has judged the new ball and predicted every
+(``ChoiceSteps``: a chain evaluation or a stop check, about 0.08 ms at the median for a chain of two,
+0.5 ms at p99), the tick that starts it FIRST_TICK_BUDGET (it has judged the new ball and predicted every
 ball's window); a choice done in a tick concludes in it only where CONCLUDE_COST more fit (its replan
 from the state now: a warm chain, three evaluations), else on the next tick. Counted, not timed, so
 that a lockstep flight is the same on any machine. Half the budget (3, 1) held the ticks nearer 2 ms

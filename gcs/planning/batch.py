@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.jit import entry
+from gcs.jit import entry, kernel
 from gcs.planning.family import end_position, pre_arc, reach
 from gcs.planning.roots import intercept_solution, to_rest_solution
 
@@ -58,6 +58,25 @@ def reach_batch(q0, v0, a0, t_hat, lo, hi, J):
     return q_lo, q_hi
 
 
+@kernel
+def reach_margin_one(st, dt, x, lo, hi, J):
+    """(ok, margin, worst axis) of one target x (3) at dt from state st (9): see
+    :func:`reach_screen_batch`; the worst axis is the first of the smallest per-axis margins."""
+    ok = True
+    margin = np.inf
+    worst = -1
+    for k in range(3):
+        q_lo, q_hi = reach(st[k], st[3 + k], st[6 + k], dt, lo[k], hi[k], J[k])
+        span = max(q_hi - q_lo, 1e-9)
+        m = min(x[k] - q_lo, q_hi - x[k]) / span
+        if m < margin:
+            margin = m
+            worst = k
+        if not (q_lo <= x[k] <= q_hi):
+            ok = False
+    return ok, margin, worst
+
+
 @entry
 def reach_screen_batch(st, dt, targets, lo, hi, J):
     """(ok, margin) per candidate: is targets[i] inside the reachable box at dt[i] from state st
@@ -67,13 +86,5 @@ def reach_screen_batch(st, dt, targets, lo, hi, J):
     ok = np.ones(n, dtype=np.bool_)
     margin = np.full(n, np.inf)
     for i in range(n):
-        for k in range(3):
-            q_lo, q_hi = reach(st[k], st[3 + k], st[6 + k], dt[i], lo[k], hi[k], J[k])
-            x = targets[i, k]
-            span = max(q_hi - q_lo, 1e-9)
-            m = min(x - q_lo, q_hi - x) / span
-            if m < margin[i]:
-                margin[i] = m
-            if not (q_lo <= x <= q_hi):
-                ok[i] = False
+        ok[i], margin[i], _ = reach_margin_one(st, dt[i], targets[i], lo, hi, J)
     return ok, margin

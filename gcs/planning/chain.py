@@ -28,23 +28,25 @@ Times are relative to the planning instant, as in :func:`gcs.planning.plan_inter
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Generator, Sequence
 
 import numpy as np
 
-from gcs.jit import entry
-from gcs.planning import batch
+from gcs.jit import entry, kernel
+from gcs.planning import batch, search
 from gcs.planning.finish import AlongPlan, plan_interception_with_stop, stop_verdict
 from gcs.planning.limits import VehicleLimits, Volume
-from gcs.planning.maneuver import N_ARCS, AxisManeuver, sample_arcs
-from gcs.planning.spatial import (AxisBounds, InterceptionPlan, PlanStatus, plan_interception, plan_with_bounds,
-                                  thrust_and_rates)
+from gcs.planning.maneuver import N_ARCS, sample_arcs
+from gcs.planning.spatial import (_CRITERION_CODE, _CRITERION_TEXT, CRITERIA, InterceptionPlan, PlanStatus, _plan_from,
+                                  plan_interception, thrust_and_rates)
+from gcs.planning.status import STATUS_BY_CODE
 
 __all__ = ["Interception", "ChainLeg", "ChainPlan", "ChainScore", "plan_chain", "plan_chain_steps", "PlanSteps",
-           "run_steps", "plan_chain_with_frames", "chain_margin", "reach_margins", "junction_violation", "GAIN_GRID",
-           "MARGIN_ENOUGH", "MARGIN_STEP"]
+           "run_steps", "plan_chain_with_frames", "score_chain_with_frames", "chain_margin", "reach_margins",
+           "junction_violation", "GAIN_GRID", "MARGIN_ENOUGH", "MARGIN_STEP"]
 
 GAIN_GRID = (0.0, 0.6, 1.2, 1.8)
 """Frame gains beta tried for each intermediate interception (then refined around the best)."""
@@ -188,46 +190,57 @@ class ChainPlan:
 # --------------------------------------------------------------------------- the legs
 
 
-def _extent(ax: AxisManeuver, u: float, T: float) -> tuple[float, float]:
+@kernel
+def _cubic(q: float, v: float, a: float, j: float, tau: float) -> float:
+    return q + tau * (v + tau * (a / 2.0 + tau * j / 6.0))
+
+
+@kernel
+def _extent(r: np.ndarray, u: float, T: float) -> tuple[float, float]:
     """(min, max) [m] over [0, T] of the arena-frame position q(t) + u t of a moving-frame axis
-    maneuver (piecewise cubic: the ends and the zeros of the velocity inside each piece; after the
-    maneuver's end it rests in the moving frame, so it moves at u in the arena)."""
-    q, v, a = ax.q0, ax.v0 + u, ax.a0
+    maneuver ``r`` (its kernel tuple; piecewise cubic: the ends and the zeros of the velocity inside
+    each piece; after the maneuver's end it rests in the moving frame, so it moves at u in the arena)."""
+    n = int(r[0])
+    q, v, a = r[1], r[2] + u, r[3]
     lo = hi = q
     t0 = 0.0
-    for j, end in zip(ax.jerks + (0.0,), ax.switch_times + (math.inf,)):
+    for i in range(n + 1):
         if t0 >= T:
             break
-        if end == math.inf:
+        j, end = (r[4 + i], r[4 + N_ARCS + i]) if i < n else (0.0, math.inf)
+        if i == n:
             v, a = u, 0.0  # at rest in the moving frame
         span = min(end, T) - t0
-        taus = [span]
+        if 0.0 < span:
+            x = _cubic(q, v, a, j, span)
+            lo, hi = min(lo, x), max(hi, x)
         if j == 0.0:
-            if a != 0.0:
-                taus.append(-v / a)
+            if a != 0.0 and 0.0 < -v / a <= span:
+                x = _cubic(q, v, a, j, -v / a)
+                lo, hi = min(lo, x), max(hi, x)
         else:
             disc = a * a - 2.0 * j * v
             if disc >= 0.0:
-                r = math.sqrt(disc)
-                taus += [(-a - r) / j, (-a + r) / j]
-        for tau in taus:
-            if 0.0 < tau <= span:
-                x = q + tau * (v + tau * (a / 2.0 + tau * j / 6.0))
-                lo, hi = min(lo, x), max(hi, x)
-        if end < math.inf:
+                rt = math.sqrt(disc)
+                for tau in ((-a - rt) / j, (-a + rt) / j):
+                    if 0.0 < tau <= span:
+                        x = _cubic(q, v, a, j, tau)
+                        lo, hi = min(lo, x), max(hi, x)
+        if i < n:
             q, v, a = (q + span * (v + span * (a / 2.0 + span * j / 6.0)), v + span * (a + span * j / 2.0),
                        a + j * span)
         t0 = end
     return lo, hi
 
 
-def _leaves(plan: InterceptionPlan, u: np.ndarray, T: float, volume: Volume) -> tuple[float, int]:
-    """(largest distance [m] past a face of ``volume`` over [0, T] in the arena frame, its axis or -1)."""
-    assert plan.axes is not None
+@entry
+def _leaves_kernel(arcs: np.ndarray, u: np.ndarray, T: float, vol: np.ndarray) -> tuple[float, int]:
+    """(largest distance [m] past a face of the volume ``vol`` (its ``as_array``) over [0, T] in the arena
+    frame, its axis or -1) of the three moving-frame axis maneuvers ``arcs`` (3, 16), frame velocity u."""
     worst, k_worst = 0.0, -1
-    for k, ax in enumerate(plan.axes):
-        lo, hi = _extent(ax, float(u[k]), T)
-        out = max(volume.lo[k] - lo, hi - volume.hi[k])
+    for k in range(3):
+        lo, hi = _extent(arcs[k], u[k], T)
+        out = max(vol[1 + k] - lo, hi - vol[4 + k])
         if out > worst:
             worst, k_worst = out, k
     return worst, k_worst
@@ -244,24 +257,31 @@ def junction_violation(plan: InterceptionPlan, limits: VehicleLimits) -> float:
     |f|^2 and |f_xy|^2 - tan^2 f_z^2 are quadratics whose extremes are closed form
     (:func:`_junction_kernel`, compiled: every later leg of every chain evaluated is checked)."""
     assert plan.axes is not None and plan.bounds is not None
-    lo, hi = plan.bounds.lo, plan.bounds.hi
-    t_back = 0.0  # when every axis is back inside its bounds
-    for k, ax in enumerate(plan.axes):
-        if ax.a0 > hi[k] or ax.a0 < lo[k]:
-            t_back = max(t_back, ax.switch_times[0] if ax.switch_times else 0.0)
-    if t_back <= 0.0:
-        return 0.0
-    tan2 = math.tan(limits.tilt_max) ** 2 if limits.tilt_max is not None else math.inf
     arcs = np.array([ax.kernel_tuple for ax in plan.axes], dtype=np.float64)
-    return float(_junction_kernel(arcs, t_back, limits.a_min, limits.a_max, limits.g, tan2))
+    return float(_junction_kernel(arcs, np.array(plan.bounds.lo, dtype=np.float64),
+                                  np.array(plan.bounds.hi, dtype=np.float64), limits.a_min, limits.a_max,
+                                  limits.g, _tan2(limits)))
+
+
+def _tan2(limits: VehicleLimits) -> float:
+    return math.tan(limits.tilt_max) ** 2 if limits.tilt_max is not None else math.inf
 
 
 @entry
-def _junction_kernel(arcs: np.ndarray, t_back: float, a_min: float, a_max: float, g: float, tan2: float) -> float:
-    """:func:`junction_violation` over [0, t_back] of the three axis maneuvers ``arcs`` (3, 16: their
-    kernel tuples): on each interval between switches (of any axis) the jerk is constant, so the
-    thrust vector f = a + (0, 0, g) is affine there; its norm against [a_min, a_max] and its tilt
-    against tan2 = tan(tilt_max)^2 (inf: none) at the interval's ends and interior extremes."""
+def _junction_kernel(arcs: np.ndarray, lo: np.ndarray, hi: np.ndarray, a_min: float, a_max: float, g: float,
+                     tan2: float) -> float:
+    """:func:`junction_violation` of the three axis maneuvers ``arcs`` (3, 16: their kernel tuples) whose
+    split has the acceleration bounds ``lo``, ``hi`` (3 each), up to t_back, when every axis that
+    starts outside them is back (0 if none does): on each interval between switches (of any axis) the
+    jerk is constant, so the thrust vector f = a + (0, 0, g) is affine there; its norm against
+    [a_min, a_max] and its tilt against tan2 = tan(tilt_max)^2 (inf: none) at the interval's ends and
+    interior extremes."""
+    t_back = 0.0
+    for k in range(3):
+        if arcs[k, 3] > hi[k] or arcs[k, 3] < lo[k]:
+            t_back = max(t_back, arcs[k, 4 + N_ARCS] if arcs[k, 0] > 0 else 0.0)
+    if t_back <= 0.0:
+        return 0.0
     cuts = np.empty(2 + 3 * N_ARCS)
     cuts[0], cuts[1] = 0.0, t_back
     m = 2
@@ -327,15 +347,7 @@ def _as_along(plan: InterceptionPlan, u: np.ndarray, target: tuple[float, float,
     return along
 
 
-def _state_at(plan: InterceptionPlan, u: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p, v, a) [arena] at t [s] of a moving-frame plan: each axis sampled (:meth:`AxisManeuver.sample`'s
-    arithmetic, compiled: the next leg of every chain evaluated starts there), the frame's motion added."""
-    assert plan.axes is not None
-    pva = _state_kernel(np.array([ax.kernel_tuple for ax in plan.axes], dtype=np.float64), u, float(t))
-    return pva[0], pva[1], pva[2]
-
-
-@entry
+@kernel
 def _state_kernel(arcs: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
     """(3, 3): rows p, v, a at t of the three axis maneuvers ``arcs`` (3, 16: kernel tuples) in a frame
     moving at u [m/s], in the arena frame; at rest (in the frame) after an axis's end."""
@@ -367,6 +379,13 @@ def chain_margin(p: np.ndarray, v: np.ndarray, a: np.ndarray, target: Sequence[f
     return float(reach_margins(p, v, a, target, dt, limits).min())
 
 
+@functools.lru_cache(maxsize=8)
+def _reach_bounds(limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, jerk) per axis: the largest bounds any effort split gives (:func:`chain_margin`), made once
+    per vehicle and never written (left writable: the kernels are typed by writability)."""
+    return _max_lo(limits), _max_hi(limits), np.array(limits.j_max, dtype=np.float64)
+
+
 def _max_hi(limits: VehicleLimits) -> np.ndarray:
     lateral = math.sqrt(max(limits.a_max ** 2 - limits.g ** 2, 0.0))
     return np.array([lateral, lateral, limits.a_max - limits.g])
@@ -377,18 +396,130 @@ def _max_lo(limits: VehicleLimits) -> np.ndarray:
     return np.array([-lateral, -lateral, limits.a_min - limits.g])
 
 
-@dataclass(frozen=True)
+# the leg outcomes of _chain_kernel (its info[k, _I_KIND])
+_LEG_PLANNED, _LEG_AT_SPLIT, _LEG_OUT_OF_REACH, _LEG_FAILED, _LEG_SPLIT_FAILED, _LEG_BAD_INPUT = range(6)
+_I_MARGIN, _I_KIND, _I_SHIFT, _I_WORST = range(4)
+_S = search
+_BLOCK = slice(_S.O_AXES, _S.O_AXES + 3 * _S.AXIS_LEN)
+_NO_VOLUME = np.zeros(7)
+_ZERO3 = np.zeros(3)
+
+
+@entry
+def _chain_kernel(st0: np.ndarray, targets: np.ndarray, dts: np.ndarray, frames: np.ndarray, lim: np.ndarray,
+                  vol: np.ndarray, criterion: int, tan2: float, reach_lo: np.ndarray, reach_hi: np.ndarray,
+                  reach_j: np.ndarray, tol: float, k0: int, st_k0: np.ndarray, lo_k0: np.ndarray, hi_k0: np.ndarray,
+                  start_k0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
+    """Every leg of a chain, in one compiled call (what :meth:`_Problem.evaluate` asks for each gain).
+
+    st0 (9): the state now; targets (n, 3) [m] and dts (n) [s]: each interception and the time from the
+    one before; frames (n - 1, 3) [m/s]: each intermediate leg's frame velocity; lim, vol, criterion as
+    :func:`gcs.planning.search.plan_search` takes them; tan2: tan(tilt_max)^2 (inf: none); reach_*:
+    the largest per-axis bounds any split gives (:func:`chain_margin`); tol: the junction tolerance;
+    k0: the first leg planned here, from the state st_k0 at start_k0 [s] (the legs before it known, their
+    rows left zero; lo_k0, hi_k0: the acceleration bounds of the leg before it).
+
+    Leg k: its reach margin from its start state (below 0: out of reach, no plan made), then the 3D
+    plan in its frame (the last leg at rest in the arena, in the volume); a later leg whose thrust
+    leaves its bounds at the junction is planned again at the previous leg's split, and kept only if
+    that reaches its target exactly. Returns (outs (n, O_LEN): each leg's plan vector, info (n, 4):
+    margin, outcome (_LEG_*), the at-split aim's shift [m] and the margin's worst axis, starts (n, 9):
+    each leg's start state, the failed leg or -1, the time to rest [s] or inf).
+    """
+    n = dts.shape[0]
+    outs = np.zeros((n, _S.O_LEN))
+    info = np.zeros((n, 4))
+    starts = np.zeros((n, 9))
+    lo_prev = lo_k0.copy()
+    hi_prev = hi_k0.copy()
+    st = st_k0.copy() if k0 > 0 else st0.copy()
+    start = start_k0
+    for k in range(k0, n):
+        starts[k] = st
+        dt = dts[k]
+        last = k == n - 1
+        _, m, worst = batch.reach_margin_one(st, dt, targets[k], reach_lo, reach_hi, reach_j)
+        info[k, _I_MARGIN] = m
+        info[k, _I_WORST] = worst
+        if m < 0.0:  # outside the reach of every effort split: no plan needed to say so
+            info[k, _I_KIND] = _LEG_OUT_OF_REACH
+            return outs, info, starts, k, math.inf
+        if last:
+            u = np.zeros(3)
+            sv = st
+            tg = targets[k].copy()
+            vk = vol
+        else:
+            u = frames[k].copy()
+            sv = st.copy()
+            sv[3:6] = st[3:6] - u
+            tg = targets[k] - u * dt
+            vk = np.zeros(7)
+        o = _S.plan_search(sv, tg, dt, lim, vk, criterion, np.ones(3))
+        kind = _LEG_PLANNED
+        if o[_S.O_STATUS] == _S.BAD_INPUT:
+            info[k, _I_KIND] = _LEG_BAD_INPUT
+            return outs, info, starts, k, math.inf
+        if k > 0 and o[_S.O_STATUS] == _S.OK:
+            arcs = o[_S.O_AXES:_S.O_AXES + 3 * _S.AXIS_LEN].copy().reshape((3, _S.AXIS_LEN))
+            if _junction_kernel(arcs, o[_S.O_LO:_S.O_LO + 3].copy(), o[_S.O_HI:_S.O_HI + 3].copy(), lim[0], lim[1],
+                                lim[2], tan2) > tol:
+                o = _S.fixed_split_search(sv, tg, dt, lim, vk, lo_prev, hi_prev, _S.MAX_JERK_REDUCTIONS)
+                d0, d1, d2 = o[_S.O_AIM] - tg[0], o[_S.O_AIM + 1] - tg[1], o[_S.O_AIM + 2] - tg[2]
+                shift = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                info[k, _I_SHIFT] = shift
+                kind = _LEG_AT_SPLIT
+                if o[_S.O_STATUS] == _S.BAD_INPUT:
+                    info[k, _I_KIND] = _LEG_BAD_INPUT
+                    return outs, info, starts, k, math.inf
+                if not (o[_S.O_STATUS] == _S.OK and shift <= 1e-9):
+                    outs[k] = o
+                    info[k, _I_KIND] = _LEG_SPLIT_FAILED
+                    return outs, info, starts, k, math.inf
+        outs[k] = o
+        if o[_S.O_STATUS] != _S.OK:
+            info[k, _I_KIND] = _LEG_FAILED
+            return outs, info, starts, k, math.inf
+        info[k, _I_KIND] = kind
+        lo_prev[:] = o[_S.O_LO:_S.O_LO + 3]
+        hi_prev[:] = o[_S.O_HI:_S.O_HI + 3]
+        arcs = o[_S.O_AXES:_S.O_AXES + 3 * _S.AXIS_LEN].copy().reshape((3, _S.AXIS_LEN))
+        if last:
+            rest = 0.0
+            for i in range(3):
+                na = int(arcs[i, 0])
+                rest = max(rest, arcs[i, 3 + N_ARCS + na] if na > 0 else 0.0)
+            return outs, info, starts, -1, start + rest
+        pva = _state_kernel(arcs, u, dt)
+        st = np.empty(9)
+        st[0:3] = pva[0]
+        st[3:6] = pva[1]
+        st[6:9] = pva[2]
+        start += dt
+    return outs, info, starts, -1, math.inf  # not reached: the last leg returns
+
+
+@dataclass(frozen=True, eq=False)
 class _Trial:
-    """One evaluated chain (internal): its score, the legs that fly, and why it stops where it does."""
+    """One evaluated chain (internal): its score, how far it flies, and the kernel's outputs its legs
+    and reason are made from (:meth:`_Problem.legs`, :meth:`_Problem.reason`) for the chains kept."""
 
     score: ChainScore
     gains: tuple[float, ...]
-    legs: tuple[ChainLeg, ...]
     failed: int
-    reason: str
+    """The interception that cannot be flown (-1: none); the legs before it fly."""
     status: PlanStatus
     margin: float
     time_to_rest_s: float
+    frames: np.ndarray
+    outs: np.ndarray
+    info: np.ndarray
+    why: str | None = None
+    """The failure's own words where :meth:`_Problem.verify` found it (else made from the outputs)."""
+
+    @property
+    def flying(self) -> int:
+        return len(self.info) if self.failed < 0 else self.failed
 
 
 class _Problem:
@@ -409,101 +540,130 @@ class _Problem:
             raise ValueError("limits must be a VehicleLimits")
         if volume is not None and not isinstance(volume, Volume):
             raise ValueError("volume must be a Volume or None")
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
         self.limits, self.volume, self.criterion = limits, volume, criterion
         self.targets = [np.asarray(x.target_m) for x in self.items]
         self.dts = [ts[0]] + [b - a for a, b in zip(ts, ts[1:])]
+        self.starts_s = [0.0]
+        for dt in self.dts[:-1]:
+            self.starts_s.append(self.starts_s[-1] + dt)
         self.heading = [(self.targets[k + 1] - self.targets[k]) / self.dts[k + 1] for k in range(len(ts) - 1)]
         self.evaluations = 0
         self.cache: dict[tuple[float, ...], _Trial] = {}
-        self._legs: dict[tuple[float, ...], tuple[ChainLeg, np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._reach = (_max_lo(limits), _max_hi(limits), np.asarray(limits.j_max, dtype=np.float64))
-        self.first_margin = self.margin(*self.state, 0)  # no gain changes it
+        self._prefix: dict[tuple[float, ...], tuple[np.ndarray, ...]] = {}
+        """Gains up to an intermediate leg that flies -> (outs and info rows up to it, the next leg's start
+        state, its acceleration bounds lo, hi)."""
+        self._reach = _reach_bounds(limits)
+        self._args = (np.concatenate(self.state), np.array(self.targets, dtype=np.float64),
+                      np.array(self.dts, dtype=np.float64))
+        self._vol = _NO_VOLUME if volume is None else volume.as_array
+        self._tan2 = _tan2(limits)
 
-    def margin(self, p: np.ndarray, v: np.ndarray, a: np.ndarray, k: int) -> float:
-        """:func:`chain_margin` of interception k from (p, v, a), in one compiled call."""
-        st = np.concatenate((p, v, a))
-        return float(batch.reach_screen_batch(st, np.array([self.dts[k]]), self.targets[k][None, :],
-                                              *self._reach)[1][0])
-
-    def _fail(self, k: int, start: float, why: str, status: PlanStatus, m: float, gains: tuple[float, ...],
-              legs: Sequence[ChainLeg], margins: Sequence[float]) -> _Trial:
-        item, n = self.items[k], len(self.items)
-        label = f" (ball {item.label})" if item.label else ""
-        reason = f"interception {k + 1} of {n}{label} at {start + self.dts[k]:.3f} s: {why}"
-        return _Trial(ChainScore(k, _step(m), -math.inf), gains, tuple(legs), k, reason, status,
-                      min(list(margins) + [m]), math.inf)
-
-    def _at_split(self, p: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray, k: int,
-                  bounds: AxisBounds | None, volume: Volume | None) -> InterceptionPlan:
-        """Leg k at the previous leg's split (``bounds``), which holds the acceleration it starts with
-        (no bring-back arc, so the thrust stays in its bounds), in the frame moving at u: the plan if
-        it reaches the target exactly, else a refusal that says why."""
-        dt, target = self.dts[k], self.targets[k]
-        assert bounds is not None
-        plan, shift = plan_with_bounds(p, v - u, a, target - u * dt, dt, bounds, self.limits, volume)
-        if plan.ok and shift <= 1e-9:
-            return plan
-        status = plan.status if not plan.ok else (
-            PlanStatus.Z_UNREACHABLE if abs(plan.target[2] - (target[2] - u[2] * dt)) > 1e-9
-            else PlanStatus.XY_UNREACHABLE)
-        why = plan.reason if not plan.ok else f"{status.value}: {100 * shift:.1f} cm out of reach"
-        return dataclasses.replace(plan, status=status, axes=None,
-                                   reason=f"{why} at the previous leg's split (its own split's thrust leaves the "
-                                          f"bounds while the acceleration comes back into them)")
+    @functools.cached_property
+    def first_margin(self) -> float:
+        """:func:`chain_margin` of the first interception from the state now (no gain changes it), in one
+        compiled call (a chain of one; longer chains have the kernel's)."""
+        return float(batch.reach_screen_batch(self._args[0], self._args[2][:1], self._args[1][:1], *self._reach)[1][0])
 
     def evaluate(self, gains: tuple[float, ...], frames: Sequence[np.ndarray] | None = None) -> _Trial:
         """The chain flown with these frame gains (or, given, these frame velocities [m/s]): every leg
-        planned and scored. The intermediate legs' volume and the stop are checked by :meth:`verify`,
-        only for the chains that rank high enough to be flown (they rarely fail, and cost as much as
-        the rest of the evaluation)."""
+        planned and scored (:func:`_chain_kernel`). The intermediate legs' volume and the stop are
+        checked by :meth:`verify`, only for the chains that rank high enough to be flown (they rarely
+        fail, and cost as much as the rest of the evaluation)."""
         self.evaluations += 1
-        p, v, a = self.state
-        lim = self.limits
-        legs: list[ChainLeg] = []
-        margins: list[float] = []
-        start = 0.0
         n = len(self.items)
-        for k, item in enumerate(self.items):
-            dt, target = self.dts[k], self.targets[k]
-            m = self.first_margin if k == 0 else self.margin(p, v, a, k)
-            if m < 0.0:  # outside the reach of every effort split: no plan needed to say so
-                worst = int(np.argmin(reach_margins(p, v, a, target, dt, lim)))
-                status = PlanStatus.Z_UNREACHABLE if worst == 2 else PlanStatus.XY_UNREACHABLE
-                return self._fail(k, start, f"{status.value}: out of the reach of every effort split (margin "
-                                  f"{m:.3f})", status, m, gains, legs, margins)
-            if k == n - 1:
-                u = np.zeros(3)
-                plan = plan_interception(p, v, a, target, dt, lim, self.volume, self.criterion)
-                if k > 0 and plan.ok and junction_violation(plan, lim) > JUNCTION_TOL:
-                    plan = self._at_split(p, v, a, u, k, legs[-1].plan.bounds, self.volume)
-                leg_plan: InterceptionPlan = plan
-            else:
-                prefix = gains[:k + 1] if frames is None else None
-                known = self._legs.get(prefix) if prefix is not None else None
-                if known is not None:  # the same gains up to here: the same leg (a coordinate sweep)
-                    leg, p, v, a = known
-                    margins.append(m)
-                    legs.append(leg)
-                    start += dt
-                    continue
-                u = frames[k] if frames is not None else gains[k] * self.heading[k]
-                plan = plan_interception(p, v - u, a, target - u * dt, dt, lim, None, self.criterion)
-                if k > 0 and plan.ok and junction_violation(plan, lim) > JUNCTION_TOL:
-                    plan = self._at_split(p, v, a, u, k, legs[-1].plan.bounds, None)
-                leg_plan = _as_along(plan, u, item.target_m)
-            if not plan.ok:
-                return self._fail(k, start, plan.reason, plan.status, m, gains, legs, margins)
-            margins.append(m)
-            legs.append(ChainLeg(leg_plan, start, start + dt, _t3(u), m))
+        us = frames if frames is not None else [gains[k] * self.heading[k] for k in range(n - 1)]
+        fr = np.array(us, dtype=np.float64).reshape(n - 1, 3)
+        k0, known = 0, None
+        if frames is None:  # the same gains up to leg k: the same legs (a coordinate sweep), planned once
+            for k in range(n - 2, -1, -1):
+                known = self._prefix.get(gains[:k + 1])
+                if known is not None:
+                    k0 = k + 1
+                    break
+        st_k0, lo_k0, hi_k0 = (known[2], known[3], known[4]) if known is not None else (self._args[0], _ZERO3,
+                                                                                         _ZERO3)
+        outs, info, starts, failed, ttr = _chain_kernel(*self._args, fr, self.limits.as_array, self._vol,
+                                                        _CRITERION_CODE[self.criterion], self._tan2, *self._reach,
+                                                        JUNCTION_TOL, k0, st_k0, lo_k0, hi_k0, self.starts_s[k0])
+        if known is not None:
+            outs[:k0], info[:k0] = known[0], known[1]
+        if frames is None:
+            for k in range(k0, min(n - 1, failed if failed >= 0 else n)):
+                o = outs[k]
+                self._prefix[gains[:k + 1]] = (outs[:k + 1].copy(), info[:k + 1].copy(), starts[k + 1].copy(),
+                                               o[_S.O_LO:_S.O_LO + 3].copy(), o[_S.O_HI:_S.O_HI + 3].copy())
+        margins = info[:, _I_MARGIN].tolist()
+        if failed < 0:
+            margin = min(margins)
+            return _Trial(ChainScore(n, _step(min(margin, MARGIN_ENOUGH)), -ttr), gains, -1, PlanStatus.OK, margin,
+                          ttr, fr, outs, info)
+        kind = int(info[failed, _I_KIND])
+        if kind == _LEG_BAD_INPUT:
+            raise ValueError(f"plan_chain: a non-finite state or target at interception {failed + 1} of {n}")
+        code = int(outs[failed, _S.O_STATUS])
+        if kind == _LEG_OUT_OF_REACH:
+            status = PlanStatus.Z_UNREACHABLE if info[failed, _I_WORST] == 2 else PlanStatus.XY_UNREACHABLE
+        elif kind == _LEG_SPLIT_FAILED and code == _S.OK:  # the fixed split flies, but not through the target
+            tz = self.targets[failed][2] - (fr[failed, 2] if failed < n - 1 else 0.0) * self.dts[failed]
+            status = PlanStatus.Z_UNREACHABLE if abs(outs[failed, _S.O_AIM + 2] - tz) > 1e-9 else \
+                PlanStatus.XY_UNREACHABLE
+        else:
+            status = STATUS_BY_CODE[code]
+        m = margins[failed]
+        return _Trial(ChainScore(failed, _step(m), -math.inf), gains, failed, status, min(margins[:failed + 1]),
+                      math.inf, fr, outs, info)
+
+    def _leg_plan(self, trial: _Trial, k: int) -> InterceptionPlan:
+        """Leg k's plan as the kernel left it (in its own frame), with the words of its path."""
+        o = trial.outs[k].tolist()
+        if int(trial.info[k, _I_KIND]) in (_LEG_AT_SPLIT, _LEG_SPLIT_FAILED):
+            shift = float(trial.info[k, _I_SHIFT])
+            return _plan_from(o, trial.outs[k], self.dts[k], self.limits, "fixed split (best effort)",
+                              f"fixed split, aim moved {100 * shift:.1f} cm into reach", "the fixed split")
+        return _plan_from(o, trial.outs[k], self.dts[k], self.limits, _CRITERION_TEXT[self.criterion])
+
+    def legs(self, trial: _Trial) -> tuple[ChainLeg, ...]:
+        """The legs of ``trial`` that fly (each intermediate one as an AlongPlan in the arena frame)."""
+        n = len(self.items)
+        out = []
+        for k in range(trial.flying):
+            plan = self._leg_plan(trial, k)
+            start, dt, m = self.starts_s[k], self.dts[k], float(trial.info[k, _I_MARGIN])
             if k < n - 1:
-                p, v, a = _state_at(plan, u, float(dt))
-                start += dt
-                if prefix is not None:
-                    self._legs[prefix] = (legs[-1], p, v, a)
-        margin = min(margins)
-        ttr = start + legs[-1].plan.time_to_rest
-        return _Trial(ChainScore(n, _step(min(margin, MARGIN_ENOUGH)), -ttr), gains, tuple(legs), -1, "ok",
-                      PlanStatus.OK, margin, ttr)
+                u = trial.frames[k]
+                out.append(ChainLeg(_as_along(plan, u, self.items[k].target_m), start, start + dt, _t3(u), m))
+            else:
+                out.append(ChainLeg(plan, start, start + dt, (0.0, 0.0, 0.0), m))
+        return tuple(out)
+
+    def reason(self, trial: _Trial) -> str:
+        """Why ``trial`` stops at its failed interception (its first), in words."""
+        k, n = trial.failed, len(self.items)
+        why = trial.why
+        if why is None:
+            kind = int(trial.info[k, _I_KIND])
+            if kind == _LEG_OUT_OF_REACH:
+                why = (f"{trial.status.value}: out of the reach of every effort split (margin "
+                       f"{trial.info[k, _I_MARGIN]:.3f})")
+            elif kind == _LEG_SPLIT_FAILED:
+                plan = self._leg_plan(trial, k)
+                shift = float(trial.info[k, _I_SHIFT])
+                why = (f"{plan.reason if not plan.ok else f'{trial.status.value}: {100 * shift:.1f} cm out of reach'}"
+                       f" at the previous leg's split (its own split's thrust leaves the bounds while the "
+                       f"acceleration comes back into them)")
+            else:
+                why = self._leg_plan(trial, k).reason
+        item = self.items[k]
+        label = f" (ball {item.label})" if item.label else ""
+        return f"interception {k + 1} of {n}{label} at {self.starts_s[k] + self.dts[k]:.3f} s: {why}"
+
+    def _fail(self, trial: _Trial, k: int, status: PlanStatus, why: str) -> _Trial:
+        m = float(trial.info[k, _I_MARGIN])
+        return dataclasses.replace(trial, score=ChainScore(k, _step(m), -math.inf), failed=k, status=status,
+                                   margin=min(trial.info[:k + 1, _I_MARGIN].tolist()), time_to_rest_s=math.inf,
+                                   why=why)
 
     def verify(self, trial: _Trial, check_stop: bool) -> _Trial:
         """``trial`` if its intermediate legs stay in the volume up to their interceptions (arena frame)
@@ -511,22 +671,20 @@ class _Problem:
         vol, lim, n = self.volume, self.limits, len(self.items)
         if trial.failed >= 0 or vol is None:
             return trial
-        margins = [leg.margin for leg in trial.legs]
-        for k, leg in enumerate(trial.legs[:-1]):
-            out, axis = _leaves(leg.plan, np.asarray(leg.frame_velocity_mps), leg.end_s - leg.start_s, vol)
+        for k in range(n - 1):
+            T = (self.starts_s[k] + self.dts[k]) - self.starts_s[k]
+            arcs = trial.outs[k, _BLOCK].reshape(3, _S.AXIS_LEN)
+            out, axis = _leaves_kernel(arcs, trial.frames[k], T, self._vol)
             if out > 0.0:
                 status = PlanStatus.Z_LEAVES_VOLUME if axis == 2 else PlanStatus.XY_LEAVES_VOLUME
-                return self._fail(k, leg.start_s, f"{status.value}: the leg leaves the volume by {out:.3f} m "
-                                  f"before the interception", status, leg.margin, trial.gains, trial.legs[:k],
-                                  margins[:k])
+                return self._fail(trial, k, status, f"{status.value}: the leg leaves the volume by {out:.3f} m "
+                                                    f"before the interception")
         if check_stop:
-            last = trial.legs[-1]
-            chk = stop_verdict(last.plan, lim, vol)
+            chk = stop_verdict(self._leg_plan(trial, n - 1), lim, vol)
             if not chk.inside:
                 status = (PlanStatus.BODY_RATES if math.isnan(chk.overshoot_m) else
                           PlanStatus.Z_LEAVES_VOLUME if chk.axis == 2 else PlanStatus.XY_LEAVES_VOLUME)
-                return self._fail(n - 1, last.start_s, f"{status.value}: {chk.reason}", status, last.margin,
-                                  trial.gains, trial.legs[:-1], margins[:-1])
+                return self._fail(trial, n - 1, status, f"{status.value}: {chk.reason}")
         return trial
 
     def by_gains(self, gains: Sequence[float]) -> PlanSteps:
@@ -606,14 +764,29 @@ def _choose(prob: _Problem, trials: Sequence[_Trial], check_stop: bool) -> PlanS
 
 def _plan(prob: _Problem, trial: _Trial) -> ChainPlan:
     n, g = len(prob.items), prob.limits.g
+    legs = prob.legs(trial)
     if trial.failed >= 0:
-        return ChainPlan(trial.status, trial.reason, prob.items, trial.legs, trial.gains, trial.score, trial.margin,
+        return ChainPlan(trial.status, prob.reason(trial), prob.items, legs, trial.gains, trial.score, trial.margin,
                          math.inf, trial.failed, g, prob.evaluations)
     gains = f", frame gains ({', '.join(f'{b:.3f}' for b in trial.gains)})" if trial.gains else ""
     reason = (f"ok: {n} interception{'s' if n > 1 else ''}{gains}, margin {trial.margin:.3f}, at rest "
               f"{trial.time_to_rest_s:.3f} s")
-    return ChainPlan(PlanStatus.OK, reason, prob.items, trial.legs, trial.gains, trial.score, trial.margin,
+    return ChainPlan(PlanStatus.OK, reason, prob.items, legs, trial.gains, trial.score, trial.margin,
                      trial.time_to_rest_s, -1, g, prob.evaluations)
+
+
+def _single(prob: _Problem, plan: InterceptionPlan) -> ChainPlan:
+    """A chain of one: ``plan`` (the single-ball plan) as a ChainPlan."""
+    m, g = prob.first_margin, prob.limits.g
+    item = prob.items[0]
+    if not plan.ok:
+        label = f" (ball {item.label})" if item.label else ""
+        return ChainPlan(plan.status, f"interception 1 of 1{label} at {prob.dts[0]:.3f} s: {plan.reason}", prob.items,
+                         (), (), ChainScore(0, _step(m), -math.inf), m, math.inf, 0, g, prob.evaluations)
+    leg = ChainLeg(plan, 0.0, prob.dts[0], (0.0, 0.0, 0.0), m)
+    return ChainPlan(PlanStatus.OK, f"ok: 1 interception, margin {m:.3f}, at rest {plan.time_to_rest:.3f} s",
+                     prob.items, (leg,), (), ChainScore(1, _step(min(m, MARGIN_ENOUGH)), -plan.time_to_rest), m,
+                     plan.time_to_rest, -1, g, prob.evaluations)
 
 
 PlanSteps = Generator[None, None, Any]
@@ -651,12 +824,7 @@ def plan_chain_steps(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Intercep
         plan = single(*prob.state, prob.targets[0], prob.dts[0], limits, volume, criterion)
         prob.evaluations = 1
         yield
-        if not plan.ok:
-            return _plan(prob, prob._fail(0, 0.0, plan.reason, plan.status, prob.first_margin, (), (), ()))
-        leg = ChainLeg(plan, 0.0, prob.dts[0], (0.0, 0.0, 0.0), prob.first_margin)
-        m = prob.first_margin
-        return _plan(prob, _Trial(ChainScore(1, _step(min(m, MARGIN_ENOUGH)), -plan.time_to_rest), (), (leg,), -1,
-                                  "ok", PlanStatus.OK, m, plan.time_to_rest))
+        return _single(prob, plan)
     if warm_gains is not None:
         gains = [float(b) for b in warm_gains]
         if len(gains) != n - 1 or not all(math.isfinite(b) and b >= 0.0 for b in gains):
@@ -688,6 +856,20 @@ def plan_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[In
     if len(prob.items) == 1:
         return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=check_stop)
     return run_steps(_choose(prob, [prob.evaluate((), frames)], check_stop))
+
+
+def score_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
+                            frames_mps: Sequence[Sequence[float]], limits: VehicleLimits,
+                            volume: Volume | None = None, criterion: str = "middle") -> ChainScore:
+    """The score of :func:`plan_chain_with_frames` (``check_stop=False``) without the plan: what a
+    search over the interception times compares (the chain choice's cheap chains)."""
+    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion)
+    frames = [_vec3("frames_mps", u) for u in frames_mps]
+    if len(frames) != len(prob.items) - 1:
+        raise ValueError(f"need {len(prob.items) - 1} frame velocities, got {len(frames)}")
+    if len(prob.items) == 1:
+        return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=False).score
+    return prob.verify(prob.evaluate((), frames), False).score
 
 
 def run_steps(steps: Generator[Any, None, Any]) -> Any:

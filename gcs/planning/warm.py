@@ -81,6 +81,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         chain.junction_violation(plan, lim)
         chain.plan_chain(p0, z, z, [chain.Interception(tuple(p0 + [0.3, 0.2, 0.1]), 0.5),
                                     chain.Interception(tuple(p0 + [-0.2, 0.4, 0.0]), 1.2)], lim, vol)
+        chain.plan_chain(p0, z, z, [chain.Interception(tuple(p0 + [0.3, 0.2, 0.1]), 0.5)], lim, vol)  # of one
 
     steps: list[tuple[str, Callable[[], object]]] = [
         ("axis.to_rest", lambda: axis.to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)),
