@@ -48,7 +48,7 @@ def test_flights_compile_nothing_after_the_warm_up():
 
 
 def test_a_kernel_compiled_after_the_warm_up_is_reported(capsys):
-    """The check itself: a call with a read-only array after the warm-up is a new signature, named."""
+    """The check itself: a call with a read-only array after the warm-up is a new signature, named once."""
     from gcs.planning import batch
     from gcs.planning.warm import compiled_since_warm_up, warm_up, warn_compiled_in_flight
 
@@ -63,5 +63,7 @@ def test_a_kernel_compiled_after_the_warm_up_is_reported(capsys):
     assert compiled_since_warm_up() == ["gcs.planning.batch.reach_batch"]
     assert warn_compiled_in_flight("test")
     assert "gcs.planning.batch.reach_batch" in capsys.readouterr().err
+    assert not warn_compiled_in_flight("test")  # said once: the next task of a campaign worker is quiet
+    assert capsys.readouterr().err == ""
     warm_up(progress=None)
     assert compiled_since_warm_up() == []

@@ -164,10 +164,17 @@ def compiled_since_warm_up() -> list[str]:
     return sorted(name for name, n in signature_counts().items() if n > _AT_WARM_UP.get(name, 0))
 
 
+_SAID: dict[str, int] = {}
+"""Signature counts of the kernels already named by :func:`warn_compiled_in_flight` (a campaign worker
+flies many tasks in one process: each compilation is said once, by the task it happened in)."""
+
+
 def warn_compiled_in_flight(prog: str, out: TextIO | None = None) -> bool:
-    """Say on stderr (or ``out``) which entry kernels compiled after the warm-up, if any (a bug: a
-    tick that took the compilation's time); True if it said so."""
-    late = compiled_since_warm_up()
+    """Say on stderr (or ``out``) which entry kernels compiled after the warm-up and since this was last
+    said, if any (a bug: a tick that took the compilation's time); True if it said so."""
+    counts = signature_counts()
+    late = [name for name in compiled_since_warm_up() if counts[name] > _SAID.get(name, 0)]
+    _SAID.update({name: counts[name] for name in late})
     if late:
         print(f"{prog}: warning: kernels compiled during the flight, not in the warm-up (a tick waited for "
               f"each): {', '.join(late)}", file=out or sys.stderr, flush=True)
