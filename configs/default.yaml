@@ -121,6 +121,8 @@ vehicle_estimator:
 mission:
   strategy: middle  # how the interception time is chosen among the feasible candidates; one of middle, earliest, lowest_speed, largest_margin
   window_fraction: 0.5  # strategy middle: where in the feasible range the time is chosen, 0 its start, 0.5 its middle (the paper's), 1 its end; range [0.0, 1.0]
+  split_criterion: min_time_to_rest  # the effort split of the plan a throw is judged and accepted on (c_x, paper V-C step 2): min_time_to_rest = the direction whose plan comes to rest first, middle = the middle of the feasible directions; the maneuver is then continued (keep_split); a fresh search during the interception, and the chains of several balls, take the middle; one of min_time_to_rest, middle
+  cz_margin: 0.1  # the c_z slack (paper V-C step 1): every plan's c_z this fraction of the rest of its range above its lowest feasible value (lower leaves the most thrust for x and y, higher keeps some for tracking in z); range [0.0, 1.0)
   detect_height_m: 1.0  # ball rising above this = throw detected; m; range [-10.0, 100.0]
   floor_height_m: 0.5  # candidates stop when the ball falls below this; m; range [-10.0, 100.0]
   candidate_step_s: 0.01  # spacing of candidate interception times; s; range [0.001, 0.5]

@@ -331,6 +331,16 @@ class MissionConfig:
     window_fraction: float = setting(0.5, "", 0.0, 1.0,
                                      doc="strategy middle: where in the feasible range the time is chosen, 0 its "
                                          "start, 0.5 its middle (the paper's), 1 its end")
+    split_criterion: str = setting(
+        "min_time_to_rest", choices=("min_time_to_rest", "middle"),
+        doc="the effort split of the plan a throw is judged and accepted on (c_x, paper V-C step 2): "
+            "min_time_to_rest = the direction whose plan comes to rest first, middle = the middle of the "
+            "feasible directions; the maneuver is then continued (keep_split); a fresh search during the "
+            "interception, and the chains of several balls, take the middle")
+    cz_margin: float = setting(0.1, "", 0.0, 1.0, hi_open=True,
+                               doc="the c_z slack (paper V-C step 1): every plan's c_z this fraction of the rest "
+                                   "of its range above its lowest feasible value (lower leaves the most thrust for "
+                                   "x and y, higher keeps some for tracking in z)")
     detect_height_m: float = setting(1.0, "m", -10.0, 100.0, doc="ball rising above this = throw detected")
     floor_height_m: float = setting(0.5, "m", -10.0, 100.0, doc="candidates stop when the ball falls below this")
     candidate_step_s: float = setting(0.01, "s", 0.001, 0.5, doc="spacing of candidate interception times")

@@ -278,3 +278,46 @@ def test_plan_continued_refuses_jerk_scales_outside_0_1():
     for bad in ((0.0, 1.0, 1.0), (1.0, 1.5, 1.0), (1.0, float("nan"), 1.0), (1.0, 1.0)):
         with pytest.raises(ValueError, match="jerk_scales"):
             plan_continued([0, 0, 1.5], [0, 0, 0], [0, 0, 0], [1.0, 0.5, 2.0], 0.7, plan.bounds, bad, LIM, VOL)
+
+
+# --------------------------------------------------------------------------- the c_z slack (mission.cz_margin)
+
+
+def test_the_cz_slack_sets_where_c_z_lies_above_its_lowest_feasible_value():
+    """``VehicleLimits.cz_margin`` (``mission.cz_margin``) reaches the compiled search: a plan's c_z is
+    one of the search's candidates for the slack m, z + m (hi - z) first (the paper's), then
+    z + m/4 (hi - z), z, z + (hi - z)/2, ... (z the lowest feasible c_z, hi the top of its range); the
+    first one wins in most plans, so the slack moves c_z; the plan's words say the slack."""
+    import dataclasses
+
+    from gcs.planning.search import cz_min_search, cz_range
+
+    fast = dataclasses.replace(LIM, omega_max=30.0)  # no rate loop: full jerk
+    hi = cz_range(fast.a_max, fast.g)[1]
+    rng = np.random.default_rng(5)
+    first = {0.05: 0, 0.1: 0, 0.35: 0}
+    n = 0
+    for _ in range(200):
+        p0 = np.array([0.0, 0.0, 1.5])
+        target = p0 + rng.uniform(-0.8, 0.8, 3) * np.array([1.0, 1.0, 0.4])
+        t = rng.uniform(0.4, 0.9)
+        plans = {m: plan_interception(p0, np.zeros(3), np.zeros(3), target, t,
+                                      dataclasses.replace(fast, cz_margin=m), VOL) for m in first}
+        if not all(p.ok and p.jerk_scales == (1.0, 1.0, 1.0) for p in plans.values()):
+            continue
+        ok, z = cz_min_search(p0[2], 0.0, 0.0, target[2], t, fast.a_min, fast.a_max, fast.g,
+                              math.tan(fast.tilt_max), fast.j_max[2])
+        assert ok
+        n += 1
+        for m, p in plans.items():
+            candidates = [z + (hi - z) * f for f in (m, 0.25 * m, 0.0, 0.5, 0.25, 0.75, 0.95)]
+            assert min(abs(p.c_z - c) for c in candidates) < 1e-12, (m, p.c_z, candidates)
+            first[m] += abs(p.c_z - candidates[0]) < 1e-12
+            assert f"lowest feasible + {m:.0%} margin" in p.criterion
+    assert n >= 50 and all(k >= 0.5 * n for k in first.values()), (n, first)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.0, float("nan")])
+def test_a_cz_slack_outside_0_1_is_refused(bad):
+    with pytest.raises(ValueError, match="cz_margin"):
+        VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, cz_margin=bad)

@@ -66,7 +66,7 @@ def _candidate_paths(det: dict, cands: list, every: int = 4) -> list:
     if not (det.get("p") and det.get("v") and det.get("a")):
         return []
     cfg = default_config()
-    lim, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
+    lim, vol = VehicleLimits.from_config(cfg.vehicle, cfg.mission.cz_margin), Volume.from_config(cfg.arena)
     paths = []
     feas = [c for c in cands if c["feasible"]]
     for c in feas[::every]:

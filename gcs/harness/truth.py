@@ -24,7 +24,7 @@ class TruthCheck:
     vehicle's true position, velocity and acceleration, candidates along the
     ball's true path (release drag, the world's RK4 at the physics step, from
     the recorded ball state), the full vehicle limits
-    (``VehicleLimits.from_config(cfg.vehicle)``, no choice margin) and the
+    (``VehicleLimits.from_config(cfg.vehicle, cfg.mission.cz_margin)``, no choice margin) and the
     planning volume (``Volume.from_config(cfg.arena).shrunk(arena.plan_margin_m)``,
     grown to hold the vehicle if it is outside). Candidate spacing, lead and
     floor height are the mission's. Feasible = a flyable plan exists.
@@ -32,7 +32,7 @@ class TruthCheck:
 
     def __init__(self, cfg: SitlConfig) -> None:
         self.cfg = cfg
-        self.limits = VehicleLimits.from_config(cfg.vehicle)
+        self.limits = VehicleLimits.from_config(cfg.vehicle, cfg.mission.cz_margin)
         self.volume = Volume.from_config(cfg.arena).shrunk(cfg.arena.plan_margin_m)
         self.dt_s = 1.0 / cfg.sim.vehicle.physics_rate_hz
         self.offset = np.asarray(cfg.sim.vehicle.hit_offset_m, dtype=float)  # hit point from the body, level
@@ -47,7 +47,7 @@ class TruthCheck:
             return False, "no candidate time: the ball falls below the floor height first"
         p, v, a = self.vehicle(r)
         choice = choose_interception_time(t0, p, v, a, times, pos, self.limits, self.volume.grown_to(p),
-                                          self.cfg.mission.strategy,
+                                          self.cfg.mission.strategy, self.cfg.mission.split_criterion,
                                           window_fraction=self.cfg.mission.window_fraction)
         return choice.t_hat_s is not None, choice.reason
 

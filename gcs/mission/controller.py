@@ -90,13 +90,13 @@ class Controller:
 
     def __init__(self, config: Config, throws: int | None = None) -> None:
         self.cfg = config
-        self.limits = VehicleLimits.from_config(config.vehicle)
+        self.limits = VehicleLimits.from_config(config.vehicle, config.mission.cz_margin)
         # throws are chosen with a margin below the limits, so the tracking has slack left
         lim = self.limits
         self.choice_limits = VehicleLimits(min(lim.a_min + 0.5, 0.5 * (lim.a_min + lim.g)),
                                            lim.g + CHOICE_MARGIN * (lim.a_max - lim.g),
                                            tuple(CHOICE_MARGIN * j for j in lim.j_max), lim.omega_max, lim.g,
-                                           lim.tilt_max)
+                                           lim.tilt_max, lim.cz_margin)
         # the volume the vehicle must stay in (geofence, failsafe hold) and the smaller one plans keep
         # to: the difference is the room left for tracking error (1 mm over the ceiling was seen
         # with plans made to the full volume, under 50 ms of mocap delay jitter)

@@ -247,7 +247,8 @@ class Interception:
         feasible range, ticks into a maneuver, asked for a new one that tracking error then lost)."""
         ctl = self.ctl
         return TimingScan(ctl.cfg.mission.strategy, [(MARGIN_LABEL, ctl.choice_limits), ("full limits", ctl.limits)],
-                          ctl.plan_volume if volume is None else volume, nearest_to_s=rechoice_from_s,
+                          ctl.plan_volume if volume is None else volume, ctl.cfg.mission.split_criterion,
+                          nearest_to_s=rechoice_from_s,
                           fallback_each=True, window_fraction=ctl.cfg.mission.window_fraction)
 
     def _scan_step(self, scan: TimingScan, inp: TickInput) -> TimingChoice | None:

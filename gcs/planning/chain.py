@@ -40,7 +40,7 @@ from gcs.planning import batch, search
 from gcs.planning.finish import AlongPlan, plan_interception_with_stop, stop_verdict
 from gcs.planning.limits import VehicleLimits, Volume
 from gcs.planning.maneuver import N_ARCS, sample_arcs
-from gcs.planning.spatial import (_CRITERION_CODE, _CRITERION_TEXT, CRITERIA, InterceptionPlan, PlanStatus, _plan_from,
+from gcs.planning.spatial import (_CRITERION_CODE, CRITERIA, InterceptionPlan, PlanStatus, _plan_from, criterion_text,
                                   plan_interception, thrust_and_rates)
 from gcs.planning.status import STATUS_BY_CODE
 
@@ -622,7 +622,8 @@ class _Problem:
             shift = float(trial.info[k, _I_SHIFT])
             return _plan_from(o, trial.outs[k], self.dts[k], self.limits, "fixed split (best effort)",
                               f"fixed split, aim moved {100 * shift:.1f} cm into reach", "the fixed split")
-        return _plan_from(o, trial.outs[k], self.dts[k], self.limits, _CRITERION_TEXT[self.criterion])
+        words = criterion_text(self.criterion, self.limits.cz_margin)
+        return _plan_from(o, trial.outs[k], self.dts[k], self.limits, words)
 
     def legs(self, trial: _Trial) -> tuple[ChainLeg, ...]:
         """The legs of ``trial`` that fly (each intermediate one as an AlongPlan in the arena frame)."""

@@ -10,6 +10,11 @@ from typing import Any
 import numpy as np
 
 
+DEFAULT_CZ_MARGIN = 0.1
+"""The planner's c_z slack by default: a plan's c_z lies this fraction of the rest of its range above its
+lowest feasible value (paper V-C step 1; ``mission.cz_margin``)."""
+
+
 def _finite_pos(name: str, x: float) -> float:
     x = float(x)
     if not math.isfinite(x) or x <= 0.0:
@@ -26,7 +31,9 @@ class VehicleLimits:
     omega_max: roll/pitch body-rate limit [rad/s];
     g: gravity [m/s^2];
     tilt_max: largest angle between thrust axis and vertical the plan may use
-    [rad] (None = only the thrust bounds limit it; see spatial.axis_bounds).
+    [rad] (None = only the thrust bounds limit it; see spatial.axis_bounds);
+    cz_margin: the planner's c_z slack in [0, 1) (a design choice, not the vehicle's: carried with the
+    limits because every plan reads both; :data:`DEFAULT_CZ_MARGIN`).
     """
 
     a_min: float
@@ -35,6 +42,7 @@ class VehicleLimits:
     omega_max: float
     g: float = 9.81
     tilt_max: float | None = None
+    cz_margin: float = DEFAULT_CZ_MARGIN
 
     def __post_init__(self) -> None:
         _finite_pos("a_min", self.a_min)
@@ -53,20 +61,24 @@ class VehicleLimits:
             t = float(self.tilt_max)
             if not (math.isfinite(t) and 0.0 < t < math.pi / 2):
                 raise ValueError(f"tilt_max must be in (0, pi/2) rad, got {self.tilt_max!r}")
+        c = float(self.cz_margin)
+        if not (math.isfinite(c) and 0.0 <= c < 1.0):
+            raise ValueError(f"cz_margin must be in [0, 1), got {self.cz_margin!r}")
+        object.__setattr__(self, "cz_margin", c)
 
     @classmethod
-    def from_config(cls, vehicle_cfg: Any) -> "VehicleLimits":
-        """From a ``gcs.config.VehicleConfig``."""
+    def from_config(cls, vehicle_cfg: Any, cz_margin: float = DEFAULT_CZ_MARGIN) -> "VehicleLimits":
+        """From a ``gcs.config.VehicleConfig`` (and the mission's ``cz_margin``)."""
         return cls(a_min=vehicle_cfg.a_min_mps2, a_max=vehicle_cfg.a_max_mps2,
                    j_max=tuple(vehicle_cfg.jerk_max_mps3), omega_max=vehicle_cfg.body_rate_max_radps,
-                   g=vehicle_cfg.g_mps2, tilt_max=math.radians(vehicle_cfg.tilt_max_deg))
+                   g=vehicle_cfg.g_mps2, tilt_max=math.radians(vehicle_cfg.tilt_max_deg), cz_margin=cz_margin)
 
     @functools.cached_property
     def as_array(self) -> np.ndarray:
-        """(a_min, a_max, g, tan(tilt_max) or 0 for none, omega_max, jx, jy, jz): the limits as the
-        compiled search reads them (:func:`gcs.planning.search.plan_search`); made once, never written."""
+        """(a_min, a_max, g, tan(tilt_max) or 0 for none, omega_max, jx, jy, jz, cz_margin): the limits as
+        the compiled search reads them (:func:`gcs.planning.search.plan_search`); made once, never written."""
         tan_tilt = math.tan(self.tilt_max) if self.tilt_max is not None else 0.0
-        return np.array([self.a_min, self.a_max, self.g, tan_tilt, self.omega_max, *self.j_max])
+        return np.array([self.a_min, self.a_max, self.g, tan_tilt, self.omega_max, *self.j_max, self.cz_margin])
 
     def scaled_jerk(self, factor: float) -> "VehicleLimits":
         """Jerk bounds lowered for body-rate replanning: x and y by ``factor``, z by ``sqrt(factor)``.
@@ -78,7 +90,7 @@ class VehicleLimits:
         """
         jx, jy, jz = self.j_max
         return VehicleLimits(self.a_min, self.a_max, (factor * jx, factor * jy, math.sqrt(factor) * jz),
-                             self.omega_max, self.g, self.tilt_max)
+                             self.omega_max, self.g, self.tilt_max, self.cz_margin)
 
 
 @dataclass(frozen=True)

@@ -78,7 +78,6 @@ from gcs.planning.roots import intercept_solution
 from gcs.planning.status import PlanStatus
 
 EDGE = 1e-12            # split parameters stay this far (relative) inside their open ranges
-CZ_MARGIN = 0.1         # c_z above its lowest feasible value, as a fraction of the rest of its range
 DESCENT_STEPS = 4       # phase 1: jerk reductions at the paper's split
 MAX_JERK_REDUCTIONS = 12  # phase 3 (and best effort): jerk reductions, each with every candidate split
 BLAME_SHARE = 0.2       # an axis whose share of the peak rate is at least this gets its jerk lowered
@@ -470,7 +469,7 @@ def _scan(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: n
     evals = 0
     for ci in range(7):
         # the paper's choice first (a margin above the lowest c_z), then the rest of the region
-        cz = cz_min + d * (CZ_MARGIN, 0.25 * CZ_MARGIN, 0.0, 0.5, 0.25, 0.75, 0.95)[ci]
+        cz = cz_min + d * (lim[8], 0.25 * lim[8], 0.0, 0.5, 0.25, 0.75, 0.95)[ci]
         if ci >= 4 and rate == math.inf:
             break  # the extra c_z are for the body rates only
         zl, zh, L = z_bounds(cz, a_min, a_max, g, tan_tilt)
@@ -516,7 +515,7 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
                 criterion: int, hint: np.ndarray) -> np.ndarray:
     """The interception plan (layout O_*): see the module docstring for the phases.
 
-    st: (p0, v0, a0) as 9 floats; lim: a_min, a_max, g, tan_tilt (<= 0: none), omega_max, jx, jy, jz;
+    st: (p0, v0, a0) as 9 floats; lim: a_min, a_max, g, tan_tilt (<= 0: none), omega_max, jx, jy, jz, c_z slack;
     vol: (1, lo x3, hi x3) or (0, ...) for no volume; hint: the jerk scales (x, y, z) of the plan
     flown before this one, tried with every split before phase 4 (ones: no hint). Status BAD_INPUT
     for a non-finite st, tgt, t_hat or hint, or t_hat < 0.
@@ -541,7 +540,7 @@ def plan_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, 
         ok, cz_min = cz_min_search(st[2], st[5], st[8], tgt[2], t_hat, a_min, a_max, g, tan_tilt, Jz)
         if not ok:
             break
-        cz = cz_min + CZ_MARGIN * (cz_hi_end - cz_min)
+        cz = cz_min + lim[8] * (cz_hi_end - cz_min)
         zl, zh, L = z_bounds(cz, a_min, a_max, g, tan_tilt)
         feas_th, th_a, th_b = theta_interval(st[0], st[3], st[6], tgt[0], st[1], st[4], st[7], tgt[1], t_hat, L,
                                              Jx, Jy)

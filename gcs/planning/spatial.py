@@ -8,7 +8,7 @@ result and holds the to-rest plan and the command.
 
 Choices the paper leaves open, made here:
 
-* ``c_z``: a margin (``CZ_MARGIN``) above its lowest feasible value (paper V-C step 1): lower
+* ``c_z``: a margin (``VehicleLimits.cz_margin``) above its lowest feasible value (paper V-C step 1): lower
   ``c_z`` leaves the most thrust for x and y, the margin some slack for tracking.
 * ``c_x``: x gets ``L cos(theta)``, y gets ``L sin(theta)`` of the lateral budget ``L``; among
   the feasible ``theta``, ``criterion`` picks one: ``"min_time_to_rest"`` (the shortest time to
@@ -29,6 +29,7 @@ Choices the paper leaves open, made here:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -39,7 +40,7 @@ from gcs.jit import entry, kernel
 from gcs.planning import batch, search
 from gcs.planning.axis import AxisManeuver, to_rest
 from gcs.planning.maneuver import from_kernel
-from gcs.planning.search import CZ_MARGIN, MAX_JERK_REDUCTIONS
+from gcs.planning.search import MAX_JERK_REDUCTIONS
 from gcs.planning.limits import VehicleLimits, Volume
 from gcs.planning.status import STATUS_BY_CODE, PlanStatus
 
@@ -241,7 +242,12 @@ def _in_volume(m: AxisManeuver, k: int, volume: Volume | None) -> bool:
 # --------------------------------------------------------------------------- interception
 
 _CRITERION_CODE = {c: i for i, c in enumerate(CRITERIA)}
-_CRITERION_TEXT = {c: f"c_z: lowest feasible + {CZ_MARGIN:.0%} margin; c_x: {c}" for c in CRITERIA}
+
+
+@functools.lru_cache(maxsize=64)
+def criterion_text(criterion: str, cz_margin: float) -> str:
+    """How a plan's split was chosen, in words (its ``criterion``)."""
+    return f"c_z: lowest feasible + {cz_margin:.0%} margin; c_x: {criterion}"
 _NO_VOLUME = np.zeros(7)
 _NO_HINT = np.ones(3)  # plan_search: no jerk scales from a previous plan (never written)
 
@@ -307,7 +313,7 @@ def plan_interception(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limi
     o = search.plan_search(st, tg, t, lim, vol, _CRITERION_CODE[criterion], hint).tolist()
     if o[search.O_STATUS] == search.BAD_INPUT:
         _bad_input(p0, v0, a0, target, t_hat, limits, volume, criterion)
-    return _plan_from(o, st, t, limits, _CRITERION_TEXT[criterion])
+    return _plan_from(o, st, t, limits, criterion_text(criterion, limits.cz_margin))
 
 
 def _plan_from(o: list, st: np.ndarray, t_hat: float, limits: VehicleLimits, criterion: str, ok_reason: str = "ok",
