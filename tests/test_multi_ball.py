@@ -156,6 +156,31 @@ def test_a_pair_thrown_0_8_s_apart_is_flown_as_a_chain(tmp_path, monkeypatch):
     assert both, "no second ball with a record of its own"
 
 
+def test_a_ball_knocked_away_is_never_judged_also_after_the_last_ball_of_a_chain(tmp_path, monkeypatch):
+    """Rigid bodies keep their names through a hit, so the last ball of a pair, knocked away, comes back
+    as a new throw next to the vehicle: it is named as the ball knocked away and never judged (no
+    record that no ball's true path explains; before, one refused record per pair)."""
+    from gcs.cli.sitl import profile_path
+    from gcs.config import config_with
+    from gcs.harness.lockstep import run_lockstep
+    from sim_bridge.config import load_sitl_config
+
+    monkeypatch.chdir(tmp_path)
+    cfg = config_with(load_sitl_config(profile_path("bursts")), sim__mocap__ball_as="rigid_body",
+                      natnet__ball_source="rigid_body", natnet__ball_body="ball,ball2,ball3")
+    events: list[str] = []
+
+    def on_tick(t, w, c, loop, world):
+        if loop.last_output.event:
+            events.append(loop.last_output.event)
+
+    s = run_lockstep(cfg, 4, 1, 120.0, None, True, on_tick=on_tick)
+    knocked = [e for e in events if "the ball knocked away" in e]
+    assert len(knocked) >= 3, knocked  # both balls of a pair, at least once after the last
+    assert sum(len(r.get("no_ball_records") or []) for r in s["results"]) == 0
+    assert sum(bool(r["hit"]) for r in s["results"]) >= 3
+
+
 def test_a_choice_made_step_by_step_is_the_choice_made_at_once():
     from gcs.mission.chain_choice import BallWindow, choose_chain, choose_chain_steps
     from gcs.planning import VehicleLimits, Volume

@@ -206,6 +206,7 @@ class Interception:
         if j.scan is None and j.rejudge_reason:
             j.scan = self._new_scan()  # judged again from this tick's estimate
         if (j.scan is None and st.in_flight and j.handled_throw != st.throw_id
+                and st.throw_id not in self.multi.knocked  # the ball just hit, knocked away: not a throw
                 and (not ctl.throws_wanted or self.tally.detected < ctl.throws_wanted
                      or st.throw_id in self.multi.counted)
                 and (float(st.predict(np.array([t]))[0, 2]) > mc.detect_height_m
