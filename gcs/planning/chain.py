@@ -37,11 +37,12 @@ import numpy as np
 
 from gcs.jit import entry, kernel
 from gcs.planning import batch, search
+from gcs.planning.family import advance
 from gcs.planning.finish import AlongPlan, plan_interception_with_stop, stop_verdict
 from gcs.planning.limits import VehicleLimits, Volume
 from gcs.planning.maneuver import N_ARCS, sample_arcs
-from gcs.planning.spatial import (_CRITERION_CODE, CRITERIA, InterceptionPlan, PlanStatus, _plan_from, criterion_text,
-                                  plan_interception, thrust_and_rates)
+from gcs.planning.spatial import (_CRITERION_CODE, _NO_VOLUME, CRITERIA, InterceptionPlan, PlanStatus, _plan_from,
+                                  criterion_text, plan_interception, thrust_and_rates)
 from gcs.planning.status import STATUS_BY_CODE
 
 __all__ = ["Interception", "ChainLeg", "ChainPlan", "ChainScore", "plan_chain", "plan_chain_steps", "PlanSteps",
@@ -191,11 +192,6 @@ class ChainPlan:
 
 
 @kernel
-def _cubic(q: float, v: float, a: float, j: float, tau: float) -> float:
-    return q + tau * (v + tau * (a / 2.0 + tau * j / 6.0))
-
-
-@kernel
 def _extent(r: np.ndarray, u: float, T: float) -> tuple[float, float]:
     """(min, max) [m] over [0, T] of the arena-frame position q(t) + u t of a moving-frame axis
     maneuver ``r`` (its kernel tuple; piecewise cubic: the ends and the zeros of the velocity inside
@@ -212,11 +208,11 @@ def _extent(r: np.ndarray, u: float, T: float) -> tuple[float, float]:
             v, a = u, 0.0  # at rest in the moving frame
         span = min(end, T) - t0
         if 0.0 < span:
-            x = _cubic(q, v, a, j, span)
+            x = advance(q, v, a, j, span)[0]
             lo, hi = min(lo, x), max(hi, x)
         if j == 0.0:
             if a != 0.0 and 0.0 < -v / a <= span:
-                x = _cubic(q, v, a, j, -v / a)
+                x = advance(q, v, a, j, -v / a)[0]
                 lo, hi = min(lo, x), max(hi, x)
         else:
             disc = a * a - 2.0 * j * v
@@ -224,11 +220,10 @@ def _extent(r: np.ndarray, u: float, T: float) -> tuple[float, float]:
                 rt = math.sqrt(disc)
                 for tau in ((-a - rt) / j, (-a + rt) / j):
                     if 0.0 < tau <= span:
-                        x = _cubic(q, v, a, j, tau)
+                        x = advance(q, v, a, j, tau)[0]
                         lo, hi = min(lo, x), max(hi, x)
         if i < n:
-            q, v, a = (q + span * (v + span * (a / 2.0 + span * j / 6.0)), v + span * (a + span * j / 2.0),
-                       a + j * span)
+            q, v, a = advance(q, v, a, j, span)
         t0 = end
     return lo, hi
 
@@ -401,7 +396,6 @@ _LEG_PLANNED, _LEG_AT_SPLIT, _LEG_OUT_OF_REACH, _LEG_FAILED, _LEG_SPLIT_FAILED, 
 _I_MARGIN, _I_KIND, _I_SHIFT, _I_WORST = range(4)
 _S = search
 _BLOCK = slice(_S.O_AXES, _S.O_AXES + 3 * _S.AXIS_LEN)
-_NO_VOLUME = np.zeros(7)
 _ZERO3 = np.zeros(3)
 
 
@@ -850,10 +844,7 @@ def plan_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[In
     """The chain flown with the given frame velocities [m/s] (a 3-vector per intermediate
     interception, any direction), checked like :func:`plan_chain`'s but with no search: for
     brute-force comparisons and frames chosen elsewhere (``gains`` of the result are empty)."""
-    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion)
-    frames = [_vec3("frames_mps", u) for u in frames_mps]
-    if len(frames) != len(prob.items) - 1:
-        raise ValueError(f"need {len(prob.items) - 1} frame velocities, got {len(frames)}")
+    prob, frames = _with_frames(p0, v0, a0, interceptions, frames_mps, limits, volume, criterion)
     if len(prob.items) == 1:
         return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=check_stop)
     return run_steps(_choose(prob, [prob.evaluate((), frames)], check_stop))
@@ -864,13 +855,21 @@ def score_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[I
                             volume: Volume | None = None, criterion: str = "middle") -> ChainScore:
     """The score of :func:`plan_chain_with_frames` (``check_stop=False``) without the plan: what a
     search over the interception times compares (the chain choice's cheap chains)."""
+    prob, frames = _with_frames(p0, v0, a0, interceptions, frames_mps, limits, volume, criterion)
+    if len(prob.items) == 1:
+        return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=False).score
+    return prob.verify(prob.evaluate((), frames), False).score
+
+
+def _with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
+                 frames_mps: Sequence[Sequence[float]], limits: VehicleLimits, volume: Volume | None,
+                 criterion: str) -> tuple[_Problem, list[np.ndarray]]:
+    """The problem and its frame velocities, checked (one per intermediate interception)."""
     prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion)
     frames = [_vec3("frames_mps", u) for u in frames_mps]
     if len(frames) != len(prob.items) - 1:
         raise ValueError(f"need {len(prob.items) - 1} frame velocities, got {len(frames)}")
-    if len(prob.items) == 1:
-        return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=False).score
-    return prob.verify(prob.evaluate((), frames), False).score
+    return prob, frames
 
 
 def run_steps(steps: Generator[Any, None, Any]) -> Any:
