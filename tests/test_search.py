@@ -4,6 +4,9 @@
   itself (the first compiled version's method, written again here).
 * plan_with_bounds, the controller's best effort: through its aim at t_hat, the aim as close to the
   target as the (lowered) reach allows, and within the body-rate limit on [0, t_hat] (dense check).
+* plan_nearest, the best effort over the splits: a valid plan through its aim, and measured against a
+  dense grid of splits (it is a heuristic grid, not an exact search); on a state recorded in flight it
+  aims centimetres off where the kept split aims 18 cm off.
 * The scalar entry points call one compiled specialisation whatever the argument types.
 """
 
@@ -15,8 +18,8 @@ import numba
 import numpy as np
 import pytest
 
-from gcs.planning import (AxisBounds, PlanStatus, VehicleLimits, axis_bounds, intercept, plan_with_bounds,
-                          reachable_interval, to_rest)
+from gcs.planning import (AxisBounds, PlanStatus, VehicleLimits, Volume, axis_bounds, intercept, plan_nearest,
+                          plan_with_bounds, reachable_interval, to_rest)
 from gcs.planning import axis, search
 from gcs.jit import JIT_ENABLED
 from gcs.planning.family import reach, upper_bound_to_reach
@@ -177,6 +180,82 @@ def test_best_effort_reports_a_target_in_reach_unmoved():
     with pytest.raises(ValueError, match="bounds"):
         plan_with_bounds(p0, z, z, p0, 0.8, AxisBounds((1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), LIM)
     assert plan_with_bounds(p0, z, z, p0 + [9.0, 0.0, 0.0], 0.8, bounds, LIM)[0].status is PlanStatus.OK
+
+
+def _in_box(plan, t_end: float, vol: Volume) -> bool:
+    q = np.array([plan.sample(t)[0] for t in np.linspace(0.0, t_end, 200)])
+    return bool(np.all(q >= np.array(vol.lo) - 1e-9) and np.all(q <= np.array(vol.hi) + 1e-9))
+
+
+@pytest.mark.skipif(not JIT_ENABLED, reason="48,000 grid plans: compiled only (the recorded state's test runs "
+                                           "interpreted too)")
+def test_nearest_split_is_a_valid_plan_and_near_the_best_of_a_dense_grid():
+    """Every plan is within the rate limit and the volume and goes through its aim at t_hat; against
+    600 splits (20 c_z x 30 c_x) by plan_with_bounds it finds a plan where the grid does in at least
+    90 % of the cases and aims within 1 cm of the grid's best in at least 75 % (measured: 95 % and 84 %
+    on these cases, and nearer than the grid in a quarter of them)."""
+    lim = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(120.0, 120.0, 120.0), omega_max=8.0, g=9.81)
+    vol = Volume((-3.0, -3.0, 0.3), (3.0, 3.0, 4.0))
+    rng = np.random.default_rng(11)
+    grid_found = found = near = nearer = 0
+    for _ in range(80):
+        p0 = np.array([0.0, 0.0, 1.5]) + rng.uniform(-1, 1, 3)
+        v0, a0 = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
+        target = p0 + rng.uniform(-2.5, 2.5, 3)
+        t_hat = float(rng.uniform(0.2, 1.2))
+        plan, shift = plan_nearest(p0, v0, a0, target, t_hat, lim, vol)
+        if plan.ok:
+            aim = np.array(plan.target)
+            assert np.max(np.abs(plan.sample(t_hat)[0] - aim)) <= 1e-9
+            assert shift == pytest.approx(float(np.linalg.norm(aim - target)), abs=1e-12)
+            assert plan.max_body_rate <= lim.omega_max
+            assert _rates_on(plan, t_hat, lim.g) <= lim.omega_max + 1e-9
+            assert _in_box(plan, plan.time_to_rest, vol)
+            b = axis_bounds(plan.c_x, plan.c_z, lim)  # the split it names is the one it flies
+            assert np.allclose(b.lo, plan.bounds.lo, atol=1e-9) and np.allclose(b.hi, plan.bounds.hi, atol=1e-9)
+        else:
+            assert shift == math.inf
+        grid = math.inf
+        for cz in np.linspace(0.5, 0.999, 20):
+            for cx in np.linspace(0.001, 0.999, 30):
+                q, s = plan_with_bounds(p0, v0, a0, target, t_hat, axis_bounds(cx, cz, lim), lim, vol)
+                if q.ok:
+                    grid = min(grid, s)
+        if grid < math.inf:
+            grid_found += 1
+            found += plan.ok
+            near += shift <= grid + 0.01
+            nearer += shift < grid - 1e-9
+    assert grid_found >= 40
+    assert found >= 0.9 * grid_found and near >= 0.75 * grid_found and nearer >= 5
+
+
+def test_nearest_split_on_a_state_recorded_in_flight():
+    """sim_hard seed 143, 0.365 s before t_hat (eighth session's code): the vehicle a little too fast
+    for the target, every split of the search refused it, and the kept split's best effort, holding the
+    rate, aimed 18 cm off (then t_hat was chosen again and the ball missed by 11 cm). Another split
+    reaches within about 2 cm, within the rate limit."""
+    lim = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
+                        tilt_max=1.0471975511965976, cz_margin=0.1)
+    vol = Volume((-2.95, -2.95, 0.35), (2.95, 2.95, 3.95))
+    p0 = [0.018808844270950666, 0.3745726155743349, 1.4422252800283697]
+    v0 = [-0.11245501322923024, 2.8207880675888357, -0.05325264068076838]
+    a0 = [-0.32185187992609876, 10.064490142812344, 0.8596640500986652]
+    target = [0.024136947959207136, 1.5670569111640384, 1.456046773627388]
+    dt = 0.365
+    kept = AxisBounds((-1.0095989378309942, -14.461638186691113, -1.4402475333688987),
+                      (1.0095989378309942, 14.461638186691113, 0.8596640500986652))
+    from gcs.planning import plan_interception
+    assert not plan_interception(p0, v0, a0, target, dt, lim, vol).ok
+    k_plan, k_shift = plan_with_bounds(p0, v0, a0, target, dt, kept, lim, vol)
+    assert k_plan.ok and k_shift > 0.15
+    plan, shift = plan_nearest(p0, v0, a0, target, dt, lim, vol)
+    assert plan.ok and shift < 0.03 and plan.max_body_rate <= lim.omega_max
+    # no split gives y more than the tilt cap's lateral budget, 0.9 g tan(tilt_max): y's reach at that
+    # bound ends short of the target by a lower bound on any split's shift
+    b = 0.9 * lim.g * math.tan(lim.tilt_max)
+    y_lo = reachable_interval(p0[1], v0[1], a0[1], dt, -b, b, lim.j_max[1])[0]
+    assert y_lo > target[1] and shift >= y_lo - target[1] and shift < y_lo - target[1] + 0.01
 
 
 @pytest.mark.skipif(not JIT_ENABLED, reason="specialisations exist only with the compiler on")

@@ -27,7 +27,7 @@ from gcs.mission.modes import Mode
 from gcs.mission.throw import EndReason, ThrowStatus, ThrowTracker
 from gcs.mission.timing import TimingChoice, TimingScan
 from gcs.planning import (AxisBounds, InterceptionPlan, PlanStatus, Volume, plan_continued, plan_interception,
-                          plan_with_bounds)
+                          plan_nearest, plan_with_bounds)
 from gcs.planning.finish import plan_arrival, plan_arrival_along
 from gcs.streaming_stats import RecentLog
 
@@ -421,6 +421,13 @@ class Interception:
             # reachable only over the rate limit): keep a split and aim at the nearest point reachable
             # within the rate limit (the hit radius forgives centimetres)
             best, shift = plan_with_bounds(v.position, v.velocity, a0, target, dt, split, limits, vol)
+            if not (best.ok and shift < BEST_EFFORT_MAX_M):
+                # the kept split aims too far off: another split may reach within centimetres (its
+                # lateral budget was set for the prediction it was made on). sim_hard seed 143: the
+                # kept split's aim 18 cm off, another split's 2.1 cm, both within the rate limit
+                near, near_shift = plan_nearest(v.position, v.velocity, a0, target, dt, limits, vol)
+                if near.ok and (not best.ok or near_shift < shift):
+                    best, shift = near, near_shift
             if best.ok and shift >= BEST_EFFORT_MAX_M and over_rate_factor > 1.0:
                 # within the rate limit the aim moves past what the hit radius forgives. A miss within
                 # the limit is worth less than a hit slightly over it: where the full jerk bounds still

@@ -728,6 +728,97 @@ def fixed_split_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.nd
                   g, t_hat, math.nan, evals)
 
 
+N_NEAREST_THETA = 9     # nearest_split_search: theta candidates spread over (0, pi/2) per c_z
+N_NEAREST_CZ = 5        # ... and c_z candidates spread over its range
+N_NEAREST_REFINE = 3    # ... then halvings of both steps around the best candidate
+
+
+@kernel
+def _nearest_try(best: np.ndarray, split: np.ndarray, st: np.ndarray, tgt: np.ndarray, t_hat: float,
+                 lim: np.ndarray, vol: np.ndarray, cz: float, th: float, max_reductions: int) -> None:
+    """One candidate split of :func:`nearest_split_search`: kept in ``best`` (and its c_z, theta and
+    squared aim shift in ``split``) when it is within the volume and the rate limit and aims nearer the
+    target (equal aims: the lower rate)."""
+    c_lo, c_hi = cz_range(lim[1], lim[2])
+    cz = min(max(cz, c_lo), c_hi)
+    th = min(max(th, EDGE), math.pi / 2 - EDGE)
+    zl, zh, L = z_bounds(cz, lim[0], lim[1], lim[2], lim[3])
+    bx, by = math.cos(th) * L, math.sin(th) * L
+    lo = np.array((-bx, -by, zl))
+    hi = np.array((bx, by, zh))
+    o = fixed_split_search(st, tgt, t_hat, lim, vol, lo, hi, max_reductions)
+    evals = best[O_EVALS] + o[O_EVALS]
+    if o[O_STATUS] == OK:
+        d = 0.0
+        for k in range(3):
+            d += (o[O_AIM + k] - tgt[k]) ** 2
+        if best[O_STATUS] != OK or d < split[2] or (d == split[2] and o[O_RATE] < best[O_RATE]):
+            best[:] = o
+            best[O_CX], best[O_CZ], best[O_L] = math.cos(th), cz, L
+            split[0], split[1], split[2] = cz, th, d
+    best[O_EVALS] = evals
+
+
+@entry
+def nearest_split_search(st: np.ndarray, tgt: np.ndarray, t_hat: float, lim: np.ndarray, vol: np.ndarray,
+                         max_reductions: int) -> np.ndarray:
+    """Best effort over the splits: :func:`fixed_split_search` at candidate splits, and of the plans within
+    the volume and the rate limit the one whose aim is nearest the target (the lower rate among equals).
+
+    Where a throw under way drifts out of reach, the kept split's best effort can aim far off (its
+    lateral budget set for the prediction it was made on) while another split reaches within a few
+    centimetres. The candidates: ``c_z`` at its lowest value reaching the z target and the slack above
+    it (where z can reach), and N_NEAREST_CZ spread over its range; for each, ``theta`` where x just
+    reaches, where y just reaches, and N_NEAREST_THETA spread over (0, pi/2); then N_NEAREST_REFINE
+    times both steps halved around the best so far. A heuristic grid, not the nearest point of the
+    joint reach (tests/test_search.py measures it against a dense grid). Status OK, or XY_UNREACHABLE
+    where no candidate is within the volume and the rate limit (BAD_INPUT as
+    :func:`fixed_split_search`)."""
+    best = np.zeros(O_LEN)
+    best[O_STATUS] = XY_UNREACHABLE
+    best[O_CZMIN] = math.nan
+    split = np.zeros(3)  # the best candidate's c_z, theta, squared aim shift
+    if not (_finite(st) and _finite(tgt) and math.isfinite(t_hat) and t_hat >= 0.0):
+        best[O_STATUS] = BAD_INPUT
+        return best
+    a_min, a_max, g, tan_tilt, slack = lim[0], lim[1], lim[2], lim[3], lim[8]
+    c_lo, c_hi = cz_range(a_max, g)
+    z_ok, cz_min = cz_min_search(st[2], st[5], st[8], tgt[2], t_hat, a_min, a_max, g, tan_tilt, lim[7])
+    czs = np.empty(N_NEAREST_CZ + 2)
+    for i in range(N_NEAREST_CZ):
+        czs[i] = c_lo + (c_hi - c_lo) * (i + 0.5) / N_NEAREST_CZ
+    n_cz = N_NEAREST_CZ
+    if z_ok:
+        czs[n_cz], czs[n_cz + 1] = cz_min, cz_min + slack * (c_hi - cz_min)
+        n_cz += 2
+    t_lo, t_hi = EDGE, math.pi / 2 - EDGE
+    bx = lateral_bound_needed(st[0], st[3], st[6], tgt[0], t_hat, lim[5])
+    by = lateral_bound_needed(st[1], st[4], st[7], tgt[1], t_hat, lim[6])
+    for i in range(n_cz):
+        if best[O_STATUS] == OK and split[2] == 0.0:
+            break  # the target itself is reached
+        cz = czs[i]
+        L = z_bounds(cz, a_min, a_max, g, tan_tilt)[2]
+        th_x = t_hi if bx <= 0.0 else (math.acos(bx / L) if bx < L else t_lo)  # x just reaches
+        th_y = t_lo if by <= 0.0 else (math.asin(by / L) if by < L else t_hi)  # y just reaches
+        _nearest_try(best, split, st, tgt, t_hat, lim, vol, cz, th_x, max_reductions)
+        _nearest_try(best, split, st, tgt, t_hat, lim, vol, cz, th_y, max_reductions)
+        for k in range(N_NEAREST_THETA):
+            _nearest_try(best, split, st, tgt, t_hat, lim, vol, cz, t_lo + (t_hi - t_lo) * (k + 0.5) / N_NEAREST_THETA,
+                         max_reductions)
+    d_cz, d_th = 0.5 * (c_hi - c_lo) / N_NEAREST_CZ, 0.5 * (t_hi - t_lo) / N_NEAREST_THETA
+    for _ in range(N_NEAREST_REFINE):
+        if best[O_STATUS] != OK or split[2] == 0.0:
+            break
+        cz0, th0 = split[0], split[1]
+        for dc in (-d_cz, 0.0, d_cz):
+            for dt in (-d_th, 0.0, d_th):
+                if dc != 0.0 or dt != 0.0:
+                    _nearest_try(best, split, st, tgt, t_hat, lim, vol, cz0 + dc, th0 + dt, max_reductions)
+        d_cz, d_th = 0.5 * d_cz, 0.5 * d_th
+    return best
+
+
 @kernel
 def _write(out: np.ndarray, status: int, par: np.ndarray, rate: float, n: np.ndarray, jerks: np.ndarray,
            ends: np.ndarray, st: np.ndarray, g: float, t_hat: float, cz_min: float, evals: int) -> np.ndarray:

@@ -384,6 +384,25 @@ def plan_with_bounds(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bound
                       "into reach", "the fixed split"), shift
 
 
+def plan_nearest(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: VehicleLimits,
+                 volume: Volume | None = None) -> tuple[InterceptionPlan, float]:
+    """Best effort over the splits: of :func:`plan_with_bounds` at candidate splits, the plan within
+    the volume and the rate limit whose aim is nearest the target
+    (:func:`gcs.planning.search.nearest_split_search`: a heuristic set of splits, not the nearest
+    point of the joint reach). Returns the plan and how far [m] its aim is from the target (inf with a
+    status that is not OK when no candidate split fits)."""
+    st, tg, t, lim, vol = _kernel_args(p0, v0, a0, target, t_hat, limits, volume, "middle")
+    o = search.nearest_split_search(st, tg, t, lim, vol, search.MAX_JERK_REDUCTIONS).tolist()
+    if o[search.O_STATUS] == search.BAD_INPUT:
+        _bad_input(p0, v0, a0, target, t_hat, limits, volume, "middle")
+    if o[search.O_STATUS] != search.OK:
+        return _plan(PlanStatus.XY_UNREACHABLE, f"{PlanStatus.XY_UNREACHABLE.value}: no candidate split reaches "
+                     "near the target within the volume and the rate limit", tuple(tg.tolist()), t), math.inf
+    shift = math.dist(o[search.O_AIM:search.O_AIM + 3], tg.tolist())
+    return _plan_from(o, st, t, limits, "the nearest split (best effort)",
+                      f"nearest split, aim moved {100 * shift:.1f} cm into reach", "the candidate splits"), shift
+
+
 def plan_continued(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, bounds: AxisBounds,
                    jerk_scales: tuple[float, float, float], limits: VehicleLimits,
                    volume: Volume | None = None) -> tuple[InterceptionPlan, float]:

@@ -99,6 +99,8 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         ("spatial.plan_with_bounds",
          lambda: spatial.plan_with_bounds(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, spatial.axis_bounds(0.7, 0.6, lim),
                                           lim, vol)),
+        ("spatial.plan_nearest",
+         lambda: spatial.plan_nearest(p0, z, z, p0 + [0.5, 0.3, 0.2], 0.6, lim, vol)),
         ("spatial.split_feasible",
          lambda: spatial.split_feasible(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)),
         ("spatial.reach_screen",
