@@ -192,8 +192,8 @@ def _in_box(plan, t_end: float, vol: Volume) -> bool:
 def test_nearest_split_is_a_valid_plan_and_near_the_best_of_a_dense_grid():
     """Every plan is within the rate limit and the volume and goes through its aim at t_hat; against
     600 splits (20 c_z x 30 c_x) by plan_with_bounds it finds a plan where the grid does in at least
-    90 % of the cases and aims within 1 cm of the grid's best in at least 75 % (measured: 95 % and 84 %
-    on these cases, and nearer than the grid in a quarter of them)."""
+    90 % of the cases and aims within 1 cm of the grid's best in at least 75 % (measured on these cases:
+    53 of 56 and 82 %, and nearer than the grid in 21 of the 56)."""
     lim = VehicleLimits(a_min=2.0, a_max=20.0, j_max=(120.0, 120.0, 120.0), omega_max=8.0, g=9.81)
     vol = Volume((-3.0, -3.0, 0.3), (3.0, 3.0, 4.0))
     rng = np.random.default_rng(11)
