@@ -210,7 +210,7 @@ def plot_pareto(tune: dict[str, Figures], front: list[str], path: Path) -> bool:
         if c in front:
             ax.scatter([100 * tune[c].margin_m], [100 * tune[c].hit_fraction], s=160, facecolors="none",
                        edgecolors="red")
-    fig.colorbar(sc, label="peak body rate commanded [rad/s]")
+    fig.colorbar(sc, label="peak body rate of the flown plans [rad/s]")
     ax.set_xlabel("margin: hit radius - median closest approach [cm]")
     ax.set_ylabel("hits [% of throws]")
     ax.set_title("gcs sweep on the tuning seeds (red rings: Pareto front)")

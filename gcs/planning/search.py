@@ -62,7 +62,9 @@ Best effort (:func:`fixed_split_search`): at a fixed split each axis aims at the
 nearest the target; where the rate binds, the blamed jerk bounds are lowered the same way (the aim
 moves with the reach), so a best-effort plan also holds the rate limit on ``[0, t_hat]``: along
 any plan ``|omega| <= |j| / a_min``, so lowering the jerk always ends within the limit, and the
-aim, clamped into the reach, is always reachable.
+aim, clamped into the reach, is always reachable. :func:`nearest_split_search` runs that best
+effort at a grid of candidate splits and keeps the aim nearest the target (a throw under way whose
+kept split no longer suits the prediction).
 """
 
 from __future__ import annotations
