@@ -7,7 +7,8 @@ while the throw flies and a candidate time is left (``mission.rejudge``).
 
 Interception: ``plan_interception`` towards the ball position predicted at the fixed interception
 time; the time stays fixed while the point moves and while it is feasible. If the fixed time becomes
-infeasible the time is chosen again (the same spread scan, flying best effort meanwhile); if nothing
+infeasible the time is chosen again (the same spread scan, flying best effort meanwhile: the kept
+split's nearest reachable aim, or another split's where that is 8 cm or more off); if nothing
 is feasible, the attempt is abandoned and said so. A prediction that moved is judged afresh and its
 time taken when clearly better (``mission.rechoose_*``); ``mission.finish`` may end the maneuver
 with an arrival instead of the paper's pass through the point.
