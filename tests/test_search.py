@@ -18,8 +18,8 @@ import numba
 import numpy as np
 import pytest
 
-from gcs.planning import (AxisBounds, PlanStatus, VehicleLimits, Volume, axis_bounds, intercept, plan_nearest,
-                          plan_with_bounds, reachable_interval, to_rest)
+from gcs.planning import (AxisBounds, PlanStatus, VehicleLimits, Volume, axis_bounds, intercept, plan_interception,
+                          plan_nearest, plan_with_bounds, reachable_interval, to_rest)
 from gcs.planning import axis, search
 from gcs.jit import JIT_ENABLED
 from gcs.planning.family import reach, upper_bound_to_reach
@@ -245,7 +245,6 @@ def test_nearest_split_on_a_state_recorded_in_flight():
     dt = 0.365
     kept = AxisBounds((-1.0095989378309942, -14.461638186691113, -1.4402475333688987),
                       (1.0095989378309942, 14.461638186691113, 0.8596640500986652))
-    from gcs.planning import plan_interception
     assert not plan_interception(p0, v0, a0, target, dt, lim, vol).ok
     k_plan, k_shift = plan_with_bounds(p0, v0, a0, target, dt, kept, lim, vol)
     assert k_plan.ok and k_shift > 0.15
@@ -337,7 +336,6 @@ def test_the_search_finds_a_plan_within_the_rate_limit_wherever_a_brute_force_gr
     ``|f x j|``, while the peak also moves with ``|f|``, which the z jerk sets), and every plan it
     returns holds the limit, checked again from its axes."""
     from gcs.config import default_config
-    from gcs.planning import plan_interception
     from gcs.planning.spatial import max_body_rate
 
     lim = VehicleLimits.from_config(default_config().vehicle)
@@ -360,7 +358,6 @@ def test_the_search_finds_a_plan_within_the_rate_limit_wherever_a_brute_force_gr
 
 def test_a_jerk_hint_is_validated_and_a_replan_at_the_hint_finds_the_same_kind_of_plan():
     from gcs.config import default_config
-    from gcs.planning import plan_interception
 
     lim = VehicleLimits.from_config(default_config().vehicle)
     rng = np.random.default_rng(11)

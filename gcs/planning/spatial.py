@@ -397,7 +397,7 @@ def plan_nearest(p0: Any, v0: Any, a0: Any, target: Any, t_hat: float, limits: V
         _bad_input(p0, v0, a0, target, t_hat, limits, volume, "middle")
     if o[search.O_STATUS] != search.OK:
         return _plan(PlanStatus.XY_UNREACHABLE, f"{PlanStatus.XY_UNREACHABLE.value}: no candidate split reaches "
-                     "near the target within the volume and the rate limit", tuple(tg.tolist()), t), math.inf
+                     "near the target within the volume and the rate limit", tuple(tg.tolist()), t, g=limits.g), math.inf
     shift = math.dist(o[search.O_AIM:search.O_AIM + 3], tg.tolist())
     return _plan_from(o, st, t, limits, "the nearest split (best effort)",
                       f"nearest split, aim moved {100 * shift:.1f} cm into reach", "the candidate splits"), shift
