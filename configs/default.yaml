@@ -129,7 +129,8 @@ mission:
   min_lead_time_s: 0.05  # earliest candidate after now; s; range [0.0, 2.0]
   settle_time_s: 0.3  # steady at the hover point this long before take-off ends; s; range [0.0, 60.0]
   takeoff_thrust_fraction: 0.4  # the take-off plans with a thrust ceiling of g + this fraction of (vehicle.a_max_mps2 - g), 1 = the full limits: a time-optimal climb at full thrust has no room left to absorb a thrust-map error the hover law has not learnt yet (at 1, a 3 % error overshot the hover point by 28 cm; docs/results.md); range (0.0, 1.0]
-  scan_steps_per_tick: 1  # steps of the interception-time scan per tick (a step: the candidates, the reach screen and split search, or one full plan); 1 keeps each tick to about one plan's work; range [1, 100]
+  scan_steps_per_tick: 3  # steps of the interception-time scan per tick at most (a step: the candidates with the reach screen and split search, which ends its tick, or one full plan, 0.2 ms at p50); 3: a first look that plans 18 candidates ends in 7 ticks, not 19, while the throw's window is still open (docs/results.md); range [1, 100]
+  scan_evaluations_per_tick: 100  # a tick's scan steps stop once its plans have made this many search evaluations (a failing plan's search makes 60-200, 0.4-0.9 ms; a flyable one under 10, 0.1-0.2 ms): a tick plans at most one failing candidate after cheap ones, about 1.4 ms at most; range [1, 100000]
   ball_arena_margin_m: 3.0  # the ball's arena: the flight volume grown by this horizontally; a predicted ball outside it and moving away has left the arena (ends the throw); m; range [0.0, 100.0]
   track_match_m: 0.3  # a restarted ball track this close to the throw's prediction continues the throw (same id); farther away it is a new throw; m; range (0.0, 10.0]
   failsafe_land_after_s: 1.0  # in FAILSAFE with the mocap track gone: hold on the dead-reckoned state this long, then level and ask the autopilot to LAND (the estimate is not predicted further); s; range [0.1, 30.0]
@@ -140,7 +141,7 @@ mission:
   rechoose_shift_m: 0.1  # an accepted t_hat is judged again once the predicted point at it has moved this far since it was chosen (0 = never); the new time replaces it only when it is clearly better (rechoose_edge_s); m; range [0.0, 10.0]
   rechoose_edge_s: 0.1  # clearly better: the time being flown lies within this of an end of the new feasible range (or outside it), and the new time is at least this far from it; s; range [0.0, 2.0]
   keep_split: True  # during an interception each tick first plans the maneuver being flown again (its effort split and jerk bounds kept, then the split with the rate held) and searches afresh only where that misses the predicted point by 5 mm; false: a fresh search every tick (the paper's replan)
-  rejudge: True  # a refused throw is judged again on the following ticks, on its estimate as it converges, while a candidate interception time is left (one scan step per tick, as the first look); false: the first judgement is final
+  rejudge: True  # a refused throw is judged again on the following ticks, on its estimate as it converges, while a candidate interception time is left (the first look's scan budget per tick); false: the first judgement is final
   judge_position_std_m: 0.6  # a throw is first judged once the std of its predicted position at the middle of the candidate times (ball EKF covariance, drag included) is below this ... (0.6: a marker ball is judged at its confirmation, where the std is 0.2-0.55 m, nearly all of it the drag prior; 0.25 waited 25 ms more and lost the throws whose window closes by then: docs/results.md); m; range (0.0, 10.0]
   judge_wait_max_s: 0.1  # ... or once it has been in flight this long (it must not wait past its chance); s; range [0.0, 2.0]
 

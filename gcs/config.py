@@ -351,10 +351,17 @@ class MissionConfig:
         doc="the take-off plans with a thrust ceiling of g + this fraction of (vehicle.a_max_mps2 - g), 1 = the "
             "full limits: a time-optimal climb at full thrust has no room left to absorb a thrust-map error the "
             "hover law has not learnt yet (at 1, a 3 % error overshot the hover point by 28 cm; docs/results.md)")
-    scan_steps_per_tick: int = setting(1, "", 1, 100,
-                                       doc="steps of the interception-time scan per tick (a step: the candidates, "
-                                           "the reach screen and split search, or one full plan); 1 keeps each "
-                                           "tick to about one plan's work")
+    scan_steps_per_tick: int = setting(3, "", 1, 100,
+                                       doc="steps of the interception-time scan per tick at most (a step: the "
+                                           "candidates with the reach screen and split search, which ends its "
+                                           "tick, or one full plan, 0.2 ms at p50); 3: a first look that plans "
+                                           "18 candidates ends in 7 ticks, not 19, while the throw's window is "
+                                           "still open (docs/results.md)")
+    scan_evaluations_per_tick: int = setting(
+        100, "", 1, 100000,
+        doc="a tick's scan steps stop once its plans have made this many search evaluations (a failing plan's "
+            "search makes 60-200, 0.4-0.9 ms; a flyable one under 10, 0.1-0.2 ms): a tick plans at most one "
+            "failing candidate after cheap ones, about 1.4 ms at most")
     ball_arena_margin_m: float = setting(3.0, "m", 0.0, 100.0,
                                          doc="the ball's arena: the flight volume grown by this horizontally; a "
                                              "predicted ball outside it and moving away has left the arena (ends "
@@ -389,8 +396,8 @@ class MissionConfig:
                                          "rate held) and searches afresh only where that misses the predicted "
                                          "point by 5 mm; false: a fresh search every tick (the paper's replan)")
     rejudge: bool = setting(True, doc="a refused throw is judged again on the following ticks, on its estimate as "
-                                      "it converges, while a candidate interception time is left (one scan step "
-                                      "per tick, as the first look); false: the first judgement is final")
+                                      "it converges, while a candidate interception time is left (the first look's "
+                                      "scan budget per tick); false: the first judgement is final")
     judge_position_std_m: float = setting(
         0.6, "m", 0.0, 10.0, lo_open=True,
         doc="a throw is first judged once the std of its predicted position at the middle of the candidate times "

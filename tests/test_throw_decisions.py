@@ -190,3 +190,50 @@ def test_an_interception_continues_the_maneuver_it_flies(keep_split):
         assert len(res) == 1 and res[0].hit, (res, f.events)
     finally:
         f.close()
+
+
+@pytest.mark.parametrize("budget", [100, 100000])
+def test_a_tick_runs_several_scan_steps_within_its_work_bound(monkeypatch, budget):
+    """Up to mission.scan_steps_per_tick steps a tick: the candidates step ends its tick, and so does a
+    tick's plan work past mission.scan_evaluations_per_tick (a plan's search evaluations). A body-rate
+    limit no plan meets makes every candidate a failing plan: the scan's costliest case."""
+    from gcs.mission import timing
+    steps: list[tuple[int, float, str, int, int]] = []
+    step = timing.TimingScan.step
+
+    def spy(self, now_s, *a, **k):
+        kind, before = self.next_step, self.evaluations
+        out = step(self, now_s, *a, **k)
+        steps.append((id(self), now_s, kind, before, self.evaluations))
+        return out
+
+    monkeypatch.setattr(timing.TimingScan, "step", spy)
+    f = LockstepFlight(_quiet(vehicle__body_rate_max_radps=0.5, mission__rejudge=False,
+                              mission__scan_evaluations_per_tick=budget))
+    try:
+        _hover(f)
+        hp = np.array(f.cfg.arena.hover_point_m)
+        f.throw_at(hp + np.array([1.0, -0.8, 0.2]), 0.8)
+        f.run(1.5)
+        recs = f.loop.controller.throw_records
+        assert len(recs) == 1 and recs[0].decision == "refused" and "body rate" in recs[0].reason, recs
+    finally:
+        f.close()
+    ticks: dict[tuple[int, float], list] = {}
+    for sid, t, kind, before, after in steps:
+        ticks.setdefault((sid, t), []).append((kind, before, after))
+    most = f.cfg.mission.scan_steps_per_tick
+    assert most > 1
+    assert sum(k == "plan" for x in ticks.values() for k, _, _ in x) >= 8, steps  # the failing plans of a first look
+    for tick in ticks.values():
+        assert len(tick) <= most
+        assert all(k != "candidates" for k, _, _ in tick[:-1]), tick  # the candidates step ends its tick
+        start = tick[0][1]
+        for k, before, _ in tick[1:]:
+            assert before - start < budget, tick  # a further step only while the tick's work is under the bound
+    several = max(len(x) for x in ticks.values())
+    expensive = max(after - before for x in ticks.values() for _, before, after in x)
+    if budget > expensive * most:
+        assert several == most, ticks  # nothing bounds the tick but the step count
+    else:
+        assert expensive >= budget  # failing plans cost more than the bound: one such plan a tick

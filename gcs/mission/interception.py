@@ -193,7 +193,7 @@ class Interception:
         candidate times is known to within mission.judge_position_std_m (or the throw has been seen for
         mission.judge_wait_max_s). A refusal is not final: while the throw flies and a candidate time is
         left, the next tick judges it again on the estimate as it converges (mission.rejudge), with the
-        same budget per tick as the first look (one scan step)."""
+        same scan budget per tick as the first look (:meth:`_scan_step`)."""
         ctl = self.ctl
         j = self.judging
         mode = ctl.modes.state.mode
@@ -258,10 +258,15 @@ class Interception:
         assert v is not None
         mc = self.ctl.cfg.mission
         a0 = self.ctl.hover_law.a0(v)
+        out = None
+        work = scan.evaluations
         for _ in range(mc.scan_steps_per_tick):
+            makes_candidates = scan.next_step == "candidates"
             out = scan.step(v.t_s, v.position, v.velocity, a0, self.throw.predict, mc.floor_height_m,
                             mc.candidate_step_s, mc.min_lead_time_s)
-            if out is not None:
+            # the candidates step ends its tick (it comes with a confirmation's replay, the costliest tick),
+            # and so does a tick's plan work past the bound (a plan's search evaluations track its time)
+            if out is not None or makes_candidates or scan.evaluations - work >= mc.scan_evaluations_per_tick:
                 break
         self.judging.tick_scan_step = scan.steps
         return out

@@ -191,6 +191,7 @@ class TimingScan:
         self.max_tries = int(max_tries)
         self.speed_samples = int(speed_samples)
         self.steps = 0
+        self.evaluations = 0  # search evaluations of the plans made so far (their cost: a failing plan 60-200)
         self.result: TimingChoice | None = None
         self._times: np.ndarray | None = None
         self._pos = np.zeros((0, 3))
@@ -317,6 +318,7 @@ class TimingScan:
             np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
         dt = float(self._times[i] - now_s)
         plan = plan_interception_with_stop(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
+        self.evaluations += plan.n_candidates
         self._tried_at.setdefault(stage, set()).add(i)
         speed = float(np.linalg.norm(plan.sample(dt)[1])) if plan.ok else float("nan")
         self._plans[i] = (plan.ok, plan.status.value, speed)
