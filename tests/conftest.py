@@ -20,6 +20,29 @@ if TYPE_CHECKING:
     from support.lockstep_rig import Rig
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config: pytest.Config) -> None:
+    """Under ``-n N`` without ``--dist`` the tests marked ``xdist_group`` run in one worker, in file
+    order (xdist's ``loadgroup``; the others are spread as by its default ``load``):
+    test_fault_reactions.py flies one flight through all its faults. Set here (before xdist's own
+    hook picks ``load``), not in addopts, so that ``-p no:xdist`` still runs."""
+    if getattr(config.option, "numprocesses", None) and getattr(config.option, "dist", None) == "no":
+        config.option.dist = "loadgroup"
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """xdist, controller side: tell each worker that the run is ``loadgroup`` (a worker parses the
+    command line afresh and would not know, so it would send no group names)."""
+    node.workerinput["gcs_loadgroup"] = node.config.getvalue("dist") == "loadgroup"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """xdist, worker side: send the group names when the controller schedules by group."""
+    if getattr(config, "workerinput", {}).get("gcs_loadgroup"):
+        config.option.loadgroup = True
+
+
 @pytest.fixture
 def lockstep_rig() -> Iterator[Rig]:
     """The lockstep controller and simulator with no throws of the simulator's own, closed after the test."""

@@ -28,7 +28,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 # one flight per worker carries every test's fault into the next: under xdist's default distribution
 # the tests a worker got, and so the flight each fault met, changed from run to run (mocap_loss_for_good/up
-# failed in 2 of 4 runs at 1fa3c8b). The group runs them in one worker, in this order, as a serial run does.
+# failed in 2 of 4 runs at 1fa3c8b). The group runs them in one worker, in this order, as a serial run does
+# (conftest.py turns xdist's load distribution into loadgroup).
 pytestmark = pytest.mark.xdist_group("fault_reactions_flight")
 
 CASES = [
