@@ -38,8 +38,13 @@ def pytest_configure_node(node) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """xdist, worker side: send the group names when the controller schedules by group."""
+    """xdist, worker side: send the group names when the controller schedules by group. The option is
+    the one xdist's worker set-up derives from ``--dist`` (xdist 3.x); were it gone, the grouping would
+    silently stop, so its absence is an error."""
     if getattr(config, "workerinput", {}).get("gcs_loadgroup"):
+        if not hasattr(config.option, "loadgroup"):
+            raise pytest.UsageError("this pytest-xdist has no worker option 'loadgroup': tests/conftest.py "
+                                    "cannot group test_fault_reactions.py; run with --dist loadgroup")
         config.option.loadgroup = True
 
 
