@@ -362,6 +362,13 @@ class MissionConfig:
         doc="a tick's scan steps stop once its plans have made this many search evaluations (a failing plan's "
             "search makes 60-200, 0.4-0.9 ms; a flyable one under 10, 0.1-0.2 ms): a tick plans at most one "
             "failing candidate after cheap ones, about 1.4 ms at most")
+    rescreen_moved_m: float = setting(
+        0.05, "m", 0.0, 10.0, lo_open=True,
+        doc="a throw's judgement (a first look or a re-judgement, not a re-choice during the interception) about "
+            "to plan a candidate whose fresh ball prediction moved farther than this from the one its reach "
+            "screen judged screens every candidate again on fresh predictions, from the first stage (at most 3 "
+            "times a scan): a young track's drag estimate moves the predicted ball tens of cm a tick, and a first "
+            "look planned on its first screen refused throws its later estimate could take (docs/results.md)")
     ball_arena_margin_m: float = setting(3.0, "m", 0.0, 100.0,
                                          doc="the ball's arena: the flight volume grown by this horizontally; a "
                                              "predicted ball outside it and moving away has left the arena (ends "

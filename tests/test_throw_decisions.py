@@ -237,3 +237,17 @@ def test_a_tick_runs_several_scan_steps_within_its_work_bound(monkeypatch, budge
         assert several == most, ticks  # nothing bounds the tick but the step count
     else:
         assert expensive >= budget  # failing plans cost more than the bound: one such plan a tick
+
+
+def test_only_a_throws_judgement_screens_again_where_its_prediction_moved():
+    """The first look and a re-judgement take mission.rescreen_moved_m; a re-choice during the
+    interception (nearest the time flown, or in the volume grown to hold the vehicle) keeps its first
+    screen."""
+    f = LockstepFlight(_quiet(mission__rescreen_moved_m=0.07))
+    try:
+        ic = f.loop.controller.interception
+        assert ic._new_scan().rescreen_moved_m == 0.07
+        assert ic._new_scan(rechoice_from_s=1.0).rescreen_moved_m == float("inf")
+        assert ic._new_scan(volume=f.loop.controller.plan_volume).rescreen_moved_m == float("inf")
+    finally:
+        f.close()

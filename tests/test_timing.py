@@ -294,3 +294,68 @@ def test_a_re_choice_takes_the_feasible_time_nearest_the_current_one(strategy, n
     ch = _run(scan, 0.0)
     assert ch.t_hat_s == pytest.approx(expected, abs=1e-9)
     assert ch.plan is not None and ch.plan.ok
+
+
+class _MovingPrediction:
+    """A predictor over the hand-made candidates whose path the test replaces (a young track's estimate
+    moving): each call returns the current path's position at each time; ``drift_m`` moves it further
+    along x on every call."""
+
+    def __init__(self, times, pos, drift_m=0.0):
+        self.times, self.pos, self.drift_m, self.calls = times, pos, drift_m, 0
+
+    def __call__(self, t):
+        self.calls += 1
+        idx = np.rint((np.atleast_1d(t) - self.times[0]) / (self.times[1] - self.times[0])).astype(int)
+        return self.pos[idx] + [self.drift_m * self.calls, 0.0, 0.0]
+
+
+def test_a_candidate_whose_prediction_moved_makes_the_scan_screen_again_on_fresh_predictions():
+    """The screen passed 0.40..0.70 s on the first estimate; by the plan step the estimate puts the
+    reachable stretch at 0.80..1.00 s. With rescreen_moved_m the plan step screens again instead of
+    planning a stale candidate, and the scan takes the middle of the new stretch; without it, it plans
+    the candidates its first screen passed (now 20 m away) and refuses."""
+    times, first = _hand_made(0.40, 0.70)
+    _, moved = _hand_made(0.80, 1.00)
+    verdicts = {}
+    for rescreen in (math.inf, 0.05):
+        scan = TimingScan("middle", [("margin", LIM), ("full limits", LIM)], VOL, fallback_each=True,
+                          rescreen_moved_m=rescreen)
+        scan.set_candidates(times, first)
+        assert scan.step(0.0, HP, Z, Z) is None and scan.next_step == "plan"  # screened on the first estimate
+        predict = _MovingPrediction(times, moved)
+        while (ch := scan.step(0.0, HP, Z, Z, predict)) is None:
+            pass
+        verdicts[rescreen] = ch
+        assert scan.rescreens == (0 if rescreen == math.inf else 1)
+    stale, fresh = verdicts[math.inf], verdicts[0.05]
+    assert stale.t_hat_s is None and "screened again" not in stale.reason
+    assert fresh.t_hat_s == pytest.approx(0.90, abs=1e-9) and fresh.limits_label == "margin"
+    np.testing.assert_allclose(fresh.plan.target, HP + [0.3, 0.0, 0.0])
+    # what the choice reports is the fresh screen: the feasible range is the new stretch
+    assert fresh.feasible_times[0] == pytest.approx(0.80) and fresh.feasible_times[-1] == pytest.approx(1.00)
+
+
+def test_a_prediction_that_keeps_moving_screens_again_at_most_max_rescreens_times():
+    """A prediction that moves 10 cm on every call: the scan screens again max_rescreens times, then
+    plans what the last screen passed, and ends (here with a flyable plan: the drift is small against
+    the reach); a prediction that holds still is never screened again."""
+    times, pos = _hand_made(0.40, 0.70)
+    for drift, want in ((0.1, 3), (0.0, 0)):
+        scan = TimingScan("middle", [("margin", LIM)], VOL, rescreen_moved_m=0.05, max_rescreens=3)
+        scan.set_candidates(times, pos)
+        ch = _run_with(scan, _MovingPrediction(times, pos, drift))
+        assert scan.rescreens == want
+        assert ch.t_hat_s is not None and ch.plan.ok
+
+
+def test_rescreen_settings_are_checked():
+    for bad in (dict(rescreen_moved_m=0.0), dict(rescreen_moved_m=float("nan")), dict(max_rescreens=-1)):
+        with pytest.raises(ValueError, match="rescreen"):
+            TimingScan("middle", [("margin", LIM)], VOL, **bad)
+
+
+def _run_with(scan, predict, now=0.0):
+    while (ch := scan.step(now, HP, Z, Z, predict, floor_height_m=0.5)) is None:
+        pass
+    return ch

@@ -17,6 +17,7 @@ with an arrival instead of the paper's pass through the point.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
@@ -246,12 +247,20 @@ class Interception:
         feasible only at full limits is still taken; a candidate the margin refuses is planned at full
         limits on the next step, before time shrinks what they reach). A re-choice during an interception takes the
         feasible time nearest the current one: the maneuver under way changes least (the middle of the
-        feasible range, ticks into a maneuver, asked for a new one that tracking error then lost)."""
+        feasible range, ticks into a maneuver, asked for a new one that tracking error then lost).
+
+        Only the detection scan (a first look or a re-judgement) screens again where the prediction moved
+        (mission.rescreen_moved_m): a young track's estimate moves most then. A re-choice during the
+        interception (``rechoice_from_s`` or ``volume`` given) keeps its first screen and ends sooner
+        (screening them again too left 2 truth-feasible throws unattempted in 5 campaigns of 200, against
+        0: docs/results.md)."""
         ctl = self.ctl
+        detection = rechoice_from_s is None and volume is None
         return TimingScan(ctl.cfg.mission.strategy, [(MARGIN_LABEL, ctl.choice_limits), ("full limits", ctl.limits)],
                           ctl.plan_volume if volume is None else volume, ctl.cfg.mission.split_criterion,
                           nearest_to_s=rechoice_from_s,
-                          fallback_each=True, window_fraction=ctl.cfg.mission.window_fraction)
+                          fallback_each=True, window_fraction=ctl.cfg.mission.window_fraction,
+                          rescreen_moved_m=ctl.cfg.mission.rescreen_moved_m if detection else math.inf)
 
     def _scan_step(self, scan: TimingScan, inp: TickInput) -> TimingChoice | None:
         v = inp.vehicle

@@ -44,6 +44,16 @@ A re-choice during an interception (``nearest_to_s``: the time being flown) take
 whatever the strategy, the feasible candidate nearest that time, so that the
 maneuver under way changes least.
 
+The screen judges the candidates on the prediction of its step; each plan
+step predicts its candidate afresh. With ``rescreen_moved_m``, a candidate
+whose fresh prediction moved farther than that from the screened one (a young
+track's drag estimate moves the predicted ball tens of centimetres a tick)
+makes that step a re-screen instead: the same candidate times, predicted
+afresh, screened again from the first stage, what was planned before
+forgotten (at most ``max_rescreens`` times). Without it a first look kept
+planning the candidates its first, worst estimate had passed, and refused a
+throw the estimate of its last steps could have taken.
+
 The plan that settles the choice is made from the state passed to that step,
 so the controller can fly it in the same tick. :func:`choose_interception_time`
 runs a scan to the end at one instant (tests, benchmarks). The candidates and
@@ -172,7 +182,7 @@ class TimingScan:
     def __init__(self, strategy: str, stages: Sequence[tuple[str, VehicleLimits]], volume: Volume | None,
                  plan_criterion: str = "min_time_to_rest", max_tries: int = 8, speed_samples: int = 5,
                  nearest_to_s: float | None = None, fallback_each: bool = False,
-                 window_fraction: float = 0.5) -> None:
+                 window_fraction: float = 0.5, rescreen_moved_m: float = math.inf, max_rescreens: int = 3) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
         if not 0.0 <= window_fraction <= 1.0:
@@ -182,6 +192,15 @@ class TimingScan:
             raise ValueError("TimingScan needs at least one (label, limits) stage")
         if max_tries < 1 or speed_samples < 2:
             raise ValueError("max_tries >= 1 and speed_samples >= 2")
+        if not rescreen_moved_m > 0.0 or max_rescreens < 0:
+            raise ValueError(f"rescreen_moved_m must be > 0 and max_rescreens >= 0, got {rescreen_moved_m!r}, "
+                             f"{max_rescreens!r}")
+        # a candidate whose fresh prediction moved this far [m] from the one the screen judged: the screen is stale
+        # (a young track's drag estimate moves the predicted ball tens of cm a tick), and the scan starts again
+        # from its first stage on fresh predictions, at most max_rescreens times
+        self.rescreen_moved_m = float(rescreen_moved_m)
+        self.max_rescreens = int(max_rescreens)
+        self.rescreens = 0
         self.strategy = strategy
         self.nearest_to_s = nearest_to_s  # a re-choice: the feasible time nearest this one [s] (strategy aside)
         self._by_speed = strategy == "lowest_speed" and nearest_to_s is None  # plans spread, the slowest wins
@@ -308,14 +327,42 @@ class TimingScan:
         for r in self._reasons:
             counts[r] = counts.get(r, 0) + 1
         why = "; ".join(r + (f" (x{n})" if n > 1 else "") for r, n in counts.items()) or "nothing flyable"
+        if self.rescreens:
+            why += f" (on fresh predictions: screened again {self.rescreens}x as the prediction moved)"
         return self._finish(None, None, "no feasible interception time: " + why, now_s)
 
-    def _plan(self, i: int, stage: int, now_s, p0, v0, a0, predict) -> InterceptionPlan:
-        """Candidate ``i`` planned from (p0, v0, a0) at ``now_s`` with ``stage``'s limits; its verdict kept."""
+    def _target(self, i: int, predict: Predictor | None) -> np.ndarray:
+        """Candidate ``i``'s ball position: the fresh prediction, else the one it was screened on [m]."""
+        assert self._times is not None
+        if predict is None:
+            return self._pos[i]
+        return np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
+
+    def _stale(self, i: int, target: np.ndarray) -> bool:
+        """Whether candidate ``i``'s screen is stale: its fresh prediction moved past rescreen_moved_m, with
+        a re-screen left."""
+        return (self.rescreens < self.max_rescreens
+                and float(np.linalg.norm(target - self._pos[i])) > self.rescreen_moved_m)
+
+    def _rescreen(self, now_s, p0, v0, a0, predict: Predictor) -> TimingChoice | None:
+        """The scan again from its first stage, the same candidate times on fresh predictions: what was
+        screened and planned on the old ones is forgotten (the plot's verdicts stay, overwritten as
+        candidates are planned again)."""
+        assert self._times is not None
+        self.rescreens += 1
+        self._pos = np.asarray(predict(self._times), dtype=float).reshape(-1, 3).copy()
+        self._stage = 0
+        self._split = None
+        self._queue, self._tried, self._tried_at = [], set(), {}
+        self._fallback, self._best = None, None
+        self._reasons = []
+        return self._split_step(now_s, p0, v0, a0)
+
+    def _plan(self, i: int, stage: int, now_s, p0, v0, a0, target: np.ndarray) -> InterceptionPlan:
+        """Candidate ``i`` planned from (p0, v0, a0) at ``now_s`` to ``target`` with ``stage``'s limits; its
+        verdict kept."""
         assert self._times is not None
         label, lim = self.stages[stage]
-        target = self._pos[i] if predict is None else \
-            np.asarray(predict(np.array([self._times[i]])), dtype=float).reshape(3)
         dt = float(self._times[i] - now_s)
         plan = plan_interception_with_stop(p0, v0, a0, target, dt, lim, self.volume, self.criterion)
         self.evaluations += plan.n_candidates
@@ -332,13 +379,19 @@ class TimingScan:
         nxt = self._stage + 1
         j, self._fallback = self._fallback, None
         if j is not None and self._times[j] > now_s:
-            plan = self._plan(j, nxt, now_s, p0, v0, a0, predict)
+            target = self._target(j, predict)
+            if predict is not None and self._stale(j, target):
+                return self._rescreen(now_s, p0, v0, a0, predict)
+            plan = self._plan(j, nxt, now_s, p0, v0, a0, target)
             if plan.ok:
                 return self._finish(j, plan, self._why(j, now_s, self.stages[nxt][0], nxt), now_s, nxt)
             return self._stage_goes_on(now_s)
         i = self._pop_live(now_s)
         if i is not None:
-            plan = self._plan(i, self._stage, now_s, p0, v0, a0, predict)
+            target = self._target(i, predict)
+            if predict is not None and self._stale(i, target):
+                return self._rescreen(now_s, p0, v0, a0, predict)
+            plan = self._plan(i, self._stage, now_s, p0, v0, a0, target)
             self._tried.add(i)
             if not plan.ok:
                 if self._fallback_each and nxt < len(self.stages) and i not in self._tried_at.get(nxt, ()):
