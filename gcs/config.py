@@ -361,7 +361,8 @@ class MissionConfig:
         100, "", 1, 100000,
         doc="a tick's scan steps stop once its plans have made this many search evaluations (a failing plan's "
             "search makes 60-200, 0.4-0.9 ms; a flyable one under 10, 0.1-0.2 ms): a tick plans at most one "
-            "failing candidate after cheap ones, about 1.4 ms at most")
+            "failing candidate after cheap ones, about 1.4 ms at most; a chain choice's steps in a tick stop "
+            "at the same count of their 3D searches (several balls, docs/multi_interception.md)")
     rescreen_moved_m: float = setting(
         0.05, "m", 0.0, 10.0, lo_open=True,
         doc="a throw's judgement (a first look or a re-judgement, not a re-choice during the interception) about "

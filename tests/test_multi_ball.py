@@ -210,6 +210,95 @@ def test_a_choice_made_step_by_step_is_the_choice_made_at_once():
     assert kinds.count(False) < spread.chains_planned
     assert (spread.order, spread.times_s, spread.reason, spread.dropped) == (
         at_once.order, at_once.times_s, at_once.reason, at_once.dropped)
+    # the work tally given to it: the same choice, and the searches of every chain it planned added up,
+    # growing with the steps (a cheap chain's two searches at least, a chain of one a search of its own)
+    from gcs.planning.chain import SearchWork
+    work = SearchWork()
+    steps = choose_chain_steps(0.9, hover, np.zeros(3), np.zeros(3), balls, limits, vol, work=work)
+    tally = []
+    while True:
+        try:
+            next(steps)
+            tally.append(work.evaluations)
+        except StopIteration as done:
+            counted = done.value
+            break
+    assert (counted.order, counted.times_s, counted.reason) == (at_once.order, at_once.times_s, at_once.reason)
+    assert tally == sorted(tally) and tally[0] >= 1 and tally[-1] >= 2 * len(tally) // 2
+
+
+def test_a_chain_of_one_counts_its_plans_searches_and_a_chain_of_two_at_least_its_legs():
+    from gcs.planning import VehicleLimits, Volume
+    from gcs.planning.chain import Interception, SearchWork, plan_chain
+    from gcs.planning.finish import plan_interception_with_stop
+
+    cfg = default_config()
+    limits, vol = VehicleLimits.from_config(cfg.vehicle), Volume.from_config(cfg.arena)
+    hover = np.array(cfg.arena.hover_point_m, dtype=float)
+    z = np.zeros(3)
+    one = [Interception((0.6, -0.4, 1.7), 0.6, "a")]
+    work = SearchWork()
+    plan = plan_chain(hover, z, z, one, limits, vol, work=work)
+    alone = plan_interception_with_stop(hover, z, z, np.array(one[0].target_m), 0.6, limits, vol, "middle")
+    assert plan.ok and work.evaluations == alone.n_candidates > 0
+    two = [Interception((0.6, -0.4, 1.7), 0.6, "a"), Interception((-0.5, 0.5, 1.4), 1.4, "b")]
+    work = SearchWork()
+    plan = plan_chain(hover, z, z, two, limits, vol, work=work)
+    assert plan.ok and plan.evaluations > 1
+    assert work.evaluations >= sum(leg.plan.n_candidates for leg in plan.legs) >= 2
+
+
+def test_a_choice_s_ticks_stop_at_the_work_bound(tmp_path, monkeypatch):
+    """Lockstep, the bursts profile: each tick of a chain choice runs its steps until the step budget or
+    until its steps have made mission.scan_evaluations_per_tick search evaluations (the step that crosses
+    it is the tick's last); with the bound at 1, every tick of a choice is one step."""
+    from gcs.cli.sitl import profile_path
+    from gcs.config import config_with
+    from gcs.harness.lockstep import run_lockstep
+    from gcs.mission import chaining
+    from sim_bridge.config import load_sitl_config
+
+    monkeypatch.chdir(tmp_path)
+    calls: list[tuple[int | None, list[int]]] = []
+    advance = chaining.MultiBall._advance
+
+    current: dict[int, list[int]] = {}  # a choice's work tally -> the tally after each step of this tick
+    choose = chaining.choose_chain_steps
+
+    def counted(*a, work, **k):  # every stage's steps, counted as they are taken
+        g = choose(*a, work=work, **k)
+        while True:
+            try:
+                next(g)
+            except StopIteration as done:
+                return done.value
+            current[id(work)].append(work.evaluations)
+            yield
+
+    def spy(self, pending, budget=chaining.CHOICE_BUDGET_PER_TICK):
+        current[id(pending.work)] = seen = [pending.work.evaluations]
+        out = advance(self, pending, budget)
+        calls.append((budget, seen))
+        return out
+
+    monkeypatch.setattr(chaining, "choose_chain_steps", counted)
+    monkeypatch.setattr(chaining.MultiBall, "_advance", spy)
+    for bound in (100, 1):
+        calls.clear()
+        cfg = config_with(load_sitl_config(profile_path("bursts")), mission__scan_evaluations_per_tick=bound)
+        s = run_lockstep(cfg, 4, 1, 120.0, None, True)
+        ticks = [(b, seen) for b, seen in calls if b is not None and len(seen) > 1]
+        assert ticks, "no chain choice ran"
+        for budget, seen in ticks:
+            n = len(seen) - 1  # steps this tick
+            assert n <= budget
+            # every step but the last began under the bound
+            assert all(w - seen[0] < bound for w in seen[:-1]), (bound, seen)
+        if bound == 1:
+            assert all(len(seen) - 1 == 1 for _, seen in ticks)
+        else:
+            assert any(len(seen) - 1 > 1 for _, seen in ticks)
+        assert sum(bool(r["hit"]) for r in s["results"]) >= 3
 
 
 

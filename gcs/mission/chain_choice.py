@@ -30,8 +30,8 @@ from typing import Any, Generator, Sequence
 import numpy as np
 
 from gcs.planning import VehicleLimits, Volume, reach_screen
-from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, plan_chain_steps, run_steps,
-                                score_chain_with_frames)
+from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, SearchWork, plan_chain_steps,
+                                run_steps, score_chain_with_frames)
 
 __all__ = ["BallWindow", "ChainChoice", "choose_chain", "choose_chain_steps", "ChoiceSteps", "MAX_TIMES", "MIN_GAP_S",
            "SWEEPS", "FINALISTS"]
@@ -110,6 +110,8 @@ class _Search:
     chains: int = 0
     plans: dict = field(default_factory=dict)
     scores: dict = field(default_factory=dict)
+    work: SearchWork = field(default_factory=SearchWork)
+    """The search evaluations of every chain planned or scored (the caller's, when it gave one)."""
 
     def chain(self, picks: Sequence[tuple[BallWindow, int]]) -> ChoiceSteps:
         """The chain through the picked candidates (ball, candidate index), in time order, planned in
@@ -118,7 +120,8 @@ class _Search:
         if key in self.plans:
             return self.plans[key]
         self.chains += 1
-        steps = plan_chain_steps(*self.state, self._items(picks), self.limits, self.volume, self.criterion)
+        steps = plan_chain_steps(*self.state, self._items(picks), self.limits, self.volume, self.criterion,
+                                 work=self.work)
         while True:
             try:
                 next(steps)
@@ -140,7 +143,8 @@ class _Search:
         targets = [np.asarray(x.target_m) for x in items]
         frames = [START_GAIN * (targets[k + 1] - targets[k]) / (items[k + 1].t_s - items[k].t_s)
                   for k in range(len(items) - 1)]
-        score = score_chain_with_frames(*self.state, items, frames, self.limits, self.volume, self.criterion)
+        score = score_chain_with_frames(*self.state, items, frames, self.limits, self.volume, self.criterion,
+                                        work=self.work)
         yield False
         self.scores[key] = score
         return score
@@ -243,14 +247,18 @@ def choose_chain(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWi
 
 
 def choose_chain_steps(now_s: float, p0: Any, v0: Any, a0: Any, balls: Sequence[BallWindow],
-                       limits: VehicleLimits, volume: Volume | None = None, criterion: str = "middle") -> ChoiceSteps:
+                       limits: VehicleLimits, volume: Volume | None = None, criterion: str = "middle",
+                       work: SearchWork | None = None) -> ChoiceSteps:
     """:func:`choose_chain` a step at a time (:data:`ChoiceSteps`): a generator that returns the
-    :class:`ChainChoice`, the same as choose_chain's; the controller spreads a choice over ticks with it."""
+    :class:`ChainChoice`, the same as choose_chain's; the controller spreads a choice over ticks with it.
+    ``work``, given, is added the search evaluations of every chain planned (the controller's budget
+    per tick counts them)."""
     ids = [b.ball_id for b in balls]
     if len(set(ids)) != len(ids):
         raise ValueError(f"ball ids must be unique, got {ids}")
     state = tuple(np.asarray(x, dtype=float).reshape(3) for x in (p0, v0, a0))
-    search = _Search(float(now_s), state, limits, volume, criterion)  # type: ignore[arg-type]
+    search = _Search(float(now_s), state, limits, volume, criterion,  # type: ignore[arg-type]
+                     work=SearchWork() if work is None else work)
     options = {b.ball_id: _times_for(search, b) for b in balls}
     dropped: dict[str, str] = {b.ball_id: "no candidate time within reach of the vehicle (every effort split)"
                                for b in balls if not options[b.ball_id]}

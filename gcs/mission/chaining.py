@@ -30,7 +30,7 @@ unhandled: once the focus is free, the single-ball code judges it like any throw
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -40,7 +40,7 @@ from gcs.mission.chain_choice import BallWindow, ChainChoice, ChoiceSteps, choos
 from gcs.mission.modes import Mode
 from gcs.mission.throw import EndReason, ThrowStatus, ThrowTracker
 from gcs.mission.timing import candidate_times
-from gcs.planning.chain import ChainPlan, Interception as ChainTarget, plan_chain
+from gcs.planning.chain import ChainPlan, Interception as ChainTarget, SearchWork, plan_chain
 
 if TYPE_CHECKING:
     from gcs.mission.interception import Interception
@@ -82,10 +82,13 @@ CONCLUDE_COST = 3
 """A chain choice is spread over ticks: each tick spends up to CHOICE_BUDGET_PER_TICK steps of it
 (``ChoiceSteps``: a chain evaluation or a stop check, about 0.08 ms at the median for a chain of two,
 0.5 ms at p99), the tick that starts it FIRST_TICK_BUDGET (it has judged the new ball and predicted every
-ball's window); a choice done in a tick concludes in it only where CONCLUDE_COST more fit (its replan
-from the state now: a warm chain, three evaluations), else on the next tick. Counted, not timed, so
-that a lockstep flight is the same on any machine. Half the budget (3, 1) held the ticks nearer 2 ms
-but chose later and lost pairs (docs/multi_interception.md)."""
+ball's window), and a tick's steps stop once they have made mission.scan_evaluations_per_tick search
+evaluations (``SearchWork``: a step's cost follows the 3D searches inside it, under 10 for a flyable
+leg, 60-200 for a failing one), as the single-ball scan's do; a choice done in a tick concludes in it
+only where CONCLUDE_COST more steps fit and the work is under that bound (its replan from the state now:
+a warm chain, three evaluations), else on the next tick. Counted, not timed, so that a lockstep flight
+is the same on any machine. Half the budget (3, 1) held the ticks nearer 2 ms but chose later and lost
+pairs (docs/multi_interception.md)."""
 
 
 @dataclass
@@ -103,6 +106,8 @@ class PendingChoice:
     state: tuple
     """(t [s], p, v, a, volume) the choice plans from: the vehicle at its first tick."""
     steps: ChoiceSteps
+    work: SearchWork = field(default_factory=SearchWork)
+    """The search evaluations of the choice's steps so far (its budget per tick counts them)."""
     done: ChainChoice | None = None
     """The choice, made in a tick with no room left to conclude it (see CONCLUDE_COST)."""
     best: ChainChoice | None = None
@@ -349,9 +354,10 @@ class MultiBall:
         assert v is not None
         state = (v.t_s, v.position, v.velocity, ctl.hover_law.a0(v), ctl.plan_volume_at(v))
         self.choices += 1
-        steps = choose_chain_steps(state[0], *state[1:4], windows, ctl.choice_limits, state[4])
+        work = SearchWork()
+        steps = choose_chain_steps(state[0], *state[1:4], windows, ctl.choice_limits, state[4], work=work)
         return PendingChoice(tuple(windows), keep, tuple(new), committed_t_s, self.status(self.focus).throw_id,
-                             inp.t_s, state, steps)
+                             inp.t_s, state, steps, work)
 
     def _advance(self, pending: PendingChoice, budget: int | None = CHOICE_BUDGET_PER_TICK) -> ChainChoice | None:
         """Spend up to ``budget`` steps (None: no limit) of this tick on the choice. The choice when it is
@@ -367,7 +373,12 @@ class MultiBall:
             return pending.done
         ctl = self.ic.ctl
         spent = 0
-        while budget is None or spent < budget:
+        work0, bound = pending.work.evaluations, ctl.cfg.mission.scan_evaluations_per_tick
+
+        def room() -> bool:  # steps and work left in this tick
+            return budget is None or (spent < budget and pending.work.evaluations - work0 < bound)
+
+        while room():
             try:
                 next(pending.steps)
                 spent += 1
@@ -383,15 +394,17 @@ class MultiBall:
             pending.stage += 1
             if rank(best) != (True, n):
                 if pending.stage == 1:
-                    pending.steps = choose_chain_steps(t, p, vv, a, pending.windows, ctl.limits, vol)
+                    pending.steps = choose_chain_steps(t, p, vv, a, pending.windows, ctl.limits, vol,
+                                                       work=pending.work)
                     continue
                 if pending.stage == 2 and pending.committed_t_s is not None:
                     free = self._window_near(self.focus, t, pending.committed_t_s)
                     if free is not None:
                         windows = (free, *pending.windows[1:])
-                        pending.steps = choose_chain_steps(t, p, vv, a, windows, ctl.limits, vol)
+                        pending.steps = choose_chain_steps(t, p, vv, a, windows, ctl.limits, vol, work=pending.work)
                         continue
-            if budget is None or spent == 0 or spent + CONCLUDE_COST <= budget:
+            if (budget is None or spent == 0
+                    or (spent + CONCLUDE_COST <= budget and pending.work.evaluations - work0 < bound)):
                 return best
             pending.done = best
             break

@@ -46,8 +46,8 @@ from gcs.planning.spatial import (_CRITERION_CODE, _NO_VOLUME, CRITERIA, Interce
 from gcs.planning.status import STATUS_BY_CODE
 
 __all__ = ["Interception", "ChainLeg", "ChainPlan", "ChainScore", "plan_chain", "plan_chain_steps", "PlanSteps",
-           "run_steps", "plan_chain_with_frames", "score_chain_with_frames", "chain_margin", "reach_margins",
-           "junction_violation", "GAIN_GRID", "MARGIN_ENOUGH", "MARGIN_STEP"]
+           "run_steps", "SearchWork", "plan_chain_with_frames", "score_chain_with_frames", "chain_margin",
+           "reach_margins", "junction_violation", "GAIN_GRID", "MARGIN_ENOUGH", "MARGIN_STEP"]
 
 GAIN_GRID = (0.0, 0.6, 1.2, 1.8)
 """Frame gains beta tried for each intermediate interception (then refined around the best)."""
@@ -69,6 +69,16 @@ JUNCTION_TOL = 1e-9
 MAX_STOP_CHECKS = 2
 """The stop after the last interception is checked on at most this many of the best chains."""
 _UNREACHABLE = (PlanStatus.Z_UNREACHABLE, PlanStatus.XY_UNREACHABLE)
+
+
+@dataclass
+class SearchWork:
+    """The 3D plan search evaluations the chain planner has made (``InterceptionPlan.n_candidates``
+    summed over every leg it planned): a tally the caller shares with it, so that a budget per tick can
+    count work, not steps. A step is one chain evaluation, and its cost follows the searches inside it:
+    a flyable leg's search makes under 10, a failing one 60-200 (mutable; the caller owns it)."""
+
+    evaluations: int = 0
 
 
 @dataclass(frozen=True)
@@ -520,7 +530,8 @@ class _Problem:
     """A chain with its times fixed: evaluates the legs for given frame gains (internal)."""
 
     def __init__(self, p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
-                 volume: Volume | None, criterion: str) -> None:
+                 volume: Volume | None, criterion: str, work: SearchWork | None = None) -> None:
+        self.work = SearchWork() if work is None else work
         self.state = tuple(_vec3(name, x) for name, x in (("p0", p0), ("v0", v0), ("a0", a0)))
         self.items = tuple(interceptions)
         if not self.items:
@@ -581,6 +592,7 @@ class _Problem:
         outs, info, starts, failed, ttr = _chain_kernel(*self._args, fr, self.limits.as_array, self._vol,
                                                         _CRITERION_CODE[self.criterion], self._tan2, *self._reach,
                                                         JUNCTION_TOL, k0, st_k0, lo_k0, hi_k0, self.starts_s[k0])
+        self.work.evaluations += int(outs[k0:, _S.O_EVALS].sum())  # the legs planned in this call
         if known is not None:
             outs[:k0], info[:k0] = known[0], known[1]
         if frames is None:
@@ -791,14 +803,17 @@ every stop checked, and returns its result; a caller with a budget per tick stop
 
 def plan_chain(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
                volume: Volume | None = None, criterion: str = "middle",
-               warm_gains: Sequence[float] | None = None, check_stop: bool = True) -> ChainPlan:
+               warm_gains: Sequence[float] | None = None, check_stop: bool = True,
+               work: SearchWork | None = None) -> ChainPlan:
     """:func:`plan_chain_steps` done at once: see there."""
-    return run_steps(plan_chain_steps(p0, v0, a0, interceptions, limits, volume, criterion, warm_gains, check_stop))
+    return run_steps(plan_chain_steps(p0, v0, a0, interceptions, limits, volume, criterion, warm_gains, check_stop,
+                                      work))
 
 
 def plan_chain_steps(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
                      volume: Volume | None = None, criterion: str = "middle",
-                     warm_gains: Sequence[float] | None = None, check_stop: bool = True) -> PlanSteps:
+                     warm_gains: Sequence[float] | None = None, check_stop: bool = True,
+                     work: SearchWork | None = None) -> PlanSteps:
     """Plan through every interception in order (times fixed), then to rest, best first by ChainScore.
 
     p0, v0, a0: the vehicle's state now [m, m/s, m/s^2]. One interception is exactly
@@ -810,14 +825,16 @@ def plan_chain_steps(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Intercep
     single-ball controller's per-tick replan, :func:`gcs.planning.plan_interception`, does not
     check it either: the choice of the interceptions did). Failure is a status with a reason
     naming the interception that cannot be flown, never an exception; bad input raises ValueError
-    (at the first step). A generator (:data:`PlanSteps`); :func:`plan_chain` runs it at once.
+    (at the first step). ``work``, given, is added the search evaluations of every leg planned. A
+    generator (:data:`PlanSteps`); :func:`plan_chain` runs it at once.
     """
-    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion)
+    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion, work)
     n = len(prob.items)
     if n == 1:
         single = plan_interception_with_stop if check_stop else plan_interception
         plan = single(*prob.state, prob.targets[0], prob.dts[0], limits, volume, criterion)
         prob.evaluations = 1
+        prob.work.evaluations += plan.n_candidates
         yield
         return _single(prob, plan)
     if warm_gains is not None:
@@ -852,20 +869,23 @@ def plan_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[In
 
 def score_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
                             frames_mps: Sequence[Sequence[float]], limits: VehicleLimits,
-                            volume: Volume | None = None, criterion: str = "middle") -> ChainScore:
+                            volume: Volume | None = None, criterion: str = "middle",
+                            work: SearchWork | None = None) -> ChainScore:
     """The score of :func:`plan_chain_with_frames` (``check_stop=False``) without the plan: what a
-    search over the interception times compares (the chain choice's cheap chains)."""
-    prob, frames = _with_frames(p0, v0, a0, interceptions, frames_mps, limits, volume, criterion)
+    search over the interception times compares (the chain choice's cheap chains). ``work`` as
+    :func:`plan_chain_steps` takes it."""
+    prob, frames = _with_frames(p0, v0, a0, interceptions, frames_mps, limits, volume, criterion, work)
     if len(prob.items) == 1:
-        return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=False).score
+        return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=False,
+                          work=prob.work).score
     return prob.verify(prob.evaluate((), frames), False).score
 
 
 def _with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
                  frames_mps: Sequence[Sequence[float]], limits: VehicleLimits, volume: Volume | None,
-                 criterion: str) -> tuple[_Problem, list[np.ndarray]]:
+                 criterion: str, work: SearchWork | None = None) -> tuple[_Problem, list[np.ndarray]]:
     """The problem and its frame velocities, checked (one per intermediate interception)."""
-    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion)
+    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion, work)
     frames = [_vec3("frames_mps", u) for u in frames_mps]
     if len(frames) != len(prob.items) - 1:
         raise ValueError(f"need {len(prob.items) - 1} frame velocities, got {len(frames)}")
