@@ -339,6 +339,17 @@ def test_bad_input_is_refused_with_the_argument_named():
         plan_chain(HOVER, Z, Z, [], LIM, VOL)
     with pytest.raises(ValueError, match="p0"):
         plan_chain([0.0, math.nan, 1.0], Z, Z, [a], LIM, VOL)
+    for k, bad in ((0, math.nan), (2, math.nan), (0, math.inf), (1, -math.inf), (2, math.inf)):
+        x = [0.1, 0.2, 0.3]
+        x[k] = bad
+        for name, args in (("p0", (x, Z, Z)), ("v0", (HOVER, x, Z)), ("a0", (HOVER, Z, x))):
+            with pytest.raises(ValueError, match=f"{name} must be a finite 3-vector"):
+                plan_chain(*args, [a], LIM, VOL)
+    with pytest.raises(ValueError, match="a0 must be a finite 3-vector"):
+        plan_chain(HOVER, Z, [0.0, 0.0], [a], LIM, VOL)
+    with pytest.raises(ValueError, match="frames_mps must be a finite 3-vector"):
+        plan_chain_with_frames(HOVER, Z, Z, [a, Interception((0.0, 0.0, 1.5), 0.9)], [[0.0, -math.inf, 0.0]],
+                               LIM, VOL)
     with pytest.raises(ValueError, match="target_m"):
         Interception((0.0, math.inf, 1.0), 0.5)
     with pytest.raises(ValueError, match="t_s"):

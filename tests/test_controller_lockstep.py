@@ -256,9 +256,11 @@ def test_an_interception_cut_short_by_a_failsafe_still_ends_its_throw_at_its_tim
         r.close()
 
 
-def _hard_throws_over_the_rate_limit(factor, throws=6, seed=3):
-    """sim_hard throws (seed 3; seed 6 stopped exercising the policy once the interception continues
-    the maneuver it flies, mission.keep_split) flown with controller.over_rate_factor = factor: (interception ticks
+def _hard_throws_over_the_rate_limit(factor, throws=6, seed=9):
+    """sim_hard throws (seed 9; seed 6 stopped exercising the policy once the interception continued
+    the maneuver it flies, mission.keep_split, and seed 3 once a throw's judgement screened again where its
+    prediction moved, mission.rescreen_moved_m: at 1.25 seed 9 flies 3 ticks over the limit, 2 of them
+    past a best effort within it) flown with controller.over_rate_factor = factor: (interception ticks
     flown over the rate limit, of them those where a best effort within the limit was passed over)."""
     from gcs.cli.sitl import profile_path
     from gcs.config import config_with

@@ -717,7 +717,8 @@ def _vec3(name: str, x: Any) -> np.ndarray:
     """``x`` as a new writable float64 3-vector: the compiled kernels it is passed to are typed by
     writability, and the vehicle estimate's arrays are read-only (a view would compile in flight)."""
     a = np.array(x, dtype=np.float64)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    # math.isfinite per element: np.all(np.isfinite(a)) costs several times more, in every cheap chain
+    if a.shape != (3,) or not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
         raise ValueError(f"{name} must be a finite 3-vector, got {x!r}")
     return a
 
