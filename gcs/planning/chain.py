@@ -73,10 +73,11 @@ _UNREACHABLE = (PlanStatus.Z_UNREACHABLE, PlanStatus.XY_UNREACHABLE)
 
 @dataclass
 class SearchWork:
-    """The 3D plan search evaluations the chain planner has made (``InterceptionPlan.n_candidates``
-    summed over every leg it planned): a tally the caller shares with it, so that a budget per tick can
-    count work, not steps. A step is one chain evaluation, and its cost follows the searches inside it:
-    a flyable leg's search makes under 10, a failing one 60-200 (mutable; the caller owns it)."""
+    """The 3D plan search evaluations the chain planner has made (``InterceptionPlan.n_candidates`` of
+    the search kept for every leg it planned; a leg planned again at the previous leg's split counts that
+    search only): a tally the caller shares with it, so that a budget per tick can count work, not steps.
+    A step is one chain evaluation, and its cost follows the searches inside it: a flyable leg's search
+    makes under 10, a failing one 60-200 (mutable; the caller owns it)."""
 
     evaluations: int = 0
 
