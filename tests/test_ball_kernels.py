@@ -92,3 +92,30 @@ def test_a_window_with_one_time_is_not_judged_ballistic():
     ts = np.full(4, 0.1)
     zs = np.zeros((4, 3))
     assert _window_curvature(ts, zs, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.1, G, 0.01) == math.inf
+
+
+def test_the_fan_of_differences_is_eight_predictions_to_the_last_bit():
+    """propagate_fan (the first look's gate: eight perturbed predictions in one compiled call) equals
+    propagate_ball called eight times, bit for bit: offsets of either sign, k at and near zero (k - h_k
+    clamped), steps and g as configured."""
+    from gcs.estimation.ball import propagate_fan
+
+    rng = np.random.default_rng(8)
+    for i in range(400):
+        p = rng.uniform(-3, 3, 3)
+        v = rng.uniform(-9, 9, 3)
+        k = (0.0, 5e-4, 1e-3)[i % 3] if i % 4 == 0 else rng.uniform(0.0, 0.3)
+        dt = rng.uniform(-0.3, 1.5) if i % 5 else 0.0
+        h_v, h_k = rng.choice([1e-3, 1e-2]), rng.choice([1e-3, 2e-3])
+        g, step = rng.choice([9.81, 9.80665]), rng.choice([0.005, 0.002, 0.01])
+        got = propagate_fan(p, v, k, dt, h_v, h_k, g, step)
+        want = []
+        for j in range(3):
+            dv = np.zeros(3)
+            dv[j] = h_v
+            want.append(propagate_ball(p, v + dv, k, [dt], g, step)[0][0])
+            want.append(propagate_ball(p, v - dv, k, [dt], g, step)[0][0])
+        want.append(propagate_ball(p, v, k + h_k, [dt], g, step)[0][0])
+        want.append(propagate_ball(p, v, max(k - h_k, 0.0), [dt], g, step)[0][0])
+        assert got.shape == (8, 3)
+        assert np.array_equal(got, np.array(want)), (i, got - np.array(want))

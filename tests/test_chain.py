@@ -9,8 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gcs.planning import PlanStatus, VehicleLimits, Volume, intercept
-from gcs.planning.chain import (MARGIN_STEP, MAX_STOP_CHECKS, WARM_STEP, ChainScore, Interception, plan_chain,
-                                plan_chain_steps, plan_chain_with_frames)
+from gcs.planning.chain import (MARGIN_STEP, MAX_STOP_CHECKS, WARM_STEP, ChainScore, ChainScorer, Interception,
+                                SearchWork, plan_chain, plan_chain_steps, plan_chain_with_frames,
+                                score_chain_with_frames)
 from gcs.planning.finish import plan_interception_with_stop
 
 LIM = VehicleLimits(a_min=3.0, a_max=18.0, j_max=(60.0, 60.0, 60.0), omega_max=8.0, g=9.81,
@@ -446,6 +447,53 @@ def test_the_compiled_chain_is_the_chain_of_the_public_planners_leg_by_leg(count
             kinds.add("fixed split" if "fixed split" in plan.reason else "planned")
         kinds.add("ok" if chain.ok else chain.status.name)
     assert {"ok", "planned", "XY_UNREACHABLE"} <= kinds and len(kinds) >= 4, kinds
+
+
+@pytest.mark.parametrize("count", [1, 2, 3])
+def test_the_scorer_of_many_chains_scores_each_as_its_plan_does(count):
+    """ChainScorer (the chain choice's cheap chains: one state, many chains, no Interception each) gives
+    every chain the score of plan_chain_with_frames without its stop, and of score_chain_with_frames, and
+    adds the same search evaluations to its work: random states (moving, accelerating), random
+    frames, with and without a volume, over every kind of outcome."""
+    rng = np.random.default_rng(70 + count)
+    outcomes, searched = set(), 0
+    for i in range(150):
+        p0, v0, items = random_chain(rng, count, spread=1.2)
+        a0 = rng.uniform(-6.0, 6.0, 3) * (rng.uniform() < 0.5)
+        vol = VOL if i % 3 else None
+        frames = np.array([rng.uniform(-2.0, 2.0, 3) for _ in range(count - 1)]).reshape(count - 1, 3)
+        work = SearchWork()
+        got = ChainScorer(p0, v0, a0, LIM, vol, work=work).score([x.target_m for x in items], [x.t_s for x in items],
+                                                                 frames)
+        want = plan_chain_with_frames(p0, v0, a0, items, list(frames), LIM, vol, check_stop=False)
+        ref_work = SearchWork()
+        assert got == want.score == score_chain_with_frames(p0, v0, a0, items, list(frames), LIM, vol, work=ref_work)
+        assert work.evaluations == ref_work.evaluations
+        searched += work.evaluations
+        outcomes.add("ok" if want.ok else want.status.name)
+    assert searched > 150 and "ok" in outcomes and len(outcomes) >= (2 if count == 1 else 3), outcomes
+
+
+def test_the_scorer_refuses_bad_chains_with_what_is_wrong():
+    scorer = ChainScorer(HOVER, Z, Z, LIM, VOL)
+    good_t, good_f = [(0.2, 0.1, 1.6), (0.4, 0.0, 1.5)], [[0.1, 0.0, 0.0]]
+    assert isinstance(scorer.score(good_t, [0.5, 0.9], good_f), ChainScore)
+    with pytest.raises(ValueError, match="targets_m"):
+        scorer.score([(0.2, math.nan, 1.6), (0.4, 0.0, 1.5)], [0.5, 0.9], good_f)
+    with pytest.raises(ValueError, match="targets_m"):
+        scorer.score([(0.2, 0.1, 1.6)], [0.5, 0.9], good_f)
+    with pytest.raises(ValueError, match="targets_m"):
+        scorer.score([], [], [])
+    for ts in ([0.9, 0.5], [0.5, 0.5], [-0.1, 0.5], [0.5, math.inf]):
+        with pytest.raises(ValueError, match="times_s"):
+            scorer.score(good_t, ts, good_f)
+    for fr in ([[0.1, 0.0]], [[0.1, math.nan, 0.0]], [[0.0] * 3, [0.0] * 3], []):
+        with pytest.raises(ValueError, match="frame velocities"):
+            scorer.score(good_t, [0.5, 0.9], fr)
+    with pytest.raises(ValueError, match="p0 must be a finite 3-vector"):
+        ChainScorer([0.0, math.nan, 1.0], Z, Z, LIM, VOL)
+    with pytest.raises(ValueError, match="criterion"):
+        ChainScorer(HOVER, Z, Z, LIM, VOL, criterion="fastest")
 
 
 def test_the_volume_check_of_a_leg_is_its_exact_extent():

@@ -32,7 +32,8 @@ from gcs.config import BallConfig, default_config
 from gcs.jit import entry, kernel
 
 __all__ = ["BallEstimator", "BallState", "UpdateResult", "UpdateStatus", "NoTrackError",
-           "propagate_ball", "ball_accel", "DRAG_CARRY_S", "position_covariances", "COV_NODES", "filter_warm_up"]
+           "propagate_ball", "propagate_fan", "ball_accel", "DRAG_CARRY_S", "position_covariances", "COV_NODES",
+           "filter_warm_up"]
 
 _H = np.hstack([np.eye(3), np.zeros((3, 4))])
 _I3 = np.eye(3)
@@ -185,6 +186,55 @@ def _rk4_signed(px: float, py: float, pz: float, vx: float, vy: float, vz: float
             out[i, :] = bwd[ib, :]
             ib += 1
     return out
+
+
+@entry
+def _rk4_fan(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k: float, g: float, step: float,
+             dt: float, h_v: float, h_k: float) -> np.ndarray:
+    """(8, 3) positions at the one offset ``dt`` [s] from the state with its velocity moved by +-h_v
+    along x, y, z (rows 0-5: +x, -x, +y, -y, +z, -z) and its k moved to k + h_k and max(k - h_k, 0)
+    (rows 6, 7): the central differences of :func:`propagate_ball` that the first look's gate takes
+    (``gcs.mission.throw.ThrowStatus.position_std_m``), in one compiled call instead of eight, each the
+    same arithmetic as propagate_ball's (k clamped at 0, the grid of ``step`` in the offset's direction)."""
+    out = np.empty((8, 3))
+    span = np.empty(1)
+    span[0] = abs(dt)
+    h = step if dt >= 0.0 else -step
+    for r in range(8):
+        ux, uy, uz, kk = vx, vy, vz, k
+        if r < 6:
+            d = h_v if r % 2 == 0 else -h_v
+            if r // 2 == 0:
+                ux = vx + d
+                uy = vy + 0.0
+                uz = vz + 0.0
+            elif r // 2 == 1:
+                ux = vx + 0.0
+                uy = vy + d
+                uz = vz + 0.0
+            else:
+                ux = vx + 0.0
+                uy = vy + 0.0
+                uz = vz + d
+        elif r == 6:
+            kk = k + h_k
+        else:
+            kk = max(k - h_k, 0.0)
+        q = _rk4_offsets(px, py, pz, ux, uy, uz, max(kk, 0.0), g, h, span)
+        for c in range(3):
+            out[r, c] = q[0, c]
+    return out
+
+
+def propagate_fan(position_m: np.ndarray, velocity_mps: np.ndarray, drag_per_m: float, dt_s: float,
+                  h_v_mps: float, h_k_per_m: float, g_mps2: float = 9.81, step_s: float = 0.005) -> np.ndarray:
+    """:func:`_rk4_fan`: the (8, 3) positions at ``dt_s`` of the state with each velocity component moved
+    by +-``h_v_mps`` and k by +-``h_k_per_m`` (k - h_k clamped at 0), equal to eight calls of
+    :func:`propagate_ball` to the last bit and several times cheaper (its per-call cost is Python)."""
+    p = [float(x) for x in position_m]
+    v = [float(x) for x in velocity_mps]
+    return _rk4_fan(*p, *v, float(drag_per_m), float(g_mps2), float(step_s), float(dt_s), float(h_v_mps),
+                    float(h_k_per_m))
 
 
 def propagate_ball(position_m: np.ndarray, velocity_mps: np.ndarray, drag_per_m: float,

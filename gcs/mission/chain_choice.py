@@ -30,8 +30,8 @@ from typing import Any, Generator, Sequence
 import numpy as np
 
 from gcs.planning import VehicleLimits, Volume, reach_screen
-from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, Interception, SearchWork, plan_chain_steps,
-                                run_steps, score_chain_with_frames)
+from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, ChainScorer, Interception, SearchWork,
+                                plan_chain_steps, run_steps)
 
 __all__ = ["BallWindow", "ChainChoice", "choose_chain", "choose_chain_steps", "ChoiceSteps", "MAX_TIMES", "MIN_GAP_S",
            "SWEEPS", "FINALISTS"]
@@ -112,6 +112,11 @@ class _Search:
     scores: dict = field(default_factory=dict)
     work: SearchWork = field(default_factory=SearchWork)
     """The search evaluations of every chain planned or scored (the caller's, when it gave one)."""
+    scorer: ChainScorer = field(init=False)
+    """The cheap chains' scorer: the state, limits and volume checked once a choice."""
+
+    def __post_init__(self) -> None:
+        self.scorer = ChainScorer(*self.state, self.limits, self.volume, self.criterion, self.work)
 
     def chain(self, picks: Sequence[tuple[BallWindow, int]]) -> ChoiceSteps:
         """The chain through the picked candidates (ball, candidate index), in time order, planned in
@@ -138,13 +143,12 @@ class _Search:
         key = tuple((b.ball_id, i) for b, i in picks)
         if key in self.scores:
             return self.scores[key]
-        items = self._items(picks)
         self.chains += 1
-        targets = [np.asarray(x.target_m) for x in items]
-        frames = [START_GAIN * (targets[k + 1] - targets[k]) / (items[k + 1].t_s - items[k].t_s)
-                  for k in range(len(items) - 1)]
-        score = score_chain_with_frames(*self.state, items, frames, self.limits, self.volume, self.criterion,
-                                        work=self.work)
+        targets = np.array([b.positions_m[i] for b, i in picks])
+        ts = [float(b.times_s[i] - self.now_s) for b, i in picks]
+        gaps = np.array([b - a for a, b in zip(ts, ts[1:])]).reshape(-1, 1)  # [s]; np.diff costs more
+        frames = START_GAIN * (targets[1:] - targets[:-1]) / gaps
+        score = self.scorer.score(targets, ts, frames)
         yield False
         self.scores[key] = score
         return score

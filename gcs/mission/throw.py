@@ -37,7 +37,7 @@ from typing import Callable
 import numpy as np
 
 from gcs.config import Config
-from gcs.estimation.ball import COV_GAUSS_X, BallState, position_covariances, propagate_ball
+from gcs.estimation.ball import COV_GAUSS_X, BallState, position_covariances, propagate_ball, propagate_fan
 
 
 class ThrowPhase(enum.Enum):
@@ -149,20 +149,15 @@ class ThrowStatus:
         age = t_s - st.t_s
         disc = vz * vz + 2.0 * self.g_mps2 * max(z - floor_height_m, 0.0)
         t_end = (vz + math.sqrt(disc)) / self.g_mps2  # from the snapshot, drag-free
-        dt = np.array([max(age + min_lead_s, 0.5 * (age + min_lead_s + t_end))])
-        p0, v0, k = np.asarray(st.position, float), np.asarray(st.velocity, float), float(st.drag)
+        dt = max(age + min_lead_s, 0.5 * (age + min_lead_s + t_end))
+        k = float(st.drag)
+        h_v, h_k = 1e-3, 1e-3  # [m/s], [1/m]: the maps are smooth; steps far above round-off, far below sigma
+        fan = propagate_fan(st.position, st.velocity, k, dt, h_v, h_k, self.g_mps2, self.step_s)  # (8, 3)
         J = np.zeros((3, 7))
         J[:, :3] = np.eye(3)
-        h_v, h_k = 1e-3, 1e-3  # [m/s], [1/m]: the maps are smooth; steps far above round-off, far below sigma
         for i in range(3):
-            dv = np.zeros(3)
-            dv[i] = h_v
-            hi = propagate_ball(p0, v0 + dv, k, dt, self.g_mps2, self.step_s)[0][0]
-            lo = propagate_ball(p0, v0 - dv, k, dt, self.g_mps2, self.step_s)[0][0]
-            J[:, 3 + i] = (hi - lo) / (2.0 * h_v)
-        hi = propagate_ball(p0, v0, k + h_k, dt, self.g_mps2, self.step_s)[0][0]
-        lo = propagate_ball(p0, v0, max(k - h_k, 0.0), dt, self.g_mps2, self.step_s)[0][0]
-        J[:, 6] = (hi - lo) / (k + h_k - max(k - h_k, 0.0))
+            J[:, 3 + i] = (fan[2 * i] - fan[2 * i + 1]) / (2.0 * h_v)
+        J[:, 6] = (fan[6] - fan[7]) / (k + h_k - max(k - h_k, 0.0))
         P = np.asarray(st.covariance, dtype=float)
         return float(math.sqrt(max(float(np.trace(J @ P @ J.T)), 0.0)))
 

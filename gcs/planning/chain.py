@@ -46,8 +46,8 @@ from gcs.planning.spatial import (_CRITERION_CODE, _NO_VOLUME, CRITERIA, Interce
 from gcs.planning.status import STATUS_BY_CODE
 
 __all__ = ["Interception", "ChainLeg", "ChainPlan", "ChainScore", "plan_chain", "plan_chain_steps", "PlanSteps",
-           "run_steps", "SearchWork", "plan_chain_with_frames", "score_chain_with_frames", "chain_margin",
-           "reach_margins", "junction_violation", "GAIN_GRID", "MARGIN_ENOUGH", "MARGIN_STEP"]
+           "run_steps", "SearchWork", "plan_chain_with_frames", "score_chain_with_frames", "ChainScorer",
+           "chain_margin", "reach_margins", "junction_violation", "GAIN_GRID", "MARGIN_ENOUGH", "MARGIN_STEP"]
 
 GAIN_GRID = (0.0, 0.6, 1.2, 1.8)
 """Frame gains beta tried for each intermediate interception (then refined around the best)."""
@@ -372,8 +372,7 @@ def reach_margins(p: np.ndarray, v: np.ndarray, a: np.ndarray, target: Sequence[
     [s] from the state (p, v, a), over the reach's width (0.5 in the middle, negative outside), each
     axis at the largest bounds any effort split gives it (:func:`gcs.planning.reach_screen`'s box)."""
     lo, hi = batch.reach_batch(np.asarray(p, dtype=np.float64), np.asarray(v, dtype=np.float64),
-                               np.asarray(a, dtype=np.float64), np.full(3, float(dt)), _max_lo(limits),
-                               _max_hi(limits), np.asarray(limits.j_max, dtype=np.float64))
+                               np.asarray(a, dtype=np.float64), np.full(3, float(dt)), *limits.reach_box)
     x = np.asarray(target, dtype=np.float64)
     return np.minimum(x - lo, hi - x) / np.maximum(hi - lo, 1e-9)
 
@@ -383,23 +382,6 @@ def chain_margin(p: np.ndarray, v: np.ndarray, a: np.ndarray, target: Sequence[f
     """Reach margin of an interception: the smallest of :func:`reach_margins`. It says how far the
     ball's predicted point can move before this interception is lost."""
     return float(reach_margins(p, v, a, target, dt, limits).min())
-
-
-@functools.lru_cache(maxsize=8)
-def _reach_bounds(limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(lo, hi, jerk) per axis: the largest bounds any effort split gives (:func:`chain_margin`), made once
-    per vehicle and never written (left writable: the kernels are typed by writability)."""
-    return _max_lo(limits), _max_hi(limits), np.array(limits.j_max, dtype=np.float64)
-
-
-def _max_hi(limits: VehicleLimits) -> np.ndarray:
-    lateral = math.sqrt(max(limits.a_max ** 2 - limits.g ** 2, 0.0))
-    return np.array([lateral, lateral, limits.a_max - limits.g])
-
-
-def _max_lo(limits: VehicleLimits) -> np.ndarray:
-    lateral = math.sqrt(max(limits.a_max ** 2 - limits.g ** 2, 0.0))
-    return np.array([-lateral, -lateral, limits.a_min - limits.g])
 
 
 # the leg outcomes of _chain_kernel (its info[k, _I_KIND])
@@ -527,44 +509,96 @@ class _Trial:
         return len(self.info) if self.failed < 0 else self.failed
 
 
-class _Problem:
-    """A chain with its times fixed: evaluates the legs for given frame gains (internal)."""
+@dataclass(frozen=True, eq=False)
+class _Start:
+    """What every chain planned from one instant shares (internal): the vehicle's state now, its limits,
+    the volume and the criterion, checked, and the arrays the kernels read them from (made once)."""
 
-    def __init__(self, p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
-                 volume: Volume | None, criterion: str, work: SearchWork | None = None) -> None:
-        self.work = SearchWork() if work is None else work
-        self.state = tuple(_vec3(name, x) for name, x in (("p0", p0), ("v0", v0), ("a0", a0)))
-        self.items = tuple(interceptions)
-        if not self.items:
-            raise ValueError("plan_chain needs at least one interception")
-        if not all(isinstance(x, Interception) for x in self.items):
-            raise ValueError("interceptions must be Interception values")
-        ts = [x.t_s for x in self.items]
-        if any(b <= a for a, b in zip(ts, ts[1:])):
-            raise ValueError(f"interception times must increase strictly, got {ts}")
+    state: tuple[np.ndarray, np.ndarray, np.ndarray]
+    limits: VehicleLimits
+    volume: Volume | None
+    criterion: str
+    st0: np.ndarray
+    """(9,): p0, v0, a0."""
+    vol: np.ndarray
+    tan2: float
+    reach: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+    @classmethod
+    def checked(cls, p0: Any, v0: Any, a0: Any, limits: VehicleLimits, volume: Volume | None,
+                criterion: str) -> "_Start":
+        state = tuple(_vec3(name, x) for name, x in (("p0", p0), ("v0", v0), ("a0", a0)))
         if not isinstance(limits, VehicleLimits):
             raise ValueError("limits must be a VehicleLimits")
         if volume is not None and not isinstance(volume, Volume):
             raise ValueError("volume must be a Volume or None")
         if criterion not in CRITERIA:
             raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
-        self.limits, self.volume, self.criterion = limits, volume, criterion
-        self.targets = [np.asarray(x.target_m) for x in self.items]
-        self.dts = [ts[0]] + [b - a for a, b in zip(ts, ts[1:])]
+        return cls(state, limits, volume, criterion, np.concatenate(state),  # type: ignore[arg-type]
+                   _NO_VOLUME if volume is None else volume.as_array, _tan2(limits), limits.reach_box)
+
+
+def _checked_items(interceptions: Sequence[Interception]) -> tuple[Interception, ...]:
+    items = tuple(interceptions)
+    if not items:
+        raise ValueError("plan_chain needs at least one interception")
+    if not all(isinstance(x, Interception) for x in items):
+        raise ValueError("interceptions must be Interception values")
+    ts = [x.t_s for x in items]
+    if any(b <= a for a, b in zip(ts, ts[1:])):
+        raise ValueError(f"interception times must increase strictly, got {ts}")
+    return items
+
+
+class _Problem:
+    """A chain with its times fixed: evaluates the legs for given frame gains (internal).
+
+    Made from a checked :class:`_Start` and the interceptions' targets (n, 3) [m, a new float64 array]
+    and times ``ts`` [s after the start, strictly increasing, >= 0], taken as they are: :meth:`checked`
+    checks them first (the public planners' way in); :class:`ChainScorer` checks its own, cheaper."""
+
+    def __init__(self, start: _Start, targets: np.ndarray, ts: Sequence[float], work: SearchWork | None = None,
+                 items: tuple[Interception, ...] | None = None) -> None:
+        self.work = SearchWork() if work is None else work
+        self.state = start.state
+        self.limits, self.volume, self.criterion = start.limits, start.volume, start.criterion
+        self._given_items = items
+        self.targets = list(targets)
+        self.ts = list(ts)
+        self.dts = [self.ts[0]] + [b - a for a, b in zip(self.ts, self.ts[1:])]
         self.starts_s = [0.0]
         for dt in self.dts[:-1]:
             self.starts_s.append(self.starts_s[-1] + dt)
-        self.heading = [(self.targets[k + 1] - self.targets[k]) / self.dts[k + 1] for k in range(len(ts) - 1)]
         self.evaluations = 0
         self.cache: dict[tuple[float, ...], _Trial] = {}
         self._prefix: dict[tuple[float, ...], tuple[np.ndarray, ...]] = {}
         """Gains up to an intermediate leg that flies -> (outs and info rows up to it, the next leg's start
         state, its acceleration bounds lo, hi)."""
-        self._reach = _reach_bounds(limits)
-        self._args = (np.concatenate(self.state), np.array(self.targets, dtype=np.float64),
-                      np.array(self.dts, dtype=np.float64))
-        self._vol = _NO_VOLUME if volume is None else volume.as_array
-        self._tan2 = _tan2(limits)
+        self._reach = start.reach
+        self._args = (start.st0, targets, np.array(self.dts, dtype=np.float64))
+        self._vol = start.vol
+        self._tan2 = start.tan2
+
+    @classmethod
+    def checked(cls, p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception], limits: VehicleLimits,
+                volume: Volume | None, criterion: str, work: SearchWork | None = None) -> "_Problem":
+        """The problem with every argument checked (bad input: ValueError)."""
+        start = _Start.checked(p0, v0, a0, limits, volume, criterion)
+        items = _checked_items(interceptions)
+        return cls(start, np.array([x.target_m for x in items], dtype=np.float64), [x.t_s for x in items], work,
+                   items)
+
+    @functools.cached_property
+    def items(self) -> tuple[Interception, ...]:
+        """The interceptions (as given, or made from the targets and times, unlabelled)."""
+        if self._given_items is not None:
+            return self._given_items
+        return tuple(Interception(tuple(x), t) for x, t in zip(self.targets, self.ts))  # type: ignore[arg-type]
+
+    @functools.cached_property
+    def heading(self) -> list[np.ndarray]:
+        """Each intermediate leg's direction to the next target over its time [m/s]: gain 1's frame."""
+        return [(self.targets[k + 1] - self.targets[k]) / self.dts[k + 1] for k in range(len(self.ts) - 1)]
 
     @functools.cached_property
     def first_margin(self) -> float:
@@ -578,7 +612,7 @@ class _Problem:
         checked by :meth:`verify`, only for the chains that rank high enough to be flown (they rarely
         fail, and cost as much as the rest of the evaluation)."""
         self.evaluations += 1
-        n = len(self.items)
+        n = len(self.ts)
         us = frames if frames is not None else [gains[k] * self.heading[k] for k in range(n - 1)]
         fr = np.array(us, dtype=np.float64).reshape(n - 1, 3)
         k0, known = 0, None
@@ -634,7 +668,7 @@ class _Problem:
 
     def legs(self, trial: _Trial) -> tuple[ChainLeg, ...]:
         """The legs of ``trial`` that fly (each intermediate one as an AlongPlan in the arena frame)."""
-        n = len(self.items)
+        n = len(self.ts)
         out = []
         for k in range(trial.flying):
             plan = self._leg_plan(trial, k)
@@ -648,7 +682,7 @@ class _Problem:
 
     def reason(self, trial: _Trial) -> str:
         """Why ``trial`` stops at its failed interception (its first), in words."""
-        k, n = trial.failed, len(self.items)
+        k, n = trial.failed, len(self.ts)
         why = trial.why
         if why is None:
             kind = int(trial.info[k, _I_KIND])
@@ -676,7 +710,7 @@ class _Problem:
     def verify(self, trial: _Trial, check_stop: bool) -> _Trial:
         """``trial`` if its intermediate legs stay in the volume up to their interceptions (arena frame)
         and, with ``check_stop``, the stop after the last one does too; else the failure it turns into."""
-        vol, lim, n = self.volume, self.limits, len(self.items)
+        vol, lim, n = self.volume, self.limits, len(self.ts)
         if trial.failed >= 0 or vol is None:
             return trial
         for k in range(n - 1):
@@ -830,7 +864,7 @@ def plan_chain_steps(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Intercep
     (at the first step). ``work``, given, is added the search evaluations of every leg planned. A
     generator (:data:`PlanSteps`); :func:`plan_chain` runs it at once.
     """
-    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion, work)
+    prob = _Problem.checked(p0, v0, a0, interceptions, limits, volume, criterion, work)
     n = len(prob.items)
     if n == 1:
         single = plan_interception_with_stop if check_stop else plan_interception
@@ -883,11 +917,45 @@ def score_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[I
     return prob.verify(prob.evaluate((), frames), False).score
 
 
+class ChainScorer:
+    """:func:`score_chain_with_frames` for many chains from one state (a search over the interception
+    times: the chain choice's cheap chains): the state, limits, volume and criterion are checked once,
+    each chain's targets, times and frames as arrays, without an :class:`Interception` each. The same
+    scores as score_chain_with_frames's, to the last bit (the same evaluation); ``work`` as
+    :func:`plan_chain_steps` takes it."""
+
+    def __init__(self, p0: Any, v0: Any, a0: Any, limits: VehicleLimits, volume: Volume | None = None,
+                 criterion: str = "middle", work: SearchWork | None = None) -> None:
+        self.start = _Start.checked(p0, v0, a0, limits, volume, criterion)
+        self.work = SearchWork() if work is None else work
+
+    def score(self, targets_m: Any, times_s: Sequence[float], frames_mps: Any) -> ChainScore:
+        """The score of the chain through ``targets_m`` (n, 3) [m] at ``times_s`` (n) [s after the state,
+        >= 0, strictly increasing] with the frame velocities ``frames_mps`` (n - 1, 3) [m/s]; bad input
+        is a ValueError."""
+        T = np.array(targets_m, dtype=np.float64)
+        ts = [float(t) for t in times_s]
+        n = len(ts)
+        if n == 0 or T.shape != (n, 3) or not np.isfinite(T).all():
+            raise ValueError(f"targets_m must be finite, one 3-vector per time, got {targets_m!r} for {n} times")
+        if not all(math.isfinite(t) for t in ts) or ts[0] < 0.0 or any(b <= a for a, b in zip(ts, ts[1:])):
+            raise ValueError(f"times_s must be finite, >= 0 s and strictly increasing, got {ts}")
+        st = self.start
+        if n == 1:
+            return plan_chain(*st.state, [Interception(tuple(T[0]), ts[0])], st.limits, st.volume,  # type: ignore
+                              st.criterion, check_stop=False, work=self.work).score
+        F = np.array(frames_mps, dtype=np.float64)
+        if F.shape != (n - 1, 3) or not np.isfinite(F).all():
+            raise ValueError(f"need {n - 1} finite frame velocities (3-vectors), got {frames_mps!r}")
+        prob = _Problem(st, T, ts, self.work)
+        return prob.verify(prob.evaluate((), F), False).score
+
+
 def _with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],
                  frames_mps: Sequence[Sequence[float]], limits: VehicleLimits, volume: Volume | None,
                  criterion: str, work: SearchWork | None = None) -> tuple[_Problem, list[np.ndarray]]:
     """The problem and its frame velocities, checked (one per intermediate interception)."""
-    prob = _Problem(p0, v0, a0, interceptions, limits, volume, criterion, work)
+    prob = _Problem.checked(p0, v0, a0, interceptions, limits, volume, criterion, work)
     frames = [_vec3("frames_mps", u) for u in frames_mps]
     if len(frames) != len(prob.items) - 1:
         raise ValueError(f"need {len(prob.items) - 1} frame velocities, got {len(frames)}")

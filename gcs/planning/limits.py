@@ -74,6 +74,16 @@ class VehicleLimits:
                    g=vehicle_cfg.g_mps2, tilt_max=math.radians(vehicle_cfg.tilt_max_deg), cz_margin=cz_margin)
 
     @functools.cached_property
+    def reach_box(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lo, hi, jerk) per axis (3 each): the largest acceleration bounds any effort split gives an axis
+        (lateral +-sqrt(a_max^2 - g^2), vertical a_min - g .. a_max - g [m/s^2]) and the jerk bounds
+        [m/s^3], as the compiled reach screens read them (``gcs.planning.reach_screen``, the chain's
+        margins); made once, never written (left writable: the kernels are typed by writability)."""
+        lateral = math.sqrt(max(self.a_max ** 2 - self.g ** 2, 0.0))
+        return (np.array([-lateral, -lateral, self.a_min - self.g]), np.array([lateral, lateral, self.a_max - self.g]),
+                np.array(self.j_max, dtype=np.float64))
+
+    @functools.cached_property
     def as_array(self) -> np.ndarray:
         """(a_min, a_max, g, tan(tilt_max) or 0 for none, omega_max, jx, jy, jz, cz_margin): the limits as
         the compiled search reads them (:func:`gcs.planning.search.plan_search`); made once, never written."""

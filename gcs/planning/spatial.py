@@ -438,12 +438,10 @@ def reach_screen(p0: Any, v0: Any, a0: Any, dt_s: np.ndarray, targets: np.ndarra
     tg = np.ascontiguousarray(np.asarray(targets, dtype=float).reshape(-1, 3))
     if tg.shape[0] != dt.shape[0]:
         raise ValueError(f"reach_screen: {dt.shape[0]} times and {tg.shape[0]} targets")
-    if not (np.all(np.isfinite(st)) and np.all(np.isfinite(dt)) and np.all(np.isfinite(tg)) and np.all(dt >= 0.0)):
+    # the arrays' own .all(): np.all costs twice as much, on every scan's screen
+    if not (np.isfinite(st).all() and np.isfinite(dt).all() and np.isfinite(tg).all() and (dt >= 0.0).all()):
         raise ValueError("reach_screen: finite state and targets, times >= 0 s")
-    lateral = math.sqrt(max(limits.a_max ** 2 - limits.g ** 2, 0.0))
-    lo = np.array([-lateral, -lateral, limits.a_min - limits.g])
-    hi = np.array([lateral, lateral, limits.a_max - limits.g])
-    return batch.reach_screen_batch(st, dt, tg, lo, hi, np.asarray(limits.j_max, dtype=float))
+    return batch.reach_screen_batch(st, dt, tg, *limits.reach_box)
 
 
 def split_feasible(p0: Any, v0: Any, a0: Any, t_hat: np.ndarray, targets: np.ndarray,

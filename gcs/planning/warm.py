@@ -49,7 +49,7 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
     Raises RuntimeError if an entry kernel was not compiled by it (a path the warm-up misses
     would compile in flight).
     """
-    from gcs.estimation.ball import filter_warm_up, position_covariance_warm_up, propagate_ball
+    from gcs.estimation.ball import filter_warm_up, position_covariance_warm_up, propagate_ball, propagate_fan
     from gcs.planning import axis, chain, finish, spatial
     from gcs.planning.limits import VehicleLimits, Volume
 
@@ -107,6 +107,8 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
          lambda: spatial.reach_screen(p0, z, z, np.array([0.5, 0.6]), np.array([p0, p0 + 0.3]), lim)),
         ("ball predictor",  # the ball predictor's kernel
          lambda: propagate_ball(p0, np.array([1.0, 0.0, 3.0]), 0.05, np.array([0.3, -0.1]))),
+        ("ball predictor's differences",  # the first look's gate (ThrowStatus.position_std_m)
+         lambda: propagate_fan(p0, np.array([1.0, 0.0, 3.0]), 0.05, 0.3, 1e-3, 1e-3)),
         ("ball covariance", position_covariance_warm_up),  # the flight log's (ThrowStatus.position_covariances)
         ("ball filter", filter_warm_up),  # the ball estimator's prediction step and free-flight check
         ("spatial.max_body_rate", lambda: spatial.max_body_rate(made["rest"].axes, lim.g, 0.3)),
