@@ -416,46 +416,6 @@ def test_a_chain_that_stops_flying_just_before_its_first_interception_is_flown_o
     assert mb._ride_last(inp, setup((cm_ok + 1) / 100.0), plan, []) is None
 
 
-def test_a_chain_that_does_not_fly_is_tried_again_from_its_last_gains_alone(monkeypatch):
-    """While a chain does not fly (flown on its last plan, or its first ball alone) each tick tries it again
-    with the warm replan from its last gains only; the full gain search where that fails is made only
-    right after the chain flew (chaining.FULL_SEARCH_WHILE_DOWN: that search made the slowest ticks)."""
-    import gcs.mission.chaining as chaining
-    from gcs.mission.boundary import TickInput
-    from gcs.mission.chaining import ChainItem
-
-    ctl, t1, t2, inp = _pair_on_its_chain()
-    ic, mb = ctl.interception, ctl.interception.multi
-    b1, b2 = _PAIR
-    ic.throw = _in_flight(1, inp.t_s, *b1)
-    mb.statuses = [ic.throw, _in_flight(2, inp.t_s, *b2, np.array([0.0, 0.0, -1.5]))]  # out of reach now
-    items = [ChainItem(0, 1, t1), ChainItem(1, 2, t2)]
-    calls: list = []
-    real = chaining.plan_chain
-
-    def spy(*a, **k):
-        calls.append(k.get("warm_gains"))
-        return real(*a, **k)
-
-    monkeypatch.setattr(chaining, "plan_chain", spy)
-    monkeypatch.setattr(mb, "_first_alone", lambda *a: "alone")  # the single-ball code's part: not this test's
-    mb.gains = (0.6,)
-    assert not mb._replan(inp, items).ok and calls == [(0.6,), None]  # the warm replan, then the full search
-    calls.clear()
-    assert not mb._replan(inp, items, full=False).ok and calls == [(0.6,)]
-    # farther ahead than ALONE_HORIZON_S: a chain that stopped flying is tried again there
-    early = TickInput(t1 - 0.4, dataclasses.replace(inp.vehicle, t_s=t1 - 0.4), True, True, True, True)
-    for riding, failing, tick in ((True, "", inp), (False, "it did not fly", early)):
-        calls.clear()
-        mb.chain, mb.gains, mb.riding, mb.failing = list(items), (0.6,), riding, failing
-        assert mb._fly(tick, "") == "alone"
-        assert calls and None not in calls, (riding, failing, calls)
-    calls.clear()
-    mb.chain, mb.gains, mb.riding, mb.failing = list(items), (0.6,), False, ""
-    assert mb._fly(inp, "") == "alone"  # the chain flew the tick before: the full search too, where warm fails
-    assert calls[:2] == [(0.6,), None]
-
-
 def test_a_later_interception_that_stops_flying_has_its_time_moved():
     """MultiBall._move_later: the second ball's prediction moves so that the chain with its times fixed
     fails at the second leg; the chain with that ball's time moved by one of MOVE_FAILED_LEG_S (the

@@ -67,14 +67,6 @@ ALONE_HORIZON_S = 0.25
 """A chain that stopped flying this close [s] to its first interception is not tried again before it
 (the single-ball code's best-effort horizon, ``interception.BEST_EFFORT_HORIZON_S``)."""
 
-FULL_SEARCH_WHILE_DOWN = False
-"""Whether a chain that does not fly (flown on its last plan, :meth:`MultiBall._ride_last`, or its first
-ball flown alone) is tried again each tick with the full gain search where its last gains fail. Not: that
-search, some ten evaluations of failing legs (2-4 ms a tick), made the flight's slowest ticks, and found a
-flying chain in 10 of some 1,970 such ticks (bursts seed 1, 160 throws); the last gains' warm replan (3
-evaluations) is tried every tick. Pairs both hit without it: 78, 78, 80 of 80 (seeds 1-3) and 196 of 200
-(seed 5), against 78, 79, 79 and 194 with it (docs/multi_interception.md)."""
-
 CHOICE_LEAD_S = 0.1
 """A chain is chosen only while the interception under way is at least this far ahead [s] (a choice
 takes a few ticks, and the chain needs time to change what the vehicle does); a ball detected later
@@ -564,7 +556,7 @@ class MultiBall:
                 # switching between its leg and the single-ball plan would shake the vehicle before impact
                 return self._first_alone(inp, None, events)
             if plan is None:
-                plan = self._replan(inp, items, full=not (self.riding or self.failing))
+                plan = self._replan(inp, items)
             if not plan.ok and items[0].slot == self.focus:
                 moved = self._move_later(inp, items, plan, events)
                 if moved is None:
@@ -695,10 +687,8 @@ class MultiBall:
             out.append(ChainTarget(tuple(float(x) for x in p), it.t_s - now_s, it.label))
         return out
 
-    def _replan(self, inp: TickInput, items: Sequence[ChainItem], full: bool = True) -> ChainPlan:
-        """The chain with its times fixed: from the last gains, and (``full``) the full gain search where that
-        fails. A chain that does not fly (flown on its last plan, or its first ball alone) is tried again
-        every tick from its last gains alone (FULL_SEARCH_WHILE_DOWN)."""
+    def _replan(self, inp: TickInput, items: Sequence[ChainItem]) -> ChainPlan:
+        """The chain with its times fixed: from the last gains, the full gain search where that fails."""
         ctl = self.ic.ctl
         v = inp.vehicle
         assert v is not None
@@ -707,7 +697,7 @@ class MultiBall:
         targets = self._targets(items, v.t_s)
         warm = self._warm_gains(len(items))
         plan = plan_chain(v.position, v.velocity, a0, targets, ctl.limits, vol, warm_gains=warm, check_stop=False)
-        if not plan.ok and warm is not None and (full or FULL_SEARCH_WHILE_DOWN):
+        if not plan.ok and warm is not None:
             plan = plan_chain(v.position, v.velocity, a0, targets, ctl.limits, vol, check_stop=False)
         return plan
 
