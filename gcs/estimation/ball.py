@@ -201,26 +201,12 @@ def _rk4_fan(px: float, py: float, pz: float, vx: float, vy: float, vz: float, k
     span[0] = abs(dt)
     h = step if dt >= 0.0 else -step
     for r in range(8):
-        ux, uy, uz, kk = vx, vy, vz, k
-        if r < 6:
-            d = h_v if r % 2 == 0 else -h_v
-            if r // 2 == 0:
-                ux = vx + d
-                uy = vy + 0.0
-                uz = vz + 0.0
-            elif r // 2 == 1:
-                ux = vx + 0.0
-                uy = vy + d
-                uz = vz + 0.0
-            else:
-                ux = vx + 0.0
-                uy = vy + 0.0
-                uz = vz + d
-        elif r == 6:
-            kk = k + h_k
-        else:
-            kk = max(k - h_k, 0.0)
-        q = _rk4_offsets(px, py, pz, ux, uy, uz, max(kk, 0.0), g, h, span)
+        # the velocity moved as v0 + dv is (each component plus its dv, 0.0 off the moved axis)
+        d = (h_v if r % 2 == 0 else -h_v) if r < 6 else 0.0
+        axis = r // 2
+        kk = k if r < 6 else (k + h_k if r == 6 else max(k - h_k, 0.0))
+        q = _rk4_offsets(px, py, pz, vx + (d if axis == 0 else 0.0), vy + (d if axis == 1 else 0.0),
+                         vz + (d if axis == 2 else 0.0), max(kk, 0.0), g, h, span)
         for c in range(3):
             out[r, c] = q[0, c]
     return out

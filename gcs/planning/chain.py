@@ -910,19 +910,17 @@ def score_chain_with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[I
     """The score of :func:`plan_chain_with_frames` (``check_stop=False``) without the plan: what a
     search over the interception times compares (the chain choice's cheap chains). ``work`` as
     :func:`plan_chain_steps` takes it."""
-    prob, frames = _with_frames(p0, v0, a0, interceptions, frames_mps, limits, volume, criterion, work)
-    if len(prob.items) == 1:
-        return plan_chain(p0, v0, a0, interceptions, limits, volume, criterion, check_stop=False,
-                          work=prob.work).score
-    return prob.verify(prob.evaluate((), frames), False).score
+    items = _checked_items(interceptions)
+    return ChainScorer(p0, v0, a0, limits, volume, criterion, work).score([x.target_m for x in items],
+                                                                          [x.t_s for x in items], frames_mps)
 
 
 class ChainScorer:
-    """:func:`score_chain_with_frames` for many chains from one state (a search over the interception
-    times: the chain choice's cheap chains): the state, limits, volume and criterion are checked once,
-    each chain's targets, times and frames as arrays, without an :class:`Interception` each. The same
-    scores as score_chain_with_frames's, to the last bit (the same evaluation); ``work`` as
-    :func:`plan_chain_steps` takes it."""
+    """The scores of many chains from one state (a search over the interception times: the chain choice's
+    cheap chains; :func:`score_chain_with_frames` is one): the state, limits, volume and criterion are
+    checked once, each chain's targets, times and frames as arrays, without an :class:`Interception`
+    each. The score of :func:`plan_chain_with_frames` (``check_stop=False``), to the last bit (the same
+    evaluation); ``work`` as :func:`plan_chain_steps` takes it."""
 
     def __init__(self, p0: Any, v0: Any, a0: Any, limits: VehicleLimits, volume: Volume | None = None,
                  criterion: str = "middle", work: SearchWork | None = None) -> None:
