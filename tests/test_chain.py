@@ -474,6 +474,54 @@ def test_the_scorer_of_many_chains_scores_each_as_its_plan_does(count):
     assert searched > 150 and "ok" in outcomes and len(outcomes) >= (2 if count == 1 else 3), outcomes
 
 
+@pytest.mark.parametrize("count", [2, 3])
+def test_the_scorer_scores_a_row_of_chains_in_one_call_as_each_alone(count):
+    """ChainScorer.score_many (a time sweep's row of cheap chains in one compiled call) gives each chain
+    the score of its own ChainScorer.score and of plan_chain_with_frames without the stop, to the last
+    bit, and each chain's own search evaluations, leaving the scorer's work alone: rows of 1-5 chains
+    from one random state (moving, accelerating), random frames, with and without a volume."""
+    rng = np.random.default_rng(90 + count)
+    outcomes, rows, searched = set(), 0, 0
+    for i in range(60):
+        p0, v0, _ = random_chain(rng, count, spread=1.2)
+        a0 = rng.uniform(-6.0, 6.0, 3) * (rng.uniform() < 0.5)
+        vol = VOL if i % 3 else None
+        chains = [random_chain(rng, count, spread=1.2)[2] for _ in range(rng.integers(1, 6))]
+        frames = [np.array([rng.uniform(-2.0, 2.0, 3) for _ in range(count - 1)]) for _ in chains]
+        work = SearchWork()
+        row = ChainScorer(p0, v0, a0, LIM, vol, work=work).score_many(
+            [[x.target_m for x in items] for items in chains], [[x.t_s for x in items] for items in chains], frames)
+        assert work.evaluations == 0 and len(row) == len(chains)
+        for (score, evaluations), items, fr in zip(row, chains, frames):
+            alone = SearchWork()
+            assert score == ChainScorer(p0, v0, a0, LIM, vol, work=alone).score(
+                [x.target_m for x in items], [x.t_s for x in items], fr)
+            want = plan_chain_with_frames(p0, v0, a0, items, list(fr), LIM, vol, check_stop=False)
+            assert score == want.score and evaluations == alone.evaluations
+            outcomes.add("ok" if want.ok else want.status.name)
+            searched += evaluations
+        rows += len(chains) > 1
+    assert rows > 30 and searched > 100 and "ok" in outcomes and len(outcomes) >= 3, outcomes
+
+
+def test_the_scorer_refuses_a_bad_row_with_what_is_wrong():
+    scorer = ChainScorer(HOVER, Z, Z, LIM, VOL)
+    good_t, good_ts, good_f = [[(0.2, 0.1, 1.6), (0.4, 0.0, 1.5)]], [[0.5, 0.9]], [[[0.1, 0.0, 0.0]]]
+    assert len(scorer.score_many(good_t, good_ts, good_f)) == 1
+    for ts in ([[0.9, 0.5]], [[0.5, 0.5]], [[-0.1, 0.5]], [[0.5, math.inf]]):
+        with pytest.raises(ValueError, match="strictly increasing"):
+            scorer.score_many(good_t, ts, good_f)
+    for ts in ([0.5, 0.9], [[0.5]], []):
+        with pytest.raises(ValueError, match="n >= 2"):
+            scorer.score_many(good_t, ts, good_f)
+    for t in ([[(0.2, math.nan, 1.6), (0.4, 0.0, 1.5)]], [[(0.2, 0.1, 1.6)]], good_t * 2):
+        with pytest.raises(ValueError, match="targets_m"):
+            scorer.score_many(t, good_ts, good_f)
+    for fr in ([[[0.1, 0.0]]], [[[0.1, math.nan, 0.0]]], [[[0.0] * 3, [0.0] * 3]], []):
+        with pytest.raises(ValueError, match="frames_mps"):
+            scorer.score_many(good_t, good_ts, fr)
+
+
 def test_the_scorer_refuses_bad_chains_with_what_is_wrong():
     scorer = ChainScorer(HOVER, Z, Z, LIM, VOL)
     good_t, good_f = [(0.2, 0.1, 1.6), (0.4, 0.0, 1.5)], [[0.1, 0.0, 0.0]]
@@ -587,6 +635,54 @@ def test_keeping_the_ball_being_intercepted_comes_before_catching_more():
     assert choice.order == ("a",), choice.subsets
     assert {bid for bid, _ in choice.dropped} == {"b", "c"}
     assert all("no chain with a," in why for _, why in choice.dropped)
+
+
+def _choice_steps(choice_steps, work):
+    """Run a choice step by step: (the choice, the work tally after each step)."""
+    tally = []
+    while True:
+        try:
+            next(choice_steps)
+            tally.append(work.evaluations)
+        except StopIteration as done:
+            return done.value, tally
+
+
+def test_a_time_sweep_s_row_scored_at_once_changes_no_step_of_the_choice(monkeypatch):
+    """The cheap chains of a time sweep's row are scored in one compiled call (_Search.score_ahead); each
+    still takes its own step with its own search evaluations, so the choice and its work per step are
+    those of the chains scored one by one: random pairs and triples, balls being intercepted or not."""
+    from gcs.mission import chain_choice
+    from gcs.mission.chain_choice import choose_chain_steps
+
+    rows = []
+    score_many = ChainScorer.score_many
+    monkeypatch.setattr(ChainScorer, "score_many", lambda self, *a: rows.append(len(a[1])) or score_many(self, *a))
+    ahead = chain_choice._Search.score_ahead
+    rng = np.random.default_rng(5)
+    kept = 0
+    for case in range(24):
+        count = 2 + case % 2
+        balls, t_release = [], 0.0
+        for k in range(count):
+            side = rng.choice([-1.0, 1.0])
+            release = np.array([3.5 * side, rng.uniform(-2.0, 2.0), 1.8])
+            aim = np.array([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(1.3, 1.9)])
+            committed = 0.9 if (k == 0 and case % 3 == 0) else None
+            balls.append(ballistic(f"b{k}", release, toward(aim, release, 0.9), t_release, committed_at=committed))
+            t_release += rng.uniform(0.5, 0.9)
+        results = []
+        for score_ahead in (ahead, lambda self, chains: None):
+            monkeypatch.setattr(chain_choice._Search, "score_ahead", score_ahead)
+            work = SearchWork()
+            results.append(_choice_steps(choose_chain_steps(0.3, HOVER, Z, Z, balls, LIM, VOL, work=work), work))
+        (a, tally_a), (b, tally_b) = results
+        assert tally_a == tally_b
+        assert (a.order, a.times_s, a.reason, a.dropped, a.chains_planned, a.subsets) == (
+            b.order, b.times_s, b.reason, b.dropped, b.chains_planned, b.subsets)
+        assert (a.plan.score, a.plan.gains) == (b.plan.score, b.plan.gains) if a.plan else b.plan is None
+        kept += a.ok and len(a.order) == count
+    assert len(rows) >= 24 and max(rows) >= 4 and kept >= 6, (rows, kept)
 
 
 def test_one_ball_is_the_single_ball_plan_and_no_ball_is_said():

@@ -29,7 +29,8 @@ from typing import Any, Generator, Sequence
 
 import numpy as np
 
-from gcs.planning import VehicleLimits, Volume, reach_screen
+from gcs.planning import VehicleLimits, Volume
+from gcs.planning.batch import reach_screen_batch
 from gcs.planning.chain import (START_GAIN, ChainPlan, ChainScore, ChainScorer, Interception, SearchWork,
                                 plan_chain_steps, run_steps)
 
@@ -60,11 +61,12 @@ class BallWindow:
     def __post_init__(self) -> None:
         t = np.asarray(self.times_s, dtype=float).ravel()
         p = np.asarray(self.positions_m, dtype=float).reshape(-1, 3)
-        if len(t) != len(p) or not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
+        # the arrays' own .all() and .any(): np.all, np.diff cost twice as much, in every detection tick
+        if len(t) != len(p) or not (np.isfinite(t).all() and np.isfinite(p).all()):
             raise ValueError(f"ball {self.ball_id}: times_s and positions_m must be finite and of one length")
-        if np.any(np.diff(t) <= 0.0):
+        if not (t[1:] > t[:-1]).all():
             raise ValueError(f"ball {self.ball_id}: times_s must increase")
-        if self.committed_t_s is not None and not np.any(np.abs(t - self.committed_t_s) < 1e-9):
+        if self.committed_t_s is not None and not (np.abs(t - self.committed_t_s) < 1e-9).any():
             raise ValueError(f"ball {self.ball_id}: committed_t_s {self.committed_t_s} is not one of its times")
         object.__setattr__(self, "times_s", t)
         object.__setattr__(self, "positions_m", p)
@@ -114,6 +116,9 @@ class _Search:
     """The search evaluations of every chain planned or scored (the caller's, when it gave one)."""
     scorer: ChainScorer = field(init=False)
     """The cheap chains' scorer: the state, limits and volume checked once a choice."""
+    scored: dict = field(default_factory=dict)
+    """Cheap chains scored ahead (:meth:`score_ahead`): key -> (score, search evaluations), each taken, and
+    counted, by :meth:`cheap_score`."""
 
     def __post_init__(self) -> None:
         self.scorer = ChainScorer(*self.state, self.limits, self.volume, self.criterion, self.work)
@@ -144,14 +149,39 @@ class _Search:
         if key in self.scores:
             return self.scores[key]
         self.chains += 1
-        targets = np.array([b.positions_m[i] for b, i in picks])
-        ts = [float(b.times_s[i] - self.now_s) for b, i in picks]
-        gaps = np.array([b - a for a, b in zip(ts, ts[1:])]).reshape(-1, 1)  # [s]; np.diff costs more
-        frames = START_GAIN * (targets[1:] - targets[:-1]) / gaps
-        score = self.scorer.score(targets, ts, frames)
+        ahead = self.scored.pop(key, None)
+        if ahead is not None:
+            score = ahead[0]
+            self.work.evaluations += ahead[1]
+        else:
+            targets = np.array([b.positions_m[i] for b, i in picks])
+            ts = [float(b.times_s[i] - self.now_s) for b, i in picks]
+            gaps = np.array([b - a for a, b in zip(ts, ts[1:])]).reshape(-1, 1)  # [s]; np.diff costs more
+            frames = START_GAIN * (targets[1:] - targets[:-1]) / gaps
+            score = self.scorer.score(targets, ts, frames)
         yield False
         self.scores[key] = score
         return score
+
+    def score_ahead(self, chains: Sequence[Sequence[tuple[BallWindow, int]]]) -> None:
+        """Score the cheap chains ``chains`` (picks in time order, of one length) not scored yet in one
+        compiled call (:meth:`ChainScorer.score_many`), each kept for :meth:`cheap_score`: a time sweep's
+        row at once, its Python paid once. Each chain still counts as a step, with its own search
+        evaluations, where cheap_score takes it, so the choice's steps and work per tick are the same."""
+        todo = {}
+        for picks in chains:
+            key = tuple((b.ball_id, i) for b, i in picks)
+            if key not in self.scores and key not in self.scored:
+                todo[key] = picks
+        if len(todo) < 2 or len(next(iter(todo.values()))) < 2:
+            return  # one chain (or chains of one interception): cheap_score's own call
+        rows = list(todo.values())
+        targets = np.array([[b.positions_m[i] for b, i in picks] for picks in rows])  # (m, n, 3) [m]
+        ts = np.array([[b.times_s[i] for b, i in picks] for picks in rows]) - self.now_s  # (m, n) [s]
+        gaps = (ts[:, 1:] - ts[:, :-1])[:, :, None]
+        frames = START_GAIN * (targets[:, 1:] - targets[:, :-1]) / gaps  # cheap_score's, chain by chain
+        for key, scored in zip(todo, self.scorer.score_many(targets, ts, frames)):
+            self.scored[key] = scored
 
     def _items(self, picks: Sequence[tuple[BallWindow, int]]) -> list[Interception]:
         return [Interception(tuple(b.positions_m[i]), float(b.times_s[i] - self.now_s), b.ball_id) for b, i in picks]
@@ -179,7 +209,8 @@ def _times_for(search: _Search, ball: BallWindow) -> list[int]:
     live = np.flatnonzero(dt >= 0.0)
     if live.size == 0:
         return []
-    ok, _ = reach_screen(*search.state, dt[live], ball.positions_m[live], search.limits)
+    # reach_screen's compiled loop on inputs checked already (the state by the scorer, the ball by BallWindow)
+    ok, _ = reach_screen_batch(search.scorer.start.st0, dt[live], ball.positions_m[live], *search.limits.reach_box)
     return _spread(live[ok], MAX_TIMES) if ok.any() else []
 
 
@@ -199,7 +230,10 @@ ChoiceSteps = Generator[bool, None, Any]
 """A choice made step by step: it yields after every chain evaluation (a cheap chain is one, False; a
 chain planned in full yields True after each evaluation of its gain search and its stop check) and
 returns its result; :func:`choose_chain_steps` spreads a choice over ticks this way, each step about
-the same cost (:data:`gcs.planning.chain.PlanSteps`)."""
+the same cost (:data:`gcs.planning.chain.PlanSteps`), but for a time sweep's row of cheap chains: they
+are scored together in the row's first step (:meth:`_Search.score_ahead`), the same chains and the same
+work counted step by step, so a tick that starts a row pays for it at once (the choice's first tick:
+its start and its first row, five chains, in one compiled call)."""
 
 
 def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str, list[int]]) -> ChoiceSteps:
@@ -217,6 +251,10 @@ def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str
             seen[key] = ((yield from search.cheap_score(picks)), picks)
         return seen[key][0]
 
+    def row(b: BallWindow) -> list[list[tuple[BallWindow, int]]]:  # b's sweep: its options, the others at current
+        picked = (_ordered([(x, i if x is b else current[x.ball_id]) for x in subset]) for i in options[b.ball_id])
+        return [p for p in picked if p is not None]
+
     # a start in time order: each ball's middle candidate may not be; take, ball by ball in the order
     # of their middles, the first option after the previous ball's time
     first = sorted(subset, key=lambda b: b.times_s[options[b.ball_id][0]])
@@ -226,11 +264,13 @@ def _best_times(search: _Search, subset: Sequence[BallWindow], options: dict[str
         if after:
             current[b.ball_id] = after[0] if b.committed else min(after, key=lambda i: abs(i - options[b.ball_id][0]))
             t_prev = b.times_s[current[b.ball_id]]
+    swept = [b for b in subset if not b.committed and len(options[b.ball_id]) >= 2]
+    if swept:  # the first sweep's first row holds the start: scored with it
+        search.score_ahead(row(swept[0]))
     yield from score(current)
     for _ in range(SWEEPS if len(subset) > 1 else 1):
-        for b in subset:
-            if b.committed or len(options[b.ball_id]) < 2:
-                continue
+        for b in swept:
+            search.score_ahead(row(b))
             best_i, best_s = current[b.ball_id], (yield from score(current))
             for i in options[b.ball_id]:
                 s = yield from score({**current, b.ball_id: i})

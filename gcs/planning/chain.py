@@ -486,6 +486,48 @@ def _chain_kernel(st0: np.ndarray, targets: np.ndarray, dts: np.ndarray, frames:
     return outs, info, starts, -1, math.inf  # not reached: the last leg returns
 
 
+@entry
+def _scores_kernel(st0: np.ndarray, targets: np.ndarray, dts: np.ndarray, frames: np.ndarray, lim: np.ndarray,
+                   vol: np.ndarray, criterion: int, tan2: float, reach_lo: np.ndarray, reach_hi: np.ndarray,
+                   reach_j: np.ndarray, tol: float, check_volume: bool) -> tuple[np.ndarray, np.ndarray,
+                                                                                 np.ndarray, np.ndarray, np.ndarray]:
+    """Many chains of one length from one state, in one compiled call (:meth:`ChainScorer.score_many`):
+    for each chain r, :func:`_chain_kernel` on targets[r] (n, 3) [m], dts[r] (n) [s], frames[r] (n - 1, 3)
+    [m/s], then, where it flies and ``check_volume``, :meth:`_Problem.verify`'s check of the
+    intermediate legs against the volume (without the stop), in its order and with its arithmetic.
+
+    Returns (margins (m, n): each leg's reach margin, failed (m): the failed leg or -1, kind (m): the
+    failed leg's outcome (_LEG_*), time to rest (m) [s] or inf, evaluations (m): the legs' search
+    evaluations), with ``failed`` the first leg that leaves the volume where one does (kind -1)."""
+    m, n = dts.shape[0], dts.shape[1]
+    margins = np.zeros((m, n))
+    failed = np.full(m, -1, dtype=np.int64)
+    kind = np.full(m, -1, dtype=np.int64)
+    ttr = np.full(m, math.inf)
+    evals = np.zeros(m, dtype=np.int64)
+    for r in range(m):
+        outs, info, _, f, t = _chain_kernel(st0, targets[r], dts[r], frames[r], lim, vol, criterion, tan2, reach_lo,
+                                            reach_hi, reach_j, tol, 0, st0, np.zeros(3), np.zeros(3), 0.0)
+        margins[r] = info[:, _I_MARGIN]
+        evals[r] = int(outs[:, _S.O_EVALS].sum())
+        if f >= 0:
+            failed[r] = f
+            kind[r] = int(info[f, _I_KIND])
+            continue
+        ttr[r] = t
+        if check_volume:
+            start = 0.0
+            for k in range(n - 1):
+                arcs = outs[k, _S.O_AXES:_S.O_AXES + 3 * _S.AXIS_LEN].copy().reshape((3, _S.AXIS_LEN))
+                out, _ = _leaves_kernel(arcs, frames[r, k], (start + dts[r, k]) - start, vol)
+                if out > 0.0:
+                    failed[r] = k
+                    ttr[r] = math.inf
+                    break
+                start += dts[r, k]
+    return margins, failed, kind, ttr, evals
+
+
 @dataclass(frozen=True, eq=False)
 class _Trial:
     """One evaluated chain (internal): its score, how far it flies, and the kernel's outputs its legs
@@ -638,11 +680,10 @@ class _Problem:
         margins = info[:, _I_MARGIN].tolist()
         if failed < 0:
             margin = min(margins)
-            return _Trial(ChainScore(n, _step(min(margin, MARGIN_ENOUGH)), -ttr), gains, -1, PlanStatus.OK, margin,
-                          ttr, fr, outs, info)
+            return _Trial(_flying_score(n, margin, ttr), gains, -1, PlanStatus.OK, margin, ttr, fr, outs, info)
         kind = int(info[failed, _I_KIND])
         if kind == _LEG_BAD_INPUT:
-            raise ValueError(f"plan_chain: a non-finite state or target at interception {failed + 1} of {n}")
+            raise _bad_input(failed, n)
         code = int(outs[failed, _S.O_STATUS])
         if kind == _LEG_OUT_OF_REACH:
             status = PlanStatus.Z_UNREACHABLE if info[failed, _I_WORST] == 2 else PlanStatus.XY_UNREACHABLE
@@ -652,8 +693,7 @@ class _Problem:
                 PlanStatus.XY_UNREACHABLE
         else:
             status = STATUS_BY_CODE[code]
-        m = margins[failed]
-        return _Trial(ChainScore(failed, _step(m), -math.inf), gains, failed, status, min(margins[:failed + 1]),
+        return _Trial(_failing_score(failed, margins[failed]), gains, failed, status, min(margins[:failed + 1]),
                       math.inf, fr, outs, info)
 
     def _leg_plan(self, trial: _Trial, k: int) -> InterceptionPlan:
@@ -702,10 +742,9 @@ class _Problem:
         return f"interception {k + 1} of {n}{label} at {self.starts_s[k] + self.dts[k]:.3f} s: {why}"
 
     def _fail(self, trial: _Trial, k: int, status: PlanStatus, why: str) -> _Trial:
-        m = float(trial.info[k, _I_MARGIN])
-        return dataclasses.replace(trial, score=ChainScore(k, _step(m), -math.inf), failed=k, status=status,
-                                   margin=min(trial.info[:k + 1, _I_MARGIN].tolist()), time_to_rest_s=math.inf,
-                                   why=why)
+        return dataclasses.replace(trial, score=_failing_score(k, float(trial.info[k, _I_MARGIN])), failed=k,
+                                   status=status, margin=min(trial.info[:k + 1, _I_MARGIN].tolist()),
+                                   time_to_rest_s=math.inf, why=why)
 
     def verify(self, trial: _Trial, check_stop: bool) -> _Trial:
         """``trial`` if its intermediate legs stay in the volume up to their interceptions (arena frame)
@@ -742,6 +781,20 @@ class _Problem:
 
 def _step(m: float) -> float:
     return math.floor(m / MARGIN_STEP) * MARGIN_STEP if math.isfinite(m) else m
+
+
+def _flying_score(n: int, margin: float, time_to_rest_s: float) -> ChainScore:
+    """The score of a chain of n that flies: its tightest margin (capped, stepped), then its time to rest."""
+    return ChainScore(n, _step(min(margin, MARGIN_ENOUGH)), -time_to_rest_s)
+
+
+def _failing_score(k: int, margin: float) -> ChainScore:
+    """The score of a chain whose interception k (from 0) fails, the legs before it flying: that leg's margin."""
+    return ChainScore(k, _step(margin), -math.inf)
+
+
+def _bad_input(k: int, n: int) -> ValueError:
+    return ValueError(f"plan_chain: a non-finite state or target at interception {k + 1} of {n}")
 
 
 def _t3(u: Any) -> tuple[float, float, float]:
@@ -920,7 +973,7 @@ class ChainScorer:
     cheap chains; :func:`score_chain_with_frames` is one): the state, limits, volume and criterion are
     checked once, each chain's targets, times and frames as arrays, without an :class:`Interception`
     each. The score of :func:`plan_chain_with_frames` (``check_stop=False``), to the last bit (the same
-    evaluation); ``work`` as :func:`plan_chain_steps` takes it."""
+    compiled legs and volume check: :func:`_scores_kernel`); ``work`` as :func:`plan_chain_steps` takes it."""
 
     def __init__(self, p0: Any, v0: Any, a0: Any, limits: VehicleLimits, volume: Volume | None = None,
                  criterion: str = "middle", work: SearchWork | None = None) -> None:
@@ -929,8 +982,8 @@ class ChainScorer:
 
     def score(self, targets_m: Any, times_s: Sequence[float], frames_mps: Any) -> ChainScore:
         """The score of the chain through ``targets_m`` (n, 3) [m] at ``times_s`` (n) [s after the state,
-        >= 0, strictly increasing] with the frame velocities ``frames_mps`` (n - 1, 3) [m/s]; bad input
-        is a ValueError."""
+        >= 0, strictly increasing] with the frame velocities ``frames_mps`` (n - 1, 3) [m/s]; its search
+        evaluations are added to ``work``. Bad input is a ValueError."""
         T = np.array(targets_m, dtype=np.float64)
         ts = [float(t) for t in times_s]
         n = len(ts)
@@ -945,8 +998,48 @@ class ChainScorer:
         F = np.array(frames_mps, dtype=np.float64)
         if F.shape != (n - 1, 3) or not np.isfinite(F).all():
             raise ValueError(f"need {n - 1} finite frame velocities (3-vectors), got {frames_mps!r}")
-        prob = _Problem(st, T, ts, self.work)
-        return prob.verify(prob.evaluate((), F), False).score
+        (score, evaluations), = self._scored(T[None], np.array([ts]), F[None])
+        self.work.evaluations += evaluations
+        return score
+
+    def score_many(self, targets_m: Any, times_s: Any, frames_mps: Any) -> list[tuple[ChainScore, int]]:
+        """m chains of one length n >= 2 in one compiled call: ``targets_m`` (m, n, 3) [m], ``times_s``
+        (m, n) [s after the state, >= 0, strictly increasing along each chain], ``frames_mps``
+        (m, n - 1, 3) [m/s]. Each chain's :meth:`score` and its search evaluations, which are not added
+        to ``work``: the caller counts each chain's where it takes it (the chain choice, in the step that
+        takes the chain). Bad input is a ValueError."""
+        T = np.array(targets_m, dtype=np.float64)
+        ts = np.array(times_s, dtype=np.float64)
+        F = np.array(frames_mps, dtype=np.float64)
+        if ts.ndim != 2 or ts.shape[0] == 0 or ts.shape[1] < 2:
+            raise ValueError(f"times_s must be (m, n) with m >= 1 chains of n >= 2, got shape {ts.shape}")
+        m, n = ts.shape
+        if not (np.isfinite(ts).all() and (ts[:, 0] >= 0.0).all() and (ts[:, 1:] > ts[:, :-1]).all()):
+            raise ValueError(f"times_s must be finite, >= 0 s and strictly increasing along each chain, got {ts}")
+        if T.shape != (m, n, 3) or not np.isfinite(T).all():
+            raise ValueError(f"targets_m must be finite, ({m}, {n}, 3), got shape {T.shape}")
+        if F.shape != (m, n - 1, 3) or not np.isfinite(F).all():
+            raise ValueError(f"frames_mps must be finite, ({m}, {n - 1}, 3), got shape {F.shape}")
+        return self._scored(T, ts, F)
+
+    def _scored(self, T: np.ndarray, ts: np.ndarray, F: np.ndarray) -> list[tuple[ChainScore, int]]:
+        """The chains' scores and evaluations (arguments checked: float64, C order)."""
+        st = self.start
+        dts = ts.copy()
+        dts[:, 1:] = ts[:, 1:] - ts[:, :-1]  # as _Problem makes them, the same subtraction
+        margins, failed, kind, ttr, evals = _scores_kernel(
+            st.st0, T, dts, F, st.limits.as_array, st.vol, _CRITERION_CODE[st.criterion], st.tan2, *st.reach,
+            JUNCTION_TOL, st.volume is not None)
+        n = ts.shape[1]
+        out = []
+        for ms, k, what, t, w in zip(margins.tolist(), failed.tolist(), kind.tolist(), ttr.tolist(), evals.tolist()):
+            if k < 0:
+                out.append((_flying_score(n, min(ms), t), w))
+            elif what == _LEG_BAD_INPUT:
+                raise _bad_input(k, n)
+            else:
+                out.append((_failing_score(k, ms[k]), w))
+        return out
 
 
 def _with_frames(p0: Any, v0: Any, a0: Any, interceptions: Sequence[Interception],

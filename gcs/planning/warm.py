@@ -82,6 +82,8 @@ def warm_up(progress: TextIO | bool | None = True) -> WarmUp:
         chain.plan_chain(p0, z, z, [chain.Interception(tuple(p0 + [0.3, 0.2, 0.1]), 0.5),
                                     chain.Interception(tuple(p0 + [-0.2, 0.4, 0.0]), 1.2)], lim, vol)
         chain.plan_chain(p0, z, z, [chain.Interception(tuple(p0 + [0.3, 0.2, 0.1]), 0.5)], lim, vol)  # of one
+        chain.ChainScorer(p0, z, z, lim, vol).score_many([[p0 + [0.3, 0.2, 0.1], p0 + [-0.2, 0.4, 0.0]]], [[0.5, 1.2]],
+                                                         [[[0.0, 0.3, 0.0]]])  # a time sweep's row
 
     steps: list[tuple[str, Callable[[], object]]] = [
         ("axis.to_rest", lambda: axis.to_rest(0.0, 1.0, 0.5, 2.0, -4.0, 6.0, 50.0)),
