@@ -239,7 +239,7 @@ def _extent(r: np.ndarray, u: float, T: float) -> tuple[float, float]:
     return lo, hi
 
 
-@entry
+@kernel
 def _leaves_kernel(arcs: np.ndarray, u: np.ndarray, T: float, vol: np.ndarray) -> tuple[float, int]:
     """(largest distance [m] past a face of the volume ``vol`` (its ``as_array``) over [0, T] in the arena
     frame, its axis or -1) of the three moving-frame axis maneuvers ``arcs`` (3, 16), frame velocity u."""
@@ -388,7 +388,6 @@ def chain_margin(p: np.ndarray, v: np.ndarray, a: np.ndarray, target: Sequence[f
 _LEG_PLANNED, _LEG_AT_SPLIT, _LEG_OUT_OF_REACH, _LEG_FAILED, _LEG_SPLIT_FAILED, _LEG_BAD_INPUT = range(6)
 _I_MARGIN, _I_KIND, _I_SHIFT, _I_WORST = range(4)
 _S = search
-_BLOCK = slice(_S.O_AXES, _S.O_AXES + 3 * _S.AXIS_LEN)
 _ZERO3 = np.zeros(3)
 
 
@@ -516,16 +515,27 @@ def _scores_kernel(st0: np.ndarray, targets: np.ndarray, dts: np.ndarray, frames
             continue
         ttr[r] = t
         if check_volume:
-            start = 0.0
-            for k in range(n - 1):
-                arcs = outs[k, _S.O_AXES:_S.O_AXES + 3 * _S.AXIS_LEN].copy().reshape((3, _S.AXIS_LEN))
-                out, _ = _leaves_kernel(arcs, frames[r, k], (start + dts[r, k]) - start, vol)
-                if out > 0.0:
-                    failed[r] = k
-                    ttr[r] = math.inf
-                    break
-                start += dts[r, k]
+            k, _, _ = _first_leaving(outs, frames[r], dts[r], vol)
+            if k >= 0:
+                failed[r] = k
+                ttr[r] = math.inf
     return margins, failed, kind, ttr, evals
+
+
+@entry
+def _first_leaving(outs: np.ndarray, frames: np.ndarray, dts: np.ndarray, vol: np.ndarray) -> tuple[int, float, int]:
+    """The first intermediate leg of a chain that leaves the volume ``vol`` before its interception, in
+    the arena frame: (leg or -1, how far past a face [m], its axis). outs (n, O_LEN): the legs' plan
+    vectors (:func:`_chain_kernel`'s), frames (n - 1, 3) [m/s], dts (n) [s]; each leg over its own time,
+    (start + dt) - start with start the sum of the times before it, as :meth:`_Problem.verify` had it."""
+    start = 0.0
+    for k in range(dts.shape[0] - 1):
+        arcs = outs[k, _S.O_AXES:_S.O_AXES + 3 * _S.AXIS_LEN].copy().reshape((3, _S.AXIS_LEN))
+        out, axis = _leaves_kernel(arcs, frames[k], (start + dts[k]) - start, vol)
+        if out > 0.0:
+            return k, out, axis
+        start += dts[k]
+    return -1, 0.0, -1
 
 
 @dataclass(frozen=True, eq=False)
@@ -752,14 +762,11 @@ class _Problem:
         vol, lim, n = self.volume, self.limits, len(self.ts)
         if trial.failed >= 0 or vol is None:
             return trial
-        for k in range(n - 1):
-            T = (self.starts_s[k] + self.dts[k]) - self.starts_s[k]
-            arcs = trial.outs[k, _BLOCK].reshape(3, _S.AXIS_LEN)
-            out, axis = _leaves_kernel(arcs, trial.frames[k], T, self._vol)
-            if out > 0.0:
-                status = PlanStatus.Z_LEAVES_VOLUME if axis == 2 else PlanStatus.XY_LEAVES_VOLUME
-                return self._fail(trial, k, status, f"{status.value}: the leg leaves the volume by {out:.3f} m "
-                                                    f"before the interception")
+        k, out, axis = _first_leaving(trial.outs, trial.frames, self._args[2], self._vol)
+        if k >= 0:
+            status = PlanStatus.Z_LEAVES_VOLUME if axis == 2 else PlanStatus.XY_LEAVES_VOLUME
+            return self._fail(trial, k, status, f"{status.value}: the leg leaves the volume by {out:.3f} m "
+                                                f"before the interception")
         if check_stop:
             chk = stop_verdict(self._leg_plan(trial, n - 1), lim, vol)
             if not chk.inside:
