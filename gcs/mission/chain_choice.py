@@ -116,7 +116,7 @@ class _Search:
     """The search evaluations of every chain planned or scored (the caller's, when it gave one)."""
     scorer: ChainScorer = field(init=False)
     """The cheap chains' scorer: the state, limits and volume checked once a choice."""
-    scored: dict = field(default_factory=dict)
+    scored_ahead: dict = field(default_factory=dict)
     """Cheap chains scored ahead (:meth:`score_ahead`): key -> (score, search evaluations), each taken, and
     counted, by :meth:`cheap_score`."""
 
@@ -149,7 +149,7 @@ class _Search:
         if key in self.scores:
             return self.scores[key]
         self.chains += 1
-        ahead = self.scored.pop(key, None)
+        ahead = self.scored_ahead.pop(key, None)
         if ahead is not None:
             score = ahead[0]
             self.work.evaluations += ahead[1]
@@ -171,7 +171,7 @@ class _Search:
         todo = {}
         for picks in chains:
             key = tuple((b.ball_id, i) for b, i in picks)
-            if key not in self.scores and key not in self.scored:
+            if key not in self.scores and key not in self.scored_ahead:
                 todo[key] = picks
         if len(todo) < 2 or len(next(iter(todo.values()))) < 2:
             return  # one chain (or chains of one interception): cheap_score's own call
@@ -181,7 +181,7 @@ class _Search:
         gaps = (ts[:, 1:] - ts[:, :-1])[:, :, None]
         frames = START_GAIN * (targets[:, 1:] - targets[:, :-1]) / gaps  # cheap_score's, chain by chain
         for key, scored in zip(todo, self.scorer.score_many(targets, ts, frames)):
-            self.scored[key] = scored
+            self.scored_ahead[key] = scored
 
     def _items(self, picks: Sequence[tuple[BallWindow, int]]) -> list[Interception]:
         return [Interception(tuple(b.positions_m[i]), float(b.times_s[i] - self.now_s), b.ball_id) for b, i in picks]
