@@ -637,21 +637,12 @@ def test_keeping_the_ball_being_intercepted_comes_before_catching_more():
     assert all("no chain with a," in why for _, why in choice.dropped)
 
 
-def _choice_steps(choice_steps, work):
-    """Run a choice step by step: (the choice, the work tally after each step)."""
-    tally = []
-    while True:
-        try:
-            next(choice_steps)
-            tally.append(work.evaluations)
-        except StopIteration as done:
-            return done.value, tally
-
-
 def test_a_time_sweep_s_row_scored_at_once_changes_no_step_of_the_choice(monkeypatch):
     """The cheap chains of a time sweep's row are scored in one compiled call (_Search.score_ahead); each
     still takes its own step with its own search evaluations, so the choice and its work per step are
     those of the chains scored one by one: random pairs and triples, balls being intercepted or not."""
+    from support.choice_steps import run_tallied
+
     from gcs.mission import chain_choice
     from gcs.mission.chain_choice import choose_chain_steps
 
@@ -675,7 +666,7 @@ def test_a_time_sweep_s_row_scored_at_once_changes_no_step_of_the_choice(monkeyp
         for score_ahead in (ahead, lambda self, chains: None):
             monkeypatch.setattr(chain_choice._Search, "score_ahead", score_ahead)
             work = SearchWork()
-            results.append(_choice_steps(choose_chain_steps(0.3, HOVER, Z, Z, balls, LIM, VOL, work=work), work))
+            results.append(run_tallied(choose_chain_steps(0.3, HOVER, Z, Z, balls, LIM, VOL, work=work), work))
         (a, tally_a), (b, tally_b) = results
         assert tally_a == tally_b
         assert (a.order, a.times_s, a.reason, a.dropped, a.chains_planned, a.subsets) == (

@@ -212,17 +212,12 @@ def test_a_choice_made_step_by_step_is_the_choice_made_at_once():
         at_once.order, at_once.times_s, at_once.reason, at_once.dropped)
     # the work tally given to it: the same choice, and the searches of every chain it planned added up,
     # growing with the steps (a cheap chain's two searches at least, a chain of one a search of its own)
+    from support.choice_steps import run_tallied
+
     from gcs.planning.chain import SearchWork
     work = SearchWork()
-    steps = choose_chain_steps(0.9, hover, np.zeros(3), np.zeros(3), balls, limits, vol, work=work)
-    tally = []
-    while True:
-        try:
-            next(steps)
-            tally.append(work.evaluations)
-        except StopIteration as done:
-            counted = done.value
-            break
+    counted, tally = run_tallied(choose_chain_steps(0.9, hover, np.zeros(3), np.zeros(3), balls, limits, vol,
+                                                    work=work), work)
     assert (counted.order, counted.times_s, counted.reason) == (at_once.order, at_once.times_s, at_once.reason)
     assert tally == sorted(tally) and tally[0] >= 1 and tally[-1] >= 2 * len(tally) // 2
 
